@@ -1,0 +1,1 @@
+"""Observation building, the actor, the per-agent process and CTDE training (later issues)."""
