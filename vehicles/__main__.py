@@ -1,0 +1,5 @@
+import sys
+
+from vehicles.cli import main
+
+sys.exit(main())

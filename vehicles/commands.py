@@ -1,0 +1,132 @@
+"""COMMAND_LONG / COMMAND_INT: what each command does and what its COMMAND_ACK says."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from vehicles.autopilot import ACCEPTED, DENIED, UNSUPPORTED
+from vehicles.personas import Mode
+from vehicles.telemetry import DEFAULT_RATES_HZ
+
+if TYPE_CHECKING:
+    from vehicles.process import Vehicle
+
+M = mavlink
+Params = tuple[float, float, float, float, float, float, float]
+FORCE_MAGIC = 21196
+
+
+class CommandHandler:
+    """Runs one command for a ``Vehicle`` and returns its MAV_RESULT."""
+
+    def __init__(self, vehicle: Vehicle) -> None:
+        self.v = vehicle
+        self._table: dict[int, Callable[[Params, mavlink.MAVLink_message, int | None], int]] = {
+            M.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
+            M.MAV_CMD_NAV_TAKEOFF: self._takeoff,
+            M.MAV_CMD_NAV_LAND: lambda p, m, f: self.v.autopilot.land()[0],
+            M.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda p, m, f: self.v.autopilot.return_to_launch()[0],
+            M.MAV_CMD_NAV_LOITER_UNLIM: lambda p, m, f: self.v.autopilot.set_mode(Mode.HOLD)[0],
+            M.MAV_CMD_DO_SET_MODE: self._set_mode,
+            M.MAV_CMD_DO_REPOSITION: self._reposition,
+            M.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_interval,
+            M.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_interval,
+            M.MAV_CMD_REQUEST_MESSAGE: self._request_message,
+            M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+                lambda p, m, f: self._request_message((M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0), m, f),
+        }
+        self._pending: list[mavlink.MAVLink_message] = []
+
+    def run(self, command: int, params: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
+        handler = self._table.get(command)
+        if handler is None:
+            self.v.warn(f"command {command} unsupported", M.MAV_SEVERITY_INFO)
+            return UNSUPPORTED
+        return handler(params, msg, frame)
+
+    def after_ack(self) -> list[mavlink.MAVLink_message]:
+        """Messages a command asked for, to send after its ACK (REQUEST_MESSAGE)."""
+        out, self._pending = self._pending, []
+        return out
+
+    def _arm_disarm(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
+        force = int(p[1]) == FORCE_MAGIC if math.isfinite(p[1]) else False
+        if p[0] == 1.0:
+            return self.v.autopilot.arm(force)[0]
+        if p[0] == 0.0:
+            return self.v.autopilot.disarm(force)[0]
+        self.v.warn("ARM_DISARM: param1 must be 0 or 1")
+        return DENIED
+
+    def _takeoff(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
+        ap = self.v.autopilot
+        alt = p[6]
+        if ap.persona.name == "px4" and math.isfinite(alt):
+            alt = alt - self.v.config.home.alt_m  # PX4's param7 is AMSL
+        return ap.takeoff(alt if math.isfinite(alt) else None)[0]
+
+    def _set_mode(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
+        if not math.isfinite(p[0]) or not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            self.v.warn("DO_SET_MODE: only custom modes are supported")
+            return UNSUPPORTED
+        main = int(p[1]) if math.isfinite(p[1]) else -1
+        sub = int(p[2]) if math.isfinite(p[2]) else 0
+        mode = self.v.autopilot.persona.mode_from_custom(main, sub)
+        if mode is None:
+            self.v.warn(f"mode {main}/{sub} unsupported")
+            return UNSUPPORTED
+        return self.v.autopilot.set_mode(mode)[0]
+
+    def _reposition(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
+        ap, home = self.v.autopilot, self.v.config.home
+        here = ap.position
+        lat_here, lon_here, alt_here = home.to_global(*here)
+        scale = 1e-7 if frame is not None else 1.0
+        lat = p[4] * scale if math.isfinite(p[4]) and p[4] != 0 else lat_here
+        lon = p[5] * scale if math.isfinite(p[5]) and p[5] != 0 else lon_here
+        alt = p[6] if math.isfinite(p[6]) else alt_here
+        if frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) and math.isfinite(p[6]):
+            alt = p[6] + home.alt_m
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            return DENIED
+        return ap.reposition(np.array(home.to_local(lat, lon, alt)))[0]
+
+    def _set_interval(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
+        msg_id, interval = p[0], p[1]
+        if not (math.isfinite(msg_id) and math.isfinite(interval)) or not self.v.telemetry.supports(int(msg_id)) \
+                or int(msg_id) == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return UNSUPPORTED
+        msg_id = int(msg_id)
+        if interval == 0:
+            hz = DEFAULT_RATES_HZ.get(msg_id, 0.0)
+        elif interval < 0:
+            hz = 0.0
+        else:
+            hz = min(1e6 / interval, self.v.config.tick_hz)
+        self.v.schedule.set_rate(msg_id, hz, self.v.autopilot.now_ns)
+        return ACCEPTED
+
+    def _get_interval(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
+        if not math.isfinite(p[0]) or not self.v.telemetry.supports(int(p[0])):
+            return UNSUPPORTED
+        self._pending.append(self.v.link.mav.message_interval_encode(int(p[0]), self.v.schedule.interval_us(int(p[0]))))
+        return ACCEPTED
+
+    def _request_message(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
+        if not math.isfinite(p[0]):
+            return DENIED
+        msg_id = int(p[0])
+        if not self.v.telemetry.supports(msg_id):
+            return UNSUPPORTED
+        self.v.telemetry.begin()
+        out = self.v.telemetry.build(msg_id)
+        self.v.telemetry.end()
+        if out is None:
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
+        self._pending.append(out)
+        return ACCEPTED

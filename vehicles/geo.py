@@ -1,0 +1,47 @@
+"""Local NED <-> WGS-84 around a home point (azimuthal equidistant, as PX4's map projection)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+EARTH_RADIUS_M = 6_371_000.0
+"""Mean Earth radius used by PX4's ``MapProjection``."""
+
+
+@dataclass(frozen=True)
+class Home:
+    """The origin of the local frame: degrees and metres above mean sea level."""
+
+    lat_deg: float = 47.397742
+    lon_deg: float = 8.545594
+    alt_m: float = 488.0
+    """PX4 SITL's default home (Zurich)."""
+
+    def __post_init__(self) -> None:
+        if not (-90.0 < self.lat_deg < 90.0 and -180.0 <= self.lon_deg <= 180.0 and math.isfinite(self.alt_m)):
+            raise ValueError(f"invalid home {self}")
+
+    def to_global(self, north: float, east: float, down: float) -> tuple[float, float, float]:
+        """Local NED (m) -> (lat deg, lon deg, alt m AMSL)."""
+        lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
+        x, y = north / EARTH_RADIUS_M, east / EARTH_RADIUS_M
+        c = math.hypot(x, y)
+        if c < 1e-15:
+            return self.lat_deg, self.lon_deg, self.alt_m - down
+        sin_c, cos_c = math.sin(c), math.cos(c)
+        lat = math.asin(cos_c * math.sin(lat0) + x * sin_c * math.cos(lat0) / c)
+        lon = lon0 + math.atan2(y * sin_c, c * math.cos(lat0) * cos_c - x * math.sin(lat0) * sin_c)
+        return math.degrees(lat), math.degrees(lon), self.alt_m - down
+
+    def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
+        """(lat deg, lon deg, alt m AMSL) -> local NED (m)."""
+        lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
+        lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+        cos_d = math.sin(lat0) * math.sin(lat) + math.cos(lat0) * math.cos(lat) * math.cos(lon - lon0)
+        cos_d = max(-1.0, min(1.0, cos_d))
+        c = math.acos(cos_d)
+        k = c / math.sin(c) if c > 1e-15 else 1.0
+        north = k * (math.cos(lat0) * math.sin(lat) - math.sin(lat0) * math.cos(lat) * math.cos(lon - lon0))
+        east = k * math.cos(lat) * math.sin(lon - lon0)
+        return north * EARTH_RADIUS_M, east * EARTH_RADIUS_M, self.alt_m - alt_m

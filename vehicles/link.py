@@ -1,0 +1,122 @@
+"""One vehicle's MAVLink 2 endpoint over UDP: a bound socket, a codec and the set of peers.
+
+Like PX4 SITL it sends to a configured target (MAVSDK's ``udpin://0.0.0.0:14540+N``) and also
+answers every address that talks to it (a GCS on another port, a pymavlink script).
+"""
+
+from __future__ import annotations
+
+import socket
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+Address = tuple[str, int]
+MAX_PEERS = 16
+MAX_DATAGRAM = 65535
+
+
+@dataclass
+class LinkStats:
+    received: int = 0
+    sent: int = 0
+    bad: int = 0
+    """Frames that failed to parse: wrong CRC, unknown id, truncated, garbage."""
+
+
+class MavlinkLink:
+    """Args:
+        system_id, component_id: this end's ids.
+        bind: local address to receive on.
+        target: where to send when nobody has talked to us yet, and always.
+        tap: called with ``(direction, frame bytes)`` for every frame ("in" / "out"), e.g. by a
+            recorder; None for no tap.
+    """
+
+    def __init__(self, system_id: int, component_id: int, bind: Address, target: Address,
+                 tap: Callable[[str, bytes], None] | None = None) -> None:
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self.target = target
+        self.tap = tap
+        self.stats = LinkStats()
+        self._peers: OrderedDict[Address, None] = OrderedDict()
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._sock.bind(bind)
+        self._sock.setblocking(False)
+
+    @property
+    def socket(self) -> socket.socket:
+        return self._sock
+
+    @property
+    def address(self) -> Address:
+        return self._sock.getsockname()
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def __enter__(self) -> MavlinkLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def send(self, msg: mavlink.MAVLink_message) -> None:
+        """Encode ``msg`` with the next sequence number and send it to the target and every peer."""
+        frame = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.stats.sent += 1
+        if self.tap:
+            self.tap("out", frame)
+        for addr in (self.target, *self._peers):
+            try:
+                self._sock.sendto(frame, addr)
+            except OSError:
+                pass  # nobody listening there (yet): UDP does not care, neither do we
+
+    def receive(self, handle: Callable[[mavlink.MAVLink_message], None], budget: int = 500) -> int:
+        """Parse up to ``budget`` waiting datagrams and hand each good message to ``handle``."""
+        count = 0
+        while count < budget:
+            try:
+                data, addr = self._sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:
+                continue  # ICMP port unreachable from an earlier send to a closed port
+            count += 1
+            self._note_peer(addr)
+            if self.tap:
+                self.tap("in", data)
+            for msg in self._parse(data):
+                handle(msg)
+        return count
+
+    def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - pymavlink raises bare Exception subclasses on garbage
+            self.stats.bad += 1
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            return []
+        good = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.stats.bad += 1
+            else:
+                self.stats.received += 1
+                good.append(m)
+        return good
+
+    def _note_peer(self, addr: Address) -> None:
+        if addr == self.target:
+            return
+        self._peers[addr] = None
+        self._peers.move_to_end(addr)
+        while len(self._peers) > MAX_PEERS:
+            self._peers.popitem(last=False)

@@ -1,0 +1,297 @@
+"""The vehicle process: one emulated autopilot speaking MAVLink 2 over UDP.
+
+Each loop iteration: wait for the next tick or a datagram (the injected ``Clock`` decides how),
+handle every waiting message, and on a tick advance the physics to the tick's time, update the
+autopilot, and send the telemetry that is due. All times are simulated nanoseconds from boot.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from vehicles.commands import CommandHandler
+from vehicles.autopilot import NS, UNSUPPORTED, Autopilot, AutopilotSettings, Reference
+from vehicles.geo import Home
+from vehicles.link import Address, MavlinkLink
+from vehicles.model import Multirotor
+from vehicles.parameters import ParameterTable
+from vehicles.personas import persona
+from vehicles.setpoints import parse_setpoint
+from vehicles.telemetry import DEFAULT_RATES_HZ, Schedule, Telemetry
+
+M = mavlink
+COMPONENT_ID = M.MAV_COMP_ID_AUTOPILOT1
+
+
+class Clock(Protocol):
+    """Where simulated time comes from. The wall clock here; the lockstep clock of the harness
+    drives the same process through this interface."""
+
+    def now_ns(self) -> int: ...
+
+    def wait(self, until_ns: int, sock: socket.socket) -> None:
+        """Return at ``until_ns`` or earlier when ``sock`` is readable."""
+
+
+class WallClock:
+    """Simulated time = wall time since construction."""
+
+    def __init__(self) -> None:
+        self._t0 = time.monotonic_ns()
+
+    def now_ns(self) -> int:
+        return time.monotonic_ns() - self._t0
+
+    def wait(self, until_ns: int, sock: socket.socket) -> None:
+        import select
+
+        timeout = (until_ns - self.now_ns()) / NS
+        if timeout > 0:
+            select.select([sock], [], [], timeout)
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """One vehicle process. Ports default to PX4 SITL's: bind 14580+id, send to 14540+id."""
+
+    id: int = 0
+    persona: str = "px4"
+    bind_host: str = "0.0.0.0"
+    bind_port: int | None = None
+    target_host: str = "127.0.0.1"
+    target_port: int | None = None
+    home: Home = field(default_factory=Home)
+    tick_hz: float = 50.0
+    """Autopilot rate: position control, mode logic and the finest telemetry period."""
+    payload_kg: float = 0.0
+    settings: AutopilotSettings = field(default_factory=AutopilotSettings)
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.id <= 253:
+            raise ValueError(f"id must be in 0..253 (system id = id + 1), got {self.id}")
+        persona(self.persona)
+        if not 1.0 <= self.tick_hz <= 1000.0:
+            raise ValueError(f"tick_hz must be in [1, 1000], got {self.tick_hz}")
+        if not (math.isfinite(self.payload_kg) and self.payload_kg >= 0):
+            raise ValueError(f"payload_kg must be >= 0, got {self.payload_kg}")
+
+    @property
+    def system_id(self) -> int:
+        return self.id + 1
+
+    @property
+    def bind(self) -> Address:
+        return self.bind_host, 14580 + self.id if self.bind_port is None else self.bind_port
+
+    @property
+    def target(self) -> Address:
+        return self.target_host, 14540 + self.id if self.target_port is None else self.target_port
+
+
+class Vehicle:
+    """The vehicle process's state and its message handlers."""
+
+    def __init__(self, config: VehicleConfig, clock: Clock | None = None,
+                 tap: Callable[[str, bytes], None] | None = None) -> None:
+        self.config = config
+        self.clock = clock if clock is not None else WallClock()
+        self.model = Multirotor()
+        self.model.set_payload(config.payload_kg)
+        self.autopilot = Autopilot(self.model, persona(config.persona), config.settings)
+        self.link = MavlinkLink(config.system_id, COMPONENT_ID, config.bind, config.target, tap)
+        self.telemetry = Telemetry(self.link.mav, self.autopilot, config.home, uid=config.system_id)
+        self.params = ParameterTable(self.autopilot)
+        self.schedule = Schedule(DEFAULT_RATES_HZ)
+        self.stopping = False
+        self._physics_ns = 0
+        self._dt_ns = int(round(self.model.params.dt * NS))
+        self._tick_ns = int(round(NS / config.tick_hz))
+        self._reference = Reference(np.zeros(3), math.nan, 0.0)
+        self._warned: dict[str, int] = {}
+        self._handlers: dict[str, Callable[[mavlink.MAVLink_message], None]] = {
+            "COMMAND_LONG": self._on_command_long,
+            "COMMAND_INT": self._on_command_int,
+            "SET_POSITION_TARGET_LOCAL_NED": self._on_setpoint,
+            "SET_MODE": self._on_set_mode,
+            "PARAM_REQUEST_LIST": self._on_param_list,
+            "PARAM_REQUEST_READ": self._on_param_read,
+            "PARAM_SET": self._on_param_set,
+            "MISSION_REQUEST_LIST": self._on_mission_request_list,
+            "MISSION_COUNT": self._on_mission_count,
+            "MISSION_CLEAR_ALL": self._on_mission_clear,
+            "TIMESYNC": self._on_timesync,
+            "PING": self._on_ping,
+        }
+        self.commands = CommandHandler(self)
+
+    # ------------------------------------------------------------------ loop
+    def run(self, duration_s: float | None = None) -> None:
+        """Serve until ``stop()`` (or a signal handler sets ``stopping``) or ``duration_s``."""
+        end_ns = None if duration_s is None else int(duration_s * NS)
+        next_tick = self.clock.now_ns()
+        try:
+            while not self.stopping and (end_ns is None or self._physics_ns < end_ns):
+                self.clock.wait(next_tick, self.link.socket)
+                self.link.receive(self.handle)
+                now = self.clock.now_ns()
+                if now >= next_tick:
+                    self.tick(now)
+                    next_tick += self._tick_ns
+                    if next_tick <= now:  # fell behind: skip, do not burst
+                        next_tick = now + self._tick_ns
+        finally:
+            self.link.close()
+
+    def stop(self) -> None:
+        self.stopping = True
+
+    def tick(self, now_ns: int) -> None:
+        """Advance physics to ``now_ns`` (whole internal steps), update the autopilot, send."""
+        steps = (now_ns - self._physics_ns) // self._dt_ns
+        if steps > 0:
+            self._advance(steps)
+        self._reference = self.autopilot.update(self._physics_ns)
+        self.send_due()
+
+    def _advance(self, steps: int) -> None:
+        m, ref = self.model, self._reference
+        resting = not self.autopilot.armed and bool(m.on_ground[0, 0]) and float(m.thrust[0, 0]) < 1e-9
+        if not resting:
+            m.step(ref.velocity_ned[None, None], np.array([[ref.yaw_rate]]), np.array([[ref.yaw]]), steps=steps)
+        self._physics_ns += steps * self._dt_ns
+
+    def send_due(self) -> None:
+        due = self.schedule.pop_due(self._physics_ns)
+        if due:
+            self.telemetry.begin()
+            for msg_id in due:
+                msg = self.telemetry.build(msg_id)
+                if msg is not None:
+                    self.link.send(msg)
+            self.telemetry.end()
+        ap = self.autopilot
+        while ap.messages:
+            severity, text = ap.messages.popleft()
+            self.link.send(self.telemetry.statustext(severity, text))
+
+    # ------------------------------------------------------------------ dispatch
+    def handle(self, msg: mavlink.MAVLink_message) -> None:
+        handler = self._handlers.get(msg.get_type())
+        if handler is None or not self._addressed_to_us(msg):
+            return
+        handler(msg)
+
+    def _addressed_to_us(self, msg: mavlink.MAVLink_message) -> bool:
+        target = getattr(msg, "target_system", 0)
+        component = getattr(msg, "target_component", 0)
+        return target in (0, self.config.system_id) and component in (0, COMPONENT_ID)
+
+    def warn(self, text: str, severity: int = M.MAV_SEVERITY_WARNING) -> None:
+        """A STATUSTEXT, at most once a second per text (a flood of bad input stays quiet)."""
+        now = self.autopilot.now_ns
+        last = self._warned.get(text)
+        if last is not None and now - last < NS:
+            return
+        self._warned[text] = now
+        self.autopilot.say(severity, text)
+
+    def ack(self, msg: mavlink.MAVLink_message, command: int, result: int) -> None:
+        self.link.send(self.link.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(),
+                                                         msg.get_srcComponent()))
+
+    def _on_command_long(self, msg: mavlink.MAVLink_message) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._run_command(msg, params, frame=None)
+
+    def _on_command_int(self, msg: mavlink.MAVLink_message) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        self._run_command(msg, params, frame=msg.frame)
+
+    def _run_command(self, msg: mavlink.MAVLink_message, params: tuple, frame: int | None) -> None:
+        self.ack(msg, msg.command, self.commands.run(msg.command, params, msg, frame))
+        for out in self.commands.after_ack():
+            self.link.send(out)
+
+    def _on_set_mode(self, msg: mavlink.MAVLink_message) -> None:
+        if not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            result = UNSUPPORTED
+        else:
+            mode = self.autopilot.persona.mode_from_custom_mode(msg.custom_mode)
+            result = UNSUPPORTED if mode is None else self.autopilot.set_mode(mode)[0]
+        self.ack(msg, M.MAVLINK_MSG_ID_SET_MODE, result)
+
+    def _on_setpoint(self, msg: mavlink.MAVLink_message) -> None:
+        ap = self.autopilot
+        parsed = parse_setpoint(msg, ap.persona, ap.position, ap.yaw)
+        if isinstance(parsed, str):
+            self.warn(parsed)
+            return
+        reason = ap.offer_setpoint(parsed)
+        if reason:
+            self.warn(reason, M.MAV_SEVERITY_INFO)
+
+    # ------------------------------------------------------------------ parameters
+    def _on_param_list(self, msg: mavlink.MAVLink_message) -> None:
+        for i in range(len(self.params)):
+            self.link.send(self.params.value_message(self.link.mav, self.params.spec(index=i)))
+
+    def _on_param_read(self, msg: mavlink.MAVLink_message) -> None:
+        name = _param_name(msg.param_id)
+        spec = self.params.spec(index=msg.param_index) if msg.param_index >= 0 else self.params.spec(name=name)
+        if spec is None:
+            self.warn(f"unknown parameter {name}")
+            return
+        self.link.send(self.params.value_message(self.link.mav, spec))
+
+    def _on_param_set(self, msg: mavlink.MAVLink_message) -> None:
+        name = _param_name(msg.param_id)
+        spec = self.params.spec(name=name)
+        if spec is None:
+            self.warn(f"unknown parameter {name}")
+            return
+        reason = self.params.set(spec, float(msg.param_value))
+        if reason:
+            self.warn(reason)
+        self.link.send(self.params.value_message(self.link.mav, spec))  # the value now in force
+
+    # ------------------------------------------------------------------ missions, time
+    def _on_mission_request_list(self, msg: mavlink.MAVLink_message) -> None:
+        self.link.send(self.link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                          msg.mission_type))
+
+    def _on_mission_count(self, msg: mavlink.MAVLink_message) -> None:
+        result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
+        if msg.count:
+            self.warn("missions are not supported")
+        self.link.send(self.link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
+                                                        msg.mission_type))
+
+    def _on_mission_clear(self, msg: mavlink.MAVLink_message) -> None:
+        self.link.send(self.link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                        M.MAV_MISSION_ACCEPTED, msg.mission_type))
+
+    def _on_timesync(self, msg: mavlink.MAVLink_message) -> None:
+        if msg.tc1 == 0:
+            self.link.send(self.link.mav.timesync_encode(self.autopilot.now_ns, msg.ts1))
+
+    def _on_ping(self, msg: mavlink.MAVLink_message) -> None:
+        if msg.target_system == 0:
+            self.link.send(self.link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                                     msg.get_srcComponent()))
+
+
+def _param_name(raw: str | bytes) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", errors="replace")
+    return raw.split("\x00", 1)[0]
+
+
+__all__ = ["Clock", "Vehicle", "VehicleConfig", "WallClock"]

@@ -1,0 +1,65 @@
+"""Validation of SET_POSITION_TARGET_LOCAL_NED: which masks and frames a vehicle implements.
+
+Implemented: velocity (MAVSDK 2503 / 1479, ArduPilot 3527), position (3576), position with
+velocity feed-forward, each with yaw, yaw rate or neither. Refused, with the reason: force or
+acceleration setpoints, partial axes, frames the persona does not take, non-finite or absurd
+values. Speeds within reason are accepted and limited by the velocity controller.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from vehicles.autopilot import Setpoint, setpoint_to_ned
+from vehicles.personas import Persona
+
+POSITION_BITS = 0b000000000111
+VELOCITY_BITS = 0b000000111000
+ACCELERATION_BITS = 0b000111000000
+FORCE_BIT = 0b001000000000
+YAW_BIT = 0b010000000000
+YAW_RATE_BIT = 0b100000000000
+MAX_ABS_POSITION_M = 1.0e6
+MAX_ABS_VELOCITY = 1.0e3
+
+
+def _axes(mask: int, bits: int) -> bool | None:
+    """True: all three used; False: all ignored; None: partial."""
+    ignored = mask & bits
+    if ignored == 0:
+        return True
+    return False if ignored == bits else None
+
+
+def parse_setpoint(msg: mavlink.MAVLink_message, persona: Persona, here: np.ndarray, yaw: float) -> Setpoint | str:
+    """A ``Setpoint`` in local NED, or the reason the message is refused."""
+    mask = msg.type_mask
+    if msg.coordinate_frame not in persona.setpoint_frames:
+        return f"setpoint frame {msg.coordinate_frame} unsupported"
+    if mask & FORCE_BIT or (mask & ACCELERATION_BITS) != ACCELERATION_BITS:
+        return f"setpoint type_mask {mask}: accel/force unsupported"
+    pos_used, vel_used = _axes(mask, POSITION_BITS), _axes(mask, VELOCITY_BITS)
+    if pos_used is None or vel_used is None or not (pos_used or vel_used):
+        return f"setpoint type_mask {mask} unsupported"
+    pos = np.array([msg.x, msg.y, msg.z], dtype=np.float64) if pos_used else None
+    vel = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64) if vel_used else None
+    yaw_sp = None if mask & YAW_BIT else float(msg.yaw)
+    rate_sp = None if mask & YAW_RATE_BIT else float(msg.yaw_rate)
+    if yaw_sp is not None:
+        rate_sp = None  # both given: the heading wins, as in PX4
+    values = [v for v in (pos, vel) if v is not None]
+    scalars = [v for v in (yaw_sp, rate_sp) if v is not None]
+    if not all(np.all(np.isfinite(v)) for v in values) or not all(math.isfinite(s) for s in scalars):
+        return "setpoint with NaN/inf ignored"
+    if (pos is not None and np.max(np.abs(pos)) > MAX_ABS_POSITION_M) or \
+            (vel is not None and np.max(np.abs(vel)) > MAX_ABS_VELOCITY):
+        return "setpoint out of range ignored"
+    pos_ned, vel_ned = setpoint_to_ned(msg.coordinate_frame, pos, vel, here, yaw)
+    return Setpoint(
+        position=None if pos_ned is None else tuple(map(float, pos_ned)),
+        velocity=None if vel_ned is None else tuple(map(float, vel_ned)),
+        yaw=yaw_sp, yaw_rate=rate_sp, frame=msg.coordinate_frame, type_mask=mask,
+    )
