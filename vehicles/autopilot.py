@@ -97,7 +97,7 @@ class Autopilot:
         self._hold_yaw = 0.0
         self._takeoff_alt = 0.0
         self._setpoint: Setpoint | None = None
-        self._setpoint_times: deque[int] = deque(maxlen=8)
+        self._setpoint_times: deque[int] = deque(maxlen=2)
         self._guided_stopped = False
         self.has_flown = False
 
@@ -275,12 +275,9 @@ class Autopilot:
         return None
 
     def _stream_ok(self) -> bool:
-        """PX4's offboard signal check: at least 2 Hz, the newest within COM_OF_LOSS_T."""
+        """PX4's offboard signal check: the newest setpoint is younger than COM_OF_LOSS_T."""
         t = self._setpoint_times
-        if len(t) < 2:
-            return False
-        fresh = self.now_ns - t[-1] <= self.settings.offboard_loss_s * NS
-        return fresh and (t[-1] - t[-2]) <= 0.5 * NS
+        return bool(t) and self.now_ns - t[-1] <= self.settings.offboard_loss_s * NS
 
     def _hold_here(self) -> None:
         self._hold_target = self.position.copy()
