@@ -177,6 +177,10 @@ class Vehicle:
                 if msg is not None:
                     self.link.send(msg)
             self.telemetry.end()
+        self.send_texts()
+
+    def send_texts(self) -> None:
+        """Send what the autopilot has announced since the last call."""
         ap = self.autopilot
         while ap.messages:
             severity, text = ap.messages.popleft()
@@ -188,6 +192,7 @@ class Vehicle:
         if handler is None or not self._addressed_to_us(msg):
             return
         handler(msg)
+        self.send_texts()
 
     def _addressed_to_us(self, msg: mavlink.MAVLink_message) -> bool:
         target = getattr(msg, "target_system", 0)
