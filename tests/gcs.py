@@ -64,10 +64,18 @@ class GroundStation:
                     return m
         raise AssertionError(f"no {mtype} within {timeout} s")
 
-    def command(self, command: int, *params: float, target: int = 1, timeout: float = 3.0) -> int:
+    def command(self, command: int, *params: float, target: int = 1, timeout: float = 3.0, attempts: int = 1) -> int:
+        """Send COMMAND_LONG and return the ACK's result; resend up to ``attempts`` times (UDP
+        may drop it, as MAVSDK knows: it resends 4 times)."""
         p = list(params) + [0.0] * (7 - len(params))
-        self.send(self.mav.command_long_encode(target, 1, command, 0, *p))
-        return self.wait("COMMAND_ACK", timeout, lambda a: a.command == command).result
+        for attempt in range(attempts):
+            self.send(self.mav.command_long_encode(target, 1, command, attempt, *p))
+            try:
+                return self.wait("COMMAND_ACK", timeout / attempts, lambda a: a.command == command).result
+            except AssertionError:
+                if attempt == attempts - 1:
+                    raise
+        raise AssertionError("unreachable")
 
     def set_mode_px4(self, main: int, sub: int = 0) -> int:
         return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)

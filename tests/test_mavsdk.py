@@ -1,0 +1,139 @@
+"""Real clients: MAVSDK 4.x flies vehicle processes as it flies PX4 SITL.
+
+Every wait is on MAVSDK's own telemetry callbacks (a condition variable), never a sleep; the
+only fixed duration is the 5 s of flight the scenario itself asks for.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
+from typing import Any
+
+import pytest
+from mavsdk import ComponentType, Configuration, Mavsdk
+from mavsdk.plugins.action import Action
+from mavsdk.plugins.offboard import Offboard, VelocityNedYaw
+from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
+
+from tests.gcs import free_udp_port, stop_process
+
+
+class Stream:
+    """Latest value of one telemetry subscription, and everything it has shown."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self.value: Any = None
+        self.history: list[Any] = []
+
+    def __call__(self, value: Any, _user_data: Any = None) -> None:
+        with self._cond:
+            self.value = value
+            if not self.history or self.history[-1] != value:
+                self.history.append(value)
+            self._cond.notify_all()
+
+    def wait_until(self, predicate: Callable[[Any], bool], timeout: float) -> Any:
+        with self._cond:
+            ok = self._cond.wait_for(lambda: self.value is not None and predicate(self.value), timeout)
+        assert ok, f"condition not met within {timeout} s; last value {self.value!r}"
+        return self.value
+
+    def wait_for(self, seconds: float) -> None:
+        """Let ``seconds`` of wall time pass while updates arrive (the scenario's flight time)."""
+        deadline = time.monotonic() + seconds
+        with self._cond:
+            while (left := deadline - time.monotonic()) > 0:
+                self._cond.wait(left)
+
+
+@contextmanager
+def vehicles(count: int, target_port: int) -> Iterator[list[subprocess.Popen]]:
+    """``count`` vehicle processes (ids 0..count-1) sending to one MAVSDK port."""
+    procs = []
+    try:
+        for i in range(count):
+            cmd = [sys.executable, "-m", "vehicles", "--id", str(i), "--bind", f"127.0.0.1:{free_udp_port()}",
+                   "--target", f"127.0.0.1:{target_port}"]
+            procs.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                          start_new_session=True))
+        yield procs
+    finally:
+        for p in procs:
+            stop_process(p)
+
+
+@contextmanager
+def mavsdk_on(port: int) -> Iterator[Mavsdk]:
+    m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        m.add_any_connection(f"udpin://127.0.0.1:{port}")
+        yield m
+    finally:
+        m.destroy()
+
+
+def test_mavsdk_flies_a_vehicle() -> None:
+    port = free_udp_port()
+    with ExitStack() as stack:
+        stack.enter_context(vehicles(1, port))
+        drone = stack.enter_context(mavsdk_on(port))
+        system = drone.first_autopilot(20.0)
+        assert system is not None, "MAVSDK did not discover the vehicle"
+        tel, action, offboard = Telemetry(system), Action(system), Offboard(system)
+        health, armed, in_air = Stream(), Stream(), Stream()
+        landed, mode, pv = Stream(), Stream(), Stream()
+        tel.subscribe_health_all_ok(health)
+        tel.subscribe_armed(armed)
+        tel.subscribe_in_air(in_air)
+        tel.subscribe_landed_state(landed)
+        tel.subscribe_flight_mode(mode)
+        tel.subscribe_position_velocity_ned(pv)
+
+        health.wait_until(bool, 15)
+        action.arm()
+        armed.wait_until(bool, 5)
+        action.takeoff()
+        in_air.wait_until(bool, 10)
+        landed.wait_until(lambda s: s == LandedState.IN_AIR, 15)
+        mode.wait_until(lambda m: m == FlightMode.HOLD, 10)
+        assert FlightMode.TAKEOFF in mode.history
+        assert -pv.value.position.down_m == pytest.approx(2.5, abs=0.15)
+
+        start = pv.value.position
+        offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        offboard.start()
+        mode.wait_until(lambda m: m == FlightMode.OFFBOARD, 5)
+        offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
+        pv.wait_for(5.0)
+        offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        stopped = pv.wait_until(lambda v: abs(v.velocity.north_m_s) < 0.05, 10)
+        north = stopped.position.north_m - start.north_m
+        assert north == pytest.approx(10.0, abs=1.5)
+        assert abs(stopped.position.east_m - start.east_m) < 0.2
+        offboard.stop()
+        mode.wait_until(lambda m: m == FlightMode.HOLD, 5)
+
+        action.land()
+        landed.wait_until(lambda s: s == LandedState.LANDING, 5)
+        mode.wait_until(lambda m: m == FlightMode.LAND, 5)
+        landed.wait_until(lambda s: s == LandedState.ON_GROUND, 20)
+        armed.wait_until(lambda a: not a, 10)
+        assert not in_air.wait_until(lambda a: not a, 5)
+
+
+def test_one_mavsdk_finds_five_vehicles() -> None:
+    port = free_udp_port()
+    with vehicles(5, port), mavsdk_on(port) as drone:
+        discoveries = Stream()
+        counter = iter(range(1, 1000))
+        drone.subscribe_on_new_system(lambda _ud: discoveries(next(counter)))  # no MAVSDK calls in callbacks
+        discoveries(0)
+        discoveries.wait_until(lambda _: len(drone.get_systems()) >= 5, 20)
+        ids = sorted(s.get_system_id() for s in drone.get_systems())
+        assert ids == [1, 2, 3, 4, 5]
