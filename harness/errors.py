@@ -13,3 +13,7 @@ class ConfigError(HarnessError):
 
 class ProcessError(HarnessError):
     """A child process failed to start, stopped unexpectedly or did not stop."""
+
+
+class LinkTimeout(HarnessError):
+    """An expected MAVLink message did not arrive in time."""

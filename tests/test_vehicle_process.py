@@ -9,7 +9,7 @@ import subprocess
 
 import pytest
 
-from tests.gcs import M, GroundStation, free_udp_port, vehicle_process
+from harness.gcs import M, GroundStation, free_udp_port, vehicle_process
 from vehicles.process import VehicleConfig
 
 

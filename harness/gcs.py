@@ -1,17 +1,22 @@
-"""A minimal pymavlink ground station for tests: one UDP socket, waits on messages, not sleeps."""
+"""A small scripted pymavlink ground station (the demo and the tests use it).
+
+One UDP socket; every wait is on a message from the vehicle, never a sleep.
+"""
 
 from __future__ import annotations
 
-import math
 import socket
 import subprocess
 import sys
 import time
 from collections.abc import Callable
-from contextlib import contextmanager
 from collections.abc import Iterator
+from contextlib import contextmanager
 
 from pymavlink.dialects.v20 import common as mavlink
+
+from harness.errors import LinkTimeout
+from harness.supervise import stop_process
 
 M = mavlink
 
@@ -56,13 +61,13 @@ class GroundStation:
 
     def wait(self, mtype: str, timeout: float = 5.0,
              condition: Callable[[mavlink.MAVLink_message], bool] | None = None) -> mavlink.MAVLink_message:
-        """The next message of type ``mtype`` satisfying ``condition``; AssertionError on timeout."""
+        """The next message of type ``mtype`` satisfying ``condition``; ``LinkTimeout`` otherwise."""
         deadline = time.monotonic() + timeout
         while (left := deadline - time.monotonic()) > 0:
             for m in self.recv(left):
                 if m.get_type() == mtype and (condition is None or condition(m)):
                     return m
-        raise AssertionError(f"no {mtype} within {timeout} s")
+        raise LinkTimeout(f"no {mtype} within {timeout} s")
 
     def command(self, command: int, *params: float, target: int = 1, timeout: float = 3.0, attempts: int = 1) -> int:
         """Send COMMAND_LONG and return the ACK's result; resend up to ``attempts`` times (UDP
@@ -72,10 +77,10 @@ class GroundStation:
             self.send(self.mav.command_long_encode(target, 1, command, attempt, *p))
             try:
                 return self.wait("COMMAND_ACK", timeout / attempts, lambda a: a.command == command).result
-            except AssertionError:
+            except LinkTimeout:
                 if attempt == attempts - 1:
                     raise
-        raise AssertionError("unreachable")
+        raise LinkTimeout("attempts must be >= 1")
 
     def set_mode_px4(self, main: int, sub: int = 0) -> int:
         return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
@@ -91,7 +96,10 @@ class GroundStation:
 
 @contextmanager
 def vehicle_process(*args: str, vehicle_id: int = 0) -> Iterator[tuple[subprocess.Popen, GroundStation]]:
-    """A vehicle subprocess on fresh ports and a ground station at its target; both stopped after."""
+    """A vehicle subprocess on fresh ports and a ground station at its target; both stopped after.
+
+    Yields once the vehicle's first HEARTBEAT has arrived.
+    """
     gcs_port, vehicle_port = free_udp_port(), free_udp_port()
     cmd = [sys.executable, "-m", "vehicles", "--id", str(vehicle_id), "--bind", f"127.0.0.1:{vehicle_port}",
            "--target", f"127.0.0.1:{gcs_port}", *args]
@@ -103,28 +111,3 @@ def vehicle_process(*args: str, vehicle_id: int = 0) -> Iterator[tuple[subproces
     finally:
         stop_process(proc)
         gcs.close()
-
-
-def stop_process(proc: subprocess.Popen, timeout: float = 5.0) -> None:
-    """SIGINT, then SIGTERM, then SIGKILL."""
-    import signal
-
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        if proc.poll() is not None:
-            break
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            continue
-    for stream in (proc.stdout, proc.stderr):
-        if stream:
-            stream.close()
-
-
-def fly_to_height(gcs: GroundStation, height: float = 2.5) -> None:
-    """Wait for the estimator, arm, take off (PX4 persona) and wait until hovering."""
-    gcs.wait("SYS_STATUS", 10, lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK)
-    assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
-    assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)) == M.MAV_RESULT_ACCEPTED
-    gcs.wait("EXTENDED_SYS_STATE", 20, lambda m: m.landed_state == M.MAV_LANDED_STATE_IN_AIR)
