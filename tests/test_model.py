@@ -10,6 +10,7 @@ import pytest
 
 from vehicles.model import Multirotor
 from vehicles.params import Disturbances, VehicleParams
+from vehicles.plant import Ch, Lateral, Yaw
 
 DT = VehicleParams().dt
 
@@ -162,8 +163,8 @@ def test_payload_drop_climbs_then_recovers_and_lightens_the_lateral_axis() -> No
     heavy, light = hover(), hover()
     heavy.set_payload(0.42)
     for model in (heavy, light):
-        model.plant.lateral.state[..., 0, 0] = 5.0  # coasting north at 5 m/s with zero tilt
-        model.plant.lateral.step(np.zeros((1, 1, 2)), model.plant.lateral_exo)
+        model.plant.state[..., Lateral.VEL, Ch.LAT_N] = 5.0  # coasting north at 5 m/s with zero tilt
+        model.plant.step(np.zeros((1, 1, Ch.COUNT)))
     assert light.velocity_ned[0, 0, 0] < heavy.velocity_ned[0, 0, 0]
     ratio = np.log(5.0 / light.velocity_ned[0, 0, 0]) / np.log(5.0 / heavy.velocity_ned[0, 0, 0])
     assert ratio == pytest.approx(1.3, rel=1e-9)  # decay rates scale as 1/m
@@ -207,9 +208,9 @@ def test_yaw_reference_is_reached_the_short_way() -> None:
         m.step(np.zeros((1, 1, 3)), yaw_ref=np.array([[-math.radians(170.0)]]))
     assert m.yaw[0, 0] == pytest.approx(-math.radians(170.0), abs=1e-3)
     m2 = hover()
-    m2.plant.yaw.state[..., 0, 1] = target[0, 0]
+    m2.plant.state[..., Yaw.ANGLE, Ch.YAW] = target[0, 0]
     m2.step(np.zeros((1, 1, 3)), yaw_ref=np.array([[-math.radians(170.0)]]))
-    assert m2.plant.yaw.state[0, 0, 0, 0] > 0  # turning positive through 180 deg
+    assert m2.plant.state[0, 0, Yaw.RATE, Ch.YAW] > 0  # turning positive through 180 deg
 
 
 def test_disturbances_are_off_by_default_and_repeatable_from_the_seed() -> None:

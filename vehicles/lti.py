@@ -89,36 +89,40 @@ def discretize(a: FloatArray, b: FloatArray, e: FloatArray, tau: float, h: float
 
 
 class DelayLine:
-    """Ring buffer of the last ``steps + 1`` inputs of a batch of delayed channels.
+    """Ring buffer of the inputs of channels with their own delays: (*batch, channels, length).
 
-    ``push(u)`` stores ``u[k]`` and returns ``(u[k-d+1], u[k-d])``, the two taps that the exact
-    discretization needs. Before the first push the buffer holds ``initial``.
+    ``push(u)`` stores ``u[k]`` (*batch, channels) and returns, per channel, the two taps the
+    exact discretization needs, ``(u[k-d+1], u[k-d])`` for that channel's ``d`` (``u[k]`` for
+    both when ``d = 0``, whose ``g0`` is zero). Before the first push the buffer holds zeros.
     """
 
-    def __init__(self, shape: tuple[int, ...], steps: int, initial: float = 0.0) -> None:
-        self._length = steps + 1
-        self._steps = steps
-        self._buffer = np.full((self._length,) + shape, initial, dtype=np.float64)
+    def __init__(self, batch: tuple[int, ...], steps: list[int]) -> None:
+        length = max(steps) + 1
+        channels = len(steps)
+        self._length = length
+        self._buffer = np.zeros(batch + (channels, length))
+        self._flat = self._buffer.reshape(batch + (channels * length,))  # a view: one gather per tap
+        steps_arr = np.asarray(steps)
+        lag0 = np.maximum(steps_arr - 1, 0)
+        base = np.arange(channels) * length
+        # Flat indices of both taps for every position of the head, computed once.
+        self._taps = [(base + (head - lag0) % length, base + (head - steps_arr) % length) for head in range(length)]
         self._head = 0
 
     def push(self, u: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Store ``u`` (shape ``shape``) as the newest input and return the two delayed taps."""
         self._head = (self._head + 1) % self._length
-        self._buffer[self._head] = u
-        # With steps = 0, tap0 would be u[k+1]; its coefficient g0 is zero then, use u[k].
-        lag0 = max(self._steps - 1, 0)
-        tap0 = self._buffer[(self._head - lag0) % self._length]
-        tap1 = self._buffer[(self._head - self._steps) % self._length]
-        return tap0, tap1
+        self._buffer[..., self._head] = u
+        idx0, idx1 = self._taps[self._head]
+        return self._flat[..., idx0], self._flat[..., idx1]
 
-    def fill(self, value: FloatArray | float, mask: FloatArray | None = None) -> None:
-        """Set the whole history to ``value`` (all of it, or where ``mask`` is true)."""
+    def fill(self, channel: int, value: FloatArray | float, mask: FloatArray | None = None) -> None:
+        """Set one channel's whole history to ``value`` (all vehicles, or where ``mask``)."""
+        v = np.asarray(value, dtype=np.float64)
         if mask is None:
-            self._buffer[...] = value
+            self._buffer[..., channel, :] = v[..., None] if v.ndim else v
         else:
-            self._buffer[:, mask] = value
+            self._buffer[mask, channel, :] = v[..., None] if v.ndim else v
 
-    @property
-    def history(self) -> FloatArray:
-        """A copy of the stored inputs, oldest first: (steps + 1, *shape)."""
-        return np.roll(self._buffer, -(self._head + 1), axis=0).copy()
+    def history(self, channel: int) -> FloatArray:
+        """A copy of one channel's stored inputs, oldest first: (*batch, length)."""
+        return np.roll(self._buffer[..., channel, :], -(self._head + 1), axis=-1)

@@ -23,7 +23,10 @@ import numpy as np
 
 from vehicles.lti import FloatArray
 from vehicles.params import VehicleParams
-from vehicles.plant import EAST, NORTH, Lateral, Plant, Tilt, Vertical, Yaw
+from vehicles.plant import Ch, Lateral, Plant, Tilt, Vertical, Yaw
+
+NORTH, EAST = 0, 1
+"""Indices of the horizontal axes in (*batch, 2) arrays."""
 
 
 def wrap_angle(angle: FloatArray) -> FloatArray:
@@ -49,10 +52,15 @@ class Multirotor:
         self.climb_integral = np.zeros(self.batch)
         self.motors_on = np.zeros(self.batch, dtype=bool)
         self.payload_kg = np.zeros(self.batch)
-        self.acceleration_ned = np.zeros(self.batch + (3,))
         d = self.params.disturbances
         self._rng = np.random.default_rng(d.seed)
         self._gust = np.zeros(self.batch + (3,))
+        self._wind_on = d.wind_enabled
+        self._grounded = np.ones(self.batch, dtype=bool)
+        self._any_grounded = True
+        self._lateral_velocity_before = np.zeros(self.batch + (2,))
+        self._climb_before = np.zeros(self.batch)
+        self._inputs = np.zeros(self.batch + (Ch.COUNT,))
 
     # ----------------------------------------------------------------- configuration
     def set_payload(self, payload_kg: FloatArray | float) -> None:
@@ -81,21 +89,22 @@ class Multirotor:
         pos = np.zeros(self.batch + (3,)) if position_ned is None else np.asarray(position_ned, dtype=np.float64)
         hdg = np.zeros(self.batch) if yaw is None else np.asarray(yaw, dtype=np.float64)
         p = self.plant
-        for group in (p.tilt, p.lateral, p.vertical, p.yaw):
-            group.state[m] = 0.0
-        p.lateral.state[m, :, Lateral.POS] = pos[m][:, :2]
-        p.vertical.state[m, 0, Vertical.ALT] = -pos[m][:, 2]
-        p.yaw.state[m, 0, Yaw.ANGLE] = hdg[m]
+        p.state[m] = 0.0
+        p.state[m, Lateral.POS, Ch.LAT_N] = pos[m][:, 0]
+        p.state[m, Lateral.POS, Ch.LAT_E] = pos[m][:, 1]
+        p.state[m, Vertical.ALT, Ch.VERT] = -pos[m][:, 2]
+        p.state[m, Yaw.ANGLE, Ch.YAW] = hdg[m]
         trim = p.mass_ratio if airborne else np.zeros(self.batch)
-        p.vertical.state[m, 0, Vertical.F] = trim[m]
-        p.tilt.delay.fill(0.0, m)
-        p.lateral.delay.fill(0.0, m)
-        p.yaw.delay.fill(0.0, m)
-        p.vertical.delay.fill(trim[m][:, None], m)
+        p.state[m, Vertical.F, Ch.VERT] = trim[m]
+        for channel in range(Ch.COUNT):
+            p.fill_inputs(channel, trim[m] if channel == Ch.VERT else 0.0, m)
         self.velocity_integral[m] = 0.0
         self.climb_integral[m] = (trim[m] - 1.0) if airborne else 0.0
         self.motors_on[m] = airborne
-        self.acceleration_ned[m] = 0.0
+        self._grounded = p.state[..., Vertical.ALT, Ch.VERT] <= 0.0
+        self._any_grounded = bool(self._grounded.any())
+        self._lateral_velocity_before[m] = 0.0
+        self._climb_before[m] = 0.0
 
     # ----------------------------------------------------------------- stepping
     def clip_reference(self, velocity_ref: FloatArray) -> FloatArray:
@@ -123,82 +132,104 @@ class Multirotor:
             yaw_ref: (*batch,) heading reference, rad, NaN for "use the rate".
         """
         v_ref = self.clip_reference(velocity_ref)
-        rate = np.zeros(self.batch) if yaw_rate_ref is None else np.asarray(yaw_rate_ref, dtype=np.float64)
         max_rate = self.params.yaw.max_rate
-        rate = np.clip(rate, -max_rate, max_rate)
+        rate = np.zeros(self.batch) if yaw_rate_ref is None else \
+            np.minimum(np.maximum(np.asarray(yaw_rate_ref, dtype=np.float64), -max_rate), max_rate)
+        heading = None
+        if yaw_ref is not None:
+            heading = np.asarray(yaw_ref, dtype=np.float64)
+            use_rate = np.isnan(heading)
+            heading = None if use_rate.all() else (np.where(use_rate, 0.0, heading), use_rate)
+        on = None if self.motors_on.all() else self.motors_on
         for _ in range(steps):
-            yaw_rate = rate if yaw_ref is None else self._yaw_rate_toward(yaw_ref, rate)
-            self._step_once(v_ref, yaw_rate)
+            yaw_rate = rate if heading is None else self._yaw_rate_toward(*heading, rate)
+            self._step_once(v_ref, yaw_rate, on)
 
-    def _yaw_rate_toward(self, yaw_ref: FloatArray, fallback_rate: FloatArray) -> FloatArray:
+    def _yaw_rate_toward(self, heading: FloatArray, use_rate: FloatArray, rate: FloatArray) -> FloatArray:
         y = self.params.yaw
-        err = wrap_angle(yaw_ref - self.plant.yaw.state[..., 0, Yaw.ANGLE])
-        toward = np.clip(y.angle_gain * err, -y.max_rate, y.max_rate)
-        return np.where(np.isnan(yaw_ref), fallback_rate, toward)
+        err = wrap_angle(heading - self.plant.state[..., Yaw.ANGLE, Ch.YAW])
+        toward = np.minimum(np.maximum(y.angle_gain * err, -y.max_rate), y.max_rate)
+        return np.where(use_rate, rate, toward) if use_rate.any() else toward
 
-    def _step_once(self, v_ref: FloatArray, yaw_rate_ref: FloatArray) -> None:
+    def _step_once(self, v_ref: FloatArray, yaw_rate_ref: FloatArray, on: FloatArray | None) -> None:
+        """One internal step; ``on`` is the motors-on mask, None when all motors run."""
         p, g, h = self.plant, self.params.gains, self.params.dt
-        if self._gust_on:
+        if self._wind_on:
             self._update_wind()
-        tilt_ref = self._velocity_loop(v_ref[..., :2], g, h)
-        tilt = p.tilt.state
-        attitude_cmd = g.tilt_kp * (tilt_ref - tilt[..., Tilt.ANGLE]) - g.tilt_kd * tilt[..., Tilt.RATE]
-        thrust_cmd = self._climb_loop(-v_ref[..., 2], g, h)
-        off = ~self.motors_on
-        attitude_cmd[off] = 0.0
-        thrust_cmd[off] = 0.0
-        velocity_before = self.velocity_ned
-        resting = p.vertical.state[..., 0, Vertical.ALT] <= 0.0
-        held = p.lateral.state[resting][..., Lateral.POS] if resting.any() else None
-        p.step(attitude_cmd, thrust_cmd, yaw_rate_ref)
-        self._ground_contact(resting, held)
-        self.acceleration_ned = (self.velocity_ned - velocity_before) / h
+        x = p.state
+        tilt_ref = self._velocity_loop(v_ref[..., :2], g, h, on)
+        u = self._inputs
+        u[..., Ch.TILT] = g.tilt_kp * (tilt_ref - x[..., Tilt.ANGLE, Ch.TILT]) - g.tilt_kd * x[..., Tilt.RATE, Ch.TILT]
+        u[..., Ch.LAT] = x[..., Tilt.ANGLE, Ch.TILT]
+        u[..., Ch.VERT] = self._climb_loop(-v_ref[..., 2], g, h, on)
+        u[..., Ch.YAW] = yaw_rate_ref
+        if on is not None:
+            u[..., Ch.TILT] *= on[..., None]
+            u[..., Ch.VERT] *= on
+        self._lateral_velocity_before = x[..., Lateral.VEL, Ch.LAT]
+        self._climb_before = x[..., Vertical.VEL, Ch.VERT]
+        held = x[self._grounded][..., Lateral.POS, Ch.LAT] if self._any_grounded else None
+        p.step(u)
+        self._ground_contact(held)
 
-    def _velocity_loop(self, v_ref_h: FloatArray, g, h: float) -> FloatArray:
+    def _velocity_loop(self, v_ref_h: FloatArray, g, h: float, on: FloatArray | None) -> FloatArray:
         """Horizontal velocity PI with a tilt-norm limit; integrates only while unsaturated."""
-        err = v_ref_h - self.plant.lateral.state[..., Lateral.VEL]
+        err = v_ref_h - self.plant.state[..., Lateral.VEL, Ch.LAT]
         raw = g.velocity_kp * err + self.velocity_integral
         norm = np.hypot(raw[..., NORTH], raw[..., EAST])
-        scale = np.minimum(1.0, self.params.limits.max_tilt / np.maximum(norm, 1e-12))
-        free = (scale >= 1.0) & self.motors_on
-        self.velocity_integral += (g.velocity_kp / g.velocity_ti_s * h) * err * free[..., None]
+        max_tilt = self.params.limits.max_tilt
+        gain = g.velocity_kp / g.velocity_ti_s * h
+        if on is None and norm.max() <= max_tilt:  # the common case, in one reduction
+            self.velocity_integral += gain * err
+            return raw
+        free = norm <= max_tilt
+        if on is not None:
+            free &= on
+        self.velocity_integral += gain * err * free[..., None]
+        scale = np.minimum(1.0, max_tilt / np.maximum(norm, 1e-12))
         return raw * scale[..., None]
 
-    def _climb_loop(self, climb_ref: FloatArray, g, h: float) -> FloatArray:
+    def _climb_loop(self, climb_ref: FloatArray, g, h: float, on: FloatArray | None) -> FloatArray:
         """Vertical velocity PI around the nominal hover thrust, clipped to [0, max_thrust]."""
-        err = climb_ref - self.plant.vertical.state[..., 0, Vertical.VEL]
+        err = climb_ref - self.plant.state[..., Vertical.VEL, Ch.VERT]
         raw = 1.0 + g.climb_kp * err + self.climb_integral
-        cmd = np.clip(raw, 0.0, self.params.vertical.max_thrust)
-        free = ((raw == cmd) | ((raw > cmd) == (err < 0))) & self.motors_on
-        self.climb_integral += (g.climb_kp / g.climb_ti_s * h) * err * free
+        top = self.params.vertical.max_thrust
+        gain = g.climb_kp / g.climb_ti_s * h
+        if on is None and raw.min() >= 0.0 and raw.max() <= top:  # unsaturated
+            self.climb_integral += gain * err
+            return raw
+        cmd = np.minimum(np.maximum(raw, 0.0), top)
+        # Integrate unless saturated and the error pushes further into the limit.
+        free = (raw == cmd) | ((raw > cmd) == (err < 0))
+        if on is not None:
+            free &= on
+        self.climb_integral += gain * err * free
         return cmd
 
-    def _ground_contact(self, resting: FloatArray, held: FloatArray | None) -> None:
+    def _ground_contact(self, held: FloatArray | None) -> None:
         """The ground holds the vehicle: no sinking, and no sliding or tilting while it rests.
 
         Args:
-            resting: (*batch,) bool, on the ground before this step.
-            held: (n_resting, 2) their horizontal positions before this step.
+            held: horizontal positions, before this step, of the vehicles that were resting.
         """
-        vert = self.plant.vertical.state
-        grounded = vert[..., 0, Vertical.ALT] <= 0.0
-        if not grounded.any():
+        x = self.plant.state
+        alt = x[..., Vertical.ALT, Ch.VERT]
+        was = self._grounded
+        self._any_grounded = bool(alt.min() <= 0.0)
+        if not self._any_grounded:
             return
-        vert[grounded, 0, Vertical.ALT] = 0.0
-        vert[grounded, 0, Vertical.VEL] = np.maximum(vert[grounded, 0, Vertical.VEL], 0.0)
-        lat = self.plant.lateral.state
+        grounded = alt <= 0.0
+        self._grounded = grounded
+        x[grounded, Vertical.ALT, Ch.VERT] = 0.0
+        x[grounded, Vertical.VEL, Ch.VERT] = np.maximum(x[grounded, Vertical.VEL, Ch.VERT], 0.0)
         if held is not None:
-            still = grounded[resting]
-            lat[resting, :, Lateral.POS] = np.where(still[:, None], held, lat[resting, :, Lateral.POS])
-        lat[grounded, :, Lateral.VEL] = 0.0
-        self.plant.tilt.state[grounded] = 0.0
+            still = grounded[was]
+            x[was, Lateral.POS, Ch.LAT] = np.where(still[:, None], held, x[was, Lateral.POS, Ch.LAT])
+        x[grounded, Lateral.VEL, Ch.LAT] = 0.0
+        x[grounded, :, Ch.TILT] = 0.0
         self.velocity_integral[grounded] = 0.0
 
     # ----------------------------------------------------------------- disturbances
-    @property
-    def _gust_on(self) -> bool:
-        return self.params.disturbances.wind_enabled
-
     def _update_wind(self) -> None:
         d, h = self.params.disturbances, self.params.dt
         if d.gust_std > 0:
@@ -211,36 +242,45 @@ class Multirotor:
     @property
     def position_ned(self) -> FloatArray:
         """(*batch, 3) m."""
-        p = self.plant
+        x = self.plant.state
         out = np.empty(self.batch + (3,))
-        out[..., :2] = p.lateral.state[..., Lateral.POS]
-        out[..., 2] = -p.vertical.state[..., 0, Vertical.ALT]
+        out[..., :2] = x[..., Lateral.POS, Ch.LAT]
+        out[..., 2] = -x[..., Vertical.ALT, Ch.VERT]
         return out
 
     @property
     def velocity_ned(self) -> FloatArray:
         """(*batch, 3) m/s."""
-        p = self.plant
+        x = self.plant.state
         out = np.empty(self.batch + (3,))
-        out[..., :2] = p.lateral.state[..., Lateral.VEL]
-        out[..., 2] = -p.vertical.state[..., 0, Vertical.VEL]
+        out[..., :2] = x[..., Lateral.VEL, Ch.LAT]
+        out[..., 2] = -x[..., Vertical.VEL, Ch.VERT]
+        return out
+
+    @property
+    def acceleration_ned(self) -> FloatArray:
+        """(*batch, 3) m/s^2: mean acceleration over the last internal step."""
+        x, h = self.plant.state, self.params.dt
+        out = np.empty(self.batch + (3,))
+        out[..., :2] = (x[..., Lateral.VEL, Ch.LAT] - self._lateral_velocity_before) / h
+        out[..., 2] = -(x[..., Vertical.VEL, Ch.VERT] - self._climb_before) / h
         return out
 
     @property
     def yaw(self) -> FloatArray:
         """(*batch,) heading, rad, wrapped to [-pi, pi)."""
-        return wrap_angle(self.plant.yaw.state[..., 0, Yaw.ANGLE])
+        return wrap_angle(self.plant.state[..., Yaw.ANGLE, Ch.YAW])
 
     @property
     def attitude(self) -> FloatArray:
         """(*batch, 3) roll, pitch, yaw in rad: the N/E tilts seen from the body's heading."""
-        return self._to_body(self.plant.tilt.state[..., Tilt.ANGLE], self.yaw)
+        return self._to_body(self.plant.state[..., Tilt.ANGLE, Ch.TILT], self.yaw)
 
     @property
     def body_rates(self) -> FloatArray:
         """(*batch, 3) roll, pitch, yaw rates, rad/s."""
-        p = self.plant
-        return self._to_body(p.tilt.state[..., Tilt.RATE], p.yaw.state[..., 0, Yaw.RATE])
+        x = self.plant.state
+        return self._to_body(x[..., Tilt.RATE, Ch.TILT], x[..., Yaw.RATE, Ch.YAW])
 
     def _to_body(self, tilt_ne: FloatArray, third: FloatArray) -> FloatArray:
         yaw = self.yaw
@@ -254,13 +294,13 @@ class Multirotor:
     @property
     def thrust(self) -> FloatArray:
         """(*batch,) thrust / nominal hover thrust."""
-        return self.plant.vertical.state[..., 0, Vertical.F].copy()
+        return self.plant.state[..., Vertical.F, Ch.VERT].copy()
 
     @property
     def on_ground(self) -> FloatArray:
         """(*batch,) bool: resting on the ground."""
-        vert = self.plant.vertical.state[..., 0, :]
-        return (vert[..., Vertical.ALT] <= 0.0) & (vert[..., Vertical.VEL] <= 0.0)
+        x = self.plant.state
+        return (x[..., Vertical.ALT, Ch.VERT] <= 0.0) & (x[..., Vertical.VEL, Ch.VERT] <= 0.0)
 
     def measured(self) -> dict[str, FloatArray]:
         """Position, velocity and attitude as sensors report them (with the configured noise)."""

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vehicles.lti import Discretized, discretize
+from vehicles.lti import Discretized
 from vehicles.params import Gains, VehicleParams
-from vehicles.plant import Lateral, Plant, Tilt, Vertical
+from vehicles.plant import Ch, Lateral, Plant, Tilt, Vertical, channel_discretization
 
 ATTITUDE_RULE = (-0.73, 0.3849, 0.3817)
 """(beta, c1, c3) of the inner-loop PD rule."""
@@ -97,37 +97,44 @@ def run_mrft(step: Callable[[float], float], beta: float, relay: float, dt: floa
     return Oscillation(amplitude=float(window.max() - window.min()) / 2.0, period_s=period, relay=relay)
 
 
-def _attitude_experiment(params: VehicleParams) -> Callable[[float], float]:
-    plant = Plant(params, (1,))
+def _open_loop(params: VehicleParams) -> tuple[Plant, np.ndarray]:
+    """A plant of one vehicle and its input vector (1, 6)."""
+    return Plant(params, (1,)), np.zeros((1, Ch.COUNT))
 
-    def step(u: float) -> float:
-        plant.tilt.step(np.array([[u, 0.0]]))
-        return float(plant.tilt.state[0, 0, Tilt.ANGLE])
+
+def _attitude_experiment(params: VehicleParams) -> Callable[[float], float]:
+    plant, u = _open_loop(params)
+
+    def step(cmd: float) -> float:
+        u[0, Ch.TILT_N] = cmd
+        plant.step(u)
+        return float(plant.state[0, Tilt.ANGLE, Ch.TILT_N])
 
     return step
 
 
 def _velocity_experiment(params: VehicleParams, tilt_kp: float, tilt_kd: float) -> Callable[[float], float]:
-    plant = Plant(params, (1,))
+    plant, u = _open_loop(params)
 
     def step(tilt_ref: float) -> float:
-        tilt = plant.tilt.state[0, 0]
-        cmd = tilt_kp * (tilt_ref - tilt[Tilt.ANGLE]) - tilt_kd * tilt[Tilt.RATE]
-        plant.lateral.step(plant.tilt.state[..., Tilt.ANGLE], plant.lateral_exo)
-        plant.tilt.step(np.array([[cmd, 0.0]]))
-        return float(plant.lateral.state[0, 0, Lateral.VEL])
+        tilt = plant.state[0, :, Ch.TILT_N]
+        u[0, Ch.TILT_N] = tilt_kp * (tilt_ref - tilt[Tilt.ANGLE]) - tilt_kd * tilt[Tilt.RATE]
+        u[0, Ch.LAT_N] = tilt[Tilt.ANGLE]
+        plant.step(u)
+        return float(plant.state[0, Lateral.VEL, Ch.LAT_N])
 
     return step
 
 
 def _climb_experiment(params: VehicleParams) -> Callable[[float], float]:
-    plant = Plant(params, (1,))
-    plant.vertical.state[..., Vertical.F] = 1.0
-    plant.vertical.delay.fill(1.0)
+    plant, u = _open_loop(params)
+    plant.state[0, Vertical.F, Ch.VERT] = 1.0
+    plant.fill_inputs(Ch.VERT, 1.0)
 
     def step(du: float) -> float:
-        plant.vertical.step(np.array([[1.0 + du]]), plant.vertical_exo)
-        return float(plant.vertical.state[0, 0, Vertical.VEL])
+        u[0, Ch.VERT] = 1.0 + du
+        plant.step(u)
+        return float(plant.state[0, Vertical.VEL, Ch.VERT])
 
     return step
 
@@ -194,26 +201,18 @@ def loop_margins(params: VehicleParams | None = None) -> dict[str, Margins]:
     g, h = p.gains, p.dt
     w = np.logspace(-2, math.log10(math.pi / h * 0.999), 4000)
     z = np.exp(1j * w * h)
-    plant = Plant(p, (1,))
-    tilt = frequency_response(plant.tilt.disc, w, h)
+    tilt = frequency_response(channel_discretization(p, Ch.TILT_N), w, h)
     att_loop = g.tilt_kp * tilt[:, Tilt.ANGLE] + g.tilt_kd * tilt[:, Tilt.RATE]
     inner_closed = g.tilt_kp * tilt[:, Tilt.ANGLE] / (1.0 + att_loop)
-    lat_disc = _squeeze(plant.lateral.disc)
-    lat = frequency_response(lat_disc, w, h)[:, Lateral.VEL]
+    lat = frequency_response(channel_discretization(p, Ch.LAT_N), w, h)[:, Lateral.VEL]
     vel_pi = g.velocity_kp * (1.0 + h / (g.velocity_ti_s * (z - 1.0)))
-    vert = frequency_response(_squeeze(plant.vertical.disc), w, h)[:, Vertical.VEL]
+    vert = frequency_response(channel_discretization(p, Ch.VERT), w, h)[:, Vertical.VEL]
     climb_pi = g.climb_kp * (1.0 + h / (g.climb_ti_s * (z - 1.0)))
     return {
         "attitude": margins(att_loop, w),
         "velocity": margins(vel_pi * inner_closed * lat, w),
         "climb": margins(climb_pi * vert, w),
     }
-
-
-def _squeeze(d: Discretized) -> Discretized:
-    """Drop the batch axes of per-vehicle matrices of a batch of one."""
-    return Discretized(phi=d.phi.reshape(d.phi.shape[-2:]), g0=d.g0.reshape(-1), g1=d.g1.reshape(-1),
-                       ge=d.ge.reshape(d.ge.shape[-2:]), delay=d.delay)
 
 
 def main() -> None:
