@@ -112,9 +112,9 @@ class Multirotor:
         lim = self.params.limits
         v = np.array(velocity_ref, dtype=np.float64)
         speed = np.hypot(v[..., NORTH], v[..., EAST])
-        scale = np.minimum(1.0, lim.max_speed / np.maximum(speed, 1e-12))
-        v[..., :2] *= scale[..., None]
-        v[..., 2] = np.clip(v[..., 2], -lim.max_climb, lim.max_descent)
+        if speed.max() > lim.max_speed:
+            v[..., :2] *= np.minimum(1.0, lim.max_speed / speed)[..., None]
+        v[..., 2] = np.minimum(np.maximum(v[..., 2], -lim.max_climb), lim.max_descent)
         return v
 
     def step(
@@ -135,19 +135,24 @@ class Multirotor:
         max_rate = self.params.yaw.max_rate
         rate = np.zeros(self.batch) if yaw_rate_ref is None else \
             np.minimum(np.maximum(np.asarray(yaw_rate_ref, dtype=np.float64), -max_rate), max_rate)
-        heading = None
-        if yaw_ref is not None:
-            heading = np.asarray(yaw_ref, dtype=np.float64)
-            use_rate = np.isnan(heading)
-            heading = None if use_rate.all() else (np.where(use_rate, 0.0, heading), use_rate)
+        target = None if yaw_ref is None else self._heading_target(np.asarray(yaw_ref, dtype=np.float64))
         on = None if self.motors_on.all() else self.motors_on
         for _ in range(steps):
-            yaw_rate = rate if heading is None else self._yaw_rate_toward(*heading, rate)
+            yaw_rate = rate if target is None else self._yaw_rate_toward(*target, rate)
             self._step_once(v_ref, yaw_rate, on)
 
-    def _yaw_rate_toward(self, heading: FloatArray, use_rate: FloatArray, rate: FloatArray) -> FloatArray:
+    def _heading_target(self, yaw_ref: FloatArray) -> tuple[FloatArray, FloatArray] | None:
+        """The heading to turn to, unwrapped next to the current one (the short way round), and
+        the mask of vehicles that follow their rate instead; None when all of them do."""
+        use_rate = np.isnan(yaw_ref)
+        if use_rate.all():
+            return None
+        here = self.plant.state[..., Yaw.ANGLE, Ch.YAW]
+        return here + wrap_angle(np.where(use_rate, here, yaw_ref) - here), use_rate
+
+    def _yaw_rate_toward(self, target: FloatArray, use_rate: FloatArray, rate: FloatArray) -> FloatArray:
         y = self.params.yaw
-        err = wrap_angle(heading - self.plant.state[..., Yaw.ANGLE, Ch.YAW])
+        err = target - self.plant.state[..., Yaw.ANGLE, Ch.YAW]
         toward = np.minimum(np.maximum(y.angle_gain * err, -y.max_rate), y.max_rate)
         return np.where(use_rate, rate, toward) if use_rate.any() else toward
 
