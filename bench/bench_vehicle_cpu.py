@@ -1,134 +1,115 @@
-"""CPU a vehicle process costs per simulated second, at its default rates.
+"""CPU a vehicle process uses per simulated second, at its default rates.
 
-Two figures, because this machine's per-process CPU accounting overcharges processes that
-wake on timers (the charge lands on the scheduler tick the wake-up is aligned to):
+Two figures:
 
-1. **Taken from other work** (the figure that decides how many vehicles fit): two CPU-bound
-   burners (one per core) count iterations alone, then beside ``--vehicles`` vehicle processes
-   that hover armed (physics, autopilot and default telemetry running; no client traffic). The
-   burners' loss is the vehicles' CPU. Baseline in the same run, measured the same way: the same
-   vehicles with numpy's default BLAS thread pool (one thread per core), which is what a numpy
-   process gets unless told otherwise. The floor: bare Python processes that only wake at 50 Hz.
-2. **Compute per simulated second** with no waiting at all: one ``Vehicle`` stepped by a manual
-   clock while flying OFFBOARD with 20 Hz setpoints (what lockstep will cost per vehicle); it
-   includes encoding those setpoints on the client side. Best of 9 windows.
+1. **The process on the wall clock**, from the kernel's own run-time accounting
+   (``/proc/PID/schedstat``, nanoseconds; ``utime`` is tick-sampled and overcharges processes
+   that wake on timers). One ``python -m vehicles`` is measured disarmed on the ground, hovering
+   armed, and flying OFFBOARD while a client streams 20 Hz velocity setpoints (MAVSDK's rate).
+   Baseline in the same run, measured the same way: a process with the same imports (numpy,
+   scipy, pymavlink) that only wakes at the vehicle's 10 Hz and sends one heartbeat a wake. The
+   difference is what the vehicle's own work costs; the baseline is what any such process pays
+   to wake up on this machine.
+2. **Compute per simulated second** with no waiting: one ``Vehicle`` stepped by a manual clock
+   while flying OFFBOARD with 20 Hz setpoints (what lockstep will cost); it includes encoding the
+   setpoints on the client side. Best of 9 windows (noise only ever adds).
 
-    python bench/bench_vehicle_cpu.py [--vehicles 10] [--seconds 5] [--rounds 3]
+Each wall-clock figure is the median of ``--rounds`` rounds.
+
+    python bench/bench_vehicle_cpu.py [--seconds 5] [--rounds 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import multiprocessing as mp
-import os
 import subprocess
 import sys
 import textwrap
 import time
+from collections.abc import Callable
 
 from harness.gcs import M, GroundStation, free_udp_port
 from harness.supervise import stop_process
 
 BUDGET_MS = 10.0
-BARE_LOOP = textwrap.dedent("""
-    import select, socket, time
+BASELINE = textwrap.dedent("""
+    import socket, time
+    import numpy, scipy.linalg
+    from pymavlink.dialects.v20 import common as m
+    mav = m.MAVLink(None, 1, 1)
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
     t, k = time.monotonic(), 0
     try:
         while True:
             k += 1
-            select.select([s], [], [], max(0.0, t + k * 0.02 - time.monotonic()))
+            time.sleep(max(0.0, t + k * 0.1 - time.monotonic()))
+            s.sendto(mav.heartbeat_encode(2, 12, 0, 0, 0).pack(mav), ("127.0.0.1", 9))
     except KeyboardInterrupt:
         pass
 """)
 
 
-def _burn(seconds: float, out: mp.Queue) -> None:
-    end, n = time.monotonic() + seconds, 0
-    while time.monotonic() < end:
-        for _ in range(1000):
-            n += 1
-    out.put(n)
+def run_ns(pid: int) -> int:
+    """Nanoseconds ``pid`` has run on a CPU (all its threads)."""
+    with open(f"/proc/{pid}/schedstat") as f:
+        return int(f.read().split()[0])
 
 
-def burn_rate(seconds: float) -> float:
-    """Iterations per second of two burners together."""
-    q: mp.Queue = mp.Queue()
-    procs = [mp.Process(target=_burn, args=(seconds, q)) for _ in range(2)]
-    for p in procs:
-        p.start()
-    total = sum(q.get() for _ in procs)
-    for p in procs:
-        p.join()
-    return total / seconds
+def ms_per_second(pid: int, seconds: float, during: Callable[[float], None] | None = None) -> float:
+    c0, t0 = run_ns(pid), time.monotonic()
+    if during is None:
+        time.sleep(seconds)
+    else:
+        during(t0 + seconds)
+    return (run_ns(pid) - c0) / 1e6 / (time.monotonic() - t0)
 
 
-def start_hovering(count: int, blas_threads: int | None = None) -> tuple[list[subprocess.Popen], list[GroundStation]]:
-    env = dict(os.environ)
-    if blas_threads:
-        env["OPENBLAS_NUM_THREADS"] = env["OMP_NUM_THREADS"] = str(blas_threads)
-    procs, stations = [], []
-    for i in range(count):
-        gcs_port, vehicle_port = free_udp_port(), free_udp_port()
-        procs.append(subprocess.Popen([sys.executable, "-m", "vehicles", "--id", str(i), "--bind",
-                                       f"127.0.0.1:{vehicle_port}", "--target", f"127.0.0.1:{gcs_port}"],
-                                      stderr=subprocess.DEVNULL, start_new_session=True, env=env))
-        stations.append(GroundStation(gcs_port, vehicle_port))
-    for i, gcs in enumerate(stations):
+def stream_setpoints(gcs: GroundStation) -> Callable[[float], None]:
+    def during(end: float) -> None:
+        k, start = 0, time.monotonic()
+        while time.monotonic() < end:
+            gcs.velocity(3.0 * math.sin(k / 40), 3.0 * math.cos(k / 40), 0.0, mask=2503)
+            k += 1
+            deadline = start + k * 0.05
+            while (left := deadline - time.monotonic()) > 0:
+                gcs.recv(left)
+
+    return during
+
+
+def vehicle_round(seconds: float) -> tuple[float, float, float]:
+    """(disarmed, hovering, offboard) ms per second of one vehicle process."""
+    gcs_port, vehicle_port = free_udp_port(), free_udp_port()
+    proc = subprocess.Popen([sys.executable, "-m", "vehicles", "--bind", f"127.0.0.1:{vehicle_port}",
+                             "--target", f"127.0.0.1:{gcs_port}"], stderr=subprocess.DEVNULL, start_new_session=True)
+    gcs = GroundStation(gcs_port, vehicle_port)
+    try:
         gcs.wait("SYS_STATUS", 30, lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK)
-        gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=i + 1, attempts=3)
-        gcs.command(M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7), target=i + 1, attempts=3)
-    for gcs in stations:
+        idle = ms_per_second(proc.pid, seconds)
+        gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, attempts=3)
+        gcs.command(M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7), attempts=3)
         gcs.wait("EXTENDED_SYS_STATE", 30, lambda m: m.landed_state == M.MAV_LANDED_STATE_IN_AIR)
-    return procs, stations
-
-
-def cost_per_process_ms(alone: float, beside: float, count: int) -> float:
-    return 1000.0 * 2.0 * max(0.0, 1.0 - beside / alone) / count
-
-
-def hovering_cost(count: int, seconds: float, blas_threads: int | None = None) -> float:
-    """ms per second per vehicle: burners alone, then beside ``count`` hovering vehicles."""
-    alone = burn_rate(seconds)
-    procs, stations = start_hovering(count, blas_threads)
-    try:
-        return cost_per_process_ms(alone, burn_rate(seconds), count)
+        hover = ms_per_second(proc.pid, seconds)
+        gcs.velocity(0, 0, 0, mask=2503)
+        gcs.set_mode_px4(6)
+        offboard = ms_per_second(proc.pid, seconds, stream_setpoints(gcs))
+        return idle, hover, offboard
     finally:
-        for p in procs:
-            stop_process(p)
-        for g in stations:
-            g.close()
+        stop_process(proc)
+        gcs.close()
 
 
-def bare_loop_cost(count: int, seconds: float) -> float:
-    alone = burn_rate(seconds)
-    bare = [subprocess.Popen([sys.executable, "-c", BARE_LOOP], start_new_session=True) for _ in range(count)]
+def baseline_round(seconds: float) -> float:
+    proc = subprocess.Popen([sys.executable, "-c", BASELINE], start_new_session=True)
     try:
-        time.sleep(1.0)  # let their imports finish
-        return cost_per_process_ms(alone, burn_rate(seconds), count)
+        time.sleep(2.0)  # imports done
+        return ms_per_second(proc.pid, seconds)
     finally:
-        for p in bare:
-            stop_process(p)
-
-
-def median(values: list[float]) -> float:
-    return sorted(values)[len(values) // 2]
-
-
-def taken_from_other_work(count: int, seconds: float, rounds: int) -> tuple[float, float, float]:
-    """Medians over ``rounds`` interleaved rounds (the machine is shared: neighbours come and go)."""
-    ours, pool, bare = [], [], []
-    for _ in range(rounds):
-        ours.append(hovering_cost(count, seconds))
-        pool.append(hovering_cost(count, seconds, blas_threads=os.cpu_count() or 2))
-        bare.append(bare_loop_cost(count, seconds))
-    return median(ours), median(pool), median(bare)
+        stop_process(proc)
 
 
 def compute_only(seconds: float, repeats: int = 9) -> float:
-    """Best of ``repeats`` windows of ``seconds`` simulated seconds (noise only ever adds)."""
     sys.path.insert(0, ".")
     from tests.sim import SimVehicle
 
@@ -149,22 +130,29 @@ def compute_only(seconds: float, repeats: int = 9) -> float:
     return 1000.0 * best / seconds
 
 
+def median(values: list[float]) -> float:
+    return sorted(values)[len(values) // 2]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--vehicles", type=int, default=10)
     parser.add_argument("--seconds", type=float, default=5.0)
     parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args()
-    vehicle_ms, pool_ms, loop_ms = taken_from_other_work(args.vehicles, args.seconds, args.rounds)
-    lockstep_ms = compute_only(5.0)
-    print(f"{args.vehicles} hovering vehicle processes: {vehicle_ms:.1f} ms CPU per simulated second each "
-          f"(taken from two burners)")
-    print(f"baseline, same with numpy's default BLAS thread pool: {pool_ms:.1f} ms each "
-          f"(ratio {pool_ms / max(vehicle_ms, 1e-9):.1f}x)")
-    print(f"floor, {args.vehicles} bare 50 Hz Python loops: {loop_ms:.1f} ms per second each")
-    print(f"compute only (manual clock, OFFBOARD, 20 Hz setpoints): {lockstep_ms:.1f} ms per simulated second")
-    print(f"budget {BUDGET_MS:.0f} ms: wall clock {vehicle_ms / BUDGET_MS:.2f}x of it, "
-          f"compute only {lockstep_ms / BUDGET_MS:.2f}x of it")
+    rounds = [(vehicle_round(args.seconds), baseline_round(args.seconds)) for _ in range(args.rounds)]
+    idle, hover, offboard = (median([r[0][i] for r in rounds]) for i in range(3))
+    base = median([r[1] for r in rounds])
+    lockstep = compute_only(5.0)
+    print("vehicle process, ms of CPU per simulated second (median of "
+          f"{args.rounds} rounds of {args.seconds:g} s):")
+    for name, value in (("disarmed on the ground", idle), ("hovering armed", hover),
+                        ("OFFBOARD, 20 Hz setpoints", offboard)):
+        print(f"  {name:28s} {value:6.2f}   ratio to baseline {value / max(base, 1e-9):5.2f}x   "
+              f"above baseline {max(0.0, value - base):6.2f}")
+    print(f"  baseline: 10 Hz wake-ups      {base:6.2f}")
+    print(f"compute only (manual clock, OFFBOARD, 20 Hz setpoints): {lockstep:.2f} ms per simulated second")
+    print(f"budget {BUDGET_MS:.0f} ms: flying process {offboard / BUDGET_MS:.2f}x of it, "
+          f"compute only {lockstep / BUDGET_MS:.2f}x of it")
 
 
 if __name__ == "__main__":

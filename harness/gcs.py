@@ -6,8 +6,10 @@ One UDP socket; every wait is on a message from the vehicle, never a sleep.
 from __future__ import annotations
 
 import socket
+from collections import deque
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from collections.abc import Iterator
@@ -36,7 +38,7 @@ class GroundStation:
         self.vehicle = ("127.0.0.1", vehicle_port)
         self.mav = M.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
-        self.log: list[mavlink.MAVLink_message] = []
+        self.log: deque[mavlink.MAVLink_message] = deque(maxlen=100_000)
 
     def close(self) -> None:
         self.sock.close()
@@ -104,10 +106,12 @@ def vehicle_process(*args: str, vehicle_id: int = 0) -> Iterator[tuple[subproces
     cmd = [sys.executable, "-m", "vehicles", "--id", str(vehicle_id), "--bind", f"127.0.0.1:{vehicle_port}",
            "--target", f"127.0.0.1:{gcs_port}", *args]
     gcs = GroundStation(gcs_port, vehicle_port)
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    log = tempfile.TemporaryFile()  # a file, not a pipe: a chatty child can never block on it
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
     try:
         gcs.wait("HEARTBEAT", timeout=20.0)
         yield proc, gcs
     finally:
         stop_process(proc)
         gcs.close()
+        log.close()

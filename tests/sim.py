@@ -24,7 +24,7 @@ class ManualClock:
     def now_ns(self) -> int:
         return self.t
 
-    def wait(self, until_ns: int, sock: object) -> None:
+    def wait(self, until_ns: int) -> None:
         self.t = max(self.t, until_ns)
 
 
@@ -37,7 +37,6 @@ class SimVehicle:
         self.vehicle.link.send = self.sent.append  # type: ignore[method-assign]
         self.client = M.MAVLink(None, srcSystem=255, srcComponent=190)
         self._parser = M.MAVLink(None)
-        self._tick_ns = int(NS / cfg.tick_hz)
         self._until = 0
 
     def close(self) -> None:
@@ -48,16 +47,19 @@ class SimVehicle:
         return self.vehicle.autopilot
 
     def deliver(self, msg: mavlink.MAVLink_message) -> None:
+        """As the process loop does with an arriving datagram: handle it, then re-plan."""
         frame = msg.pack(self.client)
         for parsed in self._parser.parse_buffer(frame) or []:
             self.vehicle.handle(parsed)
+        self.vehicle.replan(self.clock.t)
 
     def run(self, seconds: float) -> None:
-        """Advance ``seconds`` of simulated time, ticking at every tick boundary on the way."""
+        """Advance ``seconds`` of simulated time, visiting every event the vehicle schedules."""
         self._until += int(round(seconds * NS))
-        while self.clock.t + self._tick_ns <= self._until:
-            self.clock.t += self._tick_ns
-            self.vehicle.tick(self.clock.t)
+        while (event := self.vehicle.next_event_ns()) <= self._until:
+            self.clock.t = max(self.clock.t, event)
+            self.vehicle.step_to(self.clock.t)
+        self.clock.t = self._until
 
     def run_until(self, condition, timeout_s: float) -> float:
         """Tick until ``condition()``; returns the simulated seconds it took."""
@@ -66,7 +68,7 @@ class SimVehicle:
             if self.clock.t - start > timeout_s * NS:
                 raise AssertionError(f"condition not met within {timeout_s} simulated s")
             self._until = self.clock.t
-            self.run(self._tick_ns / NS)
+            self.run(0.01)
         return (self.clock.t - start) / NS
 
     def command(self, command: int, *params: float, target: int = 1) -> int:

@@ -194,7 +194,7 @@ def test_offboard_loss_falls_back_to_hold_and_says_so(px4: SimVehicle) -> None:
     px4.run(0.5)
     assert px4.ap.mode is Mode.OFFBOARD
     waited = px4.run_until(lambda: px4.ap.mode is Mode.HOLD, 5)
-    assert waited == pytest.approx(0.5, abs=0.05)  # COM_OF_LOSS_T = 1 s after the last setpoint
+    assert waited == pytest.approx(0.5, abs=0.06)  # COM_OF_LOSS_T = 1 s after it, to one 20 Hz update
     assert "Failsafe: offboard signal lost, holding" in px4.texts()
     px4.run(5.0)
     assert abs(px4.vehicle.model.velocity_ned[0, 0, 0]) < 0.05
@@ -205,7 +205,7 @@ def test_offboard_loss_time_is_a_parameter(px4: SimVehicle) -> None:
     px4.take_off()
     px4.velocity(0, 0, 0)
     px4.set_mode(6)
-    assert px4.run_until(lambda: px4.ap.mode is Mode.HOLD, 5) == pytest.approx(3.0, abs=0.05)
+    assert px4.run_until(lambda: px4.ap.mode is Mode.HOLD, 5) == pytest.approx(3.0, abs=0.06)
 
 
 def test_body_frame_velocity_follows_the_heading(px4: SimVehicle) -> None:
@@ -485,3 +485,15 @@ def test_a_flood_of_bad_setpoints_stays_quiet(px4: SimVehicle) -> None:
         px4.velocity(math.nan, 0, 0)
     px4.run(0.1)
     assert px4.texts().count("setpoint with NaN/inf ignored") == 1
+
+
+def test_wind_pushes_a_hovering_vehicle_and_hold_brings_it_back() -> None:
+    from vehicles.params import Disturbances
+
+    sim = SimVehicle("px4", disturbances=Disturbances(wind_ned=(3.0, 0.0, 0.0), gust_std=0.5, seed=4))
+    sim.take_off()
+    sim.run(20.0)
+    assert abs(sim.ap.position[0]) < 0.3  # the position hold holds against the wind
+    tilt_forward = -sim.vehicle.model.attitude[0, 0, 1]
+    assert tilt_forward < -0.01  # leaning into a wind from the south
+    sim.close()

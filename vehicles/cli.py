@@ -8,6 +8,7 @@ import sys
 
 from harness.errors import ConfigError
 from vehicles.geo import Home
+from vehicles.params import Disturbances
 from vehicles.personas import PERSONAS
 from vehicles.process import Vehicle, VehicleConfig
 
@@ -27,6 +28,14 @@ def _home(text: str) -> Home:
         raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT, got {text!r}: {exc}") from None
 
 
+def _triple(text: str) -> tuple[float, float, float]:
+    try:
+        a, b, c = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected three numbers A,B,C, got {text!r}") from None
+    return a, b, c
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--id", type=int, default=0, help="vehicle index N: system id N+1, ports 14580+N / 14540+N")
     p.add_argument("--persona", choices=sorted(PERSONAS), default="px4")
@@ -34,13 +43,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--target", type=_address, help="HOST:PORT to send to (default 127.0.0.1:14540+N)")
     p.add_argument("--home", type=_home, default=Home(), help="LAT,LON,ALT of home (default PX4 SITL's)")
     p.add_argument("--payload", type=float, default=0.0, help="payload mass at start, kg")
-    p.add_argument("--tick-hz", type=float, default=50.0, help="autopilot rate")
+    p.add_argument("--update-hz", type=float, default=10.0,
+                   help="autopilot rate: position control, mode logic, handling of waiting input")
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    p.add_argument("--wind", type=_triple, default=(0.0, 0.0, 0.0), help="mean wind N,E,D in m/s (default none)")
+    p.add_argument("--gust", type=float, default=0.0, help="gust standard deviation, m/s")
+    p.add_argument("--position-noise", type=float, default=0.0, help="position sensor noise, m")
+    p.add_argument("--velocity-noise", type=float, default=0.0, help="velocity sensor noise, m/s")
+    p.add_argument("--seed", type=int, default=0, help="seed of the wind and noise")
 
 
 def config_from_args(args: argparse.Namespace) -> VehicleConfig:
+    if min(args.gust, args.position_noise, args.velocity_noise) < 0:
+        raise ConfigError("--gust, --position-noise and --velocity-noise must be >= 0")
+    disturbances = Disturbances(wind_ned=args.wind, gust_std=args.gust, position_noise_std=args.position_noise,
+                                velocity_noise_std=args.velocity_noise, seed=args.seed)
     kwargs = {"id": args.id, "persona": args.persona, "home": args.home, "payload_kg": args.payload,
-              "tick_hz": args.tick_hz}
+              "update_hz": args.update_hz, "disturbances": disturbances}
     if args.bind:
         kwargs["bind_host"], kwargs["bind_port"] = args.bind
     if args.target:

@@ -107,7 +107,7 @@ class CommandHandler:
         elif interval < 0:
             hz = 0.0
         else:
-            hz = min(1e6 / interval, self.v.config.tick_hz)
+            hz = min(1e6 / interval, 1.0 / self.v.model.params.dt)
         self.v.schedule.set_rate(msg_id, hz, self.v.autopilot.now_ns)
         return ACCEPTED
 

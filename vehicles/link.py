@@ -1,7 +1,9 @@
 """One vehicle's MAVLink 2 endpoint over UDP: a bound socket, a codec and the set of peers.
 
 Like PX4 SITL it sends to a configured target (MAVSDK's ``udpin://0.0.0.0:14540+N``) and also
-answers every address that talks to it (a GCS on another port, a pymavlink script).
+answers every address that talks to it (a GCS on another port, a pymavlink script). Like PX4's
+mavlink module it packs the frames of one moment into as few datagrams as fit (``flush``): a
+system call costs more than the frames in it.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ from pymavlink.dialects.v20 import common as mavlink
 Address = tuple[str, int]
 MAX_PEERS = 16
 MAX_DATAGRAM = 65535
+PACK_BYTES = 1200
+"""Frames are packed into datagrams up to this size (below a 1500-byte Ethernet MTU)."""
 
 
 @dataclass
@@ -43,6 +47,7 @@ class MavlinkLink:
         self.tap = tap
         self.stats = LinkStats()
         self._peers: OrderedDict[Address, None] = OrderedDict()
+        self._pending = bytearray()
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self._sock.bind(bind)
@@ -57,6 +62,7 @@ class MavlinkLink:
         return self._sock.getsockname()
 
     def close(self) -> None:
+        self.flush()
         self._sock.close()
 
     def __enter__(self) -> MavlinkLink:
@@ -66,15 +72,25 @@ class MavlinkLink:
         self.close()
 
     def send(self, msg: mavlink.MAVLink_message) -> None:
-        """Encode ``msg`` with the next sequence number and send it to the target and every peer."""
+        """Encode ``msg`` with the next sequence number and queue it for the target and every
+        peer; ``flush`` (or a full datagram) sends it."""
         frame = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.stats.sent += 1
         if self.tap:
             self.tap("out", frame)
+        if len(self._pending) + len(frame) > PACK_BYTES:
+            self.flush()
+        self._pending += frame
+
+    def flush(self) -> None:
+        """Send the queued frames as one datagram to the target and every peer."""
+        if not self._pending:
+            return
+        data, self._pending = bytes(self._pending), bytearray()
         for addr in (self.target, *self._peers):
             try:
-                self._sock.sendto(frame, addr)
+                self._sock.sendto(data, addr)
             except OSError:
                 pass  # nobody listening there (yet): UDP does not care, neither do we
 

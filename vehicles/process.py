@@ -1,14 +1,19 @@
 """The vehicle process: one emulated autopilot speaking MAVLink 2 over UDP.
 
-Each loop iteration: wait for the next tick or a datagram (the injected ``Clock`` decides how),
-handle every waiting message, and on a tick advance the physics to the tick's time, update the
-autopilot, and send the telemetry that is due. All times are simulated nanoseconds from boot.
+Each loop iteration: wait until the next autopilot update or telemetry message is due (the
+injected ``Clock`` decides how); handle every datagram that arrived meanwhile and re-plan;
+advance the physics to now in whole internal steps (the reference held in between: zero-order
+hold), update the autopilot when its period has come, and send what is due. All times are
+simulated nanoseconds from boot.
+
+The process does not wake for each datagram: on this kind of machine a wake-up costs more CPU
+than the physics between two of them, so input waits for the next update (10 Hz by default:
+at most 100 ms), as it would on an autopilot that polls its links.
 """
 
 from __future__ import annotations
 
 import math
-import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,6 +27,7 @@ from vehicles.autopilot import NS, UNSUPPORTED, Autopilot, AutopilotSettings, Re
 from vehicles.geo import Home
 from vehicles.link import Address, MavlinkLink
 from vehicles.model import Multirotor
+from vehicles.params import Disturbances, VehicleParams
 from vehicles.parameters import ParameterTable
 from vehicles.personas import persona
 from vehicles.setpoints import parse_setpoint
@@ -37,8 +43,8 @@ class Clock(Protocol):
 
     def now_ns(self) -> int: ...
 
-    def wait(self, until_ns: int, sock: socket.socket) -> None:
-        """Return at ``until_ns`` or earlier when ``sock`` is readable."""
+    def wait(self, until_ns: int) -> None:
+        """Return when simulated time has reached ``until_ns``."""
 
 
 class WallClock:
@@ -50,12 +56,10 @@ class WallClock:
     def now_ns(self) -> int:
         return time.monotonic_ns() - self._t0
 
-    def wait(self, until_ns: int, sock: socket.socket) -> None:
-        import select
-
+    def wait(self, until_ns: int) -> None:
         timeout = (until_ns - self.now_ns()) / NS
         if timeout > 0:
-            select.select([sock], [], [], timeout)
+            time.sleep(timeout)
 
 
 @dataclass(frozen=True)
@@ -69,17 +73,20 @@ class VehicleConfig:
     target_host: str = "127.0.0.1"
     target_port: int | None = None
     home: Home = field(default_factory=Home)
-    tick_hz: float = 50.0
-    """Autopilot rate: position control, mode logic and the finest telemetry period."""
+    update_hz: float = 10.0
+    """Autopilot rate: position control, mode logic, and when waiting input is handled.
+    Telemetry is sent when due, at up to the physics rate (100 Hz)."""
     payload_kg: float = 0.0
     settings: AutopilotSettings = field(default_factory=AutopilotSettings)
+    disturbances: Disturbances = field(default_factory=Disturbances)
+    """Wind and sensor noise, off by default."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.id <= 253:
             raise ValueError(f"id must be in 0..253 (system id = id + 1), got {self.id}")
         persona(self.persona)
-        if not 1.0 <= self.tick_hz <= 1000.0:
-            raise ValueError(f"tick_hz must be in [1, 1000], got {self.tick_hz}")
+        if not 1.0 <= self.update_hz <= 100.0:
+            raise ValueError(f"update_hz must be in [1, 100], got {self.update_hz}")
         if not (math.isfinite(self.payload_kg) and self.payload_kg >= 0):
             raise ValueError(f"payload_kg must be >= 0, got {self.payload_kg}")
 
@@ -103,7 +110,7 @@ class Vehicle:
                  tap: Callable[[str, bytes], None] | None = None) -> None:
         self.config = config
         self.clock = clock if clock is not None else WallClock()
-        self.model = Multirotor()
+        self.model = Multirotor(VehicleParams(disturbances=config.disturbances))
         self.model.set_payload(config.payload_kg)
         self.autopilot = Autopilot(self.model, persona(config.persona), config.settings)
         self.link = MavlinkLink(config.system_id, COMPONENT_ID, config.bind, config.target, tap)
@@ -113,7 +120,8 @@ class Vehicle:
         self.stopping = False
         self._physics_ns = 0
         self._dt_ns = int(round(self.model.params.dt * NS))
-        self._tick_ns = int(round(NS / config.tick_hz))
+        self._update_ns = int(round(NS / config.update_hz))
+        self._next_update_ns = 0
         self._reference = Reference(np.zeros(3), math.nan, 0.0)
         self._warned: dict[str, int] = {}
         self._handlers: dict[str, Callable[[mavlink.MAVLink_message], None]] = {
@@ -136,30 +144,47 @@ class Vehicle:
     def run(self, duration_s: float | None = None) -> None:
         """Serve until ``stop()`` (or a signal handler sets ``stopping``) or ``duration_s``."""
         end_ns = None if duration_s is None else int(duration_s * NS)
-        next_tick = self.clock.now_ns()
         try:
             while not self.stopping and (end_ns is None or self._physics_ns < end_ns):
-                self.clock.wait(next_tick, self.link.socket)
-                self.link.receive(self.handle)
+                self.clock.wait(self.next_event_ns())
                 now = self.clock.now_ns()
-                if now >= next_tick:
-                    self.tick(now)
-                    next_tick += self._tick_ns
-                    if next_tick <= now:  # fell behind: skip, do not burst
-                        next_tick = now + self._tick_ns
+                if self.link.receive(self.handle):
+                    self.replan(now)
+                self.step_to(now)
+                self.link.flush()
         finally:
             self.link.close()
 
     def stop(self) -> None:
         self.stopping = True
 
-    def tick(self, now_ns: int) -> None:
-        """Advance physics to ``now_ns`` (whole internal steps), update the autopilot, send."""
+    def next_event_ns(self) -> int:
+        """When the next autopilot update or telemetry message is due (simulated ns)."""
+        due = self.schedule.next_due_ns()
+        return self._next_update_ns if due is None else min(self._next_update_ns, due)
+
+    def step_to(self, now_ns: int) -> None:
+        """Advance physics to ``now_ns`` (whole internal steps), update the autopilot if its
+        period has come, and send the telemetry that is due."""
+        self._advance_to(now_ns)
+        if now_ns >= self._next_update_ns:
+            self._reference = self.autopilot.update(self._physics_ns)
+            self._next_update_ns += self._update_ns
+            if self._next_update_ns <= now_ns:  # fell behind: skip, do not burst
+                self._next_update_ns = now_ns + self._update_ns
+        self.send_due()
+
+    def replan(self, now_ns: int) -> None:
+        """After input (a setpoint, a command): the old reference holds until now, the new one
+        from now on, without waiting for the next update."""
+        self._advance_to(now_ns)
+        self._reference = self.autopilot.update(self._physics_ns)
+        self.send_texts()
+
+    def _advance_to(self, now_ns: int) -> None:
         steps = (now_ns - self._physics_ns) // self._dt_ns
         if steps > 0:
             self._advance(steps)
-        self._reference = self.autopilot.update(self._physics_ns)
-        self.send_due()
 
     def _advance(self, steps: int) -> None:
         m, ref = self.model, self._reference

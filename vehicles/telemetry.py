@@ -127,7 +127,7 @@ class Telemetry:
         return builder() if builder else None
 
     def begin(self) -> None:
-        """Read the model once for the messages sent in this tick."""
+        """Read the model once for the messages sent at this instant."""
         m = self.ap.model
         meas = m.measured()
         self._state = {
