@@ -33,6 +33,11 @@ def ardupilot():
     sim.close()
 
 
+def update_period(sim: SimVehicle) -> float:
+    """Seconds between two autopilot updates: the resolution of every rule's timing."""
+    return 1.0 / sim.vehicle.config.update_hz
+
+
 def heartbeat(sim: SimVehicle):
     sim.vehicle.link.send(sim.vehicle.telemetry.heartbeat())
     return sim.last("HEARTBEAT")
@@ -106,7 +111,7 @@ def test_auto_disarm_when_no_takeoff(px4: SimVehicle) -> None:
     px4.run(1.5)
     px4.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     waited = px4.run_until(lambda: not px4.ap.armed, 15)
-    assert waited == pytest.approx(10.0, abs=0.1)
+    assert waited == pytest.approx(10.0, abs=update_period(px4) + 1e-9)
     assert "Disarmed: no takeoff" in px4.texts()
 
 
@@ -135,7 +140,7 @@ def test_land_disarms_after_touchdown(px4: SimVehicle) -> None:
     assert px4.ap.landed_state == M.MAV_LANDED_STATE_LANDING
     px4.run_until(lambda: px4.ap.on_ground, 10)
     waited = px4.run_until(lambda: not px4.ap.armed, 5)
-    assert waited == pytest.approx(2.0, abs=0.1)  # COM_DISARM_LAND
+    assert waited == pytest.approx(2.0, abs=update_period(px4) + 1e-9)  # COM_DISARM_LAND
     assert px4.ap.landed_state == M.MAV_LANDED_STATE_ON_GROUND
     assert "Landing detected, disarmed" in px4.texts()
 
@@ -194,7 +199,7 @@ def test_offboard_loss_falls_back_to_hold_and_says_so(px4: SimVehicle) -> None:
     px4.run(0.5)
     assert px4.ap.mode is Mode.OFFBOARD
     waited = px4.run_until(lambda: px4.ap.mode is Mode.HOLD, 5)
-    assert waited == pytest.approx(0.5, abs=0.06)  # COM_OF_LOSS_T = 1 s after it, to one 20 Hz update
+    assert 0.5 < waited <= 0.5 + update_period(px4) + 1e-9  # COM_OF_LOSS_T = 1 s after it, to one update
     assert "Failsafe: offboard signal lost, holding" in px4.texts()
     px4.run(5.0)
     assert abs(px4.vehicle.model.velocity_ned[0, 0, 0]) < 0.05
@@ -205,7 +210,8 @@ def test_offboard_loss_time_is_a_parameter(px4: SimVehicle) -> None:
     px4.take_off()
     px4.velocity(0, 0, 0)
     px4.set_mode(6)
-    assert px4.run_until(lambda: px4.ap.mode is Mode.HOLD, 5) == pytest.approx(3.0, abs=0.06)
+    waited = px4.run_until(lambda: px4.ap.mode is Mode.HOLD, 5)
+    assert 3.0 < waited <= 3.0 + update_period(px4) + 1e-9
 
 
 def test_body_frame_velocity_follows_the_heading(px4: SimVehicle) -> None:

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import math
 import os
+import select
 import signal
 import subprocess
+import time
 
 import pytest
 
 from harness.gcs import M, GroundStation, free_udp_port, vehicle_process
+from vehicles.link import MavlinkLink
 from vehicles.process import VehicleConfig
 
 
@@ -24,6 +27,24 @@ def test_bad_config_is_refused_before_anything_starts() -> None:
     for bad in (["--id", "400"], ["--persona", "betaflight"], ["--payload", "-1"], ["--home", "95,0,0"]):
         proc = subprocess.run([os.sys.executable, "-m", "vehicles", *bad], capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2, (bad, proc.stderr)
+
+
+def test_a_truncated_frame_does_not_swallow_the_next_datagram() -> None:
+    with MavlinkLink(1, 1, ("127.0.0.1", 0), ("127.0.0.1", 9)) as link:
+        sender = GroundStation(free_udp_port(), link.address[1])
+        try:
+            ping = sender.mav.ping_encode(7, 1, 0, 0)
+            frame = ping.pack(sender.mav)
+            sender.send_raw(frame[:9])  # a header that promises more bytes than come
+            sender.send_raw(frame)
+            got: list = []
+            deadline = time.monotonic() + 5
+            while not got and time.monotonic() < deadline:
+                select.select([link.socket], [], [], 0.1)
+                link.receive(got.append)
+            assert [m.get_type() for m in got] == ["PING"] and got[0].time_usec == 7
+        finally:
+            sender.close()
 
 
 def test_heartbeat_identity_and_mavlink2_framing() -> None:

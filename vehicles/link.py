@@ -112,13 +112,20 @@ class MavlinkLink:
                 handle(msg)
         return count
 
+    def _reset_parser(self) -> None:
+        """Forget any partial frame: over UDP a frame never spans two datagrams, so a truncated
+        one must not swallow the start of the next datagram."""
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        self.mav.have_prefix_error = False
+
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        self._reset_parser()
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception:  # noqa: BLE001 - pymavlink raises bare Exception subclasses on garbage
             self.stats.bad += 1
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
             return []
         good = []
         for m in msgs:
