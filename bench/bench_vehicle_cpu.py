@@ -114,9 +114,7 @@ def compute_only(seconds: float, repeats: int = 9) -> float:
     from tests.sim import SimVehicle
 
     sim = SimVehicle("px4")
-    sim.take_off()
-    sim.velocity(0, 0, 0)
-    sim.set_mode(6)
+    sim.enter_offboard()
     best, k = math.inf, 0
     for _ in range(repeats):
         t0 = time.process_time()

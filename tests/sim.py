@@ -87,6 +87,18 @@ class SimVehicle:
         self.deliver(self.client.set_position_target_local_ned_encode(
             0, 1, 1, frame, mask, 0.0, 0.0, 0.0, vn, ve, vd, 0.0, 0.0, 0.0, yaw, yaw_rate))
 
+    def stream(self, seconds: float, vn: float, ve: float = 0.0, vd: float = 0.0, **kwargs: float) -> None:
+        """Send a velocity setpoint every 50 ms (MAVSDK's 20 Hz) for ``seconds``."""
+        for _ in range(int(round(seconds / 0.05))):
+            self.velocity(vn, ve, vd, **kwargs)
+            self.run(0.05)
+
+    def enter_offboard(self, vn: float = 0.0, ve: float = 0.0, vd: float = 0.0) -> None:
+        """Take off, send a first setpoint, switch to OFFBOARD (PX4's order)."""
+        self.take_off()
+        self.velocity(vn, ve, vd)
+        assert self.set_mode(6) == M.MAV_RESULT_ACCEPTED
+
     def texts(self) -> list[str]:
         return [m.text for m in self.sent if m.get_type() == "STATUSTEXT"]
 

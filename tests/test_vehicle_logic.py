@@ -177,25 +177,17 @@ def test_offboard_needs_a_setpoint_stream(px4: SimVehicle) -> None:
 
 
 def test_offboard_velocity_flies_ten_metres_north(px4: SimVehicle) -> None:
-    px4.take_off()
-    px4.velocity(0, 0, 0)
-    px4.set_mode(6)
+    px4.enter_offboard()
     start = px4.ap.position.copy()
-    for _ in range(100):  # 5 s at 20 Hz, like MAVSDK
-        px4.velocity(2.0, 0, 0, mask=2503)
-        px4.run(0.05)
-    for _ in range(40):
-        px4.velocity(0, 0, 0, mask=2503)
-        px4.run(0.05)
+    px4.stream(5.0, 2.0, mask=2503)
+    px4.stream(2.0, 0.0, mask=2503)
     moved = px4.ap.position - start
     assert moved[0] == pytest.approx(10.0, abs=0.6)
     assert abs(moved[1]) < 0.05 and abs(moved[2]) < 0.05
 
 
 def test_offboard_loss_falls_back_to_hold_and_says_so(px4: SimVehicle) -> None:
-    px4.take_off()
-    px4.velocity(1.0, 0, 0)
-    px4.set_mode(6)
+    px4.enter_offboard(1.0)
     px4.run(0.5)
     assert px4.ap.mode is Mode.OFFBOARD
     waited = px4.run_until(lambda: px4.ap.mode is Mode.HOLD, 5)
@@ -207,24 +199,16 @@ def test_offboard_loss_falls_back_to_hold_and_says_so(px4: SimVehicle) -> None:
 
 def test_offboard_loss_time_is_a_parameter(px4: SimVehicle) -> None:
     px4.deliver(px4.client.param_set_encode(1, 1, b"COM_OF_LOSS_T", 3.0, M.MAV_PARAM_TYPE_REAL32))
-    px4.take_off()
-    px4.velocity(0, 0, 0)
-    px4.set_mode(6)
+    px4.enter_offboard()
     waited = px4.run_until(lambda: px4.ap.mode is Mode.HOLD, 5)
     assert 3.0 < waited <= 3.0 + update_period(px4) + 1e-9
 
 
 def test_body_frame_velocity_follows_the_heading(px4: SimVehicle) -> None:
-    px4.take_off()
-    px4.velocity(0, 0, 0)
-    px4.set_mode(6)
-    for _ in range(80):  # turn east
-        px4.velocity(0, 0, 0, mask=2503, yaw=math.pi / 2)
-        px4.run(0.05)
+    px4.enter_offboard()
+    px4.stream(4.0, 0.0, mask=2503, yaw=math.pi / 2)  # turn east
     start = px4.ap.position.copy()
-    for _ in range(60):
-        px4.velocity(1.0, 0, 0, frame=M.MAV_FRAME_BODY_NED, mask=1479)
-        px4.run(0.05)
+    px4.stream(3.0, 1.0, frame=M.MAV_FRAME_BODY_NED, mask=1479)
     moved = px4.ap.position - start
     assert moved[1] > 2.0 and abs(moved[0]) < 0.2
 
@@ -391,12 +375,8 @@ def test_param_set_refusals_echo_the_value_in_force(px4: SimVehicle) -> None:
 
 def test_param_set_limit_applies(px4: SimVehicle) -> None:
     px4.deliver(px4.client.param_set_encode(1, 1, b"MPC_XY_VEL_MAX", 3.0, M.MAV_PARAM_TYPE_REAL32))
-    px4.take_off()
-    px4.velocity(10, 0, 0)
-    px4.set_mode(6)
-    for _ in range(100):
-        px4.velocity(10, 0, 0)
-        px4.run(0.05)
+    px4.enter_offboard(10.0)
+    px4.stream(5.0, 10.0)
     assert px4.vehicle.model.velocity_ned[0, 0, 0] == pytest.approx(3.0, abs=0.05)
 
 
@@ -458,9 +438,7 @@ def test_home_is_configurable() -> None:
     ({"mask": 3527 | 512}, "setpoint type_mask 4039: accel/force unsupported"),
 ])
 def test_bad_setpoints_are_refused_and_announced(px4: SimVehicle, kwargs: dict, text: str) -> None:
-    px4.take_off()
-    px4.velocity(0, 0, 0)
-    px4.set_mode(6)
+    px4.enter_offboard()
     before = px4.ap.setpoint
     args = {"vn": 1.0, "ve": 0.0, "vd": 0.0} | kwargs
     px4.velocity(**args)
@@ -476,12 +454,8 @@ def test_px4_refuses_ardupilot_only_frames(px4: SimVehicle) -> None:
 
 
 def test_huge_but_finite_speed_is_limited(px4: SimVehicle) -> None:
-    px4.take_off()
-    px4.velocity(500.0, 0, 0)
-    px4.set_mode(6)
-    for _ in range(160):
-        px4.velocity(500.0, 0, 0)
-        px4.run(0.05)
+    px4.enter_offboard(500.0)
+    px4.stream(8.0, 500.0)
     assert px4.vehicle.model.velocity_ned[0, 0, 0] == pytest.approx(12.0, abs=0.2)
 
 

@@ -101,6 +101,12 @@ def test_a_flood_of_setpoints_does_not_stall_the_vehicle() -> None:
         assert proc.poll() is None
 
 
+def test_the_process_runs_one_thread() -> None:
+    """No BLAS thread pool per vehicle: fifty of them would spin on two cores."""
+    with vehicle_process() as (proc, _):
+        assert len(os.listdir(f"/proc/{proc.pid}/task")) == 1
+
+
 def test_sigint_stops_the_process_cleanly() -> None:
     with vehicle_process() as (proc, gcs):
         proc.send_signal(signal.SIGINT)

@@ -3,14 +3,32 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
+
+from typing import TYPE_CHECKING
 
 from harness.errors import ConfigError
 from vehicles.geo import Home
 from vehicles.params import Disturbances
 from vehicles.personas import PERSONAS
-from vehicles.process import Vehicle, VehicleConfig
+
+if TYPE_CHECKING:
+    from vehicles.process import VehicleConfig
+
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def one_blas_thread() -> None:
+    """One BLAS thread for this process unless the caller chose otherwise.
+
+    The model's matrices are tiny and fifty vehicle processes must not each start (and spin) a
+    thread pool per core (docs/benchmarks.md). Effective only before numpy is first imported,
+    which is why this module imports the process lazily.
+    """
+    for var in BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(var, "1")
 
 
 def _address(text: str) -> tuple[str, int]:
@@ -54,6 +72,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> VehicleConfig:
+    from vehicles.process import VehicleConfig
+
     if min(args.gust, args.position_noise, args.velocity_noise) < 0:
         raise ConfigError("--gust, --position-noise and --velocity-noise must be >= 0")
     disturbances = Disturbances(wind_ned=args.wind, gust_std=args.gust, position_noise_std=args.position_noise,
@@ -71,6 +91,9 @@ def config_from_args(args: argparse.Namespace) -> VehicleConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    one_blas_thread()
+    from vehicles.process import Vehicle
+
     try:
         config = config_from_args(args)
         vehicle = Vehicle(config)
