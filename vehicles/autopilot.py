@@ -95,7 +95,8 @@ class Autopilot:
         self._touchdown_ns: int | None = None
         self._hold_target = np.zeros(3)
         self._hold_yaw = 0.0
-        self._takeoff_alt = 0.0
+        self._taking_off = False
+        """A takeoff is climbing to ``_hold_target`` (PX4: in AUTO.TAKEOFF; ArduPilot: in GUIDED)."""
         self._setpoint: Setpoint | None = None
         self._setpoint_times: deque[int] = deque(maxlen=2)
         self._guided_stopped = False
@@ -127,7 +128,7 @@ class Autopilot:
     def landed_state(self) -> int:
         if self.on_ground and not (self.armed and self.mode is Mode.TAKEOFF):
             return mavlink.MAV_LANDED_STATE_ON_GROUND
-        if self.mode is Mode.TAKEOFF or (self._takeoff_alt and self.persona.takeoff_needs_guided
+        if self.mode is Mode.TAKEOFF or (self._taking_off and self.persona.takeoff_needs_guided
                                          and self.mode is Mode.OFFBOARD):
             return mavlink.MAV_LANDED_STATE_TAKEOFF
         if self.mode is Mode.LAND:
@@ -187,7 +188,7 @@ class Autopilot:
         self.armed = False
         self.model.motors_on[...] = False
         self._touchdown_ns = None
-        self._takeoff_alt = 0.0
+        self._taking_off = False
         if self.mode in (Mode.LAND, Mode.TAKEOFF, Mode.RTL):
             self.mode = Mode.HOLD
         self.say(mavlink.MAV_SEVERITY_INFO, text)
@@ -233,7 +234,7 @@ class Autopilot:
         if reason:
             self.say(mavlink.MAV_SEVERITY_CRITICAL, reason)
             return DENIED, reason
-        self._takeoff_alt = alt
+        self._taking_off = True
         self._hold_here()
         self._hold_target[2] = -alt
         if not self.persona.takeoff_needs_guided:
@@ -267,7 +268,7 @@ class Autopilot:
         """Take a validated setpoint; returns why it is ignored, or None."""
         if self.persona.setpoints_need_offboard_mode and self.mode is not Mode.OFFBOARD:
             return "setpoint ignored: not in GUIDED"
-        if self.persona.takeoff_needs_guided and self._takeoff_alt:
+        if self.persona.takeoff_needs_guided and self._taking_off:
             return "setpoint ignored: takeoff in progress"
         self._setpoint = sp
         self._setpoint_times.append(self.now_ns)
@@ -306,7 +307,7 @@ class Autopilot:
         if self.mode is Mode.LAND or (self.mode is Mode.RTL and self.has_flown):
             if rested >= self.persona.disarm_after_land_s:
                 self._disarm("Landing detected, disarmed")
-        elif self._takeoff_alt == 0.0 and not self.has_flown and rested >= s.disarm_preflight_s:
+        elif not self._taking_off and not self.has_flown and rested >= s.disarm_preflight_s:
             self._disarm("Disarmed: no takeoff")
 
     def _check_setpoint_loss(self) -> None:
@@ -325,13 +326,13 @@ class Autopilot:
     def _reference(self) -> Reference:
         if not self.armed:
             return Reference(np.zeros(3), math.nan, 0.0)
-        if self.on_ground and self._takeoff_alt == 0.0 and self.mode is not Mode.OFFBOARD:
+        if self.on_ground and not self._taking_off and self.mode is not Mode.OFFBOARD:
             return Reference(np.array([0.0, 0.0, 0.5]), math.nan, 0.0)  # ground idle: stay down
         if self.mode is Mode.LAND:
             return self._hold_xy(self.settings.land_speed)
         if self.mode is Mode.RTL:
             return self._rtl()
-        if self._takeoff_alt:
+        if self._taking_off:
             return self._takeoff_reference()
         if self.mode is Mode.OFFBOARD and self._setpoint is not None and not self._guided_stopped:
             return self._setpoint_reference(self._setpoint)
@@ -354,7 +355,7 @@ class Autopilot:
         ref = self._hold(self._hold_target)
         ref.velocity_ned[2] = max(ref.velocity_ned[2], -self.settings.takeoff_speed)
         if abs(self.position[2] - self._hold_target[2]) < 0.1:
-            self._takeoff_alt = 0.0
+            self._taking_off = False
             self.say(mavlink.MAV_SEVERITY_INFO, "Takeoff complete")
             if self.mode is Mode.TAKEOFF:
                 self._enter(Mode.HOLD)

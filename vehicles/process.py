@@ -230,6 +230,8 @@ class Vehicle:
         last = self._warned.get(text)
         if last is not None and now - last < NS:
             return
+        if len(self._warned) >= 256:  # distinct bad input must not grow this without bound
+            self._warned = {t: w for t, w in self._warned.items() if now - w < NS}
         self._warned[text] = now
         self.autopilot.say(severity, text)
 
