@@ -69,10 +69,11 @@ def vehicles(count: int, target_port: int) -> Iterator[list[subprocess.Popen]]:
 
 
 @contextmanager
-def mavsdk_on(port: int) -> Iterator[Mavsdk]:
+def mavsdk_on(port: int, host: str = "127.0.0.1") -> Iterator[Mavsdk]:
+    """A ground-station MAVSDK listening on ``udpin://host:port``, destroyed after."""
     m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
-        m.add_any_connection(f"udpin://127.0.0.1:{port}")
+        m.add_any_connection(f"udpin://{host}:{port}")
         yield m
     finally:
         m.destroy()
@@ -137,3 +138,18 @@ def test_one_mavsdk_finds_five_vehicles() -> None:
         discoveries.wait_until(lambda _: len(drone.get_systems()) >= 5, 20)
         ids = sorted(s.get_system_id() for s in drone.get_systems())
         assert ids == [1, 2, 3, 4, 5]
+
+
+def test_default_ports_are_found_like_px4_sitl_instance_n() -> None:
+    """No --bind, no --target: vehicle N sends to 14540+N, where MAVSDK's udpin listens.
+    (N = 137 keeps the ports clear of a real PX4 SITL on this machine.)"""
+    n = 137
+    proc = subprocess.Popen([sys.executable, "-m", "vehicles", "--id", str(n)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        with mavsdk_on(14540 + n, host="0.0.0.0") as drone:
+            system = drone.first_autopilot(20.0)
+            assert system is not None and system.get_system_id() == n + 1
+    finally:
+        stop_process(proc)
+
