@@ -29,7 +29,7 @@ import textwrap
 import time
 from collections.abc import Callable
 
-from harness.gcs import M, GroundStation, free_udp_port
+from harness.gcs import GroundStation, M, free_udp_port
 from harness.supervise import stop_process
 
 BUDGET_MS = 10.0

@@ -9,7 +9,7 @@ import math
 import time
 
 from harness.errors import HarnessError
-from harness.gcs import M, GroundStation, vehicle_process
+from harness.gcs import GroundStation, M, vehicle_process
 
 FLY_SPEED = 2.0
 FLY_SECONDS = 5.0

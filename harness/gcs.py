@@ -6,13 +6,12 @@ One UDP socket; every wait is on a message from the vehicle, never a sleep.
 from __future__ import annotations
 
 import socket
-from collections import deque
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
-from collections.abc import Iterator
+from collections import deque
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 from pymavlink.dialects.v20 import common as mavlink

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from harness.gcs import M, GroundStation, free_udp_port, vehicle_process
+from harness.gcs import GroundStation, M, free_udp_port, vehicle_process
 from vehicles.link import MavlinkLink
 from vehicles.process import VehicleConfig
 

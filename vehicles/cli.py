@@ -6,7 +6,6 @@ import argparse
 import os
 import signal
 import sys
-
 from typing import TYPE_CHECKING
 
 from harness.errors import ConfigError

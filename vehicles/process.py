@@ -22,13 +22,13 @@ from typing import Protocol
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from vehicles.commands import CommandHandler
 from vehicles.autopilot import NS, UNSUPPORTED, Autopilot, AutopilotSettings, Reference
+from vehicles.commands import CommandHandler
 from vehicles.geo import Home
 from vehicles.link import Address, MavlinkLink
 from vehicles.model import Multirotor
-from vehicles.params import Disturbances, VehicleParams
 from vehicles.parameters import ParameterTable
+from vehicles.params import Disturbances, VehicleParams
 from vehicles.personas import persona
 from vehicles.setpoints import parse_setpoint
 from vehicles.telemetry import DEFAULT_RATES_HZ, Schedule, Telemetry

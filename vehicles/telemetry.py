@@ -171,7 +171,8 @@ class Telemetry:
         if ap.prearm_failure() is not None and not ap.armed:
             health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
         pct = ap.battery_pct
-        return self.mav.sys_status_encode(SENSORS, SENSORS, health, 200, self._voltage_mv(pct), 1000 if ap.armed else 50,
+        current_ca = 1000 if ap.armed else 50  # 10 A flying, 0.5 A idle, in cA
+        return self.mav.sys_status_encode(SENSORS, SENSORS, health, 200, self._voltage_mv(pct), current_ca,
                                           int(pct), 0, 0, 0, 0, 0, 0)
 
     @staticmethod
