@@ -17,10 +17,29 @@ def build_parser() -> argparse.ArgumentParser:
     vehicle = sub.add_parser("vehicle", help="run one emulated vehicle (as python -m vehicles)")
     vehicle_cli.add_arguments(vehicle)
     vehicle.set_defaults(func=vehicle_cli.run)
+    check = sub.add_parser("check", help="validate a scenario file (or a bundled scenario by name)")
+    check.add_argument("scenario", nargs="?", default="demo", help="a .toml file or a bundled name (default: demo)")
+    check.set_defaults(func=_check)
     demo = sub.add_parser("demo", help="start a vehicle and fly it with a scripted client")
     demo.add_argument("--persona", choices=("px4", "ardupilot"), default="px4")
     demo.set_defaults(func=_demo)
     return parser
+
+
+def _check(args: argparse.Namespace) -> int:
+    from harness.errors import ConfigError
+    from harness.scenario import bundled, bundled_names, load_scenario
+
+    try:
+        known = args.scenario == "demo" or args.scenario in bundled_names()
+        s = bundled(args.scenario) if known else load_scenario(args.scenario)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    events = ", ".join(e.action for e in s.timeline) or "none"
+    print(f"{s.name}: {len(s.vehicles)} vehicles, {s.agents.max_speed:g} m/s, {s.agents.policy}, "
+          f"{s.clock}, {s.duration_s:g} s, goal radius {s.goal_radius_m:g} m, events: {events}")
+    return 0
 
 
 def _demo(args: argparse.Namespace) -> int:

@@ -1,0 +1,418 @@
+"""Scenario files: TOML, validated completely before anything starts.
+
+A scenario describes the environment, the vehicles (a list, or a fleet generated from a count
+and layouts), the agents, a timeline of events, the success criterion, a duration limit, the
+seed and the clock mode. Every problem in a file is collected and reported at once, each naming
+the file, the field, the line where it can be found and the reason (``ScenarioError``).
+
+Coordinates are metres north and east of the environment's centre, whose WGS-84 position is
+``environment.origin``; the environment spans ``size_m`` around it.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from harness.errors import ConfigError
+from vehicles.geo import Home
+from vehicles.personas import PERSONAS
+
+Point = tuple[float, float]
+BUILTIN_POLICIES = ("pace",)
+"""Non-learned controllers an agent can run (``policy = "builtin:pace"``)."""
+CLOCKS = ("lockstep", "realtime")
+ACTIONS = ("drop_payload", "new_target")
+LAYOUTS = ("grid", "line", "circle")
+MIN_SEPARATION_M = 1.0
+"""Closest two vehicles may start (or be sent) to each other."""
+DEMO = "high_speed"
+"""The bundled scenario ``swarm run`` flies when given none (``bundled("demo")``)."""
+
+
+@dataclass(frozen=True)
+class Problem:
+    field: str
+    reason: str
+    line: int | None = None
+
+
+class ScenarioError(ConfigError):
+    """A scenario file is invalid. ``problems`` lists every finding; the message shows them all."""
+
+    def __init__(self, source: str, problems: list[Problem]) -> None:
+        self.source = source
+        self.problems = problems
+        lines = [f"{source}:{p.line if p.line else '?'}: {p.field}: {p.reason}" for p in problems]
+        super().__init__(f"{len(problems)} problem(s) in {source}:\n" + "\n".join(lines))
+
+
+@dataclass(frozen=True)
+class Environment:
+    size_m: Point
+    """Extent north and east, centred on the origin."""
+    origin: Home
+    altitude_m: float
+    """Flight height above the origin."""
+
+    def contains(self, p: Point) -> bool:
+        return abs(p[0]) <= self.size_m[0] / 2 and abs(p[1]) <= self.size_m[1] / 2
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    index: int
+    start: Point
+    target: Point
+    payload_kg: float = 0.0
+    persona: str = "px4"
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    policy: str
+    """``builtin:NAME`` or a policy file (resolved next to the scenario file)."""
+    max_speed: float
+    observation_range_m: float
+    neighbours: int
+    decision_hz: float
+
+
+@dataclass(frozen=True)
+class TimelineEvent:
+    action: str
+    """``drop_payload`` or ``new_target``."""
+    at_s: float | None
+    """Simulated time, or None: on arrival (all listed vehicles within the goal radius)."""
+    vehicles: tuple[int, ...]
+    targets: tuple[Point, ...] = ()
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    seed: int
+    duration_s: float
+    clock: str
+    environment: Environment
+    vehicles: tuple[VehicleSpec, ...]
+    agents: AgentSpec
+    timeline: tuple[TimelineEvent, ...]
+    goal_radius_m: float
+    source: str = field(default="<string>", compare=False)
+
+
+# ----------------------------------------------------------------------------- loading
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; ``ScenarioError`` lists every problem."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ScenarioError(str(p), [Problem("(file)", f"cannot read: {exc.strerror}")]) from None
+    return parse_scenario(text, str(p), base_dir=p.parent)
+
+
+def parse_scenario(text: str, source: str = "<string>", base_dir: Path | None = None) -> Scenario:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        match = re.search(r"line (\d+)", str(exc))
+        raise ScenarioError(source, [Problem("(syntax)", str(exc), int(match.group(1)) if match else None)]) from None
+    checker = _Checker(text, base_dir)
+    scenario = checker.scenario(data, source)
+    if checker.problems:
+        raise ScenarioError(source, checker.problems)
+    assert scenario is not None
+    return scenario
+
+
+def bundled_names() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    return sorted(p.name[:-5] for p in resources.files("harness.scenarios").iterdir() if p.name.endswith(".toml"))
+
+
+def bundled(name: str) -> Scenario:
+    """A scenario shipped with the package, by name; ``demo`` names ``DEMO``."""
+    name = DEMO if name == "demo" else name
+    if name not in bundled_names():
+        raise ConfigError(f"no bundled scenario {name!r}; there are: {', '.join(bundled_names())}")
+    ref = resources.files("harness.scenarios") / f"{name}.toml"
+    return parse_scenario(ref.read_text(), f"{name}.toml (bundled)")
+
+
+# ----------------------------------------------------------------------------- checking
+class _Checker:
+    """Walks the parsed TOML, collecting problems instead of stopping at the first."""
+
+    def __init__(self, text: str, base_dir: Path | None) -> None:
+        self.lines = _key_lines(text)
+        self.base_dir = base_dir
+        self.problems: list[Problem] = []
+
+    def fail(self, path: str, reason: str) -> None:
+        self.problems.append(Problem(path, reason, self.lines.get(path) or self.lines.get(path.rsplit(".", 1)[0])))
+
+    # generic readers ------------------------------------------------------------
+    def known(self, table: dict, path: str, allowed: set[str]) -> None:
+        for key in table:
+            if key not in allowed:
+                self.fail(_join(path, key), f"unknown field (known: {', '.join(sorted(allowed))})")
+
+    def number(self, table: dict, path: str, key: str, default: float | None = None, lo: float = -math.inf,
+               hi: float = math.inf, positive: bool = False) -> float:
+        where = _join(path, key)
+        value = table.get(key, default)
+        if value is None:
+            self.fail(where, "required")
+            return math.nan
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            self.fail(where, f"must be a number, got {value!r}")
+            return math.nan
+        if positive and value <= 0:
+            self.fail(where, f"must be > 0, got {value}")
+        elif not lo <= value <= hi:
+            self.fail(where, f"must be in [{lo:g}, {hi:g}], got {value}")
+        return float(value)
+
+    def integer(self, table: dict, path: str, key: str, default: int | None, lo: int, hi: int) -> int:
+        where = _join(path, key)
+        value = table.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            self.fail(where, f"must be an integer, got {value!r}" if value is not None else "required")
+            return lo
+        if not lo <= value <= hi:
+            self.fail(where, f"must be in [{lo}, {hi}], got {value}")
+        return value
+
+    def choice(self, table: dict, path: str, key: str, default: str | None, options: tuple[str, ...]) -> str:
+        where = _join(path, key)
+        value = table.get(key, default)
+        if value not in options:
+            self.fail(where, f"must be one of {', '.join(options)}, got {value!r}" if value is not None else "required")
+            return options[0]
+        return value
+
+    def text(self, table: dict, path: str, key: str, default: str | None = None) -> str:
+        value = table.get(key, default)
+        if not isinstance(value, str):
+            self.fail(_join(path, key), "required" if value is None else f"must be a string, got {value!r}")
+            return ""
+        return value
+
+    def point(self, value: Any, where: str, env: Environment | None) -> Point:
+        ok = isinstance(value, list) and len(value) == 2 and all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+        if not ok:
+            self.fail(where, f"must be [north, east] in metres, got {value!r}")
+            return (0.0, 0.0)
+        p = (float(value[0]), float(value[1]))
+        if env is not None and not env.contains(p):
+            self.fail(where, f"{list(p)} is outside the {env.size_m[0]:g} x {env.size_m[1]:g} m environment")
+        return p
+
+    def table(self, data: dict, key: str, required: bool = True) -> dict:
+        value = data.get(key)
+        if value is None:
+            if required:
+                self.fail(key, "required table is missing")
+            return {}
+        if not isinstance(value, dict):
+            self.fail(key, "must be a table")
+            return {}
+        return value
+
+    # sections -------------------------------------------------------------------
+    def scenario(self, data: dict, source: str) -> Scenario | None:
+        self.known(data, "", {"name", "description", "seed", "duration_s", "clock", "environment", "vehicles",
+                              "fleet", "agents", "timeline", "success"})
+        env = self.environment(self.table(data, "environment"))
+        vehicles = self.vehicles(data, env)
+        agents = self.agents(self.table(data, "agents"))
+        success = self.table(data, "success", required=False)
+        self.known(success, "success", {"goal_radius_m"})
+        goal = self.number(success, "success", "goal_radius_m", 2.0, positive=True)
+        timeline = self.timeline(data.get("timeline", []), env, len(vehicles))
+        scenario = Scenario(
+            name=self.text(data, "", "name"),
+            description=self.text(data, "", "description", ""),
+            seed=self.integer(data, "", "seed", 0, 0, 2**32 - 1),
+            duration_s=self.number(data, "", "duration_s", positive=True),
+            clock=self.choice(data, "", "clock", "lockstep", CLOCKS),
+            environment=env, vehicles=tuple(vehicles), agents=agents, timeline=tuple(timeline),
+            goal_radius_m=goal, source=source,
+        )
+        return scenario
+
+    def environment(self, t: dict) -> Environment:
+        self.known(t, "environment", {"size_m", "origin", "altitude_m"})
+        size = t.get("size_m")
+        if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int | float) and v > 0 for v in size)):
+            self.fail("environment.size_m", f"must be [north, east] extents > 0 in metres, got {size!r}")
+            size = [1e9, 1e9]
+        origin = t.get("origin", [Home().lat_deg, Home().lon_deg, Home().alt_m])
+        try:
+            home = Home(*(float(v) for v in origin))
+        except (TypeError, ValueError):
+            self.fail("environment.origin", f"must be [lat_deg, lon_deg, alt_m], got {origin!r}")
+            home = Home()
+        altitude = self.number(t, "environment", "altitude_m", 10.0, lo=1.0, hi=500.0)
+        return Environment(size_m=(float(size[0]), float(size[1])), origin=home, altitude_m=altitude)
+
+    def vehicles(self, data: dict, env: Environment) -> list[VehicleSpec]:
+        listed, fleet = data.get("vehicles"), data.get("fleet")
+        if (listed is None) == (fleet is None):
+            self.fail("vehicles", "give either [[vehicles]] entries or one [fleet] table")
+            return []
+        specs = self.vehicle_list(listed, env) if listed is not None else self.fleet(fleet, env)
+        if not 1 <= len(specs) <= 253:
+            self.fail("vehicles", f"need 1..253 vehicles (system ids 1..254), got {len(specs)}")
+        self.separated([s.start for s in specs], "start")
+        self.separated([s.target for s in specs], "target")
+        return specs
+
+    def vehicle_list(self, listed: Any, env: Environment) -> list[VehicleSpec]:
+        if not isinstance(listed, list) or not all(isinstance(v, dict) for v in listed):
+            self.fail("vehicles", "must be an array of tables ([[vehicles]])")
+            return []
+        specs = []
+        for i, v in enumerate(listed):
+            path = f"vehicles[{i}]"
+            self.known(v, path, {"start", "target", "payload_kg", "persona"})
+            specs.append(VehicleSpec(
+                index=i,
+                start=self.point(v.get("start"), f"{path}.start", env),
+                target=self.point(v.get("target"), f"{path}.target", env),
+                payload_kg=self.number(v, path, "payload_kg", 0.0, lo=0.0, hi=20.0),
+                persona=self.choice(v, path, "persona", "px4", tuple(PERSONAS)),
+            ))
+        return specs
+
+    def fleet(self, fleet: Any, env: Environment) -> list[VehicleSpec]:
+        if not isinstance(fleet, dict):
+            self.fail("fleet", "must be a table")
+            return []
+        self.known(fleet, "fleet", {"count", "start", "target", "payload_kg", "persona"})
+        count = self.integer(fleet, "fleet", "count", None, 1, 253)
+        starts = self.layout(fleet.get("start"), "fleet.start", count, env)
+        targets = self.layout(fleet.get("target"), "fleet.target", count, env)
+        payload = self.number(fleet, "fleet", "payload_kg", 0.0, lo=0.0, hi=20.0)
+        persona = self.choice(fleet, "fleet", "persona", "px4", tuple(PERSONAS))
+        return [VehicleSpec(i, s, t, payload, persona) for i, (s, t) in enumerate(zip(starts, targets))]
+
+    def layout(self, spec: Any, path: str, count: int, env: Environment) -> list[Point]:
+        if not isinstance(spec, dict):
+            self.fail(path, "must be a table: { layout = \"grid\" | \"line\" | \"circle\", center = [n, e], ... }")
+            return [(0.0, 0.0)] * count
+        self.known(spec, path, {"layout", "center", "spacing_m", "radius_m", "heading_deg"})
+        kind = self.choice(spec, path, "layout", None, LAYOUTS)
+        center = self.point(spec.get("center", [0.0, 0.0]), f"{path}.center", env)
+        spacing = self.number(spec, path, "spacing_m", 5.0, positive=True)
+        radius = self.number(spec, path, "radius_m", 20.0, positive=True)
+        heading = math.radians(self.number(spec, path, "heading_deg", 90.0, lo=-360.0, hi=360.0))
+        points = formation(kind, count, center, spacing, radius, heading)
+        outside = [p for p in points if not env.contains(p)]
+        if outside:
+            self.fail(path, f"{len(outside)} of {count} positions fall outside the environment")
+        return points
+
+    def separated(self, points: list[Point], what: str) -> None:
+        for i in range(len(points)):
+            for j in range(i + 1, len(points)):
+                if math.dist(points[i], points[j]) < MIN_SEPARATION_M:
+                    self.fail(f"vehicles[{j}].{what}", f"within {MIN_SEPARATION_M:g} m of vehicles[{i}].{what}")
+                    return
+
+    def agents(self, t: dict) -> AgentSpec:
+        self.known(t, "agents", {"policy", "max_speed", "observation_range_m", "neighbours", "decision_hz"})
+        policy = self.text(t, "agents", "policy", "builtin:pace")
+        if policy.startswith("builtin:"):
+            if policy.removeprefix("builtin:") not in BUILTIN_POLICIES:
+                self.fail("agents.policy", f"unknown built-in {policy!r}; built-ins: "
+                          + ", ".join(f"builtin:{b}" for b in BUILTIN_POLICIES))
+        else:
+            resolved = Path(policy) if self.base_dir is None else self.base_dir / policy
+            if not resolved.is_file():
+                self.fail("agents.policy", f"policy file {str(resolved)!r} does not exist")
+            policy = str(resolved)
+        return AgentSpec(
+            policy=policy,
+            max_speed=self.number(t, "agents", "max_speed", None, lo=0.1, hi=30.0),
+            observation_range_m=self.number(t, "agents", "observation_range_m", 50.0, positive=True),
+            neighbours=self.integer(t, "agents", "neighbours", 2, 0, 16),
+            decision_hz=self.number(t, "agents", "decision_hz", 10.0, lo=0.5, hi=100.0),
+        )
+
+    def timeline(self, events: Any, env: Environment, count: int) -> list[TimelineEvent]:
+        if not isinstance(events, list) or not all(isinstance(e, dict) for e in events):
+            self.fail("timeline", "must be an array of tables ([[timeline]])")
+            return []
+        out = []
+        for i, e in enumerate(events):
+            path = f"timeline[{i}]"
+            self.known(e, path, {"action", "at_s", "on", "vehicles", "targets"})
+            action = self.choice(e, path, "action", None, ACTIONS)
+            at_s = None
+            if ("at_s" in e) == ("on" in e):
+                self.fail(path, 'give either at_s = SECONDS or on = "arrival"')
+            elif "at_s" in e:
+                at_s = self.number(e, path, "at_s", positive=True)
+            else:
+                self.choice(e, path, "on", None, ("arrival",))
+            ids = e.get("vehicles", list(range(count)))
+            if not isinstance(ids, list) or not all(isinstance(v, int) and 0 <= v < count for v in ids) or not ids:
+                self.fail(f"{path}.vehicles", f"must list vehicle indices in 0..{count - 1}, got {ids!r}")
+                ids = []
+            targets = tuple(self.point(p, f"{path}.targets[{k}]", env) for k, p in enumerate(e.get("targets", [])))
+            if action == "new_target" and len(targets) != len(ids):
+                self.fail(f"{path}.targets", f"needs one target per listed vehicle ({len(ids)}), got {len(targets)}")
+            if action == "drop_payload" and targets:
+                self.fail(f"{path}.targets", "drop_payload takes no targets")
+            out.append(TimelineEvent(action=action, at_s=at_s, vehicles=tuple(ids), targets=targets))
+        return out
+
+
+def formation(kind: str, count: int, center: Point, spacing: float, radius: float, heading: float) -> list[Point]:
+    """Positions of ``count`` vehicles in a layout around ``center``.
+
+    grid: rows of ceil(sqrt(count)); line: along ``heading`` (0 = north, 90 = east); circle: of ``radius``.
+    """
+    if kind == "circle":
+        return [(center[0] + radius * math.cos(2 * math.pi * i / count),
+                 center[1] + radius * math.sin(2 * math.pi * i / count)) for i in range(count)]
+    if kind == "line":
+        offsets = [(i - (count - 1) / 2) * spacing for i in range(count)]
+        return [(center[0] + o * math.cos(heading), center[1] + o * math.sin(heading)) for o in offsets]
+    cols = math.ceil(math.sqrt(count))
+    rows = math.ceil(count / cols)
+    return [(center[0] + (i // cols - (rows - 1) / 2) * spacing, center[1] + (i % cols - (cols - 1) / 2) * spacing)
+            for i in range(count)]
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def _key_lines(text: str) -> dict[str, int]:
+    """Line number of every ``key =`` in the file, by dotted path (``vehicles[2].payload_kg``)."""
+    lines: dict[str, int] = {}
+    table, counters = "", {}
+    for number, raw in enumerate(text.splitlines(), start=1):
+        line = raw.split("#", 1)[0].strip()
+        if m := re.fullmatch(r"\[\[\s*([\w.]+)\s*\]\]", line):
+            name = m.group(1)
+            counters[name] = counters.get(name, -1) + 1
+            table = f"{name}[{counters[name]}]"
+            lines.setdefault(table, number)
+        elif m := re.fullmatch(r"\[\s*([\w.]+)\s*\]", line):
+            table = m.group(1)
+            lines.setdefault(table, number)
+        elif m := re.match(r"([\w-]+)\s*=", line):
+            lines.setdefault(_join(table, m.group(1)), number)
+    return lines

@@ -1,0 +1,1 @@
+"""Scenarios bundled with the package, one per case of the reference paper (package data)."""

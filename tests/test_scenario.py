@@ -1,0 +1,154 @@
+"""Scenario files: the bundled paper cases, and errors that name file, field, line and reason."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from harness.scenario import (
+    DEMO,
+    ScenarioError,
+    bundled,
+    bundled_names,
+    formation,
+    load_scenario,
+    parse_scenario,
+)
+
+MINIMAL = """
+name = "t"
+duration_s = 10.0
+[environment]
+size_m = [100.0, 100.0]
+[agents]
+max_speed = 2.0
+[[vehicles]]
+start = [0.0, 0.0]
+target = [10.0, 0.0]
+"""
+
+
+def problems(text: str) -> list[tuple[str, int | None, str]]:
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(text, "bad.toml")
+    assert str(err.value).startswith(f"{len(err.value.problems)} problem(s) in bad.toml")
+    return [(p.field, p.line, p.reason) for p in err.value.problems]
+
+
+def test_every_paper_case_is_bundled() -> None:
+    assert set(bundled_names()) == {"training", "high_speed", "goal_distances", "load_dropoff", "triangle_6",
+                                    "line_10", "swarm_50"}
+    assert bundled("demo").name == DEMO
+
+
+def test_bundled_cases_match_the_paper() -> None:
+    training, fast = bundled("training"), bundled("high_speed")
+    assert len(training.vehicles) == 3 and training.agents.max_speed == 1.0
+    assert all(math.dist(v.start, v.target) == pytest.approx(80.0) for v in training.vehicles)
+    assert fast.agents.max_speed == 12.0
+    distances = sorted(math.dist(v.start, v.target) for v in bundled("goal_distances").vehicles)
+    assert distances == [40.0, 60.0, 80.0] and bundled("goal_distances").agents.max_speed == 8.0
+    drop = bundled("load_dropoff")
+    assert [v.payload_kg for v in drop.vehicles] == pytest.approx([0.14, 0.28, 0.42])  # 10/20/30 % of 1.4 kg
+    assert sorted(math.dist(v.start, v.target) for v in drop.vehicles) == [50.0, 70.0, 90.0]
+    assert [e.action for e in drop.timeline] == ["drop_payload", "new_target"]
+    legs = sorted(math.dist(v.target, t) for v, t in zip(drop.vehicles, drop.timeline[1].targets))
+    assert legs == [80.0, 100.0, 120.0]
+    assert len(bundled("triangle_6").vehicles) == 6
+    line = bundled("line_10")
+    assert len(line.vehicles) == 10 and {v.start[0] for v in line.vehicles} == {-40.0, 40.0}
+    assert {v.target[0] for v in line.vehicles} == {0.0}
+    swarm = bundled("swarm_50")
+    assert len(swarm.vehicles) == 50 and len({v.target for v in swarm.vehicles}) == 50
+    for s in (training, fast, drop, swarm):
+        assert s.clock == "lockstep" and s.goal_radius_m == 2.0
+
+
+def test_minimal_scenario_gets_the_defaults() -> None:
+    s = parse_scenario(MINIMAL)
+    assert s.seed == 0 and s.clock == "lockstep" and s.goal_radius_m == 2.0
+    assert s.agents.policy == "builtin:pace" and s.agents.neighbours == 2 and s.agents.decision_hz == 10.0
+    assert s.vehicles[0].persona == "px4" and s.environment.altitude_m == 10.0
+
+
+def test_unknown_field_is_named_with_its_line() -> None:
+    text = MINIMAL + "paylaod_kg = 0.1\n"
+    assert problems(text) == [("vehicles[0].paylaod_kg", 11,
+                               "unknown field (known: payload_kg, persona, start, target)")]
+
+
+def test_every_problem_is_reported_at_once() -> None:
+    text = MINIMAL.replace("max_speed = 2.0", "max_speed = -1\nneighbours = 1.5").replace(
+        "target = [10.0, 0.0]", "target = [80.0, 0.0]\npersona = \"betaflight\"")
+    found = {f: r for f, _, r in problems(text)}
+    assert found["agents.max_speed"] == "must be in [0.1, 30], got -1"
+    assert found["agents.neighbours"] == "must be an integer, got 1.5"
+    assert found["vehicles[0].target"] == "[80.0, 0.0] is outside the 100 x 100 m environment"
+    assert found["vehicles[0].persona"].startswith("must be one of")
+
+
+def test_missing_required_fields() -> None:
+    found = {f for f, _, _ in problems('name = "x"\n')}
+    assert {"duration_s", "environment", "agents", "vehicles", "agents.max_speed"} <= found
+
+
+def test_syntax_error_names_the_line() -> None:
+    assert problems('name = "x"\nseed = = 3\n')[0][:2] == ("(syntax)", 2)
+
+
+def test_vehicles_too_close_at_the_start() -> None:
+    text = MINIMAL + "[[vehicles]]\nstart = [0.5, 0.0]\ntarget = [20.0, 0.0]\n"
+    assert ("vehicles[1].start", 12, "within 1 m of vehicles[0].start") in problems(text)
+
+
+def test_list_and_fleet_are_exclusive() -> None:
+    text = MINIMAL + '[fleet]\ncount = 3\nstart = { layout = "line", center = [0, 0] }\n' \
+                     'target = { layout = "line", center = [20, 0] }\n'
+    assert ("vehicles", None, "give either [[vehicles]] entries or one [fleet] table") in problems(text)
+
+
+def test_timeline_checks() -> None:
+    text = MINIMAL + '[[timeline]]\naction = "new_target"\non = "arrival"\n' \
+                     '[[timeline]]\naction = "explode"\nat_s = 5.0\nvehicles = [3]\n'
+    found = {f: r for f, _, r in problems(text)}
+    assert found["timeline[0].targets"] == "needs one target per listed vehicle (1), got 0"
+    assert found["timeline[1].action"].startswith("must be one of drop_payload, new_target")
+    assert found["timeline[1].vehicles"] == "must list vehicle indices in 0..0, got [3]"
+
+
+def test_policy_files_are_resolved_next_to_the_scenario(tmp_path: Path) -> None:
+    (tmp_path / "actor.npz").write_bytes(b"x")
+    (tmp_path / "s.toml").write_text(MINIMAL.replace("max_speed = 2.0", 'max_speed = 2.0\npolicy = "actor.npz"'))
+    assert load_scenario(tmp_path / "s.toml").agents.policy == str(tmp_path / "actor.npz")
+    (tmp_path / "t.toml").write_text(MINIMAL.replace("max_speed = 2.0", 'max_speed = 2.0\npolicy = "none.npz"'))
+    with pytest.raises(ScenarioError, match="t.toml:8: agents.policy: policy file .* does not exist"):
+        load_scenario(tmp_path / "t.toml")
+
+
+def test_unreadable_file() -> None:
+    with pytest.raises(ScenarioError, match="cannot read"):
+        load_scenario("/nonexistent/scenario.toml")
+
+
+@pytest.mark.parametrize("kind", ["grid", "line", "circle"])
+def test_formations_are_distinct_and_centred(kind: str) -> None:
+    pts = formation(kind, 12, (5.0, -3.0), 4.0, 20.0, math.radians(90.0))
+    assert len(set(pts)) == 12
+    assert sum(p[0] for p in pts) / 12 == pytest.approx(5.0)
+    assert sum(p[1] for p in pts) / 12 == pytest.approx(-3.0)
+    assert min(math.dist(a, b) for i, a in enumerate(pts) for b in pts[i + 1:]) >= 4.0 - 1e-9
+
+
+def test_swarm_check_command(tmp_path: Path) -> None:
+    ok = subprocess.run([sys.executable, "-m", "harness.cli", "check", "load_dropoff"], capture_output=True,
+                        text=True, timeout=60)
+    assert ok.returncode == 0 and "load_dropoff: 3 vehicles" in ok.stdout
+    bad = tmp_path / "bad.toml"
+    bad.write_text(MINIMAL + "colour = 1\n")
+    out = subprocess.run([sys.executable, "-m", "harness.cli", "check", str(bad)], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2 and f"{bad}:11: vehicles[0].colour: unknown field" in out.stderr
