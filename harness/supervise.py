@@ -1,34 +1,186 @@
-"""Stopping child processes by escalation, as ROS 2 launch does: SIGINT, SIGTERM, SIGKILL."""
+"""Child processes as ROS 2 launch runs them: each in its own process group, exits reported as
+events, shutdown by escalation (SIGINT, then SIGTERM, then SIGKILL, each on a timer), safe to
+call twice, and nothing left behind (a child's own children are killed with its group).
+
+Waits are on the children's pidfds (Linux), so a supervisor sleeps until something exits.
+"""
 
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Literal
 
-ESCALATION = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
+from harness.errors import ProcessError
+
+Escalation = tuple[tuple[signal.Signals, float], ...]
+ESCALATION: Escalation = ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 5.0))
+"""Signals sent in turn to what is still running, each followed by that many seconds of grace."""
+
+
+def _wait_exits(procs: Iterable[subprocess.Popen], timeout_s: float) -> None:
+    """Return when every process in ``procs`` has exited or ``timeout_s`` has passed."""
+    deadline = time.monotonic() + timeout_s
+    pending = [p for p in procs if p.poll() is None]
+    while pending and (left := deadline - time.monotonic()) > 0:
+        _wait_any(pending, left)
+        pending = [p for p in pending if p.poll() is None]
+
+
+def _wait_any(procs: list[subprocess.Popen], timeout_s: float) -> None:
+    """Return when one of ``procs`` exits (its pidfd becomes readable) or after ``timeout_s``."""
+    fds = []
+    try:
+        for p in procs:
+            try:
+                fds.append(os.pidfd_open(p.pid))
+            except ProcessLookupError:
+                return  # already gone: the caller's poll() will see it
+        select.select(fds, [], [], timeout_s)
+    finally:
+        for fd in fds:
+            os.close(fd)
+
+
+def _signal_group(proc: subprocess.Popen, sig: signal.Signals) -> None:
+    try:
+        os.killpg(proc.pid, sig)
+    except ProcessLookupError:
+        pass
+    except PermissionError:
+        proc.send_signal(sig)
+
+
+def stop_all(procs: list[subprocess.Popen], escalation: Escalation = ESCALATION) -> None:
+    """Stop every process (started with ``start_new_session=True``) and its group, concurrently:
+    each signal goes to all that still run, then they get its grace period together."""
+    for sig, grace_s in escalation:
+        running = [p for p in procs if p.poll() is None]
+        if not running:
+            break
+        for p in running:
+            _signal_group(p, sig)
+        _wait_exits(running, grace_s)
+    for p in procs:
+        _signal_group(p, signal.SIGKILL)  # what the leader left behind in its group
+        if p.poll() is None:
+            p.wait()
 
 
 def stop_process(proc: subprocess.Popen, timeout_s: float = 5.0) -> int:
-    """Stop ``proc`` and its process group (started with ``start_new_session=True``).
-
-    Each signal gets ``timeout_s`` to work before the next; safe to call twice. Returns the exit code.
-    """
-    for sig in ESCALATION:
-        if proc.poll() is not None:
-            break
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            break
-        except PermissionError:
-            proc.send_signal(sig)
-        try:
-            proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            continue
-    code = proc.wait()
+    """Stop one process by escalation, ``timeout_s`` of grace per signal; returns its exit code."""
+    stop_all([proc], tuple((sig, timeout_s) for sig, _ in ESCALATION))
     for stream in (proc.stdin, proc.stdout, proc.stderr):
         if stream:
             stream.close()
-    return code
+    return proc.returncode
+
+
+@dataclass(frozen=True)
+class ProcessSpec:
+    """A child to start. Its stdout and stderr go to ``log_path`` (appended), or nowhere."""
+
+    name: str
+    argv: tuple[str, ...]
+    log_path: Path | None = None
+
+
+@dataclass(frozen=True)
+class ProcessEvent:
+    """A child started or exited (``returncode``: negative for the signal that ended it)."""
+
+    name: str
+    kind: Literal["started", "exited"]
+    pid: int
+    returncode: int | None = None
+
+
+@dataclass
+class _Child:
+    spec: ProcessSpec
+    proc: subprocess.Popen
+    log: IO[bytes] | None
+    reported: bool = False
+
+
+class Supervisor:
+    """Starts and watches children; ``shutdown`` (or leaving the ``with`` block) stops them.
+
+    Args:
+        on_event: called with every ``ProcessEvent``, in order.
+        escalation: signals and grace periods of the shutdown.
+    """
+
+    def __init__(self, on_event: Callable[[ProcessEvent], None] | None = None,
+                 escalation: Escalation = ESCALATION) -> None:
+        self._on_event = on_event
+        self._escalation = escalation
+        self._children: list[_Child] = []
+        self._closed = False
+
+    def __enter__(self) -> Supervisor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.shutdown()
+
+    def _emit(self, event: ProcessEvent) -> None:
+        if self._on_event is not None:
+            self._on_event(event)
+
+    def start(self, spec: ProcessSpec) -> int:
+        """Start ``spec`` in a new session (its own process group); returns its pid."""
+        if self._closed:
+            raise ProcessError(f"cannot start {spec.name}: the supervisor has shut down")
+        log = open(spec.log_path, "ab") if spec.log_path else None  # noqa: SIM115 - closed at shutdown
+        sink = log if log is not None else subprocess.DEVNULL
+        try:
+            proc = subprocess.Popen(spec.argv, stdin=subprocess.DEVNULL, stdout=sink, stderr=sink,
+                                    start_new_session=True)
+        except OSError as exc:
+            if log:
+                log.close()
+            raise ProcessError(f"cannot start {spec.name}: {exc}") from exc
+        self._children.append(_Child(spec, proc, log))
+        self._emit(ProcessEvent(spec.name, "started", proc.pid))
+        return proc.pid
+
+    @property
+    def running(self) -> list[str]:
+        return [c.spec.name for c in self._children if c.proc.poll() is None]
+
+    def wait(self, timeout_s: float) -> list[ProcessEvent]:
+        """Block until a child exits (or ``timeout_s``); returns the exits not reported before."""
+        live = [c.proc for c in self._children if c.proc.poll() is None]
+        if live and not self._unreported():
+            _wait_any(live, timeout_s)
+        return self._collect()
+
+    def _unreported(self) -> bool:
+        return any(not c.reported and c.proc.poll() is not None for c in self._children)
+
+    def _collect(self) -> list[ProcessEvent]:
+        events = []
+        for c in self._children:
+            if not c.reported and c.proc.poll() is not None:
+                c.reported = True
+                events.append(ProcessEvent(c.spec.name, "exited", c.proc.pid, c.proc.returncode))
+                self._emit(events[-1])
+        return events
+
+    def shutdown(self) -> list[ProcessEvent]:
+        """Stop every child by escalation; safe to call twice. Returns the exits it caused."""
+        self._closed = True
+        stop_all([c.proc for c in self._children], self._escalation)
+        events = self._collect()
+        for c in self._children:
+            if c.log is not None and not c.log.closed:
+                c.log.close()
+        return events
+
