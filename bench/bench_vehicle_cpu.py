@@ -29,7 +29,7 @@ import textwrap
 import time
 from collections.abc import Callable
 
-from harness.gcs import GroundStation, M, free_udp_port
+from harness.gcs import GroundStation, M, vehicle_process
 from harness.supervise import stop_process
 
 BUDGET_MS = 10.0
@@ -80,11 +80,7 @@ def stream_setpoints(gcs: GroundStation) -> Callable[[float], None]:
 
 def vehicle_round(seconds: float) -> tuple[float, float, float]:
     """(disarmed, hovering, offboard) ms per second of one vehicle process."""
-    gcs_port, vehicle_port = free_udp_port(), free_udp_port()
-    proc = subprocess.Popen([sys.executable, "-m", "vehicles", "--bind", f"127.0.0.1:{vehicle_port}",
-                             "--target", f"127.0.0.1:{gcs_port}"], stderr=subprocess.DEVNULL, start_new_session=True)
-    gcs = GroundStation(gcs_port, vehicle_port)
-    try:
+    with vehicle_process() as (proc, gcs):
         gcs.wait("SYS_STATUS", 30, lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK)
         idle = ms_per_second(proc.pid, seconds)
         gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, attempts=3)
@@ -95,9 +91,6 @@ def vehicle_round(seconds: float) -> tuple[float, float, float]:
         gcs.set_mode_px4(6)
         offboard = ms_per_second(proc.pid, seconds, stream_setpoints(gcs))
         return idle, hover, offboard
-    finally:
-        stop_process(proc)
-        gcs.close()
 
 
 def baseline_round(seconds: float) -> float:

@@ -15,12 +15,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from vehicles.model import Multirotor, wrap_angle
+from vehicles.model import Multirotor
 from vehicles.personas import Mode, Persona
 
 NS = 1_000_000_000
-ACCEPTED, DENIED, UNSUPPORTED, FAILED = (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED,
-                                         mavlink.MAV_RESULT_UNSUPPORTED, mavlink.MAV_RESULT_FAILED)
+ACCEPTED, DENIED, UNSUPPORTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED
 
 
 @dataclass(frozen=True)
@@ -90,7 +89,6 @@ class Autopilot:
         self.armed = False
         self.mode = Mode.HOLD
         self.messages: deque[tuple[int, str]] = deque(maxlen=64)
-        self._armed_at_ns = 0
         self._flight_time_ns = 0
         self._touchdown_ns: int | None = None
         self._hold_target = np.zeros(3)
@@ -98,7 +96,7 @@ class Autopilot:
         self._taking_off = False
         """A takeoff is climbing to ``_hold_target`` (PX4: in AUTO.TAKEOFF; ArduPilot: in GUIDED)."""
         self._setpoint: Setpoint | None = None
-        self._setpoint_times: deque[int] = deque(maxlen=2)
+        self._last_setpoint_ns: int | None = None
         self._guided_stopped = False
         self.has_flown = False
 
@@ -167,7 +165,6 @@ class Autopilot:
             self.say(mavlink.MAV_SEVERITY_CRITICAL, reason)
             return DENIED, reason
         self.armed = True
-        self._armed_at_ns = self.now_ns
         self.has_flown = False
         self.model.motors_on[...] = True
         self._hold_here()
@@ -271,14 +268,14 @@ class Autopilot:
         if self.persona.takeoff_needs_guided and self._taking_off:
             return "setpoint ignored: takeoff in progress"
         self._setpoint = sp
-        self._setpoint_times.append(self.now_ns)
+        self._last_setpoint_ns = self.now_ns
         self._guided_stopped = False
         return None
 
     def _stream_ok(self) -> bool:
         """PX4's offboard signal check: the newest setpoint is younger than COM_OF_LOSS_T."""
-        t = self._setpoint_times
-        return bool(t) and self.now_ns - t[-1] <= self.settings.offboard_loss_s * NS
+        last = self._last_setpoint_ns
+        return last is not None and self.now_ns - last <= self.settings.offboard_loss_s * NS
 
     def _hold_here(self) -> None:
         self._hold_target = self.position.copy()
@@ -311,9 +308,9 @@ class Autopilot:
             self._disarm("Disarmed: no takeoff")
 
     def _check_setpoint_loss(self) -> None:
-        if self.mode is not Mode.OFFBOARD or not self._setpoint_times:
+        if self.mode is not Mode.OFFBOARD or self._last_setpoint_ns is None:
             return
-        age = (self.now_ns - self._setpoint_times[-1]) / NS
+        age = (self.now_ns - self._last_setpoint_ns) / NS
         if not self.persona.setpoints_need_offboard_mode and age > self.settings.offboard_loss_s:
             self._hold_here()
             self._enter(Mode.HOLD)
@@ -410,4 +407,4 @@ def setpoint_to_ned(frame: int, position: np.ndarray | None, velocity: np.ndarra
     return pos, vel
 
 
-__all__ = ["Autopilot", "AutopilotSettings", "Reference", "Setpoint", "setpoint_to_ned", "wrap_angle"]
+__all__ = ["Autopilot", "AutopilotSettings", "Reference", "Setpoint", "setpoint_to_ned"]

@@ -134,10 +134,6 @@ class Disturbances:
     seed: int = 0
 
     @property
-    def enabled(self) -> bool:
-        return self.wind_enabled or self.noise_enabled
-
-    @property
     def wind_enabled(self) -> bool:
         return self.gust_std > 0.0 or any(w != 0.0 for w in self.wind_ned)
 
