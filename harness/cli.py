@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from harness import __version__
 
@@ -20,6 +21,14 @@ def build_parser() -> argparse.ArgumentParser:
     check = sub.add_parser("check", help="validate a scenario file (or a bundled scenario by name)")
     check.add_argument("scenario", nargs="?", default="demo", help="a .toml file or a bundled name (default: demo)")
     check.set_defaults(func=_check)
+    run = sub.add_parser("run", help="run a scenario: vehicles, agents and recorder as processes (default: the demo)")
+    run.add_argument("scenario", nargs="?", default="demo", help="a .toml file or a bundled name (default: demo)")
+    run.add_argument("--seed", type=int, help="override the scenario's seed")
+    run.add_argument("--out", type=Path, help="the recording (default: runs/<scenario>.mcap)")
+    run.add_argument("--summary", type=Path, help="also write the summary here as JSON")
+    run.add_argument("--realtime", action="store_true", help="the wall clock instead of lockstep")
+    run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.set_defaults(func=_run)
     demo = sub.add_parser("demo", help="start a vehicle and fly it with a scripted client")
     demo.add_argument("--persona", choices=("px4", "ardupilot"), default="px4")
     demo.set_defaults(func=_demo)
@@ -28,11 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _check(args: argparse.Namespace) -> int:
     from harness.errors import ConfigError
-    from harness.scenario import bundled, bundled_names, load_scenario
+    from harness.scenario import resolve
 
     try:
-        known = args.scenario == "demo" or args.scenario in bundled_names()
-        s = bundled(args.scenario) if known else load_scenario(args.scenario)
+        s, _ = resolve(args.scenario)
     except ConfigError as exc:
         print(exc, file=sys.stderr)
         return 2
@@ -40,6 +48,13 @@ def _check(args: argparse.Namespace) -> int:
     print(f"{s.name}: {len(s.vehicles)} vehicles, {s.agents.max_speed:g} m/s, {s.agents.policy}, "
           f"{s.clock}, {s.duration_s:g} s, goal radius {s.goal_radius_m:g} m, events: {events}")
     return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    from harness.runner import run_command
+
+    return run_command(args.scenario, seed=args.seed, out=args.out, summary=args.summary, realtime=args.realtime,
+                       quiet=args.quiet)
 
 
 def _demo(args: argparse.Namespace) -> int:

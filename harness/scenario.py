@@ -147,6 +147,15 @@ def bundled(name: str) -> Scenario:
     return parse_scenario(ref.read_text(), f"{name}.toml (bundled)")
 
 
+def resolve(name_or_path: str) -> tuple[Scenario, str]:
+    """A bundled scenario by name, or a scenario file; with the file's text (for the recording)."""
+    if name_or_path == "demo" or name_or_path in bundled_names():
+        name = DEMO if name_or_path == "demo" else name_or_path
+        return bundled(name), (resources.files("harness.scenarios") / f"{name}.toml").read_text()
+    scenario = load_scenario(name_or_path)
+    return scenario, Path(name_or_path).read_text()
+
+
 # ----------------------------------------------------------------------------- checking
 class _Checker:
     """Walks the parsed TOML, collecting problems instead of stopping at the first."""

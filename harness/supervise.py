@@ -162,6 +162,10 @@ class Supervisor:
             _wait_any(live, timeout_s)
         return self._collect()
 
+    def poll(self) -> list[ProcessEvent]:
+        """The exits not reported before, without waiting."""
+        return self._collect()
+
     def _unreported(self) -> bool:
         return any(not c.reported and c.proc.poll() is not None for c in self._children)
 

@@ -14,7 +14,8 @@ from vehicles.params import Disturbances
 from vehicles.personas import PERSONAS
 
 if TYPE_CHECKING:
-    from vehicles.process import VehicleConfig
+    from vehicles.node import VehicleNode
+    from vehicles.process import Vehicle, VehicleConfig
 
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -53,6 +54,14 @@ def _triple(text: str) -> tuple[float, float, float]:
     return a, b, c
 
 
+def _pair(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected two numbers A,B, got {text!r}") from None
+    return a, b
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--id", type=int, default=0, help="vehicle index N: system id N+1, ports 14580+N / 14540+N")
     p.add_argument("--persona", choices=sorted(PERSONAS), default="px4")
@@ -68,9 +77,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--position-noise", type=float, default=0.0, help="position sensor noise, m")
     p.add_argument("--velocity-noise", type=float, default=0.0, help="velocity sensor noise, m/s")
     p.add_argument("--seed", type=int, default=0, help="seed of the wind and noise")
+    bus = p.add_argument_group("run bus (used by swarm run)")
+    bus.add_argument("--bus", metavar="ENDPOINT", help="the run's Zenoh router, e.g. tcp/127.0.0.1:7447: "
+                     "publish ground truth and the raw link there")
+    bus.add_argument("--run", default="run", help="the run's key prefix swarm/RUN/ (default: run)")
+    bus.add_argument("--offset", type=_pair, default=(0.0, 0.0),
+                     help="N,E of home in the scenario frame, m (positions in truth messages)")
+    bus.add_argument("--lockstep", type=float, metavar="PERIOD_S",
+                     help="clocked by the link: one tick of PERIOD_S per datagram received (needs --bus)")
+    bus.add_argument("--epoch-ns", type=int, default=0,
+                     help="on the wall clock: the run's t = 0 as Unix ns (bus messages are stamped against it)")
 
 
 def config_from_args(args: argparse.Namespace) -> VehicleConfig:
+    from vehicles.link import MAX_PAYLOAD
     from vehicles.process import VehicleConfig
 
     if min(args.gust, args.position_noise, args.velocity_noise) < 0:
@@ -79,6 +99,11 @@ def config_from_args(args: argparse.Namespace) -> VehicleConfig:
                                 velocity_noise_std=args.velocity_noise, seed=args.seed)
     kwargs = {"id": args.id, "persona": args.persona, "home": args.home, "payload_kg": args.payload,
               "update_hz": args.update_hz, "disturbances": disturbances}
+    if args.lockstep is not None:
+        if not args.bus:
+            raise ConfigError("--lockstep needs --bus")
+        kwargs["update_hz"] = 1.0 / args.lockstep  # one autopilot update per tick
+        kwargs["datagram_bytes"] = MAX_PAYLOAD  # one datagram per tick
     if args.bind:
         kwargs["bind_host"], kwargs["bind_port"] = args.bind
     if args.target:
@@ -91,21 +116,31 @@ def config_from_args(args: argparse.Namespace) -> VehicleConfig:
 
 def run(args: argparse.Namespace) -> int:
     one_blas_thread()
-    from vehicles.process import Vehicle
-
     try:
         config = config_from_args(args)
-        vehicle = Vehicle(config)
-    except (ConfigError, OSError) as exc:
+        server = _server(config, args)
+    except (ConfigError, OSError, ValueError) as exc:
         print(f"vehicle: {exc}", file=sys.stderr)
         return 2
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: vehicle.stop())
-    bind, target = vehicle.link.address, config.target
+        signal.signal(sig, lambda *_: server.stop())
+    bind, target = server.link.address, config.target
+    clock = f"lockstep {args.lockstep:g} s" if args.lockstep else "wall clock"
     print(f"vehicle {config.id}: {config.persona} persona, system id {config.system_id}, "
-          f"udp {bind[0]}:{bind[1]} -> {target[0]}:{target[1]}", file=sys.stderr, flush=True)
-    vehicle.run(duration_s=args.duration)
+          f"udp {bind[0]}:{bind[1]} -> {target[0]}:{target[1]}, {clock}", file=sys.stderr, flush=True)
+    server.run(duration_s=args.duration)
     return 0
+
+
+def _server(config: VehicleConfig, args: argparse.Namespace) -> Vehicle | VehicleNode:
+    """The bare vehicle, or the vehicle on a run's bus."""
+    if not args.bus:
+        from vehicles.process import Vehicle
+
+        return Vehicle(config)
+    from vehicles.node import BusOptions, VehicleNode
+
+    return VehicleNode(config, BusOptions(args.bus, args.run, args.offset, args.lockstep, args.epoch_ns))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -37,6 +37,7 @@ class CommandHandler:
             M.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_interval,
             M.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_interval,
             M.MAV_CMD_REQUEST_MESSAGE: self._request_message,
+            M.MAV_CMD_DO_GRIPPER: self._gripper,
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
                 lambda p, m, f: self._request_message((M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0), m, f),
         }
@@ -69,6 +70,17 @@ class CommandHandler:
         if ap.persona.name == "px4" and math.isfinite(alt):
             alt = alt - self.v.config.home.alt_m  # PX4's param7 is AMSL
         return ap.takeoff(alt if math.isfinite(alt) else None)[0]
+
+    def _gripper(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
+        """DO_GRIPPER: release (param2 = GRIPPER_ACTION_RELEASE) drops the payload; the emulated
+        vehicle cannot pick one up (grab is unsupported)."""
+        if p[1] != M.GRIPPER_ACTION_RELEASE:
+            return UNSUPPORTED
+        model = self.v.model
+        if float(model.payload_kg.ravel()[0]) > 0:
+            model.set_payload(0.0)
+            self.v.autopilot.say(M.MAV_SEVERITY_INFO, "Gripper released the payload")
+        return ACCEPTED
 
     def _set_mode(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
         if not math.isfinite(p[0]) or not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:

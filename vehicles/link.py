@@ -8,6 +8,7 @@ system call costs more than the frames in it.
 
 from __future__ import annotations
 
+import select
 import socket
 from collections import OrderedDict
 from collections.abc import Callable
@@ -18,6 +19,8 @@ from pymavlink.dialects.v20 import common as mavlink
 Address = tuple[str, int]
 MAX_PEERS = 16
 MAX_DATAGRAM = 65535
+MAX_PAYLOAD = 65507
+"""The largest UDP payload over IPv4."""
 PACK_BYTES = 1200
 """Frames are packed into datagrams up to this size (below a 1500-byte Ethernet MTU)."""
 
@@ -35,16 +38,19 @@ class MavlinkLink:
         system_id, component_id: this end's ids.
         bind: local address to receive on.
         target: where to send when nobody has talked to us yet, and always.
-        tap: called with ``(direction, frame bytes)`` for every frame ("in" / "out"), e.g. by a
-            recorder; None for no tap.
+        tap: called with ``(direction, bytes)`` for every datagram received ("in") and every
+            frame sent ("out"), e.g. by a recorder; None for no tap.
+        pack_bytes: frames are packed into datagrams up to this size; in lockstep, where one
+            datagram is one tick, it is ``MAX_PAYLOAD`` (everything of a tick in one datagram).
     """
 
     def __init__(self, system_id: int, component_id: int, bind: Address, target: Address,
-                 tap: Callable[[str, bytes], None] | None = None) -> None:
+                 tap: Callable[[str, bytes], None] | None = None, pack_bytes: int = PACK_BYTES) -> None:
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.target = target
         self.tap = tap
+        self.pack_bytes = pack_bytes
         self.stats = LinkStats()
         self._peers: OrderedDict[Address, None] = OrderedDict()
         self._pending = bytearray()
@@ -79,13 +85,14 @@ class MavlinkLink:
         self.stats.sent += 1
         if self.tap:
             self.tap("out", frame)
-        if len(self._pending) + len(frame) > PACK_BYTES:
+        if len(self._pending) + len(frame) > self.pack_bytes:
             self.flush()
         self._pending += frame
 
-    def flush(self) -> None:
-        """Send the queued frames as one datagram to the target and every peer."""
-        if not self._pending:
+    def flush(self, always: bool = False) -> None:
+        """Send the queued frames as one datagram to the target and every peer; with ``always``
+        an empty one too (in lockstep a datagram is a tick, even with nothing in it)."""
+        if not self._pending and not always:
             return
         data, self._pending = bytes(self._pending), bytearray()
         for addr in (self.target, *self._peers):
@@ -105,12 +112,27 @@ class MavlinkLink:
             except ConnectionRefusedError:
                 continue  # ICMP port unreachable from an earlier send to a closed port
             count += 1
-            self._note_peer(addr)
-            if self.tap:
-                self.tap("in", data)
-            for msg in self._parse(data):
-                handle(msg)
+            self._deliver(data, addr, handle)
         return count
+
+    def receive_one(self, handle: Callable[[mavlink.MAVLink_message], None], timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for one datagram and hand its messages to ``handle``."""
+        ready, _, _ = select.select([self._sock], [], [], timeout_s)
+        if not ready:
+            return False
+        try:
+            data, addr = self._sock.recvfrom(MAX_DATAGRAM)
+        except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+            return False
+        self._deliver(data, addr, handle)
+        return True
+
+    def _deliver(self, data: bytes, addr: Address, handle: Callable[[mavlink.MAVLink_message], None]) -> None:
+        self._note_peer(addr)
+        if self.tap:
+            self.tap("in", data)
+        for msg in self._parse(data):
+            handle(msg)
 
     def _reset_parser(self) -> None:
         """Forget any partial frame: over UDP a frame never spans two datagrams, so a truncated

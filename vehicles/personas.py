@@ -48,6 +48,10 @@ class Persona:
     def mode_name(self, mode: Mode) -> str:
         raise NotImplementedError
 
+    def set_mode_params(self, mode: Mode) -> tuple[int, int]:
+        """(param2, param3) of the DO_SET_MODE a ground station sends for ``mode``."""
+        raise NotImplementedError
+
 
 @dataclass(frozen=True)
 class _Px4Mode:
@@ -92,6 +96,10 @@ class Px4Persona(Persona):
     def mode_name(self, mode: Mode) -> str:
         return self._NAMES[mode]
 
+    def set_mode_params(self, mode: Mode) -> tuple[int, int]:
+        m = self._MODES[mode]
+        return m.main, m.sub
+
 
 class ArduPilotPersona(Persona):
     """ArduPilot Copter: plain mode numbers (GUIDED 4, LOITER 5, RTL 6, LAND 9, BRAKE 17)."""
@@ -120,8 +128,19 @@ class ArduPilotPersona(Persona):
     def mode_name(self, mode: Mode) -> str:
         return self._NAMES[self._NUMBERS[mode]]
 
+    def set_mode_params(self, mode: Mode) -> tuple[int, int]:
+        return self._NUMBERS[mode], 0
+
 
 PERSONAS: dict[str, type[Persona]] = {"px4": Px4Persona, "ardupilot": ArduPilotPersona}
+
+
+def persona_of_autopilot(autopilot: int) -> Persona | None:
+    """The persona whose HEARTBEAT.autopilot is ``autopilot`` (how a client tells them apart)."""
+    for cls in PERSONAS.values():
+        if cls.autopilot == autopilot:
+            return cls()
+    return None
 
 
 def persona(name: str) -> Persona:

@@ -25,7 +25,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from vehicles.autopilot import NS, UNSUPPORTED, Autopilot, AutopilotSettings, Reference
 from vehicles.commands import CommandHandler
 from vehicles.geo import Home
-from vehicles.link import Address, MavlinkLink
+from vehicles.link import PACK_BYTES, Address, MavlinkLink
 from vehicles.model import Multirotor
 from vehicles.parameters import ParameterTable
 from vehicles.params import Disturbances, VehicleParams
@@ -80,6 +80,8 @@ class VehicleConfig:
     settings: AutopilotSettings = field(default_factory=AutopilotSettings)
     disturbances: Disturbances = field(default_factory=Disturbances)
     """Wind and sensor noise, off by default."""
+    datagram_bytes: int = PACK_BYTES
+    """Frames are packed into UDP datagrams up to this size (lockstep: all of a tick in one)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.id <= 253:
@@ -113,7 +115,8 @@ class Vehicle:
         self.model = Multirotor(VehicleParams(disturbances=config.disturbances))
         self.model.set_payload(config.payload_kg)
         self.autopilot = Autopilot(self.model, persona(config.persona), config.settings)
-        self.link = MavlinkLink(config.system_id, COMPONENT_ID, config.bind, config.target, tap)
+        self.link = MavlinkLink(config.system_id, COMPONENT_ID, config.bind, config.target, tap,
+                                config.datagram_bytes)
         self.telemetry = Telemetry(self.link.mav, self.autopilot, config.home, uid=config.system_id)
         self.params = ParameterTable(self.autopilot)
         self.schedule = Schedule(DEFAULT_RATES_HZ)
@@ -141,8 +144,9 @@ class Vehicle:
         self.commands = CommandHandler(self)
 
     # ------------------------------------------------------------------ loop
-    def run(self, duration_s: float | None = None) -> None:
-        """Serve until ``stop()`` (or a signal handler sets ``stopping``) or ``duration_s``."""
+    def run(self, duration_s: float | None = None, after_step: Callable[[int], None] | None = None) -> None:
+        """Serve until ``stop()`` (or a signal handler sets ``stopping``) or ``duration_s``;
+        ``after_step(now_ns)`` is called after each iteration (e.g. to publish ground truth)."""
         end_ns = None if duration_s is None else int(duration_s * NS)
         try:
             while not self.stopping and (end_ns is None or self._physics_ns < end_ns):
@@ -152,8 +156,15 @@ class Vehicle:
                     self.replan(now)
                 self.step_to(now)
                 self.link.flush()
+                if after_step is not None:
+                    after_step(now)
         finally:
             self.link.close()
+
+    @property
+    def physics_ns(self) -> int:
+        """Simulated time the physics has reached."""
+        return self._physics_ns
 
     def stop(self) -> None:
         self.stopping = True

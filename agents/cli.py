@@ -1,0 +1,56 @@
+"""Command line of the agent process: ``python -m agents --id N ...``."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+from harness.errors import ConfigError, HarnessError
+from vehicles.cli import _address, _home, one_blas_thread
+from vehicles.geo import Home
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m agents", description="The companion computer of vehicle N.")
+    p.add_argument("--id", type=int, default=0, help="vehicle index N (system id N+1)")
+    p.add_argument("--bus", required=True, metavar="ENDPOINT", help="the run's Zenoh router, tcp/HOST:PORT")
+    p.add_argument("--run", default="run", help="the run's key prefix swarm/RUN/ (default: run)")
+    p.add_argument("--bind", type=_address, help="HOST:PORT the telemetry arrives on (default 127.0.0.1:14540+N)")
+    p.add_argument("--vehicle", type=_address, help="the vehicle's HOST:PORT (default 127.0.0.1:14580+N)")
+    p.add_argument("--origin", type=_home, default=Home(), help="LAT,LON,ALT of the scenario frame's origin")
+    p.add_argument("--altitude", type=float, default=10.0, help="flight height above home, m")
+    p.add_argument("--policy", default="builtin:pace", help="builtin:NAME or a policy file")
+    p.add_argument("--max-speed", type=float, default=1.0, help="m/s")
+    p.add_argument("--observation-range", type=float, default=50.0, help="m")
+    p.add_argument("--neighbours", type=int, default=2, help="k nearest neighbours observed")
+    p.add_argument("--decision-hz", type=float, default=10.0)
+    p.add_argument("--realtime", action="store_true", help="wall clock instead of the harness's lockstep ticks")
+    p.add_argument("--epoch-ns", type=int, default=0, help="with --realtime: the run's t = 0 as Unix ns")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()
+    from agents.process import AgentConfig, AgentNode
+
+    args = build_parser().parse_args(argv)
+    try:
+        config = AgentConfig(
+            id=args.id, bus=args.bus, run=args.run, bind=args.bind or ("127.0.0.1", 14540 + args.id),
+            vehicle=args.vehicle or ("127.0.0.1", 14580 + args.id), origin=args.origin, altitude_m=args.altitude,
+            policy=args.policy, max_speed=args.max_speed, observation_range_m=args.observation_range,
+            neighbours=args.neighbours, decision_hz=args.decision_hz, lockstep=not args.realtime,
+            epoch_ns=args.epoch_ns)
+        node = AgentNode(config)
+    except (ConfigError, ValueError, OSError, HarnessError) as exc:
+        print(f"agent: {exc}", file=sys.stderr)
+        return 2
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: node.stop())
+    try:
+        node.run()
+    except HarnessError as exc:
+        print(exc, file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,245 @@
+"""The companion computer's side of the MAVLink link: it learns its vehicle's state from the
+telemetry and takes the vehicle from the ground into velocity-controlled flight the standard way.
+
+PX4: set the stream rate, ask for home, arm, NAV_TAKEOFF (altitude AMSL), wait for the altitude,
+stream setpoints, DO_SET_MODE OFFBOARD, then a velocity setpoint every decision. ArduPilot:
+GUIDED first, arm, NAV_TAKEOFF (relative altitude), wait, setpoints (no mode switch: GUIDED takes
+them). Commands follow the MAVLink command protocol: resent when no COMMAND_ACK comes within
+``ACK_TIMEOUT_S``, retried after a refusal (arming is refused while the estimator settles).
+
+Time is the vehicle's (``now_ns`` given by the caller: the tick in lockstep, the telemetry's
+time on the wall clock), so a lockstep run is repeatable.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from vehicles.geo import Home
+from vehicles.personas import Mode, Persona, persona_of_autopilot
+
+M = mavlink
+NS = 1_000_000_000
+COMPONENT_ID = M.MAV_COMP_ID_ONBOARD_COMPUTER
+VELOCITY_ONLY = 0b0000_1101_1100_0111
+"""type_mask 3527: use vx, vy, vz; ignore position, acceleration, yaw and yaw rate."""
+ACK_TIMEOUT_S = 1.0
+RETRY_AFTER_S = 0.5
+MAX_ATTEMPTS = 30
+ALTITUDE_TOLERANCE_M = 0.5
+STREAM_BEFORE_OFFBOARD = 5
+"""Setpoints sent before asking for OFFBOARD (PX4 refuses the switch without a stream)."""
+CLIMB_GAIN = 1.0
+"""1/s: vertical speed per metre of altitude error while flying at the scenario's height."""
+MAX_CLIMB = 1.0
+
+
+class Phase(enum.Enum):
+    CONNECTING = "connecting"
+    CONFIGURING = "configuring"
+    ARMING = "arming"
+    TAKING_OFF = "taking_off"
+    ENTERING_OFFBOARD = "entering_offboard"
+    FLYING = "flying"
+    FAILED = "failed"
+
+
+@dataclass
+class _Command:
+    command: int
+    params: tuple[float, ...]
+    sent_ns: int | None = None
+    attempts: int = 0
+    refused_ns: int | None = None
+
+
+@dataclass
+class OwnState:
+    """What the telemetry says, in the vehicle's local NED frame (origin: home)."""
+
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    time_ns: int = -1
+    """Time of the newest LOCAL_POSITION_NED; -1 before the first."""
+    home_ne: tuple[float, float] | None = None
+    """Home in the scenario frame, from HOME_POSITION."""
+    home_alt_m: float = 0.0
+    armed: bool = False
+    mode: Mode | None = None
+
+
+class Companion:
+    """Args:
+        mav: the link's codec (this end's system/component ids).
+        target_system: the vehicle's system id.
+        origin: the scenario frame's origin (to place home in it).
+        altitude_m: flight height above home.
+        period_s: decision period; also the LOCAL_POSITION_NED interval asked for.
+    """
+
+    def __init__(self, mav: mavlink.MAVLink, target_system: int, origin: Home, altitude_m: float,
+                 period_s: float) -> None:
+        self.mav = mav
+        self.target_system = target_system
+        self.origin = origin
+        self.altitude_m = altitude_m
+        self.period_ns = int(round(period_s * NS))
+        self.phase = Phase.CONNECTING
+        self.failure = ""
+        self.state = OwnState()
+        self.persona: Persona | None = None
+        self._commands: deque[_Command] = deque()
+        self._asked_offboard = False
+        self._streamed = 0
+        self._last_heartbeat_ns: int | None = None
+        self.command_ne = np.zeros(2)
+        """The velocity last commanded (north, east), m/s."""
+
+    # ------------------------------------------------------------------ input
+    def ingest(self, msg: mavlink.MAVLink_message) -> None:
+        if msg.get_srcSystem() != self.target_system:
+            return
+        kind = msg.get_type()
+        if kind == "LOCAL_POSITION_NED":
+            s = self.state
+            s.position = np.array([msg.x, msg.y, msg.z])
+            s.velocity = np.array([msg.vx, msg.vy, msg.vz])
+            s.time_ns = msg.time_boot_ms * 1_000_000
+        elif kind == "HEARTBEAT" and msg.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1:
+            self._on_heartbeat(msg)
+        elif kind == "HOME_POSITION":
+            north, east, _ = self.origin.to_local(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+            self.state.home_ne = (north, east)
+            self.state.home_alt_m = msg.altitude * 1e-3
+        elif kind == "COMMAND_ACK":
+            self._on_ack(msg)
+
+    def _on_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
+        if self.persona is None:
+            self.persona = persona_of_autopilot(msg.autopilot)
+            if self.persona is None:
+                self._fail(f"unknown autopilot {msg.autopilot}")
+                return
+        self.state.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+        self.state.mode = self.persona.mode_from_custom_mode(msg.custom_mode)
+
+    def _on_ack(self, msg: mavlink.MAVLink_message) -> None:
+        if not self._commands or self._commands[0].command != msg.command:
+            return
+        head = self._commands[0]
+        if msg.result == M.MAV_RESULT_ACCEPTED:
+            self._commands.popleft()
+        elif msg.result == M.MAV_RESULT_IN_PROGRESS:
+            head.sent_ns = None if head.sent_ns is None else head.sent_ns + self.period_ns
+        else:
+            head.refused_ns = head.sent_ns if head.sent_ns is not None else 0
+
+    # ------------------------------------------------------------------ output
+    @property
+    def flying(self) -> bool:
+        return self.phase is Phase.FLYING
+
+    def position_ne(self) -> np.ndarray | None:
+        """Own position in the scenario frame, or None before home and a position are known."""
+        s = self.state
+        if s.home_ne is None or s.time_ns < 0:
+            return None
+        return np.array([s.home_ne[0] + s.position[0], s.home_ne[1] + s.position[1]])
+
+    def release_payload(self) -> None:
+        """Queue DO_GRIPPER release (the payload drop-off)."""
+        self._commands.append(_Command(M.MAV_CMD_DO_GRIPPER, (1, M.GRIPPER_ACTION_RELEASE)))
+
+    def step(self, now_ns: int, velocity_ne: np.ndarray | None) -> list[mavlink.MAVLink_message]:
+        """Advance the start-up sequence and return what to send now; ``velocity_ne`` is the
+        policy's command, used once flying."""
+        out: list[mavlink.MAVLink_message] = []
+        if self._last_heartbeat_ns is None or now_ns - self._last_heartbeat_ns >= NS:
+            self._last_heartbeat_ns = now_ns
+            out.append(self.mav.heartbeat_encode(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                 M.MAV_STATE_ACTIVE))
+        if self.phase is not Phase.FAILED:
+            self._advance(now_ns)
+        out.extend(self._setpoints(velocity_ne))
+        out.extend(self._command_out(now_ns))
+        return out
+
+    def _advance(self, now_ns: int) -> None:
+        s, p = self.state, self.persona
+        if self.phase is Phase.CONNECTING and p is not None:
+            self._enter(Phase.CONFIGURING)
+            self._queue(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.period_ns / 1000)
+            self._queue(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
+            if p.takeoff_needs_guided:
+                self._queue(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                            *p.set_mode_params(Mode.OFFBOARD))
+        elif self.phase is Phase.CONFIGURING and not self._commands and s.home_ne is not None:
+            self._enter(Phase.ARMING)
+            self._queue(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        elif self.phase is Phase.ARMING and not self._commands:
+            self._enter(Phase.TAKING_OFF)
+            alt = self.altitude_m + (s.home_alt_m if p.name == "px4" else 0.0)  # PX4: AMSL, ArduPilot: relative
+            self._queue(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, alt)
+        elif self.phase is Phase.TAKING_OFF and not self._commands and -s.position[2] >= \
+                self.altitude_m - ALTITUDE_TOLERANCE_M:
+            self._enter(Phase.ENTERING_OFFBOARD)
+            if p.setpoints_need_offboard_mode:
+                self._enter(Phase.FLYING)  # GUIDED already takes setpoints
+        elif self.phase is Phase.ENTERING_OFFBOARD and self._streamed >= STREAM_BEFORE_OFFBOARD:
+            if not self._asked_offboard:
+                self._asked_offboard = True
+                self._queue(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                            *p.set_mode_params(Mode.OFFBOARD))
+            elif not self._commands:
+                self._enter(Phase.FLYING)
+
+    def _enter(self, phase: Phase) -> None:
+        self.phase = phase
+
+    def _fail(self, reason: str) -> None:
+        self.phase, self.failure = Phase.FAILED, reason
+
+    def _queue(self, command: int, *params: float) -> None:
+        self._commands.append(_Command(command, tuple(params) + (0.0,) * (7 - len(params))))
+
+    def _setpoints(self, velocity_ne: np.ndarray | None) -> list[mavlink.MAVLink_message]:
+        if self.phase is Phase.ENTERING_OFFBOARD:
+            self._streamed += 1
+            return [self._velocity_setpoint(np.zeros(2))]
+        if self.phase is Phase.FLYING:
+            return [self._velocity_setpoint(np.zeros(2) if velocity_ne is None else velocity_ne)]
+        return []
+
+    def _velocity_setpoint(self, velocity_ne: np.ndarray) -> mavlink.MAVLink_message:
+        self.command_ne = np.asarray(velocity_ne, dtype=float)
+        z_error = self.state.position[2] + self.altitude_m  # down is positive: > 0 means too low
+        vz = -max(-MAX_CLIMB, min(MAX_CLIMB, CLIMB_GAIN * z_error))
+        return self.mav.set_position_target_local_ned_encode(
+            max(self.state.time_ns, 0) // 1_000_000, self.target_system, M.MAV_COMP_ID_AUTOPILOT1,
+            M.MAV_FRAME_LOCAL_NED, VELOCITY_ONLY, 0, 0, 0, float(self.command_ne[0]), float(self.command_ne[1]),
+            vz, 0, 0, 0, 0, 0)
+
+    def _command_out(self, now_ns: int) -> list[mavlink.MAVLink_message]:
+        if not self._commands:
+            return []
+        head = self._commands[0]
+        if head.refused_ns is not None:
+            if now_ns - head.refused_ns < RETRY_AFTER_S * NS:
+                return []
+            head.refused_ns, head.sent_ns = None, None
+        if head.sent_ns is not None and now_ns - head.sent_ns < ACK_TIMEOUT_S * NS:
+            return []
+        if head.attempts >= MAX_ATTEMPTS:
+            self._fail(f"command {head.command} not accepted after {head.attempts} attempts")
+            self._commands.clear()
+            return []
+        head.attempts += 1
+        head.sent_ns = now_ns
+        return [self.mav.command_long_encode(self.target_system, M.MAV_COMP_ID_AUTOPILOT1, head.command,
+                                             min(head.attempts - 1, 255), *head.params)]

@@ -1,0 +1,174 @@
+"""The agent process: the companion computer of vehicle i.
+
+Each decision it takes its own state from the vehicle's MAVLink telemetry, the states its
+neighbours published at the previous tick (delivered by the harness's radio medium as
+``agent/<i>/tick``), keeps the k nearest within its observation range, runs its policy, sends a
+velocity setpoint to the vehicle and publishes its own state (``agent/<i>/state``).
+
+Lockstep: per tick, wait for the tick message, then for exactly one datagram from the vehicle
+(its telemetry of this tick); decide; send exactly one datagram (the vehicle's next tick, even
+if empty); publish the state (the harness's acknowledgement). Real time: decide on each
+LOCAL_POSITION_NED with the newest tick message.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.companion import COMPONENT_ID, Companion
+from agents.observation import observe
+from agents.policy import Policy, load_policy
+from harness import bus
+from harness.errors import HarnessError
+from harness.recording import canonical_json
+from vehicles.geo import Home
+from vehicles.link import MAX_PAYLOAD, PACK_BYTES, Address, MavlinkLink
+
+POLL_S = 0.2
+"""Longest single wait, so that a stop request is seen promptly."""
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """One agent process."""
+
+    id: int
+    bus: str
+    """The run's Zenoh router endpoint."""
+    run: str = "run"
+    bind: Address = ("127.0.0.1", 14540)
+    """Where the vehicle's telemetry arrives (PX4's offboard port 14540+id by default)."""
+    vehicle: Address = ("127.0.0.1", 14580)
+    origin: Home = field(default_factory=Home)
+    altitude_m: float = 10.0
+    policy: str = "builtin:pace"
+    max_speed: float = 1.0
+    observation_range_m: float = 50.0
+    neighbours: int = 2
+    decision_hz: float = 10.0
+    lockstep: bool = True
+    epoch_ns: int = 0
+    """On the wall clock: the run's t = 0 (``time.time_ns()``); states are stamped against it."""
+    tick_timeout_s: float = 30.0
+    """Longest wait for the harness or the vehicle in lockstep before giving up."""
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.id <= 253:
+            raise ValueError(f"id must be in 0..253, got {self.id}")
+        if not (self.max_speed > 0 and self.observation_range_m > 0 and self.decision_hz > 0):
+            raise ValueError("max_speed, observation_range_m and decision_hz must be > 0")
+        if self.neighbours < 0:
+            raise ValueError("neighbours must be >= 0")
+
+    @property
+    def system_id(self) -> int:
+        return self.id + 1
+
+
+class AgentNode:
+    def __init__(self, config: AgentConfig, policy: Policy | None = None) -> None:
+        self.config = config
+        self.policy = policy if policy is not None else load_policy(config.policy, config.max_speed)
+        self.keys = bus.Keys(config.run)
+        pack = MAX_PAYLOAD if config.lockstep else PACK_BYTES
+        self.link = MavlinkLink(config.system_id, COMPONENT_ID, config.bind, config.vehicle, pack_bytes=pack)
+        self.companion = Companion(self.link.mav, config.system_id, config.origin, config.altitude_m,
+                                   1.0 / config.decision_hz)
+        self.target = np.zeros(2)
+        self.stopping = False
+        self._session = bus.open_session(config.bus)
+        self._ticks = bus.Inbox(self._session, self.keys.agent(config.id, "tick"))
+        self._state = bus.Publisher(self._session, self.keys.agent(config.id, "state"))
+        self._token = bus.declare_alive(self._session, self.keys, "agent", config.id)
+        self._tick: dict | None = None
+
+    def stop(self) -> None:
+        self.stopping = True
+
+    def run(self) -> None:
+        try:
+            (self._run_lockstep if self.config.lockstep else self._run_realtime)()
+        finally:
+            self._token.undeclare()
+            self._session.close()
+            self.link.close()
+
+    # ------------------------------------------------------------------ loops
+    def _run_lockstep(self) -> None:
+        while not self.stopping:
+            tick = self._wait(lambda: self._next_tick(), "the harness's tick")
+            if tick is None:
+                return
+            if not self._wait(lambda: self.link.receive_one(self.companion.ingest, POLL_S), "the vehicle's telemetry"):
+                return
+            self._decide(tick["t_ns"], tick)
+            self.link.flush(always=True)
+
+    def _run_realtime(self) -> None:
+        while not self.stopping:
+            before = self.companion.state.time_ns
+            self.link.receive_one(self.companion.ingest, POLL_S)
+            for received in self._ticks.drain():
+                self._tick = json.loads(received.payload)
+            if self.companion.state.time_ns not in (before, -1):
+                self._decide(time.time_ns() - self.config.epoch_ns, self._tick)
+                self.link.flush()
+
+    def _next_tick(self) -> dict | None:
+        try:
+            return json.loads(self._ticks.get(POLL_S).payload)
+        except bus.BusTimeout:
+            return None
+
+    def _wait(self, attempt, what: str):
+        """Repeat ``attempt`` (a wait of at most POLL_S) until it yields, a stop, or the timeout."""
+        for _ in range(max(1, math.ceil(self.config.tick_timeout_s / POLL_S))):
+            if self.stopping:
+                return None
+            result = attempt()
+            if result:
+                return result
+        raise HarnessError(f"agent {self.config.id}: no {what} for {self.config.tick_timeout_s:g} s")
+
+    # ------------------------------------------------------------------ one decision
+    def _decide(self, now_ns: int, tick: dict | None) -> None:
+        if tick is not None:
+            self.target = np.asarray(tick["target"], dtype=float)
+            if "drop_payload" in tick["events"]:
+                self.companion.release_payload()
+        position = self.companion.position_ne()
+        command = None
+        if position is not None and self.companion.flying:
+            command = self._act(position, [] if tick is None else tick["neighbours"])
+        for msg in self.companion.step(now_ns, command):
+            self.link.send(msg)
+        self._state.put(now_ns, canonical_json(self._state_message(now_ns, position)))
+
+    def _act(self, position: np.ndarray, neighbours: list[dict]) -> np.ndarray:
+        c, m = self.config, max(1, len(neighbours))
+        pos, vel, rem = np.zeros((1, m, 2)), np.zeros((1, m, 2)), np.zeros((1, m))
+        valid = np.zeros((1, m), dtype=bool)
+        for j, n in enumerate(neighbours):
+            pos[0, j], vel[0, j], rem[0, j], valid[0, j] = n["position"], n["velocity"], n["remaining_m"], True
+        obs = observe(position[None], self.companion.state.velocity[None, :2], self.target[None], pos, vel, rem,
+                      valid, c.neighbours, c.observation_range_m)
+        return self.policy.act(obs)[0]
+
+    def _state_message(self, now_ns: int, position: np.ndarray | None) -> dict:
+        s = self.companion.state
+        known = position is not None
+        return {
+            "t_ns": now_ns,
+            "id": self.config.id,
+            "position": [float(x) for x in position] if known else [0.0, 0.0],
+            "velocity": [float(s.velocity[0]), float(s.velocity[1])],
+            "altitude_m": float(-s.position[2]),
+            "remaining_m": float(np.hypot(*(self.target - position))) if known else 0.0,
+            "phase": self.companion.phase.value,
+            "command": [float(x) for x in self.companion.command_ne],
+        }

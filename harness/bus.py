@@ -1,0 +1,184 @@
+"""The Zenoh bus of one run: sessions, keys, stamped publishing and queue-backed inboxes.
+
+Topology: the harness opens the run's only router (``mode: router`` on an explicit
+``tcp/127.0.0.1:PORT``); every child opens a client session to it, so every message crosses
+that one router. That is what the lockstep protocol relies on: the router forwards each link's
+messages in order, so a message a child published before its acknowledgement reaches every
+subscriber before anything the harness publishes after receiving that acknowledgement.
+Multicast scouting is off: one run never hears another.
+
+Every payload is stamped with its simulated time (nanoseconds, 8-byte little-endian Zenoh
+attachment), so the recorder never parses a payload to learn its log time.
+
+Zenoh callbacks only hand the sample to a ``queue.SimpleQueue``; all work happens on the
+owner's loop (``Inbox.get``), as the Zenoh documentation requires.
+"""
+
+from __future__ import annotations
+
+import queue
+import struct
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from harness.errors import HarnessError
+
+STAMP = struct.Struct("<q")
+
+
+class BusTimeout(HarnessError):
+    """Nothing arrived on an inbox in time."""
+
+
+@dataclass(frozen=True)
+class Keys:
+    """The run's key space: ``swarm/<run>/<role>/<id>/<stream>``."""
+
+    run: str
+
+    @property
+    def prefix(self) -> str:
+        return f"swarm/{self.run}"
+
+    @property
+    def everything(self) -> str:
+        return f"{self.prefix}/**"
+
+    @property
+    def clock(self) -> str:
+        return f"{self.prefix}/clock"
+
+    @property
+    def event(self) -> str:
+        return f"{self.prefix}/event"
+
+    def vehicle(self, index: int | str, stream: str) -> str:
+        return f"{self.prefix}/vehicle/{index}/{stream}"
+
+    def agent(self, index: int | str, stream: str) -> str:
+        return f"{self.prefix}/agent/{index}/{stream}"
+
+    def alive(self, role: str, index: int | str) -> str:
+        """Liveliness token of a process (not a message: subscribers of ``everything`` do not see it)."""
+        return f"{self.prefix}/alive/{role}/{index}"
+
+
+def config(endpoint: str, router: bool) -> zenoh.Config:
+    """A session for the run's router (``router=True``, listening on ``endpoint``) or a client of it."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"router"' if router else '"client"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints" if router else "connect/endpoints", f'["{endpoint}"]')
+    if not router:
+        conf.insert_json5("listen/endpoints", "[]")
+    return conf
+
+
+def open_session(endpoint: str, router: bool = False) -> zenoh.Session:
+    """Open a session (use it as a context manager: ``with open_session(...) as s:``)."""
+    try:
+        return zenoh.open(config(endpoint, router))
+    except zenoh.ZError as exc:
+        raise HarnessError(f"cannot open a Zenoh session on {endpoint}: {exc}") from None
+
+
+def stamp_of(sample: zenoh.Sample) -> int:
+    """The simulated time a sample was stamped with (ns); -1 when it carries none."""
+    att = sample.attachment
+    if att is None:
+        return -1
+    raw = att.to_bytes()
+    return STAMP.unpack(raw)[0] if len(raw) == STAMP.size else -1
+
+
+class Publisher:
+    """Publishes stamped payloads on one key, without batching delay (``express``)."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self.key = key
+        self._pub = session.declare_publisher(key, express=True, congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def put(self, time_ns: int, payload: bytes) -> None:
+        self._pub.put(payload, attachment=STAMP.pack(time_ns))
+
+    def close(self) -> None:
+        self._pub.undeclare()
+
+
+@dataclass(frozen=True)
+class Received:
+    key: str
+    time_ns: int
+    payload: bytes
+
+
+class Inbox:
+    """Samples on ``keys`` (wildcards allowed), queued by the callback, taken on the owner's loop."""
+
+    def __init__(self, session: zenoh.Session, *keys: str) -> None:
+        self.key = ", ".join(keys)
+        self._queue: queue.SimpleQueue[Received] = queue.SimpleQueue()
+        put = self._queue.put
+
+        def hand_over(sample: zenoh.Sample) -> None:
+            put(Received(str(sample.key_expr), stamp_of(sample), sample.payload.to_bytes()))
+
+        self._subs = [session.declare_subscriber(key, hand_over) for key in keys]
+
+    def get(self, timeout_s: float | None = None) -> Received:
+        """The next sample; ``BusTimeout`` after ``timeout_s`` seconds (None: wait forever)."""
+        try:
+            return self._queue.get(timeout=timeout_s)
+        except queue.Empty:
+            raise BusTimeout(f"nothing on {self.key} for {timeout_s} s") from None
+
+    def drain(self) -> list[Received]:
+        """Everything queued now, without waiting."""
+        out = []
+        while True:
+            try:
+                out.append(self._queue.get_nowait())
+            except queue.Empty:
+                return out
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+
+
+class Presence:
+    """Which processes of the run are alive, from their liveliness tokens."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys) -> None:
+        self._queue: queue.SimpleQueue[tuple[str, bool]] = queue.SimpleQueue()
+        self.alive: set[str] = set()
+        put = self._queue.put
+        self._sub = session.liveliness().declare_subscriber(
+            f"{keys.prefix}/alive/**", lambda s: put((str(s.key_expr), s.kind == zenoh.SampleKind.PUT)))
+        self._prefix = f"{keys.prefix}/alive/"
+
+    def update(self, timeout_s: float | None = None) -> bool:
+        """Apply what changed; wait up to ``timeout_s`` for the first change. True if any."""
+        try:
+            changes = [self._queue.get(timeout=timeout_s)]
+        except queue.Empty:
+            return False
+        while True:
+            try:
+                changes.append(self._queue.get_nowait())
+            except queue.Empty:
+                break
+        for key, present in changes:
+            name = key.removeprefix(self._prefix)
+            (self.alive.add if present else self.alive.discard)(name)
+        return True
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+def declare_alive(session: zenoh.Session, keys: Keys, role: str, index: int | str) -> Any:
+    """Announce this process; declare it after its subscribers, so that being seen means being ready."""
+    return session.liveliness().declare_token(keys.alive(role, index))

@@ -1,0 +1,91 @@
+"""Foxglove's well-known schemas (JSON flavour), derived from a run's messages by the recorder.
+
+``foxglove.FrameTransforms`` places each ``uav_<i>`` frame in ``world`` every tick. ``world`` is
+ENU (x east, y north, z up; Foxglove's frames are right-handed and z-up) and the vehicle frames
+are FLU, the conversion mavros uses: roll kept, pitch negated, yaw = pi/2 - heading.
+``foxglove.SceneUpdate`` draws the vehicles (cubes in their own
+frames) and the targets (discs of the goal radius in ``world``). Both carry simulated time in
+their ``timestamp`` fields, which is what the 3D panel places them by.
+"""
+
+from __future__ import annotations
+
+import math
+
+TRANSFORMS_TOPIC = "/foxglove/transforms"
+SCENE_TOPIC = "/foxglove/scene"
+WORLD = "world"
+
+_TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
+_VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
+_QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
+_COLOR = {"type": "object", "properties": {k: {"type": "number"} for k in "rgba"}}
+_POSE = {"type": "object", "properties": {"position": _VEC3, "orientation": _QUAT}}
+_PRIMITIVE = {"type": "object", "properties": {"pose": _POSE, "size": _VEC3, "color": _COLOR}}
+_CYLINDER = {"type": "object", "properties": {"pose": _POSE, "size": _VEC3, "bottom_scale": {"type": "number"},
+                                              "top_scale": {"type": "number"}, "color": _COLOR}}
+
+FRAME_TRANSFORMS_SCHEMA = {
+    "title": "foxglove.FrameTransforms", "type": "object",
+    "properties": {"transforms": {"type": "array", "items": {"type": "object", "properties": {
+        "timestamp": _TIME, "parent_frame_id": {"type": "string"}, "child_frame_id": {"type": "string"},
+        "translation": _VEC3, "rotation": _QUAT}}}},
+}
+SCENE_UPDATE_SCHEMA = {
+    "title": "foxglove.SceneUpdate", "type": "object",
+    "properties": {
+        "deletions": {"type": "array", "items": {"type": "object"}},
+        "entities": {"type": "array", "items": {"type": "object", "properties": {
+            "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"}, "lifetime": _TIME,
+            "frame_locked": {"type": "boolean"}, "cubes": {"type": "array", "items": _PRIMITIVE},
+            "cylinders": {"type": "array", "items": _CYLINDER}}}}},
+}
+SCHEMAS = {TRANSFORMS_TOPIC: ("foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA),
+           SCENE_TOPIC: ("foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA)}
+
+
+def stamp(t_ns: int) -> dict:
+    return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
+
+
+def frame(index: int) -> str:
+    return f"uav_{index}"
+
+
+def transforms(t_ns: int, truths: dict[int, dict]) -> dict:
+    """world -> uav_i for every vehicle (truth messages by vehicle index)."""
+    out = []
+    for i in sorted(truths):
+        n, e, d = truths[i]["position"]
+        roll, pitch, yaw = truths[i]["attitude"]
+        out.append({"timestamp": stamp(t_ns), "parent_frame_id": WORLD, "child_frame_id": frame(i),
+                    "translation": {"x": e, "y": n, "z": -d}, "rotation": _quaternion_enu(roll, pitch, yaw)})
+    return {"transforms": out}
+
+
+def scene(t_ns: int, vehicles: list[int], targets: dict[int, list[float]], goal_radius_m: float) -> dict:
+    """Vehicles as cubes in their frames, targets as goal-radius discs in world."""
+    entities = [{"timestamp": stamp(t_ns), "frame_id": frame(i), "id": f"vehicle/{i}", "lifetime": stamp(0),
+                 "frame_locked": True, "cylinders": [],
+                 "cubes": [{"pose": _pose(0.0, 0.0, 0.0), "size": {"x": 0.5, "y": 0.5, "z": 0.15},
+                            "color": {"r": 0.1, "g": 0.4, "b": 0.9, "a": 1.0}}]} for i in vehicles]
+    entities += [{"timestamp": stamp(t_ns), "frame_id": WORLD, "id": f"target/{i}", "lifetime": stamp(0),
+                  "frame_locked": False, "cubes": [],
+                  "cylinders": [{"pose": _pose(e, n, 0.05), "size": {"x": 2 * goal_radius_m, "y": 2 * goal_radius_m,
+                                                                      "z": 0.1},
+                                 "bottom_scale": 1.0, "top_scale": 1.0,
+                                 "color": {"r": 0.1, "g": 0.8, "b": 0.2, "a": 0.4}}]}
+                 for i, (n, e) in sorted(targets.items())]
+    return {"deletions": [], "entities": entities}
+
+
+def _pose(x: float, y: float, z: float) -> dict:
+    return {"position": {"x": x, "y": y, "z": z}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+
+
+def _quaternion_enu(roll: float, pitch: float, yaw: float) -> dict:
+    """Body attitude from NED roll/pitch/yaw (FRD body) to ENU (FLU body), as a quaternion."""
+    r, p, y = roll / 2, -pitch / 2, (math.pi / 2 - yaw) / 2
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return {"w": cr * cp * cy + sr * sp * sy, "x": sr * cp * cy - cr * sp * sy,
+            "y": cr * sp * cy + sr * cp * sy, "z": cr * cp * sy - sr * sp * cy}

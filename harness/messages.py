@@ -1,0 +1,72 @@
+"""The messages of a run's bus and their JSON schemas (the recorder writes one per channel).
+
+Every JSON message carries ``t_ns``, its simulated time in nanoseconds, the same value as the
+bus stamp and the recording's log time. Positions and velocities are metres and metres per
+second in the scenario's frame: north, east (and down) of the environment's centre.
+
+Raw MAVLink streams (``vehicle/<i>/mavlink/in`` and ``/out``) carry the datagrams of a
+vehicle's link as they crossed it: whole MAVLink 2 frames back to back, message encoding
+``mavlink2`` (not a well-known MCAP encoding; described by the schema name).
+"""
+
+from __future__ import annotations
+
+import fnmatch
+from typing import Any
+
+MAVLINK_ENCODING = "mavlink2"
+MAVLINK_SCHEMA = "mavlink.v2.frames"
+"""Schema name of raw link channels: MAVLink 2 frames concatenated, as one UDP datagram."""
+
+_NUM = {"type": "number"}
+_INT = {"type": "integer"}
+_STR = {"type": "string"}
+_BOOL = {"type": "boolean"}
+
+
+def _vec(n: int, what: str) -> dict:
+    return {"type": "array", "items": _NUM, "minItems": n, "maxItems": n, "description": what}
+
+
+def _obj(title: str, props: dict[str, dict], description: str) -> dict:
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "description": description,
+            "type": "object", "properties": {"t_ns": {**_INT, "description": "simulated time, ns"}, **props},
+            "required": ["t_ns", *props]}
+
+
+NEIGHBOUR = {"type": "object", "properties": {
+    "id": _INT, "t_ns": _INT, "position": _vec(2, "north, east (m)"), "velocity": _vec(2, "north, east (m/s)"),
+    "remaining_m": _NUM}, "required": ["id", "t_ns", "position", "velocity", "remaining_m"]}
+
+SCHEMAS: dict[str, tuple[str, dict]] = {
+    "clock": ("swarm.Clock", _obj("Clock", {"tick": _INT}, "The lockstep clock: tick k starts at t_ns = k * period.")),
+    "event": ("swarm.Event", _obj("Event", {"kind": _STR, "name": _STR, "detail": {"type": "object"}},
+                                  "Process starts and exits, timeline events, the run's outcome.")),
+    "vehicle/*/truth": ("swarm.VehicleTruth", _obj("VehicleTruth", {
+        "position": _vec(3, "north, east, down (m)"), "velocity": _vec(3, "north, east, down (m/s)"),
+        "attitude": _vec(3, "roll, pitch, yaw (rad)"), "armed": _BOOL, "mode": _STR, "on_ground": _BOOL,
+        "payload_kg": _NUM}, "Ground truth of one emulated vehicle (for scoring and the recording, never agents).")),
+    "agent/*/state": ("swarm.AgentState", _obj("AgentState", {
+        "id": _INT, "position": _vec(2, "north, east (m)"), "velocity": _vec(2, "north, east (m/s)"),
+        "altitude_m": _NUM, "remaining_m": _NUM, "phase": _STR, "command": _vec(2, "commanded velocity (m/s)")},
+        "What agent i knows of itself (from its vehicle's MAVLink) and last commanded.")),
+    "agent/*/tick": ("swarm.AgentTick", _obj("AgentTick", {
+        "tick": _INT, "target": _vec(2, "north, east (m)"), "events": {"type": "array", "items": _STR},
+        "neighbours": {"type": "array", "items": NEIGHBOUR}},
+        "Agent i's input for one tick: its target and the states it heard at the previous tick.")),
+}
+"""Key pattern (after ``swarm/<run>/``) -> (schema name, JSON schema)."""
+
+
+def schema_for(relative_key: str) -> tuple[str, dict | None, str]:
+    """(schema name, JSON schema or None, message encoding) of a key below the run prefix."""
+    if fnmatch.fnmatchcase(relative_key, "vehicle/*/mavlink/*"):
+        return MAVLINK_SCHEMA, None, MAVLINK_ENCODING
+    for pattern, (name, schema) in SCHEMAS.items():
+        if fnmatch.fnmatchcase(relative_key, pattern):
+            return name, schema, "json"
+    return "swarm.Unknown", {"type": "object"}, "json"
+
+
+def event(t_ns: int, kind: str, name: str, **detail: Any) -> dict:
+    return {"t_ns": t_ns, "kind": kind, "name": name, "detail": detail}

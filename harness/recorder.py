@@ -1,0 +1,131 @@
+"""The recorder process: every message under ``swarm/<run>/`` into one MCAP file.
+
+``python -m harness.recorder --bus EP --run R --out FILE [--metadata JSON] [--attach NAME=PATH]``
+
+Messages are buffered and written in (log time, topic) order, two clock ticks behind the
+harness's clock: by the lockstep protocol everything stamped before tick k-1 has arrived when
+the clock of tick k does, so the file's message order is the same in every run. Foxglove's
+transforms and scene are derived from the vehicles' truth and the agents' targets as each tick
+is written. Facts that differ between runs arrive on ``swarm/<run>/@meta`` (a verbatim chunk:
+no ``**`` subscriber sees it) and become metadata records. SIGINT or SIGTERM: write what is
+buffered, the metadata, and the summary; a SIGKILL loses at most the open chunk.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+from harness import bus, foxglove
+from harness.messages import schema_for
+from harness.recording import Recorder, canonical_json
+
+POLL_S = 0.2
+
+
+class RunRecorder:
+    """Args:
+        recorder: the open MCAP file.
+        keys: the run's key space.
+        goal_radius_m: drawn around the targets in the scene.
+    """
+
+    def __init__(self, recorder: Recorder, keys: bus.Keys, goal_radius_m: float) -> None:
+        self.out = recorder
+        self.keys = keys
+        self.goal_radius_m = goal_radius_m
+        self._buffer: list[tuple[int, str, bytes]] = []
+        self._clocks: list[int] = []
+        self._targets: dict[int, list[float]] = {}
+        self.written = 0
+        for topic, (name, schema) in foxglove.SCHEMAS.items():
+            recorder.channel(topic, name, schema)
+
+    def take(self, received: bus.Received) -> None:
+        if received.key.endswith("/@meta"):
+            meta = json.loads(received.payload)
+            self.out.metadata(meta["name"], meta["values"])
+            return
+        self._buffer.append((received.time_ns, received.key, received.payload))
+        if received.key == self.keys.clock:
+            self._clocks.append(received.time_ns)
+            if len(self._clocks) >= 2:
+                self.flush(before_ns=self._clocks[-2])
+
+    def flush(self, before_ns: int | None = None) -> None:
+        """Write buffered messages stamped before ``before_ns`` (all when None), in order."""
+        if before_ns is None:
+            ready, self._buffer = self._buffer, []
+        else:
+            ready = [m for m in self._buffer if m[0] < before_ns]
+            self._buffer = [m for m in self._buffer if m[0] >= before_ns]
+        ready.sort(key=lambda m: (m[0], m[1]))
+        by_time: dict[int, dict[int, dict]] = defaultdict(dict)
+        prefix = self.keys.prefix + "/"
+        for t_ns, key, data in ready:
+            relative = key.removeprefix(prefix)
+            name, schema, encoding = schema_for(relative)
+            self.out.channel(key, name, schema, encoding)
+            self.out.write(key, t_ns, data)
+            self.written += 1
+            role, _, rest = relative.partition("/")
+            index, _, stream = rest.partition("/")
+            if role == "vehicle" and stream == "truth":
+                by_time[t_ns][int(index)] = json.loads(data)
+            elif role == "agent" and stream == "tick":
+                self._targets[int(index)] = json.loads(data)["target"]
+        for t_ns in sorted(by_time):
+            self._derive(t_ns, by_time[t_ns])
+
+    def _derive(self, t_ns: int, truths: dict[int, dict]) -> None:
+        self.out.write(foxglove.TRANSFORMS_TOPIC, t_ns, canonical_json(foxglove.transforms(t_ns, truths)))
+        scene = foxglove.scene(t_ns, sorted(truths), self._targets, self.goal_radius_m)
+        self.out.write(foxglove.SCENE_TOPIC, t_ns, canonical_json(scene))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m harness.recorder", description="Record a run's bus to MCAP.")
+    p.add_argument("--bus", required=True, help="the run's Zenoh router endpoint")
+    p.add_argument("--run", required=True, help="the run's key prefix swarm/RUN/")
+    p.add_argument("--out", required=True, type=Path, help="the .mcap file to write")
+    p.add_argument("--goal-radius", type=float, default=2.0)
+    p.add_argument("--metadata", default="{}", help='JSON {"name": {"key": "value"}} written at the start')
+    p.add_argument("--attach", action="append", default=[], metavar="NAME=PATH", help="a file to attach")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    stopping = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.append(True))
+    keys = bus.Keys(args.run)
+    with Recorder(args.out) as out, bus.open_session(args.bus) as session:
+        for name, values in json.loads(args.metadata).items():
+            out.metadata(name, values)
+        for item in args.attach:
+            name, _, path = item.partition("=")
+            out.attach(name, "application/octet-stream" if not name.endswith(".toml") else "application/toml",
+                       Path(path).read_bytes())
+        rec = RunRecorder(out, keys, args.goal_radius)
+        inbox = bus.Inbox(session, keys.everything, f"{keys.prefix}/@meta")
+        token = bus.declare_alive(session, keys, "recorder", 0)
+        while not stopping:
+            try:
+                rec.take(inbox.get(POLL_S))
+            except bus.BusTimeout:
+                continue
+        for received in inbox.drain():
+            rec.take(received)
+        rec.flush()
+        token.undeclare()
+    print(f"recorder: {rec.written} messages -> {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

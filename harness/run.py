@@ -1,0 +1,325 @@
+"""``swarm run``: start a scenario's processes, drive the clock, act as the radio medium, score.
+
+The lockstep protocol (docs/architecture.md has the whole of it): at tick k (t = k * period)
+the harness publishes ``clock`` and, for each agent, ``agent/<i>/tick`` (its target, one-shot
+events, and the states of the agents within its observation range as they were published at
+tick k-1). Each agent waits for that and for its vehicle's telemetry of t_k, decides, sends one
+datagram to its vehicle and publishes ``agent/<i>/state``. Each vehicle, clocked by its agent's
+datagrams, publishes ``vehicle/<i>/truth`` of t_k+1 (one tick ahead). Tick k+1 starts when the
+harness holds all N states of tick k and all N truths of tick k.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import TextIO
+
+import numpy as np
+
+from harness import bus
+from harness.errors import HarnessError, ProcessError
+from harness.launch import Plan
+from harness.messages import event
+from harness.recording import canonical_json
+from harness.scenario import Scenario, TimelineEvent
+from harness.score import NS, Score
+from harness.supervise import ProcessEvent, Supervisor
+
+START_TIMEOUT_S = 60.0
+POLL_S = 0.2
+AIRBORNE_PHASES = ("taking_off", "entering_offboard", "flying")
+"""Agent phases whose states the medium delivers to neighbours."""
+
+
+class Interrupted(HarnessError):
+    """The run was stopped by a signal (Ctrl-C)."""
+
+
+@dataclass
+class Timeline:
+    """The scenario's events, fired in file order; arrival = all listed vehicles within the goal radius."""
+
+    events: tuple[TimelineEvent, ...]
+    targets: np.ndarray
+    """(N, 2) current targets."""
+    fired: int = 0
+
+    @property
+    def done(self) -> bool:
+        return self.fired == len(self.events)
+
+    def fire(self, t_ns: int, distance: np.ndarray | None, goal_radius_m: float, started: bool) -> list[TimelineEvent]:
+        out = []
+        while not self.done:
+            e = self.events[self.fired]
+            if e.at_s is not None:
+                due = t_ns >= e.at_s * NS
+            else:
+                due = started and distance is not None and bool((distance[list(e.vehicles)] <= goal_radius_m).all())
+            if not due:
+                break
+            self.fired += 1
+            for i, target in zip(e.vehicles, e.targets):
+                self.targets[i] = target
+            out.append(e)
+        return out
+
+
+@dataclass
+class Tick:
+    """What arrived for one tick time."""
+
+    states: dict[int, dict] = field(default_factory=dict)
+    truths: dict[int, dict] = field(default_factory=dict)
+
+
+class SwarmRun:
+    """One run of a plan: ``start`` the processes, ``loop`` the clock, ``summary``."""
+
+    def __init__(self, plan: Plan, session, progress: TextIO | None = sys.stderr) -> None:
+        self.plan = plan
+        self.s: Scenario = plan.scenario
+        self.n = len(self.s.vehicles)
+        self.keys = bus.Keys(plan.run_id)
+        self.session = session
+        self.recorder = Supervisor(self.on_process)
+        """The recorder's supervisor: stopped last, so that it records everyone's exit."""
+        self.supervisor = Supervisor(self.on_process)
+        self.progress = progress
+        self.period_ns = int(round(plan.period_s * NS))
+        self.score = Score(self.s.goal_radius_m)
+        self.timeline = Timeline(self.s.timeline, np.array([v.target for v in self.s.vehicles], dtype=float))
+        self.inbox = bus.Inbox(session, self.keys.agent("*", "state"), self.keys.vehicle("*", "truth"))
+        self.presence = bus.Presence(session, self.keys)
+        self.clock = bus.Publisher(session, self.keys.clock)
+        self.events = bus.Publisher(session, self.keys.event)
+        self.ticks = [bus.Publisher(session, self.keys.agent(i, "tick")) for i in range(self.n)]
+        self.meta = bus.Publisher(session, f"{self.keys.prefix}/@meta")
+        self.arrived: dict[int, Tick] = defaultdict(Tick)
+        self.t_ns = 0
+        self.end_reason = ""
+        self.wall_s = 0.0
+        self._pending_events: dict[int, list[str]] = defaultdict(list)
+        self._last_distance: np.ndarray | None = None
+        self._last_progress = 0.0
+        self._newest = Tick()
+        """Real time: the newest state and truth of everyone."""
+
+    # ------------------------------------------------------------------ start
+    def publish_event(self, kind: str, name: str, **detail) -> None:
+        self.events.put(self.t_ns, canonical_json(event(self.t_ns, kind, name, **detail)))
+
+    def on_process(self, e: ProcessEvent) -> None:
+        detail = {} if e.returncode is None else {"returncode": e.returncode}
+        self.publish_event(f"process_{e.kind}", e.name, **detail)
+
+    def start(self, stopping) -> None:
+        """The recorder, the agents (their ports must be bound when the vehicles send), the vehicles."""
+        p = self.plan
+        self.recorder.start(p.recorder())
+        self._await_alive({"recorder/0"}, stopping)
+        for i in range(self.n):
+            self.supervisor.start(p.agent(i))
+        self._await_alive({f"agent/{i}" for i in range(self.n)}, stopping)
+        for i in range(self.n):
+            self.supervisor.start(p.vehicle(i))
+        self._await_alive({f"vehicle/{i}" for i in range(self.n)}, stopping)
+
+    def _await_alive(self, names: set[str], stopping) -> None:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not names <= self.presence.alive:
+            self._check(stopping)
+            if time.monotonic() > deadline:
+                missing = ", ".join(sorted(names - self.presence.alive))
+                raise ProcessError(f"not ready after {START_TIMEOUT_S:g} s: {missing} (logs in {self.plan.logs})")
+            self.presence.update(POLL_S)
+
+    def _check(self, stopping) -> None:
+        if stopping():
+            raise Interrupted("interrupted")
+        for e in self.recorder.poll() + self.supervisor.poll():
+            raise ProcessError(f"{e.name} exited with code {e.returncode} (log: {self._log(e.name)})")
+
+    def _log(self, name: str) -> str:
+        return str(self.plan.logs / (name.replace("/", "_") + ".log"))
+
+    # ------------------------------------------------------------------ the clock
+    def loop(self, stopping) -> None:
+        """Run ticks until success, the duration limit, a failure or ``stopping()``."""
+        wall0 = time.monotonic()
+        end_ns = int(self.s.duration_s * NS)
+        try:
+            for k in range(end_ns // self.period_ns + 1):
+                self.t_ns = k * self.period_ns
+                self._begin_tick(k)
+                tick = self._collect(stopping) if not self.plan.realtime else self._wait_wall(stopping)
+                self._score(tick)
+                self._show(time.monotonic() - wall0)
+                if self.score.success:
+                    self.end_reason = "success"
+                    break
+            else:
+                self.end_reason = "duration"
+        finally:
+            self.wall_s = time.monotonic() - wall0
+        self.publish_event("run_ended", self.end_reason, success=self.score.success)
+
+    def _begin_tick(self, k: int) -> None:
+        t = self.t_ns
+        self.clock.put(t, canonical_json({"t_ns": t, "tick": k}))
+        started = self.score.mission_start_ns is not None
+        for e in self.timeline.fire(t, self._last_distance, self.s.goal_radius_m, started):
+            self.publish_event("timeline", e.action, vehicles=list(e.vehicles))
+            if e.action == "drop_payload":
+                for i in e.vehicles:
+                    self._pending_events[i].append("drop_payload")
+        previous = self._newest.states if self.plan.realtime else self.arrived.pop(t - self.period_ns, Tick()).states
+        for i, neighbours in enumerate(medium(previous, self.n, self.s.agents.observation_range_m)):
+            msg = {"t_ns": t, "tick": k, "target": [float(x) for x in self.timeline.targets[i]],
+                   "events": self._pending_events.pop(i, []), "neighbours": neighbours}
+            self.ticks[i].put(t, canonical_json(msg))
+
+    def _collect(self, stopping) -> Tick:
+        """Wait until every state and truth of this tick has arrived (lockstep)."""
+        t, waited = self.t_ns, 0.0
+        tick = self.arrived[t]
+        while len(tick.states) < self.n or len(tick.truths) < self.n:
+            try:
+                self._take(self.inbox.get(POLL_S))
+                for r in self.inbox.drain():
+                    self._take(r)
+            except bus.BusTimeout:
+                waited += POLL_S
+                self._check(stopping)
+                if waited > self.plan.tick_timeout_s:
+                    raise ProcessError(self._late(tick)) from None
+        self._check_agents(tick)
+        return tick
+
+    def _take(self, r: bus.Received) -> None:
+        role, index, _ = r.key.removeprefix(self.keys.prefix + "/").split("/", 2)
+        slot = self.arrived[r.time_ns]
+        (slot.states if role == "agent" else slot.truths)[int(index)] = json.loads(r.payload)
+
+    def _late(self, tick: Tick) -> str:
+        agents = sorted(set(range(self.n)) - set(tick.states))
+        vehicles = sorted(set(range(self.n)) - set(tick.truths))
+        return (f"tick at t={self.t_ns / NS:.1f} s: no state from agents {agents}, no truth from vehicles {vehicles} "
+                f"after {self.plan.tick_timeout_s:g} s (logs in {self.plan.logs})")
+
+    def _check_agents(self, tick: Tick) -> None:
+        failed = [i for i, s in tick.states.items() if s["phase"] == "failed"]
+        if failed:
+            raise ProcessError(f"agents {failed} failed to take off (logs: {self._log(f'agent/{failed[0]}')})")
+
+    # ------------------------------------------------------------------ real time
+    def _wait_wall(self, stopping) -> Tick:
+        """Real time: sleep to the tick's wall time, then score the newest of everything."""
+        due = self.plan.epoch_ns + self.t_ns
+        while (left := due - time.time_ns()) > 0:
+            self._check(stopping)
+            time.sleep(min(left / NS, POLL_S))
+        for r in self.inbox.drain():
+            role, index, _ = r.key.removeprefix(self.keys.prefix + "/").split("/", 2)
+            newest = self._newest.states if role == "agent" else self._newest.truths
+            newest[int(index)] = json.loads(r.payload)
+        self._check_agents(self._newest)
+        return self._newest
+
+    # ------------------------------------------------------------------ scoring
+    def _score(self, tick: Tick) -> None:
+        if len(tick.truths) < self.n or len(tick.states) < self.n:
+            return  # real time, before everyone has spoken
+        ids = range(self.n)
+        pos = np.array([tick.truths[i]["position"] for i in ids])
+        vel = np.array([tick.truths[i]["velocity"] for i in ids])
+        airborne = np.array([not tick.truths[i]["on_ground"] for i in ids])
+        flying = np.array([tick.states[i]["phase"] == "flying" for i in ids])
+        command = np.array([tick.states[i]["command"] for i in ids])
+        self.score.update(self.t_ns, pos, vel, airborne, flying, command, self.timeline.targets, self.timeline.done)
+        self._last_distance = np.hypot(*(pos[:, :2] - self.timeline.targets).T)
+        if not self.plan.realtime:
+            self.arrived[self.t_ns] = Tick(states=tick.states)  # the medium's input for the next tick
+
+    def _show(self, wall_s: float) -> None:
+        if self.progress is None or wall_s - self._last_progress < 1.0 or self._last_distance is None:
+            return
+        self._last_progress = wall_s
+        d = self._last_distance
+        rtf = self.t_ns / NS / max(wall_s, 1e-9)
+        print(f"  t={self.t_ns / NS:7.1f} s  {rtf:5.1f}x real time  to goal: max {d.max():6.1f} m, "
+              f"mean {d.mean():6.1f} m", file=self.progress, flush=True)
+
+    def shutdown(self, summary: dict | None) -> None:
+        """Stop the swarm (its exits are recorded), hand over the run's facts, stop the recorder."""
+        self.supervisor.shutdown()
+        if summary is not None:
+            self.publish_facts(summary)
+        self.recorder.shutdown()
+
+    def summary(self) -> dict:
+        out = self.score.summary()
+        sim_s = self.t_ns / NS
+        out.update({"scenario": self.s.name, "seed": self.plan.seed, "clock": "realtime" if self.plan.realtime
+                    else "lockstep", "end": self.end_reason, "simulated_s": sim_s, "wall_s": self.wall_s,
+                    "real_time_factor": sim_s / self.wall_s if self.wall_s > 0 else None})
+        return out
+
+    def publish_facts(self, summary: dict) -> None:
+        """Run-to-run facts into the recording's metadata (not messages)."""
+        import os
+        import platform
+
+        values = {"host": platform.node(), "harness_pid": str(os.getpid()), "wall_s": repr(self.wall_s),
+                  "real_time_factor": repr(summary["real_time_factor"]), "finished_unix_ns": str(time.time_ns())}
+        self.meta.put(self.t_ns, json.dumps({"name": "run_facts", "values": values}).encode())
+        self.meta.put(self.t_ns, json.dumps({"name": "summary", "values": {
+            k: json.dumps(v) for k, v in summary.items()}}).encode())
+
+
+def medium(states: dict[int, dict], n: int, range_m: float) -> list[list[dict]]:
+    """The radio: for each agent, the states of the airborne agents within ``range_m`` of it."""
+    heard = [i for i in sorted(states) if states[i]["phase"] in AIRBORNE_PHASES]
+    out: list[list[dict]] = [[] for _ in range(n)]
+    if not heard:
+        return out
+    pos = np.array([states[i]["position"] for i in heard])
+    d = np.hypot(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
+    packets = [{k: states[j][k] for k in ("id", "t_ns", "position", "velocity", "remaining_m")} for j in heard]
+    for a, i in enumerate(heard):
+        out[i] = [packets[b] for b in np.flatnonzero(d[a] <= range_m) if b != a]
+    return out
+
+
+
+# ----------------------------------------------------------------------------- the whole run
+EXIT_COMPLETED, EXIT_FAILED, EXIT_INTERRUPTED = 0, 3, 130
+
+
+@dataclass
+class Outcome:
+    exit_code: int
+    summary: dict | None
+    error: str = ""
+
+
+def execute(plan: Plan, stopping, progress: TextIO | None = sys.stderr) -> Outcome:
+    """Start, run and stop everything of ``plan``; the recording is finalized in every case."""
+    with bus.open_session(plan.endpoint, router=True) as session:
+        swarm = SwarmRun(plan, session, progress)
+        outcome = Outcome(EXIT_FAILED, None, "not started")
+        try:
+            swarm.start(stopping)
+            swarm.loop(stopping)
+            outcome = Outcome(EXIT_COMPLETED, swarm.summary())
+        except Interrupted:
+            outcome = Outcome(EXIT_INTERRUPTED, swarm.summary(), "interrupted")
+        except HarnessError as exc:
+            outcome = Outcome(EXIT_FAILED, swarm.summary(), str(exc))
+        finally:
+            swarm.shutdown(outcome.summary)
+    return outcome

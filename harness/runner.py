@@ -1,0 +1,78 @@
+"""``swarm run`` from the command line: resolve the scenario, plan, execute, report.
+
+Exit codes: 0 the run completed (successful or not: the summary says), 2 the scenario or the
+options are invalid (nothing was started), 3 the harness failed (a process died or stalled),
+130 interrupted (the recording is still finalized).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from harness.errors import ConfigError
+from harness.launch import make_plan
+from harness.run import EXIT_COMPLETED, Outcome, execute
+from harness.scenario import resolve
+
+EXIT_CONFIG = 2
+
+
+def run_command(scenario_arg: str, seed: int | None = None, out: Path | None = None, summary: Path | None = None,
+                realtime: bool = False, quiet: bool = False) -> int:
+    try:
+        scenario, text = resolve(scenario_arg)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_CONFIG
+    out = out if out is not None else Path("runs") / f"{scenario.name}.mcap"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stopping: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, _: stopping.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with tempfile.TemporaryDirectory(prefix="swarm-") as tmp:
+            scenario_file = Path(tmp) / "scenario.toml"
+            scenario_file.write_text(text)
+            plan = make_plan(scenario, scenario_file, out, run_id=_run_id(scenario.name), seed=seed,
+                             realtime=realtime or None, epoch_ns=time.time_ns())
+            clock = "real time" if plan.realtime else "lockstep"
+            print(f"swarm run {scenario.name}: {len(scenario.vehicles)} vehicles, {clock}, seed {plan.seed} -> {out}",
+                  file=sys.stderr, flush=True)
+            outcome = execute(plan, lambda: bool(stopping), progress=None if quiet else sys.stderr)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    report(outcome, summary, plan.logs)
+    return outcome.exit_code
+
+
+def report(outcome: Outcome, summary_path: Path | None, logs: Path) -> None:
+    s = outcome.summary
+    if outcome.exit_code != EXIT_COMPLETED:
+        print(f"run failed: {outcome.error}", file=sys.stderr)
+    if s is not None:
+        verdict = "SUCCESS" if s["success"] else "no success"
+        t = s["time_to_success_s"]
+        print(f"{verdict}: {s['scenario']} ended by {s['end'] or outcome.error} after {s['simulated_s']:.1f} s "
+              f"simulated ({_num(s['real_time_factor'], '.1f')}x real time)")
+        print(f"  time to success {_num(t, '.1f')} s, arrival spread {_num(s['arrival_spread_s'], '.1f')} s, "
+              f"min separation {_num(s['min_separation_m'], '.2f')} m, collisions {s['collisions']}, "
+              f"max speed {s['max_speed_mps']:.2f} m/s, smoothness {_num(s['smoothness_mps'], '.3f')} m/s")
+        if summary_path is not None:
+            summary_path.write_text(json.dumps(s, indent=2) + "\n")
+    print(f"  logs: {logs}", file=sys.stderr)
+
+
+def _num(x: float | None, fmt: str) -> str:
+    return "-" if x is None else format(x, fmt)
+
+
+def _run_id(name: str) -> str:
+    """The key prefix: the scenario's name (runs are kept apart by their own routers, not names)."""
+    return re.sub(r"[^A-Za-z0-9_-]", "_", name) or "run"

@@ -1,0 +1,134 @@
+"""Scoring a run from the vehicles' ground truth and the agents' states, tick by tick.
+
+Success is the paper's criterion: every vehicle within the goal radius of its (final) target at
+the same time, after the last timeline event. Times are counted from the mission start, the
+first tick at which every agent flies under its policy (take-off is not part of the task).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+NS = 1_000_000_000
+COLLISION_DISTANCE_M = 1.0
+"""Two vehicles closer than this (centre to centre, 3-D) collide: about two airframe radii."""
+
+
+@dataclass
+class _PerVehicle:
+    arrival_s: float | None = None
+    max_speed: float = 0.0
+    min_separation_m: float = math.inf
+    path_m: float = 0.0
+    smooth_sum: float = 0.0
+    smooth_count: int = 0
+    final_distance_m: float = math.nan
+
+
+@dataclass
+class Score:
+    """Accumulates one run. ``update`` once per tick with the N vehicles' truth and N agent states.
+
+    Args:
+        goal_radius_m: success radius.
+    """
+
+    goal_radius_m: float
+    mission_start_ns: int | None = None
+    success_ns: int | None = None
+    collisions: int = 0
+    min_separation_m: float = math.inf
+    ticks: int = 0
+    _vehicles: list[_PerVehicle] = field(default_factory=list)
+    _colliding: set[tuple[int, int]] = field(default_factory=set)
+    _last_position: np.ndarray | None = None
+    _last_command: np.ndarray | None = None
+
+    def update(self, t_ns: int, position: np.ndarray, velocity: np.ndarray, airborne: np.ndarray,
+               flying: np.ndarray, command: np.ndarray, target: np.ndarray, final_targets: bool) -> float:
+        """One tick. Shapes: position, velocity (N, 3); airborne, flying (N,) bool; command,
+        target (N, 2). ``final_targets``: no timeline event is pending. Returns the largest
+        horizontal distance to target, m."""
+        n = len(position)
+        if not self._vehicles:
+            self._vehicles = [_PerVehicle() for _ in range(n)]
+        self.ticks += 1
+        if self.mission_start_ns is None and flying.all():
+            self.mission_start_ns = t_ns
+        distance = np.hypot(*(position[:, :2] - target).T)
+        self._separation(position, airborne)
+        self._motion(position, velocity, command, flying)
+        in_goal = distance <= self.goal_radius_m
+        started = self.mission_start_ns is not None
+        for i, v in enumerate(self._vehicles):
+            v.final_distance_m = float(distance[i])
+            if started and final_targets and in_goal[i] and v.arrival_s is None:
+                v.arrival_s = (t_ns - self.mission_start_ns) / NS
+        if started and final_targets and self.success_ns is None and in_goal.all():
+            self.success_ns = t_ns
+        return float(distance.max())
+
+    def _separation(self, position: np.ndarray, airborne: np.ndarray) -> None:
+        n = len(position)
+        if n < 2:
+            return
+        d = np.linalg.norm(position[:, None, :] - position[None, :, :], axis=-1)
+        both = airborne[:, None] & airborne[None, :]
+        d = np.where(both & ~np.eye(n, dtype=bool), d, np.inf)
+        nearest = d.min(axis=1)
+        for i, v in enumerate(self._vehicles):
+            v.min_separation_m = min(v.min_separation_m, float(nearest[i]))
+        self.min_separation_m = min(self.min_separation_m, float(nearest.min()))
+        close = {(int(i), int(j)) for i, j in zip(*np.nonzero(d < COLLISION_DISTANCE_M)) if i < j}
+        self.collisions += len(close - self._colliding)
+        self._colliding = close
+
+    def _motion(self, position: np.ndarray, velocity: np.ndarray, command: np.ndarray, flying: np.ndarray) -> None:
+        speed = np.hypot(velocity[:, 0], velocity[:, 1])
+        step = None if self._last_position is None else np.linalg.norm(position - self._last_position, axis=1)
+        change = None if self._last_command is None else np.hypot(*(command - self._last_command).T)
+        for i, v in enumerate(self._vehicles):
+            v.max_speed = max(v.max_speed, float(speed[i]))
+            if step is not None:
+                v.path_m += float(step[i])
+            if change is not None and flying[i]:
+                v.smooth_sum += float(change[i])
+                v.smooth_count += 1
+        self._last_position, self._last_command = position.copy(), command.copy()
+
+    # ------------------------------------------------------------------ results
+    @property
+    def success(self) -> bool:
+        return self.success_ns is not None
+
+    def summary(self) -> dict:
+        """The run's figures (times in simulated seconds from the mission start)."""
+        arrivals = [v.arrival_s for v in self._vehicles]
+        known = [a for a in arrivals if a is not None]
+        smooth_n = sum(v.smooth_count for v in self._vehicles)
+        return {
+            "success": self.success,
+            "mission_start_s": _s(self.mission_start_ns),
+            "time_to_success_s": None if not self.success else (self.success_ns - self.mission_start_ns) / NS,
+            "arrival_spread_s": max(known) - min(known) if len(known) == len(arrivals) and known else None,
+            "min_separation_m": _finite(self.min_separation_m),
+            "collisions": self.collisions,
+            "max_speed_mps": max((v.max_speed for v in self._vehicles), default=0.0),
+            "smoothness_mps": sum(v.smooth_sum for v in self._vehicles) / smooth_n if smooth_n else None,
+            "vehicles": [{
+                "id": i, "arrival_s": v.arrival_s, "final_distance_m": v.final_distance_m,
+                "max_speed_mps": v.max_speed, "min_separation_m": _finite(v.min_separation_m),
+                "path_m": v.path_m, "smoothness_mps": v.smooth_sum / v.smooth_count if v.smooth_count else None,
+            } for i, v in enumerate(self._vehicles)],
+        }
+
+
+def _s(ns: int | None) -> float | None:
+    return None if ns is None else ns / NS
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
