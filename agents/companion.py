@@ -154,7 +154,7 @@ class Companion:
 
     def release_payload(self) -> None:
         """Queue DO_GRIPPER release (the payload drop-off)."""
-        self._commands.append(_Command(M.MAV_CMD_DO_GRIPPER, (1, M.GRIPPER_ACTION_RELEASE)))
+        self._queue(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_RELEASE)
 
     def step(self, now_ns: int, velocity_ne: np.ndarray | None) -> list[mavlink.MAVLink_message]:
         """Advance the start-up sequence and return what to send now; ``velocity_ne`` is the

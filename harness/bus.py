@@ -94,11 +94,14 @@ def stamp_of(sample: zenoh.Sample) -> int:
 
 
 class Publisher:
-    """Publishes stamped payloads on one key, without batching delay (``express``)."""
+    """Publishes stamped payloads on one key, reliably: ``BLOCK`` congestion control, because
+    Zenoh's default (drop when a queue is full) loses messages that lockstep waits for.
+    Not ``express``: on this machine an express put costs about 4x the CPU and the tick
+    round trip is slower (docs/benchmarks.md)."""
 
     def __init__(self, session: zenoh.Session, key: str) -> None:
         self.key = key
-        self._pub = session.declare_publisher(key, express=True, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def put(self, time_ns: int, payload: bytes) -> None:
         self._pub.put(payload, attachment=STAMP.pack(time_ns))

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+NS = 1_000_000_000
 TRANSFORMS_TOPIC = "/foxglove/transforms"
 SCENE_TOPIC = "/foxglove/scene"
 WORLD = "world"
@@ -45,7 +46,7 @@ SCHEMAS = {TRANSFORMS_TOPIC: ("foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEM
 
 
 def stamp(t_ns: int) -> dict:
-    return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
+    return {"sec": t_ns // NS, "nsec": t_ns % NS}
 
 
 def frame(index: int) -> str:

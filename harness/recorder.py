@@ -41,6 +41,8 @@ class RunRecorder:
         self._buffer: list[tuple[int, str, bytes]] = []
         self._clocks: list[int] = []
         self._targets: dict[int, list[float]] = {}
+        self._scene_targets: dict[int, list[float]] | None = None
+        self._known: set[str] = set()
         self.written = 0
         for topic, (name, schema) in foxglove.SCHEMAS.items():
             recorder.channel(topic, name, schema)
@@ -68,8 +70,9 @@ class RunRecorder:
         prefix = self.keys.prefix + "/"
         for t_ns, key, data in ready:
             relative = key.removeprefix(prefix)
-            name, schema, encoding = schema_for(relative)
-            self.out.channel(key, name, schema, encoding)
+            if key not in self._known:
+                self._known.add(key)
+                self.out.channel(key, *schema_for(relative))
             self.out.write(key, t_ns, data)
             self.written += 1
             role, _, rest = relative.partition("/")
@@ -82,9 +85,13 @@ class RunRecorder:
             self._derive(t_ns, by_time[t_ns])
 
     def _derive(self, t_ns: int, truths: dict[int, dict]) -> None:
+        """Transforms every tick; the scene when the targets change and once a simulated second
+        (entities live until replaced; the repeat lets a player that seeks find one)."""
         self.out.write(foxglove.TRANSFORMS_TOPIC, t_ns, canonical_json(foxglove.transforms(t_ns, truths)))
-        scene = foxglove.scene(t_ns, sorted(truths), self._targets, self.goal_radius_m)
-        self.out.write(foxglove.SCENE_TOPIC, t_ns, canonical_json(scene))
+        if self._targets != self._scene_targets or t_ns % foxglove.NS == 0:
+            self._scene_targets = dict(self._targets)
+            scene = foxglove.scene(t_ns, sorted(truths), self._targets, self.goal_radius_m)
+            self.out.write(foxglove.SCENE_TOPIC, t_ns, canonical_json(scene))
 
 
 def build_parser() -> argparse.ArgumentParser:

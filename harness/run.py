@@ -12,6 +12,8 @@ harness holds all N states of tick k and all N truths of tick k.
 from __future__ import annotations
 
 import json
+import os
+import platform
 import sys
 import time
 from collections import defaultdict
@@ -108,12 +110,16 @@ class SwarmRun:
         self._last_progress = 0.0
         self._newest = Tick()
         """Real time: the newest state and truth of everyone."""
+        self.pids: dict[str, int] = {}
 
     # ------------------------------------------------------------------ start
     def publish_event(self, kind: str, name: str, **detail) -> None:
         self.events.put(self.t_ns, canonical_json(event(self.t_ns, kind, name, **detail)))
 
     def on_process(self, e: ProcessEvent) -> None:
+        self.pids[e.name] = e.pid
+        if e.name == "recorder":
+            return  # it cannot record its own start (published once it listens) or exit
         detail = {} if e.returncode is None else {"returncode": e.returncode}
         self.publish_event(f"process_{e.kind}", e.name, **detail)
 
@@ -122,6 +128,7 @@ class SwarmRun:
         p = self.plan
         self.recorder.start(p.recorder())
         self._await_alive({"recorder/0"}, stopping)
+        self.publish_event("process_started", "recorder")
         for i in range(self.n):
             self.supervisor.start(p.agent(i))
         self._await_alive({f"agent/{i}" for i in range(self.n)}, stopping)
@@ -271,10 +278,8 @@ class SwarmRun:
 
     def publish_facts(self, summary: dict) -> None:
         """Run-to-run facts into the recording's metadata (not messages)."""
-        import os
-        import platform
-
-        values = {"host": platform.node(), "harness_pid": str(os.getpid()), "wall_s": repr(self.wall_s),
+        values = {"host": platform.node(), "harness_pid": str(os.getpid()), "pids": json.dumps(self.pids),
+                  "wall_s": repr(self.wall_s),
                   "real_time_factor": repr(summary["real_time_factor"]), "finished_unix_ns": str(time.time_ns())}
         self.meta.put(self.t_ns, json.dumps({"name": "run_facts", "values": values}).encode())
         self.meta.put(self.t_ns, json.dumps({"name": "summary", "values": {

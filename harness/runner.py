@@ -7,6 +7,7 @@ options are invalid (nothing was started), 3 the harness failed (a process died 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import signal
@@ -24,9 +25,13 @@ EXIT_CONFIG = 2
 
 
 def run_command(scenario_arg: str, seed: int | None = None, out: Path | None = None, summary: Path | None = None,
-                realtime: bool = False, quiet: bool = False) -> int:
+                realtime: bool = False, duration_s: float | None = None, quiet: bool = False) -> int:
     try:
         scenario, text = resolve(scenario_arg)
+        if duration_s is not None:
+            if not duration_s > 0:
+                raise ConfigError(f"--duration must be > 0, got {duration_s}")
+            scenario = dataclasses.replace(scenario, duration_s=duration_s)
     except ConfigError as exc:
         print(exc, file=sys.stderr)
         return EXIT_CONFIG
