@@ -1,7 +1,8 @@
 """The companion computer's side of the MAVLink link: it learns its vehicle's state from the
 telemetry and takes the vehicle from the ground into velocity-controlled flight the standard way.
 
-PX4: set the stream rate, ask for home, arm, NAV_TAKEOFF (altitude AMSL), wait for the altitude,
+PX4: set the stream rates, ask for home, arm, NAV_TAKEOFF (altitude AMSL), wait until the
+vehicle reports itself in the air at the altitude (EXTENDED_SYS_STATE, LOCAL_POSITION_NED),
 stream setpoints, DO_SET_MODE OFFBOARD, then a velocity setpoint every decision. ArduPilot:
 GUIDED first, arm, NAV_TAKEOFF (relative altitude), wait, setpoints (no mode switch: GUIDED takes
 them). Commands follow the MAVLink command protocol: resent when no COMMAND_ACK comes within
@@ -72,6 +73,8 @@ class OwnState:
     home_alt_m: float = 0.0
     armed: bool = False
     mode: Mode | None = None
+    landed_state: int = M.MAV_LANDED_STATE_UNDEFINED
+    """From EXTENDED_SYS_STATE: a takeoff is over when it says IN_AIR."""
 
 
 class Companion:
@@ -117,6 +120,8 @@ class Companion:
             north, east, _ = self.origin.to_local(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
             self.state.home_ne = (north, east)
             self.state.home_alt_m = msg.altitude * 1e-3
+        elif kind == "EXTENDED_SYS_STATE":
+            self.state.landed_state = msg.landed_state
         elif kind == "COMMAND_ACK":
             self._on_ack(msg)
 
@@ -174,7 +179,8 @@ class Companion:
         s, p = self.state, self.persona
         if self.phase is Phase.CONNECTING and p is not None:
             self._enter(Phase.CONFIGURING)
-            self._queue(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.period_ns / 1000)
+            for stream in (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE):
+                self._queue(M.MAV_CMD_SET_MESSAGE_INTERVAL, stream, self.period_ns / 1000)
             self._queue(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
             if p.takeoff_needs_guided:
                 self._queue(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
@@ -186,8 +192,7 @@ class Companion:
             self._enter(Phase.TAKING_OFF)
             alt = self.altitude_m + (s.home_alt_m if p.name == "px4" else 0.0)  # PX4: AMSL, ArduPilot: relative
             self._queue(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, alt)
-        elif self.phase is Phase.TAKING_OFF and not self._commands and -s.position[2] >= \
-                self.altitude_m - ALTITUDE_TOLERANCE_M:
+        elif self.phase is Phase.TAKING_OFF and not self._commands and self._took_off():
             self._enter(Phase.ENTERING_OFFBOARD)
             if p.setpoints_need_offboard_mode:
                 self._enter(Phase.FLYING)  # GUIDED already takes setpoints
@@ -198,6 +203,10 @@ class Companion:
                             *p.set_mode_params(Mode.OFFBOARD))
             elif not self._commands:
                 self._enter(Phase.FLYING)
+
+    def _took_off(self) -> bool:
+        s = self.state
+        return s.landed_state == M.MAV_LANDED_STATE_IN_AIR and -s.position[2] >= self.altitude_m - ALTITUDE_TOLERANCE_M
 
     def _enter(self, phase: Phase) -> None:
         self.phase = phase

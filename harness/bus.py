@@ -1,11 +1,13 @@
 """The Zenoh bus of one run: sessions, keys, stamped publishing and queue-backed inboxes.
 
 Topology: the harness opens the run's only router (``mode: router`` on an explicit
-``tcp/127.0.0.1:PORT``); every child opens a client session to it, so every message crosses
-that one router. That is what the lockstep protocol relies on: the router forwards each link's
-messages in order, so a message a child published before its acknowledgement reaches every
-subscriber before anything the harness publishes after receiving that acknowledgement.
-Multicast scouting is off: one run never hears another.
+``tcp/127.0.0.1:PORT``); every child opens a client session to it. One session's messages reach
+one subscriber in the order they were put, across keys. Nothing more is ordered: not the
+callbacks of two subscribers, not messages of different sessions, not even causally (what a
+client published before an acknowledgement may reach a third party after the router's answer
+to it).
+The lockstep protocol therefore never relies on cross-session order: the harness builds each
+agent's input itself. Multicast scouting is off: one run never hears another.
 
 Every payload is stamped with its simulated time (nanoseconds, 8-byte little-endian Zenoh
 attachment), so the recorder never parses a payload to learn its log time.
@@ -53,6 +55,11 @@ class Keys:
     @property
     def event(self) -> str:
         return f"{self.prefix}/event"
+
+    @property
+    def recorder_control(self) -> str:
+        """The harness's instructions to the recorder (metadata, stop); not recorded."""
+        return f"{self.prefix}/recorder/control"
 
     def vehicle(self, index: int | str, stream: str) -> str:
         return f"{self.prefix}/vehicle/{index}/{stream}"
@@ -118,7 +125,8 @@ class Received:
 
 
 class Inbox:
-    """Samples on ``keys`` (wildcards allowed), queued by the callback, taken on the owner's loop."""
+    """Samples on ``keys`` (wildcards allowed), queued by the callback, taken on the owner's loop.
+    Samples of one key keep their order; with several keys, their interleaving is arbitrary."""
 
     def __init__(self, session: zenoh.Session, *keys: str) -> None:
         self.key = ", ".join(keys)
@@ -159,7 +167,8 @@ class Presence:
         self.alive: set[str] = set()
         put = self._queue.put
         self._sub = session.liveliness().declare_subscriber(
-            f"{keys.prefix}/alive/**", lambda s: put((str(s.key_expr), s.kind == zenoh.SampleKind.PUT)))
+            f"{keys.prefix}/alive/**", lambda s: put((str(s.key_expr), s.kind == zenoh.SampleKind.PUT)),
+            history=True)  # tokens declared before this subscriber count too
         self._prefix = f"{keys.prefix}/alive/"
 
     def update(self, timeout_s: float | None = None) -> bool:

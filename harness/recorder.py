@@ -2,13 +2,22 @@
 
 ``python -m harness.recorder --bus EP --run R --out FILE [--metadata JSON] [--attach NAME=PATH]``
 
-Messages are buffered and written in (log time, topic) order, two clock ticks behind the
-harness's clock: by the lockstep protocol everything stamped before tick k-1 has arrived when
-the clock of tick k does, so the file's message order is the same in every run. Foxglove's
+Messages are buffered and written in (log time, topic) order, ``LAG_TICKS`` clock ticks behind
+the harness's clock. The harness starts tick k only when it holds every state and truth of tick
+k-1, so only the path from a process to the recorder can delay a message past the clock, and
+by far less than that lag: the file's message order is the same in every run. A message that
+comes later still is written when it comes (readers order by log time) and counted as late in
+the ``recorder`` metadata record. Foxglove's
 transforms and scene are derived from the vehicles' truth and the agents' targets as each tick
-is written. Facts that differ between runs arrive on ``swarm/<run>/@meta`` (a verbatim chunk:
-no ``**`` subscriber sees it) and become metadata records. SIGINT or SIGTERM: write what is
-buffered, the metadata, and the summary; a SIGKILL loses at most the open chunk.
+is written.
+
+The harness talks to the recorder on ``swarm/<run>/recorder/control`` (not recorded): metadata
+records (the facts that differ between runs: pids, host, wall time) and, last, ``stop`` with the
+run's end time. On stop the recorder takes what is still in flight until the bus has been quiet
+for ``QUIET_S``, writes everything stamped up to the end time (later stamps, such as a vehicle's
+truth of the tick after the end, are dropped so that every run ends alike), and exits. SIGINT or
+SIGTERM (a harness that died): write what is buffered and finish. A SIGKILL loses at most the
+open chunk.
 """
 
 from __future__ import annotations
@@ -17,7 +26,7 @@ import argparse
 import json
 import signal
 import sys
-from collections import defaultdict
+from collections import defaultdict, deque
 from pathlib import Path
 
 from harness import bus, foxglove
@@ -25,6 +34,8 @@ from harness.messages import schema_for
 from harness.recording import Recorder, canonical_json
 
 POLL_S = 0.2
+LAG_TICKS = 3
+QUIET_S = 0.2
 
 
 class RunRecorder:
@@ -39,30 +50,53 @@ class RunRecorder:
         self.keys = keys
         self.goal_radius_m = goal_radius_m
         self._buffer: list[tuple[int, str, bytes]] = []
-        self._clocks: list[int] = []
+        self._clocks: deque[int] = deque(maxlen=LAG_TICKS + 1)
         self._targets: dict[int, list[float]] = {}
         self._scene_targets: dict[int, list[float]] | None = None
         self._known: set[str] = set()
+        self._horizon_ns = -1
+        """Everything stamped before this has been written."""
         self.written = 0
+        self.late = 0
+        self.dropped = 0
+        self.end_ns: int | None = None
+        """Set by the harness's stop: the run is over."""
         for topic, (name, schema) in foxglove.SCHEMAS.items():
             recorder.channel(topic, name, schema)
 
     def take(self, received: bus.Received) -> None:
-        if received.key.endswith("/@meta"):
-            meta = json.loads(received.payload)
-            self.out.metadata(meta["name"], meta["values"])
+        if received.key == self.keys.recorder_control:
+            self._control(json.loads(received.payload))
             return
         self._buffer.append((received.time_ns, received.key, received.payload))
+        self.late += received.time_ns < self._horizon_ns
         if received.key == self.keys.clock:
             self._clocks.append(received.time_ns)
-            if len(self._clocks) >= 2:
-                self.flush(before_ns=self._clocks[-2])
+            if len(self._clocks) > LAG_TICKS:
+                self.flush(before_ns=self._clocks[-1 - LAG_TICKS])
+
+    def _control(self, command: dict) -> None:
+        if command["kind"] == "metadata":
+            self.out.metadata(command["name"], command["values"])
+        elif command["kind"] == "stop":
+            self.end_ns = command["end_ns"]
+
+    def finish(self) -> None:
+        """Write what is buffered (up to the end time, if the harness gave one) and the stats."""
+        if self.end_ns is not None:
+            kept = [m for m in self._buffer if m[0] <= self.end_ns]
+            self.dropped = len(self._buffer) - len(kept)
+            self._buffer = kept
+        self.flush()
+        self.out.metadata("recorder", {"messages": str(self.written), "late": str(self.late),
+                                       "after_end": str(self.dropped)})
 
     def flush(self, before_ns: int | None = None) -> None:
         """Write buffered messages stamped before ``before_ns`` (all when None), in order."""
         if before_ns is None:
             ready, self._buffer = self._buffer, []
         else:
+            self._horizon_ns = max(self._horizon_ns, before_ns)
             ready = [m for m in self._buffer if m[0] < before_ns]
             self._buffer = [m for m in self._buffer if m[0] >= before_ns]
         ready.sort(key=lambda m: (m[0], m[1]))
@@ -119,19 +153,26 @@ def main(argv: list[str] | None = None) -> int:
             out.attach(name, "application/octet-stream" if not name.endswith(".toml") else "application/toml",
                        Path(path).read_bytes())
         rec = RunRecorder(out, keys, args.goal_radius)
-        inbox = bus.Inbox(session, keys.everything, f"{keys.prefix}/@meta")
+        inbox = bus.Inbox(session, keys.everything)  # one subscriber: the harness's messages stay in order
         token = bus.declare_alive(session, keys, "recorder", 0)
-        while not stopping:
-            try:
-                rec.take(inbox.get(POLL_S))
-            except bus.BusTimeout:
-                continue
-        for received in inbox.drain():
-            rec.take(received)
-        rec.flush()
+        _record(rec, inbox, lambda: bool(stopping))
+        rec.finish()
         token.undeclare()
     print(f"recorder: {rec.written} messages -> {args.out}", file=sys.stderr)
     return 0
+
+
+def _record(rec: RunRecorder, inbox: bus.Inbox, stopping) -> None:
+    """Take messages until a signal, or until the harness's stop and then a quiet bus."""
+    while not stopping():
+        quiet = rec.end_ns is not None
+        try:
+            rec.take(inbox.get(QUIET_S if quiet else POLL_S))
+        except bus.BusTimeout:
+            if quiet:
+                return
+    for received in inbox.drain():
+        rec.take(received)
 
 
 if __name__ == "__main__":

@@ -32,7 +32,11 @@ from harness.score import NS, Score
 from harness.supervise import ProcessEvent, Supervisor
 
 START_TIMEOUT_S = 60.0
+RECORDER_FINISH_S = 30.0
+"""How long the recorder may take to write the rest after the stop before it is signalled."""
 POLL_S = 0.2
+CHECK_EVERY = 10
+"""Ticks between looks at the children's exits (every wait longer than POLL_S looks too)."""
 AIRBORNE_PHASES = ("taking_off", "entering_offboard", "flying")
 """Agent phases whose states the medium delivers to neighbours."""
 
@@ -100,9 +104,11 @@ class SwarmRun:
         self.clock = bus.Publisher(session, self.keys.clock)
         self.events = bus.Publisher(session, self.keys.event)
         self.ticks = [bus.Publisher(session, self.keys.agent(i, "tick")) for i in range(self.n)]
-        self.meta = bus.Publisher(session, f"{self.keys.prefix}/@meta")
+        self.to_recorder = bus.Publisher(session, self.keys.recorder_control)
         self.arrived: dict[int, Tick] = defaultdict(Tick)
         self.t_ns = 0
+        self.t0_ns = 0
+        """The first tick's time: 0 in lockstep; on the wall clock, when the processes were up."""
         self.end_reason = ""
         self.wall_s = 0.0
         self._pending_events: dict[int, list[str]] = defaultdict(list)
@@ -159,12 +165,16 @@ class SwarmRun:
         """Run ticks until success, the duration limit, a failure or ``stopping()``."""
         wall0 = time.monotonic()
         end_ns = int(self.s.duration_s * NS)
+        first = 0 if not self.plan.realtime else -(-(time.time_ns() - self.plan.epoch_ns) // self.period_ns)
+        self.t0_ns = first * self.period_ns
         try:
-            for k in range(end_ns // self.period_ns + 1):
+            for k in range(first, end_ns // self.period_ns + 1):
                 self.t_ns = k * self.period_ns
                 self._begin_tick(k)
                 tick = self._collect(stopping) if not self.plan.realtime else self._wait_wall(stopping)
                 self._score(tick)
+                if k % CHECK_EVERY == 0:
+                    self._check(stopping)
                 self._show(time.monotonic() - wall0)
                 if self.score.success:
                     self.end_reason = "success"
@@ -194,6 +204,8 @@ class SwarmRun:
         """Wait until every state and truth of this tick has arrived (lockstep)."""
         t, waited = self.t_ns, 0.0
         tick = self.arrived[t]
+        if stopping():
+            raise Interrupted("interrupted")
         while len(tick.states) < self.n or len(tick.truths) < self.n:
             try:
                 self._take(self.inbox.get(POLL_S))
@@ -257,23 +269,29 @@ class SwarmRun:
             return
         self._last_progress = wall_s
         d = self._last_distance
-        rtf = self.t_ns / NS / max(wall_s, 1e-9)
+        rtf = (self.t_ns - self.t0_ns) / NS / max(wall_s, 1e-9)
         print(f"  t={self.t_ns / NS:7.1f} s  {rtf:5.1f}x real time  to goal: max {d.max():6.1f} m, "
               f"mean {d.mean():6.1f} m", file=self.progress, flush=True)
 
     def shutdown(self, summary: dict | None) -> None:
-        """Stop the swarm (its exits are recorded), hand over the run's facts, stop the recorder."""
+        """Stop the swarm (its exits are recorded), hand the recorder the run's facts and the
+        end, let it finish by itself; escalate only if it does not."""
         self.supervisor.shutdown()
         if summary is not None:
             self.publish_facts(summary)
+        self._to_recorder({"kind": "stop", "end_ns": self.t_ns})
+        self.recorder.wait(RECORDER_FINISH_S)
         self.recorder.shutdown()
+
+    def _to_recorder(self, command: dict) -> None:
+        self.to_recorder.put(self.t_ns, json.dumps(command).encode())
 
     def summary(self) -> dict:
         out = self.score.summary()
-        sim_s = self.t_ns / NS
+        looped_s = (self.t_ns - self.t0_ns) / NS
         out.update({"scenario": self.s.name, "seed": self.plan.seed, "clock": "realtime" if self.plan.realtime
-                    else "lockstep", "end": self.end_reason, "simulated_s": sim_s, "wall_s": self.wall_s,
-                    "real_time_factor": sim_s / self.wall_s if self.wall_s > 0 else None})
+                    else "lockstep", "end": self.end_reason, "simulated_s": self.t_ns / NS, "wall_s": self.wall_s,
+                    "real_time_factor": looped_s / self.wall_s if self.wall_s > 0 else None})
         return out
 
     def publish_facts(self, summary: dict) -> None:
@@ -281,9 +299,9 @@ class SwarmRun:
         values = {"host": platform.node(), "harness_pid": str(os.getpid()), "pids": json.dumps(self.pids),
                   "wall_s": repr(self.wall_s),
                   "real_time_factor": repr(summary["real_time_factor"]), "finished_unix_ns": str(time.time_ns())}
-        self.meta.put(self.t_ns, json.dumps({"name": "run_facts", "values": values}).encode())
-        self.meta.put(self.t_ns, json.dumps({"name": "summary", "values": {
-            k: json.dumps(v) for k, v in summary.items()}}).encode())
+        self._to_recorder({"kind": "metadata", "name": "run_facts", "values": values})
+        self._to_recorder({"kind": "metadata", "name": "summary",
+                           "values": {k: json.dumps(v) for k, v in summary.items()}})
 
 
 def medium(states: dict[int, dict], n: int, range_m: float) -> list[list[dict]]:

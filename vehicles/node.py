@@ -93,24 +93,15 @@ class VehicleNode:
         v = self.vehicle
         period_ns = int(round(self.options.lockstep_period_s * NS))
         end_ns = math.inf if duration_s is None else duration_s * NS
-        now = 0
-        self._tick(now)
+        now = lockstep_start(v)
+        self._publish(now)
         try:
             while not v.stopping and now < end_ns:
-                if not v.link.receive_one(v.handle, POLL_S):
-                    continue
-                v.replan(now)
-                now += period_ns
-                self._tick(now)
+                if v.link.receive_one(v.handle, POLL_S):
+                    now = lockstep_step(v, now, period_ns)
+                    self._publish(now)
         finally:
             v.link.close()
-
-    def _tick(self, now_ns: int) -> None:
-        """Advance to ``now_ns``, send that moment's telemetry as one datagram, publish."""
-        v = self.vehicle
-        v.step_to(now_ns)
-        v.link.flush(always=True)
-        self._publish(now_ns)
 
     # ------------------------------------------------------------------ wall clock
     def _after_wall_step(self, now_ns: int) -> None:
@@ -138,6 +129,23 @@ class VehicleNode:
         if self._out:
             self._raw_out.put(now_ns, b"".join(self._out))
             self._out.clear()
+
+
+def lockstep_start(vehicle: Vehicle) -> int:
+    """Send the telemetry of t = 0 as one datagram; returns 0."""
+    vehicle.step_to(0)
+    vehicle.link.flush(always=True)
+    return 0
+
+
+def lockstep_step(vehicle: Vehicle, now_ns: int, period_ns: int) -> int:
+    """After the agent's datagram of tick ``now_ns`` was handled: act on it from ``now_ns``,
+    advance one tick and send that tick's telemetry as one datagram. Returns the new time."""
+    vehicle.replan(now_ns)
+    now_ns += period_ns
+    vehicle.step_to(now_ns)
+    vehicle.link.flush(always=True)
+    return now_ns
 
 
 def truth(vehicle: Vehicle, now_ns: int, offset_ne: tuple[float, float]) -> dict:

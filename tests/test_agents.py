@@ -1,0 +1,136 @@
+"""Observation building, the pace policy, and the companion taking a real vehicle into flight."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.companion import Companion, Phase
+from agents.observation import observe
+from agents.policy import PacePolicy, load_policy
+from harness.errors import ConfigError
+from harness.launch import free_port
+from vehicles.geo import Home
+from vehicles.link import MAX_PAYLOAD, MavlinkLink
+from vehicles.node import lockstep_start, lockstep_step
+from vehicles.process import Vehicle, VehicleConfig
+
+PERIOD_NS = 100_000_000
+
+
+def _observe(others, k=2, range_m=10.0, valid=None):
+    others = np.asarray(others, dtype=float)[None]
+    m = others.shape[1]
+    return observe(np.zeros((1, 2)), np.array([[1.0, 0.0]]), np.array([[10.0, 0.0]]), others,
+                   np.zeros((1, m, 2)), np.arange(m, dtype=float)[None] + 1,
+                   np.ones((1, m), bool) if valid is None else np.asarray(valid)[None], k, range_m)
+
+
+def test_observation_keeps_the_k_nearest_in_range_nearest_first():
+    obs = _observe([[5.0, 0.0], [0.0, 2.0], [20.0, 0.0], [0.0, -3.0]])
+    np.testing.assert_array_equal(obs.neighbour_offset[0], [[0.0, 2.0], [0.0, -3.0]])
+    np.testing.assert_array_equal(obs.neighbour_remaining[0], [2.0, 4.0])
+    np.testing.assert_array_equal(obs.neighbour_velocity[0], [[-1.0, 0.0], [-1.0, 0.0]])
+    assert obs.neighbour_present.all()
+    np.testing.assert_array_equal(obs.to_target, [[10.0, 0.0]])
+
+
+def test_observation_pads_with_zeros_out_of_range_and_invalid():
+    obs = _observe([[5.0, 0.0], [0.0, 20.0], [1.0, 1.0]], k=3, valid=[True, True, False])
+    assert obs.neighbour_present[0].tolist() == [True, False, False]
+    np.testing.assert_array_equal(obs.neighbour_offset[0, 1:], 0.0)
+    np.testing.assert_array_equal(obs.neighbour_remaining[0, 1:], 0.0)
+    none = _observe(np.zeros((0, 2)), k=2)
+    assert none.neighbour_offset.shape == (1, 2, 2) and not none.neighbour_present.any()
+
+
+def test_pace_slows_the_nearer_agent_so_both_arrive_together():
+    policy = PacePolicy(max_speed=4.0)
+    far = _observe([[0.0, 5.0]])  # a neighbour with 1 m to go: this agent is the slowest (10 m)
+    near = observe(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[10.0, 0.0]]), np.array([[[0.0, 5.0]]]),
+                   np.zeros((1, 1, 2)), np.array([[40.0]]), np.ones((1, 1), bool), 2, 50.0)
+    v_far, v_near = policy.act(far)[0], policy.act(near)[0]
+    assert v_far == pytest.approx([4.0, 0.0])
+    assert v_near == pytest.approx([1.0, 0.0])  # 10 m while the neighbour has 40 m: a quarter of the speed
+
+
+def test_pace_settles_near_the_target_and_keeps_apart():
+    policy = PacePolicy(max_speed=4.0)
+    close = observe(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[1.0, 0.0]]), np.zeros((1, 0, 2)),
+                    np.zeros((1, 0, 2)), np.zeros((1, 0)), np.zeros((1, 0), bool), 2, 50.0)
+    assert policy.act(close)[0] == pytest.approx([0.5, 0.0])
+    crowded = observe(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[0.0, 0.0]]), np.array([[[1.0, 0.0]]]),
+                      np.zeros((1, 1, 2)), np.zeros((1, 1)), np.ones((1, 1), bool), 2, 50.0)
+    push = policy.act(crowded)[0]
+    assert push[0] < 0 and abs(push[1]) < 1e-12
+    assert np.hypot(*policy.act(_observe([[0.0, 0.5]]))[0]) <= 4.0 + 1e-12
+
+
+def test_policies_by_name():
+    assert isinstance(load_policy("builtin:pace", 2.0), PacePolicy)
+    with pytest.raises(ConfigError, match="unknown built-in"):
+        load_policy("builtin:nope", 2.0)
+
+
+class LockstepPair:
+    """A real Vehicle and a Companion on loopback UDP, stepped as the lockstep protocol does."""
+
+    def __init__(self, persona: str, altitude_m: float = 3.0, payload_kg: float = 0.0) -> None:
+        vehicle_port, agent_port = free_port(2), free_port(2)  # socket.SOCK_DGRAM == 2
+        home = Home()
+        self.vehicle = Vehicle(VehicleConfig(persona=persona, bind_host="127.0.0.1", bind_port=vehicle_port,
+                                             target_port=agent_port, datagram_bytes=MAX_PAYLOAD, update_hz=10.0,
+                                             home=home, payload_kg=payload_kg))
+        self.link = MavlinkLink(1, 191, ("127.0.0.1", agent_port), ("127.0.0.1", vehicle_port),
+                                pack_bytes=MAX_PAYLOAD)
+        self.companion = Companion(self.link.mav, 1, home, altitude_m, PERIOD_NS / 1e9)
+        self.now = lockstep_start(self.vehicle)
+
+    def close(self) -> None:
+        self.vehicle.link.close()
+        self.link.close()
+
+    def tick(self, command=None) -> None:
+        assert self.link.receive_one(self.companion.ingest, 2.0), "no telemetry datagram"
+        for msg in self.companion.step(self.now, command):
+            self.link.send(msg)
+        self.link.flush(always=True)
+        assert self.vehicle.link.receive_one(self.vehicle.handle, 2.0), "no agent datagram"
+        self.now = lockstep_step(self.vehicle, self.now, PERIOD_NS)
+
+    def run_until(self, phase: Phase, limit_s: float = 30.0) -> None:
+        for _ in range(int(limit_s * 10)):
+            if self.companion.phase is phase:
+                return
+            self.tick()
+        raise AssertionError(f"still {self.companion.phase} after {limit_s} s ({self.companion.failure})")
+
+
+@pytest.mark.parametrize("persona", ["px4", "ardupilot"])
+def test_companion_takes_off_and_flies_velocity_setpoints(persona):
+    pair = LockstepPair(persona)
+    try:
+        pair.run_until(Phase.FLYING)
+        assert pair.vehicle.autopilot.armed
+        assert pair.vehicle.autopilot.mode.name == "OFFBOARD"  # PX4 OFFBOARD / ArduPilot GUIDED
+        assert -pair.companion.state.position[2] == pytest.approx(3.0, abs=0.6)
+        start = pair.companion.position_ne().copy()
+        for _ in range(50):
+            pair.tick(np.array([2.0, 0.0]))
+        moved = pair.companion.position_ne() - start
+        assert 7.0 < moved[0] < 10.5 and abs(moved[1]) < 0.2  # 5 s at 2 m/s, after the velocity loop's lag
+        assert -pair.companion.state.position[2] == pytest.approx(3.0, abs=0.3)
+    finally:
+        pair.close()
+
+
+def test_companion_releases_the_payload():
+    pair = LockstepPair("px4", payload_kg=0.3)
+    try:
+        pair.run_until(Phase.FLYING)
+        pair.companion.release_payload()
+        for _ in range(3):
+            pair.tick()
+        assert float(pair.vehicle.model.payload_kg.ravel()[0]) == 0.0
+    finally:
+        pair.close()

@@ -1,0 +1,173 @@
+"""``swarm run`` end to end through real processes: vehicles, agents, recorder, harness."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from pymavlink.dialects.v20 import common as mavlink
+
+from harness.supervise import stop_process
+
+SCENARIOS = Path(__file__).parent / "scenarios"
+QUICK = SCENARIOS / "quick3.toml"
+RUN = "swarm/quick3"
+
+
+def swarm_run(scenario: Path | str, out: Path, *extra: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "harness.cli", "run", str(scenario), "--out", str(out),
+                           "--summary", str(out.with_suffix(".json")), "--quiet", *extra],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def messages(path: Path) -> list[tuple[str, int, bytes]]:
+    with open(path, "rb") as f:
+        return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("quick") / "quick3.mcap"
+    result = swarm_run(QUICK, out)
+    assert result.returncode == 0, result.stderr
+    return out, json.loads(out.with_suffix(".json").read_text()), result
+
+
+def test_a_three_vehicle_scenario_succeeds(quick):
+    _, summary, result = quick
+    assert summary["success"] is True and summary["end"] == "success"
+    assert "SUCCESS" in result.stdout
+    assert summary["collisions"] == 0 and summary["min_separation_m"] > 5
+    assert 0 < summary["time_to_success_s"] < 30 and summary["arrival_spread_s"] < 3
+    assert summary["max_speed_mps"] < 3.0 * 1.35  # the policy's 3 m/s and the velocity loop's overshoot
+    assert summary["smoothness_mps"] > 0 and summary["real_time_factor"] > 0
+    assert [v["id"] for v in summary["vehicles"]] == [0, 1, 2]
+    assert all(v["final_distance_m"] <= 2.0 for v in summary["vehicles"])
+
+
+def test_the_recording_is_self_contained(quick):
+    out, summary, _ = quick
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        s = reader.get_summary()
+        schemas = {c.topic: s.schemas[c.schema_id] for c in s.channels.values()}
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        attachments = {a.name: a.data for a in reader.iter_attachments()}
+    for topic, schema in schemas.items():
+        assert schema.name, topic
+        if "/mavlink/" in topic:
+            assert schema.name == "mavlink.v2.frames"
+        else:
+            assert schema.encoding == "jsonschema" and json.loads(schema.data)["type"] == "object"
+    assert schemas["/foxglove/transforms"].name == "foxglove.FrameTransforms"
+    assert schemas["/foxglove/scene"].name == "foxglove.SceneUpdate"
+    for i in range(3):
+        for stream in ("truth", "mavlink/in", "mavlink/out"):
+            assert f"{RUN}/vehicle/{i}/{stream}" in schemas
+        for stream in ("state", "tick"):
+            assert f"{RUN}/agent/{i}/{stream}" in schemas
+    run = metadata["run"]
+    assert (run["scenario"], run["seed"], run["clock"]) == ("quick3", "7", "lockstep")
+    assert run["software_version"]
+    assert json.loads(metadata["summary"]["success"]) is True
+    pids = json.loads(metadata["run_facts"]["pids"])
+    assert set(pids) == {"recorder"} | {f"{r}/{i}" for r in ("agent", "vehicle") for i in range(3)}
+    assert attachments["scenario.toml"] == QUICK.read_bytes()
+
+
+def test_log_times_are_simulated_time_and_payloads_decode(quick):
+    out, _, _ = quick
+    parser = mavlink.MAVLink(None)
+    kinds = set()
+    events = []
+    for topic, log_time, data in messages(out):
+        if "/mavlink/" in topic:
+            msgs = parser.parse_buffer(data) or []
+            kinds |= {m.get_type() for m in msgs}
+            assert all(m.get_type() != "BAD_DATA" for m in msgs)
+        elif topic.startswith("/foxglove/"):
+            body = json.loads(data)
+            stamps = [t["timestamp"] for t in body.get("transforms", body.get("entities", []))]
+            assert all(st["sec"] * 10**9 + st["nsec"] == log_time for st in stamps)
+        else:
+            assert json.loads(data)["t_ns"] == log_time, topic
+            if topic == f"{RUN}/event":
+                events.append(json.loads(data))
+    assert {"HEARTBEAT", "LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG",
+            "COMMAND_ACK"} <= kinds
+    names = [(e["kind"], e["name"]) for e in events]
+    assert names[0] == ("process_started", "recorder")
+    assert ("timeline", "drop_payload") in names and ("timeline", "new_target") in names
+    assert ("run_ended", "success") in names
+    assert sum(kind == "process_exited" for kind, _ in names) == 6
+
+
+def test_two_runs_record_the_same_messages_also_beside_a_cpu_burner(quick, tmp_path):
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True)
+               for _ in range(2)]
+    try:
+        result = swarm_run(QUICK, tmp_path / "again.mcap")
+    finally:
+        for b in burners:
+            stop_process(b)
+    assert result.returncode == 0, result.stderr
+    first, second = messages(quick[0]), messages(tmp_path / "again.mcap")
+    by_topic = {}
+    for topic, t, data in first:
+        by_topic.setdefault(topic, []).append((t, data))
+    again = {}
+    for topic, t, data in second:
+        again.setdefault(topic, []).append((t, data))
+    assert by_topic.keys() == again.keys()
+    for topic in by_topic:
+        assert by_topic[topic] == again[topic], topic
+
+
+def test_a_bad_scenario_starts_nothing_and_names_the_problem(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(QUICK.read_text().replace("max_speed = 3.0", "max_speed = -3.0"))
+    out = tmp_path / "bad.mcap"
+    result = swarm_run(bad, out)
+    assert result.returncode == 2
+    assert f"{bad}:" in result.stderr and "agents.max_speed" in result.stderr
+    assert not out.exists() and not out.with_suffix(".logs").exists()
+
+
+def test_ctrl_c_mid_run_leaves_a_valid_recording_and_no_processes(tmp_path):
+    out = tmp_path / "interrupted.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "harness.cli", "run", str(SCENARIOS / "quick3.toml"),
+                             "--out", str(out), "--duration", "600"], stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        for line in proc.stderr:  # the first progress line: the swarm is flying
+            if line.startswith("  t="):
+                break
+        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does to the foreground group
+        proc.communicate(timeout=60)
+    finally:
+        stop_process(proc)
+    assert proc.returncode == 130
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary().statistics.message_count > 100
+        pids = json.loads({m.name: m.metadata for m in reader.iter_metadata()}["run_facts"]["pids"])
+    events = [json.loads(d) for topic, _, d in messages(out) if topic == f"{RUN}/event"]
+    assert sum(e["kind"] == "process_exited" for e in events) == 6
+    for pid in pids.values():
+        with pytest.raises(ProcessLookupError):
+            os.killpg(pid, 0)  # neither the child nor anything it started is left
+
+
+def test_a_real_time_run_succeeds(tmp_path):
+    out = tmp_path / "rt.mcap"
+    result = swarm_run(SCENARIOS / "realtime2.toml", out)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert summary["success"] and summary["clock"] == "realtime"
+    assert 0.7 < summary["real_time_factor"] < 1.3

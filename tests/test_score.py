@@ -1,0 +1,86 @@
+"""Scoring, the timeline and the radio medium of the harness, as pure functions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from harness.run import Timeline, medium
+from harness.scenario import TimelineEvent
+from harness.score import NS, Score
+
+T = NS // 10
+
+
+def _tick(score, k, pos, flying=True, command=None, target=None, final=True):
+    n = len(pos)
+    pos3 = np.column_stack([np.asarray(pos, float), np.full(n, -5.0)])
+    return score.update(k * T, pos3, np.zeros((n, 3)), np.ones(n, bool), np.full(n, flying),
+                        np.zeros((n, 2)) if command is None else np.asarray(command, float),
+                        np.zeros((n, 2)) if target is None else np.asarray(target, float), final)
+
+
+def test_success_needs_everyone_in_the_goal_at_once_after_the_mission_start():
+    s = Score(goal_radius_m=2.0)
+    _tick(s, 0, [[0.0, 0.0], [0.0, 10.0]], flying=False, target=[[0, 0], [0, 0]])  # not started: no arrival
+    _tick(s, 1, [[0.0, 1.0], [0.0, 10.0]], target=[[0, 0], [0, 0]])  # mission starts, one in
+    assert not s.success
+    _tick(s, 5, [[0.0, 3.0], [0.0, 1.5]], target=[[0, 0], [0, 0]])  # the first one left again
+    assert not s.success
+    _tick(s, 9, [[0.0, 0.5], [0.0, 1.5]], target=[[0, 0], [0, 0]])
+    out = s.summary()
+    assert out["success"] and out["mission_start_s"] == pytest.approx(0.1)
+    assert out["time_to_success_s"] == pytest.approx(0.8)
+    assert [v["arrival_s"] for v in out["vehicles"]] == pytest.approx([0.0, 0.4])
+    assert out["arrival_spread_s"] == pytest.approx(0.4)
+
+
+def test_no_success_before_the_final_targets():
+    s = Score(goal_radius_m=2.0)
+    _tick(s, 1, [[0.0, 0.0]], final=False)
+    assert not s.success and s.summary()["vehicles"][0]["arrival_s"] is None
+
+
+def test_collisions_count_each_approach_once_and_separation_is_the_minimum():
+    s = Score(goal_radius_m=2.0)
+    for k, gap in enumerate([5.0, 0.8, 0.5, 3.0, 0.9]):
+        _tick(s, k, [[0.0, 0.0], [0.0, gap], [50.0, 50.0]])
+    out = s.summary()
+    assert out["collisions"] == 2
+    assert out["min_separation_m"] == pytest.approx(0.5)
+    assert out["vehicles"][2]["min_separation_m"] > 60
+
+
+def test_smoothness_is_the_mean_change_of_the_command():
+    s = Score(goal_radius_m=2.0)
+    for k, c in enumerate([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.0, 3.0]]):
+        _tick(s, k, [[0.0, 0.0]], command=[c])
+    assert s.summary()["smoothness_mps"] == pytest.approx((1.0 + 0.0 + 3.0) / 3)
+
+
+def test_timeline_fires_in_file_order_on_time_and_on_arrival():
+    events = (TimelineEvent("drop_payload", None, (0, 1)), TimelineEvent("new_target", None, (0, 1), ((9, 9), (8, 8))),
+              TimelineEvent("new_target", 30.0, (1,), ((1, 1),)))
+    tl = Timeline(events, np.zeros((2, 2)))
+    assert tl.fire(0, np.array([1.0, 3.0]), 2.0, started=True) == []
+    assert tl.fire(T, np.array([1.0, 1.0]), 2.0, started=False) == []  # no arrival before the mission
+    fired = tl.fire(T, np.array([1.0, 1.0]), 2.0, started=True)
+    assert [e.action for e in fired] == ["drop_payload", "new_target"]
+    np.testing.assert_array_equal(tl.targets, [[9, 9], [8, 8]])
+    assert tl.fire(29 * NS, np.array([9.0, 9.0]), 2.0, True) == [] and not tl.done
+    assert len(tl.fire(30 * NS, None, 2.0, True)) == 1 and tl.done
+    np.testing.assert_array_equal(tl.targets, [[9, 9], [1, 1]])
+
+
+def _state(i, pos, phase="flying"):
+    return {"id": i, "t_ns": 0, "position": pos, "velocity": [0.0, 0.0], "remaining_m": 1.0, "phase": phase,
+            "altitude_m": 5.0, "command": [0.0, 0.0]}
+
+
+def test_medium_delivers_airborne_states_within_range_only():
+    states = {0: _state(0, [0.0, 0.0]), 1: _state(1, [0.0, 10.0]), 2: _state(2, [0.0, 30.0]),
+              3: _state(3, [1.0, 0.0], phase="arming")}
+    heard = medium(states, 5, range_m=15.0)
+    assert [[n["id"] for n in h] for h in heard] == [[1], [0], [], [], []]
+    assert set(heard[0][0]) == {"id", "t_ns", "position", "velocity", "remaining_m"}
+    assert medium({}, 2, 10.0) == [[], []]
