@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -54,8 +55,11 @@ class AgentConfig:
     lockstep: bool = True
     epoch_ns: int = 0
     """On the wall clock: the run's t = 0 (``time.time_ns()``); states are stamped against it."""
-    tick_timeout_s: float = 30.0
-    """Longest wait for the harness or the vehicle in lockstep before giving up."""
+    tick_timeout_s: float = 60.0
+    """Longest wait for the harness or the vehicle in lockstep before giving up (an orphan
+    whose harness died must not wait forever)."""
+    start_timeout_s: float = 600.0
+    """Longest wait for the first tick: the whole swarm must start first."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.id <= 253:
@@ -100,11 +104,15 @@ class AgentNode:
 
     # ------------------------------------------------------------------ loops
     def _run_lockstep(self) -> None:
+        first = True
         while not self.stopping:
-            tick = self._wait(lambda: self._next_tick(), "the harness's tick")
+            limit = self.config.start_timeout_s if first else self.config.tick_timeout_s
+            first = False
+            tick = self._wait(lambda: self._next_tick(), "the harness's tick", limit)
             if tick is None:
                 return
-            if not self._wait(lambda: self.link.receive_one(self.companion.ingest, POLL_S), "the vehicle's telemetry"):
+            if not self._wait(lambda: self.link.receive_one(self.companion.ingest, POLL_S), "the vehicle's telemetry",
+                              self.config.tick_timeout_s):
                 return
             self._decide(tick["t_ns"], tick)
             self.link.flush(always=True)
@@ -125,15 +133,17 @@ class AgentNode:
         except bus.BusTimeout:
             return None
 
-    def _wait(self, attempt, what: str):
-        """Repeat ``attempt`` (a wait of at most POLL_S) until it yields, a stop, or the timeout."""
-        for _ in range(max(1, math.ceil(self.config.tick_timeout_s / POLL_S))):
+    def _wait(self, attempt, what: str, limit_s: float):
+        """Repeat ``attempt`` (a wait of at most POLL_S) until it yields, a stop, or ``limit_s``."""
+        for _ in range(max(1, math.ceil(limit_s / POLL_S))):
             if self.stopping:
+                print(f"agent {self.config.id}: stopped while waiting for {what} ({self.link.stats})",
+                      file=sys.stderr)
                 return None
             result = attempt()
             if result:
                 return result
-        raise HarnessError(f"agent {self.config.id}: no {what} for {self.config.tick_timeout_s:g} s")
+        raise HarnessError(f"agent {self.config.id}: no {what} for {limit_s:g} s")
 
     # ------------------------------------------------------------------ one decision
     def _decide(self, now_ns: int, tick: dict | None) -> None:

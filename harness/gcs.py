@@ -17,15 +17,10 @@ from contextlib import contextmanager
 from pymavlink.dialects.v20 import common as mavlink
 
 from harness.errors import LinkTimeout
+from harness.ports import free_udp_port
 from harness.supervise import stop_process
 
 M = mavlink
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class GroundStation:

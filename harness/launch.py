@@ -14,17 +14,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from harness import __version__
+from harness.ports import free_port, free_ports
 from harness.scenario import Scenario
 from harness.supervise import ProcessSpec
 
 PYTHON = sys.executable
-
-
-def free_port(kind: int = socket.SOCK_STREAM) -> int:
-    """A loopback port nobody holds now (TCP by default, ``socket.SOCK_DGRAM`` for UDP)."""
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass(frozen=True)
@@ -101,7 +95,8 @@ def make_plan(scenario: Scenario, scenario_file: Path, out: Path, run_id: str, s
               realtime: bool | None = None, logs: Path | None = None, epoch_ns: int = 0) -> Plan:
     """Choose ports and fill in the defaults (seed and clock from the scenario)."""
     realtime = scenario.clock == "realtime" if realtime is None else realtime
-    links = tuple(Links(free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)) for _ in scenario.vehicles)
+    udp = free_ports(2 * len(scenario.vehicles), socket.SOCK_DGRAM)
+    links = tuple(Links(udp[2 * i], udp[2 * i + 1]) for i in range(len(scenario.vehicles)))
     logs = logs if logs is not None else out.with_suffix(".logs")
     logs.mkdir(parents=True, exist_ok=True)
     return Plan(scenario=scenario, run_id=run_id, endpoint=f"tcp/127.0.0.1:{free_port()}",

@@ -31,7 +31,7 @@ from harness.scenario import Scenario, TimelineEvent
 from harness.score import NS, Score
 from harness.supervise import ProcessEvent, Supervisor
 
-START_TIMEOUT_S = 60.0
+START_TIMEOUT_S = 300.0
 RECORDER_FINISH_S = 30.0
 """How long the recorder may take to write the rest after the stop before it is signalled."""
 POLL_S = 0.2

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import socket
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,7 @@ from agents.companion import Companion, Phase
 from agents.observation import observe
 from agents.policy import PacePolicy, load_policy
 from harness.errors import ConfigError
-from harness.launch import free_port
+from harness.ports import free_ports
 from vehicles.geo import Home
 from vehicles.link import MAX_PAYLOAD, MavlinkLink
 from vehicles.node import lockstep_start, lockstep_step
@@ -76,7 +78,7 @@ class LockstepPair:
     """A real Vehicle and a Companion on loopback UDP, stepped as the lockstep protocol does."""
 
     def __init__(self, persona: str, altitude_m: float = 3.0, payload_kg: float = 0.0) -> None:
-        vehicle_port, agent_port = free_port(2), free_port(2)  # socket.SOCK_DGRAM == 2
+        vehicle_port, agent_port = free_ports(2, socket.SOCK_DGRAM)
         home = Home()
         self.vehicle = Vehicle(VehicleConfig(persona=persona, bind_host="127.0.0.1", bind_port=vehicle_port,
                                              target_port=agent_port, datagram_bytes=MAX_PAYLOAD, update_hz=10.0,

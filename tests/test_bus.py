@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from harness import bus
-from harness.launch import free_port
+from harness.ports import free_port
 
 
 @pytest.fixture

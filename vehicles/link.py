@@ -31,6 +31,10 @@ class LinkStats:
     sent: int = 0
     bad: int = 0
     """Frames that failed to parse: wrong CRC, unknown id, truncated, garbage."""
+    datagrams_in: int = 0
+    datagrams_out: int = 0
+    send_errors: int = 0
+    """Datagrams the kernel refused (nobody bound at the target yet, or no buffer space)."""
 
 
 class MavlinkLink:
@@ -55,7 +59,6 @@ class MavlinkLink:
         self._peers: OrderedDict[Address, None] = OrderedDict()
         self._pending = bytearray()
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self._sock.bind(bind)
         self._sock.setblocking(False)
 
@@ -98,8 +101,9 @@ class MavlinkLink:
         for addr in (self.target, *self._peers):
             try:
                 self._sock.sendto(data, addr)
+                self.stats.datagrams_out += 1
             except OSError:
-                pass  # nobody listening there (yet): UDP does not care, neither do we
+                self.stats.send_errors += 1  # nobody listening there (yet): UDP does not care
 
     def receive(self, handle: Callable[[mavlink.MAVLink_message], None], budget: int = 500) -> int:
         """Parse up to ``budget`` waiting datagrams and hand each good message to ``handle``."""
@@ -128,6 +132,7 @@ class MavlinkLink:
         return True
 
     def _deliver(self, data: bytes, addr: Address, handle: Callable[[mavlink.MAVLink_message], None]) -> None:
+        self.stats.datagrams_in += 1
         self._note_peer(addr)
         if self.tap:
             self.tap("in", data)

@@ -14,6 +14,7 @@ Real time: the vehicle's ordinary wall-clock loop, publishing truth at each auto
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass
 
@@ -101,6 +102,7 @@ class VehicleNode:
                     now = lockstep_step(v, now, period_ns)
                     self._publish(now)
         finally:
+            print(f"vehicle {v.config.id}: stopped at t={now / NS:.1f} s ({v.link.stats})", file=sys.stderr)
             v.link.close()
 
     # ------------------------------------------------------------------ wall clock
