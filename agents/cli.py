@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 from harness.errors import ConfigError, HarnessError
 from vehicles.cli import _address, _home, one_blas_thread
 from vehicles.geo import Home
+
+if TYPE_CHECKING:
+    from agents.process import AgentConfig
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -27,22 +33,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--decision-hz", type=float, default=10.0)
     p.add_argument("--realtime", action="store_true", help="wall clock instead of the harness's lockstep ticks")
     p.add_argument("--epoch-ns", type=int, default=0, help="with --realtime: the run's t = 0 as Unix ns")
+    p.add_argument("--group", type=Path, metavar="FILE",
+                   help="serve several agents in this process (lockstep): FILE is a JSON list of per-agent "
+                        "argument lists (--id, --bind, --vehicle, ...); --bus and --run come from here")
     return p
+
+
+def _config(args: argparse.Namespace) -> AgentConfig:
+    from agents.process import AgentConfig
+
+    return AgentConfig(
+        id=args.id, bus=args.bus, run=args.run, bind=args.bind or ("127.0.0.1", 14540 + args.id),
+        vehicle=args.vehicle or ("127.0.0.1", 14580 + args.id), origin=args.origin, altitude_m=args.altitude,
+        policy=args.policy, max_speed=args.max_speed, observation_range_m=args.observation_range,
+        neighbours=args.neighbours, decision_hz=args.decision_hz, lockstep=not args.realtime, epoch_ns=args.epoch_ns)
+
+
+def _configs(args: argparse.Namespace) -> list[AgentConfig]:
+    if args.group is None:
+        return [_config(args)]
+    if args.realtime:
+        raise ConfigError("--group is for lockstep runs (on the wall clock a process serves one agent)")
+    parser = build_parser()
+    configs = []
+    for argv in json.loads(args.group.read_text()):
+        member = parser.parse_args(["--bus", args.bus, "--run", args.run, *argv])
+        configs.append(_config(member))
+    return configs
 
 
 def main(argv: list[str] | None = None) -> int:
     one_blas_thread()
-    from agents.process import AgentConfig, AgentNode
+    from agents.process import AgentHost
 
     args = build_parser().parse_args(argv)
     try:
-        config = AgentConfig(
-            id=args.id, bus=args.bus, run=args.run, bind=args.bind or ("127.0.0.1", 14540 + args.id),
-            vehicle=args.vehicle or ("127.0.0.1", 14580 + args.id), origin=args.origin, altitude_m=args.altitude,
-            policy=args.policy, max_speed=args.max_speed, observation_range_m=args.observation_range,
-            neighbours=args.neighbours, decision_hz=args.decision_hz, lockstep=not args.realtime,
-            epoch_ns=args.epoch_ns)
-        node = AgentNode(config)
+        node = AgentHost(_configs(args))
     except (ConfigError, ValueError, OSError, HarnessError) as exc:
         print(f"agent: {exc}", file=sys.stderr)
         return 2

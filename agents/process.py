@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import select
 import sys
 import time
 from dataclasses import dataclass, field
@@ -75,78 +76,27 @@ class AgentConfig:
 
 
 class AgentNode:
-    def __init__(self, config: AgentConfig, policy: Policy | None = None) -> None:
+    """One agent on a bus session it is given: its MAVLink link, its companion, its policy."""
+
+    def __init__(self, config: AgentConfig, session, policy: Policy | None = None) -> None:
         self.config = config
         self.policy = policy if policy is not None else load_policy(config.policy, config.max_speed)
-        self.keys = bus.Keys(config.run)
+        keys = bus.Keys(config.run)
         pack = MAX_PAYLOAD if config.lockstep else PACK_BYTES
         self.link = MavlinkLink(config.system_id, COMPONENT_ID, config.bind, config.vehicle, pack_bytes=pack)
         self.companion = Companion(self.link.mav, config.system_id, config.origin, config.altitude_m,
                                    1.0 / config.decision_hz)
         self.target = np.zeros(2)
-        self.stopping = False
-        self._session = bus.open_session(config.bus)
-        self._ticks = bus.Inbox(self._session, self.keys.agent(config.id, "tick"))
-        self._state = bus.Publisher(self._session, self.keys.agent(config.id, "state"))
-        self._token = bus.declare_alive(self._session, self.keys, "agent", config.id)
-        self._tick: dict | None = None
+        self._state = bus.Publisher(session, keys.agent(config.id, "state"))
+        self._token = bus.declare_alive(session, keys, "agent", config.id)
 
-    def stop(self) -> None:
-        self.stopping = True
+    def close(self) -> None:
+        self._token.undeclare()
+        self.link.close()
 
-    def run(self) -> None:
-        try:
-            (self._run_lockstep if self.config.lockstep else self._run_realtime)()
-        finally:
-            self._token.undeclare()
-            self._session.close()
-            self.link.close()
-
-    # ------------------------------------------------------------------ loops
-    def _run_lockstep(self) -> None:
-        first = True
-        while not self.stopping:
-            limit = self.config.start_timeout_s if first else self.config.tick_timeout_s
-            first = False
-            tick = self._wait(lambda: self._next_tick(), "the harness's tick", limit)
-            if tick is None:
-                return
-            if not self._wait(lambda: self.link.receive_one(self.companion.ingest, POLL_S), "the vehicle's telemetry",
-                              self.config.tick_timeout_s):
-                return
-            self._decide(tick["t_ns"], tick)
-            self.link.flush(always=True)
-
-    def _run_realtime(self) -> None:
-        while not self.stopping:
-            before = self.companion.state.time_ns
-            self.link.receive_one(self.companion.ingest, POLL_S)
-            for received in self._ticks.drain():
-                self._tick = json.loads(received.payload)
-            if self.companion.state.time_ns not in (before, -1):
-                self._decide(time.time_ns() - self.config.epoch_ns, self._tick)
-                self.link.flush()
-
-    def _next_tick(self) -> dict | None:
-        try:
-            return json.loads(self._ticks.get(POLL_S).payload)
-        except bus.BusTimeout:
-            return None
-
-    def _wait(self, attempt, what: str, limit_s: float):
-        """Repeat ``attempt`` (a wait of at most POLL_S) until it yields, a stop, or ``limit_s``."""
-        for _ in range(max(1, math.ceil(limit_s / POLL_S))):
-            if self.stopping:
-                print(f"agent {self.config.id}: stopped while waiting for {what} ({self.link.stats})",
-                      file=sys.stderr)
-                return None
-            result = attempt()
-            if result:
-                return result
-        raise HarnessError(f"agent {self.config.id}: no {what} for {limit_s:g} s")
-
-    # ------------------------------------------------------------------ one decision
-    def _decide(self, now_ns: int, tick: dict | None) -> None:
+    def decide(self, now_ns: int, tick: dict | None) -> bytes:
+        """One decision: take the tick's target and events, act if flying, queue the setpoint
+        (``link.flush`` sends it); returns the state message to publish."""
         if tick is not None:
             self.target = np.asarray(tick["target"], dtype=float)
             if "drop_payload" in tick["events"]:
@@ -157,7 +107,10 @@ class AgentNode:
             command = self._act(position, [] if tick is None else tick["neighbours"])
         for msg in self.companion.step(now_ns, command):
             self.link.send(msg)
-        self._state.put(now_ns, canonical_json(self._state_message(now_ns, position)))
+        return canonical_json(self._state_message(now_ns, position))
+
+    def publish(self, now_ns: int, state: bytes) -> None:
+        self._state.put(now_ns, state)
 
     def _act(self, position: np.ndarray, neighbours: list[dict]) -> np.ndarray:
         c, m = self.config, max(1, len(neighbours))
@@ -182,3 +135,112 @@ class AgentNode:
             "phase": self.companion.phase.value,
             "command": [float(x) for x in self.companion.command_ne],
         }
+
+
+class AgentHost:
+    """Serves the agents of one process over one bus session; ``run`` until ``stop``.
+
+    Lockstep, per tick: wait for every hosted agent's tick message and its vehicle's telemetry
+    datagram; decide for each; send each one datagram; publish each state. Hosting several
+    agents in one process (ROS 2's composition) and doing each kind of work back to back saves
+    the wake-ups that dominate a tick's cost on small machines; the wall clock serves one agent
+    per process.
+    """
+
+    def __init__(self, configs: list[AgentConfig]) -> None:
+        first = configs[0]
+        if any((c.bus, c.run, c.lockstep) != (first.bus, first.run, first.lockstep) for c in configs):
+            raise ValueError("the agents of one process share one bus, run and clock")
+        if not first.lockstep and len(configs) != 1:
+            raise ValueError("on the wall clock a process serves one agent")
+        self.config = first
+        self.stopping = False
+        self._session = bus.open_session(first.bus)
+        keys = bus.Keys(first.run)
+        self._ticks = bus.Inbox(self._session, *(keys.agent(c.id, "tick") for c in configs))
+        self.agents = {c.id: AgentNode(c, self._session) for c in configs}
+        self._tick: dict | None = None
+        self._waiting: dict | None = None
+        """Lockstep: the agents still waiting for their vehicle's datagram, by socket."""
+
+    def stop(self) -> None:
+        self.stopping = True
+
+    def run(self) -> None:
+        try:
+            (self._run_lockstep if self.config.lockstep else self._run_realtime)()
+        finally:
+            for agent in self.agents.values():
+                agent.close()
+            self._session.close()
+
+    # ------------------------------------------------------------------ loops
+    def _run_lockstep(self) -> None:
+        limit = self.config.start_timeout_s
+        while not self.stopping:
+            ticks = self._wait_ticks(limit)
+            limit = self.config.tick_timeout_s
+            if not ticks or not self._wait(self._receive_telemetry, "the vehicles' telemetry", limit):
+                return
+            states = {i: self.agents[i].decide(ticks[i]["t_ns"], ticks[i]) for i in sorted(ticks)}
+            for i in states:
+                self.agents[i].link.flush(always=True)
+            for i, state in states.items():
+                self.agents[i].publish(ticks[i]["t_ns"], state)
+
+    def _receive_telemetry(self) -> bool:
+        """Wait (at most POLL_S at a time) until every agent has its vehicle's datagram of the tick."""
+        if self._waiting is None:
+            self._waiting = {a.link.socket: a for a in self.agents.values()}
+        readable, _, _ = select.select(list(self._waiting), [], [], POLL_S)
+        for sock in readable:
+            agent = self._waiting[sock]
+            if agent.link.receive_one(agent.companion.ingest, 0.0):
+                del self._waiting[sock]
+        if self._waiting:
+            return False
+        self._waiting = None
+        return True
+
+    def _wait_ticks(self, limit_s: float) -> dict[int, dict]:
+        """Every hosted agent's tick message of the next tick, by agent index."""
+        ticks: dict[int, dict] = {}
+        while len(ticks) < len(self.agents):
+            received = self._wait(self._next_tick, "the harness's tick", limit_s)
+            if received is None:
+                return {}
+            ticks[int(received.key.rsplit("/", 2)[-2])] = json.loads(received.payload)
+        return ticks
+
+    def _run_realtime(self) -> None:
+        (agent,) = self.agents.values()
+        while not self.stopping:
+            before = agent.companion.state.time_ns
+            agent.link.receive_one(agent.companion.ingest, POLL_S)
+            for received in self._ticks.drain():
+                self._tick = json.loads(received.payload)
+            if agent.companion.state.time_ns not in (before, -1):
+                now = time.time_ns() - self.config.epoch_ns
+                state = agent.decide(now, self._tick)
+                agent.link.flush()
+                agent.publish(now, state)
+
+    def _next_tick(self) -> bus.Received | None:
+        try:
+            return self._ticks.get(POLL_S)
+        except bus.BusTimeout:
+            return None
+
+    def _wait(self, attempt, what: str, limit_s: float):
+        """Repeat ``attempt`` (a wait of at most POLL_S) until it yields, a stop, or ``limit_s``."""
+        for _ in range(max(1, math.ceil(limit_s / POLL_S))):
+            if self.stopping:
+                stats = {i: a.link.stats for i, a in self.agents.items()}
+                print(f"agents {sorted(self.agents)}: stopped while waiting for {what} ({stats})", file=sys.stderr)
+                return None
+            result = attempt()
+            if result:
+                return result
+        raise HarnessError(f"agents {sorted(self.agents)}: no {what} for {limit_s:g} s")
+
+

@@ -57,6 +57,10 @@ class Keys:
         return f"{self.prefix}/event"
 
     @property
+    def targets(self) -> str:
+        return f"{self.prefix}/targets"
+
+    @property
     def recorder_control(self) -> str:
         """The harness's instructions to the recorder (metadata, stop); not recorded."""
         return f"{self.prefix}/recorder/control"

@@ -28,6 +28,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--summary", type=Path, help="also write the summary here as JSON")
     run.add_argument("--realtime", action="store_true", help="the wall clock instead of lockstep")
     run.add_argument("--duration", type=float, help="override the scenario's duration limit, simulated s")
+    run.add_argument("--group", type=int, default=1, metavar="K",
+                     help="serve K vehicles per vehicle process and their K agents per agent process "
+                          "(lockstep; default 1: a process each). Fewer processes: faster on small machines")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
     run.set_defaults(func=_run)
     demo = sub.add_parser("demo", help="start a vehicle and fly it with a scripted client")
@@ -55,7 +58,7 @@ def _run(args: argparse.Namespace) -> int:
     from harness.runner import run_command
 
     return run_command(args.scenario, seed=args.seed, out=args.out, summary=args.summary, realtime=args.realtime,
-                       duration_s=args.duration, quiet=args.quiet)
+                       duration_s=args.duration, group_size=args.group, quiet=args.quiet)
 
 
 def _demo(args: argparse.Namespace) -> int:

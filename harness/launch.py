@@ -1,6 +1,7 @@
 """What ``swarm run`` starts: the processes of a scenario, declaratively (ports, arguments, logs).
 
-One recorder, one agent per vehicle, one vehicle process per vehicle. Each vehicle's home is
+One recorder, one agent process per vehicle and one vehicle process per vehicle; or, with a
+group size K, K vehicles per vehicle process and their K agents per agent process. Each vehicle's home is
 its start position (the scenario frame's origin moved north/east); the agent and the vehicle
 talk MAVLink over a pair of free loopback UDP ports; everyone joins the harness's Zenoh router.
 """
@@ -14,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from harness import __version__
+from harness.errors import ConfigError
 from harness.ports import free_port, free_ports
 from harness.scenario import Scenario
 from harness.supervise import ProcessSpec
@@ -46,6 +48,8 @@ class Plan:
     """Wall-clock time of the run's t = 0 (real time only: every process stamps against it)."""
     tick_timeout_s: float = 30.0
     """Longest the harness waits for the acknowledgements of one tick before it gives up."""
+    group_size: int = 1
+    """Vehicles served by one vehicle process, and agents by one agent process (1: one each)."""
 
     @property
     def period_s(self) -> float:
@@ -68,37 +72,62 @@ class Plan:
             argv += ["--attach", f"policy/{Path(policy).name}={policy}"]
         return ProcessSpec("recorder", tuple(argv), self.logs / "recorder.log")
 
-    def agent(self, i: int) -> ProcessSpec:
+    def groups(self) -> list[tuple[int, ...]]:
+        """Vehicle indices by process: ``group_size`` consecutive vehicles (and their agents) each."""
+        n, k = len(self.scenario.vehicles), self.group_size
+        return [tuple(range(a, min(a + k, n))) for a in range(0, n, k)]
+
+    def agents(self, ids: tuple[int, ...]) -> ProcessSpec:
+        """The process of the agents ``ids``."""
+        common = [PYTHON, "-m", "agents", "--bus", self.endpoint, "--run", self.run_id]
+        if self.realtime:
+            common += ["--realtime", "--epoch-ns", str(self.epoch_ns)]
+        return self._spec("agent", ids, common, self._agent_args)
+
+    def vehicles(self, ids: tuple[int, ...]) -> ProcessSpec:
+        """The process of the vehicles ``ids``."""
+        common = [PYTHON, "-m", "vehicles", "--bus", self.endpoint, "--run", self.run_id]
+        common += ["--epoch-ns", str(self.epoch_ns)] if self.realtime else ["--lockstep", repr(self.period_s)]
+        return self._spec("vehicle", ids, common, self._vehicle_args)
+
+    def _spec(self, role: str, ids: tuple[int, ...], common: list[str], member) -> ProcessSpec:
+        if len(ids) == 1:
+            name = f"{role}/{ids[0]}"
+            argv = common + member(ids[0])
+        else:
+            name = f"{role}s/{ids[0]}-{ids[-1]}"
+            group = self.logs / f"{role}s_{ids[0]}-{ids[-1]}.json"
+            group.write_text(json.dumps([member(i) for i in ids], indent=1))
+            argv = common + ["--group", str(group)]
+        return ProcessSpec(name, tuple(argv), self.logs / (name.replace("/", "_") + ".log"))
+
+    def _agent_args(self, i: int) -> list[str]:
         s, a, link = self.scenario, self.scenario.agents, self.links[i]
         o = s.environment.origin
-        argv = [PYTHON, "-m", "agents", "--id", str(i), "--bus", self.endpoint, "--run", self.run_id,
-                "--bind", f"127.0.0.1:{link.agent_port}", "--vehicle", f"127.0.0.1:{link.vehicle_port}",
+        return ["--id", str(i), "--bind", f"127.0.0.1:{link.agent_port}", "--vehicle", f"127.0.0.1:{link.vehicle_port}",
                 f"--origin={o.lat_deg!r},{o.lon_deg!r},{o.alt_m!r}", "--altitude", repr(s.environment.altitude_m),
                 "--policy", a.policy, "--max-speed", repr(a.max_speed), "--observation-range",
                 repr(a.observation_range_m), "--neighbours", str(a.neighbours), "--decision-hz", repr(a.decision_hz)]
-        if self.realtime:
-            argv += ["--realtime", "--epoch-ns", str(self.epoch_ns)]
-        return ProcessSpec(f"agent/{i}", tuple(argv), self.logs / f"agent_{i}.log")
 
-    def vehicle(self, i: int) -> ProcessSpec:
+    def _vehicle_args(self, i: int) -> list[str]:
         s, v, link = self.scenario, self.scenario.vehicles[i], self.links[i]
         lat, lon, alt = s.environment.origin.to_global(v.start[0], v.start[1], 0.0)
-        argv = [PYTHON, "-m", "vehicles", "--id", str(i), "--persona", v.persona,
-                "--bind", f"127.0.0.1:{link.vehicle_port}", "--target", f"127.0.0.1:{link.agent_port}",
-                f"--home={lat!r},{lon!r},{alt!r}", "--payload", repr(v.payload_kg), "--seed", str(self.seed + i),
-                "--bus", self.endpoint, "--run", self.run_id, f"--offset={v.start[0]!r},{v.start[1]!r}"]
-        argv += ["--epoch-ns", str(self.epoch_ns)] if self.realtime else ["--lockstep", repr(self.period_s)]
-        return ProcessSpec(f"vehicle/{i}", tuple(argv), self.logs / f"vehicle_{i}.log")
+        return ["--id", str(i), "--persona", v.persona, "--bind", f"127.0.0.1:{link.vehicle_port}",
+                "--target", f"127.0.0.1:{link.agent_port}", f"--home={lat!r},{lon!r},{alt!r}",
+                "--payload", repr(v.payload_kg), "--seed", str(self.seed + i),
+                f"--offset={v.start[0]!r},{v.start[1]!r}"]
 
 
 def make_plan(scenario: Scenario, scenario_file: Path, out: Path, run_id: str, seed: int | None = None,
-              realtime: bool | None = None, logs: Path | None = None, epoch_ns: int = 0) -> Plan:
+              realtime: bool | None = None, logs: Path | None = None, epoch_ns: int = 0, group_size: int = 1) -> Plan:
     """Choose ports and fill in the defaults (seed and clock from the scenario)."""
     realtime = scenario.clock == "realtime" if realtime is None else realtime
+    if group_size < 1 or (realtime and group_size != 1):
+        raise ConfigError(f"group size must be >= 1, and 1 on the wall clock; got {group_size}")
     udp = free_ports(2 * len(scenario.vehicles), socket.SOCK_DGRAM)
     links = tuple(Links(udp[2 * i], udp[2 * i + 1]) for i in range(len(scenario.vehicles)))
     logs = logs if logs is not None else out.with_suffix(".logs")
     logs.mkdir(parents=True, exist_ok=True)
     return Plan(scenario=scenario, run_id=run_id, endpoint=f"tcp/127.0.0.1:{free_port()}",
                 seed=scenario.seed if seed is None else seed, realtime=realtime, out=out,
-                scenario_file=scenario_file, logs=logs, links=links, epoch_ns=epoch_ns)
+                scenario_file=scenario_file, logs=logs, links=links, epoch_ns=epoch_ns, group_size=group_size)

@@ -34,9 +34,10 @@ def _obj(title: str, props: dict[str, dict], description: str) -> dict:
             "required": ["t_ns", *props]}
 
 
-NEIGHBOUR = {"type": "object", "properties": {
-    "id": _INT, "t_ns": _INT, "position": _vec(2, "north, east (m)"), "velocity": _vec(2, "north, east (m/s)"),
-    "remaining_m": _NUM}, "required": ["id", "t_ns", "position", "velocity", "remaining_m"]}
+AGENT_STATE = _obj("AgentState", {
+    "id": _INT, "position": _vec(2, "north, east (m)"), "velocity": _vec(2, "north, east (m/s)"),
+    "altitude_m": _NUM, "remaining_m": _NUM, "phase": _STR, "command": _vec(2, "commanded velocity (m/s)")},
+    "What agent i knows of itself (from its vehicle's MAVLink) and last commanded.")
 
 SCHEMAS: dict[str, tuple[str, dict]] = {
     "clock": ("swarm.Clock", _obj("Clock", {"tick": _INT}, "The lockstep clock: tick k starts at t_ns = k * period.")),
@@ -46,14 +47,14 @@ SCHEMAS: dict[str, tuple[str, dict]] = {
         "position": _vec(3, "north, east, down (m)"), "velocity": _vec(3, "north, east, down (m/s)"),
         "attitude": _vec(3, "roll, pitch, yaw (rad)"), "armed": _BOOL, "mode": _STR, "on_ground": _BOOL,
         "payload_kg": _NUM}, "Ground truth of one emulated vehicle (for scoring and the recording, never agents).")),
-    "agent/*/state": ("swarm.AgentState", _obj("AgentState", {
-        "id": _INT, "position": _vec(2, "north, east (m)"), "velocity": _vec(2, "north, east (m/s)"),
-        "altitude_m": _NUM, "remaining_m": _NUM, "phase": _STR, "command": _vec(2, "commanded velocity (m/s)")},
-        "What agent i knows of itself (from its vehicle's MAVLink) and last commanded.")),
+    "targets": ("swarm.Targets", _obj("Targets", {"targets": {"type": "array", "items": _vec(2, "north, east (m)")}},
+                                      "Every vehicle's target, at the start and whenever the timeline changes one.")),
+    "agent/*/state": ("swarm.AgentState", AGENT_STATE),
     "agent/*/tick": ("swarm.AgentTick", _obj("AgentTick", {
         "tick": _INT, "target": _vec(2, "north, east (m)"), "events": {"type": "array", "items": _STR},
-        "neighbours": {"type": "array", "items": NEIGHBOUR}},
-        "Agent i's input for one tick: its target and the states it heard at the previous tick.")),
+        "neighbours": {"type": "array", "items": AGENT_STATE}},
+        "Agent i's input for one tick: its target, one-shot events (drop_payload), and the state "
+        "messages of the agents it heard, as they published them at the previous tick.")),
 }
 """Key pattern (after ``swarm/<run>/``) -> (schema name, JSON schema)."""
 

@@ -113,8 +113,8 @@ class RunRecorder:
             index, _, stream = rest.partition("/")
             if role == "vehicle" and stream == "truth":
                 by_time[t_ns][int(index)] = json.loads(data)
-            elif role == "agent" and stream == "tick":
-                self._targets[int(index)] = json.loads(data)["target"]
+            elif relative == "targets":
+                self._targets = dict(enumerate(json.loads(data)["targets"]))
         for t_ns in sorted(by_time):
             self._derive(t_ns, by_time[t_ns])
 

@@ -38,6 +38,8 @@ POLL_S = 0.2
 CHECK_EVERY = 10
 """Ticks between looks at the children's exits (every wait longer than POLL_S looks too)."""
 AIRBORNE_PHASES = ("taking_off", "entering_offboard", "flying")
+HEARD = 8
+"""Most neighbours one agent hears per tick (at least its k): the nearest within range."""
 """Agent phases whose states the medium delivers to neighbours."""
 
 
@@ -80,6 +82,8 @@ class Tick:
     """What arrived for one tick time."""
 
     states: dict[int, dict] = field(default_factory=dict)
+    raw_states: dict[int, bytes] = field(default_factory=dict)
+    """The state messages as published (forwarded to neighbours as they are)."""
     truths: dict[int, dict] = field(default_factory=dict)
 
 
@@ -103,6 +107,7 @@ class SwarmRun:
         self.presence = bus.Presence(session, self.keys)
         self.clock = bus.Publisher(session, self.keys.clock)
         self.events = bus.Publisher(session, self.keys.event)
+        self.targets = bus.Publisher(session, self.keys.targets)
         self.ticks = [bus.Publisher(session, self.keys.agent(i, "tick")) for i in range(self.n)]
         self.to_recorder = bus.Publisher(session, self.keys.recorder_control)
         self.arrived: dict[int, Tick] = defaultdict(Tick)
@@ -135,11 +140,11 @@ class SwarmRun:
         self.recorder.start(p.recorder())
         self._await_alive({"recorder/0"}, stopping)
         self.publish_event("process_started", "recorder")
-        for i in range(self.n):
-            self.supervisor.start(p.agent(i))
+        for ids in p.groups():
+            self.supervisor.start(p.agents(ids))
         self._await_alive({f"agent/{i}" for i in range(self.n)}, stopping)
-        for i in range(self.n):
-            self.supervisor.start(p.vehicle(i))
+        for ids in p.groups():
+            self.supervisor.start(p.vehicles(ids))
         self._await_alive({f"vehicle/{i}" for i in range(self.n)}, stopping)
 
     def _await_alive(self, names: set[str], stopping) -> None:
@@ -189,16 +194,20 @@ class SwarmRun:
         t = self.t_ns
         self.clock.put(t, canonical_json({"t_ns": t, "tick": k}))
         started = self.score.mission_start_ns is not None
-        for e in self.timeline.fire(t, self._last_distance, self.s.goal_radius_m, started):
+        fired = self.timeline.fire(t, self._last_distance, self.s.goal_radius_m, started)
+        if k == 0 or any(e.action == "new_target" for e in fired):
+            self.targets.put(t, canonical_json({"t_ns": t, "targets": self.timeline.targets.tolist()}))
+        for e in fired:
             self.publish_event("timeline", e.action, vehicles=list(e.vehicles))
             if e.action == "drop_payload":
                 for i in e.vehicles:
                     self._pending_events[i].append("drop_payload")
-        previous = self._newest.states if self.plan.realtime else self.arrived.pop(t - self.period_ns, Tick()).states
-        for i, neighbours in enumerate(medium(previous, self.n, self.s.agents.observation_range_m)):
-            msg = {"t_ns": t, "tick": k, "target": [float(x) for x in self.timeline.targets[i]],
-                   "events": self._pending_events.pop(i, []), "neighbours": neighbours}
-            self.ticks[i].put(t, canonical_json(msg))
+        previous = self._newest if self.plan.realtime else self.arrived.pop(t - self.period_ns, Tick())
+        a = self.s.agents
+        for i, heard in enumerate(medium(previous.states, self.n, a.observation_range_m, max(HEARD, a.neighbours))):
+            msg = tick_message(t, k, self.timeline.targets[i], self._pending_events.pop(i, []),
+                               [previous.raw_states[j] for j in heard])
+            self.ticks[i].put(t, msg)
 
     def _collect(self, stopping) -> Tick:
         """Wait until every state and truth of this tick has arrived (lockstep)."""
@@ -219,10 +228,14 @@ class SwarmRun:
         self._check_agents(tick)
         return tick
 
-    def _take(self, r: bus.Received) -> None:
+    def _take(self, r: bus.Received, slot: Tick | None = None) -> None:
         role, index, _ = r.key.removeprefix(self.keys.prefix + "/").split("/", 2)
-        slot = self.arrived[r.time_ns]
-        (slot.states if role == "agent" else slot.truths)[int(index)] = json.loads(r.payload)
+        slot = self.arrived[r.time_ns] if slot is None else slot
+        i = int(index)
+        if role == "agent":
+            slot.states[i], slot.raw_states[i] = json.loads(r.payload), r.payload
+        else:
+            slot.truths[i] = json.loads(r.payload)
 
     def _late(self, tick: Tick) -> str:
         agents = sorted(set(range(self.n)) - set(tick.states))
@@ -243,9 +256,7 @@ class SwarmRun:
             self._check(stopping)
             time.sleep(min(left / NS, POLL_S))
         for r in self.inbox.drain():
-            role, index, _ = r.key.removeprefix(self.keys.prefix + "/").split("/", 2)
-            newest = self._newest.states if role == "agent" else self._newest.truths
-            newest[int(index)] = json.loads(r.payload)
+            self._take(r, self._newest)
         self._check_agents(self._newest)
         return self._newest
 
@@ -262,7 +273,7 @@ class SwarmRun:
         self.score.update(self.t_ns, pos, vel, airborne, flying, command, self.timeline.targets, self.timeline.done)
         self._last_distance = np.hypot(*(pos[:, :2] - self.timeline.targets).T)
         if not self.plan.realtime:
-            self.arrived[self.t_ns] = Tick(states=tick.states)  # the medium's input for the next tick
+            self.arrived[self.t_ns] = Tick(states=tick.states, raw_states=tick.raw_states)  # the medium's input
 
     def _show(self, wall_s: float) -> None:
         if self.progress is None or wall_s - self._last_progress < 1.0 or self._last_distance is None:
@@ -304,18 +315,29 @@ class SwarmRun:
                            "values": {k: json.dumps(v) for k, v in summary.items()}})
 
 
-def medium(states: dict[int, dict], n: int, range_m: float) -> list[list[dict]]:
-    """The radio: for each agent, the states of the airborne agents within ``range_m`` of it."""
+def medium(states: dict[int, dict], n: int, range_m: float, most: int) -> list[list[int]]:
+    """The radio: for each of ``n`` agents, the airborne agents it hears, nearest first: those
+    within ``range_m`` of it, at most ``most`` (a bounded neighbour table, so that an agent's
+    input does not grow with the swarm)."""
     heard = [i for i in sorted(states) if states[i]["phase"] in AIRBORNE_PHASES]
-    out: list[list[dict]] = [[] for _ in range(n)]
+    out: list[list[int]] = [[] for _ in range(n)]
     if not heard:
         return out
     pos = np.array([states[i]["position"] for i in heard])
     d = np.hypot(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
-    packets = [{k: states[j][k] for k in ("id", "t_ns", "position", "velocity", "remaining_m")} for j in heard]
+    np.fill_diagonal(d, np.inf)
+    order = np.argsort(d, axis=1, kind="stable")[:, :most]
     for a, i in enumerate(heard):
-        out[i] = [packets[b] for b in np.flatnonzero(d[a] <= range_m) if b != a]
+        out[i] = [heard[b] for b in order[a] if d[a, b] <= range_m]
     return out
+
+
+def tick_message(t_ns: int, tick: int, target: np.ndarray, events: list[str], neighbours: list[bytes]) -> bytes:
+    """``agent/<i>/tick`` as canonical JSON, with the neighbours' state messages as they were
+    published (spliced in, not re-encoded: at 50 agents this is most of the harness's work)."""
+    head = canonical_json({"events": events})[:-1]
+    tail = canonical_json({"t_ns": t_ns, "target": [float(x) for x in target], "tick": tick})[1:]
+    return b"".join((head, b',"neighbours":[', b",".join(neighbours), b"],", tail))
 
 
 

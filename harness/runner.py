@@ -25,7 +25,8 @@ EXIT_CONFIG = 2
 
 
 def run_command(scenario_arg: str, seed: int | None = None, out: Path | None = None, summary: Path | None = None,
-                realtime: bool = False, duration_s: float | None = None, quiet: bool = False) -> int:
+                realtime: bool = False, duration_s: float | None = None, group_size: int = 1,
+                quiet: bool = False) -> int:
     try:
         scenario, text = resolve(scenario_arg)
         if duration_s is not None:
@@ -44,8 +45,12 @@ def run_command(scenario_arg: str, seed: int | None = None, out: Path | None = N
         with tempfile.TemporaryDirectory(prefix="swarm-") as tmp:
             scenario_file = Path(tmp) / "scenario.toml"
             scenario_file.write_text(text)
-            plan = make_plan(scenario, scenario_file, out, run_id=_run_id(scenario.name), seed=seed,
-                             realtime=realtime or None, epoch_ns=time.time_ns())
+            try:
+                plan = make_plan(scenario, scenario_file, out, run_id=_run_id(scenario.name), seed=seed,
+                                 realtime=realtime or None, epoch_ns=time.time_ns(), group_size=group_size)
+            except ConfigError as exc:
+                print(exc, file=sys.stderr)
+                return EXIT_CONFIG
             clock = "real time" if plan.realtime else "lockstep"
             print(f"swarm run {scenario.name}: {len(scenario.vehicles)} vehicles, {clock}, seed {plan.seed} -> {out}",
                   file=sys.stderr, flush=True)

@@ -87,6 +87,7 @@ class LockstepPair:
                                 pack_bytes=MAX_PAYLOAD)
         self.companion = Companion(self.link.mav, 1, home, altitude_m, PERIOD_NS / 1e9)
         self.now = lockstep_start(self.vehicle)
+        self.vehicle.link.flush(always=True)
 
     def close(self) -> None:
         self.vehicle.link.close()
@@ -99,6 +100,7 @@ class LockstepPair:
         self.link.flush(always=True)
         assert self.vehicle.link.receive_one(self.vehicle.handle, 2.0), "no agent datagram"
         self.now = lockstep_step(self.vehicle, self.now, PERIOD_NS)
+        self.vehicle.link.flush(always=True)
 
     def run_until(self, phase: Phase, limit_s: float = 30.0) -> None:
         for _ in range(int(limit_s * 10)):

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
-from harness.run import Timeline, medium
+from harness.recording import canonical_json
+from harness.run import Timeline, medium, tick_message
 from harness.scenario import TimelineEvent
 from harness.score import NS, Score
 
@@ -77,10 +80,18 @@ def _state(i, pos, phase="flying"):
             "altitude_m": 5.0, "command": [0.0, 0.0]}
 
 
-def test_medium_delivers_airborne_states_within_range_only():
+def test_medium_delivers_the_nearest_airborne_states_within_range():
     states = {0: _state(0, [0.0, 0.0]), 1: _state(1, [0.0, 10.0]), 2: _state(2, [0.0, 30.0]),
-              3: _state(3, [1.0, 0.0], phase="arming")}
-    heard = medium(states, 5, range_m=15.0)
-    assert [[n["id"] for n in h] for h in heard] == [[1], [0], [], [], []]
-    assert set(heard[0][0]) == {"id", "t_ns", "position", "velocity", "remaining_m"}
-    assert medium({}, 2, 10.0) == [[], []]
+              3: _state(3, [1.0, 0.0], phase="arming"), 4: _state(4, [0.0, -4.0])}
+    assert medium(states, 6, range_m=15.0, most=8) == [[4, 1], [0, 4], [], [], [0, 1], []]
+    assert medium(states, 6, range_m=15.0, most=1) == [[4], [0], [], [], [0], []]
+    assert medium({}, 2, 10.0, 8) == [[], []]
+
+
+def test_tick_messages_are_canonical_json_with_the_states_spliced_in():
+    states = [canonical_json(_state(1, [0.5, 1.0])), canonical_json(_state(2, [3.0, -1.0]))]
+    for heard in ([], states):
+        raw = tick_message(T, 1, np.array([1.0, -2.5]), ["drop_payload"], heard)
+        expected = {"t_ns": T, "tick": 1, "target": [1.0, -2.5], "events": ["drop_payload"],
+                    "neighbours": [json.loads(x) for x in heard]}
+        assert raw == canonical_json(expected)

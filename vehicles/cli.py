@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import sys
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from harness.errors import ConfigError
@@ -14,7 +16,8 @@ from vehicles.params import Disturbances
 from vehicles.personas import PERSONAS
 
 if TYPE_CHECKING:
-    from vehicles.node import VehicleNode
+    from vehicles.link import MavlinkLink
+    from vehicles.node import VehicleHost
     from vehicles.process import Vehicle, VehicleConfig
 
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
@@ -87,6 +90,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      help="clocked by the link: one tick of PERIOD_S per datagram received (needs --bus)")
     bus.add_argument("--epoch-ns", type=int, default=0,
                      help="on the wall clock: the run's t = 0 as Unix ns (bus messages are stamped against it)")
+    bus.add_argument("--group", type=Path, metavar="FILE",
+                     help="serve several vehicles in this process (lockstep): FILE is a JSON list of "
+                          "per-vehicle argument lists (--id, --persona, --bind, --target, --home, --offset, ...)")
 
 
 def config_from_args(args: argparse.Namespace) -> VehicleConfig:
@@ -117,30 +123,51 @@ def config_from_args(args: argparse.Namespace) -> VehicleConfig:
 def run(args: argparse.Namespace) -> int:
     one_blas_thread()
     try:
-        config = config_from_args(args)
-        server = _server(config, args)
+        members = _members(args)
+        server, links = _server(members, args)
     except (ConfigError, OSError, ValueError) as exc:
         print(f"vehicle: {exc}", file=sys.stderr)
         return 2
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: server.stop())
-    bind, target = server.link.address, config.target
     clock = f"lockstep {args.lockstep:g} s" if args.lockstep else "wall clock"
-    print(f"vehicle {config.id}: {config.persona} persona, system id {config.system_id}, "
-          f"udp {bind[0]}:{bind[1]} -> {target[0]}:{target[1]}, {clock}", file=sys.stderr, flush=True)
+    for (config, _), link in zip(members, links):
+        (host, port), target = link.address, config.target
+        print(f"vehicle {config.id}: {config.persona} persona, system id {config.system_id}, "
+              f"udp {host}:{port} -> {target[0]}:{target[1]}, {clock}", file=sys.stderr, flush=True)
     server.run(duration_s=args.duration)
     return 0
 
 
-def _server(config: VehicleConfig, args: argparse.Namespace) -> Vehicle | VehicleNode:
-    """The bare vehicle, or the vehicle on a run's bus."""
+def _members(args: argparse.Namespace) -> list[tuple[VehicleConfig, tuple[float, float]]]:
+    """(configuration, home in the scenario frame) of each vehicle this process serves."""
+    if args.group is None:
+        return [(config_from_args(args), args.offset)]
+    if args.lockstep is None:
+        raise ConfigError("--group needs --lockstep (on the wall clock a process serves one vehicle)")
+    parser = argparse.ArgumentParser(prog=f"vehicle in {args.group}")
+    add_arguments(parser)
+    members = []
+    for argv in json.loads(args.group.read_text()):
+        member = parser.parse_args(argv)
+        member.bus, member.lockstep = args.bus, args.lockstep
+        members.append((config_from_args(member), member.offset))
+    return members
+
+
+def _server(members: list[tuple[VehicleConfig, tuple[float, float]]],
+            args: argparse.Namespace) -> tuple[Vehicle | VehicleHost, list[MavlinkLink]]:
+    """The bare vehicle, or the vehicles on a run's bus; with their links."""
     if not args.bus:
         from vehicles.process import Vehicle
 
-        return Vehicle(config)
-    from vehicles.node import BusOptions, VehicleNode
+        vehicle = Vehicle(members[0][0])
+        return vehicle, [vehicle.link]
+    from vehicles.node import BusOptions, Member, VehicleHost
 
-    return VehicleNode(config, BusOptions(args.bus, args.run, args.offset, args.lockstep, args.epoch_ns))
+    options = BusOptions(args.bus, args.run, args.lockstep, args.epoch_ns)
+    host = VehicleHost([Member(config, offset) for config, offset in members], options)
+    return host, [node.link for node in host.nodes]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -14,6 +14,7 @@ Real time: the vehicle's ordinary wall-clock loop, publishing truth at each auto
 from __future__ import annotations
 
 import math
+import select
 import sys
 import time
 from dataclasses import dataclass
@@ -30,14 +31,12 @@ POLL_S = 0.2
 
 @dataclass(frozen=True)
 class BusOptions:
-    """How a vehicle joins a run's bus."""
+    """How the vehicles of one process join a run's bus."""
 
     endpoint: str
     """The run's Zenoh router, ``tcp/127.0.0.1:PORT``."""
     run: str
     """The run's key prefix: ``swarm/<run>/...``."""
-    offset_ne: tuple[float, float] = (0.0, 0.0)
-    """Where the vehicle's home is in the scenario frame (m north, east of the centre)."""
     lockstep_period_s: float | None = None
     """The tick of a lockstep run; None on the wall clock."""
     epoch_ns: int = 0
@@ -48,23 +47,33 @@ class BusOptions:
             raise ValueError(f"lockstep period must be in [0.001, 2] s, got {self.lockstep_period_s}")
 
 
-class VehicleNode:
-    """Owns the vehicle and its bus session; ``run`` serves until stopped."""
+@dataclass(frozen=True)
+class Member:
+    """One vehicle of a process: its configuration and where its home is in the scenario frame."""
 
-    def __init__(self, config: VehicleConfig, options: BusOptions) -> None:
+    config: VehicleConfig
+    offset_ne: tuple[float, float] = (0.0, 0.0)
+    """m north, east of the scenario frame's centre (positions in truth messages)."""
+
+
+class VehicleNode:
+    """One vehicle on a bus session it is given: publishes its truth and raw link."""
+
+    def __init__(self, member: Member, session, options: BusOptions) -> None:
         self.options = options
+        self.offset_ne = member.offset_ne
         self.keys = bus.Keys(options.run)
         self._in: list[bytes] = []
         self._out: list[bytes] = []
-        self.vehicle = Vehicle(config, tap=self._tap)
-        self._session = bus.open_session(options.endpoint)
-        index = config.id
-        self._truth = bus.Publisher(self._session, self.keys.vehicle(index, "truth"))
-        self._raw_in = bus.Publisher(self._session, self.keys.vehicle(index, "mavlink/in"))
-        self._raw_out = bus.Publisher(self._session, self.keys.vehicle(index, "mavlink/out"))
-        self._token = bus.declare_alive(self._session, self.keys, "vehicle", index)
+        self.vehicle = Vehicle(member.config, tap=self._tap)
+        index = member.config.id
+        self._truth = bus.Publisher(session, self.keys.vehicle(index, "truth"))
+        self._raw_in = bus.Publisher(session, self.keys.vehicle(index, "mavlink/in"))
+        self._raw_out = bus.Publisher(session, self.keys.vehicle(index, "mavlink/out"))
+        self._token = bus.declare_alive(session, self.keys, "vehicle", index)
+        self.now_ns = 0
         self._next_truth_ns = 0
-        self._truth_period_ns = int(round(NS / config.update_hz))
+        self._truth_period_ns = int(round(NS / member.config.update_hz))
 
     def _tap(self, direction: str, data: bytes) -> None:
         (self._in if direction == "in" else self._out).append(data)
@@ -73,80 +82,132 @@ class VehicleNode:
     def link(self) -> MavlinkLink:
         return self.vehicle.link
 
-    def stop(self) -> None:
-        self.vehicle.stop()
-
     def close(self) -> None:
+        print(f"vehicle {self.vehicle.config.id}: stopped at t={self.now_ns / NS:.1f} s ({self.link.stats})",
+              file=sys.stderr)
         self._token.undeclare()
-        self._session.close()
+        self.link.close()
+
+    # ------------------------------------------------------------------ lockstep
+    def receive(self) -> bool:
+        """Take the agent's datagram of this tick if it is there (the socket was readable)."""
+        v = self.vehicle
+        if not v.link.receive_one(v.handle, 0.0):
+            return False
+        self._publish_in(self.now_ns)
+        return True
+
+    def advance(self, period_ns: int) -> None:
+        """Act on the datagram from now on and step one tick; the telemetry waits in the link."""
+        self.now_ns = lockstep_step(self.vehicle, self.now_ns, period_ns)
+
+    def send(self) -> None:
+        """This tick's telemetry as one datagram, then truth and the raw link on the bus."""
+        self.link.flush(always=True)
+        self._publish(self.now_ns)
+
+    # ------------------------------------------------------------------ wall clock
+    def run_wall_clock(self, duration_s: float | None) -> None:
+        self.vehicle.run(duration_s, after_step=self._after_wall_step)
+
+    def _after_wall_step(self, now_ns: int) -> None:
+        self.now_ns = now_ns
+        stamp = time.time_ns() - self.options.epoch_ns
+        self._publish_in(stamp)
+        if now_ns >= self._next_truth_ns:
+            self._next_truth_ns = max(self._next_truth_ns + self._truth_period_ns, now_ns)
+            self._publish(stamp)
+        elif self._out:
+            self._raw_out.put(stamp, b"".join(self._out))
+            self._out.clear()
+
+    # ------------------------------------------------------------------ publishing
+    def _publish_in(self, stamp_ns: int) -> None:
+        """The datagrams received, stamped with the time they were acted on."""
+        for data in self._in:
+            self._raw_in.put(stamp_ns, data)
+        self._in.clear()
+
+    def _publish(self, stamp_ns: int) -> None:
+        if self._out:
+            self._raw_out.put(stamp_ns, b"".join(self._out))
+            self._out.clear()
+        self._truth.put(stamp_ns, canonical_json(truth(self.vehicle, stamp_ns, self.offset_ne)))
+
+
+class VehicleHost:
+    """Serves the vehicles of one process over one bus session; ``run`` until ``stop``.
+
+    In lockstep the process works in rounds: it waits (a ``select`` over their sockets) until
+    every vehicle has its agent's datagram of the tick, steps them all, then sends all the
+    telemetry and then publishes. Hosting several vehicles in one process (ROS 2's composition)
+    and doing each kind of work back to back saves the wake-ups that dominate a tick's cost on
+    small machines (docs/benchmarks.md). The wall clock serves one vehicle per process.
+    """
+
+    def __init__(self, members: list[Member], options: BusOptions) -> None:
+        if options.lockstep_period_s is None and len(members) != 1:
+            raise ValueError("on the wall clock a process serves one vehicle")
+        self.options = options
+        self.stopping = False
+        self._session = bus.open_session(options.endpoint)
+        self.nodes = [VehicleNode(m, self._session, options) for m in members]
+
+    def stop(self) -> None:
+        self.stopping = True
+        for node in self.nodes:
+            node.vehicle.stop()
 
     def run(self, duration_s: float | None = None) -> None:
         try:
             if self.options.lockstep_period_s is None:
-                self.vehicle.run(duration_s, after_step=self._after_wall_step)
+                self.nodes[0].run_wall_clock(duration_s)
             else:
                 self._run_lockstep(duration_s)
         finally:
-            self.close()
+            for node in self.nodes:
+                node.close()
+            self._session.close()
 
-    # ------------------------------------------------------------------ lockstep
     def _run_lockstep(self, duration_s: float | None) -> None:
-        v = self.vehicle
         period_ns = int(round(self.options.lockstep_period_s * NS))
         end_ns = math.inf if duration_s is None else duration_s * NS
-        now = lockstep_start(v)
-        self._publish(now)
-        try:
-            while not v.stopping and now < end_ns:
-                if v.link.receive_one(v.handle, POLL_S):
-                    now = lockstep_step(v, now, period_ns)
-                    self._publish(now)
-        finally:
-            print(f"vehicle {v.config.id}: stopped at t={now / NS:.1f} s ({v.link.stats})", file=sys.stderr)
-            v.link.close()
+        for node in self.nodes:
+            lockstep_start(node.vehicle)
+        for node in self.nodes:
+            node.send()
+        while self.nodes[0].now_ns < end_ns and self._receive_all():
+            for node in self.nodes:
+                node.advance(period_ns)
+            for node in self.nodes:
+                node.send()
 
-    # ------------------------------------------------------------------ wall clock
-    def _after_wall_step(self, now_ns: int) -> None:
-        if now_ns >= self._next_truth_ns:
-            self._next_truth_ns = max(self._next_truth_ns + self._truth_period_ns, now_ns)
-            self._publish(now_ns)
-        else:
-            self._publish_raw(self._stamp(now_ns))
-
-    # ------------------------------------------------------------------ publishing
-    def _stamp(self, now_ns: int) -> int:
-        """Bus time: the tick in lockstep, the run's wall-clock time otherwise."""
-        return now_ns if self.options.lockstep_period_s is not None else time.time_ns() - self.options.epoch_ns
-
-    def _publish(self, now_ns: int) -> None:
-        now_ns = self._stamp(now_ns)
-        self._publish_raw(now_ns)
-        self._truth.put(now_ns, canonical_json(truth(self.vehicle, now_ns, self.options.offset_ne)))
-
-    def _publish_raw(self, now_ns: int) -> None:
-        if self._in:
-            for data in self._in:
-                self._raw_in.put(now_ns, data)
-            self._in.clear()
-        if self._out:
-            self._raw_out.put(now_ns, b"".join(self._out))
-            self._out.clear()
+    def _receive_all(self) -> bool:
+        """Wait until every vehicle has its datagram of this tick; False on a stop."""
+        waiting = {node.link.socket: node for node in self.nodes}
+        while waiting:
+            if self.stopping:
+                return False
+            readable, _, _ = select.select(list(waiting), [], [], POLL_S)
+            for sock in readable:
+                if waiting[sock].receive():
+                    del waiting[sock]
+        return True
 
 
 def lockstep_start(vehicle: Vehicle) -> int:
-    """Send the telemetry of t = 0 as one datagram; returns 0."""
+    """Queue the telemetry of t = 0 (``link.flush(always=True)`` sends it as one datagram); returns 0."""
     vehicle.step_to(0)
-    vehicle.link.flush(always=True)
     return 0
 
 
 def lockstep_step(vehicle: Vehicle, now_ns: int, period_ns: int) -> int:
     """After the agent's datagram of tick ``now_ns`` was handled: act on it from ``now_ns``,
-    advance one tick and send that tick's telemetry as one datagram. Returns the new time."""
+    advance one tick and queue that tick's telemetry (``link.flush(always=True)`` sends it as
+    one datagram). Returns the new time."""
     vehicle.replan(now_ns)
     now_ns += period_ns
     vehicle.step_to(now_ns)
-    vehicle.link.flush(always=True)
     return now_ns
 
 
