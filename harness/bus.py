@@ -163,6 +163,26 @@ class Inbox:
             sub.undeclare()
 
 
+class PolledInbox:
+    """Samples on one key expression, queued by Zenoh itself (a FIFO channel: no Python callback,
+    so no GIL hand-over per sample) and taken in batches by a consumer that polls. For consumers
+    off the lockstep's critical path, such as the recorder, where batching beats latency."""
+
+    def __init__(self, session: zenoh.Session, key: str, capacity: int = 1 << 16) -> None:
+        self.key = key
+        self._sub = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
+
+    def take_all(self) -> list[Received]:
+        """Everything queued now, in arrival order, without waiting."""
+        out = []
+        while (sample := self._sub.try_recv()) is not None:
+            out.append(Received(str(sample.key_expr), stamp_of(sample), sample.payload.to_bytes()))
+        return out
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
 class Presence:
     """Which processes of the run are alive, from their liveliness tokens."""
 

@@ -26,6 +26,7 @@ import argparse
 import json
 import signal
 import sys
+import time
 from collections import defaultdict, deque
 from pathlib import Path
 
@@ -33,7 +34,8 @@ from harness import bus, foxglove
 from harness.messages import schema_for
 from harness.recording import Recorder, canonical_json
 
-POLL_S = 0.2
+POLL_S = 0.005
+"""Pause when the bus had nothing: the recorder is off the critical path, batches are cheaper."""
 LAG_TICKS = 3
 QUIET_S = 0.2
 
@@ -153,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
             out.attach(name, "application/octet-stream" if not name.endswith(".toml") else "application/toml",
                        Path(path).read_bytes())
         rec = RunRecorder(out, keys, args.goal_radius)
-        inbox = bus.Inbox(session, keys.everything)  # one subscriber: the harness's messages stay in order
+        inbox = bus.PolledInbox(session, keys.everything)  # one subscriber: each process's order is kept
         token = bus.declare_alive(session, keys, "recorder", 0)
         _record(rec, inbox, lambda: bool(stopping))
         rec.finish()
@@ -162,16 +164,21 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _record(rec: RunRecorder, inbox: bus.Inbox, stopping) -> None:
-    """Take messages until a signal, or until the harness's stop and then a quiet bus."""
+def _record(rec: RunRecorder, inbox: bus.PolledInbox, stopping) -> None:
+    """Take messages in batches until a signal, or until the harness's stop and then a quiet bus."""
+    quiet_since = None
     while not stopping():
-        quiet = rec.end_ns is not None
-        try:
-            rec.take(inbox.get(QUIET_S if quiet else POLL_S))
-        except bus.BusTimeout:
-            if quiet:
+        batch = inbox.take_all()
+        for received in batch:
+            rec.take(received)
+        if rec.end_ns is not None:
+            now = time.monotonic()
+            quiet_since = now if batch or quiet_since is None else quiet_since
+            if now - quiet_since >= QUIET_S:
                 return
-    for received in inbox.drain():
+        if not batch:
+            time.sleep(POLL_S)
+    for received in inbox.take_all():
         rec.take(received)
 
 

@@ -108,6 +108,20 @@ def test_log_times_are_simulated_time_and_payloads_decode(quick):
     assert sum(kind == "process_exited" for kind, _ in names) == 6
 
 
+def by_topic(path: Path, skip: tuple[str, ...] = ()) -> dict[str, list[tuple[int, bytes]]]:
+    out: dict[str, list[tuple[int, bytes]]] = {}
+    for topic, t, data in messages(path):
+        if topic not in skip:
+            out.setdefault(topic, []).append((t, data))
+    return out
+
+
+def assert_same_messages(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for topic in a:
+        assert a[topic] == b[topic], topic
+
+
 def test_two_runs_record_the_same_messages_also_beside_a_cpu_burner(quick, tmp_path):
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True)
                for _ in range(2)]
@@ -117,16 +131,17 @@ def test_two_runs_record_the_same_messages_also_beside_a_cpu_burner(quick, tmp_p
         for b in burners:
             stop_process(b)
     assert result.returncode == 0, result.stderr
-    first, second = messages(quick[0]), messages(tmp_path / "again.mcap")
-    by_topic = {}
-    for topic, t, data in first:
-        by_topic.setdefault(topic, []).append((t, data))
-    again = {}
-    for topic, t, data in second:
-        again.setdefault(topic, []).append((t, data))
-    assert by_topic.keys() == again.keys()
-    for topic in by_topic:
-        assert by_topic[topic] == again[topic], topic
+    assert_same_messages(by_topic(quick[0]), by_topic(tmp_path / "again.mcap"))
+    assert messages(quick[0]) == messages(tmp_path / "again.mcap")  # the file's order too
+
+
+def test_process_groups_record_the_same_messages(quick, tmp_path):
+    result = swarm_run(QUICK, tmp_path / "grouped.mcap", "--group", "3")
+    assert result.returncode == 0, result.stderr
+    events = f"{RUN}/event"  # process names differ: agents/0-2 instead of agent/0, ...
+    assert_same_messages(by_topic(quick[0], skip=(events,)), by_topic(tmp_path / "grouped.mcap", skip=(events,)))
+    names = {json.loads(d)["name"] for _, d in by_topic(tmp_path / "grouped.mcap")[events]}
+    assert {"agents/0-2", "vehicles/0-2"} <= names
 
 
 def test_a_bad_scenario_starts_nothing_and_names_the_problem(tmp_path):

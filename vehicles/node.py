@@ -123,9 +123,11 @@ class VehicleNode:
 
     # ------------------------------------------------------------------ publishing
     def _publish_in(self, stamp_ns: int) -> None:
-        """The datagrams received, stamped with the time they were acted on."""
+        """The datagrams received, stamped with the time they were acted on (not the empty ones
+        that only mark a lockstep tick: they hold no frame)."""
         for data in self._in:
-            self._raw_in.put(stamp_ns, data)
+            if data:
+                self._raw_in.put(stamp_ns, data)
         self._in.clear()
 
     def _publish(self, stamp_ns: int) -> None:

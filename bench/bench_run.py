@@ -1,0 +1,107 @@
+"""Lockstep real-time factor of whole runs: vehicles, agents, recorder and harness as processes.
+
+For 3, 10 and 50 vehicles (the bundled ``training``, ``line_10`` and ``swarm_50`` scenarios,
+cut to ``--duration`` simulated seconds) it runs ``swarm run`` with one process per vehicle and
+per agent (the default) and with process groups (``--group K``), and prints the real-time
+factor of the tick loop, the messages per simulated second in the recording and the CPU the
+run's processes used per simulated second.
+
+Baseline, measured in the same run: the bare tick handshake on the same bus with the same
+number of client processes and no work at all (the harness publishes one tick message per
+client, each client answers): the floor that the transport and the wake-ups alone impose. The
+ratio says how close a run gets to that floor.
+
+    python bench/bench_run.py [--duration 30] [--sizes 3,10,50]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+CASES = {3: ("training", (1, 3)), 10: ("line_10", (1, 5)), 50: ("swarm_50", (1, 25))}
+"""Vehicles -> (bundled scenario, group sizes to run)."""
+BASELINE_TICKS = 200
+
+
+def run_case(scenario: str, group: int, duration: float, workdir: Path) -> dict:
+    out = workdir / f"{scenario}_g{group}.mcap"
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    result = subprocess.run([sys.executable, "-m", "harness.cli", "run", scenario, "--duration", str(duration),
+                             "--group", str(group), "--out", str(out), "--summary", str(out.with_suffix(".json")),
+                             "--quiet"], capture_output=True, text=True)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if result.returncode != 0:
+        raise SystemExit(f"{scenario} --group {group} failed:\n{result.stderr}")
+    summary = json.loads(out.with_suffix(".json").read_text())
+    with open(out, "rb") as f:
+        count = make_reader(f).get_summary().statistics.message_count
+    sim_s = summary["simulated_s"]
+    cpu_s = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    return {"rtf": summary["real_time_factor"], "messages_per_sim_s": count / sim_s, "cpu_per_sim_s": cpu_s / sim_s,
+            "success": summary["success"], "sim_s": sim_s}
+
+
+def baseline_ticks_per_s(clients: int) -> float:
+    """The bare handshake: ticks per second with ``clients`` client processes doing nothing."""
+    child = ("import sys; from harness import bus\n"
+             "ep, i = sys.argv[1], int(sys.argv[2]); keys = bus.Keys('bench')\n"
+             "with bus.open_session(ep) as s:\n"
+             "    inbox = bus.Inbox(s, keys.agent(i, 'tick')); out = bus.Publisher(s, keys.agent(i, 'state'))\n"
+             "    token = bus.declare_alive(s, keys, 'agent', i)\n"
+             "    while (r := inbox.get()).payload != b'stop':\n"
+             "        out.put(r.time_ns, b'{}')\n")
+    from harness import bus
+    from harness.ports import free_port
+
+    endpoint, keys = f"tcp/127.0.0.1:{free_port()}", bus.Keys("bench")
+    with bus.open_session(endpoint, router=True) as session:
+        acks, presence = bus.Inbox(session, keys.agent("*", "state")), bus.Presence(session, keys)
+        procs = [subprocess.Popen([sys.executable, "-c", child, endpoint, str(i)]) for i in range(clients)]
+        try:
+            while len(presence.alive) < clients:
+                presence.update(30.0)
+            ticks = [bus.Publisher(session, keys.agent(i, "tick")) for i in range(clients)]
+            t0 = time.perf_counter()
+            for k in range(BASELINE_TICKS):
+                for p in ticks:
+                    p.put(k, b"{}")
+                for _ in range(clients):
+                    acks.get(30.0)
+            rate = BASELINE_TICKS / (time.perf_counter() - t0)
+            for p in ticks:
+                p.put(0, b"stop")
+        finally:
+            for p in procs:
+                p.wait(timeout=30)
+    return rate
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=30.0, help="simulated seconds per run")
+    parser.add_argument("--sizes", default="3,10,50", help="vehicle counts, from 3, 10, 50")
+    args = parser.parse_args()
+    print(f"{'vehicles':>8} {'group':>5} {'processes':>9} {'RTF':>6} {'floor RTF':>9} {'ratio':>6} "
+          f"{'msg/sim-s':>9} {'CPU s/sim-s':>11}  success")
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in (int(x) for x in args.sizes.split(",")):
+            scenario, groups = CASES[n]
+            for group in groups:
+                processes = 2 * -(-n // group) + 2
+                floor = baseline_ticks_per_s(processes - 2) * 0.1  # ticks/s x 0.1 s per tick
+                r = run_case(scenario, group, args.duration, Path(tmp))
+                print(f"{n:>8} {group:>5} {processes:>9} {r['rtf']:>5.1f}x {floor:>8.1f}x {r['rtf'] / floor:>6.2f} "
+                      f"{r['messages_per_sim_s']:>9.0f} {r['cpu_per_sim_s']:>11.3f}  {r['success']}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
