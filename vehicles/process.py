@@ -38,8 +38,8 @@ COMPONENT_ID = M.MAV_COMP_ID_AUTOPILOT1
 
 
 class Clock(Protocol):
-    """Where simulated time comes from. The wall clock here; the lockstep clock of the harness
-    drives the same process through this interface."""
+    """Where simulated time comes from in ``Vehicle.run``: the wall clock, or a test's manual
+    clock. In a lockstep run the vehicle is clocked by its link instead (``vehicles.node``)."""
 
     def now_ns(self) -> int: ...
 
