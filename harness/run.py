@@ -188,7 +188,25 @@ class SwarmRun:
                 self.end_reason = "duration"
         finally:
             self.wall_s = time.monotonic() - wall0
+        if not self.plan.realtime:
+            self._await_last_datagrams(stopping)
         self.publish_event("run_ended", self.end_reason, success=self.score.success)
+
+    def _await_last_datagrams(self, stopping) -> None:
+        """The last tick is over when every vehicle has taken its agent's last datagram (and
+        published it): its truth of the next tick says so. Without this the end of a recording
+        would depend on how fast the vehicles were when the swarm was stopped."""
+        after = self.arrived[self.t_ns + self.period_ns]
+        waited = 0.0
+        while len(after.truths) < self.n:
+            try:
+                self._take(self.inbox.get(POLL_S))
+            except bus.BusTimeout:
+                waited += POLL_S
+                self._check(stopping)
+                if waited > self.plan.tick_timeout_s:
+                    raise ProcessError(f"vehicles {sorted(set(range(self.n)) - set(after.truths))} did not take "
+                                       f"the last tick's datagram (logs in {self.plan.logs})") from None
 
     def _begin_tick(self, k: int) -> None:
         t = self.t_ns

@@ -228,3 +228,31 @@ def test_disturbances_are_off_by_default_and_repeatable_from_the_seed() -> None:
     assert not np.array_equal(windy(1), windy(2))
     w = windy(1)
     assert abs(w[0]) < 0.5  # the position hold is not in the model: wind pushes, velocity loop resists
+
+
+def test_a_shared_model_steps_each_vehicle_as_its_own_model_would():
+    """vehicles.shared: K vehicles in one batch, bit for bit what K separate models do."""
+    from vehicles.autopilot import Reference
+    from vehicles.shared import SharedModel, SharedParamsError
+
+    refs = [Reference(np.array([2.0, -1.0, -0.5]), 0.3, float("nan")), Reference(np.array([0.0, 3.0, 0.0]), 0.0, 1.0),
+            Reference(np.zeros(3), 0.0, float("nan"))]
+    payloads = [0.0, 0.3, 0.1]
+    shared = SharedModel(VehicleParams(), len(refs))
+    slots = [shared.slot(j) for j in range(len(refs))]
+    alone = [Multirotor() for _ in refs]
+    for slot, model, kg in zip(slots, alone, payloads):
+        slot.set_payload(kg)
+        model.set_payload(kg)
+        slot.motors_on[...] = True
+        model.motors_on[...] = True
+    for _ in range(30):
+        shared.step(refs, 10)
+        for model, r in zip(alone, refs):
+            model.step(r.velocity_ned[None, None], np.array([[r.yaw_rate]]), np.array([[r.yaw]]), steps=10)
+    for slot, model in zip(slots, alone):
+        for name in ("position_ned", "velocity_ned", "attitude", "body_rates", "thrust", "on_ground", "payload_kg"):
+            np.testing.assert_array_equal(getattr(slot, name), getattr(model, name), err_msg=name)
+    assert slots[1].plant.mass_ratio.shape == (1, 1) and slots[1].plant.mass_ratio[0, 0] > 1.0
+    with pytest.raises(SharedParamsError):
+        slots[0].params = VehicleParams(mass_kg=2.0)

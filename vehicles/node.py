@@ -23,7 +23,9 @@ from harness import bus
 from harness.recording import canonical_json
 from vehicles.autopilot import NS
 from vehicles.link import MavlinkLink
+from vehicles.params import VehicleParams
 from vehicles.process import Vehicle, VehicleConfig
+from vehicles.shared import ModelSlot, SharedModel
 
 POLL_S = 0.2
 """Longest wait for a datagram before checking for a stop request (signals land in between)."""
@@ -59,13 +61,13 @@ class Member:
 class VehicleNode:
     """One vehicle on a bus session it is given: publishes its truth and raw link."""
 
-    def __init__(self, member: Member, session, options: BusOptions) -> None:
+    def __init__(self, member: Member, session, options: BusOptions, model: ModelSlot | None = None) -> None:
         self.options = options
         self.offset_ne = member.offset_ne
         self.keys = bus.Keys(options.run)
         self._in: list[bytes] = []
         self._out: list[bytes] = []
-        self.vehicle = Vehicle(member.config, tap=self._tap)
+        self.vehicle = Vehicle(member.config, tap=self._tap, model=model)
         index = member.config.id
         self._truth = bus.Publisher(session, self.keys.vehicle(index, "truth"))
         self._raw_in = bus.Publisher(session, self.keys.vehicle(index, "mavlink/in"))
@@ -96,10 +98,6 @@ class VehicleNode:
             return False
         self._publish_in(self.now_ns)
         return True
-
-    def advance(self, period_ns: int) -> None:
-        """Act on the datagram from now on and step one tick; the telemetry waits in the link."""
-        self.now_ns = lockstep_step(self.vehicle, self.now_ns, period_ns)
 
     def send(self) -> None:
         """This tick's telemetry as one datagram, then truth and the raw link on the bus."""
@@ -141,10 +139,11 @@ class VehicleHost:
     """Serves the vehicles of one process over one bus session; ``run`` until ``stop``.
 
     In lockstep the process works in rounds: it waits (a ``select`` over their sockets) until
-    every vehicle has its agent's datagram of the tick, steps them all, then sends all the
-    telemetry and then publishes. Hosting several vehicles in one process (ROS 2's composition)
-    and doing each kind of work back to back saves the wake-ups that dominate a tick's cost on
-    small machines (docs/benchmarks.md). The wall clock serves one vehicle per process.
+    every vehicle has its agent's datagram of the tick, steps them all as one batch of the model
+    (``vehicles.shared``), then sends all the telemetry and then publishes. Hosting several
+    vehicles in one process (ROS 2's composition), one physics call for all and each kind of
+    work back to back save the wake-ups and overheads that dominate a tick's cost on small
+    machines (docs/benchmarks.md). The wall clock serves one vehicle per process.
     """
 
     def __init__(self, members: list[Member], options: BusOptions) -> None:
@@ -152,8 +151,10 @@ class VehicleHost:
             raise ValueError("on the wall clock a process serves one vehicle")
         self.options = options
         self.stopping = False
+        self.shared = None if options.lockstep_period_s is None else _shared_model(members)
         self._session = bus.open_session(options.endpoint)
-        self.nodes = [VehicleNode(m, self._session, options) for m in members]
+        slots = [None] * len(members) if self.shared is None else [self.shared.slot(j) for j in range(len(members))]
+        self.nodes = [VehicleNode(m, self._session, options, slot) for m, slot in zip(members, slots)]
 
     def stop(self) -> None:
         self.stopping = True
@@ -174,13 +175,20 @@ class VehicleHost:
     def _run_lockstep(self, duration_s: float | None) -> None:
         period_ns = int(round(self.options.lockstep_period_s * NS))
         end_ns = math.inf if duration_s is None else duration_s * NS
-        for node in self.nodes:
-            lockstep_start(node.vehicle)
+        vehicles = [node.vehicle for node in self.nodes]
+        steps = period_ns // vehicles[0].dt_ns
+        for v in vehicles:
+            v.stepped_to(0)
         for node in self.nodes:
             node.send()
         while self.nodes[0].now_ns < end_ns and self._receive_all():
+            now = self.nodes[0].now_ns
+            for v in vehicles:
+                v.replan(now)  # act on the datagram from now on
+            self.shared.step([v.reference for v in vehicles], steps)
             for node in self.nodes:
-                node.advance(period_ns)
+                node.now_ns = now + period_ns
+                node.vehicle.stepped_to(node.now_ns)
             for node in self.nodes:
                 node.send()
 
@@ -195,6 +203,13 @@ class VehicleHost:
                 if waiting[sock].receive():
                     del waiting[sock]
         return True
+
+
+def _shared_model(members: list[Member]) -> SharedModel:
+    """One batch of the model for every vehicle of the process (they must be alike)."""
+    if any(m.config.disturbances.wind_enabled or m.config.disturbances.noise_enabled for m in members):
+        raise ValueError("lockstep vehicles on a bus share one batch of the model: no wind or noise")
+    return SharedModel(VehicleParams(), len(members))
 
 
 def lockstep_start(vehicle: Vehicle) -> int:

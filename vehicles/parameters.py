@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 from pymavlink.dialects.v20 import common as mavlink
 
 from vehicles.autopilot import Autopilot
+from vehicles.shared import SharedParamsError
 
 
 @dataclass(frozen=True)
@@ -115,7 +116,10 @@ class ParameterTable:
             model.set_payload(stored)
         else:
             group = replace(getattr(model.params, spec.group), **{spec.attr: stored})
-            model.params = replace(model.params, **{spec.group: group})
+            try:
+                model.params = replace(model.params, **{spec.group: group})
+            except SharedParamsError as exc:
+                return f"{spec.name}: {exc}"
         return None
 
     def value_message(self, mav: mavlink.MAVLink, spec: ParamSpec) -> mavlink.MAVLink_message:

@@ -31,6 +31,7 @@ from vehicles.parameters import ParameterTable
 from vehicles.params import Disturbances, VehicleParams
 from vehicles.personas import persona
 from vehicles.setpoints import parse_setpoint
+from vehicles.shared import ModelSlot
 from vehicles.telemetry import DEFAULT_RATES_HZ, Schedule, Telemetry
 
 M = mavlink
@@ -109,10 +110,12 @@ class Vehicle:
     """The vehicle process's state and its message handlers."""
 
     def __init__(self, config: VehicleConfig, clock: Clock | None = None,
-                 tap: Callable[[str, bytes], None] | None = None) -> None:
+                 tap: Callable[[str, bytes], None] | None = None, model: Multirotor | ModelSlot | None = None) -> None:
+        """``model``: the vehicle's own batch-of-one model by default; a ``ModelSlot`` when the
+        vehicle shares one batch with the other vehicles of its process (``vehicles.shared``)."""
         self.config = config
         self.clock = clock if clock is not None else WallClock()
-        self.model = Multirotor(VehicleParams(disturbances=config.disturbances))
+        self.model = model if model is not None else Multirotor(VehicleParams(disturbances=config.disturbances))
         self.model.set_payload(config.payload_kg)
         self.autopilot = Autopilot(self.model, persona(config.persona), config.settings)
         self.link = MavlinkLink(config.system_id, COMPONENT_ID, config.bind, config.target, tap,
@@ -166,6 +169,16 @@ class Vehicle:
         """Simulated time the physics has reached."""
         return self._physics_ns
 
+    @property
+    def reference(self) -> Reference:
+        """What the autopilot asks of the model now (held until the next update or input)."""
+        return self._reference
+
+    @property
+    def dt_ns(self) -> int:
+        """The model's internal step."""
+        return self._dt_ns
+
     def stop(self) -> None:
         self.stopping = True
 
@@ -178,6 +191,12 @@ class Vehicle:
         """Advance physics to ``now_ns`` (whole internal steps), update the autopilot if its
         period has come, and send the telemetry that is due."""
         self._advance_to(now_ns)
+        self.stepped_to(now_ns)
+
+    def stepped_to(self, now_ns: int) -> None:
+        """The physics is at ``now_ns`` (stepped here, or by the host of a shared model): update
+        the autopilot if its period has come, and send the telemetry that is due."""
+        self._physics_ns = now_ns
         if now_ns >= self._next_update_ns:
             self._reference = self.autopilot.update(self._physics_ns)
             self._next_update_ns += self._update_ns

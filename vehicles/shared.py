@@ -1,0 +1,138 @@
+"""Several vehicles of one process stepped as one batch of the model.
+
+A ``SharedModel`` owns one ``Multirotor`` of batch ``(1, K)``; each hosted vehicle gets a
+``ModelSlot``, which looks like a batch-``(1, 1)`` Multirotor to the autopilot, the telemetry
+and the parameters, and reads and writes its own column of the shared arrays. The host steps
+all K at once (``SharedModel.step``): the same elementwise code as a batch of one, so the
+results are bit for bit those of K separate models, for a tenth of the cost at K = 25
+(docs/benchmarks.md).
+
+What a slot cannot do: change its own gains, limits or model constants (PARAM_SET of those)
+while it shares the model with others, and have its own wind or sensor noise; a payload of its
+own it can have (the plant keeps per-vehicle matrices when masses differ).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vehicles.model import Multirotor
+from vehicles.params import VehicleParams
+
+FloatArray = np.ndarray
+
+
+class SharedParamsError(ValueError):
+    """A slot's model parameters cannot change while other vehicles share them."""
+
+
+class SharedModel:
+    """Args:
+        params: the vehicles' common parameters (no wind, no noise).
+        count: K, the number of vehicles.
+    """
+
+    def __init__(self, params: VehicleParams, count: int) -> None:
+        d = params.disturbances
+        if d.wind_enabled or d.noise_enabled:
+            raise ValueError("vehicles that share a model cannot have wind or sensor noise")
+        self.model = Multirotor(params, batch=(1, count))
+        self.count = count
+
+    def slot(self, j: int) -> ModelSlot:
+        return ModelSlot(self, j)
+
+    def step(self, references: list, steps: int) -> None:
+        """Advance every vehicle ``steps`` internal steps holding its ``Reference``."""
+        velocity = np.array([[r.velocity_ned for r in references]])
+        yaw_rate = np.array([[r.yaw_rate for r in references]])
+        yaw = np.array([[r.yaw for r in references]])
+        self.model.step(velocity, yaw_rate, yaw, steps=steps)
+
+    def set_payload(self, j: int, payload_kg: float) -> None:
+        payload = self.model.payload_kg.copy()
+        payload[:, j] = payload_kg
+        self.model.set_payload(payload)
+
+
+class ModelSlot:
+    """Vehicle ``j`` of a ``SharedModel``, with the Multirotor interface of a batch of one."""
+
+    def __init__(self, shared: SharedModel, j: int) -> None:
+        self._shared = shared
+        self._m = shared.model
+        self._cols = slice(j, j + 1)
+        self._j = j
+
+    # the state, as (1, 1, ...) arrays
+    @property
+    def position_ned(self) -> FloatArray:
+        return self._m.position_ned[:, self._cols]
+
+    @property
+    def velocity_ned(self) -> FloatArray:
+        return self._m.velocity_ned[:, self._cols]
+
+    @property
+    def acceleration_ned(self) -> FloatArray:
+        return self._m.acceleration_ned[:, self._cols]
+
+    @property
+    def attitude(self) -> FloatArray:
+        return self._m.attitude[:, self._cols]
+
+    @property
+    def body_rates(self) -> FloatArray:
+        return self._m.body_rates[:, self._cols]
+
+    @property
+    def yaw(self) -> FloatArray:
+        return self._m.yaw[:, self._cols]
+
+    @property
+    def thrust(self) -> FloatArray:
+        return self._m.thrust[:, self._cols]
+
+    @property
+    def on_ground(self) -> FloatArray:
+        return self._m.on_ground[:, self._cols]
+
+    @property
+    def motors_on(self) -> FloatArray:
+        """A writable view: ``slot.motors_on[...] = True`` switches this vehicle's motors."""
+        return self._m.motors_on[:, self._cols]
+
+    @property
+    def payload_kg(self) -> FloatArray:
+        return self._m.payload_kg[:, self._cols]
+
+    @property
+    def plant(self) -> _PlantSlot:
+        return _PlantSlot(self._m.plant.mass_ratio[:, self._cols])
+
+    def measured(self) -> dict[str, FloatArray]:
+        return {"position_ned": self.position_ned, "velocity_ned": self.velocity_ned, "attitude": self.attitude}
+
+    # configuration
+    def set_payload(self, payload_kg: float) -> None:
+        self._shared.set_payload(self._j, float(np.asarray(payload_kg).ravel()[0]))
+
+    @property
+    def params(self) -> VehicleParams:
+        return self._m.params
+
+    @params.setter
+    def params(self, params: VehicleParams) -> None:
+        if params == self._m.params:
+            return
+        if self._shared.count > 1:
+            raise SharedParamsError("not settable while vehicles share a process (run with --group 1)")
+        self._m.params = params
+
+    def step(self, *args, **kwargs) -> None:
+        raise RuntimeError("a shared model is stepped by its host (SharedModel.step)")
+
+
+class _PlantSlot:
+    def __init__(self, mass_ratio: FloatArray) -> None:
+        self.mass_ratio = mass_ratio
