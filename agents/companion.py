@@ -196,6 +196,7 @@ class Companion:
             self._enter(Phase.ENTERING_OFFBOARD)
             if p.setpoints_need_offboard_mode:
                 self._enter(Phase.FLYING)  # GUIDED already takes setpoints
+                self._queue(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 0)
         elif self.phase is Phase.ENTERING_OFFBOARD and self._streamed >= STREAM_BEFORE_OFFBOARD:
             if not self._asked_offboard:
                 self._asked_offboard = True
@@ -203,6 +204,8 @@ class Companion:
                             *p.set_mode_params(Mode.OFFBOARD))
             elif not self._commands:
                 self._enter(Phase.FLYING)
+                # the landed state was for the take-off: back to the autopilot's default rate
+                self._queue(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 0)
 
     def _took_off(self) -> bool:
         s = self.state

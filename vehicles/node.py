@@ -100,8 +100,11 @@ class VehicleNode:
         return True
 
     def send(self) -> None:
-        """This tick's telemetry as one datagram, then truth and the raw link on the bus."""
+        """This tick's telemetry as one datagram."""
         self.link.flush(always=True)
+
+    def publish(self) -> None:
+        """This tick's truth and raw link on the bus."""
         self._publish(self.now_ns)
 
     # ------------------------------------------------------------------ wall clock
@@ -179,8 +182,7 @@ class VehicleHost:
         steps = period_ns // vehicles[0].dt_ns
         for v in vehicles:
             v.stepped_to(0)
-        for node in self.nodes:
-            node.send()
+        self._send_and_publish()
         while self.nodes[0].now_ns < end_ns and self._receive_all():
             now = self.nodes[0].now_ns
             for v in vehicles:
@@ -189,8 +191,14 @@ class VehicleHost:
             for node in self.nodes:
                 node.now_ns = now + period_ns
                 node.vehicle.stepped_to(node.now_ns)
-            for node in self.nodes:
-                node.send()
+            self._send_and_publish()
+
+    def _send_and_publish(self) -> None:
+        """All datagrams back to back (the agents wake once), then the bus."""
+        for node in self.nodes:
+            node.send()
+        for node in self.nodes:
+            node.publish()
 
     def _receive_all(self) -> bool:
         """Wait until every vehicle has its datagram of this tick; False on a stop."""

@@ -38,6 +38,15 @@ class SharedModel:
             raise ValueError("vehicles that share a model cannot have wind or sensor noise")
         self.model = Multirotor(params, batch=(1, count))
         self.count = count
+        self._outputs: dict[str, FloatArray] = {}
+        """The model's outputs for all K, computed once per step (each vehicle reads several)."""
+
+    def output(self, name: str) -> FloatArray:
+        """``Multirotor.<name>`` for all K vehicles, as of the last step."""
+        value = self._outputs.get(name)
+        if value is None:
+            value = self._outputs[name] = getattr(self.model, name)
+        return value
 
     def slot(self, j: int) -> ModelSlot:
         return ModelSlot(self, j)
@@ -48,11 +57,13 @@ class SharedModel:
         yaw_rate = np.array([[r.yaw_rate for r in references]])
         yaw = np.array([[r.yaw for r in references]])
         self.model.step(velocity, yaw_rate, yaw, steps=steps)
+        self._outputs.clear()
 
     def set_payload(self, j: int, payload_kg: float) -> None:
         payload = self.model.payload_kg.copy()
         payload[:, j] = payload_kg
         self.model.set_payload(payload)
+        self._outputs.clear()
 
 
 class ModelSlot:
@@ -64,38 +75,41 @@ class ModelSlot:
         self._cols = slice(j, j + 1)
         self._j = j
 
-    # the state, as (1, 1, ...) arrays
+    # the state, as (1, 1, ...) arrays (copies: the shared outputs stay as they are)
+    def _out(self, name: str) -> FloatArray:
+        return self._shared.output(name)[:, self._cols].copy()
+
     @property
     def position_ned(self) -> FloatArray:
-        return self._m.position_ned[:, self._cols]
+        return self._out("position_ned")
 
     @property
     def velocity_ned(self) -> FloatArray:
-        return self._m.velocity_ned[:, self._cols]
+        return self._out("velocity_ned")
 
     @property
     def acceleration_ned(self) -> FloatArray:
-        return self._m.acceleration_ned[:, self._cols]
+        return self._out("acceleration_ned")
 
     @property
     def attitude(self) -> FloatArray:
-        return self._m.attitude[:, self._cols]
+        return self._out("attitude")
 
     @property
     def body_rates(self) -> FloatArray:
-        return self._m.body_rates[:, self._cols]
+        return self._out("body_rates")
 
     @property
     def yaw(self) -> FloatArray:
-        return self._m.yaw[:, self._cols]
+        return self._out("yaw")
 
     @property
     def thrust(self) -> FloatArray:
-        return self._m.thrust[:, self._cols]
+        return self._out("thrust")
 
     @property
     def on_ground(self) -> FloatArray:
-        return self._m.on_ground[:, self._cols]
+        return self._out("on_ground")
 
     @property
     def motors_on(self) -> FloatArray:
