@@ -141,7 +141,9 @@ class AgentHost:
     """Serves the agents of one process over one bus session; ``run`` until ``stop``.
 
     Lockstep, per tick: wait for every hosted agent's tick message and its vehicle's telemetry
-    datagram; decide for each; send each one datagram; publish each state. Hosting several
+    datagram; decide for each; publish each state (the harness's acknowledgement, on the
+    critical path); send each vehicle its datagram (its next tick, needed only by the end of
+    the next tick). Hosting several
     agents in one process (ROS 2's composition) and doing each kind of work back to back saves
     the wake-ups that dominate a tick's cost on small machines; the wall clock serves one agent
     per process.
@@ -183,10 +185,10 @@ class AgentHost:
             if not ticks or not self._wait(self._receive_telemetry, "the vehicles' telemetry", limit):
                 return
             states = {i: self.agents[i].decide(ticks[i]["t_ns"], ticks[i]) for i in sorted(ticks)}
+            for i, state in states.items():  # the harness waits for these; the vehicles not yet
+                self.agents[i].publish(ticks[i]["t_ns"], state)
             for i in states:
                 self.agents[i].link.flush(always=True)
-            for i, state in states.items():
-                self.agents[i].publish(ticks[i]["t_ns"], state)
 
     def _receive_telemetry(self) -> bool:
         """Wait (at most POLL_S at a time) until every agent has its vehicle's datagram of the tick."""

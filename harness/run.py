@@ -122,6 +122,7 @@ class SwarmRun:
         self._newest = Tick()
         """Real time: the newest state and truth of everyone."""
         self.pids: dict[str, int] = {}
+        self._motion_pending: tuple | None = None
 
     # ------------------------------------------------------------------ start
     def publish_event(self, kind: str, name: str, **detail) -> None:
@@ -176,6 +177,7 @@ class SwarmRun:
             for k in range(first, end_ns // self.period_ns + 1):
                 self.t_ns = k * self.period_ns
                 self._begin_tick(k)
+                self._score_motion()  # of the previous tick, while the agents work on this one
                 tick = self._collect(stopping) if not self.plan.realtime else self._wait_wall(stopping)
                 self._score(tick)
                 if k % CHECK_EVERY == 0:
@@ -188,6 +190,7 @@ class SwarmRun:
                 self.end_reason = "duration"
         finally:
             self.wall_s = time.monotonic() - wall0
+            self._score_motion()
         if not self.plan.realtime:
             self._await_last_datagrams(stopping)
         self.publish_event("run_ended", self.end_reason, success=self.score.success)
@@ -288,10 +291,16 @@ class SwarmRun:
         airborne = np.array([not tick.truths[i]["on_ground"] for i in ids])
         flying = np.array([tick.states[i]["phase"] == "flying" for i in ids])
         command = np.array([tick.states[i]["command"] for i in ids])
-        self.score.update(self.t_ns, pos, vel, airborne, flying, command, self.timeline.targets, self.timeline.done)
-        self._last_distance = np.hypot(*(pos[:, :2] - self.timeline.targets).T)
+        self._last_distance = self.score.goal(self.t_ns, pos, flying, self.timeline.targets, self.timeline.done)
+        self._motion_pending = (pos, vel, airborne, flying, command)
         if not self.plan.realtime:
             self.arrived[self.t_ns] = Tick(states=tick.states, raw_states=tick.raw_states)  # the medium's input
+
+    def _score_motion(self) -> None:
+        """The heavier half of scoring, off the critical path (see ``loop``)."""
+        if self._motion_pending is not None:
+            self.score.motion(*self._motion_pending)
+            self._motion_pending = None
 
     def _show(self, wall_s: float) -> None:
         if self.progress is None or wall_s - self._last_progress < 1.0 or self._last_distance is None:

@@ -48,10 +48,23 @@ class Score:
     _last_command: np.ndarray | None = None
 
     def update(self, t_ns: int, position: np.ndarray, velocity: np.ndarray, airborne: np.ndarray,
-               flying: np.ndarray, command: np.ndarray, target: np.ndarray, final_targets: bool) -> float:
-        """One tick. Shapes: position, velocity (N, 3); airborne, flying (N,) bool; command,
-        target (N, 2). ``final_targets``: no timeline event is pending. Returns the largest
-        horizontal distance to target, m."""
+               flying: np.ndarray, command: np.ndarray, target: np.ndarray, final_targets: bool) -> np.ndarray:
+        """One tick: ``goal`` then ``motion``. Shapes: position, velocity (N, 3); airborne,
+        flying (N,) bool; command, target (N, 2). ``final_targets``: no timeline event is
+        pending. Returns the (N,) horizontal distances to target, m."""
+        distance = self.goal(t_ns, position, flying, target, final_targets)
+        self.motion(position, velocity, airborne, flying, command)
+        return distance
+
+    def motion(self, position: np.ndarray, velocity: np.ndarray, airborne: np.ndarray, flying: np.ndarray,
+               command: np.ndarray) -> None:
+        """Separation, collisions, speeds, paths and smoothness of one tick (after its ``goal``)."""
+        self._separation(position, airborne)
+        self._motion(position, velocity, command, flying)
+
+    def goal(self, t_ns: int, position: np.ndarray, flying: np.ndarray, target: np.ndarray,
+             final_targets: bool) -> np.ndarray:
+        """The mission start, arrivals and success of one tick; the (N,) distances to target, m."""
         n = len(position)
         if not self._vehicles:
             self._vehicles = [_PerVehicle() for _ in range(n)]
@@ -59,8 +72,6 @@ class Score:
         if self.mission_start_ns is None and flying.all():
             self.mission_start_ns = t_ns
         distance = np.hypot(*(position[:, :2] - target).T)
-        self._separation(position, airborne)
-        self._motion(position, velocity, command, flying)
         in_goal = distance <= self.goal_radius_m
         started = self.mission_start_ns is not None
         for i, v in enumerate(self._vehicles):
@@ -69,7 +80,7 @@ class Score:
                 v.arrival_s = (t_ns - self.mission_start_ns) / NS
         if started and final_targets and self.success_ns is None and in_goal.all():
             self.success_ns = t_ns
-        return float(distance.max())
+        return distance
 
     def _separation(self, position: np.ndarray, airborne: np.ndarray) -> None:
         n = len(position)
