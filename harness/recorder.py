@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import signal
 import sys
 import time
@@ -37,8 +36,6 @@ from harness.recording import Recorder, canonical_json
 
 POLL_S = 0.005
 """Pause when the bus had nothing: the recorder is off the critical path, batches are cheaper."""
-NICE = 10
-"""The recorder is off the lockstep's critical path: it yields the CPU to those on it."""
 LAG_TICKS = 3
 QUIET_S = 0.2
 
@@ -146,7 +143,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    os.nice(NICE)
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
