@@ -14,8 +14,10 @@ from harness.errors import ConfigError
 from harness.ports import free_ports
 from vehicles.geo import Home
 from vehicles.link import MAX_PAYLOAD, MavlinkLink
-from vehicles.node import lockstep_start, lockstep_step
+from vehicles.node import LockstepRounds
+from vehicles.params import VehicleParams
 from vehicles.process import Vehicle, VehicleConfig
+from vehicles.shared import SharedModel
 
 PERIOD_NS = 100_000_000
 
@@ -75,18 +77,20 @@ def test_policies_by_name():
 
 
 class LockstepPair:
-    """A real Vehicle and a Companion on loopback UDP, stepped as the lockstep protocol does."""
+    """A real Vehicle and a Companion on loopback UDP, stepped as a vehicle process does in lockstep."""
 
     def __init__(self, persona: str, altitude_m: float = 3.0, payload_kg: float = 0.0) -> None:
         vehicle_port, agent_port = free_ports(2, socket.SOCK_DGRAM)
         home = Home()
+        shared = SharedModel(VehicleParams(), 1)
         self.vehicle = Vehicle(VehicleConfig(persona=persona, bind_host="127.0.0.1", bind_port=vehicle_port,
                                              target_port=agent_port, datagram_bytes=MAX_PAYLOAD, update_hz=10.0,
-                                             home=home, payload_kg=payload_kg))
+                                             home=home, payload_kg=payload_kg), model=shared.slot(0))
+        self.rounds = LockstepRounds(shared, [self.vehicle], PERIOD_NS)
         self.link = MavlinkLink(1, 191, ("127.0.0.1", agent_port), ("127.0.0.1", vehicle_port),
                                 pack_bytes=MAX_PAYLOAD)
         self.companion = Companion(self.link.mav, 1, home, altitude_m, PERIOD_NS / 1e9)
-        self.now = lockstep_start(self.vehicle)
+        self.rounds.start()
         self.vehicle.link.flush(always=True)
 
     def close(self) -> None:
@@ -95,11 +99,11 @@ class LockstepPair:
 
     def tick(self, command=None) -> None:
         assert self.link.receive_one(self.companion.ingest, 2.0), "no telemetry datagram"
-        for msg in self.companion.step(self.now, command):
+        for msg in self.companion.step(self.rounds.now_ns, command):
             self.link.send(msg)
         self.link.flush(always=True)
         assert self.vehicle.link.receive_one(self.vehicle.handle, 2.0), "no agent datagram"
-        self.now = lockstep_step(self.vehicle, self.now, PERIOD_NS)
+        self.rounds.advance()
         self.vehicle.link.flush(always=True)
 
     def run_until(self, phase: Phase, limit_s: float = 30.0) -> None:

@@ -176,26 +176,18 @@ class VehicleHost:
             self._session.close()
 
     def _run_lockstep(self, duration_s: float | None) -> None:
-        period_ns = int(round(self.options.lockstep_period_s * NS))
         end_ns = math.inf if duration_s is None else duration_s * NS
-        vehicles = [node.vehicle for node in self.nodes]
-        steps = period_ns // vehicles[0].dt_ns
-        for v in vehicles:
-            v.stepped_to(0)
-        self._send_and_publish()
-        while self.nodes[0].now_ns < end_ns and self._receive_all():
-            now = self.nodes[0].now_ns
-            for v in vehicles:
-                v.replan(now)  # act on the datagram from now on
-            self.shared.step([v.reference for v in vehicles], steps)
-            for node in self.nodes:
-                node.now_ns = now + period_ns
-                node.vehicle.stepped_to(node.now_ns)
-            self._send_and_publish()
+        rounds = LockstepRounds(self.shared, [node.vehicle for node in self.nodes],
+                                int(round(self.options.lockstep_period_s * NS)))
+        rounds.start()
+        self._send_and_publish(rounds.now_ns)
+        while rounds.now_ns < end_ns and self._receive_all():
+            self._send_and_publish(rounds.advance())
 
-    def _send_and_publish(self) -> None:
+    def _send_and_publish(self, now_ns: int) -> None:
         """All datagrams back to back (the agents wake once), then the bus."""
         for node in self.nodes:
+            node.now_ns = now_ns
             node.send()
         for node in self.nodes:
             node.publish()
@@ -220,20 +212,34 @@ def _shared_model(members: list[Member]) -> SharedModel:
     return SharedModel(VehicleParams(), len(members))
 
 
-def lockstep_start(vehicle: Vehicle) -> int:
-    """Queue the telemetry of t = 0 (``link.flush(always=True)`` sends it as one datagram); returns 0."""
-    vehicle.step_to(0)
-    return 0
+class LockstepRounds:
+    """The vehicles of one process in lockstep, without the bus: ticks of ``period_ns``, one
+    physics call for all of them (their models are the slots of ``shared``). The caller hands
+    each vehicle its agent's datagram of a tick, then ``advance``; the telemetry it queues is
+    sent by ``link.flush(always=True)``."""
 
+    def __init__(self, shared: SharedModel, vehicles: list[Vehicle], period_ns: int) -> None:
+        self.shared = shared
+        self.vehicles = vehicles
+        self.period_ns = period_ns
+        self.steps = period_ns // vehicles[0].dt_ns
+        self.now_ns = 0
 
-def lockstep_step(vehicle: Vehicle, now_ns: int, period_ns: int) -> int:
-    """After the agent's datagram of tick ``now_ns`` was handled: act on it from ``now_ns``,
-    advance one tick and queue that tick's telemetry (``link.flush(always=True)`` sends it as
-    one datagram). Returns the new time."""
-    vehicle.replan(now_ns)
-    now_ns += period_ns
-    vehicle.step_to(now_ns)
-    return now_ns
+    def start(self) -> None:
+        """Queue the telemetry of t = 0."""
+        for v in self.vehicles:
+            v.stepped_to(0)
+
+    def advance(self) -> int:
+        """Every vehicle has handled its datagram of tick ``now_ns``: act on it from now on,
+        step one tick, queue that tick's telemetry. Returns the new time."""
+        for v in self.vehicles:
+            v.replan(self.now_ns)
+        self.shared.step([v.reference for v in self.vehicles], self.steps)
+        self.now_ns += self.period_ns
+        for v in self.vehicles:
+            v.stepped_to(self.now_ns)
+        return self.now_ns
 
 
 def truth(vehicle: Vehicle, now_ns: int, offset_ne: tuple[float, float]) -> dict:
