@@ -389,8 +389,12 @@ def execute(plan: Plan, stopping, progress: TextIO | None = sys.stderr) -> Outco
             swarm.loop(stopping)
             outcome = Outcome(EXIT_COMPLETED, swarm.summary())
         except Interrupted:
+            swarm.end_reason = "interrupted"
+            swarm.publish_event("run_ended", "interrupted", success=False)
             outcome = Outcome(EXIT_INTERRUPTED, swarm.summary(), "interrupted")
         except HarnessError as exc:
+            swarm.end_reason = "failed"
+            swarm.publish_event("run_ended", "failed", success=False, error=str(exc))
             outcome = Outcome(EXIT_FAILED, swarm.summary(), str(exc))
         finally:
             swarm.shutdown(outcome.summary)

@@ -69,7 +69,7 @@ def report(outcome: Outcome, summary_path: Path | None, logs: Path) -> None:
     if s is not None:
         verdict = "SUCCESS" if s["success"] else "no success"
         t = s["time_to_success_s"]
-        print(f"{verdict}: {s['scenario']} ended by {s['end'] or outcome.error} after {s['simulated_s']:.1f} s "
+        print(f"{verdict}: {s['scenario']} ended by {s['end']} after {s['simulated_s']:.1f} s "
               f"simulated ({_num(s['real_time_factor'], '.1f')}x real time)")
         print(f"  time to success {_num(t, '.1f')} s, arrival spread {_num(s['arrival_spread_s'], '.1f')} s, "
               f"min separation {_num(s['min_separation_m'], '.2f')} m, collisions {s['collisions']}, "

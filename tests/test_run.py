@@ -155,10 +155,9 @@ def test_a_bad_scenario_starts_nothing_and_names_the_problem(tmp_path):
 
 
 def test_ctrl_c_mid_run_leaves_a_valid_recording_and_no_processes(tmp_path):
-    out = tmp_path / "interrupted.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "harness.cli", "run", str(SCENARIOS / "quick3.toml"),
-                             "--out", str(out), "--duration", "600"], stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    out = tmp_path / "interrupted.mcap"  # the paper's training case: 80 m at 1 m/s, far from done after 1 s
+    proc = subprocess.Popen([sys.executable, "-m", "harness.cli", "run", "training", "--out", str(out)],
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         for line in proc.stderr:  # the first progress line: the swarm is flying
             if line.startswith("  t="):
@@ -172,8 +171,9 @@ def test_ctrl_c_mid_run_leaves_a_valid_recording_and_no_processes(tmp_path):
         reader = make_reader(f)
         assert reader.get_summary().statistics.message_count > 100
         pids = json.loads({m.name: m.metadata for m in reader.iter_metadata()}["run_facts"]["pids"])
-    events = [json.loads(d) for topic, _, d in messages(out) if topic == f"{RUN}/event"]
+    events = [json.loads(d) for topic, _, d in messages(out) if topic == "swarm/training/event"]
     assert sum(e["kind"] == "process_exited" for e in events) == 6
+    assert [e["name"] for e in events if e["kind"] == "run_ended"] == ["interrupted"]
     for pid in pids.values():
         with pytest.raises(ProcessLookupError):
             os.killpg(pid, 0)  # neither the child nor anything it started is left
