@@ -33,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--decision-hz", type=float, default=10.0)
     p.add_argument("--realtime", action="store_true", help="wall clock instead of the harness's lockstep ticks")
     p.add_argument("--epoch-ns", type=int, default=0, help="with --realtime: the run's t = 0 as Unix ns")
+    p.add_argument("--exit-with-parent", action="store_true", help="get SIGTERM when the parent process dies")
     p.add_argument("--group", type=Path, metavar="FILE",
                    help="serve several agents in this process (lockstep): FILE is a JSON list of per-agent "
                         "argument lists (--id, --bind, --vehicle, ...); --bus and --run come from here")
@@ -67,6 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     from agents.process import AgentHost
 
     args = build_parser().parse_args(argv)
+    if args.exit_with_parent:
+        from harness.supervise import exit_with_parent
+
+        exit_with_parent()
     try:
         node = AgentHost(_configs(args))
     except (ConfigError, ValueError, OSError, HarnessError) as exc:

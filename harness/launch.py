@@ -64,7 +64,8 @@ class Plan:
                         "vehicles": str(len(s.vehicles)), "policy": s.agents.policy, "run_id": self.run_id}}
 
     def recorder(self) -> ProcessSpec:
-        argv = [PYTHON, "-m", "harness.recorder", "--bus", self.endpoint, "--run", self.run_id, "--out", str(self.out),
+        argv = [PYTHON, "-m", "harness.recorder", "--exit-with-parent", "--bus", self.endpoint, "--run", self.run_id,
+                "--out", str(self.out),
                 "--goal-radius", repr(self.scenario.goal_radius_m), "--metadata", json.dumps(self.metadata()),
                 "--attach", f"scenario.toml={self.scenario_file}"]
         policy = self.scenario.agents.policy
@@ -79,14 +80,14 @@ class Plan:
 
     def agents(self, ids: tuple[int, ...]) -> ProcessSpec:
         """The process of the agents ``ids``."""
-        common = [PYTHON, "-m", "agents", "--bus", self.endpoint, "--run", self.run_id]
+        common = [PYTHON, "-m", "agents", "--bus", self.endpoint, "--run", self.run_id, "--exit-with-parent"]
         if self.realtime:
             common += ["--realtime", "--epoch-ns", str(self.epoch_ns)]
         return self._spec("agent", ids, common, self._agent_args)
 
     def vehicles(self, ids: tuple[int, ...]) -> ProcessSpec:
         """The process of the vehicles ``ids``."""
-        common = [PYTHON, "-m", "vehicles", "--bus", self.endpoint, "--run", self.run_id]
+        common = [PYTHON, "-m", "vehicles", "--bus", self.endpoint, "--run", self.run_id, "--exit-with-parent"]
         common += ["--epoch-ns", str(self.epoch_ns)] if self.realtime else ["--lockstep", repr(self.period_s)]
         return self._spec("vehicle", ids, common, self._vehicle_args)
 

@@ -33,6 +33,7 @@ from pathlib import Path
 from harness import bus, foxglove
 from harness.messages import schema_for
 from harness.recording import Recorder, canonical_json
+from harness.supervise import exit_with_parent
 
 POLL_S = 0.005
 """Pause when the bus had nothing: the recorder is off the critical path, batches are cheaper."""
@@ -138,6 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--goal-radius", type=float, default=2.0)
     p.add_argument("--metadata", default="{}", help='JSON {"name": {"key": "value"}} written at the start')
     p.add_argument("--attach", action="append", default=[], metavar="NAME=PATH", help="a file to attach")
+    p.add_argument("--exit-with-parent", action="store_true", help="finish (SIGTERM) when the parent process dies")
     return p
 
 
@@ -146,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
+    if args.exit_with_parent:
+        exit_with_parent()
     keys = bus.Keys(args.run)
     with Recorder(args.out) as out, bus.open_session(args.bus) as session:
         for name, values in json.loads(args.metadata).items():

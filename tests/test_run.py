@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -177,6 +178,47 @@ def test_ctrl_c_mid_run_leaves_a_valid_recording_and_no_processes(tmp_path):
     for pid in pids.values():
         with pytest.raises(ProcessLookupError):
             os.killpg(pid, 0)  # neither the child nor anything it started is left
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            if ppid == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def test_a_harness_killed_outright_leaves_no_process_and_a_valid_recording(tmp_path):
+    out = tmp_path / "crashed.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "harness.cli", "run", "training", "--out", str(out)],
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        for line in proc.stderr:
+            if line.startswith("  t="):
+                break
+        children = _children(proc.pid)
+        assert len(children) == 7  # recorder, 3 agents, 3 vehicles
+        fds = [os.pidfd_open(pid) for pid in children]
+        proc.kill()  # SIGKILL: no finally, no supervisor
+        proc.wait(timeout=30)
+        try:
+            pending = set(fds)
+            while pending:  # each child's pidfd becomes readable when it exits
+                ready, _, _ = select.select(list(pending), [], [], 30.0)
+                assert ready, f"{len(pending)} children still running 30 s after the harness died"
+                pending -= set(ready)
+        finally:
+            for fd in fds:
+                os.close(fd)
+    finally:
+        stop_process(proc)
+    with open(out, "rb") as f:  # the recorder finished its file on the SIGTERM the kernel sent
+        assert make_reader(f).get_summary().statistics.message_count > 100
 
 
 def test_a_real_time_run_succeeds(tmp_path):

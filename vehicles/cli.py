@@ -90,6 +90,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      help="clocked by the link: one tick of PERIOD_S per datagram received (needs --bus)")
     bus.add_argument("--epoch-ns", type=int, default=0,
                      help="on the wall clock: the run's t = 0 as Unix ns (bus messages are stamped against it)")
+    bus.add_argument("--exit-with-parent", action="store_true",
+                     help="get SIGTERM when the parent process dies (set by swarm run)")
     bus.add_argument("--group", type=Path, metavar="FILE",
                      help="serve several vehicles in this process (lockstep): FILE is a JSON list of "
                           "per-vehicle argument lists (--id, --persona, --bind, --target, --home, --offset, ...)")
@@ -122,6 +124,10 @@ def config_from_args(args: argparse.Namespace) -> VehicleConfig:
 
 def run(args: argparse.Namespace) -> int:
     one_blas_thread()
+    if args.exit_with_parent:
+        from harness.supervise import exit_with_parent
+
+        exit_with_parent()
     try:
         members = _members(args)
         server, links = _server(members, args)
