@@ -212,14 +212,12 @@ class SwarmRun:
                                        f"the last tick's datagram (logs in {self.plan.logs})") from None
 
     def _begin_tick(self, k: int) -> None:
+        """Fire the timeline, send every agent its tick message (first: they are what the tick
+        waits on), then the clock, targets and events (for the recording)."""
         t = self.t_ns
-        self.clock.put(t, canonical_json({"t_ns": t, "tick": k}))
         started = self.score.mission_start_ns is not None
         fired = self.timeline.fire(t, self._last_distance, self.s.goal_radius_m, started)
-        if k == 0 or any(e.action == "new_target" for e in fired):
-            self.targets.put(t, canonical_json({"t_ns": t, "targets": self.timeline.targets.tolist()}))
         for e in fired:
-            self.publish_event("timeline", e.action, vehicles=list(e.vehicles))
             if e.action == "drop_payload":
                 for i in e.vehicles:
                     self._pending_events[i].append("drop_payload")
@@ -229,6 +227,11 @@ class SwarmRun:
             msg = tick_message(t, k, self.timeline.targets[i], self._pending_events.pop(i, []),
                                [previous.raw_states[j] for j in heard])
             self.ticks[i].put(t, msg)
+        self.clock.put(t, canonical_json({"t_ns": t, "tick": k}))
+        if k == 0 or any(e.action == "new_target" for e in fired):
+            self.targets.put(t, canonical_json({"t_ns": t, "targets": self.timeline.targets.tolist()}))
+        for e in fired:
+            self.publish_event("timeline", e.action, vehicles=list(e.vehicles))
 
     def _collect(self, stopping) -> Tick:
         """Wait until every state and truth of this tick has arrived (lockstep)."""
