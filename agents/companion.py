@@ -135,6 +135,8 @@ class Companion:
         self.state.mode = self.persona.mode_from_custom_mode(msg.custom_mode)
 
     def _on_ack(self, msg: mavlink.MAVLink_message) -> None:
+        if msg.target_system not in (0, self.mav.srcSystem) or msg.target_component not in (0, self.mav.srcComponent):
+            return  # an answer to another client of the vehicle (a ground station, MAVSDK)
         if not self._commands or self._commands[0].command != msg.command:
             return
         head = self._commands[0]

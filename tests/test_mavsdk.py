@@ -6,6 +6,9 @@ only fixed duration is the 5 s of flight the scenario itself asks for.
 
 from __future__ import annotations
 
+import os
+import re
+import signal
 import subprocess
 import sys
 import threading
@@ -153,3 +156,35 @@ def test_default_ports_are_found_like_px4_sitl_instance_n() -> None:
     finally:
         stop_process(proc)
 
+
+
+def test_mavsdk_watches_a_vehicle_of_a_real_time_swarm_run(tmp_path) -> None:
+    """--realtime is what outside clients need: MAVSDK joins a vehicle of a running swarm (the
+    vehicle answers every peer) and sees its agent fly it in OFFBOARD."""
+    out = tmp_path / "rt.mcap"
+    run = subprocess.Popen([sys.executable, "-m", "harness.cli", "run", "training", "--realtime", "--out", str(out)],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        for line in run.stderr:  # the first progress line: everyone is up
+            if line.startswith("  t="):
+                break
+        log = (tmp_path / "rt.logs" / "vehicle_0.log").read_text()
+        port = int(re.search(r"udp 127\.0\.0\.1:(\d+)", log).group(1))
+        m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            m.add_any_connection(f"udpout://127.0.0.1:{port}")
+            system = m.first_autopilot(20.0)
+            assert system is not None and system.get_system_id() == 1
+            tel = Telemetry(system)
+            mode, pv = Stream(), Stream()
+            tel.subscribe_flight_mode(mode)
+            tel.subscribe_position_velocity_ned(pv)
+            mode.wait_until(lambda x: x == FlightMode.OFFBOARD, 30)
+            pv.wait_until(lambda v: v.velocity.north_m_s > 0.5, 30)  # towards its target, 80 m north
+        finally:
+            m.destroy()
+        os.killpg(run.pid, signal.SIGINT)
+        run.communicate(timeout=60)
+        assert run.returncode == 130
+    finally:
+        stop_process(run)
