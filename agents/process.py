@@ -18,9 +18,12 @@ import math
 import select
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
+import zenoh
 
 from agents.companion import COMPONENT_ID, Companion
 from agents.observation import observe
@@ -31,6 +34,7 @@ from harness.recording import canonical_json
 from vehicles.geo import Home
 from vehicles.link import MAX_PAYLOAD, PACK_BYTES, Address, MavlinkLink
 
+T = TypeVar("T")
 POLL_S = 0.2
 """Longest single wait, so that a stop request is seen promptly."""
 
@@ -78,7 +82,7 @@ class AgentConfig:
 class AgentNode:
     """One agent on a bus session it is given: its MAVLink link, its companion, its policy."""
 
-    def __init__(self, config: AgentConfig, session, policy: Policy | None = None) -> None:
+    def __init__(self, config: AgentConfig, session: zenoh.Session, policy: Policy | None = None) -> None:
         self.config = config
         self.policy = policy if policy is not None else load_policy(config.policy, config.max_speed)
         keys = bus.Keys(config.run)
@@ -233,7 +237,7 @@ class AgentHost:
         except bus.BusTimeout:
             return None
 
-    def _wait(self, attempt, what: str, limit_s: float):
+    def _wait(self, attempt: Callable[[], T | None], what: str, limit_s: float) -> T | None:
         """Repeat ``attempt`` (a wait of at most POLL_S) until it yields, a stop, or ``limit_s``."""
         for _ in range(max(1, math.ceil(limit_s / POLL_S))):
             if self.stopping:

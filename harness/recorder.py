@@ -28,6 +28,7 @@ import signal
 import sys
 import time
 from collections import defaultdict, deque
+from collections.abc import Callable
 from pathlib import Path
 
 from harness import bus, foxglove
@@ -168,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _record(rec: RunRecorder, inbox: bus.PolledInbox, stopping) -> None:
+def _record(rec: RunRecorder, inbox: bus.PolledInbox, stopping: Callable[[], bool]) -> None:
     """Take messages in batches until a signal, or until the harness's stop and then a quiet bus."""
     quiet_since = None
     while not stopping():

@@ -17,10 +17,12 @@ import platform
 import sys
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TextIO
 
 import numpy as np
+import zenoh
 
 from harness import bus
 from harness.errors import HarnessError, ProcessError
@@ -31,6 +33,8 @@ from harness.scenario import Scenario, TimelineEvent
 from harness.score import NS, Score
 from harness.supervise import ProcessEvent, Supervisor
 
+Stopping = Callable[[], bool]
+"""Asked between waits: True once the run should stop (a signal arrived)."""
 START_TIMEOUT_S = 300.0
 RECORDER_FINISH_S = 30.0
 """How long the recorder may take to write the rest after the stop before it is signalled."""
@@ -90,7 +94,7 @@ class Tick:
 class SwarmRun:
     """One run of a plan: ``start`` the processes, ``loop`` the clock, ``summary``."""
 
-    def __init__(self, plan: Plan, session, progress: TextIO | None = sys.stderr) -> None:
+    def __init__(self, plan: Plan, session: zenoh.Session, progress: TextIO | None = sys.stderr) -> None:
         self.plan = plan
         self.s: Scenario = plan.scenario
         self.n = len(self.s.vehicles)
@@ -135,7 +139,7 @@ class SwarmRun:
         detail = {} if e.returncode is None else {"returncode": e.returncode}
         self.publish_event(f"process_{e.kind}", e.name, **detail)
 
-    def start(self, stopping) -> None:
+    def start(self, stopping: Stopping) -> None:
         """The recorder, the agents (their ports must be bound when the vehicles send), the vehicles."""
         p = self.plan
         self.recorder.start(p.recorder())
@@ -148,7 +152,7 @@ class SwarmRun:
             self.supervisor.start(p.vehicles(ids))
         self._await_alive({f"vehicle/{i}" for i in range(self.n)}, stopping)
 
-    def _await_alive(self, names: set[str], stopping) -> None:
+    def _await_alive(self, names: set[str], stopping: Stopping) -> None:
         deadline = time.monotonic() + START_TIMEOUT_S
         while not names <= self.presence.alive:
             self._check(stopping)
@@ -157,7 +161,7 @@ class SwarmRun:
                 raise ProcessError(f"not ready after {START_TIMEOUT_S:g} s: {missing} (logs in {self.plan.logs})")
             self.presence.update(POLL_S)
 
-    def _check(self, stopping) -> None:
+    def _check(self, stopping: Stopping) -> None:
         if stopping():
             raise Interrupted("interrupted")
         for e in self.recorder.poll() + self.supervisor.poll():
@@ -167,7 +171,7 @@ class SwarmRun:
         return str(self.plan.logs / (name.replace("/", "_") + ".log"))
 
     # ------------------------------------------------------------------ the clock
-    def loop(self, stopping) -> None:
+    def loop(self, stopping: Stopping) -> None:
         """Run ticks until success, the duration limit, a failure or ``stopping()``."""
         wall0 = time.monotonic()
         end_ns = int(self.s.duration_s * NS)
@@ -195,7 +199,7 @@ class SwarmRun:
             self._await_last_datagrams(stopping)
         self.publish_event("run_ended", self.end_reason, success=self.score.success)
 
-    def _await_last_datagrams(self, stopping) -> None:
+    def _await_last_datagrams(self, stopping: Stopping) -> None:
         """The last tick is over when every vehicle has taken its agent's last datagram (and
         published it): its truth of the next tick says so. Without this the end of a recording
         would depend on how fast the vehicles were when the swarm was stopped."""
@@ -233,7 +237,7 @@ class SwarmRun:
         for e in fired:
             self.publish_event("timeline", e.action, vehicles=list(e.vehicles))
 
-    def _collect(self, stopping) -> Tick:
+    def _collect(self, stopping: Stopping) -> Tick:
         """Wait until every state and truth of this tick has arrived (lockstep)."""
         t, waited = self.t_ns, 0.0
         tick = self.arrived[t]
@@ -273,7 +277,7 @@ class SwarmRun:
             raise ProcessError(f"agents {failed} failed to take off (logs: {self._log(f'agent/{failed[0]}')})")
 
     # ------------------------------------------------------------------ real time
-    def _wait_wall(self, stopping) -> Tick:
+    def _wait_wall(self, stopping: Stopping) -> Tick:
         """Real time: sleep to the tick's wall time, then score the newest of everything."""
         due = self.plan.epoch_ns + self.t_ns
         while (left := due - time.time_ns()) > 0:
@@ -382,7 +386,7 @@ class Outcome:
     error: str = ""
 
 
-def execute(plan: Plan, stopping, progress: TextIO | None = sys.stderr) -> Outcome:
+def execute(plan: Plan, stopping: Stopping, progress: TextIO | None = sys.stderr) -> Outcome:
     """Start, run and stop everything of ``plan``; the recording is finalized in every case."""
     with bus.open_session(plan.endpoint, router=True) as session:
         swarm = SwarmRun(plan, session, progress)

@@ -19,6 +19,8 @@ import sys
 import time
 from dataclasses import dataclass
 
+import zenoh
+
 from harness import bus
 from harness.recording import canonical_json
 from vehicles.autopilot import NS
@@ -61,7 +63,8 @@ class Member:
 class VehicleNode:
     """One vehicle on a bus session it is given: publishes its truth and raw link."""
 
-    def __init__(self, member: Member, session, options: BusOptions, model: ModelSlot | None = None) -> None:
+    def __init__(self, member: Member, session: zenoh.Session, options: BusOptions,
+                 model: ModelSlot | None = None) -> None:
         self.options = options
         self.offset_ne = member.offset_ne
         self.keys = bus.Keys(options.run)
