@@ -66,6 +66,16 @@ class SharedModel:
         self._outputs.clear()
 
 
+class _Output:
+    """A slot's view of one read-only ``Multirotor`` output (``position_ned``, ...)."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, slot: ModelSlot, owner: type | None = None) -> FloatArray:
+        return slot._out(self.name)
+
+
 class ModelSlot:
     """Vehicle ``j`` of a ``SharedModel``, with the Multirotor interface of a batch of one."""
 
@@ -76,40 +86,17 @@ class ModelSlot:
         self._j = j
 
     # the state, as (1, 1, ...) arrays (copies: the shared outputs stay as they are)
+    position_ned = _Output()
+    velocity_ned = _Output()
+    acceleration_ned = _Output()
+    attitude = _Output()
+    body_rates = _Output()
+    yaw = _Output()
+    thrust = _Output()
+    on_ground = _Output()
+
     def _out(self, name: str) -> FloatArray:
         return self._shared.output(name)[:, self._cols].copy()
-
-    @property
-    def position_ned(self) -> FloatArray:
-        return self._out("position_ned")
-
-    @property
-    def velocity_ned(self) -> FloatArray:
-        return self._out("velocity_ned")
-
-    @property
-    def acceleration_ned(self) -> FloatArray:
-        return self._out("acceleration_ned")
-
-    @property
-    def attitude(self) -> FloatArray:
-        return self._out("attitude")
-
-    @property
-    def body_rates(self) -> FloatArray:
-        return self._out("body_rates")
-
-    @property
-    def yaw(self) -> FloatArray:
-        return self._out("yaw")
-
-    @property
-    def thrust(self) -> FloatArray:
-        return self._out("thrust")
-
-    @property
-    def on_ground(self) -> FloatArray:
-        return self._out("on_ground")
 
     @property
     def motors_on(self) -> FloatArray:
