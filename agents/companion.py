@@ -41,6 +41,12 @@ CLIMB_GAIN = 1.0
 MAX_CLIMB = 1.0
 
 
+def climb_velocity(down_m: np.ndarray | float, altitude_m: float) -> np.ndarray:
+    """Vertical speed (NED, m/s) that holds ``altitude_m`` above home: the companion's, and the
+    training environment's (the same function, so that both fly alike)."""
+    return np.clip(-CLIMB_GAIN * (np.asarray(down_m) + altitude_m), -MAX_CLIMB, MAX_CLIMB)
+
+
 class Phase(enum.Enum):
     CONNECTING = "connecting"
     CONFIGURING = "configuring"
@@ -232,8 +238,7 @@ class Companion:
 
     def _velocity_setpoint(self, velocity_ne: np.ndarray) -> mavlink.MAVLink_message:
         self.command_ne = np.asarray(velocity_ne, dtype=float)
-        z_error = self.state.position[2] + self.altitude_m  # down is positive: > 0 means too low
-        vz = -max(-MAX_CLIMB, min(MAX_CLIMB, CLIMB_GAIN * z_error))
+        vz = float(climb_velocity(self.state.position[2], self.altitude_m))
         return self.mav.set_position_target_local_ned_encode(
             max(self.state.time_ns, 0) // 1_000_000, self.target_system, M.MAV_COMP_ID_AUTOPILOT1,
             M.MAV_FRAME_LOCAL_NED, VELOCITY_ONLY, 0, 0, 0, float(self.command_ne[0]), float(self.command_ne[1]),

@@ -1,0 +1,216 @@
+"""The paper's navigation task as a batched environment over the shared vehicle model.
+
+``SwarmNavigation`` steps E environments of N agents at once (arrays batch first: ``(E, N, ...)``)
+on one ``Multirotor`` of batch ``(E, N)``: the same implementation the vehicle processes fly.
+Each step is one decision period (0.1 s: 10 internal steps of the model). What an agent observes
+is built by ``agents.observation.observe``, the function the agent process uses, with the same
+timing: its own state now, its neighbours' states as they were one step earlier (what the
+harness's radio delivers in lockstep), and its action acting from now on.
+
+Reward (the paper's eq. 8 with its constants): each agent gets ``-omega * d_i`` (its distance to
+its target), ``+r_goal`` while within the goal radius, ``+r_swarm`` when every agent is, and
+``r_collision`` when it is closer than ``collision_m`` to another. An episode ends on the swarm
+goal or a collision (terminated) or after ``max_steps`` (truncated). An action that would take
+an agent out of the environment is ignored, as in the paper: it hovers for that step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.companion import climb_velocity
+from agents.observation import Observation, observe
+from vehicles.model import Multirotor
+from vehicles.params import VehicleParams
+
+FloatArray = np.ndarray
+NORTH, EAST = 0, 1
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """One batch of the task."""
+
+    agents: int = 3
+    """N, agents per environment."""
+    envs: int = 1
+    """E, environments stepped together."""
+    size_m: tuple[float, float] = (100.0, 100.0)
+    """Extent north and east, centred on 0 (the paper's 100 x 100 m)."""
+    max_speed: float = 1.0
+    """Actions are velocities of at most this, m/s."""
+    goal_radius_m: float = 2.0
+    observation_range_m: float = 50.0
+    neighbours: int = 2
+    """k, neighbours observed."""
+    period_s: float = 0.1
+    """One action per period (10 internal steps of the model)."""
+    altitude_m: float = 10.0
+    max_steps: int = 3000
+    omega: float = 0.01
+    r_goal: float = 10.0
+    r_swarm: float = 100.0
+    r_collision: float = -100.0
+    collision_m: float = 1.0
+    """Closer than this (3-D, centre to centre) is a collision, as the harness scores it."""
+    min_start_separation_m: float = 5.0
+    """Random starts and targets are at least this far apart."""
+
+    def __post_init__(self) -> None:
+        if self.agents < 1 or self.envs < 1 or self.neighbours < 0:
+            raise ValueError("agents and envs must be >= 1, neighbours >= 0")
+        if not (self.max_speed > 0 and self.goal_radius_m > 0 and self.period_s > 0):
+            raise ValueError("max_speed, goal_radius_m and period_s must be > 0")
+
+
+@dataclass(frozen=True)
+class Step:
+    """What ``SwarmNavigation.step`` returns. Shapes: obs (E, N, D); reward (E, N); the flags (E,)."""
+
+    obs: FloatArray
+    reward: FloatArray
+    terminated: FloatArray
+    truncated: FloatArray
+    in_goal: FloatArray
+    """(E, N) bool."""
+    collided: FloatArray
+    """(E, N) bool."""
+
+
+class SwarmNavigation:
+    """Batched navigation: ``reset`` then ``step`` with (E, N, 2) north/east velocity actions."""
+
+    def __init__(self, config: EnvConfig, seed: int = 0) -> None:
+        self.config = config
+        self.rng = np.random.default_rng(seed)
+        c = config
+        self.model = Multirotor(VehicleParams(), batch=(c.envs, c.agents))
+        self.steps_per_action = int(round(c.period_s / self.model.params.dt))
+        self.target = np.zeros((c.envs, c.agents, 2))
+        self.t = np.zeros(c.envs, dtype=np.int64)
+        self._heard_position = np.zeros((c.envs, c.agents, 2))
+        self._heard_velocity = np.zeros((c.envs, c.agents, 2))
+
+    # ------------------------------------------------------------------ episodes
+    def reset(self, starts: FloatArray | None = None, targets: FloatArray | None = None,
+              mask: FloatArray | None = None) -> FloatArray:
+        """Start episodes (all, or the environments where ``mask`` (E,) is true), hovering at the
+        altitude. ``starts``/``targets``: (E, N, 2) north/east, random when None. Returns obs."""
+        c = self.config
+        m = np.ones(c.envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        starts = self._random_points(m) if starts is None else np.asarray(starts, dtype=float)
+        targets = self._random_points(m) if targets is None else np.asarray(targets, dtype=float)
+        pos = np.zeros((c.envs, c.agents, 3))
+        pos[..., :2] = starts
+        pos[..., 2] = -c.altitude_m
+        self.model.reset(mask=np.broadcast_to(m[:, None], (c.envs, c.agents)), position_ned=pos, airborne=True)
+        self.target[m] = targets[m]
+        self.t[m] = 0
+        self._remember_heard()
+        return self.observations()
+
+    def _random_points(self, mask: FloatArray) -> FloatArray:
+        """(E, N, 2) points inside the environment, ``min_start_separation_m`` apart."""
+        c = self.config
+        half = np.array(c.size_m) / 2 - c.goal_radius_m
+        out = np.zeros((c.envs, c.agents, 2))
+        for e in np.flatnonzero(mask):
+            chosen: list[FloatArray] = []
+            while len(chosen) < c.agents:
+                p = self.rng.uniform(-half, half)
+                if all(np.hypot(*(p - q)) >= c.min_start_separation_m for q in chosen):
+                    chosen.append(p)
+            out[e] = chosen
+        return out
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, action: FloatArray) -> Step:
+        """Apply (E, N, 2) north/east velocities (m/s, limited to ``max_speed``) for one period."""
+        c = self.config
+        self._remember_heard()
+        v = self._admissible(np.asarray(action, dtype=float))
+        ref = np.zeros((c.envs, c.agents, 3))
+        ref[..., :2] = v
+        ref[..., 2] = climb_velocity(self.model.position_ned[..., 2], c.altitude_m)
+        self.model.step(ref, np.zeros((c.envs, c.agents)), steps=self.steps_per_action)
+        self.t += 1
+        return self._outcome()
+
+    def _admissible(self, action: FloatArray) -> FloatArray:
+        """Limit the speed; zero the actions that would leave the environment (the paper ignores them)."""
+        c = self.config
+        speed = np.hypot(action[..., NORTH], action[..., EAST])
+        action = action * np.minimum(1.0, c.max_speed / np.maximum(speed, 1e-12))[..., None]
+        ahead = self.model.position_ned[..., :2] + action * c.period_s
+        inside = np.all(np.abs(ahead) <= np.array(c.size_m) / 2, axis=-1)
+        return np.where(inside[..., None], action, 0.0)
+
+    def _outcome(self) -> Step:
+        c = self.config
+        pos = self.model.position_ned
+        distance = np.hypot(*(pos[..., :2] - self.target).transpose(2, 0, 1))
+        in_goal = distance <= c.goal_radius_m
+        swarm = in_goal.all(axis=1)
+        gap = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
+        gap[:, np.arange(c.agents), np.arange(c.agents)] = np.inf
+        collided = (gap < c.collision_m).any(axis=2)
+        reward = (-c.omega * distance + c.r_goal * in_goal + c.r_swarm * swarm[:, None]
+                  + c.r_collision * collided)
+        terminated = swarm | collided.any(axis=1)
+        truncated = ~terminated & (self.t >= c.max_steps)
+        return Step(self.observations(), reward, terminated, truncated, in_goal, collided)
+
+    def _remember_heard(self) -> None:
+        """The neighbours' states an agent will hear next step: this step's, as in lockstep."""
+        self._heard_position = self.model.position_ned[..., :2].copy()
+        self._heard_velocity = self.model.velocity_ned[..., :2].copy()
+
+    # ------------------------------------------------------------------ what the agents see
+    def observation(self) -> Observation:
+        """Every agent's ``Observation``, flattened to a batch of E * N rows."""
+        c = self.config
+        e, n = c.envs, c.agents
+        own_p, own_v = self.model.position_ned[..., :2], self.model.velocity_ned[..., :2]
+        others = ~np.eye(n, dtype=bool)
+        idx = np.array([np.flatnonzero(others[i]) for i in range(n)]).reshape(n, max(n - 1, 0))
+        heard_p = self._heard_position[:, idx]  # (E, N, N-1, 2)
+        heard_v = self._heard_velocity[:, idx]
+        remaining = np.hypot(*(self._heard_position - self.target).transpose(2, 0, 1))[:, idx]
+        valid = np.ones((e, n, n - 1), dtype=bool)
+        arrays = (own_p, own_v, self.target, heard_p, heard_v, remaining, valid)
+        return observe(*(a.reshape((e * n,) + a.shape[2:]) for a in arrays), c.neighbours, c.observation_range_m)
+
+    def observations(self) -> FloatArray:
+        """(E, N, D) normalized observation vectors (``observation_vector``)."""
+        c = self.config
+        vec = observation_vector(self.observation(), c.max_speed, c.observation_range_m)
+        return vec.reshape(c.envs, c.agents, -1)
+
+    def state(self) -> FloatArray:
+        """(E, N * 6) the critic's global state: every agent's position, velocity and target,
+        normalized (positions by the environment's half extent, velocities by the maximum speed)."""
+        c = self.config
+        half = np.array(c.size_m) / 2
+        parts = (self.model.position_ned[..., :2] / half, self.model.velocity_ned[..., :2] / c.max_speed,
+                 self.target / half)
+        return np.concatenate(parts, axis=-1).reshape(c.envs, -1)
+
+
+HORIZON_S = 10.0
+"""Offsets to the target saturate at ``max_speed * HORIZON_S``: beyond, only the direction counts,
+so that a policy trained in 100 m works in larger environments and from 1 to 12 m/s."""
+
+
+def observation_vector(obs: Observation, max_speed: float, observation_range_m: float) -> FloatArray:
+    """(B, 4 + 4 k) features: [target direction x min(d / (v_max * HORIZON_S), 1) (2), own
+    velocity / v_max (2), per neighbour slot: offset / range (2), relative velocity / v_max (2)];
+    zeros where a slot is empty. The agent process and the exported actor use this layout."""
+    d = obs.remaining[:, None]
+    scale = np.minimum(d / (max_speed * HORIZON_S), 1.0) / np.maximum(d, 1e-9)
+    parts = [obs.to_target * scale, obs.velocity / max_speed,
+             obs.neighbour_offset / observation_range_m, obs.neighbour_velocity / max_speed]
+    b = obs.to_target.shape[0]
+    return np.concatenate([p.reshape(b, -1) for p in parts[:2]] +
+                          [np.concatenate(parts[2:], axis=-1).reshape(b, -1)], axis=1)

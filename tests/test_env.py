@@ -1,0 +1,97 @@
+"""The batched navigation environment and its PettingZoo face."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+from agents.env import EnvConfig, SwarmNavigation, observation_vector
+from agents.parallel import SwarmParallelEnv
+from agents.policy import PacePolicy
+
+
+def test_the_parallel_env_passes_pettingzoos_api_test():
+    env = SwarmParallelEnv(EnvConfig(max_steps=60))
+    parallel_api_test(env, num_cycles=300)
+    env.reset(seed=3)
+    assert env.state().shape == env.state_space.shape
+
+
+def line(*points):
+    return np.array([points], dtype=float)
+
+
+def test_reward_is_the_papers_eq_8():
+    c = EnvConfig(agents=2, goal_radius_m=2.0)
+    env = SwarmNavigation(c)
+    env.reset(starts=line((0.0, 0.0), (0.0, 20.0)), targets=line((30.0, 0.0), (1.0, 20.0)))
+    out = env.step(np.zeros((1, 2, 2)))
+    d = np.hypot(*(env.model.position_ned[0, :, :2] - env.target[0]).T)
+    assert d[0] > 25 and d[1] < 2
+    np.testing.assert_allclose(out.reward[0], [-0.01 * d[0], -0.01 * d[1] + 10.0])
+    assert not out.terminated[0] and not out.truncated[0]
+    env.reset(starts=line((0.0, 0.0), (0.0, 20.0)), targets=line((0.5, 0.0), (1.0, 20.0)))
+    out = env.step(np.zeros((1, 2, 2)))
+    assert out.terminated[0] and out.in_goal.all()
+    d = np.hypot(*(env.model.position_ned[0, :, :2] - env.target[0]).T)
+    np.testing.assert_allclose(out.reward[0], -0.01 * d + 10.0 + 100.0)
+
+
+def test_a_collision_costs_100_each_and_ends_the_episode():
+    env = SwarmNavigation(EnvConfig(agents=3))
+    env.reset(starts=line((0.0, 0.0), (0.0, 0.6), (30.0, 0.0)), targets=line((40.0, 0.0), (40.0, 5.0), (-40.0, 0.0)))
+    out = env.step(np.zeros((1, 3, 2)))
+    assert out.collided[0].tolist() == [True, True, False] and out.terminated[0]
+    assert out.reward[0, 0] < -100 and out.reward[0, 2] > -1
+
+
+def test_actions_that_would_leave_the_environment_are_ignored():
+    env = SwarmNavigation(EnvConfig(agents=1, size_m=(20.0, 20.0), max_speed=5.0))
+    env.reset(starts=line((9.8, 0.0)), targets=line((0.0, 0.0)))
+    for _ in range(20):
+        env.step(np.array([[[5.0, 0.0]]]))  # north, out of the 20 m square
+    assert abs(env.model.position_ned[0, 0, 0]) <= 10.0
+    env.step(np.array([[[-50.0, 0.0]]]))  # inside, and limited to the maximum speed
+    assert env.model.velocity_ned[0, 0, 0] < 0
+
+
+def test_environments_of_a_batch_are_independent_bit_for_bit():
+    starts, targets = line((0.0, 0.0), (0.0, 10.0), (5.0, 5.0)), line((20.0, 0.0), (20.0, 10.0), (25.0, 5.0))
+    one = SwarmNavigation(EnvConfig(envs=1))
+    many = SwarmNavigation(EnvConfig(envs=4))
+    one.reset(starts=starts, targets=targets)
+    many.reset(starts=np.repeat(starts, 4, 0), targets=np.repeat(targets, 4, 0))
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        a = rng.uniform(-1, 1, (1, 3, 2))
+        o1, o4 = one.step(a), many.step(np.repeat(a, 4, 0))
+        for e in range(4):
+            np.testing.assert_array_equal(o1.obs[0], o4.obs[e])
+            np.testing.assert_array_equal(o1.reward[0], o4.reward[e])
+
+
+def test_the_pace_controller_brings_a_swarm_home_through_the_shared_observation():
+    c = EnvConfig(agents=3, max_speed=3.0, max_steps=400)
+    env = SwarmNavigation(c, seed=2)
+    env.reset(starts=line((-20.0, -10.0), (-20.0, 0.0), (-30.0, 10.0)), targets=line((20.0, -10.0), (20.0, 0.0),
+                                                                                      (20.0, 10.0)))
+    policy = PacePolicy(c.max_speed)
+    out = env.step(np.zeros((1, 3, 2)))
+    while not (out.terminated[0] or out.truncated[0]):
+        out = env.step(policy.act(env.observation()).reshape(1, 3, 2))
+    assert out.in_goal.all() and not out.collided.any(), f"no swarm goal after {env.t[0]} steps"
+    assert 15 < env.t[0] * c.period_s < 40  # 50 m at 3 m/s, paced to arrive together
+
+
+def test_observation_vectors_saturate_far_targets_and_scale_speeds():
+    env = SwarmNavigation(EnvConfig(agents=2, max_speed=2.0, observation_range_m=50.0))
+    env.reset(starts=line((0.0, 0.0), (0.0, 10.0)), targets=line((100.0, 0.0), (0.0, 15.0)))
+    vec = observation_vector(env.observation(), 2.0, 50.0).reshape(2, -1)
+    assert vec.shape == (2, 4 + 4 * 2)
+    np.testing.assert_allclose(vec[0, :2], [1.0, 0.0])  # 100 m away: beyond 2 m/s x 10 s, direction only
+    np.testing.assert_allclose(vec[1, :2], [0.0, 5.0 / 20.0])
+    np.testing.assert_allclose(vec[0, 4:6], [0.0, 10.0 / 50.0])  # the neighbour, by the observation range
+    np.testing.assert_array_equal(vec[0, 8:], 0.0)  # the empty second slot
+    with pytest.raises(ValueError):
+        EnvConfig(agents=0)
