@@ -13,7 +13,8 @@ Every payload is stamped with its simulated time (nanoseconds, 8-byte little-end
 attachment), so the recorder never parses a payload to learn its log time.
 
 Zenoh callbacks only hand the sample to a ``queue.SimpleQueue``; all work happens on the
-owner's loop (``Inbox.get``), as the Zenoh documentation requires.
+owner's loop (``Inbox.get``), as the Zenoh documentation requires. Subscriptions, publishers
+and tokens live as long as their session (closing it undeclares them).
 """
 
 from __future__ import annotations
@@ -95,6 +96,15 @@ def open_session(endpoint: str, router: bool = False) -> zenoh.Session:
         raise HarnessError(f"cannot open a Zenoh session on {endpoint}: {exc}") from None
 
 
+def _drain(q: queue.SimpleQueue) -> list:
+    out = []
+    while True:
+        try:
+            out.append(q.get_nowait())
+        except queue.Empty:
+            return out
+
+
 def stamp_of(sample: zenoh.Sample) -> int:
     """The simulated time a sample was stamped with (ns); -1 when it carries none."""
     att = sample.attachment
@@ -117,15 +127,16 @@ class Publisher:
     def put(self, time_ns: int, payload: bytes) -> None:
         self._pub.put(payload, attachment=STAMP.pack(time_ns))
 
-    def close(self) -> None:
-        self._pub.undeclare()
-
 
 @dataclass(frozen=True)
 class Received:
     key: str
     time_ns: int
     payload: bytes
+
+    @classmethod
+    def of(cls, sample: zenoh.Sample) -> Received:
+        return cls(str(sample.key_expr), stamp_of(sample), sample.payload.to_bytes())
 
 
 class Inbox:
@@ -135,12 +146,8 @@ class Inbox:
     def __init__(self, session: zenoh.Session, *keys: str) -> None:
         self.key = ", ".join(keys)
         self._queue: queue.SimpleQueue[Received] = queue.SimpleQueue()
-        put = self._queue.put
-
-        def hand_over(sample: zenoh.Sample) -> None:
-            put(Received(str(sample.key_expr), stamp_of(sample), sample.payload.to_bytes()))
-
-        self._subs = [session.declare_subscriber(key, hand_over) for key in keys]
+        put, received = self._queue.put, Received.of
+        self._subs = [session.declare_subscriber(key, lambda sample: put(received(sample))) for key in keys]
 
     def get(self, timeout_s: float | None = None) -> Received:
         """The next sample; ``BusTimeout`` after ``timeout_s`` seconds (None: wait forever)."""
@@ -151,16 +158,7 @@ class Inbox:
 
     def drain(self) -> list[Received]:
         """Everything queued now, without waiting."""
-        out = []
-        while True:
-            try:
-                out.append(self._queue.get_nowait())
-            except queue.Empty:
-                return out
-
-    def close(self) -> None:
-        for sub in self._subs:
-            sub.undeclare()
+        return _drain(self._queue)
 
 
 class PolledInbox:
@@ -176,11 +174,8 @@ class PolledInbox:
         """Everything queued now, in arrival order, without waiting."""
         out = []
         while (sample := self._sub.try_recv()) is not None:
-            out.append(Received(str(sample.key_expr), stamp_of(sample), sample.payload.to_bytes()))
+            out.append(Received.of(sample))
         return out
-
-    def close(self) -> None:
-        self._sub.undeclare()
 
 
 class Presence:
@@ -198,21 +193,13 @@ class Presence:
     def update(self, timeout_s: float | None = None) -> bool:
         """Apply what changed; wait up to ``timeout_s`` for the first change. True if any."""
         try:
-            changes = [self._queue.get(timeout=timeout_s)]
+            changes = [self._queue.get(timeout=timeout_s), *_drain(self._queue)]
         except queue.Empty:
             return False
-        while True:
-            try:
-                changes.append(self._queue.get_nowait())
-            except queue.Empty:
-                break
         for key, present in changes:
             name = key.removeprefix(self._prefix)
             (self.alive.add if present else self.alive.discard)(name)
         return True
-
-    def close(self) -> None:
-        self._sub.undeclare()
 
 
 def declare_alive(session: zenoh.Session, keys: Keys, role: str, index: int | str) -> Any:

@@ -204,16 +204,9 @@ class SwarmRun:
         published it): its truth of the next tick says so. Without this the end of a recording
         would depend on how fast the vehicles were when the swarm was stopped."""
         after = self.arrived[self.t_ns + self.period_ns]
-        waited = 0.0
-        while len(after.truths) < self.n:
-            try:
-                self._take(self.inbox.get(POLL_S))
-            except bus.BusTimeout:
-                waited += POLL_S
-                self._check(stopping)
-                if waited > self.plan.tick_timeout_s:
-                    raise ProcessError(f"vehicles {sorted(set(range(self.n)) - set(after.truths))} did not take "
-                                       f"the last tick's datagram (logs in {self.plan.logs})") from None
+        self._take_until(lambda: len(after.truths) == self.n, stopping,
+                         lambda: f"vehicles {sorted(set(range(self.n)) - set(after.truths))} did not take the "
+                                 f"last tick's datagram (logs in {self.plan.logs})")
 
     def _begin_tick(self, k: int) -> None:
         """Fire the timeline, send every agent its tick message (first: they are what the tick
@@ -239,11 +232,19 @@ class SwarmRun:
 
     def _collect(self, stopping: Stopping) -> Tick:
         """Wait until every state and truth of this tick has arrived (lockstep)."""
-        t, waited = self.t_ns, 0.0
-        tick = self.arrived[t]
+        tick = self.arrived[self.t_ns]
         if stopping():
             raise Interrupted("interrupted")
-        while len(tick.states) < self.n or len(tick.truths) < self.n:
+        self._take_until(lambda: len(tick.states) == self.n and len(tick.truths) == self.n, stopping,
+                         lambda: self._late(tick))
+        self._check_agents(tick)
+        return tick
+
+    def _take_until(self, done: Callable[[], bool], stopping: Stopping, late: Callable[[], str]) -> None:
+        """Take states and truths until ``done()``; look at the children at every quiet POLL_S,
+        give up (``late()`` says why) after the tick timeout."""
+        waited = 0.0
+        while not done():
             try:
                 self._take(self.inbox.get(POLL_S))
                 for r in self.inbox.drain():
@@ -252,9 +253,7 @@ class SwarmRun:
                 waited += POLL_S
                 self._check(stopping)
                 if waited > self.plan.tick_timeout_s:
-                    raise ProcessError(self._late(tick)) from None
-        self._check_agents(tick)
-        return tick
+                    raise ProcessError(late()) from None
 
     def _take(self, r: bus.Received, slot: Tick | None = None) -> None:
         role, index, _ = r.key.removeprefix(self.keys.prefix + "/").split("/", 2)

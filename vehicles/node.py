@@ -67,15 +67,15 @@ class VehicleNode:
                  model: ModelSlot | None = None) -> None:
         self.options = options
         self.offset_ne = member.offset_ne
-        self.keys = bus.Keys(options.run)
+        keys = bus.Keys(options.run)
         self._in: list[bytes] = []
         self._out: list[bytes] = []
         self.vehicle = Vehicle(member.config, tap=self._tap, model=model)
         index = member.config.id
-        self._truth = bus.Publisher(session, self.keys.vehicle(index, "truth"))
-        self._raw_in = bus.Publisher(session, self.keys.vehicle(index, "mavlink/in"))
-        self._raw_out = bus.Publisher(session, self.keys.vehicle(index, "mavlink/out"))
-        self._token = bus.declare_alive(session, self.keys, "vehicle", index)
+        self._truth = bus.Publisher(session, keys.vehicle(index, "truth"))
+        self._raw_in = bus.Publisher(session, keys.vehicle(index, "mavlink/in"))
+        self._raw_out = bus.Publisher(session, keys.vehicle(index, "mavlink/out"))
+        self._token = bus.declare_alive(session, keys, "vehicle", index)
         self.now_ns = 0
         self._next_truth_ns = 0
         self._truth_period_ns = int(round(NS / member.config.update_hz))
@@ -121,9 +121,8 @@ class VehicleNode:
         if now_ns >= self._next_truth_ns:
             self._next_truth_ns = max(self._next_truth_ns + self._truth_period_ns, now_ns)
             self._publish(stamp)
-        elif self._out:
-            self._raw_out.put(stamp, b"".join(self._out))
-            self._out.clear()
+        else:
+            self._publish_out(stamp)
 
     # ------------------------------------------------------------------ publishing
     def _publish_in(self, stamp_ns: int) -> None:
@@ -134,10 +133,14 @@ class VehicleNode:
                 self._raw_in.put(stamp_ns, data)
         self._in.clear()
 
-    def _publish(self, stamp_ns: int) -> None:
+    def _publish_out(self, stamp_ns: int) -> None:
+        """The frames sent since the last call, as they went out."""
         if self._out:
             self._raw_out.put(stamp_ns, b"".join(self._out))
             self._out.clear()
+
+    def _publish(self, stamp_ns: int) -> None:
+        self._publish_out(stamp_ns)
         self._truth.put(stamp_ns, canonical_json(truth(self.vehicle, stamp_ns, self.offset_ne)))
 
 

@@ -165,11 +165,6 @@ class Vehicle:
             self.link.close()
 
     @property
-    def physics_ns(self) -> int:
-        """Simulated time the physics has reached."""
-        return self._physics_ns
-
-    @property
     def reference(self) -> Reference:
         """What the autopilot asks of the model now (held until the next update or input)."""
         return self._reference

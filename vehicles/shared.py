@@ -88,7 +88,6 @@ class ModelSlot:
     # the state, as (1, 1, ...) arrays (copies: the shared outputs stay as they are)
     position_ned = _Output()
     velocity_ned = _Output()
-    acceleration_ned = _Output()
     attitude = _Output()
     body_rates = _Output()
     yaw = _Output()
