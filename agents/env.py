@@ -17,6 +17,7 @@ an agent out of the environment is ignored, as in the paper: it hovers for that 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -24,9 +25,12 @@ from agents.companion import climb_velocity
 from agents.observation import Observation, observe
 from vehicles.model import Multirotor
 from vehicles.params import VehicleParams
+from vehicles.plant import Ch, Tilt
 
 FloatArray = np.ndarray
 NORTH, EAST = 0, 1
+STATE_FEATURES = 12
+"""Per agent in ``SwarmNavigation.state``."""
 
 
 @dataclass(frozen=True)
@@ -40,7 +44,17 @@ class EnvConfig:
     size_m: tuple[float, float] = (100.0, 100.0)
     """Extent north and east, centred on 0 (the paper's 100 x 100 m)."""
     max_speed: float = 1.0
-    """Actions are velocities of at most this, m/s."""
+    """Actions are velocities of at most this, m/s (the speed of every episode unless
+    ``speed_range`` is set)."""
+    speed_range: tuple[float, float] | None = None
+    """(lo, hi) m/s: each episode draws its maximum speed log-uniformly from this range."""
+    dims: Literal[1, 2] = 2
+    """2: random targets anywhere; 1: each random target lies due north or south of its start
+    (the curriculum's first stages)."""
+    credit: Literal["local", "difference", "team"] = "local"
+    """``Step.reward``: ``local`` eq. 8 per agent; ``difference`` the difference reward
+    G(z) - G(z_-i) of each agent (G the swarm's summed eq. 8 reward, z_-i the swarm without
+    agent i); ``team`` G for every agent."""
     goal_radius_m: float = 2.0
     observation_range_m: float = 50.0
     neighbours: int = 2
@@ -63,6 +77,8 @@ class EnvConfig:
             raise ValueError("agents and envs must be >= 1, neighbours >= 0")
         if not (self.max_speed > 0 and self.goal_radius_m > 0 and self.period_s > 0):
             raise ValueError("max_speed, goal_radius_m and period_s must be > 0")
+        if self.speed_range is not None and not 0 < self.speed_range[0] <= self.speed_range[1]:
+            raise ValueError("speed_range must be (lo, hi) with 0 < lo <= hi")
 
 
 @dataclass(frozen=True)
@@ -71,12 +87,15 @@ class Step:
 
     obs: FloatArray
     reward: FloatArray
+    """(E, N) as ``EnvConfig.credit`` says."""
     terminated: FloatArray
     truncated: FloatArray
     in_goal: FloatArray
     """(E, N) bool."""
     collided: FloatArray
     """(E, N) bool."""
+    distance: FloatArray
+    """(E, N) horizontal distance to target, m."""
 
 
 class SwarmNavigation:
@@ -90,8 +109,11 @@ class SwarmNavigation:
         self.steps_per_action = int(round(c.period_s / self.model.params.dt))
         self.target = np.zeros((c.envs, c.agents, 2))
         self.t = np.zeros(c.envs, dtype=np.int64)
+        self.max_speed = np.full(c.envs, c.max_speed)
+        """(E,) each episode's maximum speed, m/s."""
         self._heard_position = np.zeros((c.envs, c.agents, 2))
         self._heard_velocity = np.zeros((c.envs, c.agents, 2))
+        self._reference = np.zeros((c.envs, c.agents, 2))
 
     # ------------------------------------------------------------------ episodes
     def reset(self, starts: FloatArray | None = None, targets: FloatArray | None = None,
@@ -101,29 +123,39 @@ class SwarmNavigation:
         c = self.config
         m = np.ones(c.envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         starts = self._random_points(m) if starts is None else np.asarray(starts, dtype=float)
-        targets = self._random_points(m) if targets is None else np.asarray(targets, dtype=float)
+        targets = self._random_targets(m, starts) if targets is None else np.asarray(targets, dtype=float)
+        if c.speed_range is not None:
+            lo, hi = np.log(c.speed_range)
+            self.max_speed[m] = np.exp(self.rng.uniform(lo, hi, int(m.sum())))
         pos = np.zeros((c.envs, c.agents, 3))
         pos[..., :2] = starts
         pos[..., 2] = -c.altitude_m
         self.model.reset(mask=np.broadcast_to(m[:, None], (c.envs, c.agents)), position_ned=pos, airborne=True)
         self.target[m] = targets[m]
         self.t[m] = 0
-        self._remember_heard()
+        self._reference[m] = 0.0
+        self._remember_heard(m)
         return self.observations()
 
-    def _random_points(self, mask: FloatArray) -> FloatArray:
-        """(E, N, 2) points inside the environment, ``min_start_separation_m`` apart."""
+    def _random_points(self, mask: FloatArray, east: FloatArray | None = None) -> FloatArray:
+        """(E, N, 2) points inside the environment, ``min_start_separation_m`` apart; with
+        ``east`` (E, N), each point keeps that east coordinate."""
         c = self.config
-        half = np.array(c.size_m) / 2 - c.goal_radius_m
+        half = np.array(c.size_m) / 2 - min(c.goal_radius_m, c.min_start_separation_m)
         out = np.zeros((c.envs, c.agents, 2))
         for e in np.flatnonzero(mask):
             chosen: list[FloatArray] = []
             while len(chosen) < c.agents:
                 p = self.rng.uniform(-half, half)
+                if east is not None:
+                    p[EAST] = east[e, len(chosen)]
                 if all(np.hypot(*(p - q)) >= c.min_start_separation_m for q in chosen):
                     chosen.append(p)
             out[e] = chosen
         return out
+
+    def _random_targets(self, mask: FloatArray, starts: FloatArray) -> FloatArray:
+        return self._random_points(mask, starts[..., EAST] if self.config.dims == 1 else None)
 
     # ------------------------------------------------------------------ stepping
     def step(self, action: FloatArray) -> Step:
@@ -131,6 +163,7 @@ class SwarmNavigation:
         c = self.config
         self._remember_heard()
         v = self._admissible(np.asarray(action, dtype=float))
+        self._reference = v
         ref = np.zeros((c.envs, c.agents, 3))
         ref[..., :2] = v
         ref[..., 2] = climb_velocity(self.model.position_ned[..., 2], c.altitude_m)
@@ -142,7 +175,7 @@ class SwarmNavigation:
         """Limit the speed; zero the actions that would leave the environment (the paper ignores them)."""
         c = self.config
         speed = np.hypot(action[..., NORTH], action[..., EAST])
-        action = action * np.minimum(1.0, c.max_speed / np.maximum(speed, 1e-12))[..., None]
+        action = action * np.minimum(1.0, self.max_speed[:, None] / np.maximum(speed, 1e-12))[..., None]
         ahead = self.model.position_ned[..., :2] + action * c.period_s
         inside = np.all(np.abs(ahead) <= np.array(c.size_m) / 2, axis=-1)
         return np.where(inside[..., None], action, 0.0)
@@ -150,22 +183,47 @@ class SwarmNavigation:
     def _outcome(self) -> Step:
         c = self.config
         pos = self.model.position_ned
-        distance = np.hypot(*(pos[..., :2] - self.target).transpose(2, 0, 1))
+        distance = self.distance()
         in_goal = distance <= c.goal_radius_m
         swarm = in_goal.all(axis=1)
         gap = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
         gap[:, np.arange(c.agents), np.arange(c.agents)] = np.inf
-        collided = (gap < c.collision_m).any(axis=2)
+        close = gap < c.collision_m
+        collided = close.any(axis=2)
         reward = (-c.omega * distance + c.r_goal * in_goal + c.r_swarm * swarm[:, None]
                   + c.r_collision * collided)
+        if c.credit == "difference":
+            reward = reward + self._others_gain(in_goal, close)
+        elif c.credit == "team":
+            reward = np.repeat(reward.sum(axis=1, keepdims=True), c.agents, axis=1)
         terminated = swarm | collided.any(axis=1)
         truncated = ~terminated & (self.t >= c.max_steps)
-        return Step(self.observations(), reward, terminated, truncated, in_goal, collided)
+        return Step(self.observations(), reward, terminated, truncated, in_goal, collided, distance)
 
-    def _remember_heard(self) -> None:
-        """The neighbours' states an agent will hear next step: this step's, as in lockstep."""
-        self._heard_position = self.model.position_ned[..., :2].copy()
-        self._heard_velocity = self.model.velocity_ned[..., :2].copy()
+    def _others_gain(self, in_goal: FloatArray, close: FloatArray) -> FloatArray:
+        """(E, N): G(z) - G(z_-i) - r_i, what agent i's presence changes in the others' rewards:
+        their swarm bonus (all in goal with i against without i) and the collisions with i."""
+        c = self.config
+        n = c.agents
+        others = ~np.eye(n, dtype=bool)  # others[i, j]: j is not i
+        all_others_in = np.all(in_goal[:, None, :] | ~others[None], axis=2)  # (E, N_i)
+        swarm_now = in_goal.all(axis=1, keepdims=True)
+        bonus = c.r_swarm * (n - 1) * (swarm_now.astype(float) - all_others_in)
+        # j collides in z_-i when it is close to some k other than i.
+        close_without = np.any(close[:, None, :, :] & others[None, :, None, :], axis=3)  # (E, N_i, N_j)
+        lost = (close.any(axis=2)[:, None, :] & ~close_without & others[None]).sum(axis=2)
+        return bonus + c.r_collision * lost
+
+    def distance(self) -> FloatArray:
+        """(E, N) horizontal distance to target, m."""
+        return np.hypot(*(self.model.position_ned[..., :2] - self.target).transpose(2, 0, 1))
+
+    def _remember_heard(self, mask: FloatArray | None = None) -> None:
+        """The neighbours' states an agent will hear next step: this step's, as in lockstep
+        (in the environments where ``mask`` (E,) is true; all when None)."""
+        m = slice(None) if mask is None else mask
+        self._heard_position[m] = self.model.position_ned[m, :, :2]
+        self._heard_velocity[m] = self.model.velocity_ned[m, :, :2]
 
     # ------------------------------------------------------------------ what the agents see
     def observation(self) -> Observation:
@@ -185,16 +243,22 @@ class SwarmNavigation:
     def observations(self) -> FloatArray:
         """(E, N, D) normalized observation vectors (``observation_vector``)."""
         c = self.config
-        vec = observation_vector(self.observation(), c.max_speed, c.observation_range_m)
+        vec = observation_vector(self.observation(), np.repeat(self.max_speed, c.agents), c.observation_range_m)
         return vec.reshape(c.envs, c.agents, -1)
 
     def state(self) -> FloatArray:
-        """(E, N * 6) the critic's global state: every agent's position, velocity and target,
-        normalized (positions by the environment's half extent, velocities by the maximum speed)."""
+        """(E, N * STATE_FEATURES) the critic's global state, per agent: position, velocity,
+        target, tilt angle and rate, and the velocity reference it flies (its last action),
+        north/east each, normalized (positions by the environment's half extent, velocities by
+        the maximum speed, tilts by the tilt limit). The tilt and the reference carry what an
+        action changes within one step: the velocity itself lags it by several steps."""
         c = self.config
         half = np.array(c.size_m) / 2
-        parts = (self.model.position_ned[..., :2] / half, self.model.velocity_ned[..., :2] / c.max_speed,
-                 self.target / half)
+        vmax = self.max_speed[:, None, None]
+        tilt, lim = self.model.plant.state[..., :, Ch.TILT], self.model.params.limits.max_tilt
+        parts = (self.model.position_ned[..., :2] / half, self.model.velocity_ned[..., :2] / vmax,
+                 self.target / half, tilt[..., Tilt.ANGLE, :] / lim, tilt[..., Tilt.RATE, :] / lim,
+                 self._reference / vmax)
         return np.concatenate(parts, axis=-1).reshape(c.envs, -1)
 
 
@@ -203,14 +267,16 @@ HORIZON_S = 10.0
 so that a policy trained in 100 m works in larger environments and from 1 to 12 m/s."""
 
 
-def observation_vector(obs: Observation, max_speed: float, observation_range_m: float) -> FloatArray:
+def observation_vector(obs: Observation, max_speed: float | FloatArray, observation_range_m: float) -> FloatArray:
     """(B, 4 + 4 k) features: [target direction x min(d / (v_max * HORIZON_S), 1) (2), own
     velocity / v_max (2), per neighbour slot: offset / range (2), relative velocity / v_max (2)];
-    zeros where a slot is empty. The agent process and the exported actor use this layout."""
+    zeros where a slot is empty. ``max_speed``: a number or (B,). The agent process and the
+    exported actor use this layout."""
     d = obs.remaining[:, None]
+    max_speed = np.asarray(max_speed, dtype=float).reshape(-1, 1)
     scale = np.minimum(d / (max_speed * HORIZON_S), 1.0) / np.maximum(d, 1e-9)
     parts = [obs.to_target * scale, obs.velocity / max_speed,
-             obs.neighbour_offset / observation_range_m, obs.neighbour_velocity / max_speed]
+             obs.neighbour_offset / observation_range_m, obs.neighbour_velocity / max_speed[:, :, None]]
     b = obs.to_target.shape[0]
     return np.concatenate([p.reshape(b, -1) for p in parts[:2]] +
                           [np.concatenate(parts[2:], axis=-1).reshape(b, -1)], axis=1)

@@ -11,7 +11,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from agents.env import EnvConfig, SwarmNavigation
+from agents.env import STATE_FEATURES, EnvConfig, SwarmNavigation
 
 
 class SwarmParallelEnv(ParallelEnv):
@@ -28,7 +28,7 @@ class SwarmParallelEnv(ParallelEnv):
         self._observation_space = spaces.Box(-np.inf, np.inf, (dim,), np.float32)
         speed = self.config.max_speed
         self._action_space = spaces.Box(-speed, speed, (2,), np.float32)
-        self.state_space = spaces.Box(-np.inf, np.inf, (6 * self.config.agents,), np.float32)
+        self.state_space = spaces.Box(-np.inf, np.inf, (STATE_FEATURES * self.config.agents,), np.float32)
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self._observation_space

@@ -4,11 +4,14 @@ actor (issue 4) implements the same ``Policy`` protocol.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
+from agents.env import observation_vector
 from agents.observation import Observation
 from harness.errors import ConfigError
 
@@ -31,8 +34,8 @@ class PacePolicy:
     ``separation_m`` push it away.
     """
 
-    max_speed: float
-    """m/s."""
+    max_speed: float | np.ndarray
+    """m/s; a number or (B,) one per row."""
     arrive_gain: float = 0.5
     """1/s: speed per metre to go close to the target."""
     separation_m: float = 3.0
@@ -52,16 +55,59 @@ class PacePolicy:
         off = obs.neighbour_offset
         dist = np.maximum(np.hypot(off[..., 0], off[..., 1]), 1e-6)
         push = np.where(obs.neighbour_present & (dist < self.separation_m),
-                        self.max_speed * (self.separation_m - dist) / self.separation_m, 0.0)
+                        np.reshape(self.max_speed, (-1, 1)) * (self.separation_m - dist) / self.separation_m, 0.0)
         return -np.sum(off / dist[..., None] * push[..., None], axis=1)
 
 
+class ActorPolicy:
+    """An exported actor (``agents.export``), run with numpy: observation vector -> MLP (ReLU)
+    -> tanh -> times the maximum speed.
+
+    Args:
+        path: the ``.npz`` file.
+        max_speed: m/s; a number, or (B,) one per row of the observations it will get.
+    """
+
+    def __init__(self, path: str | Path, max_speed: float | np.ndarray) -> None:
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                self.spec = json.loads(str(f["spec"]))
+                count = sum(1 for k in f.files if k.startswith("w"))
+                self.layers = [(f[f"w{i}"], f[f"b{i}"]) for i in range(count)]
+        except (OSError, ValueError, KeyError) as exc:
+            raise ConfigError(f"policy file {str(path)!r} is not an exported actor: {exc}") from None
+        if self.spec.get("format") != "swarm-actor" or self.spec.get("version") != 1:
+            raise ConfigError(f"policy file {str(path)!r}: unknown format {self.spec.get('format')!r} "
+                              f"version {self.spec.get('version')!r} (expected swarm-actor 1)")
+        self.neighbours = int(self.spec["observation"]["neighbours"])
+        self.offset_scale_m = float(self.spec["observation"]["offset_scale_m"])
+        self.max_speed = np.asarray(max_speed, dtype=float)
+
+    def vector(self, obs: Observation) -> np.ndarray:
+        """(B, D) the actor's input, laid out as its spec says."""
+        if obs.neighbour_offset.shape[1] != self.neighbours:
+            raise ConfigError(f"the policy observes {self.neighbours} neighbours, the agents "
+                              f"{obs.neighbour_offset.shape[1]}: set agents.neighbours = {self.neighbours}")
+        return observation_vector(obs, self.max_speed, self.offset_scale_m)
+
+    def forward(self, vec: np.ndarray) -> np.ndarray:
+        """(B, D) -> (B, 2) normalized actions in [-1, 1]."""
+        x = vec.astype(np.float32)
+        for w, b in self.layers[:-1]:
+            x = np.maximum(x @ w + b, 0.0)
+        w, b = self.layers[-1]
+        return np.tanh(x @ w + b)
+
+    def act(self, obs: Observation) -> np.ndarray:
+        speed = np.broadcast_to(self.max_speed.reshape(-1, 1), (len(obs.to_target), 1))
+        return self.forward(self.vector(obs)).astype(float) * speed
+
+
 def load_policy(spec: str, max_speed: float) -> Policy:
-    """``builtin:NAME`` -> a built-in controller. Policy files are defined by the trainer (issue 4)."""
+    """``builtin:NAME`` -> a built-in controller; anything else is an exported actor file."""
     if spec.startswith("builtin:"):
         name = spec.removeprefix("builtin:")
         if name == "pace":
             return PacePolicy(max_speed)
         raise ConfigError(f"unknown built-in policy {spec!r}; built-ins: " + ", ".join(f"builtin:{b}" for b in BUILTIN))
-    raise ConfigError(f"policy file {spec!r}: exported actors are not supported yet (issue 4 adds them); "
-                      "use builtin:pace")
+    return ActorPolicy(spec, max_speed)

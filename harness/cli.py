@@ -33,6 +33,22 @@ def build_parser() -> argparse.ArgumentParser:
                           "(lockstep; default 1: a process each). Fewer processes: faster on small machines")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
     run.set_defaults(func=_run)
+    train = sub.add_parser("train", help="train the agents' actor (MADDPG, centralized critic, curriculum)")
+    train.add_argument("config", nargs="?", type=Path, help="a TOML file setting TrainConfig fields (default: the "
+                       "paper's setup)")
+    train.add_argument("--seed", type=int, help="override the config's seed")
+    train.add_argument("--name", help="override the run name (output folder <out-dir>/<name>)")
+    train.add_argument("--out-dir", help="override the output root (default runs/train)")
+    train.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.set_defaults(func=_train)
+    evaluate = sub.add_parser("eval", help="fly the paper's and random scenarios in the batched environment")
+    evaluate.add_argument("--policy", default="builtin:pace", help="an exported actor file or builtin:NAME")
+    evaluate.add_argument("--json", type=Path, help="also write the rows here")
+    evaluate.add_argument("--episodes", type=int, default=32, help="episodes per row (default 32)")
+    evaluate.add_argument("--only", help="rows whose scenario name contains this (e.g. 'training' or 'N=3')")
+    evaluate.add_argument("--seed", type=int, default=0)
+    evaluate.set_defaults(func=_eval)
     demo = sub.add_parser("demo", help="start a vehicle and fly it with a scripted client")
     demo.add_argument("--persona", choices=("px4", "ardupilot"), default="px4")
     demo.set_defaults(func=_demo)
@@ -59,6 +75,47 @@ def _run(args: argparse.Namespace) -> int:
 
     return run_command(args.scenario, seed=args.seed, out=args.out, summary=args.summary, realtime=args.realtime,
                        duration_s=args.duration, group_size=args.group, quiet=args.quiet)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from agents.train import TrainConfig, Trainer
+    from harness.errors import ConfigError
+
+    given = (("seed", args.seed), ("name", args.name), ("out_dir", args.out_dir))
+    overrides = {k: v for k, v in given if v is not None}
+    try:
+        config = TrainConfig.from_toml(args.config, **overrides) if args.config else TrainConfig(**overrides)
+    except (ConfigError, TypeError, ValueError) as exc:
+        print(f"swarm train: {exc}", file=sys.stderr)
+        return 2
+    policy = Trainer(config, resume=args.resume, progress_bar=not args.no_progress).run()
+    print(f"policy: {policy}")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    import json
+
+    from agents.evaluate import evaluate, format_table, policy_act, standard_cases
+    from harness.errors import ConfigError
+
+    try:
+        act = policy_act(args.policy)
+    except ConfigError as exc:
+        print(f"swarm eval: {exc}", file=sys.stderr)
+        return 2
+    cases = [c for c in standard_cases(args.episodes) if args.only is None or args.only in c.name]
+    if not cases:
+        print(f"swarm eval: no scenario matches {args.only!r}", file=sys.stderr)
+        return 2
+    print(f"policy: {args.policy}")
+    rows = evaluate(act, cases, seed=args.seed, progress=lambda r: print(format_table([r]).splitlines()[-1],
+                                                                          flush=True))
+    print()
+    print(format_table(rows))
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=2))
+    return 0
 
 
 def _demo(args: argparse.Namespace) -> int:

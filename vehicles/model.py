@@ -113,7 +113,7 @@ class Multirotor:
         v = np.array(velocity_ref, dtype=np.float64)
         speed = np.hypot(v[..., NORTH], v[..., EAST])
         if speed.max() > lim.max_speed:
-            v[..., :2] *= np.minimum(1.0, lim.max_speed / speed)[..., None]
+            v[..., :2] *= np.minimum(1.0, lim.max_speed / np.maximum(speed, 1e-12))[..., None]
         v[..., 2] = np.minimum(np.maximum(v[..., 2], -lim.max_climb), lim.max_descent)
         return v
 

@@ -1,0 +1,53 @@
+"""Export the trained actor to the small file the agent processes run with numpy.
+
+The file is a ``.npz``: ``spec`` (a JSON string: format, observation layout and scaling,
+activations, how the training was configured) and the weights ``w0, b0, w1, b1, ...`` (float32,
+``w`` as (in, out)). ``agents.policy.ActorPolicy`` reads it without importing torch.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from torch import nn
+
+from agents.env import HORIZON_S
+
+FORMAT = "swarm-actor"
+VERSION = 1
+OFFSET_SCALE_M = 50.0
+"""Neighbour offsets are divided by this (the training environment's observation range)."""
+
+
+def actor_spec(neighbours: int = 2, trained: dict | None = None) -> dict:
+    return {
+        "format": FORMAT, "version": VERSION,
+        "observation": {
+            "layout": ["target_n", "target_e", "velocity_n", "velocity_e"]
+                      + [f"neighbour{j}_{q}" for j in range(neighbours)
+                         for q in ("offset_n", "offset_e", "relvel_n", "relvel_e")],
+            "neighbours": neighbours,
+            "target": "direction x min(distance / (max_speed x horizon_s), 1)",
+            "horizon_s": HORIZON_S,
+            "velocity": "m/s / max_speed",
+            "offset_scale_m": OFFSET_SCALE_M,
+        },
+        "hidden_activation": "relu", "output_activation": "tanh",
+        "action": "north/east velocity reference = output x max_speed",
+        "trained": trained or {},
+    }
+
+
+def export_actor(actor: nn.Module, path: Path, neighbours: int = 2, trained: dict | None = None) -> None:
+    """Write ``actor`` (Linear layers with ReLU between and tanh after the last) to ``path``."""
+    linears = [m for m in actor.modules() if isinstance(m, nn.Linear)]
+    arrays = {}
+    for i, layer in enumerate(linears):
+        arrays[f"w{i}"] = layer.weight.detach().numpy().T.astype(np.float32)
+        arrays[f"b{i}"] = layer.bias.detach().numpy().astype(np.float32)
+    spec = json.dumps(actor_spec(neighbours, trained), sort_keys=True, default=str)
+    tmp = Path(path).with_suffix(".tmp.npz")
+    np.savez(tmp, spec=np.array(spec), **arrays)
+    tmp.replace(path)

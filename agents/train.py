@@ -1,0 +1,436 @@
+"""``swarm train``: centralized training, decentralized execution on the batched environment.
+
+Read top to bottom: the config (a dataclass, a docstring per field), the curriculum, then
+``Trainer.run``: collect a step of E environments with annealed exploration noise, store it,
+update the learner, evaluate now and then, move to the next curriculum stage when the current
+one is mastered, stop early when the last one is, checkpoint, and export the actor.
+
+Logs go to ``<out>/metrics.csv`` and TensorBoard (``<out>/tb``) under namespaced keys
+(``charts/``, ``loss/``, ``eval/``); ``<out>/checkpoint.pt`` (+ ``replay.npz``) resumes a run;
+``<out>/policy.npz`` is the exported actor; ``<out>/curve.png`` the training curve.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import random
+import time
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+
+from agents.env import EnvConfig, SwarmNavigation
+from agents.evaluate import rollout, scenario_case
+from agents.export import OFFSET_SCALE_M, export_actor
+from agents.learners import MADDPG, CentralDDPG, LearnerConfig
+from agents.replay import ReplayBuffer
+from harness.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One curriculum stage: the task gets harder from stage to stage, the weights carry over."""
+
+    goal_radius_m: float
+    dims: Literal[1, 2]
+    """1: targets due north or south of the starts; 2: anywhere."""
+    max_env_steps: int
+    """Agent-swarm transitions (environment steps x E) at most in this stage."""
+    lr_scale: float = 1.0
+    """Learning rates are the config's times this."""
+    noise_scale: float = 1.0
+    """Exploration noise is the config's schedule times this."""
+
+
+PAPER_CURRICULUM = (
+    Stage(50.0, 1, 60_000),
+    Stage(20.0, 1, 60_000),
+    Stage(10.0, 2, 120_000, lr_scale=0.7, noise_scale=0.8),
+    Stage(5.0, 2, 200_000, lr_scale=0.5, noise_scale=0.6),
+    Stage(2.0, 2, 800_000, lr_scale=0.3, noise_scale=0.5),
+)
+"""Goal radius 50 m -> 2 m and 1-D -> 2-D, as in the paper; later stages learn and explore less."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run depends on (``swarm train CONFIG.toml`` sets any of these)."""
+
+    name: str = "navigation"
+    """Run name: the output folder is ``<out_dir>/<name>``."""
+    out_dir: str = "runs/train"
+    seed: int = 1
+    """Seeds torch, numpy and the environments."""
+    algorithm: Literal["maddpg", "ddpg"] = "maddpg"
+    """``maddpg``: decentralized actor, centralized critic (the paper); ``ddpg``: one centralized
+    actor for the whole swarm (the paper's baseline; not exportable)."""
+    credit: Literal["local", "difference"] = "local"
+    """Each agent's reward: ``local`` eq. 8; ``difference`` the difference reward (paper's ref. 25)."""
+    curriculum: bool = True
+    """False: only the last stage, for the sum of all stages' budgets."""
+    stages: tuple[Stage, ...] = PAPER_CURRICULUM
+    agents: int = 3
+    envs: int = 16
+    """E, environments stepped together."""
+    speed_range: tuple[float, float] = (1.0, 12.0)
+    """Each episode's maximum speed is drawn log-uniformly from this, m/s."""
+    size_m: float = 100.0
+    episode_steps: int = 400
+    """Training episodes are truncated after this many decisions (bootstrapped, not terminal)."""
+    hidden: int = 64
+    reward_scale: float = 0.1
+    """The learner sees rewards times this (eq. 8's +100 terms make large targets otherwise)."""
+    shaping: float = 0.1
+    """Progress reward ``shaping * (d - d') / (max_speed * period)``: about ``shaping`` per
+    decision at full speed towards the target (potential-based in the limit gamma -> 1, Ng et
+    al. 1999, so it hardly changes eq. 8's optimal policy). 0: eq. 8 alone."""
+    gamma: float = 0.95
+    tau: float = 0.005
+    """Polyak factor of the target networks."""
+    actor_lr: float = 3e-4
+    critic_lr: float = 1e-3
+    grad_clip: float = 1.0
+    target_noise: float = 0.1
+    """Target policy smoothing (as in TD3): Gaussian noise on the target actor's actions."""
+    preactivation_penalty: float = 0.01
+    """Weight of the actor's squared outputs before tanh in its loss, so that tanh does not
+    saturate (a saturated actor stops learning)."""
+    buffer_size: int = 300_000
+    batch_size: int = 256
+    learning_starts: int = 5_000
+    """Transitions collected with random actions before learning starts."""
+    updates_per_step: int = 4
+    """Gradient updates per environment step (of E transitions)."""
+    noise_start: float = 0.4
+    noise_end: float = 0.05
+    """Gaussian exploration noise (normalized action units), annealed linearly within a stage."""
+    eval_every: int = 20_000
+    """Transitions between evaluations."""
+    eval_episodes: int = 64
+    advance_at: float = 0.9
+    """A stage is mastered when its evaluation success rate reaches this."""
+    stop_at: float = 0.95
+    """Early stop: the last stage's success rate, and the 3-agent paper scenarios at 1 and 12 m/s."""
+    threads: int = 2
+    """torch threads."""
+
+    @classmethod
+    def from_toml(cls, path: Path, **overrides: object) -> TrainConfig:
+        data = tomllib.loads(path.read_text())
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ConfigError(f"{path}: unknown training options {sorted(unknown)}")
+        if "stages" in data:
+            data["stages"] = tuple(Stage(**s) for s in data["stages"])
+        for key in ("speed_range",):
+            if key in data:
+                data[key] = tuple(data[key])
+        return replace(cls(**data), **overrides)
+
+    def stage_plan(self) -> tuple[Stage, ...]:
+        if self.curriculum:
+            return self.stages
+        last = self.stages[-1]
+        return (replace(last, max_env_steps=sum(s.max_env_steps for s in self.stages)),)
+
+
+@dataclass
+class Progress:
+    """What a checkpoint restores besides the weights."""
+
+    transitions: int = 0
+    stage: int = 0
+    stage_start: int = 0
+    episodes: int = 0
+    wall_s: float = 0.0
+    best: float = -1.0
+    done: bool = False
+    history: list[dict] = field(default_factory=list)
+
+
+class Trainer:
+    def __init__(self, config: TrainConfig, resume: bool = False, progress_bar: bool = True) -> None:
+        self.c = config
+        self.out = Path(config.out_dir) / config.name
+        self.out.mkdir(parents=True, exist_ok=True)
+        torch.set_num_threads(config.threads)
+        _seed_everything(config.seed)
+        self.plan = config.stage_plan()
+        self.env = self._make_env(self.plan[0], config.envs, config.seed)
+        obs_dim, state_dim = self.env.observations().shape[-1], self.env.state().shape[-1] // config.agents
+        lc = LearnerConfig(config.agents, obs_dim, state_dim, config.hidden, config.gamma, config.tau,
+                           config.actor_lr, config.critic_lr, config.grad_clip, config.target_noise,
+                           config.preactivation_penalty)
+        self.learner = MADDPG(lc) if config.algorithm == "maddpg" else CentralDDPG(lc)
+        n = config.agents
+        shapes = {"obs": (n, obs_dim), "next_obs": (n, obs_dim), "state": (n, state_dim),
+                  "next_state": (n, state_dim), "action": (n, 2), "reward": (n,), "done": ()}
+        self.buffer = ReplayBuffer(config.buffer_size, shapes, config.seed)
+        self.rng = np.random.default_rng(config.seed + 1)
+        self.p = Progress()
+        if resume and (self.out / "checkpoint.pt").exists():
+            self._load()
+        else:
+            (self.out / "config.json").write_text(json.dumps(asdict(config), indent=2))
+        self.log = _Log(self.out, fresh=not resume)
+        self.bar = _bar(sum(s.max_env_steps for s in self.plan), self.p.transitions, progress_bar)
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> Path:
+        """Train until the plan is done or the last stage is mastered; returns the exported policy."""
+        c = self.c
+        start = time.perf_counter() - self.p.wall_s
+        self.env = self._make_env(self.stage, c.envs, c.seed + 100 * self.p.stage + self.p.transitions)
+        self.learner.set_learning_rate(self.stage.lr_scale)
+        obs, state = self.env.reset(), self.env.state()
+        returns, ep_return = [], np.zeros(c.envs)
+        next_eval = self.p.transitions + c.eval_every
+        while not self.p.done:
+            action = self._explore(obs, state)
+            before = self.env.distance()
+            out = self.env.step(action * self.env.max_speed[:, None, None])
+            next_state = self.env.state()
+            self.buffer.add(obs=obs, state=_rows(state, c.agents), action=action,
+                            reward=self._learner_reward(out, before), next_obs=out.obs,
+                            next_state=_rows(next_state, c.agents), done=out.terminated)
+            ep_return += out.reward.mean(axis=1)
+            ended = out.terminated | out.truncated
+            obs, state = out.obs, next_state
+            if ended.any():
+                returns += ep_return[ended].tolist()
+                ep_return[ended] = 0.0
+                self.p.episodes += int(ended.sum())
+                obs, state = self.env.reset(mask=ended), self.env.state()
+            self.p.transitions += c.envs
+            self.bar.update(c.envs)
+            losses = self._learn()
+            if self.p.transitions >= next_eval:
+                next_eval += c.eval_every
+                self.p.wall_s = time.perf_counter() - start
+                self._evaluate(losses, returns)
+                returns = []
+                if self._advance():
+                    obs, state = self.env.reset(), self.env.state()
+                    ep_return[:] = 0.0
+                self._save()
+        self.bar.close()
+        self.log.close()
+        return self._finish()
+
+    @property
+    def stage(self) -> Stage:
+        return self.plan[self.p.stage]
+
+    def _make_env(self, stage: Stage, envs: int, seed: int) -> SwarmNavigation:
+        c = self.c
+        return SwarmNavigation(EnvConfig(agents=c.agents, envs=envs, size_m=(c.size_m, c.size_m),
+                                         speed_range=c.speed_range, goal_radius_m=stage.goal_radius_m,
+                                         dims=stage.dims, max_steps=c.episode_steps, credit=c.credit), seed=seed)
+
+    def _learner_reward(self, out, before: np.ndarray) -> np.ndarray:
+        c, env = self.c, self.env
+        progress = (before - out.distance) / (env.max_speed[:, None] * env.config.period_s)
+        return c.reward_scale * out.reward + c.shaping * progress
+
+    def _explore(self, obs: np.ndarray, state: np.ndarray) -> np.ndarray:
+        """(E, N, 2) normalized actions: random before learning starts, then actor + noise."""
+        c = self.c
+        shape = obs.shape[:2] + (2,)
+        if self.buffer.size < c.learning_starts:
+            return self.rng.uniform(-1, 1, shape)
+        a = self.learner.act(torch.as_tensor(obs, dtype=torch.float32),
+                             torch.as_tensor(_rows(state, c.agents), dtype=torch.float32)).numpy()
+        return np.clip(a + self._noise() * self.rng.standard_normal(shape), -1.0, 1.0)
+
+    def _noise(self) -> float:
+        c, s = self.c, self.stage
+        frac = min(1.0, (self.p.transitions - self.p.stage_start) / s.max_env_steps)
+        return s.noise_scale * (c.noise_start + frac * (c.noise_end - c.noise_start))
+
+    def _learn(self) -> dict[str, float]:
+        if self.buffer.size < self.c.learning_starts:
+            return {}
+        losses: dict[str, float] = {}
+        for _ in range(self.c.updates_per_step):
+            losses = self.learner.update(self.buffer.sample(self.c.batch_size))
+        return losses
+
+    # ------------------------------------------------------------------ evaluation and stages
+    def _evaluate(self, losses: dict[str, float], returns: list[float]) -> None:
+        c = self.c
+        env = self._make_env(self.stage, c.eval_episodes, seed=10_000 + self.p.transitions)
+        env = SwarmNavigation(replace(env.config, max_steps=_eval_steps(c)), seed=10_000 + self.p.transitions)
+        row = {"charts/transitions": self.p.transitions, "charts/stage": self.p.stage,
+               "charts/wall_s": round(self.p.wall_s, 1), "charts/episodes": self.p.episodes,
+               "charts/noise": self._noise(), "charts/episode_return": float(np.mean(returns)) if returns else None,
+               "eval/success_rate": _success_rate(self.learner, env), **losses}
+        if self.p.stage == len(self.plan) - 1:
+            for name, speed in (("training", 1.0), ("high_speed", 12.0)):
+                case = scenario_case(name, speed, episodes=16)
+                row[f"eval/{name}_{speed:g}"] = rollout(case, self._numpy_act())["success_rate"]
+        self.p.history.append(row)
+        self.log.write(row)
+        self.bar.set_postfix(stage=self.p.stage, success=f"{row['eval/success_rate']:.2f}")
+
+    def _numpy_act(self):
+        """The current actor as an ``evaluate.Act`` (as the agent process would fly it)."""
+        from agents.env import observation_vector
+
+        n = self.c.agents
+
+        def act(obs, speeds):
+            vec = observation_vector(obs, speeds, OFFSET_SCALE_M)
+            vec = torch.as_tensor(vec.reshape(-1, n, vec.shape[1]), dtype=torch.float32)
+            return self.learner.act(vec, None).numpy().reshape(-1, 2) * speeds[:, None]
+        return act
+
+    def _advance(self) -> bool:
+        """Next stage when mastered or out of budget; ``done`` when the last one is. True on a change."""
+        row, last = self.p.history[-1], self.p.stage == len(self.plan) - 1
+        used = self.p.transitions - self.p.stage_start
+        mastered = row["eval/success_rate"] >= (self.c.stop_at if last else self.c.advance_at)
+        if last:
+            scenarios = [v for k, v in row.items() if k.startswith("eval/") and k != "eval/success_rate"]
+            if mastered and all(v >= self.c.stop_at for v in scenarios):
+                self._save_best(row)
+                self.p.done = True
+            elif used >= self.stage.max_env_steps:
+                self.p.done = True
+            return False
+        if not (mastered or used >= self.stage.max_env_steps):
+            return False
+        self.p.stage += 1
+        self.p.stage_start = self.p.transitions
+        self.env = self._make_env(self.stage, self.c.envs, self.c.seed + 100 * self.p.stage)
+        self.learner.set_learning_rate(self.stage.lr_scale)
+        return True
+
+    def _save_best(self, row: dict) -> None:
+        self.p.best = row["eval/success_rate"]
+
+    # ------------------------------------------------------------------ files
+    def _save(self) -> None:
+        state = {k: m.state_dict() for k, m in self.learner.modules().items()}
+        state["progress"] = asdict(self.p)
+        state["rng"] = {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state(),
+                        "env": self.env.rng.bit_generator.state, "buffer": self.buffer.rng.bit_generator.state}
+        tmp = self.out / "checkpoint.pt.tmp"
+        torch.save(state, tmp)
+        self.buffer.save(self.out / "replay.npz")
+        tmp.replace(self.out / "checkpoint.pt")
+
+    def _load(self) -> None:
+        state = torch.load(self.out / "checkpoint.pt", weights_only=False)
+        for k, m in self.learner.modules().items():
+            m.load_state_dict(state[k])
+        self.p = Progress(**state["progress"])
+        self.rng.bit_generator.state = state["rng"]["numpy"]
+        torch.set_rng_state(state["rng"]["torch"])
+        self.buffer.load(self.out / "replay.npz")
+        self.buffer.rng.bit_generator.state = state["rng"]["buffer"]
+
+    def _finish(self) -> Path:
+        from agents.plots import plot_curve
+
+        plot_curve(self.out / "metrics.csv", self.out / "curve.png", title=self.c.name)
+        path = self.out / "policy.npz"
+        if self.c.algorithm == "maddpg":
+            export_actor(self.learner.actor, path, trained={**asdict(self.c), "result": self.p.history[-1]})
+        return path
+
+
+def _rows(state: np.ndarray, n: int) -> np.ndarray:
+    """(E, N * S) flat global state -> (E, N, S) per-agent rows."""
+    return state.reshape(state.shape[0], n, -1)
+
+
+def _eval_steps(c: TrainConfig) -> int:
+    """Decisions an evaluation episode may take: the diagonal at the lowest speed, twice."""
+    return int(math.ceil(2 * c.size_m * math.sqrt(2) / c.speed_range[0] / 0.1))
+
+
+def _success_rate(learner: MADDPG, env: SwarmNavigation) -> float:
+    obs = env.reset()
+    running = np.ones(env.config.envs, dtype=bool)
+    success = np.zeros(env.config.envs, dtype=bool)
+    for _ in range(env.config.max_steps):
+        a = learner.act(torch.as_tensor(obs, dtype=torch.float32),
+                        torch.as_tensor(_rows(env.state(), env.config.agents), dtype=torch.float32)).numpy()
+        out = env.step(a * env.max_speed[:, None, None])
+        success |= running & out.in_goal.all(axis=1) & ~out.collided.any(axis=1)
+        running &= ~(out.terminated | out.truncated)
+        obs = out.obs
+        if not running.any():
+            break
+    return float(success.mean())
+
+
+def _seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+class _Log:
+    """metrics.csv (one row per evaluation) and TensorBoard, when it is installed."""
+
+    def __init__(self, out: Path, fresh: bool) -> None:
+        self.path = out / "metrics.csv"
+        if fresh and self.path.exists():
+            self.path.unlink()
+        self.tb = None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.tb = SummaryWriter(str(out / "tb"))
+        except ImportError:
+            pass
+
+    def write(self, row: dict) -> None:
+        rows = []
+        if self.path.exists():
+            with self.path.open() as f:
+                rows = list(csv.DictReader(f))
+        rows.append({k: ("" if v is None else v) for k, v in row.items()})
+        keys = list(dict.fromkeys(k for r in rows for k in r))
+        with self.path.open("w", newline="") as f:
+            w = csv.DictWriter(f, keys)
+            w.writeheader()
+            w.writerows(rows)
+        if self.tb is not None:
+            step = int(row["charts/transitions"])
+            for k, v in row.items():
+                if isinstance(v, (int, float)) and k != "charts/transitions":
+                    self.tb.add_scalar(k, v, step)
+
+    def close(self) -> None:
+        if self.tb is not None:
+            self.tb.close()
+
+
+def _bar(total: int, done: int, enabled: bool):
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        enabled = False
+    if not enabled:
+        return _NoBar()
+    return tqdm(total=total, initial=done, unit="tr", unit_scale=True, dynamic_ncols=True)
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def set_postfix(self, **kw: object) -> None:
+        pass
+
+    def close(self) -> None:
+        pass

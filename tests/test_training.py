@@ -1,0 +1,190 @@
+"""The trainer, its learners, the exported actor and evaluation (issue 4)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from agents.env import STATE_FEATURES, EnvConfig, SwarmNavigation
+from agents.evaluate import format_table, random_case, rollout, scenario_case
+from agents.export import export_actor
+from agents.learners import MADDPG, CentralDDPG, LearnerConfig, agent_views
+from agents.networks import Actor, Critic
+from agents.observation import observe
+from agents.policy import ActorPolicy, load_policy
+from agents.train import Stage, TrainConfig, Trainer
+from harness.errors import ConfigError
+
+
+def line(*points):
+    return np.array([points], dtype=float)
+
+
+def test_the_networks_have_the_papers_shape():
+    actor, critic = Actor(12), Critic(36, 6)
+    assert sum(isinstance(m, torch.nn.Linear) for m in actor.modules()) == 5  # 4 hidden + output
+    assert len(critic.state_path) == 14 and len(critic.action_path) == 2 and len(critic.joint) == 4
+    out = actor(torch.randn(7, 12))
+    assert out.shape == (7, 2) and out.abs().max() <= 1
+    assert critic(torch.randn(7, 36), torch.randn(7, 6)).shape == (7, 1)
+
+
+def test_numpy_and_torch_actors_agree_to_1e_5(tmp_path):
+    torch.manual_seed(0)
+    actor = Actor(12)
+    path = tmp_path / "actor.npz"
+    export_actor(actor, path, trained={"seed": 0})
+    env = SwarmNavigation(EnvConfig(agents=3, envs=64, max_speed=5.0), seed=4)
+    env.reset()
+    for _ in range(5):
+        env.step(np.random.default_rng(0).uniform(-5, 5, (64, 3, 2)))
+    policy = ActorPolicy(path, max_speed=5.0)
+    vec = policy.vector(env.observation())
+    np.testing.assert_allclose(vec, env.observations().reshape(-1, vec.shape[1]), rtol=0, atol=1e-12)
+    with torch.no_grad():
+        reference = actor(torch.as_tensor(vec, dtype=torch.float32)).numpy() * 5.0
+    np.testing.assert_allclose(policy.act(env.observation()), reference, atol=1e-5)
+    assert policy.spec["trained"] == {"seed": 0} and policy.spec["observation"]["neighbours"] == 2
+
+
+def test_the_agent_loader_runs_exported_files_and_refuses_others(tmp_path):
+    path = tmp_path / "actor.npz"
+    export_actor(Actor(12), path)
+    policy = load_policy(str(path), 3.0)
+    obs = observe(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[30.0, 0.0]]), np.zeros((1, 1, 2)),
+                  np.zeros((1, 1, 2)), np.zeros((1, 1)), np.zeros((1, 1), dtype=bool), 2, 50.0)
+    assert policy.act(obs).shape == (1, 2) and np.hypot(*policy.act(obs)[0]) <= 3.0 * np.sqrt(2)
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, w0=np.zeros(3))
+    with pytest.raises(ConfigError, match="not an exported actor"):
+        load_policy(str(bad), 3.0)
+    three = observe(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[30.0, 0.0]]), np.zeros((1, 3, 2)),
+                    np.zeros((1, 3, 2)), np.zeros((1, 3)), np.ones((1, 3), dtype=bool), 3, 50.0)
+    with pytest.raises(ConfigError, match="neighbours"):
+        policy.act(three)
+
+
+def test_difference_rewards_credit_each_agent_with_its_effect_on_the_others():
+    starts = line((0.0, 0.0), (0.0, 0.5), (30.0, 0.0))
+    targets = line((40.0, 0.0), (40.0, 5.0), (30.5, 0.0))
+    local = SwarmNavigation(EnvConfig(agents=3))
+    diff = SwarmNavigation(EnvConfig(agents=3, credit="difference"))
+    team = SwarmNavigation(EnvConfig(agents=3, credit="team"))
+    outs = [env.reset(starts=starts, targets=targets) is not None and env.step(np.zeros((1, 3, 2)))
+            for env in (local, diff, team)]
+    r_local, r_diff, r_team = (o.reward[0] for o in outs)
+    # 0 and 1 collide with each other: without either, the other would not have collided.
+    np.testing.assert_allclose(r_diff[:2], r_local[:2] - 100.0)
+    np.testing.assert_allclose(r_diff[2], r_local[2])
+    np.testing.assert_allclose(r_team, r_local.sum())
+
+
+def test_difference_rewards_count_the_swarm_bonus_an_agent_completes():
+    env = SwarmNavigation(EnvConfig(agents=2, credit="difference"))
+    env.reset(starts=line((0.0, 0.0), (0.0, 20.0)), targets=line((0.5, 0.0), (30.0, 20.0)))
+    out = env.step(np.zeros((1, 2, 2)))
+    local = -0.01 * out.distance[0] + 10.0 * out.in_goal[0]
+    # Agent 0 is in: without agent 1, agent 0 alone would have the swarm bonus, so agent 1 costs it.
+    np.testing.assert_allclose(out.reward[0], local + [0.0, -100.0])
+
+
+def test_one_dimensional_targets_lie_due_north_or_south_and_speeds_vary_per_episode():
+    env = SwarmNavigation(EnvConfig(agents=3, envs=50, dims=1, speed_range=(1.0, 12.0)), seed=3)
+    env.reset()
+    start = env.model.position_ned[..., :2]
+    np.testing.assert_allclose(env.target[..., 1], start[..., 1])
+    assert env.max_speed.min() >= 1.0 and env.max_speed.max() <= 12.0 and np.ptp(env.max_speed) > 5
+    assert env.state().shape == (50, 3 * STATE_FEATURES)
+
+
+def test_resetting_some_environments_leaves_the_others_observations_alone():
+    env = SwarmNavigation(EnvConfig(agents=3, envs=2), seed=1)
+    env.reset()
+    out = env.step(np.ones((2, 3, 2)))
+    again = env.reset(mask=np.array([True, False]))
+    np.testing.assert_array_equal(again[1], out.obs[1])
+
+
+@pytest.mark.parametrize("learner", [MADDPG, CentralDDPG])
+def test_an_update_moves_the_critic_towards_its_targets(learner):
+    torch.manual_seed(0)
+    c = LearnerConfig(agents=3, obs_dim=12, state_dim=STATE_FEATURES, hidden=32, gamma=0.9, tau=0.01, actor_lr=1e-3,
+                      critic_lr=1e-3, grad_clip=10.0, target_noise=0.0, preactivation_penalty=0.01)
+    lrn = learner(c)
+    b = 64
+    batch = {"obs": torch.randn(b, 3, 12), "next_obs": torch.randn(b, 3, 12), "state": torch.randn(b, 3, 12),
+             "next_state": torch.randn(b, 3, 12), "action": torch.rand(b, 3, 2) * 2 - 1,
+             "reward": torch.ones(b, 3), "done": torch.ones(b)}
+    first = lrn.update(batch)["loss/critic"]
+    for _ in range(200):
+        last = lrn.update(batch)["loss/critic"]
+    assert last < 0.1 * first
+    assert lrn.act(batch["obs"], batch["state"]).shape == (b, 3, 2)
+
+
+def test_agent_views_put_each_agent_first():
+    assert agent_views(3).tolist() == [[0, 1, 2], [1, 0, 2], [2, 0, 1]]
+
+
+def tiny_config(tmp_path, **kw) -> TrainConfig:
+    return TrainConfig(out_dir=str(tmp_path), name="tiny", envs=4, hidden=16, batch_size=32, learning_starts=64,
+                       buffer_size=5_000, eval_every=400, eval_episodes=2, episode_steps=40, size_m=40.0,
+                       speed_range=(4.0, 12.0), stages=(Stage(50.0, 1, 400), Stage(2.0, 2, 400)), **kw)
+
+
+def test_training_writes_logs_checkpoints_curve_and_an_exported_actor_and_resumes(tmp_path):
+    config = tiny_config(tmp_path)
+    trainer = Trainer(config, progress_bar=False)
+    trainer.plan = (replace(trainer.plan[0], max_env_steps=400), replace(trainer.plan[1], max_env_steps=400))
+    policy = trainer.run()
+    out = tmp_path / "tiny"
+    for name in ("metrics.csv", "checkpoint.pt", "replay.npz", "curve.png", "config.json", "policy.npz"):
+        assert (out / name).exists(), name
+    rows = (out / "metrics.csv").read_text().splitlines()
+    assert rows[0].startswith("charts/transitions") and len(rows) >= 3
+    assert ActorPolicy(policy, 4.0).spec["trained"]["seed"] == config.seed
+    done = trainer.p.transitions
+    longer = Trainer(replace(config, stages=(Stage(50.0, 1, 400), Stage(2.0, 2, 1200))), resume=True,
+                     progress_bar=False)
+    assert longer.p.transitions == done and longer.buffer.size == trainer.buffer.size
+    longer.p.done = False
+    longer.run()
+    assert longer.p.transitions > done
+
+
+def test_the_comparison_variants_train(tmp_path):
+    for kw in ({"algorithm": "ddpg"}, {"credit": "difference"}, {"curriculum": False}):
+        config = tiny_config(tmp_path / next(iter(kw)), **kw)
+        Trainer(config, progress_bar=False).run()
+        assert (tmp_path / next(iter(kw)) / "tiny" / "metrics.csv").exists()
+
+
+def test_evaluation_rows_have_the_issues_fields_and_the_pace_baseline_succeeds():
+    row = rollout(scenario_case("training", 4.0, episodes=4), lambda obs, v: load_policy("builtin:pace", v).act(obs))
+    for key in ("scenario", "agents", "episodes", "success_rate", "mean_time_to_success_s", "arrival_spread_s",
+                "collision_rate", "smoothness"):
+        assert key in row
+    assert row["agents"] == 3 and row["episodes"] == 4 and row["success_rate"] == 1.0
+    assert 20 < row["mean_time_to_success_s"] < 40 and row["collision_rate"] == 0.0
+    hover = rollout(random_case(3, 4.0, episodes=3), lambda obs, v: np.zeros((len(v), 2)))
+    assert hover["success_rate"] == 0.0 and hover["mean_time_to_success_s"] is None
+    assert "random N=3" in format_table([row, hover])
+
+
+def test_swarm_eval_prints_a_table_and_writes_json(tmp_path):
+    out = tmp_path / "rows.json"
+    done = subprocess.run([sys.executable, "-m", "harness.cli", "eval", "--only", "high_speed", "--episodes", "2",
+                           "--json", str(out)], capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr
+    assert "high_speed @12 m/s" in done.stdout
+    rows = json.loads(out.read_text())
+    assert rows[0]["scenario"] == "high_speed @12 m/s" and rows[0]["success_rate"] == 1.0
+    bad = subprocess.run([sys.executable, "-m", "harness.cli", "eval", "--policy", str(tmp_path / "none.npz")],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "not an exported actor" in bad.stderr
