@@ -11,6 +11,7 @@ from typing import Protocol
 
 import numpy as np
 
+from agents import policies
 from agents.env import observation_vector
 from agents.observation import Observation
 from harness.errors import ConfigError
@@ -103,11 +104,23 @@ class ActorPolicy:
         return self.forward(self.vector(obs)).astype(float) * speed
 
 
+def policy_file(spec: str) -> Path | None:
+    """The actor file a policy spec names (None for built-in controllers)."""
+    if spec.startswith("builtin:"):
+        return None
+    if spec.startswith(policies.PREFIX):
+        found = policies.path(spec)
+        if found is None:
+            raise ConfigError(f"no bundled policy {spec!r}; bundled: {', '.join(policies.names()) or 'none'}")
+        return found
+    return Path(spec)
+
+
 def load_policy(spec: str, max_speed: float) -> Policy:
-    """``builtin:NAME`` -> a built-in controller; anything else is an exported actor file."""
+    """``builtin:NAME`` -> a built-in controller; ``bundled:NAME`` or a path -> an exported actor."""
     if spec.startswith("builtin:"):
         name = spec.removeprefix("builtin:")
         if name == "pace":
             return PacePolicy(max_speed)
         raise ConfigError(f"unknown built-in policy {spec!r}; built-ins: " + ", ".join(f"builtin:{b}" for b in BUILTIN))
-    return ActorPolicy(spec, max_speed)
+    return ActorPolicy(policy_file(spec), max_speed)

@@ -49,11 +49,11 @@ class Stage:
 
 
 PAPER_CURRICULUM = (
-    Stage(50.0, 1, 60_000),
-    Stage(20.0, 1, 60_000),
-    Stage(10.0, 2, 120_000, lr_scale=0.7, noise_scale=0.8),
-    Stage(5.0, 2, 200_000, lr_scale=0.5, noise_scale=0.6),
-    Stage(2.0, 2, 800_000, lr_scale=0.3, noise_scale=0.5),
+    Stage(50.0, 1, 20_000),
+    Stage(20.0, 1, 20_000),
+    Stage(10.0, 2, 40_000, lr_scale=0.7, noise_scale=0.8),
+    Stage(5.0, 2, 60_000, lr_scale=0.5, noise_scale=0.6),
+    Stage(2.0, 2, 200_000, lr_scale=0.3, noise_scale=0.5),
 )
 """Goal radius 50 m -> 2 m and 1-D -> 2-D, as in the paper; later stages learn and explore less."""
 
@@ -76,7 +76,7 @@ class TrainConfig:
     """False: only the last stage, for the sum of all stages' budgets."""
     stages: tuple[Stage, ...] = PAPER_CURRICULUM
     agents: int = 3
-    envs: int = 16
+    envs: int = 8
     """E, environments stepped together."""
     speed_range: tuple[float, float] = (1.0, 12.0)
     """Each episode's maximum speed is drawn log-uniformly from this, m/s."""
@@ -105,14 +105,15 @@ class TrainConfig:
     batch_size: int = 256
     learning_starts: int = 5_000
     """Transitions collected with random actions before learning starts."""
-    updates_per_step: int = 4
-    """Gradient updates per environment step (of E transitions)."""
+    updates_per_step: int = 8
+    """Gradient updates per environment step (of E transitions): E is one update per
+    transition, which the lagging vehicle needs (a quarter of that learned nothing)."""
     noise_start: float = 0.4
     noise_end: float = 0.05
     """Gaussian exploration noise (normalized action units), annealed linearly within a stage."""
-    eval_every: int = 20_000
+    eval_every: int = 5_000
     """Transitions between evaluations."""
-    eval_episodes: int = 64
+    eval_episodes: int = 32
     advance_at: float = 0.9
     """A stage is mastered when its evaluation success rate reaches this."""
     stop_at: float = 0.95
@@ -271,7 +272,7 @@ class Trainer:
                "charts/wall_s": round(self.p.wall_s, 1), "charts/episodes": self.p.episodes,
                "charts/noise": self._noise(), "charts/episode_return": float(np.mean(returns)) if returns else None,
                "eval/success_rate": _success_rate(self.learner, env), **losses}
-        if self.p.stage == len(self.plan) - 1:
+        if self.p.stage == len(self.plan) - 1 and row["eval/success_rate"] >= c.stop_at:
             for name, speed in (("training", 1.0), ("high_speed", 12.0)):
                 case = scenario_case(name, speed, episodes=16)
                 row[f"eval/{name}_{speed:g}"] = rollout(case, self._numpy_act())["success_rate"]
@@ -298,7 +299,7 @@ class Trainer:
         mastered = row["eval/success_rate"] >= (self.c.stop_at if last else self.c.advance_at)
         if last:
             scenarios = [v for k, v in row.items() if k.startswith("eval/") and k != "eval/success_rate"]
-            if mastered and all(v >= self.c.stop_at for v in scenarios):
+            if mastered and scenarios and all(v >= self.c.stop_at for v in scenarios):
                 self._save_best(row)
                 self.p.done = True
             elif used >= self.stage.max_env_steps:

@@ -14,6 +14,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from agents.policy import policy_file
 from harness import __version__
 from harness.errors import ConfigError
 from harness.ports import free_port, free_ports
@@ -68,9 +69,9 @@ class Plan:
                 "--out", str(self.out),
                 "--goal-radius", repr(self.scenario.goal_radius_m), "--metadata", json.dumps(self.metadata()),
                 "--attach", f"scenario.toml={self.scenario_file}"]
-        policy = self.scenario.agents.policy
-        if not policy.startswith("builtin:"):
-            argv += ["--attach", f"policy/{Path(policy).name}={policy}"]
+        policy = policy_file(self.scenario.agents.policy)
+        if policy is not None:
+            argv += ["--attach", f"policy/{policy.name}={policy}"]
         return ProcessSpec("recorder", tuple(argv), self.logs / "recorder.log")
 
     def groups(self) -> list[tuple[int, ...]]:

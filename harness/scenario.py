@@ -19,6 +19,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from agents import policies as bundled_policies
 from harness.errors import ConfigError
 from vehicles.geo import Home
 from vehicles.personas import PERSONAS
@@ -76,7 +77,8 @@ class VehicleSpec:
 @dataclass(frozen=True)
 class AgentSpec:
     policy: str
-    """``builtin:NAME`` or a policy file (resolved next to the scenario file)."""
+    """``builtin:NAME``, ``bundled:NAME`` (a trained actor shipped in ``agents.policies``) or a
+    policy file (resolved next to the scenario file)."""
     max_speed: float
     observation_range_m: float
     neighbours: int
@@ -340,8 +342,12 @@ class _Checker:
 
     def agents(self, t: dict) -> AgentSpec:
         self.known(t, "agents", {"policy", "max_speed", "observation_range_m", "neighbours", "decision_hz"})
-        policy = self.text(t, "agents", "policy", "builtin:pace")
-        if policy.startswith("builtin:"):
+        policy = self.text(t, "agents", "policy", bundled_policies.default_policy())
+        if policy.startswith(bundled_policies.PREFIX):
+            if bundled_policies.path(policy) is None:
+                self.fail("agents.policy", f"no bundled policy {policy!r}; bundled: "
+                          + (", ".join(f"bundled:{b}" for b in bundled_policies.names()) or "none"))
+        elif policy.startswith("builtin:"):
             if policy.removeprefix("builtin:") not in BUILTIN_POLICIES:
                 self.fail("agents.policy", f"unknown built-in {policy!r}; built-ins: "
                           + ", ".join(f"builtin:{b}" for b in BUILTIN_POLICIES))

@@ -188,3 +188,20 @@ def test_swarm_eval_prints_a_table_and_writes_json(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "harness.cli", "eval", "--policy", str(tmp_path / "none.npz")],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "not an exported actor" in bad.stderr
+
+
+def test_bundled_policy_specs_resolve_or_fail_clearly(tmp_path):
+    from agents.policies import default_policy, names
+    from agents.policy import policy_file
+    from harness.scenario import ScenarioError, parse_scenario
+
+    assert policy_file("builtin:pace") is None and policy_file("a/b.npz").name == "b.npz"
+    with pytest.raises(ConfigError, match="no bundled policy"):
+        policy_file("bundled:nope")
+    path = tmp_path / "s.toml"
+    path.write_text('name = "x"\n[agents]\npolicy = "bundled:nope"\nmax_speed = 2.0\n'
+                    '[[vehicles]]\nstart = [0.0, 0.0]\ntarget = [10.0, 0.0]\n')
+    with pytest.raises(ScenarioError, match="bundled:nope"):
+        parse_scenario(path.read_text())
+    expected = "bundled:navigation" if "navigation" in names() else "builtin:pace"
+    assert default_policy() == expected
