@@ -46,16 +46,19 @@ class Stage:
     """Learning rates are the config's times this."""
     noise_scale: float = 1.0
     """Exploration noise is the config's schedule times this."""
+    speed_range: tuple[float, float] | None = None
+    """Maximum speeds of this stage's episodes, m/s; None: the config's ``speed_range``."""
 
 
 PAPER_CURRICULUM = (
-    Stage(50.0, 1, 20_000),
-    Stage(20.0, 1, 20_000),
-    Stage(10.0, 2, 40_000, lr_scale=0.7, noise_scale=0.8),
-    Stage(5.0, 2, 60_000, lr_scale=0.5, noise_scale=0.6),
-    Stage(2.0, 2, 200_000, lr_scale=0.3, noise_scale=0.5),
+    Stage(50.0, 1, 10_000, speed_range=(2.0, 6.0)),
+    Stage(20.0, 1, 20_000, speed_range=(2.0, 6.0)),
+    Stage(10.0, 2, 60_000, speed_range=(2.0, 6.0)),
+    Stage(5.0, 2, 80_000, lr_scale=0.5, noise_scale=0.6),
+    Stage(2.0, 2, 250_000, lr_scale=0.3, noise_scale=0.5),
 )
-"""Goal radius 50 m -> 2 m and 1-D -> 2-D, as in the paper; later stages learn and explore less."""
+"""Goal radius 50 m -> 2 m and 1-D -> 2-D, as in the paper; the first stages at middle speeds
+(2-6 m/s), the last two over the whole range; later stages learn and explore less."""
 
 
 @dataclass(frozen=True)
@@ -129,7 +132,8 @@ class TrainConfig:
         if unknown:
             raise ConfigError(f"{path}: unknown training options {sorted(unknown)}")
         if "stages" in data:
-            data["stages"] = tuple(Stage(**s) for s in data["stages"])
+            data["stages"] = tuple(Stage(**{k: tuple(v) if isinstance(v, list) else v for k, v in s.items()})
+                                   for s in data["stages"])
         for key in ("speed_range",):
             if key in data:
                 data[key] = tuple(data[key])
@@ -232,7 +236,8 @@ class Trainer:
     def _make_env(self, stage: Stage, envs: int, seed: int) -> SwarmNavigation:
         c = self.c
         return SwarmNavigation(EnvConfig(agents=c.agents, envs=envs, size_m=(c.size_m, c.size_m),
-                                         speed_range=c.speed_range, goal_radius_m=stage.goal_radius_m,
+                                         speed_range=stage.speed_range or c.speed_range,
+                                         goal_radius_m=stage.goal_radius_m,
                                          dims=stage.dims, max_steps=c.episode_steps, credit=c.credit), seed=seed)
 
     def _learner_reward(self, out, before: np.ndarray) -> np.ndarray:

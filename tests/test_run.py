@@ -228,3 +228,26 @@ def test_a_real_time_run_succeeds(tmp_path):
     summary = json.loads(out.with_suffix(".json").read_text())
     assert summary["success"] and summary["clock"] == "realtime"
     assert 0.7 < summary["real_time_factor"] < 1.3
+
+
+def test_agents_fly_an_exported_actor_file_and_the_recording_carries_it(tmp_path):
+    import torch
+
+    from agents.export import export_actor
+    from agents.networks import Actor
+
+    torch.manual_seed(0)
+    policy = tmp_path / "actor.npz"
+    export_actor(Actor(12), policy)
+    text = QUICK.read_text().replace('policy = "builtin:pace"', f'policy = "{policy}"')
+    text = text.replace("duration_s = 60.0", "duration_s = 15.0")
+    scenario = tmp_path / "actor3.toml"
+    scenario.write_text(text)
+    out = tmp_path / "actor3.mcap"
+    result = swarm_run(scenario, out)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert summary["end"] == "duration" and summary["max_speed_mps"] > 0.3  # an untrained actor moves
+    with open(out, "rb") as f:
+        attachments = {a.name: a.data for a in make_reader(f).iter_attachments()}
+    assert attachments["policy/actor.npz"] == policy.read_bytes()
