@@ -34,7 +34,7 @@ def plot_curve(metrics: Path, out: Path, title: str = "", others: dict[str, Path
     top.set_ylim(-0.02, 1.02)
     bottom.set_ylabel("mean episode return per agent")
     bottom.set_xlabel("transitions (thousands); dashed: next curriculum stage")
-    top.legend(loc="lower right")
+    top.legend(loc="best", fontsize="small")
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(out, dpi=100)
