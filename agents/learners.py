@@ -58,8 +58,8 @@ class MADDPG:
         self.actor = Actor(c.obs_dim, c.hidden)
         self.critic = Critic(n * (c.state_dim + c.obs_dim), n * ACTION_DIM, c.hidden)
         self.actor_target, self.critic_target = copy.deepcopy(self.actor), copy.deepcopy(self.critic)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, fused=True)
         self.views = agent_views(n)
 
     @torch.no_grad()
@@ -126,8 +126,8 @@ class CentralDDPG(MADDPG):
         self.actor = Actor(n * c.obs_dim, c.hidden, out_dim=n * ACTION_DIM)
         self.critic = Critic(n * c.state_dim, n * ACTION_DIM, c.hidden)
         self.actor_target, self.critic_target = copy.deepcopy(self.actor), copy.deepcopy(self.critic)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, fused=True)
 
     def _joint_act(self, actor: Actor, obs: torch.Tensor) -> torch.Tensor:
         return actor(obs.flatten(1)).reshape(obs.shape[0], self.c.agents, ACTION_DIM)
