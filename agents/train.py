@@ -155,7 +155,6 @@ class Progress:
     stage_start: int = 0
     episodes: int = 0
     wall_s: float = 0.0
-    best: float = -1.0
     done: bool = False
     history: list[dict] = field(default_factory=list)
 
@@ -233,12 +232,12 @@ class Trainer:
     def stage(self) -> Stage:
         return self.plan[self.p.stage]
 
-    def _make_env(self, stage: Stage, envs: int, seed: int) -> SwarmNavigation:
+    def _make_env(self, stage: Stage, envs: int, seed: int, max_steps: int | None = None) -> SwarmNavigation:
         c = self.c
         return SwarmNavigation(EnvConfig(agents=c.agents, envs=envs, size_m=(c.size_m, c.size_m),
                                          speed_range=stage.speed_range or c.speed_range,
-                                         goal_radius_m=stage.goal_radius_m,
-                                         dims=stage.dims, max_steps=c.episode_steps, credit=c.credit), seed=seed)
+                                         goal_radius_m=stage.goal_radius_m, dims=stage.dims,
+                                         max_steps=max_steps or c.episode_steps, credit=c.credit), seed=seed)
 
     def _learner_reward(self, out, before: np.ndarray) -> np.ndarray:
         c, env = self.c, self.env
@@ -271,8 +270,8 @@ class Trainer:
     # ------------------------------------------------------------------ evaluation and stages
     def _evaluate(self, losses: dict[str, float], returns: list[float]) -> None:
         c = self.c
-        env = self._make_env(self.stage, c.eval_episodes, seed=10_000 + self.p.transitions)
-        env = SwarmNavigation(replace(env.config, max_steps=_eval_steps(c)), seed=10_000 + self.p.transitions)
+        env = self._make_env(self.stage, c.eval_episodes, 10_000 + self.p.transitions,
+                             max_steps=_eval_steps(c.size_m, (self.stage.speed_range or c.speed_range)[0]))
         row = {"charts/transitions": self.p.transitions, "charts/stage": self.p.stage,
                "charts/wall_s": round(self.p.wall_s, 1), "charts/episodes": self.p.episodes,
                "charts/noise": self._noise(), "charts/episode_return": float(np.mean(returns)) if returns else None,
@@ -305,7 +304,6 @@ class Trainer:
         if last:
             scenarios = [v for k, v in row.items() if k.startswith("eval/") and k != "eval/success_rate"]
             if mastered and scenarios and all(v >= self.c.stop_at for v in scenarios):
-                self._save_best(row)
                 self.p.done = True
             elif used >= self.stage.max_env_steps:
                 self.p.done = True
@@ -317,9 +315,6 @@ class Trainer:
         self.env = self._make_env(self.stage, self.c.envs, self.c.seed + 100 * self.p.stage)
         self.learner.set_learning_rate(self.stage.lr_scale)
         return True
-
-    def _save_best(self, row: dict) -> None:
-        self.p.best = row["eval/success_rate"]
 
     # ------------------------------------------------------------------ files
     def _save(self) -> None:
@@ -357,9 +352,9 @@ def _rows(state: np.ndarray, n: int) -> np.ndarray:
     return state.reshape(state.shape[0], n, -1)
 
 
-def _eval_steps(c: TrainConfig) -> int:
+def _eval_steps(size_m: float, lowest_speed: float) -> int:
     """Decisions an evaluation episode may take: the diagonal at the lowest speed, twice."""
-    return int(math.ceil(2 * c.size_m * math.sqrt(2) / c.speed_range[0] / 0.1))
+    return int(math.ceil(2 * size_m * math.sqrt(2) / lowest_speed / 0.1))
 
 
 def _success_rate(learner: MADDPG, env: SwarmNavigation) -> float:
