@@ -93,7 +93,9 @@ class TrainConfig:
     """Progress reward ``shaping * (d - d') / (max_speed * period)``: about ``shaping`` per
     decision at full speed towards the target (potential-based in the limit gamma -> 1, Ng et
     al. 1999, so it hardly changes eq. 8's optimal policy). 0: eq. 8 alone."""
-    gamma: float = 0.95
+    gamma: float = 0.98
+    """Discount per decision. 0.98 (a horizon of about 5 s): on the 5 m stage at 1-12 m/s, 0.95
+    learned nothing in 75k transitions where 0.98 reached 60 % (docs/results.md)."""
     tau: float = 0.005
     """Polyak factor of the target networks."""
     actor_lr: float = 3e-4
