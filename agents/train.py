@@ -123,8 +123,10 @@ class TrainConfig:
     """A stage is mastered when its evaluation success rate reaches this."""
     stop_at: float = 0.95
     """Early stop: the last stage's success rate, and the 3-agent paper scenarios at 1 and 12 m/s."""
-    threads: int = 2
-    """torch threads."""
+    threads: int = 1
+    """torch threads. One is as fast for these small layers (6.5 against 6.8 ms per update
+    here), and two runs then fit two cores: with two threads beside another busy process an
+    update took about 15 times longer."""
 
     @classmethod
     def from_toml(cls, path: Path, **overrides: object) -> TrainConfig:
