@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -78,7 +78,7 @@ def standard_cases(episodes: int = 32) -> list[Case]:
 def rollout(case: Case, act: Act, seed: int = 0) -> dict:
     """Fly the case's episodes to their end; returns one table row."""
     c = case.env
-    env = SwarmNavigation(replace(c, max_steps=c.max_steps), seed=seed)
+    env = SwarmNavigation(c, seed=seed)
     rng = np.random.default_rng(seed)
     starts = targets = None
     if case.starts is not None:

@@ -40,8 +40,8 @@ class LearnerConfig:
     critic_lr: float
     grad_clip: float
     target_noise: float
-    preactivation_penalty: float
     """Target policy smoothing (TD3): noise on the target actions, normalized units."""
+    preactivation_penalty: float
 
 
 def agent_views(n: int) -> torch.Tensor:
@@ -54,13 +54,17 @@ class MADDPG:
 
     def __init__(self, c: LearnerConfig) -> None:
         self.c = c
-        n = c.agents
-        self.actor = Actor(c.obs_dim, c.hidden)
-        self.critic = Critic(n * (c.state_dim + c.obs_dim), n * ACTION_DIM, c.hidden)
+        self.actor, self.critic = self._networks(c)
         self.actor_target, self.critic_target = copy.deepcopy(self.actor), copy.deepcopy(self.critic)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, fused=True)
-        self.views = agent_views(n)
+        self.views = agent_views(c.agents)
+
+    @staticmethod
+    def _networks(c: LearnerConfig) -> tuple[Actor, Critic]:
+        """The per-agent actor; the critic reads every observation and state row and action."""
+        n = c.agents
+        return Actor(c.obs_dim, c.hidden), Critic(n * (c.state_dim + c.obs_dim), n * ACTION_DIM, c.hidden)
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, state: torch.Tensor | None) -> torch.Tensor:
@@ -120,14 +124,10 @@ class CentralDDPG(MADDPG):
     """The paper's centralized baseline: one actor reads every agent's observation and outputs
     the whole swarm's action; one critic judges it on the summed (team) reward."""
 
-    def __init__(self, c: LearnerConfig) -> None:
-        self.c = c
+    @staticmethod
+    def _networks(c: LearnerConfig) -> tuple[Actor, Critic]:
         n = c.agents
-        self.actor = Actor(n * c.obs_dim, c.hidden, out_dim=n * ACTION_DIM)
-        self.critic = Critic(n * c.state_dim, n * ACTION_DIM, c.hidden)
-        self.actor_target, self.critic_target = copy.deepcopy(self.actor), copy.deepcopy(self.critic)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, fused=True)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, fused=True)
+        return Actor(n * c.obs_dim, c.hidden, out_dim=n * ACTION_DIM), Critic(n * c.state_dim, n * ACTION_DIM, c.hidden)
 
     def _joint_act(self, actor: Actor, obs: torch.Tensor) -> torch.Tensor:
         return actor(obs.flatten(1)).reshape(obs.shape[0], self.c.agents, ACTION_DIM)

@@ -25,10 +25,11 @@ from typing import Literal
 import numpy as np
 import torch
 
-from agents.env import EnvConfig, SwarmNavigation
-from agents.evaluate import rollout, scenario_case
+from agents.env import EnvConfig, SwarmNavigation, observation_vector
+from agents.evaluate import Act, Case, rollout, scenario_case
 from agents.export import OFFSET_SCALE_M, export_actor
 from agents.learners import MADDPG, CentralDDPG, LearnerConfig
+from agents.observation import Observation
 from agents.replay import ReplayBuffer
 from harness.errors import ConfigError
 
@@ -138,9 +139,8 @@ class TrainConfig:
         if "stages" in data:
             data["stages"] = tuple(Stage(**{k: tuple(v) if isinstance(v, list) else v for k, v in s.items()})
                                    for s in data["stages"])
-        for key in ("speed_range",):
-            if key in data:
-                data[key] = tuple(data[key])
+        if "speed_range" in data:
+            data["speed_range"] = tuple(data["speed_range"])
         return replace(cls(**data), **overrides)
 
     def stage_plan(self) -> tuple[Stage, ...]:
@@ -187,7 +187,7 @@ class Trainer:
             self._load()
         else:
             (self.out / "config.json").write_text(json.dumps(asdict(config), indent=2))
-        self.log = _Log(self.out, fresh=not resume)
+        self.log = _Log(self.out)
         self.bar = _bar(sum(s.max_env_steps for s in self.plan), self.p.transitions, progress_bar)
 
     # ------------------------------------------------------------------ the loop
@@ -274,27 +274,28 @@ class Trainer:
     # ------------------------------------------------------------------ evaluation and stages
     def _evaluate(self, losses: dict[str, float], returns: list[float]) -> None:
         c = self.c
-        env = self._make_env(self.stage, c.eval_episodes, 10_000 + self.p.transitions,
+        seed = 10_000 + self.p.transitions
+        env = self._make_env(self.stage, c.eval_episodes, seed,
                              max_steps=_eval_steps(c.size_m, (self.stage.speed_range or c.speed_range)[0]))
+        stage_case = Case(f"stage {self.p.stage}", env.config, None, None)
         row = {"charts/transitions": self.p.transitions, "charts/stage": self.p.stage,
                "charts/wall_s": round(self.p.wall_s, 1), "charts/episodes": self.p.episodes,
                "charts/noise": self._noise(), "charts/episode_return": float(np.mean(returns)) if returns else None,
-               "eval/success_rate": _success_rate(self.learner, env), **losses}
+               "eval/success_rate": rollout(stage_case, self._as_act(), seed)["success_rate"], **losses}
         if self.p.stage == len(self.plan) - 1 and row["eval/success_rate"] >= c.stop_at:
             for name, speed in (("training", 1.0), ("high_speed", 12.0)):
                 case = scenario_case(name, speed, episodes=16)
-                row[f"eval/{name}_{speed:g}"] = rollout(case, self._numpy_act())["success_rate"]
+                row[f"eval/{name}_{speed:g}"] = rollout(case, self._as_act())["success_rate"]
         self.p.history.append(row)
-        self.log.write(row)
+        self.log.write(self.p.history)
         self.bar.set_postfix(stage=self.p.stage, success=f"{row['eval/success_rate']:.2f}")
 
-    def _numpy_act(self):
-        """The current actor as an ``evaluate.Act`` (as the agent process would fly it)."""
-        from agents.env import observation_vector
-
+    def _as_act(self) -> Act:
+        """The current actor as an ``evaluate.Act``: from the agents' ``Observation``, through
+        the exported actor's input layout, as the agent process would fly it."""
         n = self.c.agents
 
-        def act(obs, speeds):
+        def act(obs: Observation, speeds: np.ndarray) -> np.ndarray:
             vec = observation_vector(obs, speeds, OFFSET_SCALE_M)
             vec = torch.as_tensor(vec.reshape(-1, n, vec.shape[1]), dtype=torch.float32)
             return self.learner.act(vec, None).numpy().reshape(-1, 2) * speeds[:, None]
@@ -325,7 +326,7 @@ class Trainer:
         state = {k: m.state_dict() for k, m in self.learner.modules().items()}
         state["progress"] = asdict(self.p)
         state["rng"] = {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state(),
-                        "env": self.env.rng.bit_generator.state, "buffer": self.buffer.rng.bit_generator.state}
+                        "buffer": self.buffer.rng.bit_generator.state}
         tmp = self.out / "checkpoint.pt.tmp"
         torch.save(state, tmp)
         self.buffer.save(self.out / "replay.npz")
@@ -361,22 +362,6 @@ def _eval_steps(size_m: float, lowest_speed: float) -> int:
     return int(math.ceil(2 * size_m * math.sqrt(2) / lowest_speed / 0.1))
 
 
-def _success_rate(learner: MADDPG, env: SwarmNavigation) -> float:
-    obs = env.reset()
-    running = np.ones(env.config.envs, dtype=bool)
-    success = np.zeros(env.config.envs, dtype=bool)
-    for _ in range(env.config.max_steps):
-        a = learner.act(torch.as_tensor(obs, dtype=torch.float32),
-                        torch.as_tensor(_rows(env.state(), env.config.agents), dtype=torch.float32)).numpy()
-        out = env.step(a * env.max_speed[:, None, None])
-        success |= running & out.in_goal.all(axis=1) & ~out.collided.any(axis=1)
-        running &= ~(out.terminated | out.truncated)
-        obs = out.obs
-        if not running.any():
-            break
-    return float(success.mean())
-
-
 def _seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
@@ -386,10 +371,8 @@ def _seed_everything(seed: int) -> None:
 class _Log:
     """metrics.csv (one row per evaluation) and TensorBoard, when it is installed."""
 
-    def __init__(self, out: Path, fresh: bool) -> None:
+    def __init__(self, out: Path) -> None:
         self.path = out / "metrics.csv"
-        if fresh and self.path.exists():
-            self.path.unlink()
         self.tb = None
         try:
             from torch.utils.tensorboard import SummaryWriter
@@ -398,17 +381,16 @@ class _Log:
         except ImportError:
             pass
 
-    def write(self, row: dict) -> None:
-        rows = []
-        if self.path.exists():
-            with self.path.open() as f:
-                rows = list(csv.DictReader(f))
-        rows.append({k: ("" if v is None else v) for k, v in row.items()})
+    def write(self, history: list[dict]) -> None:
+        """Rewrite the CSV from every row so far (later rows may add columns); the last row to
+        TensorBoard."""
+        rows = [{k: ("" if v is None else v) for k, v in r.items()} for r in history]
         keys = list(dict.fromkeys(k for r in rows for k in r))
         with self.path.open("w", newline="") as f:
             w = csv.DictWriter(f, keys)
             w.writeheader()
             w.writerows(rows)
+        row = history[-1]
         if self.tb is not None:
             step = int(row["charts/transitions"])
             for k, v in row.items():
