@@ -34,9 +34,11 @@ class Rendezvous:
         self.sock.bind(("127.0.0.1", 0))
 
     def report(self, expression: str = "b'ready'") -> str:
-        """Code for the child: send ``expression`` (bytes) here."""
-        return (f"import socket; socket.socket(socket.AF_INET, socket.SOCK_DGRAM).sendto({expression}, "
-                f"('127.0.0.1', {self.sock.getsockname()[1]}))\n")
+        """Code for the child: send ``expression`` (bytes) here. The child closes its socket
+        explicitly: an unclosed one is finalized with a ResourceWarning right after the send, and a
+        SIGINT the test sends at that moment is raised inside the finalizer, where CPython drops it."""
+        return (f"import socket\nwith socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:\n"
+                f"    s.sendto({expression}, ('127.0.0.1', {self.sock.getsockname()[1]}))\n")
 
     def wait(self, timeout_s: float = 10.0) -> bytes:
         readable, _, _ = select.select([self.sock], [], [], timeout_s)
