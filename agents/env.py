@@ -263,20 +263,41 @@ class SwarmNavigation:
 
 
 HORIZON_S = 10.0
-"""Offsets to the target saturate at ``max_speed * HORIZON_S``: beyond, only the direction counts,
-so that a policy trained in 100 m works in larger environments and from 1 to 12 m/s."""
+"""Far field: offsets to the target saturate at ``max_speed * HORIZON_S``; beyond, only the
+direction counts, so that a policy trained in 100 m works in larger environments."""
+NEAR_M = 10.0
+"""Near field: target and neighbour offsets also appear as direction x min(d / NEAR_M, 1), in
+metres, which resolves the 2 m goal and the 1 m collision distance at every speed. Without it a
+policy stopped at the same speed-normalized distance at every speed: 1.3 m from its target at
+1 m/s, 14 m at 12 m/s (docs/results.md)."""
+SPEED_REF_MPS = 12.0
+"""The maximum speed is observed as ``max_speed / SPEED_REF_MPS``: braking takes metres that
+grow with the square of the speed, so one policy for 1 to 12 m/s must know which it flies."""
+OBS_LAYOUT = ("target_far_n", "target_far_e", "target_near_n", "target_near_e", "velocity_n", "velocity_e",
+              "max_speed")
+NEIGHBOUR_LAYOUT = ("offset_n", "offset_e", "offset_near_n", "offset_near_e", "relvel_n", "relvel_e")
+
+
+def observation_size(neighbours: int) -> int:
+    return len(OBS_LAYOUT) + len(NEIGHBOUR_LAYOUT) * neighbours
+
+
+def saturated(offset: FloatArray, scale: FloatArray | float) -> FloatArray:
+    """(..., 2) -> direction x min(|offset| / scale, 1); 0 for a zero offset."""
+    d = np.hypot(offset[..., 0], offset[..., 1])[..., None]
+    return offset * (np.minimum(d / scale, 1.0) / np.maximum(d, 1e-9))
 
 
 def observation_vector(obs: Observation, max_speed: float | FloatArray, observation_range_m: float) -> FloatArray:
-    """(B, 4 + 4 k) features: [target direction x min(d / (v_max * HORIZON_S), 1) (2), own
-    velocity / v_max (2), per neighbour slot: offset / range (2), relative velocity / v_max (2)];
-    zeros where a slot is empty. ``max_speed``: a number or (B,). The agent process and the
-    exported actor use this layout."""
-    d = obs.remaining[:, None]
-    max_speed = np.asarray(max_speed, dtype=float).reshape(-1, 1)
-    scale = np.minimum(d / (max_speed * HORIZON_S), 1.0) / np.maximum(d, 1e-9)
-    parts = [obs.to_target * scale, obs.velocity / max_speed,
-             obs.neighbour_offset / observation_range_m, obs.neighbour_velocity / max_speed[:, :, None]]
+    """(B, 7 + 6 k) features, ``OBS_LAYOUT`` then ``NEIGHBOUR_LAYOUT`` per neighbour slot:
+    target offset saturated at ``max_speed * HORIZON_S`` (2) and at ``NEAR_M`` (2), own velocity
+    / max_speed (2), max_speed / SPEED_REF_MPS (1); per slot: offset / observation range (2),
+    offset saturated at ``NEAR_M`` (2), relative velocity / max_speed (2); zeros where a slot is
+    empty. ``max_speed``: a number or (B,). The agent process and the exported actor use this."""
     b = obs.to_target.shape[0]
-    return np.concatenate([p.reshape(b, -1) for p in parts[:2]] +
-                          [np.concatenate(parts[2:], axis=-1).reshape(b, -1)], axis=1)
+    vmax = np.broadcast_to(np.asarray(max_speed, dtype=float).reshape(-1, 1), (b, 1))
+    own = [saturated(obs.to_target, vmax * HORIZON_S), saturated(obs.to_target, NEAR_M),
+           obs.velocity / vmax, vmax / SPEED_REF_MPS]
+    offset = obs.neighbour_offset
+    slots = [offset / observation_range_m, saturated(offset, NEAR_M), obs.neighbour_velocity / vmax[:, :, None]]
+    return np.concatenate(own + [np.concatenate(slots, axis=-1).reshape(b, -1)], axis=1)

@@ -13,10 +13,9 @@ from pathlib import Path
 import numpy as np
 from torch import nn
 
-from agents.env import HORIZON_S
+from agents.env import HORIZON_S, NEAR_M, NEIGHBOUR_LAYOUT, OBS_LAYOUT, SPEED_REF_MPS
+from agents.policy import FORMAT, VERSION
 
-FORMAT = "swarm-actor"
-VERSION = 1
 OFFSET_SCALE_M = 50.0
 """Neighbour offsets are divided by this (the training environment's observation range)."""
 
@@ -25,13 +24,15 @@ def actor_spec(neighbours: int = 2, trained: dict | None = None) -> dict:
     return {
         "format": FORMAT, "version": VERSION,
         "observation": {
-            "layout": ["target_n", "target_e", "velocity_n", "velocity_e"]
-                      + [f"neighbour{j}_{q}" for j in range(neighbours)
-                         for q in ("offset_n", "offset_e", "relvel_n", "relvel_e")],
+            "layout": list(OBS_LAYOUT) + [f"neighbour{j}_{q}" for j in range(neighbours) for q in NEIGHBOUR_LAYOUT],
             "neighbours": neighbours,
-            "target": "direction x min(distance / (max_speed x horizon_s), 1)",
+            "target_far": "direction x min(distance / (max_speed x horizon_s), 1)",
+            "near": "direction x min(distance / near_m, 1)",
             "horizon_s": HORIZON_S,
+            "near_m": NEAR_M,
             "velocity": "m/s / max_speed",
+            "max_speed": "m/s / speed_ref_mps",
+            "speed_ref_mps": SPEED_REF_MPS,
             "offset_scale_m": OFFSET_SCALE_M,
         },
         "hidden_activation": "relu", "output_activation": "tanh",

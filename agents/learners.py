@@ -3,7 +3,8 @@
 
 A batch (B transitions of a swarm of N) holds ``obs`` (B, N, D), ``state`` (B, N, S) per-agent
 rows of the global state, ``action`` (B, N, 2) normalized, ``reward`` (B, N), ``next_obs``,
-``next_state`` and ``done`` (B,) (1 where the episode terminated; truncations bootstrap).
+``next_state`` and ``discount`` (B,): the factor of the bootstrapped value in the target, gamma
+** n for an n-step transition, 0 where the episode terminated (``agents.replay.NStep``).
 
 MADDPG here shares one actor and one critic among the agents (they are interchangeable, and a
 shared actor is what lets a policy trained with 3 agents fly 50). Agent i's critic sees the
@@ -34,7 +35,6 @@ class LearnerConfig:
     state_dim: int
     """S, global-state features per agent."""
     hidden: int
-    gamma: float
     tau: float
     actor_lr: float
     critic_lr: float
@@ -94,7 +94,7 @@ class MADDPG:
             smoothing = (c.target_noise * torch.randn_like(next_a)).clamp(-2 * c.target_noise, 2 * c.target_noise)
             next_a = (next_a + smoothing).clamp(-1.0, 1.0)
             q_next = self._q(self.critic_target, batch["next_state"], batch["next_obs"], next_a, agent)
-            y = batch["reward"][rows, agent] + c.gamma * (1.0 - batch["done"]) * q_next
+            y = batch["reward"][rows, agent] + batch["discount"] * q_next
         q = self._q(self.critic, batch["state"], batch["obs"], batch["action"], agent)
         critic_loss = F.mse_loss(q, y)
         _step(self.critic_opt, critic_loss, self.critic, c.grad_clip)
@@ -142,7 +142,7 @@ class CentralDDPG(MADDPG):
         with torch.no_grad():
             q_next = self.critic_target(batch["next_state"].flatten(1),
                                         self._joint_act(self.actor_target, batch["next_obs"]).flatten(1))
-            y = team + c.gamma * (1.0 - batch["done"])[:, None] * q_next
+            y = team + batch["discount"][:, None] * q_next
         q = self.critic(batch["state"].flatten(1), batch["action"].flatten(1))
         critic_loss = F.mse_loss(q, y)
         _step(self.critic_opt, critic_loss, self.critic, c.grad_clip)

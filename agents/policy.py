@@ -17,6 +17,9 @@ from agents.observation import Observation
 from harness.errors import ConfigError
 
 BUILTIN = ("pace",)
+FORMAT = "swarm-actor"
+VERSION = 2
+"""Of exported actor files. 2: near-field offsets and the maximum speed observed (1 had neither)."""
 
 
 class Policy(Protocol):
@@ -77,9 +80,9 @@ class ActorPolicy:
                 self.layers = [(f[f"w{i}"], f[f"b{i}"]) for i in range(count)]
         except (OSError, ValueError, KeyError) as exc:
             raise ConfigError(f"policy file {str(path)!r} is not an exported actor: {exc}") from None
-        if self.spec.get("format") != "swarm-actor" or self.spec.get("version") != 1:
+        if self.spec.get("format") != FORMAT or self.spec.get("version") != VERSION:
             raise ConfigError(f"policy file {str(path)!r}: unknown format {self.spec.get('format')!r} "
-                              f"version {self.spec.get('version')!r} (expected swarm-actor 1)")
+                              f"version {self.spec.get('version')!r} (expected {FORMAT} {VERSION})")
         self.neighbours = int(self.spec["observation"]["neighbours"])
         self.offset_scale_m = float(self.spec["observation"]["offset_scale_m"])
         self.max_speed = np.asarray(max_speed, dtype=float)

@@ -30,7 +30,7 @@ from agents.evaluate import Act, Case, rollout, scenario_case
 from agents.export import OFFSET_SCALE_M, export_actor
 from agents.learners import MADDPG, CentralDDPG, LearnerConfig
 from agents.observation import Observation
-from agents.replay import ReplayBuffer
+from agents.replay import NStep, ReplayBuffer
 from harness.errors import ConfigError
 
 
@@ -97,6 +97,9 @@ class TrainConfig:
     gamma: float = 0.98
     """Discount per decision. 0.98 (a horizon of about 5 s): on the 5 m stage at 1-12 m/s, 0.95
     learned nothing in 75k transitions where 0.98 reached 60 % (docs/results.md)."""
+    n_step: int = 1
+    """Rewards summed per stored transition before bootstrapping (n-step returns): the
+    vehicle's velocity answers an action several decisions later."""
     tau: float = 0.005
     """Polyak factor of the target networks."""
     actor_lr: float = 3e-4
@@ -173,14 +176,15 @@ class Trainer:
         self.plan = config.stage_plan()
         self.env = self._make_env(self.plan[0], config.envs, config.seed)
         obs_dim, state_dim = self.env.observations().shape[-1], self.env.state().shape[-1] // config.agents
-        lc = LearnerConfig(config.agents, obs_dim, state_dim, config.hidden, config.gamma, config.tau,
+        lc = LearnerConfig(config.agents, obs_dim, state_dim, config.hidden, config.tau,
                            config.actor_lr, config.critic_lr, config.grad_clip, config.target_noise,
                            config.preactivation_penalty)
         self.learner = MADDPG(lc) if config.algorithm == "maddpg" else CentralDDPG(lc)
         n = config.agents
         shapes = {"obs": (n, obs_dim), "next_obs": (n, obs_dim), "state": (n, state_dim),
-                  "next_state": (n, state_dim), "action": (n, 2), "reward": (n,), "done": ()}
+                  "next_state": (n, state_dim), "action": (n, 2), "reward": (n,), "discount": ()}
         self.buffer = ReplayBuffer(config.buffer_size, shapes, config.seed)
+        self.n_step = NStep(config.n_step, config.gamma)
         self.rng = np.random.default_rng(config.seed + 1)
         self.p = Progress()
         if resume and (self.out / "checkpoint.pt").exists():
@@ -205,11 +209,14 @@ class Trainer:
             before = self.env.distance()
             out = self.env.step(action * self.env.max_speed[:, None, None])
             next_state = self.env.state()
-            self.buffer.add(obs=obs, state=_rows(state, c.agents), action=action,
-                            reward=self._learner_reward(out, before), next_obs=out.obs,
-                            next_state=_rows(next_state, c.agents), done=out.terminated)
-            ep_return += out.reward.mean(axis=1)
             ended = out.terminated | out.truncated
+            completed = self.n_step.push(obs=obs, state=_rows(state, c.agents), action=action,
+                                         reward=self._learner_reward(out, before), next_obs=out.obs,
+                                         next_state=_rows(next_state, c.agents), terminated=out.terminated,
+                                         ended=ended)
+            if completed:
+                self.buffer.add(**completed)
+            ep_return += out.reward.mean(axis=1)
             obs, state = out.obs, next_state
             if ended.any():
                 returns += ep_return[ended].tolist()

@@ -6,7 +6,16 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
-from agents.env import EnvConfig, SwarmNavigation, observation_vector
+from agents.env import (
+    NEAR_M,
+    NEIGHBOUR_LAYOUT,
+    OBS_LAYOUT,
+    SPEED_REF_MPS,
+    EnvConfig,
+    SwarmNavigation,
+    observation_size,
+    observation_vector,
+)
 from agents.parallel import SwarmParallelEnv
 from agents.policy import PacePolicy
 
@@ -86,12 +95,15 @@ def test_the_pace_controller_brings_a_swarm_home_through_the_shared_observation(
 
 def test_observation_vectors_saturate_far_targets_and_scale_speeds():
     env = SwarmNavigation(EnvConfig(agents=2, max_speed=2.0, observation_range_m=50.0))
-    env.reset(starts=line((0.0, 0.0), (0.0, 10.0)), targets=line((100.0, 0.0), (0.0, 15.0)))
+    env.reset(starts=line((0.0, 0.0), (0.0, 4.0)), targets=line((100.0, 0.0), (0.0, 9.0)))
     vec = observation_vector(env.observation(), 2.0, 50.0).reshape(2, -1)
-    assert vec.shape == (2, 4 + 4 * 2)
-    np.testing.assert_allclose(vec[0, :2], [1.0, 0.0])  # 100 m away: beyond 2 m/s x 10 s, direction only
-    np.testing.assert_allclose(vec[1, :2], [0.0, 5.0 / 20.0])
-    np.testing.assert_allclose(vec[0, 4:6], [0.0, 10.0 / 50.0])  # the neighbour, by the observation range
-    np.testing.assert_array_equal(vec[0, 8:], 0.0)  # the empty second slot
+    assert vec.shape == (2, observation_size(2)) == (2, 7 + 6 * 2)
+    own, slot = len(OBS_LAYOUT), len(NEIGHBOUR_LAYOUT)
+    np.testing.assert_allclose(vec[0, :4], [1.0, 0.0, 1.0, 0.0])  # 100 m away: direction only, far and near
+    np.testing.assert_allclose(vec[1, :4], [0.0, 5.0 / 20.0, 0.0, 5.0 / NEAR_M])  # far: 2 m/s x 10 s
+    np.testing.assert_allclose(vec[:, 4:6], 0.0)  # hovering
+    np.testing.assert_allclose(vec[:, 6], 2.0 / SPEED_REF_MPS)
+    np.testing.assert_allclose(vec[0, own:own + 4], [0.0, 4.0 / 50.0, 0.0, 4.0 / NEAR_M])  # the neighbour
+    np.testing.assert_array_equal(vec[0, own + slot:], 0.0)  # the empty second slot
     with pytest.raises(ValueError):
         EnvConfig(agents=0)

@@ -11,15 +11,19 @@ import numpy as np
 import pytest
 import torch
 
-from agents.env import STATE_FEATURES, EnvConfig, SwarmNavigation
+from agents.env import STATE_FEATURES, EnvConfig, SwarmNavigation, observation_size
 from agents.evaluate import format_table, random_case, rollout, scenario_case
 from agents.export import export_actor
 from agents.learners import MADDPG, CentralDDPG, LearnerConfig, agent_views
 from agents.networks import Actor, Critic
 from agents.observation import observe
 from agents.policy import ActorPolicy, load_policy
+from agents.replay import NStep
 from agents.train import Stage, TrainConfig, Trainer
 from harness.errors import ConfigError
+
+OBS = observation_size(2)
+"""An actor's input with k = 2 neighbours."""
 
 
 def line(*points):
@@ -27,17 +31,17 @@ def line(*points):
 
 
 def test_the_networks_have_the_papers_shape():
-    actor, critic = Actor(12), Critic(36, 6)
+    actor, critic = Actor(OBS), Critic(36, 6)
     assert sum(isinstance(m, torch.nn.Linear) for m in actor.modules()) == 5  # 4 hidden + output
     assert len(critic.state_path) == 14 and len(critic.action_path) == 2 and len(critic.joint) == 4
-    out = actor(torch.randn(7, 12))
+    out = actor(torch.randn(7, OBS))
     assert out.shape == (7, 2) and out.abs().max() <= 1
     assert critic(torch.randn(7, 36), torch.randn(7, 6)).shape == (7, 1)
 
 
 def test_numpy_and_torch_actors_agree_to_1e_5(tmp_path):
     torch.manual_seed(0)
-    actor = Actor(12)
+    actor = Actor(OBS)
     path = tmp_path / "actor.npz"
     export_actor(actor, path, trained={"seed": 0})
     env = SwarmNavigation(EnvConfig(agents=3, envs=64, max_speed=5.0), seed=4)
@@ -55,7 +59,7 @@ def test_numpy_and_torch_actors_agree_to_1e_5(tmp_path):
 
 def test_the_agent_loader_runs_exported_files_and_refuses_others(tmp_path):
     path = tmp_path / "actor.npz"
-    export_actor(Actor(12), path)
+    export_actor(Actor(OBS), path)
     policy = load_policy(str(path), 3.0)
     obs = observe(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[30.0, 0.0]]), np.zeros((1, 1, 2)),
                   np.zeros((1, 1, 2)), np.zeros((1, 1)), np.zeros((1, 1), dtype=bool), 2, 50.0)
@@ -114,18 +118,52 @@ def test_resetting_some_environments_leaves_the_others_observations_alone():
 @pytest.mark.parametrize("learner", [MADDPG, CentralDDPG])
 def test_an_update_moves_the_critic_towards_its_targets(learner):
     torch.manual_seed(0)
-    c = LearnerConfig(agents=3, obs_dim=12, state_dim=STATE_FEATURES, hidden=32, gamma=0.9, tau=0.01, actor_lr=1e-3,
+    c = LearnerConfig(agents=3, obs_dim=12, state_dim=STATE_FEATURES, hidden=32, tau=0.01, actor_lr=1e-3,
                       critic_lr=1e-3, grad_clip=10.0, target_noise=0.0, preactivation_penalty=0.01)
     lrn = learner(c)
     b = 64
     batch = {"obs": torch.randn(b, 3, 12), "next_obs": torch.randn(b, 3, 12), "state": torch.randn(b, 3, 12),
              "next_state": torch.randn(b, 3, 12), "action": torch.rand(b, 3, 2) * 2 - 1,
-             "reward": torch.ones(b, 3), "done": torch.ones(b)}
+             "reward": torch.ones(b, 3), "discount": torch.zeros(b)}
     first = lrn.update(batch)["loss/critic"]
     for _ in range(200):
         last = lrn.update(batch)["loss/critic"]
     assert last < 0.1 * first
     assert lrn.act(batch["obs"], batch["state"]).shape == (b, 3, 2)
+
+
+def test_n_step_transitions_sum_rewards_and_stop_at_episode_ends():
+    gamma, n, e, steps = 0.9, 3, 3, 12
+    rng = np.random.default_rng(0)
+    reward = rng.normal(size=(steps, e, 2))
+    terminated = np.zeros((steps, e), dtype=bool)
+    truncated = np.zeros((steps, e), dtype=bool)
+    terminated[4, 0] = terminated[5, 1] = True
+    truncated[7, 0] = truncated[6, 2] = True
+    ended = terminated | truncated
+    ids = np.arange(steps * e, dtype=float).reshape(steps, e)  # obs of step t in env j, unique
+    acc, got = NStep(n, gamma), {}
+    for t in range(steps):
+        out = acc.push(obs=ids[t], state=ids[t], action=ids[t], reward=reward[t], next_obs=ids[t] + 0.5,
+                       next_state=ids[t] + 0.5, terminated=terminated[t], ended=ended[t])
+        for i, o in enumerate(out.get("obs", [])):
+            got[o] = (out["reward"][i], out["next_obs"][i], out["discount"][i])
+    expected = {}
+    for j in range(e):
+        for t in range(steps):
+            ret, m = np.zeros(2), 0
+            while m < n and t + m < steps:
+                ret += gamma ** m * reward[t + m, j]
+                m += 1
+                if ended[t + m - 1, j]:
+                    break
+            if m == n or ended[t + m - 1, j]:
+                last = t + m - 1
+                expected[ids[t, j]] = (ret, ids[last, j] + 0.5, 0.0 if terminated[last, j] else gamma ** m)
+    assert sorted(got) == sorted(expected)
+    for key, (ret, nxt, disc) in expected.items():
+        np.testing.assert_allclose(got[key][0], ret)
+        assert got[key][1] == nxt and np.isclose(got[key][2], disc)
 
 
 def test_agent_views_put_each_agent_first():
