@@ -29,8 +29,10 @@ from vehicles.plant import Ch, Tilt
 
 FloatArray = np.ndarray
 NORTH, EAST = 0, 1
-STATE_FEATURES = 12
+STATE_LAYOUT = ("position_n", "position_e", "velocity_n", "velocity_e", "target_n", "target_e", "tilt_n", "tilt_e",
+                "tilt_rate_n", "tilt_rate_e", "reference_n", "reference_e")
 """Per agent in ``SwarmNavigation.state``."""
+STATE_FEATURES = len(STATE_LAYOUT)
 
 
 @dataclass(frozen=True)
@@ -278,8 +280,13 @@ OBS_LAYOUT = ("target_far_n", "target_far_e", "target_near_n", "target_near_e", 
 NEIGHBOUR_LAYOUT = ("offset_n", "offset_e", "offset_near_n", "offset_near_e", "relvel_n", "relvel_e")
 
 
+def observation_layout(neighbours: int) -> tuple[str, ...]:
+    """The names of ``observation_vector``'s columns."""
+    return OBS_LAYOUT + tuple(f"neighbour{j}_{q}" for j in range(neighbours) for q in NEIGHBOUR_LAYOUT)
+
+
 def observation_size(neighbours: int) -> int:
-    return len(OBS_LAYOUT) + len(NEIGHBOUR_LAYOUT) * neighbours
+    return len(observation_layout(neighbours))
 
 
 def saturated(offset: FloatArray, scale: FloatArray | float) -> FloatArray:

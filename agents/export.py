@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from torch import nn
 
-from agents.env import HORIZON_S, NEAR_M, NEIGHBOUR_LAYOUT, OBS_LAYOUT, SPEED_REF_MPS
+from agents.env import HORIZON_S, NEAR_M, SPEED_REF_MPS, observation_layout
 from agents.policy import FORMAT, VERSION
 
 OFFSET_SCALE_M = 50.0
@@ -24,7 +24,7 @@ def actor_spec(neighbours: int = 2, trained: dict | None = None) -> dict:
     return {
         "format": FORMAT, "version": VERSION,
         "observation": {
-            "layout": list(OBS_LAYOUT) + [f"neighbour{j}_{q}" for j in range(neighbours) for q in NEIGHBOUR_LAYOUT],
+            "layout": list(observation_layout(neighbours)),
             "neighbours": neighbours,
             "target_far": "direction x min(distance / (max_speed x horizon_s), 1)",
             "near": "direction x min(distance / near_m, 1)",

@@ -25,12 +25,13 @@ from typing import Literal
 import numpy as np
 import torch
 
-from agents.env import EnvConfig, SwarmNavigation, observation_vector
+from agents.env import STATE_LAYOUT, EnvConfig, SwarmNavigation, observation_layout, observation_vector
 from agents.evaluate import Act, Case, rollout, scenario_case
 from agents.export import OFFSET_SCALE_M, export_actor
 from agents.learners import MADDPG, CentralDDPG, LearnerConfig
 from agents.observation import Observation
 from agents.replay import NStep, ReplayBuffer
+from agents.symmetry import Frames, vector_layout
 from harness.errors import ConfigError
 
 
@@ -97,6 +98,9 @@ class TrainConfig:
     gamma: float = 0.98
     """Discount per decision. 0.98 (a horizon of about 5 s): on the 5 m stage at 1-12 m/s, 0.95
     learned nothing in 75k transitions where 0.98 reached 60 % (docs/results.md)."""
+    symmetry: bool = False
+    """Show each replay sample in a random one of the square's 8 frames (rotations and
+    reflections, ``agents.symmetry``): 8 times the data for the same flights."""
     n_step: int = 1
     """Rewards summed per stored transition before bootstrapping (n-step returns): the
     vehicle's velocity answers an action several decisions later."""
@@ -185,6 +189,8 @@ class Trainer:
                   "next_state": (n, state_dim), "action": (n, 2), "reward": (n,), "discount": ()}
         self.buffer = ReplayBuffer(config.buffer_size, shapes, config.seed)
         self.n_step = NStep(config.n_step, config.gamma)
+        self.frames = Frames(obs=observation_layout(self.env.config.neighbours), state=STATE_LAYOUT,
+                             action=vector_layout("action", 1)) if config.symmetry else None
         self.rng = np.random.default_rng(config.seed + 1)
         self.p = Progress()
         if resume and (self.out / "checkpoint.pt").exists():
@@ -275,7 +281,10 @@ class Trainer:
             return {}
         losses: dict[str, float] = {}
         for _ in range(self.c.updates_per_step):
-            losses = self.learner.update(self.buffer.sample(self.c.batch_size))
+            batch = self.buffer.sample(self.c.batch_size)
+            if self.frames is not None:
+                batch = self.frames.augment(batch, FRAME_FIELDS)
+            losses = self.learner.update(batch)
         return losses
 
     # ------------------------------------------------------------------ evaluation and stages
@@ -357,6 +366,10 @@ class Trainer:
         if self.c.algorithm == "maddpg":
             export_actor(self.learner.actor, path, trained={**asdict(self.c), "result": self.p.history[-1]})
         return path
+
+
+FRAME_FIELDS = {"obs": "obs", "next_obs": "obs", "state": "state", "next_state": "state", "action": "action"}
+"""The layout of each replay field that turns with the frame."""
 
 
 def _rows(state: np.ndarray, n: int) -> np.ndarray:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.env import STATE_FEATURES, EnvConfig, SwarmNavigation, observation_size
+from agents.env import STATE_FEATURES, STATE_LAYOUT, EnvConfig, SwarmNavigation, observation_layout, observation_size
 from agents.evaluate import format_table, random_case, rollout, scenario_case
 from agents.export import export_actor
 from agents.learners import MADDPG, CentralDDPG, LearnerConfig, agent_views
@@ -19,6 +19,7 @@ from agents.networks import Actor, Critic
 from agents.observation import observe
 from agents.policy import ActorPolicy, load_policy
 from agents.replay import NStep
+from agents.symmetry import D4, Frames, vector_layout
 from agents.train import Stage, TrainConfig, Trainer
 from harness.errors import ConfigError
 
@@ -166,6 +167,26 @@ def test_n_step_transitions_sum_rewards_and_stop_at_episode_ends():
         assert got[key][1] == nxt and np.isclose(got[key][2], disc)
 
 
+@pytest.mark.parametrize("element", range(8))
+def test_the_square_s_rotations_and_reflections_map_flights_onto_flights(element):
+    """What ``symmetry`` augmentation relies on: fly a random episode and its image under a D4
+    element; every observation, state and action of one is the image of the other's."""
+    frames = Frames(obs=observation_layout(2), state=STATE_LAYOUT, action=vector_layout("action", 1))
+    m = D4[element].double()
+    rng = np.random.default_rng(element)
+    config = EnvConfig(agents=3, envs=4, max_speed=6.0, size_m=(40.0, 40.0))
+    a, b = SwarmNavigation(config, seed=1), SwarmNavigation(config, seed=1)
+    starts, targets = rng.uniform(-18, 18, (2, 4, 3, 2))
+    turn = lambda x: np.einsum("ij,...j->...i", m.numpy(), x)  # noqa: E731
+    obs_a, obs_b = a.reset(starts=starts, targets=targets), b.reset(starts=turn(starts), targets=turn(targets))
+    for _ in range(40):  # some of these leave the 40 m square: ignored in both
+        image = lambda x, layout: frames.apply(torch.as_tensor(x)[None], layout, m[None])[0].numpy()  # noqa: E731
+        np.testing.assert_allclose(obs_b, image(obs_a, "obs"), atol=1e-9)
+        np.testing.assert_allclose(b.state(), image(a.state().reshape(4, 3, -1), "state").reshape(4, -1), atol=1e-9)
+        action = rng.uniform(-6, 6, (4, 3, 2))
+        obs_a, obs_b = a.step(action).obs, b.step(image(action, "action")).obs
+
+
 def test_agent_views_put_each_agent_first():
     assert agent_views(3).tolist() == [[0, 1, 2], [1, 0, 2], [2, 0, 1]]
 
@@ -196,8 +217,9 @@ def test_training_writes_logs_checkpoints_curve_and_an_exported_actor_and_resume
     assert longer.p.transitions > done
 
 
-def test_the_comparison_variants_train(tmp_path):
-    for kw in ({"algorithm": "ddpg"}, {"credit": "difference"}, {"curriculum": False}):
+def test_the_comparison_variants_and_options_train(tmp_path):
+    for kw in ({"algorithm": "ddpg"}, {"credit": "difference"}, {"curriculum": False},
+               {"symmetry": True, "n_step": 3}):
         config = tiny_config(tmp_path / next(iter(kw)), **kw)
         Trainer(config, progress_bar=False).run()
         assert (tmp_path / next(iter(kw)) / "tiny" / "metrics.csv").exists()
