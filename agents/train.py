@@ -95,6 +95,12 @@ class TrainConfig:
     """Progress reward ``shaping * (d - d') / (max_speed * period)``: about ``shaping`` per
     decision at full speed towards the target (potential-based in the limit gamma -> 1, Ng et
     al. 1999, so it hardly changes eq. 8's optimal policy). 0: eq. 8 alone."""
+    goal_bonus: Literal["on_entry", "per_step"] = "on_entry"
+    """How the learner is paid eq. 8's ``r_goal``: ``per_step`` as eq. 8 says, every decision
+    in the goal; ``on_entry`` once on entering the goal (and taken back on leaving it). Per
+    step, the stream an agent in its goal collects (r_goal / (1 - gamma) = 500) is worth more
+    than the swarm bonus that ends the episode (100), so the learned swarm avoids completing:
+    the last agent hovers just outside (docs/results.md)."""
     gamma: float = 0.98
     """Discount per decision. 0.98 (a horizon of about 5 s): on the 5 m stage at 1-12 m/s, 0.95
     learned nothing in 75k transitions where 0.98 reached 60 % (docs/results.md)."""
@@ -257,9 +263,14 @@ class Trainer:
                                          max_steps=max_steps or c.episode_steps, credit=c.credit), seed=seed)
 
     def _learner_reward(self, out, before: np.ndarray) -> np.ndarray:
+        """(E, N) what the learner is paid for a step: eq. 8 (or the difference reward) with
+        ``goal_bonus``, scaled, plus the progress term. ``before``: (E, N) distances before it."""
         c, env = self.c, self.env
         progress = (before - out.distance) / (env.max_speed[:, None] * env.config.period_s)
-        return c.reward_scale * out.reward + c.shaping * progress
+        reward = out.reward
+        if c.goal_bonus == "on_entry":
+            reward = reward - env.config.r_goal * (before <= env.config.goal_radius_m)
+        return c.reward_scale * reward + c.shaping * progress
 
     def _explore(self, obs: np.ndarray, state: np.ndarray) -> np.ndarray:
         """(E, N, 2) normalized actions: random before learning starts, then actor + noise."""
