@@ -95,12 +95,14 @@ class TrainConfig:
     """Progress reward ``shaping * (d - d') / (max_speed * period)``: about ``shaping`` per
     decision at full speed towards the target (potential-based in the limit gamma -> 1, Ng et
     al. 1999, so it hardly changes eq. 8's optimal policy). 0: eq. 8 alone."""
-    goal_bonus: Literal["on_entry", "per_step"] = "on_entry"
-    """How the learner is paid eq. 8's ``r_goal``: ``per_step`` as eq. 8 says, every decision
-    in the goal; ``on_entry`` once on entering the goal (and taken back on leaving it). Per
-    step, the stream an agent in its goal collects (r_goal / (1 - gamma) = 500) is worth more
-    than the swarm bonus that ends the episode (100), so the learned swarm avoids completing:
-    the last agent hovers just outside (docs/results.md)."""
+    goal_bonus: Literal["absorbing", "per_step", "on_entry"] = "absorbing"
+    """How the learner is paid eq. 8's ``r_goal``. ``per_step`` as eq. 8 says, every decision
+    in the goal. But then an agent waiting in its goal collects a stream worth r_goal / (1 -
+    gamma) = 500, more than the swarm bonus (100) that ends it: the learned swarm avoids
+    completing (docs/results.md). ``absorbing``: per step, and the swarm goal counts as an
+    absorbing state that keeps paying it (its terminal step adds r_goal gamma / (1 - gamma)
+    per agent), so completing is never worse than waiting. ``on_entry``: once on entering the
+    goal, taken back on leaving it (no reason left to stay in but the swarm bonus)."""
     gamma: float = 0.98
     """Discount per decision. 0.98 (a horizon of about 5 s): on the 5 m stage at 1-12 m/s, 0.95
     learned nothing in 75k transitions where 0.98 reached 60 % (docs/results.md)."""
@@ -267,9 +269,12 @@ class Trainer:
         ``goal_bonus``, scaled, plus the progress term. ``before``: (E, N) distances before it."""
         c, env = self.c, self.env
         progress = (before - out.distance) / (env.max_speed[:, None] * env.config.period_s)
-        reward = out.reward
+        reward, r_goal = out.reward, env.config.r_goal
         if c.goal_bonus == "on_entry":
-            reward = reward - env.config.r_goal * (before <= env.config.goal_radius_m)
+            reward = reward - r_goal * (before <= env.config.goal_radius_m)
+        elif c.goal_bonus == "absorbing":
+            swarm = out.in_goal.all(axis=1, keepdims=True)
+            reward = reward + swarm * (r_goal * c.gamma / (1.0 - c.gamma))
         return c.reward_scale * reward + c.shaping * progress
 
     def _explore(self, obs: np.ndarray, state: np.ndarray) -> np.ndarray:

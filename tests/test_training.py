@@ -225,20 +225,24 @@ def test_training_writes_logs_checkpoints_curve_and_an_exported_actor_and_resume
     assert longer.p.transitions > done
 
 
-def test_the_goal_bonus_is_paid_once_on_entry_and_taken_back_on_leaving(tmp_path):
+def test_the_goal_bonus_makes_completing_worth_at_least_waiting_in_the_goal(tmp_path):
     trainer = Trainer(tiny_config(tmp_path, shaping=0.0, reward_scale=1.0), progress_bar=False)
-    env = trainer.env
+    env, gamma = trainer.env, trainer.c.gamma
     r_goal, radius = env.config.r_goal, env.config.goal_radius_m
     inside, outside = 0.5 * radius, 2.0 * radius
+    # Environments: every agent enters, stays in, leaves, stays out.
     before = np.array([[outside, inside, inside, outside]]).T.repeat(env.config.agents, 1)  # (E = 4, N)
     after = np.array([[inside, inside, outside, outside]]).T.repeat(env.config.agents, 1)
     eq8 = -env.config.omega * after + r_goal * (after <= radius)
     out = Step(None, eq8, None, None, after <= radius, None, after)
-    def paid():
+
+    def paid(goal_bonus):
+        trainer.c = replace(trainer.c, goal_bonus=goal_bonus)
         return (trainer._learner_reward(out, before) + env.config.omega * after)[:, 0]
-    np.testing.assert_allclose(paid(), [r_goal, 0.0, -r_goal, 0.0])  # enter, stay, leave, stay out
-    trainer.c = replace(trainer.c, goal_bonus="per_step")
-    np.testing.assert_allclose(paid(), [r_goal, r_goal, 0.0, 0.0])
+    np.testing.assert_allclose(paid("per_step"), [r_goal, r_goal, 0.0, 0.0])
+    waiting = r_goal * gamma / (1 - gamma)  # all in goal: the swarm goal, terminal
+    np.testing.assert_allclose(paid("absorbing"), [r_goal + waiting, r_goal + waiting, 0.0, 0.0])
+    np.testing.assert_allclose(paid("on_entry"), [r_goal, 0.0, -r_goal, 0.0])
 
 
 def test_the_comparison_variants_and_options_train(tmp_path):
