@@ -63,6 +63,11 @@ PAPER_CURRICULUM = (
 (2-6 m/s), the last two over the whole range; later stages learn and explore less."""
 
 
+STOP_CASES = (("training", 1.0), ("high_speed", 12.0), ("triangle_6", 4.0), ("line_10", 4.0), ("swarm_50", 4.0))
+"""Bundled scenarios (and speeds) that must reach ``stop_at`` for an early stop: the issue's
+targets, the 3-agent paper scenarios at 1 and 12 m/s and the 6-, 10- and 50-agent formations."""
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything a training run depends on (``swarm train CONFIG.toml`` sets any of these)."""
@@ -138,7 +143,7 @@ class TrainConfig:
     advance_at: float = 0.9
     """A stage is mastered when its evaluation success rate reaches this."""
     stop_at: float = 0.95
-    """Early stop: the last stage's success rate, and the 3-agent paper scenarios at 1 and 12 m/s."""
+    """Early stop: the last stage's success rate, and each of ``STOP_CASES``."""
     threads: int = 1
     """torch threads. One is as fast for these small layers (6.5 against 6.8 ms per update
     here), and two runs then fit two cores: with two threads beside another busy process an
@@ -315,7 +320,7 @@ class Trainer:
                "charts/noise": self._noise(), "charts/episode_return": float(np.mean(returns)) if returns else None,
                "eval/success_rate": rollout(stage_case, self._as_act(), seed)["success_rate"], **losses}
         if self.p.stage == len(self.plan) - 1 and row["eval/success_rate"] >= c.stop_at:
-            for name, speed in (("training", 1.0), ("high_speed", 12.0)):
+            for name, speed in STOP_CASES:
                 case = scenario_case(name, speed, episodes=16)
                 row[f"eval/{name}_{speed:g}"] = rollout(case, self._as_act())["success_rate"]
         self.p.history.append(row)
