@@ -233,12 +233,13 @@ def test_a_real_time_run_succeeds(tmp_path):
 def test_agents_fly_an_exported_actor_file_and_the_recording_carries_it(tmp_path):
     import torch
 
+    from agents.env import observation_size
     from agents.export import export_actor
     from agents.networks import Actor
 
     torch.manual_seed(0)
     policy = tmp_path / "actor.npz"
-    export_actor(Actor(12), policy)
+    export_actor(Actor(observation_size(2)), policy)
     text = QUICK.read_text().replace('policy = "builtin:pace"', f'policy = "{policy}"')
     text = text.replace("duration_s = 60.0", "duration_s = 15.0")
     scenario = tmp_path / "actor3.toml"
