@@ -53,14 +53,14 @@ class Stage:
 
 
 PAPER_CURRICULUM = (
-    Stage(50.0, 1, 10_000, speed_range=(2.0, 6.0)),
-    Stage(20.0, 1, 20_000, speed_range=(2.0, 6.0)),
-    Stage(10.0, 2, 60_000, speed_range=(2.0, 6.0)),
-    Stage(5.0, 2, 80_000, lr_scale=0.5, noise_scale=0.6),
-    Stage(2.0, 2, 250_000, lr_scale=0.3, noise_scale=0.5),
+    Stage(50.0, 1, 10_000),
+    Stage(20.0, 1, 10_000),
+    Stage(10.0, 2, 20_000),
+    Stage(5.0, 2, 20_000, lr_scale=0.7, noise_scale=0.8),
+    Stage(2.0, 2, 60_000, lr_scale=0.5, noise_scale=0.6),
 )
-"""Goal radius 50 m -> 2 m and 1-D -> 2-D, as in the paper; the first stages at middle speeds
-(2-6 m/s), the last two over the whole range; later stages learn and explore less."""
+"""Goal radius 50 m -> 2 m and 1-D -> 2-D, as in the paper, over the whole speed range; later
+stages learn and explore less. 120k transitions at most, about 17 minutes here."""
 
 
 STOP_CASES = (("training", 1.0), ("high_speed", 12.0), ("triangle_6", 4.0), ("line_10", 4.0), ("swarm_50", 4.0))
@@ -100,18 +100,19 @@ class TrainConfig:
     """Progress reward ``shaping * (d - d') / (max_speed * period)``: about ``shaping`` per
     decision at full speed towards the target (potential-based in the limit gamma -> 1, Ng et
     al. 1999, so it hardly changes eq. 8's optimal policy). 0: eq. 8 alone."""
-    goal_bonus: Literal["absorbing", "per_step", "on_entry"] = "absorbing"
+    goal_bonus: Literal["on_entry", "absorbing", "per_step"] = "on_entry"
     """How the learner is paid eq. 8's ``r_goal``. ``per_step`` as eq. 8 says, every decision
     in the goal. But then an agent waiting in its goal collects a stream worth r_goal / (1 -
     gamma) = 500, more than the swarm bonus (100) that ends it: the learned swarm avoids
     completing (docs/results.md). ``absorbing``: per step, and the swarm goal counts as an
     absorbing state that keeps paying it (its terminal step adds r_goal gamma / (1 - gamma)
     per agent), so completing is never worse than waiting. ``on_entry``: once on entering the
-    goal, taken back on leaving it (no reason left to stay in but the swarm bonus)."""
+    goal, taken back on leaving it, so that only the swarm bonus pays for staying: with
+    symmetry, the one that reached the targets first (docs/results.md)."""
     gamma: float = 0.98
     """Discount per decision. 0.98 (a horizon of about 5 s): on the 5 m stage at 1-12 m/s, 0.95
     learned nothing in 75k transitions where 0.98 reached 60 % (docs/results.md)."""
-    symmetry: bool = False
+    symmetry: bool = True
     """Show each replay sample in a random one of the square's 8 frames (rotations and
     reflections, ``agents.symmetry``): 8 times the data for the same flights."""
     n_step: int = 1
@@ -144,6 +145,8 @@ class TrainConfig:
     """A stage is mastered when its evaluation success rate reaches this."""
     stop_at: float = 0.95
     """Early stop: the last stage's success rate, and each of ``STOP_CASES``."""
+    stop_episodes: int = 16
+    """Episodes of each of ``STOP_CASES`` (evaluated once the last stage reaches ``stop_at``)."""
     threads: int = 1
     """torch threads. One is as fast for these small layers (6.5 against 6.8 ms per update
     here), and two runs then fit two cores: with two threads beside another busy process an
@@ -164,10 +167,13 @@ class TrainConfig:
         return replace(cls(**data), **overrides)
 
     def stage_plan(self) -> tuple[Stage, ...]:
+        """The stages to run: without the curriculum, the last stage's task for the whole
+        budget, learning and exploring as a fresh learner does in the first stage."""
         if self.curriculum:
             return self.stages
-        last = self.stages[-1]
-        return (replace(last, max_env_steps=sum(s.max_env_steps for s in self.stages)),)
+        first, last = self.stages[0], self.stages[-1]
+        return (replace(last, max_env_steps=sum(s.max_env_steps for s in self.stages), lr_scale=first.lr_scale,
+                        noise_scale=first.noise_scale),)
 
 
 @dataclass
@@ -318,19 +324,20 @@ class Trainer:
         row = {"charts/transitions": self.p.transitions, "charts/stage": self.p.stage,
                "charts/wall_s": round(self.p.wall_s, 1), "charts/episodes": self.p.episodes,
                "charts/noise": self._noise(), "charts/episode_return": float(np.mean(returns)) if returns else None,
-               "eval/success_rate": rollout(stage_case, self._as_act(), seed)["success_rate"], **losses}
+               "eval/success_rate": rollout(stage_case, self._as_act(c.agents), seed)["success_rate"], **losses}
         if self.p.stage == len(self.plan) - 1 and row["eval/success_rate"] >= c.stop_at:
             for name, speed in STOP_CASES:
-                case = scenario_case(name, speed, episodes=16)
-                row[f"eval/{name}_{speed:g}"] = rollout(case, self._as_act())["success_rate"]
+                case = scenario_case(name, speed, episodes=c.stop_episodes)
+                if c.algorithm == "maddpg" or case.env.agents == c.agents:  # one DDPG actor flies N = agents only
+                    row[f"eval/{name}_{speed:g}"] = rollout(case, self._as_act(case.env.agents))["success_rate"]
         self.p.history.append(row)
         self.log.write(self.p.history)
         self.bar.set_postfix(stage=self.p.stage, success=f"{row['eval/success_rate']:.2f}")
 
-    def _as_act(self) -> Act:
-        """The current actor as an ``evaluate.Act``: from the agents' ``Observation``, through
-        the exported actor's input layout, as the agent process would fly it."""
-        n = self.c.agents
+    def _as_act(self, n: int) -> Act:
+        """The current actor as an ``evaluate.Act`` for swarms of ``n``: from the agents'
+        ``Observation``, through the exported actor's input layout, as the agent process would
+        fly it."""
 
         def act(obs: Observation, speeds: np.ndarray) -> np.ndarray:
             vec = observation_vector(obs, speeds, OFFSET_SCALE_M)

@@ -28,7 +28,7 @@ from agents.observation import observe
 from agents.policy import ActorPolicy, load_policy
 from agents.replay import NStep
 from agents.symmetry import D4, Frames, vector_layout
-from agents.train import Stage, TrainConfig, Trainer
+from agents.train import STOP_CASES, Stage, TrainConfig, Trainer
 from harness.errors import ConfigError
 
 OBS = observation_size(2)
@@ -243,6 +243,14 @@ def test_the_goal_bonus_makes_completing_worth_at_least_waiting_in_the_goal(tmp_
     waiting = r_goal * gamma / (1 - gamma)  # all in goal: the swarm goal, terminal
     np.testing.assert_allclose(paid("absorbing"), [r_goal + waiting, r_goal + waiting, 0.0, 0.0])
     np.testing.assert_allclose(paid("on_entry"), [r_goal, 0.0, -r_goal, 0.0])
+
+
+def test_the_early_stop_flies_the_issue_s_target_scenarios(tmp_path):
+    config = tiny_config(tmp_path, curriculum=False, stop_at=0.0, stop_episodes=1)
+    trainer = Trainer(config, progress_bar=False)
+    trainer.run()
+    assert trainer.p.done and len(trainer.p.history) == 1  # stop_at 0: done at the first evaluation
+    assert {f"eval/{name}_{speed:g}" for name, speed in STOP_CASES} <= set(trainer.p.history[0])
 
 
 def test_the_comparison_variants_and_options_train(tmp_path):
