@@ -1,6 +1,7 @@
 """Wall-clock to the success targets: ``swarm train`` with the default config and seed, on this
-machine, until its early stop (the last curriculum stage, the paper's training scenario at 1 m/s
-and high_speed at 12 m/s all at >= 95 % success), or a finished run's ``metrics.csv`` re-read.
+machine, until its early stop (the last curriculum stage and every one of ``agents.train.STOP_CASES``
+at >= ``stop_at`` success: the paper's 3-agent scenarios at 1 and 12 m/s and the 6-, 10- and
+50-agent formations), or a finished run's ``metrics.csv`` re-read.
 The baseline is the issue's goal, 30 minutes; the ratio is goal / measured (above 1 is faster).
 
     python bench/bench_train.py [--out-dir DIR] [--metrics runs/train/navigation/metrics.csv]
@@ -26,10 +27,12 @@ def main() -> None:
         trainer.run()
         args.metrics = trainer.out / "metrics.csv"
     from agents.plots import read_metrics
+    from agents.train import STOP_CASES, TrainConfig
 
     rows = read_metrics(args.metrics)
     last = rows[-1]
-    reached = all(last.get(k, 0.0) >= 0.95 for k in ("eval/success_rate", "eval/training_1", "eval/high_speed_12"))
+    keys = ["eval/success_rate"] + [f"eval/{name}_{speed:g}" for name, speed in STOP_CASES]
+    reached = all(last.get(k, 0.0) >= TrainConfig.stop_at for k in keys)
     wall = last["charts/wall_s"]
     print(f"transitions {last['charts/transitions']:.0f}, stage {last['charts/stage']:.0f}, wall {wall / 60:.1f} min, "
           f"targets {'reached' if reached else 'NOT reached'}; goal {GOAL_S / 60:.0f} min: ratio {GOAL_S / wall:.2f}x")

@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -251,6 +252,13 @@ def test_the_early_stop_flies_the_issue_s_target_scenarios(tmp_path):
     trainer.run()
     assert trainer.p.done and len(trainer.p.history) == 1  # stop_at 0: done at the first evaluation
     assert {f"eval/{name}_{speed:g}" for name, speed in STOP_CASES} <= set(trainer.p.history[0])
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "agents" / "configs").glob("*.toml")),
+                         ids=lambda p: p.stem)
+def test_the_comparison_configs_parse_and_name_their_variant(path):
+    config = TrainConfig.from_toml(path)
+    assert config.name == path.stem and config != replace(TrainConfig(), name=path.stem)
 
 
 def test_the_comparison_variants_and_options_train(tmp_path):
