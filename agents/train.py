@@ -138,6 +138,10 @@ class TrainConfig:
     noise_start: float = 0.4
     noise_end: float = 0.05
     """Gaussian exploration noise (normalized action units), annealed linearly within a stage."""
+    noise_correlation_s: float = 1.0
+    """Correlation time of the noise (a unit AR(1) process per agent and axis, as DDPG's
+    Ornstein-Uhlenbeck noise): the vehicle's velocity answers within about a second, so noise
+    that is new every 0.1 s decision hardly moves it. 0: white noise."""
     eval_every: int = 5_000
     """Transitions between evaluations."""
     eval_episodes: int = 32
@@ -211,6 +215,8 @@ class Trainer:
         self.frames = Frames(obs=observation_layout(self.env.config.neighbours), state=STATE_LAYOUT,
                              action=vector_layout("action", 1)) if config.symmetry else None
         self.rng = np.random.default_rng(config.seed + 1)
+        self._ar = np.zeros(0)
+        """The exploration noise's AR(1) state, (E, N, 2)."""
         self.p = Progress()
         if resume and (self.out / "checkpoint.pt").exists():
             self._load()
@@ -289,14 +295,19 @@ class Trainer:
         return c.reward_scale * reward + c.shaping * progress
 
     def _explore(self, obs: np.ndarray, state: np.ndarray) -> np.ndarray:
-        """(E, N, 2) normalized actions: random before learning starts, then actor + noise."""
+        """(E, N, 2) normalized actions: the noise alone (at scale 1) before learning starts,
+        then actor + noise."""
         c = self.c
         shape = obs.shape[:2] + (2,)
+        rho = math.exp(-self.env.config.period_s / c.noise_correlation_s) if c.noise_correlation_s > 0 else 0.0
+        if self._ar.shape != shape:
+            self._ar = self.rng.standard_normal(shape)
+        self._ar = rho * self._ar + math.sqrt(1.0 - rho * rho) * self.rng.standard_normal(shape)
         if self.buffer.size < c.learning_starts:
-            return self.rng.uniform(-1, 1, shape)
+            return np.clip(self._ar, -1.0, 1.0)
         a = self.learner.act(torch.as_tensor(obs, dtype=torch.float32),
                              torch.as_tensor(_rows(state, c.agents), dtype=torch.float32)).numpy()
-        return np.clip(a + self._noise() * self.rng.standard_normal(shape), -1.0, 1.0)
+        return np.clip(a + self._noise() * self._ar, -1.0, 1.0)
 
     def _noise(self) -> float:
         c, s = self.c, self.stage

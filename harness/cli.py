@@ -43,7 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(func=_train)
     evaluate = sub.add_parser("eval", help="fly the paper's and random scenarios in the batched environment")
-    evaluate.add_argument("--policy", default="builtin:pace", help="an exported actor file or builtin:NAME")
+    evaluate.add_argument("--policy", help="an exported actor file, bundled:NAME or builtin:NAME (default: the "
+                                           "agents' default, bundled:navigation)")
     evaluate.add_argument("--json", type=Path, help="also write the rows here")
     evaluate.add_argument("--episodes", type=int, default=32, help="episodes per row (default 32)")
     evaluate.add_argument("--only", help="rows whose scenario name contains this (e.g. 'training' or 'N=3')")
@@ -99,6 +100,9 @@ def _eval(args: argparse.Namespace) -> int:
     from agents.evaluate import evaluate, format_table, policy_act, standard_cases
     from harness.errors import ConfigError
 
+    from agents.policies import default_policy
+
+    args.policy = args.policy or default_policy()
     try:
         act = policy_act(args.policy)
     except ConfigError as exc:
@@ -110,8 +114,7 @@ def _eval(args: argparse.Namespace) -> int:
         return 2
     print(f"policy: {args.policy}")
     rows = evaluate(act, cases, seed=args.seed, progress=lambda r: print(format_table([r]).splitlines()[-1],
-                                                                          flush=True))
-    print()
+                                                                          file=sys.stderr, flush=True))
     print(format_table(rows))
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
