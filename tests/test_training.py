@@ -261,6 +261,17 @@ def test_the_comparison_configs_parse_and_name_their_variant(path):
     assert config.name == path.stem and config != replace(TrainConfig(), name=path.stem)
 
 
+@pytest.mark.parametrize("correlation_s", [0.0, 1.0])
+def test_exploration_noise_is_correlated_over_its_correlation_time(tmp_path, correlation_s):
+    trainer = Trainer(tiny_config(tmp_path, noise_correlation_s=correlation_s), progress_bar=False)
+    obs, state = trainer.env.reset(), trainer.env.state()
+    noise = np.array([trainer._explore(obs, state) for _ in range(2000)])  # the warm-up: noise alone
+    x = noise.reshape(len(noise), -1)
+    lag1 = np.mean([np.corrcoef(x[:-1, j], x[1:, j])[0, 1] for j in range(x.shape[1])])
+    expected = np.exp(-trainer.env.config.period_s / correlation_s) if correlation_s else 0.0
+    assert abs(lag1 - expected) < 0.05
+
+
 def test_the_comparison_variants_and_options_train(tmp_path):
     for kw in ({"algorithm": "ddpg"}, {"credit": "difference"}, {"curriculum": False},
                {"symmetry": True, "n_step": 3}):
