@@ -82,8 +82,10 @@ class TrainConfig:
     actor for the whole swarm (the paper's baseline; not exportable)."""
     credit: Literal["local", "difference"] = "local"
     """Each agent's reward: ``local`` eq. 8; ``difference`` the difference reward (paper's ref. 25)."""
-    curriculum: bool = True
-    """False: only the last stage, for the sum of all stages' budgets."""
+    curriculum: bool = False
+    """True: the ``stages`` in turn (the paper's curriculum); False: only the last stage's task,
+    for the sum of all stages' budgets. False by default: here the curriculum's stages learned
+    slower than the 2 m task from scratch (docs/results.md)."""
     stages: tuple[Stage, ...] = PAPER_CURRICULUM
     agents: int = 3
     envs: int = 8
@@ -115,13 +117,14 @@ class TrainConfig:
     symmetry: bool = True
     """Show each replay sample in a random one of the square's 8 frames (rotations and
     reflections, ``agents.symmetry``): 8 times the data for the same flights."""
-    n_step: int = 1
+    n_step: int = 3
     """Rewards summed per stored transition before bootstrapping (n-step returns): the
     vehicle's velocity answers an action several decisions later."""
     tau: float = 0.005
     """Polyak factor of the target networks."""
-    actor_lr: float = 3e-4
-    critic_lr: float = 1e-3
+    actor_lr: float = 1e-4
+    critic_lr: float = 3e-4
+    """With 3e-4 and 1e-3 success rose to 100 % and fell back to 20-40 % within 30k transitions."""
     grad_clip: float = 1.0
     target_noise: float = 0.1
     """Target policy smoothing (as in TD3): Gaussian noise on the target actor's actions."""

@@ -201,6 +201,7 @@ def test_agent_views_put_each_agent_first():
 
 
 def tiny_config(tmp_path, **kw) -> TrainConfig:
+    kw.setdefault("curriculum", True)
     return TrainConfig(out_dir=str(tmp_path), name="tiny", envs=4, hidden=16, batch_size=32, learning_starts=64,
                        buffer_size=5_000, eval_every=400, eval_episodes=2, episode_steps=40, size_m=40.0,
                        speed_range=(4.0, 12.0), stages=(Stage(50.0, 1, 400), Stage(2.0, 2, 400)), **kw)
