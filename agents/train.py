@@ -7,7 +7,10 @@ one is mastered, stop early when the last one is, checkpoint, and export the act
 
 Logs go to ``<out>/metrics.csv`` and TensorBoard (``<out>/tb``) under namespaced keys
 (``charts/``, ``loss/``, ``eval/``); ``<out>/checkpoint.pt`` (+ ``replay.npz``) resumes a run;
-``<out>/policy.npz`` is the exported actor; ``<out>/curve.png`` the training curve.
+``<out>/curve.png`` is the training curve. The actor is exported as ``<out>/best.npz`` whenever
+an evaluation of the target scenarios beats the best so far (its worst success rate, as
+stable-baselines3's EvalCallback keeps its best model), as ``<out>/last.npz`` at the end, and
+``<out>/policy.npz`` is the best one (the last one when the targets were never flown).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import csv
 import json
 import math
 import random
+import shutil
 import time
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -194,6 +198,8 @@ class Progress:
     wall_s: float = 0.0
     done: bool = False
     history: list[dict] = field(default_factory=list)
+    best_score: float = -1.0
+    """The best evaluation so far by ``_score`` (its actor is ``best.npz``)."""
 
 
 class Trainer:
@@ -345,6 +351,9 @@ class Trainer:
                 if c.algorithm == "maddpg" or case.env.agents == c.agents:  # one DDPG actor flies N = agents only
                     row[f"eval/{name}_{speed:g}"] = rollout(case, self._as_act(case.env.agents))["success_rate"]
         self.p.history.append(row)
+        if (score := _score(row)) is not None and score > self.p.best_score and c.algorithm == "maddpg":
+            self.p.best_score = score
+            export_actor(self.learner.actor, self.out / "best.npz", trained={**asdict(c), "result": row})
         self.log.write(self.p.history)
         self.bar.set_postfix(stage=self.p.stage, success=f"{row['eval/success_rate']:.2f}")
 
@@ -406,8 +415,18 @@ class Trainer:
         plot_curve(self.out / "metrics.csv", self.out / "curve.png", title=self.c.name)
         path = self.out / "policy.npz"
         if self.c.algorithm == "maddpg":
-            export_actor(self.learner.actor, path, trained={**asdict(self.c), "result": self.p.history[-1]})
+            export_actor(self.learner.actor, self.out / "last.npz",
+                         trained={**asdict(self.c), "result": self.p.history[-1]})
+            shutil.copyfile(self.out / ("best.npz" if (self.out / "best.npz").exists() else "last.npz"), path)
         return path
+
+
+def _score(row: dict) -> float | None:
+    """An evaluation's worst success rate over the last stage and ``STOP_CASES``; None when
+    the cases were not flown (the last stage was not mastered)."""
+    keys = [f"eval/{name}_{speed:g}" for name, speed in STOP_CASES]
+    flown = [row[k] for k in keys if k in row]
+    return min([row["eval/success_rate"]] + flown) if flown else None
 
 
 FRAME_FIELDS = {"obs": "obs", "next_obs": "obs", "state": "state", "next_state": "state", "action": "action"}

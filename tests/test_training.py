@@ -253,6 +253,8 @@ def test_the_early_stop_flies_the_issue_s_target_scenarios(tmp_path):
     trainer.run()
     assert trainer.p.done and len(trainer.p.history) == 1  # stop_at 0: done at the first evaluation
     assert {f"eval/{name}_{speed:g}" for name, speed in STOP_CASES} <= set(trainer.p.history[0])
+    out = tmp_path / "tiny"
+    assert (out / "policy.npz").read_bytes() == (out / "best.npz").read_bytes()  # the evaluated actor ships
 
 
 @pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "agents" / "configs").glob("*.toml")),
