@@ -71,7 +71,7 @@ def test_bundled_cases_match_the_paper() -> None:
 def test_minimal_scenario_gets_the_defaults() -> None:
     s = parse_scenario(MINIMAL)
     assert s.seed == 0 and s.clock == "lockstep" and s.goal_radius_m == 2.0
-    assert s.agents.policy == "builtin:pace" and s.agents.neighbours == 2 and s.agents.decision_hz == 10.0
+    assert s.agents.policy == "bundled:navigation" and s.agents.neighbours == 2 and s.agents.decision_hz == 10.0
     assert s.vehicles[0].persona == "px4" and s.environment.altitude_m == 10.0
 
 
