@@ -30,13 +30,15 @@ def main() -> None:
     from agents.train import STOP_CASES, TrainConfig
 
     rows = read_metrics(args.metrics)
-    last = rows[-1]
     keys = ["eval/success_rate"] + [f"eval/{name}_{speed:g}" for name, speed in STOP_CASES]
-    reached = all(last.get(k, 0.0) >= TrainConfig.stop_at for k in keys)
-    wall = last["charts/wall_s"]
-    print(f"transitions {last['charts/transitions']:.0f}, stage {last['charts/stage']:.0f}, wall {wall / 60:.1f} min, "
-          f"targets {'reached' if reached else 'NOT reached'}; goal {GOAL_S / 60:.0f} min: ratio {GOAL_S / wall:.2f}x")
-
+    reached = [r for r in rows if all(r.get(k, 0.0) >= TrainConfig.stop_at for k in keys)]
+    row = reached[0] if reached else max(rows, key=lambda r: min(r.get(k, 0.0) for k in keys))
+    wall = row["charts/wall_s"]
+    worst = min(row.get(k, 0.0) for k in keys)
+    verdict = "targets reached" if reached else "targets NOT reached; best evaluation"
+    print(f"{verdict} at {row['charts/transitions']:.0f} "
+          f"transitions, {wall / 60:.1f} min (worst target {worst:.0%}); goal {GOAL_S / 60:.0f} min: "
+          f"ratio {GOAL_S / wall:.2f}x; the run's total {rows[-1]['charts/wall_s'] / 60:.1f} min")
 
 if __name__ == "__main__":
     main()
