@@ -307,16 +307,21 @@ class Trainer:
         """(E, N, 2) normalized actions: the noise alone (at scale 1) before learning starts,
         then actor + noise."""
         c = self.c
-        shape = obs.shape[:2] + (2,)
-        rho = math.exp(-self.env.config.period_s / c.noise_correlation_s) if c.noise_correlation_s > 0 else 0.0
+        unit = self._unit_noise(obs.shape[:2] + (2,))
+        if self.buffer.size < c.learning_starts:
+            return np.clip(unit, -1.0, 1.0)
+        a = self.learner.act(torch.as_tensor(obs, dtype=torch.float32),
+                             torch.as_tensor(_rows(state, c.agents), dtype=torch.float32)).numpy()
+        return np.clip(a + self._noise() * unit, -1.0, 1.0)
+
+    def _unit_noise(self, shape: tuple[int, ...]) -> np.ndarray:
+        """The next step of the unit-variance AR(1) noise with ``noise_correlation_s``."""
+        tc = self.c.noise_correlation_s
+        rho = math.exp(-self.env.config.period_s / tc) if tc > 0 else 0.0
         if self._ar.shape != shape:
             self._ar = self.rng.standard_normal(shape)
         self._ar = rho * self._ar + math.sqrt(1.0 - rho * rho) * self.rng.standard_normal(shape)
-        if self.buffer.size < c.learning_starts:
-            return np.clip(self._ar, -1.0, 1.0)
-        a = self.learner.act(torch.as_tensor(obs, dtype=torch.float32),
-                             torch.as_tensor(_rows(state, c.agents), dtype=torch.float32)).numpy()
-        return np.clip(a + self._noise() * self._ar, -1.0, 1.0)
+        return self._ar
 
     def _noise(self) -> float:
         c, s = self.c, self.stage
