@@ -15,7 +15,9 @@ from agents.env import STATE_FEATURES, EnvConfig, SwarmNavigation
 
 
 class SwarmParallelEnv(ParallelEnv):
-    """Agents ``uav_0`` ... ``uav_{N-1}``; actions are north/east velocities in m/s."""
+    """Agents ``uav_0`` ... ``uav_{N-1}``; actions are north/east velocities in m/s, bounded by
+    the highest maximum speed an episode can draw (each episode's own, which the agents observe,
+    limits them further)."""
 
     metadata = {"name": "swarm_navigation_v0", "render_modes": []}
 
@@ -26,7 +28,7 @@ class SwarmParallelEnv(ParallelEnv):
         self._env = SwarmNavigation(self.config)
         dim = self._env.observations().shape[-1]
         self._observation_space = spaces.Box(-np.inf, np.inf, (dim,), np.float32)
-        speed = self.config.max_speed
+        speed = self.config.speed_range[1] if self.config.speed_range else self.config.max_speed
         self._action_space = spaces.Box(-speed, speed, (2,), np.float32)
         self.state_space = spaces.Box(-np.inf, np.inf, (STATE_FEATURES * self.config.agents,), np.float32)
 

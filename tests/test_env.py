@@ -25,6 +25,9 @@ def test_the_parallel_env_passes_pettingzoos_api_test():
     parallel_api_test(env, num_cycles=300)
     env.reset(seed=3)
     assert env.state().shape == env.state_space.shape
+    varied = SwarmParallelEnv(EnvConfig(max_steps=60, speed_range=(1.0, 12.0)))
+    assert varied.action_space("uav_0").high.tolist() == [12.0, 12.0]  # the fastest episode's range
+    parallel_api_test(varied, num_cycles=100)
 
 
 def line(*points):
