@@ -83,6 +83,10 @@ class NStep:
         self.n, self.gamma = n, gamma
         self.window: deque[_Start] = deque()
 
+    def clear(self) -> None:
+        """Drop the transitions not yet complete (the environments were all reset)."""
+        self.window.clear()
+
     def push(self, *, obs: np.ndarray, state: np.ndarray, action: np.ndarray, reward: np.ndarray,
              next_obs: np.ndarray, next_state: np.ndarray, terminated: np.ndarray,
              ended: np.ndarray) -> dict[str, np.ndarray]:

@@ -88,8 +88,8 @@ class TrainConfig:
     """Each agent's reward: ``local`` eq. 8; ``difference`` the difference reward (paper's ref. 25)."""
     curriculum: bool = False
     """True: the ``stages`` in turn (the paper's curriculum); False: only the last stage's task,
-    for the sum of all stages' budgets. False by default: here the curriculum's stages learned
-    slower than the 2 m task from scratch (docs/results.md)."""
+    for the sum of all stages' budgets. False by default: on an equal budget here, the
+    curriculum's stages were never mastered where the 2 m task from scratch was (docs/results.md)."""
     stages: tuple[Stage, ...] = PAPER_CURRICULUM
     agents: int = 3
     envs: int = 8
@@ -273,6 +273,7 @@ class Trainer:
                 returns = []
                 if self._advance():
                     obs, state = self.env.reset(), self.env.state()
+                    self.n_step.clear()  # what was open belongs to the previous stage's episodes
                     ep_return[:] = 0.0
                 self._save()
         self.bar.close()
