@@ -16,8 +16,6 @@ import numpy as np
 import torch
 
 FIELDS = ("obs", "state", "action", "reward", "next_obs", "next_state", "discount")
-START_FIELDS = ("obs", "state", "action")
-"""What a transition takes from the step it starts at; the others come from where it ends."""
 
 
 class ReplayBuffer:
@@ -62,7 +60,8 @@ class _Start:
     """A transition begun ``steps`` steps ago in each of E environments, not yet stored."""
 
     fields: dict[str, np.ndarray]
-    """``START_FIELDS``, (E, ...) each."""
+    """``obs``, ``state`` and ``action`` of the step it starts at, (E, ...) each; the other
+    fields come from where it ends."""
     reward: np.ndarray
     """(E, N) discounted sum of the rewards so far."""
     discount: np.ndarray

@@ -19,20 +19,18 @@ D4 = torch.tensor([
 """(8, 2, 2) matrices acting on (north, east) column vectors."""
 
 
-def pairs(layout: tuple[str, ...]) -> tuple[list[int], list[int], list[int]]:
+def pairs(layout: tuple[str, ...]) -> tuple[list[int], list[int]]:
     """Columns of the north and east components of each vector in ``layout`` (names ending in
-    ``_n`` and ``_e``), and the scalar columns."""
+    ``_n`` and ``_e``); the other columns are scalars, which no frame changes."""
     north = [i for i, name in enumerate(layout) if name.endswith("_n")]
-    east = [layout.index(layout[i][:-2] + "_e") for i in north]
-    scalars = [i for i in range(len(layout)) if i not in north and i not in east]
-    return north, east, scalars
+    return north, [layout.index(layout[i][:-2] + "_e") for i in north]
 
 
 class Frames:
     """Applies one D4 element per sample to the vector columns of named layouts."""
 
     def __init__(self, **layouts: tuple[str, ...]) -> None:
-        self.columns = {k: pairs(v)[:2] for k, v in layouts.items()}
+        self.columns = {k: pairs(v) for k, v in layouts.items()}
 
     def apply(self, x: torch.Tensor, layout: str, m: torch.Tensor) -> torch.Tensor:
         """x (B, ..., D) in ``layout``; m (B, 2, 2) -> the transformed copy."""
