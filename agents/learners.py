@@ -11,6 +11,11 @@ shared actor is what lets a policy trained with 3 agents fly 50). Agent i's crit
 global state and every action from its own point of view: its own rows first, then the others'
 in index order. The actor of agent i is improved through Q_i with the other agents' actions
 taken from the buffer, as in MADDPG.
+
+Both learners can use TD3's two stabilizers (Fujimoto et al. 2018) besides its target policy
+smoothing: ``critics = 2`` learns twin critics and bootstraps from the smaller of their target
+values (clipped double Q-learning, against the critic's overestimation), and ``policy_delay``
+updates the actor and the target networks once per that many critic updates.
 """
 
 from __future__ import annotations
@@ -42,6 +47,10 @@ class LearnerConfig:
     target_noise: float
     """Target policy smoothing (TD3): noise on the target actions, normalized units."""
     preactivation_penalty: float
+    critics: int = 1
+    """1: the paper's critic; 2: twin critics, the target from the smaller (TD3)."""
+    policy_delay: int = 1
+    """Critic updates per actor (and target network) update (TD3: 2)."""
 
 
 def agent_views(n: int) -> torch.Tensor:
@@ -59,12 +68,15 @@ class MADDPG:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, fused=True)
         self.views = agent_views(c.agents)
+        self.updates = 0
+        self._actor_loss = float("nan")
 
     @staticmethod
     def _networks(c: LearnerConfig) -> tuple[Actor, Critic]:
         """The per-agent actor; the critic reads every observation and state row and action."""
         n = c.agents
-        return Actor(c.obs_dim, c.hidden), Critic(n * (c.state_dim + c.obs_dim), n * ACTION_DIM, c.hidden)
+        return Actor(c.obs_dim, c.hidden), Critic(n * (c.state_dim + c.obs_dim), n * ACTION_DIM, c.hidden,
+                                                  members=c.critics)
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, state: torch.Tensor | None) -> torch.Tensor:
@@ -75,41 +87,56 @@ class MADDPG:
     def _q(self, critic: Critic, state: torch.Tensor, obs: torch.Tensor, action: torch.Tensor,
            agent: torch.Tensor) -> torch.Tensor:
         """Q of ``agent`` (B,) from its own view of the global state (B, N, S), every agent's
-        observation (B, N, D) and the joint action (B, N, 2) -> (B,)."""
+        observation (B, N, D) and the joint action (B, N, 2) -> (members, B)."""
         b = state.shape[0]
         view = self.views[agent]  # (B, N): the agent first, then the others
         rows = torch.arange(b)[:, None]
         x = torch.cat([obs[rows, view].reshape(b, -1), state[rows, view].reshape(b, -1)], dim=1)
-        return critic(x, action[rows, view].reshape(b, -1)).squeeze(-1)
+        return critic(x, action[rows, view].reshape(b, -1))
 
     def update(self, batch: Batch) -> dict[str, float]:
-        """One critic and one actor step. Each sampled transition is seen by one of its agents,
-        drawn at random: N times fewer critic passes than judging it from every view."""
+        """One critic step, and every ``policy_delay``-th time an actor step and the targets.
+        Each sampled transition is seen by one of its agents, drawn at random: N times fewer
+        critic passes than judging it from every view."""
         c, n = self.c, self.c.agents
         b = batch["obs"].shape[0]
         agent = torch.randint(0, n, (b,))
         rows = torch.arange(b)
         with torch.no_grad():
-            next_a = self.actor_target(batch["next_obs"])  # (B, N, 2)
-            smoothing = (c.target_noise * torch.randn_like(next_a)).clamp(-2 * c.target_noise, 2 * c.target_noise)
-            next_a = (next_a + smoothing).clamp(-1.0, 1.0)
+            next_a = self._smoothed(self.actor_target(batch["next_obs"]))  # (B, N, 2)
             q_next = self._q(self.critic_target, batch["next_state"], batch["next_obs"], next_a, agent)
-            y = batch["reward"][rows, agent] + batch["discount"] * q_next
+            y = batch["reward"][rows, agent] + batch["discount"] * q_next.min(dim=0).values
         q = self._q(self.critic, batch["state"], batch["obs"], batch["action"], agent)
-        critic_loss = F.mse_loss(q, y)
+        critic_loss = _critic_loss(q, y)
         _step(self.critic_opt, critic_loss, self.critic, c.grad_clip)
+        if self._actor_due():
+            pre = self.actor.preactivation(batch["obs"][rows, agent])  # (B, 2)
+            mine = torch.nn.functional.one_hot(agent, n).bool()[:, :, None]
+            joint = torch.where(mine, torch.tanh(pre)[:, None], batch["action"])  # the agent's action from the actor
+            actor_loss = -self._q(self.critic, batch["state"], batch["obs"], joint, agent)[0].mean() \
+                + c.preactivation_penalty * pre.pow(2).mean()
+            self._improve_actor(actor_loss)
+        return self._metrics(critic_loss, q)
 
-        pre = self.actor.preactivation(batch["obs"][rows, agent])  # (B, 2)
-        own = torch.tanh(pre)
-        mine = torch.nn.functional.one_hot(agent, n).bool()[:, :, None]
-        joint = torch.where(mine, own[:, None], batch["action"])  # the agent's action from the actor
-        actor_loss = -self._q(self.critic, batch["state"], batch["obs"], joint, agent).mean() \
-            + c.preactivation_penalty * pre.pow(2).mean()
-        _step(self.actor_opt, actor_loss, self.actor, c.grad_clip)
+    def _smoothed(self, action: torch.Tensor) -> torch.Tensor:
+        """Target policy smoothing: clipped Gaussian noise on the target actor's actions."""
+        sigma = self.c.target_noise
+        return (action + (sigma * torch.randn_like(action)).clamp(-2 * sigma, 2 * sigma)).clamp(-1.0, 1.0)
 
-        soft_update(self.actor_target, self.actor, c.tau)
-        soft_update(self.critic_target, self.critic, c.tau)
-        return {"loss/critic": critic_loss.item(), "loss/actor": actor_loss.item(), "q/mean": q.mean().item()}
+    def _actor_due(self) -> bool:
+        self.updates += 1
+        return self.updates % self.c.policy_delay == 0
+
+    def _improve_actor(self, actor_loss: torch.Tensor) -> None:
+        """An actor step, then the target networks follow."""
+        _step(self.actor_opt, actor_loss, self.actor, self.c.grad_clip)
+        soft_update(self.actor_target, self.actor, self.c.tau)
+        soft_update(self.critic_target, self.critic, self.c.tau)
+        self._actor_loss = actor_loss.item()
+
+    def _metrics(self, critic_loss: torch.Tensor, q: torch.Tensor) -> dict[str, float]:
+        """The actor's loss is its latest (it is not computed at every update)."""
+        return {"loss/critic": critic_loss.item(), "loss/actor": self._actor_loss, "q/mean": q[0].mean().item()}
 
     def set_learning_rate(self, scale: float) -> None:
         _set_lr(self.actor_opt, self.c.actor_lr * scale)
@@ -137,22 +164,25 @@ class CentralDDPG(MADDPG):
         return self._joint_act(self.actor, obs)
 
     def update(self, batch: Batch) -> dict[str, float]:
-        c = self.c
-        team = batch["reward"].sum(dim=1, keepdim=True)
+        team = batch["reward"].sum(dim=1)
         with torch.no_grad():
-            q_next = self.critic_target(batch["next_state"].flatten(1),
-                                        self._joint_act(self.actor_target, batch["next_obs"]).flatten(1))
-            y = team + batch["discount"][:, None] * q_next
+            next_a = self._joint_act(self.actor_target, batch["next_obs"])
+            q_next = self.critic_target(batch["next_state"].flatten(1), next_a.flatten(1))
+            y = team + batch["discount"] * q_next.min(dim=0).values
         q = self.critic(batch["state"].flatten(1), batch["action"].flatten(1))
-        critic_loss = F.mse_loss(q, y)
-        _step(self.critic_opt, critic_loss, self.critic, c.grad_clip)
-        pre = self.actor.preactivation(batch["obs"].flatten(1))
-        actor_loss = -self.critic(batch["state"].flatten(1), torch.tanh(pre)).mean() \
-            + c.preactivation_penalty * pre.pow(2).mean()
-        _step(self.actor_opt, actor_loss, self.actor, c.grad_clip)
-        soft_update(self.actor_target, self.actor, c.tau)
-        soft_update(self.critic_target, self.critic, c.tau)
-        return {"loss/critic": critic_loss.item(), "loss/actor": actor_loss.item(), "q/mean": q.mean().item()}
+        critic_loss = _critic_loss(q, y)
+        _step(self.critic_opt, critic_loss, self.critic, self.c.grad_clip)
+        if self._actor_due():
+            pre = self.actor.preactivation(batch["obs"].flatten(1))
+            actor_loss = -self.critic(batch["state"].flatten(1), torch.tanh(pre))[0].mean() \
+                + self.c.preactivation_penalty * pre.pow(2).mean()
+            self._improve_actor(actor_loss)
+        return self._metrics(critic_loss, q)
+
+
+def _critic_loss(q: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Mean squared TD error of every critic, q (members, B) against the targets y (B,)."""
+    return F.mse_loss(q, y.expand_as(q), reduction="sum") / y.numel()
 
 
 def _step(opt: torch.optim.Optimizer, loss: torch.Tensor, module: torch.nn.Module, clip: float) -> None:

@@ -132,6 +132,10 @@ class TrainConfig:
     grad_clip: float = 1.0
     target_noise: float = 0.1
     """Target policy smoothing (as in TD3): Gaussian noise on the target actor's actions."""
+    critics: int = 1
+    """1: the paper's critic; 2: twin critics and clipped double Q-learning (TD3)."""
+    policy_delay: int = 1
+    """Critic updates per actor and target-network update (TD3 uses 2)."""
     preactivation_penalty: float = 0.01
     """Weight of the actor's squared outputs before tanh in its loss, so that tanh does not
     saturate (a saturated actor stops learning)."""
@@ -214,7 +218,7 @@ class Trainer:
         obs_dim, state_dim = self.env.observations().shape[-1], self.env.state().shape[-1] // config.agents
         lc = LearnerConfig(config.agents, obs_dim, state_dim, config.hidden, config.tau,
                            config.actor_lr, config.critic_lr, config.grad_clip, config.target_noise,
-                           config.preactivation_penalty)
+                           config.preactivation_penalty, config.critics, config.policy_delay)
         self.learner = MADDPG(lc) if config.algorithm == "maddpg" else CentralDDPG(lc)
         n = config.agents
         shapes = {"obs": (n, obs_dim), "next_obs": (n, obs_dim), "state": (n, state_dim),

@@ -46,7 +46,18 @@ def test_the_networks_have_the_papers_shape():
     assert len(critic.state_path) == 14 and len(critic.action_path) == 2 and len(critic.joint) == 4
     out = actor(torch.randn(7, OBS))
     assert out.shape == (7, 2) and out.abs().max() <= 1
-    assert critic(torch.randn(7, 36), torch.randn(7, 6)).shape == (7, 1)
+    assert critic(torch.randn(7, 36), torch.randn(7, 6)).shape == (1, 7)
+
+
+def test_twin_critics_are_two_independent_critics_evaluated_together():
+    torch.manual_seed(0)
+    twin, single = Critic(36, 6, hidden=16, members=2), Critic(36, 6, hidden=16)
+    state, action = torch.randn(5, 36), torch.randn(5, 6)
+    both = twin(state, action)
+    assert both.shape == (2, 5) and not torch.allclose(both[0], both[1])
+    for k in range(2):
+        single.load_state_dict({name: w[k:k + 1] for name, w in twin.state_dict().items()})
+        torch.testing.assert_close(single(state, action)[0], both[k])
 
 
 def test_numpy_and_torch_actors_agree_to_1e_5(tmp_path):
@@ -125,21 +136,60 @@ def test_resetting_some_environments_leaves_the_others_observations_alone():
     np.testing.assert_array_equal(again[1], out.obs[1])
 
 
-@pytest.mark.parametrize("learner", [MADDPG, CentralDDPG])
-def test_an_update_moves_the_critic_towards_its_targets(learner):
+def _batch(b: int) -> dict[str, torch.Tensor]:
+    return {"obs": torch.randn(b, 3, 12), "next_obs": torch.randn(b, 3, 12), "state": torch.randn(b, 3, 12),
+            "next_state": torch.randn(b, 3, 12), "action": torch.rand(b, 3, 2) * 2 - 1,
+            "reward": torch.ones(b, 3), "discount": torch.zeros(b)}
+
+
+def _learner_config(critics: int = 1, policy_delay: int = 1) -> LearnerConfig:
+    return LearnerConfig(agents=3, obs_dim=12, state_dim=STATE_FEATURES, hidden=32, tau=0.01, actor_lr=1e-3,
+                         critic_lr=1e-3, grad_clip=10.0, target_noise=0.0, preactivation_penalty=0.01,
+                         critics=critics, policy_delay=policy_delay)
+
+
+@pytest.mark.parametrize("learner, critics, delay", [(MADDPG, 1, 1), (CentralDDPG, 1, 1), (MADDPG, 2, 2),
+                                                     (CentralDDPG, 2, 2)])
+def test_an_update_moves_the_critic_towards_its_targets(learner, critics, delay):
     torch.manual_seed(0)
-    c = LearnerConfig(agents=3, obs_dim=12, state_dim=STATE_FEATURES, hidden=32, tau=0.01, actor_lr=1e-3,
-                      critic_lr=1e-3, grad_clip=10.0, target_noise=0.0, preactivation_penalty=0.01)
-    lrn = learner(c)
+    lrn = learner(_learner_config(critics, delay))
     b = 64
-    batch = {"obs": torch.randn(b, 3, 12), "next_obs": torch.randn(b, 3, 12), "state": torch.randn(b, 3, 12),
-             "next_state": torch.randn(b, 3, 12), "action": torch.rand(b, 3, 2) * 2 - 1,
-             "reward": torch.ones(b, 3), "discount": torch.zeros(b)}
+    batch = _batch(b)
     first = lrn.update(batch)["loss/critic"]
     for _ in range(200):
         last = lrn.update(batch)["loss/critic"]
     assert last < 0.1 * first
     assert lrn.act(batch["obs"], batch["state"]).shape == (b, 3, 2)
+
+
+def test_a_policy_delay_moves_the_actor_and_the_targets_every_few_critic_updates():
+    torch.manual_seed(0)
+    lrn = MADDPG(_learner_config(critics=2, policy_delay=3))
+    batch = _batch(32)
+
+    def snapshot() -> list[torch.Tensor]:
+        return [p.detach().clone() for m in (lrn.actor, lrn.actor_target, lrn.critic_target) for p in m.parameters()]
+
+    before = snapshot()
+    for _ in range(2):
+        lrn.update(batch)
+    assert all(torch.equal(a, b) for a, b in zip(before, snapshot()))
+    lrn.update(batch)
+    assert all(not torch.equal(a, b) for a, b in zip(before, snapshot()))
+
+
+def test_twin_critics_bootstrap_from_the_smaller_target_value():
+    torch.manual_seed(0)
+    lrn = MADDPG(_learner_config(critics=2))
+    with torch.no_grad():  # constant critics: targets say 5 and 2, the critics 1 and 3
+        for net, values in ((lrn.critic_target, (5.0, 2.0)), (lrn.critic, (1.0, 3.0))):
+            net.head.weight.zero_()
+            net.head.bias.copy_(torch.tensor(values)[:, None, None])
+    batch = _batch(16)
+    batch["discount"] = torch.ones(16)
+    batch["reward"] = torch.zeros(16, 3)
+    # Each critic against min(5, 2) = 2: (1 - 2)^2 + (3 - 2)^2.
+    assert lrn.update(batch)["loss/critic"] == pytest.approx(2.0)
 
 
 def test_n_step_transitions_sum_rewards_and_stop_at_episode_ends():
