@@ -35,6 +35,12 @@ STATE_LAYOUT = ("position_n", "position_e", "velocity_n", "velocity_e", "target_
 STATE_FEATURES = len(STATE_LAYOUT)
 
 
+CROSSING_APPROACH_M = (15.0, 35.0)
+"""Crossing episodes: the distance of every start from the meeting point, drawn per episode."""
+CROSSING_BEYOND_M = (5.0, 35.0)
+"""Crossing episodes: each target's distance beyond the meeting point, drawn per agent."""
+
+
 @dataclass(frozen=True)
 class EnvConfig:
     """One batch of the task."""
@@ -73,6 +79,11 @@ class EnvConfig:
     """Closer than this (3-D, centre to centre) is a collision, as the harness scores it."""
     min_start_separation_m: float = 5.0
     """Random starts and targets are at least this far apart."""
+    crossing_fraction: float = 0.0
+    """Share of random 2-D episodes whose paths cross: every agent starts the same distance
+    from one random point and has its target beyond it on the same line, so that at equal
+    speeds they all arrive there together (the conflicts that random starts and targets in a
+    large area seldom make)."""
 
     def __post_init__(self) -> None:
         if self.agents < 1 or self.envs < 1 or self.neighbours < 0:
@@ -81,6 +92,8 @@ class EnvConfig:
             raise ValueError("max_speed, goal_radius_m and period_s must be > 0")
         if self.speed_range is not None and not 0 < self.speed_range[0] <= self.speed_range[1]:
             raise ValueError("speed_range must be (lo, hi) with 0 < lo <= hi")
+        if not 0.0 <= self.crossing_fraction <= 1.0:
+            raise ValueError("crossing_fraction must be in [0, 1]")
 
 
 @dataclass(frozen=True)
@@ -124,6 +137,8 @@ class SwarmNavigation:
         altitude. ``starts``/``targets``: (E, N, 2) north/east, random when None. Returns obs."""
         c = self.config
         m = np.ones(c.envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        if starts is None and targets is None and c.crossing_fraction > 0 and c.dims == 2:
+            starts, targets = self._random_episodes(m)
         starts = self._random_points(m) if starts is None else np.asarray(starts, dtype=float)
         targets = self._random_targets(m, starts) if targets is None else np.asarray(targets, dtype=float)
         if c.speed_range is not None:
@@ -158,6 +173,32 @@ class SwarmNavigation:
 
     def _random_targets(self, mask: FloatArray, starts: FloatArray) -> FloatArray:
         return self._random_points(mask, starts[..., EAST] if self.config.dims == 1 else None)
+
+    def _random_episodes(self, mask: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(E, N, 2) starts and targets: crossing ones in ``crossing_fraction`` of the masked
+        environments, independent random points in the others."""
+        crossing = mask & (self.rng.random(self.config.envs) < self.config.crossing_fraction)
+        starts = self._random_points(mask & ~crossing)
+        targets = self._random_targets(mask & ~crossing, starts)
+        for e in np.flatnonzero(crossing):
+            starts[e], targets[e] = self._crossing_paths()
+        return starts, targets
+
+    def _crossing_paths(self) -> tuple[FloatArray, FloatArray]:
+        """(N, 2) starts and targets of one episode whose straight paths meet at one point, the
+        starts all ``CROSSING_APPROACH_M`` from it; drawn again until every start and target lies
+        inside the area and they are ``min_start_separation_m`` apart."""
+        c = self.config
+        half = np.array(c.size_m) / 2 - min(c.goal_radius_m, c.min_start_separation_m)
+        while True:
+            meet = self.rng.uniform(-half, half) * 0.6
+            heading = self.rng.uniform(0.0, 2.0 * np.pi, c.agents)
+            way = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+            approach = self.rng.uniform(*CROSSING_APPROACH_M)
+            beyond = self.rng.uniform(*CROSSING_BEYOND_M, (c.agents, 1))
+            starts, targets = meet - approach * way, meet + beyond * way
+            if all(np.all(np.abs(p) <= half) and _separated(p, c.min_start_separation_m) for p in (starts, targets)):
+                return starts, targets
 
     # ------------------------------------------------------------------ stepping
     def step(self, action: FloatArray) -> Step:
@@ -278,6 +319,12 @@ grow with the square of the speed, so one policy for 1 to 12 m/s must know which
 OBS_LAYOUT = ("target_far_n", "target_far_e", "target_near_n", "target_near_e", "velocity_n", "velocity_e",
               "max_speed")
 NEIGHBOUR_LAYOUT = ("offset_n", "offset_e", "offset_near_n", "offset_near_e", "relvel_n", "relvel_e")
+
+
+def _separated(points: FloatArray, distance_m: float) -> bool:
+    """Whether the (N, 2) points are pairwise at least ``distance_m`` apart."""
+    gap = np.hypot(*(points[:, None] - points[None]).transpose(2, 0, 1))
+    return bool(np.all(gap[np.triu_indices(len(points), 1)] >= distance_m))
 
 
 def observation_layout(neighbours: int) -> tuple[str, ...]:

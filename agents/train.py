@@ -97,6 +97,9 @@ class TrainConfig:
     speed_range: tuple[float, float] = (1.0, 12.0)
     """Each episode's maximum speed is drawn log-uniformly from this, m/s."""
     size_m: float = 100.0
+    crossing_fraction: float = 0.0
+    """Share of training episodes (2-D stages) whose agents' paths all cross at one point at
+    the same time (``EnvConfig.crossing_fraction``); evaluations fly independent random ones."""
     episode_steps: int = 400
     """Training episodes are truncated after this many decisions (bootstrapped, not terminal)."""
     hidden: int = 64
@@ -288,12 +291,16 @@ class Trainer:
     def stage(self) -> Stage:
         return self.plan[self.p.stage]
 
-    def _make_env(self, stage: Stage, envs: int, seed: int, max_steps: int | None = None) -> SwarmNavigation:
+    def _make_env(self, stage: Stage, envs: int, seed: int, evaluation: bool = False) -> SwarmNavigation:
+        """The stage's task: for training with truncated episodes and crossing ones, for an
+        evaluation with episodes long enough at the slowest speed and independent random ones."""
         c = self.c
-        return SwarmNavigation(EnvConfig(agents=c.agents, envs=envs, size_m=(c.size_m, c.size_m),
-                                         speed_range=stage.speed_range or c.speed_range,
+        speeds = stage.speed_range or c.speed_range
+        return SwarmNavigation(EnvConfig(agents=c.agents, envs=envs, size_m=(c.size_m, c.size_m), speed_range=speeds,
                                          goal_radius_m=stage.goal_radius_m, dims=stage.dims,
-                                         max_steps=max_steps or c.episode_steps, credit=c.credit), seed=seed)
+                                         max_steps=_eval_steps(c.size_m, speeds[0]) if evaluation else c.episode_steps,
+                                         credit=c.credit, crossing_fraction=0.0 if evaluation else c.crossing_fraction),
+                               seed=seed)
 
     def _learner_reward(self, out, before: np.ndarray) -> np.ndarray:
         """(E, N) what the learner is paid for a step: eq. 8 (or the difference reward) with
@@ -348,8 +355,7 @@ class Trainer:
     def _evaluate(self, losses: dict[str, float], returns: list[float]) -> None:
         c = self.c
         seed = 10_000 + self.p.transitions
-        env = self._make_env(self.stage, c.eval_episodes, seed,
-                             max_steps=_eval_steps(c.size_m, (self.stage.speed_range or c.speed_range)[0]))
+        env = self._make_env(self.stage, c.eval_episodes, seed, evaluation=True)
         stage_case = Case(f"stage {self.p.stage}", env.config, None, None)
         row = {"charts/transitions": self.p.transitions, "charts/stage": self.p.stage,
                "charts/wall_s": round(self.p.wall_s, 1), "charts/episodes": self.p.episodes,

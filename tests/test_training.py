@@ -128,6 +128,33 @@ def test_one_dimensional_targets_lie_due_north_or_south_and_speeds_vary_per_epis
     assert env.state().shape == (50, 3 * STATE_FEATURES)
 
 
+def _meeting_residual(starts: np.ndarray, targets: np.ndarray) -> float:
+    """How far (m) the agents are from all reaching one point after the same distance along
+    their start -> target lines: least squares over the point and the distance."""
+    way = targets - starts
+    way /= np.linalg.norm(way, axis=-1, keepdims=True)
+    n = len(starts)
+    a = np.zeros((2 * n, 3))
+    a[:, :2] = np.tile(np.eye(2), (n, 1))
+    a[:, 2] = -way.reshape(-1)
+    _, residual, *_ = np.linalg.lstsq(a, starts.reshape(-1), rcond=None)
+    return float(np.sqrt(residual.sum()))
+
+
+def test_crossing_episodes_bring_every_agent_to_one_point_at_once():
+    env = SwarmNavigation(EnvConfig(agents=3, envs=40, crossing_fraction=0.5), seed=3)
+    env.reset()
+    starts = env.model.position_ned[..., :2]
+    residual = np.array([_meeting_residual(starts[e], env.target[e]) for e in range(40)])
+    crossing = residual < 1e-9
+    assert 10 <= crossing.sum() <= 30
+    assert residual[~crossing].min() > 0.1  # independent random points do not line up
+    for points in (starts, env.target):
+        gap = np.linalg.norm(points[:, :, None] - points[:, None], axis=-1)[:, *np.triu_indices(3, 1)]
+        assert gap.min() >= env.config.min_start_separation_m
+    assert np.abs(np.concatenate([starts, env.target])).max() <= 50.0
+
+
 def test_resetting_some_environments_leaves_the_others_observations_alone():
     env = SwarmNavigation(EnvConfig(agents=3, envs=2), seed=1)
     env.reset()
