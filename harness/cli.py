@@ -98,9 +98,8 @@ def _eval(args: argparse.Namespace) -> int:
     import json
 
     from agents.evaluate import evaluate, format_table, policy_act, standard_cases
-    from harness.errors import ConfigError
-
     from agents.policies import default_policy
+    from harness.errors import ConfigError
 
     args.policy = args.policy or default_policy()
     try:

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from vehicles import kernel
 from vehicles.model import Multirotor
 from vehicles.params import Disturbances, VehicleParams
 from vehicles.plant import Ch, Lateral, Yaw
@@ -128,6 +129,33 @@ def test_batch_of_one_and_batch_of_many_agree_bit_for_bit() -> None:
             assert np.array_equal(s.position_ned[0, 0], many.position_ned[i, j])
             assert np.array_equal(s.velocity_ned[0, 0], many.velocity_ned[i, j])
             assert np.array_equal(s.attitude[0, 0], many.attitude[i, j])
+
+
+def _fly_mixed(batch: tuple[int, ...]) -> np.ndarray:
+    """Outputs of a batch with everything that branches: payloads, motors off, yaw targets and
+    rates, landings and take-offs."""
+    rng = np.random.default_rng(5)
+    m = Multirotor(batch=batch)
+    m.reset()
+    m.motors_on[...] = rng.random(batch) < 0.8
+    m.set_payload(np.where(rng.random(batch) < 0.5, 0.4, 0.0))
+    out = []
+    for _ in range(60):
+        ref = rng.uniform(-12, 12, batch + (3,))
+        ref[..., 2] = rng.uniform(-3, 3, batch)
+        yaw = np.where(rng.random(batch) < 0.5, np.nan, rng.uniform(-4, 4, batch))
+        m.step(ref, rng.uniform(-2, 2, batch), yaw, steps=int(rng.integers(1, 12)))
+        out.append(np.concatenate([m.position_ned, m.velocity_ned, m.attitude, m.acceleration_ned], axis=-1))
+    return np.array(out)
+
+
+def test_the_parallel_and_the_serial_kernel_agree_bit_for_bit(monkeypatch) -> None:
+    monkeypatch.setattr(kernel, "PARALLEL_FROM", 10**12)
+    serial = _fly_mixed((16, 8))
+    monkeypatch.setattr(kernel, "PARALLEL_FROM", 0)
+    parallel = _fly_mixed((16, 8))
+    assert kernel._closed_loop_parallel.signatures  # the parallel kernel did run
+    assert np.array_equal(serial, parallel)
 
 
 def test_steps_argument_equals_repeated_calls() -> None:

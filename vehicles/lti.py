@@ -99,30 +99,38 @@ class DelayLine:
     def __init__(self, batch: tuple[int, ...], steps: list[int]) -> None:
         length = max(steps) + 1
         channels = len(steps)
-        self._length = length
-        self._buffer = np.zeros(batch + (channels, length))
-        self._flat = self._buffer.reshape(batch + (channels * length,))  # a view: one gather per tap
+        self.length = length
+        self.buffer = np.zeros(batch + (channels, length))
         steps_arr = np.asarray(steps)
         lag0 = np.maximum(steps_arr - 1, 0)
-        base = np.arange(channels) * length
-        # Flat indices of both taps for every position of the head, computed once.
-        self._taps = [(base + (head - lag0) % length, base + (head - steps_arr) % length) for head in range(length)]
+        heads = np.arange(length)[:, None]
+        self.tap_tables = tuple(np.ascontiguousarray((heads - lag) % length) for lag in (lag0, steps_arr))
+        """(length, channels) each: where the two taps of every channel are when the head is at
+        a position (``vehicles.kernel`` reads the buffer through these)."""
         self._head = 0
 
+    def advance(self, steps: int) -> np.ndarray:
+        """Move the head ``steps`` places; returns the head of each step, (steps,), for the
+        caller to store that step's inputs at."""
+        heads = (self._head + 1 + np.arange(steps)) % self.length
+        self._head = int(heads[-1])
+        return heads
+
     def push(self, u: FloatArray) -> tuple[FloatArray, FloatArray]:
-        self._head = (self._head + 1) % self._length
-        self._buffer[..., self._head] = u
-        idx0, idx1 = self._taps[self._head]
-        return self._flat[..., idx0], self._flat[..., idx1]
+        head = int(self.advance(1)[0])
+        self.buffer[..., head] = u
+        channels = np.arange(self.buffer.shape[-2])
+        return (self.buffer[..., channels, self.tap_tables[0][head]],
+                self.buffer[..., channels, self.tap_tables[1][head]])
 
     def fill(self, channel: int, value: FloatArray | float, mask: FloatArray | None = None) -> None:
         """Set one channel's whole history to ``value`` (all vehicles, or where ``mask``)."""
         v = np.asarray(value, dtype=np.float64)
         if mask is None:
-            self._buffer[..., channel, :] = v[..., None] if v.ndim else v
+            self.buffer[..., channel, :] = v[..., None] if v.ndim else v
         else:
-            self._buffer[mask, channel, :] = v[..., None] if v.ndim else v
+            self.buffer[mask, channel, :] = v[..., None] if v.ndim else v
 
     def history(self, channel: int) -> FloatArray:
         """A copy of one channel's stored inputs, oldest first: (*batch, length)."""
-        return np.roll(self._buffer[..., channel, :], -(self._head + 1), axis=-1)
+        return np.roll(self.buffer[..., channel, :], -(self._head + 1), axis=-1)

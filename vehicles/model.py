@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vehicles import kernel
 from vehicles.lti import FloatArray
 from vehicles.params import VehicleParams
 from vehicles.plant import Ch, Lateral, Plant, Tilt, Vertical, Yaw
@@ -57,10 +58,8 @@ class Multirotor:
         self._gust = np.zeros(self.batch + (3,))
         self._wind_on = d.wind_enabled
         self._grounded = np.ones(self.batch, dtype=bool)
-        self._any_grounded = True
         self._lateral_velocity_before = np.zeros(self.batch + (2,))
         self._climb_before = np.zeros(self.batch)
-        self._inputs = np.zeros(self.batch + (Ch.COUNT,))
 
     # ----------------------------------------------------------------- configuration
     def set_payload(self, payload_kg: FloatArray | float) -> None:
@@ -101,8 +100,7 @@ class Multirotor:
         self.velocity_integral[m] = 0.0
         self.climb_integral[m] = (trim[m] - 1.0) if airborne else 0.0
         self.motors_on[m] = airborne
-        self._grounded = p.state[..., Vertical.ALT, Ch.VERT] <= 0.0
-        self._any_grounded = bool(self._grounded.any())
+        self._grounded[...] = p.state[..., Vertical.ALT, Ch.VERT] <= 0.0
         self._lateral_velocity_before[m] = 0.0
         self._climb_before[m] = 0.0
 
@@ -124,124 +122,64 @@ class Multirotor:
         yaw_ref: FloatArray | None = None,
         steps: int = 1,
     ) -> None:
-        """Advance ``steps`` internal steps holding the references.
+        """Advance ``steps`` internal steps holding the references (``vehicles.kernel``).
 
         Args:
             velocity_ref: (*batch, 3) NED velocity reference, m/s (limits applied here).
             yaw_rate_ref: (*batch,) rad/s; used where ``yaw_ref`` is None or NaN.
             yaw_ref: (*batch,) heading reference, rad, NaN for "use the rate".
         """
+        if steps < 1:
+            return
         v_ref = self.clip_reference(velocity_ref)
         max_rate = self.params.yaw.max_rate
         rate = np.zeros(self.batch) if yaw_rate_ref is None else \
             np.minimum(np.maximum(np.asarray(yaw_rate_ref, dtype=np.float64), -max_rate), max_rate)
-        target = None if yaw_ref is None else self._heading_target(np.asarray(yaw_ref, dtype=np.float64))
-        on = None if self.motors_on.all() else self.motors_on
-        for _ in range(steps):
-            yaw_rate = rate if target is None else self._yaw_rate_toward(*target, rate)
-            self._step_once(v_ref, yaw_rate, on)
+        target, use_rate = self._heading_target(yaw_ref)
+        ref = kernel.References(v_ref.reshape(-1, 3), np.broadcast_to(rate, self.batch).reshape(-1),
+                                target.reshape(-1), use_rate.reshape(-1))
+        wind = self._wind_rows(steps) if self._wind_on else self.plant.wind_rows()
+        kernel.closed_loop(self.plant.arrays(), self._loop_arrays(), ref, self._constants(), wind,
+                           self.plant.delay.advance(steps))
 
-    def _heading_target(self, yaw_ref: FloatArray) -> tuple[FloatArray, FloatArray] | None:
-        """The heading to turn to, unwrapped next to the current one (the short way round), and
-        the mask of vehicles that follow their rate instead; None when all of them do."""
-        use_rate = np.isnan(yaw_ref)
-        if use_rate.all():
-            return None
+    def _heading_target(self, yaw_ref: FloatArray | None) -> tuple[FloatArray, FloatArray]:
+        """(*batch,) the heading to turn to, unwrapped next to the current one (the short way
+        round), and the mask of vehicles that follow their rate instead."""
         here = self.plant.state[..., Yaw.ANGLE, Ch.YAW]
+        if yaw_ref is None:
+            return np.zeros(self.batch), np.ones(self.batch, dtype=bool)
+        yaw_ref = np.broadcast_to(np.asarray(yaw_ref, dtype=np.float64), self.batch)
+        use_rate = np.isnan(yaw_ref)
         return here + wrap_angle(np.where(use_rate, here, yaw_ref) - here), use_rate
 
-    def _yaw_rate_toward(self, target: FloatArray, use_rate: FloatArray, rate: FloatArray) -> FloatArray:
-        y = self.params.yaw
-        err = target - self.plant.state[..., Yaw.ANGLE, Ch.YAW]
-        toward = np.minimum(np.maximum(y.angle_gain * err, -y.max_rate), y.max_rate)
-        return np.where(use_rate, rate, toward) if use_rate.any() else toward
+    def _constants(self) -> kernel.Constants:
+        g, lim, h = self.params.gains, self.params.limits, self.params.dt
+        return kernel.Constants(
+            velocity_kp=g.velocity_kp, velocity_gain=g.velocity_kp / g.velocity_ti_s * h, max_tilt=lim.max_tilt,
+            tilt_kp=g.tilt_kp, tilt_kd=g.tilt_kd, climb_kp=g.climb_kp, climb_gain=g.climb_kp / g.climb_ti_s * h,
+            max_thrust=self.params.vertical.max_thrust, yaw_gain=self.params.yaw.angle_gain,
+            max_yaw_rate=self.params.yaw.max_rate)
 
-    def _step_once(self, v_ref: FloatArray, yaw_rate_ref: FloatArray, on: FloatArray | None) -> None:
-        """One internal step; ``on`` is the motors-on mask, None when all motors run."""
-        p, g, h = self.plant, self.params.gains, self.params.dt
-        if self._wind_on:
-            self._update_wind()
-        x = p.state
-        tilt_ref = self._velocity_loop(v_ref[..., :2], g, h, on)
-        u = self._inputs
-        u[..., Ch.TILT] = g.tilt_kp * (tilt_ref - x[..., Tilt.ANGLE, Ch.TILT]) - g.tilt_kd * x[..., Tilt.RATE, Ch.TILT]
-        u[..., Ch.LAT] = x[..., Tilt.ANGLE, Ch.TILT]
-        u[..., Ch.VERT] = self._climb_loop(-v_ref[..., 2], g, h, on)
-        u[..., Ch.YAW] = yaw_rate_ref
-        if on is not None:
-            u[..., Ch.TILT] *= on[..., None]
-            u[..., Ch.VERT] *= on
-        self._lateral_velocity_before = x[..., Lateral.VEL, Ch.LAT]
-        self._climb_before = x[..., Vertical.VEL, Ch.VERT]
-        held = x[self._grounded][..., Lateral.POS, Ch.LAT] if self._any_grounded else None
-        p.step(u)
-        self._ground_contact(held)
-
-    def _velocity_loop(self, v_ref_h: FloatArray, g, h: float, on: FloatArray | None) -> FloatArray:
-        """Horizontal velocity PI with a tilt-norm limit; integrates only while unsaturated."""
-        err = v_ref_h - self.plant.state[..., Lateral.VEL, Ch.LAT]
-        raw = g.velocity_kp * err + self.velocity_integral
-        norm = np.hypot(raw[..., NORTH], raw[..., EAST])
-        max_tilt = self.params.limits.max_tilt
-        gain = g.velocity_kp / g.velocity_ti_s * h
-        if on is None and norm.max() <= max_tilt:  # the common case, in one reduction
-            self.velocity_integral += gain * err
-            return raw
-        free = norm <= max_tilt
-        if on is not None:
-            free &= on
-        self.velocity_integral += gain * err * free[..., None]
-        scale = np.minimum(1.0, max_tilt / np.maximum(norm, 1e-12))
-        return raw * scale[..., None]
-
-    def _climb_loop(self, climb_ref: FloatArray, g, h: float, on: FloatArray | None) -> FloatArray:
-        """Vertical velocity PI around the nominal hover thrust, clipped to [0, max_thrust]."""
-        err = climb_ref - self.plant.state[..., Vertical.VEL, Ch.VERT]
-        raw = 1.0 + g.climb_kp * err + self.climb_integral
-        top = self.params.vertical.max_thrust
-        gain = g.climb_kp / g.climb_ti_s * h
-        if on is None and raw.min() >= 0.0 and raw.max() <= top:  # unsaturated
-            self.climb_integral += gain * err
-            return raw
-        cmd = np.minimum(np.maximum(raw, 0.0), top)
-        # Integrate unless saturated and the error pushes further into the limit.
-        free = (raw == cmd) | ((raw > cmd) == (err < 0))
-        if on is not None:
-            free &= on
-        self.climb_integral += gain * err * free
-        return cmd
-
-    def _ground_contact(self, held: FloatArray | None) -> None:
-        """The ground holds the vehicle: no sinking, and no sliding or tilting while it rests.
-
-        Args:
-            held: horizontal positions, before this step, of the vehicles that were resting.
-        """
-        x = self.plant.state
-        alt = x[..., Vertical.ALT, Ch.VERT]
-        was = self._grounded
-        self._any_grounded = bool(alt.min() <= 0.0)
-        if not self._any_grounded:
-            return
-        grounded = alt <= 0.0
-        self._grounded = grounded
-        x[grounded, Vertical.ALT, Ch.VERT] = 0.0
-        x[grounded, Vertical.VEL, Ch.VERT] = np.maximum(x[grounded, Vertical.VEL, Ch.VERT], 0.0)
-        if held is not None:
-            still = grounded[was]
-            x[was, Lateral.POS, Ch.LAT] = np.where(still[:, None], held, x[was, Lateral.POS, Ch.LAT])
-        x[grounded, Lateral.VEL, Ch.LAT] = 0.0
-        x[grounded, :, Ch.TILT] = 0.0
-        self.velocity_integral[grounded] = 0.0
+    def _loop_arrays(self) -> kernel.LoopArrays:
+        """Flat views (the kernel writes through them)."""
+        return kernel.LoopArrays(*(np.reshape(a, (-1,) + a.shape[len(self.batch):], copy=False) for a in (
+            self.velocity_integral, self.climb_integral, self.motors_on, self._grounded,
+            self._lateral_velocity_before, self._climb_before)))
 
     # ----------------------------------------------------------------- disturbances
-    def _update_wind(self) -> None:
+    def _wind_rows(self, steps: int) -> FloatArray:
+        """(steps, V, 6) the wind of each internal step: the mean wind plus the gusts (a
+        first-order Gauss-Markov process per axis, advanced once per step)."""
         d, h = self.params.disturbances, self.params.dt
-        if d.gust_std > 0:
-            decay = np.exp(-h / d.gust_tc_s)
-            kick = d.gust_std * np.sqrt(1.0 - decay * decay)
-            self._gust = decay * self._gust + kick * self._rng.standard_normal(self._gust.shape)
-        self.plant.set_wind(np.asarray(d.wind_ned) + self._gust)
+        decay = np.exp(-h / d.gust_tc_s) if d.gust_std > 0 else 0.0
+        kick = d.gust_std * np.sqrt(1.0 - decay * decay)
+        rows = np.empty((steps,) + self.batch + (Ch.COUNT,))
+        for s in range(steps):
+            if d.gust_std > 0:
+                self._gust = decay * self._gust + kick * self._rng.standard_normal(self._gust.shape)
+            self.plant.set_wind(np.asarray(d.wind_ned) + self._gust)
+            rows[s] = self.plant.wind
+        return rows.reshape(steps, -1, Ch.COUNT)
 
     # ----------------------------------------------------------------- outputs
     @property

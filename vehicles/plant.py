@@ -18,46 +18,18 @@ Tilt N is the tilt that accelerates the vehicle north (a nose-down pitch when it
 the paper's geometric attitude controller makes each axis its own linear channel. The channels
 are independent here: ``vehicles.model`` closes the loops and feeds each tilt angle to its
 lateral channel. Lateral and vertical matrices depend on the mass (drag time constant,
-thrust-to-acceleration gain); while every vehicle has the same mass the matrices are shared
-(``(6, 3, 3)``), otherwise they are per vehicle (``(*batch, 6, 3, 3)``); ``step`` uses them
-as columns ``(…, 3 slots, 6 channels)``.
+thrust-to-acceleration gain): the plant keeps one set per distinct mass and each vehicle's
+index into them. The stepping itself is compiled (``vehicles.kernel``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from vehicles import kernel
+from vehicles.channels import SLOTS, Ch, Lateral, Tilt, Vertical, Yaw
 from vehicles.lti import DelayLine, DelaySplit, Discretized, FloatArray, discretize
 from vehicles.params import GRAVITY, VehicleParams
-
-
-class Ch:
-    """Channel indices."""
-
-    TILT_N, TILT_E, LAT_N, LAT_E, VERT, YAW = range(6)
-    TILT = slice(0, 2)
-    LAT = slice(2, 4)
-    COUNT = 6
-
-
-class Tilt:
-    F, RATE, ANGLE = 0, 1, 2
-
-
-class Lateral:
-    VEL, POS = 0, 1
-
-
-class Vertical:
-    F, VEL, ALT = 0, 1, 2
-
-
-class Yaw:
-    RATE, ANGLE = 0, 1
-
-
-SLOTS = 3
-"""State slots per channel."""
 
 
 def tilt_matrices(p: VehicleParams) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -169,25 +141,32 @@ class Plant:
         """Change m / m0 per vehicle (*batch); the states carry over, only the physics changes."""
         self.mass_ratio = np.broadcast_to(np.asarray(mass_ratio, dtype=np.float64), self.batch).copy()
         unique, inverse = np.unique(self.mass_ratio, return_inverse=True)
+        # One set of matrices per distinct mass; each vehicle indexes its own.
         stacks = [self._stack(float(r)) for r in unique]
-        if len(stacks) == 1:
-            self.phi, g0, g1, ge, drift = stacks[0]
-        else:
-            idx = inverse.reshape(self.batch)
-            self.phi, g0, g1, ge, drift = (np.stack(part)[idx] for part in zip(*stacks))
-        # As (…, slot, channel) arrays: phi @ x becomes three elementwise products over rows of
-        # six channels. No BLAS: its kernels (and sums) differ with the batch size and the CPU,
-        # and a batch of one must agree with a batch of many bit for bit.
-        self._phi_columns = tuple(np.ascontiguousarray(np.swapaxes(self.phi[..., j], -1, -2)) for j in range(SLOTS))
-        self.g0, self.g1, self.ge, self.drift = (np.ascontiguousarray(np.swapaxes(m, -1, -2))
-                                                 for m in (g0, g1, ge, drift))
+        self._matrices = [np.ascontiguousarray(np.stack(part)) for part in zip(*stacks)]
+        self._mass_class = np.ascontiguousarray(inverse.reshape(-1), dtype=np.int64)
 
     def _stack(self, mass_ratio: float) -> tuple[FloatArray, ...]:
-        """(phi (6,3,3), g0 (6,3), g1 (6,3), ge (6,3), drift (6,3)) at one mass, channel first."""
+        """The kernel's matrices at one mass: phi (3 from-slot, 3 to-slot, 6 channels), then g0,
+        g1, ge (wind) and drift (gravity), each (3 slots, 6 channels)."""
         discs = [channel_discretization(self.params, k, mass_ratio) for k in range(Ch.COUNT)]
-        return (np.stack([d.phi for d in discs]), np.stack([d.g0 for d in discs]),
-                np.stack([d.g1 for d in discs]), np.stack([d.ge[:, 0] for d in discs]),
-                np.stack([d.ge[:, 1] for d in discs]))
+        phi = np.stack([d.phi for d in discs], axis=-1)  # (to, from, channel)
+        return (np.swapaxes(phi, 0, 1), np.stack([d.g0 for d in discs], axis=-1),
+                np.stack([d.g1 for d in discs], axis=-1), np.stack([d.ge[:, 0] for d in discs], axis=-1),
+                np.stack([d.ge[:, 1] for d in discs], axis=-1))
+
+    def arrays(self) -> kernel.PlantArrays:
+        """Flat views for ``vehicles.kernel`` (V = prod(batch) vehicles)."""
+        phi, g0, g1, ge, drift = self._matrices
+        tap0, tap1 = self.delay.tap_tables
+        return kernel.PlantArrays(np.reshape(self.state, (-1, SLOTS, Ch.COUNT), copy=False), phi, g0, g1, ge, drift,
+                                  self._mass_class, np.reshape(self.delay.buffer, (-1, Ch.COUNT, self.delay.length),
+                                                               copy=False), tap0, tap1)
+
+    def wind_rows(self) -> FloatArray:
+        """(1, V, 6) the held wind for the kernel, or (0, V, 6) without wind."""
+        flat = self.wind.reshape(1, -1, Ch.COUNT)
+        return flat if self.wind_on else flat[:0]
 
     def set_wind(self, wind_ned: FloatArray) -> None:
         """Air velocity (*batch, 3) in NED, held until changed."""
@@ -201,14 +180,5 @@ class Plant:
 
     def step(self, u: FloatArray) -> None:
         """Advance one step with the inputs ``u`` (*batch, 6) held over it."""
-        tap0, tap1 = self.delay.push(u)
-        s, (c0, c1, c2) = self.state, self._phi_columns
-        x = c0 * s[..., 0:1, :]
-        x += c1 * s[..., 1:2, :]
-        x += c2 * s[..., 2:3, :]
-        x += self.g0 * tap0[..., None, :]
-        x += self.g1 * tap1[..., None, :]
-        x += self.drift
-        if self.wind_on:
-            x += self.ge * self.wind[..., None, :]
-        self.state = x
+        u = np.ascontiguousarray(np.broadcast_to(u, self.batch + (Ch.COUNT,)), dtype=np.float64)
+        kernel.open_loop(self.arrays(), u.reshape(-1, Ch.COUNT), self.wind_rows(), int(self.delay.advance(1)[0]))
