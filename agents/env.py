@@ -16,9 +16,11 @@ an agent out of the environment is ignored, as in the paper: it hovers for that 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
+import numba
 import numpy as np
 
 from agents.companion import climb_velocity
@@ -129,6 +131,7 @@ class SwarmNavigation:
         self._heard_position = np.zeros((c.envs, c.agents, 2))
         self._heard_velocity = np.zeros((c.envs, c.agents, 2))
         self._reference = np.zeros((c.envs, c.agents, 2))
+        self._read_model()
 
     # ------------------------------------------------------------------ episodes
     def reset(self, starts: FloatArray | None = None, targets: FloatArray | None = None,
@@ -148,6 +151,7 @@ class SwarmNavigation:
         pos[..., :2] = starts
         pos[..., 2] = -c.altitude_m
         self.model.reset(mask=np.broadcast_to(m[:, None], (c.envs, c.agents)), position_ned=pos, airborne=True)
+        self._read_model()
         self.target[m] = targets[m]
         self.t[m] = 0
         self._reference[m] = 0.0
@@ -209,29 +213,32 @@ class SwarmNavigation:
         self._reference = v
         ref = np.zeros((c.envs, c.agents, 3))
         ref[..., :2] = v
-        ref[..., 2] = climb_velocity(self.model.position_ned[..., 2], c.altitude_m)
+        ref[..., 2] = climb_velocity(self._position[..., 2], c.altitude_m)
         self.model.step(ref, np.zeros((c.envs, c.agents)), steps=self.steps_per_action)
+        self._read_model()
         self.t += 1
         return self._outcome()
+
+    def _read_model(self) -> None:
+        """Read the vehicles' positions and velocities (E, N, 3) once per step."""
+        self._position, self._velocity = self.model.position_ned, self.model.velocity_ned
 
     def _admissible(self, action: FloatArray) -> FloatArray:
         """Limit the speed; zero the actions that would leave the environment (the paper ignores them)."""
         c = self.config
         speed = np.hypot(action[..., NORTH], action[..., EAST])
         action = action * np.minimum(1.0, self.max_speed[:, None] / np.maximum(speed, 1e-12))[..., None]
-        ahead = self.model.position_ned[..., :2] + action * c.period_s
+        ahead = self._position[..., :2] + action * c.period_s
         inside = np.all(np.abs(ahead) <= np.array(c.size_m) / 2, axis=-1)
         return np.where(inside[..., None], action, 0.0)
 
     def _outcome(self) -> Step:
         c = self.config
-        pos = self.model.position_ned
         distance = self.distance()
         in_goal = distance <= c.goal_radius_m
         swarm = in_goal.all(axis=1)
-        gap = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
-        gap[:, np.arange(c.agents), np.arange(c.agents)] = np.inf
-        close = gap < c.collision_m
+        close = np.zeros((c.envs, c.agents, c.agents), dtype=bool)
+        _close_pairs(self._position, c.collision_m, close)
         collided = close.any(axis=2)
         reward = (-c.omega * distance + c.r_goal * in_goal + c.r_swarm * swarm[:, None]
                   + c.r_collision * collided)
@@ -259,21 +266,21 @@ class SwarmNavigation:
 
     def distance(self) -> FloatArray:
         """(E, N) horizontal distance to target, m."""
-        return np.hypot(*(self.model.position_ned[..., :2] - self.target).transpose(2, 0, 1))
+        return np.hypot(*(self._position[..., :2] - self.target).transpose(2, 0, 1))
 
     def _remember_heard(self, mask: FloatArray | None = None) -> None:
         """The neighbours' states an agent will hear next step: this step's, as in lockstep
         (in the environments where ``mask`` (E,) is true; all when None)."""
         m = slice(None) if mask is None else mask
-        self._heard_position[m] = self.model.position_ned[m, :, :2]
-        self._heard_velocity[m] = self.model.velocity_ned[m, :, :2]
+        self._heard_position[m] = self._position[m, :, :2]
+        self._heard_velocity[m] = self._velocity[m, :, :2]
 
     # ------------------------------------------------------------------ what the agents see
     def observation(self) -> Observation:
         """Every agent's ``Observation``, flattened to a batch of E * N rows."""
         c = self.config
         e, n = c.envs, c.agents
-        own_p, own_v = self.model.position_ned[..., :2], self.model.velocity_ned[..., :2]
+        own_p, own_v = self._position[..., :2], self._velocity[..., :2]
         others = ~np.eye(n, dtype=bool)
         idx = np.array([np.flatnonzero(others[i]) for i in range(n)]).reshape(n, max(n - 1, 0))
         heard_p = self._heard_position[:, idx]  # (E, N, N-1, 2)
@@ -299,7 +306,7 @@ class SwarmNavigation:
         half = np.array(c.size_m) / 2
         vmax = self.max_speed[:, None, None]
         tilt, lim = self.model.plant.state[..., :, Ch.TILT], self.model.params.limits.max_tilt
-        parts = (self.model.position_ned[..., :2] / half, self.model.velocity_ned[..., :2] / vmax,
+        parts = (self._position[..., :2] / half, self._velocity[..., :2] / vmax,
                  self.target / half, tilt[..., Tilt.ANGLE, :] / lim, tilt[..., Tilt.RATE, :] / lim,
                  self._reference / vmax)
         return np.concatenate(parts, axis=-1).reshape(c.envs, -1)
@@ -319,6 +326,26 @@ grow with the square of the speed, so one policy for 1 to 12 m/s must know which
 OBS_LAYOUT = ("target_far_n", "target_far_e", "target_near_n", "target_near_e", "velocity_n", "velocity_e",
               "max_speed")
 NEIGHBOUR_LAYOUT = ("offset_n", "offset_e", "offset_near_n", "offset_near_e", "relvel_n", "relvel_e")
+# The layouts' columns as ints for the compiled feature builder (each pair is north, east).
+_FAR, _NEAR, _VELOCITY, _SPEED = (OBS_LAYOUT.index(f) for f in ("target_far_n", "target_near_n", "velocity_n",
+                                                                  "max_speed"))
+_OFFSET, _OFFSET_NEAR, _RELVEL = (NEIGHBOUR_LAYOUT.index(f) for f in ("offset_n", "offset_near_n", "relvel_n"))
+_OWN_FEATURES, _SLOT_FEATURES = len(OBS_LAYOUT), len(NEIGHBOUR_LAYOUT)
+
+
+@numba.njit(cache=True)
+def _close_pairs(position: FloatArray, distance_m: float, close: FloatArray) -> None:
+    """Mark in ``close`` (E, N, N) the pairs of agents closer than ``distance_m`` (3-D) in
+    ``position`` (E, N, 3)."""
+    envs, n = position.shape[0], position.shape[1]
+    for e in range(envs):
+        for i in range(n):
+            for j in range(i + 1, n):
+                dx = position[e, i, 0] - position[e, j, 0]
+                dy = position[e, i, 1] - position[e, j, 1]
+                dz = position[e, i, 2] - position[e, j, 2]
+                if math.sqrt(dx * dx + dy * dy + dz * dz) < distance_m:
+                    close[e, i, j] = close[e, j, i] = True
 
 
 def _separated(points: FloatArray, distance_m: float) -> bool:
@@ -336,22 +363,46 @@ def observation_size(neighbours: int) -> int:
     return len(observation_layout(neighbours))
 
 
-def saturated(offset: FloatArray, scale: FloatArray | float) -> FloatArray:
-    """(..., 2) -> direction x min(|offset| / scale, 1); 0 for a zero offset."""
-    d = np.hypot(offset[..., 0], offset[..., 1])[..., None]
-    return offset * (np.minimum(d / scale, 1.0) / np.maximum(d, 1e-9))
-
-
 def observation_vector(obs: Observation, max_speed: float | FloatArray, observation_range_m: float) -> FloatArray:
     """(B, 7 + 6 k) features, ``OBS_LAYOUT`` then ``NEIGHBOUR_LAYOUT`` per neighbour slot:
     target offset saturated at ``max_speed * HORIZON_S`` (2) and at ``NEAR_M`` (2), own velocity
     / max_speed (2), max_speed / SPEED_REF_MPS (1); per slot: offset / observation range (2),
     offset saturated at ``NEAR_M`` (2), relative velocity / max_speed (2); zeros where a slot is
     empty. ``max_speed``: a number or (B,). The agent process and the exported actor use this."""
-    b = obs.to_target.shape[0]
-    vmax = np.broadcast_to(np.asarray(max_speed, dtype=float).reshape(-1, 1), (b, 1))
-    own = [saturated(obs.to_target, vmax * HORIZON_S), saturated(obs.to_target, NEAR_M),
-           obs.velocity / vmax, vmax / SPEED_REF_MPS]
-    offset = obs.neighbour_offset
-    slots = [offset / observation_range_m, saturated(offset, NEAR_M), obs.neighbour_velocity / vmax[:, :, None]]
-    return np.concatenate(own + [np.concatenate(slots, axis=-1).reshape(b, -1)], axis=1)
+    b, k = obs.neighbour_present.shape
+    vmax = np.ascontiguousarray(np.broadcast_to(np.asarray(max_speed, dtype=np.float64).reshape(-1), (b,)))
+    out = np.empty((b, len(OBS_LAYOUT) + k * len(NEIGHBOUR_LAYOUT)))
+    arrays = (obs.to_target, obs.velocity, obs.neighbour_offset, obs.neighbour_velocity)
+    _features(*(np.ascontiguousarray(a, dtype=np.float64) for a in arrays), vmax, float(observation_range_m), out)
+    return out
+
+
+@numba.njit(inline="always")
+def _saturated(n: float, e: float, scale: float) -> tuple[float, float]:
+    """The offset (n, e) as direction x min(|offset| / scale, 1); 0 for a zero offset."""
+    d = math.hypot(n, e)
+    ratio = d / scale
+    if ratio > 1.0:
+        ratio = 1.0
+    f = ratio / (d if d > 1e-9 else 1e-9)
+    return n * f, e * f
+
+
+@numba.njit(cache=True)
+def _features(to_target: FloatArray, velocity: FloatArray, offset: FloatArray, relative_velocity: FloatArray,
+              vmax: FloatArray, observation_range_m: float, out: FloatArray) -> None:
+    """``observation_vector`` row by row into ``out`` (B, D), in the layouts' column order."""
+    for row in range(out.shape[0]):
+        v = vmax[row]
+        tn, te = to_target[row, 0], to_target[row, 1]
+        out[row, _FAR], out[row, _FAR + 1] = _saturated(tn, te, v * HORIZON_S)
+        out[row, _NEAR], out[row, _NEAR + 1] = _saturated(tn, te, NEAR_M)
+        out[row, _VELOCITY], out[row, _VELOCITY + 1] = velocity[row, 0] / v, velocity[row, 1] / v
+        out[row, _SPEED] = v / SPEED_REF_MPS
+        for slot in range(offset.shape[1]):
+            c = _OWN_FEATURES + slot * _SLOT_FEATURES
+            on, oe = offset[row, slot, 0], offset[row, slot, 1]
+            out[row, c + _OFFSET], out[row, c + _OFFSET + 1] = on / observation_range_m, oe / observation_range_m
+            out[row, c + _OFFSET_NEAR], out[row, c + _OFFSET_NEAR + 1] = _saturated(on, oe, NEAR_M)
+            out[row, c + _RELVEL] = relative_velocity[row, slot, 0] / v
+            out[row, c + _RELVEL + 1] = relative_velocity[row, slot, 1] / v

@@ -4,12 +4,15 @@ neighbours within the observation range (zeros where there are fewer).
 Batch first throughout: B agents (or environments x agents), M candidate neighbours each. The
 agent process builds a batch of one from what it heard; the training environment (issue 4)
 builds the same arrays for whole batches, so an agent in flight sees what it saw in training.
+The selection is compiled (numba): one pass per row, however large the batch.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 FloatArray = np.ndarray
@@ -54,21 +57,41 @@ def observe(position: FloatArray, velocity: FloatArray, target: FloatArray, othe
         k: neighbour slots.
         observation_range_m: candidates farther than this are not observed.
     """
-    offset = others_position - position[:, None, :]
-    dist = np.hypot(offset[..., 0], offset[..., 1])
-    usable = others_valid & (dist <= observation_range_m)
-    key = np.where(usable, dist, np.inf)
-    b, m = key.shape
-    slots = min(k, m)
-    order = np.argsort(key, axis=1, kind="stable")[:, :slots]
-    rows = np.arange(b)[:, None]
-    present = np.zeros((b, k), dtype=bool)
-    present[:, :slots] = usable[rows, order]
-    out_offset = np.zeros((b, k, 2))
-    out_velocity = np.zeros((b, k, 2))
-    out_remaining = np.zeros((b, k))
-    out_offset[:, :slots] = np.where(present[:, :slots, None], offset[rows, order], 0.0)
-    rel_v = others_velocity - velocity[:, None, :]
-    out_velocity[:, :slots] = np.where(present[:, :slots, None], rel_v[rows, order], 0.0)
-    out_remaining[:, :slots] = np.where(present[:, :slots], others_remaining[rows, order], 0.0)
-    return Observation(target - position, velocity.copy(), out_offset, out_velocity, out_remaining, present)
+    b = position.shape[0]
+    out = Observation(np.subtract(target, position, dtype=np.float64), np.array(velocity, dtype=np.float64),
+                      np.zeros((b, k, 2)), np.zeros((b, k, 2)), np.zeros((b, k)), np.zeros((b, k), dtype=bool))
+    arrays = (position, velocity, others_position, others_velocity, others_remaining)
+    valid = np.ascontiguousarray(others_valid, dtype=bool)
+    _nearest(*(np.ascontiguousarray(a, dtype=np.float64) for a in arrays), valid, float(observation_range_m),
+             out.neighbour_offset, out.neighbour_velocity, out.neighbour_remaining, out.neighbour_present)
+    return out
+
+
+@numba.njit(cache=True)
+def _nearest(position: FloatArray, velocity: FloatArray, others_position: FloatArray, others_velocity: FloatArray,
+             others_remaining: FloatArray, others_valid: FloatArray, observation_range_m: float,
+             offset: FloatArray, relative_velocity: FloatArray, remaining: FloatArray, present: FloatArray) -> None:
+    """Fill each row's k slots (the outputs' second axis) with its nearest usable candidates,
+    nearest first, ties in candidate order; slots left over stay as they are (zeros)."""
+    b, m = others_valid.shape
+    k = present.shape[1]
+    dist = np.empty(m)
+    for row in range(b):
+        for j in range(m):
+            dist[j] = math.hypot(others_position[row, j, 0] - position[row, 0],
+                                 others_position[row, j, 1] - position[row, 1])
+            if not (others_valid[row, j] and dist[j] <= observation_range_m):
+                dist[j] = np.inf
+        for slot in range(k):
+            best = -1
+            for j in range(m):
+                if dist[j] < np.inf and (best < 0 or dist[j] < dist[best]):
+                    best = j
+            if best < 0:
+                break
+            present[row, slot] = True
+            for axis in range(2):
+                offset[row, slot, axis] = others_position[row, best, axis] - position[row, axis]
+                relative_velocity[row, slot, axis] = others_velocity[row, best, axis] - velocity[row, axis]
+            remaining[row, slot] = others_remaining[row, best]
+            dist[best] = np.inf
