@@ -377,6 +377,14 @@ def observation_vector(obs: Observation, max_speed: float | FloatArray, observat
     return out
 
 
+def warm_up() -> None:
+    """Compile the observation (``observe``, ``observation_vector``) as an agent process runs
+    it, or load it from numba's cache (see ``vehicles.model.warm_up``)."""
+    one, none = np.zeros((1, 2)), np.zeros((1, 0, 2))
+    observation_vector(observe(one, one, one, none, none, np.zeros((1, 0)), np.zeros((1, 0), dtype=bool), 2, 1.0),
+                       1.0, 1.0)
+
+
 @numba.njit(inline="always")
 def _saturated(n: float, e: float, scale: float) -> tuple[float, float]:
     """The offset (n, e) as direction x min(|offset| / scale, 1); 0 for a zero offset."""

@@ -24,6 +24,8 @@ from typing import TextIO
 import numpy as np
 import zenoh
 
+import agents.env
+import vehicles.model
 from harness import bus
 from harness.errors import HarnessError, ProcessError
 from harness.launch import Plan
@@ -140,8 +142,11 @@ class SwarmRun:
         self.publish_event(f"process_{e.kind}", e.name, **detail)
 
     def start(self, stopping: Stopping) -> None:
-        """The recorder, the agents (their ports must be bound when the vehicles send), the vehicles."""
+        """The recorder, the agents (their ports must be bound when the vehicles send), the
+        vehicles; first the compiled code they all run, once here."""
         p = self.plan
+        vehicles.model.warm_up()
+        agents.env.warm_up()
         self.recorder.start(p.recorder())
         self._await_alive({"recorder/0"}, stopping)
         self.publish_event("process_started", "recorder")

@@ -30,6 +30,13 @@ NORTH, EAST = 0, 1
 """Indices of the horizontal axes in (*batch, 2) arrays."""
 
 
+def warm_up() -> None:
+    """Compile the internal steps as a vehicle process runs them, or load them from numba's
+    cache: a harness calls this once before it starts many vehicle processes, which then all
+    find the compiled steps instead of compiling them at once (a few CPU-seconds each)."""
+    Multirotor().step(np.zeros((1, 1, 3)), np.zeros((1, 1)), np.full((1, 1), np.nan))
+
+
 def wrap_angle(angle: FloatArray) -> FloatArray:
     """Wrap radians to [-pi, pi)."""
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
