@@ -135,10 +135,13 @@ class TrainConfig:
     grad_clip: float = 1.0
     target_noise: float = 0.1
     """Target policy smoothing (as in TD3): Gaussian noise on the target actor's actions."""
-    critics: int = 1
-    """1: the paper's critic; 2: twin critics and clipped double Q-learning (TD3)."""
-    policy_delay: int = 1
-    """Critic updates per actor and target-network update (TD3 uses 2)."""
+    critics: int = 2
+    """2: twin critics and clipped double Q-learning (TD3); 1: the paper's single critic
+    (``agents/configs/maddpg.toml``). With one critic its value estimate rose while the policy
+    got worse, and a second seed never flew high_speed reliably; with two, both seeds did
+    (docs/results.md)."""
+    policy_delay: int = 2
+    """Critic updates per actor and target-network update (TD3's 2; 1 updates both each time)."""
     preactivation_penalty: float = 0.01
     """Weight of the actor's squared outputs before tanh in its loss, so that tanh does not
     saturate (a saturated actor stops learning)."""
