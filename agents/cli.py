@@ -65,7 +65,10 @@ def _configs(args: argparse.Namespace) -> list[AgentConfig]:
 
 def main(argv: list[str] | None = None) -> int:
     one_blas_thread()
+    from agents.env import warm_up
     from agents.process import AgentHost
+
+    warm_up()  # the compiled observation, loaded before the first tick rather than during it
 
     args = build_parser().parse_args(argv)
     if args.exit_with_parent:

@@ -163,7 +163,11 @@ def _members(args: argparse.Namespace) -> list[tuple[VehicleConfig, tuple[float,
 
 def _server(members: list[tuple[VehicleConfig, tuple[float, float]]],
             args: argparse.Namespace) -> tuple[Vehicle | VehicleHost, list[MavlinkLink]]:
-    """The bare vehicle, or the vehicles on a run's bus; with their links."""
+    """The bare vehicle, or the vehicles on a run's bus; with their links. The compiled model
+    steps are loaded first, so that the first update does not wait for them (0.2-0.3 s)."""
+    from vehicles.model import warm_up
+
+    warm_up()
     if not args.bus:
         from vehicles.process import Vehicle
 
