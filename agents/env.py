@@ -24,7 +24,7 @@ import numba
 import numpy as np
 
 from agents.companion import climb_velocity
-from agents.observation import Observation, observe
+from agents.observation import Observation, nearest_row, observe
 from vehicles.model import Multirotor
 from vehicles.params import VehicleParams
 from vehicles.plant import Ch, Tilt
@@ -37,6 +37,8 @@ STATE_LAYOUT = ("position_n", "position_e", "velocity_n", "velocity_e", "target_
 STATE_FEATURES = len(STATE_LAYOUT)
 
 
+PARALLEL_ROWS = 2048
+"""Agents (E x N) from which ``observations`` runs on every core."""
 CROSSING_APPROACH_M = (15.0, 35.0)
 """Crossing episodes: the distance of every start from the meeting point, drawn per episode."""
 CROSSING_BEYOND_M = (5.0, 35.0)
@@ -226,22 +228,19 @@ class SwarmNavigation:
     def _admissible(self, action: FloatArray) -> FloatArray:
         """Limit the speed; zero the actions that would leave the environment (the paper ignores them)."""
         c = self.config
-        speed = np.hypot(action[..., NORTH], action[..., EAST])
-        action = action * np.minimum(1.0, self.max_speed[:, None] / np.maximum(speed, 1e-12))[..., None]
-        ahead = self._position[..., :2] + action * c.period_s
-        inside = np.all(np.abs(ahead) <= np.array(c.size_m) / 2, axis=-1)
-        return np.where(inside[..., None], action, 0.0)
+        out = np.empty((c.envs, c.agents, 2))
+        _admissible_actions(np.ascontiguousarray(action, dtype=np.float64), self.max_speed, self._position,
+                            c.size_m[NORTH] / 2, c.size_m[EAST] / 2, c.period_s, out)
+        return out
 
     def _outcome(self) -> Step:
         c = self.config
-        distance = self.distance()
-        in_goal = distance <= c.goal_radius_m
-        swarm = in_goal.all(axis=1)
-        close = np.zeros((c.envs, c.agents, c.agents), dtype=bool)
-        _close_pairs(self._position, c.collision_m, close)
-        collided = close.any(axis=2)
-        reward = (-c.omega * distance + c.r_goal * in_goal + c.r_swarm * swarm[:, None]
-                  + c.r_collision * collided)
+        e, n = c.envs, c.agents
+        distance, reward = np.empty((e, n)), np.empty((e, n))
+        in_goal, collided = np.empty((e, n), dtype=bool), np.empty((e, n), dtype=bool)
+        close, swarm = np.zeros((e, n, n), dtype=bool), np.empty(e, dtype=bool)
+        _score(self._position, self.target, c.goal_radius_m, c.collision_m,
+               (c.omega, c.r_goal, c.r_swarm, c.r_collision), distance, in_goal, close, collided, swarm, reward)
         if c.credit == "difference":
             reward = reward + self._others_gain(in_goal, close)
         elif c.credit == "team":
@@ -281,20 +280,22 @@ class SwarmNavigation:
         c = self.config
         e, n = c.envs, c.agents
         own_p, own_v = self._position[..., :2], self._velocity[..., :2]
-        others = ~np.eye(n, dtype=bool)
-        idx = np.array([np.flatnonzero(others[i]) for i in range(n)]).reshape(n, max(n - 1, 0))
-        heard_p = self._heard_position[:, idx]  # (E, N, N-1, 2)
-        heard_v = self._heard_velocity[:, idx]
-        remaining = np.hypot(*(self._heard_position - self.target).transpose(2, 0, 1))[:, idx]
+        heard_p, heard_v = np.empty((e, n, n - 1, 2)), np.empty((e, n, n - 1, 2))
+        remaining = np.empty((e, n, n - 1))
+        _heard_candidates(self._heard_position, self._heard_velocity, self.target, heard_p, heard_v, remaining)
         valid = np.ones((e, n, n - 1), dtype=bool)
         arrays = (own_p, own_v, self.target, heard_p, heard_v, remaining, valid)
         return observe(*(a.reshape((e * n,) + a.shape[2:]) for a in arrays), c.neighbours, c.observation_range_m)
 
     def observations(self) -> FloatArray:
-        """(E, N, D) normalized observation vectors (``observation_vector``)."""
+        """(E, N, D) normalized observation vectors: ``observation_vector(self.observation(),
+        ...)``, computed in one compiled pass by the same row functions."""
         c = self.config
-        vec = observation_vector(self.observation(), np.repeat(self.max_speed, c.agents), c.observation_range_m)
-        return vec.reshape(c.envs, c.agents, -1)
+        out = np.empty((c.envs, c.agents, observation_size(c.neighbours)))
+        vectors = _swarm_vectors_parallel if c.envs * c.agents >= PARALLEL_ROWS else _swarm_vectors_serial
+        vectors(self._position, self._velocity, self.target, self._heard_position, self._heard_velocity,
+                self.max_speed, c.observation_range_m, out)
+        return out
 
     def state(self) -> FloatArray:
         """(E, N * STATE_FEATURES) the critic's global state, per agent: position, velocity,
@@ -334,18 +335,79 @@ _OWN_FEATURES, _SLOT_FEATURES = len(OBS_LAYOUT), len(NEIGHBOUR_LAYOUT)
 
 
 @numba.njit(cache=True)
-def _close_pairs(position: FloatArray, distance_m: float, close: FloatArray) -> None:
-    """Mark in ``close`` (E, N, N) the pairs of agents closer than ``distance_m`` (3-D) in
-    ``position`` (E, N, 3)."""
+def _admissible_actions(action: FloatArray, max_speed: FloatArray, position: FloatArray, half_n: float,
+                        half_e: float, period_s: float, out: FloatArray) -> None:
+    """``out`` (E, N, 2): each action (E, N, 2) scaled down to its episode's ``max_speed`` (E,),
+    or 0 where it would take the agent (``position`` (E, N, 3)) out of the area in one period."""
+    for e in range(action.shape[0]):
+        for i in range(action.shape[1]):
+            speed = math.hypot(action[e, i, 0], action[e, i, 1])
+            scale = max_speed[e] / (speed if speed > 1e-12 else 1e-12)
+            if scale > 1.0:
+                scale = 1.0
+            north, east = action[e, i, 0] * scale, action[e, i, 1] * scale
+            inside = (abs(position[e, i, 0] + north * period_s) <= half_n
+                      and abs(position[e, i, 1] + east * period_s) <= half_e)
+            out[e, i, 0], out[e, i, 1] = (north, east) if inside else (0.0, 0.0)
+
+
+@numba.njit(cache=True)
+def _heard_candidates(position: FloatArray, velocity: FloatArray, target: FloatArray, out_position: FloatArray,
+                      out_velocity: FloatArray, out_remaining: FloatArray) -> None:
+    """``_candidates_row`` of every agent: (E, N, 2) in, (E, N, N-1, 2) and (E, N, N-1) out."""
+    for e in range(position.shape[0]):
+        for i in range(position.shape[1]):
+            _candidates_row(position[e], velocity[e], target[e], i, out_position[e, i], out_velocity[e, i],
+                            out_remaining[e, i])
+
+
+@numba.njit(inline="always")
+def _candidates_row(position: FloatArray, velocity: FloatArray, target: FloatArray, i: int, out_position: FloatArray,
+                    out_velocity: FloatArray, out_remaining: FloatArray) -> None:
+    """Agent ``i``'s candidate neighbours, the others of its episode in index order: their heard
+    positions and velocities (N, 2) into (N-1, 2) and their distances to their targets (N-1,)."""
+    slot = 0
+    for j in range(position.shape[0]):
+        if j == i:
+            continue
+        for axis in range(2):
+            out_position[slot, axis] = position[j, axis]
+            out_velocity[slot, axis] = velocity[j, axis]
+        out_remaining[slot] = math.hypot(position[j, 0] - target[j, 0], position[j, 1] - target[j, 1])
+        slot += 1
+
+
+@numba.njit(cache=True)
+def _score(position: FloatArray, target: FloatArray, goal_radius_m: float, collision_m: float,
+           weights: tuple[float, float, float, float], distance: FloatArray, in_goal: FloatArray, close: FloatArray,
+           collided: FloatArray, swarm: FloatArray, reward: FloatArray) -> None:
+    """Eq. 8 per agent: from ``position`` (E, N, 3) and ``target`` (E, N, 2) fill ``distance``,
+    ``in_goal``, ``collided`` (E, N), ``close`` (E, N, N: pairs closer than ``collision_m`` in
+    3-D; it starts all False), ``swarm`` (E,) and ``reward`` (E, N); ``weights`` are omega,
+    r_goal, r_swarm and r_collision."""
+    omega, r_goal, r_swarm, r_collision = weights
     envs, n = position.shape[0], position.shape[1]
     for e in range(envs):
+        swarm[e] = True
         for i in range(n):
+            distance[e, i] = math.hypot(position[e, i, 0] - target[e, i, 0], position[e, i, 1] - target[e, i, 1])
+            in_goal[e, i] = distance[e, i] <= goal_radius_m
+            swarm[e] = swarm[e] and in_goal[e, i]
             for j in range(i + 1, n):
                 dx = position[e, i, 0] - position[e, j, 0]
                 dy = position[e, i, 1] - position[e, j, 1]
                 dz = position[e, i, 2] - position[e, j, 2]
-                if math.sqrt(dx * dx + dy * dy + dz * dz) < distance_m:
+                if math.sqrt(dx * dx + dy * dy + dz * dz) < collision_m:
                     close[e, i, j] = close[e, j, i] = True
+        for i in range(n):
+            collided[e, i] = False
+            for j in range(n):
+                collided[e, i] = collided[e, i] or close[e, i, j]
+            r = -omega * distance[e, i]
+            r += r_goal * (1.0 if in_goal[e, i] else 0.0)
+            r += r_swarm * (1.0 if swarm[e] else 0.0)
+            r += r_collision * (1.0 if collided[e, i] else 0.0)
+            reward[e, i] = r
 
 
 def _separated(points: FloatArray, distance_m: float) -> bool:
@@ -399,18 +461,67 @@ def _saturated(n: float, e: float, scale: float) -> tuple[float, float]:
 @numba.njit(cache=True)
 def _features(to_target: FloatArray, velocity: FloatArray, offset: FloatArray, relative_velocity: FloatArray,
               vmax: FloatArray, observation_range_m: float, out: FloatArray) -> None:
-    """``observation_vector`` row by row into ``out`` (B, D), in the layouts' column order."""
+    """``observation_vector`` row by row into ``out`` (B, D)."""
     for row in range(out.shape[0]):
-        v = vmax[row]
-        tn, te = to_target[row, 0], to_target[row, 1]
-        out[row, _FAR], out[row, _FAR + 1] = _saturated(tn, te, v * HORIZON_S)
-        out[row, _NEAR], out[row, _NEAR + 1] = _saturated(tn, te, NEAR_M)
-        out[row, _VELOCITY], out[row, _VELOCITY + 1] = velocity[row, 0] / v, velocity[row, 1] / v
-        out[row, _SPEED] = v / SPEED_REF_MPS
-        for slot in range(offset.shape[1]):
-            c = _OWN_FEATURES + slot * _SLOT_FEATURES
-            on, oe = offset[row, slot, 0], offset[row, slot, 1]
-            out[row, c + _OFFSET], out[row, c + _OFFSET + 1] = on / observation_range_m, oe / observation_range_m
-            out[row, c + _OFFSET_NEAR], out[row, c + _OFFSET_NEAR + 1] = _saturated(on, oe, NEAR_M)
-            out[row, c + _RELVEL] = relative_velocity[row, slot, 0] / v
-            out[row, c + _RELVEL + 1] = relative_velocity[row, slot, 1] / v
+        _feature_row(to_target[row, 0], to_target[row, 1], velocity[row], offset[row], relative_velocity[row],
+                     vmax[row], observation_range_m, out[row])
+
+
+@numba.njit(inline="always")
+def _feature_row(to_target_n: float, to_target_e: float, velocity: FloatArray, offset: FloatArray,
+                 relative_velocity: FloatArray, vmax: float, observation_range_m: float, out: FloatArray) -> None:
+    """One observation vector ``out`` (D,), in the layouts' column order, from an agent's target
+    offset, velocity (2,), neighbour slots (k, 2) and maximum speed."""
+    out[_FAR], out[_FAR + 1] = _saturated(to_target_n, to_target_e, vmax * HORIZON_S)
+    out[_NEAR], out[_NEAR + 1] = _saturated(to_target_n, to_target_e, NEAR_M)
+    out[_VELOCITY], out[_VELOCITY + 1] = velocity[0] / vmax, velocity[1] / vmax
+    out[_SPEED] = vmax / SPEED_REF_MPS
+    for slot in range(offset.shape[0]):
+        c = _OWN_FEATURES + slot * _SLOT_FEATURES
+        on, oe = offset[slot, 0], offset[slot, 1]
+        out[c + _OFFSET], out[c + _OFFSET + 1] = on / observation_range_m, oe / observation_range_m
+        out[c + _OFFSET_NEAR], out[c + _OFFSET_NEAR + 1] = _saturated(on, oe, NEAR_M)
+        out[c + _RELVEL], out[c + _RELVEL + 1] = relative_velocity[slot, 0] / vmax, relative_velocity[slot, 1] / vmax
+
+
+@numba.njit(cache=True)
+def _vectors_span(lo: int, hi: int, position: FloatArray, velocity: FloatArray, target: FloatArray,
+                  heard_position: FloatArray, heard_velocity: FloatArray, max_speed: FloatArray,
+                  observation_range_m: float, out: FloatArray) -> None:
+    """``observation_vector(observe(...))`` of every agent of episodes ``lo`` to ``hi - 1`` in
+    one pass, through the same row functions: own ``position``, ``velocity`` (E, N, 3), the
+    ``target`` and the neighbours' heard states (E, N, 2), each episode's ``max_speed`` (E,)
+    into ``out`` (E, N, D), with D's neighbour slots k."""
+    n = position.shape[1]
+    k = (out.shape[2] - _OWN_FEATURES) // _SLOT_FEATURES
+    cand_p, cand_v, cand_r = np.empty((n - 1, 2)), np.empty((n - 1, 2)), np.empty(n - 1)
+    valid, dist = np.ones(n - 1, dtype=np.bool_), np.empty(n - 1)
+    offset, rel_v, remaining, present = np.empty((k, 2)), np.empty((k, 2)), np.empty(k), np.empty(k, dtype=np.bool_)
+    for e in range(lo, hi):
+        for i in range(n):
+            _candidates_row(heard_position[e], heard_velocity[e], target[e], i, cand_p, cand_v, cand_r)
+            offset[:], rel_v[:], remaining[:], present[:] = 0.0, 0.0, 0.0, False
+            nearest_row(position[e, i, :2], velocity[e, i, :2], cand_p, cand_v, cand_r, valid, observation_range_m,
+                        dist, offset, rel_v, remaining, present)
+            _feature_row(target[e, i, 0] - position[e, i, 0], target[e, i, 1] - position[e, i, 1], velocity[e, i, :2],
+                         offset, rel_v, max_speed[e], observation_range_m, out[e, i])
+
+
+@numba.njit(cache=True)
+def _swarm_vectors_serial(position: FloatArray, velocity: FloatArray, target: FloatArray, heard_position: FloatArray,
+                          heard_velocity: FloatArray, max_speed: FloatArray, observation_range_m: float,
+                          out: FloatArray) -> None:
+    _vectors_span(0, position.shape[0], position, velocity, target, heard_position, heard_velocity, max_speed,
+                  observation_range_m, out)
+
+
+@numba.njit(cache=True, parallel=True)
+def _swarm_vectors_parallel(position: FloatArray, velocity: FloatArray, target: FloatArray,
+                            heard_position: FloatArray, heard_velocity: FloatArray, max_speed: FloatArray,
+                            observation_range_m: float, out: FloatArray) -> None:
+    """``_vectors_span`` over spans of episodes on every core (as ``vehicles.kernel`` does)."""
+    envs = position.shape[0]
+    spans = min(envs, 64)
+    for j in numba.prange(spans):
+        _vectors_span(j * envs // spans, (j + 1) * envs // spans, position, velocity, target, heard_position,
+                      heard_velocity, max_speed, observation_range_m, out)

@@ -71,27 +71,36 @@ def observe(position: FloatArray, velocity: FloatArray, target: FloatArray, othe
 def _nearest(position: FloatArray, velocity: FloatArray, others_position: FloatArray, others_velocity: FloatArray,
              others_remaining: FloatArray, others_valid: FloatArray, observation_range_m: float,
              offset: FloatArray, relative_velocity: FloatArray, remaining: FloatArray, present: FloatArray) -> None:
-    """Fill each row's k slots (the outputs' second axis) with its nearest usable candidates,
-    nearest first, ties in candidate order; slots left over stay as they are (zeros)."""
-    b, m = others_valid.shape
-    k = present.shape[1]
-    dist = np.empty(m)
-    for row in range(b):
+    """``nearest_row`` for every row."""
+    dist = np.empty(others_valid.shape[1])
+    for row in range(others_valid.shape[0]):
+        nearest_row(position[row], velocity[row], others_position[row], others_velocity[row], others_remaining[row],
+                    others_valid[row], observation_range_m, dist, offset[row], relative_velocity[row], remaining[row],
+                    present[row])
+
+
+@numba.njit(inline="always")
+def nearest_row(position: FloatArray, velocity: FloatArray, others_position: FloatArray, others_velocity: FloatArray,
+                others_remaining: FloatArray, others_valid: FloatArray, observation_range_m: float, dist: FloatArray,
+                offset: FloatArray, relative_velocity: FloatArray, remaining: FloatArray, present: FloatArray) -> None:
+    """One agent's k slots (``present``'s length): its nearest usable candidates of M, nearest
+    first, ties in candidate order; slots left over stay as they are (zeros). ``dist`` (M,) is
+    scratch. Compiled code only (``observe`` and the training environment call it)."""
+    m, k = others_valid.shape[0], present.shape[0]
+    for j in range(m):
+        dist[j] = math.hypot(others_position[j, 0] - position[0], others_position[j, 1] - position[1])
+        if not (others_valid[j] and dist[j] <= observation_range_m):
+            dist[j] = np.inf
+    for slot in range(k):
+        best = -1
         for j in range(m):
-            dist[j] = math.hypot(others_position[row, j, 0] - position[row, 0],
-                                 others_position[row, j, 1] - position[row, 1])
-            if not (others_valid[row, j] and dist[j] <= observation_range_m):
-                dist[j] = np.inf
-        for slot in range(k):
-            best = -1
-            for j in range(m):
-                if dist[j] < np.inf and (best < 0 or dist[j] < dist[best]):
-                    best = j
-            if best < 0:
-                break
-            present[row, slot] = True
-            for axis in range(2):
-                offset[row, slot, axis] = others_position[row, best, axis] - position[row, axis]
-                relative_velocity[row, slot, axis] = others_velocity[row, best, axis] - velocity[row, axis]
-            remaining[row, slot] = others_remaining[row, best]
-            dist[best] = np.inf
+            if dist[j] < np.inf and (best < 0 or dist[j] < dist[best]):
+                best = j
+        if best < 0:
+            break
+        present[slot] = True
+        for axis in range(2):
+            offset[slot, axis] = others_position[best, axis] - position[axis]
+            relative_velocity[slot, axis] = others_velocity[best, axis] - velocity[axis]
+        remaining[slot] = others_remaining[best]
+        dist[best] = np.inf

@@ -55,7 +55,7 @@ def main() -> None:
     args = p.parse_args()
     print(f"{'envs':>6} {'ours agent-steps/s':>19} {'VMAS agent-steps/s':>19} {'ratio':>7}")
     for e in args.batches:
-        steps = max(5, min(300, 30_000 // e))
+        steps = max(20, min(300, 100_000 // e))  # the same steps for both, at least 20
         mine = max(ours(e, steps) for _ in range(args.repeats))
         theirs = [vmas_rate(e, steps) for _ in range(args.repeats)]
         best = None if theirs[0] is None else max(theirs)

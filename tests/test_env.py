@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
+from agents import env as env_module
 from agents.env import (
     NEAR_M,
     NEIGHBOUR_LAYOUT,
@@ -94,6 +95,20 @@ def test_the_pace_controller_brings_a_swarm_home_through_the_shared_observation(
         out = env.step(policy.act(env.observation()).reshape(1, 3, 2))
     assert out.in_goal.all() and not out.collided.any(), f"no swarm goal after {env.t[0]} steps"
     assert 15 < env.t[0] * c.period_s < 40  # 50 m at 3 m/s, paced to arrive together
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_the_environments_observations_are_observe_then_observation_vector(monkeypatch, parallel):
+    """``observations`` (one compiled pass, serial or on every core) equals what an agent
+    process computes: ``observation_vector(observe(...))``, bit for bit."""
+    monkeypatch.setattr(env_module, "PARALLEL_ROWS", 0 if parallel else 10**9)
+    env = SwarmNavigation(EnvConfig(agents=5, envs=40, speed_range=(1.0, 12.0), observation_range_m=30.0), seed=2)
+    env.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        out = env.step(rng.uniform(-12, 12, (40, 5, 2)))
+        expected = observation_vector(env.observation(), np.repeat(env.max_speed, 5), 30.0)
+        assert np.array_equal(out.obs.reshape(200, -1), expected)
 
 
 def test_observation_vectors_saturate_far_targets_and_scale_speeds():

@@ -33,6 +33,8 @@ YAW_ANGLE = Yaw.ANGLE
 
 PARALLEL_FROM = 512
 """Vehicle-steps per call from which the batch is split over the cores."""
+SPANS = 64
+"""Spans of vehicles the parallel loop hands out (a few per core evens out their load)."""
 
 
 class Constants(NamedTuple):
@@ -108,10 +110,10 @@ def _clip(value: float, lo: float, hi: float) -> float:
 
 @numba.njit(inline="always")
 def _plant_vehicle(x: np.ndarray, buffer: np.ndarray, p: PlantArrays, k: int, u: np.ndarray, head: int,
-                   wind: np.ndarray) -> None:
-    """One step of a vehicle's six channels, in place: its state ``x`` (3, 6) and input
-    history ``buffer`` (6, L), mass class ``k``, inputs ``u`` (6,), and ``wind`` (6,) or an
-    empty array for none."""
+                   wind: np.ndarray, i: int, w: int) -> None:
+    """One step of vehicle ``i``'s six channels, in place: its state ``x`` (3, 6) and input
+    history ``buffer`` (6, L), mass class ``k``, inputs ``u`` (6,), and row ``w`` of ``wind``
+    (S, V, 6), none when ``w < 0``."""
     for c in range(CHANNELS):
         buffer[c, head] = u[c]
         t0, t1 = buffer[c, p.tap0[head, c]], buffer[c, p.tap1[head, c]]
@@ -123,8 +125,8 @@ def _plant_vehicle(x: np.ndarray, buffer: np.ndarray, p: PlantArrays, k: int, u:
             v += p.g0[k, r, c] * t0
             v += p.g1[k, r, c] * t1
             v += p.drift[k, r, c]
-            if wind.shape[0]:
-                v += p.ge[k, r, c] * wind[c]
+            if w >= 0:
+                v += p.ge[k, r, c] * wind[w, i, c]
             x[r, c] = v
 
 
@@ -179,17 +181,25 @@ def _rest_on_ground(x: np.ndarray, was: bool, held_n: float, held_e: float) -> b
 
 
 @numba.njit(cache=True)
+def _fly_vehicles(lo: int, hi: int, p: PlantArrays, loop: LoopArrays, ref: References, k: Constants,
+                  wind: np.ndarray, heads: np.ndarray) -> None:
+    """``_fly_vehicle`` for vehicles ``lo`` to ``hi - 1``."""
+    u = np.empty(CHANNELS)
+    for i in range(lo, hi):
+        _fly_vehicle(i, p, loop, ref, k, wind, heads, u)
+
+
+@numba.njit(inline="always")
 def _fly_vehicle(i: int, p: PlantArrays, loop: LoopArrays, ref: References, k: Constants, wind: np.ndarray,
-                 heads: np.ndarray) -> None:
+                 heads: np.ndarray, u: np.ndarray) -> None:
     """``len(heads)`` internal steps of vehicle ``i``; ``heads`` (S,) the input history's head
-    at each step, ``wind`` (S or 1 or 0, V, 6) per step, constant, or none."""
+    at each step, ``wind`` (S or 1 or 0, V, 6) per step, constant, or none; ``u`` (6,) scratch."""
     steps, rows = heads.shape[0], wind.shape[0]
     x, buffer, mass = p.state[i], p.buffer[i], p.mass_class[i]
     on, rests = loop.motors_on[i], loop.grounded[i]
     gate = 1.0 if on else 0.0
     v_n, v_e, climb = ref.velocity[i, 0], ref.velocity[i, 1], -ref.velocity[i, 2]
     int_n, int_e, int_climb = loop.velocity_integral[i, 0], loop.velocity_integral[i, 1], loop.climb_integral[i]
-    u = np.empty(CHANNELS)
     for s in range(steps):
         tilt_n, tilt_e, int_n, int_e = _tilt_reference(k, v_n - x[LAT_VEL, LAT_N], v_e - x[LAT_VEL, LAT_E],
                                                        int_n, int_e, on)
@@ -205,7 +215,7 @@ def _fly_vehicle(i: int, p: PlantArrays, loop: LoopArrays, ref: References, k: C
         loop.lateral_before[i, 0], loop.lateral_before[i, 1] = x[LAT_VEL, LAT_N], x[LAT_VEL, LAT_E]
         loop.climb_before[i] = x[VERT_VEL, VERT]
         held_n, held_e = x[LAT_POS, LAT_N], x[LAT_POS, LAT_E]
-        _plant_vehicle(x, buffer, p, mass, u, heads[s], wind[min(s, rows - 1), i] if rows else wind[0:0, 0, 0])
+        _plant_vehicle(x, buffer, p, mass, u, heads[s], wind, i, min(s, rows - 1))
         rests = _rest_on_ground(x, rests, held_n, held_e)
         if rests:
             int_n = int_e = 0.0
@@ -214,28 +224,29 @@ def _fly_vehicle(i: int, p: PlantArrays, loop: LoopArrays, ref: References, k: C
 
 
 # Two drivers under their own names (numba's cache tells functions apart by name only). The
-# vehicle's steps are a function of their own, not inlined: inlined into the parallel loop, its
-# results differed from the serial loop's (numba's parallel transforms of the loop body).
+# parallel one hands out spans of vehicles to a function of its own, not inlined: inlined into
+# the parallel loop, its results differed from the serial loop's (numba's parallel transforms
+# of the loop body), and a call per span costs less than a call per vehicle.
 @numba.njit(cache=True)
 def _closed_loop_serial(p: PlantArrays, loop: LoopArrays, ref: References, k: Constants, wind: np.ndarray,
                         heads: np.ndarray) -> None:
-    for i in range(p.state.shape[0]):
-        _fly_vehicle(i, p, loop, ref, k, wind, heads)
+    _fly_vehicles(0, p.state.shape[0], p, loop, ref, k, wind, heads)
 
 
 @numba.njit(cache=True, parallel=True)
 def _closed_loop_parallel(p: PlantArrays, loop: LoopArrays, ref: References, k: Constants, wind: np.ndarray,
                           heads: np.ndarray) -> None:
-    for i in numba.prange(p.state.shape[0]):
-        _fly_vehicle(i, p, loop, ref, k, wind, heads)
+    v = p.state.shape[0]
+    spans = min(v, SPANS)
+    for j in numba.prange(spans):
+        _fly_vehicles(j * v // spans, (j + 1) * v // spans, p, loop, ref, k, wind, heads)
 
 
 @numba.njit(cache=True)
 def _open_loop(p: PlantArrays, u: np.ndarray, wind: np.ndarray, head: int) -> None:
     """One step of every vehicle's plant with inputs ``u`` (V, 6); ``wind`` (1 or 0, V, 6)."""
     for i in range(p.state.shape[0]):
-        _plant_vehicle(p.state[i], p.buffer[i], p, p.mass_class[i], u[i], head,
-                       wind[0, i] if wind.shape[0] else wind[0:0, 0, 0])
+        _plant_vehicle(p.state[i], p.buffer[i], p, p.mass_class[i], u[i], head, wind, i, wind.shape[0] - 1)
 
 
 def closed_loop(p: PlantArrays, loop: LoopArrays, ref: References, k: Constants, wind: np.ndarray,
