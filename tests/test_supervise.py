@@ -21,6 +21,12 @@ IDLE = "import time\nwhile True:\n    time.sleep(0.1)\n"
 """A child's idle loop. Not one long sleep: a signal that lands just before the sleep's system
 call is only acted on when the call returns (a CPython race), which would look like a hang."""
 
+KERNEL_SIGINT = "import signal\nsignal.signal(signal.SIGINT, signal.SIG_DFL)\n"
+"""A child's first line: SIGINT terminates it in the kernel, as it does a C program, instead of
+raising KeyboardInterrupt. These tests are about the supervisor's escalation, and CPython
+drops a KeyboardInterrupt raised while a finalizer runs: in CI, some runs had children that
+outlived their SIGINT (-15 where -2 was due) in two or three of these tests."""
+
 
 def python(name: str, code: str, log: Path | None = None) -> ProcessSpec:
     return ProcessSpec(name, (sys.executable, "-c", code), log)
@@ -68,8 +74,8 @@ def test_exits_are_events(rendezvous: Rendezvous) -> None:
     events: list[ProcessEvent] = []
     with Supervisor(events.append, FAST) as sup:
         sup.start(python("quits", "raise SystemExit(3)"))
-        sup.start(python("stays", rendezvous.report() + IDLE))
-        rendezvous.wait()  # up and sleeping: SIGINT will find Python's handler in place
+        sup.start(python("stays", KERNEL_SIGINT + rendezvous.report() + IDLE))
+        rendezvous.wait()  # up and sleeping
         exits = sup.wait(10.0)
         assert [(e.name, e.returncode) for e in exits] == [("quits", 3)]
         assert sup.running == ["stays"]
@@ -84,7 +90,7 @@ def test_exits_are_events(rendezvous: Rendezvous) -> None:
     ((signal.SIGINT, signal.SIGTERM), -signal.SIGKILL),
 ])
 def test_shutdown_escalates(rendezvous: Rendezvous, ignored: tuple, expected: int) -> None:
-    code = "import signal, time\n" + "".join(f"signal.signal({int(s)}, signal.SIG_IGN)\n" for s in ignored) \
+    code = KERNEL_SIGINT + "import time\n" + "".join(f"signal.signal({int(s)}, signal.SIG_IGN)\n" for s in ignored) \
         + rendezvous.report() + IDLE
     sup = Supervisor(escalation=FAST)
     sup.start(python("stubborn", code))
@@ -98,7 +104,7 @@ def test_shutdown_escalates(rendezvous: Rendezvous, ignored: tuple, expected: in
 
 def test_grandchildren_do_not_outlive_shutdown(rendezvous: Rendezvous) -> None:
     code = (
-        "import signal, subprocess, sys, time\n"
+        KERNEL_SIGINT + "import subprocess, sys, time\n"
         "g = subprocess.Popen([sys.executable, '-c', 'import signal, time; "
         "signal.signal(signal.SIGINT, signal.SIG_IGN); time.sleep(60)'])\n"
         + rendezvous.report("str(g.pid).encode()") + IDLE
