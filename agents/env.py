@@ -43,6 +43,8 @@ CROSSING_APPROACH_M = (15.0, 35.0)
 """Crossing episodes: the distance of every start from the meeting point, drawn per episode."""
 CROSSING_BEYOND_M = (5.0, 35.0)
 """Crossing episodes: each target's distance beyond the meeting point, drawn per agent."""
+CROSSING_CENTRE = 0.6
+"""Crossing episodes meet in this central share of the area (per axis), leaving room for the paths."""
 
 
 @dataclass(frozen=True)
@@ -197,7 +199,7 @@ class SwarmNavigation:
         c = self.config
         half = np.array(c.size_m) / 2 - min(c.goal_radius_m, c.min_start_separation_m)
         while True:
-            meet = self.rng.uniform(-half, half) * 0.6
+            meet = self.rng.uniform(-half, half) * CROSSING_CENTRE
             heading = self.rng.uniform(0.0, 2.0 * np.pi, c.agents)
             way = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
             approach = self.rng.uniform(*CROSSING_APPROACH_M)
@@ -433,7 +435,7 @@ def observation_vector(obs: Observation, max_speed: float | FloatArray, observat
     empty. ``max_speed``: a number or (B,). The agent process and the exported actor use this."""
     b, k = obs.neighbour_present.shape
     vmax = np.ascontiguousarray(np.broadcast_to(np.asarray(max_speed, dtype=np.float64).reshape(-1), (b,)))
-    out = np.empty((b, len(OBS_LAYOUT) + k * len(NEIGHBOUR_LAYOUT)))
+    out = np.empty((b, observation_size(k)))
     arrays = (obs.to_target, obs.velocity, obs.neighbour_offset, obs.neighbour_velocity)
     _features(*(np.ascontiguousarray(a, dtype=np.float64) for a in arrays), vmax, float(observation_range_m), out)
     return out
