@@ -10,6 +10,7 @@ from harness import __version__
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from harness import recording_cli
     from vehicles import cli as vehicle_cli
 
     parser = argparse.ArgumentParser(prog="swarm", description="MAVLink swarm co-simulation harness.")
@@ -50,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--only", help="rows whose scenario name contains this (e.g. 'training' or 'N=3')")
     evaluate.add_argument("--seed", type=int, default=0)
     evaluate.set_defaults(func=_eval)
+    recording_cli.add_commands(sub)
     demo = sub.add_parser("demo", help="start a vehicle and fly it with a scripted client")
     demo.add_argument("--persona", choices=("px4", "ardupilot"), default="px4")
     demo.set_defaults(func=_demo)

@@ -51,6 +51,9 @@ class Plan:
     """Longest the harness waits for the acknowledgements of one tick before it gives up."""
     group_size: int = 1
     """Vehicles served by one vehicle process, and agents by one agent process (1: one each)."""
+    policy_source: Path | None = None
+    """The actor file the agents run instead of the one the scenario's policy names (a
+    recording's attachment, on a re-run); the recording still names the scenario's policy."""
 
     @property
     def period_s(self) -> float:
@@ -61,15 +64,21 @@ class Plan:
         s = self.scenario
         clock = "realtime" if self.realtime else "lockstep"
         return {"run": {"scenario": s.name, "seed": str(self.seed), "clock": clock, "software_version": __version__,
-                        "period_s": repr(self.period_s),
-                        "vehicles": str(len(s.vehicles)), "policy": s.agents.policy, "run_id": self.run_id}}
+                        "period_s": repr(self.period_s), "duration_s": repr(s.duration_s),
+                        "group_size": str(self.group_size), "vehicles": str(len(s.vehicles)),
+                        "policy": s.agents.policy, "run_id": self.run_id}}
+
+    @property
+    def policy(self) -> str:
+        """What the agents are told to run: ``policy_source`` if given, else the scenario's spec."""
+        return self.scenario.agents.policy if self.policy_source is None else str(self.policy_source)
 
     def recorder(self) -> ProcessSpec:
         argv = [PYTHON, "-m", "harness.recorder", "--exit-with-parent", "--bus", self.endpoint, "--run", self.run_id,
                 "--out", str(self.out),
                 "--goal-radius", repr(self.scenario.goal_radius_m), "--metadata", json.dumps(self.metadata()),
                 "--attach", f"scenario.toml={self.scenario_file}"]
-        policy = policy_file(self.scenario.agents.policy)
+        policy = policy_file(self.policy)
         if policy is not None:
             argv += ["--attach", f"policy/{policy.name}={policy}"]
         return ProcessSpec("recorder", tuple(argv), self.logs / "recorder.log")
@@ -108,20 +117,23 @@ class Plan:
         o = s.environment.origin
         return ["--id", str(i), "--bind", f"127.0.0.1:{link.agent_port}", "--vehicle", f"127.0.0.1:{link.vehicle_port}",
                 f"--origin={o.lat_deg!r},{o.lon_deg!r},{o.alt_m!r}", "--altitude", repr(s.environment.altitude_m),
-                "--policy", a.policy, "--max-speed", repr(a.max_speed), "--observation-range",
+                "--policy", self.policy, "--max-speed", repr(a.max_speed), "--observation-range",
                 repr(a.observation_range_m), "--neighbours", str(a.neighbours), "--decision-hz", repr(a.decision_hz)]
 
     def _vehicle_args(self, i: int) -> list[str]:
         s, v, link = self.scenario, self.scenario.vehicles[i], self.links[i]
-        lat, lon, alt = s.environment.origin.to_global(v.start[0], v.start[1], 0.0)
+        e = s.environment
+        lat, lon, alt = e.origin.to_global(v.start[0], v.start[1], 0.0)
         return ["--id", str(i), "--persona", v.persona, "--bind", f"127.0.0.1:{link.vehicle_port}",
                 "--target", f"127.0.0.1:{link.agent_port}", f"--home={lat!r},{lon!r},{alt!r}",
-                "--payload", repr(v.payload_kg), "--seed", str(self.seed + i),
-                f"--offset={v.start[0]!r},{v.start[1]!r}"]
+                "--payload", repr(v.payload_kg), "--seed", str(self.seed + i), f"--offset={v.start[0]!r},{v.start[1]!r}",
+                "--wind=" + ",".join(map(repr, e.wind_ned)), "--gust", repr(e.gust_std_mps),
+                "--position-noise", repr(e.position_noise_m), "--velocity-noise", repr(e.velocity_noise_mps)]
 
 
 def make_plan(scenario: Scenario, scenario_file: Path, out: Path, run_id: str, seed: int | None = None,
-              realtime: bool | None = None, logs: Path | None = None, epoch_ns: int = 0, group_size: int = 1) -> Plan:
+              realtime: bool | None = None, logs: Path | None = None, epoch_ns: int = 0, group_size: int = 1,
+              policy_source: Path | None = None) -> Plan:
     """Choose ports and fill in the defaults (seed and clock from the scenario)."""
     realtime = scenario.clock == "realtime" if realtime is None else realtime
     if group_size < 1 or (realtime and group_size != 1):
@@ -132,4 +144,5 @@ def make_plan(scenario: Scenario, scenario_file: Path, out: Path, run_id: str, s
     logs.mkdir(parents=True, exist_ok=True)
     return Plan(scenario=scenario, run_id=run_id, endpoint=f"tcp/127.0.0.1:{free_port()}",
                 seed=scenario.seed if seed is None else seed, realtime=realtime, out=out,
-                scenario_file=scenario_file, logs=logs, links=links, epoch_ns=epoch_ns, group_size=group_size)
+                scenario_file=scenario_file, logs=logs, links=links, epoch_ns=epoch_ns, group_size=group_size,
+                policy_source=policy_source)

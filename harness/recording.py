@@ -1,6 +1,7 @@
 """MCAP recordings: one self-contained file per run, and recovery of a truncated one.
 
-``Recorder`` writes zstd-compressed chunks with message and chunk indexes, registers one schema
+``Recorder`` writes zstd-compressed chunks with message and chunk indexes and every CRC MCAP has
+(chunks, attachments, the data section, the summary), registers one schema
 per channel, and stamps every message with simulated time (log time and publish time). JSON
 payloads are serialized canonically (sorted keys, no spaces), so the same messages give the same
 bytes. ``recover`` rewrites every message that a streaming reader can still decode from a file
@@ -49,7 +50,8 @@ class Recorder:
     def __init__(self, path: str | Path, chunk_size: int = CHUNK_BYTES) -> None:
         self.path = Path(path)
         self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD,
+                              enable_data_crcs=True)
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}

@@ -14,12 +14,13 @@ import signal
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from harness.errors import ConfigError
 from harness.launch import make_plan
 from harness.run import EXIT_COMPLETED, Outcome, execute
-from harness.scenario import resolve
+from harness.scenario import Scenario, resolve
 
 EXIT_CONFIG = 2
 
@@ -37,6 +38,30 @@ def run_command(scenario_arg: str, seed: int | None = None, out: Path | None = N
         print(exc, file=sys.stderr)
         return EXIT_CONFIG
     out = out if out is not None else Path("runs") / f"{scenario.name}.mcap"
+    options = RunOptions(seed=seed, realtime=realtime or None, group_size=group_size, quiet=quiet)
+    return run_scenario(scenario, text, out, options, summary)
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How to run a scenario, beyond the scenario file."""
+
+    seed: int | None = None
+    """None: the scenario's."""
+    realtime: bool | None = None
+    """None: the scenario's clock."""
+    group_size: int = 1
+    quiet: bool = False
+    run_id: str | None = None
+    """The key prefix swarm/RUN/; None: from the scenario's name."""
+    policy_source: Path | None = None
+    """An actor file to run instead of the scenario's policy (see ``Plan.policy_source``)."""
+
+
+def run_scenario(scenario: Scenario, text: str, out: Path, options: RunOptions = RunOptions(),
+                 summary: Path | None = None) -> int:
+    """Run ``scenario`` (``text``: its file, attached to the recording ``out``) and report; the
+    exit code of ``swarm run``. Ctrl-C and SIGTERM stop the run (the recording is finished)."""
     out.parent.mkdir(parents=True, exist_ok=True)
     stopping: list[int] = []
     previous = {sig: signal.signal(sig, lambda signum, _: stopping.append(signum))
@@ -46,15 +71,16 @@ def run_command(scenario_arg: str, seed: int | None = None, out: Path | None = N
             scenario_file = Path(tmp) / "scenario.toml"
             scenario_file.write_text(text)
             try:
-                plan = make_plan(scenario, scenario_file, out, run_id=_run_id(scenario.name), seed=seed,
-                                 realtime=realtime or None, epoch_ns=time.time_ns(), group_size=group_size)
+                plan = make_plan(scenario, scenario_file, out, run_id=options.run_id or _run_id(scenario.name),
+                                 seed=options.seed, realtime=options.realtime, epoch_ns=time.time_ns(),
+                                 group_size=options.group_size, policy_source=options.policy_source)
             except ConfigError as exc:
                 print(exc, file=sys.stderr)
                 return EXIT_CONFIG
             clock = "real time" if plan.realtime else "lockstep"
             print(f"swarm run {scenario.name}: {len(scenario.vehicles)} vehicles, {clock}, seed {plan.seed} -> {out}",
                   file=sys.stderr, flush=True)
-            outcome = execute(plan, lambda: bool(stopping), progress=None if quiet else sys.stderr)
+            outcome = execute(plan, lambda: bool(stopping), progress=None if options.quiet else sys.stderr)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -60,6 +60,14 @@ class Environment:
     origin: Home
     altitude_m: float
     """Flight height above the origin."""
+    wind_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Mean wind, m/s north, east, down (every vehicle feels the same mean wind)."""
+    gust_std_mps: float = 0.0
+    """Standard deviation of each vehicle's gusts, m/s, drawn from the run's seed."""
+    position_noise_m: float = 0.0
+    """Standard deviation of the position the autopilots measure, m."""
+    velocity_noise_mps: float = 0.0
+    """Standard deviation of the velocity the autopilots measure, m/s."""
 
     def contains(self, p: Point) -> bool:
         return abs(p[0]) <= self.size_m[0] / 2 and abs(p[1]) <= self.size_m[1] / 2
@@ -262,7 +270,8 @@ class _Checker:
         return scenario
 
     def environment(self, t: dict) -> Environment:
-        self.known(t, "environment", {"size_m", "origin", "altitude_m"})
+        self.known(t, "environment", {"size_m", "origin", "altitude_m", "wind_mps", "gust_std_mps",
+                                      "position_noise_m", "velocity_noise_mps"})
         size = t.get("size_m")
         if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int | float) and v > 0 for v in size)):
             self.fail("environment.size_m", f"must be [north, east] extents > 0 in metres, got {size!r}")
@@ -274,7 +283,14 @@ class _Checker:
             self.fail("environment.origin", f"must be [lat_deg, lon_deg, alt_m], got {origin!r}")
             home = Home()
         altitude = self.number(t, "environment", "altitude_m", 10.0, lo=1.0, hi=500.0)
-        return Environment(size_m=(float(size[0]), float(size[1])), origin=home, altitude_m=altitude)
+        wind = t.get("wind_mps", [0.0, 0.0, 0.0])
+        if not (isinstance(wind, list) and len(wind) == 3 and all(isinstance(v, int | float) for v in wind)):
+            self.fail("environment.wind_mps", f"must be [north, east, down] in m/s, got {wind!r}")
+            wind = [0.0, 0.0, 0.0]
+        noise = {key: self.number(t, "environment", key, 0.0, lo=0.0, hi=20.0)
+                 for key in ("gust_std_mps", "position_noise_m", "velocity_noise_mps")}
+        return Environment(size_m=(float(size[0]), float(size[1])), origin=home, altitude_m=altitude,
+                           wind_ned=(float(wind[0]), float(wind[1]), float(wind[2])), **noise)
 
     def vehicles(self, data: dict, env: Environment) -> list[VehicleSpec]:
         listed, fleet = data.get("vehicles"), data.get("fleet")

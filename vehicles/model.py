@@ -52,7 +52,8 @@ class Multirotor:
     Every vehicle starts on the ground at the origin, motors off.
     """
 
-    def __init__(self, params: VehicleParams | None = None, batch: tuple[int, ...] = (1, 1)) -> None:
+    def __init__(self, params: VehicleParams | None = None, batch: tuple[int, ...] = (1, 1),
+                 seeds: tuple[int, ...] | None = None) -> None:
         self.params = params if params is not None else VehicleParams()
         self.batch = tuple(batch)
         self.plant = Plant(self.params, self.batch)
@@ -61,7 +62,13 @@ class Multirotor:
         self.motors_on = np.zeros(self.batch, dtype=bool)
         self.payload_kg = np.zeros(self.batch)
         d = self.params.disturbances
-        self._rng = np.random.default_rng(d.seed)
+        count = int(np.prod(self.batch))
+        seeds = tuple(d.seed + v for v in range(count)) if seeds is None else seeds
+        if len(seeds) != count:
+            raise ValueError(f"{len(seeds)} seeds for {count} vehicles")
+        self._rngs = [np.random.default_rng(s) for s in seeds] if d.wind_enabled or d.noise_enabled else []
+        """One generator per vehicle (flat batch index), so that a vehicle's wind and noise do not
+        depend on which other vehicles share its batch."""
         self._gust = np.zeros(self.batch + (3,))
         self._wind_on = d.wind_enabled
         self._grounded = np.ones(self.batch, dtype=bool)
@@ -183,7 +190,7 @@ class Multirotor:
         rows = np.empty((steps,) + self.batch + (Ch.COUNT,))
         for s in range(steps):
             if d.gust_std > 0:
-                self._gust = decay * self._gust + kick * self._rng.standard_normal(self._gust.shape)
+                self._gust = decay * self._gust + kick * self._normal(3)
             self.plant.set_wind(np.asarray(d.wind_ned) + self._gust)
             rows[s] = self.plant.wind
         return rows.reshape(steps, -1, Ch.COUNT)
@@ -254,10 +261,23 @@ class Multirotor:
 
     def measured(self) -> dict[str, FloatArray]:
         """Position, velocity and attitude as sensors report them (with the configured noise)."""
-        d = self.params.disturbances
         out = {"position_ned": self.position_ned, "velocity_ned": self.velocity_ned, "attitude": self.attitude}
-        if d.noise_enabled:
-            for key, std in (("position_ned", d.position_noise_std), ("velocity_ned", d.velocity_noise_std),
-                             ("attitude", d.attitude_noise_std)):
-                out[key] = out[key] + std * self._rng.standard_normal(out[key].shape)
+        return self.add_noise(out)
+
+    def add_noise(self, true: dict[str, FloatArray], index: int | None = None) -> dict[str, FloatArray]:
+        """``true`` (outputs of every vehicle, or (1, 1, 3) ones of the vehicle at flat batch
+        ``index``) with the configured sensor noise, each vehicle's from its own generator."""
+        d = self.params.disturbances
+        if not d.noise_enabled:
+            return true
+        out = dict(true)
+        for key, std in (("position_ned", d.position_noise_std), ("velocity_ned", d.velocity_noise_std),
+                         ("attitude", d.attitude_noise_std)):
+            noise = self._normal(3) if index is None else self._rngs[index].standard_normal((1, 1, 3))
+            out[key] = out[key] + std * noise
         return out
+
+    def _normal(self, width: int) -> FloatArray:
+        """(*batch, width) standard normal draws, each vehicle's from its own generator."""
+        draws = np.stack([g.standard_normal(width) for g in self._rngs])
+        return draws.reshape(self.batch + (width,))

@@ -13,6 +13,7 @@ Real time: the vehicle's ordinary wall-clock loop, publishing truth at each auto
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import select
 import sys
@@ -212,10 +213,12 @@ class VehicleHost:
 
 
 def _shared_model(members: list[Member]) -> SharedModel:
-    """One batch of the model for every vehicle of the process (they must be alike)."""
-    if any(m.config.disturbances.wind_enabled or m.config.disturbances.noise_enabled for m in members):
-        raise ValueError("lockstep vehicles on a bus share one batch of the model: no wind or noise")
-    return SharedModel(VehicleParams(), len(members))
+    """One batch of the model for every vehicle of the process (alike but for their seeds)."""
+    disturbances = {dataclasses.replace(m.config.disturbances, seed=0) for m in members}
+    if len(disturbances) != 1:
+        raise ValueError("lockstep vehicles of one process share one batch of the model: one wind, one noise level")
+    seeds = tuple(m.config.disturbances.seed for m in members)
+    return SharedModel(VehicleParams(disturbances=members[0].config.disturbances), len(members), seeds)
 
 
 class LockstepRounds:

@@ -8,8 +8,9 @@ results are bit for bit those of K separate models, for a tenth of the cost at K
 (docs/benchmarks.md).
 
 What a slot cannot do: change its own gains, limits or model constants (PARAM_SET of those)
-while it shares the model with others, and have its own wind or sensor noise; a payload of its
-own it can have (the plant keeps per-vehicle matrices when masses differ).
+while it shares the model with others, and have a mean wind or noise level of its own. Its own
+gusts and noise it has (one generator per vehicle, seeded as it would be alone), and a payload
+of its own (the plant keeps per-vehicle matrices when masses differ).
 """
 
 from __future__ import annotations
@@ -32,11 +33,8 @@ class SharedModel:
         count: K, the number of vehicles.
     """
 
-    def __init__(self, params: VehicleParams, count: int) -> None:
-        d = params.disturbances
-        if d.wind_enabled or d.noise_enabled:
-            raise ValueError("vehicles that share a model cannot have wind or sensor noise")
-        self.model = Multirotor(params, batch=(1, count))
+    def __init__(self, params: VehicleParams, count: int, seeds: tuple[int, ...] | None = None) -> None:
+        self.model = Multirotor(params, batch=(1, count), seeds=seeds)
         self.count = count
         self._outputs: dict[str, FloatArray] = {}
         """The model's outputs for all K, computed once per step (each vehicle reads several)."""
@@ -111,7 +109,8 @@ class ModelSlot:
         return _PlantSlot(self._m.plant.mass_ratio[:, self._cols])
 
     def measured(self) -> dict[str, FloatArray]:
-        return {"position_ned": self.position_ned, "velocity_ned": self.velocity_ned, "attitude": self.attitude}
+        true = {"position_ned": self.position_ned, "velocity_ned": self.velocity_ned, "attitude": self.attitude}
+        return self._m.add_noise(true, index=self._j)
 
     # configuration
     def set_payload(self, payload_kg: float) -> None:

@@ -1,0 +1,138 @@
+"""Reading a finished recording: its topics, metadata, attachments and messages, through its index.
+
+``Recording`` is what every recording tool starts from (``swarm info``, ``diff``, ``rerun``,
+``replay``, ``plot``, ``export``). It needs the file's summary section; a file without one (a
+killed recorder) is refused with a pointer to ``swarm doctor --recover``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from mcap.exceptions import McapError
+from mcap.reader import McapReader, make_reader
+from mcap.records import Attachment
+
+from harness.errors import HarnessError
+from harness.messages import MAVLINK_ENCODING
+
+
+class RecordingError(HarnessError):
+    """A file that is not a readable, finished recording."""
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One channel of a recording."""
+
+    name: str
+    schema_name: str
+    schema_encoding: str
+    """``jsonschema``, or "" for raw MAVLink frames."""
+    message_encoding: str
+    """``json`` or ``mavlink2``."""
+    count: int
+
+    @property
+    def is_mavlink(self) -> bool:
+        return self.message_encoding == MAVLINK_ENCODING
+
+
+@dataclass(frozen=True)
+class Message:
+    topic: str
+    log_time_ns: int
+    data: bytes
+
+    def json(self) -> Any:
+        return json.loads(self.data)
+
+
+class Recording:
+    """A recording opened for reading. Use as a context manager.
+
+    Args:
+        path: an MCAP file with a summary section (as the recorder and ``recover`` write them).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        try:
+            self._file: BinaryIO = open(self.path, "rb")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise RecordingError(f"{path}: {exc.strerror}") from None
+        try:
+            self._reader: McapReader = make_reader(self._file)
+            summary = self._reader.get_summary()
+            self.header = self._reader.get_header()
+        except (McapError, EOFError, ValueError) as exc:
+            self._file.close()
+            raise RecordingError(f"{path}: not a readable MCAP file ({exc})") from None
+        if summary is None or summary.statistics is None:
+            self._file.close()
+            raise RecordingError(f"{path}: no summary section (the recorder was killed?); "
+                                 f"rebuild it with: swarm doctor {path} --recover FIXED.mcap")
+        self._summary = summary
+        stats = summary.statistics
+        self.topics: dict[str, Topic] = {}
+        for cid, channel in sorted(summary.channels.items()):
+            schema = summary.schemas.get(channel.schema_id)
+            self.topics[channel.topic] = Topic(channel.topic, schema.name if schema else "",
+                                               schema.encoding if schema else "", channel.message_encoding,
+                                               stats.channel_message_counts.get(cid, 0))
+        self.message_count: int = stats.message_count
+        self.start_ns: int = stats.message_start_time
+        self.end_ns: int = stats.message_end_time
+
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._file.close()
+
+    @property
+    def duration_s(self) -> float:
+        return (self.end_ns - self.start_ns) / 1e9 if self.message_count else 0.0
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        """Metadata records by name (a later record of the same name wins)."""
+        return {m.name: dict(m.metadata) for m in self._reader.iter_metadata()}
+
+    def attachments(self) -> dict[str, Attachment]:
+        return {a.name: a for a in self._reader.iter_attachments()}
+
+    def schema(self, topic: str) -> dict | None:
+        """The JSON schema of a JSON topic, None for other encodings."""
+        for channel in self._summary.channels.values():
+            if channel.topic == topic:
+                schema = self._summary.schemas.get(channel.schema_id)
+                if schema is not None and schema.encoding == "jsonschema":
+                    return json.loads(schema.data)
+        return None
+
+    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None) -> Iterator[Message]:
+        """Messages in file order (the recorder writes in log-time order, and sorts equal times
+        by topic), optionally of some topics only and from ``start_ns`` on."""
+        wanted = None if topics is None else list(topics)
+        if wanted == []:
+            return
+        for _, channel, m in self._reader.iter_messages(topics=wanted, start_time=start_ns, log_time_order=False):
+            yield Message(channel.topic, m.log_time, m.data)
+
+    def run_prefix(self) -> str:
+        """``swarm/<run>`` of the recorded run (from its metadata, else from its topics)."""
+        run_id = self.metadata().get("run", {}).get("run_id")
+        if run_id:
+            return f"swarm/{run_id}"
+        for name in self.topics:
+            parts = name.split("/")
+            if len(parts) > 2 and parts[0] == "swarm":
+                return "/".join(parts[:2])
+        raise RecordingError(f"{self.path}: no swarm/<run>/ topics")
