@@ -54,6 +54,9 @@ class Tolerance:
         return abs(a - b) <= max(self.abs_tol, self.rel_tol * max(abs(a), abs(b)))
 
 
+DEFAULT_TOLERANCE = Tolerance()
+
+
 @dataclass(frozen=True)
 class Difference:
     """One thing that differs. ``kind``: topic (only in one file), count, time, field."""
@@ -122,7 +125,7 @@ class DiffResult:
 
 
 # ----------------------------------------------------------------------------- comparing
-def diff(path_a: str | Path, path_b: str | Path, tolerance: Tolerance = Tolerance(),
+def diff(path_a: str | Path, path_b: str | Path, tolerance: Tolerance = DEFAULT_TOLERANCE,
          ignore: tuple[str, ...] = DEFAULT_IGNORE) -> DiffResult:
     """Compare two recordings completely (see the module docstring)."""
     result = DiffResult(Path(path_a), Path(path_b))

@@ -203,7 +203,8 @@ class _FileCheck:
             return
         actual = zlib.crc32(raw)
         if chunk.uncompressed_crc not in (0, actual):
-            self.d.add("crc", f"chunk at byte {offset}: recorded {chunk.uncompressed_crc:#010x}, computed {actual:#010x}")
+            self.d.add("crc", f"chunk at byte {offset}: recorded {chunk.uncompressed_crc:#010x}, "
+                              f"computed {actual:#010x}")
             return
         times = []
         for r in _inner_records(memoryview(raw), self.d, offset):
@@ -346,7 +347,8 @@ class _FileCheck:
         for channel_id, n in stats.channel_message_counts.items():
             if n != self.counts.get(channel_id, 0):
                 topic = self.channels[channel_id].topic if channel_id in self.channels else channel_id
-                self.d.add("index", f"statistics count {n} messages on {topic}, the file holds {self.counts[channel_id]}")
+                self.d.add("index", f"statistics count {n} messages on {topic}, "
+                                    f"the file holds {self.counts[channel_id]}")
 
 
 def _inner_records(raw: memoryview, d: Diagnosis | None, chunk_at: int) -> Iterator[_Record]:

@@ -126,7 +126,8 @@ class Plan:
         lat, lon, alt = e.origin.to_global(v.start[0], v.start[1], 0.0)
         return ["--id", str(i), "--persona", v.persona, "--bind", f"127.0.0.1:{link.vehicle_port}",
                 "--target", f"127.0.0.1:{link.agent_port}", f"--home={lat!r},{lon!r},{alt!r}",
-                "--payload", repr(v.payload_kg), "--seed", str(self.seed + i), f"--offset={v.start[0]!r},{v.start[1]!r}",
+                "--payload", repr(v.payload_kg), "--seed", str(self.seed + i),
+                f"--offset={v.start[0]!r},{v.start[1]!r}",
                 "--wind=" + ",".join(map(repr, e.wind_ned)), "--gust", repr(e.gust_std_mps),
                 "--position-noise", repr(e.position_noise_m), "--velocity-noise", repr(e.velocity_noise_mps)]
 

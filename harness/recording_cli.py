@@ -36,11 +36,13 @@ def _add_diff_options(p: argparse.ArgumentParser) -> None:
     from harness.diff import DEFAULT_IGNORE, Tolerance
 
     default = Tolerance()
-    p.add_argument("--abs-tol", type=float, default=default.abs_tol, help=f"float tolerance (default {default.abs_tol:g})")
+    p.add_argument("--abs-tol", type=float, default=default.abs_tol,
+                   help=f"absolute float tolerance (default {default.abs_tol:g})")
     p.add_argument("--rel-tol", type=float, default=default.rel_tol,
                    help=f"relative float tolerance (default {default.rel_tol:g})")
     p.add_argument("--ignore", action="append", default=[], metavar="TOPIC[:FIELD]",
-                   help="skip a topic or a field (globs, topic relative to swarm/<run>/, e.g. 'agent/*/state:command*'); "
+                   help="skip a topic or a field (globs; topics relative to swarm/<run>/, e.g. "
+                        "'agent/*/state:command*'); "
                         f"added to the defaults: {', '.join(DEFAULT_IGNORE)}")
     p.add_argument("--full-diff", type=Path, metavar="FILE", help="write every difference here (JSON lines)")
 

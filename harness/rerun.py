@@ -16,7 +16,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from harness.diff import DEFAULT_IGNORE, DiffResult, Tolerance, diff
+from harness.diff import DEFAULT_IGNORE, DEFAULT_TOLERANCE, DiffResult, Tolerance, diff
 from harness.errors import ConfigError
 from harness.reader import Recording, RecordingError
 from harness.run import EXIT_COMPLETED
@@ -67,7 +67,7 @@ def recorded_run(path: str | Path) -> RecordedRun:
                        policy.data if policy else None)
 
 
-def rerun(path: Path, out: Path | None = None, tolerance: Tolerance = Tolerance(),
+def rerun(path: Path, out: Path | None = None, tolerance: Tolerance = DEFAULT_TOLERANCE,
           ignore: tuple[str, ...] = DEFAULT_IGNORE, full_diff: Path | None = None, quiet: bool = True,
           group_size: int | None = None) -> int:
     """Re-run ``path`` into ``out`` (a temporary file when None), print the diff; the exit code:
@@ -89,7 +89,7 @@ def rerun(path: Path, out: Path | None = None, tolerance: Tolerance = Tolerance(
     return EXIT_EQUAL if result.equal else EXIT_DIFFERENT
 
 
-def rerun_into(recorded: RecordedRun, original: Path, out: Path, tolerance: Tolerance = Tolerance(),
+def rerun_into(recorded: RecordedRun, original: Path, out: Path, tolerance: Tolerance = DEFAULT_TOLERANCE,
                ignore: tuple[str, ...] = DEFAULT_IGNORE, quiet: bool = True,
                group_size: int | None = None) -> DiffResult | int:
     """Run ``recorded`` into ``out`` and diff it against ``original``; the run's exit code if it failed."""
