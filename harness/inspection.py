@@ -26,6 +26,7 @@ from pathlib import Path
 
 import zstandard
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, ChunkIndex, Footer, Message, MessageIndex, Schema, Statistics
 from pymavlink.dialects.v20 import common as mavlink
@@ -38,7 +39,7 @@ RECORD_HEAD = struct.Struct("<BQ")
 """Opcode and record length: what precedes every record's body."""
 SHOWN_PER_CHECK = 5
 """Findings printed per check; the rest are counted."""
-DECODE_ERRORS = (struct.error, ValueError, EOFError, KeyError, IndexError, UnicodeDecodeError, zstandard.ZstdError)
+DECODE_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, UnicodeDecodeError, zstandard.ZstdError)
 """What decoding a damaged record can raise."""
 JSON_TYPES = {"object": dict, "array": list, "string": str, "boolean": bool, "integer": int, "number": (int, float)}
 

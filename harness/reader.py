@@ -21,6 +21,9 @@ from harness.errors import HarnessError
 from harness.messages import MAVLINK_ENCODING
 
 
+END_MAGIC = b"\x89MCAP0\r\n"
+
+
 class RecordingError(HarnessError):
     """A file that is not a readable, finished recording."""
 
@@ -65,6 +68,11 @@ class Recording:
             self._file: BinaryIO = open(self.path, "rb")  # noqa: SIM115 - closed in close()
         except OSError as exc:
             raise RecordingError(f"{path}: {exc.strerror}") from None
+        if not _ends_like_mcap(self._file):
+            self._file.close()
+            raise RecordingError(f"{path}: the file does not end like an MCAP file (a killed recorder?); "
+                                 f"rebuild it with: swarm doctor {path} --recover FIXED.mcap")
+        self._file.seek(0)
         try:
             self._reader: McapReader = make_reader(self._file)
             summary = self._reader.get_summary()
@@ -136,3 +144,9 @@ class Recording:
             if len(parts) > 2 and parts[0] == "swarm":
                 return "/".join(parts[:2])
         raise RecordingError(f"{self.path}: no swarm/<run>/ topics")
+
+
+def _ends_like_mcap(f: BinaryIO) -> bool:
+    size = f.seek(0, 2)
+    f.seek(max(0, size - len(END_MAGIC)))
+    return f.read() == END_MAGIC
