@@ -39,7 +39,8 @@ RECORD_HEAD = struct.Struct("<BQ")
 """Opcode and record length: what precedes every record's body."""
 SHOWN_PER_CHECK = 5
 """Findings printed per check; the rest are counted."""
-DECODE_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, UnicodeDecodeError, zstandard.ZstdError)
+DECODE_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, UnicodeDecodeError,
+                 zstandard.ZstdError)
 """What decoding a damaged record can raise."""
 JSON_TYPES = {"object": dict, "array": list, "string": str, "boolean": bool, "integer": int, "number": (int, float)}
 

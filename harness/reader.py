@@ -20,7 +20,6 @@ from mcap.records import Attachment
 from harness.errors import HarnessError
 from harness.messages import MAVLINK_ENCODING
 
-
 END_MAGIC = b"\x89MCAP0\r\n"
 
 

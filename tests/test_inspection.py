@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from harness.cli import main
-from harness.inspection import decode_strict, doctor, info, json_problems
+from harness.inspection import decode_strict, doctor, json_problems
 from harness.messages import AGENT_STATE
 from harness.recording import Recorder
 from tests.recordings import PREFIX, frames, position, write_swarm_file
