@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _config(args: argparse.Namespace) -> AgentConfig:
+def config_from_args(args: argparse.Namespace) -> AgentConfig:
     from agents.process import AgentConfig
 
     return AgentConfig(
@@ -52,14 +52,14 @@ def _config(args: argparse.Namespace) -> AgentConfig:
 
 def _configs(args: argparse.Namespace) -> list[AgentConfig]:
     if args.group is None:
-        return [_config(args)]
+        return [config_from_args(args)]
     if args.realtime:
         raise ConfigError("--group is for lockstep runs (on the wall clock a process serves one agent)")
     parser = build_parser()
     configs = []
     for argv in json.loads(args.group.read_text()):
         member = parser.parse_args(["--bus", args.bus, "--run", args.run, *argv])
-        configs.append(_config(member))
+        configs.append(config_from_args(member))
     return configs
 
 

@@ -20,10 +20,11 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TypeVar
+from typing import Protocol, TypeVar
 
 import numpy as np
 import zenoh
+from pymavlink.dialects.v20 import common as mavlink
 
 from agents.companion import COMPONENT_ID, Companion
 from agents.observation import observe
@@ -79,24 +80,27 @@ class AgentConfig:
         return self.id + 1
 
 
-class AgentNode:
-    """One agent on a bus session it is given: its MAVLink link, its companion, its policy."""
+class FrameSink(Protocol):
+    """Where an agent's MAVLink goes: a UDP link, or a recording's stand-in in process replay."""
 
-    def __init__(self, config: AgentConfig, session: zenoh.Session, policy: Policy | None = None) -> None:
+    mav: mavlink.MAVLink
+    """The codec of this end (its system and component ids, its sequence numbers)."""
+
+    def send(self, msg: mavlink.MAVLink_message) -> None: ...
+
+
+class Agent:
+    """The decisions of agent i, on a link it is given: it takes its vehicle's telemetry
+    (``companion.ingest``), and ``decide`` queues MAVLink on ``link`` and returns the state
+    message. No bus and no socket of its own, so process replay runs the same code."""
+
+    def __init__(self, config: AgentConfig, link: FrameSink, policy: Policy | None = None) -> None:
         self.config = config
         self.policy = policy if policy is not None else load_policy(config.policy, config.max_speed)
-        keys = bus.Keys(config.run)
-        pack = MAX_PAYLOAD if config.lockstep else PACK_BYTES
-        self.link = MavlinkLink(config.system_id, COMPONENT_ID, config.bind, config.vehicle, pack_bytes=pack)
-        self.companion = Companion(self.link.mav, config.system_id, config.origin, config.altitude_m,
+        self.link = link
+        self.companion = Companion(link.mav, config.system_id, config.origin, config.altitude_m,
                                    1.0 / config.decision_hz)
         self.target = np.zeros(2)
-        self._state = bus.Publisher(session, keys.agent(config.id, "state"))
-        self._token = bus.declare_alive(session, keys, "agent", config.id)
-
-    def close(self) -> None:
-        self._token.undeclare()
-        self.link.close()
 
     def decide(self, now_ns: int, tick: dict | None) -> bytes:
         """One decision: take the tick's target and events, act if flying, queue the setpoint
@@ -112,9 +116,6 @@ class AgentNode:
         for msg in self.companion.step(now_ns, command):
             self.link.send(msg)
         return canonical_json(self._state_message(now_ns, position))
-
-    def publish(self, now_ns: int, state: bytes) -> None:
-        self._state.put(now_ns, state)
 
     def _act(self, position: np.ndarray, neighbours: list[dict]) -> np.ndarray:
         c, m = self.config, max(1, len(neighbours))
@@ -139,6 +140,26 @@ class AgentNode:
             "phase": self.companion.phase.value,
             "command": [float(x) for x in self.companion.command_ne],
         }
+
+
+class AgentNode(Agent):
+    """Agent i on a bus session it is given, with its own UDP MAVLink link."""
+
+    def __init__(self, config: AgentConfig, session: zenoh.Session, policy: Policy | None = None) -> None:
+        pack = MAX_PAYLOAD if config.lockstep else PACK_BYTES
+        self.link: MavlinkLink = MavlinkLink(config.system_id, COMPONENT_ID, config.bind, config.vehicle,
+                                             pack_bytes=pack)
+        super().__init__(config, self.link, policy)
+        keys = bus.Keys(config.run)
+        self._state = bus.Publisher(session, keys.agent(config.id, "state"))
+        self._token = bus.declare_alive(session, keys, "agent", config.id)
+
+    def publish(self, now_ns: int, state: bytes) -> None:
+        self._state.put(now_ns, state)
+
+    def close(self) -> None:
+        self._token.undeclare()
+        self.link.close()
 
 
 class AgentHost:

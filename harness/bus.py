@@ -127,6 +127,10 @@ class Publisher:
     def put(self, time_ns: int, payload: bytes) -> None:
         self._pub.put(payload, attachment=STAMP.pack(time_ns))
 
+    def has_subscribers(self) -> bool:
+        """Whether some subscriber matches the key now (Zenoh's matching status)."""
+        return bool(self._pub.matching_status.matching)
+
 
 @dataclass(frozen=True)
 class Received:

@@ -128,15 +128,8 @@ class DiffResult:
 def diff(path_a: str | Path, path_b: str | Path, tolerance: Tolerance = DEFAULT_TOLERANCE,
          ignore: tuple[str, ...] = DEFAULT_IGNORE) -> DiffResult:
     """Compare two recordings completely (see the module docstring)."""
-    result = DiffResult(Path(path_a), Path(path_b))
     with Recording(path_a) as a, Recording(path_b) as b:
-        streams_a, streams_b = _streams(a), _streams(b)
-        for topic in sorted(set(streams_a) | set(streams_b)):
-            if _ignored(ignore, topic):
-                result.ignored += 1
-                continue
-            _TopicDiff(topic, tolerance, ignore, result).run(streams_a.get(topic), streams_b.get(topic))
-    return result
+        return diff_streams(streams(a), streams(b), Path(path_a), Path(path_b), tolerance, ignore)
 
 
 Stream = list[tuple[int, Any]]
@@ -144,7 +137,21 @@ Stream = list[tuple[int, Any]]
 the metadata and attachment pseudo-topics."""
 
 
-def _streams(rec: Recording) -> dict[str, Stream]:
+def diff_streams(a: dict[str, Stream], b: dict[str, Stream], name_a: Path, name_b: Path,
+                 tolerance: Tolerance = DEFAULT_TOLERANCE, ignore: tuple[str, ...] = DEFAULT_IGNORE) -> DiffResult:
+    """Compare two sets of topics (relative names -> messages), as ``diff`` does two files."""
+    result = DiffResult(name_a, name_b)
+    for topic in sorted(set(a) | set(b)):
+        if _ignored(ignore, topic):
+            result.ignored += 1
+            continue
+        _TopicDiff(topic, tolerance, ignore, result).run(a.get(topic), b.get(topic))
+    return result
+
+
+def streams(rec: Recording) -> dict[str, Stream]:
+    """Every topic of ``rec`` by its name relative to the run prefix, with the metadata and
+    attachment pseudo-topics."""
     prefix = rec.run_prefix() + "/"
     out: dict[str, Stream] = {name.removeprefix(prefix): [] for name in rec.topics}
     for m in rec.messages():

@@ -113,12 +113,9 @@ class Plan:
         return ProcessSpec(name, tuple(argv), self.logs / (name.replace("/", "_") + ".log"))
 
     def _agent_args(self, i: int) -> list[str]:
-        s, a, link = self.scenario, self.scenario.agents, self.links[i]
-        o = s.environment.origin
-        return ["--id", str(i), "--bind", f"127.0.0.1:{link.agent_port}", "--vehicle", f"127.0.0.1:{link.vehicle_port}",
-                f"--origin={o.lat_deg!r},{o.lon_deg!r},{o.alt_m!r}", "--altitude", repr(s.environment.altitude_m),
-                "--policy", self.policy, "--max-speed", repr(a.max_speed), "--observation-range",
-                repr(a.observation_range_m), "--neighbours", str(a.neighbours), "--decision-hz", repr(a.decision_hz)]
+        link = self.links[i]
+        return agent_arguments(self.scenario, i, self.policy) + [
+            "--bind", f"127.0.0.1:{link.agent_port}", "--vehicle", f"127.0.0.1:{link.vehicle_port}"]
 
     def _vehicle_args(self, i: int) -> list[str]:
         s, v, link = self.scenario, self.scenario.vehicles[i], self.links[i]
@@ -130,6 +127,16 @@ class Plan:
                 f"--offset={v.start[0]!r},{v.start[1]!r}",
                 "--wind=" + ",".join(map(repr, e.wind_ned)), "--gust", repr(e.gust_std_mps),
                 "--position-noise", repr(e.position_noise_m), "--velocity-noise", repr(e.velocity_noise_mps)]
+
+
+def agent_arguments(scenario: Scenario, i: int, policy: str) -> list[str]:
+    """Agent i's arguments (``python -m agents``) but for its ports and the bus: what it is."""
+    s, a = scenario, scenario.agents
+    o = s.environment.origin
+    return ["--id", str(i), f"--origin={o.lat_deg!r},{o.lon_deg!r},{o.alt_m!r}", "--altitude",
+            repr(s.environment.altitude_m), "--policy", policy, "--max-speed", repr(a.max_speed),
+            "--observation-range", repr(a.observation_range_m), "--neighbours", str(a.neighbours),
+            "--decision-hz", repr(a.decision_hz)]
 
 
 def make_plan(scenario: Scenario, scenario_file: Path, out: Path, run_id: str, seed: int | None = None,

@@ -124,13 +124,16 @@ class Recording:
                     return json.loads(schema.data)
         return None
 
-    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None) -> Iterator[Message]:
+    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
+                 time_order: bool = False) -> Iterator[Message]:
         """Messages in file order (the recorder writes in log-time order, and sorts equal times
-        by topic), optionally of some topics only and from ``start_ns`` on."""
+        by topic; the rare late message comes where it was written), or with ``time_order`` in
+        log-time order; optionally of some topics only and from ``start_ns`` on."""
         wanted = None if topics is None else list(topics)
         if wanted == []:
             return
-        for _, channel, m in self._reader.iter_messages(topics=wanted, start_time=start_ns, log_time_order=False):
+        for _, channel, m in self._reader.iter_messages(topics=wanted, start_time=start_ns,
+                                                         log_time_order=time_order):
             yield Message(channel.topic, m.log_time, m.data)
 
     def run_prefix(self) -> str:

@@ -30,6 +30,38 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     rerun.add_argument("--progress", action="store_true", help="show the run's progress lines")
     _add_diff_options(rerun)
     rerun.set_defaults(func=_rerun)
+    _add_replay(sub)
+
+
+def _add_replay(sub: argparse._SubParsersAction) -> None:
+    r = sub.add_parser("replay", help="publish a recording on Zenoh with its timing (like ros2 bag play); or, with "
+                                      "--process agent --id N, feed one agent its recorded inputs and diff its outputs")
+    r.add_argument("file", type=Path)
+    play = r.add_argument_group("playback on Zenoh")
+    where = play.add_mutually_exclusive_group()
+    where.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
+                       help="be a router on this endpoint (default tcp/127.0.0.1:7447, zenohd's port)")
+    where.add_argument("--connect", metavar="ENDPOINT", help="join the router at this endpoint instead")
+    play.add_argument("--run", metavar="ID", help="publish under swarm/ID/ instead of the recorded run's prefix")
+    play.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1)")
+    play.add_argument("--loop", action="store_true", help="play again from the start at the end, until Ctrl-C")
+    play.add_argument("--topics", nargs="+", default=[], metavar="GLOB",
+                      help="only these topics (globs; full names or relative to swarm/<run>/)")
+    play.add_argument("--start", type=float, default=0.0, metavar="S", help="skip the first S seconds")
+    play.add_argument("--clock", type=float, default=0.0, metavar="HZ",
+                      help="publish the playback time on swarm/<run>/replay/clock at HZ")
+    play.add_argument("--paused", action="store_true", help="start paused (commands: pause, resume, toggle, step, "
+                                                             "quit on swarm/<run>/replay/control or the terminal)")
+    play.add_argument("--wait-for", choices=("any", "all", "none"), default="any",
+                      help="wait for subscribers of any replayed key (default), all of them, or none")
+    play.add_argument("--wait", type=float, default=30.0, metavar="S", help="wait for subscribers at most S s")
+    proc = r.add_argument_group("process replay")
+    proc.add_argument("--process", choices=("agent",), help="replay one process on its recorded inputs")
+    proc.add_argument("--id", type=int, help="which agent")
+    proc.add_argument("--policy", help="an actor file or builtin:NAME instead of the recorded policy")
+    proc.add_argument("--out", type=Path, help="also write the replayed outputs as a recording")
+    _add_diff_options(r)
+    r.set_defaults(func=_replay)
 
 
 def _add_diff_options(p: argparse.ArgumentParser) -> None:
@@ -107,3 +139,61 @@ def _rerun(args: argparse.Namespace) -> int:
 
     return rerun(args.file, args.out, _tolerance(args), DEFAULT_IGNORE + tuple(args.ignore), args.full_diff,
                  quiet=not args.progress, group_size=args.group)
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from harness.errors import ConfigError
+    from harness.reader import RecordingError
+
+    try:
+        return _process_replay(args) if args.process else _playback(args)
+    except (ConfigError, RecordingError) as exc:
+        print(f"swarm replay: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+def _process_replay(args: argparse.Namespace) -> int:
+    from harness.diff import DEFAULT_IGNORE
+    from harness.process_replay import compare, replay_agent, write_outputs
+    from harness.reader import Recording
+
+    if args.id is None:
+        print("swarm replay: --process agent needs --id N", file=sys.stderr)
+        return EXIT_USAGE
+    replayed = replay_agent(args.file, args.id, args.policy)
+    result = compare(replayed, args.file, _tolerance(args), DEFAULT_IGNORE + tuple(args.ignore))
+    print(result.report())
+    print(f"largest difference of the commanded velocity: {replayed.max_command_difference():.6g} m/s "
+          f"({'tick by tick' if replayed.lockstep else 'decision by decision, wall clock'})")
+    if args.full_diff is not None:
+        result.write_jsonl(args.full_diff)
+        print(f"full diff: {args.full_diff}")
+    if args.out is not None:
+        with Recording(args.file) as rec:
+            write_outputs(replayed, args.out, rec.run_prefix())
+        print(f"replayed outputs: {args.out}")
+    return 0 if result.equal else 1
+
+
+def _playback(args: argparse.Namespace) -> int:
+    import signal
+
+    from harness.playback import PlaybackOptions, play_file
+
+    options = PlaybackOptions(rate=args.rate, loop=args.loop, topics=tuple(args.topics), start_s=args.start,
+                              paused=args.paused, clock_hz=args.clock, wait_for=args.wait_for, wait_s=args.wait,
+                              run_id=args.run)
+    stopping: list[int] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _: stopping.append(signum))
+    endpoint = args.connect or args.listen
+    role = "connected to" if args.connect else "listening on"
+    stats = play_file(args.file, endpoint, router=args.connect is None, options=options,
+                      stopping=lambda: bool(stopping), interactive=sys.stdin.isatty(),
+                      ready=lambda: print(f"swarm replay: {args.file}, {role} {endpoint}", file=sys.stderr, flush=True))
+    if stats.unmatched:
+        print(f"no subscriber when playback began: {', '.join(stats.unmatched)}", file=sys.stderr)
+    total = sum(stats.published.values())
+    print(f"published {total} messages on {len(stats.published)} keys (waited {stats.waited_s:.1f} s for "
+          f"subscribers, {stats.loops} loops done)")
+    return 130 if stopping else 0

@@ -1,0 +1,130 @@
+"""swarm replay FILE: the recording on Zenoh again, waiting for subscribers, filtered, paused,
+stepped, looped; and the playback clock."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from harness import bus
+from harness.playback import PlaybackClock
+from harness.ports import free_port
+from harness.reader import Recording
+
+GOLDEN = Path(__file__).resolve().parent.parent / "recordings" / "pace2.mcap"
+WAIT_S = 30.0
+
+
+class Player:
+    """``swarm replay`` in a child process on its own router port; always stopped."""
+
+    def __init__(self, *args: str) -> None:
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.proc = subprocess.Popen([sys.executable, "-m", "harness.cli", "replay", str(GOLDEN), "--listen",
+                                      self.endpoint, *args], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True)
+
+    def __enter__(self) -> Player:
+        self.proc.stderr.readline()  # "swarm replay: FILE, listening on ...": subscribers may come
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.communicate()
+
+    def finish(self) -> tuple[int, str]:
+        out, err = self.proc.communicate(timeout=WAIT_S)
+        return self.proc.returncode, out + err
+
+
+def receive(endpoint: str, key: str, until, control: str | None = None, commands: tuple[str, ...] = ()) -> list:
+    """Subscribe (retrying until the player's router is up), then take samples until ``until(got)``."""
+    got: list[bus.Received] = []
+    with bus.open_session(endpoint) as session:
+        inbox = bus.Inbox(session, key)
+        sender = bus.Publisher(session, control) if control else None
+        for command in commands:
+            sender.put(0, command.encode())
+            got.append(inbox.get(WAIT_S))
+        while not until(got):
+            got.append(inbox.get(WAIT_S))
+        if sender is not None:
+            sender.put(0, b"quit")
+    return got
+
+
+def recorded(topics: list[str] | None = None) -> list[tuple[str, int, bytes]]:
+    with Recording(GOLDEN) as rec:
+        return [(m.topic, m.log_time_ns, m.data) for m in rec.messages(topics, time_order=True)]
+
+
+def test_every_message_arrives_in_order_with_its_stamp_when_the_subscriber_comes_late():
+    expected = [m for m in recorded() if m[0].startswith("swarm/")]
+    with Player("--rate", "20") as player:
+        got = receive(player.endpoint, "swarm/pace2/**", lambda g: len(g) >= len(expected))
+        code, output = player.finish()
+    assert code == 0, output
+    assert [(r.key, r.time_ns, r.payload) for r in got] == expected
+    assert f"published {len(recorded())} messages" in output  # the Foxglove topics too
+
+
+def test_topics_start_and_run_id_select_and_rename():
+    expected = [m for m in recorded(["swarm/pace2/agent/0/state", "swarm/pace2/clock"]) if m[1] >= 5_000_000_000]
+    with Player("--rate", "20", "--topics", "agent/0/st*", "swarm/pace2/clock", "--start", "5", "--run", "again") as p:
+        got = receive(p.endpoint, "swarm/again/**", lambda g: len(g) >= len(expected))
+        code, output = p.finish()
+    assert code == 0, output
+    assert Counter(r.key for r in got) == {"swarm/again/agent/0/state": len(expected) // 2,
+                                           "swarm/again/clock": len(expected) // 2}
+    assert [r.time_ns for r in got] == [t for _, t, _ in expected]
+
+
+def test_foxglove_topics_lose_their_leading_slash():
+    count = sum(1 for m in recorded() if m[0] == "/foxglove/scene")
+    with Player("--rate", "20", "--topics", "/foxglove/scene") as player:
+        got = receive(player.endpoint, "foxglove/**", lambda g: len(g) >= count)
+        assert player.finish()[0] == 0
+    assert {r.key for r in got} == {"foxglove/scene"}
+
+
+def test_paused_playback_publishes_one_message_per_step():
+    first = recorded(["swarm/pace2/clock"])[:3]
+    with Player("--paused", "--topics", "clock") as player:
+        got = receive(player.endpoint, "swarm/pace2/clock", lambda g: True, control="swarm/pace2/replay/control",
+                      commands=("step", "step", "step"))
+        code, output = player.finish()
+    assert code == 0, output
+    assert [r.payload for r in got] == [m[2] for m in first]
+    assert "published 3 messages" in output
+
+
+def test_a_loop_plays_again_until_interrupted():
+    (target,) = recorded(["swarm/pace2/targets"])[:1]
+    with Player("--loop", "--rate", "50", "--topics", "targets") as player:
+        got = receive(player.endpoint, "swarm/pace2/targets", lambda g: len(g) >= 3)
+        player.proc.send_signal(signal.SIGINT)
+        code, output = player.finish()
+    assert code == 130, output
+    assert all(r.payload == target[2] for r in got[:1])
+    assert "loops done" in output
+
+
+def test_the_playback_clock_runs_at_its_rate_stands_still_when_paused_and_jumps():
+    wall = [100.0]
+    clock = PlaybackClock(5_000_000_000, rate=2.0, paused=False, wall=lambda: wall[0])
+    wall[0] += 1.5
+    assert clock.now_ns() == 8_000_000_000
+    assert clock.wall_until(9_000_000_000) == pytest.approx(0.5)
+    clock.pause(True)
+    wall[0] += 10.0
+    assert clock.now_ns() == 8_000_000_000 and clock.wall_until(9_000_000_000) == float("inf")
+    clock.jump(9_000_000_000)
+    clock.pause(False)
+    wall[0] += 0.25
+    assert clock.now_ns() == 9_500_000_000
