@@ -44,13 +44,16 @@ def write_swarm_file(path: Path, ticks: int = 20, x0: float = 0.0, clock: str = 
             extra(rec)
 
 
-def copy_changed(source: Path, target: Path, change: Callable[[str, int, bytes], bytes]) -> None:
-    """Copy a recording, passing every message's payload through ``change(topic, time, data)``."""
+def copy_changed(source: Path, target: Path, change: Callable[[str, int, bytes], bytes],
+                 attachments: dict[str, bytes] | None = None) -> None:
+    """Copy a recording, passing every message's payload through ``change(topic, time, data)``
+    and replacing the named ``attachments``' contents."""
+    replaced = attachments or {}
     with Recording(source) as rec, Recorder(target) as out:
         for name, values in rec.metadata().items():
             out.metadata(name, values)
         for a in rec.attachments().values():
-            out.attach(a.name, a.media_type, a.data, a.log_time)
+            out.attach(a.name, a.media_type, replaced.get(a.name, a.data), a.log_time)
         for topic in rec.topics.values():
             schema = rec.schema(topic.name)
             out.channel(topic.name, topic.schema_name, schema, topic.message_encoding)
