@@ -5,7 +5,9 @@ ENU (x east, y north, z up; Foxglove's frames are right-handed and z-up) and the
 are FLU, the conversion mavros uses: roll kept, pitch negated, yaw = pi/2 - heading.
 ``foxglove.SceneUpdate`` draws the vehicles (cubes in their own
 frames) and the targets (discs of the goal radius in ``world``). Both carry simulated time in
-their ``timestamp`` fields, which is what the 3D panel places them by.
+their ``timestamp`` fields, which is what the 3D panel places them by. ``/swarm/velocity`` (not a
+Foxglove schema) holds every vehicle's actual and commanded velocity under one name whatever the
+run, so that one layout's plots (docs/foxglove-layout.json) serve every recording.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import math
 NS = 1_000_000_000
 TRANSFORMS_TOPIC = "/foxglove/transforms"
 SCENE_TOPIC = "/foxglove/scene"
+VELOCITY_TOPIC = "/swarm/velocity"
 WORLD = "world"
 
 _TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
@@ -41,8 +44,18 @@ SCENE_UPDATE_SCHEMA = {
             "frame_locked": {"type": "boolean"}, "cubes": {"type": "array", "items": _PRIMITIVE},
             "cylinders": {"type": "array", "items": _CYLINDER}}}}},
 }
+_AXES = {"type": "object", "properties": {k: {"type": "number"} for k in ("north", "east", "speed")},
+         "description": "m/s"}
+VELOCITY_SCHEMA = {
+    "title": "swarm.Velocities", "type": "object",
+    "description": "Every vehicle's actual (ground truth) and commanded horizontal velocity at one tick, under a "
+                   "topic name that does not depend on the run, for plots (the Foxglove layout's).",
+    "properties": {"timestamp": _TIME, "vehicles": {"type": "array", "items": {"type": "object", "properties": {
+        "id": {"type": "integer"}, "actual": _AXES, "commanded": _AXES}}}},
+}
 SCHEMAS = {TRANSFORMS_TOPIC: ("foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA),
-           SCENE_TOPIC: ("foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA)}
+           SCENE_TOPIC: ("foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA),
+           VELOCITY_TOPIC: ("swarm.Velocities", VELOCITY_SCHEMA)}
 
 
 def stamp(t_ns: int) -> dict:
@@ -78,6 +91,20 @@ def scene(t_ns: int, vehicles: list[int], targets: dict[int, list[float]], goal_
                                  "color": {"r": 0.1, "g": 0.8, "b": 0.2, "a": 0.4}}]}
                  for i, (n, e) in sorted(targets.items())]
     return {"deletions": [], "entities": entities}
+
+
+def velocities(t_ns: int, truths: dict[int, dict], commands: dict[int, list[float]]) -> dict:
+    """Actual and (where the agent's state is there) commanded velocity of every vehicle."""
+    def axes(north: float, east: float) -> dict:
+        return {"north": north, "east": east, "speed": math.hypot(north, east)}
+
+    out = []
+    for i in sorted(truths):
+        entry = {"id": i, "actual": axes(*truths[i]["velocity"][:2])}
+        if i in commands:
+            entry["commanded"] = axes(*commands[i])
+        out.append(entry)
+    return {"timestamp": stamp(t_ns), "vehicles": out}
 
 
 def _pose(x: float, y: float, z: float) -> dict:

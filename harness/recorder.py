@@ -105,6 +105,7 @@ class RunRecorder:
             self._buffer = [m for m in self._buffer if m[0] >= before_ns]
         ready.sort(key=lambda m: (m[0], m[1]))
         by_time: dict[int, dict[int, dict]] = defaultdict(dict)
+        commands: dict[int, dict[int, list[float]]] = defaultdict(dict)
         prefix = self.keys.prefix + "/"
         for t_ns, key, data in ready:
             relative = key.removeprefix(prefix)
@@ -117,15 +118,18 @@ class RunRecorder:
             index, _, stream = rest.partition("/")
             if role == "vehicle" and stream == "truth":
                 by_time[t_ns][int(index)] = json.loads(data)
+            elif role == "agent" and stream == "state":
+                commands[t_ns][int(index)] = json.loads(data)["command"]
             elif relative == "targets":
                 self._targets = dict(enumerate(json.loads(data)["targets"]))
         for t_ns in sorted(by_time):
-            self._derive(t_ns, by_time[t_ns])
+            self._derive(t_ns, by_time[t_ns], commands.get(t_ns, {}))
 
-    def _derive(self, t_ns: int, truths: dict[int, dict]) -> None:
-        """Transforms every tick; the scene when the targets change and once a simulated second
-        (entities live until replaced; the repeat lets a player that seeks find one)."""
+    def _derive(self, t_ns: int, truths: dict[int, dict], commands: dict[int, list[float]]) -> None:
+        """Transforms and velocities every tick; the scene when the targets change and once a
+        simulated second (entities live until replaced; the repeat lets a player that seeks find one)."""
         self.out.write(foxglove.TRANSFORMS_TOPIC, t_ns, canonical_json(foxglove.transforms(t_ns, truths)))
+        self.out.write(foxglove.VELOCITY_TOPIC, t_ns, canonical_json(foxglove.velocities(t_ns, truths, commands)))
         if self._targets != self._scene_targets or t_ns % foxglove.NS == 0:
             self._scene_targets = dict(self._targets)
             scene = foxglove.scene(t_ns, sorted(truths), self._targets, self.goal_radius_m)

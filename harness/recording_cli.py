@@ -31,6 +31,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     _add_diff_options(rerun)
     rerun.set_defaults(func=_rerun)
     _add_replay(sub)
+    plot = sub.add_parser("plot", help="paths, speeds, commanded vs actual velocity, separation of a recording (PNG)")
+    plot.add_argument("file", type=Path)
+    plot.add_argument("--out", type=Path, help="the PNG (default: FILE with .png)")
+    plot.set_defaults(func=_plot)
+    export = sub.add_parser("export", help="export a recording's MAVLink traffic as one .tlog per vehicle")
+    export.add_argument("file", type=Path)
+    export.add_argument("--tlog", type=Path, required=True, metavar="DIR", help="write DIR/vehicle_<i>.tlog")
+    export.set_defaults(func=_export)
 
 
 def _add_replay(sub: argparse._SubParsersAction) -> None:
@@ -197,3 +205,31 @@ def _playback(args: argparse.Namespace) -> int:
     print(f"published {total} messages on {len(stats.published)} keys (waited {stats.waited_s:.1f} s for "
           f"subscribers, {stats.loops} loops done)")
     return 130 if stopping else 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from harness.plots import plot_flight
+    from harness.reader import RecordingError
+
+    out = args.out or args.file.with_suffix(".png")
+    try:
+        data = plot_flight(args.file, out)
+    except RecordingError as exc:
+        print(f"swarm plot: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"{out}: {data.position_ne.shape[1]} vehicles over {data.t_s[-1] - data.t_s[0]:.1f} s")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from harness.reader import RecordingError
+    from harness.tlog import export_tlogs
+
+    try:
+        written = export_tlogs(args.file, args.tlog)
+    except RecordingError as exc:
+        print(f"swarm export: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    for index, path in written.items():
+        print(f"vehicle {index}: {path} ({path.stat().st_size:,} bytes)")
+    return 0 if written else 1
