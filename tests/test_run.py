@@ -92,10 +92,11 @@ def test_log_times_are_simulated_time_and_payloads_decode(quick):
             msgs = parser.parse_buffer(data) or []
             kinds |= {m.get_type() for m in msgs}
             assert all(m.get_type() != "BAD_DATA" for m in msgs)
-        elif topic.startswith("/foxglove/"):
+        elif topic.startswith(("/foxglove/", "/swarm/")):
             body = json.loads(data)
             stamps = [t["timestamp"] for t in body.get("transforms", body.get("entities", []))]
-            assert all(st["sec"] * 10**9 + st["nsec"] == log_time for st in stamps)
+            stamps += [body["timestamp"]] if "timestamp" in body else []
+            assert stamps and all(st["sec"] * 10**9 + st["nsec"] == log_time for st in stamps)
         else:
             assert json.loads(data)["t_ns"] == log_time, topic
             if topic == f"{RUN}/event":
