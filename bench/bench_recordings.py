@@ -6,8 +6,8 @@ twice, with two seeds of a windy copy so that the two files differ everywhere, t
 - ``doctor`` against the mcap library reading every message with its CRC checks on;
 - ``diff`` of a file with its own copy (equal bytes) and of the two seeds (every field decoded
   and compared), both against the mcap library reading the two files;
-- playback at an unbounded rate to a subscriber of the run's keys, against publishing the same
-  payloads in a bare loop on the same session (the transport alone);
+- playback at an unbounded rate to a subscriber of the run's keys, against reading the same
+  messages and publishing them in a bare loop on the same session (reading and transport alone);
 - process replay of one agent, in ticks per second, against the recorded run's own tick rate.
 
 Each ratio is tool time over baseline time (lower is better; 1.0: as fast as its floor).
@@ -59,10 +59,17 @@ def record(workdir: Path, duration: float, seed: int) -> tuple[Path, float]:
     return out, json.loads(summary.read_text())["wall_s"]
 
 
-def timed(fn) -> float:
-    start = time.perf_counter()
-    fn()
-    return time.perf_counter() - start
+REPEATS = 3
+
+
+def timed(fn, repeats: int = REPEATS) -> float:
+    """Best of ``repeats`` wall times of ``fn()``, s."""
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
 
 
 def read_all(*paths: Path, crcs: bool = False) -> None:
@@ -77,14 +84,22 @@ def playback(path: Path) -> tuple[float, float, int]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with bus.open_session(endpoint, router=True) as session, bus.open_session(endpoint) as client, \
             Recording(path) as rec:
-        inbox = bus.PolledInbox(client, "swarm/**")
+        inbox = bus.PolledInbox(client, "swarm/**", capacity=1 << 20)
         player = Player(rec, session, PlaybackOptions(rate=1e9, wait_for="any", wait_s=10.0))
-        messages = list(rec.messages(player.topics, time_order=True))
-        played = timed(player.play)
-        bare = timed(lambda: [player.publishers[m.topic].put(m.log_time_ns, m.data) for m in messages])
-        time.sleep(0.5)
-        received = len(inbox.take_all())
-    return played, bare, received
+        received = 0
+
+        def drained(fn):
+            def run() -> None:
+                nonlocal received
+                fn()
+                time.sleep(0.2)  # let the subscriber take the rest, outside the timed part's next round
+                received = len(inbox.take_all())
+            return run
+
+        bare = timed(drained(lambda: [player.publishers[m.topic].put(m.log_time_ns, m.data)
+                                      for m in rec.messages(player.topics)]))
+        played = timed(drained(player.play))
+    return played - 0.2, bare - 0.2, received
 
 
 def main() -> None:
@@ -118,9 +133,9 @@ def main() -> None:
         print(f"diff (2 seeds):    {2 * count / t_diff:10.0f} msg/s  read both      {2 * count / t_read2:10.0f} msg/s"
               f"  ratio {t_diff / t_read2:.2f}  ({len(result.differences)} differences)")
         played, bare, received = playback(a)
-        print(f"playback:          {count / played:10.0f} msg/s  bare puts      {count / bare:10.0f} msg/s  "
+        print(f"playback:          {count / played:10.0f} msg/s  read and put   {count / bare:10.0f} msg/s  "
               f"ratio {played / bare:.2f}  ({received} received by the subscriber)")
-        t_replay = timed(lambda: replay_agent(a, 3))
+        t_replay = timed(lambda: replay_agent(a, 3), repeats=1)
         print(f"process replay:    {ticks / t_replay:10.0f} ticks/s  the run itself {ticks / run_wall_s:8.0f} ticks/s"
               f"  ratio {t_replay / run_wall_s:.2f}")
 

@@ -23,6 +23,7 @@ import fnmatch
 import hashlib
 import json
 import math
+import re
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -171,22 +172,21 @@ def _maybe_json(text: str) -> Any:
         return text
 
 
-def _ignored(patterns: tuple[str, ...], topic: str, path: str | None = None) -> bool:
-    for p in patterns:
-        topic_glob, sep, field_glob = p.partition(":")
-        if fnmatch.fnmatchcase(topic, topic_glob) and (not sep or (path is not None and
-                                                                  fnmatch.fnmatchcase(path, field_glob))):
-            return True
-    return False
+def _ignored(patterns: tuple[str, ...], topic: str) -> bool:
+    """Whether a pattern without a field part skips the whole ``topic``."""
+    return any(fnmatch.fnmatchcase(topic, p) for p in patterns if ":" not in p)
 
 
 class _TopicDiff:
     def __init__(self, topic: str, tolerance: Tolerance, ignore: tuple[str, ...], result: DiffResult) -> None:
         self.topic = topic
         self.tol = tolerance
-        self.ignore = ignore
         self.result = result
         self.stats = result.topics.setdefault(topic, TopicResult())
+        globs = [field for t, sep, field in (p.partition(":") for p in ignore)
+                 if sep and fnmatch.fnmatchcase(topic, t)]
+        self.skipped = re.compile("|".join(fnmatch.translate(g) for g in globs)).match if globs else None
+        """Whether a field path is ignored on this topic (None: none is)."""
 
     def add(self, d: Difference) -> None:
         self.result.differences.append(d)
@@ -209,26 +209,26 @@ class _TopicDiff:
 
     def _fields(self, i: int, t_ns: int, pa: Any, pb: Any) -> bool:
         """Add the field differences of one message pair; True if there was one."""
-        fa, fb = dict(self._flatten(pa)), dict(self._flatten(pb))
+        fa, fb = self._flatten(pa), self._flatten(pb)
         found = False
         for path in sorted(set(fa) | set(fb)):
-            if _ignored(self.ignore, self.topic, path):
+            if self.skipped is not None and self.skipped(path):
                 self.result.ignored += 1
                 continue
             va, vb = fa.get(path, MISSING), fb.get(path, MISSING)
-            if not self._equal(va, vb):
+            if not (va == vb and type(va) is type(vb)) and not self._equal(va, vb):
                 found = True
                 self.add(Difference("field", self.topic, i, t_ns, path, _plain(va), _plain(vb)))
         return found
 
-    def _flatten(self, payload: Any) -> Iterator[tuple[str, Any]]:
+    def _flatten(self, payload: Any) -> dict[str, Any]:
         if isinstance(payload, bytes | bytearray):
             if "mavlink/" in self.topic:
-                return _frame_fields(payload)
+                return dict(_frame_fields(payload))
             try:
                 payload = json.loads(payload)
             except ValueError:
-                return iter([("bytes", payload.hex())])
+                return {"bytes": payload.hex()}
         return flatten(payload)
 
     def _equal(self, a: Any, b: Any) -> bool:
@@ -251,17 +251,23 @@ def _plain(value: Any) -> Any:
     return "<missing>" if value is MISSING else value
 
 
-def flatten(value: Any, path: str = "") -> Iterator[tuple[str, Any]]:
+def flatten(value: Any, path: str = "") -> dict[str, Any]:
     """Leaf fields of a JSON value: ``a.b[2].c`` -> leaf (lists record their length as ``len``)."""
-    if isinstance(value, dict):
+    out: dict[str, Any] = {}
+    _flatten_into(out, value, path)
+    return out
+
+
+def _flatten_into(out: dict[str, Any], value: Any, path: str) -> None:
+    if type(value) is dict:
         for k, v in value.items():
-            yield from flatten(v, f"{path}.{k}" if path else k)
-    elif isinstance(value, list):
-        yield f"{path}.len" if path else "len", len(value)
+            _flatten_into(out, v, f"{path}.{k}" if path else k)
+    elif type(value) is list:
+        out[f"{path}.len" if path else "len"] = len(value)
         for i, v in enumerate(value):
-            yield from flatten(v, f"{path}[{i}]")
+            _flatten_into(out, v, f"{path}[{i}]")
     else:
-        yield path, value
+        out[path] = value
 
 
 def _frame_fields(data: bytes) -> Iterator[tuple[str, Any]]:

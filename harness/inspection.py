@@ -20,7 +20,7 @@ import json
 import struct
 import zlib
 from collections import Counter, defaultdict
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -127,6 +127,8 @@ class _FileCheck:
         self.data = data
         self.d = d
         self.schemas: dict[int, Schema] = {}
+        self._checks: dict[int, Check] = {}
+        """Compiled JSON schemas by schema id."""
         self.channels: dict[int, Channel] = {}
         self.chunks: dict[int, Chunk] = {}
         """Chunks by their offset in the file."""
@@ -224,8 +226,8 @@ class _FileCheck:
             self.schemas[schema.id] = schema
             if schema.encoding == "jsonschema":
                 try:
-                    json.loads(schema.data)
-                except ValueError:
+                    self._checks[schema.id] = compile_schema(json.loads(schema.data))
+                except (ValueError, AttributeError, TypeError):
                     self.d.add("schema", f"schema {schema.name!r}: its JSON schema does not parse")
         elif r.opcode == Opcode.CHANNEL:
             channel = Channel.read(stream)
@@ -255,20 +257,21 @@ class _FileCheck:
         self.last_sequence[m.channel_id] = m.sequence
         if m.publish_time != m.log_time:
             self.d.add("time", f"{topic} @ {m.log_time} ns: publish time {m.publish_time} ns")
-        schema = self.schemas.get(channel.schema_id)
         if channel.message_encoding == MAVLINK_ENCODING:
             self._mavlink(topic, m)
         elif channel.message_encoding == "json":
-            self._json(topic, m, json.loads(schema.data) if schema and schema.encoding == "jsonschema" else None)
+            self._json(topic, m, self._checks.get(channel.schema_id))
 
-    def _json(self, topic: str, m: Message, schema: dict | None) -> None:
+    def _json(self, topic: str, m: Message, check: Check | None) -> None:
         try:
             payload = json.loads(m.data)
         except ValueError:
             self.d.add("schema", f"{topic} @ {m.log_time} ns: the payload is not JSON")
             return
-        if schema is not None:
-            for problem in json_problems(payload, schema):
+        if check is not None:
+            problems: list[str] = []
+            check(payload, (), problems)
+            for problem in problems:
                 self.d.add("schema", f"{topic} @ {m.log_time} ns: {problem}")
         if isinstance(payload, dict) and "t_ns" in payload and payload["t_ns"] != m.log_time:
             self.d.add("time", f"{topic} @ {m.log_time} ns: payload t_ns = {payload['t_ns']}")
@@ -371,26 +374,51 @@ def _inner_records(raw: memoryview, d: Diagnosis | None, chunk_at: int) -> Itera
         at = body_at + length
 
 
-def json_problems(value: object, schema: dict, where: str = "") -> list[str]:
+Check = Callable[[object, tuple, list], None]
+"""A compiled schema: ``check(value, where, problems)`` appends what is wrong with ``value``
+(``where``: the path as a tuple of names and indices, formatted only for a problem)."""
+
+
+def json_problems(value: object, schema: dict) -> list[str]:
     """Where ``value`` breaks ``schema``'s types and required properties (the JSON-schema subset
     the harness's and Foxglove's schemas use: type, properties, required, items, min/maxItems)."""
-    expected = schema.get("type")
-    if expected in JSON_TYPES and (not isinstance(value, JSON_TYPES[expected]) or
-                                   (expected in ("integer", "number") and isinstance(value, bool))):
-        return [f"{where or 'payload'}: {type(value).__name__} where the schema has {expected}"]
-    out: list[str] = []
-    if isinstance(value, dict):
-        out += [f"{where or 'payload'}: no {name!r}" for name in schema.get("required", ()) if name not in value]
-        for name, sub in schema.get("properties", {}).items():
-            if name in value:
-                out += json_problems(value[name], sub, f"{where}.{name}" if where else name)
-    elif isinstance(value, list):
-        if not schema.get("minItems", 0) <= len(value) <= schema.get("maxItems", len(value)):
-            out.append(f"{where}: {len(value)} items")
-        if "items" in schema:
-            for i, item in enumerate(value):
-                out += json_problems(item, schema["items"], f"{where}[{i}]")
-    return out
+    problems: list[str] = []
+    compile_schema(schema)(value, (), problems)
+    return problems
+
+
+def _path(where: tuple) -> str:
+    text = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in where).lstrip(".")
+    return text or "payload"
+
+
+def compile_schema(schema: dict) -> Check:
+    """``schema`` as a function, compiled once per schema (doctor checks every message)."""
+    kind = schema.get("type")
+    expected = JSON_TYPES.get(kind)
+    numeric = kind in ("integer", "number")
+    required = tuple(schema.get("required", ()))
+    properties = {name: compile_schema(sub) for name, sub in schema.get("properties", {}).items()}
+    items = compile_schema(schema["items"]) if "items" in schema else None
+    least, most = schema.get("minItems", 0), schema.get("maxItems")
+
+    def check(value: object, where: tuple, problems: list) -> None:
+        if expected is not None and (not isinstance(value, expected) or (numeric and isinstance(value, bool))):
+            problems.append(f"{_path(where)}: {type(value).__name__} where the schema has {kind}")
+            return
+        if type(value) is dict:
+            problems += [f"{_path(where)}: no {name!r}" for name in required if name not in value]
+            for name, sub in properties.items():
+                if name in value:
+                    sub(value[name], (*where, name), problems)
+        elif type(value) is list:
+            if len(value) < least or (most is not None and len(value) > most):
+                problems.append(f"{_path(where)}: {len(value)} items")
+            if items is not None:
+                for i, item in enumerate(value):
+                    items(item, (*where, i), problems)
+
+    return check
 
 
 def decode_strict(data: bytes) -> list[mavlink.MAVLink_message]:

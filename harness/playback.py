@@ -1,7 +1,8 @@
 """``swarm replay FILE``: a recording's messages published on Zenoh again, with their timing.
 
-As ``ros2 bag play`` does: in log-time order, each message when its time has come (``rate`` times
-faster), from ``start_s`` on, optionally in a loop; only the topics that match ``topics`` globs.
+As ``ros2 bag play`` does: in the file's order, which the recorder makes log-time order (a rare
+late message is published at once, where it was written), each message when its time has come
+(``rate`` times faster), from ``start_s`` on, optionally in a loop; only the topics that match ``topics`` globs.
 Each message carries its recorded simulated time as the bus stamp (``harness.bus``), so a
 subscriber of the live bus reads a replay the same way. MCAP topics map to Zenoh keys as they
 came: ``swarm/<run>/...`` (optionally under another run id) and ``/foxglove/...`` without its
@@ -34,8 +35,8 @@ from harness.reader import Recording
 from harness.recording import canonical_json
 
 NS = 1_000_000_000
-CONTROL_POLL_S = 0.05
-"""Longest sleep between looks at the control commands."""
+CONTROL_POLL_S = 0.02
+"""How often the player looks at the control commands and the clock's period, at most."""
 WAIT_MODES = ("any", "all", "none")
 COMMANDS = ("pause", "resume", "toggle", "step", "quit")
 
@@ -129,12 +130,15 @@ class Player:
         first_ns = self.rec.start_ns + int(self.options.start_s * NS)
         self.clock = PlaybackClock(first_ns, self.options.rate, self.paused)
         next_clock = time.monotonic()
-        for m in self.rec.messages(self.topics, start_ns=first_ns, time_order=True):
+        next_poll = 0.0
+        for m in self.rec.messages(self.topics, start_ns=first_ns):  # file order: the recorder's time order
             while True:  # until the message is due (or stepped to), handling commands meanwhile
-                self._poll_commands()
-                if self.stopped or stopping():
-                    return
-                next_clock = self._publish_clock(next_clock)
+                if (now := time.monotonic()) >= next_poll:  # not per message: at full speed it would cost most
+                    next_poll = now + CONTROL_POLL_S
+                    self._poll_commands()
+                    if self.stopped or stopping():
+                        return
+                    next_clock = self._publish_clock(next_clock)
                 if self.clock.paused and self._steps:
                     self._steps -= 1
                     self.clock.jump(m.log_time_ns)

@@ -141,5 +141,5 @@ def test_the_full_diff_file_holds_every_difference(a, tmp_path, capsys):
 
 
 def test_flatten_names_nested_fields():
-    assert dict(flatten({"a": [1, {"b": 2.0}], "c": {"d": "x"}})) == {
+    assert flatten({"a": [1, {"b": 2.0}], "c": {"d": "x"}}) == {
         "a.len": 2, "a[0]": 1, "a[1].b": 2.0, "c.d": "x"}
