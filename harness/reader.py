@@ -18,7 +18,6 @@ from mcap.reader import McapReader, make_reader
 from mcap.records import Attachment
 
 from harness.errors import HarnessError
-from harness.messages import MAVLINK_ENCODING
 
 END_MAGIC = b"\x89MCAP0\r\n"
 
@@ -36,12 +35,8 @@ class Topic:
     schema_encoding: str
     """``jsonschema``, or "" for raw MAVLink frames."""
     message_encoding: str
-    """``json`` or ``mavlink2``."""
+    """``json``, or ``mavlink2`` (harness.messages.MAVLINK_ENCODING) for raw link datagrams."""
     count: int
-
-    @property
-    def is_mavlink(self) -> bool:
-        return self.message_encoding == MAVLINK_ENCODING
 
 
 @dataclass(frozen=True)
