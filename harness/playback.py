@@ -18,6 +18,7 @@ playback time is published on ``swarm/<run>/replay/clock`` (``{"t_ns": ...}``) a
 from __future__ import annotations
 
 import fnmatch
+import os
 import select
 import sys
 import time
@@ -25,7 +26,6 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TextIO
 
 import zenoh
 
@@ -226,19 +226,22 @@ class PlaybackClock:
         self._t_ns = t_ns
 
 
-def terminal_commands(stream: TextIO) -> Callable[[], list[str]]:
-    """Commands typed as lines on a terminal (``p``, ``r``, ``s``, ``q`` or the whole words)."""
+def terminal_commands(fd: int) -> Callable[[], list[str]]:
+    """Commands typed as lines on a terminal (file descriptor ``fd``): ``p``, ``r``, ``s``, ``q``
+    or the whole words; an empty line toggles. Read unbuffered, so that every line typed counts."""
     short = {"p": "pause", "r": "resume", "s": "step", "q": "quit", "": "toggle"}
+    pending = bytearray()
 
     def poll() -> list[str]:
-        lines = []
-        while select.select([stream], [], [], 0)[0]:
-            line = stream.readline()
-            if not line:
+        while select.select([fd], [], [], 0)[0]:
+            chunk = os.read(fd, 4096)
+            if not chunk:
                 break
-            word = line.strip().lower()
-            lines.append(short.get(word, word))
-        return lines
+            pending.extend(chunk)
+        *lines, rest = bytes(pending).split(b"\n")
+        pending[:] = rest
+        words = (line.decode(errors="replace").strip().lower() for line in lines)
+        return [short.get(word, word) for word in words]
 
     return poll
 
@@ -249,6 +252,6 @@ def play_file(path: Path, endpoint: str, router: bool, options: PlaybackOptions,
     """Open ``path`` and a session (a router listening on ``endpoint``, or a client of it); call
     ``ready`` once subscribers can connect; play."""
     with Recording(path) as rec, bus.open_session(endpoint, router=router) as session:
-        player = Player(rec, session, options, terminal_commands(sys.stdin) if interactive else None)
+        player = Player(rec, session, options, terminal_commands(sys.stdin.fileno()) if interactive else None)
         ready()
         return player.play(stopping)

@@ -3,6 +3,7 @@ stepped, looped; and the playback clock."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -12,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from harness import bus
-from harness.playback import PlaybackClock
+from harness.playback import PlaybackClock, terminal_commands
 from harness.ports import free_port
 from harness.reader import Recording
 
@@ -128,3 +129,38 @@ def test_the_playback_clock_runs_at_its_rate_stands_still_when_paused_and_jumps(
     clock.pause(False)
     wall[0] += 0.25
     assert clock.now_ns() == 9_500_000_000
+
+
+def test_a_player_can_join_an_existing_router_and_names_keys_nobody_heard():
+    """--connect: the player is a client of the user's router; with --wait-for all and only the
+    clock subscribed it starts after --wait and lists the keys that had no subscriber."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with bus.open_session(endpoint, router=True) as router:
+        inbox = bus.Inbox(router, "swarm/pace2/clock")
+        proc = subprocess.Popen([sys.executable, "-m", "harness.cli", "replay", str(GOLDEN), "--connect", endpoint,
+                                 "--rate", "50", "--topics", "clock", "targets", "--wait-for", "all", "--wait", "1"],
+                                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            first = inbox.get(WAIT_S)
+            out, err = proc.communicate(timeout=WAIT_S)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+    assert proc.returncode == 0, err
+    assert first.time_ns == 0 and "connected to" in err
+    assert "no subscriber when playback began: swarm/pace2/targets" in err
+
+
+def test_terminal_lines_become_commands():
+    read, write = os.pipe()
+    try:
+        poll = terminal_commands(read)
+        assert poll() == []
+        os.write(write, b"p\n\ns\nresu")
+        assert poll() == ["pause", "toggle", "step"]
+        os.write(write, b"me\nq\n")
+        assert poll() == ["resume", "quit"]
+    finally:
+        os.close(read)
+        os.close(write)
