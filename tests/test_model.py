@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -258,26 +259,36 @@ def test_disturbances_are_off_by_default_and_repeatable_from_the_seed() -> None:
     assert abs(w[0]) < 0.5  # the position hold is not in the model: wind pushes, velocity loop resists
 
 
-def test_a_shared_model_steps_each_vehicle_as_its_own_model_would():
-    """vehicles.shared: K vehicles in one batch, bit for bit what K separate models do."""
+@pytest.mark.parametrize("windy", [False, True])
+def test_a_shared_model_steps_each_vehicle_as_its_own_model_would(windy):
+    """vehicles.shared: K vehicles in one batch, bit for bit what K separate models do; with
+    gusts and sensor noise too, each vehicle's drawn from its own seed as it would be alone
+    (and read at its own times: vehicle 1 measures twice as often)."""
     from vehicles.autopilot import Reference
     from vehicles.shared import SharedModel, SharedParamsError
 
     refs = [Reference(np.array([2.0, -1.0, -0.5]), 0.3, float("nan")), Reference(np.array([0.0, 3.0, 0.0]), 0.0, 1.0),
             Reference(np.zeros(3), 0.0, float("nan"))]
     payloads = [0.0, 0.3, 0.1]
-    shared = SharedModel(VehicleParams(), len(refs))
+    seeds = (7, 3, 12)
+    d = Disturbances(wind_ned=(1.0, -2.0, 0.0), gust_std=0.8, position_noise_std=0.05, velocity_noise_std=0.1,
+                     seed=0) if windy else Disturbances()
+    shared = SharedModel(VehicleParams(disturbances=d), len(refs), seeds)
     slots = [shared.slot(j) for j in range(len(refs))]
-    alone = [Multirotor() for _ in refs]
+    alone = [Multirotor(VehicleParams(disturbances=dataclasses.replace(d, seed=s))) for s in seeds]
     for slot, model, kg in zip(slots, alone, payloads):
         slot.set_payload(kg)
         model.set_payload(kg)
         slot.motors_on[...] = True
         model.motors_on[...] = True
-    for _ in range(30):
+    for k in range(30):
         shared.step(refs, 10)
-        for model, r in zip(alone, refs):
+        for j, (slot, model, r) in enumerate(zip(slots, alone, refs)):
             model.step(r.velocity_ned[None, None], np.array([[r.yaw_rate]]), np.array([[r.yaw]]), steps=10)
+            if windy and (j == 1 or k % 2 == 0):
+                got, expected = slot.measured(), model.measured()
+                for key in expected:
+                    np.testing.assert_array_equal(got[key], expected[key], err_msg=f"{key} of vehicle {j}")
     for slot, model in zip(slots, alone):
         for name in ("position_ned", "velocity_ned", "attitude", "body_rates", "thrust", "on_ground", "payload_kg"):
             np.testing.assert_array_equal(getattr(slot, name), getattr(model, name), err_msg=name)

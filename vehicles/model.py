@@ -48,6 +48,9 @@ class Multirotor:
     Args:
         params: model, gains and limits; ``params.dt`` is the internal step.
         batch: leading shape of every array, e.g. ``(environments, vehicles)``.
+        seeds: each vehicle's seed of its gusts and sensor noise, in flat batch order (default:
+            ``params.disturbances.seed + v``); one generator per vehicle, so a vehicle draws the
+            same in any batch.
 
     Every vehicle starts on the ground at the origin, motors off.
     """
