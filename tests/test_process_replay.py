@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -91,17 +92,28 @@ def test_the_captured_link_numbers_frames_and_hands_them_out_once():
     assert [f.get_seq() for f in frames] == [0, 1] and {f.get_srcSystem() for f in frames} == {3}
 
 
-@pytest.fixture(scope="module")
-def wall_clock_recording(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("wall") / "realtime2.mcap"
-    done = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(ROOT / "tests/scenarios/realtime2.toml"),
-                           "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=240)
-    assert done.returncode == 0, done.stderr
-    return out
+WALL_CLOCK = ROOT / "recordings" / "wall" / "realtime2.mcap"
+_regenerated: list[Path] = []
+
+
+@pytest.fixture
+def wall_clock_recording(update_refs, tmp_path_factory) -> Path:
+    """A flight on the wall clock, kept as a reference: today's agent code must replay what the
+    agents did then. With --update-refs it is flown again (once) and replaces the reference."""
+    if update_refs and not _regenerated:
+        out = tmp_path_factory.mktemp("wall") / WALL_CLOCK.name
+        done = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(WALL_CLOCK.with_suffix(".toml")),
+                               "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=240)
+        assert done.returncode == 0, done.stderr
+        shutil.copyfile(out, WALL_CLOCK)
+        _regenerated.append(WALL_CLOCK)
+    assert WALL_CLOCK.exists(), "no wall-clock reference: pytest tests/test_process_replay.py --update-refs"
+    return WALL_CLOCK
 
 
 @pytest.mark.parametrize("agent", [0, 1])
 def test_an_agent_of_a_wall_clock_recording_replays_decision_by_decision(wall_clock_recording, agent):
+    assert doctor(wall_clock_recording).ok
     replayed = replay_agent(wall_clock_recording, agent)
     assert not replayed.lockstep
     result = compare(replayed, wall_clock_recording)
