@@ -68,11 +68,11 @@ def _add_replay(sub: argparse._SubParsersAction) -> None:
     proc.add_argument("--id", type=int, help="which agent")
     proc.add_argument("--policy", help="an actor file or builtin:NAME instead of the recorded policy")
     proc.add_argument("--out", type=Path, help="also write the replayed outputs as a recording")
-    _add_diff_options(r)
+    _add_diff_options(proc)
     r.set_defaults(func=_replay)
 
 
-def _add_diff_options(p: argparse.ArgumentParser) -> None:
+def _add_diff_options(p: argparse._ActionsContainer) -> None:
     from harness.diff import DEFAULT_IGNORE, Tolerance
 
     default = Tolerance()
