@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from pathlib import Path
 
@@ -63,3 +64,17 @@ def copy_changed(source: Path, target: Path, change: Callable[[str, int, bytes],
 
 def json_bytes(obj: object) -> bytes:
     return canonical_json(obj)
+
+
+def copy_with_one_change(source: Path, target: Path, topic_suffix: str, t_ns: int,
+                         edit: Callable[[dict], None]) -> None:
+    """Copy a recording with the JSON message on the topic ending in ``topic_suffix`` at
+    ``t_ns`` changed in place by ``edit``."""
+    def change(topic: str, t: int, data: bytes) -> bytes:
+        if not (topic.endswith(topic_suffix) and t == t_ns):
+            return data
+        message = json.loads(data)
+        edit(message)
+        return canonical_json(message)
+
+    copy_changed(source, target, change)

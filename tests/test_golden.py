@@ -9,7 +9,6 @@ change is intended, regenerate the references on purpose and commit them:
 
 from __future__ import annotations
 
-import json
 import shutil
 import subprocess
 import sys
@@ -22,7 +21,7 @@ from harness.inspection import doctor
 from harness.rerun import recorded_run, rerun_into
 from harness.runner import RunOptions, run_scenario
 from harness.scenario import load_scenario
-from tests.recordings import copy_changed, json_bytes, write_swarm_file
+from tests.recordings import copy_with_one_change, write_swarm_file
 
 RECORDINGS = Path(__file__).resolve().parent.parent / "recordings"
 GOLDEN = sorted(p.stem for p in RECORDINGS.glob("*.toml"))
@@ -73,17 +72,12 @@ def swarm(*args: str) -> subprocess.CompletedProcess:
 def test_rerun_finds_a_tampered_recording(tmp_path):
     """The command, end to end: a recording with one vehicle's truth moved by 1 cm at one tick
     re-runs into the untouched flight, which rerun reports (exit 1) with the field."""
-    golden = RECORDINGS / "pace2.mcap"
     tampered = tmp_path / "tampered.mcap"
 
-    def move(topic: str, t_ns: int, data: bytes) -> bytes:
-        if topic.endswith("vehicle/1/truth") and t_ns == 3_000_000_000:
-            truth = json.loads(data)
-            truth["position"][1] += 0.01
-            return json_bytes(truth)
-        return data
+    def move(truth: dict) -> None:
+        truth["position"][1] += 0.01
 
-    copy_changed(golden, tampered, move)
+    copy_with_one_change(RECORDINGS / "pace2.mcap", tampered, "vehicle/1/truth", 3_000_000_000, move)
     done = swarm("rerun", str(tampered), "--full-diff", str(tmp_path / "diff.jsonl"))
     assert done.returncode == 1, done.stdout + done.stderr
     assert "DIFFERENT: 1 differences in 1 topics" in done.stdout

@@ -4,7 +4,6 @@ lockstep and on the wall clock; another policy is measured against them."""
 from __future__ import annotations
 
 import io
-import json
 import shutil
 import subprocess
 import sys
@@ -17,7 +16,7 @@ from harness.cli import main
 from harness.inspection import decode_strict, doctor
 from harness.process_replay import CapturedLink, compare, replay_agent
 from harness.reader import Recording
-from tests.recordings import copy_changed, json_bytes, position
+from tests.recordings import copy_changed, copy_with_one_change, position
 
 ROOT = Path(__file__).resolve().parent.parent
 CROSSING = ROOT / "recordings" / "crossing3.mcap"
@@ -70,14 +69,10 @@ def test_a_changed_input_changes_the_outputs(tmp_path):
     """The tick message is an input: a target moved by 5 m at 6 s changes what agent 2 commands."""
     changed = tmp_path / "changed.mcap"
 
-    def move(topic: str, t_ns: int, data: bytes) -> bytes:
-        if topic.endswith("agent/2/tick") and t_ns == 6_000_000_000:
-            tick = json.loads(data)
-            tick["target"][0] += 5.0
-            return json_bytes(tick)
-        return data
+    def move(tick: dict) -> None:
+        tick["target"][0] += 5.0
 
-    copy_changed(CROSSING, changed, move)
+    copy_with_one_change(CROSSING, changed, "agent/2/tick", 6_000_000_000, move)
     result = compare(replay_agent(changed, 2), changed)
     assert {(d.topic, d.time_ns) for d in result.differences} >= {("agent/2/state", 6_000_000_000)}
 
