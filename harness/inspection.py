@@ -132,11 +132,13 @@ class _FileCheck:
         self.channels: dict[int, Channel] = {}
         self.chunks: dict[int, Chunk] = {}
         """Chunks by their offset in the file."""
+        self.chunk_messages: dict[int, dict[int, tuple[int, int]]] = {}
+        """Per chunk offset: (channel id, log time) of the message at each offset inside it, for
+        the message indexes (so no chunk is decompressed twice)."""
         self.counts: Counter = Counter()
         """Messages per channel id."""
         self.last_time: dict[int, int] = {}
         self.last_sequence: dict[int, int] = {}
-        self.summary: list[_Record] = []
 
     def run(self) -> None:
         if bytes(self.data[:8]) != MAGIC:
@@ -152,18 +154,7 @@ class _FileCheck:
 
     # ------------------------------------------------------------------ data section
     def _records(self, start: int, stop: int) -> Iterator[_Record]:
-        at = start
-        while at < stop:
-            if at + RECORD_HEAD.size > stop:
-                self.d.add("structure", f"a record header is cut at byte {at}")
-                return
-            opcode, length = RECORD_HEAD.unpack_from(self.data, at)
-            body_at = at + RECORD_HEAD.size
-            if body_at + length > stop:
-                self.d.add("structure", f"record 0x{opcode:02x} at byte {at} is cut ({length} bytes announced)")
-                return
-            yield _Record(opcode, at, self.data[body_at: body_at + length])
-            at = body_at + length
+        return walk(self.data, start, stop, lambda text: self.d.add("structure", text))
 
     def _data_section(self) -> int | None:
         """Check every record up to the data end; return the data end's offset."""
@@ -211,10 +202,15 @@ class _FileCheck:
                               f"computed {actual:#010x}")
             return
         times = []
-        for r in _inner_records(memoryview(raw), self.d, offset):
+        messages = self.chunk_messages[offset] = {}
+        def cut(text: str) -> None:
+            self.d.add("structure", f"chunk at byte {offset}: {text}")
+
+        for r in walk(memoryview(raw), 0, len(raw), cut, where="offset"):
             message = self._inner(r)
             if message is not None:
                 times.append(message.log_time)
+                messages[r.offset] = (message.channel_id, message.log_time)
         if times and (min(times) != chunk.message_start_time or max(times) != chunk.message_end_time):
             self.d.add("index", f"chunk at byte {offset}: says {chunk.message_start_time}..{chunk.message_end_time} "
                                 f"ns, holds {min(times)}..{max(times)} ns")
@@ -321,11 +317,7 @@ class _FileCheck:
             return
         if (index.message_start_time, index.message_end_time) != (chunk.message_start_time, chunk.message_end_time):
             self.d.add("index", f"chunk index at {index.chunk_start_offset}: time range differs from its chunk's")
-        try:
-            raw = zstandard.decompress(chunk.data, chunk.uncompressed_size) if chunk.compression else chunk.data
-        except zstandard.ZstdError:
-            return  # reported with the chunk
-        messages = {r.offset: r for r in _inner_records(memoryview(raw), None, index.chunk_start_offset)}
+        messages = self.chunk_messages.get(index.chunk_start_offset, {})  # empty if it did not decompress
         for channel_id, at in index.message_index_offsets.items():
             head_at = at + RECORD_HEAD.size
             opcode, length = RECORD_HEAD.unpack_from(self.data, at)
@@ -335,10 +327,7 @@ class _FileCheck:
             entries = MessageIndex.read(ReadDataStream(io.BytesIO(self.data[head_at: head_at + length])))
             for log_time, offset in entries.records:
                 self.d.counts["index entries"] += 1
-                r = messages.get(offset)
-                m = None if r is None or r.opcode != Opcode.MESSAGE else Message.read(
-                    ReadDataStream(io.BytesIO(r.body)), len(r.body))
-                if m is None or m.channel_id != channel_id or m.log_time != log_time:
+                if messages.get(offset) != (channel_id, log_time):
                     self.d.add("index", f"channel {channel_id} @ {log_time} ns: the index entry points to offset "
                                         f"{offset} of chunk {index.chunk_start_offset}, which holds no such message")
 
@@ -356,21 +345,19 @@ class _FileCheck:
                                     f"the file holds {self.counts[channel_id]}")
 
 
-def _inner_records(raw: memoryview, d: Diagnosis | None, chunk_at: int) -> Iterator[_Record]:
-    """The records inside one chunk's uncompressed data."""
-    at = 0
-    while at < len(raw):
-        if at + RECORD_HEAD.size > len(raw):
-            if d is not None:
-                d.add("structure", f"chunk at byte {chunk_at}: a record header is cut at offset {at}")
+def walk(data: memoryview, start: int, stop: int, cut: Callable[[str], None], where: str = "byte") -> Iterator[_Record]:
+    """The records in ``data[start:stop]``; ``cut(text)`` hears where one is cut short."""
+    at = start
+    while at < stop:
+        if at + RECORD_HEAD.size > stop:
+            cut(f"a record header is cut at {where} {at}")
             return
-        opcode, length = RECORD_HEAD.unpack_from(raw, at)
+        opcode, length = RECORD_HEAD.unpack_from(data, at)
         body_at = at + RECORD_HEAD.size
-        if body_at + length > len(raw):
-            if d is not None:
-                d.add("structure", f"chunk at byte {chunk_at}: record at offset {at} is cut")
+        if body_at + length > stop:
+            cut(f"record 0x{opcode:02x} at {where} {at} is cut ({length} bytes announced)")
             return
-        yield _Record(opcode, at, raw[body_at: body_at + length])
+        yield _Record(opcode, at, data[body_at: body_at + length])
         at = body_at + length
 
 
