@@ -14,8 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.reader import Recording
-from harness.scenario import parse_scenario
+from harness.reader import RecordedRun, Recording
 from harness.score import COLLISION_DISTANCE_M
 
 NS = 1e9
@@ -60,7 +59,7 @@ class FlightData:
 def flight_data(path: Path) -> FlightData:
     with Recording(path) as rec:
         prefix = rec.run_prefix() + "/"
-        scenario = parse_scenario(rec.attachments()["scenario.toml"].data.decode())
+        scenario = RecordedRun.of(rec).scenario
         n = len(scenario.vehicles)
         truths: dict[int, dict[int, dict]] = {}
         commands: dict[int, dict[int, list[float]]] = {}

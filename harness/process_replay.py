@@ -41,10 +41,9 @@ from agents.process import Agent
 from harness.diff import DEFAULT_IGNORE, DEFAULT_TOLERANCE, DiffResult, Stream, Tolerance, diff_streams
 from harness.errors import ConfigError
 from harness.launch import agent_arguments
-from harness.reader import Message, Recording
+from harness.messages import schema_for
+from harness.reader import Message, RecordedRun, Recording
 from harness.recording import Recorder
-from harness.rerun import POLICY_PREFIX, SCENARIO_ATTACHMENT
-from harness.scenario import parse_scenario
 
 
 class CapturedLink:
@@ -83,24 +82,13 @@ class Replayed:
 def load_agent(rec: Recording, index: int, policy: str | None, scratch: Path) -> tuple[Agent, bool]:
     """Agent ``index`` as the recording's scenario configured it (``policy``: another actor file
     or built-in instead of the recorded one); and whether the run was in lockstep."""
-    run = rec.metadata().get("run", {})
-    attachments = rec.attachments()
-    if SCENARIO_ATTACHMENT not in attachments:
-        raise ConfigError(f"{rec.path}: no scenario attachment; not a recording of swarm run")
-    scenario = parse_scenario(attachments[SCENARIO_ATTACHMENT].data.decode(), source=f"{rec.path}:scenario.toml")
-    if not 0 <= index < len(scenario.vehicles):
-        raise ConfigError(f"--id {index}: the recording has agents 0..{len(scenario.vehicles) - 1}")
-    if policy is None:
-        policy = scenario.agents.policy
-        recorded = [a for name, a in attachments.items() if name.startswith(POLICY_PREFIX)]
-        if recorded:
-            path = scratch / recorded[0].name.removeprefix(POLICY_PREFIX)
-            path.write_bytes(recorded[0].data)
-            policy = str(path)
-    lockstep = run.get("clock", "lockstep") == "lockstep"
-    argv = ["--bus", "replay", *agent_arguments(scenario, index, policy)] + ([] if lockstep else ["--realtime"])
-    config = config_from_args(build_parser().parse_args(argv))
-    return Agent(config, CapturedLink(config.system_id, COMPONENT_ID)), lockstep
+    recorded = RecordedRun.of(rec)
+    if not 0 <= index < len(recorded.scenario.vehicles):
+        raise ConfigError(f"--id {index}: the recording has agents 0..{len(recorded.scenario.vehicles) - 1}")
+    policy = recorded.policy(scratch) if policy is None else policy
+    argv = ["--bus", "replay", *agent_arguments(recorded.scenario, index, policy)]
+    config = config_from_args(build_parser().parse_args(argv + ([] if recorded.lockstep else ["--realtime"])))
+    return Agent(config, CapturedLink(config.system_id, COMPONENT_ID)), recorded.lockstep
 
 
 def replay_agent(path: Path, index: int, policy: str | None = None) -> Replayed:
@@ -194,8 +182,6 @@ def compare(replayed: Replayed, path: Path, tolerance: Tolerance = DEFAULT_TOLER
 
 def write_outputs(replayed: Replayed, out: Path, run_prefix: str) -> None:
     """The replayed outputs as a recording (topics under ``run_prefix``), for diff and plot."""
-    from harness.messages import schema_for
-
     with Recorder(out) as rec:
         for topic, stream in replayed.replayed.items():
             rec.channel(f"{run_prefix}/{topic}", *schema_for(topic))

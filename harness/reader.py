@@ -7,6 +7,8 @@ killed recorder) is refused with a pointer to ``swarm doctor --recover``.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import json
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -18,6 +20,7 @@ from mcap.reader import McapReader, make_reader
 from mcap.records import Attachment
 
 from harness.errors import HarnessError
+from harness.scenario import Scenario, parse_scenario
 
 END_MAGIC = b"\x89MCAP0\r\n"
 
@@ -147,3 +150,62 @@ def _ends_like_mcap(f: BinaryIO) -> bool:
     size = f.seek(0, 2)
     f.seek(max(0, size - len(END_MAGIC)))
     return f.read() == END_MAGIC
+
+
+SCENARIO_ATTACHMENT = "scenario.toml"
+POLICY_PREFIX = "policy/"
+"""Attachment names: the scenario file as given, and ``policy/<file name>`` of an actor file."""
+
+
+@dataclass(frozen=True)
+class RecordedRun:
+    """How a recording of ``swarm run`` was made: what re-running it or replaying one of its
+    agents needs, all from the file."""
+
+    text: str
+    """The scenario file as attached."""
+    source: str
+    """Where the text came from (for the scenario's error messages)."""
+    duration_s: float | None
+    """The duration the run really had (``swarm run --duration`` overrides the file's)."""
+    seed: int
+    group_size: int
+    run_id: str
+    lockstep: bool
+    policy_name: str | None
+    """The attached actor file's name (None: a built-in controller, nothing attached)."""
+    policy_bytes: bytes | None
+
+    @classmethod
+    def of(cls, rec: Recording) -> RecordedRun:
+        """The run facts of an open recording; ``RecordingError`` if it is not one of ``swarm run``."""
+        run = rec.metadata().get("run")
+        attachments = rec.attachments()
+        if run is None or SCENARIO_ATTACHMENT not in attachments:
+            raise RecordingError(f"{rec.path}: no run metadata or scenario attachment; not a recording of swarm run")
+        policy = next((a for name, a in attachments.items() if name.startswith(POLICY_PREFIX)), None)
+        duration = float(run["duration_s"]) if "duration_s" in run else None
+        return cls(attachments[SCENARIO_ATTACHMENT].data.decode(), f"{rec.path}:{SCENARIO_ATTACHMENT}", duration,
+                   int(run["seed"]), int(run.get("group_size", "1")), run["run_id"],
+                   run.get("clock", "lockstep") == "lockstep",
+                   policy.name.removeprefix(POLICY_PREFIX) if policy else None, policy.data if policy else None)
+
+    @functools.cached_property
+    def scenario(self) -> Scenario:
+        """The attached scenario, parsed (``ConfigError`` if it is not valid), with the run's duration."""
+        scenario = parse_scenario(self.text, source=self.source)
+        return scenario if self.duration_s is None else dataclasses.replace(scenario, duration_s=self.duration_s)
+
+    def policy(self, directory: Path) -> str:
+        """The policy the agents flew: the attached actor written into ``directory`` (its path),
+        or the scenario's built-in."""
+        if self.policy_bytes is None:
+            return self.scenario.agents.policy
+        path = directory / self.policy_name
+        path.write_bytes(self.policy_bytes)
+        return str(path)
+
+
+def recorded_run(path: str | Path) -> RecordedRun:
+    with Recording(path) as rec:
+        return RecordedRun.of(rec)

@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from harness.diff import Tolerance
 
 EXIT_USAGE = 2
 
@@ -87,7 +91,7 @@ def _add_diff_options(p: argparse._ActionsContainer) -> None:
     p.add_argument("--full-diff", type=Path, metavar="FILE", help="write every difference here (JSON lines)")
 
 
-def _tolerance(args: argparse.Namespace):
+def _tolerance(args: argparse.Namespace) -> Tolerance:
     from harness.diff import Tolerance
 
     return Tolerance(args.abs_tol, args.rel_tol)

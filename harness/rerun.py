@@ -10,61 +10,30 @@ differently on that recording. Only lockstep recordings are repeatable; a run on
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 
 from harness.diff import DEFAULT_IGNORE, DEFAULT_TOLERANCE, DiffResult, Tolerance, diff
 from harness.errors import ConfigError
-from harness.reader import Recording, RecordingError
+from harness.reader import RecordedRun, RecordingError, recorded_run
 from harness.run import EXIT_COMPLETED
 from harness.runner import RunOptions, run_scenario
-from harness.scenario import Scenario, parse_scenario
 
 EXIT_EQUAL, EXIT_DIFFERENT = 0, 1
-POLICY_PREFIX = "policy/"
-SCENARIO_ATTACHMENT = "scenario.toml"
 
 
-@dataclass(frozen=True)
-class RecordedRun:
-    """What a recording says about how to run it again."""
-
-    scenario: Scenario
-    text: str
-    """The scenario file as attached."""
-    seed: int
-    group_size: int
-    run_id: str
-    policy_name: str | None
-    """The attached actor file's name (None: a built-in controller, nothing attached)."""
-    policy_bytes: bytes | None
-
-
-def recorded_run(path: str | Path) -> RecordedRun:
-    """Read a recording's run facts; ``ConfigError`` if it cannot be re-run (and why)."""
+def rerunnable(path: Path) -> RecordedRun:
+    """The run facts of ``path``; ``ConfigError`` if it cannot be re-run (and why)."""
     try:
-        with Recording(path) as rec:
-            run = rec.metadata().get("run")
-            attachments = rec.attachments()
+        recorded = recorded_run(path)
     except RecordingError as exc:
         raise ConfigError(str(exc)) from None
-    if run is None or SCENARIO_ATTACHMENT not in attachments:
-        raise ConfigError(f"{path}: no run metadata or scenario attachment; not a recording of swarm run")
-    if run.get("clock") != "lockstep":
+    if not recorded.lockstep:
         raise ConfigError(f"{path}: recorded on the wall clock, which no re-run repeats; check an agent against it "
                           f"with: swarm replay {path} --process agent --id N")
-    text = attachments[SCENARIO_ATTACHMENT].data.decode()
-    scenario = parse_scenario(text, source=f"{path}:{SCENARIO_ATTACHMENT}")
-    if "duration_s" in run:
-        scenario = dataclasses.replace(scenario, duration_s=float(run["duration_s"]))
-    policies = [a for name, a in attachments.items() if name.startswith(POLICY_PREFIX)]
-    policy = policies[0] if policies else None
-    return RecordedRun(scenario, text, int(run["seed"]), int(run.get("group_size", "1")), run["run_id"],
-                       policy.name.removeprefix(POLICY_PREFIX) if policy else None,
-                       policy.data if policy else None)
+    recorded.scenario  # noqa: B018 - parsed now: a scenario that is not valid stops the re-run before it starts
+    return recorded
 
 
 def rerun(path: Path, out: Path | None = None, tolerance: Tolerance = DEFAULT_TOLERANCE,
@@ -73,7 +42,7 @@ def rerun(path: Path, out: Path | None = None, tolerance: Tolerance = DEFAULT_TO
     """Re-run ``path`` into ``out`` (a temporary file when None), print the diff; the exit code:
     0 equal within tolerance, 1 different, 2 not re-runnable, 3 the re-run failed."""
     try:
-        recorded = recorded_run(path)
+        recorded = rerunnable(path)
     except ConfigError as exc:
         print(f"swarm rerun: {exc}", file=sys.stderr)
         return 2
@@ -94,10 +63,7 @@ def rerun_into(recorded: RecordedRun, original: Path, out: Path, tolerance: Tole
                group_size: int | None = None) -> DiffResult | int:
     """Run ``recorded`` into ``out`` and diff it against ``original``; the run's exit code if it failed."""
     with tempfile.TemporaryDirectory(prefix="swarm-policy-") as tmp:
-        source = None
-        if recorded.policy_bytes is not None:
-            source = Path(tmp) / recorded.policy_name
-            source.write_bytes(recorded.policy_bytes)
+        source = None if recorded.policy_bytes is None else Path(recorded.policy(Path(tmp)))
         options = RunOptions(seed=recorded.seed, realtime=False, quiet=quiet, run_id=recorded.run_id,
                              group_size=group_size or recorded.group_size, policy_source=source)
         code = run_scenario(recorded.scenario, recorded.text, out, options)

@@ -18,7 +18,8 @@ import pytest
 
 from harness.diff import diff
 from harness.inspection import doctor
-from harness.rerun import recorded_run, rerun_into
+from harness.reader import recorded_run
+from harness.rerun import rerun_into
 from harness.runner import RunOptions, run_scenario
 from harness.scenario import load_scenario
 from tests.recordings import copy_with_one_change, write_swarm_file
