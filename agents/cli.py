@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from agents import policies
 from harness.errors import ConfigError, HarnessError
 from vehicles.cli import _address, _home, one_blas_thread
 from vehicles.geo import Home
@@ -26,7 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vehicle", type=_address, help="the vehicle's HOST:PORT (default 127.0.0.1:14580+N)")
     p.add_argument("--origin", type=_home, default=Home(), help="LAT,LON,ALT of the scenario frame's origin")
     p.add_argument("--altitude", type=float, default=10.0, help="flight height above home, m")
-    p.add_argument("--policy", default="builtin:pace", help="builtin:NAME or a policy file")
+    p.add_argument("--policy", default=policies.DEFAULT,
+                   help=f"builtin:NAME, bundled:NAME or a policy file (default {policies.DEFAULT})")
     p.add_argument("--max-speed", type=float, default=1.0, help="m/s")
     p.add_argument("--observation-range", type=float, default=50.0, help="m")
     p.add_argument("--neighbours", type=int, default=2, help="k nearest neighbours observed")

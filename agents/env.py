@@ -25,6 +25,7 @@ import numpy as np
 
 from agents.companion import climb_velocity
 from agents.observation import Observation, nearest_row, observe
+from vehicles import portable
 from vehicles.model import Multirotor
 from vehicles.params import VehicleParams
 from vehicles.plant import Ch, Tilt
@@ -343,7 +344,7 @@ def _admissible_actions(action: FloatArray, max_speed: FloatArray, position: Flo
     or 0 where it would take the agent (``position`` (E, N, 3)) out of the area in one period."""
     for e in range(action.shape[0]):
         for i in range(action.shape[1]):
-            speed = math.hypot(action[e, i, 0], action[e, i, 1])
+            speed = portable.jit_hypot(action[e, i, 0], action[e, i, 1])
             scale = max_speed[e] / (speed if speed > 1e-12 else 1e-12)
             if scale > 1.0:
                 scale = 1.0
@@ -375,7 +376,7 @@ def _candidates_row(position: FloatArray, velocity: FloatArray, target: FloatArr
         for axis in range(2):
             out_position[slot, axis] = position[j, axis]
             out_velocity[slot, axis] = velocity[j, axis]
-        out_remaining[slot] = math.hypot(position[j, 0] - target[j, 0], position[j, 1] - target[j, 1])
+        out_remaining[slot] = portable.jit_hypot(position[j, 0] - target[j, 0], position[j, 1] - target[j, 1])
         slot += 1
 
 
@@ -392,7 +393,8 @@ def _score(position: FloatArray, target: FloatArray, goal_radius_m: float, colli
     for e in range(envs):
         swarm[e] = True
         for i in range(n):
-            distance[e, i] = math.hypot(position[e, i, 0] - target[e, i, 0], position[e, i, 1] - target[e, i, 1])
+            distance[e, i] = portable.jit_hypot(position[e, i, 0] - target[e, i, 0],
+                                                position[e, i, 1] - target[e, i, 1])
             in_goal[e, i] = distance[e, i] <= goal_radius_m
             swarm[e] = swarm[e] and in_goal[e, i]
             for j in range(i + 1, n):
@@ -452,7 +454,7 @@ def warm_up() -> None:
 @numba.njit(inline="always")
 def _saturated(n: float, e: float, scale: float) -> tuple[float, float]:
     """The offset (n, e) as direction x min(|offset| / scale, 1); 0 for a zero offset."""
-    d = math.hypot(n, e)
+    d = portable.jit_hypot(n, e)
     ratio = d / scale
     if ratio > 1.0:
         ratio = 1.0

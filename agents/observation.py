@@ -9,11 +9,12 @@ The selection is compiled (numba): one pass per row, however large the batch.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numba
 import numpy as np
+
+from vehicles import portable
 
 FloatArray = np.ndarray
 
@@ -41,7 +42,7 @@ class Observation:
     @property
     def remaining(self) -> FloatArray:
         """(B,) own distance to target, m."""
-        return np.hypot(self.to_target[:, 0], self.to_target[:, 1])
+        return portable.hypot(self.to_target[:, 0], self.to_target[:, 1])
 
 
 def observe(position: FloatArray, velocity: FloatArray, target: FloatArray, others_position: FloatArray,
@@ -88,7 +89,7 @@ def nearest_row(position: FloatArray, velocity: FloatArray, others_position: Flo
     scratch. Compiled code only (``observe`` and the training environment call it)."""
     m, k = others_valid.shape[0], present.shape[0]
     for j in range(m):
-        dist[j] = math.hypot(others_position[j, 0] - position[0], others_position[j, 1] - position[1])
+        dist[j] = portable.jit_hypot(others_position[j, 0] - position[0], others_position[j, 1] - position[1])
         if not (others_valid[j] and dist[j] <= observation_range_m):
             dist[j] = np.inf
     for slot in range(k):

@@ -11,10 +11,11 @@ from typing import Protocol
 
 import numpy as np
 
-from agents import policies
-from agents.env import observation_vector
+from agents import mlp, policies
+from agents.env import HORIZON_S, NEAR_M, SPEED_REF_MPS, observation_layout, observation_vector
 from agents.observation import Observation
 from harness.errors import ConfigError
+from vehicles import portable
 
 BUILTIN = ("pace",)
 FORMAT = "swarm-actor"
@@ -52,24 +53,28 @@ class PacePolicy:
         speed = np.minimum(self.max_speed * d / horizon, self.arrive_gain * d)
         direction = obs.to_target / np.maximum(d, 1e-9)[:, None]
         command = direction * speed[:, None] + self._repulsion(obs)
-        norm = np.hypot(command[:, 0], command[:, 1])
+        norm = portable.hypot(command[:, 0], command[:, 1])
         return command * np.minimum(1.0, self.max_speed / np.maximum(norm, 1e-9))[:, None]
 
     def _repulsion(self, obs: Observation) -> np.ndarray:
         off = obs.neighbour_offset
-        dist = np.maximum(np.hypot(off[..., 0], off[..., 1]), 1e-6)
+        dist = np.maximum(portable.hypot(off[..., 0], off[..., 1]), 1e-6)
         push = np.where(obs.neighbour_present & (dist < self.separation_m),
                         np.reshape(self.max_speed, (-1, 1)) * (self.separation_m - dist) / self.separation_m, 0.0)
         return -np.sum(off / dist[..., None] * push[..., None], axis=1)
 
 
 class ActorPolicy:
-    """An exported actor (``agents.export``), run with numpy: observation vector -> MLP (ReLU)
-    -> tanh -> times the maximum speed.
+    """An exported actor (``agents.export``): observation vector -> MLP (ReLU) -> tanh -> times
+    the maximum speed, computed by ``agents.mlp`` in a fixed order (the same bits on any CPU).
 
     Args:
         path: the ``.npz`` file.
         max_speed: m/s; a number, or (B,) one per row of the observations it will get.
+
+    Raises:
+        ConfigError: not an exported actor, another format version, or an observation the code
+            does not build (its layout or constants differ from ``agents.env``'s).
     """
 
     def __init__(self, path: str | Path, max_speed: float | np.ndarray) -> None:
@@ -77,15 +82,21 @@ class ActorPolicy:
             with np.load(path, allow_pickle=False) as f:
                 self.spec = json.loads(str(f["spec"]))
                 count = sum(1 for k in f.files if k.startswith("w"))
-                self.layers = [(f[f"w{i}"], f[f"b{i}"]) for i in range(count)]
+                layers = [(f[f"w{i}"], f[f"b{i}"]) for i in range(count)]
         except (OSError, ValueError, KeyError) as exc:
             raise ConfigError(f"policy file {str(path)!r} is not an exported actor: {exc}") from None
         if self.spec.get("format") != FORMAT or self.spec.get("version") != VERSION:
             raise ConfigError(f"policy file {str(path)!r}: unknown format {self.spec.get('format')!r} "
                               f"version {self.spec.get('version')!r} (expected {FORMAT} {VERSION})")
-        self.neighbours = int(self.spec["observation"]["neighbours"])
-        self.offset_scale_m = float(self.spec["observation"]["offset_scale_m"])
+        observation = self.spec.get("observation", {})
+        self.neighbours = int(observation.get("neighbours", -1))
+        self.offset_scale_m = float(observation.get("offset_scale_m", "nan"))
+        _check_observation(path, observation, self.neighbours)
+        self.weights = tuple(np.ascontiguousarray(w, dtype=np.float32) for w, _ in layers)
+        self.biases = tuple(np.ascontiguousarray(b, dtype=np.float32) for _, b in layers)
+        _check_shapes(path, self.weights, self.biases, len(observation_layout(self.neighbours)))
         self.max_speed = np.asarray(max_speed, dtype=float)
+        self.forward(np.zeros((1, self.weights[0].shape[0])))  # compiled (or loaded) now, not at the first tick
 
     def vector(self, obs: Observation) -> np.ndarray:
         """(B, D) the actor's input, laid out as its spec says."""
@@ -95,16 +106,46 @@ class ActorPolicy:
         return observation_vector(obs, self.max_speed, self.offset_scale_m)
 
     def forward(self, vec: np.ndarray) -> np.ndarray:
-        """(B, D) -> (B, 2) normalized actions in [-1, 1]."""
-        x = vec.astype(np.float32)
-        for w, b in self.layers[:-1]:
-            x = np.maximum(x @ w + b, 0.0)
-        w, b = self.layers[-1]
-        return np.tanh(x @ w + b)
+        """(B, D) -> (B, 2) normalized actions in [-1, 1], float64."""
+        return mlp.forward(vec, self.weights, self.biases)
 
     def act(self, obs: Observation) -> np.ndarray:
         speed = np.broadcast_to(self.max_speed.reshape(-1, 1), (len(obs.to_target), 1))
-        return self.forward(self.vector(obs)).astype(float) * speed
+        return self.forward(self.vector(obs)) * speed
+
+
+def _check_observation(path: str | Path, observation: dict, neighbours: int) -> None:
+    """Refuse an actor trained on another observation than ``agents.env`` builds, naming what differs."""
+    if neighbours < 0:
+        raise ConfigError(f"policy file {str(path)!r}: its spec does not say how many neighbours it observes")
+    stored, code = list(observation.get("layout", [])), list(observation_layout(neighbours))
+    if stored != code:
+        missing = [c for c in code if c not in stored]
+        extra = [c for c in stored if c not in code]
+        first = next((i for i, (a, b) in enumerate(zip(stored, code)) if a != b), min(len(stored), len(code)))
+        raise ConfigError(
+            f"policy file {str(path)!r}: its observation layout differs from the code's at column {first} "
+            f"({len(stored)} columns stored, {len(code)} built); missing {missing or 'none'}, "
+            f"unknown {extra or 'none'}" + ("" if missing or extra else ", same names in another order"))
+    for key, value in (("horizon_s", HORIZON_S), ("near_m", NEAR_M), ("speed_ref_mps", SPEED_REF_MPS)):
+        if observation.get(key) != value:
+            raise ConfigError(f"policy file {str(path)!r}: observation {key} = {observation.get(key)!r}, "
+                              f"the code builds {value!r}")
+
+
+def _check_shapes(path: str | Path, weights: tuple[np.ndarray, ...], biases: tuple[np.ndarray, ...],
+                  inputs: int) -> None:
+    """Layers that chain from ``inputs`` columns to 2 outputs, with finite values."""
+    width = inputs
+    for i, (w, b) in enumerate(zip(weights, biases)):
+        if w.ndim != 2 or w.shape[0] != width or b.shape != (w.shape[1],):
+            raise ConfigError(f"policy file {str(path)!r}: layer {i} has weights {w.shape} and bias {b.shape}, "
+                              f"after {width} inputs")
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
+            raise ConfigError(f"policy file {str(path)!r}: layer {i} holds NaN or infinite values")
+        width = w.shape[1]
+    if width != 2:
+        raise ConfigError(f"policy file {str(path)!r}: {width} outputs, an actor has 2 (north, east)")
 
 
 def policy_file(spec: str) -> Path | None:

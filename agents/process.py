@@ -26,12 +26,14 @@ import numpy as np
 import zenoh
 from pymavlink.dialects.v20 import common as mavlink
 
+from agents import policies
 from agents.companion import COMPONENT_ID, Companion
 from agents.observation import observe
 from agents.policy import Policy, load_policy
 from harness import bus
 from harness.errors import HarnessError
 from harness.recording import canonical_json
+from vehicles import portable
 from vehicles.geo import Home
 from vehicles.link import MAX_PAYLOAD, PACK_BYTES, Address, MavlinkLink
 
@@ -53,7 +55,7 @@ class AgentConfig:
     vehicle: Address = ("127.0.0.1", 14580)
     origin: Home = field(default_factory=Home)
     altitude_m: float = 10.0
-    policy: str = "builtin:pace"
+    policy: str = policies.DEFAULT
     max_speed: float = 1.0
     observation_range_m: float = 50.0
     neighbours: int = 2
@@ -136,7 +138,7 @@ class Agent:
             "position": [float(x) for x in position] if known else [0.0, 0.0],
             "velocity": [float(s.velocity[0]), float(s.velocity[1])],
             "altitude_m": float(-s.position[2]),
-            "remaining_m": float(np.hypot(*(self.target - position))) if known else 0.0,
+            "remaining_m": float(portable.hypot(*(self.target - position))) if known else 0.0,
             "phase": self.companion.phase.value,
             "command": [float(x) for x in self.companion.command_ne],
         }

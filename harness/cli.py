@@ -100,10 +100,10 @@ def _eval(args: argparse.Namespace) -> int:
     import json
 
     from agents.evaluate import evaluate, format_table, policy_act, standard_cases
-    from agents.policies import default_policy
+    from agents.policies import DEFAULT
     from harness.errors import ConfigError
 
-    args.policy = args.policy or default_policy()
+    args.policy = args.policy or DEFAULT
     try:
         act = policy_act(args.policy)
     except ConfigError as exc:

@@ -34,6 +34,7 @@ from harness.recording import canonical_json
 from harness.scenario import Scenario, TimelineEvent
 from harness.score import NS, Score
 from harness.supervise import ProcessEvent, Supervisor
+from vehicles import portable
 
 Stopping = Callable[[], bool]
 """Asked between waits: True once the run should stop (a signal arrived)."""
@@ -362,7 +363,7 @@ def medium(states: dict[int, dict], n: int, range_m: float, most: int) -> list[l
     if not heard:
         return out
     pos = np.array([states[i]["position"] for i in heard])
-    d = np.hypot(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
+    d = portable.hypot(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
     np.fill_diagonal(d, np.inf)
     order = np.argsort(d, axis=1, kind="stable")[:, :most]
     for a, i in enumerate(heard):

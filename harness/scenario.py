@@ -21,6 +21,7 @@ from typing import Any
 
 from agents import policies as bundled_policies
 from harness.errors import ConfigError
+from vehicles import portable
 from vehicles.geo import Home
 from vehicles.personas import PERSONAS
 
@@ -358,7 +359,7 @@ class _Checker:
 
     def agents(self, t: dict) -> AgentSpec:
         self.known(t, "agents", {"policy", "max_speed", "observation_range_m", "neighbours", "decision_hz"})
-        policy = self.text(t, "agents", "policy", bundled_policies.default_policy())
+        policy = self.text(t, "agents", "policy", bundled_policies.DEFAULT)
         if policy.startswith(bundled_policies.PREFIX):
             if bundled_policies.path(policy) is None:
                 self.fail("agents.policy", f"no bundled policy {policy!r}; bundled: "
@@ -415,11 +416,13 @@ def formation(kind: str, count: int, center: Point, spacing: float, radius: floa
     grid: rows of ceil(sqrt(count)); line: along ``heading`` (0 = north, 90 = east); circle: of ``radius``.
     """
     if kind == "circle":
-        return [(center[0] + radius * math.cos(2 * math.pi * i / count),
-                 center[1] + radius * math.sin(2 * math.pi * i / count)) for i in range(count)]
+        angles = [2 * portable.PI * i / count for i in range(count)]
+        return [(center[0] + radius * float(portable.cos(a)), center[1] + radius * float(portable.sin(a)))
+                for a in angles]
     if kind == "line":
         offsets = [(i - (count - 1) / 2) * spacing for i in range(count)]
-        return [(center[0] + o * math.cos(heading), center[1] + o * math.sin(heading)) for o in offsets]
+        c, s = float(portable.cos(heading)), float(portable.sin(heading))
+        return [(center[0] + o * c, center[1] + o * s) for o in offsets]
     cols = math.ceil(math.sqrt(count))
     rows = math.ceil(count / cols)
     return [(center[0] + (i // cols - (rows - 1) / 2) * spacing, center[1] + (i % cols - (cols - 1) / 2) * spacing)

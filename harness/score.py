@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vehicles import portable
+
 NS = 1_000_000_000
 COLLISION_DISTANCE_M = 1.0
 """Two vehicles closer than this (centre to centre, 3-D) collide: about two airframe radii."""
@@ -71,7 +73,7 @@ class Score:
         self.ticks += 1
         if self.mission_start_ns is None and flying.all():
             self.mission_start_ns = t_ns
-        distance = np.hypot(*(position[:, :2] - target).T)
+        distance = portable.hypot(*(position[:, :2] - target).T)
         in_goal = distance <= self.goal_radius_m
         started = self.mission_start_ns is not None
         for i, v in enumerate(self._vehicles):
@@ -86,7 +88,7 @@ class Score:
         n = len(position)
         if n < 2:
             return
-        d = np.linalg.norm(position[:, None, :] - position[None, :, :], axis=-1)
+        d = _norm3(position[:, None, :] - position[None, :, :])
         both = airborne[:, None] & airborne[None, :]
         d = np.where(both & ~np.eye(n, dtype=bool), d, np.inf)
         nearest = d.min(axis=1)
@@ -98,9 +100,9 @@ class Score:
         self._colliding = close
 
     def _motion(self, position: np.ndarray, velocity: np.ndarray, command: np.ndarray, flying: np.ndarray) -> None:
-        speed = np.hypot(velocity[:, 0], velocity[:, 1])
-        step = None if self._last_position is None else np.linalg.norm(position - self._last_position, axis=1)
-        change = None if self._last_command is None else np.hypot(*(command - self._last_command).T)
+        speed = portable.hypot(velocity[:, 0], velocity[:, 1])
+        step = None if self._last_position is None else _norm3(position - self._last_position)
+        change = None if self._last_command is None else portable.hypot(*(command - self._last_command).T)
         for i, v in enumerate(self._vehicles):
             v.max_speed = max(v.max_speed, float(speed[i]))
             if step is not None:
@@ -135,6 +137,11 @@ class Score:
                 "path_m": v.path_m, "smoothness_mps": v.smooth_sum / v.smooth_count if v.smooth_count else None,
             } for i, v in enumerate(self._vehicles)],
         }
+
+
+def _norm3(v: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (...) Euclidean lengths, summed x, y, z in that order (no BLAS, no libm)."""
+    return np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2])
 
 
 def _s(ns: int | None) -> float | None:

@@ -386,7 +386,7 @@ def test_swarm_eval_prints_a_table_and_writes_json(tmp_path):
 
 
 def test_bundled_policy_specs_resolve_or_fail_clearly(tmp_path):
-    from agents.policies import default_policy, names
+    from agents.policies import DEFAULT
     from agents.policy import policy_file
     from harness.scenario import ScenarioError, parse_scenario
 
@@ -398,5 +398,16 @@ def test_bundled_policy_specs_resolve_or_fail_clearly(tmp_path):
                     '[[vehicles]]\nstart = [0.0, 0.0]\ntarget = [10.0, 0.0]\n')
     with pytest.raises(ScenarioError, match="bundled:nope"):
         parse_scenario(path.read_text())
-    expected = "bundled:navigation" if "navigation" in names() else "builtin:pace"
-    assert default_policy() == expected
+    assert DEFAULT == "bundled:navigation" and policy_file(DEFAULT).is_file()
+
+
+def test_a_missing_bundled_policy_is_an_error_not_a_fallback(monkeypatch):
+    """Without its file the default policy fails to load, naming it; nothing flies pace instead."""
+    from agents import policies
+    from agents.policy import load_policy
+    from agents.process import AgentConfig
+
+    monkeypatch.setattr(policies, "path", lambda spec: None)
+    with pytest.raises(ConfigError, match="no bundled policy 'bundled:navigation'"):
+        load_policy(policies.DEFAULT, 4.0)
+    assert AgentConfig.__dataclass_fields__["policy"].default == policies.DEFAULT

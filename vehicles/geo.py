@@ -1,9 +1,13 @@
-"""Local NED <-> WGS-84 around a home point (azimuthal equidistant, as PX4's map projection)."""
+"""Local NED <-> WGS-84 around a home point (azimuthal equidistant, as PX4's map projection),
+in ``vehicles.portable`` math: the same coordinates on every CPU."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from vehicles import portable
+from vehicles.portable import acos, asin, atan2, cos, sin
 
 EARTH_RADIUS_M = 6_371_000.0
 """Mean Earth radius used by PX4's ``MapProjection``."""
@@ -26,22 +30,23 @@ class Home:
         """Local NED (m) -> (lat deg, lon deg, alt m AMSL)."""
         lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
         x, y = north / EARTH_RADIUS_M, east / EARTH_RADIUS_M
-        c = math.hypot(x, y)
+        c = float(portable.hypot(x, y))
         if c < 1e-15:
             return self.lat_deg, self.lon_deg, self.alt_m - down
-        sin_c, cos_c = math.sin(c), math.cos(c)
-        lat = math.asin(cos_c * math.sin(lat0) + x * sin_c * math.cos(lat0) / c)
-        lon = lon0 + math.atan2(y * sin_c, c * math.cos(lat0) * cos_c - x * math.sin(lat0) * sin_c)
+        sin_c, cos_c, sin_lat0, cos_lat0 = float(sin(c)), float(cos(c)), float(sin(lat0)), float(cos(lat0))
+        lat = asin(cos_c * sin_lat0 + x * sin_c * cos_lat0 / c)
+        lon = lon0 + float(atan2(y * sin_c, c * cos_lat0 * cos_c - x * sin_lat0 * sin_c))
         return math.degrees(lat), math.degrees(lon), self.alt_m - down
 
     def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
         """(lat deg, lon deg, alt m AMSL) -> local NED (m)."""
         lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
         lat, lon = math.radians(lat_deg), math.radians(lon_deg)
-        cos_d = math.sin(lat0) * math.sin(lat) + math.cos(lat0) * math.cos(lat) * math.cos(lon - lon0)
-        cos_d = max(-1.0, min(1.0, cos_d))
-        c = math.acos(cos_d)
-        k = c / math.sin(c) if c > 1e-15 else 1.0
-        north = k * (math.cos(lat0) * math.sin(lat) - math.sin(lat0) * math.cos(lat) * math.cos(lon - lon0))
-        east = k * math.cos(lat) * math.sin(lon - lon0)
+        s0, c0, s1, c1 = float(sin(lat0)), float(cos(lat0)), float(sin(lat)), float(cos(lat))
+        cos_dlon, sin_dlon = float(cos(lon - lon0)), float(sin(lon - lon0))
+        cos_d = max(-1.0, min(1.0, s0 * s1 + c0 * c1 * cos_dlon))
+        c = acos(cos_d)
+        k = c / float(sin(c)) if c > 1e-15 else 1.0
+        north = k * (c0 * s1 - s0 * c1 * cos_dlon)
+        east = k * c1 * sin_dlon
         return north * EARTH_RADIUS_M, east * EARTH_RADIUS_M, self.alt_m - alt_m

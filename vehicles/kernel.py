@@ -16,12 +16,12 @@ history ``buffer`` (V, 6 channels, L) with the taps of every head position, ``ta
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numba
 import numpy as np
 
+from vehicles import portable
 from vehicles.channels import SLOTS, Ch, Lateral, Tilt, Vertical, Yaw
 
 # The indices as plain ints, which numba compiles in as constants.
@@ -137,7 +137,7 @@ def _tilt_reference(k: Constants, err_n: float, err_e: float, integral_n: float,
     (tilt reference N, E, new integral N, E)."""
     raw_n = k.velocity_kp * err_n + integral_n
     raw_e = k.velocity_kp * err_e + integral_e
-    norm = math.hypot(raw_n, raw_e)
+    norm = portable.jit_hypot(raw_n, raw_e)
     if norm > k.max_tilt:
         scale = k.max_tilt / norm
         return raw_n * scale, raw_e * scale, integral_n, integral_e

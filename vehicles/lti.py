@@ -14,6 +14,10 @@ Controlled Systems*, sec. 2.3):
 
 so a delay that is not a multiple of ``h`` is still exact. ``DelayLine`` is the ring buffer that
 holds the ``d + 1`` most recent inputs.
+
+The matrix exponentials are computed here, in plain floats in a fixed order (``expm``), not by
+``scipy.linalg.expm``: that one multiplies through BLAS, whose summation order depends on the CPU,
+and every later step of every vehicle would inherit the last bits of its matrices.
 """
 
 from __future__ import annotations
@@ -22,9 +26,49 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 FloatArray = np.ndarray
+
+TAYLOR_TERMS = 18
+"""Terms of the series once the matrix is scaled to a norm <= 1/2: the next is < 2e-23."""
+
+
+def _matmul(a: list[list[float]], b: list[list[float]]) -> list[list[float]]:
+    """``a @ b``, each entry summed over the inner index in ascending order."""
+    out = []
+    for row in a:
+        out_row = []
+        for j in range(len(b[0])):
+            acc = 0.0
+            for k, v in enumerate(row):
+                acc += v * b[k][j]
+            out_row.append(acc)
+        out.append(out_row)
+    return out
+
+
+def expm(m: FloatArray) -> FloatArray:
+    """``e^M`` of one square matrix, by scaling and squaring a Taylor series: M / 2^s with
+    ``||M / 2^s||_inf <= 1/2``, ``TAYLOR_TERMS`` terms, then ``s`` squarings. Only correctly
+    rounded operations in a fixed order, so the same bits on every CPU."""
+    rows = [[float(v) for v in row] for row in np.asarray(m, dtype=np.float64)]
+    n = len(rows)
+    norm = 0.0
+    for row in rows:
+        line = 0.0
+        for v in row:
+            line += abs(v)
+        norm = max(norm, line)
+    squarings = max(0, math.frexp(norm)[1] + 1) if norm > 0.5 else 0
+    scaled = [[math.ldexp(v, -squarings) for v in row] for row in rows]
+    result = [[1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
+    term = [r[:] for r in result]
+    for k in range(1, TAYLOR_TERMS + 1):
+        term = [[v / k for v in row] for row in _matmul(term, scaled)]
+        result = [[r + t for r, t in zip(rr, tr)] for rr, tr in zip(result, term)]
+    for _ in range(squarings):
+        result = _matmul(result, result)
+    return np.array(result)
 
 
 def _expm_with_integral(a: FloatArray, b: FloatArray, t: float) -> tuple[FloatArray, FloatArray]:
@@ -34,7 +78,9 @@ def _expm_with_integral(a: FloatArray, b: FloatArray, t: float) -> tuple[FloatAr
     aug = np.zeros(batch + (n + m, n + m))
     aug[..., :n, :n] = a * t
     aug[..., :n, n:] = b * t
-    full = expm(aug)
+    full = np.empty_like(aug)
+    for index in np.ndindex(*batch):
+        full[index] = expm(aug[index])
     return full[..., :n, :n], full[..., :n, n:]
 
 
@@ -84,7 +130,9 @@ def discretize(a: FloatArray, b: FloatArray, e: FloatArray, tau: float, h: float
     phi_head, int_head = _expm_with_integral(a, b_col, h - split.frac)
     _, int_tail = _expm_with_integral(a, b_col, split.frac)
     g0 = int_head[..., 0]
-    g1 = (phi_head @ int_tail)[..., 0]
+    g1 = np.empty_like(g0)
+    for index in np.ndindex(*g0.shape[:-1]):
+        g1[index] = np.array(_matmul(phi_head[index].tolist(), int_tail[index].tolist()))[:, 0]
     return Discretized(phi=phi, g0=g0, g1=g1, ge=ge, delay=split)
 
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vehicles import kernel
+from vehicles import kernel, portable
 from vehicles.lti import FloatArray
 from vehicles.params import VehicleParams
 from vehicles.plant import Ch, Lateral, Plant, Tilt, Vertical, Yaw
@@ -39,7 +39,7 @@ def warm_up() -> None:
 
 def wrap_angle(angle: FloatArray) -> FloatArray:
     """Wrap radians to [-pi, pi)."""
-    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+    return (angle + portable.PI) % (2.0 * portable.PI) - portable.PI
 
 
 class Multirotor:
@@ -126,7 +126,7 @@ class Multirotor:
         """Apply the speed and climb/descent limits to (*batch, 3) NED velocity references."""
         lim = self.params.limits
         v = np.array(velocity_ref, dtype=np.float64)
-        speed = np.hypot(v[..., NORTH], v[..., EAST])
+        speed = portable.hypot(v[..., NORTH], v[..., EAST])
         if speed.max() > lim.max_speed:
             v[..., :2] *= np.minimum(1.0, lim.max_speed / np.maximum(speed, 1e-12))[..., None]
         v[..., 2] = np.minimum(np.maximum(v[..., 2], -lim.max_climb), lim.max_descent)
@@ -188,7 +188,7 @@ class Multirotor:
         """(steps, V, 6) the wind of each internal step: the mean wind plus the gusts (a
         first-order Gauss-Markov process per axis, advanced once per step)."""
         d, h = self.params.disturbances, self.params.dt
-        decay = np.exp(-h / d.gust_tc_s) if d.gust_std > 0 else 0.0
+        decay = float(portable.exp(-h / d.gust_tc_s)) if d.gust_std > 0 else 0.0
         kick = d.gust_std * np.sqrt(1.0 - decay * decay)
         rows = np.empty((steps,) + self.batch + (Ch.COUNT,))
         for s in range(steps):
@@ -244,7 +244,7 @@ class Multirotor:
 
     def _to_body(self, tilt_ne: FloatArray, third: FloatArray) -> FloatArray:
         yaw = self.yaw
-        c, s = np.cos(yaw), np.sin(yaw)
+        c, s = portable.cos(yaw), portable.sin(yaw)
         out = np.empty(self.batch + (3,))
         out[..., 0] = -s * tilt_ne[..., NORTH] + c * tilt_ne[..., EAST]
         out[..., 1] = -(c * tilt_ne[..., NORTH] + s * tilt_ne[..., EAST])
@@ -276,11 +276,12 @@ class Multirotor:
         out = dict(true)
         for key, std in (("position_ned", d.position_noise_std), ("velocity_ned", d.velocity_noise_std),
                          ("attitude", d.attitude_noise_std)):
-            noise = self._normal(3) if index is None else self._rngs[index].standard_normal((1, 1, 3))
+            noise = self._normal(3) if index is None else \
+                portable.standard_normal(self._rngs[index], 3).reshape(1, 1, 3)
             out[key] = out[key] + std * noise
         return out
 
     def _normal(self, width: int) -> FloatArray:
         """(*batch, width) standard normal draws, each vehicle's from its own generator."""
-        draws = np.stack([g.standard_normal(width) for g in self._rngs])
+        draws = np.stack([portable.standard_normal(g, width) for g in self._rngs])
         return draws.reshape(self.batch + (width,))

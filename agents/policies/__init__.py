@@ -12,7 +12,8 @@ from pathlib import Path
 
 PREFIX = "bundled:"
 DEFAULT = "bundled:navigation"
-"""What agents fly when a scenario names no policy, once the file is here."""
+"""What agents fly when a scenario or the agent's command line names no policy. A missing file
+is an error where the policy is loaded (``agents.policy.policy_file``), never a fallback."""
 
 
 def names() -> list[str]:
@@ -26,7 +27,3 @@ def path(spec: str) -> Path | None:
     p = Path(str(resources.files(__name__) / f"{name}.npz"))
     return p if p.is_file() else None
 
-
-def default_policy() -> str:
-    """The bundled actor when it ships, else the built-in pace controller."""
-    return DEFAULT if path(DEFAULT) is not None else "builtin:pace"
