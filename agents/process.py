@@ -117,7 +117,7 @@ class Agent:
             command = self._act(position, [] if tick is None else tick["neighbours"])
         for msg in self.companion.step(now_ns, command):
             self.link.send(msg)
-        return canonical_json(self._state_message(now_ns, position))
+        return canonical_json(self._state_message(now_ns, position, -1 if tick is None else int(tick["t_ns"])))
 
     def _act(self, position: np.ndarray, neighbours: list[dict]) -> np.ndarray:
         c, m = self.config, max(1, len(neighbours))
@@ -129,7 +129,7 @@ class Agent:
                       valid, c.neighbours, c.observation_range_m)
         return self.policy.act(obs)[0]
 
-    def _state_message(self, now_ns: int, position: np.ndarray | None) -> dict:
+    def _state_message(self, now_ns: int, position: np.ndarray | None, tick_ns: int) -> dict:
         s = self.companion.state
         known = position is not None
         return {
@@ -141,6 +141,7 @@ class Agent:
             "remaining_m": float(portable.hypot(*(self.target - position))) if known else 0.0,
             "phase": self.companion.phase.value,
             "command": [float(x) for x in self.companion.command_ne],
+            "tick_ns": tick_ns,
         }
 
 

@@ -56,6 +56,8 @@ class Tolerance:
 
 
 DEFAULT_TOLERANCE = Tolerance()
+EXACT = Tolerance(0.0, 0.0)
+"""What a lockstep re-run and a process replay are held to: they repeat bit for bit on any CPU."""
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,9 @@ def _obj(title: str, props: dict[str, dict], description: str) -> dict:
 
 AGENT_STATE = _obj("AgentState", {
     "id": _INT, "position": _vec(2, "north, east (m)"), "velocity": _vec(2, "north, east (m/s)"),
-    "altitude_m": _NUM, "remaining_m": _NUM, "phase": _STR, "command": _vec(2, "commanded velocity (m/s)")},
+    "altitude_m": _NUM, "remaining_m": _NUM, "phase": _STR, "command": _vec(2, "commanded velocity (m/s)"),
+    "tick_ns": {**_INT, "description": "t_ns of the tick message the decision used, -1 for none (process replay "
+                "on the wall clock takes the same one)"}},
     "What agent i knows of itself (from its vehicle's MAVLink) and last commanded.")
 
 SCHEMAS: dict[str, tuple[str, dict]] = {

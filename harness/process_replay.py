@@ -38,7 +38,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from agents.cli import build_parser, config_from_args
 from agents.companion import COMPONENT_ID
 from agents.process import Agent
-from harness.diff import DEFAULT_IGNORE, DEFAULT_TOLERANCE, DiffResult, Stream, Tolerance, diff_streams
+from harness.diff import DEFAULT_IGNORE, EXACT, DiffResult, Stream, Tolerance, diff_streams
 from harness.errors import ConfigError
 from harness.launch import agent_arguments
 from harness.messages import schema_for
@@ -153,11 +153,11 @@ def _lockstep(agent: Agent, inputs: list[Message], topics: dict[str, str]) -> It
 def _wall_clock(agent: Agent, inputs: list[Message], recorded: dict[str, Stream],
                 topics: dict[str, str]) -> Iterator[tuple[int, bytes, bytes]]:
     """Decision by decision, as the agent decides on the wall clock: after each telemetry
-    datagram with a new LOCAL_POSITION_NED, with the newest tick message stamped up to the
-    recorded decision's time (which also stamps the replayed state)."""
-    ticks = [m for m in inputs if m.topic == topics["tick"]]
-    decisions = iter(t for t, _ in recorded[topics["state"]])
-    newest = -1
+    datagram with a new LOCAL_POSITION_NED, with the tick message that recorded decision used
+    (its state's ``tick_ns``; which tick had arrived was a race on the wall clock), stamped at
+    the recorded decision's time."""
+    ticks = {m.log_time_ns: m for m in inputs if m.topic == topics["tick"]}
+    decisions = iter([(t, json.loads(data)["tick_ns"]) for t, data in recorded[topics["state"]]])
     for m in inputs:
         if m.topic != topics["telemetry"]:
             continue
@@ -165,16 +165,15 @@ def _wall_clock(agent: Agent, inputs: list[Message], recorded: dict[str, Stream]
         _ingest(agent, m.data)
         if agent.companion.state.time_ns in (before, -1):
             continue
-        t_ns = next(decisions, None)
+        t_ns, tick_ns = next(decisions, (None, None))
         if t_ns is None:
             return
-        while newest + 1 < len(ticks) and ticks[newest + 1].log_time_ns <= t_ns:
-            newest += 1
-        state = agent.decide(t_ns, ticks[newest].json() if newest >= 0 else None)
+        tick = ticks.get(tick_ns)
+        state = agent.decide(t_ns, tick.json() if tick is not None else None)
         yield t_ns, state, agent.link.take()
 
 
-def compare(replayed: Replayed, path: Path, tolerance: Tolerance = DEFAULT_TOLERANCE,
+def compare(replayed: Replayed, path: Path, tolerance: Tolerance = EXACT,
             ignore: tuple[str, ...] = DEFAULT_IGNORE) -> DiffResult:
     """The recorded outputs (A) against the replayed ones (B)."""
     return diff_streams(replayed.recorded, replayed.replayed, path, Path("(replayed)"), tolerance, ignore)

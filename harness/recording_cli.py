@@ -32,7 +32,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     rerun.add_argument("--out", type=Path, help="keep the new recording here (default: a temporary file)")
     rerun.add_argument("--group", type=int, help="processes' group size (default: the recording's)")
     rerun.add_argument("--progress", action="store_true", help="show the run's progress lines")
-    _add_diff_options(rerun)
+    _add_diff_options(rerun, exact=True)
     rerun.set_defaults(func=_rerun)
     _add_replay(sub)
     plot = sub.add_parser("plot", help="paths, speeds, commanded vs actual velocity, separation of a recording (PNG)")
@@ -72,14 +72,15 @@ def _add_replay(sub: argparse._SubParsersAction) -> None:
     proc.add_argument("--id", type=int, help="which agent")
     proc.add_argument("--policy", help="an actor file or builtin:NAME instead of the recorded policy")
     proc.add_argument("--out", type=Path, help="also write the replayed outputs as a recording")
-    _add_diff_options(proc)
+    _add_diff_options(proc, exact=True)
     r.set_defaults(func=_replay)
 
 
-def _add_diff_options(p: argparse._ActionsContainer) -> None:
-    from harness.diff import DEFAULT_IGNORE, Tolerance
+def _add_diff_options(p: argparse._ActionsContainer, exact: bool = False) -> None:
+    """``exact``: floats must be equal to the bit by default (a re-run, a process replay)."""
+    from harness.diff import DEFAULT_IGNORE, EXACT, Tolerance
 
-    default = Tolerance()
+    default = EXACT if exact else Tolerance()
     p.add_argument("--abs-tol", type=float, default=default.abs_tol,
                    help=f"absolute float tolerance (default {default.abs_tol:g})")
     p.add_argument("--rel-tol", type=float, default=default.rel_tol,

@@ -14,7 +14,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from harness.diff import DEFAULT_IGNORE, DEFAULT_TOLERANCE, DiffResult, Tolerance, diff
+from harness.diff import DEFAULT_IGNORE, EXACT, DiffResult, Tolerance, diff
 from harness.errors import ConfigError
 from harness.reader import RecordedRun, RecordingError, recorded_run
 from harness.run import EXIT_COMPLETED
@@ -36,7 +36,7 @@ def rerunnable(path: Path) -> RecordedRun:
     return recorded
 
 
-def rerun(path: Path, out: Path | None = None, tolerance: Tolerance = DEFAULT_TOLERANCE,
+def rerun(path: Path, out: Path | None = None, tolerance: Tolerance = EXACT,
           ignore: tuple[str, ...] = DEFAULT_IGNORE, full_diff: Path | None = None, quiet: bool = True,
           group_size: int | None = None) -> int:
     """Re-run ``path`` into ``out`` (a temporary file when None), print the diff; the exit code:
@@ -58,7 +58,7 @@ def rerun(path: Path, out: Path | None = None, tolerance: Tolerance = DEFAULT_TO
     return EXIT_EQUAL if result.equal else EXIT_DIFFERENT
 
 
-def rerun_into(recorded: RecordedRun, original: Path, out: Path, tolerance: Tolerance = DEFAULT_TOLERANCE,
+def rerun_into(recorded: RecordedRun, original: Path, out: Path, tolerance: Tolerance = EXACT,
                ignore: tuple[str, ...] = DEFAULT_IGNORE, quiet: bool = True,
                group_size: int | None = None) -> DiffResult | int:
     """Run ``recorded`` into ``out`` and diff it against ``original``; the run's exit code if it failed."""
