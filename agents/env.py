@@ -25,6 +25,7 @@ import numpy as np
 
 from agents.companion import climb_velocity
 from agents.observation import Observation, nearest_row, observe
+from agents.task import COLLISION_DISTANCE_M
 from vehicles import portable
 from vehicles.model import Multirotor
 from vehicles.params import VehicleParams
@@ -82,7 +83,7 @@ class EnvConfig:
     r_goal: float = 10.0
     r_swarm: float = 100.0
     r_collision: float = -100.0
-    collision_m: float = 1.0
+    collision_m: float = COLLISION_DISTANCE_M
     """Closer than this (3-D, centre to centre) is a collision, as the harness scores it."""
     min_start_separation_m: float = 5.0
     """Random starts and targets are at least this far apart."""

@@ -17,6 +17,7 @@ import numpy as np
 
 from agents.env import EnvConfig, SwarmNavigation
 from agents.observation import Observation
+from agents.task import succeeded
 
 Act = Callable[[Observation, np.ndarray], np.ndarray]
 """(observation of E*N agents, (E*N,) maximum speeds) -> (E*N, 2) velocity references, m/s."""
@@ -117,7 +118,7 @@ def _fly(case: Case, env: SwarmNavigation, act: Act) -> dict:
         running &= ~(out.terminated | out.truncated)
         if not running.any():
             break
-    ok = ~np.isnan(success_t) & ~collided
+    ok = succeeded(~np.isnan(success_t), collided)
     arrived = ~np.isnan(arrival).any(axis=1)
     spread = np.where(arrived, np.max(np.nan_to_num(arrival), axis=1) - np.min(np.nan_to_num(arrival), axis=1), np.nan)
     return {

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.task import COLLISION_DISTANCE_M
 from harness.reader import RecordedRun, Recording
-from harness.score import COLLISION_DISTANCE_M
 
 NS = 1e9
 

@@ -193,8 +193,8 @@ class SwarmRun:
                 if k % CHECK_EVERY == 0:
                     self._check(stopping)
                 self._show(time.monotonic() - wall0)
-                if self.score.success:
-                    self.end_reason = "success"
+                if self.score.arrived:
+                    self.end_reason = "arrived"
                     break
             else:
                 self.end_reason = "duration"
@@ -327,6 +327,9 @@ class SwarmRun:
         """Stop the swarm (its exits are recorded), hand the recorder the run's facts and the
         end, let it finish by itself; escalate only if it does not."""
         self.supervisor.shutdown()
+        if self.supervisor.survivors:
+            self.publish_event("processes_survived", "supervisor", pids=self.supervisor.survivors)
+            print(f"swarm: processes {self.supervisor.survivors} survived SIGKILL", file=sys.stderr)
         if summary is not None:
             self.publish_facts(summary)
         self._to_recorder({"kind": "stop", "end_ns": self.t_ns})

@@ -93,7 +93,7 @@ def report(outcome: Outcome, summary_path: Path | None, logs: Path) -> None:
     if outcome.exit_code != EXIT_COMPLETED:
         print(f"run failed: {outcome.error}", file=sys.stderr)
     if s is not None:
-        verdict = "SUCCESS" if s["success"] else "no success"
+        verdict = "SUCCESS" if s["success"] else f"FAILED ({'; '.join(s['failed'])})"
         t = s["time_to_success_s"]
         print(f"{verdict}: {s['scenario']} ended by {s['end']} after {s['simulated_s']:.1f} s "
               f"simulated ({_num(s['real_time_factor'], '.1f')}x real time)")

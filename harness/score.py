@@ -1,8 +1,9 @@
 """Scoring a run from the vehicles' ground truth and the agents' states, tick by tick.
 
-Success is the paper's criterion: every vehicle within the goal radius of its (final) target at
-the same time, after the last timeline event. Times are counted from the mission start, the
-first tick at which every agent flies under its policy (take-off is not part of the task).
+Success is ``agents.task``'s: every vehicle within the goal radius of its (final) target at the
+same time, after the last timeline event, and no collision. Times are counted from the mission
+start, the first tick at which every agent flies under its policy (take-off is not part of the
+task).
 """
 
 from __future__ import annotations
@@ -12,11 +13,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agents.task import COLLISION_DISTANCE_M, failures, succeeded
 from vehicles import portable
 
 NS = 1_000_000_000
-COLLISION_DISTANCE_M = 1.0
-"""Two vehicles closer than this (centre to centre, 3-D) collide: about two airframe radii."""
 
 
 @dataclass
@@ -40,7 +40,8 @@ class Score:
 
     goal_radius_m: float
     mission_start_ns: int | None = None
-    success_ns: int | None = None
+    arrived_ns: int | None = None
+    """When every vehicle was first in its goal at once (the run stops there)."""
     collisions: int = 0
     min_separation_m: float = math.inf
     ticks: int = 0
@@ -80,8 +81,8 @@ class Score:
             v.final_distance_m = float(distance[i])
             if started and final_targets and in_goal[i] and v.arrival_s is None:
                 v.arrival_s = (t_ns - self.mission_start_ns) / NS
-        if started and final_targets and self.success_ns is None and in_goal.all():
-            self.success_ns = t_ns
+        if started and final_targets and self.arrived_ns is None and in_goal.all():
+            self.arrived_ns = t_ns
         return distance
 
     def _separation(self, position: np.ndarray, airborne: np.ndarray) -> None:
@@ -114,8 +115,13 @@ class Score:
 
     # ------------------------------------------------------------------ results
     @property
+    def arrived(self) -> bool:
+        """Every vehicle has been in its goal at the same time."""
+        return self.arrived_ns is not None
+
+    @property
     def success(self) -> bool:
-        return self.success_ns is not None
+        return succeeded(self.arrived, self.collisions)
 
     def summary(self) -> dict:
         """The run's figures (times in simulated seconds from the mission start)."""
@@ -124,8 +130,10 @@ class Score:
         smooth_n = sum(v.smooth_count for v in self._vehicles)
         return {
             "success": self.success,
+            "failed": failures(self.arrived, self.collisions),
             "mission_start_s": _s(self.mission_start_ns),
-            "time_to_success_s": None if not self.success else (self.success_ns - self.mission_start_ns) / NS,
+            "time_to_arrival_s": None if not self.arrived else (self.arrived_ns - self.mission_start_ns) / NS,
+            "time_to_success_s": None if not self.success else (self.arrived_ns - self.mission_start_ns) / NS,
             "arrival_spread_s": max(known) - min(known) if len(known) == len(arrivals) and known else None,
             "min_separation_m": _finite(self.min_separation_m),
             "collisions": self.collisions,

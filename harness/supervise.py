@@ -39,6 +39,9 @@ def exit_with_parent(sig: signal.Signals = signal.SIGTERM) -> None:
 Escalation = tuple[tuple[signal.Signals, float], ...]
 ESCALATION: Escalation = ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 5.0))
 """Signals sent in turn to what is still running, each followed by that many seconds of grace."""
+REAP_S = 5.0
+"""How long ``stop_all`` waits, after the last SIGKILL, for every member of the groups it killed
+(grandchildren included, which the kernel, not we, reaps) to be gone."""
 
 
 def _wait_exits(procs: Iterable[subprocess.Popen], timeout_s: float) -> None:
@@ -65,6 +68,46 @@ def _wait_any(procs: list[subprocess.Popen], timeout_s: float) -> None:
             os.close(fd)
 
 
+def group_members(pgids: Iterable[int]) -> list[int]:
+    """The pids in the process groups ``pgids`` that have not exited (one scan of
+    ``/proc/<pid>/stat``; zombies, which have exited and wait to be reaped, are not counted)."""
+    wanted = set(pgids)
+    members = []
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = Path(entry.path, "stat").read_text()
+        except OSError:
+            continue  # gone since the scan began
+        state, _ppid, group = stat[stat.rindex(")") + 2:].split()[:3]
+        if int(group) in wanted and state != "Z":
+            members.append(int(entry.name))
+    return members
+
+
+def _wait_gone(pids: Iterable[int], timeout_s: float) -> list[int]:
+    """Wait until every pid has exited (pidfds: works for processes that are not our children),
+    at most ``timeout_s``; returns those still running."""
+    fds: dict[int, int] = {}
+    for pid in pids:
+        try:
+            fds[os.pidfd_open(pid)] = pid
+        except ProcessLookupError:
+            pass
+    deadline = time.monotonic() + timeout_s
+    try:
+        while fds and (left := deadline - time.monotonic()) > 0:
+            readable, _, _ = select.select(list(fds), [], [], left)
+            for fd in readable:
+                del fds[fd]
+                os.close(fd)
+        return sorted(fds.values())
+    finally:
+        for fd in fds:
+            os.close(fd)
+
+
 def _signal_group(proc: subprocess.Popen, sig: signal.Signals) -> None:
     try:
         os.killpg(proc.pid, sig)
@@ -74,9 +117,13 @@ def _signal_group(proc: subprocess.Popen, sig: signal.Signals) -> None:
         proc.send_signal(sig)
 
 
-def stop_all(procs: list[subprocess.Popen], escalation: Escalation = ESCALATION) -> None:
+def stop_all(procs: list[subprocess.Popen], escalation: Escalation = ESCALATION,
+             reap_s: float = REAP_S) -> list[int]:
     """Stop every process (started with ``start_new_session=True``) and its group, concurrently:
-    each signal goes to all that still run, then they get its grace period together."""
+    each signal goes to all that still run, then they get its grace period together. Then every
+    group gets a SIGKILL for what its leader left behind, and ``stop_all`` returns only when all
+    of them are gone, grandchildren included, or after ``reap_s``: the pids still running then
+    (empty when everything stopped)."""
     for sig, grace_s in escalation:
         running = [p for p in procs if p.poll() is None]
         if not running:
@@ -84,15 +131,19 @@ def stop_all(procs: list[subprocess.Popen], escalation: Escalation = ESCALATION)
         for p in running:
             _signal_group(p, sig)
         _wait_exits(running, grace_s)
+    left_behind = group_members(p.pid for p in procs)
     for p in procs:
-        _signal_group(p, signal.SIGKILL)  # what the leader left behind in its group
+        _signal_group(p, signal.SIGKILL)
         if p.poll() is None:
             p.wait()
+    return _wait_gone(left_behind, reap_s)
 
 
 def stop_process(proc: subprocess.Popen, timeout_s: float = 5.0) -> int:
     """Stop one process by escalation, ``timeout_s`` of grace per signal; returns its exit code."""
-    stop_all([proc], tuple((sig, timeout_s) for sig, _ in ESCALATION))
+    survivors = stop_all([proc], tuple((sig, timeout_s) for sig, _ in ESCALATION))
+    if survivors:
+        raise ProcessError(f"processes {survivors} of pid {proc.pid}'s group survived SIGKILL")
     for stream in (proc.stdin, proc.stdout, proc.stderr):
         if stream:
             stream.close()
@@ -140,6 +191,9 @@ class Supervisor:
         self._escalation = escalation
         self._children: list[_Child] = []
         self._closed = False
+        self.survivors: list[int] = []
+        """Pids of the children's groups still running after the shutdown's last SIGKILL and
+        ``REAP_S`` (a process stuck in the kernel); empty after a clean shutdown."""
 
     def __enter__(self) -> Supervisor:
         return self
@@ -198,7 +252,7 @@ class Supervisor:
     def shutdown(self) -> list[ProcessEvent]:
         """Stop every child by escalation; safe to call twice. Returns the exits it caused."""
         self._closed = True
-        stop_all([c.proc for c in self._children], self._escalation)
+        self.survivors = stop_all([c.proc for c in self._children], self._escalation)
         events = self._collect()
         for c in self._children:
             if c.log is not None and not c.log.closed:

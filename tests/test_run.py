@@ -42,7 +42,7 @@ def quick(tmp_path_factory):
 
 def test_a_three_vehicle_scenario_succeeds(quick):
     _, summary, result = quick
-    assert summary["success"] is True and summary["end"] == "success"
+    assert summary["success"] is True and summary["end"] == "arrived" and summary["failed"] == []
     assert "SUCCESS" in result.stdout
     assert summary["collisions"] == 0 and summary["min_separation_m"] > 5
     assert 0 < summary["time_to_success_s"] < 30 and summary["arrival_spread_s"] < 3
@@ -106,7 +106,7 @@ def test_log_times_are_simulated_time_and_payloads_decode(quick):
     names = [(e["kind"], e["name"]) for e in events]
     assert names[0] == ("process_started", "recorder")
     assert ("timeline", "drop_payload") in names and ("timeline", "new_target") in names
-    assert ("run_ended", "success") in names
+    assert ("run_ended", "arrived") in names
     assert sum(kind == "process_exited" for kind, _ in names) == 6
 
 

@@ -38,6 +38,27 @@ def test_success_needs_everyone_in_the_goal_at_once_after_the_mission_start():
     assert out["arrival_spread_s"] == pytest.approx(0.4)
 
 
+def test_a_collision_is_no_success_and_the_summary_says_which_condition_failed():
+    """One definition (agents.task): in the goal at once and no collision, as swarm eval requires."""
+    s = Score(goal_radius_m=2.0)
+    _tick(s, 1, [[0.0, 5.0], [0.0, 5.5]], target=[[0, 0], [0, 10]])  # 0.5 m apart: a collision
+    _tick(s, 2, [[0.0, 0.5], [0.0, 9.5]], target=[[0, 0], [0, 10]])  # then both arrive
+    out = s.summary()
+    assert s.arrived and not s.success and not out["success"]
+    assert out["failed"] == ["1 collision"] and out["time_to_success_s"] is None
+    assert out["time_to_arrival_s"] == pytest.approx(0.1)
+    far = Score(goal_radius_m=2.0)
+    _tick(far, 1, [[0.0, 5.0], [0.0, 5.5]], target=[[0, 0], [0, 10]])
+    assert far.summary()["failed"] == ["not every vehicle in its goal at once", "1 collision"]
+
+
+def test_swarm_eval_and_swarm_run_share_the_definition():
+    from agents.task import succeeded
+
+    assert succeeded(True, 0) and not succeeded(True, 1) and not succeeded(False, 0)
+    assert succeeded(np.array([True, True, False]), np.array([False, True, False])).tolist() == [True, False, False]
+
+
 def test_no_success_before_the_final_targets():
     s = Score(goal_radius_m=2.0)
     _tick(s, 1, [[0.0, 0.0]], final=False)

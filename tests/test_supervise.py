@@ -5,13 +5,14 @@ from __future__ import annotations
 import select
 import signal
 import socket
+import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
 from harness.errors import ProcessError
-from harness.supervise import ProcessEvent, ProcessSpec, Supervisor
+from harness.supervise import ProcessEvent, ProcessSpec, Supervisor, group_members, stop_all
 
 FAST = ((signal.SIGINT, 3.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 5.0))
 """Short graces, still long enough for a loaded machine to run a Python exit."""
@@ -113,7 +114,29 @@ def test_grandchildren_do_not_outlive_shutdown(rendezvous: Rendezvous) -> None:
         sup.start(python("parent", code))
         grandchild = int(rendezvous.wait())
         assert alive(grandchild)
-    assert not alive(grandchild)
+    assert not alive(grandchild)  # shutdown returned only once it was gone
+    assert sup.survivors == []
+
+
+def test_stop_all_waits_for_a_grandchild_that_outlives_its_parent(rendezvous: Rendezvous) -> None:
+    """The leader exits at SIGINT while its child ignores SIGINT and SIGTERM: the group's SIGKILL
+    ends the child, and stop_all waits until it is gone, though it is not stop_all's child."""
+    code = (
+        KERNEL_SIGINT + "import subprocess, sys\n"
+        "g = subprocess.Popen([sys.executable, '-c', 'import signal, time; "
+        "signal.signal(signal.SIGINT, signal.SIG_IGN); signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+        "time.sleep(60)'])\n"
+        + rendezvous.report("str(g.pid).encode()") + IDLE
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
+    try:
+        grandchild = int(rendezvous.wait())
+        assert group_members([proc.pid]) == sorted([proc.pid, grandchild])
+        assert stop_all([proc], FAST) == []
+        assert not alive(grandchild) and group_members([proc.pid]) == []
+    finally:
+        proc.kill()
+        proc.wait()
 
 
 def test_output_goes_to_the_log(tmp_path: Path) -> None:
