@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 from agents import policies
 from harness.errors import ConfigError, HarnessError
-from vehicles.cli import _address, _home, one_blas_thread
+from vehicles.cli import _address, _home, one_blas_thread, parse_args
 from vehicles.geo import Home
 
 if TYPE_CHECKING:
@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
 
     warm_up()  # the compiled observation, loaded before the first tick rather than during it
 
-    args = build_parser().parse_args(argv)
+    args = parse_args(build_parser(), argv)
     if args.exit_with_parent:
         from harness.supervise import exit_with_parent
 

@@ -129,7 +129,9 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    from vehicles.cli import parse_args
+
+    args = parse_args(build_parser(), argv)
     return args.func(args)
 
 

@@ -48,7 +48,11 @@ SCHEMAS: dict[str, tuple[str, dict]] = {
     "vehicle/*/truth": ("swarm.VehicleTruth", _obj("VehicleTruth", {
         "position": _vec(3, "north, east, down (m)"), "velocity": _vec(3, "north, east, down (m/s)"),
         "attitude": _vec(3, "roll, pitch, yaw (rad)"), "armed": _BOOL, "mode": _STR, "on_ground": _BOOL,
-        "payload_kg": _NUM}, "Ground truth of one emulated vehicle (for scoring and the recording, never agents).")),
+        "payload_kg": _NUM,
+        "refused_datagrams": {**_INT, "description": "datagrams from other addresses than the agent's so far "
+                              "(lockstep), dropped unread"},
+        "refused_frames": {**_INT, "description": "frames of another system than the agent's so far (lockstep)"}},
+        "Ground truth of one emulated vehicle (for scoring and the recording, never agents).")),
     "targets": ("swarm.Targets", _obj("Targets", {"targets": {"type": "array", "items": _vec(2, "north, east (m)")}},
                                       "Every vehicle's target, at the start and whenever the timeline changes one.")),
     "agent/*/state": ("swarm.AgentState", AGENT_STATE),

@@ -122,6 +122,8 @@ class SwarmRun:
         self.t0_ns = 0
         """The first tick's time: 0 in lockstep; on the wall clock, when the processes were up."""
         self.end_reason = ""
+        self.refused: list[tuple[int, int]] = []
+        """Per vehicle: the datagrams and frames it refused so far (its newest truth)."""
         self.wall_s = 0.0
         self._pending_events: dict[int, list[str]] = defaultdict(list)
         self._last_distance: np.ndarray | None = None
@@ -301,6 +303,8 @@ class SwarmRun:
         pos = np.array([tick.truths[i]["position"] for i in ids])
         vel = np.array([tick.truths[i]["velocity"] for i in ids])
         airborne = np.array([not tick.truths[i]["on_ground"] for i in ids])
+        self.refused = [(tick.truths[i].get("refused_datagrams", 0), tick.truths[i].get("refused_frames", 0))
+                        for i in ids]
         flying = np.array([tick.states[i]["phase"] == "flying" for i in ids])
         command = np.array([tick.states[i]["command"] for i in ids])
         self._last_distance = self.score.goal(self.t_ns, pos, flying, self.timeline.targets, self.timeline.done)
@@ -341,6 +345,10 @@ class SwarmRun:
 
     def summary(self) -> dict:
         out = self.score.summary()
+        out["refused_datagrams"] = sum(d for d, _ in self.refused)
+        out["refused_frames"] = sum(f for _, f in self.refused)
+        for v, (d, f) in zip(out["vehicles"], self.refused):
+            v["refused_datagrams"], v["refused_frames"] = d, f
         looped_s = (self.t_ns - self.t0_ns) / NS
         out.update({"scenario": self.s.name, "seed": self.plan.seed, "clock": "realtime" if self.plan.realtime
                     else "lockstep", "end": self.end_reason, "simulated_s": self.t_ns / NS, "wall_s": self.wall_s,

@@ -39,7 +39,8 @@ def write_swarm_file(path: Path, ticks: int = 20, x0: float = 0.0, clock: str = 
             rec.write_json(f"{PREFIX}/clock", t, {"t_ns": t, "tick": k})
             rec.write_json(f"{PREFIX}/vehicle/0/truth", t, {
                 "t_ns": t, "position": [x, 0.0, -3.0], "velocity": [1.0, 0.0, 0.0], "attitude": [0.0, 0.0, 0.0],
-                "armed": True, "mode": "OFFBOARD", "on_ground": False, "payload_kg": 0.0})
+                "armed": True, "mode": "OFFBOARD", "on_ground": False, "payload_kg": 0.0,
+                "refused_datagrams": 0, "refused_frames": 0})
             rec.write(f"{PREFIX}/vehicle/0/mavlink/out", t, frames(position(k * 100, x)))
         if extra is not None:
             extra(rec)

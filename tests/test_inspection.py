@@ -83,7 +83,8 @@ def _file_with(tmp_path: Path, writes) -> Path:
 
 def test_time_going_back_and_a_wrong_payload_time_are_found(tmp_path):
     truth = json.dumps({"t_ns": 5, "position": [0, 0, 0], "velocity": [0, 0, 0], "attitude": [0, 0, 0],
-                        "armed": True, "mode": "x", "on_ground": False, "payload_kg": 0.0}).encode()
+                        "armed": True, "mode": "x", "on_ground": False, "payload_kg": 0.0,
+                        "refused_datagrams": 0, "refused_frames": 0}).encode()
     d = doctor(_file_with(tmp_path, [(f"{PREFIX}/vehicle/0/truth", 100, truth)]))
     texts = " ".join(d.problems["time"])
     assert "log time goes back to 100 ns" in texts and "payload t_ns = 5" in texts

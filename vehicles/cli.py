@@ -34,6 +34,41 @@ def one_blas_thread() -> None:
         os.environ.setdefault(var, "1")
 
 
+def parse_args(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> argparse.Namespace:
+    """``parser.parse_args``, where an option's value may start with a minus sign: argparse takes
+    ``--home -35.36,149.17,584`` for two options (only a plain negative number passes), so each
+    ``--opt VALUE`` whose option takes a value and whose value starts with ``-`` and a digit or
+    a point is passed as ``--opt=VALUE``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    joined: list[str] = []
+    i = 0
+    while i < len(argv):
+        action = parser._option_string_actions.get(argv[i]) if argv[i].startswith("--") else None
+        if action is None:
+            action = _subcommand_option(parser, joined, argv[i])
+        value = argv[i + 1] if i + 1 < len(argv) else ""
+        negative = len(value) > 1 and value[0] == "-" and value[1] in "0123456789."
+        if action is not None and action.nargs != 0 and negative:
+            joined.append(f"{argv[i]}={value}")
+            i += 2
+        else:
+            joined.append(argv[i])
+            i += 1
+    return parser.parse_args(joined)
+
+
+def _subcommand_option(parser: argparse.ArgumentParser, before: list[str], token: str) -> argparse.Action | None:
+    """The action of ``token`` in the subcommand named first in ``before``, if any."""
+    if not token.startswith("--"):
+        return None
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for word in before:
+                if word in action.choices:
+                    return action.choices[word]._option_string_actions.get(token)
+    return None
+
+
 def _address(text: str) -> tuple[str, int]:
     host, _, port = text.rpartition(":")
     if not host or not port.isdigit():
@@ -68,7 +103,8 @@ def _pair(text: str) -> tuple[float, float]:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--id", type=int, default=0, help="vehicle index N: system id N+1, ports 14580+N / 14540+N")
     p.add_argument("--persona", choices=sorted(PERSONAS), default="px4")
-    p.add_argument("--bind", type=_address, help="local HOST:PORT to receive on (default 0.0.0.0:14580+N)")
+    p.add_argument("--bind", type=_address, help="local HOST:PORT to receive on (default 127.0.0.1:14580+N; "
+                   "0.0.0.0:PORT listens on every interface)")
     p.add_argument("--target", type=_address, help="HOST:PORT to send to (default 127.0.0.1:14540+N)")
     p.add_argument("--home", type=_home, default=Home(), help="LAT,LON,ALT of home (default PX4 SITL's)")
     p.add_argument("--payload", type=float, default=0.0, help="payload mass at start, kg")
@@ -112,6 +148,7 @@ def config_from_args(args: argparse.Namespace) -> VehicleConfig:
             raise ConfigError("--lockstep needs --bus")
         kwargs["update_hz"] = 1.0 / args.lockstep  # one autopilot update per tick
         kwargs["datagram_bytes"] = MAX_PAYLOAD  # one datagram per tick
+        kwargs["exclusive"] = True  # the agent is the clock: nobody else may tick it
     if args.bind:
         kwargs["bind_host"], kwargs["bind_port"] = args.bind
     if args.target:
@@ -183,4 +220,4 @@ def _server(members: list[tuple[VehicleConfig, tuple[float, float]]],
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m vehicles", description="One emulated MAVLink vehicle.")
     add_arguments(parser)
-    return run(parser.parse_args(argv))
+    return run(parse_args(parser, argv))

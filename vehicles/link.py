@@ -1,7 +1,9 @@
 """One vehicle's MAVLink 2 endpoint over UDP: a bound socket, a codec and the set of peers.
 
 Like PX4 SITL it sends to a configured target (MAVSDK's ``udpin://0.0.0.0:14540+N``) and also
-answers every address that talks to it (a GCS on another port, a pymavlink script). Like PX4's
+answers every address that talks to it (a GCS on another port, a pymavlink script), unless it is
+exclusive: then only the target talks to it (lockstep, where the agent's datagrams are the
+vehicle's clock), and everything else is refused and counted. Like PX4's
 mavlink module it packs the frames of one moment into as few datagrams as fit (``flush``): a
 system call costs more than the frames in it.
 """
@@ -35,6 +37,10 @@ class LinkStats:
     datagrams_out: int = 0
     send_errors: int = 0
     """Datagrams the kernel refused (nobody bound at the target yet, or no buffer space)."""
+    refused_datagrams: int = 0
+    """Exclusive links: datagrams from an address other than the target, dropped unread."""
+    refused_frames: int = 0
+    """Exclusive links: frames (from the target's address) of a system other than the expected one."""
 
 
 class MavlinkLink:
@@ -46,15 +52,21 @@ class MavlinkLink:
             frame sent ("out"), e.g. by a recorder; None for no tap.
         pack_bytes: frames are packed into datagrams up to this size; in lockstep, where one
             datagram is one tick, it is ``MAX_PAYLOAD`` (everything of a tick in one datagram).
+        exclusive_system: only the target talks to this link, as this system id: datagrams from
+            any other address are dropped before they are read (nor tapped, nor answered), frames
+            of any other system are dropped, both counted in ``stats``; frames go to the target
+            only. None: every address that talks is a peer.
     """
 
     def __init__(self, system_id: int, component_id: int, bind: Address, target: Address,
-                 tap: Callable[[str, bytes], None] | None = None, pack_bytes: int = PACK_BYTES) -> None:
+                 tap: Callable[[str, bytes], None] | None = None, pack_bytes: int = PACK_BYTES,
+                 exclusive_system: int | None = None) -> None:
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.target = target
         self.tap = tap
         self.pack_bytes = pack_bytes
+        self.exclusive_system = exclusive_system
         self.stats = LinkStats()
         self._peers: OrderedDict[Address, None] = OrderedDict()
         self._pending = bytearray()
@@ -106,8 +118,9 @@ class MavlinkLink:
                 self.stats.send_errors += 1  # nobody listening there (yet): UDP does not care
 
     def receive(self, handle: Callable[[mavlink.MAVLink_message], None], budget: int = 500) -> int:
-        """Parse up to ``budget`` waiting datagrams and hand each good message to ``handle``."""
-        count = 0
+        """Parse up to ``budget`` waiting datagrams and hand each good message to ``handle``;
+        returns how many were delivered (refused ones count against the budget, not here)."""
+        count = delivered = 0
         while count < budget:
             try:
                 data, addr = self._sock.recvfrom(MAX_DATAGRAM)
@@ -116,11 +129,12 @@ class MavlinkLink:
             except ConnectionRefusedError:
                 continue  # ICMP port unreachable from an earlier send to a closed port
             count += 1
-            self._deliver(data, addr, handle)
-        return count
+            delivered += self._deliver(data, addr, handle)
+        return delivered
 
     def receive_one(self, handle: Callable[[mavlink.MAVLink_message], None], timeout_s: float) -> bool:
-        """Wait up to ``timeout_s`` for one datagram and hand its messages to ``handle``."""
+        """Wait up to ``timeout_s`` for one datagram and hand its messages to ``handle``; False
+        when none came or it was refused."""
         ready, _, _ = select.select([self._sock], [], [], timeout_s)
         if not ready:
             return False
@@ -128,16 +142,19 @@ class MavlinkLink:
             data, addr = self._sock.recvfrom(MAX_DATAGRAM)
         except (BlockingIOError, InterruptedError, ConnectionRefusedError):
             return False
-        self._deliver(data, addr, handle)
-        return True
+        return self._deliver(data, addr, handle)
 
-    def _deliver(self, data: bytes, addr: Address, handle: Callable[[mavlink.MAVLink_message], None]) -> None:
+    def _deliver(self, data: bytes, addr: Address, handle: Callable[[mavlink.MAVLink_message], None]) -> bool:
+        if self.exclusive_system is not None and addr != self.target:
+            self.stats.refused_datagrams += 1
+            return False
         self.stats.datagrams_in += 1
         self._note_peer(addr)
         if self.tap:
             self.tap("in", data)
         for msg in self._parse(data):
             handle(msg)
+        return True
 
     def _reset_parser(self) -> None:
         """Forget any partial frame: over UDP a frame never spans two datagrams, so a truncated
@@ -158,13 +175,15 @@ class MavlinkLink:
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 self.stats.bad += 1
+            elif self.exclusive_system is not None and m.get_srcSystem() != self.exclusive_system:
+                self.stats.refused_frames += 1
             else:
                 self.stats.received += 1
                 good.append(m)
         return good
 
     def _note_peer(self, addr: Address) -> None:
-        if addr == self.target:
+        if addr == self.target or self.exclusive_system is not None:
             return
         self._peers[addr] = None
         self._peers.move_to_end(addr)

@@ -264,4 +264,6 @@ def truth(vehicle: Vehicle, now_ns: int, offset_ne: tuple[float, float]) -> dict
         "mode": ap.mode.name,
         "on_ground": ap.on_ground,
         "payload_kg": float(m.payload_kg.ravel()[0]),
+        "refused_datagrams": vehicle.link.stats.refused_datagrams,
+        "refused_frames": vehicle.link.stats.refused_frames,
     }

@@ -65,11 +65,12 @@ class WallClock:
 
 @dataclass(frozen=True)
 class VehicleConfig:
-    """One vehicle process. Ports default to PX4 SITL's: bind 14580+id, send to 14540+id."""
+    """One vehicle process. Ports default to PX4 SITL's: bind 14580+id, send to 14540+id, on the
+    loopback interface unless ``bind_host`` says otherwise."""
 
     id: int = 0
     persona: str = "px4"
-    bind_host: str = "0.0.0.0"
+    bind_host: str = "127.0.0.1"
     bind_port: int | None = None
     target_host: str = "127.0.0.1"
     target_port: int | None = None
@@ -83,6 +84,10 @@ class VehicleConfig:
     """Wind and sensor noise, off by default."""
     datagram_bytes: int = PACK_BYTES
     """Frames are packed into UDP datagrams up to this size (lockstep: all of a tick in one)."""
+    exclusive: bool = False
+    """Only the target (the vehicle's agent, with this vehicle's system id) talks to it; every
+    other datagram or frame is refused and counted (``MavlinkLink``). Set in lockstep, where the
+    agent's datagrams are the clock: nobody else may advance it or hear the telemetry."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.id <= 253:
@@ -119,7 +124,7 @@ class Vehicle:
         self.model.set_payload(config.payload_kg)
         self.autopilot = Autopilot(self.model, persona(config.persona), config.settings)
         self.link = MavlinkLink(config.system_id, COMPONENT_ID, config.bind, config.target, tap,
-                                config.datagram_bytes)
+                                config.datagram_bytes, config.system_id if config.exclusive else None)
         self.telemetry = Telemetry(self.link.mav, self.autopilot, config.home, uid=config.system_id)
         self.params = ParameterTable(self.autopilot)
         self.schedule = Schedule(DEFAULT_RATES_HZ)
