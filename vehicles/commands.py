@@ -19,6 +19,12 @@ if TYPE_CHECKING:
 M = mavlink
 Params = tuple[float, float, float, float, float, float, float]
 FORCE_MAGIC = 21196
+MAX_INTERVAL_US = 100_000_000
+"""SET_MESSAGE_INTERVAL: the longest interval accepted (100 s); MESSAGE_INTERVAL's int32 holds it."""
+MAX_ALTITUDE_M = 1000.0
+"""DO_REPOSITION: the highest target accepted, m above home."""
+MAX_REPOSITION_M = 10_000.0
+"""DO_REPOSITION: the farthest target accepted, m from home."""
 
 
 class CommandHandler:
@@ -106,7 +112,12 @@ class CommandHandler:
             alt = p[6] + home.alt_m
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             return DENIED
-        return ap.reposition(np.array(home.to_local(lat, lon, alt)))[0]
+        target = np.array(home.to_local(lat, lon, alt))
+        if not (np.all(np.isfinite(target)) and -target[2] <= MAX_ALTITUDE_M and target[2] <= 0.0
+                and math.sqrt(target[0] ** 2 + target[1] ** 2) <= MAX_REPOSITION_M):
+            self.v.warn("DO_REPOSITION: target out of range")
+            return DENIED
+        return ap.reposition(target)[0]
 
     def _set_interval(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
         msg_id, interval = p[0], p[1]
@@ -118,15 +129,22 @@ class CommandHandler:
             hz = DEFAULT_RATES_HZ.get(msg_id, 0.0)
         elif interval < 0:
             hz = 0.0
+        elif interval > MAX_INTERVAL_US:
+            self.v.warn(f"SET_MESSAGE_INTERVAL: {interval:g} us exceeds {MAX_INTERVAL_US} us")
+            return DENIED
         else:
             hz = min(1e6 / interval, 1.0 / self.v.model.params.dt)
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT and hz < 1.0:
+            self.v.warn("SET_MESSAGE_INTERVAL: HEARTBEAT stays at 1 Hz or more")
+            return DENIED
         self.v.schedule.set_rate(msg_id, hz, self.v.autopilot.now_ns)
         return ACCEPTED
 
     def _get_interval(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
         if not math.isfinite(p[0]) or not self.v.telemetry.supports(int(p[0])):
             return UNSUPPORTED
-        self._pending.append(self.v.link.mav.message_interval_encode(int(p[0]), self.v.schedule.interval_us(int(p[0]))))
+        interval = max(-1, min(self.v.schedule.interval_us(int(p[0])), MAX_INTERVAL_US))
+        self._pending.append(self.v.link.mav.message_interval_encode(int(p[0]), interval))
         return ACCEPTED
 
     def _request_message(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:

@@ -10,6 +10,7 @@ system call costs more than the frames in it.
 
 from __future__ import annotations
 
+import math
 import select
 import socket
 from collections import OrderedDict
@@ -27,6 +28,36 @@ PACK_BYTES = 1200
 """Frames are packed into datagrams up to this size (below a 1500-byte Ethernet MTU)."""
 
 
+_INT_RANGES = {f"{sign}int{bits}_t": ((0, 2**bits - 1) if sign else (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1))
+               for sign in ("u", "") for bits in (8, 16, 32, 64)}
+
+
+def clamp_fields(msg: mavlink.MAVLink_message) -> int:
+    """Clamp every integer field of ``msg`` to its MAVLink type (rounding a float), so that no
+    value, however wrong, fails to pack; returns how many fields were out of range."""
+    clamped = 0
+    for name, kind in zip(msg.get_fieldnames(), msg.fieldtypes):
+        bounds = _INT_RANGES.get(kind)
+        if bounds is None:
+            continue
+        value = getattr(msg, name)
+        array = isinstance(value, (list, tuple))
+        values = list(value) if array else [value]
+        fixed = [_clamp_int(v, *bounds) for v in values]
+        if fixed != values:
+            clamped += 1
+            setattr(msg, name, fixed if array else fixed[0])
+    return clamped
+
+
+def _clamp_int(v: float, lo: int, hi: int) -> int:
+    if isinstance(v, int) and lo <= v <= hi:
+        return v
+    if not math.isfinite(v):
+        return 0 if v != v else (hi if v > 0 else lo)
+    return max(lo, min(hi, int(round(v))))
+
+
 @dataclass
 class LinkStats:
     received: int = 0
@@ -35,6 +66,8 @@ class LinkStats:
     """Frames that failed to parse: wrong CRC, unknown id, truncated, garbage."""
     datagrams_in: int = 0
     datagrams_out: int = 0
+    clamped: int = 0
+    """Fields of sent messages that were out of their MAVLink type's range (clamped)."""
     send_errors: int = 0
     """Datagrams the kernel refused (nobody bound at the target yet, or no buffer space)."""
     refused_datagrams: int = 0
@@ -95,6 +128,7 @@ class MavlinkLink:
     def send(self, msg: mavlink.MAVLink_message) -> None:
         """Encode ``msg`` with the next sequence number and queue it for the target and every
         peer; ``flush`` (or a full datagram) sends it."""
+        self.stats.clamped += clamp_fields(msg)
         frame = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.stats.sent += 1

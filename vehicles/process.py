@@ -14,7 +14,9 @@ at most 100 ms), as it would on an autopilot that polls its links.
 from __future__ import annotations
 
 import math
+import sys
 import time
+import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -135,6 +137,8 @@ class Vehicle:
         self._next_update_ns = 0
         self._reference = Reference(np.zeros(3), math.nan, 0.0)
         self._warned: dict[str, int] = {}
+        self.handler_errors: dict[str, int] = {}
+        """Messages whose handler raised, by type (see ``handle``)."""
         self._handlers: dict[str, Callable[[mavlink.MAVLink_message], None]] = {
             "COMMAND_LONG": self._on_command_long,
             "COMMAND_INT": self._on_command_int,
@@ -243,11 +247,30 @@ class Vehicle:
 
     # ------------------------------------------------------------------ dispatch
     def handle(self, msg: mavlink.MAVLink_message) -> None:
+        """Dispatch one message. A handler's failure is this vehicle's bug, never the sender's
+        doing nor a reason to stop: it is counted (``handler_errors``), reported once per
+        message type on stderr and as a STATUSTEXT, and a command gets COMMAND_ACK FAILED."""
         handler = self._handlers.get(msg.get_type())
         if handler is None or not self._addressed_to_us(msg):
             return
-        handler(msg)
+        try:
+            handler(msg)
+        except Exception as exc:  # noqa: BLE001 - any bug in any handler must not kill the vehicle
+            self._handler_failed(msg, exc)
         self.send_texts()
+
+    def _handler_failed(self, msg: mavlink.MAVLink_message, exc: Exception) -> None:
+        kind = msg.get_type()
+        self.handler_errors[kind] = self.handler_errors.get(kind, 0) + 1
+        if self.handler_errors[kind] == 1:
+            print(f"vehicle {self.config.id}: handling {kind} failed: {exc!r}\n"
+                  + "".join(traceback.format_exception(exc)), file=sys.stderr)
+        self.warn(f"internal error handling {kind}", M.MAV_SEVERITY_ERROR)
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            try:
+                self.ack(msg, msg.command, M.MAV_RESULT_FAILED)
+            except Exception:  # noqa: BLE001 - the ACK itself may be what fails
+                self.handler_errors[kind] += 1
 
     def _addressed_to_us(self, msg: mavlink.MAVLink_message) -> bool:
         target = getattr(msg, "target_system", 0)

@@ -34,6 +34,13 @@ def _axes(mask: int, bits: int) -> bool | None:
     return False if ignored == bits else None
 
 
+MAX_ABS_YAW = 2.0 * math.pi
+"""rad: a heading beyond one turn either way is refused (PX4's yaw setpoints are wrapped headings;
+a huge one would lose every bit of its fraction)."""
+MAX_ABS_YAW_RATE = 2.0 * math.pi
+"""rad/s: beyond a turn a second is not a rate a multirotor flies (PX4's MPC_YAWRAUTO_MAX is 45 deg/s)."""
+
+
 def parse_setpoint(msg: mavlink.MAVLink_message, persona: Persona, here: np.ndarray, yaw: float) -> Setpoint | str:
     """A ``Setpoint`` in local NED, or the reason the message is refused."""
     mask = msg.type_mask
@@ -57,6 +64,10 @@ def parse_setpoint(msg: mavlink.MAVLink_message, persona: Persona, here: np.ndar
     if (pos is not None and np.max(np.abs(pos)) > MAX_ABS_POSITION_M) or \
             (vel is not None and np.max(np.abs(vel)) > MAX_ABS_VELOCITY):
         return "setpoint out of range ignored"
+    if yaw_sp is not None and abs(yaw_sp) > MAX_ABS_YAW:
+        return f"setpoint yaw {yaw_sp:g} rad outside [-2 pi, 2 pi] ignored"
+    if rate_sp is not None and abs(rate_sp) > MAX_ABS_YAW_RATE:
+        return f"setpoint yaw_rate {rate_sp:g} rad/s outside +-{MAX_ABS_YAW_RATE:g} ignored"
     pos_ned, vel_ned = setpoint_to_ned(msg.coordinate_frame, pos, vel, here, yaw)
     return Setpoint(
         position=None if pos_ned is None else tuple(map(float, pos_ned)),

@@ -1,0 +1,179 @@
+"""Bad MAVLink input never crashes, silences or corrupts a vehicle: the cases fuzzing found, each a
+regression test, then a property-based fuzz of the whole intake (both personas)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tests.sim import M, SimVehicle
+from vehicles.link import clamp_fields
+
+
+class PackingSim(SimVehicle):
+    """A simulated vehicle whose every sent message is clamped and packed as the real link does."""
+
+    def __init__(self, persona: str) -> None:
+        super().__init__(persona)
+        self._mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+
+        def send(msg: M.MAVLink_message) -> None:
+            clamp_fields(msg)
+            msg.pack(self._mav)  # raises if any field does not fit its type
+            self.sent.append(msg)
+
+        self.vehicle.link.send = send  # type: ignore[method-assign]
+
+    def airborne(self) -> None:
+        """Armed and in the air: PX4 takes off as it is; ArduPilot in GUIDED, as it requires."""
+        if self.ap.persona.name == "ardupilot":
+            self.run(1.5)
+            assert self.set_mode(4) == M.MAV_RESULT_ACCEPTED
+            assert self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+            assert self.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == M.MAV_RESULT_ACCEPTED
+            self.run_until(lambda: self.ap.landed_state == M.MAV_LANDED_STATE_IN_AIR, 20)
+        else:
+            self.take_off()
+
+    def healthy(self) -> None:
+        """State finite and within the model's limits, and the heartbeat still on its schedule."""
+        m = self.vehicle.model
+        for value in (m.position_ned, m.velocity_ned, m.attitude, m.body_rates):
+            assert np.all(np.isfinite(value))
+        lim = m.params.limits
+        assert float(np.hypot(*m.velocity_ned[0, 0, :2])) <= lim.max_speed * 1.5 + 1.0
+        assert np.all(np.abs(m.attitude[0, 0, :2]) <= lim.max_tilt * 1.5)
+        self.sent.clear()
+        self.run(1.5)
+        assert any(msg.get_type() == "HEARTBEAT" for msg in self.sent), "no heartbeat for 1.5 s"
+
+
+@pytest.fixture(params=["px4", "ardupilot"])
+def sim(request):
+    s = PackingSim(request.param)
+    yield s
+    s.close()
+
+
+def test_a_huge_message_interval_is_refused_and_get_interval_still_packs(sim):
+    """Case 1: 3e9 us was ACCEPTED, then GET_MESSAGE_INTERVAL crashed the process."""
+    assert sim.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 3e9) == M.MAV_RESULT_DENIED
+    assert sim.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE) == M.MAV_RESULT_ACCEPTED
+    assert sim.last("MESSAGE_INTERVAL").interval_us > 0
+    sim.healthy()
+
+
+def test_a_handlers_bug_is_a_failed_command_not_an_exit(sim, monkeypatch):
+    def broken(*_):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(sim.vehicle.commands, "run", broken)
+    assert sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED
+    assert sim.vehicle.handler_errors == {"COMMAND_LONG": 1}
+    assert "internal error handling COMMAND_LONG" in sim.texts()
+    sim.healthy()
+
+
+def test_a_huge_yaw_or_yaw_rate_setpoint_is_refused(sim):
+    """Case 3: yaw 1e30 spun the vehicle at 2.25 rad/s; yaw_rate 1e30 was accepted."""
+    sim.airborne()
+    for field in ("yaw", "yaw_rate"):
+        sim.sent.clear()
+        mask = 0b100111000111 if field == "yaw" else 0b010111000111
+        sim.velocity(0.0, 0.0, 0.0, mask=mask, **{field: 1e30})
+        assert any("outside" in t for t in sim.texts()), sim.texts()
+    sim.run(2.0)
+    assert abs(float(sim.vehicle.model.body_rates[0, 0, 2])) < 0.1
+    sim.healthy()
+
+
+def test_the_heartbeat_cannot_be_stopped_or_slowed_below_1_hz(sim):
+    """Case 5: SET_MESSAGE_INTERVAL(HEARTBEAT, -1) silenced it and a GCS lost the vehicle."""
+    for interval in (-1, 5e6):
+        assert sim.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, interval) \
+            == M.MAV_RESULT_DENIED
+    assert sim.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, 5e5) == M.MAV_RESULT_ACCEPTED
+    sim.healthy()
+
+
+def test_a_reposition_far_above_the_limits_is_denied(sim):
+    """Case 6: DO_REPOSITION to 3.4e38 m was ACCEPTED and the vehicle climbed for ever."""
+    sim.airborne()
+    assert sim.command(M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, math.nan, math.nan, 3.4e38) \
+        == M.MAV_RESULT_DENIED
+    sim.healthy()
+
+
+_FLOATS = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32),
+                    st.sampled_from([0.0, -1.0, 1.0, 1e30, -1e30, 3e9, math.nan, math.inf]))
+_IDS = st.integers(0, 255)
+
+
+def _message(draw, client: M.MAVLink) -> M.MAVLink_message:
+    kind = draw(st.sampled_from(["command_long", "command_int", "setpoint", "set_mode", "param_set",
+                                 "param_read", "param_list", "mission_count", "timesync", "ping"]))
+    f = [draw(_FLOATS) for _ in range(16)]
+    if kind == "command_long":
+        cmd = draw(st.sampled_from([16, 20, 21, 22, 176, 192, 211, 400, 410, 511, 512, 519, 520, 0, 65535]))
+        return client.command_long_encode(1, 1, cmd, 0, *f[:7])
+    if kind == "command_int":
+        cmd = draw(st.sampled_from([192, 176, 400, 511, 0]))
+        return client.command_int_encode(1, 1, draw(st.integers(0, 20)), cmd, 0, 0, *f[:4],
+                                         draw(st.integers(-2**31, 2**31 - 1)), draw(st.integers(-2**31, 2**31 - 1)),
+                                         f[4])
+    if kind == "setpoint":
+        return client.set_position_target_local_ned_encode(0, 1, 1, draw(st.integers(0, 21)),
+                                                           draw(st.integers(0, 65535)), *f[:11])
+    if kind == "set_mode":
+        return client.set_mode_encode(1, draw(_IDS), draw(st.integers(0, 2**32 - 1)))
+    if kind == "param_set":
+        name = draw(st.sampled_from([b"SIM_PAYLOAD_KG", b"MPC_XY_VEL_MAX", b"MIS_TAKEOFF_ALT", b"NOPE", b"\xff"]))
+        return client.param_set_encode(1, 1, name, f[0], 9)
+    if kind == "param_read":
+        return client.param_request_read_encode(1, 1, b"MPC_XY_P", draw(st.integers(-32768, 32767)))
+    if kind == "param_list":
+        return client.param_request_list_encode(1, 1)
+    if kind == "mission_count":
+        return client.mission_count_encode(1, 1, draw(st.integers(0, 65535)), draw(_IDS))
+    if kind == "timesync":
+        return client.timesync_encode(draw(st.integers(-2**63, 2**63 - 1)), draw(st.integers(-2**63, 2**63 - 1)))
+    return client.ping_encode(draw(st.integers(0, 2**64 - 1)), draw(st.integers(0, 2**32 - 1)), 0, 0)
+
+
+@st.composite
+def _messages(draw) -> list[bytes]:
+    client = M.MAVLink(None, srcSystem=255, srcComponent=190)
+    out = []
+    for _ in range(draw(st.integers(1, 12))):
+        frame = bytearray(_message(draw, client).pack(client))
+        if draw(st.booleans()) and len(frame) > 12:  # byte-level corruption of some frames
+            i = draw(st.integers(0, len(frame) - 1))
+            frame[i] = draw(st.integers(0, 255))
+        out.append(bytes(frame))
+    return out
+
+
+@pytest.mark.parametrize("persona", ["px4", "ardupilot"])
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(frames=_messages())
+def test_any_intake_leaves_the_vehicle_alive_answering_and_sane(persona, frames):
+    sim = PackingSim(persona)
+    try:
+        sim.airborne()
+        parser = M.MAVLink(None)
+        parser.robust_parsing = True
+        for frame in frames:
+            for msg in parser.parse_buffer(frame) or []:
+                if msg.get_type() != "BAD_DATA":
+                    sim.vehicle.handle(msg)
+            sim.vehicle.replan(sim.clock.t)
+            sim.run(0.05)
+        sim.healthy()
+        assert sim.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == M.MAV_RESULT_ACCEPTED
+        assert not sim.vehicle.handler_errors, sim.vehicle.handler_errors
+    finally:
+        sim.close()
