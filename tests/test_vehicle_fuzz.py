@@ -108,6 +108,29 @@ def test_a_reposition_far_above_the_limits_is_denied(sim):
     sim.healthy()
 
 
+def test_a_flood_of_parameter_requests_costs_one_paced_list(sim):
+    """Case 4: one 64 KB datagram of 4,679 PARAM_REQUEST_LIST stalled the vehicle for 5.7 s and
+    drew 5.4 MB of PARAM_VALUE. Now a datagram gives at most MAX_FRAMES frames, and requests
+    restart one paced stream, as PX4's do."""
+    from vehicles.link import MAX_FRAMES, MavlinkLink
+    from vehicles.process import PARAMS_PER_BURST
+
+    frame = sim.client.param_request_list_encode(1, 1).pack(sim.client)
+    flood = frame * (65000 // len(frame))
+    with MavlinkLink(1, 1, ("127.0.0.1", 0), ("127.0.0.1", 9)) as link:
+        assert len(link._parse(flood)) == MAX_FRAMES and link.stats.dropped_frames == 1
+    sim.sent.clear()
+    for _ in range(MAX_FRAMES):
+        sim.deliver(sim.client.param_request_list_encode(1, 1))
+    sim.run(0.0)
+    assert sum(m.get_type() == "PARAM_VALUE" for m in sim.sent) <= PARAMS_PER_BURST
+    sim.run(2.0)
+    values = [m for m in sim.sent if m.get_type() == "PARAM_VALUE"]
+    count = values[0].param_count
+    assert sorted({v.param_index for v in values}) == list(range(count)) and len(values) <= count + PARAMS_PER_BURST
+    sim.healthy()
+
+
 _FLOATS = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32),
                     st.sampled_from([0.0, -1.0, 1.0, 1e30, -1e30, 3e9, math.nan, math.inf]))
 _IDS = st.integers(0, 255)

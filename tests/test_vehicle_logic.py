@@ -341,6 +341,7 @@ def test_set_message_interval_changes_rates(px4: SimVehicle) -> None:
 def test_parameter_list_is_consistent(px4: SimVehicle) -> None:
     px4.sent.clear()
     px4.deliver(px4.client.param_request_list_encode(1, 1))
+    px4.run(1.0)  # a paced stream, PARAMS_PER_BURST at a time
     values = [m for m in px4.sent if m.get_type() == "PARAM_VALUE"]
     assert len(values) == values[0].param_count
     assert sorted(v.param_index for v in values) == list(range(len(values)))

@@ -19,7 +19,7 @@ from vehicles.process import VehicleConfig
 def test_default_ports_follow_px4_sitl() -> None:
     cfg = VehicleConfig(id=3)
     assert cfg.system_id == 4
-    assert cfg.bind == ("0.0.0.0", 14583)
+    assert cfg.bind == ("127.0.0.1", 14583)  # loopback unless asked (--bind 0.0.0.0:PORT)
     assert cfg.target == ("127.0.0.1", 14543)
 
 

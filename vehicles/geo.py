@@ -1,13 +1,15 @@
 """Local NED <-> WGS-84 around a home point (azimuthal equidistant, as PX4's map projection),
-in ``vehicles.portable`` math: the same coordinates on every CPU."""
+in ``vehicles.portable`` math: the same coordinates on every CPU.
+
+``vehicles.portable`` (numpy, numba) is imported by the conversions, not with this module: the
+command lines import ``Home`` before they limit BLAS to one thread (``vehicles.cli.one_blas_thread``),
+which works only before numpy loads.
+"""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-
-from vehicles import portable
-from vehicles.portable import acos, asin, atan2, cos, sin
 
 EARTH_RADIUS_M = 6_371_000.0
 """Mean Earth radius used by PX4's ``MapProjection``."""
@@ -28,9 +30,10 @@ class Home:
 
     def to_global(self, north: float, east: float, down: float) -> tuple[float, float, float]:
         """Local NED (m) -> (lat deg, lon deg, alt m AMSL)."""
+        from vehicles.portable import asin, atan2, cos, hypot, sin
         lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
         x, y = north / EARTH_RADIUS_M, east / EARTH_RADIUS_M
-        c = float(portable.hypot(x, y))
+        c = float(hypot(x, y))
         if c < 1e-15:
             return self.lat_deg, self.lon_deg, self.alt_m - down
         sin_c, cos_c, sin_lat0, cos_lat0 = float(sin(c)), float(cos(c)), float(sin(lat0)), float(cos(lat0))
@@ -40,6 +43,7 @@ class Home:
 
     def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
         """(lat deg, lon deg, alt m AMSL) -> local NED (m)."""
+        from vehicles.portable import acos, cos, sin
         lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
         lat, lon = math.radians(lat_deg), math.radians(lon_deg)
         s0, c0, s1, c1 = float(sin(lat0)), float(cos(lat0)), float(sin(lat)), float(cos(lat))

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import select
 import socket
+import time
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -26,6 +27,11 @@ MAX_PAYLOAD = 65507
 """The largest UDP payload over IPv4."""
 PACK_BYTES = 1200
 """Frames are packed into datagrams up to this size (below a 1500-byte Ethernet MTU)."""
+MAX_FRAMES = 100
+"""Frames taken from one datagram; the rest are dropped and counted (a 64 KB datagram of tiny
+frames must not stall the vehicle: parsing alone costs about 20 us a frame)."""
+RECEIVE_BUDGET_S = 0.02
+"""The longest ``receive`` reads on the wall clock before the loop gets on with its update."""
 
 
 _INT_RANGES = {f"{sign}int{bits}_t": ((0, 2**bits - 1) if sign else (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1))
@@ -64,6 +70,8 @@ class LinkStats:
     sent: int = 0
     bad: int = 0
     """Frames that failed to parse: wrong CRC, unknown id, truncated, garbage."""
+    dropped_frames: int = 0
+    """Datagrams with more than ``MAX_FRAMES`` frames: those beyond it were dropped unparsed."""
     datagrams_in: int = 0
     datagrams_out: int = 0
     clamped: int = 0
@@ -152,10 +160,13 @@ class MavlinkLink:
                 self.stats.send_errors += 1  # nobody listening there (yet): UDP does not care
 
     def receive(self, handle: Callable[[mavlink.MAVLink_message], None], budget: int = 500) -> int:
-        """Parse up to ``budget`` waiting datagrams and hand each good message to ``handle``;
-        returns how many were delivered (refused ones count against the budget, not here)."""
+        """Parse up to ``budget`` waiting datagrams, for at most ``RECEIVE_BUDGET_S``, and hand
+        each good message to ``handle``; returns how many were delivered (refused ones count
+        against the budget, not here). The wall clock's loop only: lockstep takes one datagram
+        a tick with ``receive_one``, whose work is bounded by frames, never by time."""
         count = delivered = 0
-        while count < budget:
+        deadline = time.monotonic() + RECEIVE_BUDGET_S
+        while count < budget and time.monotonic() < deadline:
             try:
                 data, addr = self._sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
@@ -199,9 +210,18 @@ class MavlinkLink:
         self.mav.have_prefix_error = False
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        """The frames of one datagram, at most ``MAX_FRAMES`` (pymavlink's ``parse_buffer`` with
+        a limit)."""
         self._reset_parser()
+        msgs: list[mavlink.MAVLink_message] = []
         try:
-            msgs = self.mav.parse_buffer(data) or []
+            m = self.mav.parse_char(data)
+            while m is not None:
+                msgs.append(m)
+                if len(msgs) == MAX_FRAMES:
+                    self.stats.dropped_frames += 1
+                    break
+                m = self.mav.parse_char(b"")
         except Exception:  # noqa: BLE001 - pymavlink raises bare Exception subclasses on garbage
             self.stats.bad += 1
             return []

@@ -113,6 +113,10 @@ class VehicleConfig:
         return self.target_host, 14540 + self.id if self.target_port is None else self.target_port
 
 
+PARAMS_PER_BURST = 10
+"""PARAM_VALUEs sent per pass of the loop (each telemetry moment) while a list streams."""
+
+
 class Vehicle:
     """The vehicle process's state and its message handlers."""
 
@@ -138,6 +142,8 @@ class Vehicle:
         self._reference = Reference(np.zeros(3), math.nan, 0.0)
         self._warned: dict[str, int] = {}
         self.handler_errors: dict[str, int] = {}
+        self._param_stream: int | None = None
+        """The next index of a streaming PARAM_REQUEST_LIST answer; None when none streams."""
         """Messages whose handler raised, by type (see ``handle``)."""
         self._handlers: dict[str, Callable[[mavlink.MAVLink_message], None]] = {
             "COMMAND_LONG": self._on_command_long,
@@ -236,6 +242,7 @@ class Vehicle:
                 if msg is not None:
                     self.link.send(msg)
             self.telemetry.end()
+        self.send_params()
         self.send_texts()
 
     def send_texts(self) -> None:
@@ -325,8 +332,18 @@ class Vehicle:
 
     # ------------------------------------------------------------------ parameters
     def _on_param_list(self, msg: mavlink.MAVLink_message) -> None:
-        for i in range(len(self.params)):
+        """Start (or restart, as PX4 does) the paced stream of the whole table: ``send_params``
+        sends ``PARAMS_PER_BURST`` at a time, so a flood of requests costs no more than one."""
+        self._param_stream = 0
+
+    def send_params(self) -> None:
+        """The next burst of a requested parameter list, if one is streaming."""
+        if self._param_stream is None:
+            return
+        end = min(self._param_stream + PARAMS_PER_BURST, len(self.params))
+        for i in range(self._param_stream, end):
             self.link.send(self.params.value_message(self.link.mav, self.params.spec(index=i)))
+        self._param_stream = None if end == len(self.params) else end
 
     def _on_param_read(self, msg: mavlink.MAVLink_message) -> None:
         name = _param_name(msg.param_id)
