@@ -34,3 +34,40 @@ def test_mrft_switching_rule() -> None:
     assert relay(1.0) == 1.0 and relay(2.0) == 1.0  # rising error: stays
     assert relay(0.0) == 1.0 and relay(-0.9) == 1.0  # past zero but not past -beta * peak = -1
     assert relay(-1.0) == -1.0
+
+
+def test_the_gain_parameters_ranges_are_the_derived_stable_ranges() -> None:
+    """Each SIM_* gain's range is where every loop keeps its minimum margins (others at default),
+    rounded inward; a set that leaves the region, alone or in combination, is refused."""
+    from vehicles.parameters import BY_NAME
+    from vehicles.tuning import TUNABLE, stable_range
+
+    specs = {s.attr: s for s in BY_NAME.values() if s.group == "gains"}
+    assert set(specs) == set(TUNABLE)
+    for attr in TUNABLE:
+        lo, hi = stable_range(attr)
+        spec = specs[attr]
+        assert lo <= spec.lo <= lo * 1.01 and hi * 0.99 <= spec.hi <= hi, (attr, lo, hi, spec)
+
+
+def test_gains_that_would_destabilize_the_vehicle_are_refused() -> None:
+    """Fuzzing case 2: SIM_TILT_D 0.0 or SIM_TILT_P 3.0 made the attitude loop diverge in flight
+    (pitch -240 rad, 324 m/s). Out of range now; and two values each in range but unstable together
+    are refused by the margins check."""
+    from tests.sim import M, SimVehicle
+    from vehicles.tuning import stability_problem
+
+    sim = SimVehicle("px4")
+    try:
+        for name, value in ((b"SIM_TILT_D", 0.0), (b"SIM_TILT_P", 3.0)):
+            sim.deliver(sim.client.param_set_encode(1, 1, name, value, M.MAV_PARAM_TYPE_REAL32))
+            assert any("must be in" in t for t in sim.texts()), sim.texts()
+        assert sim.vehicle.model.params.gains == Gains()
+        sim.deliver(sim.client.param_set_encode(1, 1, b"SIM_TILT_P", 1.5, M.MAV_PARAM_TYPE_REAL32))
+        assert sim.vehicle.model.params.gains.tilt_kp == pytest.approx(1.5)  # in range, stable alone
+        sim.deliver(sim.client.param_set_encode(1, 1, b"SIM_TILT_D", 0.05, M.MAV_PARAM_TYPE_REAL32))
+        assert any("SIM_TILT_D 0.05 refused: the attitude loop" in t for t in sim.texts()), sim.texts()
+        gains = sim.vehicle.model.params.gains
+        assert gains.tilt_kd == Gains().tilt_kd and stability_problem(VehicleParams().with_gains(gains)) is None
+    finally:
+        sim.close()

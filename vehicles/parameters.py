@@ -47,12 +47,15 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_Z_VEL_MAX_UP", "limits", "max_climb", 0.1, 10.0),
     ParamSpec("MPC_Z_VEL_MAX_DN", "limits", "max_descent", 0.1, 10.0),
     ParamSpec("MPC_TILTMAX_AIR", "limits", "max_tilt", 5.0, 60.0, DEG),
-    ParamSpec("SIM_TILT_P", "gains", "tilt_kp", 0.0, 100.0),
-    ParamSpec("SIM_TILT_D", "gains", "tilt_kd", 0.0, 100.0),
-    ParamSpec("SIM_VXY_P", "gains", "velocity_kp", 0.0, 100.0),
-    ParamSpec("SIM_VXY_TI", "gains", "velocity_ti_s", 0.01, 100.0),
-    ParamSpec("SIM_VZ_P", "gains", "climb_kp", 0.0, 100.0),
-    ParamSpec("SIM_VZ_TI", "gains", "climb_ti_s", 0.01, 100.0),
+    # The gains' ranges are where every loop keeps 2 dB and 10 deg of margin with the other gains
+    # at their defaults (``python -m vehicles.tuning`` derives them; tests/test_tuning.py checks
+    # them); a set is also refused when the new combination would not keep those margins.
+    ParamSpec("SIM_TILT_P", "gains", "tilt_kp", 0.167, 1.51),
+    ParamSpec("SIM_TILT_D", "gains", "tilt_kd", 0.0457, 0.195),
+    ParamSpec("SIM_VXY_P", "gains", "velocity_kp", 0.00555, 1.13),
+    ParamSpec("SIM_VXY_TI", "gains", "velocity_ti_s", 0.283, 129.0),
+    ParamSpec("SIM_VZ_P", "gains", "climb_kp", 0.0178, 3.74),
+    ParamSpec("SIM_VZ_TI", "gains", "climb_ti_s", 0.0875, 38.1),
     ParamSpec("SIM_PAYLOAD_KG", "payload", "payload_kg", 0.0, 20.0),
     ParamSpec("SIM_MASS_KG", "model", "mass_kg"),
     ParamSpec("SIM_DT", "model", "dt"),
@@ -116,6 +119,12 @@ class ParameterTable:
             model.set_payload(stored)
         else:
             group = replace(getattr(model.params, spec.group), **{spec.attr: stored})
+            if spec.group == "gains":
+                from vehicles.tuning import stability_problem
+
+                problem = stability_problem(model.params.with_gains(group))
+                if problem:
+                    return f"{spec.name} {value:g} refused: {problem}"
             try:
                 model.params = replace(model.params, **{spec.group: group})
             except SharedParamsError as exc:

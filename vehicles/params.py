@@ -95,7 +95,7 @@ class Gains:
     """Horizontal velocity PI: rad of tilt per m/s of velocity error."""
     velocity_ti_s: float = 1.496
     """Horizontal velocity PI integral time."""
-    climb_kp: float = 1.5405743407794354
+    climb_kp: float = 1.540284529248087
     """Vertical velocity PI: thrust command per m/s."""
     climb_ti_s: float = 0.44
     """Vertical velocity PI integral time."""

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -170,11 +170,8 @@ def frequency_response(d: Discretized, w: np.ndarray, h: float) -> np.ndarray:
     """Discrete frequency response of every state to the delayed input: (len(w), n) complex."""
     z = np.exp(1j * w * h)
     n = d.phi.shape[-1]
-    out = np.empty((len(w), n), dtype=complex)
-    for i, zi in enumerate(z):
-        drive = d.g0 * zi ** (-(d.delay.steps - 1)) + d.g1 * zi ** (-d.delay.steps)
-        out[i] = np.linalg.solve(zi * np.eye(n) - d.phi, drive)
-    return out
+    drive = d.g0 * z[:, None] ** (-(d.delay.steps - 1)) + d.g1 * z[:, None] ** (-d.delay.steps)
+    return np.linalg.solve(z[:, None, None] * np.eye(n) - d.phi, drive[..., None])[..., 0]
 
 
 @dataclass(frozen=True)
@@ -215,6 +212,50 @@ def loop_margins(params: VehicleParams | None = None) -> dict[str, Margins]:
     }
 
 
+MIN_GAIN_MARGIN_DB = 2.0
+MIN_PHASE_MARGIN_DEG = 10.0
+"""What every loop must keep for a gain to be accepted: at the edge of stability (0 dB, 0 deg) a
+loop rings for ever, and a little beyond it the attitude diverges (pitch -240 rad was seen)."""
+TUNABLE = ("tilt_kp", "tilt_kd", "velocity_kp", "velocity_ti_s", "climb_kp", "climb_ti_s")
+"""The ``Gains`` a ground station may set (``SIM_*`` parameters)."""
+
+
+def stability_problem(params: VehicleParams) -> str | None:
+    """Why ``params.gains`` do not keep every loop stable with ``MIN_*`` margins, or None."""
+    for loop, m in loop_margins(params).items():
+        if not (m.gain_margin_db >= MIN_GAIN_MARGIN_DB and m.phase_margin_deg >= MIN_PHASE_MARGIN_DEG):
+            return (f"the {loop} loop would keep {m.gain_margin_db:.1f} dB / {m.phase_margin_deg:.0f} deg "
+                    f"of margin (needs {MIN_GAIN_MARGIN_DB:g} dB / {MIN_PHASE_MARGIN_DEG:g} deg)")
+    return None
+
+
+def stable_range(attr: str, params: VehicleParams | None = None, span: float = 100.0,
+                 bisections: int = 12) -> tuple[float, float]:
+    """The interval of one gain, the others as in ``params``, in which ``stability_problem`` finds
+    nothing: outward from the default by factors of 1.25 until it fails (or ``span`` times the
+    default), then bisected on a log scale."""
+    p = params if params is not None else VehicleParams()
+    default = getattr(p.gains, attr)
+
+    def ok(value: float) -> bool:
+        return stability_problem(p.with_gains(replace(p.gains, **{attr: value}))) is None
+
+    bounds = []
+    for direction in (-1.0, 1.0):
+        inside, factor = default, 1.25
+        while factor <= span and ok(default * factor ** direction):
+            inside, factor = default * factor ** direction, factor * 1.25
+        if factor > span:
+            bounds.append(inside)
+            continue
+        outside = default * factor ** direction
+        for _ in range(bisections):
+            mid = math.sqrt(inside * outside)
+            inside, outside = (mid, outside) if ok(mid) else (inside, mid)
+        bounds.append(inside)
+    return bounds[0], bounds[1]
+
+
 def main() -> None:
     p = VehicleParams()
     t = derive_gains(p)
@@ -225,6 +266,10 @@ def main() -> None:
     for name, m in loop_margins(p.with_gains(t.gains)).items():
         print(f"  {name:9s} GM = {m.gain_margin_db:5.1f} dB  PM = {m.phase_margin_deg:5.1f} deg  "
               f"crossover = {m.crossover_hz:.3f} Hz")
+    print(f"ranges keeping {MIN_GAIN_MARGIN_DB:g} dB / {MIN_PHASE_MARGIN_DEG:g} deg in every loop (others at default):")
+    for attr in TUNABLE:
+        lo, hi = stable_range(attr, p)
+        print(f"  {attr:14s} [{lo:.4g}, {hi:.4g}]")
 
 
 if __name__ == "__main__":
