@@ -8,9 +8,14 @@ one is mastered, stop early when the last one is, checkpoint, and export the act
 Logs go to ``<out>/metrics.csv`` and TensorBoard (``<out>/tb``) under namespaced keys
 (``charts/``, ``loss/``, ``eval/``); ``<out>/checkpoint.pt`` (+ ``replay.npz``) resumes a run;
 ``<out>/curve.png`` is the training curve. The actor is exported as ``<out>/best.npz`` whenever
-an evaluation of the target scenarios beats the best so far (its worst success rate, as
+an evaluation of the validation swarms beats the best so far (its worst success rate, as
 stable-baselines3's EvalCallback keeps its best model), as ``<out>/last.npz`` at the end, and
-``<out>/policy.npz`` is the best one (the last one when the targets were never flown).
+``<out>/policy.npz`` is the best one (the last one when the validation swarms were never flown).
+
+The splits: training flies the curriculum's episodes (seeds ``seed + 100 * stage``); checkpoints
+are picked, and training stopped, on ``VALIDATION_CASES``, random swarms from their own seed
+``VALIDATION_SEED``; ``swarm eval`` scores the test split, the paper's scenarios and random swarms
+from its own seeds, none of which training or selection ever flies.
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ import json
 import math
 import random
 import shutil
+import subprocess
+import sys
 import time
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -30,7 +37,7 @@ import numpy as np
 import torch
 
 from agents.env import STATE_LAYOUT, EnvConfig, SwarmNavigation, observation_layout, observation_vector
-from agents.evaluate import Act, Case, rollout, scenario_case
+from agents.evaluate import Act, Case, random_case, rollout
 from agents.export import OFFSET_SCALE_M, export_actor
 from agents.learners import MADDPG, CentralDDPG, LearnerConfig
 from agents.observation import Observation
@@ -67,9 +74,11 @@ PAPER_CURRICULUM = (
 stages learn and explore less. 120k transitions at most, about 17 minutes here."""
 
 
-STOP_CASES = (("training", 1.0), ("high_speed", 12.0), ("triangle_6", 4.0), ("line_10", 4.0), ("swarm_50", 4.0))
-"""Bundled scenarios (and speeds) that must reach ``stop_at`` for an early stop: the issue's
-targets, the 3-agent paper scenarios at 1 and 12 m/s and the 6-, 10- and 50-agent formations."""
+VALIDATION_CASES = ((3, 1.0), (3, 12.0), (6, 4.0), (10, 4.0))
+"""Random swarms (agents, maximum speed m/s) that pick the checkpoint and stop training early:
+each must reach ``stop_at``. Random, not the paper's scenarios, which ``swarm eval`` scores."""
+VALIDATION_SEED = 7_000_001
+"""Their episodes' seed: no training episode and no ``swarm eval`` case uses it."""
 
 
 @dataclass(frozen=True)
@@ -165,9 +174,9 @@ class TrainConfig:
     advance_at: float = 0.9
     """A stage is mastered when its evaluation success rate reaches this."""
     stop_at: float = 0.95
-    """Early stop: the last stage's success rate, and each of ``STOP_CASES``."""
+    """Early stop: the last stage's success rate, and each of ``VALIDATION_CASES``."""
     stop_episodes: int = 16
-    """Episodes of each of ``STOP_CASES`` (evaluated once the last stage reaches ``stop_at``)."""
+    """Episodes of each of ``VALIDATION_CASES`` (flown once the last stage reaches ``stop_at``)."""
     threads: int = 1
     """torch threads. One is as fast for these small layers (6.5 against 6.8 ms per update
     here), and two runs then fit two cores: with two threads beside another busy process an
@@ -365,14 +374,16 @@ class Trainer:
                "charts/noise": self._noise(), "charts/episode_return": float(np.mean(returns)) if returns else None,
                "eval/success_rate": rollout(stage_case, self._as_act(c.agents), seed)["success_rate"], **losses}
         if self.p.stage == len(self.plan) - 1 and row["eval/success_rate"] >= c.stop_at:
-            for name, speed in STOP_CASES:
-                case = scenario_case(name, speed, episodes=c.stop_episodes)
-                if c.algorithm == "maddpg" or case.env.agents == c.agents:  # one DDPG actor flies N = agents only
-                    row[f"eval/{name}_{speed:g}"] = rollout(case, self._as_act(case.env.agents))["success_rate"]
+            for agents, speed in VALIDATION_CASES:
+                case = random_case(agents, speed, episodes=c.stop_episodes)
+                if c.algorithm == "maddpg" or agents == c.agents:  # one DDPG actor flies N = agents only
+                    row[_validation_key(agents, speed)] = rollout(case, self._as_act(agents),
+                                                                  VALIDATION_SEED)["success_rate"]
         self.p.history.append(row)
         if (score := _score(row)) is not None and score > self.p.best_score and c.algorithm == "maddpg":
             self.p.best_score = score
-            export_actor(self.learner.actor, self.out / "best.npz", trained={**asdict(c), "result": row})
+            export_actor(self.learner.actor, self.out / "best.npz",
+                         trained={**asdict(c), "result": row, "provenance": provenance()})
         self.log.write(self.p.history)
         self.bar.set_postfix(stage=self.p.stage, success=f"{row['eval/success_rate']:.2f}")
 
@@ -393,7 +404,7 @@ class Trainer:
         used = self.p.transitions - self.p.stage_start
         mastered = row["eval/success_rate"] >= (self.c.stop_at if last else self.c.advance_at)
         if last:
-            scenarios = [v for k, v in row.items() if k.startswith("eval/") and k != "eval/success_rate"]
+            scenarios = [v for k, v in row.items() if k.startswith("val/")]
             if mastered and scenarios and all(v >= self.c.stop_at for v in scenarios):
                 self.p.done = True
             elif used >= self.stage.max_env_steps:
@@ -435,17 +446,38 @@ class Trainer:
         path = self.out / "policy.npz"
         if self.c.algorithm == "maddpg":
             export_actor(self.learner.actor, self.out / "last.npz",
-                         trained={**asdict(self.c), "result": self.p.history[-1]})
+                         trained={**asdict(self.c), "result": self.p.history[-1], "provenance": provenance()})
             shutil.copyfile(self.out / ("best.npz" if (self.out / "best.npz").exists() else "last.npz"), path)
         return path
 
 
+def _validation_key(agents: int, speed: float) -> str:
+    return f"val/random_{agents}_{speed:g}"
+
+
 def _score(row: dict) -> float | None:
-    """An evaluation's worst success rate over the last stage and ``STOP_CASES``; None when
-    the cases were not flown (the last stage was not mastered)."""
-    keys = [f"eval/{name}_{speed:g}" for name, speed in STOP_CASES]
-    flown = [row[k] for k in keys if k in row]
+    """An evaluation's worst success rate over the last stage and ``VALIDATION_CASES``; None
+    when they were not flown (the last stage was not mastered)."""
+    flown = [v for k, v in row.items() if k.startswith("val/")]
     return min([row["eval/success_rate"]] + flown) if flown else None
+
+
+def provenance() -> dict:
+    """How this actor was made, for its spec: the command line, the software version and, in a
+    git checkout, the commit (with ``+changes`` when the tree differs from it)."""
+    from harness import __version__
+
+    out = {"command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), "software_version": __version__}
+    root = Path(__file__).resolve().parents[1]
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                                timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+        out["git_commit"] = commit + ("+changes" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return out
 
 
 FRAME_FIELDS = {"obs": "obs", "next_obs": "obs", "state": "state", "next_state": "state", "action": "action"}

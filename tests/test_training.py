@@ -29,7 +29,7 @@ from agents.observation import observe
 from agents.policy import ActorPolicy, load_policy
 from agents.replay import NStep
 from agents.symmetry import D4, Frames, vector_layout
-from agents.train import STOP_CASES, Stage, TrainConfig, Trainer
+from agents.train import VALIDATION_CASES, VALIDATION_SEED, Stage, TrainConfig, Trainer
 from harness.errors import ConfigError
 
 OBS = observation_size(2)
@@ -324,14 +324,29 @@ def test_the_goal_bonus_makes_completing_worth_at_least_waiting_in_the_goal(tmp_
     np.testing.assert_allclose(paid("on_entry"), [r_goal, 0.0, -r_goal, 0.0])
 
 
-def test_the_early_stop_flies_the_issue_s_target_scenarios(tmp_path):
+def test_checkpoints_are_picked_on_validation_swarms_not_on_the_scored_cases(tmp_path):
+    """Selection and the early stop fly VALIDATION_CASES (random swarms from their own seed); none
+    of the paper's scenarios, which swarm eval scores, and no seed swarm eval uses."""
+    import inspect
+
+    from agents.evaluate import evaluate, standard_cases
+
     config = tiny_config(tmp_path, curriculum=False, stop_at=0.0, stop_episodes=1)
     trainer = Trainer(config, progress_bar=False)
     trainer.run()
     assert trainer.p.done and len(trainer.p.history) == 1  # stop_at 0: done at the first evaluation
-    assert {f"eval/{name}_{speed:g}" for name, speed in STOP_CASES} <= set(trainer.p.history[0])
+    flown = {k for k in trainer.p.history[0] if k.startswith(("val/", "eval/"))}
+    assert flown == {"eval/success_rate"} | {f"val/random_{n}_{v:g}" for n, v in VALIDATION_CASES}
+    eval_seed = inspect.signature(evaluate).parameters["seed"].default  # swarm eval's test split
+    training_seeds = {config.seed + 100 * stage for stage in range(len(config.stages))}
+    assert VALIDATION_SEED != eval_seed and VALIDATION_SEED not in training_seeds
+    assert not VALIDATION_SEED - 10_000 <= trainer.p.transitions  # nor a stage evaluation's 10_000 + transitions
+    # the same kinds of swarm are rows of swarm eval too, flown there from other episodes
+    assert not {f"random N={n} @{v:g} m/s" for n, v in VALIDATION_CASES} - {c.name for c in standard_cases(1)}
     out = tmp_path / "tiny"
     assert (out / "policy.npz").read_bytes() == (out / "best.npz").read_bytes()  # the evaluated actor ships
+    spec = json.loads(str(np.load(out / "policy.npz")["spec"]))["trained"]
+    assert spec["provenance"]["software_version"] and spec["result"]["val/random_3_1"] >= 0.0
 
 
 @pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "agents" / "configs").glob("*.toml")),
