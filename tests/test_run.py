@@ -241,7 +241,7 @@ def test_agents_fly_an_exported_actor_file_and_the_recording_carries_it(tmp_path
     torch.manual_seed(0)
     policy = tmp_path / "actor.npz"
     export_actor(Actor(observation_size(2)), policy)
-    text = QUICK.read_text().replace('policy = "builtin:pace"', f'policy = "{policy}"')
+    text = QUICK.read_text().replace('policy = "bundled:navigation"', f'policy = "{policy}"')
     text = text.replace("duration_s = 60.0", "duration_s = 15.0")
     scenario = tmp_path / "actor3.toml"
     scenario.write_text(text)
