@@ -96,10 +96,9 @@ def _cos_kernel(r: float) -> float:
     return 1.0 + z * _horner(_COS, z)
 
 
-def _sin(x: float) -> float:
-    if not math.isfinite(x):
-        return math.nan
-    r, quadrant = _reduce_quadrant(x)
+def _sin_in_quadrant(r: float, quadrant: int) -> float:
+    """``sin(r + quadrant pi/2)`` for ``|r| <= pi/4``."""
+    quadrant %= 4
     if quadrant == 0:
         return _sin_kernel(r)
     if quadrant == 1:
@@ -109,17 +108,19 @@ def _sin(x: float) -> float:
     return -_cos_kernel(r)
 
 
-def _cos(x: float) -> float:
+def _sin(x: float) -> float:
     if not math.isfinite(x):
         return math.nan
     r, quadrant = _reduce_quadrant(x)
-    if quadrant == 0:
-        return _cos_kernel(r)
-    if quadrant == 1:
-        return -_sin_kernel(r)
-    if quadrant == 2:
-        return -_cos_kernel(r)
-    return _sin_kernel(r)
+    return _sin_in_quadrant(r, quadrant)
+
+
+def _cos(x: float) -> float:
+    """``sin`` one quadrant on: the same kernels, so cos and sin agree exactly where they should."""
+    if not math.isfinite(x):
+        return math.nan
+    r, quadrant = _reduce_quadrant(x)
+    return _sin_in_quadrant(r, quadrant + 1)
 
 
 def _exp(x: float) -> float:
@@ -221,7 +222,7 @@ def _compiled() -> dict[str, Callable[..., float]]:
     """Every function of this module compiled with numba, in a namespace of its own where the
     helpers each calls are the compiled helpers (the plain ones above stay plain Python)."""
     namespace = dict(globals())
-    helpers = (_horner, _reduce_quadrant, _sin_kernel, _cos_kernel, *REFERENCE.values())
+    helpers = (_horner, _reduce_quadrant, _sin_kernel, _cos_kernel, _sin_in_quadrant, *REFERENCE.values())
     for f in helpers:
         namespace[f.__name__] = numba.njit(types.FunctionType(f.__code__, namespace, f.__name__))
     return {name: namespace[f.__name__] for name, f in REFERENCE.items()}
