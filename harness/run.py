@@ -303,7 +303,7 @@ class SwarmRun:
         pos = np.array([tick.truths[i]["position"] for i in ids])
         vel = np.array([tick.truths[i]["velocity"] for i in ids])
         airborne = np.array([not tick.truths[i]["on_ground"] for i in ids])
-        self.refused = [(tick.truths[i].get("refused_datagrams", 0), tick.truths[i].get("refused_frames", 0))
+        self.refused = [(tick.truths[i]["refused_datagrams"], tick.truths[i]["refused_frames"])
                         for i in ids]
         flying = np.array([tick.states[i]["phase"] == "flying" for i in ids])
         command = np.array([tick.states[i]["command"] for i in ids])

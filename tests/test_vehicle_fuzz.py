@@ -181,7 +181,7 @@ def _messages(draw) -> list[bytes]:
 
 
 @pytest.mark.parametrize("persona", ["px4", "ardupilot"])
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(frames=_messages())
 def test_any_intake_leaves_the_vehicle_alive_answering_and_sane(persona, frames):
     sim = PackingSim(persona)
@@ -200,3 +200,52 @@ def test_any_intake_leaves_the_vehicle_alive_answering_and_sane(persona, frames)
         assert not sim.vehicle.handler_errors, sim.vehicle.handler_errors
     finally:
         sim.close()
+
+
+def _cases(gcs) -> list[bytes]:
+    """The six cases fuzzing found, as the datagrams that did it (case 4 as one 64 KB datagram)."""
+    mav = gcs.mav
+    attitude, heartbeat = M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_HEARTBEAT
+    cmd = mav.command_long_encode
+    request = mav.param_request_list_encode(1, 1).pack(mav)
+    return [cmd(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, attitude, 3e9, 0, 0, 0, 0, 0).pack(mav),
+            cmd(1, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0, attitude, 0, 0, 0, 0, 0, 0).pack(mav),
+            mav.param_set_encode(1, 1, b"SIM_TILT_D", 0.0, 9).pack(mav),
+            mav.param_set_encode(1, 1, b"SIM_TILT_P", 3.0, 9).pack(mav),
+            mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0b100111000111, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1e30,
+                                                     0).pack(mav),
+            request * (65000 // len(request)),
+            cmd(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, heartbeat, -1, 0, 0, 0, 0, 0).pack(mav),
+            cmd(1, 1, M.MAV_CMD_DO_REPOSITION, 0, -1, 0, 0, math.nan, math.nan, math.nan, 3.4e38).pack(mav)]
+
+
+def _answers(gcs, proc) -> None:
+    """Alive, heartbeating and answering a command, over its real socket."""
+    assert proc.poll() is None, "the vehicle process died"
+    gcs.wait("HEARTBEAT", timeout=3.0)
+    assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout=5.0, attempts=5) \
+        == M.MAV_RESULT_ACCEPTED
+    position = gcs.wait("LOCAL_POSITION_NED", timeout=3.0)
+    assert all(math.isfinite(v) and abs(v) < 1e4 for v in (position.x, position.y, position.z, position.vx,
+                                                            position.vy, position.vz))
+
+
+@pytest.mark.parametrize("persona", ["px4", "ardupilot"])
+def test_the_vehicle_process_survives_the_fuzzing_cases_and_random_datagrams(persona):
+    """The process itself, over UDP: the six cases, then a hypothesis-driven stream of random and
+    corrupted datagrams; after each batch it still lives, heartbeats, answers and stays sane."""
+    from harness.gcs import vehicle_process
+
+    with vehicle_process("--persona", persona) as (proc, gcs):
+        for data in _cases(gcs):
+            gcs.send_raw(data)
+        _answers(gcs, proc)
+
+        @settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
+        @given(frames=_messages())
+        def spray(frames):
+            gcs.send_raw(b"".join(frames))
+            assert proc.poll() is None
+
+        spray()
+        _answers(gcs, proc)
