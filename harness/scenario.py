@@ -353,7 +353,7 @@ class _Checker:
     def separated(self, points: list[Point], what: str) -> None:
         for i in range(len(points)):
             for j in range(i + 1, len(points)):
-                if math.dist(points[i], points[j]) < MIN_SEPARATION_M:
+                if portable.hypot(points[i][0] - points[j][0], points[i][1] - points[j][1]) < MIN_SEPARATION_M:
                     self.fail(f"vehicles[{j}].{what}", f"within {MIN_SEPARATION_M:g} m of vehicles[{i}].{what}")
                     return
 
