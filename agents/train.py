@@ -226,6 +226,8 @@ class Trainer:
         self.c = config
         self.out = Path(config.out_dir) / config.name
         self.out.mkdir(parents=True, exist_ok=True)
+        self.provenance = provenance()
+        """The command and the code this run (or this resumption of it) started with."""
         torch.set_num_threads(config.threads)
         _seed_everything(config.seed)
         self.plan = config.stage_plan()
@@ -383,7 +385,7 @@ class Trainer:
         if (score := _score(row)) is not None and score > self.p.best_score and c.algorithm == "maddpg":
             self.p.best_score = score
             export_actor(self.learner.actor, self.out / "best.npz",
-                         trained={**asdict(c), "result": row, "provenance": provenance()})
+                         trained={**asdict(c), "result": row, "provenance": self.provenance})
         self.log.write(self.p.history)
         self.bar.set_postfix(stage=self.p.stage, success=f"{row['eval/success_rate']:.2f}")
 
@@ -446,7 +448,7 @@ class Trainer:
         path = self.out / "policy.npz"
         if self.c.algorithm == "maddpg":
             export_actor(self.learner.actor, self.out / "last.npz",
-                         trained={**asdict(self.c), "result": self.p.history[-1], "provenance": provenance()})
+                         trained={**asdict(self.c), "result": self.p.history[-1], "provenance": self.provenance})
             shutil.copyfile(self.out / ("best.npz" if (self.out / "best.npz").exists() else "last.npz"), path)
         return path
 
@@ -463,8 +465,8 @@ def _score(row: dict) -> float | None:
 
 
 def provenance() -> dict:
-    """How this actor was made, for its spec: the command line, the software version and, in a
-    git checkout, the commit (with ``+changes`` when the tree differs from it)."""
+    """How a run is made, for its actors' specs: the command line, the software version and, in
+    a git checkout, the commit (with ``+changes`` when tracked files differ from it)."""
     from harness import __version__
 
     out = {"command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), "software_version": __version__}
