@@ -164,6 +164,9 @@ def test_reposition_goes_to_a_global_point(px4: SimVehicle) -> None:
     assert px4.last("COMMAND_ACK").result == M.MAV_RESULT_ACCEPTED
     px4.run(20.0)
     np.testing.assert_allclose(px4.ap.position, [20.0, 10.0, -5.0], atol=0.1)
+    px4.deliver(px4.client.command_int_encode(1, 1, M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0,
+                                              math.nan, 5, 5, -5.0))
+    assert px4.last("COMMAND_ACK").result == M.MAV_RESULT_UNSUPPORTED  # a local frame is not a reposition's
 
 
 # ------------------------------------------------------------------------- PX4 offboard

@@ -21,6 +21,9 @@ Params = tuple[float, float, float, float, float, float, float]
 FORCE_MAGIC = 21196
 MAX_INTERVAL_US = 100_000_000
 """SET_MESSAGE_INTERVAL: the longest interval accepted (100 s); MESSAGE_INTERVAL's int32 holds it."""
+GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                 M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+"""COMMAND_INT frames DO_REPOSITION takes (latitude and longitude in 1e-7 degrees), as PX4's."""
 MAX_ALTITUDE_M = 1000.0
 """DO_REPOSITION: the highest target accepted, m above home."""
 MAX_REPOSITION_M = 10_000.0
@@ -101,6 +104,9 @@ class CommandHandler:
         return self.v.autopilot.set_mode(mode)[0]
 
     def _reposition(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
+        if frame is not None and frame not in GLOBAL_FRAMES:
+            self.v.warn(f"DO_REPOSITION: frame {frame} unsupported (global frames only)")
+            return UNSUPPORTED
         ap, home = self.v.autopilot, self.v.config.home
         here = ap.position
         lat_here, lon_here, alt_here = home.to_global(*here)
