@@ -5,6 +5,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from harness import __version__
 
 
@@ -34,6 +36,7 @@ def test_run_rejects_bad_options_before_starting(tmp_path) -> None:
         assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir()), bad
 
 
+@pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
 def test_demo_flies_and_lands() -> None:
     out = swarm("demo")
     assert out.returncode == 0, out.stdout + out.stderr

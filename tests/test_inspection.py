@@ -113,7 +113,7 @@ def test_mavlink_decoding_refuses_trailing_bytes():
 
 def test_json_schema_checks_types_lengths_and_required_fields():
     state = {"t_ns": 1, "id": 0, "position": [0.0, 1.0], "velocity": [0.0, 0.0], "altitude_m": 3,
-             "remaining_m": 1.5, "phase": "flying", "command": [0.0, 0.0]}
+             "remaining_m": 1.5, "phase": "flying", "command": [0.0, 0.0], "tick_ns": 1}
     assert json_problems(state, AGENT_STATE) == []
     assert json_problems({**state, "id": True}, AGENT_STATE) == ["id: bool where the schema has integer"]
     assert json_problems({**state, "command": [0.0]}, AGENT_STATE) == ["command: 1 items"]

@@ -82,6 +82,7 @@ def mavsdk_on(port: int, host: str = "127.0.0.1") -> Iterator[Mavsdk]:
         m.destroy()
 
 
+@pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
 def test_mavsdk_flies_a_vehicle() -> None:
     port = free_udp_port()
     with ExitStack() as stack:
@@ -158,6 +159,7 @@ def test_default_ports_are_found_like_px4_sitl_instance_n() -> None:
 
 
 
+@pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
 def test_mavsdk_watches_a_vehicle_of_a_real_time_swarm_run(tmp_path) -> None:
     """--realtime is what outside clients need: MAVSDK joins a vehicle of a running swarm (the
     vehicle answers every peer) and sees its agent fly it in OFFBOARD."""

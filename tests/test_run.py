@@ -124,6 +124,7 @@ def assert_same_messages(a: dict, b: dict) -> None:
         assert a[topic] == b[topic], topic
 
 
+@pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
 def test_two_runs_record_the_same_messages_also_beside_a_cpu_burner(quick, tmp_path):
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True)
                for _ in range(2)]
@@ -222,6 +223,7 @@ def test_a_harness_killed_outright_leaves_no_process_and_a_valid_recording(tmp_p
         assert make_reader(f).get_summary().statistics.message_count > 100
 
 
+@pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
 def test_a_real_time_run_succeeds(tmp_path):
     out = tmp_path / "rt.mcap"
     result = swarm_run(SCENARIOS / "realtime2.toml", out)

@@ -367,6 +367,7 @@ def test_exploration_noise_is_correlated_over_its_correlation_time(tmp_path, cor
     assert abs(lag1 - expected) < 0.05
 
 
+@pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
 def test_the_comparison_variants_and_options_train(tmp_path):
     for kw in ({"algorithm": "ddpg"}, {"credit": "difference"}, {"curriculum": False},
                {"symmetry": True, "n_step": 3}):

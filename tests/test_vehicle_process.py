@@ -113,6 +113,7 @@ def test_sigint_stops_the_process_cleanly() -> None:
         assert proc.wait(timeout=5) == 0
 
 
+@pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
 def test_ardupilot_persona_flown_the_guided_way() -> None:
     """ArduPilot's "Copter Commands in Guided Mode": GUIDED, arm, takeoff (param7 = relative
     altitude), velocity with type_mask 3527, then LAND."""
