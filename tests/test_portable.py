@@ -152,13 +152,19 @@ print(out.view(np.int64).tolist())
 """
 
 
-def test_the_compiled_flight_equals_the_same_code_run_as_plain_python():
-    """Model, gusts, noise, actor and attitude outputs, compiled and with numba switched off
-    (every compiled function then runs as the Python it is written in): the same bits."""
-    def run(disable: str) -> str:
-        env = dict(os.environ, NUMBA_DISABLE_JIT=disable)
-        done = subprocess.run([sys.executable, "-c", _FLIGHT], capture_output=True, text=True, env=env, timeout=240)
-        assert done.returncode == 0, done.stderr[-2000:]
-        return done.stdout
+def _flight(tmp_path, **env: str) -> str:
+    done = subprocess.run([sys.executable, "-c", _FLIGHT], capture_output=True, text=True, timeout=300,
+                          env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"), **env))
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout
 
-    assert run("0") == run("1")
+
+@pytest.mark.slow  # > 15 s (three fresh compilations); .ci/run runs it
+def test_the_compiled_flight_equals_the_same_code_run_as_plain_python(tmp_path):
+    """Model, gusts, noise, actor and attitude outputs, compiled for this CPU, compiled for a
+    generic x86-64 (SSE2 only: another instruction set, other vector widths), and with numba
+    switched off (every compiled function then runs as the Python it is written in): the same
+    bits. numba's own switches, set for the child processes of this test only."""
+    host = _flight(tmp_path)
+    assert host == _flight(tmp_path, NUMBA_CPU_NAME="generic")
+    assert host == _flight(tmp_path, NUMBA_DISABLE_JIT="1")
