@@ -1,7 +1,7 @@
 """Wall-clock to the success targets: ``swarm train`` with the default config and seed, on this
-machine, until its early stop (the last curriculum stage and every one of ``agents.train.STOP_CASES``
-at >= ``stop_at`` success: the paper's 3-agent scenarios at 1 and 12 m/s and the 6-, 10- and
-50-agent formations), or a finished run's ``metrics.csv`` re-read.
+machine, until its early stop (the last curriculum stage and every one of
+``agents.train.VALIDATION_CASES``, random swarms, at >= ``stop_at`` success), or a finished run's
+``metrics.csv`` re-read.
 The baseline is the issue's goal, 30 minutes; the ratio is goal / measured (above 1 is faster).
 
     python bench/bench_train.py [--out-dir DIR] [--metrics runs/train/navigation/metrics.csv]
@@ -27,10 +27,10 @@ def main() -> None:
         trainer.run()
         args.metrics = trainer.out / "metrics.csv"
     from agents.plots import read_metrics
-    from agents.train import STOP_CASES, TrainConfig
+    from agents.train import VALIDATION_CASES, TrainConfig
 
     rows = read_metrics(args.metrics)
-    keys = ["eval/success_rate"] + [f"eval/{name}_{speed:g}" for name, speed in STOP_CASES]
+    keys = ["eval/success_rate"] + [f"val/random_{n}_{speed:g}" for n, speed in VALIDATION_CASES]
     reached = [r for r in rows if all(r.get(k, 0.0) >= TrainConfig.stop_at for k in keys)]
     row = reached[0] if reached else max(rows, key=lambda r: min(r.get(k, 0.0) for k in keys))
     wall = row["charts/wall_s"]
