@@ -42,7 +42,7 @@ class Observation:
     @property
     def remaining(self) -> FloatArray:
         """(B,) own distance to target, m."""
-        return portable.hypot(self.to_target[:, 0], self.to_target[:, 1])
+        return portable.ufunc("hypot")(self.to_target[:, 0], self.to_target[:, 1])
 
 
 def observe(position: FloatArray, velocity: FloatArray, target: FloatArray, others_position: FloatArray,

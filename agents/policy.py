@@ -53,12 +53,12 @@ class PacePolicy:
         speed = np.minimum(self.max_speed * d / horizon, self.arrive_gain * d)
         direction = obs.to_target / np.maximum(d, 1e-9)[:, None]
         command = direction * speed[:, None] + self._repulsion(obs)
-        norm = portable.hypot(command[:, 0], command[:, 1])
+        norm = portable.ufunc("hypot")(command[:, 0], command[:, 1])
         return command * np.minimum(1.0, self.max_speed / np.maximum(norm, 1e-9))[:, None]
 
     def _repulsion(self, obs: Observation) -> np.ndarray:
         off = obs.neighbour_offset
-        dist = np.maximum(portable.hypot(off[..., 0], off[..., 1]), 1e-6)
+        dist = np.maximum(portable.ufunc("hypot")(off[..., 0], off[..., 1]), 1e-6)
         push = np.where(obs.neighbour_present & (dist < self.separation_m),
                         np.reshape(self.max_speed, (-1, 1)) * (self.separation_m - dist) / self.separation_m, 0.0)
         return -np.sum(off / dist[..., None] * push[..., None], axis=1)

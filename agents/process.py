@@ -138,7 +138,7 @@ class Agent:
             "position": [float(x) for x in position] if known else [0.0, 0.0],
             "velocity": [float(s.velocity[0]), float(s.velocity[1])],
             "altitude_m": float(-s.position[2]),
-            "remaining_m": float(portable.hypot(*(self.target - position))) if known else 0.0,
+            "remaining_m": portable.hypot(*map(float, self.target - position)) if known else 0.0,
             "phase": self.companion.phase.value,
             "command": [float(x) for x in self.companion.command_ne],
             "tick_ns": tick_ns,

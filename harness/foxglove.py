@@ -98,7 +98,7 @@ def scene(t_ns: int, vehicles: list[int], targets: dict[int, list[float]], goal_
 def velocities(t_ns: int, truths: dict[int, dict], commands: dict[int, list[float]]) -> dict:
     """Actual and (where the agent's state is there) commanded velocity of every vehicle."""
     def axes(north: float, east: float) -> dict:
-        return {"north": north, "east": east, "speed": float(portable.hypot(north, east))}
+        return {"north": north, "east": east, "speed": portable.hypot(north, east)}
 
     out = []
     for i in sorted(truths):
@@ -116,6 +116,6 @@ def _pose(x: float, y: float, z: float) -> dict:
 def _quaternion_enu(roll: float, pitch: float, yaw: float) -> dict:
     """Body attitude from NED roll/pitch/yaw (FRD body) to ENU (FLU body), as a quaternion."""
     r, p, y = roll / 2, -pitch / 2, (math.pi / 2 - yaw) / 2
-    cr, sr, cp, sp, cy, sy = (float(f(a)) for a in (r, p, y) for f in (portable.cos, portable.sin))
+    cr, sr, cp, sp, cy, sy = (f(a) for a in (r, p, y) for f in (portable.cos, portable.sin))
     return {"w": cr * cp * cy + sr * sp * sy, "x": sr * cp * cy - cr * sp * sy,
             "y": cr * sp * cy + sr * cp * sy, "z": cr * cp * sy - sr * sp * cy}

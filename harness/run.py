@@ -374,7 +374,7 @@ def medium(states: dict[int, dict], n: int, range_m: float, most: int) -> list[l
     if not heard:
         return out
     pos = np.array([states[i]["position"] for i in heard])
-    d = portable.hypot(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
+    d = portable.ufunc("hypot")(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
     np.fill_diagonal(d, np.inf)
     order = np.argsort(d, axis=1, kind="stable")[:, :most]
     for a, i in enumerate(heard):

@@ -417,11 +417,11 @@ def formation(kind: str, count: int, center: Point, spacing: float, radius: floa
     """
     if kind == "circle":
         angles = [2 * portable.PI * i / count for i in range(count)]
-        return [(center[0] + radius * float(portable.cos(a)), center[1] + radius * float(portable.sin(a)))
+        return [(center[0] + radius * portable.cos(a), center[1] + radius * portable.sin(a))
                 for a in angles]
     if kind == "line":
         offsets = [(i - (count - 1) / 2) * spacing for i in range(count)]
-        c, s = float(portable.cos(heading)), float(portable.sin(heading))
+        c, s = portable.cos(heading), portable.sin(heading)
         return [(center[0] + o * c, center[1] + o * s) for o in offsets]
     cols = math.ceil(math.sqrt(count))
     rows = math.ceil(count / cols)

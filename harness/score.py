@@ -74,7 +74,7 @@ class Score:
         self.ticks += 1
         if self.mission_start_ns is None and flying.all():
             self.mission_start_ns = t_ns
-        distance = portable.hypot(*(position[:, :2] - target).T)
+        distance = portable.ufunc("hypot")(*(position[:, :2] - target).T)
         in_goal = distance <= self.goal_radius_m
         started = self.mission_start_ns is not None
         for i, v in enumerate(self._vehicles):
@@ -101,9 +101,9 @@ class Score:
         self._colliding = close
 
     def _motion(self, position: np.ndarray, velocity: np.ndarray, command: np.ndarray, flying: np.ndarray) -> None:
-        speed = portable.hypot(velocity[:, 0], velocity[:, 1])
+        speed = portable.ufunc("hypot")(velocity[:, 0], velocity[:, 1])
         step = None if self._last_position is None else _norm3(position - self._last_position)
-        change = None if self._last_command is None else portable.hypot(*(command - self._last_command).T)
+        change = None if self._last_command is None else portable.ufunc("hypot")(*(command - self._last_command).T)
         for i, v in enumerate(self._vehicles):
             v.max_speed = max(v.max_speed, float(speed[i]))
             if step is not None:

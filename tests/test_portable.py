@@ -38,10 +38,11 @@ def _bits(a) -> np.ndarray:
 def test_each_compiled_function_is_its_plain_python_definition(name):
     x = _inputs(name)
     reference = np.array([portable.REFERENCE[name](float(v)) for v in x])
-    ufunc = getattr(portable, name)
+    ufunc = portable.ufunc(name)
     with np.errstate(invalid="ignore"):  # sin(inf) is NaN and says so, as numpy's does
         assert np.array_equal(_bits(ufunc(x)), _bits(reference))
     assert np.array_equal(_bits([ufunc(float(v)) for v in x[:200]]), _bits(reference[:200]))
+    assert getattr(portable, name) is portable.REFERENCE[name]  # the scalar API is the definition
     jit = getattr(portable, f"jit_{name}", None)
     if jit is not None:
         assert np.array_equal(_bits([jit(float(v)) for v in x[:500]]), _bits(reference[:500]))
@@ -52,7 +53,7 @@ def test_two_argument_functions_are_their_definitions(name):
     y, x = RNG.normal(0, 10, 3000), RNG.normal(0, 10, 3000)
     y[:8], x[:8] = [0.0, -0.0, 0.0, -0.0, 1.0, -1.0, math.inf, math.nan], [0.0, 0.0, -0.0, -0.0, 0.0, -0.0, 1.0, 1.0]
     reference = np.array([portable.REFERENCE[name](float(a), float(b)) for a, b in zip(y, x)])
-    assert np.array_equal(_bits(getattr(portable, name)(y, x)), _bits(reference))
+    assert np.array_equal(_bits(portable.ufunc(name)(y, x)), _bits(reference))
 
 
 ULPS = {"sin": 2, "cos": 2, "exp": 2, "expm1": 3, "tanh": 4, "log": 2, "atan": 3}
@@ -65,7 +66,7 @@ def test_accuracy_within_a_few_units_in_the_last_place(name):
     if name == "log":
         x = x[x > 0]
     exact = np.array([getattr(math, name)(float(v)) for v in x])
-    got = getattr(portable, name)(x)
+    got = portable.ufunc(name)(x)
     ulp = np.abs(got - exact) / np.spacing(np.maximum(np.abs(exact), 2.2e-308))
     assert ulp.max() <= ULPS[name], f"{name}: {ulp.max()} ulp at x = {x[np.argmax(ulp)]!r}"
 
@@ -74,9 +75,9 @@ def test_atan2_quadrants_and_signed_zeros_follow_c():
     cases = [(0.0, 0.0), (-0.0, 0.0), (0.0, -0.0), (-0.0, -0.0), (1.0, 0.0), (-1.0, -0.0), (0.0, -1.0),
              (-0.0, -1.0), (1.0, -1.0), (-1.0, -1.0), (math.inf, math.inf), (-math.inf, -math.inf), (3.0, 4.0)]
     for y, x in cases:
-        got, want = float(portable.atan2(y, x)), math.atan2(y, x)
+        got, want = portable.atan2(y, x), math.atan2(y, x)
         assert got == pytest.approx(want, rel=1e-15, abs=0) and math.copysign(1, got) == math.copysign(1, want)
-    ulp = max(abs(float(portable.atan2(y, x)) - math.atan2(y, x)) / math.ulp(abs(math.atan2(y, x)))
+    ulp = max(abs(portable.atan2(float(y), float(x)) - math.atan2(y, x)) / math.ulp(abs(math.atan2(y, x)))
               for y, x in zip(RNG.normal(0, 5, 2000), RNG.normal(0, 5, 2000)))
     assert ulp <= 4
     assert portable.asin(0.5) == pytest.approx(math.asin(0.5), rel=1e-15)
@@ -86,8 +87,8 @@ def test_atan2_quadrants_and_signed_zeros_follow_c():
 def test_the_transcendentals_make_no_floating_point_warnings():
     with np.errstate(all="raise"):
         for name in ("sin", "cos", "exp", "tanh", "atan", "log"):
-            getattr(portable, name)(np.array([0.0, -0.0, 1.0, 3.0, 25.0]))
-        portable.atan2(np.zeros(4), np.array([0.0, -0.0, 1.0, -1.0]))
+            portable.ufunc(name)(np.array([0.0, -0.0, 1.0, 3.0, 25.0]))
+        portable.ufunc("atan2")(np.zeros(4), np.array([0.0, -0.0, 1.0, -1.0]))
 
 
 def _box_muller_reference(rng: np.random.Generator, count: int) -> list[float]:

@@ -362,7 +362,7 @@ class Autopilot:
     def _rtl(self) -> Reference:
         pos = self.position
         above = pos[2] <= self._hold_target[2] + 0.5
-        home_xy = portable.hypot(pos[0], pos[1]) < 0.5
+        home_xy = portable.hypot(float(pos[0]), float(pos[1])) < 0.5
         if home_xy:
             self._hold_target[:2] = 0.0
             ref = self._hold_xy(self.settings.land_speed)
@@ -392,7 +392,7 @@ class Autopilot:
 def setpoint_to_ned(frame: int, position: np.ndarray | None, velocity: np.ndarray | None,
                     here: np.ndarray, yaw: float) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Express a setpoint given in ``frame`` in the local NED frame."""
-    c, s = float(portable.cos(yaw)), float(portable.sin(yaw))
+    c, s = portable.cos(float(yaw)), portable.sin(float(yaw))
 
     def rotate(v: np.ndarray) -> np.ndarray:
         return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])

@@ -32,13 +32,13 @@ class Home:
         """Local NED (m) -> (lat deg, lon deg, alt m AMSL)."""
         from vehicles.portable import asin, atan2, cos, hypot, sin
         lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
-        x, y = north / EARTH_RADIUS_M, east / EARTH_RADIUS_M
-        c = float(hypot(x, y))
+        x, y = float(north) / EARTH_RADIUS_M, float(east) / EARTH_RADIUS_M
+        c = hypot(x, y)
         if c < 1e-15:
             return self.lat_deg, self.lon_deg, self.alt_m - down
-        sin_c, cos_c, sin_lat0, cos_lat0 = float(sin(c)), float(cos(c)), float(sin(lat0)), float(cos(lat0))
+        sin_c, cos_c, sin_lat0, cos_lat0 = sin(c), cos(c), sin(lat0), cos(lat0)
         lat = asin(cos_c * sin_lat0 + x * sin_c * cos_lat0 / c)
-        lon = lon0 + float(atan2(y * sin_c, c * cos_lat0 * cos_c - x * sin_lat0 * sin_c))
+        lon = lon0 + atan2(y * sin_c, c * cos_lat0 * cos_c - x * sin_lat0 * sin_c)
         return math.degrees(lat), math.degrees(lon), self.alt_m - down
 
     def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
@@ -46,11 +46,11 @@ class Home:
         from vehicles.portable import acos, cos, sin
         lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
         lat, lon = math.radians(lat_deg), math.radians(lon_deg)
-        s0, c0, s1, c1 = float(sin(lat0)), float(cos(lat0)), float(sin(lat)), float(cos(lat))
-        cos_dlon, sin_dlon = float(cos(lon - lon0)), float(sin(lon - lon0))
+        s0, c0, s1, c1 = sin(lat0), cos(lat0), sin(lat), cos(lat)
+        cos_dlon, sin_dlon = cos(lon - lon0), sin(lon - lon0)
         cos_d = max(-1.0, min(1.0, s0 * s1 + c0 * c1 * cos_dlon))
         c = acos(cos_d)
-        k = c / float(sin(c)) if c > 1e-15 else 1.0
+        k = c / sin(c) if c > 1e-15 else 1.0
         north = k * (c0 * s1 - s0 * c1 * cos_dlon)
         east = k * c1 * sin_dlon
         return north * EARTH_RADIUS_M, east * EARTH_RADIUS_M, self.alt_m - alt_m

@@ -126,7 +126,7 @@ class Multirotor:
         """Apply the speed and climb/descent limits to (*batch, 3) NED velocity references."""
         lim = self.params.limits
         v = np.array(velocity_ref, dtype=np.float64)
-        speed = portable.hypot(v[..., NORTH], v[..., EAST])
+        speed = portable.ufunc("hypot")(v[..., NORTH], v[..., EAST])
         if speed.max() > lim.max_speed:
             v[..., :2] *= np.minimum(1.0, lim.max_speed / np.maximum(speed, 1e-12))[..., None]
         v[..., 2] = np.minimum(np.maximum(v[..., 2], -lim.max_climb), lim.max_descent)
@@ -188,7 +188,7 @@ class Multirotor:
         """(steps, V, 6) the wind of each internal step: the mean wind plus the gusts (a
         first-order Gauss-Markov process per axis, advanced once per step)."""
         d, h = self.params.disturbances, self.params.dt
-        decay = float(portable.exp(-h / d.gust_tc_s)) if d.gust_std > 0 else 0.0
+        decay = portable.exp(-h / d.gust_tc_s) if d.gust_std > 0 else 0.0
         kick = d.gust_std * np.sqrt(1.0 - decay * decay)
         rows = np.empty((steps,) + self.batch + (Ch.COUNT,))
         for s in range(steps):
@@ -244,7 +244,7 @@ class Multirotor:
 
     def _to_body(self, tilt_ne: FloatArray, third: FloatArray) -> FloatArray:
         yaw = self.yaw
-        c, s = portable.cos(yaw), portable.sin(yaw)
+        c, s = portable.ufunc("cos")(yaw), portable.ufunc("sin")(yaw)
         out = np.empty(self.batch + (3,))
         out[..., 0] = -s * tilt_ne[..., NORTH] + c * tilt_ne[..., EAST]
         out[..., 1] = -(c * tilt_ne[..., NORTH] + s * tilt_ne[..., EAST])

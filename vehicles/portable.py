@@ -11,12 +11,12 @@ form, then an exact scaling (``ldexp``, ``frexp``).
 
 Every function exists twice from one definition:
 
-- compiled with numba, as a ufunc under its own name (``sin``, ``atan2``, ...) to call on floats
-  or arrays from Python, and as a scalar function (``jit_sin``, ...) for other compiled code.
+- as the plain-Python function under its own name (``sin``, ``atan2``, ...), for scalars in
+  Python code; it is also the reference (``REFERENCE``) that the tests hold the compiled one to,
+  bit for bit, on any machine;
+- compiled with numba: ``ufunc("sin")`` for arrays, ``jit_sin`` for other compiled code.
   Compiled without ``fastmath``, LLVM may neither reassociate nor fuse a multiply and an add
-  into an FMA, so it computes what the Python text says;
-- as the plain-Python function it was compiled from (``REFERENCE["sin"]``), which the tests run
-  against the compiled one, bit for bit, on any machine.
+  into an FMA, so it computes what the Python text says.
 
 Accuracy (``tests/test_portable.py`` measures it against ``math``): within 2 units in the last
 place for ``|x| < 2**19`` in ``sin``/``cos`` (beyond, the reduction loses bits, still the same
@@ -28,15 +28,13 @@ of the distances flown here neither overflow nor underflow.
 
 from __future__ import annotations
 
+import functools
 import math
 import types
 from collections.abc import Callable
 
 import numba
 import numpy as np
-
-_SIGNATURE_1 = ["float64(float64)"]
-_SIGNATURE_2 = ["float64(float64, float64)"]
 
 PI = 3.141592653589793
 HALF_PI = 1.5707963267948966
@@ -219,13 +217,28 @@ REFERENCE: dict[str, Callable[..., float]] = {
 
 
 def _compiled() -> dict[str, Callable[..., float]]:
-    """Every function of this module compiled with numba, in a namespace of its own where the
-    helpers each calls are the compiled helpers (the plain ones above stay plain Python)."""
+    """Every function above compiled with numba (lazily: at its first call, or inside the
+    compiled code that calls it), in a namespace of its own where the helpers each calls are the
+    compiled helpers (the plain ones stay plain Python)."""
     namespace = dict(globals())
     helpers = (_horner, _reduce_quadrant, _sin_kernel, _cos_kernel, _sin_in_quadrant, *REFERENCE.values())
     for f in helpers:
         namespace[f.__name__] = numba.njit(types.FunctionType(f.__code__, namespace, f.__name__))
     return {name: namespace[f.__name__] for name, f in REFERENCE.items()}
+
+
+sin, cos, exp, expm1, tanh, log, atan, atan2, hypot = _sin, _cos, _exp, _expm1, _tanh, _log, _atan, _atan2, _hypot
+"""The definitions, in plain Python: for scalars in Python code (1-3 us a call, nothing to load)."""
+
+
+def asin(x: float) -> float:
+    """``atan2(x, sqrt((1 - x)(1 + x)))``, for |x| <= 1."""
+    return atan2(x, math.sqrt((1.0 - x) * (1.0 + x)))
+
+
+def acos(x: float) -> float:
+    """``atan2(sqrt((1 - x)(1 + x)), x)``, for |x| <= 1."""
+    return atan2(math.sqrt((1.0 - x) * (1.0 + x)), x)
 
 
 _JIT = _compiled()
@@ -234,22 +247,13 @@ jit_sin, jit_cos, jit_exp, jit_tanh, jit_log, jit_hypot = (
 """The compiled scalar functions, for other compiled code (``vehicles.kernel``, ``agents.mlp``)."""
 
 
-def _ufunc(name: str) -> np.ufunc:
-    return numba.vectorize(_SIGNATURE_2 if name in ("atan2", "hypot") else _SIGNATURE_1, cache=True)(_JIT[name])
-
-
-sin, cos, exp, expm1, tanh, log = (_ufunc(n) for n in ("sin", "cos", "exp", "expm1", "tanh", "log"))
-atan, atan2, hypot = (_ufunc(n) for n in ("atan", "atan2", "hypot"))
-"""Each a numba ufunc: floats or arrays, from Python."""
-
-def asin(x: float) -> float:
-    """``atan2(x, sqrt((1 - x)(1 + x)))``, for |x| <= 1."""
-    return float(atan2(x, math.sqrt((1.0 - x) * (1.0 + x))))
-
-
-def acos(x: float) -> float:
-    """``atan2(sqrt((1 - x)(1 + x)), x)``, for |x| <= 1."""
-    return float(atan2(math.sqrt((1.0 - x) * (1.0 + x)), x))
+@functools.cache
+def ufunc(name: str) -> np.ufunc:
+    """The compiled numba ufunc of the function ``name``, for arrays: float64 in and out (float32
+    is widened first). Built, or loaded from numba's cache, at its first request (about 50 ms), so
+    a process pays only for the ones it uses."""
+    signature = ["float64(float64, float64)"] if name in ("atan2", "hypot") else ["float64(float64)"]
+    return numba.vectorize(signature, cache=True)(_JIT[name])
 
 
 @numba.njit(cache=True)

@@ -81,9 +81,9 @@ class Schedule:
 
 
 def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    cr, sr = float(portable.cos(roll / 2)), float(portable.sin(roll / 2))
-    cp, sp = float(portable.cos(pitch / 2)), float(portable.sin(pitch / 2))
-    cy, sy = float(portable.cos(yaw / 2)), float(portable.sin(yaw / 2))
+    cr, sr = portable.cos(roll / 2), portable.sin(roll / 2)
+    cp, sp = portable.cos(pitch / 2), portable.sin(pitch / 2)
+    cy, sy = portable.cos(yaw / 2), portable.sin(yaw / 2)
     return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
@@ -211,11 +211,11 @@ class Telemetry:
         lat, lon, alt = self.home.to_global(*s["pos"])
         ready = self.ap.estimator_ready
         vel = s["vel"]
-        cog = int(round(math.degrees(portable.atan2(vel[1], vel[0])) * 100)) % 36000
+        cog = int(round(math.degrees(portable.atan2(float(vel[1]), float(vel[0]))) * 100)) % 36000
         return self.mav.gps_raw_int_encode(
             self.ap.now_ns // 1000, M.GPS_FIX_TYPE_3D_FIX if ready else M.GPS_FIX_TYPE_NO_FIX,
             int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)), 80, 120,
-            int(round(portable.hypot(vel[0], vel[1]) * 100)), cog, 12 if ready else 0)
+            int(round(portable.hypot(float(vel[0]), float(vel[1])) * 100)), cog, 12 if ready else 0)
 
     def home_position(self) -> mavlink.MAVLink_message:
         h = self.home
@@ -246,7 +246,7 @@ class Telemetry:
     def vfr_hud(self) -> mavlink.MAVLink_message:
         s = self._s
         vel = s["vel"]
-        speed = float(portable.hypot(vel[0], vel[1]))
+        speed = portable.hypot(float(vel[0]), float(vel[1]))
         heading = int(round(math.degrees(s["att"][2]))) % 360
         _, _, alt = self.home.to_global(*s["pos"])
         throttle = int(min(100, max(0, 50 * s["thrust"])))
