@@ -8,6 +8,7 @@ which works only before numpy loads.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -28,15 +29,25 @@ class Home:
         if not (-90.0 < self.lat_deg < 90.0 and -180.0 <= self.lon_deg <= 180.0 and math.isfinite(self.alt_m)):
             raise ValueError(f"invalid home {self}")
 
+    @functools.cached_property
+    def _lat0(self) -> tuple[float, float]:
+        """(sin, cos) of home's latitude: computed once."""
+        from vehicles.portable import cos, sin
+
+        lat0 = math.radians(self.lat_deg)
+        return sin(lat0), cos(lat0)
+
     def to_global(self, north: float, east: float, down: float) -> tuple[float, float, float]:
         """Local NED (m) -> (lat deg, lon deg, alt m AMSL)."""
         from vehicles.portable import asin, atan2, cos, hypot, sin
-        lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
+
+        sin_lat0, cos_lat0 = self._lat0
+        lon0 = math.radians(self.lon_deg)
         x, y = float(north) / EARTH_RADIUS_M, float(east) / EARTH_RADIUS_M
         c = hypot(x, y)
         if c < 1e-15:
             return self.lat_deg, self.lon_deg, self.alt_m - down
-        sin_c, cos_c, sin_lat0, cos_lat0 = sin(c), cos(c), sin(lat0), cos(lat0)
+        sin_c, cos_c = sin(c), cos(c)
         lat = asin(cos_c * sin_lat0 + x * sin_c * cos_lat0 / c)
         lon = lon0 + atan2(y * sin_c, c * cos_lat0 * cos_c - x * sin_lat0 * sin_c)
         return math.degrees(lat), math.degrees(lon), self.alt_m - down
@@ -44,9 +55,11 @@ class Home:
     def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
         """(lat deg, lon deg, alt m AMSL) -> local NED (m)."""
         from vehicles.portable import acos, cos, sin
-        lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
+
+        s0, c0 = self._lat0
+        lon0 = math.radians(self.lon_deg)
         lat, lon = math.radians(lat_deg), math.radians(lon_deg)
-        s0, c0, s1, c1 = sin(lat0), cos(lat0), sin(lat), cos(lat)
+        s1, c1 = sin(lat), cos(lat)
         cos_dlon, sin_dlon = cos(lon - lon0), sin(lon - lon0)
         cos_d = max(-1.0, min(1.0, s0 * s1 + c0 * c1 * cos_dlon))
         c = acos(cos_d)

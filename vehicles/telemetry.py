@@ -145,6 +145,14 @@ class Telemetry:
     def end(self) -> None:
         self._state = None
 
+    def _global(self) -> tuple[float, float, float]:
+        """The instant's position as (lat deg, lon deg, alt m AMSL), converted once for every
+        message of the instant that reports it."""
+        s = self._s
+        if "global" not in s:
+            s["global"] = self.home.to_global(*s["pos"])
+        return s["global"]
+
     @property
     def _boot_ms(self) -> int:
         return (self.ap.now_ns // 1_000_000) & 0xFFFFFFFF
@@ -186,7 +194,7 @@ class Telemetry:
     def global_position_int(self) -> mavlink.MAVLink_message:
         s = self._s
         pos, vel = s["pos"], s["vel"]
-        lat, lon, alt = self.home.to_global(*pos)
+        lat, lon, alt = self._global()
         hdg = int(round(math.degrees(s["att"][2]) * 100)) % 36000
         return self.mav.global_position_int_encode(
             self._boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
@@ -208,7 +216,7 @@ class Telemetry:
 
     def gps_raw_int(self) -> mavlink.MAVLink_message:
         s = self._s
-        lat, lon, alt = self.home.to_global(*s["pos"])
+        lat, lon, alt = self._global()
         ready = self.ap.estimator_ready
         vel = s["vel"]
         cog = int(round(math.degrees(portable.atan2(float(vel[1]), float(vel[0]))) * 100)) % 36000
@@ -248,7 +256,7 @@ class Telemetry:
         vel = s["vel"]
         speed = portable.hypot(float(vel[0]), float(vel[1]))
         heading = int(round(math.degrees(s["att"][2]))) % 360
-        _, _, alt = self.home.to_global(*s["pos"])
+        _, _, alt = self._global()
         throttle = int(min(100, max(0, 50 * s["thrust"])))
         return self.mav.vfr_hud_encode(speed, speed, heading, throttle, alt, float(-vel[2]))
 
