@@ -103,14 +103,18 @@ class Agent:
         self.companion = Companion(link.mav, config.system_id, config.origin, config.altitude_m,
                                    1.0 / config.decision_hz)
         self.target = np.zeros(2)
+        self._events_done_ns = -1
+        """The tick whose one-shot events were acted on: on the wall clock a tick is the input of
+        every decision until the next one arrives, and its events must count once."""
 
     def decide(self, now_ns: int, tick: dict | None) -> bytes:
         """One decision: take the tick's target and events, act if flying, queue the setpoint
         (``link.flush`` sends it); returns the state message to publish."""
         if tick is not None:
             self.target = np.asarray(tick["target"], dtype=float)
-            if "drop_payload" in tick["events"]:
+            if "drop_payload" in tick["events"] and tick["t_ns"] != self._events_done_ns:
                 self.companion.release_payload()
+            self._events_done_ns = int(tick["t_ns"])
         position = self.companion.position_ne()
         command = None
         if position is not None and self.companion.flying:

@@ -142,3 +142,21 @@ def test_companion_releases_the_payload():
         assert float(pair.vehicle.model.payload_kg.ravel()[0]) == 0.0
     finally:
         pair.close()
+
+
+def test_a_ticks_one_shot_event_counts_once_however_many_decisions_it_feeds():
+    """On the wall clock the newest tick is the input of every decision until the next one
+    arrives: its drop_payload must queue one release, not one per decision."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from agents.process import Agent, AgentConfig
+    from harness.process_replay import CapturedLink
+
+    agent = Agent(AgentConfig(id=0, bus="tcp/127.0.0.1:7447", policy="builtin:pace"), CapturedLink(1, 191))
+    tick = {"t_ns": 100, "tick": 1, "target": [5.0, 0.0], "events": ["drop_payload"], "neighbours": []}
+    for now in (100, 150, 200):
+        agent.decide(now, tick)
+    releases = [c for c in agent.companion._commands if c.command == mavlink.MAV_CMD_DO_GRIPPER]
+    assert len(releases) == 1
+    agent.decide(300, {**tick, "t_ns": 300})  # a new tick with the event again: a new release
+    assert sum(c.command == mavlink.MAV_CMD_DO_GRIPPER for c in agent.companion._commands) == 2
