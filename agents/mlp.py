@@ -115,9 +115,3 @@ def _layer_block(cur: np.ndarray, w: np.ndarray, b: np.ndarray, last: bool, acc:
     for r in range(ROWS):
         _finish(acc[r], b, last, cur[r])
 
-
-def warm_up() -> None:
-    """Compile (or load from numba's cache) the forward pass of 2-layer float32 networks, the
-    types every exported actor has."""
-    w = (np.zeros((2, 2), np.float32),) * 2
-    forward(np.zeros((ROWS + 1, 2)), w, (np.zeros(2, np.float32),) * 2)

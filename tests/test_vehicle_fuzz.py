@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.sim import M, SimVehicle
-from vehicles.link import clamp_fields
+from vehicles.link import pack
 
 
 class PackingSim(SimVehicle):
@@ -22,8 +22,7 @@ class PackingSim(SimVehicle):
         self._mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
 
         def send(msg: M.MAVLink_message) -> None:
-            clamp_fields(msg)
-            msg.pack(self._mav)  # raises if any field does not fit its type
+            pack(msg, self._mav)  # as the link does: raises if a field cannot be made to fit
             self.sent.append(msg)
 
         self.vehicle.link.send = send  # type: ignore[method-assign]
@@ -249,3 +248,14 @@ def test_the_vehicle_process_survives_the_fuzzing_cases_and_random_datagrams(per
 
         spray()
         _answers(gcs, proc)
+
+
+def test_a_field_outside_its_type_is_clamped_only_when_it_would_not_pack():
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    fine = mav.attitude_encode(10, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
+    assert pack(fine, mav)[1] == 0
+    wrong = mav.global_position_int_encode(1, 2**40, -2**40, 3, 4, 10**6, -10**6, math.nan, 99999)
+    frame, clamped = pack(wrong, mav)
+    parsed = M.MAVLink(None).parse_buffer(frame)[0]
+    assert clamped == 6 and (parsed.lat, parsed.lon, parsed.vx, parsed.vy, parsed.vz, parsed.hdg) == \
+        (2**31 - 1, -(2**31), 32767, -32768, 0, 65535)

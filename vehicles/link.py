@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import select
 import socket
+import struct
 import time
 from collections import OrderedDict
 from collections.abc import Callable
@@ -54,6 +55,16 @@ def clamp_fields(msg: mavlink.MAVLink_message) -> int:
             clamped += 1
             setattr(msg, name, fixed if array else fixed[0])
     return clamped
+
+
+def pack(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink) -> tuple[bytes, int]:
+    """``msg`` encoded by ``mav``, and how many of its fields had to be clamped: only a message
+    that does not pack as it is gets clamped (``clamp_fields``), so the hot path pays nothing."""
+    try:
+        return msg.pack(mav), 0
+    except struct.error:
+        clamped = clamp_fields(msg)
+        return msg.pack(mav), clamped
 
 
 def _clamp_int(v: float, lo: int, hi: int) -> int:
@@ -136,8 +147,8 @@ class MavlinkLink:
     def send(self, msg: mavlink.MAVLink_message) -> None:
         """Encode ``msg`` with the next sequence number and queue it for the target and every
         peer; ``flush`` (or a full datagram) sends it."""
-        self.stats.clamped += clamp_fields(msg)
-        frame = msg.pack(self.mav)
+        frame, clamped = pack(msg, self.mav)
+        self.stats.clamped += clamped
         self.mav.seq = (self.mav.seq + 1) % 256
         self.stats.sent += 1
         if self.tap:

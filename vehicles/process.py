@@ -142,9 +142,9 @@ class Vehicle:
         self._reference = Reference(np.zeros(3), math.nan, 0.0)
         self._warned: dict[str, int] = {}
         self.handler_errors: dict[str, int] = {}
+        """Messages whose handler raised, by type (see ``handle``)."""
         self._param_stream: int | None = None
         """The next index of a streaming PARAM_REQUEST_LIST answer; None when none streams."""
-        """Messages whose handler raised, by type (see ``handle``)."""
         self._handlers: dict[str, Callable[[mavlink.MAVLink_message], None]] = {
             "COMMAND_LONG": self._on_command_long,
             "COMMAND_INT": self._on_command_int,
