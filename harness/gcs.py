@@ -33,6 +33,7 @@ class GroundStation:
         self.mav = M.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.log: deque[mavlink.MAVLink_message] = deque(maxlen=100_000)
+        self._syncs = 0
 
     def close(self) -> None:
         self.sock.close()
@@ -77,6 +78,21 @@ class GroundStation:
                 if attempt == attempts - 1:
                     raise
         raise LinkTimeout("attempts must be >= 1")
+
+    def sync(self, timeout: float = 5.0, attempts: int = 5) -> None:
+        """Wait until the vehicle has answered everything sent before: a TIMESYNC with a fresh
+        ``ts1`` goes after it, and UDP on one host keeps order, so once its answer is here every
+        earlier answer is too (and lies in ``log``, not in the way of the next ``wait``)."""
+        for attempt in range(attempts):
+            self._syncs += 1
+            stamp = (time.monotonic_ns() << 8 | self._syncs % 256) & (2**63 - 1)
+            self.send(self.mav.timesync_encode(0, stamp))
+            try:
+                self.wait("TIMESYNC", timeout / attempts, lambda m, s=stamp: m.ts1 == s)
+                return
+            except LinkTimeout:
+                if attempt == attempts - 1:
+                    raise
 
     def set_mode_px4(self, main: int, sub: int = 0) -> int:
         return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)

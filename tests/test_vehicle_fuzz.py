@@ -222,6 +222,7 @@ def _answers(gcs, proc) -> None:
     """Alive, heartbeating and answering a command, over its real socket."""
     assert proc.poll() is None, "the vehicle process died"
     gcs.wait("HEARTBEAT", timeout=3.0)
+    gcs.sync()  # the sprayed commands' late ACKs (one may be for REQUEST_MESSAGE) are behind us
     assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout=5.0, attempts=5) \
         == M.MAV_RESULT_ACCEPTED
     position = gcs.wait("LOCAL_POSITION_NED", timeout=3.0)
@@ -247,6 +248,8 @@ def test_the_vehicle_process_survives_the_fuzzing_cases_and_random_datagrams(per
             assert proc.poll() is None
 
         spray()
+        # the last thing sprayed may be a refused REQUEST_MESSAGE whose ACK is still on its way
+        gcs.send(gcs.mav.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 65535, 0, 0, 0, 0, 0, 0))
         _answers(gcs, proc)
 
 
