@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from agents import policies
-from harness.errors import ConfigError, HarnessError
+from contracts.errors import ConfigError, HarnessError
 from vehicles.cli import _address, _home, one_blas_thread, parse_args
 from vehicles.geo import Home
 
@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
 
     args = parse_args(build_parser(), argv)
     if args.exit_with_parent:
-        from harness.supervise import exit_with_parent
+        from contracts.lifecycle import exit_with_parent
 
         exit_with_parent()
     try:

@@ -22,11 +22,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from contracts.units import NS
 from vehicles.geo import Home
 from vehicles.personas import Mode, Persona, persona_of_autopilot
 
 M = mavlink
-NS = 1_000_000_000
 COMPONENT_ID = M.MAV_COMP_ID_ONBOARD_COMPUTER
 VELOCITY_ONLY = 0b0000_1101_1100_0111
 """type_mask 3527: use vx, vy, vz; ignore position, acceleration, yaw and yaw rate."""

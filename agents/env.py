@@ -3,7 +3,7 @@
 ``SwarmNavigation`` steps E environments of N agents at once (arrays batch first: ``(E, N, ...)``)
 on one ``Multirotor`` of batch ``(E, N)``: the same implementation the vehicle processes fly.
 Each step is one decision period (0.1 s: 10 internal steps of the model). What an agent observes
-is built by ``agents.observation.observe``, the function the agent process uses, with the same
+is built by ``contracts.observation.observe``, the function the agent process uses, with the same
 timing: its own state now, its neighbours' states as they were one step earlier (what the
 harness's radio delivers in lockstep), and its action acting from now on.
 
@@ -24,11 +24,11 @@ import numba
 import numpy as np
 
 from agents.companion import climb_velocity
-from agents.observation import Observation, nearest_row, observe
 from agents.task import COLLISION_DISTANCE_M
-from vehicles import portable
+from contracts import portable
+from contracts.observation import Observation, nearest_row, observe
 from vehicles.model import Multirotor
-from vehicles.params import VehicleParams
+from vehicles.model_params import VehicleParams
 from vehicles.plant import Ch, Tilt
 
 FloatArray = np.ndarray

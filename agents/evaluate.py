@@ -1,4 +1,5 @@
-"""Evaluation in the batched environment: the paper's scenarios and random ones, as table rows.
+"""Evaluation in the batched environment: cases of the task (random swarms here; the paper's
+scenarios from ``harness.evaluation``) flown by a policy, as table rows.
 
 ``rollout`` flies E episodes of one case at once with any policy given as a function
 ``Observation -> (E*N, 2) m/s`` (what the agent process calls), so an exported actor is judged
@@ -16,15 +17,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.env import EnvConfig, SwarmNavigation
-from agents.observation import Observation
 from agents.task import succeeded
+from contracts.observation import Observation
 
 Act = Callable[[Observation, np.ndarray], np.ndarray]
 """(observation of E*N agents, (E*N,) maximum speeds) -> (E*N, 2) velocity references, m/s."""
 
-PAPER_CASES = (("training", 1.0), ("training", 12.0), ("high_speed", 12.0), ("goal_distances", 8.0),
-               ("load_dropoff", 4.0), ("triangle_6", 4.0), ("line_10", 4.0), ("swarm_50", 4.0))
-"""Bundled scenarios and the speed each is flown at."""
 RANDOM_AGENTS = (3, 6, 10, 50)
 RANDOM_SPEEDS = (1.0, 4.0, 12.0)
 
@@ -43,37 +41,16 @@ class Case:
     """Fixed starts move by up to this (uniform, per axis) in every episode but the first."""
 
 
-def scenario_case(name: str, speed: float, episodes: int) -> Case:
-    from harness.scenario import bundled
-
-    s = bundled(name)
-    starts = np.array([v.start for v in s.vehicles], dtype=float)
-    targets = np.array([v.target for v in s.vehicles], dtype=float)
-    span = max(np.abs(np.concatenate([starts, targets])).max() * 2 + 10, max(s.environment.size_m))
-    distance = np.hypot(*(targets - starts).T).max()
-    env = EnvConfig(agents=len(starts), envs=episodes, size_m=(span, span), max_speed=speed,
-                    goal_radius_m=s.goal_radius_m, observation_range_m=s.agents.observation_range_m,
-                    neighbours=s.agents.neighbours, max_steps=_step_limit(distance, speed))
-    payload = np.array([v.payload_kg for v in s.vehicles], dtype=float)
-    return Case(f"{name} @{speed:g} m/s", env, starts, targets, payload if payload.any() else None)
-
-
 def random_case(agents: int, speed: float, episodes: int) -> Case:
     side = 100.0 * math.sqrt(agents / 3)
     env = EnvConfig(agents=agents, envs=episodes, size_m=(side, side), max_speed=speed,
-                    max_steps=_step_limit(side * math.sqrt(2), speed))
+                    max_steps=step_limit(side * math.sqrt(2), speed))
     return Case(f"random N={agents} @{speed:g} m/s", env, None, None)
 
 
-def _step_limit(distance_m: float, speed: float) -> int:
+def step_limit(distance_m: float, speed: float) -> int:
     """Decisions allowed: three times the straight flight at full speed, plus 30 s."""
     return int(math.ceil((3 * distance_m / speed + 30.0) / 0.1))
-
-
-def standard_cases(episodes: int = 32) -> list[Case]:
-    cases = [scenario_case(name, speed, episodes) for name, speed in PAPER_CASES]
-    cases += [random_case(n, v, episodes) for n in RANDOM_AGENTS for v in RANDOM_SPEEDS]
-    return cases
 
 
 def rollout(case: Case, act: Act, seed: int = 0) -> dict:

@@ -9,7 +9,7 @@ across outputs but neither reorder a sum nor fuse a multiply-add):
 - each layer's output ``j`` is, in float32, ``s = 0; for k = 0, 1, ...: s = s + x[k] * w[k, j]``
   (each product and each sum rounded to float32), then ``s = s + b[j]``; every layer but the
   last then takes ``max(s, 0)`` (ReLU);
-- the last layer's outputs are widened to float64 and go through ``vehicles.portable.tanh``.
+- the last layer's outputs are widened to float64 and go through ``contracts.portable.tanh``.
 
 Rows are taken four at a time (one load of a weight serves four rows) and the rest one by one;
 both give exactly the order above, which ``tests/test_actor_bits.py`` checks against a plain-
@@ -21,7 +21,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from vehicles import portable
+from contracts import portable
 
 ROWS = 4
 """Rows a block of the batched path carries through the layers together."""

@@ -13,9 +13,9 @@ import numpy as np
 
 from agents import mlp, policies
 from agents.env import HORIZON_S, NEAR_M, SPEED_REF_MPS, observation_layout, observation_vector
-from agents.observation import Observation
-from harness.errors import ConfigError
-from vehicles import portable
+from contracts import portable
+from contracts.errors import ConfigError
+from contracts.observation import Observation
 
 BUILTIN = ("pace",)
 FORMAT = "swarm-actor"

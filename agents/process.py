@@ -28,12 +28,11 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from agents import policies
 from agents.companion import COMPONENT_ID, Companion
-from agents.observation import observe
 from agents.policy import Policy, load_policy
-from harness import bus
-from harness.errors import HarnessError
-from harness.recording import canonical_json
-from vehicles import portable
+from contracts import bus, portable
+from contracts.errors import HarnessError
+from contracts.messages import canonical_json
+from contracts.observation import observe
 from vehicles.geo import Home
 from vehicles.link import MAX_PAYLOAD, PACK_BYTES, Address, MavlinkLink
 

@@ -40,10 +40,10 @@ from agents.env import STATE_LAYOUT, EnvConfig, SwarmNavigation, observation_lay
 from agents.evaluate import Act, Case, random_case, rollout
 from agents.export import OFFSET_SCALE_M, export_actor
 from agents.learners import MADDPG, CentralDDPG, LearnerConfig
-from agents.observation import Observation
 from agents.replay import NStep, ReplayBuffer
 from agents.symmetry import Frames, vector_layout
-from harness.errors import ConfigError
+from contracts.errors import ConfigError
+from contracts.observation import Observation
 
 
 @dataclass(frozen=True)
@@ -467,7 +467,7 @@ def _score(row: dict) -> float | None:
 def provenance() -> dict:
     """How a run is made, for its actors' specs: the command line, the software version and, in
     a git checkout, the commit (with ``+changes`` when tracked files differ from it)."""
-    from harness import __version__
+    from contracts import __version__
 
     out = {"command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), "software_version": __version__}
     root = Path(__file__).resolve().parents[1]

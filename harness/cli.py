@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from harness import __version__
+from contracts import __version__
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -59,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from harness.errors import ConfigError
+    from contracts.errors import ConfigError
     from harness.scenario import resolve
 
     try:
@@ -74,7 +74,7 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from harness.runner import run_command
+    from harness.run_cli import run_command
 
     return run_command(args.scenario, seed=args.seed, out=args.out, summary=args.summary, realtime=args.realtime,
                        duration_s=args.duration, group_size=args.group, quiet=args.quiet)
@@ -82,7 +82,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _train(args: argparse.Namespace) -> int:
     from agents.train import TrainConfig, Trainer
-    from harness.errors import ConfigError
+    from contracts.errors import ConfigError
 
     given = (("seed", args.seed), ("name", args.name), ("out_dir", args.out_dir))
     overrides = {k: v for k, v in given if v is not None}
@@ -99,9 +99,10 @@ def _train(args: argparse.Namespace) -> int:
 def _eval(args: argparse.Namespace) -> int:
     import json
 
-    from agents.evaluate import evaluate, format_table, policy_act, standard_cases
+    from agents.evaluate import evaluate, format_table, policy_act
     from agents.policies import DEFAULT
-    from harness.errors import ConfigError
+    from contracts.errors import ConfigError
+    from harness.evaluation import standard_cases
 
     args.policy = args.policy or DEFAULT
     try:

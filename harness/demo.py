@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 import time
 
-from harness.errors import HarnessError
+from contracts.errors import HarnessError
 from harness.gcs import GroundStation, M, vehicle_process
 
 FLY_SPEED = 2.0

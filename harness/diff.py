@@ -31,7 +31,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from harness.reader import Recording
+from harness.mcap_reader import Recording
 
 DEFAULT_IGNORE = ("metadata/run_facts", "metadata/run:run_id", "metadata/run:software_version",
                   "metadata/summary:wall_s", "metadata/summary:real_time_factor")

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import math
 
-from vehicles import portable
+from contracts import portable
+from contracts.units import NS
 
-NS = 1_000_000_000
 TRANSFORMS_TOPIC = "/foxglove/transforms"
 SCENE_TOPIC = "/foxglove/scene"
 VELOCITY_TOPIC = "/swarm/velocity"

@@ -16,7 +16,7 @@ from contextlib import contextmanager
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from harness.errors import LinkTimeout
+from contracts.errors import LinkTimeout
 from harness.ports import free_udp_port
 from harness.supervise import stop_process
 

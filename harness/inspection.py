@@ -31,8 +31,8 @@ from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, ChunkIndex, Footer, Message, MessageIndex, Schema, Statistics
 from pymavlink.dialects.v20 import common as mavlink
 
-from harness.messages import MAVLINK_ENCODING
-from harness.reader import Recording
+from contracts.messages import MAVLINK_ENCODING
+from harness.mcap_reader import Recording
 
 MAGIC = b"\x89MCAP0\r\n"
 RECORD_HEAD = struct.Struct("<BQ")

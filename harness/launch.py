@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from agents.policy import policy_file
-from harness import __version__
-from harness.errors import ConfigError
+from contracts import __version__
+from contracts.errors import ConfigError
 from harness.ports import free_port, free_ports
 from harness.scenario import Scenario
 from harness.supervise import ProcessSpec

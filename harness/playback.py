@@ -3,7 +3,7 @@
 As ``ros2 bag play`` does: in the file's order, which the recorder makes log-time order (a rare
 late message is published at once, where it was written), each message when its time has come
 (``rate`` times faster), from ``start_s`` on, optionally in a loop; only the topics that match ``topics`` globs.
-Each message carries its recorded simulated time as the bus stamp (``harness.bus``), so a
+Each message carries its recorded simulated time as the bus stamp (``contracts.bus``), so a
 subscriber of the live bus reads a replay the same way. MCAP topics map to Zenoh keys as they
 came: ``swarm/<run>/...`` (optionally under another run id) and ``/foxglove/...`` without its
 leading slash (Zenoh keys have none).
@@ -29,12 +29,12 @@ from pathlib import Path
 
 import zenoh
 
-from harness import bus
-from harness.errors import ConfigError
-from harness.reader import Recording
-from harness.recording import canonical_json
+from contracts import bus
+from contracts.errors import ConfigError
+from contracts.messages import canonical_json
+from contracts.units import NS
+from harness.mcap_reader import Recording
 
-NS = 1_000_000_000
 CONTROL_POLL_S = 0.02
 """How often the player looks at the control commands and the clock's period, at most."""
 WAIT_MODES = ("any", "all", "none")

@@ -15,9 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from agents.task import COLLISION_DISTANCE_M
-from harness.reader import RecordedRun, Recording
-
-NS = 1e9
+from contracts.units import NS
+from harness.mcap_reader import RecordedRun, Recording
 
 
 @dataclass(frozen=True)

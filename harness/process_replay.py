@@ -38,12 +38,12 @@ from pymavlink.dialects.v20 import common as mavlink
 from agents.cli import build_parser, config_from_args
 from agents.companion import COMPONENT_ID
 from agents.process import Agent
+from contracts.errors import ConfigError
+from contracts.messages import schema_for
 from harness.diff import DEFAULT_IGNORE, EXACT, DiffResult, Stream, Tolerance, diff_streams
-from harness.errors import ConfigError
 from harness.launch import agent_arguments
-from harness.messages import schema_for
-from harness.reader import Message, RecordedRun, Recording
-from harness.recording import Recorder
+from harness.mcap_reader import Message, RecordedRun, Recording
+from harness.mcap_writer import McapWriter
 
 
 class CapturedLink:
@@ -181,7 +181,7 @@ def compare(replayed: Replayed, path: Path, tolerance: Tolerance = EXACT,
 
 def write_outputs(replayed: Replayed, out: Path, run_prefix: str) -> None:
     """The replayed outputs as a recording (topics under ``run_prefix``), for diff and plot."""
-    with Recorder(out) as rec:
+    with McapWriter(out) as rec:
         for topic, stream in replayed.replayed.items():
             rec.channel(f"{run_prefix}/{topic}", *schema_for(topic))
             for t_ns, data in stream:

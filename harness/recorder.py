@@ -31,10 +31,11 @@ from collections import defaultdict, deque
 from collections.abc import Callable
 from pathlib import Path
 
-from harness import bus, foxglove
-from harness.messages import schema_for
-from harness.recording import Recorder, canonical_json
-from harness.supervise import exit_with_parent
+from contracts import bus
+from contracts.lifecycle import exit_with_parent
+from contracts.messages import canonical_json, schema_for
+from harness import foxglove
+from harness.mcap_writer import McapWriter
 
 POLL_S = 0.005
 """Pause when the bus had nothing: the recorder is off the critical path, batches are cheaper."""
@@ -49,7 +50,7 @@ class RunRecorder:
         goal_radius_m: drawn around the targets in the scene.
     """
 
-    def __init__(self, recorder: Recorder, keys: bus.Keys, goal_radius_m: float) -> None:
+    def __init__(self, recorder: McapWriter, keys: bus.Keys, goal_radius_m: float) -> None:
         self.out = recorder
         self.keys = keys
         self.goal_radius_m = goal_radius_m
@@ -156,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.exit_with_parent:
         exit_with_parent()
     keys = bus.Keys(args.run)
-    with Recorder(args.out) as out, bus.open_session(args.bus) as session:
+    with McapWriter(args.out) as out, bus.open_session(args.bus) as session:
         for name, values in json.loads(args.metadata).items():
             out.metadata(name, values)
         for item in args.attach:

@@ -100,7 +100,7 @@ def _tolerance(args: argparse.Namespace) -> Tolerance:
 
 def _info(args: argparse.Namespace) -> int:
     from harness.inspection import info
-    from harness.reader import RecordingError
+    from harness.mcap_reader import RecordingError
 
     try:
         print(info(args.file))
@@ -112,7 +112,7 @@ def _info(args: argparse.Namespace) -> int:
 
 def _doctor(args: argparse.Namespace) -> int:
     from harness.inspection import doctor
-    from harness.recording import recover
+    from harness.mcap_writer import recover
 
     if not args.file.is_file():
         print(f"swarm doctor: {args.file}: no such file", file=sys.stderr)
@@ -132,7 +132,7 @@ def _doctor(args: argparse.Namespace) -> int:
 
 def _diff(args: argparse.Namespace) -> int:
     from harness.diff import DEFAULT_IGNORE, diff
-    from harness.reader import RecordingError
+    from harness.mcap_reader import RecordingError
 
     try:
         result = diff(args.a, args.b, _tolerance(args), DEFAULT_IGNORE + tuple(args.ignore))
@@ -155,8 +155,8 @@ def _rerun(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from harness.errors import ConfigError
-    from harness.reader import RecordingError
+    from contracts.errors import ConfigError
+    from harness.mcap_reader import RecordingError
 
     try:
         return _process_replay(args) if args.process else _playback(args)
@@ -167,8 +167,8 @@ def _replay(args: argparse.Namespace) -> int:
 
 def _process_replay(args: argparse.Namespace) -> int:
     from harness.diff import DEFAULT_IGNORE
+    from harness.mcap_reader import Recording
     from harness.process_replay import compare, replay_agent, write_outputs
-    from harness.reader import Recording
 
     if args.id is None:
         print("swarm replay: --process agent needs --id N", file=sys.stderr)
@@ -213,8 +213,8 @@ def _playback(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
+    from harness.mcap_reader import RecordingError
     from harness.plots import plot_flight
-    from harness.reader import RecordingError
 
     out = args.out or args.file.with_suffix(".png")
     try:
@@ -227,7 +227,7 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from harness.reader import RecordingError
+    from harness.mcap_reader import RecordingError
     from harness.tlog import export_tlogs
 
     try:

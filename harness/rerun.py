@@ -14,11 +14,11 @@ import sys
 import tempfile
 from pathlib import Path
 
+from contracts.errors import ConfigError
 from harness.diff import DEFAULT_IGNORE, EXACT, DiffResult, Tolerance, diff
-from harness.errors import ConfigError
-from harness.reader import RecordedRun, RecordingError, recorded_run
+from harness.mcap_reader import RecordedRun, RecordingError, recorded_run
 from harness.run import EXIT_COMPLETED
-from harness.runner import RunOptions, run_scenario
+from harness.run_cli import RunOptions, run_scenario
 
 EXIT_EQUAL, EXIT_DIFFERENT = 0, 1
 

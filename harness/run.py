@@ -26,15 +26,14 @@ import zenoh
 
 import agents.env
 import vehicles.model
-from harness import bus
-from harness.errors import HarnessError, ProcessError
+from contracts import bus, portable
+from contracts.errors import HarnessError, ProcessError
+from contracts.messages import canonical_json, event
+from contracts.units import NS
 from harness.launch import Plan
-from harness.messages import event
-from harness.recording import canonical_json
 from harness.scenario import Scenario, TimelineEvent
-from harness.score import NS, Score
+from harness.score import Score
 from harness.supervise import ProcessEvent, Supervisor
-from vehicles import portable
 
 Stopping = Callable[[], bool]
 """Asked between waits: True once the run should stop (a signal arrived)."""

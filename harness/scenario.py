@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from agents import policies as bundled_policies
-from harness.errors import ConfigError
-from vehicles import portable
+from contracts import portable
+from contracts.errors import ConfigError
 from vehicles.geo import Home
 from vehicles.personas import PERSONAS
 

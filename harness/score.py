@@ -14,9 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents.task import COLLISION_DISTANCE_M, failures, succeeded
-from vehicles import portable
-
-NS = 1_000_000_000
+from contracts import portable
+from contracts.units import NS
 
 
 @dataclass

@@ -7,7 +7,6 @@ Waits are on the children's pidfds (Linux), so a supervisor sleeps until somethi
 
 from __future__ import annotations
 
-import ctypes
 import os
 import select
 import signal
@@ -18,23 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Literal
 
-from harness.errors import ProcessError
-
-PR_SET_PDEATHSIG = 1
-
-
-def exit_with_parent(sig: signal.Signals = signal.SIGTERM) -> None:
-    """Have the kernel send this process ``sig`` when its parent dies (Linux prctl
-    PR_SET_PDEATHSIG): a child of a harness that was killed outright does not outlive it. Called
-    by the children themselves (``--exit-with-parent``), not between fork and exec: the harness
-    has threads, and Python's ``preexec_fn`` is unsafe then."""
-    parent = os.getppid()
-    libc = ctypes.CDLL(None, use_errno=True)
-    if libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0) != 0:
-        raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
-    if os.getppid() != parent:  # it died before the request took effect
-        os.kill(os.getpid(), sig)
-
+from contracts.errors import ProcessError
 
 Escalation = tuple[tuple[signal.Signals, float], ...]
 ESCALATION: Escalation = ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 5.0))

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from harness.reader import Recording
+from harness.mcap_reader import Recording
 from vehicles.telemetry import EPOCH_US
 
 TIMESTAMP = struct.Struct(">Q")

@@ -8,9 +8,9 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from harness.messages import MAVLINK_ENCODING, MAVLINK_SCHEMA, schema_for
-from harness.reader import Recording
-from harness.recording import Recorder, canonical_json
+from contracts.messages import MAVLINK_ENCODING, MAVLINK_SCHEMA, canonical_json, schema_for
+from harness.mcap_reader import Recording
+from harness.mcap_writer import McapWriter
 
 PREFIX = "swarm/t"
 
@@ -25,9 +25,9 @@ def position(t_ms: int, x: float) -> mavlink.MAVLink_message:
 
 
 def write_swarm_file(path: Path, ticks: int = 20, x0: float = 0.0, clock: str = "lockstep",
-                     extra: Callable[[Recorder], None] | None = None) -> None:
+                     extra: Callable[[McapWriter], None] | None = None) -> None:
     """A small recording shaped like ``swarm run``'s: truth and raw MAVLink of one vehicle, the clock."""
-    with Recorder(path) as rec:
+    with McapWriter(path) as rec:
         rec.metadata("run", {"scenario": "t", "seed": "1", "clock": clock, "run_id": "t"})
         rec.attach("scenario.toml", "application/toml", b'name = "t"\n')
         for rel in ("clock", "vehicle/0/truth"):
@@ -51,7 +51,7 @@ def copy_changed(source: Path, target: Path, change: Callable[[str, int, bytes],
     """Copy a recording, passing every message's payload through ``change(topic, time, data)``
     and replacing the named ``attachments``' contents."""
     replaced = attachments or {}
-    with Recording(source) as rec, Recorder(target) as out:
+    with Recording(source) as rec, McapWriter(target) as out:
         for name, values in rec.metadata().items():
             out.metadata(name, values)
         for a in rec.attachments().values():

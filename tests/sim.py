@@ -9,8 +9,8 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from vehicles.autopilot import NS
-from vehicles.process import Vehicle, VehicleConfig
+from contracts.units import NS
+from vehicles.vehicle import Vehicle, VehicleConfig
 
 M = mavlink
 

@@ -12,7 +12,7 @@ import pytest
 from agents import mlp
 from agents.policies import path
 from agents.policy import ActorPolicy
-from vehicles import portable
+from contracts import portable
 
 
 def f32(v: float) -> float:
@@ -102,7 +102,7 @@ def _rewrite(tmp_path, change) -> str:
 
 
 def test_a_policy_trained_on_another_observation_is_refused_naming_the_difference(tmp_path):
-    from harness.errors import ConfigError
+    from contracts.errors import ConfigError
 
     def swap(spec, _):
         layout = spec["observation"]["layout"]

@@ -8,16 +8,16 @@ import numpy as np
 import pytest
 
 from agents.companion import Companion, Phase
-from agents.observation import observe
 from agents.policy import PacePolicy, load_policy
-from harness.errors import ConfigError
+from contracts.errors import ConfigError
+from contracts.observation import observe
 from harness.ports import free_ports
 from vehicles.geo import Home
 from vehicles.link import MAX_PAYLOAD, MavlinkLink
+from vehicles.model_params import VehicleParams
 from vehicles.node import LockstepRounds
-from vehicles.params import VehicleParams
-from vehicles.process import Vehicle, VehicleConfig
 from vehicles.shared import SharedModel
+from vehicles.vehicle import Vehicle, VehicleConfig
 
 PERIOD_NS = 100_000_000
 

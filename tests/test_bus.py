@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from harness import bus
+from contracts import bus
 from harness.ports import free_port
 
 

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from harness import __version__
+from contracts import __version__
 
 
 def swarm(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:

@@ -9,7 +9,7 @@ import pytest
 
 from harness.cli import main
 from harness.diff import DEFAULT_IGNORE, Tolerance, diff, flatten
-from harness.recording import Recorder
+from harness.mcap_writer import McapWriter
 from tests.recordings import PREFIX, copy_changed, frames, json_bytes, position, write_swarm_file
 
 TRUTH = f"{PREFIX}/vehicle/0/truth"
@@ -93,7 +93,7 @@ def test_counts_times_and_missing_topics_are_differences(a, tmp_path):
     short, late = tmp_path / "short.mcap", tmp_path / "late.mcap"
     write_swarm_file(short, ticks=19)
 
-    def extra(rec: Recorder) -> None:
+    def extra(rec: McapWriter) -> None:
         rec.channel(f"{PREFIX}/event", "swarm.Event", {"type": "object"})
         rec.write_json(f"{PREFIX}/event", 0, {"t_ns": 0})
 
@@ -114,7 +114,7 @@ def test_mavlink_payloads_are_compared_field_by_field(a, tmp_path):
 
 def test_metadata_is_compared_and_run_to_run_facts_are_ignored(tmp_path):
     def facts(host: str, seed: str):
-        def extra(rec: Recorder) -> None:
+        def extra(rec: McapWriter) -> None:
             rec.metadata("run_facts", {"host": host})
             rec.metadata("summary", {"wall_s": host, "success": "true", "seed": seed})
         return extra

@@ -14,7 +14,7 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.descriptor import Descriptor, FieldDescriptor
 
 from harness import foxglove
-from harness.reader import Recording
+from harness.mcap_reader import Recording
 
 ROOT = Path(__file__).resolve().parent.parent
 GOLDEN = ROOT / "recordings" / "crossing3.mcap"

@@ -18,9 +18,9 @@ import pytest
 
 from harness.diff import diff
 from harness.inspection import doctor
-from harness.reader import recorded_run
+from harness.mcap_reader import recorded_run
 from harness.rerun import rerun_into
-from harness.runner import RunOptions, run_scenario
+from harness.run_cli import RunOptions, run_scenario
 from harness.scenario import load_scenario
 from tests.recordings import copy_with_one_change, write_swarm_file
 

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
+from contracts.messages import AGENT_STATE
 from harness.cli import main
 from harness.inspection import decode_strict, doctor, json_problems
-from harness.messages import AGENT_STATE
-from harness.recording import Recorder
+from harness.mcap_writer import McapWriter
 from tests.recordings import PREFIX, frames, position, write_swarm_file
 
 
@@ -73,7 +73,7 @@ def test_a_truncated_file_is_reported_and_recovered(good, tmp_path, capsys):
 def _file_with(tmp_path: Path, writes) -> Path:
     path = tmp_path / "odd.mcap"
 
-    def extra(rec: Recorder) -> None:
+    def extra(rec: McapWriter) -> None:
         for topic, t, data in writes:
             rec.write(topic, t, data)
 

@@ -8,7 +8,7 @@ from scipy import signal
 from scipy.linalg import expm
 
 from vehicles.lti import DelayLine, DelaySplit, discretize
-from vehicles.params import GRAVITY, VehicleParams
+from vehicles.model_params import GRAVITY, VehicleParams
 from vehicles.plant import Ch, Lateral, Plant, Tilt, Vertical, Yaw
 
 P = VehicleParams()

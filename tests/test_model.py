@@ -11,7 +11,7 @@ import pytest
 
 from vehicles import kernel
 from vehicles.model import Multirotor
-from vehicles.params import Disturbances, VehicleParams
+from vehicles.model_params import Disturbances, VehicleParams
 from vehicles.plant import Ch, Lateral, Yaw
 
 DT = VehicleParams().dt

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from harness import bus
+from contracts import bus
+from harness.mcap_reader import Recording
 from harness.playback import PlaybackClock, terminal_commands
 from harness.ports import free_port
-from harness.reader import Recording
 
 GOLDEN = Path(__file__).resolve().parent.parent / "recordings" / "pace2.mcap"
 WAIT_S = 30.0

@@ -11,8 +11,8 @@ from pymavlink import mavutil
 
 from harness.cli import main
 from harness.inspection import decode_strict
+from harness.mcap_reader import Recording, recorded_run
 from harness.plots import flight_data
-from harness.reader import Recording, recorded_run
 from vehicles.telemetry import EPOCH_US
 
 GOLDEN = Path(__file__).resolve().parent.parent / "recordings" / "crossing3.mcap"

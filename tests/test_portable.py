@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from vehicles import portable
+from contracts import portable
 from vehicles.lti import expm
 
 RNG = np.random.default_rng(20261217)
@@ -134,7 +134,7 @@ from agents.mlp import forward
 from agents.policy import ActorPolicy
 from agents.policies import path
 from vehicles.model import Multirotor
-from vehicles.params import VehicleParams, Disturbances
+from vehicles.model_params import VehicleParams, Disturbances
 from dataclasses import replace
 p = replace(VehicleParams(), disturbances=Disturbances(seed=5, wind_ned=(1.0, -0.5, 0.0), gust_std=0.8,
             position_noise_std=0.05, velocity_noise_std=0.05, attitude_noise_std=0.01))

@@ -1,7 +1,7 @@
 """Nothing on the recorded path calls math whose last bit depends on the CPU: no BLAS (``@``,
 ``dot``, ``linalg``, scipy), no libm or numpy transcendental, no numpy normal draws. A static
 check of the source, so it holds on any machine (docs/architecture.md, "Bits that do not depend
-on the CPU"); ``vehicles.portable`` and ``agents.mlp`` are what to call instead."""
+on the CPU"); ``contracts.portable`` and ``agents.mlp`` are what to call instead."""
 
 from __future__ import annotations
 
@@ -12,13 +12,13 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 RECORDED = sorted(
-    [p for p in (ROOT / "vehicles").glob("*.py") if p.name not in ("portable.py", "tuning.py")]
-    + [ROOT / "agents" / n for n in ("policy.py", "mlp.py", "observation.py", "companion.py", "process.py",
-                                      "task.py", "env.py")]
+    [p for p in (ROOT / "contracts").glob("*.py") if p.name != "portable.py"]
+    + [p for p in (ROOT / "vehicles").glob("*.py") if p.name != "tuning.py"]
+    + [ROOT / "agents" / n for n in ("policy.py", "mlp.py", "companion.py", "process.py", "task.py", "env.py")]
     + [ROOT / "harness" / n for n in ("run.py", "score.py", "foxglove.py", "recorder.py", "scenario.py",
-                                       "launch.py", "messages.py")])
+                                       "launch.py")])
 """Every module a vehicle, an agent or the recorder runs between an input and what is recorded.
-Left out, each for its reason: ``vehicles/portable.py`` is the replacement itself;
+Left out, each for its reason: ``contracts/portable.py`` is the replacement itself;
 ``vehicles/tuning.py`` derives gains offline and only decides whether a ground station's gain
 change is stable (a yes or no, with margins to spare); in ``agents/env.py`` only the compiled
 observation is on the path, and its training-only code is allowed below."""

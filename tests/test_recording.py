@@ -8,13 +8,14 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from harness.recording import Recorder, canonical_json, read_records, recover
+from contracts.messages import canonical_json
+from harness.mcap_writer import McapWriter, read_records, recover
 
 STATE_SCHEMA = {"type": "object", "properties": {"x": {"type": "number"}, "t": {"type": "integer"}}}
 
 
 def write_run(path: Path, messages: int = 300, chunk_size: int = 4096) -> None:
-    with Recorder(path, chunk_size=chunk_size) as rec:
+    with McapWriter(path, chunk_size=chunk_size) as rec:
         rec.metadata("run", {"seed": "7", "clock": "lockstep"})
         rec.attach("scenario.toml", "application/toml", b'name = "t"\n')
         for topic in ("swarm/r1/vehicle/0/truth", "swarm/r1/vehicle/1/truth"):

@@ -14,9 +14,9 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from harness.diff import DEFAULT_IGNORE, EXACT, diff
-from harness.reader import Recording
+from harness.mcap_reader import Recording
 from vehicles.link import MavlinkLink
-from vehicles.process import VehicleConfig
+from vehicles.vehicle import VehicleConfig
 
 SCENARIO = Path(__file__).resolve().parent.parent / "recordings" / "pace2.toml"
 REFUSED = ("vehicle/*/truth:refused_*", "metadata/summary:refused_*", "metadata/summary:vehicles*refused_*")

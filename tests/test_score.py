@@ -7,10 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from harness.recording import canonical_json
+from contracts.messages import canonical_json
+from contracts.units import NS
 from harness.run import Timeline, medium, tick_message
 from harness.scenario import TimelineEvent
-from harness.score import NS, Score
+from harness.score import Score
 
 T = NS // 10
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.errors import ProcessError
+from contracts.errors import ProcessError
 from harness.supervise import ProcessEvent, ProcessSpec, Supervisor, group_members, stop_all
 
 FAST = ((signal.SIGINT, 3.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 5.0))

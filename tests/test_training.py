@@ -21,16 +21,17 @@ from agents.env import (
     observation_layout,
     observation_size,
 )
-from agents.evaluate import format_table, random_case, rollout, scenario_case
+from agents.evaluate import format_table, random_case, rollout
 from agents.export import export_actor
 from agents.learners import MADDPG, CentralDDPG, LearnerConfig, agent_views
 from agents.networks import Actor, Critic
-from agents.observation import observe
 from agents.policy import ActorPolicy, load_policy
 from agents.replay import NStep
 from agents.symmetry import D4, Frames, vector_layout
 from agents.train import VALIDATION_CASES, VALIDATION_SEED, Stage, TrainConfig, Trainer
-from harness.errors import ConfigError
+from contracts.errors import ConfigError
+from contracts.observation import observe
+from harness.evaluation import scenario_case
 
 OBS = observation_size(2)
 """An actor's input with k = 2 neighbours."""
@@ -329,7 +330,8 @@ def test_checkpoints_are_picked_on_validation_swarms_not_on_the_scored_cases(tmp
     of the paper's scenarios, which swarm eval scores, and no seed swarm eval uses."""
     import inspect
 
-    from agents.evaluate import evaluate, standard_cases
+    from agents.evaluate import evaluate
+    from harness.evaluation import standard_cases
 
     config = tiny_config(tmp_path, curriculum=False, stop_at=0.0, stop_episodes=1)
     trainer = Trainer(config, progress_bar=False)

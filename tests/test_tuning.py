@@ -6,7 +6,7 @@ from dataclasses import asdict
 
 import pytest
 
-from vehicles.params import Gains, VehicleParams
+from vehicles.model_params import Gains, VehicleParams
 from vehicles.tuning import Mrft, derive_gains, loop_margins
 
 
@@ -39,7 +39,7 @@ def test_mrft_switching_rule() -> None:
 def test_the_gain_parameters_ranges_are_the_derived_stable_ranges() -> None:
     """Each SIM_* gain's range is where every loop keeps its minimum margins (others at default),
     rounded inward; a set that leaves the region, alone or in combination, is refused."""
-    from vehicles.parameters import BY_NAME
+    from vehicles.mavlink_params import BY_NAME
     from vehicles.tuning import TUNABLE, stable_range
 
     specs = {s.attr: s for s in BY_NAME.values() if s.group == "gains"}

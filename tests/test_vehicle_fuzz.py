@@ -112,7 +112,7 @@ def test_a_flood_of_parameter_requests_costs_one_paced_list(sim):
     drew 5.4 MB of PARAM_VALUE. Now a datagram gives at most MAX_FRAMES frames, and requests
     restart one paced stream, as PX4's do."""
     from vehicles.link import MAX_FRAMES, MavlinkLink
-    from vehicles.process import PARAMS_PER_BURST
+    from vehicles.vehicle import PARAMS_PER_BURST
 
     frame = sim.client.param_request_list_encode(1, 1).pack(sim.client)
     flood = frame * (65000 // len(frame))

@@ -472,7 +472,7 @@ def test_a_flood_of_bad_setpoints_stays_quiet(px4: SimVehicle) -> None:
 
 
 def test_wind_pushes_a_hovering_vehicle_and_hold_brings_it_back() -> None:
-    from vehicles.params import Disturbances
+    from vehicles.model_params import Disturbances
 
     sim = SimVehicle("px4", disturbances=Disturbances(wind_ned=(3.0, 0.0, 0.0), gust_std=0.5, seed=4))
     sim.take_off()

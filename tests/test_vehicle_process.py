@@ -13,7 +13,7 @@ import pytest
 
 from harness.gcs import GroundStation, M, free_udp_port, vehicle_process
 from vehicles.link import MavlinkLink
-from vehicles.process import VehicleConfig
+from vehicles.vehicle import VehicleConfig
 
 
 def test_default_ports_follow_px4_sitl() -> None:

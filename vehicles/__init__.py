@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from vehicles.model import Multirotor
-    from vehicles.params import VehicleParams
+    from vehicles.model_params import VehicleParams
 
 __all__ = ["Multirotor", "VehicleParams"]
 
@@ -21,7 +21,7 @@ def __getattr__(name: str) -> Any:
 
         return Multirotor
     if name == "VehicleParams":
-        from vehicles.params import VehicleParams
+        from vehicles.model_params import VehicleParams
 
         return VehicleParams
     raise AttributeError(f"module 'vehicles' has no attribute {name!r}")

@@ -1,6 +1,6 @@
 """The flight logic of one vehicle: arming, modes, takeoff, land, hold, offboard/guided.
 
-It sits between MAVLink (``vehicles.process``) and the model (``vehicles.model``): commands and
+It sits between MAVLink (``vehicles.vehicle``) and the model (``vehicles.model``): commands and
 setpoints come in as method calls, ``update`` turns the current mode into a velocity reference,
 and what a real autopilot would announce is queued as STATUSTEXT. It reads no clock: every call
 gets the simulated time, so the same code runs on the wall clock and in lockstep.
@@ -15,17 +15,17 @@ from dataclasses import dataclass, replace
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from vehicles import portable
+from contracts import portable
+from contracts.units import NS
 from vehicles.model import Multirotor
 from vehicles.personas import Mode, Persona
 
-NS = 1_000_000_000
 ACCEPTED, DENIED, UNSUPPORTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED
 
 
 @dataclass(frozen=True)
 class AutopilotSettings:
-    """Autopilot behaviour; each field is also a parameter (``vehicles.parameters``)."""
+    """Autopilot behaviour; each field is also a parameter (``vehicles.mavlink_params``)."""
 
     takeoff_alt_m: float = 2.5
     """Default takeoff height above home (PX4 MIS_TAKEOFF_ALT)."""

@@ -10,15 +10,15 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from harness.errors import ConfigError
+from contracts.errors import ConfigError
 from vehicles.geo import Home
-from vehicles.params import Disturbances
+from vehicles.model_params import Disturbances
 from vehicles.personas import PERSONAS
 
 if TYPE_CHECKING:
     from vehicles.link import MavlinkLink
     from vehicles.node import VehicleHost
-    from vehicles.process import Vehicle, VehicleConfig
+    from vehicles.vehicle import Vehicle, VehicleConfig
 
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -135,7 +135,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> VehicleConfig:
     from vehicles.link import MAX_PAYLOAD
-    from vehicles.process import VehicleConfig
+    from vehicles.vehicle import VehicleConfig
 
     if min(args.gust, args.position_noise, args.velocity_noise) < 0:
         raise ConfigError("--gust, --position-noise and --velocity-noise must be >= 0")
@@ -162,7 +162,7 @@ def config_from_args(args: argparse.Namespace) -> VehicleConfig:
 def run(args: argparse.Namespace) -> int:
     one_blas_thread()
     if args.exit_with_parent:
-        from harness.supervise import exit_with_parent
+        from contracts.lifecycle import exit_with_parent
 
         exit_with_parent()
     try:
@@ -206,7 +206,7 @@ def _server(members: list[tuple[VehicleConfig, tuple[float, float]]],
 
     warm_up()
     if not args.bus:
-        from vehicles.process import Vehicle
+        from vehicles.vehicle import Vehicle
 
         vehicle = Vehicle(members[0][0])
         return vehicle, [vehicle.link]

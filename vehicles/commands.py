@@ -4,17 +4,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from vehicles.autopilot import ACCEPTED, DENIED, UNSUPPORTED
+from vehicles.autopilot import ACCEPTED, DENIED, UNSUPPORTED, Autopilot
+from vehicles.geo import Home
+from vehicles.link import MavlinkLink
+from vehicles.model import Multirotor
 from vehicles.personas import Mode
-from vehicles.telemetry import DEFAULT_RATES_HZ
-
-if TYPE_CHECKING:
-    from vehicles.process import Vehicle
+from vehicles.shared import ModelSlot
+from vehicles.telemetry import DEFAULT_RATES_HZ, Schedule, Telemetry
 
 M = mavlink
 Params = tuple[float, float, float, float, float, float, float]
@@ -30,10 +31,25 @@ MAX_REPOSITION_M = 10_000.0
 """DO_REPOSITION: the farthest target accepted, m from home."""
 
 
-class CommandHandler:
-    """Runs one command for a ``Vehicle`` and returns its MAV_RESULT."""
+class CommandTarget(Protocol):
+    """What a command reaches of the vehicle that runs it (``vehicles.vehicle.Vehicle``)."""
 
-    def __init__(self, vehicle: Vehicle) -> None:
+    autopilot: Autopilot
+    model: Multirotor | ModelSlot
+    link: MavlinkLink
+    telemetry: Telemetry
+    schedule: Schedule
+
+    @property
+    def home(self) -> Home: ...
+
+    def warn(self, text: str, severity: int = M.MAV_SEVERITY_WARNING) -> None: ...
+
+
+class CommandHandler:
+    """Runs one command for a vehicle and returns its MAV_RESULT."""
+
+    def __init__(self, vehicle: CommandTarget) -> None:
         self.v = vehicle
         self._table: dict[int, Callable[[Params, mavlink.MAVLink_message, int | None], int]] = {
             M.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
@@ -77,7 +93,7 @@ class CommandHandler:
         ap = self.v.autopilot
         alt = p[6]
         if ap.persona.name == "px4" and math.isfinite(alt):
-            alt = alt - self.v.config.home.alt_m  # PX4's param7 is AMSL
+            alt = alt - self.v.home.alt_m  # PX4's param7 is AMSL
         return ap.takeoff(alt if math.isfinite(alt) else None)[0]
 
     def _gripper(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
@@ -107,7 +123,7 @@ class CommandHandler:
         if frame is not None and frame not in GLOBAL_FRAMES:
             self.v.warn(f"DO_REPOSITION: frame {frame} unsupported (global frames only)")
             return UNSUPPORTED
-        ap, home = self.v.autopilot, self.v.config.home
+        ap, home = self.v.autopilot, self.v.home
         here = ap.position
         lat_here, lon_here, alt_here = home.to_global(*here)
         scale = 1e-7 if frame is not None else 1.0

@@ -1,7 +1,7 @@
 """Local NED <-> WGS-84 around a home point (azimuthal equidistant, as PX4's map projection),
-in ``vehicles.portable`` math: the same coordinates on every CPU.
+in ``contracts.portable`` math: the same coordinates on every CPU.
 
-``vehicles.portable`` (numpy, numba) is imported by the conversions, not with this module: the
+``contracts.portable`` (numpy, numba) is imported by the conversions, not with this module: the
 command lines import ``Home`` before they limit BLAS to one thread (``vehicles.cli.one_blas_thread``),
 which works only before numpy loads.
 """
@@ -32,14 +32,14 @@ class Home:
     @functools.cached_property
     def _lat0(self) -> tuple[float, float]:
         """(sin, cos) of home's latitude: computed once."""
-        from vehicles.portable import cos, sin
+        from contracts.portable import cos, sin
 
         lat0 = math.radians(self.lat_deg)
         return sin(lat0), cos(lat0)
 
     def to_global(self, north: float, east: float, down: float) -> tuple[float, float, float]:
         """Local NED (m) -> (lat deg, lon deg, alt m AMSL)."""
-        from vehicles.portable import asin, atan2, cos, hypot, sin
+        from contracts.portable import asin, atan2, cos, hypot, sin
 
         sin_lat0, cos_lat0 = self._lat0
         lon0 = math.radians(self.lon_deg)
@@ -54,7 +54,7 @@ class Home:
 
     def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
         """(lat deg, lon deg, alt m AMSL) -> local NED (m)."""
-        from vehicles.portable import acos, cos, sin
+        from contracts.portable import acos, cos, sin
 
         s0, c0 = self._lat0
         lon0 = math.radians(self.lon_deg)

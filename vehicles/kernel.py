@@ -21,7 +21,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from vehicles import portable
+from contracts import portable
 from vehicles.channels import SLOTS, Ch, Lateral, Tilt, Vertical, Yaw
 
 # The indices as plain ints, which numba compiles in as constants.

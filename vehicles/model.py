@@ -21,9 +21,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from vehicles import kernel, portable
+from contracts import portable
+from vehicles import kernel
 from vehicles.lti import FloatArray
-from vehicles.params import VehicleParams
+from vehicles.model_params import VehicleParams
 from vehicles.plant import Ch, Lateral, Plant, Tilt, Vertical, Yaw
 
 NORTH, EAST = 0, 1

@@ -22,13 +22,13 @@ from dataclasses import dataclass
 
 import zenoh
 
-from harness import bus
-from harness.recording import canonical_json
-from vehicles.autopilot import NS
+from contracts import bus
+from contracts.messages import canonical_json
+from contracts.units import NS
 from vehicles.link import MavlinkLink
-from vehicles.params import VehicleParams
-from vehicles.process import Vehicle, VehicleConfig
+from vehicles.model_params import VehicleParams
 from vehicles.shared import ModelSlot, SharedModel
+from vehicles.vehicle import Vehicle, VehicleConfig
 
 POLL_S = 0.2
 """Longest wait for a datagram before checking for a stop request (signals land in between)."""

@@ -29,7 +29,7 @@ import numpy as np
 from vehicles import kernel
 from vehicles.channels import SLOTS, Ch, Lateral, Tilt, Vertical, Yaw
 from vehicles.lti import DelayLine, DelaySplit, Discretized, FloatArray, discretize
-from vehicles.params import GRAVITY, VehicleParams
+from vehicles.model_params import GRAVITY, VehicleParams
 
 
 def tilt_matrices(p: VehicleParams) -> tuple[FloatArray, FloatArray, FloatArray]:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from vehicles.model import Multirotor
-from vehicles.params import VehicleParams
+from vehicles.model_params import VehicleParams
 
 FloatArray = np.ndarray
 

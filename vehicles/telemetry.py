@@ -7,8 +7,9 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from vehicles import portable
-from vehicles.autopilot import NS, Autopilot
+from contracts import portable
+from contracts.units import NS
+from vehicles.autopilot import Autopilot
 from vehicles.geo import Home
 from vehicles.personas import Mode
 

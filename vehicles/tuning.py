@@ -15,7 +15,7 @@ was tried first: it leaves a 30 deg phase margin and 56 % overshoot on a 1 m/s s
 
 The experiments run on the exact discrete plant at the model's step, so the sampling is part of
 what is measured. ``python -m vehicles.tuning`` prints the gains and the loops' margins; the
-defaults in ``vehicles.params.Gains`` are its output, checked by ``tests/test_tuning.py``.
+defaults in ``vehicles.model_params.Gains`` are its output, checked by ``tests/test_tuning.py``.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from vehicles.lti import Discretized
-from vehicles.params import Gains, VehicleParams
+from vehicles.model_params import Gains, VehicleParams
 from vehicles.plant import Ch, Lateral, Plant, Tilt, Vertical, channel_discretization
 
 ATTITUDE_RULE = (-0.73, 0.3849, 0.3817)

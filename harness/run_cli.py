@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from harness.errors import ConfigError
+from contracts.errors import ConfigError
 from harness.launch import make_plan
 from harness.run import EXIT_COMPLETED, Outcome, execute
 from harness.scenario import Scenario, resolve

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from vehicles import portable
+from contracts import portable
 
 FloatArray = np.ndarray
 

@@ -19,7 +19,7 @@ from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
 from mcap.records import Attachment
 
-from harness.errors import HarnessError
+from contracts.errors import HarnessError
 from harness.scenario import Scenario, parse_scenario
 
 END_MAGIC = b"\x89MCAP0\r\n"
@@ -38,7 +38,7 @@ class Topic:
     schema_encoding: str
     """``jsonschema``, or "" for raw MAVLink frames."""
     message_encoding: str
-    """``json``, or ``mavlink2`` (harness.messages.MAVLINK_ENCODING) for raw link datagrams."""
+    """``json``, or ``mavlink2`` (contracts.messages.MAVLINK_ENCODING) for raw link datagrams."""
     count: int
 
 

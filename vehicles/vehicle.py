@@ -24,13 +24,14 @@ from typing import Protocol
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from vehicles.autopilot import NS, UNSUPPORTED, Autopilot, AutopilotSettings, Reference
+from contracts.units import NS
+from vehicles.autopilot import UNSUPPORTED, Autopilot, AutopilotSettings, Reference
 from vehicles.commands import CommandHandler
 from vehicles.geo import Home
 from vehicles.link import PACK_BYTES, Address, MavlinkLink
+from vehicles.mavlink_params import ParameterTable
 from vehicles.model import Multirotor
-from vehicles.parameters import ParameterTable
-from vehicles.params import Disturbances, VehicleParams
+from vehicles.model_params import Disturbances, VehicleParams
 from vehicles.personas import persona
 from vehicles.setpoints import parse_setpoint
 from vehicles.shared import ModelSlot
@@ -283,6 +284,10 @@ class Vehicle:
         target = getattr(msg, "target_system", 0)
         component = getattr(msg, "target_component", 0)
         return target in (0, self.config.system_id) and component in (0, COMPONENT_ID)
+
+    @property
+    def home(self) -> Home:
+        return self.config.home
 
     def warn(self, text: str, severity: int = M.MAV_SEVERITY_WARNING) -> None:
         """A STATUSTEXT, at most once a second per text (a flood of bad input stays quiet)."""

@@ -1,6 +1,6 @@
 """MCAP recordings: one self-contained file per run, and recovery of a truncated one.
 
-``Recorder`` writes zstd-compressed chunks with message and chunk indexes and every CRC MCAP has
+``McapWriter`` writes zstd-compressed chunks with message and chunk indexes and every CRC MCAP has
 (chunks, attachments, the data section, the summary), registers one schema
 per channel, and stamps every message with simulated time (log time and publish time). JSON
 payloads are serialized canonically (sorted keys, no spaces), so the same messages give the same
@@ -23,23 +23,17 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from harness import __version__
-from harness.errors import HarnessError
+from contracts.errors import HarnessError
+from contracts.messages import LIBRARY, PROFILE, canonical_json
 
 TRUNCATION_ERRORS = (McapError, EOFError, ValueError, OSError, struct.error, zstandard.ZstdError)
 """What the streaming reader raises where a file stops mid-record or mid-chunk."""
-PROFILE = "swarm"
-LIBRARY = f"swarm-harness {__version__}"
 CHUNK_BYTES = 256 * 1024
 """Chunk size: what a killed recorder can lose at most (the open chunk)."""
 
 
-def canonical_json(obj: Any) -> bytes:
-    """JSON bytes that depend only on the value: sorted keys, no whitespace, no NaN."""
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
 
-
-class Recorder:
+class McapWriter:
     """Writes one MCAP file. Use as a context manager; ``close`` is safe to call twice.
 
     Args:
@@ -57,7 +51,7 @@ class Recorder:
         self._sequence: dict[int, int] = {}
         self._closed = False
 
-    def __enter__(self) -> Recorder:
+    def __enter__(self) -> McapWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -136,7 +130,7 @@ def recover(source: str | Path, target: str | Path) -> RecoveryReport:
     topics: dict[int, tuple[Channel, Schema | None]] = {}
     counts = {"messages": 0, "metadata": 0, "attachments": 0}
     complete = _has_footer(source)
-    with Recorder(target) as out:
+    with McapWriter(target) as out:
         for r in read_records(source):
             if isinstance(r, Schema):
                 schemas[r.id] = r
@@ -156,7 +150,7 @@ def recover(source: str | Path, target: str | Path) -> RecoveryReport:
     return RecoveryReport(channels=len(topics), complete=complete, **counts)
 
 
-def _register_like(out: Recorder, channel: Channel, schema: Schema | None) -> None:
+def _register_like(out: McapWriter, channel: Channel, schema: Schema | None) -> None:
     if schema is not None and schema.encoding == "jsonschema":
         out.channel(channel.topic, schema.name, json.loads(schema.data), channel.message_encoding)
     else:

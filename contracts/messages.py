@@ -12,8 +12,15 @@ vehicle's link as they crossed it: whole MAVLink 2 frames back to back, message 
 from __future__ import annotations
 
 import fnmatch
+import json
 from typing import Any
 
+from contracts import __version__
+
+PROFILE = "swarm"
+"""The MCAP profile of a run's recording."""
+LIBRARY = f"swarm-harness {__version__}"
+"""The MCAP header's library field."""
 MAVLINK_ENCODING = "mavlink2"
 MAVLINK_SCHEMA = "mavlink.v2.frames"
 """Schema name of raw link channels: MAVLink 2 frames concatenated, as one UDP datagram."""
@@ -73,6 +80,11 @@ def schema_for(relative_key: str) -> tuple[str, dict | None, str]:
         if fnmatch.fnmatchcase(relative_key, pattern):
             return name, schema, "json"
     return "swarm.Unknown", {"type": "object"}, "json"
+
+
+def canonical_json(obj: Any) -> bytes:
+    """JSON bytes that depend only on the value: sorted keys, no whitespace, no NaN."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
 
 
 def event(t_ns: int, kind: str, name: str, **detail: Any) -> dict:

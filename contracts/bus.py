@@ -26,7 +26,7 @@ from typing import Any
 
 import zenoh
 
-from harness.errors import HarnessError
+from contracts.errors import HarnessError
 
 STAMP = struct.Struct("<q")
 
