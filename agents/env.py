@@ -26,7 +26,15 @@ import numpy as np
 from agents.companion import climb_velocity
 from agents.task import COLLISION_DISTANCE_M
 from contracts import portable
-from contracts.observation import Observation, nearest_row, observe
+from contracts.observation import (
+    OWN_FEATURES,
+    SLOT_FEATURES,
+    Observation,
+    feature_row,
+    nearest_row,
+    observation_size,
+    observe,
+)
 from vehicles.model import Multirotor
 from vehicles.model_params import VehicleParams
 from vehicles.plant import Ch, Tilt
@@ -317,27 +325,6 @@ class SwarmNavigation:
         return np.concatenate(parts, axis=-1).reshape(c.envs, -1)
 
 
-HORIZON_S = 10.0
-"""Far field: offsets to the target saturate at ``max_speed * HORIZON_S``; beyond, only the
-direction counts, so that a policy trained in 100 m works in larger environments."""
-NEAR_M = 10.0
-"""Near field: target and neighbour offsets also appear as direction x min(d / NEAR_M, 1), in
-metres, which resolves the 2 m goal and the 1 m collision distance at every speed. Without it a
-policy stopped at the same speed-normalized distance at every speed: 1.3 m from its target at
-1 m/s, 14 m at 12 m/s (docs/results.md)."""
-SPEED_REF_MPS = 12.0
-"""The maximum speed is observed as ``max_speed / SPEED_REF_MPS``: braking takes metres that
-grow with the square of the speed, so one policy for 1 to 12 m/s must know which it flies."""
-OBS_LAYOUT = ("target_far_n", "target_far_e", "target_near_n", "target_near_e", "velocity_n", "velocity_e",
-              "max_speed")
-NEIGHBOUR_LAYOUT = ("offset_n", "offset_e", "offset_near_n", "offset_near_e", "relvel_n", "relvel_e")
-# The layouts' columns as ints for the compiled feature builder (each pair is north, east).
-_FAR, _NEAR, _VELOCITY, _SPEED = (OBS_LAYOUT.index(f) for f in ("target_far_n", "target_near_n", "velocity_n",
-                                                                  "max_speed"))
-_OFFSET, _OFFSET_NEAR, _RELVEL = (NEIGHBOUR_LAYOUT.index(f) for f in ("offset_n", "offset_near_n", "relvel_n"))
-_OWN_FEATURES, _SLOT_FEATURES = len(OBS_LAYOUT), len(NEIGHBOUR_LAYOUT)
-
-
 @numba.njit(cache=True)
 def _admissible_actions(action: FloatArray, max_speed: FloatArray, position: FloatArray, half_n: float,
                         half_e: float, period_s: float, out: FloatArray) -> None:
@@ -421,74 +408,6 @@ def _separated(points: FloatArray, distance_m: float) -> bool:
     return bool(np.all(gap[np.triu_indices(len(points), 1)] >= distance_m))
 
 
-def observation_layout(neighbours: int) -> tuple[str, ...]:
-    """The names of ``observation_vector``'s columns."""
-    return OBS_LAYOUT + tuple(f"neighbour{j}_{q}" for j in range(neighbours) for q in NEIGHBOUR_LAYOUT)
-
-
-def observation_size(neighbours: int) -> int:
-    return len(observation_layout(neighbours))
-
-
-def observation_vector(obs: Observation, max_speed: float | FloatArray, observation_range_m: float) -> FloatArray:
-    """(B, 7 + 6 k) features, ``OBS_LAYOUT`` then ``NEIGHBOUR_LAYOUT`` per neighbour slot:
-    target offset saturated at ``max_speed * HORIZON_S`` (2) and at ``NEAR_M`` (2), own velocity
-    / max_speed (2), max_speed / SPEED_REF_MPS (1); per slot: offset / observation range (2),
-    offset saturated at ``NEAR_M`` (2), relative velocity / max_speed (2); zeros where a slot is
-    empty. ``max_speed``: a number or (B,). The agent process and the exported actor use this."""
-    b, k = obs.neighbour_present.shape
-    vmax = np.ascontiguousarray(np.broadcast_to(np.asarray(max_speed, dtype=np.float64).reshape(-1), (b,)))
-    out = np.empty((b, observation_size(k)))
-    arrays = (obs.to_target, obs.velocity, obs.neighbour_offset, obs.neighbour_velocity)
-    _features(*(np.ascontiguousarray(a, dtype=np.float64) for a in arrays), vmax, float(observation_range_m), out)
-    return out
-
-
-def warm_up() -> None:
-    """Compile the observation (``observe``, ``observation_vector``) as an agent process runs
-    it, or load it from numba's cache (see ``vehicles.model.warm_up``)."""
-    one, none = np.zeros((1, 2)), np.zeros((1, 0, 2))
-    observation_vector(observe(one, one, one, none, none, np.zeros((1, 0)), np.zeros((1, 0), dtype=bool), 2, 1.0),
-                       1.0, 1.0)
-
-
-@numba.njit(inline="always")
-def _saturated(n: float, e: float, scale: float) -> tuple[float, float]:
-    """The offset (n, e) as direction x min(|offset| / scale, 1); 0 for a zero offset."""
-    d = portable.jit_hypot(n, e)
-    ratio = d / scale
-    if ratio > 1.0:
-        ratio = 1.0
-    f = ratio / (d if d > 1e-9 else 1e-9)
-    return n * f, e * f
-
-
-@numba.njit(cache=True)
-def _features(to_target: FloatArray, velocity: FloatArray, offset: FloatArray, relative_velocity: FloatArray,
-              vmax: FloatArray, observation_range_m: float, out: FloatArray) -> None:
-    """``observation_vector`` row by row into ``out`` (B, D)."""
-    for row in range(out.shape[0]):
-        _feature_row(to_target[row, 0], to_target[row, 1], velocity[row], offset[row], relative_velocity[row],
-                     vmax[row], observation_range_m, out[row])
-
-
-@numba.njit(inline="always")
-def _feature_row(to_target_n: float, to_target_e: float, velocity: FloatArray, offset: FloatArray,
-                 relative_velocity: FloatArray, vmax: float, observation_range_m: float, out: FloatArray) -> None:
-    """One observation vector ``out`` (D,), in the layouts' column order, from an agent's target
-    offset, velocity (2,), neighbour slots (k, 2) and maximum speed."""
-    out[_FAR], out[_FAR + 1] = _saturated(to_target_n, to_target_e, vmax * HORIZON_S)
-    out[_NEAR], out[_NEAR + 1] = _saturated(to_target_n, to_target_e, NEAR_M)
-    out[_VELOCITY], out[_VELOCITY + 1] = velocity[0] / vmax, velocity[1] / vmax
-    out[_SPEED] = vmax / SPEED_REF_MPS
-    for slot in range(offset.shape[0]):
-        c = _OWN_FEATURES + slot * _SLOT_FEATURES
-        on, oe = offset[slot, 0], offset[slot, 1]
-        out[c + _OFFSET], out[c + _OFFSET + 1] = on / observation_range_m, oe / observation_range_m
-        out[c + _OFFSET_NEAR], out[c + _OFFSET_NEAR + 1] = _saturated(on, oe, NEAR_M)
-        out[c + _RELVEL], out[c + _RELVEL + 1] = relative_velocity[slot, 0] / vmax, relative_velocity[slot, 1] / vmax
-
-
 @numba.njit(cache=True)
 def _vectors_span(lo: int, hi: int, position: FloatArray, velocity: FloatArray, target: FloatArray,
                   heard_position: FloatArray, heard_velocity: FloatArray, max_speed: FloatArray,
@@ -498,7 +417,7 @@ def _vectors_span(lo: int, hi: int, position: FloatArray, velocity: FloatArray, 
     ``target`` and the neighbours' heard states (E, N, 2), each episode's ``max_speed`` (E,)
     into ``out`` (E, N, D), with D's neighbour slots k."""
     n = position.shape[1]
-    k = (out.shape[2] - _OWN_FEATURES) // _SLOT_FEATURES
+    k = (out.shape[2] - OWN_FEATURES) // SLOT_FEATURES
     cand_p, cand_v, cand_r = np.empty((n - 1, 2)), np.empty((n - 1, 2)), np.empty(n - 1)
     valid, dist = np.ones(n - 1, dtype=np.bool_), np.empty(n - 1)
     offset, rel_v, remaining, present = np.empty((k, 2)), np.empty((k, 2)), np.empty(k), np.empty(k, dtype=np.bool_)
@@ -508,7 +427,7 @@ def _vectors_span(lo: int, hi: int, position: FloatArray, velocity: FloatArray, 
             offset[:], rel_v[:], remaining[:], present[:] = 0.0, 0.0, 0.0, False
             nearest_row(position[e, i, :2], velocity[e, i, :2], cand_p, cand_v, cand_r, valid, observation_range_m,
                         dist, offset, rel_v, remaining, present)
-            _feature_row(target[e, i, 0] - position[e, i, 0], target[e, i, 1] - position[e, i, 1], velocity[e, i, :2],
+            feature_row(target[e, i, 0] - position[e, i, 0], target[e, i, 1] - position[e, i, 1], velocity[e, i, :2],
                          offset, rel_v, max_speed[e], observation_range_m, out[e, i])
 
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 from torch import nn
 
-from agents.env import HORIZON_S, NEAR_M, SPEED_REF_MPS, observation_layout
 from agents.policy import FORMAT, VERSION
+from contracts.observation import HORIZON_S, NEAR_M, SPEED_REF_MPS, observation_layout
 
 OFFSET_SCALE_M = 50.0
 """Neighbour offsets are divided by this (the training environment's observation range)."""

@@ -12,10 +12,9 @@ from typing import Protocol
 import numpy as np
 
 from agents import mlp, policies
-from agents.env import HORIZON_S, NEAR_M, SPEED_REF_MPS, observation_layout, observation_vector
 from contracts import portable
 from contracts.errors import ConfigError
-from contracts.observation import Observation
+from contracts.observation import HORIZON_S, NEAR_M, SPEED_REF_MPS, Observation, observation_layout, observation_vector
 
 BUILTIN = ("pace",)
 FORMAT = "swarm-actor"

@@ -19,66 +19,24 @@ import select
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Protocol, TypeVar
 
 import numpy as np
 import zenoh
 from pymavlink.dialects.v20 import common as mavlink
 
-from agents import policies
 from agents.companion import COMPONENT_ID, Companion
+from agents.config import AgentConfig
 from agents.policy import Policy, load_policy
 from contracts import bus, portable
 from contracts.errors import HarnessError
 from contracts.messages import canonical_json
 from contracts.observation import observe
-from vehicles.geo import Home
-from vehicles.link import MAX_PAYLOAD, PACK_BYTES, Address, MavlinkLink
+from vehicles.link import MAX_PAYLOAD, PACK_BYTES, MavlinkLink
 
 T = TypeVar("T")
 POLL_S = 0.2
 """Longest single wait, so that a stop request is seen promptly."""
-
-
-@dataclass(frozen=True)
-class AgentConfig:
-    """One agent process."""
-
-    id: int
-    bus: str
-    """The run's Zenoh router endpoint."""
-    run: str = "run"
-    bind: Address = ("127.0.0.1", 14540)
-    """Where the vehicle's telemetry arrives (PX4's offboard port 14540+id by default)."""
-    vehicle: Address = ("127.0.0.1", 14580)
-    origin: Home = field(default_factory=Home)
-    altitude_m: float = 10.0
-    policy: str = policies.DEFAULT
-    max_speed: float = 1.0
-    observation_range_m: float = 50.0
-    neighbours: int = 2
-    decision_hz: float = 10.0
-    lockstep: bool = True
-    epoch_ns: int = 0
-    """On the wall clock: the run's t = 0 (``time.time_ns()``); states are stamped against it."""
-    tick_timeout_s: float = 60.0
-    """Longest wait for the harness or the vehicle in lockstep before giving up (an orphan
-    whose harness died must not wait forever)."""
-    start_timeout_s: float = 600.0
-    """Longest wait for the first tick: the whole swarm must start first."""
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.id <= 253:
-            raise ValueError(f"id must be in 0..253, got {self.id}")
-        if not (self.max_speed > 0 and self.observation_range_m > 0 and self.decision_hz > 0):
-            raise ValueError("max_speed, observation_range_m and decision_hz must be > 0")
-        if self.neighbours < 0:
-            raise ValueError("neighbours must be >= 0")
-
-    @property
-    def system_id(self) -> int:
-        return self.id + 1
 
 
 class FrameSink(Protocol):
@@ -153,8 +111,8 @@ class AgentNode(Agent):
 
     def __init__(self, config: AgentConfig, session: zenoh.Session, policy: Policy | None = None) -> None:
         pack = MAX_PAYLOAD if config.lockstep else PACK_BYTES
-        self.link: MavlinkLink = MavlinkLink(config.system_id, COMPONENT_ID, config.bind, config.vehicle,
-                                             pack_bytes=pack)
+        self.link: MavlinkLink = MavlinkLink(config.system_id, COMPONENT_ID, config.telemetry_address,
+                                             config.vehicle_address, pack_bytes=pack)
         super().__init__(config, self.link, policy)
         keys = bus.Keys(config.run)
         self._state = bus.Publisher(session, keys.agent(config.id, "state"))

@@ -36,14 +36,14 @@ from typing import Literal
 import numpy as np
 import torch
 
-from agents.env import STATE_LAYOUT, EnvConfig, SwarmNavigation, observation_layout, observation_vector
+from agents.env import STATE_LAYOUT, EnvConfig, SwarmNavigation
 from agents.evaluate import Act, Case, random_case, rollout
 from agents.export import OFFSET_SCALE_M, export_actor
 from agents.learners import MADDPG, CentralDDPG, LearnerConfig
 from agents.replay import NStep, ReplayBuffer
 from agents.symmetry import Frames, vector_layout
 from contracts.errors import ConfigError
-from contracts.observation import Observation
+from contracts.observation import Observation, observation_layout, observation_vector
 
 
 @dataclass(frozen=True)

@@ -28,13 +28,13 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
-from harness import bus
+from contracts import bus
 from harness.diff import diff
 from harness.inspection import doctor
+from harness.mcap_reader import Recording
 from harness.playback import PlaybackOptions, Player
 from harness.ports import free_port
 from harness.process_replay import replay_agent
-from harness.reader import Recording
 from harness.scenario import resolve
 
 WIND = """

@@ -52,14 +52,14 @@ def run_case(scenario: str, group: int, duration: float, workdir: Path) -> dict:
 
 def baseline_ticks_per_s(clients: int) -> float:
     """The bare handshake: ticks per second with ``clients`` client processes doing nothing."""
-    child = ("import sys; from harness import bus\n"
+    child = ("import sys; from contracts import bus\n"
              "ep, i = sys.argv[1], int(sys.argv[2]); keys = bus.Keys('bench')\n"
              "with bus.open_session(ep) as s:\n"
              "    inbox = bus.Inbox(s, keys.agent(i, 'tick')); out = bus.Publisher(s, keys.agent(i, 'state'))\n"
              "    token = bus.declare_alive(s, keys, 'agent', i)\n"
              "    while (r := inbox.get()).payload != b'stop':\n"
              "        out.put(r.time_ns, b'{}')\n")
-    from harness import bus
+    from contracts import bus
     from harness.ports import free_port
 
     endpoint, keys = f"tcp/127.0.0.1:{free_port()}", bus.Keys("bench")

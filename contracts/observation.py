@@ -1,10 +1,14 @@
-"""What an agent observes: its offset to its target, its own velocity, and its k nearest
-neighbours within the observation range (zeros where there are fewer).
+"""What an agent observes, and the layout of the feature vector its actor reads.
+
+``observe``: its offset to its target, its own velocity, and its k nearest neighbours within
+the observation range (zeros where there are fewer). ``observation_vector``: those as the
+actor's input, ``OBS_LAYOUT`` then ``NEIGHBOUR_LAYOUT`` per neighbour slot (the named columns).
 
 Batch first throughout: B agents (or environments x agents), M candidate neighbours each. The
-agent process builds a batch of one from what it heard; the training environment (issue 4)
-builds the same arrays for whole batches, so an agent in flight sees what it saw in training.
-The selection is compiled (numba): one pass per row, however large the batch.
+agent process builds a batch of one from what it heard; the training environment
+(``agents.env``) builds the same arrays for whole batches through the same row functions, so an
+agent in flight sees what it saw in training. Compiled (numba): one pass per row, however large
+the batch.
 """
 
 from __future__ import annotations
@@ -105,3 +109,92 @@ def nearest_row(position: FloatArray, velocity: FloatArray, others_position: Flo
             relative_velocity[slot, axis] = others_velocity[best, axis] - velocity[axis]
         remaining[slot] = others_remaining[best]
         dist[best] = np.inf
+
+
+HORIZON_S = 10.0
+"""Far field: offsets to the target saturate at ``max_speed * HORIZON_S``; beyond, only the
+direction counts, so that a policy trained in 100 m works in larger environments."""
+NEAR_M = 10.0
+"""Near field: target and neighbour offsets also appear as direction x min(d / NEAR_M, 1), in
+metres, which resolves the 2 m goal and the 1 m collision distance at every speed. Without it a
+policy stopped at the same speed-normalized distance at every speed: 1.3 m from its target at
+1 m/s, 14 m at 12 m/s (docs/results.md)."""
+SPEED_REF_MPS = 12.0
+"""The maximum speed is observed as ``max_speed / SPEED_REF_MPS``: braking takes metres that
+grow with the square of the speed, so one policy for 1 to 12 m/s must know which it flies."""
+OBS_LAYOUT = ("target_far_n", "target_far_e", "target_near_n", "target_near_e", "velocity_n", "velocity_e",
+              "max_speed")
+NEIGHBOUR_LAYOUT = ("offset_n", "offset_e", "offset_near_n", "offset_near_e", "relvel_n", "relvel_e")
+# The layouts' columns as ints for the compiled feature builder (each pair is north, east).
+_FAR, _NEAR, _VELOCITY, _SPEED = (OBS_LAYOUT.index(f) for f in ("target_far_n", "target_near_n", "velocity_n",
+                                                                  "max_speed"))
+_OFFSET, _OFFSET_NEAR, _RELVEL = (NEIGHBOUR_LAYOUT.index(f) for f in ("offset_n", "offset_near_n", "relvel_n"))
+OWN_FEATURES, SLOT_FEATURES = len(OBS_LAYOUT), len(NEIGHBOUR_LAYOUT)
+
+
+def observation_layout(neighbours: int) -> tuple[str, ...]:
+    """The names of ``observation_vector``'s columns."""
+    return OBS_LAYOUT + tuple(f"neighbour{j}_{q}" for j in range(neighbours) for q in NEIGHBOUR_LAYOUT)
+
+
+def observation_size(neighbours: int) -> int:
+    return len(observation_layout(neighbours))
+
+
+def observation_vector(obs: Observation, max_speed: float | FloatArray, observation_range_m: float) -> FloatArray:
+    """(B, 7 + 6 k) features, ``OBS_LAYOUT`` then ``NEIGHBOUR_LAYOUT`` per neighbour slot:
+    target offset saturated at ``max_speed * HORIZON_S`` (2) and at ``NEAR_M`` (2), own velocity
+    / max_speed (2), max_speed / SPEED_REF_MPS (1); per slot: offset / observation range (2),
+    offset saturated at ``NEAR_M`` (2), relative velocity / max_speed (2); zeros where a slot is
+    empty. ``max_speed``: a number or (B,). The agent process and the exported actor use this."""
+    b, k = obs.neighbour_present.shape
+    vmax = np.ascontiguousarray(np.broadcast_to(np.asarray(max_speed, dtype=np.float64).reshape(-1), (b,)))
+    out = np.empty((b, observation_size(k)))
+    arrays = (obs.to_target, obs.velocity, obs.neighbour_offset, obs.neighbour_velocity)
+    _features(*(np.ascontiguousarray(a, dtype=np.float64) for a in arrays), vmax, float(observation_range_m), out)
+    return out
+
+
+def warm_up() -> None:
+    """Compile the observation (``observe``, ``observation_vector``) as an agent process runs
+    it, or load it from numba's cache (see ``vehicles.model.warm_up``)."""
+    one, none = np.zeros((1, 2)), np.zeros((1, 0, 2))
+    observation_vector(observe(one, one, one, none, none, np.zeros((1, 0)), np.zeros((1, 0), dtype=bool), 2, 1.0),
+                       1.0, 1.0)
+
+
+@numba.njit(inline="always")
+def _saturated(n: float, e: float, scale: float) -> tuple[float, float]:
+    """The offset (n, e) as direction x min(|offset| / scale, 1); 0 for a zero offset."""
+    d = portable.jit_hypot(n, e)
+    ratio = d / scale
+    if ratio > 1.0:
+        ratio = 1.0
+    f = ratio / (d if d > 1e-9 else 1e-9)
+    return n * f, e * f
+
+
+@numba.njit(cache=True)
+def _features(to_target: FloatArray, velocity: FloatArray, offset: FloatArray, relative_velocity: FloatArray,
+              vmax: FloatArray, observation_range_m: float, out: FloatArray) -> None:
+    """``observation_vector`` row by row into ``out`` (B, D)."""
+    for row in range(out.shape[0]):
+        feature_row(to_target[row, 0], to_target[row, 1], velocity[row], offset[row], relative_velocity[row],
+                     vmax[row], observation_range_m, out[row])
+
+
+@numba.njit(inline="always")
+def feature_row(to_target_n: float, to_target_e: float, velocity: FloatArray, offset: FloatArray,
+                 relative_velocity: FloatArray, vmax: float, observation_range_m: float, out: FloatArray) -> None:
+    """One observation vector ``out`` (D,), in the layouts' column order, from an agent's target
+    offset, velocity (2,), neighbour slots (k, 2) and maximum speed."""
+    out[_FAR], out[_FAR + 1] = _saturated(to_target_n, to_target_e, vmax * HORIZON_S)
+    out[_NEAR], out[_NEAR + 1] = _saturated(to_target_n, to_target_e, NEAR_M)
+    out[_VELOCITY], out[_VELOCITY + 1] = velocity[0] / vmax, velocity[1] / vmax
+    out[_SPEED] = vmax / SPEED_REF_MPS
+    for slot in range(offset.shape[0]):
+        c = OWN_FEATURES + slot * SLOT_FEATURES
+        on, oe = offset[slot, 0], offset[slot, 1]
+        out[c + _OFFSET], out[c + _OFFSET + 1] = on / observation_range_m, oe / observation_range_m
+        out[c + _OFFSET_NEAR], out[c + _OFFSET_NEAR + 1] = _saturated(on, oe, NEAR_M)
+        out[c + _RELVEL], out[c + _RELVEL + 1] = relative_velocity[slot, 0] / vmax, relative_velocity[slot, 1] / vmax

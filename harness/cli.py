@@ -11,14 +11,14 @@ from contracts import __version__
 
 def build_parser() -> argparse.ArgumentParser:
     from harness import recording_cli
-    from vehicles import cli as vehicle_cli
+    from vehicles.config import VehicleProcessConfig
 
     parser = argparse.ArgumentParser(prog="swarm", description="MAVLink swarm co-simulation harness.")
     parser.add_argument("--version", action="version", version=f"swarm {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     vehicle = sub.add_parser("vehicle", help="run one emulated vehicle (as python -m vehicles)")
-    vehicle_cli.add_arguments(vehicle)
-    vehicle.set_defaults(func=vehicle_cli.run)
+    VehicleProcessConfig.add_arguments(vehicle)
+    vehicle.set_defaults(func=_vehicle)
     check = sub.add_parser("check", help="validate a scenario file (or a bundled scenario by name)")
     check.add_argument("scenario", nargs="?", default="demo", help="a .toml file or a bundled name (default: demo)")
     check.set_defaults(func=_check)
@@ -123,6 +123,19 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _vehicle(args: argparse.Namespace) -> int:
+    from contracts.errors import ConfigError
+    from vehicles import cli as vehicle_cli
+    from vehicles.config import VehicleProcessConfig
+
+    try:
+        config = VehicleProcessConfig.from_namespace(args)
+    except ConfigError as exc:
+        print(f"swarm vehicle: {exc}", file=sys.stderr)
+        return 2
+    return vehicle_cli.run(config)
+
+
 def _demo(args: argparse.Namespace) -> int:
     from harness.demo import fly_demo
 
@@ -130,7 +143,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from vehicles.cli import parse_args
+    from contracts.argv import parse_args
 
     args = parse_args(build_parser(), argv)
     return args.func(args)

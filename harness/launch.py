@@ -8,18 +8,22 @@ talk MAVLink over a pair of free loopback UDP ports; everyone joins the harness'
 
 from __future__ import annotations
 
-import json
 import socket
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from agents.config import AgentConfig, AgentProcessConfig
 from agents.policy import policy_file
 from contracts import __version__
+from contracts.argv import Address, write_group
 from contracts.errors import ConfigError
 from harness.ports import free_port, free_ports
+from harness.recorder import RecorderConfig
 from harness.scenario import Scenario
 from harness.supervise import ProcessSpec
+from vehicles.config import VehicleOptions, VehicleProcessConfig
+from vehicles.geo import Home
 
 PYTHON = sys.executable
 
@@ -74,14 +78,15 @@ class Plan:
         return self.scenario.agents.policy if self.policy_source is None else str(self.policy_source)
 
     def recorder(self) -> ProcessSpec:
-        argv = [PYTHON, "-m", "harness.recorder", "--exit-with-parent", "--bus", self.endpoint, "--run", self.run_id,
-                "--out", str(self.out),
-                "--goal-radius", repr(self.scenario.goal_radius_m), "--metadata", json.dumps(self.metadata()),
-                "--attach", f"scenario.toml={self.scenario_file}"]
+        attach = [f"scenario.toml={self.scenario_file}"]
         policy = policy_file(self.policy)
         if policy is not None:
-            argv += ["--attach", f"policy/{policy.name}={policy}"]
-        return ProcessSpec("recorder", tuple(argv), self.logs / "recorder.log")
+            attach.append(f"policy/{policy.name}={policy}")
+        config = RecorderConfig(bus=self.endpoint, run=self.run_id, out=self.out,
+                                goal_radius_m=self.scenario.goal_radius_m, metadata=self.metadata(),
+                                attach=tuple(attach), exit_with_parent=True)
+        return ProcessSpec("recorder", (PYTHON, "-m", "harness.recorder", *config.to_argv()),
+                           self.logs / "recorder.log")
 
     def groups(self) -> list[tuple[int, ...]]:
         """Vehicle indices by process: ``group_size`` consecutive vehicles (and their agents) each."""
@@ -90,53 +95,56 @@ class Plan:
 
     def agents(self, ids: tuple[int, ...]) -> ProcessSpec:
         """The process of the agents ``ids``."""
-        common = [PYTHON, "-m", "agents", "--bus", self.endpoint, "--run", self.run_id, "--exit-with-parent"]
-        if self.realtime:
-            common += ["--realtime", "--epoch-ns", str(self.epoch_ns)]
-        return self._spec("agent", ids, common, self._agent_args)
+        members = [self.agent_config(i) for i in ids]
+        config = AgentProcessConfig(agent=members[0], exit_with_parent=True, group=self._group("agent", ids, members))
+        return self._spec("agent", ids, ("agents", *config.to_argv()))
 
     def vehicles(self, ids: tuple[int, ...]) -> ProcessSpec:
         """The process of the vehicles ``ids``."""
-        common = [PYTHON, "-m", "vehicles", "--bus", self.endpoint, "--run", self.run_id, "--exit-with-parent"]
-        common += ["--epoch-ns", str(self.epoch_ns)] if self.realtime else ["--lockstep", repr(self.period_s)]
-        return self._spec("vehicle", ids, common, self._vehicle_args)
+        members = [self.vehicle_options(i) for i in ids]
+        config = VehicleProcessConfig(vehicle=members[0], bus=self.endpoint, run=self.run_id,
+                                      lockstep_s=None if self.realtime else self.period_s,
+                                      epoch_ns=self.epoch_ns if self.realtime else 0, exit_with_parent=True,
+                                      group=self._group("vehicle", ids, members))
+        return self._spec("vehicle", ids, ("vehicles", *config.to_argv()))
 
-    def _spec(self, role: str, ids: tuple[int, ...], common: list[str], member) -> ProcessSpec:
+    def _group(self, role: str, ids: tuple[int, ...], members: list) -> Path | None:
+        """The group file of a process serving several members, or None for one."""
         if len(ids) == 1:
-            name = f"{role}/{ids[0]}"
-            argv = common + member(ids[0])
-        else:
-            name = f"{role}s/{ids[0]}-{ids[-1]}"
-            group = self.logs / f"{role}s_{ids[0]}-{ids[-1]}.json"
-            group.write_text(json.dumps([member(i) for i in ids], indent=1))
-            argv = common + ["--group", str(group)]
-        return ProcessSpec(name, tuple(argv), self.logs / (name.replace("/", "_") + ".log"))
+            return None
+        path = self.logs / f"{role}s_{ids[0]}-{ids[-1]}.json"
+        write_group(path, members)
+        return path
 
-    def _agent_args(self, i: int) -> list[str]:
+    def _spec(self, role: str, ids: tuple[int, ...], module_argv: tuple[str, ...]) -> ProcessSpec:
+        name = f"{role}/{ids[0]}" if len(ids) == 1 else f"{role}s/{ids[0]}-{ids[-1]}"
+        return ProcessSpec(name, (PYTHON, "-m", *module_argv), self.logs / (name.replace("/", "_") + ".log"))
+
+    def agent_config(self, i: int) -> AgentConfig:
         link = self.links[i]
-        return agent_arguments(self.scenario, i, self.policy) + [
-            "--bind", f"127.0.0.1:{link.agent_port}", "--vehicle", f"127.0.0.1:{link.vehicle_port}"]
+        return agent_config(self.scenario, i, self.policy, bus=self.endpoint, run=self.run_id,
+                            realtime=self.realtime, epoch_ns=self.epoch_ns if self.realtime else 0,
+                            bind=("127.0.0.1", link.agent_port), vehicle=("127.0.0.1", link.vehicle_port))
 
-    def _vehicle_args(self, i: int) -> list[str]:
+    def vehicle_options(self, i: int) -> VehicleOptions:
         s, v, link = self.scenario, self.scenario.vehicles[i], self.links[i]
         e = s.environment
         lat, lon, alt = e.origin.to_global(v.start[0], v.start[1], 0.0)
-        return ["--id", str(i), "--persona", v.persona, "--bind", f"127.0.0.1:{link.vehicle_port}",
-                "--target", f"127.0.0.1:{link.agent_port}", f"--home={lat!r},{lon!r},{alt!r}",
-                "--payload", repr(v.payload_kg), "--seed", str(self.seed + i),
-                f"--offset={v.start[0]!r},{v.start[1]!r}",
-                "--wind=" + ",".join(map(repr, e.wind_ned)), "--gust", repr(e.gust_std_mps),
-                "--position-noise", repr(e.position_noise_m), "--velocity-noise", repr(e.velocity_noise_mps)]
+        return VehicleOptions(id=i, persona=v.persona, bind=("127.0.0.1", link.vehicle_port),
+                              target=("127.0.0.1", link.agent_port), home=Home(lat, lon, alt),
+                              payload_kg=v.payload_kg, seed=self.seed + i, offset_ne=(v.start[0], v.start[1]),
+                              wind_ned=e.wind_ned, gust_mps=e.gust_std_mps, position_noise_m=e.position_noise_m,
+                              velocity_noise_mps=e.velocity_noise_mps)
 
 
-def agent_arguments(scenario: Scenario, i: int, policy: str) -> list[str]:
-    """Agent i's arguments (``python -m agents``) but for its ports and the bus: what it is."""
+def agent_config(scenario: Scenario, i: int, policy: str, *, bus: str, run: str, realtime: bool, epoch_ns: int = 0,
+                 bind: Address | None = None, vehicle: Address | None = None) -> AgentConfig:
+    """Agent i of a scenario: what it is (from the scenario) and where it talks (the rest)."""
     s, a = scenario, scenario.agents
-    o = s.environment.origin
-    return ["--id", str(i), f"--origin={o.lat_deg!r},{o.lon_deg!r},{o.alt_m!r}", "--altitude",
-            repr(s.environment.altitude_m), "--policy", policy, "--max-speed", repr(a.max_speed),
-            "--observation-range", repr(a.observation_range_m), "--neighbours", str(a.neighbours),
-            "--decision-hz", repr(a.decision_hz)]
+    return AgentConfig(id=i, bus=bus, run=run, bind=bind, vehicle=vehicle, origin=s.environment.origin,
+                       altitude_m=s.environment.altitude_m, policy=policy, max_speed=a.max_speed,
+                       observation_range_m=a.observation_range_m, neighbours=a.neighbours,
+                       decision_hz=a.decision_hz, realtime=realtime, epoch_ns=epoch_ns)
 
 
 def make_plan(scenario: Scenario, scenario_file: Path, out: Path, run_id: str, seed: int | None = None,

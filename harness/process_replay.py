@@ -35,13 +35,12 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from agents.cli import build_parser, config_from_args
 from agents.companion import COMPONENT_ID
 from agents.process import Agent
 from contracts.errors import ConfigError
 from contracts.messages import schema_for
 from harness.diff import DEFAULT_IGNORE, EXACT, DiffResult, Stream, Tolerance, diff_streams
-from harness.launch import agent_arguments
+from harness.launch import agent_config
 from harness.mcap_reader import Message, RecordedRun, Recording
 from harness.mcap_writer import McapWriter
 
@@ -86,8 +85,7 @@ def load_agent(rec: Recording, index: int, policy: str | None, scratch: Path) ->
     if not 0 <= index < len(recorded.scenario.vehicles):
         raise ConfigError(f"--id {index}: the recording has agents 0..{len(recorded.scenario.vehicles) - 1}")
     policy = recorded.policy(scratch) if policy is None else policy
-    argv = ["--bus", "replay", *agent_arguments(recorded.scenario, index, policy)]
-    config = config_from_args(build_parser().parse_args(argv + ([] if recorded.lockstep else ["--realtime"])))
+    config = agent_config(recorded.scenario, index, policy, bus="replay", run="run", realtime=not recorded.lockstep)
     return Agent(config, CapturedLink(config.system_id, COMPONENT_ID)), recorded.lockstep
 
 

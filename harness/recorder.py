@@ -22,16 +22,18 @@ open chunk.
 
 from __future__ import annotations
 
-import argparse
 import json
 import signal
 import sys
 import time
 from collections import defaultdict, deque
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from contracts import bus
+from contracts.argv import FLOAT, JSON, PATH, STR, SWITCH, ArgvConfig, option
+from contracts.errors import ConfigError
 from contracts.lifecycle import exit_with_parent
 from contracts.messages import canonical_json, schema_for
 from harness import foxglove
@@ -137,40 +139,57 @@ class RunRecorder:
             self.out.write(foxglove.SCENE_TOPIC, t_ns, canonical_json(scene))
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m harness.recorder", description="Record a run's bus to MCAP.")
-    p.add_argument("--bus", required=True, help="the run's Zenoh router endpoint")
-    p.add_argument("--run", required=True, help="the run's key prefix swarm/RUN/")
-    p.add_argument("--out", required=True, type=Path, help="the .mcap file to write")
-    p.add_argument("--goal-radius", type=float, default=2.0)
-    p.add_argument("--metadata", default="{}", help='JSON {"name": {"key": "value"}} written at the start')
-    p.add_argument("--attach", action="append", default=[], metavar="NAME=PATH", help="a file to attach")
-    p.add_argument("--exit-with-parent", action="store_true", help="finish (SIGTERM) when the parent process dies")
-    return p
+@dataclass(frozen=True)
+class RecorderConfig(ArgvConfig):
+    """The recorder process: a run's bus into one MCAP file."""
+
+    PROG = "python -m harness.recorder"
+
+    bus: str = option("--bus", "the run's Zenoh router endpoint", STR)
+    run: str = option("--run", "the run's key prefix swarm/RUN/", STR)
+    out: Path = option("--out", "the .mcap file to write", PATH)
+    goal_radius_m: float = option("--goal-radius", "drawn around each target in the scene, m", FLOAT, default=2.0)
+    metadata: dict[str, dict[str, str]] = option("--metadata", 'JSON {"name": {"key": "value"}} written at the start',
+                                                 JSON, default_factory=dict)
+    attach: tuple[str, ...] = option("--attach", "NAME=PATH: a file to attach (repeatable)", STR, default=(),
+                                     repeated=True)
+    exit_with_parent: bool = option("--exit-with-parent", "finish (SIGTERM) when the parent process dies", SWITCH,
+                                    default=False)
+
+    def __post_init__(self) -> None:
+        if any("=" not in item for item in self.attach):
+            raise ValueError("--attach takes NAME=PATH")
+        if not all(isinstance(v, dict) and all(isinstance(x, str) for kv in v.items() for x in kv)
+                   for v in self.metadata.values()):
+            raise ValueError('--metadata takes {"name": {"key": "value"}} with string keys and values')
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        config = RecorderConfig.from_args(sys.argv[1:] if argv is None else argv)
+    except ConfigError as exc:
+        print(f"recorder: {exc}", file=sys.stderr)
+        return 2
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
-    if args.exit_with_parent:
+    if config.exit_with_parent:
         exit_with_parent()
-    keys = bus.Keys(args.run)
-    with McapWriter(args.out) as out, bus.open_session(args.bus) as session:
-        for name, values in json.loads(args.metadata).items():
+    keys = bus.Keys(config.run)
+    with McapWriter(config.out) as out, bus.open_session(config.bus) as session:
+        for name, values in config.metadata.items():
             out.metadata(name, values)
-        for item in args.attach:
+        for item in config.attach:
             name, _, path = item.partition("=")
             out.attach(name, "application/octet-stream" if not name.endswith(".toml") else "application/toml",
                        Path(path).read_bytes())
-        rec = RunRecorder(out, keys, args.goal_radius)
+        rec = RunRecorder(out, keys, config.goal_radius_m)
         inbox = bus.PolledInbox(session, keys.everything)  # one subscriber: each process's order is kept
         token = bus.declare_alive(session, keys, "recorder", 0)
         _record(rec, inbox, lambda: bool(stopping))
         rec.finish()
         token.undeclare()
-    print(f"recorder: {rec.written} messages -> {args.out}", file=sys.stderr)
+    print(f"recorder: {rec.written} messages -> {config.out}", file=sys.stderr)
     return 0
 
 

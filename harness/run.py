@@ -24,9 +24,8 @@ from typing import TextIO
 import numpy as np
 import zenoh
 
-import agents.env
 import vehicles.model
-from contracts import bus, portable
+from contracts import bus, observation, portable
 from contracts.errors import HarnessError, ProcessError
 from contracts.messages import canonical_json, event
 from contracts.units import NS
@@ -148,7 +147,7 @@ class SwarmRun:
         vehicles; first the compiled code they all run, once here."""
         p = self.plan
         vehicles.model.warm_up()
-        agents.env.warm_up()
+        observation.warm_up()
         self.recorder.start(p.recorder())
         self._await_alive({"recorder/0"}, stopping)
         self.publish_event("process_started", "recorder")

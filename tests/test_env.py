@@ -7,18 +7,17 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 from agents import env as env_module
-from agents.env import (
+from agents.env import EnvConfig, SwarmNavigation
+from agents.parallel import SwarmParallelEnv
+from agents.policy import PacePolicy
+from contracts.observation import (
     NEAR_M,
     NEIGHBOUR_LAYOUT,
     OBS_LAYOUT,
     SPEED_REF_MPS,
-    EnvConfig,
-    SwarmNavigation,
     observation_size,
     observation_vector,
 )
-from agents.parallel import SwarmParallelEnv
-from agents.policy import PacePolicy
 
 
 def test_the_parallel_env_passes_pettingzoos_api_test():

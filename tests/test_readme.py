@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from contracts.argv import parse_args
 from harness.cli import build_parser
-from vehicles.cli import parse_args
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 EXAMPLES = {"SCENARIO": "high_speed", "FILE.mcap": "out.mcap", "FILE.json": "s.json", "FILE": "runs/high_speed.mcap",

@@ -236,9 +236,9 @@ def test_a_real_time_run_succeeds(tmp_path):
 def test_agents_fly_an_exported_actor_file_and_the_recording_carries_it(tmp_path):
     import torch
 
-    from agents.env import observation_size
     from agents.export import export_actor
     from agents.networks import Actor
+    from contracts.observation import observation_size
 
     torch.manual_seed(0)
     policy = tmp_path / "actor.npz"

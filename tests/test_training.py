@@ -12,15 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.env import (
-    STATE_FEATURES,
-    STATE_LAYOUT,
-    EnvConfig,
-    Step,
-    SwarmNavigation,
-    observation_layout,
-    observation_size,
-)
+from agents.env import STATE_FEATURES, STATE_LAYOUT, EnvConfig, Step, SwarmNavigation
 from agents.evaluate import format_table, random_case, rollout
 from agents.export import export_actor
 from agents.learners import MADDPG, CentralDDPG, LearnerConfig, agent_views
@@ -30,7 +22,7 @@ from agents.replay import NStep
 from agents.symmetry import D4, Frames, vector_layout
 from agents.train import VALIDATION_CASES, VALIDATION_SEED, Stage, TrainConfig, Trainer
 from contracts.errors import ConfigError
-from contracts.observation import observe
+from contracts.observation import observation_layout, observation_size, observe
 from harness.evaluation import scenario_case
 
 OBS = observation_size(2)

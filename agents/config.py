@@ -1,0 +1,97 @@
+"""The agent process's command line as typed configs: ``python -m agents``.
+
+``AgentConfig`` is one agent; ``AgentProcessConfig`` is the process (one agent, or a group of
+them in lockstep). The launcher and process replay fill them; the process reads them back with
+``from_args`` (``contracts.argv``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from agents import policies
+from contracts.argv import ADDRESS, FLOAT, INT, PATH, STR, SWITCH, Address, ArgvConfig, nested, option, read_group
+from vehicles.config import HOME
+from vehicles.geo import Home
+
+
+@dataclass(frozen=True)
+class AgentConfig(ArgvConfig):
+    """The companion computer of vehicle N."""
+
+    PROG = "agent"
+
+    id: int = option("--id", "vehicle index N (system id N+1)", INT, default=0)
+    bus: str = option("--bus", "the run's Zenoh router, tcp/HOST:PORT", STR, default="")
+    run: str = option("--run", "the run's key prefix swarm/RUN/", STR, default="run")
+    bind: Address | None = option("--bind", "HOST:PORT the telemetry arrives on (default 127.0.0.1:14540+N)",
+                                  ADDRESS, default=None)
+    vehicle: Address | None = option("--vehicle", "the vehicle's HOST:PORT (default 127.0.0.1:14580+N)", ADDRESS,
+                                     default=None)
+    origin: Home = option("--origin", "LAT,LON,ALT of the scenario frame's origin", HOME, default_factory=Home)
+    altitude_m: float = option("--altitude", "flight height above home, m", FLOAT, default=10.0)
+    policy: str = option("--policy", "builtin:NAME, bundled:NAME or a policy file", STR, default=policies.DEFAULT)
+    max_speed: float = option("--max-speed", "m/s", FLOAT, default=1.0)
+    observation_range_m: float = option("--observation-range", "m", FLOAT, default=50.0)
+    neighbours: int = option("--neighbours", "k nearest neighbours observed", INT, default=2)
+    decision_hz: float = option("--decision-hz", "decisions per second", FLOAT, default=10.0)
+    realtime: bool = option("--realtime", "wall clock instead of the harness's lockstep ticks", SWITCH,
+                            default=False)
+    epoch_ns: int = option("--epoch-ns", "with --realtime: the run's t = 0 as Unix ns (states are stamped "
+                           "against it)", INT, default=0)
+    tick_timeout_s: float = 60.0
+    """Longest wait for the harness or the vehicle in lockstep before giving up (an orphan
+    whose harness died must not wait forever)."""
+    start_timeout_s: float = 600.0
+    """Longest wait for the first tick: the whole swarm must start first."""
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.id <= 253:
+            raise ValueError(f"id must be in 0..253, got {self.id}")
+        if not self.bus:
+            raise ValueError("--bus is required: the run's Zenoh router")
+        if not (self.max_speed > 0 and self.observation_range_m > 0 and self.decision_hz > 0):
+            raise ValueError("max_speed, observation_range_m and decision_hz must be > 0")
+        if self.neighbours < 0:
+            raise ValueError("neighbours must be >= 0")
+
+    @property
+    def system_id(self) -> int:
+        return self.id + 1
+
+    @property
+    def lockstep(self) -> bool:
+        return not self.realtime
+
+    @property
+    def telemetry_address(self) -> Address:
+        """Where this agent receives its vehicle's MAVLink."""
+        return self.bind if self.bind is not None else ("127.0.0.1", 14540 + self.id)
+
+    @property
+    def vehicle_address(self) -> Address:
+        """Where its vehicle listens."""
+        return self.vehicle if self.vehicle is not None else ("127.0.0.1", 14580 + self.id)
+
+
+@dataclass(frozen=True)
+class AgentProcessConfig(ArgvConfig):
+    """An agent process: one agent, or a group of them in lockstep."""
+
+    PROG = "python -m agents"
+
+    agent: AgentConfig = nested(AgentConfig, lambda: AgentConfig(bus="tcp/127.0.0.1:7447"))
+    exit_with_parent: bool = option("--exit-with-parent", "get SIGTERM when the parent process dies", SWITCH,
+                                    default=False)
+    group: Path | None = option("--group", "serve several agents in this process (lockstep): FILE is a JSON list "
+                                "of per-agent argument lists (AgentConfig.to_argv); the process's own --bus, "
+                                "--run and clock must match theirs", PATH, default=None)
+
+    def __post_init__(self) -> None:
+        if self.group is not None and self.agent.realtime:
+            raise ValueError("--group is for lockstep runs (on the wall clock a process serves one agent)")
+
+    def members(self) -> tuple[AgentConfig, ...]:
+        """The agents it serves: ``agent``, or those of the group file; ``ConfigError`` if unreadable."""
+        return (self.agent,) if self.group is None else read_group(self.group, AgentConfig)

@@ -1,0 +1,129 @@
+"""Every process config writes its command line and reads it back equal, field by field; the
+launcher's argv is exactly what the process parses; bad values are refused with the flag named."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agents.config import AgentConfig, AgentProcessConfig
+from contracts.argv import ArgvConfig, read_group, write_group
+from contracts.errors import ConfigError
+from harness.recorder import RecorderConfig
+from vehicles.config import VehicleOptions, VehicleProcessConfig
+from vehicles.geo import Home
+
+VEHICLE = VehicleOptions(id=7, persona="ardupilot", bind=("0.0.0.0", 15001), target=("10.0.0.2", 15002),
+                         home=Home(-35.363261, 149.165230, 584.0), payload_kg=0.25, update_hz=20.0,
+                         wind_ned=(-1.5, 2.0, 0.125), gust_mps=0.5, position_noise_m=0.1, velocity_noise_mps=0.05,
+                         seed=-3, offset_ne=(-12.5, 40.0))
+AGENT = AgentConfig(id=4, bus="tcp/127.0.0.1:7999", run="r9", bind=("127.0.0.1", 16000),
+                    vehicle=("127.0.0.1", 16001), origin=Home(-35.36, 149.17, 600.5), altitude_m=-2.0,
+                    policy="builtin:pace", max_speed=12.0, observation_range_m=75.0, neighbours=0,
+                    decision_hz=20.0, realtime=True, epoch_ns=1_700_000_000_123_456_789)
+
+
+def _samples(tmp: Path) -> list[ArgvConfig]:
+    group = tmp / "group.json"
+    return [
+        VEHICLE,
+        VehicleProcessConfig(vehicle=VEHICLE, duration_s=12.5, bus="tcp/127.0.0.1:7001", run="r2", lockstep_s=0.05,
+                             epoch_ns=42, exit_with_parent=True, group=group),
+        AGENT,
+        AgentProcessConfig(agent=dataclasses.replace(AGENT, realtime=False), exit_with_parent=True, group=group),
+        RecorderConfig(bus="tcp/127.0.0.1:7002", run="r3", out=tmp / "out.mcap", goal_radius_m=3.5,
+                       metadata={"run": {"seed": "7", "scenario": "demo"}}, attach=("a.toml=/x/a.toml", "p=/y=z"),
+                       exit_with_parent=True),
+    ]
+
+
+def _argv_fields(config: ArgvConfig) -> list[dataclasses.Field]:
+    return [f for f in dataclasses.fields(config) if "argv" in f.metadata]  # type: ignore[arg-type]
+
+
+def test_every_config_round_trips_through_its_command_line(tmp_path):
+    for config in _samples(tmp_path):
+        assert type(config).from_args(config.to_argv()) == config, type(config).__name__
+
+
+def test_the_samples_set_every_field_away_from_its_default(tmp_path):
+    """So the round trip checks every field, including one added later without a sample value."""
+    for config in _samples(tmp_path):
+        for f in _argv_fields(config):
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                continue  # a required flag: every round trip has it
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            assert getattr(config, f.name) != default, f"{type(config).__name__}.{f.name} is at its default"
+
+
+def test_defaults_write_a_command_line_that_reads_back_to_them():
+    for config in (VehicleOptions(), VehicleProcessConfig(), AgentConfig(bus="tcp/127.0.0.1:1"),
+                   RecorderConfig(bus="b", run="r", out=Path("o.mcap"))):
+        assert type(config).from_args(config.to_argv()) == config
+
+
+def test_negative_values_are_written_so_that_argparse_cannot_take_them_for_flags():
+    argv = VEHICLE.to_argv()
+    assert "--home=-35.363261,149.16523,584.0" in argv and all(a.startswith("--") for a in argv)
+
+
+def test_group_files_hold_each_members_command_line(tmp_path):
+    members = [dataclasses.replace(VEHICLE, id=i) for i in range(3)]
+    write_group(tmp_path / "g.json", members)
+    assert read_group(tmp_path / "g.json", VehicleOptions) == tuple(members)
+    process = VehicleProcessConfig(vehicle=members[0], bus="b", lockstep_s=0.1, group=tmp_path / "g.json")
+    assert process.members() == tuple(members)
+    (tmp_path / "bad.json").write_text('{"not": "a list"}')
+    with pytest.raises(ConfigError, match="bad.json"):
+        read_group(tmp_path / "bad.json", VehicleOptions)
+
+
+@pytest.mark.parametrize("config, argv, message", [
+    (VehicleOptions, ["--persona=inav"], "persona"),
+    (VehicleOptions, ["--gust=-1"], "--gust"),
+    (VehicleProcessConfig, ["--lockstep=0.1"], "--lockstep needs --bus"),
+    (VehicleProcessConfig, ["--bus=b", "--group=g.json"], "--group needs --lockstep"),
+    (AgentConfig, ["--id=3"], "--bus"),
+    (AgentConfig, ["--bus=b", "--max-speed=0"], "max_speed"),
+    (AgentProcessConfig, ["--bus=b", "--realtime", "--group=g.json"], "--group is for lockstep"),
+    (RecorderConfig, ["--bus=b", "--run=r", "--out=o", "--attach=nameonly"], "NAME=PATH"),
+    (RecorderConfig, ["--bus=b", "--run=r", "--out=o", '--metadata={"run": {"seed": 7}}'], "string"),
+])
+def test_a_bad_value_is_refused_naming_what_is_wrong(config, argv, message):
+    with pytest.raises(ConfigError, match=message):
+        config.from_args(argv)
+
+
+@pytest.mark.parametrize("argv", [["--home=1,2"], ["--bind=nohost"], ["--wind=1,2,x"], ["--id=three"]])
+def test_a_malformed_value_is_a_usage_error(argv, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        VehicleOptions.from_args(argv)
+    assert exit_.value.code == 2 and "error" in capsys.readouterr().err
+
+
+def test_the_launchers_argv_is_what_the_processes_parse(tmp_path):
+    """A planned run's recorder, agent and vehicle command lines, parsed back by the processes' own
+    configs, give the plan's configs (the real ``main``s parse with the same classes)."""
+    from harness.launch import make_plan
+    from harness.scenario import bundled
+
+    scenario_file = tmp_path / "s.toml"
+    scenario_file.write_text("")
+    plan = make_plan(bundled("demo"), scenario_file, tmp_path / "r.mcap", "r1", logs=tmp_path, group_size=2)
+    group = plan.groups()[0]
+    agents, vehicles = plan.agents(group).argv, plan.vehicles(group).argv
+    assert agents[1:3] == ("-m", "agents") and vehicles[1:3] == ("-m", "vehicles")
+    assert AgentProcessConfig.from_args(agents[3:]).members() == tuple(plan.agent_config(i) for i in group)
+    assert VehicleProcessConfig.from_args(vehicles[3:]).members() == tuple(plan.vehicle_options(i) for i in group)
+    recorder = RecorderConfig.from_args(plan.recorder().argv[3:])
+    assert recorder.metadata == plan.metadata() and recorder.out == tmp_path / "r.mcap"
+
+
+def test_a_process_refuses_a_bad_command_line_with_exit_code_2():
+    out = subprocess.run([sys.executable, "-m", "vehicles", "--persona", "inav"], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2 and "persona" in out.stderr
