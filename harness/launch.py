@@ -20,6 +20,7 @@ from contracts.argv import Address, write_group
 from contracts.errors import ConfigError
 from harness.ports import free_port, free_ports
 from harness.recorder import RecorderConfig
+from harness.run_facts import METADATA_NAME, RunFacts
 from harness.scenario import Scenario
 from harness.supervise import ProcessSpec
 from vehicles.config import VehicleOptions, VehicleProcessConfig
@@ -63,14 +64,17 @@ class Plan:
     def period_s(self) -> float:
         return 1.0 / self.scenario.agents.decision_hz
 
-    def metadata(self) -> dict[str, dict[str, str]]:
+    def facts(self) -> RunFacts:
         """The deterministic facts of the run (the same in every run of this scenario and seed)."""
         s = self.scenario
-        clock = "realtime" if self.realtime else "lockstep"
-        return {"run": {"scenario": s.name, "seed": str(self.seed), "clock": clock, "software_version": __version__,
-                        "period_s": repr(self.period_s), "duration_s": repr(s.duration_s),
-                        "group_size": str(self.group_size), "vehicles": str(len(s.vehicles)),
-                        "policy": s.agents.policy, "run_id": self.run_id}}
+        return RunFacts(scenario=s.name, seed=self.seed, clock="realtime" if self.realtime else "lockstep",
+                        software_version=__version__, period_s=self.period_s, duration_s=s.duration_s,
+                        group_size=self.group_size, vehicles=len(s.vehicles), policy=s.agents.policy,
+                        run_id=self.run_id)
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        """The metadata records the recorder writes at the start."""
+        return {METADATA_NAME: self.facts().to_metadata()}
 
     @property
     def policy(self) -> str:

@@ -20,6 +20,7 @@ from mcap.reader import McapReader, make_reader
 from mcap.records import Attachment
 
 from contracts.errors import HarnessError
+from harness.run_facts import METADATA_NAME, RunFacts, RunFactsError
 from harness.scenario import Scenario, parse_scenario
 
 END_MAGIC = b"\x89MCAP0\r\n"
@@ -166,12 +167,7 @@ class RecordedRun:
     """The scenario file as attached."""
     source: str
     """Where the text came from (for the scenario's error messages)."""
-    duration_s: float | None
-    """The duration the run really had (``swarm run --duration`` overrides the file's)."""
-    seed: int
-    group_size: int
-    run_id: str
-    lockstep: bool
+    facts: RunFacts
     policy_name: str | None
     """The attached actor file's name (None: a built-in controller, nothing attached)."""
     policy_bytes: bytes | None
@@ -179,22 +175,23 @@ class RecordedRun:
     @classmethod
     def of(cls, rec: Recording) -> RecordedRun:
         """The run facts of an open recording; ``RecordingError`` if it is not one of ``swarm run``."""
-        run = rec.metadata().get("run")
+        run = rec.metadata().get(METADATA_NAME)
         attachments = rec.attachments()
         if run is None or SCENARIO_ATTACHMENT not in attachments:
             raise RecordingError(f"{rec.path}: no run metadata or scenario attachment; not a recording of swarm run")
+        try:
+            facts = RunFacts.from_metadata(run)
+        except RunFactsError as exc:
+            raise RecordingError(f"{rec.path}: {exc}") from None
         policy = next((a for name, a in attachments.items() if name.startswith(POLICY_PREFIX)), None)
-        duration = float(run["duration_s"]) if "duration_s" in run else None
-        return cls(attachments[SCENARIO_ATTACHMENT].data.decode(), f"{rec.path}:{SCENARIO_ATTACHMENT}", duration,
-                   int(run["seed"]), int(run.get("group_size", "1")), run["run_id"],
-                   run.get("clock", "lockstep") == "lockstep",
+        return cls(attachments[SCENARIO_ATTACHMENT].data.decode(), f"{rec.path}:{SCENARIO_ATTACHMENT}", facts,
                    policy.name.removeprefix(POLICY_PREFIX) if policy else None, policy.data if policy else None)
 
     @functools.cached_property
     def scenario(self) -> Scenario:
         """The attached scenario, parsed (``ConfigError`` if it is not valid), with the run's duration."""
         scenario = parse_scenario(self.text, source=self.source)
-        return scenario if self.duration_s is None else dataclasses.replace(scenario, duration_s=self.duration_s)
+        return dataclasses.replace(scenario, duration_s=self.facts.duration_s)
 
     def policy(self, directory: Path) -> str:
         """The policy the agents flew: the attached actor written into ``directory`` (its path),

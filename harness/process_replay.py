@@ -85,8 +85,9 @@ def load_agent(rec: Recording, index: int, policy: str | None, scratch: Path) ->
     if not 0 <= index < len(recorded.scenario.vehicles):
         raise ConfigError(f"--id {index}: the recording has agents 0..{len(recorded.scenario.vehicles) - 1}")
     policy = recorded.policy(scratch) if policy is None else policy
-    config = agent_config(recorded.scenario, index, policy, bus="replay", run="run", realtime=not recorded.lockstep)
-    return Agent(config, CapturedLink(config.system_id, COMPONENT_ID)), recorded.lockstep
+    lockstep = recorded.facts.lockstep
+    config = agent_config(recorded.scenario, index, policy, bus="replay", run="run", realtime=not lockstep)
+    return Agent(config, CapturedLink(config.system_id, COMPONENT_ID)), lockstep
 
 
 def replay_agent(path: Path, index: int, policy: str | None = None) -> Replayed:

@@ -29,7 +29,7 @@ def rerunnable(path: Path) -> RecordedRun:
         recorded = recorded_run(path)
     except RecordingError as exc:
         raise ConfigError(str(exc)) from None
-    if not recorded.lockstep:
+    if not recorded.facts.lockstep:
         raise ConfigError(f"{path}: recorded on the wall clock, which no re-run repeats; check an agent against it "
                           f"with: swarm replay {path} --process agent --id N")
     recorded.scenario  # noqa: B018 - parsed now: a scenario that is not valid stops the re-run before it starts
@@ -64,8 +64,8 @@ def rerun_into(recorded: RecordedRun, original: Path, out: Path, tolerance: Tole
     """Run ``recorded`` into ``out`` and diff it against ``original``; the run's exit code if it failed."""
     with tempfile.TemporaryDirectory(prefix="swarm-policy-") as tmp:
         source = None if recorded.policy_bytes is None else Path(recorded.policy(Path(tmp)))
-        options = RunOptions(seed=recorded.seed, realtime=False, quiet=quiet, run_id=recorded.run_id,
-                             group_size=group_size or recorded.group_size, policy_source=source)
+        options = RunOptions(seed=recorded.facts.seed, realtime=False, quiet=quiet, run_id=recorded.facts.run_id,
+                             group_size=group_size or recorded.facts.group_size, policy_source=source)
         code = run_scenario(recorded.scenario, recorded.text, out, options)
     if code != EXIT_COMPLETED:
         return code

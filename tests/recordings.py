@@ -11,6 +11,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from contracts.messages import MAVLINK_ENCODING, MAVLINK_SCHEMA, canonical_json, schema_for
 from harness.mcap_reader import Recording
 from harness.mcap_writer import McapWriter
+from harness.run_facts import METADATA_NAME, RunFacts
 
 PREFIX = "swarm/t"
 
@@ -28,7 +29,9 @@ def write_swarm_file(path: Path, ticks: int = 20, x0: float = 0.0, clock: str = 
                      extra: Callable[[McapWriter], None] | None = None) -> None:
     """A small recording shaped like ``swarm run``'s: truth and raw MAVLink of one vehicle, the clock."""
     with McapWriter(path) as rec:
-        rec.metadata("run", {"scenario": "t", "seed": "1", "clock": clock, "run_id": "t"})
+        facts = RunFacts(scenario="t", seed=1, clock=clock, software_version="test", period_s=0.1,  # type: ignore[arg-type]
+                         duration_s=ticks / 10, group_size=1, vehicles=1, policy="builtin:pace", run_id="t")
+        rec.metadata(METADATA_NAME, facts.to_metadata())
         rec.attach("scenario.toml", "application/toml", b'name = "t"\n')
         for rel in ("clock", "vehicle/0/truth"):
             rec.channel(f"{PREFIX}/{rel}", *schema_for(rel)[:2])

@@ -127,3 +127,18 @@ def test_a_process_refuses_a_bad_command_line_with_exit_code_2():
     out = subprocess.run([sys.executable, "-m", "vehicles", "--persona", "inav"], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 2 and "persona" in out.stderr
+
+
+def test_run_facts_round_trip_through_the_metadata_record_and_name_a_bad_one():
+    from harness.run_facts import RunFacts, RunFactsError
+
+    facts = RunFacts(scenario="crossing3", seed=-4, clock="realtime", software_version="0.1.0", period_s=0.1,
+                     duration_s=12.5, group_size=25, vehicles=50, policy="bundled:navigation", run_id="r7")
+    assert RunFacts.from_metadata(facts.to_metadata()) == facts and not facts.lockstep
+    values = facts.to_metadata()
+    with pytest.raises(RunFactsError, match="'seed'"):
+        RunFacts.from_metadata({k: v for k, v in values.items() if k != "seed"})
+    with pytest.raises(RunFactsError, match="clock"):
+        RunFacts.from_metadata({**values, "clock": "sometimes"})
+    with pytest.raises(RunFactsError, match="parse"):
+        RunFacts.from_metadata({**values, "period_s": "fast"})

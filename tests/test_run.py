@@ -14,6 +14,8 @@ import pytest
 from mcap.reader import make_reader
 from pymavlink.dialects.v20 import common as mavlink
 
+from contracts import __version__
+from harness.run_facts import RunFacts
 from harness.supervise import stop_process
 
 SCENARIOS = Path(__file__).parent / "scenarios"
@@ -73,9 +75,9 @@ def test_the_recording_is_self_contained(quick):
             assert f"{RUN}/vehicle/{i}/{stream}" in schemas
         for stream in ("state", "tick"):
             assert f"{RUN}/agent/{i}/{stream}" in schemas
-    run = metadata["run"]
-    assert (run["scenario"], run["seed"], run["clock"]) == ("quick3", "7", "lockstep")
-    assert run["software_version"]
+    facts = RunFacts.from_metadata(metadata["run"])
+    assert (facts.scenario, facts.seed, facts.clock, facts.vehicles) == ("quick3", 7, "lockstep", 3)
+    assert facts.software_version == __version__
     assert json.loads(metadata["summary"]["success"]) is True
     pids = json.loads(metadata["run_facts"]["pids"])
     assert set(pids) == {"recorder"} | {f"{r}/{i}" for r in ("agent", "vehicle") for i in range(3)}
