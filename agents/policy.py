@@ -1,5 +1,5 @@
 """Policies: observation in, velocity reference out. The built-in controllers here; the learned
-actor (issue 4) implements the same ``Policy`` protocol.
+actor (``ActorPolicy``) implements the same ``Policy`` protocol.
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from contracts import portable
 from contracts.errors import ConfigError
 from contracts.observation import HORIZON_S, NEAR_M, SPEED_REF_MPS, Observation, observation_layout, observation_vector
 
-BUILTIN = ("pace",)
 FORMAT = "swarm-actor"
 VERSION = 2
 """Of exported actor files. 2: near-field offsets and the maximum speed observed (1 had neither)."""
@@ -149,7 +148,7 @@ def _check_shapes(path: str | Path, weights: tuple[np.ndarray, ...], biases: tup
 
 def policy_file(spec: str) -> Path | None:
     """The actor file a policy spec names (None for built-in controllers)."""
-    if spec.startswith("builtin:"):
+    if spec.startswith(policies.BUILTIN_PREFIX):
         return None
     if spec.startswith(policies.PREFIX):
         found = policies.path(spec)
@@ -161,9 +160,8 @@ def policy_file(spec: str) -> Path | None:
 
 def load_policy(spec: str, max_speed: float) -> Policy:
     """``builtin:NAME`` -> a built-in controller; ``bundled:NAME`` or a path -> an exported actor."""
-    if spec.startswith("builtin:"):
-        name = spec.removeprefix("builtin:")
-        if name == "pace":
+    if spec.startswith(policies.BUILTIN_PREFIX):
+        if spec == policies.PACE:
             return PacePolicy(max_speed)
-        raise ConfigError(f"unknown built-in policy {spec!r}; built-ins: " + ", ".join(f"builtin:{b}" for b in BUILTIN))
+        raise ConfigError(f"unknown built-in policy {spec!r}; built-ins: {', '.join(policies.BUILTINS)}")
     return ActorPolicy(policy_file(spec), max_speed)

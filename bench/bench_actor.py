@@ -20,7 +20,7 @@ from agents.policy import ActorPolicy
 
 
 def numpy_forward(x: np.ndarray, weights: tuple[np.ndarray, ...], biases: tuple[np.ndarray, ...]) -> np.ndarray:
-    """The actor before issue 12: float32 matmuls through BLAS, numpy's tanh."""
+    """The actor as first written: float32 matmuls through BLAS, numpy's tanh (CPU-dependent bits)."""
     h = x.astype(np.float32)
     for w, b in zip(weights[:-1], biases[:-1]):
         h = np.maximum(h @ w + b, 0.0)

@@ -19,15 +19,13 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from agents import policies as bundled_policies
+from agents import policies
 from contracts import portable
 from contracts.errors import ConfigError
 from vehicles.geo import Home
 from vehicles.personas import PERSONAS
 
 Point = tuple[float, float]
-BUILTIN_POLICIES = ("pace",)
-"""Non-learned controllers an agent can run (``policy = "builtin:pace"``)."""
 CLOCKS = ("lockstep", "realtime")
 ACTIONS = ("drop_payload", "new_target")
 LAYOUTS = ("grid", "line", "circle")
@@ -359,15 +357,15 @@ class _Checker:
 
     def agents(self, t: dict) -> AgentSpec:
         self.known(t, "agents", {"policy", "max_speed", "observation_range_m", "neighbours", "decision_hz"})
-        policy = self.text(t, "agents", "policy", bundled_policies.DEFAULT)
-        if policy.startswith(bundled_policies.PREFIX):
-            if bundled_policies.path(policy) is None:
+        policy = self.text(t, "agents", "policy", policies.DEFAULT)
+        if policy.startswith(policies.PREFIX):
+            if policies.path(policy) is None:
                 self.fail("agents.policy", f"no bundled policy {policy!r}; bundled: "
-                          + (", ".join(f"bundled:{b}" for b in bundled_policies.names()) or "none"))
-        elif policy.startswith("builtin:"):
-            if policy.removeprefix("builtin:") not in BUILTIN_POLICIES:
+                          + (", ".join(f"bundled:{b}" for b in policies.names()) or "none"))
+        elif policy.startswith(policies.BUILTIN_PREFIX):
+            if policy not in policies.BUILTINS:
                 self.fail("agents.policy", f"unknown built-in {policy!r}; built-ins: "
-                          + ", ".join(f"builtin:{b}" for b in BUILTIN_POLICIES))
+                          + ", ".join(policies.BUILTINS))
         else:
             resolved = Path(policy) if self.base_dir is None else self.base_dir / policy
             if not resolved.is_file():

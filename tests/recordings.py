@@ -30,7 +30,7 @@ def write_swarm_file(path: Path, ticks: int = 20, x0: float = 0.0, clock: str = 
     """A small recording shaped like ``swarm run``'s: truth and raw MAVLink of one vehicle, the clock."""
     with McapWriter(path) as rec:
         facts = RunFacts(scenario="t", seed=1, clock=clock, software_version="test", period_s=0.1,  # type: ignore[arg-type]
-                         duration_s=ticks / 10, group_size=1, vehicles=1, policy="builtin:pace", run_id="t")
+                         duration_s=2.0, group_size=1, vehicles=1, policy="builtin:pace", run_id="t")
         rec.metadata(METADATA_NAME, facts.to_metadata())
         rec.attach("scenario.toml", "application/toml", b'name = "t"\n')
         for rel in ("clock", "vehicle/0/truth"):

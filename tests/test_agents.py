@@ -139,7 +139,7 @@ def test_companion_releases_the_payload():
         pair.companion.release_payload()
         for _ in range(3):
             pair.tick()
-        assert float(pair.vehicle.model.payload_kg.ravel()[0]) == 0.0
+        assert pair.vehicle.model.payload_kg == 0.0
     finally:
         pair.close()
 

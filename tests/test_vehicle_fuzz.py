@@ -44,8 +44,8 @@ class PackingSim(SimVehicle):
         for value in (m.position_ned, m.velocity_ned, m.attitude, m.body_rates):
             assert np.all(np.isfinite(value))
         lim = m.params.limits
-        assert float(np.hypot(*m.velocity_ned[0, 0, :2])) <= lim.max_speed * 1.5 + 1.0
-        assert np.all(np.abs(m.attitude[0, 0, :2]) <= lim.max_tilt * 1.5)
+        assert float(np.hypot(*m.velocity_ned[:2])) <= lim.max_speed * 1.5 + 1.0
+        assert np.all(np.abs(m.attitude[:2]) <= lim.max_tilt * 1.5)
         self.sent.clear()
         self.run(1.5)
         assert any(msg.get_type() == "HEARTBEAT" for msg in self.sent), "no heartbeat for 1.5 s"
@@ -86,7 +86,7 @@ def test_a_huge_yaw_or_yaw_rate_setpoint_is_refused(sim):
         sim.velocity(0.0, 0.0, 0.0, mask=mask, **{field: 1e30})
         assert any("outside" in t for t in sim.texts()), sim.texts()
     sim.run(2.0)
-    assert abs(float(sim.vehicle.model.body_rates[0, 0, 2])) < 0.1
+    assert abs(sim.vehicle.model.body_rates[2]) < 0.1
     sim.healthy()
 
 

@@ -197,7 +197,7 @@ def test_offboard_loss_falls_back_to_hold_and_says_so(px4: SimVehicle) -> None:
     assert 0.5 < waited <= 0.5 + update_period(px4) + 1e-9  # COM_OF_LOSS_T = 1 s after it, to one update
     assert "Failsafe: offboard signal lost, holding" in px4.texts()
     px4.run(5.0)
-    assert abs(px4.vehicle.model.velocity_ned[0, 0, 0]) < 0.05
+    assert abs(px4.vehicle.model.velocity_ned[0]) < 0.05
 
 
 def test_offboard_loss_time_is_a_parameter(px4: SimVehicle) -> None:
@@ -252,9 +252,9 @@ def test_ardupilot_guided_flight(ardupilot: SimVehicle) -> None:
         sim.run(1.0)
     assert sim.ap.position[0] - start[0] == pytest.approx(19.0, abs=1.5)
     sim.run(1.5)
-    assert sim.vehicle.model.velocity_ned[0, 0, 0] > 1.9  # still going 2.5 s after the last one
+    assert sim.vehicle.model.velocity_ned[0] > 1.9  # still going 2.5 s after the last one
     sim.run(3.0)
-    assert abs(sim.vehicle.model.velocity_ned[0, 0, 0]) < 0.1  # stopped after 3 s
+    assert abs(sim.vehicle.model.velocity_ned[0]) < 0.1  # stopped after 3 s
     assert sim.set_mode(9) == M.MAV_RESULT_ACCEPTED
     sim.run_until(lambda: not sim.ap.armed, 20)
 
@@ -363,7 +363,7 @@ def test_parameter_read_by_name_and_index(px4: SimVehicle) -> None:
 def test_param_set_payload_changes_the_live_model(px4: SimVehicle) -> None:
     px4.deliver(px4.client.param_set_encode(1, 1, b"SIM_PAYLOAD_KG", 0.42, M.MAV_PARAM_TYPE_REAL32))
     assert px4.last("PARAM_VALUE").param_value == pytest.approx(0.42)
-    assert px4.vehicle.model.plant.mass_ratio[0, 0] == pytest.approx(1.3)
+    assert px4.vehicle.model.mass_ratio == pytest.approx(1.3)
 
 
 def test_param_set_refusals_echo_the_value_in_force(px4: SimVehicle) -> None:
@@ -381,7 +381,7 @@ def test_param_set_limit_applies(px4: SimVehicle) -> None:
     px4.deliver(px4.client.param_set_encode(1, 1, b"MPC_XY_VEL_MAX", 3.0, M.MAV_PARAM_TYPE_REAL32))
     px4.enter_offboard(10.0)
     px4.stream(5.0, 10.0)
-    assert px4.vehicle.model.velocity_ned[0, 0, 0] == pytest.approx(3.0, abs=0.05)
+    assert px4.vehicle.model.velocity_ned[0] == pytest.approx(3.0, abs=0.05)
 
 
 @pytest.mark.parametrize("mission_type", [M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE,
@@ -460,7 +460,7 @@ def test_px4_refuses_ardupilot_only_frames(px4: SimVehicle) -> None:
 def test_huge_but_finite_speed_is_limited(px4: SimVehicle) -> None:
     px4.enter_offboard(500.0)
     px4.stream(8.0, 500.0)
-    assert px4.vehicle.model.velocity_ned[0, 0, 0] == pytest.approx(12.0, abs=0.2)
+    assert px4.vehicle.model.velocity_ned[0] == pytest.approx(12.0, abs=0.2)
 
 
 def test_a_flood_of_bad_setpoints_stays_quiet(px4: SimVehicle) -> None:
@@ -478,6 +478,6 @@ def test_wind_pushes_a_hovering_vehicle_and_hold_brings_it_back() -> None:
     sim.take_off()
     sim.run(20.0)
     assert abs(sim.ap.position[0]) < 0.3  # the position hold holds against the wind
-    tilt_forward = -sim.vehicle.model.attitude[0, 0, 1]
+    tilt_forward = -sim.vehicle.model.attitude[1]
     assert tilt_forward < -0.01  # leaning into a wind from the south
     sim.close()

@@ -17,8 +17,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from contracts import portable
 from contracts.units import NS
-from vehicles.model import Multirotor
 from vehicles.personas import Mode, Persona
+from vehicles.single import Single
 
 ACCEPTED, DENIED, UNSUPPORTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED
 
@@ -80,9 +80,9 @@ class Reference:
 
 
 class Autopilot:
-    """Modes and rules of one vehicle, over a ``Multirotor`` with a batch of one."""
+    """Modes and rules of one vehicle, over its model (``Single``)."""
 
-    def __init__(self, model: Multirotor, persona: Persona, settings: AutopilotSettings | None = None) -> None:
+    def __init__(self, model: Single, persona: Persona, settings: AutopilotSettings | None = None) -> None:
         self.model = model
         self.persona = persona
         self.settings = settings if settings is not None else AutopilotSettings()
@@ -104,15 +104,15 @@ class Autopilot:
     # ------------------------------------------------------------------ state
     @property
     def position(self) -> np.ndarray:
-        return self.model.position_ned[0, 0]
+        return self.model.position_ned
 
     @property
     def yaw(self) -> float:
-        return float(self.model.yaw[0, 0])
+        return self.model.yaw
 
     @property
     def on_ground(self) -> bool:
-        return bool(self.model.on_ground[0, 0])
+        return self.model.on_ground
 
     @property
     def estimator_ready(self) -> bool:
@@ -149,8 +149,7 @@ class Autopilot:
             return "Arming denied: no position estimate"
         if self.battery_pct < self.settings.battery_min_pct:
             return "Arming denied: battery low"
-        mass_ratio = float(self.model.plant.mass_ratio.ravel()[0])
-        if mass_ratio > 0.8 * self.model.params.vertical.max_thrust:
+        if self.model.mass_ratio > 0.8 * self.model.params.vertical.max_thrust:
             return "Arming denied: too heavy to fly"
         if self.mode in (Mode.LAND, Mode.RTL):
             return f"Arming denied: not in {self.persona.mode_name(self.mode)}"
@@ -167,7 +166,7 @@ class Autopilot:
             return DENIED, reason
         self.armed = True
         self.has_flown = False
-        self.model.motors_on[...] = True
+        self.model.set_motors(True)
         self._hold_here()
         self.say(mavlink.MAV_SEVERITY_INFO, "Armed")
         return ACCEPTED, None
@@ -184,7 +183,7 @@ class Autopilot:
 
     def _disarm(self, text: str) -> None:
         self.armed = False
-        self.model.motors_on[...] = False
+        self.model.set_motors(False)
         self._touchdown_ns = None
         self._taking_off = False
         if self.mode in (Mode.LAND, Mode.TAKEOFF, Mode.RTL):

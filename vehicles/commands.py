@@ -12,9 +12,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from vehicles.autopilot import ACCEPTED, DENIED, UNSUPPORTED, Autopilot
 from vehicles.geo import Home
 from vehicles.link import MavlinkLink
-from vehicles.model import Multirotor
 from vehicles.personas import Mode
-from vehicles.shared import ModelSlot
+from vehicles.single import Single
 from vehicles.telemetry import DEFAULT_RATES_HZ, Schedule, Telemetry
 
 M = mavlink
@@ -35,7 +34,7 @@ class CommandTarget(Protocol):
     """What a command reaches of the vehicle that runs it (``vehicles.vehicle.Vehicle``)."""
 
     autopilot: Autopilot
-    model: Multirotor | ModelSlot
+    model: Single
     link: MavlinkLink
     telemetry: Telemetry
     schedule: Schedule
@@ -102,7 +101,7 @@ class CommandHandler:
         if p[1] != M.GRIPPER_ACTION_RELEASE:
             return UNSUPPORTED
         model = self.v.model
-        if float(model.payload_kg.ravel()[0]) > 0:
+        if model.payload_kg > 0:
             model.set_payload(0.0)
             self.v.autopilot.say(M.MAV_SEVERITY_INFO, "Gripper released the payload")
         return ACCEPTED

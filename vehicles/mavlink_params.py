@@ -96,7 +96,7 @@ class ParameterTable:
         if spec.group == "autopilot":
             value = getattr(self.ap.settings, spec.attr)
         elif spec.group == "payload":
-            value = float(model.payload_kg.ravel()[0])
+            value = model.payload_kg
         elif spec.group == "model":
             value = model.params
             for part in spec.attr.split("."):

@@ -254,16 +254,16 @@ class LockstepRounds:
 def truth(vehicle: Vehicle, now_ns: int, offset_ne: tuple[float, float]) -> dict:
     """The ``vehicle/<i>/truth`` message: state in the scenario frame."""
     m, ap = vehicle.model, vehicle.autopilot
-    p, v = m.position_ned[0, 0], m.velocity_ned[0, 0]
+    p, v = m.position_ned, m.velocity_ned
     return {
         "t_ns": now_ns,
         "position": [float(p[0]) + offset_ne[0], float(p[1]) + offset_ne[1], float(p[2])],
         "velocity": [float(x) for x in v],
-        "attitude": [float(x) for x in m.attitude[0, 0]],
+        "attitude": [float(x) for x in m.attitude],
         "armed": ap.armed,
         "mode": ap.mode.name,
         "on_ground": ap.on_ground,
-        "payload_kg": float(m.payload_kg.ravel()[0]),
+        "payload_kg": m.payload_kg,
         "refused_datagrams": vehicle.link.stats.refused_datagrams,
         "refused_frames": vehicle.link.stats.refused_frames,
     }

@@ -41,16 +41,21 @@ MAX_ABS_YAW_RATE = 2.0 * math.pi
 """rad/s: beyond a turn a second is not a rate a multirotor flies (PX4's MPC_YAWRAUTO_MAX is 45 deg/s)."""
 
 
-def parse_setpoint(msg: mavlink.MAVLink_message, persona: Persona, here: np.ndarray, yaw: float) -> Setpoint | str:
-    """A ``Setpoint`` in local NED, or the reason the message is refused."""
+class SetpointRefused(ValueError):
+    """A SET_POSITION_TARGET_LOCAL_NED the vehicle does not fly; the message is the reason, as the
+    vehicle says it in a STATUSTEXT."""
+
+
+def parse_setpoint(msg: mavlink.MAVLink_message, persona: Persona, here: np.ndarray, yaw: float) -> Setpoint:
+    """The message's ``Setpoint`` in local NED; ``SetpointRefused`` with the reason otherwise."""
     mask = msg.type_mask
     if msg.coordinate_frame not in persona.setpoint_frames:
-        return f"setpoint frame {msg.coordinate_frame} unsupported"
+        raise SetpointRefused(f"setpoint frame {msg.coordinate_frame} unsupported")
     if mask & FORCE_BIT or (mask & ACCELERATION_BITS) != ACCELERATION_BITS:
-        return f"setpoint type_mask {mask}: accel/force unsupported"
+        raise SetpointRefused(f"setpoint type_mask {mask}: accel/force unsupported")
     pos_used, vel_used = _axes(mask, POSITION_BITS), _axes(mask, VELOCITY_BITS)
     if pos_used is None or vel_used is None or not (pos_used or vel_used):
-        return f"setpoint type_mask {mask} unsupported"
+        raise SetpointRefused(f"setpoint type_mask {mask} unsupported")
     pos = np.array([msg.x, msg.y, msg.z], dtype=np.float64) if pos_used else None
     vel = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64) if vel_used else None
     yaw_sp = None if mask & YAW_BIT else float(msg.yaw)
@@ -60,14 +65,14 @@ def parse_setpoint(msg: mavlink.MAVLink_message, persona: Persona, here: np.ndar
     values = [v for v in (pos, vel) if v is not None]
     scalars = [v for v in (yaw_sp, rate_sp) if v is not None]
     if not all(np.all(np.isfinite(v)) for v in values) or not all(math.isfinite(s) for s in scalars):
-        return "setpoint with NaN/inf ignored"
+        raise SetpointRefused("setpoint with NaN/inf ignored")
     if (pos is not None and np.max(np.abs(pos)) > MAX_ABS_POSITION_M) or \
             (vel is not None and np.max(np.abs(vel)) > MAX_ABS_VELOCITY):
-        return "setpoint out of range ignored"
+        raise SetpointRefused("setpoint out of range ignored")
     if yaw_sp is not None and abs(yaw_sp) > MAX_ABS_YAW:
-        return f"setpoint yaw {yaw_sp:g} rad outside [-2 pi, 2 pi] ignored"
+        raise SetpointRefused(f"setpoint yaw {yaw_sp:g} rad outside [-2 pi, 2 pi] ignored")
     if rate_sp is not None and abs(rate_sp) > MAX_ABS_YAW_RATE:
-        return f"setpoint yaw_rate {rate_sp:g} rad/s outside +-{MAX_ABS_YAW_RATE:g} ignored"
+        raise SetpointRefused(f"setpoint yaw_rate {rate_sp:g} rad/s outside +-{MAX_ABS_YAW_RATE:g} ignored")
     pos_ned, vel_ned = setpoint_to_ned(msg.coordinate_frame, pos, vel, here, yaw)
     return Setpoint(
         position=None if pos_ned is None else tuple(map(float, pos_ned)),

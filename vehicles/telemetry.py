@@ -133,8 +133,8 @@ class Telemetry:
         m = self.ap.model
         meas = m.measured()
         self._state = {
-            "pos": meas["position_ned"][0, 0], "vel": meas["velocity_ned"][0, 0],
-            "att": meas["attitude"][0, 0], "rates": m.body_rates[0, 0], "thrust": float(m.thrust[0, 0]),
+            "pos": meas["position_ned"], "vel": meas["velocity_ned"], "att": meas["attitude"],
+            "rates": m.body_rates, "thrust": m.thrust,
         }
 
     @property

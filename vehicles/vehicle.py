@@ -33,8 +33,9 @@ from vehicles.mavlink_params import ParameterTable
 from vehicles.model import Multirotor
 from vehicles.model_params import Disturbances, VehicleParams
 from vehicles.personas import persona
-from vehicles.setpoints import parse_setpoint
+from vehicles.setpoints import SetpointRefused, parse_setpoint
 from vehicles.shared import ModelSlot
+from vehicles.single import Single
 from vehicles.telemetry import DEFAULT_RATES_HZ, Schedule, Telemetry
 
 M = mavlink
@@ -127,7 +128,7 @@ class Vehicle:
         vehicle shares one batch with the other vehicles of its process (``vehicles.shared``)."""
         self.config = config
         self.clock = clock if clock is not None else WallClock()
-        self.model = model if model is not None else Multirotor(VehicleParams(disturbances=config.disturbances))
+        self.model = Single(model if model is not None else Multirotor(VehicleParams(disturbances=config.disturbances)))
         self.model.set_payload(config.payload_kg)
         self.autopilot = Autopilot(self.model, persona(config.persona), config.settings)
         self.link = MavlinkLink(config.system_id, COMPONENT_ID, config.bind, config.target, tap,
@@ -229,9 +230,9 @@ class Vehicle:
 
     def _advance(self, steps: int) -> None:
         m, ref = self.model, self._reference
-        resting = not self.autopilot.armed and bool(m.on_ground[0, 0]) and float(m.thrust[0, 0]) < 1e-9
+        resting = not self.autopilot.armed and m.on_ground and m.thrust < 1e-9
         if not resting:
-            m.step(ref.velocity_ned[None, None], np.array([[ref.yaw_rate]]), np.array([[ref.yaw]]), steps=steps)
+            m.step(ref.velocity_ned, ref.yaw_rate, ref.yaw, steps)
         self._physics_ns += steps * self._dt_ns
 
     def send_due(self) -> None:
@@ -327,9 +328,10 @@ class Vehicle:
 
     def _on_setpoint(self, msg: mavlink.MAVLink_message) -> None:
         ap = self.autopilot
-        parsed = parse_setpoint(msg, ap.persona, ap.position, ap.yaw)
-        if isinstance(parsed, str):
-            self.warn(parsed)
+        try:
+            parsed = parse_setpoint(msg, ap.persona, ap.position, ap.yaw)
+        except SetpointRefused as exc:
+            self.warn(str(exc))
             return
         reason = ap.offer_setpoint(parsed)
         if reason:

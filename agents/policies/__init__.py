@@ -1,4 +1,5 @@
-"""Trained actors shipped with the package (``policy = "bundled:NAME"`` in a scenario).
+"""The names of policies: trained actors shipped with the package (``policy = "bundled:NAME"`` in
+a scenario) and the built-in controllers (``policy = "builtin:NAME"``).
 
 ``navigation.npz`` is the paper's task trained on 3 agents; it is regenerated, never edited, by
 the command in docs/results.md (``swarm train`` with the default config and seed, then copying
@@ -11,6 +12,11 @@ from importlib import resources
 from pathlib import Path
 
 PREFIX = "bundled:"
+BUILTIN_PREFIX = "builtin:"
+PACE = "builtin:pace"
+"""The hand-written controller (``agents.policy.PacePolicy``): straight at the target, at a speed
+from which it can still stop there."""
+BUILTINS = (PACE,)
 DEFAULT = "bundled:navigation"
 """What agents fly when a scenario or the agent's command line names no policy. A missing file
 is an error where the policy is loaded (``agents.policy.policy_file``), never a fallback."""
