@@ -3,7 +3,7 @@
 ``SwarmNavigation`` steps E environments of N agents at once (arrays batch first: ``(E, N, ...)``)
 on one ``Multirotor`` of batch ``(E, N)``: the same implementation the vehicle processes fly.
 Each step is one decision period (0.1 s: 10 internal steps of the model). What an agent observes
-is built by ``contracts.observation.observe``, the function the agent process uses, with the same
+is built by ``agents.swarm_observation`` on the row functions the agent process runs, with the same
 timing: its own state now, its neighbours' states as they were one step earlier (what the
 harness's radio delivers in lockstep), and its action acting from now on.
 
@@ -24,16 +24,11 @@ import numba
 import numpy as np
 
 from agents.companion import climb_velocity
+from agents.swarm_observation import swarm_observation, swarm_vectors
 from agents.task import COLLISION_DISTANCE_M
 from contracts import portable
 from contracts.observation import (
-    OWN_FEATURES,
-    SLOT_FEATURES,
     Observation,
-    feature_row,
-    nearest_row,
-    observation_size,
-    observe,
 )
 from vehicles.model import Multirotor
 from vehicles.model_params import VehicleParams
@@ -47,8 +42,6 @@ STATE_LAYOUT = ("position_n", "position_e", "velocity_n", "velocity_e", "target_
 STATE_FEATURES = len(STATE_LAYOUT)
 
 
-PARALLEL_ROWS = 2048
-"""Agents (E x N) from which ``observations`` runs on every core."""
 CROSSING_APPROACH_M = (15.0, 35.0)
 """Crossing episodes: the distance of every start from the meeting point, drawn per episode."""
 CROSSING_BEYOND_M = (5.0, 35.0)
@@ -290,24 +283,15 @@ class SwarmNavigation:
     def observation(self) -> Observation:
         """Every agent's ``Observation``, flattened to a batch of E * N rows."""
         c = self.config
-        e, n = c.envs, c.agents
-        own_p, own_v = self._position[..., :2], self._velocity[..., :2]
-        heard_p, heard_v = np.empty((e, n, n - 1, 2)), np.empty((e, n, n - 1, 2))
-        remaining = np.empty((e, n, n - 1))
-        _heard_candidates(self._heard_position, self._heard_velocity, self.target, heard_p, heard_v, remaining)
-        valid = np.ones((e, n, n - 1), dtype=bool)
-        arrays = (own_p, own_v, self.target, heard_p, heard_v, remaining, valid)
-        return observe(*(a.reshape((e * n,) + a.shape[2:]) for a in arrays), c.neighbours, c.observation_range_m)
+        return swarm_observation(self._position[..., :2], self._velocity[..., :2], self.target, self._heard_position,
+                                 self._heard_velocity, c.neighbours, c.observation_range_m)
 
     def observations(self) -> FloatArray:
         """(E, N, D) normalized observation vectors: ``observation_vector(self.observation(),
         ...)``, computed in one compiled pass by the same row functions."""
         c = self.config
-        out = np.empty((c.envs, c.agents, observation_size(c.neighbours)))
-        vectors = _swarm_vectors_parallel if c.envs * c.agents >= PARALLEL_ROWS else _swarm_vectors_serial
-        vectors(self._position, self._velocity, self.target, self._heard_position, self._heard_velocity,
-                self.max_speed, c.observation_range_m, out)
-        return out
+        return swarm_vectors(self._position, self._velocity, self.target, self._heard_position, self._heard_velocity,
+                             self.max_speed, c.neighbours, c.observation_range_m)
 
     def state(self) -> FloatArray:
         """(E, N * STATE_FEATURES) the critic's global state, per agent: position, velocity,
@@ -340,32 +324,6 @@ def _admissible_actions(action: FloatArray, max_speed: FloatArray, position: Flo
             inside = (abs(position[e, i, 0] + north * period_s) <= half_n
                       and abs(position[e, i, 1] + east * period_s) <= half_e)
             out[e, i, 0], out[e, i, 1] = (north, east) if inside else (0.0, 0.0)
-
-
-@numba.njit(cache=True)
-def _heard_candidates(position: FloatArray, velocity: FloatArray, target: FloatArray, out_position: FloatArray,
-                      out_velocity: FloatArray, out_remaining: FloatArray) -> None:
-    """``_candidates_row`` of every agent: (E, N, 2) in, (E, N, N-1, 2) and (E, N, N-1) out."""
-    for e in range(position.shape[0]):
-        for i in range(position.shape[1]):
-            _candidates_row(position[e], velocity[e], target[e], i, out_position[e, i], out_velocity[e, i],
-                            out_remaining[e, i])
-
-
-@numba.njit(inline="always")
-def _candidates_row(position: FloatArray, velocity: FloatArray, target: FloatArray, i: int, out_position: FloatArray,
-                    out_velocity: FloatArray, out_remaining: FloatArray) -> None:
-    """Agent ``i``'s candidate neighbours, the others of its episode in index order: their heard
-    positions and velocities (N, 2) into (N-1, 2) and their distances to their targets (N-1,)."""
-    slot = 0
-    for j in range(position.shape[0]):
-        if j == i:
-            continue
-        for axis in range(2):
-            out_position[slot, axis] = position[j, axis]
-            out_velocity[slot, axis] = velocity[j, axis]
-        out_remaining[slot] = portable.jit_hypot(position[j, 0] - target[j, 0], position[j, 1] - target[j, 1])
-        slot += 1
 
 
 @numba.njit(cache=True)
@@ -408,44 +366,3 @@ def _separated(points: FloatArray, distance_m: float) -> bool:
     return bool(np.all(gap[np.triu_indices(len(points), 1)] >= distance_m))
 
 
-@numba.njit(cache=True)
-def _vectors_span(lo: int, hi: int, position: FloatArray, velocity: FloatArray, target: FloatArray,
-                  heard_position: FloatArray, heard_velocity: FloatArray, max_speed: FloatArray,
-                  observation_range_m: float, out: FloatArray) -> None:
-    """``observation_vector(observe(...))`` of every agent of episodes ``lo`` to ``hi - 1`` in
-    one pass, through the same row functions: own ``position``, ``velocity`` (E, N, 3), the
-    ``target`` and the neighbours' heard states (E, N, 2), each episode's ``max_speed`` (E,)
-    into ``out`` (E, N, D), with D's neighbour slots k."""
-    n = position.shape[1]
-    k = (out.shape[2] - OWN_FEATURES) // SLOT_FEATURES
-    cand_p, cand_v, cand_r = np.empty((n - 1, 2)), np.empty((n - 1, 2)), np.empty(n - 1)
-    valid, dist = np.ones(n - 1, dtype=np.bool_), np.empty(n - 1)
-    offset, rel_v, remaining, present = np.empty((k, 2)), np.empty((k, 2)), np.empty(k), np.empty(k, dtype=np.bool_)
-    for e in range(lo, hi):
-        for i in range(n):
-            _candidates_row(heard_position[e], heard_velocity[e], target[e], i, cand_p, cand_v, cand_r)
-            offset[:], rel_v[:], remaining[:], present[:] = 0.0, 0.0, 0.0, False
-            nearest_row(position[e, i, :2], velocity[e, i, :2], cand_p, cand_v, cand_r, valid, observation_range_m,
-                        dist, offset, rel_v, remaining, present)
-            feature_row(target[e, i, 0] - position[e, i, 0], target[e, i, 1] - position[e, i, 1], velocity[e, i, :2],
-                         offset, rel_v, max_speed[e], observation_range_m, out[e, i])
-
-
-@numba.njit(cache=True)
-def _swarm_vectors_serial(position: FloatArray, velocity: FloatArray, target: FloatArray, heard_position: FloatArray,
-                          heard_velocity: FloatArray, max_speed: FloatArray, observation_range_m: float,
-                          out: FloatArray) -> None:
-    _vectors_span(0, position.shape[0], position, velocity, target, heard_position, heard_velocity, max_speed,
-                  observation_range_m, out)
-
-
-@numba.njit(cache=True, parallel=True)
-def _swarm_vectors_parallel(position: FloatArray, velocity: FloatArray, target: FloatArray,
-                            heard_position: FloatArray, heard_velocity: FloatArray, max_speed: FloatArray,
-                            observation_range_m: float, out: FloatArray) -> None:
-    """``_vectors_span`` over spans of episodes on every core (as ``vehicles.kernel`` does)."""
-    envs = position.shape[0]
-    spans = min(envs, 64)
-    for j in numba.prange(spans):
-        _vectors_span(j * envs // spans, (j + 1) * envs // spans, position, velocity, target, heard_position,
-                      heard_velocity, max_speed, observation_range_m, out)

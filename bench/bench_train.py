@@ -21,13 +21,13 @@ def main() -> None:
     p.add_argument("--metrics", type=Path, help="report this finished run instead of training")
     args = p.parse_args()
     if args.metrics is None:
-        from agents.train import TrainConfig, Trainer
-
+        from agents.train import Trainer
+        from agents.train_config import TrainConfig
         trainer = Trainer(TrainConfig(out_dir=args.out_dir), progress_bar=True)
         trainer.run()
         args.metrics = trainer.out / "metrics.csv"
     from agents.plots import read_metrics
-    from agents.train import VALIDATION_CASES, TrainConfig
+    from agents.train_config import VALIDATION_CASES, TrainConfig
 
     rows = read_metrics(args.metrics)
     keys = ["eval/success_rate"] + [f"val/random_{n}_{speed:g}" for n, speed in VALIDATION_CASES]

@@ -81,7 +81,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from agents.train import TrainConfig, Trainer
+    from agents.train import Trainer
+    from agents.train_config import TrainConfig
     from contracts.errors import ConfigError
 
     given = (("seed", args.seed), ("name", args.name), ("out_dir", args.out_dir))

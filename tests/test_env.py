@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
-from agents import env as env_module
+from agents import swarm_observation
 from agents.env import EnvConfig, SwarmNavigation
 from agents.parallel import SwarmParallelEnv
 from agents.policy import PacePolicy
@@ -100,7 +100,7 @@ def test_the_pace_controller_brings_a_swarm_home_through_the_shared_observation(
 def test_the_environments_observations_are_observe_then_observation_vector(monkeypatch, parallel):
     """``observations`` (one compiled pass, serial or on every core) equals what an agent
     process computes: ``observation_vector(observe(...))``, bit for bit."""
-    monkeypatch.setattr(env_module, "PARALLEL_ROWS", 0 if parallel else 10**9)
+    monkeypatch.setattr(swarm_observation, "PARALLEL_ROWS", 0 if parallel else 10**9)
     env = SwarmNavigation(EnvConfig(agents=5, envs=40, speed_range=(1.0, 12.0), observation_range_m=30.0), seed=2)
     env.reset()
     rng = np.random.default_rng(0)

@@ -10,34 +10,26 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-RECORDED = sorted(
-    [p for p in (ROOT / "contracts").glob("*.py") if p.name != "portable.py"]
-    + [p for p in (ROOT / "vehicles").glob("*.py") if p.name != "tuning.py"]
-    + [ROOT / "agents" / n for n in ("policy.py", "mlp.py", "companion.py", "process.py", "task.py", "env.py")]
-    + [ROOT / "harness" / n for n in ("run.py", "score.py", "foxglove.py", "recorder.py", "scenario.py",
-                                       "launch.py")])
-"""Every module a vehicle, an agent or the recorder runs between an input and what is recorded.
-Left out, each for its reason: ``contracts/portable.py`` is the replacement itself;
-``vehicles/tuning.py`` derives gains offline and only decides whether a ground station's gain
-change is stable (a yes or no, with margins to spare); in ``agents/env.py`` only the compiled
-observation is on the path, and its training-only code is allowed below."""
+from tests.import_graph import MODULES, reachable
+
+PROCESSES = ("vehicles.__main__", "agents.__main__", "harness.recorder", "harness.run")
+"""What runs between an input and what is recorded: the vehicle, agent and recorder processes, and
+the harness's clock and scoring."""
+EXEMPT = {"contracts.portable", "vehicles.tuning"}
+"""``contracts.portable`` is the replacement itself; ``vehicles.tuning`` derives gains offline and
+only decides whether a ground station's gain change is stable (a yes or no, with margins to spare)."""
+RECORDED = sorted(MODULES[m] for m in reachable(*PROCESSES) - EXEMPT)
+"""Every module those import, found from the source, so a new one cannot be left out."""
 TRANSCENDENTAL = {"sin", "cos", "tan", "arcsin", "arccos", "arctan", "arctan2", "asin", "acos", "atan", "atan2",
                   "sinh", "cosh", "tanh", "exp", "exp2", "expm1", "log", "log2", "log10", "log1p", "power", "pow",
                   "hypot", "cbrt", "erf", "gamma", "lgamma", "fsum", "dist"}
 BLAS = {"dot", "matmul", "vdot", "inner", "outer", "einsum", "tensordot", "linalg"}
-TRAINING_ONLY = {("env.py", "SwarmNavigation"), ("env.py", "_separated")}
-"""The environment's own classes and helpers, which no process runs (training and eval only)."""
 
 
 def _violations(path: Path) -> list[str]:
     tree = ast.parse(path.read_text())
     out = []
-    skip = {id(n) for node in ast.walk(tree) if isinstance(node, (ast.ClassDef, ast.FunctionDef))
-            and (path.name, node.name) in TRAINING_ONLY for n in ast.walk(node)}
     for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
         if isinstance(node, ast.BinOp) and isinstance(node.op, ast.MatMult):
             out.append(f"{path.name}:{node.lineno}: @ (BLAS)")
         if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name):

@@ -20,7 +20,8 @@ from agents.networks import Actor, Critic
 from agents.policy import ActorPolicy, load_policy
 from agents.replay import NStep
 from agents.symmetry import D4, Frames, vector_layout
-from agents.train import VALIDATION_CASES, VALIDATION_SEED, Stage, TrainConfig, Trainer
+from agents.train import Trainer
+from agents.train_config import VALIDATION_CASES, VALIDATION_SEED, Stage, TrainConfig
 from contracts.errors import ConfigError
 from contracts.observation import observation_layout, observation_size, observe
 from harness.evaluation import scenario_case
