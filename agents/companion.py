@@ -185,7 +185,9 @@ class Companion:
 
     def _advance(self, now_ns: int) -> None:
         s, p = self.state, self.persona
-        if self.phase is Phase.CONNECTING and p is not None:
+        if p is None:
+            return  # nothing is known of the autopilot before its first heartbeat
+        if self.phase is Phase.CONNECTING:
             self._enter(Phase.CONFIGURING)
             for stream in (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE):
                 self._queue(M.MAV_CMD_SET_MESSAGE_INTERVAL, stream, self.period_ns / 1000)

@@ -265,7 +265,7 @@ class SwarmNavigation:
         bonus = c.r_swarm * (n - 1) * (swarm_now.astype(float) - all_others_in)
         # j collides in z_-i when it is close to some k other than i.
         close_without = np.any(close[:, None, :, :] & others[None, :, None, :], axis=3)  # (E, N_i, N_j)
-        lost = (close.any(axis=2)[:, None, :] & ~close_without & others[None]).sum(axis=2)
+        lost = (np.asarray(close.any(axis=2))[:, None, :] & ~close_without & others[None]).sum(axis=2)
         return bonus + c.r_collision * lost
 
     def distance(self) -> FloatArray:

@@ -59,7 +59,7 @@ def rollout(case: Case, act: Act, seed: int = 0) -> dict:
     env = SwarmNavigation(c, seed=seed)
     rng = np.random.default_rng(seed)
     starts = targets = None
-    if case.starts is not None:
+    if case.starts is not None and case.targets is not None:
         jitter = rng.uniform(-case.jitter_m, case.jitter_m, (c.envs, c.agents, 2))
         jitter[0] = 0.0
         starts = case.starts[None] + jitter

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from torch import nn
@@ -44,7 +45,7 @@ def actor_spec(neighbours: int = 2, trained: dict | None = None) -> dict:
 def export_actor(actor: nn.Module, path: Path, neighbours: int = 2, trained: dict | None = None) -> None:
     """Write ``actor`` (Linear layers with ReLU between and tanh after the last) to ``path``."""
     linears = [m for m in actor.modules() if isinstance(m, nn.Linear)]
-    arrays = {}
+    arrays: dict[str, Any] = {}
     for i, layer in enumerate(linears):
         arrays[f"w{i}"] = layer.weight.detach().numpy().T.astype(np.float32)
         arrays[f"b{i}"] = layer.bias.detach().numpy().astype(np.float32)

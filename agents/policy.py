@@ -148,8 +148,11 @@ def _check_shapes(path: str | Path, weights: tuple[np.ndarray, ...], biases: tup
 
 def policy_file(spec: str) -> Path | None:
     """The actor file a policy spec names (None for built-in controllers)."""
-    if spec.startswith(policies.BUILTIN_PREFIX):
-        return None
+    return None if spec.startswith(policies.BUILTIN_PREFIX) else _actor_file(spec)
+
+
+def _actor_file(spec: str) -> Path:
+    """The actor file of a ``bundled:NAME`` spec or a path; ``ConfigError`` for a missing bundled one."""
     if spec.startswith(policies.PREFIX):
         found = policies.path(spec)
         if found is None:
@@ -158,10 +161,10 @@ def policy_file(spec: str) -> Path | None:
     return Path(spec)
 
 
-def load_policy(spec: str, max_speed: float) -> Policy:
+def load_policy(spec: str, max_speed: float | np.ndarray) -> Policy:
     """``builtin:NAME`` -> a built-in controller; ``bundled:NAME`` or a path -> an exported actor."""
     if spec.startswith(policies.BUILTIN_PREFIX):
         if spec == policies.PACE:
             return PacePolicy(max_speed)
         raise ConfigError(f"unknown built-in policy {spec!r}; built-ins: {', '.join(policies.BUILTINS)}")
-    return ActorPolicy(policy_file(spec), max_speed)
+    return ActorPolicy(_actor_file(spec), max_speed)

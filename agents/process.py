@@ -92,14 +92,15 @@ class Agent:
 
     def _state_message(self, now_ns: int, position: np.ndarray | None, tick_ns: int) -> dict:
         s = self.companion.state
-        known = position is not None
+        here, remaining = ([0.0, 0.0], 0.0) if position is None else \
+            ([float(x) for x in position], portable.hypot(*map(float, self.target - position)))
         return {
             "t_ns": now_ns,
             "id": self.config.id,
-            "position": [float(x) for x in position] if known else [0.0, 0.0],
+            "position": here,
             "velocity": [float(s.velocity[0]), float(s.velocity[1])],
             "altitude_m": float(-s.position[2]),
-            "remaining_m": portable.hypot(*map(float, self.target - position)) if known else 0.0,
+            "remaining_m": remaining,
             "phase": self.companion.phase.value,
             "command": [float(x) for x in self.companion.command_ne],
             "tick_ns": tick_ns,

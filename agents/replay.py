@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -46,7 +47,8 @@ class ReplayBuffer:
         return {k: torch.from_numpy(v[idx]) for k, v in self.data.items()}
 
     def save(self, path: Path) -> None:
-        np.savez(path, size=self.size, cursor=self.cursor, **{k: v[: self.size] for k, v in self.data.items()})
+        arrays: dict[str, Any] = {k: v[: self.size] for k, v in self.data.items()}
+        np.savez(path, size=self.size, cursor=self.cursor, **arrays)
 
     def load(self, path: Path) -> None:
         with np.load(path) as f:

@@ -37,8 +37,11 @@ def swarm_observation(position: FloatArray, velocity: FloatArray, target: FloatA
     remaining = np.empty((e, n, n - 1))
     heard_candidates(heard_position, heard_velocity, target, heard_p, heard_v, remaining)
     valid = np.ones((e, n, n - 1), dtype=bool)
-    arrays = (position, velocity, target, heard_p, heard_v, remaining, valid)
-    return observe(*(a.reshape((e * n,) + a.shape[2:]) for a in arrays), neighbours, observation_range_m)
+    def rows(a: np.ndarray) -> np.ndarray:
+        return a.reshape((e * n,) + a.shape[2:])
+
+    return observe(rows(position), rows(velocity), rows(target), rows(heard_p), rows(heard_v), rows(remaining),
+                   rows(valid), neighbours, observation_range_m)
 
 
 def swarm_vectors(position: FloatArray, velocity: FloatArray, target: FloatArray, heard_position: FloatArray,

@@ -8,6 +8,8 @@ mission start to its end; an evaluation episode, which ends when the swarm arriv
 
 from __future__ import annotations
 
+from typing import overload
+
 import numpy as np
 
 COLLISION_DISTANCE_M = 1.0
@@ -16,6 +18,10 @@ COLLISION_DISTANCE_M = 1.0
 NOT_ARRIVED = "not every vehicle in its goal at once"
 
 
+@overload
+def succeeded(arrived: bool, collisions: int) -> bool: ...
+@overload
+def succeeded(arrived: np.ndarray, collisions: np.ndarray) -> np.ndarray: ...
 def succeeded(arrived: bool | np.ndarray, collisions: int | np.ndarray) -> bool | np.ndarray:
     """Success of one flight (or of each of an array of them): ``arrived``, every vehicle in its
     goal at the same time; ``collisions``, how many (or whether any) happened."""

@@ -32,14 +32,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.env import STATE_LAYOUT, EnvConfig, SwarmNavigation
+from agents.env import STATE_LAYOUT, EnvConfig, Step, SwarmNavigation
 from agents.evaluate import Act, Case, random_case, rollout
 from agents.export import OFFSET_SCALE_M, export_actor
 from agents.learners import MADDPG, CentralDDPG, LearnerConfig
 from agents.replay import NStep, ReplayBuffer
 from agents.symmetry import Frames, vector_layout
 from agents.train_config import VALIDATION_CASES, VALIDATION_SEED, Stage, TrainConfig
-from agents.train_log import MetricsLog, load_checkpoint, provenance, save_checkpoint
+from agents.train_log import MetricsLog, load_checkpoint, open_bar, provenance, save_checkpoint
 from contracts.observation import Observation, observation_layout, observation_vector
 
 
@@ -90,7 +90,7 @@ class Trainer:
         else:
             (self.out / "config.json").write_text(json.dumps(asdict(config), indent=2))
         self.log = MetricsLog(self.out)
-        self.bar = progress_bar(sum(s.max_env_steps for s in self.plan), self.p.transitions, progress_bar)
+        self.bar = open_bar(sum(s.max_env_steps for s in self.plan), self.p.transitions, progress_bar)
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> Path:
@@ -153,7 +153,7 @@ class Trainer:
                                          credit=c.credit, crossing_fraction=0.0 if evaluation else c.crossing_fraction),
                                seed=seed)
 
-    def _learner_reward(self, out, before: np.ndarray) -> np.ndarray:
+    def _learner_reward(self, out: Step, before: np.ndarray) -> np.ndarray:
         """(E, N) what the learner is paid for a step: eq. 8 (or the difference reward) with
         ``goal_bonus``, scaled, plus the progress term. ``before``: (E, N) distances before it."""
         c, env = self.c, self.env
@@ -233,8 +233,8 @@ class Trainer:
 
         def act(obs: Observation, speeds: np.ndarray) -> np.ndarray:
             vec = observation_vector(obs, speeds, OFFSET_SCALE_M)
-            vec = torch.as_tensor(vec.reshape(-1, n, vec.shape[1]), dtype=torch.float32)
-            return self.learner.act(vec, None).numpy().reshape(-1, 2) * speeds[:, None]
+            rows = torch.as_tensor(vec.reshape(-1, n, vec.shape[1]), dtype=torch.float32)
+            return self.learner.act(rows, None).numpy().reshape(-1, 2) * speeds[:, None]
         return act
 
     def _advance(self) -> bool:

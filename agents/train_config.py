@@ -6,7 +6,7 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from contracts.errors import ConfigError
 
@@ -148,15 +148,14 @@ class TrainConfig:
     update took about 15 times longer."""
 
     @classmethod
-    def from_toml(cls, path: Path, **overrides: object) -> TrainConfig:
-        data = tomllib.loads(path.read_text())
+    def from_toml(cls, path: Path, **overrides: Any) -> TrainConfig:
+        data: dict[str, Any] = tomllib.loads(path.read_text())
         known = {f.name for f in fields(cls)}
         unknown = set(data) - known
         if unknown:
             raise ConfigError(f"{path}: unknown training options {sorted(unknown)}")
         if "stages" in data:
-            data["stages"] = tuple(Stage(**{k: tuple(v) if isinstance(v, list) else v for k, v in s.items()})
-                                   for s in data["stages"])
+            data["stages"] = tuple(Stage(**_tuples(s)) for s in data["stages"])
         if "speed_range" in data:
             data["speed_range"] = tuple(data["speed_range"])
         return replace(cls(**data), **overrides)
@@ -169,3 +168,8 @@ class TrainConfig:
         first, last = self.stages[0], self.stages[-1]
         return (replace(last, max_env_steps=sum(s.max_env_steps for s in self.stages), lr_scale=first.lr_scale,
                         noise_scale=first.noise_scale),)
+
+
+def _tuples(table: dict[str, Any]) -> dict[str, Any]:
+    """A TOML table's lists as tuples (the configs are frozen and hashable)."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}

@@ -7,10 +7,25 @@ import csv
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any, Protocol
 
 import torch
 
 from agents.replay import ReplayBuffer
+
+
+class ProgressBar(Protocol):
+    """What the loop asks of a progress bar (tqdm's, or none)."""
+
+    def update(self, n: int) -> object: ...
+
+    def set_postfix(self, **kw: Any) -> object: ...
+
+    def close(self) -> object: ...
+
+
+Stateful = torch.nn.Module | torch.optim.Optimizer
+"""What a checkpoint keeps the ``state_dict`` of: networks and their optimizers."""
 
 
 def provenance() -> dict:
@@ -65,7 +80,7 @@ class MetricsLog:
             self.tb.close()
 
 
-def progress_bar(total: int, done: int, enabled: bool):
+def open_bar(total: int, done: int, enabled: bool) -> ProgressBar:
     try:
         from tqdm import tqdm
     except ImportError:
@@ -86,7 +101,7 @@ class _NoBar:
         pass
 
 
-def save_checkpoint(out: Path, modules: dict[str, torch.nn.Module], progress: dict, rngs: dict,
+def save_checkpoint(out: Path, modules: dict[str, Stateful], progress: dict, rngs: dict,
                     buffer: ReplayBuffer) -> None:
     """``out/checkpoint.pt`` (weights, progress, generator states) and ``out/replay.npz``; the
     checkpoint is replaced last and atomically, so a run killed while saving resumes from the
@@ -99,7 +114,7 @@ def save_checkpoint(out: Path, modules: dict[str, torch.nn.Module], progress: di
     tmp.replace(out / "checkpoint.pt")
 
 
-def load_checkpoint(out: Path, modules: dict[str, torch.nn.Module], buffer: ReplayBuffer) -> tuple[dict, dict]:
+def load_checkpoint(out: Path, modules: dict[str, Stateful], buffer: ReplayBuffer) -> tuple[dict, dict]:
     """Restore the weights into ``modules`` and the buffer from ``out``; returns the progress and
     the generator states that ``save_checkpoint`` stored."""
     state = torch.load(out / "checkpoint.pt", weights_only=False)

@@ -93,9 +93,14 @@ def option(flag: str, help: str, codec: Codec, default: Any = dataclasses.MISSIN
                              metadata={"argv": _Option(flag, help, codec, repeated)})
 
 
-def nested(cls: type, default_factory: Callable[[], Any] | None = None) -> Any:
+@dataclass(frozen=True)
+class _Nested:
+    cls: type[ArgvConfig]
+
+
+def nested(cls: type[ArgvConfig], default_factory: Callable[[], Any] | None = None) -> Any:
     """A field holding another ``ArgvConfig``, whose flags are written and read with the outer's."""
-    return dataclasses.field(default_factory=default_factory or cls, metadata={"argv": cls})
+    return dataclasses.field(default_factory=default_factory or cls, metadata={"argv": _Nested(cls)})
 
 
 def _default(f: dataclasses.Field) -> Any:
@@ -112,7 +117,7 @@ class ArgvConfig:
     PROG: ClassVar[str] = "python"
 
     @classmethod
-    def _fields(cls) -> list[tuple[dataclasses.Field, Any]]:
+    def _fields(cls) -> list[tuple[dataclasses.Field, _Option | _Nested]]:
         return [(f, f.metadata["argv"]) for f in dataclasses.fields(cls) if "argv" in f.metadata]  # type: ignore[arg-type]
 
     def to_argv(self) -> list[str]:
@@ -120,7 +125,7 @@ class ArgvConfig:
         out: list[str] = []
         for f, spec in self._fields():
             value = getattr(self, f.name)
-            if isinstance(spec, type):
+            if isinstance(spec, _Nested):
                 out += value.to_argv()
             elif spec.codec is SWITCH:
                 out += [spec.flag] if value else []
@@ -132,8 +137,8 @@ class ArgvConfig:
     def add_arguments(cls, parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
         """Declare every flag of this config (and of its nested ones) on ``parser``."""
         for f, spec in cls._fields():
-            if isinstance(spec, type):
-                spec.add_arguments(parser)
+            if isinstance(spec, _Nested):
+                spec.cls.add_arguments(parser)
                 continue
             default = _default(f)
             required = default is dataclasses.MISSING
@@ -157,10 +162,10 @@ class ArgvConfig:
     @classmethod
     def from_namespace(cls, args: argparse.Namespace) -> Self:
         """The config of parsed arguments; ``ConfigError`` when the values do not make one."""
-        values = {}
+        values: dict[str, Any] = {}
         for f, spec in cls._fields():
-            if isinstance(spec, type):
-                values[f.name] = spec.from_namespace(args)
+            if isinstance(spec, _Nested):
+                values[f.name] = spec.cls.from_namespace(args)
             else:
                 value = getattr(args, spec.flag.lstrip("-").replace("-", "_"))
                 values[f.name] = tuple(value or ()) if spec.repeated else value

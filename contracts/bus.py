@@ -129,7 +129,7 @@ class Publisher:
 
     def has_subscribers(self) -> bool:
         """Whether some subscriber matches the key now (Zenoh's matching status)."""
-        return bool(self._pub.matching_status.matching)
+        return bool(self._pub.matching_status.matching)  # type: ignore[attr-defined]  # the stub says bool; it is a MatchingStatus
 
 
 @dataclass(frozen=True)

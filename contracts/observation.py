@@ -23,6 +23,11 @@ from contracts import portable
 FloatArray = np.ndarray
 
 
+def _contiguous(a: FloatArray) -> FloatArray:
+    """``a`` as a C-contiguous float64 array (what the compiled functions take)."""
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
 @dataclass(frozen=True)
 class Observation:
     """One observation per row.
@@ -65,10 +70,11 @@ def observe(position: FloatArray, velocity: FloatArray, target: FloatArray, othe
     b = position.shape[0]
     out = Observation(np.subtract(target, position, dtype=np.float64), np.array(velocity, dtype=np.float64),
                       np.zeros((b, k, 2)), np.zeros((b, k, 2)), np.zeros((b, k)), np.zeros((b, k), dtype=bool))
-    arrays = (position, velocity, others_position, others_velocity, others_remaining)
+    f = _contiguous
     valid = np.ascontiguousarray(others_valid, dtype=bool)
-    _nearest(*(np.ascontiguousarray(a, dtype=np.float64) for a in arrays), valid, float(observation_range_m),
-             out.neighbour_offset, out.neighbour_velocity, out.neighbour_remaining, out.neighbour_present)
+    _nearest(f(position), f(velocity), f(others_position), f(others_velocity), f(others_remaining), valid,
+             float(observation_range_m), out.neighbour_offset, out.neighbour_velocity, out.neighbour_remaining,
+             out.neighbour_present)
     return out
 
 
@@ -150,8 +156,9 @@ def observation_vector(obs: Observation, max_speed: float | FloatArray, observat
     b, k = obs.neighbour_present.shape
     vmax = np.ascontiguousarray(np.broadcast_to(np.asarray(max_speed, dtype=np.float64).reshape(-1), (b,)))
     out = np.empty((b, observation_size(k)))
-    arrays = (obs.to_target, obs.velocity, obs.neighbour_offset, obs.neighbour_velocity)
-    _features(*(np.ascontiguousarray(a, dtype=np.float64) for a in arrays), vmax, float(observation_range_m), out)
+    f = _contiguous
+    _features(f(obs.to_target), f(obs.velocity), f(obs.neighbour_offset), f(obs.neighbour_velocity), vmax,
+              float(observation_range_m), out)
     return out
 
 

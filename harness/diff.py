@@ -272,7 +272,7 @@ def _flatten_into(out: dict[str, Any], value: Any, path: str) -> None:
         out[path] = value
 
 
-def _frame_fields(data: bytes) -> Iterator[tuple[str, Any]]:
+def _frame_fields(data: bytes | bytearray) -> Iterator[tuple[str, Any]]:
     """The fields of the MAVLink frames of one datagram (robust: a bad frame is a BAD_DATA one)."""
     mav = mavlink.MAVLink(None)
     mav.robust_parsing = True

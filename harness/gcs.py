@@ -88,7 +88,7 @@ class GroundStation:
             stamp = (time.monotonic_ns() << 8 | self._syncs % 256) & (2**63 - 1)
             self.send(self.mav.timesync_encode(0, stamp))
             try:
-                self.wait("TIMESYNC", timeout / attempts, lambda m, s=stamp: m.ts1 == s)
+                self.wait("TIMESYNC", timeout / attempts, _answering(stamp))
                 return
             except LinkTimeout:
                 if attempt == attempts - 1:
@@ -104,6 +104,11 @@ class GroundStation:
 
     def statustexts(self) -> list[str]:
         return [m.text for m in self.log if m.get_type() == "STATUSTEXT"]
+
+
+def _answering(ts1: int) -> Callable[[mavlink.MAVLink_message], bool]:
+    """Whether a TIMESYNC answers the request stamped ``ts1``."""
+    return lambda m: m.ts1 == ts1
 
 
 @contextmanager

@@ -42,7 +42,8 @@ SHOWN_PER_CHECK = 5
 DECODE_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, UnicodeDecodeError,
                  zstandard.ZstdError)
 """What decoding a damaged record can raise."""
-JSON_TYPES = {"object": dict, "array": list, "string": str, "boolean": bool, "integer": int, "number": (int, float)}
+JSON_TYPES: dict[str, type | tuple[type, ...]] = {
+    "object": dict, "array": list, "string": str, "boolean": bool, "integer": int, "number": (int, float)}
 
 
 # ----------------------------------------------------------------------------- info
@@ -382,7 +383,7 @@ def _path(where: tuple) -> str:
 def compile_schema(schema: dict) -> Check:
     """``schema`` as a function, compiled once per schema (doctor checks every message)."""
     kind = schema.get("type")
-    expected = JSON_TYPES.get(kind)
+    expected = JSON_TYPES.get(kind) if isinstance(kind, str) else None
     numeric = kind in ("integer", "number")
     required = tuple(schema.get("required", ()))
     properties = {name: compile_schema(sub) for name, sub in schema.get("properties", {}).items()}

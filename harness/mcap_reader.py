@@ -196,7 +196,7 @@ class RecordedRun:
     def policy(self, directory: Path) -> str:
         """The policy the agents flew: the attached actor written into ``directory`` (its path),
         or the scenario's built-in."""
-        if self.policy_bytes is None:
+        if self.policy_bytes is None or self.policy_name is None:
             return self.scenario.agents.policy
         path = directory / self.policy_name
         path.write_bytes(self.policy_bytes)

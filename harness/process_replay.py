@@ -78,22 +78,33 @@ class Replayed:
         return float(max(gaps, default=0.0))
 
 
-def load_agent(rec: Recording, index: int, policy: str | None, scratch: Path) -> tuple[Agent, bool]:
+@dataclass
+class ReplayedAgent:
+    """An agent of a recording, on a link that keeps what it sends, and its run's clock."""
+
+    agent: Agent
+    link: CapturedLink
+    lockstep: bool
+
+
+def load_agent(rec: Recording, index: int, policy: str | None, scratch: Path) -> ReplayedAgent:
     """Agent ``index`` as the recording's scenario configured it (``policy``: another actor file
-    or built-in instead of the recorded one); and whether the run was in lockstep."""
+    or built-in instead of the recorded one)."""
     recorded = RecordedRun.of(rec)
     if not 0 <= index < len(recorded.scenario.vehicles):
         raise ConfigError(f"--id {index}: the recording has agents 0..{len(recorded.scenario.vehicles) - 1}")
     policy = recorded.policy(scratch) if policy is None else policy
     lockstep = recorded.facts.lockstep
     config = agent_config(recorded.scenario, index, policy, bus="replay", run="run", realtime=not lockstep)
-    return Agent(config, CapturedLink(config.system_id, COMPONENT_ID)), lockstep
+    link = CapturedLink(config.system_id, COMPONENT_ID)
+    return ReplayedAgent(Agent(config, link), link, lockstep)
 
 
 def replay_agent(path: Path, index: int, policy: str | None = None) -> Replayed:
     """Run agent ``index`` of the recording ``path`` on its recorded inputs."""
     with Recording(path) as rec, tempfile.TemporaryDirectory(prefix="swarm-replay-") as tmp:
-        agent, lockstep = load_agent(rec, index, policy, Path(tmp))
+        replaying = load_agent(rec, index, policy, Path(tmp))
+        lockstep = replaying.lockstep
         prefix = rec.run_prefix()
         topics = {"tick": f"agent/{index}/tick", "telemetry": f"vehicle/{index}/mavlink/out",
                   "state": f"agent/{index}/state", "setpoints": f"vehicle/{index}/mavlink/in"}
@@ -108,7 +119,7 @@ def replay_agent(path: Path, index: int, policy: str | None = None) -> Replayed:
                 recorded[relative].append((m.log_time_ns, m.data))
             else:
                 inputs.append(dataclasses.replace(m, topic=relative))
-        steps = _lockstep(agent, inputs, topics) if lockstep else _wall_clock(agent, inputs, recorded, topics)
+        steps = _lockstep(replaying, inputs, topics) if lockstep else _wall_clock(replaying, inputs, recorded, topics)
         replayed: dict[str, Stream] = {topics["state"]: [], topics["setpoints"]: []}
         for t_ns, state, datagram in steps:
             replayed[topics["state"]].append((t_ns, state))
@@ -137,26 +148,29 @@ def _ingest(agent: Agent, datagram: bytes) -> None:
             agent.companion.ingest(msg)
 
 
-def _lockstep(agent: Agent, inputs: list[Message], topics: dict[str, str]) -> Iterator[tuple[int, bytes, bytes]]:
+def _lockstep(replaying: ReplayedAgent, inputs: list[Message],
+              topics: dict[str, str]) -> Iterator[tuple[int, bytes, bytes]]:
     """Tick by tick: the telemetry of t_k (none recorded: the vehicle's datagram was empty), then
     the tick message of t_k and the decision."""
+    agent = replaying.agent
     telemetry = {m.log_time_ns: m.data for m in inputs if m.topic == topics["telemetry"]}
     for m in inputs:
         if m.topic == topics["tick"]:
             if m.log_time_ns in telemetry:
                 _ingest(agent, telemetry[m.log_time_ns])
             state = agent.decide(m.log_time_ns, m.json())
-            yield m.log_time_ns, state, agent.link.take()
+            yield m.log_time_ns, state, replaying.link.take()
 
 
-def _wall_clock(agent: Agent, inputs: list[Message], recorded: dict[str, Stream],
+def _wall_clock(replaying: ReplayedAgent, inputs: list[Message], recorded: dict[str, Stream],
                 topics: dict[str, str]) -> Iterator[tuple[int, bytes, bytes]]:
     """Decision by decision, as the agent decides on the wall clock: after each telemetry
     datagram with a new LOCAL_POSITION_NED, with the tick message that recorded decision used
     (its state's ``tick_ns``; which tick had arrived was a race on the wall clock), stamped at
     the recorded decision's time."""
+    agent = replaying.agent
     ticks = {m.log_time_ns: m for m in inputs if m.topic == topics["tick"]}
-    decisions = iter([(t, json.loads(data)["tick_ns"]) for t, data in recorded[topics["state"]]])
+    decisions = iter([(t, int(json.loads(data)["tick_ns"])) for t, data in recorded[topics["state"]]])
     for m in inputs:
         if m.topic != topics["telemetry"]:
             continue
@@ -164,12 +178,13 @@ def _wall_clock(agent: Agent, inputs: list[Message], recorded: dict[str, Stream]
         _ingest(agent, m.data)
         if agent.companion.state.time_ns in (before, -1):
             continue
-        t_ns, tick_ns = next(decisions, (None, None))
-        if t_ns is None:
+        decision = next(decisions, None)
+        if decision is None:
             return
+        t_ns, tick_ns = decision
         tick = ticks.get(tick_ns)
         state = agent.decide(t_ns, tick.json() if tick is not None else None)
-        yield t_ns, state, agent.link.take()
+        yield t_ns, state, replaying.link.take()
 
 
 def compare(replayed: Replayed, path: Path, tolerance: Tolerance = EXACT,

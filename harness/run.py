@@ -19,7 +19,7 @@ import time
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TextIO
+from typing import Any, TextIO
 
 import numpy as np
 import zenoh
@@ -132,7 +132,7 @@ class SwarmRun:
         self._motion_pending: tuple | None = None
 
     # ------------------------------------------------------------------ start
-    def publish_event(self, kind: str, name: str, **detail) -> None:
+    def publish_event(self, kind: str, name: str, **detail: Any) -> None:
         self.events.put(self.t_ns, canonical_json(event(self.t_ns, kind, name, **detail)))
 
     def on_process(self, e: ProcessEvent) -> None:

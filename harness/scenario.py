@@ -434,7 +434,7 @@ def _join(path: str, key: str) -> str:
 def _key_lines(text: str) -> dict[str, int]:
     """Line number of every ``key =`` in the file, by dotted path (``vehicles[2].payload_kg``)."""
     lines: dict[str, int] = {}
-    table, counters = "", {}
+    table, counters = "", dict[str, int]()
     for number, raw in enumerate(text.splitlines(), start=1):
         line = raw.split("#", 1)[0].strip()
         if m := re.fullmatch(r"\[\[\s*([\w.]+)\s*\]\]", line):

@@ -75,12 +75,12 @@ class Score:
             self.mission_start_ns = t_ns
         distance = portable.ufunc("hypot")(*(position[:, :2] - target).T)
         in_goal = distance <= self.goal_radius_m
-        started = self.mission_start_ns is not None
+        start = self.mission_start_ns
         for i, v in enumerate(self._vehicles):
             v.final_distance_m = float(distance[i])
-            if started and final_targets and in_goal[i] and v.arrival_s is None:
-                v.arrival_s = (t_ns - self.mission_start_ns) / NS
-        if started and final_targets and self.arrived_ns is None and in_goal.all():
+            if start is not None and final_targets and in_goal[i] and v.arrival_s is None:
+                v.arrival_s = (t_ns - start) / NS
+        if start is not None and final_targets and self.arrived_ns is None and in_goal.all():
             self.arrived_ns = t_ns
         return distance
 
@@ -120,19 +120,21 @@ class Score:
 
     @property
     def success(self) -> bool:
-        return succeeded(self.arrived, self.collisions)
+        return bool(succeeded(self.arrived, self.collisions))
 
     def summary(self) -> dict:
         """The run's figures (times in simulated seconds from the mission start)."""
         arrivals = [v.arrival_s for v in self._vehicles]
         known = [a for a in arrivals if a is not None]
         smooth_n = sum(v.smooth_count for v in self._vehicles)
+        start, arrived = self.mission_start_ns, self.arrived_ns
+        elapsed = None if start is None or arrived is None else (arrived - start) / NS
         return {
             "success": self.success,
             "failed": failures(self.arrived, self.collisions),
             "mission_start_s": _s(self.mission_start_ns),
-            "time_to_arrival_s": None if not self.arrived else (self.arrived_ns - self.mission_start_ns) / NS,
-            "time_to_success_s": None if not self.success else (self.arrived_ns - self.mission_start_ns) / NS,
+            "time_to_arrival_s": elapsed,
+            "time_to_success_s": elapsed if self.success else None,
             "arrival_spread_s": max(known) - min(known) if len(known) == len(arrivals) and known else None,
             "min_separation_m": _finite(self.min_separation_m),
             "collisions": self.collisions,

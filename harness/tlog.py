@@ -40,7 +40,10 @@ def export_tlogs(path: Path, out_dir: Path) -> dict[int, Path]:
         prefix = rec.run_prefix() + "/"
         links = [t for t in rec.topics if LINK_TOPIC.search(t.removeprefix(prefix))]
         for m in rec.messages(links):
-            index, direction = LINK_TOPIC.search(m.topic.removeprefix(prefix)).groups()
+            found = LINK_TOPIC.search(m.topic.removeprefix(prefix))
+            if found is None:  # rec.messages gave only the topics that matched
+                continue
+            index, direction = found.groups()
             for frame in frames_of(m.data):
                 entries[int(index)].append((m.log_time_ns, DIRECTION_ORDER[direction], frame))
     out_dir.mkdir(parents=True, exist_ok=True)

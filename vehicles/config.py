@@ -11,7 +11,7 @@ import argparse
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from contracts.argv import (
     ADDRESS,
@@ -126,9 +126,9 @@ class VehicleProcessConfig(ArgvConfig):
         from vehicles.link import MAX_PAYLOAD
         from vehicles.vehicle import VehicleConfig
 
-        lockstep = {} if self.lockstep_s is None else {
+        lockstep: dict[str, Any] = {} if self.lockstep_s is None else {
             "update_hz": 1.0 / self.lockstep_s, "datagram_bytes": MAX_PAYLOAD, "exclusive": True}
-        kwargs = {"id": v.id, "persona": v.persona, "home": v.home, "payload_kg": v.payload_kg,
+        kwargs: dict[str, Any] = {"id": v.id, "persona": v.persona, "home": v.home, "payload_kg": v.payload_kg,
                   "update_hz": v.update_hz, "disturbances": v.disturbances, **lockstep}
         if v.bind is not None:
             kwargs["bind_host"], kwargs["bind_port"] = v.bind

@@ -88,6 +88,10 @@ class ParameterTable:
             return SPECS[index]
         return None
 
+    def at(self, index: int) -> ParamSpec:
+        """The parameter at ``index`` of the list (0 to ``len(self) - 1``)."""
+        return SPECS[index]
+
     def index(self, spec: ParamSpec) -> int:
         return SPECS.index(spec)
 

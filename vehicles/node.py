@@ -173,19 +173,18 @@ class VehicleHost:
 
     def run(self, duration_s: float | None = None) -> None:
         try:
-            if self.options.lockstep_period_s is None:
+            if self.shared is None or self.options.lockstep_period_s is None:
                 self.nodes[0].run_wall_clock(duration_s)
             else:
-                self._run_lockstep(duration_s)
+                self._run_lockstep(self.shared, self.options.lockstep_period_s, duration_s)
         finally:
             for node in self.nodes:
                 node.close()
             self._session.close()
 
-    def _run_lockstep(self, duration_s: float | None) -> None:
+    def _run_lockstep(self, shared: SharedModel, period_s: float, duration_s: float | None) -> None:
         end_ns = math.inf if duration_s is None else duration_s * NS
-        rounds = LockstepRounds(self.shared, [node.vehicle for node in self.nodes],
-                                int(round(self.options.lockstep_period_s * NS)))
+        rounds = LockstepRounds(shared, [node.vehicle for node in self.nodes], int(round(period_s * NS)))
         rounds.start()
         self._send_and_publish(rounds.now_ns)
         while rounds.now_ns < end_ns and self._receive_all():

@@ -41,6 +41,10 @@ MAX_ABS_YAW_RATE = 2.0 * math.pi
 """rad/s: beyond a turn a second is not a rate a multirotor flies (PX4's MPC_YAWRAUTO_MAX is 45 deg/s)."""
 
 
+def _triple(v: np.ndarray) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])
+
+
 class SetpointRefused(ValueError):
     """A SET_POSITION_TARGET_LOCAL_NED the vehicle does not fly; the message is the reason, as the
     vehicle says it in a STATUSTEXT."""
@@ -75,7 +79,7 @@ def parse_setpoint(msg: mavlink.MAVLink_message, persona: Persona, here: np.ndar
         raise SetpointRefused(f"setpoint yaw_rate {rate_sp:g} rad/s outside +-{MAX_ABS_YAW_RATE:g} ignored")
     pos_ned, vel_ned = setpoint_to_ned(msg.coordinate_frame, pos, vel, here, yaw)
     return Setpoint(
-        position=None if pos_ned is None else tuple(map(float, pos_ned)),
-        velocity=None if vel_ned is None else tuple(map(float, vel_ned)),
+        position=None if pos_ned is None else _triple(pos_ned),
+        velocity=None if vel_ned is None else _triple(vel_ned),
         yaw=yaw_sp, yaw_rate=rate_sp, frame=msg.coordinate_frame, type_mask=mask,
     )

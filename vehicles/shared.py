@@ -128,7 +128,7 @@ class ModelSlot:
             raise SharedParamsError("not settable while vehicles share a process (run with --group 1)")
         self._m.params = params
 
-    def step(self, *args, **kwargs) -> None:
+    def step(self, *args: object, **kwargs: object) -> None:
         raise RuntimeError("a shared model is stepped by its host (SharedModel.step)")
 
 

@@ -128,7 +128,7 @@ class Telemetry:
         builder = self._builders.get(msg_id)
         return builder() if builder else None
 
-    def begin(self) -> None:
+    def begin(self) -> dict:
         """Read the model once for the messages sent at this instant."""
         m = self.ap.model
         meas = m.measured()
@@ -136,12 +136,11 @@ class Telemetry:
             "pos": meas["position_ned"], "vel": meas["velocity_ned"], "att": meas["attitude"],
             "rates": m.body_rates, "thrust": m.thrust,
         }
+        return self._state
 
     @property
     def _s(self) -> dict:
-        if self._state is None:
-            self.begin()
-        return self._state
+        return self._state if self._state is not None else self.begin()
 
     def end(self) -> None:
         self._state = None

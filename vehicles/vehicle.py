@@ -349,7 +349,7 @@ class Vehicle:
             return
         end = min(self._param_stream + PARAMS_PER_BURST, len(self.params))
         for i in range(self._param_stream, end):
-            self.link.send(self.params.value_message(self.link.mav, self.params.spec(index=i)))
+            self.link.send(self.params.value_message(self.link.mav, self.params.at(i)))
         self._param_stream = None if end == len(self.params) else end
 
     def _on_param_read(self, msg: mavlink.MAVLink_message) -> None:
