@@ -85,15 +85,16 @@ class OwnState:
 
 class Companion:
     """Args:
-        mav: the link's codec (this end's system/component ids).
-        target_system: the vehicle's system id.
-        origin: the scenario frame's origin (to place home in it).
-        altitude_m: flight height above home.
-        period_s: decision period; also the LOCAL_POSITION_NED interval asked for.
+    mav: the link's codec (this end's system/component ids).
+    target_system: the vehicle's system id.
+    origin: the scenario frame's origin (to place home in it).
+    altitude_m: flight height above home.
+    period_s: decision period; also the LOCAL_POSITION_NED interval asked for.
     """
 
-    def __init__(self, mav: mavlink.MAVLink, target_system: int, origin: Home, altitude_m: float,
-                 period_s: float) -> None:
+    def __init__(
+        self, mav: mavlink.MAVLink, target_system: int, origin: Home, altitude_m: float, period_s: float
+    ) -> None:
         self.mav = mav
         self.target_system = target_system
         self.origin = origin
@@ -175,8 +176,11 @@ class Companion:
         out: list[mavlink.MAVLink_message] = []
         if self._last_heartbeat_ns is None or now_ns - self._last_heartbeat_ns >= NS:
             self._last_heartbeat_ns = now_ns
-            out.append(self.mav.heartbeat_encode(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                 M.MAV_STATE_ACTIVE))
+            out.append(
+                self.mav.heartbeat_encode(
+                    M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE
+                )
+            )
         if self.phase is not Phase.FAILED:
             self._advance(now_ns)
         out.extend(self._setpoints(velocity_ne))
@@ -193,8 +197,9 @@ class Companion:
                 self._queue(M.MAV_CMD_SET_MESSAGE_INTERVAL, stream, self.period_ns / 1000)
             self._queue(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
             if p.takeoff_needs_guided:
-                self._queue(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                            *p.set_mode_params(Mode.OFFBOARD))
+                self._queue(
+                    M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *p.set_mode_params(Mode.OFFBOARD)
+                )
         elif self.phase is Phase.CONFIGURING and not self._commands and s.home_ne is not None:
             self._enter(Phase.ARMING)
             self._queue(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
@@ -210,8 +215,9 @@ class Companion:
         elif self.phase is Phase.ENTERING_OFFBOARD and self._streamed >= STREAM_BEFORE_OFFBOARD:
             if not self._asked_offboard:
                 self._asked_offboard = True
-                self._queue(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                            *p.set_mode_params(Mode.OFFBOARD))
+                self._queue(
+                    M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *p.set_mode_params(Mode.OFFBOARD)
+                )
             elif not self._commands:
                 self._enter(Phase.FLYING)
                 # the landed state was for the take-off: back to the autopilot's default rate
@@ -242,9 +248,23 @@ class Companion:
         self.command_ne = np.asarray(velocity_ne, dtype=float)
         vz = float(climb_velocity(self.state.position[2], self.altitude_m))
         return self.mav.set_position_target_local_ned_encode(
-            max(self.state.time_ns, 0) // 1_000_000, self.target_system, M.MAV_COMP_ID_AUTOPILOT1,
-            M.MAV_FRAME_LOCAL_NED, VELOCITY_ONLY, 0, 0, 0, float(self.command_ne[0]), float(self.command_ne[1]),
-            vz, 0, 0, 0, 0, 0)
+            max(self.state.time_ns, 0) // 1_000_000,
+            self.target_system,
+            M.MAV_COMP_ID_AUTOPILOT1,
+            M.MAV_FRAME_LOCAL_NED,
+            VELOCITY_ONLY,
+            0,
+            0,
+            0,
+            float(self.command_ne[0]),
+            float(self.command_ne[1]),
+            vz,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
 
     def _command_out(self, now_ns: int) -> list[mavlink.MAVLink_message]:
         if not self._commands:
@@ -262,5 +282,8 @@ class Companion:
             return []
         head.attempts += 1
         head.sent_ns = now_ns
-        return [self.mav.command_long_encode(self.target_system, M.MAV_COMP_ID_AUTOPILOT1, head.command,
-                                             min(head.attempts - 1, 255), *head.params)]
+        return [
+            self.mav.command_long_encode(
+                self.target_system, M.MAV_COMP_ID_AUTOPILOT1, head.command, min(head.attempts - 1, 255), *head.params
+            )
+        ]

@@ -25,10 +25,12 @@ class AgentConfig(ArgvConfig):
     id: int = option("--id", "vehicle index N (system id N+1)", INT, default=0)
     bus: str = option("--bus", "the run's Zenoh router, tcp/HOST:PORT", STR, default="")
     run: str = option("--run", "the run's key prefix swarm/RUN/", STR, default="run")
-    bind: Address | None = option("--bind", "HOST:PORT the telemetry arrives on (default 127.0.0.1:14540+N)",
-                                  ADDRESS, default=None)
-    vehicle: Address | None = option("--vehicle", "the vehicle's HOST:PORT (default 127.0.0.1:14580+N)", ADDRESS,
-                                     default=None)
+    bind: Address | None = option(
+        "--bind", "HOST:PORT the telemetry arrives on (default 127.0.0.1:14540+N)", ADDRESS, default=None
+    )
+    vehicle: Address | None = option(
+        "--vehicle", "the vehicle's HOST:PORT (default 127.0.0.1:14580+N)", ADDRESS, default=None
+    )
     origin: Home = option("--origin", "LAT,LON,ALT of the scenario frame's origin", HOME, default_factory=Home)
     altitude_m: float = option("--altitude", "flight height above home, m", FLOAT, default=10.0)
     policy: str = option("--policy", "builtin:NAME, bundled:NAME or a policy file", STR, default=policies.DEFAULT)
@@ -36,10 +38,10 @@ class AgentConfig(ArgvConfig):
     observation_range_m: float = option("--observation-range", "m", FLOAT, default=50.0)
     neighbours: int = option("--neighbours", "k nearest neighbours observed", INT, default=2)
     decision_hz: float = option("--decision-hz", "decisions per second", FLOAT, default=10.0)
-    realtime: bool = option("--realtime", "wall clock instead of the harness's lockstep ticks", SWITCH,
-                            default=False)
-    epoch_ns: int = option("--epoch-ns", "with --realtime: the run's t = 0 as Unix ns (states are stamped "
-                           "against it)", INT, default=0)
+    realtime: bool = option("--realtime", "wall clock instead of the harness's lockstep ticks", SWITCH, default=False)
+    epoch_ns: int = option(
+        "--epoch-ns", "with --realtime: the run's t = 0 as Unix ns (states are stamped against it)", INT, default=0
+    )
     tick_timeout_s: float = 60.0
     """Longest wait for the harness or the vehicle in lockstep before giving up (an orphan
     whose harness died must not wait forever)."""
@@ -82,11 +84,17 @@ class AgentProcessConfig(ArgvConfig):
     PROG = "python -m agents"
 
     agent: AgentConfig = nested(AgentConfig, lambda: AgentConfig(bus="tcp/127.0.0.1:7447"))
-    exit_with_parent: bool = option("--exit-with-parent", "get SIGTERM when the parent process dies", SWITCH,
-                                    default=False)
-    group: Path | None = option("--group", "serve several agents in this process (lockstep): FILE is a JSON list "
-                                "of per-agent argument lists (AgentConfig.to_argv); the process's own --bus, "
-                                "--run and clock must match theirs", PATH, default=None)
+    exit_with_parent: bool = option(
+        "--exit-with-parent", "get SIGTERM when the parent process dies", SWITCH, default=False
+    )
+    group: Path | None = option(
+        "--group",
+        "serve several agents in this process (lockstep): FILE is a JSON list "
+        "of per-agent argument lists (AgentConfig.to_argv); the process's own --bus, "
+        "--run and clock must match theirs",
+        PATH,
+        default=None,
+    )
 
     def __post_init__(self) -> None:
         if self.group is not None and self.agent.realtime:

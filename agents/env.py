@@ -36,8 +36,20 @@ from vehicles.plant import Ch, Tilt
 
 FloatArray = np.ndarray
 NORTH, EAST = 0, 1
-STATE_LAYOUT = ("position_n", "position_e", "velocity_n", "velocity_e", "target_n", "target_e", "tilt_n", "tilt_e",
-                "tilt_rate_n", "tilt_rate_e", "reference_n", "reference_e")
+STATE_LAYOUT = (
+    "position_n",
+    "position_e",
+    "velocity_n",
+    "velocity_e",
+    "target_n",
+    "target_e",
+    "tilt_n",
+    "tilt_e",
+    "tilt_rate_n",
+    "tilt_rate_e",
+    "reference_n",
+    "reference_e",
+)
 """Per agent in ``SwarmNavigation.state``."""
 STATE_FEATURES = len(STATE_LAYOUT)
 
@@ -141,8 +153,9 @@ class SwarmNavigation:
         self._read_model()
 
     # ------------------------------------------------------------------ episodes
-    def reset(self, starts: FloatArray | None = None, targets: FloatArray | None = None,
-              mask: FloatArray | None = None) -> FloatArray:
+    def reset(
+        self, starts: FloatArray | None = None, targets: FloatArray | None = None, mask: FloatArray | None = None
+    ) -> FloatArray:
         """Start episodes (all, or the environments where ``mask`` (E,) is true), hovering at the
         altitude. ``starts``/``targets``: (E, N, 2) north/east, random when None. Returns obs."""
         c = self.config
@@ -234,8 +247,15 @@ class SwarmNavigation:
         """Limit the speed; zero the actions that would leave the environment (the paper ignores them)."""
         c = self.config
         out = np.empty((c.envs, c.agents, 2))
-        _admissible_actions(np.ascontiguousarray(action, dtype=np.float64), self.max_speed, self._position,
-                            c.size_m[NORTH] / 2, c.size_m[EAST] / 2, c.period_s, out)
+        _admissible_actions(
+            np.ascontiguousarray(action, dtype=np.float64),
+            self.max_speed,
+            self._position,
+            c.size_m[NORTH] / 2,
+            c.size_m[EAST] / 2,
+            c.period_s,
+            out,
+        )
         return out
 
     def _outcome(self) -> Step:
@@ -244,8 +264,19 @@ class SwarmNavigation:
         distance, reward = np.empty((e, n)), np.empty((e, n))
         in_goal, collided = np.empty((e, n), dtype=bool), np.empty((e, n), dtype=bool)
         close, swarm = np.zeros((e, n, n), dtype=bool), np.empty(e, dtype=bool)
-        _score(self._position, self.target, c.goal_radius_m, c.collision_m,
-               (c.omega, c.r_goal, c.r_swarm, c.r_collision), distance, in_goal, close, collided, swarm, reward)
+        _score(
+            self._position,
+            self.target,
+            c.goal_radius_m,
+            c.collision_m,
+            (c.omega, c.r_goal, c.r_swarm, c.r_collision),
+            distance,
+            in_goal,
+            close,
+            collided,
+            swarm,
+            reward,
+        )
         if c.credit == "difference":
             reward = reward + self._others_gain(in_goal, close)
         elif c.credit == "team":
@@ -283,15 +314,30 @@ class SwarmNavigation:
     def observation(self) -> Observation:
         """Every agent's ``Observation``, flattened to a batch of E * N rows."""
         c = self.config
-        return swarm_observation(self._position[..., :2], self._velocity[..., :2], self.target, self._heard_position,
-                                 self._heard_velocity, c.neighbours, c.observation_range_m)
+        return swarm_observation(
+            self._position[..., :2],
+            self._velocity[..., :2],
+            self.target,
+            self._heard_position,
+            self._heard_velocity,
+            c.neighbours,
+            c.observation_range_m,
+        )
 
     def observations(self) -> FloatArray:
         """(E, N, D) normalized observation vectors: ``observation_vector(self.observation(),
         ...)``, computed in one compiled pass by the same row functions."""
         c = self.config
-        return swarm_vectors(self._position, self._velocity, self.target, self._heard_position, self._heard_velocity,
-                             self.max_speed, c.neighbours, c.observation_range_m)
+        return swarm_vectors(
+            self._position,
+            self._velocity,
+            self.target,
+            self._heard_position,
+            self._heard_velocity,
+            self.max_speed,
+            c.neighbours,
+            c.observation_range_m,
+        )
 
     def state(self) -> FloatArray:
         """(E, N * STATE_FEATURES) the critic's global state, per agent: position, velocity,
@@ -303,15 +349,27 @@ class SwarmNavigation:
         half = np.array(c.size_m) / 2
         vmax = self.max_speed[:, None, None]
         tilt, lim = self.model.plant.state[..., :, Ch.TILT], self.model.params.limits.max_tilt
-        parts = (self._position[..., :2] / half, self._velocity[..., :2] / vmax,
-                 self.target / half, tilt[..., Tilt.ANGLE, :] / lim, tilt[..., Tilt.RATE, :] / lim,
-                 self._reference / vmax)
+        parts = (
+            self._position[..., :2] / half,
+            self._velocity[..., :2] / vmax,
+            self.target / half,
+            tilt[..., Tilt.ANGLE, :] / lim,
+            tilt[..., Tilt.RATE, :] / lim,
+            self._reference / vmax,
+        )
         return np.concatenate(parts, axis=-1).reshape(c.envs, -1)
 
 
 @numba.njit(cache=True)
-def _admissible_actions(action: FloatArray, max_speed: FloatArray, position: FloatArray, half_n: float,
-                        half_e: float, period_s: float, out: FloatArray) -> None:
+def _admissible_actions(
+    action: FloatArray,
+    max_speed: FloatArray,
+    position: FloatArray,
+    half_n: float,
+    half_e: float,
+    period_s: float,
+    out: FloatArray,
+) -> None:
     """``out`` (E, N, 2): each action (E, N, 2) scaled down to its episode's ``max_speed`` (E,),
     or 0 where it would take the agent (``position`` (E, N, 3)) out of the area in one period."""
     for e in range(action.shape[0]):
@@ -321,15 +379,27 @@ def _admissible_actions(action: FloatArray, max_speed: FloatArray, position: Flo
             if scale > 1.0:
                 scale = 1.0
             north, east = action[e, i, 0] * scale, action[e, i, 1] * scale
-            inside = (abs(position[e, i, 0] + north * period_s) <= half_n
-                      and abs(position[e, i, 1] + east * period_s) <= half_e)
+            inside = (
+                abs(position[e, i, 0] + north * period_s) <= half_n
+                and abs(position[e, i, 1] + east * period_s) <= half_e
+            )
             out[e, i, 0], out[e, i, 1] = (north, east) if inside else (0.0, 0.0)
 
 
 @numba.njit(cache=True)
-def _score(position: FloatArray, target: FloatArray, goal_radius_m: float, collision_m: float,
-           weights: tuple[float, float, float, float], distance: FloatArray, in_goal: FloatArray, close: FloatArray,
-           collided: FloatArray, swarm: FloatArray, reward: FloatArray) -> None:
+def _score(
+    position: FloatArray,
+    target: FloatArray,
+    goal_radius_m: float,
+    collision_m: float,
+    weights: tuple[float, float, float, float],
+    distance: FloatArray,
+    in_goal: FloatArray,
+    close: FloatArray,
+    collided: FloatArray,
+    swarm: FloatArray,
+    reward: FloatArray,
+) -> None:
     """Eq. 8 per agent: from ``position`` (E, N, 3) and ``target`` (E, N, 2) fill ``distance``,
     ``in_goal``, ``collided`` (E, N), ``close`` (E, N, N: pairs closer than ``collision_m`` in
     3-D; it starts all False), ``swarm`` (E,) and ``reward`` (E, N); ``weights`` are omega,
@@ -339,8 +409,9 @@ def _score(position: FloatArray, target: FloatArray, goal_radius_m: float, colli
     for e in range(envs):
         swarm[e] = True
         for i in range(n):
-            distance[e, i] = portable.jit_hypot(position[e, i, 0] - target[e, i, 0],
-                                                position[e, i, 1] - target[e, i, 1])
+            distance[e, i] = portable.jit_hypot(
+                position[e, i, 0] - target[e, i, 0], position[e, i, 1] - target[e, i, 1]
+            )
             in_goal[e, i] = distance[e, i] <= goal_radius_m
             swarm[e] = swarm[e] and in_goal[e, i]
             for j in range(i + 1, n):
@@ -364,5 +435,3 @@ def _separated(points: FloatArray, distance_m: float) -> bool:
     """Whether the (N, 2) points are pairwise at least ``distance_m`` apart."""
     gap = np.hypot(*(points[:, None] - points[None]).transpose(2, 0, 1))
     return bool(np.all(gap[np.triu_indices(len(points), 1)] >= distance_m))
-
-

@@ -43,8 +43,13 @@ class Case:
 
 def random_case(agents: int, speed: float, episodes: int) -> Case:
     side = 100.0 * math.sqrt(agents / 3)
-    env = EnvConfig(agents=agents, envs=episodes, size_m=(side, side), max_speed=speed,
-                    max_steps=step_limit(side * math.sqrt(2), speed))
+    env = EnvConfig(
+        agents=agents,
+        envs=episodes,
+        size_m=(side, side),
+        max_speed=speed,
+        max_steps=step_limit(side * math.sqrt(2), speed),
+    )
     return Case(f"random N={agents} @{speed:g} m/s", env, None, None)
 
 
@@ -99,7 +104,10 @@ def _fly(case: Case, env: SwarmNavigation, act: Act) -> dict:
     arrived = ~np.isnan(arrival).any(axis=1)
     spread = np.where(arrived, np.max(np.nan_to_num(arrival), axis=1) - np.min(np.nan_to_num(arrival), axis=1), np.nan)
     return {
-        "scenario": case.name, "agents": n, "episodes": e, "max_speed_mps": c.max_speed,
+        "scenario": case.name,
+        "agents": n,
+        "episodes": e,
+        "max_speed_mps": c.max_speed,
         "success_rate": float(ok.mean()),
         "mean_time_to_success_s": _mean(success_t[ok]),
         "arrival_spread_s": _mean(spread[ok]),
@@ -123,6 +131,7 @@ def policy_act(spec: str) -> Act:
             policy.max_speed = speeds
             return policy.act(obs)
         return load_policy(spec, speeds).act(obs)
+
     return act
 
 
@@ -136,13 +145,17 @@ def evaluate(act: Act, cases: list[Case], seed: int = 0, progress: Callable[[dic
 
 
 def format_table(rows: list[dict]) -> str:
-    head = f"{'scenario':<28} {'N':>3} {'eps':>4} {'success':>8} {'t_success s':>11} {'spread s':>8} " \
-           f"{'collide':>7} {'smooth':>7}"
+    head = (
+        f"{'scenario':<28} {'N':>3} {'eps':>4} {'success':>8} {'t_success s':>11} {'spread s':>8} "
+        f"{'collide':>7} {'smooth':>7}"
+    )
     lines = [head, "-" * len(head)]
     for r in rows:
-        lines.append(f"{r['scenario']:<28} {r['agents']:>3} {r['episodes']:>4} {r['success_rate']:>8.0%} "
-                     f"{_fmt(r['mean_time_to_success_s']):>11} {_fmt(r['arrival_spread_s']):>8} "
-                     f"{r['collision_rate']:>7.0%} {_fmt(r['smoothness'], 3):>7}")
+        lines.append(
+            f"{r['scenario']:<28} {r['agents']:>3} {r['episodes']:>4} {r['success_rate']:>8.0%} "
+            f"{_fmt(r['mean_time_to_success_s']):>11} {_fmt(r['arrival_spread_s']):>8} "
+            f"{r['collision_rate']:>7.0%} {_fmt(r['smoothness'], 3):>7}"
+        )
     return "\n".join(lines)
 
 

@@ -23,7 +23,8 @@ OFFSET_SCALE_M = 50.0
 
 def actor_spec(neighbours: int = 2, trained: dict | None = None) -> dict:
     return {
-        "format": FORMAT, "version": VERSION,
+        "format": FORMAT,
+        "version": VERSION,
         "observation": {
             "layout": list(observation_layout(neighbours)),
             "neighbours": neighbours,
@@ -36,7 +37,8 @@ def actor_spec(neighbours: int = 2, trained: dict | None = None) -> dict:
             "speed_ref_mps": SPEED_REF_MPS,
             "offset_scale_m": OFFSET_SCALE_M,
         },
-        "hidden_activation": "relu", "output_activation": "tanh",
+        "hidden_activation": "relu",
+        "output_activation": "tanh",
         "action": "north/east velocity reference = output x max_speed",
         "trained": trained or {},
     }

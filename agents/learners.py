@@ -75,8 +75,9 @@ class MADDPG:
     def _networks(c: LearnerConfig) -> tuple[Actor, Critic]:
         """The per-agent actor; the critic reads every observation and state row and action."""
         n = c.agents
-        return Actor(c.obs_dim, c.hidden), Critic(n * (c.state_dim + c.obs_dim), n * ACTION_DIM, c.hidden,
-                                                  members=c.critics)
+        return Actor(c.obs_dim, c.hidden), Critic(
+            n * (c.state_dim + c.obs_dim), n * ACTION_DIM, c.hidden, members=c.critics
+        )
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, state: torch.Tensor | None) -> torch.Tensor:
@@ -84,8 +85,9 @@ class MADDPG:
         whose actor reads it (none here)."""
         return self.actor(obs)
 
-    def _q(self, critic: Critic, state: torch.Tensor, obs: torch.Tensor, action: torch.Tensor,
-           agent: torch.Tensor) -> torch.Tensor:
+    def _q(
+        self, critic: Critic, state: torch.Tensor, obs: torch.Tensor, action: torch.Tensor, agent: torch.Tensor
+    ) -> torch.Tensor:
         """Q of ``agent`` (B,) from its own view of the global state (B, N, S), every agent's
         observation (B, N, D) and the joint action (B, N, 2) -> (members, B)."""
         b = state.shape[0]
@@ -113,8 +115,10 @@ class MADDPG:
             pre = self.actor.preactivation(batch["obs"][rows, agent])  # (B, 2)
             mine = torch.nn.functional.one_hot(agent, n).bool()[:, :, None]
             joint = torch.where(mine, torch.tanh(pre)[:, None], batch["action"])  # the agent's action from the actor
-            actor_loss = -self._q(self.critic, batch["state"], batch["obs"], joint, agent)[0].mean() \
+            actor_loss = (
+                -self._q(self.critic, batch["state"], batch["obs"], joint, agent)[0].mean()
                 + c.preactivation_penalty * pre.pow(2).mean()
+            )
             self._improve_actor(actor_loss)
         return self._metrics(critic_loss, q)
 
@@ -143,8 +147,14 @@ class MADDPG:
         _set_lr(self.critic_opt, self.c.critic_lr * scale)
 
     def modules(self) -> dict[str, torch.nn.Module | torch.optim.Optimizer]:
-        return {"actor": self.actor, "critic": self.critic, "actor_target": self.actor_target,
-                "critic_target": self.critic_target, "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
+        return {
+            "actor": self.actor,
+            "critic": self.critic,
+            "actor_target": self.actor_target,
+            "critic_target": self.critic_target,
+            "actor_opt": self.actor_opt,
+            "critic_opt": self.critic_opt,
+        }
 
 
 class CentralDDPG(MADDPG):
@@ -174,8 +184,10 @@ class CentralDDPG(MADDPG):
         _step(self.critic_opt, critic_loss, self.critic, self.c.grad_clip)
         if self._actor_due():
             pre = self.actor.preactivation(batch["obs"].flatten(1))
-            actor_loss = -self.critic(batch["state"].flatten(1), torch.tanh(pre))[0].mean() \
+            actor_loss = (
+                -self.critic(batch["state"].flatten(1), torch.tanh(pre))[0].mean()
                 + self.c.preactivation_penalty * pre.pow(2).mean()
+            )
             self._improve_actor(actor_loss)
         return self._metrics(critic_loss, q)
 

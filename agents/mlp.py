@@ -42,8 +42,7 @@ def forward(x: np.ndarray, weights: tuple[np.ndarray, ...], biases: tuple[np.nda
 
 
 @numba.njit(cache=True)
-def _forward(x: np.ndarray, weights: tuple[np.ndarray, ...], biases: tuple[np.ndarray, ...],
-             out: np.ndarray) -> None:
+def _forward(x: np.ndarray, weights: tuple[np.ndarray, ...], biases: tuple[np.ndarray, ...], out: np.ndarray) -> None:
     rows, width = x.shape
     for layer in range(len(weights)):
         width = max(width, weights[layer].shape[1])
@@ -114,4 +113,3 @@ def _layer_block(cur: np.ndarray, w: np.ndarray, b: np.ndarray, last: bool, acc:
             acc[3, j] += x3 * wkj
     for r in range(ROWS):
         _finish(acc[r], b, last, cur[r])
-

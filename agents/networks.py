@@ -68,8 +68,16 @@ class Critic(nn.Module):
     Two cost about 1.4 times one here, where two separate networks cost 1.9 times.
     """
 
-    def __init__(self, state_dim: int, action_dim: int, hidden: int = 64, state_layers: int = 7,
-                 action_layers: int = 1, joint_layers: int = 2, members: int = 1) -> None:
+    def __init__(
+        self,
+        state_dim: int,
+        action_dim: int,
+        hidden: int = 64,
+        state_layers: int = 7,
+        action_layers: int = 1,
+        joint_layers: int = 2,
+        members: int = 1,
+    ) -> None:
         super().__init__()
         self.members = members
         self.state_path = mlp([state_dim] + [hidden] * state_layers, members)
@@ -80,8 +88,9 @@ class Critic(nn.Module):
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """state (B, state_dim), action (B, action_dim) -> (members, B)."""
         m = self.members
-        joint = torch.cat([self.state_path(state.expand(m, *state.shape)),
-                           self.action_path(action.expand(m, *action.shape))], dim=-1)
+        joint = torch.cat(
+            [self.state_path(state.expand(m, *state.shape)), self.action_path(action.expand(m, *action.shape))], dim=-1
+        )
         return self.head(self.joint(joint)).squeeze(-1)
 
 

@@ -57,8 +57,11 @@ class SwarmParallelEnv(ParallelEnv):
         rewards = {a: float(out.reward[0, i]) for i, a in enumerate(self.possible_agents) if a in agents}
         terminations = {a: done for a in agents}
         truncations = {a: cut for a in agents}
-        infos = {a: {"in_goal": bool(out.in_goal[0, i]), "collided": bool(out.collided[0, i])}
-                 for i, a in enumerate(self.possible_agents) if a in agents}
+        infos = {
+            a: {"in_goal": bool(out.in_goal[0, i]), "collided": bool(out.collided[0, i])}
+            for i, a in enumerate(self.possible_agents)
+            if a in agents
+        }
         if done or cut:
             self.agents = []
         return {a: obs[a] for a in agents}, rewards, terminations, truncations, infos

@@ -57,8 +57,11 @@ class PacePolicy:
     def _repulsion(self, obs: Observation) -> np.ndarray:
         off = obs.neighbour_offset
         dist = np.maximum(portable.ufunc("hypot")(off[..., 0], off[..., 1]), 1e-6)
-        push = np.where(obs.neighbour_present & (dist < self.separation_m),
-                        np.reshape(self.max_speed, (-1, 1)) * (self.separation_m - dist) / self.separation_m, 0.0)
+        push = np.where(
+            obs.neighbour_present & (dist < self.separation_m),
+            np.reshape(self.max_speed, (-1, 1)) * (self.separation_m - dist) / self.separation_m,
+            0.0,
+        )
         return -np.sum(off / dist[..., None] * push[..., None], axis=1)
 
 
@@ -84,8 +87,10 @@ class ActorPolicy:
         except (OSError, ValueError, KeyError) as exc:
             raise ConfigError(f"policy file {str(path)!r} is not an exported actor: {exc}") from None
         if self.spec.get("format") != FORMAT or self.spec.get("version") != VERSION:
-            raise ConfigError(f"policy file {str(path)!r}: unknown format {self.spec.get('format')!r} "
-                              f"version {self.spec.get('version')!r} (expected {FORMAT} {VERSION})")
+            raise ConfigError(
+                f"policy file {str(path)!r}: unknown format {self.spec.get('format')!r} "
+                f"version {self.spec.get('version')!r} (expected {FORMAT} {VERSION})"
+            )
         observation = self.spec.get("observation", {})
         self.neighbours = int(observation.get("neighbours", -1))
         self.offset_scale_m = float(observation.get("offset_scale_m", "nan"))
@@ -99,8 +104,10 @@ class ActorPolicy:
     def vector(self, obs: Observation) -> np.ndarray:
         """(B, D) the actor's input, laid out as its spec says."""
         if obs.neighbour_offset.shape[1] != self.neighbours:
-            raise ConfigError(f"the policy observes {self.neighbours} neighbours, the agents "
-                              f"{obs.neighbour_offset.shape[1]}: set agents.neighbours = {self.neighbours}")
+            raise ConfigError(
+                f"the policy observes {self.neighbours} neighbours, the agents "
+                f"{obs.neighbour_offset.shape[1]}: set agents.neighbours = {self.neighbours}"
+            )
         return observation_vector(obs, self.max_speed, self.offset_scale_m)
 
     def forward(self, vec: np.ndarray) -> np.ndarray:
@@ -124,21 +131,25 @@ def _check_observation(path: str | Path, observation: dict, neighbours: int) -> 
         raise ConfigError(
             f"policy file {str(path)!r}: its observation layout differs from the code's at column {first} "
             f"({len(stored)} columns stored, {len(code)} built); missing {missing or 'none'}, "
-            f"unknown {extra or 'none'}" + ("" if missing or extra else ", same names in another order"))
+            f"unknown {extra or 'none'}" + ("" if missing or extra else ", same names in another order")
+        )
     for key, value in (("horizon_s", HORIZON_S), ("near_m", NEAR_M), ("speed_ref_mps", SPEED_REF_MPS)):
         if observation.get(key) != value:
-            raise ConfigError(f"policy file {str(path)!r}: observation {key} = {observation.get(key)!r}, "
-                              f"the code builds {value!r}")
+            raise ConfigError(
+                f"policy file {str(path)!r}: observation {key} = {observation.get(key)!r}, the code builds {value!r}"
+            )
 
 
-def _check_shapes(path: str | Path, weights: tuple[np.ndarray, ...], biases: tuple[np.ndarray, ...],
-                  inputs: int) -> None:
+def _check_shapes(
+    path: str | Path, weights: tuple[np.ndarray, ...], biases: tuple[np.ndarray, ...], inputs: int
+) -> None:
     """Layers that chain from ``inputs`` columns to 2 outputs, with finite values."""
     width = inputs
     for i, (w, b) in enumerate(zip(weights, biases)):
         if w.ndim != 2 or w.shape[0] != width or b.shape != (w.shape[1],):
-            raise ConfigError(f"policy file {str(path)!r}: layer {i} has weights {w.shape} and bias {b.shape}, "
-                              f"after {width} inputs")
+            raise ConfigError(
+                f"policy file {str(path)!r}: layer {i} has weights {w.shape} and bias {b.shape}, after {width} inputs"
+            )
         if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
             raise ConfigError(f"policy file {str(path)!r}: layer {i} holds NaN or infinite values")
         width = w.shape[1]

@@ -57,8 +57,9 @@ class Agent:
         self.config = config
         self.policy = policy if policy is not None else load_policy(config.policy, config.max_speed)
         self.link = link
-        self.companion = Companion(link.mav, config.system_id, config.origin, config.altitude_m,
-                                   1.0 / config.decision_hz)
+        self.companion = Companion(
+            link.mav, config.system_id, config.origin, config.altitude_m, 1.0 / config.decision_hz
+        )
         self.target = np.zeros(2)
         self._events_done_ns = -1
         """The tick whose one-shot events were acted on: on the wall clock a tick is the input of
@@ -86,14 +87,26 @@ class Agent:
         valid = np.zeros((1, m), dtype=bool)
         for j, n in enumerate(neighbours):
             pos[0, j], vel[0, j], rem[0, j], valid[0, j] = n["position"], n["velocity"], n["remaining_m"], True
-        obs = observe(position[None], self.companion.state.velocity[None, :2], self.target[None], pos, vel, rem,
-                      valid, c.neighbours, c.observation_range_m)
+        obs = observe(
+            position[None],
+            self.companion.state.velocity[None, :2],
+            self.target[None],
+            pos,
+            vel,
+            rem,
+            valid,
+            c.neighbours,
+            c.observation_range_m,
+        )
         return self.policy.act(obs)[0]
 
     def _state_message(self, now_ns: int, position: np.ndarray | None, tick_ns: int) -> dict:
         s = self.companion.state
-        here, remaining = ([0.0, 0.0], 0.0) if position is None else \
-            ([float(x) for x in position], portable.hypot(*map(float, self.target - position)))
+        here, remaining = (
+            ([0.0, 0.0], 0.0)
+            if position is None
+            else ([float(x) for x in position], portable.hypot(*map(float, self.target - position)))
+        )
         return {
             "t_ns": now_ns,
             "id": self.config.id,
@@ -112,8 +125,9 @@ class AgentNode(Agent):
 
     def __init__(self, config: AgentConfig, session: zenoh.Session, policy: Policy | None = None) -> None:
         pack = MAX_PAYLOAD if config.lockstep else PACK_BYTES
-        self.link: MavlinkLink = MavlinkLink(config.system_id, COMPONENT_ID, config.telemetry_address,
-                                             config.vehicle_address, pack_bytes=pack)
+        self.link: MavlinkLink = MavlinkLink(
+            config.system_id, COMPONENT_ID, config.telemetry_address, config.vehicle_address, pack_bytes=pack
+        )
         super().__init__(config, self.link, policy)
         keys = bus.Keys(config.run)
         self._state = bus.Publisher(session, keys.agent(config.id, "state"))
@@ -234,5 +248,3 @@ class AgentHost:
             if result:
                 return result
         raise HarnessError(f"agents {sorted(self.agents)}: no {what} for {limit_s:g} s")
-
-

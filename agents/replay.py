@@ -88,15 +88,30 @@ class NStep:
         """Drop the transitions not yet complete (the environments were all reset)."""
         self.window.clear()
 
-    def push(self, *, obs: np.ndarray, state: np.ndarray, action: np.ndarray, reward: np.ndarray,
-             next_obs: np.ndarray, next_state: np.ndarray, terminated: np.ndarray,
-             ended: np.ndarray) -> dict[str, np.ndarray]:
+    def push(
+        self,
+        *,
+        obs: np.ndarray,
+        state: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        next_obs: np.ndarray,
+        next_state: np.ndarray,
+        terminated: np.ndarray,
+        ended: np.ndarray,
+    ) -> dict[str, np.ndarray]:
         """Add one step of E environments (fields (E, ...); ``terminated`` and ``ended`` (E,)
         bool, ``ended`` = terminated or truncated). Returns the transitions completed by it, as
         ``ReplayBuffer.add`` takes them (B rows, B <= E * n)."""
         e = len(obs)
-        self.window.append(_Start({"obs": obs, "state": state, "action": action}, np.zeros(reward.shape),
-                                  np.ones(e), np.ones(e, dtype=bool)))
+        self.window.append(
+            _Start(
+                {"obs": obs, "state": state, "action": action},
+                np.zeros(reward.shape),
+                np.ones(e),
+                np.ones(e, dtype=bool),
+            )
+        )
         done: list[dict[str, np.ndarray]] = []
         for s in self.window:
             s.reward += s.discount[:, None] * reward
@@ -104,9 +119,15 @@ class NStep:
             s.steps += 1
             complete = s.open & (ended | (s.steps == self.n))
             if complete.any():
-                done.append({**{k: v[complete] for k, v in s.fields.items()}, "reward": s.reward[complete],
-                             "next_obs": next_obs[complete], "next_state": next_state[complete],
-                             "discount": np.where(terminated[complete], 0.0, s.discount[complete])})
+                done.append(
+                    {
+                        **{k: v[complete] for k, v in s.fields.items()},
+                        "reward": s.reward[complete],
+                        "next_obs": next_obs[complete],
+                        "next_state": next_state[complete],
+                        "discount": np.where(terminated[complete], 0.0, s.discount[complete]),
+                    }
+                )
                 s.open &= ~complete
         while self.window and not self.window[0].open.any():
             self.window.popleft()

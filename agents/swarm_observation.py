@@ -28,8 +28,15 @@ PARALLEL_ROWS = 2048
 """Agents (E x N) from which ``observations`` runs on every core."""
 
 
-def swarm_observation(position: FloatArray, velocity: FloatArray, target: FloatArray, heard_position: FloatArray,
-                      heard_velocity: FloatArray, neighbours: int, observation_range_m: float) -> Observation:
+def swarm_observation(
+    position: FloatArray,
+    velocity: FloatArray,
+    target: FloatArray,
+    heard_position: FloatArray,
+    heard_velocity: FloatArray,
+    neighbours: int,
+    observation_range_m: float,
+) -> Observation:
     """Every agent's ``Observation``, flattened to a batch of E * N rows, from each one's own
     ``position``, ``velocity`` and ``target`` and the others' heard states (each (E, N, 2))."""
     e, n = position.shape[:2]
@@ -37,16 +44,33 @@ def swarm_observation(position: FloatArray, velocity: FloatArray, target: FloatA
     remaining = np.empty((e, n, n - 1))
     heard_candidates(heard_position, heard_velocity, target, heard_p, heard_v, remaining)
     valid = np.ones((e, n, n - 1), dtype=bool)
+
     def rows(a: np.ndarray) -> np.ndarray:
         return a.reshape((e * n,) + a.shape[2:])
 
-    return observe(rows(position), rows(velocity), rows(target), rows(heard_p), rows(heard_v), rows(remaining),
-                   rows(valid), neighbours, observation_range_m)
+    return observe(
+        rows(position),
+        rows(velocity),
+        rows(target),
+        rows(heard_p),
+        rows(heard_v),
+        rows(remaining),
+        rows(valid),
+        neighbours,
+        observation_range_m,
+    )
 
 
-def swarm_vectors(position: FloatArray, velocity: FloatArray, target: FloatArray, heard_position: FloatArray,
-                  heard_velocity: FloatArray, max_speed: FloatArray, neighbours: int,
-                  observation_range_m: float) -> FloatArray:
+def swarm_vectors(
+    position: FloatArray,
+    velocity: FloatArray,
+    target: FloatArray,
+    heard_position: FloatArray,
+    heard_velocity: FloatArray,
+    max_speed: FloatArray,
+    neighbours: int,
+    observation_range_m: float,
+) -> FloatArray:
     """(E, N, D) ``observation_vector(swarm_observation(...))`` in one pass: own ``position`` and
     ``velocity`` (E, N, 3), ``target`` and heard states (E, N, 2), each episode's ``max_speed``
     (E,); on every core from ``PARALLEL_ROWS`` agents."""
@@ -58,18 +82,32 @@ def swarm_vectors(position: FloatArray, velocity: FloatArray, target: FloatArray
 
 
 @numba.njit(cache=True)
-def heard_candidates(position: FloatArray, velocity: FloatArray, target: FloatArray, out_position: FloatArray,
-                      out_velocity: FloatArray, out_remaining: FloatArray) -> None:
+def heard_candidates(
+    position: FloatArray,
+    velocity: FloatArray,
+    target: FloatArray,
+    out_position: FloatArray,
+    out_velocity: FloatArray,
+    out_remaining: FloatArray,
+) -> None:
     """``candidates_row`` of every agent: (E, N, 2) in, (E, N, N-1, 2) and (E, N, N-1) out."""
     for e in range(position.shape[0]):
         for i in range(position.shape[1]):
-            candidates_row(position[e], velocity[e], target[e], i, out_position[e, i], out_velocity[e, i],
-                            out_remaining[e, i])
+            candidates_row(
+                position[e], velocity[e], target[e], i, out_position[e, i], out_velocity[e, i], out_remaining[e, i]
+            )
 
 
 @numba.njit(inline="always")
-def candidates_row(position: FloatArray, velocity: FloatArray, target: FloatArray, i: int, out_position: FloatArray,
-                    out_velocity: FloatArray, out_remaining: FloatArray) -> None:
+def candidates_row(
+    position: FloatArray,
+    velocity: FloatArray,
+    target: FloatArray,
+    i: int,
+    out_position: FloatArray,
+    out_velocity: FloatArray,
+    out_remaining: FloatArray,
+) -> None:
     """Agent ``i``'s candidate neighbours, the others of its episode in index order: their heard
     positions and velocities (N, 2) into (N-1, 2) and their distances to their targets (N-1,)."""
     slot = 0
@@ -84,9 +122,18 @@ def candidates_row(position: FloatArray, velocity: FloatArray, target: FloatArra
 
 
 @numba.njit(cache=True)
-def _vectors_span(lo: int, hi: int, position: FloatArray, velocity: FloatArray, target: FloatArray,
-                  heard_position: FloatArray, heard_velocity: FloatArray, max_speed: FloatArray,
-                  observation_range_m: float, out: FloatArray) -> None:
+def _vectors_span(
+    lo: int,
+    hi: int,
+    position: FloatArray,
+    velocity: FloatArray,
+    target: FloatArray,
+    heard_position: FloatArray,
+    heard_velocity: FloatArray,
+    max_speed: FloatArray,
+    observation_range_m: float,
+    out: FloatArray,
+) -> None:
     """``observation_vector(observe(...))`` of every agent of episodes ``lo`` to ``hi - 1`` in
     one pass, through the same row functions: own ``position``, ``velocity`` (E, N, 3), the
     ``target`` and the neighbours' heard states (E, N, 2), each episode's ``max_speed`` (E,)
@@ -100,27 +147,81 @@ def _vectors_span(lo: int, hi: int, position: FloatArray, velocity: FloatArray, 
         for i in range(n):
             candidates_row(heard_position[e], heard_velocity[e], target[e], i, cand_p, cand_v, cand_r)
             offset[:], rel_v[:], remaining[:], present[:] = 0.0, 0.0, 0.0, False
-            nearest_row(position[e, i, :2], velocity[e, i, :2], cand_p, cand_v, cand_r, valid, observation_range_m,
-                        dist, offset, rel_v, remaining, present)
-            feature_row(target[e, i, 0] - position[e, i, 0], target[e, i, 1] - position[e, i, 1], velocity[e, i, :2],
-                         offset, rel_v, max_speed[e], observation_range_m, out[e, i])
+            nearest_row(
+                position[e, i, :2],
+                velocity[e, i, :2],
+                cand_p,
+                cand_v,
+                cand_r,
+                valid,
+                observation_range_m,
+                dist,
+                offset,
+                rel_v,
+                remaining,
+                present,
+            )
+            feature_row(
+                target[e, i, 0] - position[e, i, 0],
+                target[e, i, 1] - position[e, i, 1],
+                velocity[e, i, :2],
+                offset,
+                rel_v,
+                max_speed[e],
+                observation_range_m,
+                out[e, i],
+            )
 
 
 @numba.njit(cache=True)
-def _swarm_vectors_serial(position: FloatArray, velocity: FloatArray, target: FloatArray, heard_position: FloatArray,
-                          heard_velocity: FloatArray, max_speed: FloatArray, observation_range_m: float,
-                          out: FloatArray) -> None:
-    _vectors_span(0, position.shape[0], position, velocity, target, heard_position, heard_velocity, max_speed,
-                  observation_range_m, out)
+def _swarm_vectors_serial(
+    position: FloatArray,
+    velocity: FloatArray,
+    target: FloatArray,
+    heard_position: FloatArray,
+    heard_velocity: FloatArray,
+    max_speed: FloatArray,
+    observation_range_m: float,
+    out: FloatArray,
+) -> None:
+    _vectors_span(
+        0,
+        position.shape[0],
+        position,
+        velocity,
+        target,
+        heard_position,
+        heard_velocity,
+        max_speed,
+        observation_range_m,
+        out,
+    )
 
 
 @numba.njit(cache=True, parallel=True)
-def _swarm_vectors_parallel(position: FloatArray, velocity: FloatArray, target: FloatArray,
-                            heard_position: FloatArray, heard_velocity: FloatArray, max_speed: FloatArray,
-                            observation_range_m: float, out: FloatArray) -> None:
+def _swarm_vectors_parallel(
+    position: FloatArray,
+    velocity: FloatArray,
+    target: FloatArray,
+    heard_position: FloatArray,
+    heard_velocity: FloatArray,
+    max_speed: FloatArray,
+    observation_range_m: float,
+    out: FloatArray,
+) -> None:
     """``_vectors_span`` over spans of episodes on every core (as ``vehicles.kernel`` does)."""
     envs = position.shape[0]
     spans = min(envs, 64)
     for j in numba.prange(spans):
-        _vectors_span(j * envs // spans, (j + 1) * envs // spans, position, velocity, target, heard_position,
-                      heard_velocity, max_speed, observation_range_m, out)
+        _vectors_span(
+            j * envs // spans,
+            (j + 1) * envs // spans,
+            position,
+            velocity,
+            target,
+            heard_position,
+            heard_velocity,
+            max_speed,
+            observation_range_m,
+            out,
+        )

@@ -12,10 +12,19 @@ from __future__ import annotations
 
 import torch
 
-D4 = torch.tensor([
-    [[1, 0], [0, 1]], [[0, -1], [1, 0]], [[-1, 0], [0, -1]], [[0, 1], [-1, 0]],  # rotations
-    [[1, 0], [0, -1]], [[-1, 0], [0, 1]], [[0, 1], [1, 0]], [[0, -1], [-1, 0]],  # reflections
-], dtype=torch.float32)
+D4 = torch.tensor(
+    [
+        [[1, 0], [0, 1]],
+        [[0, -1], [1, 0]],
+        [[-1, 0], [0, -1]],
+        [[0, 1], [-1, 0]],  # rotations
+        [[1, 0], [0, -1]],
+        [[-1, 0], [0, 1]],
+        [[0, 1], [1, 0]],
+        [[0, -1], [-1, 0]],  # reflections
+    ],
+    dtype=torch.float32,
+)
 """(8, 2, 2) matrices acting on (north, east) column vectors."""
 
 

@@ -25,8 +25,11 @@ def succeeded(arrived: np.ndarray, collisions: np.ndarray) -> np.ndarray: ...
 def succeeded(arrived: bool | np.ndarray, collisions: int | np.ndarray) -> bool | np.ndarray:
     """Success of one flight (or of each of an array of them): ``arrived``, every vehicle in its
     goal at the same time; ``collisions``, how many (or whether any) happened."""
-    return np.logical_and(arrived, np.asarray(collisions) == 0) if np.ndim(arrived) else \
-        bool(arrived) and int(collisions) == 0
+    return (
+        np.logical_and(arrived, np.asarray(collisions) == 0)
+        if np.ndim(arrived)
+        else bool(arrived) and int(collisions) == 0
+    )
 
 
 def failures(arrived: bool, collisions: int) -> list[str]:

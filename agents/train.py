@@ -70,17 +70,42 @@ class Trainer:
         self.plan = config.stage_plan()
         self.env = self._make_env(self.plan[0], config.envs, config.seed)
         obs_dim, state_dim = self.env.observations().shape[-1], self.env.state().shape[-1] // config.agents
-        lc = LearnerConfig(config.agents, obs_dim, state_dim, config.hidden, config.tau,
-                           config.actor_lr, config.critic_lr, config.grad_clip, config.target_noise,
-                           config.preactivation_penalty, config.critics, config.policy_delay)
+        lc = LearnerConfig(
+            config.agents,
+            obs_dim,
+            state_dim,
+            config.hidden,
+            config.tau,
+            config.actor_lr,
+            config.critic_lr,
+            config.grad_clip,
+            config.target_noise,
+            config.preactivation_penalty,
+            config.critics,
+            config.policy_delay,
+        )
         self.learner = MADDPG(lc) if config.algorithm == "maddpg" else CentralDDPG(lc)
         n = config.agents
-        shapes = {"obs": (n, obs_dim), "next_obs": (n, obs_dim), "state": (n, state_dim),
-                  "next_state": (n, state_dim), "action": (n, 2), "reward": (n,), "discount": ()}
+        shapes = {
+            "obs": (n, obs_dim),
+            "next_obs": (n, obs_dim),
+            "state": (n, state_dim),
+            "next_state": (n, state_dim),
+            "action": (n, 2),
+            "reward": (n,),
+            "discount": (),
+        }
         self.buffer = ReplayBuffer(config.buffer_size, shapes, config.seed)
         self.n_step = NStep(config.n_step, config.gamma)
-        self.frames = Frames(obs=observation_layout(self.env.config.neighbours), state=STATE_LAYOUT,
-                             action=vector_layout("action", 1)) if config.symmetry else None
+        self.frames = (
+            Frames(
+                obs=observation_layout(self.env.config.neighbours),
+                state=STATE_LAYOUT,
+                action=vector_layout("action", 1),
+            )
+            if config.symmetry
+            else None
+        )
         self.rng = np.random.default_rng(config.seed + 1)
         self._ar = np.zeros(0)
         """The exploration noise's AR(1) state, (E, N, 2)."""
@@ -108,10 +133,16 @@ class Trainer:
             out = self.env.step(action * self.env.max_speed[:, None, None])
             next_state = self.env.state()
             ended = out.terminated | out.truncated
-            completed = self.n_step.push(obs=obs, state=_rows(state, c.agents), action=action,
-                                         reward=self._learner_reward(out, before), next_obs=out.obs,
-                                         next_state=_rows(next_state, c.agents), terminated=out.terminated,
-                                         ended=ended)
+            completed = self.n_step.push(
+                obs=obs,
+                state=_rows(state, c.agents),
+                action=action,
+                reward=self._learner_reward(out, before),
+                next_obs=out.obs,
+                next_state=_rows(next_state, c.agents),
+                terminated=out.terminated,
+                ended=ended,
+            )
             if completed:
                 self.buffer.add(**completed)
             ep_return += out.reward.mean(axis=1)
@@ -147,11 +178,20 @@ class Trainer:
         evaluation with episodes long enough at the slowest speed and independent random ones."""
         c = self.c
         speeds = stage.speed_range or c.speed_range
-        return SwarmNavigation(EnvConfig(agents=c.agents, envs=envs, size_m=(c.size_m, c.size_m), speed_range=speeds,
-                                         goal_radius_m=stage.goal_radius_m, dims=stage.dims,
-                                         max_steps=_eval_steps(c.size_m, speeds[0]) if evaluation else c.episode_steps,
-                                         credit=c.credit, crossing_fraction=0.0 if evaluation else c.crossing_fraction),
-                               seed=seed)
+        return SwarmNavigation(
+            EnvConfig(
+                agents=c.agents,
+                envs=envs,
+                size_m=(c.size_m, c.size_m),
+                speed_range=speeds,
+                goal_radius_m=stage.goal_radius_m,
+                dims=stage.dims,
+                max_steps=_eval_steps(c.size_m, speeds[0]) if evaluation else c.episode_steps,
+                credit=c.credit,
+                crossing_fraction=0.0 if evaluation else c.crossing_fraction,
+            ),
+            seed=seed,
+        )
 
     def _learner_reward(self, out: Step, before: np.ndarray) -> np.ndarray:
         """(E, N) what the learner is paid for a step: eq. 8 (or the difference reward) with
@@ -173,8 +213,9 @@ class Trainer:
         unit = self._unit_noise(obs.shape[:2] + (2,))
         if self.buffer.size < c.learning_starts:
             return np.clip(unit, -1.0, 1.0)
-        a = self.learner.act(torch.as_tensor(obs, dtype=torch.float32),
-                             torch.as_tensor(_rows(state, c.agents), dtype=torch.float32)).numpy()
+        a = self.learner.act(
+            torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(_rows(state, c.agents), dtype=torch.float32)
+        ).numpy()
         return np.clip(a + self._noise() * unit, -1.0, 1.0)
 
     def _unit_noise(self, shape: tuple[int, ...]) -> np.ndarray:
@@ -208,21 +249,31 @@ class Trainer:
         seed = 10_000 + self.p.transitions
         env = self._make_env(self.stage, c.eval_episodes, seed, evaluation=True)
         stage_case = Case(f"stage {self.p.stage}", env.config, None, None)
-        row = {"charts/transitions": self.p.transitions, "charts/stage": self.p.stage,
-               "charts/wall_s": round(self.p.wall_s, 1), "charts/episodes": self.p.episodes,
-               "charts/noise": self._noise(), "charts/episode_return": float(np.mean(returns)) if returns else None,
-               "eval/success_rate": rollout(stage_case, self._as_act(c.agents), seed)["success_rate"], **losses}
+        row = {
+            "charts/transitions": self.p.transitions,
+            "charts/stage": self.p.stage,
+            "charts/wall_s": round(self.p.wall_s, 1),
+            "charts/episodes": self.p.episodes,
+            "charts/noise": self._noise(),
+            "charts/episode_return": float(np.mean(returns)) if returns else None,
+            "eval/success_rate": rollout(stage_case, self._as_act(c.agents), seed)["success_rate"],
+            **losses,
+        }
         if self.p.stage == len(self.plan) - 1 and row["eval/success_rate"] >= c.stop_at:
             for agents, speed in VALIDATION_CASES:
                 case = random_case(agents, speed, episodes=c.stop_episodes)
                 if c.algorithm == "maddpg" or agents == c.agents:  # one DDPG actor flies N = agents only
-                    row[_validation_key(agents, speed)] = rollout(case, self._as_act(agents),
-                                                                  VALIDATION_SEED)["success_rate"]
+                    row[_validation_key(agents, speed)] = rollout(case, self._as_act(agents), VALIDATION_SEED)[
+                        "success_rate"
+                    ]
         self.p.history.append(row)
         if (score := _score(row)) is not None and score > self.p.best_score and c.algorithm == "maddpg":
             self.p.best_score = score
-            export_actor(self.learner.actor, self.out / "best.npz",
-                         trained={**asdict(c), "result": row, "provenance": self.provenance})
+            export_actor(
+                self.learner.actor,
+                self.out / "best.npz",
+                trained={**asdict(c), "result": row, "provenance": self.provenance},
+            )
         self.log.write(self.p.history)
         self.bar.set_postfix(stage=self.p.stage, success=f"{row['eval/success_rate']:.2f}")
 
@@ -235,6 +286,7 @@ class Trainer:
             vec = observation_vector(obs, speeds, OFFSET_SCALE_M)
             rows = torch.as_tensor(vec.reshape(-1, n, vec.shape[1]), dtype=torch.float32)
             return self.learner.act(rows, None).numpy().reshape(-1, 2) * speeds[:, None]
+
         return act
 
     def _advance(self) -> bool:
@@ -259,8 +311,11 @@ class Trainer:
 
     # ------------------------------------------------------------------ files
     def _save(self) -> None:
-        rngs = {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state(),
-                "buffer": self.buffer.rng.bit_generator.state}
+        rngs = {
+            "numpy": self.rng.bit_generator.state,
+            "torch": torch.get_rng_state(),
+            "buffer": self.buffer.rng.bit_generator.state,
+        }
         save_checkpoint(self.out, self.learner.modules(), asdict(self.p), rngs, self.buffer)
 
     def _load(self) -> None:
@@ -276,8 +331,11 @@ class Trainer:
         plot_curve(self.out / "metrics.csv", self.out / "curve.png", title=self.c.name)
         path = self.out / "policy.npz"
         if self.c.algorithm == "maddpg":
-            export_actor(self.learner.actor, self.out / "last.npz",
-                         trained={**asdict(self.c), "result": self.p.history[-1], "provenance": self.provenance})
+            export_actor(
+                self.learner.actor,
+                self.out / "last.npz",
+                trained={**asdict(self.c), "result": self.p.history[-1], "provenance": self.provenance},
+            )
             shutil.copyfile(self.out / ("best.npz" if (self.out / "best.npz").exists() else "last.npz"), path)
         return path
 
@@ -311,5 +369,3 @@ def _seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
-
-

@@ -166,8 +166,14 @@ class TrainConfig:
         if self.curriculum:
             return self.stages
         first, last = self.stages[0], self.stages[-1]
-        return (replace(last, max_env_steps=sum(s.max_env_steps for s in self.stages), lr_scale=first.lr_scale,
-                        noise_scale=first.noise_scale),)
+        return (
+            replace(
+                last,
+                max_env_steps=sum(s.max_env_steps for s in self.stages),
+                lr_scale=first.lr_scale,
+                noise_scale=first.noise_scale,
+            ),
+        )
 
 
 def _tuples(table: dict[str, Any]) -> dict[str, Any]:

@@ -36,10 +36,16 @@ def provenance() -> dict:
     out = {"command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), "software_version": __version__}
     root = Path(__file__).resolve().parents[1]
     try:
-        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
-                                timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+        commit = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
         out["git_commit"] = commit + ("+changes" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         pass
@@ -101,8 +107,7 @@ class _NoBar:
         pass
 
 
-def save_checkpoint(out: Path, modules: dict[str, Stateful], progress: dict, rngs: dict,
-                    buffer: ReplayBuffer) -> None:
+def save_checkpoint(out: Path, modules: dict[str, Stateful], progress: dict, rngs: dict, buffer: ReplayBuffer) -> None:
     """``out/checkpoint.pt`` (weights, progress, generator states) and ``out/replay.npz``; the
     checkpoint is replaced last and atomically, so a run killed while saving resumes from the
     previous one."""

@@ -47,8 +47,10 @@ def main() -> None:
         x = rng.uniform(-1, 1, size=(batch, actor.weights[0].shape[0]))
         fixed = percentiles(lambda x=x: actor.forward(x), args.repeats)
         base = percentiles(lambda x=x: numpy_forward(x, actor.weights, actor.biases), args.repeats)
-        print(f"{batch:>5}  {fixed[0]:>9.2f}  {fixed[1]:>9.2f}  {base[0]:>9.2f}  {base[1]:>9.2f}  "
-              f"{base[0] / fixed[0]:>10.2f}")
+        print(
+            f"{batch:>5}  {fixed[0]:>9.2f}  {fixed[1]:>9.2f}  {base[0]:>9.2f}  {base[1]:>9.2f}  "
+            f"{base[0] / fixed[0]:>10.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -60,8 +60,9 @@ def main() -> None:
         theirs = [vmas_rate(e, steps) for _ in range(args.repeats)]
         best = None if theirs[0] is None else max(theirs)
         ratio = "-" if best is None else f"{mine / best:.2f}x"
-        print(f"{e:>6} {mine:>19,.0f} {('not installed' if best is None else f'{best:,.0f}'):>19} {ratio:>7}",
-              flush=True)
+        print(
+            f"{e:>6} {mine:>19,.0f} {('not installed' if best is None else f'{best:,.0f}'):>19} {ratio:>7}", flush=True
+        )
 
 
 if __name__ == "__main__":

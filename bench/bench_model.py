@@ -63,8 +63,9 @@ def main() -> None:
         n = shape[0] * shape[1]
         actions = max(2, min(200, 2_000_000 // (n * ACTION_STEPS)))
         fast = max(batched_rate(shape, actions, rng) for _ in range(args.repeats))
-        base = max(looped_rate(min(n, 200), max(2, 2000 // min(n, 200) // ACTION_STEPS), rng)
-                   for _ in range(args.repeats))
+        base = max(
+            looped_rate(min(n, 200), max(2, 2000 // min(n, 200) // ACTION_STEPS), rng) for _ in range(args.repeats)
+        )
         print(f"{shape[0]:>9} x {shape[1]:<6} {fast:>16,.0f} {base:>16,.0f} {fast / base:>6.1f}x")
 
 

@@ -51,9 +51,28 @@ def record(workdir: Path, duration: float, seed: int) -> tuple[Path, float]:
     scenario.write_text(text.replace("[environment]", "[environment]" + WIND, 1))
     out = workdir / f"seed{seed}.mcap"
     summary = out.with_suffix(".json")
-    done = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(scenario), "--duration", str(duration),
-                           "--group", "5", "--seed", str(seed), "--out", str(out), "--summary", str(summary),
-                           "--quiet"], capture_output=True, text=True)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "harness.cli",
+            "run",
+            str(scenario),
+            "--duration",
+            str(duration),
+            "--group",
+            "5",
+            "--seed",
+            str(seed),
+            "--out",
+            str(out),
+            "--summary",
+            str(summary),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+    )
     if done.returncode != 0:
         raise SystemExit(done.stderr)
     return out, json.loads(summary.read_text())["wall_s"]
@@ -82,8 +101,11 @@ def read_all(*paths: Path, crcs: bool = False) -> None:
 def playback(path: Path) -> tuple[float, float, int]:
     """(player s, bare loop s, messages) over one router session with one subscriber client."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with bus.open_session(endpoint, router=True) as session, bus.open_session(endpoint) as client, \
-            Recording(path) as rec:
+    with (
+        bus.open_session(endpoint, router=True) as session,
+        bus.open_session(endpoint) as client,
+        Recording(path) as rec,
+    ):
         inbox = bus.PolledInbox(client, "swarm/**", capacity=1 << 20)
         player = Player(rec, session, PlaybackOptions(rate=1e9, wait_for="any", wait_s=10.0))
         received = 0
@@ -94,10 +116,14 @@ def playback(path: Path) -> tuple[float, float, int]:
                 fn()
                 time.sleep(0.2)  # let the subscriber take the rest, outside the timed part's next round
                 received = len(inbox.take_all())
+
             return run
 
-        bare = timed(drained(lambda: [player.publishers[m.topic].put(m.log_time_ns, m.data)
-                                      for m in rec.messages(player.topics)]))
+        bare = timed(
+            drained(
+                lambda: [player.publishers[m.topic].put(m.log_time_ns, m.data) for m in rec.messages(player.topics)]
+            )
+        )
         played = timed(drained(player.play))
     return played - 0.2, bare - 0.2, received
 
@@ -117,12 +143,16 @@ def main() -> None:
         print(f"recording: {a.stat().st_size / 1e6:.1f} MB, {count} messages, {ticks} ticks, 10 vehicles")
 
         t_doctor, t_read = timed(lambda: doctor(a)), timed(lambda: read_all(a, crcs=True))
-        print(f"doctor:            {count / t_doctor:10.0f} msg/s  read with CRCs {count / t_read:10.0f} msg/s  "
-              f"ratio {t_doctor / t_read:.2f}")
+        print(
+            f"doctor:            {count / t_doctor:10.0f} msg/s  read with CRCs {count / t_read:10.0f} msg/s  "
+            f"ratio {t_doctor / t_read:.2f}"
+        )
         t_read2 = timed(lambda: read_all(a, copy))
         t_same = timed(lambda: diff(a, copy))
-        print(f"diff (equal):      {2 * count / t_same:10.0f} msg/s  read both      {2 * count / t_read2:10.0f} msg/s"
-              f"  ratio {t_same / t_read2:.2f}")
+        print(
+            f"diff (equal):      {2 * count / t_same:10.0f} msg/s  read both      {2 * count / t_read2:10.0f} msg/s"
+            f"  ratio {t_same / t_read2:.2f}"
+        )
         result = None
 
         def different() -> None:
@@ -130,14 +160,20 @@ def main() -> None:
             result = diff(a, b)
 
         t_diff = timed(different)
-        print(f"diff (2 seeds):    {2 * count / t_diff:10.0f} msg/s  read both      {2 * count / t_read2:10.0f} msg/s"
-              f"  ratio {t_diff / t_read2:.2f}  ({len(result.differences)} differences)")
+        print(
+            f"diff (2 seeds):    {2 * count / t_diff:10.0f} msg/s  read both      {2 * count / t_read2:10.0f} msg/s"
+            f"  ratio {t_diff / t_read2:.2f}  ({len(result.differences)} differences)"
+        )
         played, bare, received = playback(a)
-        print(f"playback:          {count / played:10.0f} msg/s  read and put   {count / bare:10.0f} msg/s  "
-              f"ratio {played / bare:.2f}  ({received} received by the subscriber)")
+        print(
+            f"playback:          {count / played:10.0f} msg/s  read and put   {count / bare:10.0f} msg/s  "
+            f"ratio {played / bare:.2f}  ({received} received by the subscriber)"
+        )
         t_replay = timed(lambda: replay_agent(a, 3), repeats=1)
-        print(f"process replay:    {ticks / t_replay:10.0f} ticks/s  the run itself {ticks / run_wall_s:8.0f} ticks/s"
-              f"  ratio {t_replay / run_wall_s:.2f}")
+        print(
+            f"process replay:    {ticks / t_replay:10.0f} ticks/s  the run itself {ticks / run_wall_s:8.0f} ticks/s"
+            f"  ratio {t_replay / run_wall_s:.2f}"
+        )
 
 
 if __name__ == "__main__":

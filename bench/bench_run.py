@@ -35,9 +35,26 @@ BASELINE_TICKS = 200
 def run_case(scenario: str, group: int, duration: float, workdir: Path) -> dict:
     out = workdir / f"{scenario}_g{group}.mcap"
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    result = subprocess.run([sys.executable, "-m", "harness.cli", "run", scenario, "--duration", str(duration),
-                             "--group", str(group), "--out", str(out), "--summary", str(out.with_suffix(".json")),
-                             "--quiet"], capture_output=True, text=True)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "harness.cli",
+            "run",
+            scenario,
+            "--duration",
+            str(duration),
+            "--group",
+            str(group),
+            "--out",
+            str(out),
+            "--summary",
+            str(out.with_suffix(".json")),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+    )
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if result.returncode != 0:
         raise SystemExit(f"{scenario} --group {group} failed:\n{result.stderr}")
@@ -46,19 +63,26 @@ def run_case(scenario: str, group: int, duration: float, workdir: Path) -> dict:
         count = make_reader(f).get_summary().statistics.message_count
     sim_s = summary["simulated_s"]
     cpu_s = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
-    return {"rtf": summary["real_time_factor"], "messages_per_sim_s": count / sim_s, "cpu_per_sim_s": cpu_s / sim_s,
-            "success": summary["success"], "sim_s": sim_s}
+    return {
+        "rtf": summary["real_time_factor"],
+        "messages_per_sim_s": count / sim_s,
+        "cpu_per_sim_s": cpu_s / sim_s,
+        "success": summary["success"],
+        "sim_s": sim_s,
+    }
 
 
 def baseline_ticks_per_s(clients: int) -> float:
     """The bare handshake: ticks per second with ``clients`` client processes doing nothing."""
-    child = ("import sys; from contracts import bus\n"
-             "ep, i = sys.argv[1], int(sys.argv[2]); keys = bus.Keys('bench')\n"
-             "with bus.open_session(ep) as s:\n"
-             "    inbox = bus.Inbox(s, keys.agent(i, 'tick')); out = bus.Publisher(s, keys.agent(i, 'state'))\n"
-             "    token = bus.declare_alive(s, keys, 'agent', i)\n"
-             "    while (r := inbox.get()).payload != b'stop':\n"
-             "        out.put(r.time_ns, b'{}')\n")
+    child = (
+        "import sys; from contracts import bus\n"
+        "ep, i = sys.argv[1], int(sys.argv[2]); keys = bus.Keys('bench')\n"
+        "with bus.open_session(ep) as s:\n"
+        "    inbox = bus.Inbox(s, keys.agent(i, 'tick')); out = bus.Publisher(s, keys.agent(i, 'state'))\n"
+        "    token = bus.declare_alive(s, keys, 'agent', i)\n"
+        "    while (r := inbox.get()).payload != b'stop':\n"
+        "        out.put(r.time_ns, b'{}')\n"
+    )
     from contracts import bus
     from harness.ports import free_port
 
@@ -90,8 +114,10 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=30.0, help="simulated seconds per run")
     parser.add_argument("--sizes", default="3,10,50", help="vehicle counts, from 3, 10, 50")
     args = parser.parse_args()
-    print(f"{'vehicles':>8} {'group':>5} {'processes':>9} {'RTF':>6} {'floor RTF':>9} {'ratio':>6} "
-          f"{'msg/sim-s':>9} {'CPU s/sim-s':>11}  success")
+    print(
+        f"{'vehicles':>8} {'group':>5} {'processes':>9} {'RTF':>6} {'floor RTF':>9} {'ratio':>6} "
+        f"{'msg/sim-s':>9} {'CPU s/sim-s':>11}  success"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         for n in (int(x) for x in args.sizes.split(",")):
             scenario, groups = CASES[n]
@@ -99,8 +125,11 @@ def main() -> None:
                 processes = 2 * -(-n // group) + 2
                 floor = baseline_ticks_per_s(processes - 2) * 0.1  # ticks/s x 0.1 s per tick
                 r = run_case(scenario, group, args.duration, Path(tmp))
-                print(f"{n:>8} {group:>5} {processes:>9} {r['rtf']:>5.1f}x {floor:>8.1f}x {r['rtf'] / floor:>6.2f} "
-                      f"{r['messages_per_sim_s']:>9.0f} {r['cpu_per_sim_s']:>11.3f}  {r['success']}", flush=True)
+                print(
+                    f"{n:>8} {group:>5} {processes:>9} {r['rtf']:>5.1f}x {floor:>8.1f}x {r['rtf'] / floor:>6.2f} "
+                    f"{r['messages_per_sim_s']:>9.0f} {r['cpu_per_sim_s']:>11.3f}  {r['success']}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

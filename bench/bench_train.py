@@ -23,6 +23,7 @@ def main() -> None:
     if args.metrics is None:
         from agents.train import Trainer
         from agents.train_config import TrainConfig
+
         trainer = Trainer(TrainConfig(out_dir=args.out_dir), progress_bar=True)
         trainer.run()
         args.metrics = trainer.out / "metrics.csv"
@@ -36,9 +37,12 @@ def main() -> None:
     wall = row["charts/wall_s"]
     worst = min(row.get(k, 0.0) for k in keys)
     verdict = "targets reached" if reached else "targets NOT reached; best evaluation"
-    print(f"{verdict} at {row['charts/transitions']:.0f} "
-          f"transitions, {wall / 60:.1f} min (worst target {worst:.0%}); goal {GOAL_S / 60:.0f} min: "
-          f"ratio {GOAL_S / wall:.2f}x; the run's total {rows[-1]['charts/wall_s'] / 60:.1f} min")
+    print(
+        f"{verdict} at {row['charts/transitions']:.0f} "
+        f"transitions, {wall / 60:.1f} min (worst target {worst:.0%}); goal {GOAL_S / 60:.0f} min: "
+        f"ratio {GOAL_S / wall:.2f}x; the run's total {rows[-1]['charts/wall_s'] / 60:.1f} min"
+    )
+
 
 if __name__ == "__main__":
     main()

@@ -134,16 +134,22 @@ def main() -> None:
     idle, hover, offboard = (median([r[0][i] for r in rounds]) for i in range(3))
     base = median([r[1] for r in rounds])
     lockstep = compute_only(5.0)
-    print("vehicle process, ms of CPU per simulated second (median of "
-          f"{args.rounds} rounds of {args.seconds:g} s):")
-    for name, value in (("disarmed on the ground", idle), ("hovering armed", hover),
-                        ("OFFBOARD, 20 Hz setpoints", offboard)):
-        print(f"  {name:28s} {value:6.2f}   ratio to baseline {value / max(base, 1e-9):5.2f}x   "
-              f"above baseline {max(0.0, value - base):6.2f}")
+    print(f"vehicle process, ms of CPU per simulated second (median of {args.rounds} rounds of {args.seconds:g} s):")
+    for name, value in (
+        ("disarmed on the ground", idle),
+        ("hovering armed", hover),
+        ("OFFBOARD, 20 Hz setpoints", offboard),
+    ):
+        print(
+            f"  {name:28s} {value:6.2f}   ratio to baseline {value / max(base, 1e-9):5.2f}x   "
+            f"above baseline {max(0.0, value - base):6.2f}"
+        )
     print(f"  baseline: 10 Hz wake-ups      {base:6.2f}")
     print(f"compute only (manual clock, OFFBOARD, 20 Hz setpoints): {lockstep:.2f} ms per simulated second")
-    print(f"budget {BUDGET_MS:.0f} ms: flying process {offboard / BUDGET_MS:.2f}x of it, "
-          f"compute only {lockstep / BUDGET_MS:.2f}x of it")
+    print(
+        f"budget {BUDGET_MS:.0f} ms: flying process {offboard / BUDGET_MS:.2f}x of it, "
+        f"compute only {lockstep / BUDGET_MS:.2f}x of it"
+    )
 
 
 if __name__ == "__main__":

@@ -85,12 +85,19 @@ class _Option:
     repeated: bool = False
 
 
-def option(flag: str, help: str, codec: Codec, default: Any = dataclasses.MISSING,
-           default_factory: Callable[[], Any] | Any = dataclasses.MISSING, repeated: bool = False) -> Any:
+def option(
+    flag: str,
+    help: str,
+    codec: Codec,
+    default: Any = dataclasses.MISSING,
+    default_factory: Callable[[], Any] | Any = dataclasses.MISSING,
+    repeated: bool = False,
+) -> Any:
     """A dataclass field on the command line as ``flag``. ``repeated``: the field is a tuple and
     the flag is given once per item (``--attach A --attach B``)."""
-    return dataclasses.field(default=default, default_factory=default_factory,
-                             metadata={"argv": _Option(flag, help, codec, repeated)})
+    return dataclasses.field(
+        default=default, default_factory=default_factory, metadata={"argv": _Option(flag, help, codec, repeated)}
+    )
 
 
 @dataclass(frozen=True)
@@ -145,13 +152,24 @@ class ArgvConfig:
             if spec.codec is SWITCH:
                 parser.add_argument(spec.flag, action="store_true", help=spec.help)
             elif spec.repeated:
-                parser.add_argument(spec.flag, action="append", type=spec.codec.parse, default=None,
-                                    metavar=spec.codec.metavar, help=spec.help)
+                parser.add_argument(
+                    spec.flag,
+                    action="append",
+                    type=spec.codec.parse,
+                    default=None,
+                    metavar=spec.codec.metavar,
+                    help=spec.help,
+                )
             else:
                 shown = "" if required or default is None else f" (default: {_shown(spec.codec, default)})"
-                parser.add_argument(spec.flag, type=spec.codec.parse, required=required,
-                                    default=None if required else default, metavar=spec.codec.metavar,
-                                    help=spec.help + shown)
+                parser.add_argument(
+                    spec.flag,
+                    type=spec.codec.parse,
+                    required=required,
+                    default=None if required else default,
+                    metavar=spec.codec.metavar,
+                    help=spec.help + shown,
+                )
 
     @classmethod
     def parser(cls) -> argparse.ArgumentParser:

@@ -190,8 +190,8 @@ class Presence:
         self.alive: set[str] = set()
         put = self._queue.put
         self._sub = session.liveliness().declare_subscriber(
-            f"{keys.prefix}/alive/**", lambda s: put((str(s.key_expr), s.kind == zenoh.SampleKind.PUT)),
-            history=True)  # tokens declared before this subscriber count too
+            f"{keys.prefix}/alive/**", lambda s: put((str(s.key_expr), s.kind == zenoh.SampleKind.PUT)), history=True
+        )  # tokens declared before this subscriber count too
         self._prefix = f"{keys.prefix}/alive/"
 
     def update(self, timeout_s: float | None = None) -> bool:

@@ -36,38 +36,92 @@ def _vec(n: int, what: str) -> dict:
 
 
 def _obj(title: str, props: dict[str, dict], description: str) -> dict:
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "description": description,
-            "type": "object", "properties": {"t_ns": {**_INT, "description": "simulated time, ns"}, **props},
-            "required": ["t_ns", *props]}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": {"t_ns": {**_INT, "description": "simulated time, ns"}, **props},
+        "required": ["t_ns", *props],
+    }
 
 
-AGENT_STATE = _obj("AgentState", {
-    "id": _INT, "position": _vec(2, "north, east (m)"), "velocity": _vec(2, "north, east (m/s)"),
-    "altitude_m": _NUM, "remaining_m": _NUM, "phase": _STR, "command": _vec(2, "commanded velocity (m/s)"),
-    "tick_ns": {**_INT, "description": "t_ns of the tick message the decision used, -1 for none (process replay "
-                "on the wall clock takes the same one)"}},
-    "What agent i knows of itself (from its vehicle's MAVLink) and last commanded.")
+AGENT_STATE = _obj(
+    "AgentState",
+    {
+        "id": _INT,
+        "position": _vec(2, "north, east (m)"),
+        "velocity": _vec(2, "north, east (m/s)"),
+        "altitude_m": _NUM,
+        "remaining_m": _NUM,
+        "phase": _STR,
+        "command": _vec(2, "commanded velocity (m/s)"),
+        "tick_ns": {
+            **_INT,
+            "description": "t_ns of the tick message the decision used, -1 for none (process replay "
+            "on the wall clock takes the same one)",
+        },
+    },
+    "What agent i knows of itself (from its vehicle's MAVLink) and last commanded.",
+)
 
 SCHEMAS: dict[str, tuple[str, dict]] = {
     "clock": ("swarm.Clock", _obj("Clock", {"tick": _INT}, "The lockstep clock: tick k starts at t_ns = k * period.")),
-    "event": ("swarm.Event", _obj("Event", {"kind": _STR, "name": _STR, "detail": {"type": "object"}},
-                                  "Process starts and exits, timeline events, the run's outcome.")),
-    "vehicle/*/truth": ("swarm.VehicleTruth", _obj("VehicleTruth", {
-        "position": _vec(3, "north, east, down (m)"), "velocity": _vec(3, "north, east, down (m/s)"),
-        "attitude": _vec(3, "roll, pitch, yaw (rad)"), "armed": _BOOL, "mode": _STR, "on_ground": _BOOL,
-        "payload_kg": _NUM,
-        "refused_datagrams": {**_INT, "description": "datagrams from other addresses than the agent's so far "
-                              "(lockstep), dropped unread"},
-        "refused_frames": {**_INT, "description": "frames of another system than the agent's so far (lockstep)"}},
-        "Ground truth of one emulated vehicle (for scoring and the recording, never agents).")),
-    "targets": ("swarm.Targets", _obj("Targets", {"targets": {"type": "array", "items": _vec(2, "north, east (m)")}},
-                                      "Every vehicle's target, at the start and whenever the timeline changes one.")),
+    "event": (
+        "swarm.Event",
+        _obj(
+            "Event",
+            {"kind": _STR, "name": _STR, "detail": {"type": "object"}},
+            "Process starts and exits, timeline events, the run's outcome.",
+        ),
+    ),
+    "vehicle/*/truth": (
+        "swarm.VehicleTruth",
+        _obj(
+            "VehicleTruth",
+            {
+                "position": _vec(3, "north, east, down (m)"),
+                "velocity": _vec(3, "north, east, down (m/s)"),
+                "attitude": _vec(3, "roll, pitch, yaw (rad)"),
+                "armed": _BOOL,
+                "mode": _STR,
+                "on_ground": _BOOL,
+                "payload_kg": _NUM,
+                "refused_datagrams": {
+                    **_INT,
+                    "description": "datagrams from other addresses than the agent's so far (lockstep), dropped unread",
+                },
+                "refused_frames": {
+                    **_INT,
+                    "description": "frames of another system than the agent's so far (lockstep)",
+                },
+            },
+            "Ground truth of one emulated vehicle (for scoring and the recording, never agents).",
+        ),
+    ),
+    "targets": (
+        "swarm.Targets",
+        _obj(
+            "Targets",
+            {"targets": {"type": "array", "items": _vec(2, "north, east (m)")}},
+            "Every vehicle's target, at the start and whenever the timeline changes one.",
+        ),
+    ),
     "agent/*/state": ("swarm.AgentState", AGENT_STATE),
-    "agent/*/tick": ("swarm.AgentTick", _obj("AgentTick", {
-        "tick": _INT, "target": _vec(2, "north, east (m)"), "events": {"type": "array", "items": _STR},
-        "neighbours": {"type": "array", "items": AGENT_STATE}},
-        "Agent i's input for one tick: its target, one-shot events (drop_payload), and the state "
-        "messages of the agents it heard, as they published them at the previous tick.")),
+    "agent/*/tick": (
+        "swarm.AgentTick",
+        _obj(
+            "AgentTick",
+            {
+                "tick": _INT,
+                "target": _vec(2, "north, east (m)"),
+                "events": {"type": "array", "items": _STR},
+                "neighbours": {"type": "array", "items": AGENT_STATE},
+            },
+            "Agent i's input for one tick: its target, one-shot events (drop_payload), and the state "
+            "messages of the agents it heard, as they published them at the previous tick.",
+        ),
+    ),
 }
 """Key pattern (after ``swarm/<run>/``) -> (schema name, JSON schema)."""
 

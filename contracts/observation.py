@@ -54,9 +54,17 @@ class Observation:
         return portable.ufunc("hypot")(self.to_target[:, 0], self.to_target[:, 1])
 
 
-def observe(position: FloatArray, velocity: FloatArray, target: FloatArray, others_position: FloatArray,
-            others_velocity: FloatArray, others_remaining: FloatArray, others_valid: FloatArray, k: int,
-            observation_range_m: float) -> Observation:
+def observe(
+    position: FloatArray,
+    velocity: FloatArray,
+    target: FloatArray,
+    others_position: FloatArray,
+    others_velocity: FloatArray,
+    others_remaining: FloatArray,
+    others_valid: FloatArray,
+    k: int,
+    observation_range_m: float,
+) -> Observation:
     """Build observations.
 
     Args:
@@ -68,32 +76,80 @@ def observe(position: FloatArray, velocity: FloatArray, target: FloatArray, othe
         observation_range_m: candidates farther than this are not observed.
     """
     b = position.shape[0]
-    out = Observation(np.subtract(target, position, dtype=np.float64), np.array(velocity, dtype=np.float64),
-                      np.zeros((b, k, 2)), np.zeros((b, k, 2)), np.zeros((b, k)), np.zeros((b, k), dtype=bool))
+    out = Observation(
+        np.subtract(target, position, dtype=np.float64),
+        np.array(velocity, dtype=np.float64),
+        np.zeros((b, k, 2)),
+        np.zeros((b, k, 2)),
+        np.zeros((b, k)),
+        np.zeros((b, k), dtype=bool),
+    )
     f = _contiguous
     valid = np.ascontiguousarray(others_valid, dtype=bool)
-    _nearest(f(position), f(velocity), f(others_position), f(others_velocity), f(others_remaining), valid,
-             float(observation_range_m), out.neighbour_offset, out.neighbour_velocity, out.neighbour_remaining,
-             out.neighbour_present)
+    _nearest(
+        f(position),
+        f(velocity),
+        f(others_position),
+        f(others_velocity),
+        f(others_remaining),
+        valid,
+        float(observation_range_m),
+        out.neighbour_offset,
+        out.neighbour_velocity,
+        out.neighbour_remaining,
+        out.neighbour_present,
+    )
     return out
 
 
 @numba.njit(cache=True)
-def _nearest(position: FloatArray, velocity: FloatArray, others_position: FloatArray, others_velocity: FloatArray,
-             others_remaining: FloatArray, others_valid: FloatArray, observation_range_m: float,
-             offset: FloatArray, relative_velocity: FloatArray, remaining: FloatArray, present: FloatArray) -> None:
+def _nearest(
+    position: FloatArray,
+    velocity: FloatArray,
+    others_position: FloatArray,
+    others_velocity: FloatArray,
+    others_remaining: FloatArray,
+    others_valid: FloatArray,
+    observation_range_m: float,
+    offset: FloatArray,
+    relative_velocity: FloatArray,
+    remaining: FloatArray,
+    present: FloatArray,
+) -> None:
     """``nearest_row`` for every row."""
     dist = np.empty(others_valid.shape[1])
     for row in range(others_valid.shape[0]):
-        nearest_row(position[row], velocity[row], others_position[row], others_velocity[row], others_remaining[row],
-                    others_valid[row], observation_range_m, dist, offset[row], relative_velocity[row], remaining[row],
-                    present[row])
+        nearest_row(
+            position[row],
+            velocity[row],
+            others_position[row],
+            others_velocity[row],
+            others_remaining[row],
+            others_valid[row],
+            observation_range_m,
+            dist,
+            offset[row],
+            relative_velocity[row],
+            remaining[row],
+            present[row],
+        )
 
 
 @numba.njit(inline="always")
-def nearest_row(position: FloatArray, velocity: FloatArray, others_position: FloatArray, others_velocity: FloatArray,
-                others_remaining: FloatArray, others_valid: FloatArray, observation_range_m: float, dist: FloatArray,
-                offset: FloatArray, relative_velocity: FloatArray, remaining: FloatArray, present: FloatArray) -> None:
+def nearest_row(
+    position: FloatArray,
+    velocity: FloatArray,
+    others_position: FloatArray,
+    others_velocity: FloatArray,
+    others_remaining: FloatArray,
+    others_valid: FloatArray,
+    observation_range_m: float,
+    dist: FloatArray,
+    offset: FloatArray,
+    relative_velocity: FloatArray,
+    remaining: FloatArray,
+    present: FloatArray,
+) -> None:
     """One agent's k slots (``present``'s length): its nearest usable candidates of M, nearest
     first, ties in candidate order; slots left over stay as they are (zeros). ``dist`` (M,) is
     scratch. Compiled code only (``observe`` and the training environment call it)."""
@@ -128,12 +184,12 @@ policy stopped at the same speed-normalized distance at every speed: 1.3 m from 
 SPEED_REF_MPS = 12.0
 """The maximum speed is observed as ``max_speed / SPEED_REF_MPS``: braking takes metres that
 grow with the square of the speed, so one policy for 1 to 12 m/s must know which it flies."""
-OBS_LAYOUT = ("target_far_n", "target_far_e", "target_near_n", "target_near_e", "velocity_n", "velocity_e",
-              "max_speed")
+OBS_LAYOUT = ("target_far_n", "target_far_e", "target_near_n", "target_near_e", "velocity_n", "velocity_e", "max_speed")
 NEIGHBOUR_LAYOUT = ("offset_n", "offset_e", "offset_near_n", "offset_near_e", "relvel_n", "relvel_e")
 # The layouts' columns as ints for the compiled feature builder (each pair is north, east).
-_FAR, _NEAR, _VELOCITY, _SPEED = (OBS_LAYOUT.index(f) for f in ("target_far_n", "target_near_n", "velocity_n",
-                                                                  "max_speed"))
+_FAR, _NEAR, _VELOCITY, _SPEED = (
+    OBS_LAYOUT.index(f) for f in ("target_far_n", "target_near_n", "velocity_n", "max_speed")
+)
 _OFFSET, _OFFSET_NEAR, _RELVEL = (NEIGHBOUR_LAYOUT.index(f) for f in ("offset_n", "offset_near_n", "relvel_n"))
 OWN_FEATURES, SLOT_FEATURES = len(OBS_LAYOUT), len(NEIGHBOUR_LAYOUT)
 
@@ -157,8 +213,15 @@ def observation_vector(obs: Observation, max_speed: float | FloatArray, observat
     vmax = np.ascontiguousarray(np.broadcast_to(np.asarray(max_speed, dtype=np.float64).reshape(-1), (b,)))
     out = np.empty((b, observation_size(k)))
     f = _contiguous
-    _features(f(obs.to_target), f(obs.velocity), f(obs.neighbour_offset), f(obs.neighbour_velocity), vmax,
-              float(observation_range_m), out)
+    _features(
+        f(obs.to_target),
+        f(obs.velocity),
+        f(obs.neighbour_offset),
+        f(obs.neighbour_velocity),
+        vmax,
+        float(observation_range_m),
+        out,
+    )
     return out
 
 
@@ -166,8 +229,9 @@ def warm_up() -> None:
     """Compile the observation (``observe``, ``observation_vector``) as an agent process runs
     it, or load it from numba's cache (see ``vehicles.model.warm_up``)."""
     one, none = np.zeros((1, 2)), np.zeros((1, 0, 2))
-    observation_vector(observe(one, one, one, none, none, np.zeros((1, 0)), np.zeros((1, 0), dtype=bool), 2, 1.0),
-                       1.0, 1.0)
+    observation_vector(
+        observe(one, one, one, none, none, np.zeros((1, 0)), np.zeros((1, 0), dtype=bool), 2, 1.0), 1.0, 1.0
+    )
 
 
 @numba.njit(inline="always")
@@ -182,17 +246,40 @@ def _saturated(n: float, e: float, scale: float) -> tuple[float, float]:
 
 
 @numba.njit(cache=True)
-def _features(to_target: FloatArray, velocity: FloatArray, offset: FloatArray, relative_velocity: FloatArray,
-              vmax: FloatArray, observation_range_m: float, out: FloatArray) -> None:
+def _features(
+    to_target: FloatArray,
+    velocity: FloatArray,
+    offset: FloatArray,
+    relative_velocity: FloatArray,
+    vmax: FloatArray,
+    observation_range_m: float,
+    out: FloatArray,
+) -> None:
     """``observation_vector`` row by row into ``out`` (B, D)."""
     for row in range(out.shape[0]):
-        feature_row(to_target[row, 0], to_target[row, 1], velocity[row], offset[row], relative_velocity[row],
-                     vmax[row], observation_range_m, out[row])
+        feature_row(
+            to_target[row, 0],
+            to_target[row, 1],
+            velocity[row],
+            offset[row],
+            relative_velocity[row],
+            vmax[row],
+            observation_range_m,
+            out[row],
+        )
 
 
 @numba.njit(inline="always")
-def feature_row(to_target_n: float, to_target_e: float, velocity: FloatArray, offset: FloatArray,
-                 relative_velocity: FloatArray, vmax: float, observation_range_m: float, out: FloatArray) -> None:
+def feature_row(
+    to_target_n: float,
+    to_target_e: float,
+    velocity: FloatArray,
+    offset: FloatArray,
+    relative_velocity: FloatArray,
+    vmax: float,
+    observation_range_m: float,
+    out: FloatArray,
+) -> None:
     """One observation vector ``out`` (D,), in the layouts' column order, from an agent's target
     offset, velocity (2,), neighbour slots (k, 2) and maximum speed."""
     out[_FAR], out[_FAR + 1] = _saturated(to_target_n, to_target_e, vmax * HORIZON_S)

@@ -175,7 +175,7 @@ def _atan(x: float) -> float:
     t = abs(x)
     invert = t > 1.0
     inverse = 1.0 / max(t, 1.0)  # computed unconditionally: inside the branch LLVM would drop the
-    if invert:                   # max and divide by 0 ahead of it (no wrong value, a spurious flag)
+    if invert:  # max and divide by 0 ahead of it (no wrong value, a spurious flag)
         t = inverse
     shifted = t > TAN_PI_12
     if shifted:
@@ -210,8 +210,15 @@ def _hypot(x: float, y: float) -> float:
 
 
 REFERENCE: dict[str, Callable[..., float]] = {
-    "sin": _sin, "cos": _cos, "exp": _exp, "expm1": _expm1, "tanh": _tanh, "log": _log, "atan": _atan,
-    "atan2": _atan2, "hypot": _hypot,
+    "sin": _sin,
+    "cos": _cos,
+    "exp": _exp,
+    "expm1": _expm1,
+    "tanh": _tanh,
+    "log": _log,
+    "atan": _atan,
+    "atan2": _atan2,
+    "hypot": _hypot,
 }
 """The plain-Python definitions, by name: what each ufunc must reproduce bit for bit."""
 
@@ -243,7 +250,8 @@ def acos(x: float) -> float:
 
 _JIT = _compiled()
 jit_sin, jit_cos, jit_exp, jit_tanh, jit_log, jit_hypot = (
-    _JIT[n] for n in ("sin", "cos", "exp", "tanh", "log", "hypot"))
+    _JIT[n] for n in ("sin", "cos", "exp", "tanh", "log", "hypot")
+)
 """The compiled scalar functions, for other compiled code (``vehicles.kernel``, ``agents.mlp``)."""
 
 

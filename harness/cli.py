@@ -29,14 +29,20 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--summary", type=Path, help="also write the summary here as JSON")
     run.add_argument("--realtime", action="store_true", help="the wall clock instead of lockstep")
     run.add_argument("--duration", type=float, help="override the scenario's duration limit, simulated s")
-    run.add_argument("--group", type=int, default=1, metavar="K",
-                     help="serve K vehicles per vehicle process and their K agents per agent process "
-                          "(lockstep; default 1: a process each). Fewer processes: faster on small machines")
+    run.add_argument(
+        "--group",
+        type=int,
+        default=1,
+        metavar="K",
+        help="serve K vehicles per vehicle process and their K agents per agent process "
+        "(lockstep; default 1: a process each). Fewer processes: faster on small machines",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress lines")
     run.set_defaults(func=_run)
     train = sub.add_parser("train", help="train the agents' actor (MADDPG, centralized critic, curriculum)")
-    train.add_argument("config", nargs="?", type=Path, help="a TOML file setting TrainConfig fields (default: the "
-                       "paper's setup)")
+    train.add_argument(
+        "config", nargs="?", type=Path, help="a TOML file setting TrainConfig fields (default: the paper's setup)"
+    )
     train.add_argument("--seed", type=int, help="override the config's seed")
     train.add_argument("--name", help="override the run name (output folder <out-dir>/<name>)")
     train.add_argument("--out-dir", help="override the output root (default runs/train)")
@@ -44,8 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(func=_train)
     evaluate = sub.add_parser("eval", help="fly the paper's and random scenarios in the batched environment")
-    evaluate.add_argument("--policy", help="an exported actor file, bundled:NAME or builtin:NAME (default: the "
-                                           "agents' default, bundled:navigation)")
+    evaluate.add_argument(
+        "--policy",
+        help="an exported actor file, bundled:NAME or builtin:NAME (default: the agents' default, bundled:navigation)",
+    )
     evaluate.add_argument("--json", type=Path, help="also write the rows here")
     evaluate.add_argument("--episodes", type=int, default=32, help="episodes per row (default 32)")
     evaluate.add_argument("--only", help="rows whose scenario name contains this (e.g. 'training' or 'N=3')")
@@ -68,16 +76,26 @@ def _check(args: argparse.Namespace) -> int:
         print(exc, file=sys.stderr)
         return 2
     events = ", ".join(e.action for e in s.timeline) or "none"
-    print(f"{s.name}: {len(s.vehicles)} vehicles, {s.agents.max_speed:g} m/s, {s.agents.policy}, "
-          f"{s.clock}, {s.duration_s:g} s, goal radius {s.goal_radius_m:g} m, events: {events}")
+    print(
+        f"{s.name}: {len(s.vehicles)} vehicles, {s.agents.max_speed:g} m/s, {s.agents.policy}, "
+        f"{s.clock}, {s.duration_s:g} s, goal radius {s.goal_radius_m:g} m, events: {events}"
+    )
     return 0
 
 
 def _run(args: argparse.Namespace) -> int:
     from harness.run_cli import run_command
 
-    return run_command(args.scenario, seed=args.seed, out=args.out, summary=args.summary, realtime=args.realtime,
-                       duration_s=args.duration, group_size=args.group, quiet=args.quiet)
+    return run_command(
+        args.scenario,
+        seed=args.seed,
+        out=args.out,
+        summary=args.summary,
+        realtime=args.realtime,
+        duration_s=args.duration,
+        group_size=args.group,
+        quiet=args.quiet,
+    )
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -116,8 +134,12 @@ def _eval(args: argparse.Namespace) -> int:
         print(f"swarm eval: no scenario matches {args.only!r}", file=sys.stderr)
         return 2
     print(f"policy: {args.policy}")
-    rows = evaluate(act, cases, seed=args.seed, progress=lambda r: print(format_table([r]).splitlines()[-1],
-                                                                          file=sys.stderr, flush=True))
+    rows = evaluate(
+        act,
+        cases,
+        seed=args.seed,
+        progress=lambda r: print(format_table([r]).splitlines()[-1], file=sys.stderr, flush=True),
+    )
     print(format_table(rows))
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))

@@ -33,8 +33,13 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from harness.mcap_reader import Recording
 
-DEFAULT_IGNORE = ("metadata/run_facts", "metadata/run:run_id", "metadata/run:software_version",
-                  "metadata/summary:wall_s", "metadata/summary:real_time_factor")
+DEFAULT_IGNORE = (
+    "metadata/run_facts",
+    "metadata/run:run_id",
+    "metadata/run:software_version",
+    "metadata/summary:wall_s",
+    "metadata/summary:real_time_factor",
+)
 """What differs between two runs of the same scenario and seed whatever the software does."""
 SHOWN = 20
 """Differences printed in the report; the full diff file has them all."""
@@ -111,10 +116,17 @@ class DiffResult:
         for name, t in self.topics.items():
             mark = f"{t.differing}" if t.differing else "-"
             lines.append(f"{name:<{width}}  {t.count_a:>7}  {t.count_b:>7}  {mark}")
-        verdict = "EQUAL" if self.equal else f"DIFFERENT: {len(self.differences)} differences in " \
-                  f"{sum(1 for t in self.topics.values() if t.differing)} topics"
-        lines.append(f"{verdict} ({self.ignored} fields ignored); the earliest:" if not self.equal
-                     else f"{verdict} ({self.ignored} fields ignored)")
+        verdict = (
+            "EQUAL"
+            if self.equal
+            else f"DIFFERENT: {len(self.differences)} differences in "
+            f"{sum(1 for t in self.topics.values() if t.differing)} topics"
+        )
+        lines.append(
+            f"{verdict} ({self.ignored} fields ignored); the earliest:"
+            if not self.equal
+            else f"{verdict} ({self.ignored} fields ignored)"
+        )
         first = sorted(self.differences, key=lambda d: (d.time_ns, d.topic, d.index))[:shown]
         lines += [f"  {d.describe()}" for d in first]
         if len(self.differences) > shown:
@@ -128,8 +140,12 @@ class DiffResult:
 
 
 # ----------------------------------------------------------------------------- comparing
-def diff(path_a: str | Path, path_b: str | Path, tolerance: Tolerance = DEFAULT_TOLERANCE,
-         ignore: tuple[str, ...] = DEFAULT_IGNORE) -> DiffResult:
+def diff(
+    path_a: str | Path,
+    path_b: str | Path,
+    tolerance: Tolerance = DEFAULT_TOLERANCE,
+    ignore: tuple[str, ...] = DEFAULT_IGNORE,
+) -> DiffResult:
     """Compare two recordings completely (see the module docstring)."""
     with Recording(path_a) as a, Recording(path_b) as b:
         return diff_streams(streams(a), streams(b), Path(path_a), Path(path_b), tolerance, ignore)
@@ -140,8 +156,14 @@ Stream = list[tuple[int, Any]]
 the metadata and attachment pseudo-topics."""
 
 
-def diff_streams(a: dict[str, Stream], b: dict[str, Stream], name_a: Path, name_b: Path,
-                 tolerance: Tolerance = DEFAULT_TOLERANCE, ignore: tuple[str, ...] = DEFAULT_IGNORE) -> DiffResult:
+def diff_streams(
+    a: dict[str, Stream],
+    b: dict[str, Stream],
+    name_a: Path,
+    name_b: Path,
+    tolerance: Tolerance = DEFAULT_TOLERANCE,
+    ignore: tuple[str, ...] = DEFAULT_IGNORE,
+) -> DiffResult:
     """Compare two sets of topics (relative names -> messages), as ``diff`` does two files."""
     result = DiffResult(name_a, name_b)
     for topic in sorted(set(a) | set(b)):
@@ -162,8 +184,12 @@ def streams(rec: Recording) -> dict[str, Stream]:
     for name, values in rec.metadata().items():
         out[f"metadata/{name}"] = [(0, {k: _maybe_json(v) for k, v in values.items()})]
     for name, a in rec.attachments().items():
-        out[f"attachment/{name}"] = [(a.log_time, {"media_type": a.media_type, "bytes": len(a.data),
-                                                   "sha256": hashlib.sha256(a.data).hexdigest()})]
+        out[f"attachment/{name}"] = [
+            (
+                a.log_time,
+                {"media_type": a.media_type, "bytes": len(a.data), "sha256": hashlib.sha256(a.data).hexdigest()},
+            )
+        ]
     return out
 
 
@@ -185,8 +211,7 @@ class _TopicDiff:
         self.tol = tolerance
         self.result = result
         self.stats = result.topics.setdefault(topic, TopicResult())
-        globs = [field for t, sep, field in (p.partition(":") for p in ignore)
-                 if sep and fnmatch.fnmatchcase(topic, t)]
+        globs = [field for t, sep, field in (p.partition(":") for p in ignore) if sep and fnmatch.fnmatchcase(topic, t)]
         self.skipped = re.compile("|".join(fnmatch.translate(g) for g in globs)).match if globs else None
         """Whether a field path is ignored on this topic (None: none is)."""
 
@@ -234,8 +259,14 @@ class _TopicDiff:
         return flatten(payload)
 
     def _equal(self, a: Any, b: Any) -> bool:
-        if isinstance(a, float) and isinstance(b, float | int) and not isinstance(b, bool) or \
-                isinstance(b, float) and isinstance(a, int) and not isinstance(a, bool):
+        if (
+            isinstance(a, float)
+            and isinstance(b, float | int)
+            and not isinstance(b, bool)
+            or isinstance(b, float)
+            and isinstance(a, int)
+            and not isinstance(a, bool)
+        ):
             return self.tol.close(float(a), float(b))
         return type(a) is type(b) and a == b
 

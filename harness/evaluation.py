@@ -8,8 +8,16 @@ from agents.env import EnvConfig
 from agents.evaluate import RANDOM_AGENTS, RANDOM_SPEEDS, Case, random_case, step_limit
 from harness.scenario import bundled
 
-PAPER_CASES = (("training", 1.0), ("training", 12.0), ("high_speed", 12.0), ("goal_distances", 8.0),
-               ("load_dropoff", 4.0), ("triangle_6", 4.0), ("line_10", 4.0), ("swarm_50", 4.0))
+PAPER_CASES = (
+    ("training", 1.0),
+    ("training", 12.0),
+    ("high_speed", 12.0),
+    ("goal_distances", 8.0),
+    ("load_dropoff", 4.0),
+    ("triangle_6", 4.0),
+    ("line_10", 4.0),
+    ("swarm_50", 4.0),
+)
 """Bundled scenarios and the speed each is flown at."""
 
 
@@ -20,9 +28,16 @@ def scenario_case(name: str, speed: float, episodes: int) -> Case:
     targets = np.array([v.target for v in s.vehicles], dtype=float)
     span = max(np.abs(np.concatenate([starts, targets])).max() * 2 + 10, max(s.environment.size_m))
     distance = np.hypot(*(targets - starts).T).max()
-    env = EnvConfig(agents=len(starts), envs=episodes, size_m=(span, span), max_speed=speed,
-                    goal_radius_m=s.goal_radius_m, observation_range_m=s.agents.observation_range_m,
-                    neighbours=s.agents.neighbours, max_steps=step_limit(distance, speed))
+    env = EnvConfig(
+        agents=len(starts),
+        envs=episodes,
+        size_m=(span, span),
+        max_speed=speed,
+        goal_radius_m=s.goal_radius_m,
+        observation_range_m=s.agents.observation_range_m,
+        neighbours=s.agents.neighbours,
+        max_steps=step_limit(distance, speed),
+    )
     payload = np.array([v.payload_kg for v in s.vehicles], dtype=float)
     return Case(f"{name} @{speed:g} m/s", env, starts, targets, payload if payload.any() else None)
 

@@ -28,36 +28,81 @@ _QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}
 _COLOR = {"type": "object", "properties": {k: {"type": "number"} for k in "rgba"}}
 _POSE = {"type": "object", "properties": {"position": _VEC3, "orientation": _QUAT}}
 _PRIMITIVE = {"type": "object", "properties": {"pose": _POSE, "size": _VEC3, "color": _COLOR}}
-_CYLINDER = {"type": "object", "properties": {"pose": _POSE, "size": _VEC3, "bottom_scale": {"type": "number"},
-                                              "top_scale": {"type": "number"}, "color": _COLOR}}
+_CYLINDER = {
+    "type": "object",
+    "properties": {
+        "pose": _POSE,
+        "size": _VEC3,
+        "bottom_scale": {"type": "number"},
+        "top_scale": {"type": "number"},
+        "color": _COLOR,
+    },
+}
 
 FRAME_TRANSFORMS_SCHEMA = {
-    "title": "foxglove.FrameTransforms", "type": "object",
-    "properties": {"transforms": {"type": "array", "items": {"type": "object", "properties": {
-        "timestamp": _TIME, "parent_frame_id": {"type": "string"}, "child_frame_id": {"type": "string"},
-        "translation": _VEC3, "rotation": _QUAT}}}},
+    "title": "foxglove.FrameTransforms",
+    "type": "object",
+    "properties": {
+        "transforms": {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "properties": {
+                    "timestamp": _TIME,
+                    "parent_frame_id": {"type": "string"},
+                    "child_frame_id": {"type": "string"},
+                    "translation": _VEC3,
+                    "rotation": _QUAT,
+                },
+            },
+        }
+    },
 }
 SCENE_UPDATE_SCHEMA = {
-    "title": "foxglove.SceneUpdate", "type": "object",
+    "title": "foxglove.SceneUpdate",
+    "type": "object",
     "properties": {
         "deletions": {"type": "array", "items": {"type": "object"}},
-        "entities": {"type": "array", "items": {"type": "object", "properties": {
-            "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"}, "lifetime": _TIME,
-            "frame_locked": {"type": "boolean"}, "cubes": {"type": "array", "items": _PRIMITIVE},
-            "cylinders": {"type": "array", "items": _CYLINDER}}}}},
+        "entities": {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "properties": {
+                    "timestamp": _TIME,
+                    "frame_id": {"type": "string"},
+                    "id": {"type": "string"},
+                    "lifetime": _TIME,
+                    "frame_locked": {"type": "boolean"},
+                    "cubes": {"type": "array", "items": _PRIMITIVE},
+                    "cylinders": {"type": "array", "items": _CYLINDER},
+                },
+            },
+        },
+    },
 }
-_AXES = {"type": "object", "properties": {k: {"type": "number"} for k in ("north", "east", "speed")},
-         "description": "m/s"}
+_AXES = {
+    "type": "object",
+    "properties": {k: {"type": "number"} for k in ("north", "east", "speed")},
+    "description": "m/s",
+}
 VELOCITY_SCHEMA = {
-    "title": "swarm.Velocities", "type": "object",
+    "title": "swarm.Velocities",
+    "type": "object",
     "description": "Every vehicle's actual (ground truth) and commanded horizontal velocity at one tick, under a "
-                   "topic name that does not depend on the run, for plots (the Foxglove layout's).",
-    "properties": {"timestamp": _TIME, "vehicles": {"type": "array", "items": {"type": "object", "properties": {
-        "id": {"type": "integer"}, "actual": _AXES, "commanded": _AXES}}}},
+    "topic name that does not depend on the run, for plots (the Foxglove layout's).",
+    "properties": {
+        "timestamp": _TIME,
+        "vehicles": {
+            "type": "array",
+            "items": {"type": "object", "properties": {"id": {"type": "integer"}, "actual": _AXES, "commanded": _AXES}},
+        },
+    },
 }
-SCHEMAS = {TRANSFORMS_TOPIC: ("foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA),
-           SCENE_TOPIC: ("foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA),
-           VELOCITY_TOPIC: ("swarm.Velocities", VELOCITY_SCHEMA)}
+SCHEMAS = {
+    TRANSFORMS_TOPIC: ("foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA),
+    SCENE_TOPIC: ("foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA),
+    VELOCITY_TOPIC: ("swarm.Velocities", VELOCITY_SCHEMA),
+}
 
 
 def stamp(t_ns: int) -> dict:
@@ -74,29 +119,64 @@ def transforms(t_ns: int, truths: dict[int, dict]) -> dict:
     for i in sorted(truths):
         n, e, d = truths[i]["position"]
         roll, pitch, yaw = truths[i]["attitude"]
-        out.append({"timestamp": stamp(t_ns), "parent_frame_id": WORLD, "child_frame_id": frame(i),
-                    "translation": {"x": e, "y": n, "z": -d}, "rotation": _quaternion_enu(roll, pitch, yaw)})
+        out.append(
+            {
+                "timestamp": stamp(t_ns),
+                "parent_frame_id": WORLD,
+                "child_frame_id": frame(i),
+                "translation": {"x": e, "y": n, "z": -d},
+                "rotation": _quaternion_enu(roll, pitch, yaw),
+            }
+        )
     return {"transforms": out}
 
 
 def scene(t_ns: int, vehicles: list[int], targets: dict[int, list[float]], goal_radius_m: float) -> dict:
     """Vehicles as cubes in their frames, targets as goal-radius discs in world."""
-    entities = [{"timestamp": stamp(t_ns), "frame_id": frame(i), "id": f"vehicle/{i}", "lifetime": stamp(0),
-                 "frame_locked": True, "cylinders": [],
-                 "cubes": [{"pose": _pose(0.0, 0.0, 0.0), "size": {"x": 0.5, "y": 0.5, "z": 0.15},
-                            "color": {"r": 0.1, "g": 0.4, "b": 0.9, "a": 1.0}}]} for i in vehicles]
-    entities += [{"timestamp": stamp(t_ns), "frame_id": WORLD, "id": f"target/{i}", "lifetime": stamp(0),
-                  "frame_locked": False, "cubes": [],
-                  "cylinders": [{"pose": _pose(e, n, 0.05), "size": {"x": 2 * goal_radius_m, "y": 2 * goal_radius_m,
-                                                                      "z": 0.1},
-                                 "bottom_scale": 1.0, "top_scale": 1.0,
-                                 "color": {"r": 0.1, "g": 0.8, "b": 0.2, "a": 0.4}}]}
-                 for i, (n, e) in sorted(targets.items())]
+    entities = [
+        {
+            "timestamp": stamp(t_ns),
+            "frame_id": frame(i),
+            "id": f"vehicle/{i}",
+            "lifetime": stamp(0),
+            "frame_locked": True,
+            "cylinders": [],
+            "cubes": [
+                {
+                    "pose": _pose(0.0, 0.0, 0.0),
+                    "size": {"x": 0.5, "y": 0.5, "z": 0.15},
+                    "color": {"r": 0.1, "g": 0.4, "b": 0.9, "a": 1.0},
+                }
+            ],
+        }
+        for i in vehicles
+    ]
+    entities += [
+        {
+            "timestamp": stamp(t_ns),
+            "frame_id": WORLD,
+            "id": f"target/{i}",
+            "lifetime": stamp(0),
+            "frame_locked": False,
+            "cubes": [],
+            "cylinders": [
+                {
+                    "pose": _pose(e, n, 0.05),
+                    "size": {"x": 2 * goal_radius_m, "y": 2 * goal_radius_m, "z": 0.1},
+                    "bottom_scale": 1.0,
+                    "top_scale": 1.0,
+                    "color": {"r": 0.1, "g": 0.8, "b": 0.2, "a": 0.4},
+                }
+            ],
+        }
+        for i, (n, e) in sorted(targets.items())
+    ]
     return {"deletions": [], "entities": entities}
 
 
 def velocities(t_ns: int, truths: dict[int, dict], commands: dict[int, list[float]]) -> dict:
     """Actual and (where the agent's state is there) commanded velocity of every vehicle."""
+
     def axes(north: float, east: float) -> dict:
         return {"north": north, "east": east, "speed": portable.hypot(north, east)}
 
@@ -117,5 +197,9 @@ def _quaternion_enu(roll: float, pitch: float, yaw: float) -> dict:
     """Body attitude from NED roll/pitch/yaw (FRD body) to ENU (FLU body), as a quaternion."""
     r, p, y = roll / 2, -pitch / 2, (math.pi / 2 - yaw) / 2
     cr, sr, cp, sp, cy, sy = (f(a) for a in (r, p, y) for f in (portable.cos, portable.sin))
-    return {"w": cr * cp * cy + sr * sp * sy, "x": sr * cp * cy - cr * sp * sy,
-            "y": cr * sp * cy + sr * cp * sy, "z": cr * cp * sy - sr * sp * cy}
+    return {
+        "w": cr * cp * cy + sr * sp * sy,
+        "x": sr * cp * cy - cr * sp * sy,
+        "y": cr * sp * cy + sr * cp * sy,
+        "z": cr * cp * sy - sr * sp * cy,
+    }

@@ -56,8 +56,9 @@ class GroundStation:
         self.log.extend(msgs)
         return msgs
 
-    def wait(self, mtype: str, timeout: float = 5.0,
-             condition: Callable[[mavlink.MAVLink_message], bool] | None = None) -> mavlink.MAVLink_message:
+    def wait(
+        self, mtype: str, timeout: float = 5.0, condition: Callable[[mavlink.MAVLink_message], bool] | None = None
+    ) -> mavlink.MAVLink_message:
         """The next message of type ``mtype`` satisfying ``condition``; ``LinkTimeout`` otherwise."""
         deadline = time.monotonic() + timeout
         while (left := deadline - time.monotonic()) > 0:
@@ -97,10 +98,21 @@ class GroundStation:
     def set_mode_px4(self, main: int, sub: int = 0) -> int:
         return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
 
-    def velocity(self, vn: float, ve: float, vd: float, frame: int = M.MAV_FRAME_LOCAL_NED,
-                 mask: int = 3527, yaw: float = 0.0, target: int = 1) -> None:
-        self.send(self.mav.set_position_target_local_ned_encode(0, target, 1, frame, mask, 0, 0, 0, vn, ve, vd,
-                                                                 0, 0, 0, yaw, 0))
+    def velocity(
+        self,
+        vn: float,
+        ve: float,
+        vd: float,
+        frame: int = M.MAV_FRAME_LOCAL_NED,
+        mask: int = 3527,
+        yaw: float = 0.0,
+        target: int = 1,
+    ) -> None:
+        self.send(
+            self.mav.set_position_target_local_ned_encode(
+                0, target, 1, frame, mask, 0, 0, 0, vn, ve, vd, 0, 0, 0, yaw, 0
+            )
+        )
 
     def statustexts(self) -> list[str]:
         return [m.text for m in self.log if m.get_type() == "STATUSTEXT"]
@@ -118,8 +130,18 @@ def vehicle_process(*args: str, vehicle_id: int = 0) -> Iterator[tuple[subproces
     Yields once the vehicle's first HEARTBEAT has arrived.
     """
     gcs_port, vehicle_port = free_udp_port(), free_udp_port()
-    cmd = [sys.executable, "-m", "vehicles", "--id", str(vehicle_id), "--bind", f"127.0.0.1:{vehicle_port}",
-           "--target", f"127.0.0.1:{gcs_port}", *args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "vehicles",
+        "--id",
+        str(vehicle_id),
+        "--bind",
+        f"127.0.0.1:{vehicle_port}",
+        "--target",
+        f"127.0.0.1:{gcs_port}",
+        *args,
+    ]
     gcs = GroundStation(gcs_port, vehicle_port)
     log = tempfile.TemporaryFile()  # a file, not a pipe: a chatty child can never block on it
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)

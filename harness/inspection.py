@@ -39,20 +39,37 @@ RECORD_HEAD = struct.Struct("<BQ")
 """Opcode and record length: what precedes every record's body."""
 SHOWN_PER_CHECK = 5
 """Findings printed per check; the rest are counted."""
-DECODE_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, UnicodeDecodeError,
-                 zstandard.ZstdError)
+DECODE_ERRORS = (
+    McapError,
+    struct.error,
+    ValueError,
+    EOFError,
+    KeyError,
+    IndexError,
+    UnicodeDecodeError,
+    zstandard.ZstdError,
+)
 """What decoding a damaged record can raise."""
 JSON_TYPES: dict[str, type | tuple[type, ...]] = {
-    "object": dict, "array": list, "string": str, "boolean": bool, "integer": int, "number": (int, float)}
+    "object": dict,
+    "array": list,
+    "string": str,
+    "boolean": bool,
+    "integer": int,
+    "number": (int, float),
+}
 
 
 # ----------------------------------------------------------------------------- info
 def info(path: str | Path) -> str:
     """A readable description of a recording: duration, topics, metadata, attachments."""
     with Recording(path) as rec:
-        lines = [f"file:        {rec.path} ({rec.path.stat().st_size:,} bytes, {rec.header.library})",
-                 f"duration:    {rec.duration_s:.3f} s simulated ({rec.start_ns} .. {rec.end_ns} ns)",
-                 f"messages:    {rec.message_count:,} on {len(rec.topics)} topics", "topics:"]
+        lines = [
+            f"file:        {rec.path} ({rec.path.stat().st_size:,} bytes, {rec.header.library})",
+            f"duration:    {rec.duration_s:.3f} s simulated ({rec.start_ns} .. {rec.end_ns} ns)",
+            f"messages:    {rec.message_count:,} on {len(rec.topics)} topics",
+            "topics:",
+        ]
         width = max((len(t) for t in rec.topics), default=0)
         for topic in rec.topics.values():
             lines.append(f"  {topic.name:<{width}}  {topic.count:>7,}  {topic.schema_name} ({topic.message_encoding})")
@@ -199,11 +216,13 @@ class _FileCheck:
             return
         actual = zlib.crc32(raw)
         if chunk.uncompressed_crc not in (0, actual):
-            self.d.add("crc", f"chunk at byte {offset}: recorded {chunk.uncompressed_crc:#010x}, "
-                              f"computed {actual:#010x}")
+            self.d.add(
+                "crc", f"chunk at byte {offset}: recorded {chunk.uncompressed_crc:#010x}, computed {actual:#010x}"
+            )
             return
         times = []
         messages = self.chunk_messages[offset] = {}
+
         def cut(text: str) -> None:
             self.d.add("structure", f"chunk at byte {offset}: {text}")
 
@@ -213,8 +232,11 @@ class _FileCheck:
                 times.append(message.log_time)
                 messages[r.offset] = (message.channel_id, message.log_time)
         if times and (min(times) != chunk.message_start_time or max(times) != chunk.message_end_time):
-            self.d.add("index", f"chunk at byte {offset}: says {chunk.message_start_time}..{chunk.message_end_time} "
-                                f"ns, holds {min(times)}..{max(times)} ns")
+            self.d.add(
+                "index",
+                f"chunk at byte {offset}: says {chunk.message_start_time}..{chunk.message_end_time} "
+                f"ns, holds {min(times)}..{max(times)} ns",
+            )
 
     def _inner(self, r: _Record) -> Message | None:
         stream = ReadDataStream(io.BytesIO(r.body))
@@ -287,11 +309,11 @@ class _FileCheck:
         if footer_at < data_end or self.data[footer_at] != Opcode.FOOTER:
             self.d.add("structure", "no footer record before the closing magic")
             return
-        footer = Footer.read(ReadDataStream(io.BytesIO(self.data[footer_at + RECORD_HEAD.size: -len(MAGIC)])))
+        footer = Footer.read(ReadDataStream(io.BytesIO(self.data[footer_at + RECORD_HEAD.size : -len(MAGIC)])))
         if footer.summary_start == 0:
             self.d.add("index", "the file has no summary section (no indexes or statistics)")
             return
-        actual = zlib.crc32(self.data[footer.summary_start: len(self.data) - len(MAGIC) - 4])
+        actual = zlib.crc32(self.data[footer.summary_start : len(self.data) - len(MAGIC) - 4])
         if footer.summary_crc not in (0, actual):
             self.d.add("crc", f"summary: recorded {footer.summary_crc:#010x}, computed {actual:#010x}")
         stop = footer.summary_offset_start or footer_at
@@ -325,12 +347,15 @@ class _FileCheck:
             if opcode != Opcode.MESSAGE_INDEX:
                 self.d.add("index", f"message index of channel {channel_id} at byte {at}: no such record")
                 continue
-            entries = MessageIndex.read(ReadDataStream(io.BytesIO(self.data[head_at: head_at + length])))
+            entries = MessageIndex.read(ReadDataStream(io.BytesIO(self.data[head_at : head_at + length])))
             for log_time, offset in entries.records:
                 self.d.counts["index entries"] += 1
                 if messages.get(offset) != (channel_id, log_time):
-                    self.d.add("index", f"channel {channel_id} @ {log_time} ns: the index entry points to offset "
-                                        f"{offset} of chunk {index.chunk_start_offset}, which holds no such message")
+                    self.d.add(
+                        "index",
+                        f"channel {channel_id} @ {log_time} ns: the index entry points to offset "
+                        f"{offset} of chunk {index.chunk_start_offset}, which holds no such message",
+                    )
 
     def _statistics(self, stats: Statistics | None) -> None:
         if stats is None:
@@ -342,8 +367,9 @@ class _FileCheck:
         for channel_id, n in stats.channel_message_counts.items():
             if n != self.counts.get(channel_id, 0):
                 topic = self.channels[channel_id].topic if channel_id in self.channels else channel_id
-                self.d.add("index", f"statistics count {n} messages on {topic}, "
-                                    f"the file holds {self.counts[channel_id]}")
+                self.d.add(
+                    "index", f"statistics count {n} messages on {topic}, the file holds {self.counts[channel_id]}"
+                )
 
 
 def walk(data: memoryview, start: int, stop: int, cut: Callable[[str], None], where: str = "byte") -> Iterator[_Record]:
@@ -358,7 +384,7 @@ def walk(data: memoryview, start: int, stop: int, cut: Callable[[str], None], wh
         if body_at + length > stop:
             cut(f"record 0x{opcode:02x} at {where} {at} is cut ({length} bytes announced)")
             return
-        yield _Record(opcode, at, data[body_at: body_at + length])
+        yield _Record(opcode, at, data[body_at : body_at + length])
         at = body_at + length
 
 

@@ -67,10 +67,18 @@ class Plan:
     def facts(self) -> RunFacts:
         """The deterministic facts of the run (the same in every run of this scenario and seed)."""
         s = self.scenario
-        return RunFacts(scenario=s.name, seed=self.seed, clock="realtime" if self.realtime else "lockstep",
-                        software_version=__version__, period_s=self.period_s, duration_s=s.duration_s,
-                        group_size=self.group_size, vehicles=len(s.vehicles), policy=s.agents.policy,
-                        run_id=self.run_id)
+        return RunFacts(
+            scenario=s.name,
+            seed=self.seed,
+            clock="realtime" if self.realtime else "lockstep",
+            software_version=__version__,
+            period_s=self.period_s,
+            duration_s=s.duration_s,
+            group_size=self.group_size,
+            vehicles=len(s.vehicles),
+            policy=s.agents.policy,
+            run_id=self.run_id,
+        )
 
     def metadata(self) -> dict[str, dict[str, str]]:
         """The metadata records the recorder writes at the start."""
@@ -86,11 +94,18 @@ class Plan:
         policy = policy_file(self.policy)
         if policy is not None:
             attach.append(f"policy/{policy.name}={policy}")
-        config = RecorderConfig(bus=self.endpoint, run=self.run_id, out=self.out,
-                                goal_radius_m=self.scenario.goal_radius_m, metadata=self.metadata(),
-                                attach=tuple(attach), exit_with_parent=True)
-        return ProcessSpec("recorder", (PYTHON, "-m", "harness.recorder", *config.to_argv()),
-                           self.logs / "recorder.log")
+        config = RecorderConfig(
+            bus=self.endpoint,
+            run=self.run_id,
+            out=self.out,
+            goal_radius_m=self.scenario.goal_radius_m,
+            metadata=self.metadata(),
+            attach=tuple(attach),
+            exit_with_parent=True,
+        )
+        return ProcessSpec(
+            "recorder", (PYTHON, "-m", "harness.recorder", *config.to_argv()), self.logs / "recorder.log"
+        )
 
     def groups(self) -> list[tuple[int, ...]]:
         """Vehicle indices by process: ``group_size`` consecutive vehicles (and their agents) each."""
@@ -106,10 +121,15 @@ class Plan:
     def vehicles(self, ids: tuple[int, ...]) -> ProcessSpec:
         """The process of the vehicles ``ids``."""
         members = [self.vehicle_options(i) for i in ids]
-        config = VehicleProcessConfig(vehicle=members[0], bus=self.endpoint, run=self.run_id,
-                                      lockstep_s=None if self.realtime else self.period_s,
-                                      epoch_ns=self.epoch_ns if self.realtime else 0, exit_with_parent=True,
-                                      group=self._group("vehicle", ids, members))
+        config = VehicleProcessConfig(
+            vehicle=members[0],
+            bus=self.endpoint,
+            run=self.run_id,
+            lockstep_s=None if self.realtime else self.period_s,
+            epoch_ns=self.epoch_ns if self.realtime else 0,
+            exit_with_parent=True,
+            group=self._group("vehicle", ids, members),
+        )
         return self._spec("vehicle", ids, ("vehicles", *config.to_argv()))
 
     def _group(self, role: str, ids: tuple[int, ...], members: list) -> Path | None:
@@ -126,34 +146,82 @@ class Plan:
 
     def agent_config(self, i: int) -> AgentConfig:
         link = self.links[i]
-        return agent_config(self.scenario, i, self.policy, bus=self.endpoint, run=self.run_id,
-                            realtime=self.realtime, epoch_ns=self.epoch_ns if self.realtime else 0,
-                            bind=("127.0.0.1", link.agent_port), vehicle=("127.0.0.1", link.vehicle_port))
+        return agent_config(
+            self.scenario,
+            i,
+            self.policy,
+            bus=self.endpoint,
+            run=self.run_id,
+            realtime=self.realtime,
+            epoch_ns=self.epoch_ns if self.realtime else 0,
+            bind=("127.0.0.1", link.agent_port),
+            vehicle=("127.0.0.1", link.vehicle_port),
+        )
 
     def vehicle_options(self, i: int) -> VehicleOptions:
         s, v, link = self.scenario, self.scenario.vehicles[i], self.links[i]
         e = s.environment
         lat, lon, alt = e.origin.to_global(v.start[0], v.start[1], 0.0)
-        return VehicleOptions(id=i, persona=v.persona, bind=("127.0.0.1", link.vehicle_port),
-                              target=("127.0.0.1", link.agent_port), home=Home(lat, lon, alt),
-                              payload_kg=v.payload_kg, seed=self.seed + i, offset_ne=(v.start[0], v.start[1]),
-                              wind_ned=e.wind_ned, gust_mps=e.gust_std_mps, position_noise_m=e.position_noise_m,
-                              velocity_noise_mps=e.velocity_noise_mps)
+        return VehicleOptions(
+            id=i,
+            persona=v.persona,
+            bind=("127.0.0.1", link.vehicle_port),
+            target=("127.0.0.1", link.agent_port),
+            home=Home(lat, lon, alt),
+            payload_kg=v.payload_kg,
+            seed=self.seed + i,
+            offset_ne=(v.start[0], v.start[1]),
+            wind_ned=e.wind_ned,
+            gust_mps=e.gust_std_mps,
+            position_noise_m=e.position_noise_m,
+            velocity_noise_mps=e.velocity_noise_mps,
+        )
 
 
-def agent_config(scenario: Scenario, i: int, policy: str, *, bus: str, run: str, realtime: bool, epoch_ns: int = 0,
-                 bind: Address | None = None, vehicle: Address | None = None) -> AgentConfig:
+def agent_config(
+    scenario: Scenario,
+    i: int,
+    policy: str,
+    *,
+    bus: str,
+    run: str,
+    realtime: bool,
+    epoch_ns: int = 0,
+    bind: Address | None = None,
+    vehicle: Address | None = None,
+) -> AgentConfig:
     """Agent i of a scenario: what it is (from the scenario) and where it talks (the rest)."""
     s, a = scenario, scenario.agents
-    return AgentConfig(id=i, bus=bus, run=run, bind=bind, vehicle=vehicle, origin=s.environment.origin,
-                       altitude_m=s.environment.altitude_m, policy=policy, max_speed=a.max_speed,
-                       observation_range_m=a.observation_range_m, neighbours=a.neighbours,
-                       decision_hz=a.decision_hz, realtime=realtime, epoch_ns=epoch_ns)
+    return AgentConfig(
+        id=i,
+        bus=bus,
+        run=run,
+        bind=bind,
+        vehicle=vehicle,
+        origin=s.environment.origin,
+        altitude_m=s.environment.altitude_m,
+        policy=policy,
+        max_speed=a.max_speed,
+        observation_range_m=a.observation_range_m,
+        neighbours=a.neighbours,
+        decision_hz=a.decision_hz,
+        realtime=realtime,
+        epoch_ns=epoch_ns,
+    )
 
 
-def make_plan(scenario: Scenario, scenario_file: Path, out: Path, run_id: str, seed: int | None = None,
-              realtime: bool | None = None, logs: Path | None = None, epoch_ns: int = 0, group_size: int = 1,
-              policy_source: Path | None = None) -> Plan:
+def make_plan(
+    scenario: Scenario,
+    scenario_file: Path,
+    out: Path,
+    run_id: str,
+    seed: int | None = None,
+    realtime: bool | None = None,
+    logs: Path | None = None,
+    epoch_ns: int = 0,
+    group_size: int = 1,
+    policy_source: Path | None = None,
+) -> Plan:
     """Choose ports and fill in the defaults (seed and clock from the scenario)."""
     realtime = scenario.clock == "realtime" if realtime is None else realtime
     if group_size < 1 or (realtime and group_size != 1):
@@ -162,7 +230,17 @@ def make_plan(scenario: Scenario, scenario_file: Path, out: Path, run_id: str, s
     links = tuple(Links(udp[2 * i], udp[2 * i + 1]) for i in range(len(scenario.vehicles)))
     logs = logs if logs is not None else out.with_suffix(".logs")
     logs.mkdir(parents=True, exist_ok=True)
-    return Plan(scenario=scenario, run_id=run_id, endpoint=f"tcp/127.0.0.1:{free_port()}",
-                seed=scenario.seed if seed is None else seed, realtime=realtime, out=out,
-                scenario_file=scenario_file, logs=logs, links=links, epoch_ns=epoch_ns, group_size=group_size,
-                policy_source=policy_source)
+    return Plan(
+        scenario=scenario,
+        run_id=run_id,
+        endpoint=f"tcp/127.0.0.1:{free_port()}",
+        seed=scenario.seed if seed is None else seed,
+        realtime=realtime,
+        out=out,
+        scenario_file=scenario_file,
+        logs=logs,
+        links=links,
+        epoch_ns=epoch_ns,
+        group_size=group_size,
+        policy_source=policy_source,
+    )

@@ -68,8 +68,10 @@ class Recording:
             raise RecordingError(f"{path}: {exc.strerror}") from None
         if not _ends_like_mcap(self._file):
             self._file.close()
-            raise RecordingError(f"{path}: the file does not end like an MCAP file (a killed recorder?); "
-                                 f"rebuild it with: swarm doctor {path} --recover FIXED.mcap")
+            raise RecordingError(
+                f"{path}: the file does not end like an MCAP file (a killed recorder?); "
+                f"rebuild it with: swarm doctor {path} --recover FIXED.mcap"
+            )
         self._file.seek(0)
         try:
             self._reader: McapReader = make_reader(self._file)
@@ -80,16 +82,22 @@ class Recording:
             raise RecordingError(f"{path}: not a readable MCAP file ({exc})") from None
         if summary is None or summary.statistics is None:
             self._file.close()
-            raise RecordingError(f"{path}: no summary section (the recorder was killed?); "
-                                 f"rebuild it with: swarm doctor {path} --recover FIXED.mcap")
+            raise RecordingError(
+                f"{path}: no summary section (the recorder was killed?); "
+                f"rebuild it with: swarm doctor {path} --recover FIXED.mcap"
+            )
         self._summary = summary
         stats = summary.statistics
         self.topics: dict[str, Topic] = {}
         for cid, channel in sorted(summary.channels.items()):
             schema = summary.schemas.get(channel.schema_id)
-            self.topics[channel.topic] = Topic(channel.topic, schema.name if schema else "",
-                                               schema.encoding if schema else "", channel.message_encoding,
-                                               stats.channel_message_counts.get(cid, 0))
+            self.topics[channel.topic] = Topic(
+                channel.topic,
+                schema.name if schema else "",
+                schema.encoding if schema else "",
+                channel.message_encoding,
+                stats.channel_message_counts.get(cid, 0),
+            )
         self.message_count: int = stats.message_count
         self.start_ns: int = stats.message_start_time
         self.end_ns: int = stats.message_end_time
@@ -123,16 +131,16 @@ class Recording:
                     return json.loads(schema.data)
         return None
 
-    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
-                 time_order: bool = False) -> Iterator[Message]:
+    def messages(
+        self, topics: Iterable[str] | None = None, start_ns: int | None = None, time_order: bool = False
+    ) -> Iterator[Message]:
         """Messages in file order (the recorder writes in log-time order, and sorts equal times
         by topic; the rare late message comes where it was written), or with ``time_order`` in
         log-time order; optionally of some topics only and from ``start_ns`` on."""
         wanted = None if topics is None else list(topics)
         if wanted == []:
             return
-        for _, channel, m in self._reader.iter_messages(topics=wanted, start_time=start_ns,
-                                                         log_time_order=time_order):
+        for _, channel, m in self._reader.iter_messages(topics=wanted, start_time=start_ns, log_time_order=time_order):
             yield Message(channel.topic, m.log_time, m.data)
 
     def run_prefix(self) -> str:
@@ -184,8 +192,13 @@ class RecordedRun:
         except RunFactsError as exc:
             raise RecordingError(f"{rec.path}: {exc}") from None
         policy = next((a for name, a in attachments.items() if name.startswith(POLICY_PREFIX)), None)
-        return cls(attachments[SCENARIO_ATTACHMENT].data.decode(), f"{rec.path}:{SCENARIO_ATTACHMENT}", facts,
-                   policy.name.removeprefix(POLICY_PREFIX) if policy else None, policy.data if policy else None)
+        return cls(
+            attachments[SCENARIO_ATTACHMENT].data.decode(),
+            f"{rec.path}:{SCENARIO_ATTACHMENT}",
+            facts,
+            policy.name.removeprefix(POLICY_PREFIX) if policy else None,
+            policy.data if policy else None,
+        )
 
     @functools.cached_property
     def scenario(self) -> Scenario:

@@ -32,7 +32,6 @@ CHUNK_BYTES = 256 * 1024
 """Chunk size: what a killed recorder can lose at most (the open chunk)."""
 
 
-
 class McapWriter:
     """Writes one MCAP file. Use as a context manager; ``close`` is safe to call twice.
 
@@ -44,8 +43,9 @@ class McapWriter:
     def __init__(self, path: str | Path, chunk_size: int = CHUNK_BYTES) -> None:
         self.path = Path(path)
         self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD,
-                              enable_data_crcs=True)
+        self._writer = Writer(
+            self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_data_crcs=True
+        )
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}

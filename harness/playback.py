@@ -87,8 +87,13 @@ class Player:
         commands: extra command sources (a terminal), polled with the bus's control key.
     """
 
-    def __init__(self, recording: Recording, session: zenoh.Session, options: PlaybackOptions,
-                 commands: Callable[[], list[str]] | None = None) -> None:
+    def __init__(
+        self,
+        recording: Recording,
+        session: zenoh.Session,
+        options: PlaybackOptions,
+        commands: Callable[[], list[str]] | None = None,
+    ) -> None:
         self.rec = recording
         self.options = options
         self.prefix = recording.run_prefix()
@@ -107,13 +112,14 @@ class Player:
 
     def _wanted(self, topic: str) -> bool:
         relative = topic.removeprefix(self.prefix + "/")
-        return not self.options.topics or any(fnmatch.fnmatchcase(topic, g) or fnmatch.fnmatchcase(relative, g)
-                                              for g in self.options.topics)
+        return not self.options.topics or any(
+            fnmatch.fnmatchcase(topic, g) or fnmatch.fnmatchcase(relative, g) for g in self.options.topics
+        )
 
     def key(self, topic: str) -> str:
         """The Zenoh key a recorded topic is published on."""
         if topic.startswith(self.prefix + "/"):
-            return self.out_prefix + topic[len(self.prefix):]
+            return self.out_prefix + topic[len(self.prefix) :]
         return topic.strip("/")
 
     # ------------------------------------------------------------------ the loop
@@ -197,8 +203,7 @@ class PlaybackClock:
     """Playback time: recorded time that runs ``rate`` times as fast as the wall clock, stands
     still while paused, and jumps when stepped."""
 
-    def __init__(self, start_ns: int, rate: float, paused: bool,
-                 wall: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, start_ns: int, rate: float, paused: bool, wall: Callable[[], float] = time.monotonic) -> None:
         self.rate = rate
         self.paused = paused
         self._t_ns = start_ns
@@ -246,9 +251,15 @@ def terminal_commands(fd: int) -> Callable[[], list[str]]:
     return poll
 
 
-def play_file(path: Path, endpoint: str, router: bool, options: PlaybackOptions,
-              stopping: Callable[[], bool], interactive: bool,
-              ready: Callable[[], None] = lambda: None) -> PlaybackStats:
+def play_file(
+    path: Path,
+    endpoint: str,
+    router: bool,
+    options: PlaybackOptions,
+    stopping: Callable[[], bool],
+    interactive: bool,
+    ready: Callable[[], None] = lambda: None,
+) -> PlaybackStats:
     """Open ``path`` and a session (a router listening on ``endpoint``, or a client of it); call
     ``ready`` once subscribers can connect; play."""
     with Recording(path) as rec, bus.open_session(endpoint, router=router) as session:

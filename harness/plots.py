@@ -110,8 +110,11 @@ def plot_flight(path: Path, out: Path) -> FlightData:
     paths.set_aspect("equal", adjustable="datalim")
     paths.legend(fontsize="small")
     speed.set(xlabel="time (s)", ylabel="horizontal speed (m/s)", title="speed")
-    velocity.set(xlabel="time (s)", ylabel="velocity (m/s)",
-                 title="velocity: actual north (solid) and east (dotted), commanded (dashed)")
+    velocity.set(
+        xlabel="time (s)",
+        ylabel="velocity (m/s)",
+        title="velocity: actual north (solid) and east (dotted), commanded (dashed)",
+    )
     separation.plot(f.t_s, f.min_separation, color="k")
     separation.axhline(COLLISION_DISTANCE_M, color="r", ls="--", lw=0.8, label="collision distance")
     separation.set(xlabel="time (s)", ylabel="minimum separation (m)", title="minimum separation, airborne vehicles")

@@ -106,8 +106,12 @@ def replay_agent(path: Path, index: int, policy: str | None = None) -> Replayed:
         replaying = load_agent(rec, index, policy, Path(tmp))
         lockstep = replaying.lockstep
         prefix = rec.run_prefix()
-        topics = {"tick": f"agent/{index}/tick", "telemetry": f"vehicle/{index}/mavlink/out",
-                  "state": f"agent/{index}/state", "setpoints": f"vehicle/{index}/mavlink/in"}
+        topics = {
+            "tick": f"agent/{index}/tick",
+            "telemetry": f"vehicle/{index}/mavlink/out",
+            "state": f"agent/{index}/state",
+            "setpoints": f"vehicle/{index}/mavlink/in",
+        }
         missing = [t for t in topics.values() if f"{prefix}/{t}" not in rec.topics and not t.endswith("/in")]
         if missing:
             raise ConfigError(f"{path}: no {', '.join(missing)}; nothing to replay agent {index} with")
@@ -148,8 +152,9 @@ def _ingest(agent: Agent, datagram: bytes) -> None:
             agent.companion.ingest(msg)
 
 
-def _lockstep(replaying: ReplayedAgent, inputs: list[Message],
-              topics: dict[str, str]) -> Iterator[tuple[int, bytes, bytes]]:
+def _lockstep(
+    replaying: ReplayedAgent, inputs: list[Message], topics: dict[str, str]
+) -> Iterator[tuple[int, bytes, bytes]]:
     """Tick by tick: the telemetry of t_k (none recorded: the vehicle's datagram was empty), then
     the tick message of t_k and the decision."""
     agent = replaying.agent
@@ -162,8 +167,9 @@ def _lockstep(replaying: ReplayedAgent, inputs: list[Message],
             yield m.log_time_ns, state, replaying.link.take()
 
 
-def _wall_clock(replaying: ReplayedAgent, inputs: list[Message], recorded: dict[str, Stream],
-                topics: dict[str, str]) -> Iterator[tuple[int, bytes, bytes]]:
+def _wall_clock(
+    replaying: ReplayedAgent, inputs: list[Message], recorded: dict[str, Stream], topics: dict[str, str]
+) -> Iterator[tuple[int, bytes, bytes]]:
     """Decision by decision, as the agent decides on the wall clock: after each telemetry
     datagram with a new LOCAL_POSITION_NED, with the tick message that recorded decision used
     (its state's ``tick_ns``; which tick had arrived was a race on the wall clock), stamped at
@@ -187,8 +193,9 @@ def _wall_clock(replaying: ReplayedAgent, inputs: list[Message], recorded: dict[
         yield t_ns, state, replaying.link.take()
 
 
-def compare(replayed: Replayed, path: Path, tolerance: Tolerance = EXACT,
-            ignore: tuple[str, ...] = DEFAULT_IGNORE) -> DiffResult:
+def compare(
+    replayed: Replayed, path: Path, tolerance: Tolerance = EXACT, ignore: tuple[str, ...] = DEFAULT_IGNORE
+) -> DiffResult:
     """The recorded outputs (A) against the replayed ones (B)."""
     return diff_streams(replayed.recorded, replayed.replayed, path, Path("(replayed)"), tolerance, ignore)
 

@@ -47,9 +47,9 @@ QUIET_S = 0.2
 
 class RunRecorder:
     """Args:
-        recorder: the open MCAP file.
-        keys: the run's key space.
-        goal_radius_m: drawn around the targets in the scene.
+    recorder: the open MCAP file.
+    keys: the run's key space.
+    goal_radius_m: drawn around the targets in the scene.
     """
 
     def __init__(self, recorder: McapWriter, keys: bus.Keys, goal_radius_m: float) -> None:
@@ -95,8 +95,9 @@ class RunRecorder:
             self.dropped = len(self._buffer) - len(kept)
             self._buffer = kept
         self.flush()
-        self.out.metadata("recorder", {"messages": str(self.written), "late": str(self.late),
-                                       "after_end": str(self.dropped)})
+        self.out.metadata(
+            "recorder", {"messages": str(self.written), "late": str(self.late), "after_end": str(self.dropped)}
+        )
 
     def flush(self, before_ns: int | None = None) -> None:
         """Write buffered messages stamped before ``before_ns`` (all when None), in order."""
@@ -149,18 +150,23 @@ class RecorderConfig(ArgvConfig):
     run: str = option("--run", "the run's key prefix swarm/RUN/", STR)
     out: Path = option("--out", "the .mcap file to write", PATH)
     goal_radius_m: float = option("--goal-radius", "drawn around each target in the scene, m", FLOAT, default=2.0)
-    metadata: dict[str, dict[str, str]] = option("--metadata", 'JSON {"name": {"key": "value"}} written at the start',
-                                                 JSON, default_factory=dict)
-    attach: tuple[str, ...] = option("--attach", "NAME=PATH: a file to attach (repeatable)", STR, default=(),
-                                     repeated=True)
-    exit_with_parent: bool = option("--exit-with-parent", "finish (SIGTERM) when the parent process dies", SWITCH,
-                                    default=False)
+    metadata: dict[str, dict[str, str]] = option(
+        "--metadata", 'JSON {"name": {"key": "value"}} written at the start', JSON, default_factory=dict
+    )
+    attach: tuple[str, ...] = option(
+        "--attach", "NAME=PATH: a file to attach (repeatable)", STR, default=(), repeated=True
+    )
+    exit_with_parent: bool = option(
+        "--exit-with-parent", "finish (SIGTERM) when the parent process dies", SWITCH, default=False
+    )
 
     def __post_init__(self) -> None:
         if any("=" not in item for item in self.attach):
             raise ValueError("--attach takes NAME=PATH")
-        if not all(isinstance(v, dict) and all(isinstance(x, str) for kv in v.items() for x in kv)
-                   for v in self.metadata.values()):
+        if not all(
+            isinstance(v, dict) and all(isinstance(x, str) for kv in v.items() for x in kv)
+            for v in self.metadata.values()
+        ):
             raise ValueError('--metadata takes {"name": {"key": "value"}} with string keys and values')
 
 
@@ -181,8 +187,11 @@ def main(argv: list[str] | None = None) -> int:
             out.metadata(name, values)
         for item in config.attach:
             name, _, path = item.partition("=")
-            out.attach(name, "application/octet-stream" if not name.endswith(".toml") else "application/toml",
-                       Path(path).read_bytes())
+            out.attach(
+                name,
+                "application/octet-stream" if not name.endswith(".toml") else "application/toml",
+                Path(path).read_bytes(),
+            )
         rec = RunRecorder(out, keys, config.goal_radius_m)
         inbox = bus.PolledInbox(session, keys.everything)  # one subscriber: each process's order is kept
         token = bus.declare_alive(session, keys, "recorder", 0)

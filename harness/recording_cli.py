@@ -19,8 +19,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     info.set_defaults(func=_info)
     doctor = sub.add_parser("doctor", help="check a recording's structure, CRCs, indexes, schemas and time order")
     doctor.add_argument("file", type=Path)
-    doctor.add_argument("--recover", type=Path, metavar="OUT",
-                        help="rewrite every readable message, metadata record and attachment into a valid OUT")
+    doctor.add_argument(
+        "--recover",
+        type=Path,
+        metavar="OUT",
+        help="rewrite every readable message, metadata record and attachment into a valid OUT",
+    )
     doctor.set_defaults(func=_doctor)
     d = sub.add_parser("diff", help="compare two recordings topic by topic, field by field (exit 1 if they differ)")
     d.add_argument("a", type=Path)
@@ -46,26 +50,50 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_replay(sub: argparse._SubParsersAction) -> None:
-    r = sub.add_parser("replay", help="publish a recording on Zenoh with its timing (like ros2 bag play); or, with "
-                                      "--process agent --id N, feed one agent its recorded inputs and diff its outputs")
+    r = sub.add_parser(
+        "replay",
+        help="publish a recording on Zenoh with its timing (like ros2 bag play); or, with "
+        "--process agent --id N, feed one agent its recorded inputs and diff its outputs",
+    )
     r.add_argument("file", type=Path)
     play = r.add_argument_group("playback on Zenoh")
     where = play.add_mutually_exclusive_group()
-    where.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
-                       help="be a router on this endpoint (default tcp/127.0.0.1:7447, zenohd's port)")
+    where.add_argument(
+        "--listen",
+        default="tcp/127.0.0.1:7447",
+        metavar="ENDPOINT",
+        help="be a router on this endpoint (default tcp/127.0.0.1:7447, zenohd's port)",
+    )
     where.add_argument("--connect", metavar="ENDPOINT", help="join the router at this endpoint instead")
     play.add_argument("--run", metavar="ID", help="publish under swarm/ID/ instead of the recorded run's prefix")
     play.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1)")
     play.add_argument("--loop", action="store_true", help="play again from the start at the end, until Ctrl-C")
-    play.add_argument("--topics", nargs="+", default=[], metavar="GLOB",
-                      help="only these topics (globs; full names or relative to swarm/<run>/)")
+    play.add_argument(
+        "--topics",
+        nargs="+",
+        default=[],
+        metavar="GLOB",
+        help="only these topics (globs; full names or relative to swarm/<run>/)",
+    )
     play.add_argument("--start", type=float, default=0.0, metavar="S", help="skip the first S seconds")
-    play.add_argument("--clock", type=float, default=0.0, metavar="HZ",
-                      help="publish the playback time on swarm/<run>/replay/clock at HZ")
-    play.add_argument("--paused", action="store_true", help="start paused (commands: pause, resume, toggle, step, "
-                                                             "quit on swarm/<run>/replay/control or the terminal)")
-    play.add_argument("--wait-for", choices=("any", "all", "none"), default="any",
-                      help="wait for subscribers of any replayed key (default), all of them, or none")
+    play.add_argument(
+        "--clock",
+        type=float,
+        default=0.0,
+        metavar="HZ",
+        help="publish the playback time on swarm/<run>/replay/clock at HZ",
+    )
+    play.add_argument(
+        "--paused",
+        action="store_true",
+        help="start paused (commands: pause, resume, toggle, step, quit on swarm/<run>/replay/control or the terminal)",
+    )
+    play.add_argument(
+        "--wait-for",
+        choices=("any", "all", "none"),
+        default="any",
+        help="wait for subscribers of any replayed key (default), all of them, or none",
+    )
     play.add_argument("--wait", type=float, default=30.0, metavar="S", help="wait for subscribers at most S s")
     proc = r.add_argument_group("process replay")
     proc.add_argument("--process", choices=("agent",), help="replay one process on its recorded inputs")
@@ -81,14 +109,21 @@ def _add_diff_options(p: argparse._ActionsContainer, exact: bool = False) -> Non
     from harness.diff import DEFAULT_IGNORE, EXACT, Tolerance
 
     default = EXACT if exact else Tolerance()
-    p.add_argument("--abs-tol", type=float, default=default.abs_tol,
-                   help=f"absolute float tolerance (default {default.abs_tol:g})")
-    p.add_argument("--rel-tol", type=float, default=default.rel_tol,
-                   help=f"relative float tolerance (default {default.rel_tol:g})")
-    p.add_argument("--ignore", action="append", default=[], metavar="TOPIC[:FIELD]",
-                   help="skip a topic or a field (globs; topics relative to swarm/<run>/, e.g. "
-                        "'agent/*/state:command*'); "
-                        f"added to the defaults: {', '.join(DEFAULT_IGNORE)}")
+    p.add_argument(
+        "--abs-tol", type=float, default=default.abs_tol, help=f"absolute float tolerance (default {default.abs_tol:g})"
+    )
+    p.add_argument(
+        "--rel-tol", type=float, default=default.rel_tol, help=f"relative float tolerance (default {default.rel_tol:g})"
+    )
+    p.add_argument(
+        "--ignore",
+        action="append",
+        default=[],
+        metavar="TOPIC[:FIELD]",
+        help="skip a topic or a field (globs; topics relative to swarm/<run>/, e.g. "
+        "'agent/*/state:command*'); "
+        f"added to the defaults: {', '.join(DEFAULT_IGNORE)}",
+    )
     p.add_argument("--full-diff", type=Path, metavar="FILE", help="write every difference here (JSON lines)")
 
 
@@ -123,8 +158,10 @@ def _doctor(args: argparse.Namespace) -> int:
         return 0 if found.ok else 1
     report = recover(args.file, args.recover)
     state = "complete" if report.complete else "truncated"
-    print(f"recovered ({state} source): {report.messages} messages on {report.channels} channels, "
-          f"{report.metadata} metadata records, {report.attachments} attachments -> {args.recover}")
+    print(
+        f"recovered ({state} source): {report.messages} messages on {report.channels} channels, "
+        f"{report.metadata} metadata records, {report.attachments} attachments -> {args.recover}"
+    )
     again = doctor(args.recover)
     print(f"{args.recover}: {again.report()}")
     return 0 if again.ok else 1
@@ -150,8 +187,15 @@ def _rerun(args: argparse.Namespace) -> int:
     from harness.diff import DEFAULT_IGNORE
     from harness.rerun import rerun
 
-    return rerun(args.file, args.out, _tolerance(args), DEFAULT_IGNORE + tuple(args.ignore), args.full_diff,
-                 quiet=not args.progress, group_size=args.group)
+    return rerun(
+        args.file,
+        args.out,
+        _tolerance(args),
+        DEFAULT_IGNORE + tuple(args.ignore),
+        args.full_diff,
+        quiet=not args.progress,
+        group_size=args.group,
+    )
 
 
 def _replay(args: argparse.Namespace) -> int:
@@ -176,8 +220,10 @@ def _process_replay(args: argparse.Namespace) -> int:
     replayed = replay_agent(args.file, args.id, args.policy)
     result = compare(replayed, args.file, _tolerance(args), DEFAULT_IGNORE + tuple(args.ignore))
     print(result.report())
-    print(f"largest difference of the commanded velocity: {replayed.max_command_difference():.6g} m/s "
-          f"({'tick by tick' if replayed.lockstep else 'decision by decision, wall clock'})")
+    print(
+        f"largest difference of the commanded velocity: {replayed.max_command_difference():.6g} m/s "
+        f"({'tick by tick' if replayed.lockstep else 'decision by decision, wall clock'})"
+    )
     if args.full_diff is not None:
         result.write_jsonl(args.full_diff)
         print(f"full diff: {args.full_diff}")
@@ -193,22 +239,38 @@ def _playback(args: argparse.Namespace) -> int:
 
     from harness.playback import PlaybackOptions, play_file
 
-    options = PlaybackOptions(rate=args.rate, loop=args.loop, topics=tuple(args.topics), start_s=args.start,
-                              paused=args.paused, clock_hz=args.clock, wait_for=args.wait_for, wait_s=args.wait,
-                              run_id=args.run)
+    options = PlaybackOptions(
+        rate=args.rate,
+        loop=args.loop,
+        topics=tuple(args.topics),
+        start_s=args.start,
+        paused=args.paused,
+        clock_hz=args.clock,
+        wait_for=args.wait_for,
+        wait_s=args.wait,
+        run_id=args.run,
+    )
     stopping: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _: stopping.append(signum))
     endpoint = args.connect or args.listen
     role = "connected to" if args.connect else "listening on"
-    stats = play_file(args.file, endpoint, router=args.connect is None, options=options,
-                      stopping=lambda: bool(stopping), interactive=sys.stdin.isatty(),
-                      ready=lambda: print(f"swarm replay: {args.file}, {role} {endpoint}", file=sys.stderr, flush=True))
+    stats = play_file(
+        args.file,
+        endpoint,
+        router=args.connect is None,
+        options=options,
+        stopping=lambda: bool(stopping),
+        interactive=sys.stdin.isatty(),
+        ready=lambda: print(f"swarm replay: {args.file}, {role} {endpoint}", file=sys.stderr, flush=True),
+    )
     if stats.unmatched:
         print(f"no subscriber when playback began: {', '.join(stats.unmatched)}", file=sys.stderr)
     total = sum(stats.published.values())
-    print(f"published {total} messages on {len(stats.published)} keys (waited {stats.waited_s:.1f} s for "
-          f"subscribers, {stats.loops} loops done)")
+    print(
+        f"published {total} messages on {len(stats.published)} keys (waited {stats.waited_s:.1f} s for "
+        f"subscribers, {stats.loops} loops done)"
+    )
     return 130 if stopping else 0
 
 

@@ -30,15 +30,23 @@ def rerunnable(path: Path) -> RecordedRun:
     except RecordingError as exc:
         raise ConfigError(str(exc)) from None
     if not recorded.facts.lockstep:
-        raise ConfigError(f"{path}: recorded on the wall clock, which no re-run repeats; check an agent against it "
-                          f"with: swarm replay {path} --process agent --id N")
+        raise ConfigError(
+            f"{path}: recorded on the wall clock, which no re-run repeats; check an agent against it "
+            f"with: swarm replay {path} --process agent --id N"
+        )
     recorded.scenario  # noqa: B018 - parsed now: a scenario that is not valid stops the re-run before it starts
     return recorded
 
 
-def rerun(path: Path, out: Path | None = None, tolerance: Tolerance = EXACT,
-          ignore: tuple[str, ...] = DEFAULT_IGNORE, full_diff: Path | None = None, quiet: bool = True,
-          group_size: int | None = None) -> int:
+def rerun(
+    path: Path,
+    out: Path | None = None,
+    tolerance: Tolerance = EXACT,
+    ignore: tuple[str, ...] = DEFAULT_IGNORE,
+    full_diff: Path | None = None,
+    quiet: bool = True,
+    group_size: int | None = None,
+) -> int:
     """Re-run ``path`` into ``out`` (a temporary file when None), print the diff; the exit code:
     0 equal within tolerance, 1 different, 2 not re-runnable, 3 the re-run failed."""
     try:
@@ -47,8 +55,9 @@ def rerun(path: Path, out: Path | None = None, tolerance: Tolerance = EXACT,
         print(f"swarm rerun: {exc}", file=sys.stderr)
         return 2
     with tempfile.TemporaryDirectory(prefix="swarm-rerun-") as tmp:
-        result = rerun_into(recorded, path, out if out is not None else Path(tmp) / path.name, tolerance, ignore,
-                            quiet, group_size)
+        result = rerun_into(
+            recorded, path, out if out is not None else Path(tmp) / path.name, tolerance, ignore, quiet, group_size
+        )
         if isinstance(result, int):
             return result
     print(result.report())
@@ -58,14 +67,26 @@ def rerun(path: Path, out: Path | None = None, tolerance: Tolerance = EXACT,
     return EXIT_EQUAL if result.equal else EXIT_DIFFERENT
 
 
-def rerun_into(recorded: RecordedRun, original: Path, out: Path, tolerance: Tolerance = EXACT,
-               ignore: tuple[str, ...] = DEFAULT_IGNORE, quiet: bool = True,
-               group_size: int | None = None) -> DiffResult | int:
+def rerun_into(
+    recorded: RecordedRun,
+    original: Path,
+    out: Path,
+    tolerance: Tolerance = EXACT,
+    ignore: tuple[str, ...] = DEFAULT_IGNORE,
+    quiet: bool = True,
+    group_size: int | None = None,
+) -> DiffResult | int:
     """Run ``recorded`` into ``out`` and diff it against ``original``; the run's exit code if it failed."""
     with tempfile.TemporaryDirectory(prefix="swarm-policy-") as tmp:
         source = None if recorded.policy_bytes is None else Path(recorded.policy(Path(tmp)))
-        options = RunOptions(seed=recorded.facts.seed, realtime=False, quiet=quiet, run_id=recorded.facts.run_id,
-                             group_size=group_size or recorded.facts.group_size, policy_source=source)
+        options = RunOptions(
+            seed=recorded.facts.seed,
+            realtime=False,
+            quiet=quiet,
+            run_id=recorded.facts.run_id,
+            group_size=group_size or recorded.facts.group_size,
+            policy_source=source,
+        )
         code = run_scenario(recorded.scenario, recorded.text, out, options)
     if code != EXIT_COMPLETED:
         return code

@@ -210,9 +210,14 @@ class SwarmRun:
         published it): its truth of the next tick says so. Without this the end of a recording
         would depend on how fast the vehicles were when the swarm was stopped."""
         after = self.arrived[self.t_ns + self.period_ns]
-        self._take_until(lambda: len(after.truths) == self.n, stopping,
-                         lambda: f"vehicles {sorted(set(range(self.n)) - set(after.truths))} did not take the "
-                                 f"last tick's datagram (logs in {self.plan.logs})")
+        self._take_until(
+            lambda: len(after.truths) == self.n,
+            stopping,
+            lambda: (
+                f"vehicles {sorted(set(range(self.n)) - set(after.truths))} did not take the "
+                f"last tick's datagram (logs in {self.plan.logs})"
+            ),
+        )
 
     def _begin_tick(self, k: int) -> None:
         """Fire the timeline, send every agent its tick message (first: they are what the tick
@@ -227,8 +232,9 @@ class SwarmRun:
         previous = self._newest if self.plan.realtime else self.arrived.pop(t - self.period_ns, Tick())
         a = self.s.agents
         for i, heard in enumerate(medium(previous.states, self.n, a.observation_range_m, max(HEARD, a.neighbours))):
-            msg = tick_message(t, k, self.timeline.targets[i], self._pending_events.pop(i, []),
-                               [previous.raw_states[j] for j in heard])
+            msg = tick_message(
+                t, k, self.timeline.targets[i], self._pending_events.pop(i, []), [previous.raw_states[j] for j in heard]
+            )
             self.ticks[i].put(t, msg)
         self.clock.put(t, canonical_json({"t_ns": t, "tick": k}))
         if k == 0 or any(e.action == "new_target" for e in fired):
@@ -241,8 +247,9 @@ class SwarmRun:
         tick = self.arrived[self.t_ns]
         if stopping():
             raise Interrupted("interrupted")
-        self._take_until(lambda: len(tick.states) == self.n and len(tick.truths) == self.n, stopping,
-                         lambda: self._late(tick))
+        self._take_until(
+            lambda: len(tick.states) == self.n and len(tick.truths) == self.n, stopping, lambda: self._late(tick)
+        )
         self._check_agents(tick)
         return tick
 
@@ -273,8 +280,10 @@ class SwarmRun:
     def _late(self, tick: Tick) -> str:
         agents = sorted(set(range(self.n)) - set(tick.states))
         vehicles = sorted(set(range(self.n)) - set(tick.truths))
-        return (f"tick at t={self.t_ns / NS:.1f} s: no state from agents {agents}, no truth from vehicles {vehicles} "
-                f"after {self.plan.tick_timeout_s:g} s (logs in {self.plan.logs})")
+        return (
+            f"tick at t={self.t_ns / NS:.1f} s: no state from agents {agents}, no truth from vehicles {vehicles} "
+            f"after {self.plan.tick_timeout_s:g} s (logs in {self.plan.logs})"
+        )
 
     def _check_agents(self, tick: Tick) -> None:
         failed = [i for i, s in tick.states.items() if s["phase"] == "failed"]
@@ -301,8 +310,7 @@ class SwarmRun:
         pos = np.array([tick.truths[i]["position"] for i in ids])
         vel = np.array([tick.truths[i]["velocity"] for i in ids])
         airborne = np.array([not tick.truths[i]["on_ground"] for i in ids])
-        self.refused = [(tick.truths[i]["refused_datagrams"], tick.truths[i]["refused_frames"])
-                        for i in ids]
+        self.refused = [(tick.truths[i]["refused_datagrams"], tick.truths[i]["refused_frames"]) for i in ids]
         flying = np.array([tick.states[i]["phase"] == "flying" for i in ids])
         command = np.array([tick.states[i]["command"] for i in ids])
         self._last_distance = self.score.goal(self.t_ns, pos, flying, self.timeline.targets, self.timeline.done)
@@ -322,8 +330,12 @@ class SwarmRun:
         self._last_progress = wall_s
         d = self._last_distance
         rtf = (self.t_ns - self.t0_ns) / NS / max(wall_s, 1e-9)
-        print(f"  t={self.t_ns / NS:7.1f} s  {rtf:5.1f}x real time  to goal: max {d.max():6.1f} m, "
-              f"mean {d.mean():6.1f} m", file=self.progress, flush=True)
+        print(
+            f"  t={self.t_ns / NS:7.1f} s  {rtf:5.1f}x real time  to goal: max {d.max():6.1f} m, "
+            f"mean {d.mean():6.1f} m",
+            file=self.progress,
+            flush=True,
+        )
 
     def shutdown(self, summary: dict | None) -> None:
         """Stop the swarm (its exits are recorded), hand the recorder the run's facts and the
@@ -348,19 +360,33 @@ class SwarmRun:
         for v, (d, f) in zip(out["vehicles"], self.refused):
             v["refused_datagrams"], v["refused_frames"] = d, f
         looped_s = (self.t_ns - self.t0_ns) / NS
-        out.update({"scenario": self.s.name, "seed": self.plan.seed, "clock": "realtime" if self.plan.realtime
-                    else "lockstep", "end": self.end_reason, "simulated_s": self.t_ns / NS, "wall_s": self.wall_s,
-                    "real_time_factor": looped_s / self.wall_s if self.wall_s > 0 else None})
+        out.update(
+            {
+                "scenario": self.s.name,
+                "seed": self.plan.seed,
+                "clock": "realtime" if self.plan.realtime else "lockstep",
+                "end": self.end_reason,
+                "simulated_s": self.t_ns / NS,
+                "wall_s": self.wall_s,
+                "real_time_factor": looped_s / self.wall_s if self.wall_s > 0 else None,
+            }
+        )
         return out
 
     def publish_facts(self, summary: dict) -> None:
         """Run-to-run facts into the recording's metadata (not messages)."""
-        values = {"host": platform.node(), "harness_pid": str(os.getpid()), "pids": json.dumps(self.pids),
-                  "wall_s": repr(self.wall_s),
-                  "real_time_factor": repr(summary["real_time_factor"]), "finished_unix_ns": str(time.time_ns())}
+        values = {
+            "host": platform.node(),
+            "harness_pid": str(os.getpid()),
+            "pids": json.dumps(self.pids),
+            "wall_s": repr(self.wall_s),
+            "real_time_factor": repr(summary["real_time_factor"]),
+            "finished_unix_ns": str(time.time_ns()),
+        }
         self._to_recorder({"kind": "metadata", "name": "run_facts", "values": values})
-        self._to_recorder({"kind": "metadata", "name": "summary",
-                           "values": {k: json.dumps(v) for k, v in summary.items()}})
+        self._to_recorder(
+            {"kind": "metadata", "name": "summary", "values": {k: json.dumps(v) for k, v in summary.items()}}
+        )
 
 
 def medium(states: dict[int, dict], n: int, range_m: float, most: int) -> list[list[int]]:
@@ -386,7 +412,6 @@ def tick_message(t_ns: int, tick: int, target: np.ndarray, events: list[str], ne
     head = canonical_json({"events": events})[:-1]
     tail = canonical_json({"t_ns": t_ns, "target": [float(x) for x in target], "tick": tick})[1:]
     return b"".join((head, b',"neighbours":[', b",".join(neighbours), b"],", tail))
-
 
 
 # ----------------------------------------------------------------------------- the whole run

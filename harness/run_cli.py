@@ -25,9 +25,16 @@ from harness.scenario import Scenario, resolve
 EXIT_CONFIG = 2
 
 
-def run_command(scenario_arg: str, seed: int | None = None, out: Path | None = None, summary: Path | None = None,
-                realtime: bool = False, duration_s: float | None = None, group_size: int = 1,
-                quiet: bool = False) -> int:
+def run_command(
+    scenario_arg: str,
+    seed: int | None = None,
+    out: Path | None = None,
+    summary: Path | None = None,
+    realtime: bool = False,
+    duration_s: float | None = None,
+    group_size: int = 1,
+    quiet: bool = False,
+) -> int:
     try:
         scenario, text = resolve(scenario_arg)
         if duration_s is not None:
@@ -58,28 +65,41 @@ class RunOptions:
     """An actor file to run instead of the scenario's policy (see ``Plan.policy_source``)."""
 
 
-def run_scenario(scenario: Scenario, text: str, out: Path, options: RunOptions = RunOptions(),
-                 summary: Path | None = None) -> int:
+def run_scenario(
+    scenario: Scenario, text: str, out: Path, options: RunOptions = RunOptions(), summary: Path | None = None
+) -> int:
     """Run ``scenario`` (``text``: its file, attached to the recording ``out``) and report; the
     exit code of ``swarm run``. Ctrl-C and SIGTERM stop the run (the recording is finished)."""
     out.parent.mkdir(parents=True, exist_ok=True)
     stopping: list[int] = []
-    previous = {sig: signal.signal(sig, lambda signum, _: stopping.append(signum))
-                for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = {
+        sig: signal.signal(sig, lambda signum, _: stopping.append(signum)) for sig in (signal.SIGINT, signal.SIGTERM)
+    }
     try:
         with tempfile.TemporaryDirectory(prefix="swarm-") as tmp:
             scenario_file = Path(tmp) / "scenario.toml"
             scenario_file.write_text(text)
             try:
-                plan = make_plan(scenario, scenario_file, out, run_id=options.run_id or _run_id(scenario.name),
-                                 seed=options.seed, realtime=options.realtime, epoch_ns=time.time_ns(),
-                                 group_size=options.group_size, policy_source=options.policy_source)
+                plan = make_plan(
+                    scenario,
+                    scenario_file,
+                    out,
+                    run_id=options.run_id or _run_id(scenario.name),
+                    seed=options.seed,
+                    realtime=options.realtime,
+                    epoch_ns=time.time_ns(),
+                    group_size=options.group_size,
+                    policy_source=options.policy_source,
+                )
             except ConfigError as exc:
                 print(exc, file=sys.stderr)
                 return EXIT_CONFIG
             clock = "real time" if plan.realtime else "lockstep"
-            print(f"swarm run {scenario.name}: {len(scenario.vehicles)} vehicles, {clock}, seed {plan.seed} -> {out}",
-                  file=sys.stderr, flush=True)
+            print(
+                f"swarm run {scenario.name}: {len(scenario.vehicles)} vehicles, {clock}, seed {plan.seed} -> {out}",
+                file=sys.stderr,
+                flush=True,
+            )
             outcome = execute(plan, lambda: bool(stopping), progress=None if options.quiet else sys.stderr)
     finally:
         for sig, handler in previous.items():
@@ -95,11 +115,15 @@ def report(outcome: Outcome, summary_path: Path | None, logs: Path) -> None:
     if s is not None:
         verdict = "SUCCESS" if s["success"] else f"FAILED ({'; '.join(s['failed'])})"
         t = s["time_to_success_s"]
-        print(f"{verdict}: {s['scenario']} ended by {s['end']} after {s['simulated_s']:.1f} s "
-              f"simulated ({_num(s['real_time_factor'], '.1f')}x real time)")
-        print(f"  time to success {_num(t, '.1f')} s, arrival spread {_num(s['arrival_spread_s'], '.1f')} s, "
-              f"min separation {_num(s['min_separation_m'], '.2f')} m, collisions {s['collisions']}, "
-              f"max speed {s['max_speed_mps']:.2f} m/s, smoothness {_num(s['smoothness_mps'], '.3f')} m/s")
+        print(
+            f"{verdict}: {s['scenario']} ended by {s['end']} after {s['simulated_s']:.1f} s "
+            f"simulated ({_num(s['real_time_factor'], '.1f')}x real time)"
+        )
+        print(
+            f"  time to success {_num(t, '.1f')} s, arrival spread {_num(s['arrival_spread_s'], '.1f')} s, "
+            f"min separation {_num(s['min_separation_m'], '.2f')} m, collisions {s['collisions']}, "
+            f"max speed {s['max_speed_mps']:.2f} m/s, smoothness {_num(s['smoothness_mps'], '.3f')} m/s"
+        )
         if summary_path is not None:
             summary_path.write_text(json.dumps(s, indent=2) + "\n")
     print(f"  logs: {logs}", file=sys.stderr)

@@ -48,10 +48,18 @@ class RunFacts:
         return self.clock == "lockstep"
 
     def to_metadata(self) -> dict[str, str]:
-        return {"scenario": self.scenario, "seed": str(self.seed), "clock": self.clock,
-                "software_version": self.software_version, "period_s": repr(self.period_s),
-                "duration_s": repr(self.duration_s), "group_size": str(self.group_size),
-                "vehicles": str(self.vehicles), "policy": self.policy, "run_id": self.run_id}
+        return {
+            "scenario": self.scenario,
+            "seed": str(self.seed),
+            "clock": self.clock,
+            "software_version": self.software_version,
+            "period_s": repr(self.period_s),
+            "duration_s": repr(self.duration_s),
+            "group_size": str(self.group_size),
+            "vehicles": str(self.vehicles),
+            "policy": self.policy,
+            "run_id": self.run_id,
+        }
 
     @classmethod
     def from_metadata(cls, values: dict[str, str]) -> RunFacts:
@@ -60,10 +68,18 @@ class RunFacts:
             clock = values["clock"]
             if clock not in ("lockstep", "realtime"):
                 raise ValueError(f"clock must be lockstep or realtime, got {clock!r}")
-            return cls(scenario=values["scenario"], seed=int(values["seed"]), clock=clock,  # type: ignore[arg-type]
-                       software_version=values["software_version"], period_s=float(values["period_s"]),
-                       duration_s=float(values["duration_s"]), group_size=int(values["group_size"]),
-                       vehicles=int(values["vehicles"]), policy=values["policy"], run_id=values["run_id"])
+            return cls(
+                scenario=values["scenario"],
+                seed=int(values["seed"]),
+                clock=clock,  # type: ignore[arg-type]
+                software_version=values["software_version"],
+                period_s=float(values["period_s"]),
+                duration_s=float(values["duration_s"]),
+                group_size=int(values["group_size"]),
+                vehicles=int(values["vehicles"]),
+                policy=values["policy"],
+                run_id=values["run_id"],
+            )
         except KeyError as exc:
             raise RunFactsError(f"the run record has no {exc.args[0]!r}") from None
         except ValueError as exc:

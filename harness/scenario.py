@@ -183,8 +183,16 @@ class _Checker:
             if key not in allowed:
                 self.fail(_join(path, key), f"unknown field (known: {', '.join(sorted(allowed))})")
 
-    def number(self, table: dict, path: str, key: str, default: float | None = None, lo: float = -math.inf,
-               hi: float = math.inf, positive: bool = False) -> float:
+    def number(
+        self,
+        table: dict,
+        path: str,
+        key: str,
+        default: float | None = None,
+        lo: float = -math.inf,
+        hi: float = math.inf,
+        positive: bool = False,
+    ) -> float:
         where = _join(path, key)
         value = table.get(key, default)
         if value is None:
@@ -225,8 +233,11 @@ class _Checker:
         return value
 
     def point(self, value: Any, where: str, env: Environment | None) -> Point:
-        ok = isinstance(value, list) and len(value) == 2 and all(
-            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+        ok = (
+            isinstance(value, list)
+            and len(value) == 2
+            and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+        )
         if not ok:
             self.fail(where, f"must be [north, east] in metres, got {value!r}")
             return (0.0, 0.0)
@@ -248,8 +259,23 @@ class _Checker:
 
     # sections -------------------------------------------------------------------
     def scenario(self, data: dict, source: str) -> Scenario | None:
-        self.known(data, "", {"name", "description", "seed", "duration_s", "clock", "environment", "vehicles",
-                              "fleet", "agents", "timeline", "success"})
+        self.known(
+            data,
+            "",
+            {
+                "name",
+                "description",
+                "seed",
+                "duration_s",
+                "clock",
+                "environment",
+                "vehicles",
+                "fleet",
+                "agents",
+                "timeline",
+                "success",
+            },
+        )
         env = self.environment(self.table(data, "environment"))
         vehicles = self.vehicles(data, env)
         agents = self.agents(self.table(data, "agents"))
@@ -263,14 +289,21 @@ class _Checker:
             seed=self.integer(data, "", "seed", 0, 0, 2**32 - 1),
             duration_s=self.number(data, "", "duration_s", positive=True),
             clock=self.choice(data, "", "clock", "lockstep", CLOCKS),
-            environment=env, vehicles=tuple(vehicles), agents=agents, timeline=tuple(timeline),
-            goal_radius_m=goal, source=source,
+            environment=env,
+            vehicles=tuple(vehicles),
+            agents=agents,
+            timeline=tuple(timeline),
+            goal_radius_m=goal,
+            source=source,
         )
         return scenario
 
     def environment(self, t: dict) -> Environment:
-        self.known(t, "environment", {"size_m", "origin", "altitude_m", "wind_mps", "gust_std_mps",
-                                      "position_noise_m", "velocity_noise_mps"})
+        self.known(
+            t,
+            "environment",
+            {"size_m", "origin", "altitude_m", "wind_mps", "gust_std_mps", "position_noise_m", "velocity_noise_mps"},
+        )
         size = t.get("size_m")
         if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int | float) and v > 0 for v in size)):
             self.fail("environment.size_m", f"must be [north, east] extents > 0 in metres, got {size!r}")
@@ -286,10 +319,17 @@ class _Checker:
         if not (isinstance(wind, list) and len(wind) == 3 and all(isinstance(v, int | float) for v in wind)):
             self.fail("environment.wind_mps", f"must be [north, east, down] in m/s, got {wind!r}")
             wind = [0.0, 0.0, 0.0]
-        noise = {key: self.number(t, "environment", key, 0.0, lo=0.0, hi=20.0)
-                 for key in ("gust_std_mps", "position_noise_m", "velocity_noise_mps")}
-        return Environment(size_m=(float(size[0]), float(size[1])), origin=home, altitude_m=altitude,
-                           wind_ned=(float(wind[0]), float(wind[1]), float(wind[2])), **noise)
+        noise = {
+            key: self.number(t, "environment", key, 0.0, lo=0.0, hi=20.0)
+            for key in ("gust_std_mps", "position_noise_m", "velocity_noise_mps")
+        }
+        return Environment(
+            size_m=(float(size[0]), float(size[1])),
+            origin=home,
+            altitude_m=altitude,
+            wind_ned=(float(wind[0]), float(wind[1]), float(wind[2])),
+            **noise,
+        )
 
     def vehicles(self, data: dict, env: Environment) -> list[VehicleSpec]:
         listed, fleet = data.get("vehicles"), data.get("fleet")
@@ -311,13 +351,15 @@ class _Checker:
         for i, v in enumerate(listed):
             path = f"vehicles[{i}]"
             self.known(v, path, {"start", "target", "payload_kg", "persona"})
-            specs.append(VehicleSpec(
-                index=i,
-                start=self.point(v.get("start"), f"{path}.start", env),
-                target=self.point(v.get("target"), f"{path}.target", env),
-                payload_kg=self.number(v, path, "payload_kg", 0.0, lo=0.0, hi=20.0),
-                persona=self.choice(v, path, "persona", "px4", tuple(PERSONAS)),
-            ))
+            specs.append(
+                VehicleSpec(
+                    index=i,
+                    start=self.point(v.get("start"), f"{path}.start", env),
+                    target=self.point(v.get("target"), f"{path}.target", env),
+                    payload_kg=self.number(v, path, "payload_kg", 0.0, lo=0.0, hi=20.0),
+                    persona=self.choice(v, path, "persona", "px4", tuple(PERSONAS)),
+                )
+            )
         return specs
 
     def fleet(self, fleet: Any, env: Environment) -> list[VehicleSpec]:
@@ -334,7 +376,7 @@ class _Checker:
 
     def layout(self, spec: Any, path: str, count: int, env: Environment) -> list[Point]:
         if not isinstance(spec, dict):
-            self.fail(path, "must be a table: { layout = \"grid\" | \"line\" | \"circle\", center = [n, e], ... }")
+            self.fail(path, 'must be a table: { layout = "grid" | "line" | "circle", center = [n, e], ... }')
             return [(0.0, 0.0)] * count
         self.known(spec, path, {"layout", "center", "spacing_m", "radius_m", "heading_deg"})
         kind = self.choice(spec, path, "layout", None, LAYOUTS)
@@ -360,12 +402,14 @@ class _Checker:
         policy = self.text(t, "agents", "policy", policies.DEFAULT)
         if policy.startswith(policies.PREFIX):
             if policies.path(policy) is None:
-                self.fail("agents.policy", f"no bundled policy {policy!r}; bundled: "
-                          + (", ".join(f"bundled:{b}" for b in policies.names()) or "none"))
+                self.fail(
+                    "agents.policy",
+                    f"no bundled policy {policy!r}; bundled: "
+                    + (", ".join(f"bundled:{b}" for b in policies.names()) or "none"),
+                )
         elif policy.startswith(policies.BUILTIN_PREFIX):
             if policy not in policies.BUILTINS:
-                self.fail("agents.policy", f"unknown built-in {policy!r}; built-ins: "
-                          + ", ".join(policies.BUILTINS))
+                self.fail("agents.policy", f"unknown built-in {policy!r}; built-ins: " + ", ".join(policies.BUILTINS))
         else:
             resolved = Path(policy) if self.base_dir is None else self.base_dir / policy
             if not resolved.is_file():
@@ -415,16 +459,17 @@ def formation(kind: str, count: int, center: Point, spacing: float, radius: floa
     """
     if kind == "circle":
         angles = [2 * portable.PI * i / count for i in range(count)]
-        return [(center[0] + radius * portable.cos(a), center[1] + radius * portable.sin(a))
-                for a in angles]
+        return [(center[0] + radius * portable.cos(a), center[1] + radius * portable.sin(a)) for a in angles]
     if kind == "line":
         offsets = [(i - (count - 1) / 2) * spacing for i in range(count)]
         c, s = portable.cos(heading), portable.sin(heading)
         return [(center[0] + o * c, center[1] + o * s) for o in offsets]
     cols = math.ceil(math.sqrt(count))
     rows = math.ceil(count / cols)
-    return [(center[0] + (i // cols - (rows - 1) / 2) * spacing, center[1] + (i % cols - (cols - 1) / 2) * spacing)
-            for i in range(count)]
+    return [
+        (center[0] + (i // cols - (rows - 1) / 2) * spacing, center[1] + (i % cols - (cols - 1) / 2) * spacing)
+        for i in range(count)
+    ]
 
 
 def _join(path: str, key: str) -> str:

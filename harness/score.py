@@ -49,8 +49,17 @@ class Score:
     _last_position: np.ndarray | None = None
     _last_command: np.ndarray | None = None
 
-    def update(self, t_ns: int, position: np.ndarray, velocity: np.ndarray, airborne: np.ndarray,
-               flying: np.ndarray, command: np.ndarray, target: np.ndarray, final_targets: bool) -> np.ndarray:
+    def update(
+        self,
+        t_ns: int,
+        position: np.ndarray,
+        velocity: np.ndarray,
+        airborne: np.ndarray,
+        flying: np.ndarray,
+        command: np.ndarray,
+        target: np.ndarray,
+        final_targets: bool,
+    ) -> np.ndarray:
         """One tick: ``goal`` then ``motion``. Shapes: position, velocity (N, 3); airborne,
         flying (N,) bool; command, target (N, 2). ``final_targets``: no timeline event is
         pending. Returns the (N,) horizontal distances to target, m."""
@@ -58,14 +67,16 @@ class Score:
         self.motion(position, velocity, airborne, flying, command)
         return distance
 
-    def motion(self, position: np.ndarray, velocity: np.ndarray, airborne: np.ndarray, flying: np.ndarray,
-               command: np.ndarray) -> None:
+    def motion(
+        self, position: np.ndarray, velocity: np.ndarray, airborne: np.ndarray, flying: np.ndarray, command: np.ndarray
+    ) -> None:
         """Separation, collisions, speeds, paths and smoothness of one tick (after its ``goal``)."""
         self._separation(position, airborne)
         self._motion(position, velocity, command, flying)
 
-    def goal(self, t_ns: int, position: np.ndarray, flying: np.ndarray, target: np.ndarray,
-             final_targets: bool) -> np.ndarray:
+    def goal(
+        self, t_ns: int, position: np.ndarray, flying: np.ndarray, target: np.ndarray, final_targets: bool
+    ) -> np.ndarray:
         """The mission start, arrivals and success of one tick; the (N,) distances to target, m."""
         n = len(position)
         if not self._vehicles:
@@ -140,11 +151,18 @@ class Score:
             "collisions": self.collisions,
             "max_speed_mps": max((v.max_speed for v in self._vehicles), default=0.0),
             "smoothness_mps": sum(v.smooth_sum for v in self._vehicles) / smooth_n if smooth_n else None,
-            "vehicles": [{
-                "id": i, "arrival_s": v.arrival_s, "final_distance_m": v.final_distance_m,
-                "max_speed_mps": v.max_speed, "min_separation_m": _finite(v.min_separation_m),
-                "path_m": v.path_m, "smoothness_mps": v.smooth_sum / v.smooth_count if v.smooth_count else None,
-            } for i, v in enumerate(self._vehicles)],
+            "vehicles": [
+                {
+                    "id": i,
+                    "arrival_s": v.arrival_s,
+                    "final_distance_m": v.final_distance_m,
+                    "max_speed_mps": v.max_speed,
+                    "min_separation_m": _finite(v.min_separation_m),
+                    "path_m": v.path_m,
+                    "smoothness_mps": v.smooth_sum / v.smooth_count if v.smooth_count else None,
+                }
+                for i, v in enumerate(self._vehicles)
+            ],
         }
 
 

@@ -63,7 +63,7 @@ def group_members(pgids: Iterable[int]) -> list[int]:
             stat = Path(entry.path, "stat").read_text()
         except OSError:
             continue  # gone since the scan began
-        state, _ppid, group = stat[stat.rindex(")") + 2:].split()[:3]
+        state, _ppid, group = stat[stat.rindex(")") + 2 :].split()[:3]
         if int(group) in wanted and state != "Z":
             members.append(int(entry.name))
     return members
@@ -100,8 +100,7 @@ def _signal_group(proc: subprocess.Popen, sig: signal.Signals) -> None:
         proc.send_signal(sig)
 
 
-def stop_all(procs: list[subprocess.Popen], escalation: Escalation = ESCALATION,
-             reap_s: float = REAP_S) -> list[int]:
+def stop_all(procs: list[subprocess.Popen], escalation: Escalation = ESCALATION, reap_s: float = REAP_S) -> list[int]:
     """Stop every process (started with ``start_new_session=True``) and its group, concurrently:
     each signal goes to all that still run, then they get its grace period together. Then every
     group gets a SIGKILL for what its leader left behind, and ``stop_all`` returns only when all
@@ -168,8 +167,9 @@ class Supervisor:
         escalation: signals and grace periods of the shutdown.
     """
 
-    def __init__(self, on_event: Callable[[ProcessEvent], None] | None = None,
-                 escalation: Escalation = ESCALATION) -> None:
+    def __init__(
+        self, on_event: Callable[[ProcessEvent], None] | None = None, escalation: Escalation = ESCALATION
+    ) -> None:
         self._on_event = on_event
         self._escalation = escalation
         self._children: list[_Child] = []
@@ -195,8 +195,9 @@ class Supervisor:
         log = open(spec.log_path, "ab") if spec.log_path else None  # noqa: SIM115 - closed at shutdown
         sink = log if log is not None else subprocess.DEVNULL
         try:
-            proc = subprocess.Popen(spec.argv, stdin=subprocess.DEVNULL, stdout=sink, stderr=sink,
-                                    start_new_session=True)
+            proc = subprocess.Popen(
+                spec.argv, stdin=subprocess.DEVNULL, stdout=sink, stderr=sink, start_new_session=True
+            )
         except OSError as exc:
             if log:
                 log.close()
@@ -241,4 +242,3 @@ class Supervisor:
             if c.log is not None and not c.log.closed:
                 c.log.close()
         return events
-

@@ -6,8 +6,11 @@ import pytest
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
-    parser.addoption("--update-refs", action="store_true",
-                     help="regenerate the golden recordings in recordings/ from their scenario files, then check them")
+    parser.addoption(
+        "--update-refs",
+        action="store_true",
+        help="regenerate the golden recordings in recordings/ from their scenario files, then check them",
+    )
 
 
 @pytest.fixture

@@ -26,7 +26,7 @@ def _imports(path: Path) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:
-                base = ".".join(package.split(".")[:len(package.split(".")) - node.level + 1] + [base]).strip(".")
+                base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1] + [base]).strip(".")
             found |= {base} | {f"{base}.{a.name}" for a in node.names}
     return {m for m in found if m.split(".")[0] in LAYERS and m in MODULES}
 

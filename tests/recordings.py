@@ -25,12 +25,27 @@ def position(t_ms: int, x: float) -> mavlink.MAVLink_message:
     return mavlink.MAVLink_local_position_ned_message(t_ms, x, 0.0, -3.0, 1.0, 0.0, 0.0)
 
 
-def write_swarm_file(path: Path, ticks: int = 20, x0: float = 0.0, clock: str = "lockstep",
-                     extra: Callable[[McapWriter], None] | None = None) -> None:
+def write_swarm_file(
+    path: Path,
+    ticks: int = 20,
+    x0: float = 0.0,
+    clock: str = "lockstep",
+    extra: Callable[[McapWriter], None] | None = None,
+) -> None:
     """A small recording shaped like ``swarm run``'s: truth and raw MAVLink of one vehicle, the clock."""
     with McapWriter(path) as rec:
-        facts = RunFacts(scenario="t", seed=1, clock=clock, software_version="test", period_s=0.1,  # type: ignore[arg-type]
-                         duration_s=2.0, group_size=1, vehicles=1, policy="builtin:pace", run_id="t")
+        facts = RunFacts(
+            scenario="t",
+            seed=1,
+            clock=clock,
+            software_version="test",
+            period_s=0.1,  # type: ignore[arg-type]
+            duration_s=2.0,
+            group_size=1,
+            vehicles=1,
+            policy="builtin:pace",
+            run_id="t",
+        )
         rec.metadata(METADATA_NAME, facts.to_metadata())
         rec.attach("scenario.toml", "application/toml", b'name = "t"\n')
         for rel in ("clock", "vehicle/0/truth"):
@@ -40,17 +55,30 @@ def write_swarm_file(path: Path, ticks: int = 20, x0: float = 0.0, clock: str = 
             t = k * 100_000_000
             x = x0 + 0.5 * k
             rec.write_json(f"{PREFIX}/clock", t, {"t_ns": t, "tick": k})
-            rec.write_json(f"{PREFIX}/vehicle/0/truth", t, {
-                "t_ns": t, "position": [x, 0.0, -3.0], "velocity": [1.0, 0.0, 0.0], "attitude": [0.0, 0.0, 0.0],
-                "armed": True, "mode": "OFFBOARD", "on_ground": False, "payload_kg": 0.0,
-                "refused_datagrams": 0, "refused_frames": 0})
+            rec.write_json(
+                f"{PREFIX}/vehicle/0/truth",
+                t,
+                {
+                    "t_ns": t,
+                    "position": [x, 0.0, -3.0],
+                    "velocity": [1.0, 0.0, 0.0],
+                    "attitude": [0.0, 0.0, 0.0],
+                    "armed": True,
+                    "mode": "OFFBOARD",
+                    "on_ground": False,
+                    "payload_kg": 0.0,
+                    "refused_datagrams": 0,
+                    "refused_frames": 0,
+                },
+            )
             rec.write(f"{PREFIX}/vehicle/0/mavlink/out", t, frames(position(k * 100, x)))
         if extra is not None:
             extra(rec)
 
 
-def copy_changed(source: Path, target: Path, change: Callable[[str, int, bytes], bytes],
-                 attachments: dict[str, bytes] | None = None) -> None:
+def copy_changed(
+    source: Path, target: Path, change: Callable[[str, int, bytes], bytes], attachments: dict[str, bytes] | None = None
+) -> None:
     """Copy a recording, passing every message's payload through ``change(topic, time, data)``
     and replacing the named ``attachments``' contents."""
     replaced = attachments or {}
@@ -70,10 +98,12 @@ def json_bytes(obj: object) -> bytes:
     return canonical_json(obj)
 
 
-def copy_with_one_change(source: Path, target: Path, topic_suffix: str, t_ns: int,
-                         edit: Callable[[dict], None]) -> None:
+def copy_with_one_change(
+    source: Path, target: Path, topic_suffix: str, t_ns: int, edit: Callable[[dict], None]
+) -> None:
     """Copy a recording with the JSON message on the topic ending in ``topic_suffix`` at
     ``t_ns`` changed in place by ``edit``."""
+
     def change(topic: str, t: int, data: bytes) -> bytes:
         if not (topic.endswith(topic_suffix) and t == t_ns):
             return data

@@ -82,10 +82,21 @@ class SimVehicle:
     def set_mode(self, main: int, sub: int = 0) -> int:
         return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
 
-    def velocity(self, vn: float, ve: float, vd: float, frame: int = M.MAV_FRAME_LOCAL_NED, mask: int = 3527,
-                 yaw: float = 0.0, yaw_rate: float = 0.0) -> None:
-        self.deliver(self.client.set_position_target_local_ned_encode(
-            0, 1, 1, frame, mask, 0.0, 0.0, 0.0, vn, ve, vd, 0.0, 0.0, 0.0, yaw, yaw_rate))
+    def velocity(
+        self,
+        vn: float,
+        ve: float,
+        vd: float,
+        frame: int = M.MAV_FRAME_LOCAL_NED,
+        mask: int = 3527,
+        yaw: float = 0.0,
+        yaw_rate: float = 0.0,
+    ) -> None:
+        self.deliver(
+            self.client.set_position_target_local_ned_encode(
+                0, 1, 1, frame, mask, 0.0, 0.0, 0.0, vn, ve, vd, 0.0, 0.0, 0.0, yaw, yaw_rate
+            )
+        )
 
     def stream(self, seconds: float, vn: float, ve: float = 0.0, vd: float = 0.0, **kwargs: float) -> None:
         """Send a velocity setpoint every 50 ms (MAVSDK's 20 Hz) for ``seconds``."""

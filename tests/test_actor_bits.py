@@ -63,8 +63,9 @@ def test_random_networks_equal_the_scalar_reference(rows):
 def test_the_bundled_policy_equals_the_scalar_reference():
     actor = ActorPolicy(path("bundled:navigation"), 4.0)
     rng = np.random.default_rng(11)
-    x = np.concatenate([rng.uniform(-1, 1, size=(37, actor.weights[0].shape[0])),
-                        np.zeros((1, actor.weights[0].shape[0]))])
+    x = np.concatenate(
+        [rng.uniform(-1, 1, size=(37, actor.weights[0].shape[0])), np.zeros((1, actor.weights[0].shape[0]))]
+    )
     _check(x, actor.weights, actor.biases)
     assert np.array_equal(actor.forward(x), mlp.forward(x, actor.weights, actor.biases))
 
@@ -74,7 +75,7 @@ def test_a_row_has_the_same_bits_alone_or_in_any_batch():
     x = np.random.default_rng(1).normal(size=(13, 19))
     batch = mlp.forward(x, weights, biases)
     for i in range(13):
-        assert np.array_equal(mlp.forward(x[i:i + 1], weights, biases), batch[i:i + 1])
+        assert np.array_equal(mlp.forward(x[i : i + 1], weights, biases), batch[i : i + 1])
     assert np.array_equal(mlp.forward(x[5:12], weights, biases), batch[5:12])
 
 

@@ -25,9 +25,17 @@ PERIOD_NS = 100_000_000
 def _observe(others, k=2, range_m=10.0, valid=None):
     others = np.asarray(others, dtype=float)[None]
     m = others.shape[1]
-    return observe(np.zeros((1, 2)), np.array([[1.0, 0.0]]), np.array([[10.0, 0.0]]), others,
-                   np.zeros((1, m, 2)), np.arange(m, dtype=float)[None] + 1,
-                   np.ones((1, m), bool) if valid is None else np.asarray(valid)[None], k, range_m)
+    return observe(
+        np.zeros((1, 2)),
+        np.array([[1.0, 0.0]]),
+        np.array([[10.0, 0.0]]),
+        others,
+        np.zeros((1, m, 2)),
+        np.arange(m, dtype=float)[None] + 1,
+        np.ones((1, m), bool) if valid is None else np.asarray(valid)[None],
+        k,
+        range_m,
+    )
 
 
 def test_observation_keeps_the_k_nearest_in_range_nearest_first():
@@ -51,8 +59,17 @@ def test_observation_pads_with_zeros_out_of_range_and_invalid():
 def test_pace_slows_the_nearer_agent_so_both_arrive_together():
     policy = PacePolicy(max_speed=4.0)
     far = _observe([[0.0, 5.0]])  # a neighbour with 1 m to go: this agent is the slowest (10 m)
-    near = observe(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[10.0, 0.0]]), np.array([[[0.0, 5.0]]]),
-                   np.zeros((1, 1, 2)), np.array([[40.0]]), np.ones((1, 1), bool), 2, 50.0)
+    near = observe(
+        np.zeros((1, 2)),
+        np.zeros((1, 2)),
+        np.array([[10.0, 0.0]]),
+        np.array([[[0.0, 5.0]]]),
+        np.zeros((1, 1, 2)),
+        np.array([[40.0]]),
+        np.ones((1, 1), bool),
+        2,
+        50.0,
+    )
     v_far, v_near = policy.act(far)[0], policy.act(near)[0]
     assert v_far == pytest.approx([4.0, 0.0])
     assert v_near == pytest.approx([1.0, 0.0])  # 10 m while the neighbour has 40 m: a quarter of the speed
@@ -60,11 +77,29 @@ def test_pace_slows_the_nearer_agent_so_both_arrive_together():
 
 def test_pace_settles_near_the_target_and_keeps_apart():
     policy = PacePolicy(max_speed=4.0)
-    close = observe(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[1.0, 0.0]]), np.zeros((1, 0, 2)),
-                    np.zeros((1, 0, 2)), np.zeros((1, 0)), np.zeros((1, 0), bool), 2, 50.0)
+    close = observe(
+        np.zeros((1, 2)),
+        np.zeros((1, 2)),
+        np.array([[1.0, 0.0]]),
+        np.zeros((1, 0, 2)),
+        np.zeros((1, 0, 2)),
+        np.zeros((1, 0)),
+        np.zeros((1, 0), bool),
+        2,
+        50.0,
+    )
     assert policy.act(close)[0] == pytest.approx([0.5, 0.0])
-    crowded = observe(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[0.0, 0.0]]), np.array([[[1.0, 0.0]]]),
-                      np.zeros((1, 1, 2)), np.zeros((1, 1)), np.ones((1, 1), bool), 2, 50.0)
+    crowded = observe(
+        np.zeros((1, 2)),
+        np.zeros((1, 2)),
+        np.array([[0.0, 0.0]]),
+        np.array([[[1.0, 0.0]]]),
+        np.zeros((1, 1, 2)),
+        np.zeros((1, 1)),
+        np.ones((1, 1), bool),
+        2,
+        50.0,
+    )
     push = policy.act(crowded)[0]
     assert push[0] < 0 and abs(push[1]) < 1e-12
     assert np.hypot(*policy.act(_observe([[0.0, 0.5]]))[0]) <= 4.0 + 1e-12
@@ -83,12 +118,21 @@ class LockstepPair:
         vehicle_port, agent_port = free_ports(2, socket.SOCK_DGRAM)
         home = Home()
         shared = SharedModel(VehicleParams(), 1)
-        self.vehicle = Vehicle(VehicleConfig(persona=persona, bind_host="127.0.0.1", bind_port=vehicle_port,
-                                             target_port=agent_port, datagram_bytes=MAX_PAYLOAD, update_hz=10.0,
-                                             home=home, payload_kg=payload_kg), model=shared.slot(0))
+        self.vehicle = Vehicle(
+            VehicleConfig(
+                persona=persona,
+                bind_host="127.0.0.1",
+                bind_port=vehicle_port,
+                target_port=agent_port,
+                datagram_bytes=MAX_PAYLOAD,
+                update_hz=10.0,
+                home=home,
+                payload_kg=payload_kg,
+            ),
+            model=shared.slot(0),
+        )
         self.rounds = LockstepRounds(shared, [self.vehicle], PERIOD_NS)
-        self.link = MavlinkLink(1, 191, ("127.0.0.1", agent_port), ("127.0.0.1", vehicle_port),
-                                pack_bytes=MAX_PAYLOAD)
+        self.link = MavlinkLink(1, 191, ("127.0.0.1", agent_port), ("127.0.0.1", vehicle_port), pack_bytes=MAX_PAYLOAD)
         self.companion = Companion(self.link.mav, 1, home, altitude_m, PERIOD_NS / 1e9)
         self.rounds.start()
         self.vehicle.link.flush(always=True)

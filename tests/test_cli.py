@@ -11,8 +11,7 @@ from contracts import __version__
 
 
 def swarm(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "harness.cli", *args], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run([sys.executable, "-m", "harness.cli", *args], capture_output=True, text=True, timeout=timeout)
 
 
 def test_version() -> None:
@@ -21,8 +20,13 @@ def test_version() -> None:
 
 
 def test_the_readme_main_command_runs_the_demo_scenario_to_success(tmp_path) -> None:
-    out = subprocess.run([sys.executable, "-m", "harness.cli", "run", "--quiet"], capture_output=True, text=True,
-                         timeout=240, cwd=tmp_path)  # as `swarm run`, in a fresh directory
+    out = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "run", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=tmp_path,
+    )  # as `swarm run`, in a fresh directory
     assert out.returncode == 0, out.stdout + out.stderr
     assert out.stdout.startswith("SUCCESS: high_speed")
     assert (tmp_path / "runs" / "high_speed.mcap").stat().st_size > 10_000
@@ -30,8 +34,9 @@ def test_the_readme_main_command_runs_the_demo_scenario_to_success(tmp_path) -> 
 
 def test_run_rejects_bad_options_before_starting(tmp_path) -> None:
     for bad in (["--duration", "-1"], ["--group", "0"], ["--realtime", "--group", "2"], ["no_such_scenario"]):
-        out = subprocess.run([sys.executable, "-m", "harness.cli", "run", *bad], capture_output=True, text=True,
-                             timeout=60, cwd=tmp_path)
+        out = subprocess.run(
+            [sys.executable, "-m", "harness.cli", "run", *bad], capture_output=True, text=True, timeout=60, cwd=tmp_path
+        )
         assert out.returncode == 2, (bad, out.stderr)
         assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir()), bad
 

@@ -17,27 +17,64 @@ from harness.recorder import RecorderConfig
 from vehicles.config import VehicleOptions, VehicleProcessConfig
 from vehicles.geo import Home
 
-VEHICLE = VehicleOptions(id=7, persona="ardupilot", bind=("0.0.0.0", 15001), target=("10.0.0.2", 15002),
-                         home=Home(-35.363261, 149.165230, 584.0), payload_kg=0.25, update_hz=20.0,
-                         wind_ned=(-1.5, 2.0, 0.125), gust_mps=0.5, position_noise_m=0.1, velocity_noise_mps=0.05,
-                         seed=-3, offset_ne=(-12.5, 40.0))
-AGENT = AgentConfig(id=4, bus="tcp/127.0.0.1:7999", run="r9", bind=("127.0.0.1", 16000),
-                    vehicle=("127.0.0.1", 16001), origin=Home(-35.36, 149.17, 600.5), altitude_m=-2.0,
-                    policy="builtin:pace", max_speed=12.0, observation_range_m=75.0, neighbours=0,
-                    decision_hz=20.0, realtime=True, epoch_ns=1_700_000_000_123_456_789)
+VEHICLE = VehicleOptions(
+    id=7,
+    persona="ardupilot",
+    bind=("0.0.0.0", 15001),
+    target=("10.0.0.2", 15002),
+    home=Home(-35.363261, 149.165230, 584.0),
+    payload_kg=0.25,
+    update_hz=20.0,
+    wind_ned=(-1.5, 2.0, 0.125),
+    gust_mps=0.5,
+    position_noise_m=0.1,
+    velocity_noise_mps=0.05,
+    seed=-3,
+    offset_ne=(-12.5, 40.0),
+)
+AGENT = AgentConfig(
+    id=4,
+    bus="tcp/127.0.0.1:7999",
+    run="r9",
+    bind=("127.0.0.1", 16000),
+    vehicle=("127.0.0.1", 16001),
+    origin=Home(-35.36, 149.17, 600.5),
+    altitude_m=-2.0,
+    policy="builtin:pace",
+    max_speed=12.0,
+    observation_range_m=75.0,
+    neighbours=0,
+    decision_hz=20.0,
+    realtime=True,
+    epoch_ns=1_700_000_000_123_456_789,
+)
 
 
 def _samples(tmp: Path) -> list[ArgvConfig]:
     group = tmp / "group.json"
     return [
         VEHICLE,
-        VehicleProcessConfig(vehicle=VEHICLE, duration_s=12.5, bus="tcp/127.0.0.1:7001", run="r2", lockstep_s=0.05,
-                             epoch_ns=42, exit_with_parent=True, group=group),
+        VehicleProcessConfig(
+            vehicle=VEHICLE,
+            duration_s=12.5,
+            bus="tcp/127.0.0.1:7001",
+            run="r2",
+            lockstep_s=0.05,
+            epoch_ns=42,
+            exit_with_parent=True,
+            group=group,
+        ),
         AGENT,
         AgentProcessConfig(agent=dataclasses.replace(AGENT, realtime=False), exit_with_parent=True, group=group),
-        RecorderConfig(bus="tcp/127.0.0.1:7002", run="r3", out=tmp / "out.mcap", goal_radius_m=3.5,
-                       metadata={"run": {"seed": "7", "scenario": "demo"}}, attach=("a.toml=/x/a.toml", "p=/y=z"),
-                       exit_with_parent=True),
+        RecorderConfig(
+            bus="tcp/127.0.0.1:7002",
+            run="r3",
+            out=tmp / "out.mcap",
+            goal_radius_m=3.5,
+            metadata={"run": {"seed": "7", "scenario": "demo"}},
+            attach=("a.toml=/x/a.toml", "p=/y=z"),
+            exit_with_parent=True,
+        ),
     ]
 
 
@@ -61,8 +98,12 @@ def test_the_samples_set_every_field_away_from_its_default(tmp_path):
 
 
 def test_defaults_write_a_command_line_that_reads_back_to_them():
-    for config in (VehicleOptions(), VehicleProcessConfig(), AgentConfig(bus="tcp/127.0.0.1:1"),
-                   RecorderConfig(bus="b", run="r", out=Path("o.mcap"))):
+    for config in (
+        VehicleOptions(),
+        VehicleProcessConfig(),
+        AgentConfig(bus="tcp/127.0.0.1:1"),
+        RecorderConfig(bus="b", run="r", out=Path("o.mcap")),
+    ):
         assert type(config).from_args(config.to_argv()) == config
 
 
@@ -82,17 +123,20 @@ def test_group_files_hold_each_members_command_line(tmp_path):
         read_group(tmp_path / "bad.json", VehicleOptions)
 
 
-@pytest.mark.parametrize("config, argv, message", [
-    (VehicleOptions, ["--persona=inav"], "persona"),
-    (VehicleOptions, ["--gust=-1"], "--gust"),
-    (VehicleProcessConfig, ["--lockstep=0.1"], "--lockstep needs --bus"),
-    (VehicleProcessConfig, ["--bus=b", "--group=g.json"], "--group needs --lockstep"),
-    (AgentConfig, ["--id=3"], "--bus"),
-    (AgentConfig, ["--bus=b", "--max-speed=0"], "max_speed"),
-    (AgentProcessConfig, ["--bus=b", "--realtime", "--group=g.json"], "--group is for lockstep"),
-    (RecorderConfig, ["--bus=b", "--run=r", "--out=o", "--attach=nameonly"], "NAME=PATH"),
-    (RecorderConfig, ["--bus=b", "--run=r", "--out=o", '--metadata={"run": {"seed": 7}}'], "string"),
-])
+@pytest.mark.parametrize(
+    "config, argv, message",
+    [
+        (VehicleOptions, ["--persona=inav"], "persona"),
+        (VehicleOptions, ["--gust=-1"], "--gust"),
+        (VehicleProcessConfig, ["--lockstep=0.1"], "--lockstep needs --bus"),
+        (VehicleProcessConfig, ["--bus=b", "--group=g.json"], "--group needs --lockstep"),
+        (AgentConfig, ["--id=3"], "--bus"),
+        (AgentConfig, ["--bus=b", "--max-speed=0"], "max_speed"),
+        (AgentProcessConfig, ["--bus=b", "--realtime", "--group=g.json"], "--group is for lockstep"),
+        (RecorderConfig, ["--bus=b", "--run=r", "--out=o", "--attach=nameonly"], "NAME=PATH"),
+        (RecorderConfig, ["--bus=b", "--run=r", "--out=o", '--metadata={"run": {"seed": 7}}'], "string"),
+    ],
+)
 def test_a_bad_value_is_refused_naming_what_is_wrong(config, argv, message):
     with pytest.raises(ConfigError, match=message):
         config.from_args(argv)
@@ -124,16 +168,27 @@ def test_the_launchers_argv_is_what_the_processes_parse(tmp_path):
 
 
 def test_a_process_refuses_a_bad_command_line_with_exit_code_2():
-    out = subprocess.run([sys.executable, "-m", "vehicles", "--persona", "inav"], capture_output=True, text=True,
-                         timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "vehicles", "--persona", "inav"], capture_output=True, text=True, timeout=60
+    )
     assert out.returncode == 2 and "persona" in out.stderr
 
 
 def test_run_facts_round_trip_through_the_metadata_record_and_name_a_bad_one():
     from harness.run_facts import RunFacts, RunFactsError
 
-    facts = RunFacts(scenario="crossing3", seed=-4, clock="realtime", software_version="0.1.0", period_s=0.1,
-                     duration_s=12.5, group_size=25, vehicles=50, policy="bundled:navigation", run_id="r7")
+    facts = RunFacts(
+        scenario="crossing3",
+        seed=-4,
+        clock="realtime",
+        software_version="0.1.0",
+        period_s=0.1,
+        duration_s=12.5,
+        group_size=25,
+        vehicles=50,
+        policy="bundled:navigation",
+        run_id="r7",
+    )
     assert RunFacts.from_metadata(facts.to_metadata()) == facts and not facts.lockstep
     values = facts.to_metadata()
     with pytest.raises(RunFactsError, match="'seed'"):

@@ -34,6 +34,7 @@ def shift_x(dx: float):
         truth = json.loads(data)
         truth["position"][0] += dx
         return json_bytes(truth)
+
     return edit
 
 
@@ -77,8 +78,12 @@ def test_integers_strings_and_shapes_must_match_exactly(a, tmp_path):
 
     b = changed(a, tmp_path / "b.mcap", TRUTH, 0, edit)
     fields = {d.field: (d.a, d.b) for d in diff(a, b, Tolerance(abs_tol=10.0)).differences}
-    assert fields == {"mode": ("OFFBOARD", "HOLD"), "t_ns": (0, 1), "velocity.len": (3, 2),
-                      "velocity[2]": (0.0, "<missing>")}
+    assert fields == {
+        "mode": ("OFFBOARD", "HOLD"),
+        "t_ns": (0, 1),
+        "velocity.len": (3, 2),
+        "velocity[2]": (0.0, "<missing>"),
+    }
 
 
 def test_ignored_fields_and_topics_are_skipped(a, tmp_path):
@@ -117,6 +122,7 @@ def test_metadata_is_compared_and_run_to_run_facts_are_ignored(tmp_path):
         def extra(rec: McapWriter) -> None:
             rec.metadata("run_facts", {"host": host})
             rec.metadata("summary", {"wall_s": host, "success": "true", "seed": seed})
+
         return extra
 
     a, b, c = tmp_path / "a.mcap", tmp_path / "b.mcap", tmp_path / "c.mcap"
@@ -141,5 +147,4 @@ def test_the_full_diff_file_holds_every_difference(a, tmp_path, capsys):
 
 
 def test_flatten_names_nested_fields():
-    assert flatten({"a": [1, {"b": 2.0}], "c": {"d": "x"}}) == {
-        "a.len": 2, "a[0]": 1, "a[1].b": 2.0, "c.d": "x"}
+    assert flatten({"a": [1, {"b": 2.0}], "c": {"d": "x"}}) == {"a.len": 2, "a[0]": 1, "a[1].b": 2.0, "c.d": "x"}

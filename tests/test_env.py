@@ -86,8 +86,9 @@ def test_environments_of_a_batch_are_independent_bit_for_bit():
 def test_the_pace_controller_brings_a_swarm_home_through_the_shared_observation():
     c = EnvConfig(agents=3, max_speed=3.0, max_steps=400)
     env = SwarmNavigation(c, seed=2)
-    env.reset(starts=line((-20.0, -10.0), (-20.0, 0.0), (-30.0, 10.0)), targets=line((20.0, -10.0), (20.0, 0.0),
-                                                                                      (20.0, 10.0)))
+    env.reset(
+        starts=line((-20.0, -10.0), (-20.0, 0.0), (-30.0, 10.0)), targets=line((20.0, -10.0), (20.0, 0.0), (20.0, 10.0))
+    )
     policy = PacePolicy(c.max_speed)
     out = env.step(np.zeros((1, 3, 2)))
     while not (out.terminated[0] or out.truncated[0]):
@@ -120,7 +121,7 @@ def test_observation_vectors_saturate_far_targets_and_scale_speeds():
     np.testing.assert_allclose(vec[1, :4], [0.0, 5.0 / 20.0, 0.0, 5.0 / NEAR_M])  # far: 2 m/s x 10 s
     np.testing.assert_allclose(vec[:, 4:6], 0.0)  # hovering
     np.testing.assert_allclose(vec[:, 6], 2.0 / SPEED_REF_MPS)
-    np.testing.assert_allclose(vec[0, own:own + 4], [0.0, 4.0 / 50.0, 0.0, 4.0 / NEAR_M])  # the neighbour
-    np.testing.assert_array_equal(vec[0, own + slot:], 0.0)  # the empty second slot
+    np.testing.assert_allclose(vec[0, own : own + 4], [0.0, 4.0 / 50.0, 0.0, 4.0 / NEAR_M])  # the neighbour
+    np.testing.assert_array_equal(vec[0, own + slot :], 0.0)  # the empty second slot
     with pytest.raises(ValueError):
         EnvConfig(agents=0)

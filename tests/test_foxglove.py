@@ -22,8 +22,14 @@ LAYOUT = ROOT / "docs" / "foxglove-layout.json"
 OFFICIAL = {"foxglove.FrameTransforms": FrameTransforms.DESCRIPTOR, "foxglove.SceneUpdate": SceneUpdate.DESCRIPTOR}
 TIME_TYPES = ("google.protobuf.Timestamp", "google.protobuf.Duration")
 NUMBERS = (FieldDescriptor.TYPE_DOUBLE, FieldDescriptor.TYPE_FLOAT)
-INTEGERS = (FieldDescriptor.TYPE_INT32, FieldDescriptor.TYPE_INT64, FieldDescriptor.TYPE_UINT32,
-            FieldDescriptor.TYPE_UINT64, FieldDescriptor.TYPE_FIXED32, FieldDescriptor.TYPE_FIXED64)
+INTEGERS = (
+    FieldDescriptor.TYPE_INT32,
+    FieldDescriptor.TYPE_INT64,
+    FieldDescriptor.TYPE_UINT32,
+    FieldDescriptor.TYPE_UINT64,
+    FieldDescriptor.TYPE_FIXED32,
+    FieldDescriptor.TYPE_FIXED64,
+)
 
 
 def problems(value: object, descriptor: Descriptor, where: str = "") -> list[str]:
@@ -51,8 +57,12 @@ def problems(value: object, descriptor: Descriptor, where: str = "") -> list[str
 def _field_problems(value: object, field: FieldDescriptor, path: str) -> list[str]:
     if field.type == FieldDescriptor.TYPE_MESSAGE:
         if field.message_type.full_name in TIME_TYPES:
-            ok = isinstance(value, dict) and set(value) == {"sec", "nsec"} and all(
-                isinstance(v, int) and not isinstance(v, bool) for v in value.values()) and 0 <= value["nsec"] < 10**9
+            ok = (
+                isinstance(value, dict)
+                and set(value) == {"sec", "nsec"}
+                and all(isinstance(v, int) and not isinstance(v, bool) for v in value.values())
+                and 0 <= value["nsec"] < 10**9
+            )
             return [] if ok else [f"{path}: not a {{sec, nsec}} time: {value!r}"]
         return problems(value, field.message_type, path)
     if field.type in NUMBERS:
@@ -105,8 +115,17 @@ def test_the_embedded_json_schemas_name_only_official_fields(schema):
 
 
 def test_the_checker_finds_what_the_official_schema_forbids():
-    good = {"transforms": [{"timestamp": {"sec": 1, "nsec": 5}, "parent_frame_id": "world", "child_frame_id": "uav_0",
-                            "translation": {"x": 1.0, "y": 2, "z": 0.0}, "rotation": {"x": 0, "y": 0, "z": 0, "w": 1}}]}
+    good = {
+        "transforms": [
+            {
+                "timestamp": {"sec": 1, "nsec": 5},
+                "parent_frame_id": "world",
+                "child_frame_id": "uav_0",
+                "translation": {"x": 1.0, "y": 2, "z": 0.0},
+                "rotation": {"x": 0, "y": 0, "z": 0, "w": 1},
+            }
+        ]
+    }
     assert problems(good, FrameTransforms.DESCRIPTOR) == []
     bad = json.loads(json.dumps(good))
     bad["transforms"][0]["timestamp"] = 1.5
@@ -140,6 +159,9 @@ def test_velocities_carry_actual_and_commanded_velocity():
     truths = {0: {"velocity": [3.0, 4.0, 0.5]}, 1: {"velocity": [0.0, -1.0, 0.0]}}
     v = foxglove.velocities(1_500_000_000, truths, {0: [2.0, 0.0]})
     assert v["timestamp"] == {"sec": 1, "nsec": 500_000_000}
-    assert v["vehicles"][0] == {"id": 0, "actual": {"north": 3.0, "east": 4.0, "speed": 5.0},
-                                "commanded": {"north": 2.0, "east": 0.0, "speed": 2.0}}
+    assert v["vehicles"][0] == {
+        "id": 0,
+        "actual": {"north": 3.0, "east": 4.0, "speed": 5.0},
+        "commanded": {"north": 2.0, "east": 0.0, "speed": 2.0},
+    }
     assert "commanded" not in v["vehicles"][1]

@@ -56,8 +56,9 @@ def test_there_are_golden_recordings():
 
 def test_a_golden_recording_is_sound_and_matches_its_scenario_file(golden):
     assert doctor(golden).ok, doctor(golden).report()
-    assert recorded_run(golden).text == golden.with_suffix(".toml").read_text(), \
+    assert recorded_run(golden).text == golden.with_suffix(".toml").read_text(), (
         "the scenario file changed after its reference was made: pytest tests/test_golden.py --update-refs"
+    )
 
 
 def test_a_golden_recording_reruns_without_a_difference(golden, tmp_path):

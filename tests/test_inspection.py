@@ -65,8 +65,9 @@ def test_a_truncated_file_is_reported_and_recovered(good, tmp_path, capsys):
     assert main(["doctor", str(cut)]) == 1
     assert main(["doctor", str(cut), "--recover", str(fixed)]) == 0
     out = capsys.readouterr().out
-    assert "recovered (truncated source)" in out and out.rstrip().endswith(next(
-        line for line in out.splitlines() if line.startswith(str(fixed))).split(": ", 1)[1])
+    assert "recovered (truncated source)" in out and out.rstrip().endswith(
+        next(line for line in out.splitlines() if line.startswith(str(fixed))).split(": ", 1)[1]
+    )
     assert doctor(fixed).ok
 
 
@@ -82,9 +83,20 @@ def _file_with(tmp_path: Path, writes) -> Path:
 
 
 def test_time_going_back_and_a_wrong_payload_time_are_found(tmp_path):
-    truth = json.dumps({"t_ns": 5, "position": [0, 0, 0], "velocity": [0, 0, 0], "attitude": [0, 0, 0],
-                        "armed": True, "mode": "x", "on_ground": False, "payload_kg": 0.0,
-                        "refused_datagrams": 0, "refused_frames": 0}).encode()
+    truth = json.dumps(
+        {
+            "t_ns": 5,
+            "position": [0, 0, 0],
+            "velocity": [0, 0, 0],
+            "attitude": [0, 0, 0],
+            "armed": True,
+            "mode": "x",
+            "on_ground": False,
+            "payload_kg": 0.0,
+            "refused_datagrams": 0,
+            "refused_frames": 0,
+        }
+    ).encode()
     d = doctor(_file_with(tmp_path, [(f"{PREFIX}/vehicle/0/truth", 100, truth)]))
     texts = " ".join(d.problems["time"])
     assert "log time goes back to 100 ns" in texts and "payload t_ns = 5" in texts
@@ -112,8 +124,17 @@ def test_mavlink_decoding_refuses_trailing_bytes():
 
 
 def test_json_schema_checks_types_lengths_and_required_fields():
-    state = {"t_ns": 1, "id": 0, "position": [0.0, 1.0], "velocity": [0.0, 0.0], "altitude_m": 3,
-             "remaining_m": 1.5, "phase": "flying", "command": [0.0, 0.0], "tick_ns": 1}
+    state = {
+        "t_ns": 1,
+        "id": 0,
+        "position": [0.0, 1.0],
+        "velocity": [0.0, 0.0],
+        "altitude_m": 3,
+        "remaining_m": 1.5,
+        "phase": "flying",
+        "command": [0.0, 0.0],
+        "tick_ns": 1,
+    }
     assert json_problems(state, AGENT_STATE) == []
     assert json_problems({**state, "id": True}, AGENT_STATE) == ["id: bool where the schema has integer"]
     assert json_problems({**state, "command": [0.0]}, AGENT_STATE) == ["command: 1 items"]

@@ -9,8 +9,12 @@ from tests.import_graph import GRAPH, LAYERS, ROOT
 
 
 def test_every_import_goes_down_the_layers_or_stays_in_its_package():
-    upward = [f"{m} imports {d}" for m, deps in sorted(GRAPH.items()) for d in sorted(deps)
-              if LAYERS.index(d.split(".")[0]) > LAYERS.index(m.split(".")[0])]
+    upward = [
+        f"{m} imports {d}"
+        for m, deps in sorted(GRAPH.items())
+        for d in sorted(deps)
+        if LAYERS.index(d.split(".")[0]) > LAYERS.index(m.split(".")[0])
+    ]
     assert not upward, "\n".join(upward)
 
 
@@ -26,7 +30,7 @@ def _cycle() -> list[str] | None:
             if d in LAYERS:  # importing a package's __init__ is not a circle through its modules
                 continue
             if state.get(d) == 1:
-                return stack[stack.index(d):] + [d]
+                return stack[stack.index(d) :] + [d]
             if d not in state and (found := visit(d)):
                 return found
         stack.pop()
@@ -63,8 +67,10 @@ def test_the_bottom_package_needs_nothing_of_the_project_to_import():
     import subprocess
     import sys
 
-    code = ("import sys, contracts.bus, contracts.messages, contracts.observation, contracts.lifecycle, "
-            "contracts.units, contracts.errors, contracts.portable; "
-            "print(sorted({m.split('.')[0] for m in sys.modules} & {'vehicles', 'agents', 'harness'}))")
+    code = (
+        "import sys, contracts.bus, contracts.messages, contracts.observation, contracts.lifecycle, "
+        "contracts.units, contracts.errors, contracts.portable; "
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'vehicles', 'agents', 'harness'}))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout.strip() == "[]"

@@ -61,10 +61,20 @@ def vehicles(count: int, target_port: int) -> Iterator[list[subprocess.Popen]]:
     procs = []
     try:
         for i in range(count):
-            cmd = [sys.executable, "-m", "vehicles", "--id", str(i), "--bind", f"127.0.0.1:{free_udp_port()}",
-                   "--target", f"127.0.0.1:{target_port}"]
-            procs.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                          start_new_session=True))
+            cmd = [
+                sys.executable,
+                "-m",
+                "vehicles",
+                "--id",
+                str(i),
+                "--bind",
+                f"127.0.0.1:{free_udp_port()}",
+                "--target",
+                f"127.0.0.1:{target_port}",
+            ]
+            procs.append(
+                subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+            )
         yield procs
     finally:
         for p in procs:
@@ -148,8 +158,12 @@ def test_default_ports_are_found_like_px4_sitl_instance_n() -> None:
     """No --bind, no --target: vehicle N sends to 14540+N, where MAVSDK's udpin listens.
     (N = 137 keeps the ports clear of a real PX4 SITL on this machine.)"""
     n = 137
-    proc = subprocess.Popen([sys.executable, "-m", "vehicles", "--id", str(n)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "vehicles", "--id", str(n)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     try:
         with mavsdk_on(14540 + n, host="0.0.0.0") as drone:
             system = drone.first_autopilot(20.0)
@@ -158,14 +172,18 @@ def test_default_ports_are_found_like_px4_sitl_instance_n() -> None:
         stop_process(proc)
 
 
-
 @pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
 def test_mavsdk_watches_a_vehicle_of_a_real_time_swarm_run(tmp_path) -> None:
     """--realtime is what outside clients need: MAVSDK joins a vehicle of a running swarm (the
     vehicle answers every peer) and sees its agent fly it in OFFBOARD."""
     out = tmp_path / "rt.mcap"
-    run = subprocess.Popen([sys.executable, "-m", "harness.cli", "run", "training", "--realtime", "--out", str(out)],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    run = subprocess.Popen(
+        [sys.executable, "-m", "harness.cli", "run", "training", "--realtime", "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     try:
         for line in run.stderr:  # the first progress line: everyone is up
             if line.startswith("  t="):

@@ -65,8 +65,9 @@ def step_response(vref: float, axis: int = 0, seconds: float = 10.0) -> StepResp
 
 
 @pytest.mark.parametrize("vref, max_overshoot, max_settling", [(1.0, 35.0, 4.0), (12.0, 5.0, 6.0), (-1.0, 35.0, 4.0)])
-def test_velocity_step_tracks_without_oscillation(vref: float, max_overshoot: float, max_settling: float,
-                                                  record_property) -> None:
+def test_velocity_step_tracks_without_oscillation(
+    vref: float, max_overshoot: float, max_settling: float, record_property
+) -> None:
     r = step_response(vref)
     record_property("step_response", r)
     print(f"{vref} m/s step: {r}")
@@ -267,12 +268,18 @@ def test_a_shared_model_steps_each_vehicle_as_its_own_model_would(windy):
     from vehicles.autopilot import Reference
     from vehicles.shared import SharedModel, SharedParamsError
 
-    refs = [Reference(np.array([2.0, -1.0, -0.5]), 0.3, float("nan")), Reference(np.array([0.0, 3.0, 0.0]), 0.0, 1.0),
-            Reference(np.zeros(3), 0.0, float("nan"))]
+    refs = [
+        Reference(np.array([2.0, -1.0, -0.5]), 0.3, float("nan")),
+        Reference(np.array([0.0, 3.0, 0.0]), 0.0, 1.0),
+        Reference(np.zeros(3), 0.0, float("nan")),
+    ]
     payloads = [0.0, 0.3, 0.1]
     seeds = (7, 3, 12)
-    d = Disturbances(wind_ned=(1.0, -2.0, 0.0), gust_std=0.8, position_noise_std=0.05, velocity_noise_std=0.1,
-                     seed=0) if windy else Disturbances()
+    d = (
+        Disturbances(wind_ned=(1.0, -2.0, 0.0), gust_std=0.8, position_noise_std=0.05, velocity_noise_std=0.1, seed=0)
+        if windy
+        else Disturbances()
+    )
     shared = SharedModel(VehicleParams(disturbances=d), len(refs), seeds)
     slots = [shared.slot(j) for j in range(len(refs))]
     alone = [Multirotor(VehicleParams(disturbances=dataclasses.replace(d, seed=s))) for s in seeds]

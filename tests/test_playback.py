@@ -26,9 +26,13 @@ class Player:
 
     def __init__(self, *args: str) -> None:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        self.proc = subprocess.Popen([sys.executable, "-m", "harness.cli", "replay", str(GOLDEN), "--listen",
-                                      self.endpoint, *args], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "harness.cli", "replay", str(GOLDEN), "--listen", self.endpoint, *args],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
 
     def __enter__(self) -> Player:
         self.proc.stderr.readline()  # "swarm replay: FILE, listening on ...": subscribers may come
@@ -81,8 +85,10 @@ def test_topics_start_and_run_id_select_and_rename():
         got = receive(p.endpoint, "swarm/again/**", lambda g: len(g) >= len(expected))
         code, output = p.finish()
     assert code == 0, output
-    assert Counter(r.key for r in got) == {"swarm/again/agent/0/state": len(expected) // 2,
-                                           "swarm/again/clock": len(expected) // 2}
+    assert Counter(r.key for r in got) == {
+        "swarm/again/agent/0/state": len(expected) // 2,
+        "swarm/again/clock": len(expected) // 2,
+    }
     assert [r.time_ns for r in got] == [t for _, t, _ in expected]
 
 
@@ -97,8 +103,13 @@ def test_foxglove_topics_lose_their_leading_slash():
 def test_paused_playback_publishes_one_message_per_step():
     first = recorded(["swarm/pace2/clock"])[:3]
     with Player("--paused", "--topics", "clock") as player:
-        got = receive(player.endpoint, "swarm/pace2/clock", lambda g: True, control="swarm/pace2/replay/control",
-                      commands=("step", "step", "step"))
+        got = receive(
+            player.endpoint,
+            "swarm/pace2/clock",
+            lambda g: True,
+            control="swarm/pace2/replay/control",
+            commands=("step", "step", "step"),
+        )
         code, output = player.finish()
     assert code == 0, output
     assert [r.payload for r in got] == [m[2] for m in first]
@@ -137,9 +148,30 @@ def test_a_player_can_join_an_existing_router_and_names_keys_nobody_heard():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with bus.open_session(endpoint, router=True) as router:
         inbox = bus.Inbox(router, "swarm/pace2/clock")
-        proc = subprocess.Popen([sys.executable, "-m", "harness.cli", "replay", str(GOLDEN), "--connect", endpoint,
-                                 "--rate", "50", "--topics", "clock", "targets", "--wait-for", "all", "--wait", "1"],
-                                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "harness.cli",
+                "replay",
+                str(GOLDEN),
+                "--connect",
+                endpoint,
+                "--rate",
+                "50",
+                "--topics",
+                "clock",
+                "targets",
+                "--wait-for",
+                "all",
+                "--wait",
+                "1",
+            ],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             first = inbox.get(WAIT_S)
             out, err = proc.communicate(timeout=WAIT_S)

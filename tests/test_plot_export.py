@@ -50,9 +50,11 @@ def test_swarm_plot_writes_a_png(tmp_path, capsys):
 def test_each_vehicle_gets_a_tlog_that_pymavlink_reads_in_order(tmp_path):
     assert main(["export", str(GOLDEN), "--tlog", str(tmp_path)]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["vehicle_0.tlog", "vehicle_1.tlog", "vehicle_2.tlog"]
-    expected = sorted([(t, 0, kind) for t, kind in frame_types("swarm/crossing3/vehicle/1/mavlink/out")] +
-                      [(t, 1, kind) for t, kind in frame_types("swarm/crossing3/vehicle/1/mavlink/in")],
-                      key=lambda e: e[:2])  # by time, telemetry first; each direction in its order
+    expected = sorted(
+        [(t, 0, kind) for t, kind in frame_types("swarm/crossing3/vehicle/1/mavlink/out")]
+        + [(t, 1, kind) for t, kind in frame_types("swarm/crossing3/vehicle/1/mavlink/in")],
+        key=lambda e: e[:2],
+    )  # by time, telemetry first; each direction in its order
     log = mavutil.mavlink_connection(str(tmp_path / "vehicle_1.tlog"))
     got = []
     while (msg := log.recv_match()) is not None:
@@ -68,6 +70,7 @@ def test_mavlogdump_reads_the_export(tmp_path):
     done = subprocess.run(command, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
-    assert len(lines) == sum(1 for _, kind in frame_types("swarm/crossing3/vehicle/0/mavlink/out")
-                             if kind == "LOCAL_POSITION_NED")
+    assert len(lines) == sum(
+        1 for _, kind in frame_types("swarm/crossing3/vehicle/0/mavlink/out") if kind == "LOCAL_POSITION_NED"
+    )
     assert lines[0].startswith("2026-01-01 00:00:00") and "LOCAL_POSITION_NED" in lines[0]

@@ -17,14 +17,40 @@ from contracts import portable
 from vehicles.lti import expm
 
 RNG = np.random.default_rng(20261217)
-SPECIAL = [0.0, -0.0, 1e-300, -1e-300, 5e-324, 1e-9, 0.5, 1.0, -1.0, 2.0, math.pi / 4, math.pi / 2, math.pi,
-           3 * math.pi / 2, 2 * math.pi, 21.9, 22.1, 700.0, -700.0, 709.9, -746.0, 1e6, -1e6, math.inf, -math.inf,
-           math.nan]
+SPECIAL = [
+    0.0,
+    -0.0,
+    1e-300,
+    -1e-300,
+    5e-324,
+    1e-9,
+    0.5,
+    1.0,
+    -1.0,
+    2.0,
+    math.pi / 4,
+    math.pi / 2,
+    math.pi,
+    3 * math.pi / 2,
+    2 * math.pi,
+    21.9,
+    22.1,
+    700.0,
+    -700.0,
+    709.9,
+    -746.0,
+    1e6,
+    -1e6,
+    math.inf,
+    -math.inf,
+    math.nan,
+]
 
 
 def _inputs(name: str) -> np.ndarray:
-    wide = np.concatenate([RNG.uniform(-30, 30, 4000), RNG.normal(0, 1, 2000), RNG.uniform(-1e5, 1e5, 1000),
-                           np.asarray(SPECIAL)])
+    wide = np.concatenate(
+        [RNG.uniform(-30, 30, 4000), RNG.normal(0, 1, 2000), RNG.uniform(-1e5, 1e5, 1000), np.asarray(SPECIAL)]
+    )
     return np.abs(wide) if name == "log" else wide
 
 
@@ -72,13 +98,28 @@ def test_accuracy_within_a_few_units_in_the_last_place(name):
 
 
 def test_atan2_quadrants_and_signed_zeros_follow_c():
-    cases = [(0.0, 0.0), (-0.0, 0.0), (0.0, -0.0), (-0.0, -0.0), (1.0, 0.0), (-1.0, -0.0), (0.0, -1.0),
-             (-0.0, -1.0), (1.0, -1.0), (-1.0, -1.0), (math.inf, math.inf), (-math.inf, -math.inf), (3.0, 4.0)]
+    cases = [
+        (0.0, 0.0),
+        (-0.0, 0.0),
+        (0.0, -0.0),
+        (-0.0, -0.0),
+        (1.0, 0.0),
+        (-1.0, -0.0),
+        (0.0, -1.0),
+        (-0.0, -1.0),
+        (1.0, -1.0),
+        (-1.0, -1.0),
+        (math.inf, math.inf),
+        (-math.inf, -math.inf),
+        (3.0, 4.0),
+    ]
     for y, x in cases:
         got, want = portable.atan2(y, x), math.atan2(y, x)
         assert got == pytest.approx(want, rel=1e-15, abs=0) and math.copysign(1, got) == math.copysign(1, want)
-    ulp = max(abs(portable.atan2(float(y), float(x)) - math.atan2(y, x)) / math.ulp(abs(math.atan2(y, x)))
-              for y, x in zip(RNG.normal(0, 5, 2000), RNG.normal(0, 5, 2000)))
+    ulp = max(
+        abs(portable.atan2(float(y), float(x)) - math.atan2(y, x)) / math.ulp(abs(math.atan2(y, x)))
+        for y, x in zip(RNG.normal(0, 5, 2000), RNG.normal(0, 5, 2000))
+    )
     assert ulp <= 4
     assert portable.asin(0.5) == pytest.approx(math.asin(0.5), rel=1e-15)
     assert portable.acos(-0.25) == pytest.approx(math.acos(-0.25), rel=1e-15)
@@ -154,8 +195,13 @@ print(out.view(np.int64).tolist())
 
 
 def _flight(tmp_path, **env: str) -> str:
-    done = subprocess.run([sys.executable, "-c", _FLIGHT], capture_output=True, text=True, timeout=300,
-                          env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"), **env))
+    done = subprocess.run(
+        [sys.executable, "-c", _FLIGHT],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"), **env),
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     return done.stdout
 

@@ -35,8 +35,9 @@ def test_each_agent_of_a_lockstep_recording_replays_exactly(agent):
 
 def test_another_policy_is_reported_with_its_setpoints(capsys, tmp_path):
     out = tmp_path / "replayed.mcap"
-    code = main(["replay", str(CROSSING), "--process", "agent", "--id", "1", "--policy", "builtin:pace",
-                 "--out", str(out)])
+    code = main(
+        ["replay", str(CROSSING), "--process", "agent", "--id", "1", "--policy", "builtin:pace", "--out", str(out)]
+    )
     text = capsys.readouterr().out
     assert code == 1
     assert "SET_POSITION_TARGET_LOCAL_NED.vx" in text and "agent/1/state" in text
@@ -59,8 +60,9 @@ def test_the_recorded_policy_is_the_one_replayed(tmp_path):
     weights[first] = weights[first] * 1.5
     buffer = io.BytesIO()
     np.savez(buffer, **weights)
-    copy_changed(CROSSING, changed, lambda topic, t, data: data,
-                 attachments={"policy/navigation.npz": buffer.getvalue()})
+    copy_changed(
+        CROSSING, changed, lambda topic, t, data: data, attachments={"policy/navigation.npz": buffer.getvalue()}
+    )
     assert compare(replay_agent(CROSSING, 0), CROSSING).equal
     assert not compare(replay_agent(changed, 0), changed).equal
 
@@ -97,8 +99,21 @@ def wall_clock_recording(update_refs, tmp_path_factory) -> Path:
     agents did then. With --update-refs it is flown again (once) and replaces the reference."""
     if update_refs and not _regenerated:
         out = tmp_path_factory.mktemp("wall") / WALL_CLOCK.name
-        done = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(WALL_CLOCK.with_suffix(".toml")),
-                               "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=240)
+        done = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "harness.cli",
+                "run",
+                str(WALL_CLOCK.with_suffix(".toml")),
+                "--out",
+                str(out),
+                "--quiet",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=240,
+        )
         assert done.returncode == 0, done.stderr
         shutil.copyfile(out, WALL_CLOCK)
         _regenerated.append(WALL_CLOCK)

@@ -21,9 +21,23 @@ from contracts.argv import parse_args
 from harness.cli import build_parser
 
 README = Path(__file__).resolve().parent.parent / "README.md"
-EXAMPLES = {"SCENARIO": "high_speed", "FILE.mcap": "out.mcap", "FILE.json": "s.json", "FILE": "runs/high_speed.mcap",
-            "FIXED.mcap": "fixed.mcap", "A.mcap": "a.mcap", "B.mcap": "b.mcap", "NEW.mcap": "new.mcap",
-            "N": "1", "S": "5", "K": "2", "HZ": "10", "EP": "tcp/127.0.0.1:7447", "ID": "r1", "DIR": "out"}
+EXAMPLES = {
+    "SCENARIO": "high_speed",
+    "FILE.mcap": "out.mcap",
+    "FILE.json": "s.json",
+    "FILE": "runs/high_speed.mcap",
+    "FIXED.mcap": "fixed.mcap",
+    "A.mcap": "a.mcap",
+    "B.mcap": "b.mcap",
+    "NEW.mcap": "new.mcap",
+    "N": "1",
+    "S": "5",
+    "K": "2",
+    "HZ": "10",
+    "EP": "tcp/127.0.0.1:7447",
+    "ID": "r1",
+    "DIR": "out",
+}
 """Placeholder -> an example value, for synopsis lines."""
 
 
@@ -45,8 +59,7 @@ def _shell_lines() -> list[str]:
 
 
 def _swarm_lines() -> list[str]:
-    return [re.sub(r"^(\.venv/bin/)", "", line) for line in _shell_lines()
-            if re.match(r"^(\.venv/bin/)?swarm ", line)]
+    return [re.sub(r"^(\.venv/bin/)", "", line) for line in _shell_lines() if re.match(r"^(\.venv/bin/)?swarm ", line)]
 
 
 def _as_written(line: str) -> list[str]:
@@ -85,8 +98,9 @@ def test_every_option_the_readme_names_exists():
 
 def _run_until_up(argv: list[str], ready: str, tmp_path: Path) -> subprocess.CompletedProcess:
     """Start a server command, wait for ``ready`` on its stderr, stop it with SIGINT."""
-    proc = subprocess.Popen([sys.executable, "-m", "harness.cli", *argv], stderr=subprocess.PIPE, text=True,
-                            cwd=tmp_path)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "harness.cli", *argv], stderr=subprocess.PIPE, text=True, cwd=tmp_path
+    )
     try:
         first = proc.stderr.readline()
         assert ready in first, first + proc.stderr.read()

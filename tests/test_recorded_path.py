@@ -20,9 +20,38 @@ EXEMPT = {"contracts.portable", "vehicles.tuning"}
 only decides whether a ground station's gain change is stable (a yes or no, with margins to spare)."""
 RECORDED = sorted(MODULES[m] for m in reachable(*PROCESSES) - EXEMPT)
 """Every module those import, found from the source, so a new one cannot be left out."""
-TRANSCENDENTAL = {"sin", "cos", "tan", "arcsin", "arccos", "arctan", "arctan2", "asin", "acos", "atan", "atan2",
-                  "sinh", "cosh", "tanh", "exp", "exp2", "expm1", "log", "log2", "log10", "log1p", "power", "pow",
-                  "hypot", "cbrt", "erf", "gamma", "lgamma", "fsum", "dist"}
+TRANSCENDENTAL = {
+    "sin",
+    "cos",
+    "tan",
+    "arcsin",
+    "arccos",
+    "arctan",
+    "arctan2",
+    "asin",
+    "acos",
+    "atan",
+    "atan2",
+    "sinh",
+    "cosh",
+    "tanh",
+    "exp",
+    "exp2",
+    "expm1",
+    "log",
+    "log2",
+    "log10",
+    "log1p",
+    "power",
+    "pow",
+    "hypot",
+    "cbrt",
+    "erf",
+    "gamma",
+    "lgamma",
+    "fsum",
+    "dist",
+}
 BLAS = {"dot", "matmul", "vdot", "inner", "outer", "einsum", "tensordot", "linalg"}
 
 
@@ -54,8 +83,10 @@ def test_no_cpu_dependent_math_on_the_recorded_path(path):
 
 def test_the_check_finds_what_it_looks_for(tmp_path):
     bad = tmp_path / "bad.py"
-    bad.write_text("import math\nimport numpy as np\nfrom scipy.linalg import expm\n"
-                   "def f(x, w, g):\n    return np.tanh(x @ w) + math.sin(1.0) + np.linalg.norm(x) + "
-                   "g.standard_normal(3)\n")
+    bad.write_text(
+        "import math\nimport numpy as np\nfrom scipy.linalg import expm\n"
+        "def f(x, w, g):\n    return np.tanh(x @ w) + math.sin(1.0) + np.linalg.norm(x) + "
+        "g.standard_normal(3)\n"
+    )
     found = _violations(bad)
     assert len(found) == 6 and any("scipy" in v for v in found) and any("@" in v for v in found)

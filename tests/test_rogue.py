@@ -25,11 +25,13 @@ REFUSED = ("vehicle/*/truth:refused_*", "metadata/summary:refused_*", "metadata/
 def _frames() -> list[bytes]:
     """What a stranger might send: a heartbeat, an arm command, a setpoint, garbage, an empty datagram."""
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    return [mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav),
-            mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav),
-            mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0b110111000111, 0, 0, 0, 5, 5, 0, 0, 0, 0, 0,
-                                                     0).pack(mav),
-            b"\xfd\x09garbage", b""]
+    return [
+        mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav),
+        mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav),
+        mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0b110111000111, 0, 0, 0, 5, 5, 0, 0, 0, 0, 0, 0).pack(mav),
+        b"\xfd\x09garbage",
+        b"",
+    ]
 
 
 class Stranger(threading.Thread):
@@ -68,8 +70,12 @@ class Stranger(threading.Thread):
 
 
 def _run(out: Path, stranger: Stranger | None = None) -> None:
-    proc = subprocess.Popen([sys.executable, "-m", "harness.cli", "run", str(SCENARIO), "--out", str(out), "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "harness.cli", "run", str(SCENARIO), "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     if stranger is not None:
         stranger.start()
     try:
@@ -99,8 +105,10 @@ def test_a_stranger_during_a_lockstep_run_changes_nothing_but_the_count(tmp_path
 def test_an_exclusive_link_refuses_other_addresses_and_other_systems():
     with MavlinkLink(2, 1, ("127.0.0.1", 0), ("127.0.0.1", 0)) as agent_end:
         agent = agent_end.address
-        with MavlinkLink(2, 1, ("127.0.0.1", 0), agent, exclusive_system=2) as vehicle, \
-                socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
+        with (
+            MavlinkLink(2, 1, ("127.0.0.1", 0), agent, exclusive_system=2) as vehicle,
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger,
+        ):
             got: list[mavlink.MAVLink_message] = []
             stranger.sendto(_frames()[0], vehicle.address)
             assert not vehicle.receive_one(got.append, 5.0)

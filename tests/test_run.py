@@ -24,9 +24,24 @@ RUN = "swarm/quick3"
 
 
 def swarm_run(scenario: Path | str, out: Path, *extra: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "harness.cli", "run", str(scenario), "--out", str(out),
-                           "--summary", str(out.with_suffix(".json")), "--quiet", *extra],
-                          capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "harness.cli",
+            "run",
+            str(scenario),
+            "--out",
+            str(out),
+            "--summary",
+            str(out.with_suffix(".json")),
+            "--quiet",
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def messages(path: Path) -> list[tuple[str, int, bytes]]:
@@ -103,8 +118,7 @@ def test_log_times_are_simulated_time_and_payloads_decode(quick):
             assert json.loads(data)["t_ns"] == log_time, topic
             if topic == f"{RUN}/event":
                 events.append(json.loads(data))
-    assert {"HEARTBEAT", "LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG",
-            "COMMAND_ACK"} <= kinds
+    assert {"HEARTBEAT", "LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG", "COMMAND_ACK"} <= kinds
     names = [(e["kind"], e["name"]) for e in events]
     assert names[0] == ("process_started", "recorder")
     assert ("timeline", "drop_payload") in names and ("timeline", "new_target") in names
@@ -128,8 +142,7 @@ def assert_same_messages(a: dict, b: dict) -> None:
 
 @pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
 def test_two_runs_record_the_same_messages_also_beside_a_cpu_burner(quick, tmp_path):
-    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True)
-               for _ in range(2)]
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True) for _ in range(2)]
     try:
         result = swarm_run(QUICK, tmp_path / "again.mcap")
     finally:
@@ -161,8 +174,12 @@ def test_a_bad_scenario_starts_nothing_and_names_the_problem(tmp_path):
 
 def test_ctrl_c_mid_run_leaves_a_valid_recording_and_no_processes(tmp_path):
     out = tmp_path / "interrupted.mcap"  # the paper's training case: 80 m at 1 m/s, far from done after 1 s
-    proc = subprocess.Popen([sys.executable, "-m", "harness.cli", "run", "training", "--out", str(out)],
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "harness.cli", "run", "training", "--out", str(out)],
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     try:
         for line in proc.stderr:  # the first progress line: the swarm is flying
             if line.startswith("  t="):
@@ -199,8 +216,12 @@ def _children(pid: int) -> list[int]:
 
 def test_a_harness_killed_outright_leaves_no_process_and_a_valid_recording(tmp_path):
     out = tmp_path / "crashed.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "harness.cli", "run", "training", "--out", str(out)],
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "harness.cli", "run", "training", "--out", str(out)],
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     try:
         for line in proc.stderr:
             if line.startswith("  t="):

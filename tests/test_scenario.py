@@ -40,8 +40,15 @@ def problems(text: str) -> list[tuple[str, int | None, str]]:
 
 
 def test_every_paper_case_is_bundled() -> None:
-    assert set(bundled_names()) == {"training", "high_speed", "goal_distances", "load_dropoff", "triangle_6",
-                                    "line_10", "swarm_50"}
+    assert set(bundled_names()) == {
+        "training",
+        "high_speed",
+        "goal_distances",
+        "load_dropoff",
+        "triangle_6",
+        "line_10",
+        "swarm_50",
+    }
     assert bundled("demo").name == DEMO
 
 
@@ -77,13 +84,15 @@ def test_minimal_scenario_gets_the_defaults() -> None:
 
 def test_unknown_field_is_named_with_its_line() -> None:
     text = MINIMAL + "paylaod_kg = 0.1\n"
-    assert problems(text) == [("vehicles[0].paylaod_kg", 11,
-                               "unknown field (known: payload_kg, persona, start, target)")]
+    assert problems(text) == [
+        ("vehicles[0].paylaod_kg", 11, "unknown field (known: payload_kg, persona, start, target)")
+    ]
 
 
 def test_every_problem_is_reported_at_once() -> None:
     text = MINIMAL.replace("max_speed = 2.0", "max_speed = -1\nneighbours = 1.5").replace(
-        "target = [10.0, 0.0]", "target = [80.0, 0.0]\npersona = \"betaflight\"")
+        "target = [10.0, 0.0]", 'target = [80.0, 0.0]\npersona = "betaflight"'
+    )
     found = {f: r for f, _, r in problems(text)}
     assert found["agents.max_speed"] == "must be in [0.1, 30], got -1"
     assert found["agents.neighbours"] == "must be an integer, got 1.5"
@@ -106,14 +115,18 @@ def test_vehicles_too_close_at_the_start() -> None:
 
 
 def test_list_and_fleet_are_exclusive() -> None:
-    text = MINIMAL + '[fleet]\ncount = 3\nstart = { layout = "line", center = [0, 0] }\n' \
-                     'target = { layout = "line", center = [20, 0] }\n'
+    text = (
+        MINIMAL + '[fleet]\ncount = 3\nstart = { layout = "line", center = [0, 0] }\n'
+        'target = { layout = "line", center = [20, 0] }\n'
+    )
     assert ("vehicles", None, "give either [[vehicles]] entries or one [fleet] table") in problems(text)
 
 
 def test_timeline_checks() -> None:
-    text = MINIMAL + '[[timeline]]\naction = "new_target"\non = "arrival"\n' \
-                     '[[timeline]]\naction = "explode"\nat_s = 5.0\nvehicles = [3]\n'
+    text = (
+        MINIMAL + '[[timeline]]\naction = "new_target"\non = "arrival"\n'
+        '[[timeline]]\naction = "explode"\nat_s = 5.0\nvehicles = [3]\n'
+    )
     found = {f: r for f, _, r in problems(text)}
     assert found["timeline[0].targets"] == "needs one target per listed vehicle (1), got 0"
     assert found["timeline[1].action"].startswith("must be one of drop_payload, new_target")
@@ -140,15 +153,17 @@ def test_formations_are_distinct_and_centred(kind: str) -> None:
     assert len(set(pts)) == 12
     assert sum(p[0] for p in pts) / 12 == pytest.approx(5.0)
     assert sum(p[1] for p in pts) / 12 == pytest.approx(-3.0)
-    assert min(math.dist(a, b) for i, a in enumerate(pts) for b in pts[i + 1:]) >= 4.0 - 1e-9
+    assert min(math.dist(a, b) for i, a in enumerate(pts) for b in pts[i + 1 :]) >= 4.0 - 1e-9
 
 
 def test_swarm_check_command(tmp_path: Path) -> None:
-    ok = subprocess.run([sys.executable, "-m", "harness.cli", "check", "load_dropoff"], capture_output=True,
-                        text=True, timeout=60)
+    ok = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "check", "load_dropoff"], capture_output=True, text=True, timeout=60
+    )
     assert ok.returncode == 0 and "load_dropoff: 3 vehicles" in ok.stdout
     bad = tmp_path / "bad.toml"
     bad.write_text(MINIMAL + "colour = 1\n")
-    out = subprocess.run([sys.executable, "-m", "harness.cli", "check", str(bad)], capture_output=True, text=True,
-                         timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "check", str(bad)], capture_output=True, text=True, timeout=60
+    )
     assert out.returncode == 2 and f"{bad}:11: vehicles[0].colour: unknown field" in out.stderr

@@ -19,9 +19,16 @@ T = NS // 10
 def _tick(score, k, pos, flying=True, command=None, target=None, final=True):
     n = len(pos)
     pos3 = np.column_stack([np.asarray(pos, float), np.full(n, -5.0)])
-    return score.update(k * T, pos3, np.zeros((n, 3)), np.ones(n, bool), np.full(n, flying),
-                        np.zeros((n, 2)) if command is None else np.asarray(command, float),
-                        np.zeros((n, 2)) if target is None else np.asarray(target, float), final)
+    return score.update(
+        k * T,
+        pos3,
+        np.zeros((n, 3)),
+        np.ones(n, bool),
+        np.full(n, flying),
+        np.zeros((n, 2)) if command is None else np.asarray(command, float),
+        np.zeros((n, 2)) if target is None else np.asarray(target, float),
+        final,
+    )
 
 
 def test_success_needs_everyone_in_the_goal_at_once_after_the_mission_start():
@@ -84,8 +91,11 @@ def test_smoothness_is_the_mean_change_of_the_command():
 
 
 def test_timeline_fires_in_file_order_on_time_and_on_arrival():
-    events = (TimelineEvent("drop_payload", None, (0, 1)), TimelineEvent("new_target", None, (0, 1), ((9, 9), (8, 8))),
-              TimelineEvent("new_target", 30.0, (1,), ((1, 1),)))
+    events = (
+        TimelineEvent("drop_payload", None, (0, 1)),
+        TimelineEvent("new_target", None, (0, 1), ((9, 9), (8, 8))),
+        TimelineEvent("new_target", 30.0, (1,), ((1, 1),)),
+    )
     tl = Timeline(events, np.zeros((2, 2)))
     assert tl.fire(0, np.array([1.0, 3.0]), 2.0, started=True) == []
     assert tl.fire(T, np.array([1.0, 1.0]), 2.0, started=False) == []  # no arrival before the mission
@@ -98,13 +108,26 @@ def test_timeline_fires_in_file_order_on_time_and_on_arrival():
 
 
 def _state(i, pos, phase="flying"):
-    return {"id": i, "t_ns": 0, "position": pos, "velocity": [0.0, 0.0], "remaining_m": 1.0, "phase": phase,
-            "altitude_m": 5.0, "command": [0.0, 0.0]}
+    return {
+        "id": i,
+        "t_ns": 0,
+        "position": pos,
+        "velocity": [0.0, 0.0],
+        "remaining_m": 1.0,
+        "phase": phase,
+        "altitude_m": 5.0,
+        "command": [0.0, 0.0],
+    }
 
 
 def test_medium_delivers_the_nearest_airborne_states_within_range():
-    states = {0: _state(0, [0.0, 0.0]), 1: _state(1, [0.0, 10.0]), 2: _state(2, [0.0, 30.0]),
-              3: _state(3, [1.0, 0.0], phase="arming"), 4: _state(4, [0.0, -4.0])}
+    states = {
+        0: _state(0, [0.0, 0.0]),
+        1: _state(1, [0.0, 10.0]),
+        2: _state(2, [0.0, 30.0]),
+        3: _state(3, [1.0, 0.0], phase="arming"),
+        4: _state(4, [0.0, -4.0]),
+    }
     assert medium(states, 6, range_m=15.0, most=8) == [[4, 1], [0, 4], [], [], [0, 1], []]
     assert medium(states, 6, range_m=15.0, most=1) == [[4], [0], [], [], [0], []]
     assert medium({}, 2, 10.0, 8) == [[], []]
@@ -114,6 +137,11 @@ def test_tick_messages_are_canonical_json_with_the_states_spliced_in():
     states = [canonical_json(_state(1, [0.5, 1.0])), canonical_json(_state(2, [3.0, -1.0]))]
     for heard in ([], states):
         raw = tick_message(T, 1, np.array([1.0, -2.5]), ["drop_payload"], heard)
-        expected = {"t_ns": T, "tick": 1, "target": [1.0, -2.5], "events": ["drop_payload"],
-                    "neighbours": [json.loads(x) for x in heard]}
+        expected = {
+            "t_ns": T,
+            "tick": 1,
+            "target": [1.0, -2.5],
+            "events": ["drop_payload"],
+            "neighbours": [json.loads(x) for x in heard],
+        }
         assert raw == canonical_json(expected)

@@ -44,8 +44,10 @@ class Rendezvous:
         """Code for the child: send ``expression`` (bytes) here. The child closes its socket
         explicitly: an unclosed one is finalized with a ResourceWarning right after the send, and a
         SIGINT the test sends at that moment is raised inside the finalizer, where CPython drops it."""
-        return (f"import socket\nwith socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:\n"
-                f"    s.sendto({expression}, ('127.0.0.1', {self.sock.getsockname()[1]}))\n")
+        return (
+            f"import socket\nwith socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:\n"
+            f"    s.sendto({expression}, ('127.0.0.1', {self.sock.getsockname()[1]}))\n"
+        )
 
     def wait(self, timeout_s: float = 10.0) -> bytes:
         readable, _, _ = select.select([self.sock], [], [], timeout_s)
@@ -80,19 +82,31 @@ def test_exits_are_events(rendezvous: Rendezvous) -> None:
         exits = sup.wait(10.0)
         assert [(e.name, e.returncode) for e in exits] == [("quits", 3)]
         assert sup.running == ["stays"]
-    assert [(e.name, e.kind) for e in events] == [("quits", "started"), ("stays", "started"), ("quits", "exited"),
-                                                  ("stays", "exited")]
+    assert [(e.name, e.kind) for e in events] == [
+        ("quits", "started"),
+        ("stays", "started"),
+        ("quits", "exited"),
+        ("stays", "exited"),
+    ]
     assert events[-1].returncode == -signal.SIGINT
 
 
-@pytest.mark.parametrize("ignored, expected", [
-    ((), -signal.SIGINT),
-    ((signal.SIGINT,), -signal.SIGTERM),
-    ((signal.SIGINT, signal.SIGTERM), -signal.SIGKILL),
-])
+@pytest.mark.parametrize(
+    "ignored, expected",
+    [
+        ((), -signal.SIGINT),
+        ((signal.SIGINT,), -signal.SIGTERM),
+        ((signal.SIGINT, signal.SIGTERM), -signal.SIGKILL),
+    ],
+)
 def test_shutdown_escalates(rendezvous: Rendezvous, ignored: tuple, expected: int) -> None:
-    code = KERNEL_SIGINT + "import time\n" + "".join(f"signal.signal({int(s)}, signal.SIG_IGN)\n" for s in ignored) \
-        + rendezvous.report() + IDLE
+    code = (
+        KERNEL_SIGINT
+        + "import time\n"
+        + "".join(f"signal.signal({int(s)}, signal.SIG_IGN)\n" for s in ignored)
+        + rendezvous.report()
+        + IDLE
+    )
     sup = Supervisor(escalation=FAST)
     sup.start(python("stubborn", code))
     rendezvous.wait()
@@ -108,7 +122,8 @@ def test_grandchildren_do_not_outlive_shutdown(rendezvous: Rendezvous) -> None:
         KERNEL_SIGINT + "import subprocess, sys, time\n"
         "g = subprocess.Popen([sys.executable, '-c', 'import signal, time; "
         "signal.signal(signal.SIGINT, signal.SIG_IGN); time.sleep(60)'])\n"
-        + rendezvous.report("str(g.pid).encode()") + IDLE
+        + rendezvous.report("str(g.pid).encode()")
+        + IDLE
     )
     with Supervisor(escalation=FAST) as sup:
         sup.start(python("parent", code))
@@ -125,8 +140,7 @@ def test_stop_all_waits_for_a_grandchild_that_outlives_its_parent(rendezvous: Re
         KERNEL_SIGINT + "import subprocess, sys\n"
         "g = subprocess.Popen([sys.executable, '-c', 'import signal, time; "
         "signal.signal(signal.SIGINT, signal.SIG_IGN); signal.signal(signal.SIGTERM, signal.SIG_IGN); "
-        "time.sleep(60)'])\n"
-        + rendezvous.report("str(g.pid).encode()") + IDLE
+        "time.sleep(60)'])\n" + rendezvous.report("str(g.pid).encode()") + IDLE
     )
     proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
     try:

@@ -50,7 +50,7 @@ def test_twin_critics_are_two_independent_critics_evaluated_together():
     both = twin(state, action)
     assert both.shape == (2, 5) and not torch.allclose(both[0], both[1])
     for k in range(2):
-        single.load_state_dict({name: w[k:k + 1] for name, w in twin.state_dict().items()})
+        single.load_state_dict({name: w[k : k + 1] for name, w in twin.state_dict().items()})
         torch.testing.assert_close(single(state, action)[0], both[k])
 
 
@@ -76,15 +76,33 @@ def test_the_agent_loader_runs_exported_files_and_refuses_others(tmp_path):
     path = tmp_path / "actor.npz"
     export_actor(Actor(OBS), path)
     policy = load_policy(str(path), 3.0)
-    obs = observe(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[30.0, 0.0]]), np.zeros((1, 1, 2)),
-                  np.zeros((1, 1, 2)), np.zeros((1, 1)), np.zeros((1, 1), dtype=bool), 2, 50.0)
+    obs = observe(
+        np.zeros((1, 2)),
+        np.zeros((1, 2)),
+        np.array([[30.0, 0.0]]),
+        np.zeros((1, 1, 2)),
+        np.zeros((1, 1, 2)),
+        np.zeros((1, 1)),
+        np.zeros((1, 1), dtype=bool),
+        2,
+        50.0,
+    )
     assert policy.act(obs).shape == (1, 2) and np.hypot(*policy.act(obs)[0]) <= 3.0 * np.sqrt(2)
     bad = tmp_path / "bad.npz"
     np.savez(bad, w0=np.zeros(3))
     with pytest.raises(ConfigError, match="not an exported actor"):
         load_policy(str(bad), 3.0)
-    three = observe(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[30.0, 0.0]]), np.zeros((1, 3, 2)),
-                    np.zeros((1, 3, 2)), np.zeros((1, 3)), np.ones((1, 3), dtype=bool), 3, 50.0)
+    three = observe(
+        np.zeros((1, 2)),
+        np.zeros((1, 2)),
+        np.array([[30.0, 0.0]]),
+        np.zeros((1, 3, 2)),
+        np.zeros((1, 3, 2)),
+        np.zeros((1, 3)),
+        np.ones((1, 3), dtype=bool),
+        3,
+        50.0,
+    )
     with pytest.raises(ConfigError, match="neighbours"):
         policy.act(three)
 
@@ -95,8 +113,10 @@ def test_difference_rewards_credit_each_agent_with_its_effect_on_the_others():
     local = SwarmNavigation(EnvConfig(agents=3))
     diff = SwarmNavigation(EnvConfig(agents=3, credit="difference"))
     team = SwarmNavigation(EnvConfig(agents=3, credit="team"))
-    outs = [env.reset(starts=starts, targets=targets) is not None and env.step(np.zeros((1, 3, 2)))
-            for env in (local, diff, team)]
+    outs = [
+        env.reset(starts=starts, targets=targets) is not None and env.step(np.zeros((1, 3, 2)))
+        for env in (local, diff, team)
+    ]
     r_local, r_diff, r_team = (o.reward[0] for o in outs)
     # 0 and 1 collide with each other: without either, the other would not have collided.
     np.testing.assert_allclose(r_diff[:2], r_local[:2] - 100.0)
@@ -158,19 +178,37 @@ def test_resetting_some_environments_leaves_the_others_observations_alone():
 
 
 def _batch(b: int) -> dict[str, torch.Tensor]:
-    return {"obs": torch.randn(b, 3, 12), "next_obs": torch.randn(b, 3, 12), "state": torch.randn(b, 3, 12),
-            "next_state": torch.randn(b, 3, 12), "action": torch.rand(b, 3, 2) * 2 - 1,
-            "reward": torch.ones(b, 3), "discount": torch.zeros(b)}
+    return {
+        "obs": torch.randn(b, 3, 12),
+        "next_obs": torch.randn(b, 3, 12),
+        "state": torch.randn(b, 3, 12),
+        "next_state": torch.randn(b, 3, 12),
+        "action": torch.rand(b, 3, 2) * 2 - 1,
+        "reward": torch.ones(b, 3),
+        "discount": torch.zeros(b),
+    }
 
 
 def _learner_config(critics: int = 1, policy_delay: int = 1) -> LearnerConfig:
-    return LearnerConfig(agents=3, obs_dim=12, state_dim=STATE_FEATURES, hidden=32, tau=0.01, actor_lr=1e-3,
-                         critic_lr=1e-3, grad_clip=10.0, target_noise=0.0, preactivation_penalty=0.01,
-                         critics=critics, policy_delay=policy_delay)
+    return LearnerConfig(
+        agents=3,
+        obs_dim=12,
+        state_dim=STATE_FEATURES,
+        hidden=32,
+        tau=0.01,
+        actor_lr=1e-3,
+        critic_lr=1e-3,
+        grad_clip=10.0,
+        target_noise=0.0,
+        preactivation_penalty=0.01,
+        critics=critics,
+        policy_delay=policy_delay,
+    )
 
 
-@pytest.mark.parametrize("learner, critics, delay", [(MADDPG, 1, 1), (CentralDDPG, 1, 1), (MADDPG, 2, 2),
-                                                     (CentralDDPG, 2, 2)])
+@pytest.mark.parametrize(
+    "learner, critics, delay", [(MADDPG, 1, 1), (CentralDDPG, 1, 1), (MADDPG, 2, 2), (CentralDDPG, 2, 2)]
+)
 def test_an_update_moves_the_critic_towards_its_targets(learner, critics, delay):
     torch.manual_seed(0)
     lrn = learner(_learner_config(critics, delay))
@@ -225,8 +263,16 @@ def test_n_step_transitions_sum_rewards_and_stop_at_episode_ends():
     ids = np.arange(steps * e, dtype=float).reshape(steps, e)  # obs of step t in env j, unique
     acc, got = NStep(n, gamma), {}
     for t in range(steps):
-        out = acc.push(obs=ids[t], state=ids[t], action=ids[t], reward=reward[t], next_obs=ids[t] + 0.5,
-                       next_state=ids[t] + 0.5, terminated=terminated[t], ended=ended[t])
+        out = acc.push(
+            obs=ids[t],
+            state=ids[t],
+            action=ids[t],
+            reward=reward[t],
+            next_obs=ids[t] + 0.5,
+            next_state=ids[t] + 0.5,
+            terminated=terminated[t],
+            ended=ended[t],
+        )
         for i, o in enumerate(out.get("obs", [])):
             got[o] = (out["reward"][i], out["next_obs"][i], out["discount"][i])
     expected = {}
@@ -234,13 +280,13 @@ def test_n_step_transitions_sum_rewards_and_stop_at_episode_ends():
         for t in range(steps):
             ret, m = np.zeros(2), 0
             while m < n and t + m < steps:
-                ret += gamma ** m * reward[t + m, j]
+                ret += gamma**m * reward[t + m, j]
                 m += 1
                 if ended[t + m - 1, j]:
                     break
             if m == n or ended[t + m - 1, j]:
                 last = t + m - 1
-                expected[ids[t, j]] = (ret, ids[last, j] + 0.5, 0.0 if terminated[last, j] else gamma ** m)
+                expected[ids[t, j]] = (ret, ids[last, j] + 0.5, 0.0 if terminated[last, j] else gamma**m)
     assert sorted(got) == sorted(expected)
     for key, (ret, nxt, disc) in expected.items():
         np.testing.assert_allclose(got[key][0], ret)
@@ -273,9 +319,22 @@ def test_agent_views_put_each_agent_first():
 
 def tiny_config(tmp_path, **kw) -> TrainConfig:
     kw.setdefault("curriculum", True)
-    return TrainConfig(out_dir=str(tmp_path), name="tiny", envs=4, hidden=16, batch_size=32, learning_starts=64,
-                       buffer_size=5_000, eval_every=400, eval_episodes=2, episode_steps=40, size_m=40.0,
-                       speed_range=(4.0, 12.0), stages=(Stage(50.0, 1, 400), Stage(2.0, 2, 400)), **kw)
+    return TrainConfig(
+        out_dir=str(tmp_path),
+        name="tiny",
+        envs=4,
+        hidden=16,
+        batch_size=32,
+        learning_starts=64,
+        buffer_size=5_000,
+        eval_every=400,
+        eval_episodes=2,
+        episode_steps=40,
+        size_m=40.0,
+        speed_range=(4.0, 12.0),
+        stages=(Stage(50.0, 1, 400), Stage(2.0, 2, 400)),
+        **kw,
+    )
 
 
 def test_training_writes_logs_checkpoints_curve_and_an_exported_actor_and_resumes(tmp_path):
@@ -290,8 +349,9 @@ def test_training_writes_logs_checkpoints_curve_and_an_exported_actor_and_resume
     assert rows[0].startswith("charts/transitions") and len(rows) >= 3
     assert ActorPolicy(policy, 4.0).spec["trained"]["seed"] == config.seed
     done = trainer.p.transitions
-    longer = Trainer(replace(config, stages=(Stage(50.0, 1, 400), Stage(2.0, 2, 1200))), resume=True,
-                     progress_bar=False)
+    longer = Trainer(
+        replace(config, stages=(Stage(50.0, 1, 400), Stage(2.0, 2, 1200))), resume=True, progress_bar=False
+    )
     assert longer.p.transitions == done and longer.buffer.size == trainer.buffer.size
     longer.p.done = False
     longer.run()
@@ -312,6 +372,7 @@ def test_the_goal_bonus_makes_completing_worth_at_least_waiting_in_the_goal(tmp_
     def paid(goal_bonus):
         trainer.c = replace(trainer.c, goal_bonus=goal_bonus)
         return (trainer._learner_reward(out, before) + env.config.omega * after)[:, 0]
+
     np.testing.assert_allclose(paid("per_step"), [r_goal, r_goal, 0.0, 0.0])
     waiting = r_goal * gamma / (1 - gamma)  # all in goal: the swarm goal, terminal
     np.testing.assert_allclose(paid("absorbing"), [r_goal + waiting, r_goal + waiting, 0.0, 0.0])
@@ -344,8 +405,9 @@ def test_checkpoints_are_picked_on_validation_swarms_not_on_the_scored_cases(tmp
     assert spec["provenance"]["software_version"] and spec["result"]["val/random_3_1"] >= 0.0
 
 
-@pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "agents" / "configs").glob("*.toml")),
-                         ids=lambda p: p.stem)
+@pytest.mark.parametrize(
+    "path", sorted((Path(__file__).parents[1] / "agents" / "configs").glob("*.toml")), ids=lambda p: p.stem
+)
 def test_the_comparison_configs_parse_and_name_their_variant(path):
     config = TrainConfig.from_toml(path)
     assert config.name == path.stem and config != replace(TrainConfig(), name=path.stem)
@@ -364,8 +426,7 @@ def test_exploration_noise_is_correlated_over_its_correlation_time(tmp_path, cor
 
 @pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
 def test_the_comparison_variants_and_options_train(tmp_path):
-    for kw in ({"algorithm": "ddpg"}, {"credit": "difference"}, {"curriculum": False},
-               {"symmetry": True, "n_step": 3}):
+    for kw in ({"algorithm": "ddpg"}, {"credit": "difference"}, {"curriculum": False}, {"symmetry": True, "n_step": 3}):
         config = tiny_config(tmp_path / next(iter(kw)), **kw)
         Trainer(config, progress_bar=False).run()
         assert (tmp_path / next(iter(kw)) / "tiny" / "metrics.csv").exists()
@@ -373,8 +434,16 @@ def test_the_comparison_variants_and_options_train(tmp_path):
 
 def test_evaluation_rows_have_the_issues_fields_and_the_pace_baseline_succeeds():
     row = rollout(scenario_case("training", 4.0, episodes=4), lambda obs, v: load_policy("builtin:pace", v).act(obs))
-    for key in ("scenario", "agents", "episodes", "success_rate", "mean_time_to_success_s", "arrival_spread_s",
-                "collision_rate", "smoothness"):
+    for key in (
+        "scenario",
+        "agents",
+        "episodes",
+        "success_rate",
+        "mean_time_to_success_s",
+        "arrival_spread_s",
+        "collision_rate",
+        "smoothness",
+    ):
         assert key in row
     assert row["agents"] == 3 and row["episodes"] == 4 and row["success_rate"] == 1.0
     assert 20 < row["mean_time_to_success_s"] < 40 and row["collision_rate"] == 0.0
@@ -385,14 +454,22 @@ def test_evaluation_rows_have_the_issues_fields_and_the_pace_baseline_succeeds()
 
 def test_swarm_eval_prints_a_table_and_writes_json(tmp_path):
     out = tmp_path / "rows.json"
-    done = subprocess.run([sys.executable, "-m", "harness.cli", "eval", "--only", "high_speed", "--episodes", "2",
-                           "--json", str(out)], capture_output=True, text=True, timeout=240)
+    done = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "eval", "--only", "high_speed", "--episodes", "2", "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert done.returncode == 0, done.stderr
     assert "high_speed @12 m/s" in done.stdout
     rows = json.loads(out.read_text())
     assert rows[0]["scenario"] == "high_speed @12 m/s" and rows[0]["success_rate"] == 1.0
-    bad = subprocess.run([sys.executable, "-m", "harness.cli", "eval", "--policy", str(tmp_path / "none.npz")],
-                         capture_output=True, text=True, timeout=60)
+    bad = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "eval", "--policy", str(tmp_path / "none.npz")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert bad.returncode == 2 and "not an exported actor" in bad.stderr
 
 
@@ -405,8 +482,10 @@ def test_bundled_policy_specs_resolve_or_fail_clearly(tmp_path):
     with pytest.raises(ConfigError, match="no bundled policy"):
         policy_file("bundled:nope")
     path = tmp_path / "s.toml"
-    path.write_text('name = "x"\n[agents]\npolicy = "bundled:nope"\nmax_speed = 2.0\n'
-                    '[[vehicles]]\nstart = [0.0, 0.0]\ntarget = [10.0, 0.0]\n')
+    path.write_text(
+        'name = "x"\n[agents]\npolicy = "bundled:nope"\nmax_speed = 2.0\n'
+        "[[vehicles]]\nstart = [0.0, 0.0]\ntarget = [10.0, 0.0]\n"
+    )
     with pytest.raises(ScenarioError, match="bundled:nope"):
         parse_scenario(path.read_text())
     assert DEFAULT == "bundled:navigation" and policy_file(DEFAULT).is_file()

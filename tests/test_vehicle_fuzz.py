@@ -93,8 +93,7 @@ def test_a_huge_yaw_or_yaw_rate_setpoint_is_refused(sim):
 def test_the_heartbeat_cannot_be_stopped_or_slowed_below_1_hz(sim):
     """Case 5: SET_MESSAGE_INTERVAL(HEARTBEAT, -1) silenced it and a GCS lost the vehicle."""
     for interval in (-1, 5e6):
-        assert sim.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, interval) \
-            == M.MAV_RESULT_DENIED
+        assert sim.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, interval) == M.MAV_RESULT_DENIED
     assert sim.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, 5e5) == M.MAV_RESULT_ACCEPTED
     sim.healthy()
 
@@ -102,8 +101,7 @@ def test_the_heartbeat_cannot_be_stopped_or_slowed_below_1_hz(sim):
 def test_a_reposition_far_above_the_limits_is_denied(sim):
     """Case 6: DO_REPOSITION to 3.4e38 m was ACCEPTED and the vehicle climbed for ever."""
     sim.airborne()
-    assert sim.command(M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, math.nan, math.nan, 3.4e38) \
-        == M.MAV_RESULT_DENIED
+    assert sim.command(M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, math.nan, math.nan, 3.4e38) == M.MAV_RESULT_DENIED
     sim.healthy()
 
 
@@ -130,26 +128,52 @@ def test_a_flood_of_parameter_requests_costs_one_paced_list(sim):
     sim.healthy()
 
 
-_FLOATS = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32),
-                    st.sampled_from([0.0, -1.0, 1.0, 1e30, -1e30, 3e9, math.nan, math.inf]))
+_FLOATS = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True, width=32),
+    st.sampled_from([0.0, -1.0, 1.0, 1e30, -1e30, 3e9, math.nan, math.inf]),
+)
 _IDS = st.integers(0, 255)
 
 
 def _message(draw, client: M.MAVLink) -> M.MAVLink_message:
-    kind = draw(st.sampled_from(["command_long", "command_int", "setpoint", "set_mode", "param_set",
-                                 "param_read", "param_list", "mission_count", "timesync", "ping"]))
+    kind = draw(
+        st.sampled_from(
+            [
+                "command_long",
+                "command_int",
+                "setpoint",
+                "set_mode",
+                "param_set",
+                "param_read",
+                "param_list",
+                "mission_count",
+                "timesync",
+                "ping",
+            ]
+        )
+    )
     f = [draw(_FLOATS) for _ in range(16)]
     if kind == "command_long":
         cmd = draw(st.sampled_from([16, 20, 21, 22, 176, 192, 211, 400, 410, 511, 512, 519, 520, 0, 65535]))
         return client.command_long_encode(1, 1, cmd, 0, *f[:7])
     if kind == "command_int":
         cmd = draw(st.sampled_from([192, 176, 400, 511, 0]))
-        return client.command_int_encode(1, 1, draw(st.integers(0, 20)), cmd, 0, 0, *f[:4],
-                                         draw(st.integers(-2**31, 2**31 - 1)), draw(st.integers(-2**31, 2**31 - 1)),
-                                         f[4])
+        return client.command_int_encode(
+            1,
+            1,
+            draw(st.integers(0, 20)),
+            cmd,
+            0,
+            0,
+            *f[:4],
+            draw(st.integers(-(2**31), 2**31 - 1)),
+            draw(st.integers(-(2**31), 2**31 - 1)),
+            f[4],
+        )
     if kind == "setpoint":
-        return client.set_position_target_local_ned_encode(0, 1, 1, draw(st.integers(0, 21)),
-                                                           draw(st.integers(0, 65535)), *f[:11])
+        return client.set_position_target_local_ned_encode(
+            0, 1, 1, draw(st.integers(0, 21)), draw(st.integers(0, 65535)), *f[:11]
+        )
     if kind == "set_mode":
         return client.set_mode_encode(1, draw(_IDS), draw(st.integers(0, 2**32 - 1)))
     if kind == "param_set":
@@ -162,7 +186,7 @@ def _message(draw, client: M.MAVLink) -> M.MAVLink_message:
     if kind == "mission_count":
         return client.mission_count_encode(1, 1, draw(st.integers(0, 65535)), draw(_IDS))
     if kind == "timesync":
-        return client.timesync_encode(draw(st.integers(-2**63, 2**63 - 1)), draw(st.integers(-2**63, 2**63 - 1)))
+        return client.timesync_encode(draw(st.integers(-(2**63), 2**63 - 1)), draw(st.integers(-(2**63), 2**63 - 1)))
     return client.ping_encode(draw(st.integers(0, 2**64 - 1)), draw(st.integers(0, 2**32 - 1)), 0, 0)
 
 
@@ -207,15 +231,18 @@ def _cases(gcs) -> list[bytes]:
     attitude, heartbeat = M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_HEARTBEAT
     cmd = mav.command_long_encode
     request = mav.param_request_list_encode(1, 1).pack(mav)
-    return [cmd(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, attitude, 3e9, 0, 0, 0, 0, 0).pack(mav),
-            cmd(1, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0, attitude, 0, 0, 0, 0, 0, 0).pack(mav),
-            mav.param_set_encode(1, 1, b"SIM_TILT_D", 0.0, 9).pack(mav),
-            mav.param_set_encode(1, 1, b"SIM_TILT_P", 3.0, 9).pack(mav),
-            mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0b100111000111, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1e30,
-                                                     0).pack(mav),
-            request * (65000 // len(request)),
-            cmd(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, heartbeat, -1, 0, 0, 0, 0, 0).pack(mav),
-            cmd(1, 1, M.MAV_CMD_DO_REPOSITION, 0, -1, 0, 0, math.nan, math.nan, math.nan, 3.4e38).pack(mav)]
+    return [
+        cmd(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, attitude, 3e9, 0, 0, 0, 0, 0).pack(mav),
+        cmd(1, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0, attitude, 0, 0, 0, 0, 0, 0).pack(mav),
+        mav.param_set_encode(1, 1, b"SIM_TILT_D", 0.0, 9).pack(mav),
+        mav.param_set_encode(1, 1, b"SIM_TILT_P", 3.0, 9).pack(mav),
+        mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0b100111000111, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1e30, 0).pack(
+            mav
+        ),
+        request * (65000 // len(request)),
+        cmd(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, heartbeat, -1, 0, 0, 0, 0, 0).pack(mav),
+        cmd(1, 1, M.MAV_CMD_DO_REPOSITION, 0, -1, 0, 0, math.nan, math.nan, math.nan, 3.4e38).pack(mav),
+    ]
 
 
 def _answers(gcs, proc) -> None:
@@ -223,11 +250,15 @@ def _answers(gcs, proc) -> None:
     assert proc.poll() is None, "the vehicle process died"
     gcs.wait("HEARTBEAT", timeout=3.0)
     gcs.sync()  # the sprayed commands' late ACKs (one may be for REQUEST_MESSAGE) are behind us
-    assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout=5.0, attempts=5) \
+    assert (
+        gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout=5.0, attempts=5)
         == M.MAV_RESULT_ACCEPTED
+    )
     position = gcs.wait("LOCAL_POSITION_NED", timeout=3.0)
-    assert all(math.isfinite(v) and abs(v) < 1e4 for v in (position.x, position.y, position.z, position.vx,
-                                                            position.vy, position.vz))
+    assert all(
+        math.isfinite(v) and abs(v) < 1e4
+        for v in (position.x, position.y, position.z, position.vx, position.vy, position.vz)
+    )
 
 
 @pytest.mark.parametrize("persona", ["px4", "ardupilot"])
@@ -257,8 +288,14 @@ def test_a_field_outside_its_type_is_clamped_only_when_it_would_not_pack():
     mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
     fine = mav.attitude_encode(10, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
     assert pack(fine, mav)[1] == 0
-    wrong = mav.global_position_int_encode(1, 2**40, -2**40, 3, 4, 10**6, -10**6, math.nan, 99999)
+    wrong = mav.global_position_int_encode(1, 2**40, -(2**40), 3, 4, 10**6, -(10**6), math.nan, 99999)
     frame, clamped = pack(wrong, mav)
     parsed = M.MAVLink(None).parse_buffer(frame)[0]
-    assert clamped == 6 and (parsed.lat, parsed.lon, parsed.vx, parsed.vy, parsed.vz, parsed.hdg) == \
-        (2**31 - 1, -(2**31), 32767, -32768, 0, 65535)
+    assert clamped == 6 and (parsed.lat, parsed.lon, parsed.vx, parsed.vy, parsed.vz, parsed.hdg) == (
+        2**31 - 1,
+        -(2**31),
+        32767,
+        -32768,
+        0,
+        65535,
+    )

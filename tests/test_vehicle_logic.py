@@ -63,9 +63,19 @@ def test_streams_the_telemetry_set_at_default_rates(px4: SimVehicle) -> None:
     counts: dict[str, int] = {}
     for m in px4.sent:
         counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
-    expected = {"HEARTBEAT": 10, "SYS_STATUS": 10, "EXTENDED_SYS_STATE": 10, "GLOBAL_POSITION_INT": 100,
-                "LOCAL_POSITION_NED": 100, "ATTITUDE": 100, "GPS_RAW_INT": 10, "BATTERY_STATUS": 5,
-                "VFR_HUD": 20, "SYSTEM_TIME": 5, "POSITION_TARGET_LOCAL_NED": 20}
+    expected = {
+        "HEARTBEAT": 10,
+        "SYS_STATUS": 10,
+        "EXTENDED_SYS_STATE": 10,
+        "GLOBAL_POSITION_INT": 100,
+        "LOCAL_POSITION_NED": 100,
+        "ATTITUDE": 100,
+        "GPS_RAW_INT": 10,
+        "BATTERY_STATUS": 5,
+        "VFR_HUD": 20,
+        "SYSTEM_TIME": 5,
+        "POSITION_TARGET_LOCAL_NED": 20,
+    }
     for name, n in expected.items():
         assert abs(counts.get(name, 0) - n) <= 1, (name, counts.get(name))
     assert 3 <= counts["HOME_POSITION"] <= 5  # from when the estimator is ready
@@ -159,13 +169,31 @@ def test_reposition_goes_to_a_global_point(px4: SimVehicle) -> None:
     px4.take_off()
     home = px4.vehicle.config.home
     lat, lon, _ = home.to_global(20.0, 10.0, 0.0)
-    px4.deliver(px4.client.command_int_encode(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0,
-                                              math.nan, int(lat * 1e7), int(lon * 1e7), home.alt_m + 5.0))
+    px4.deliver(
+        px4.client.command_int_encode(
+            1,
+            1,
+            M.MAV_FRAME_GLOBAL,
+            M.MAV_CMD_DO_REPOSITION,
+            0,
+            0,
+            -1,
+            0,
+            0,
+            math.nan,
+            int(lat * 1e7),
+            int(lon * 1e7),
+            home.alt_m + 5.0,
+        )
+    )
     assert px4.last("COMMAND_ACK").result == M.MAV_RESULT_ACCEPTED
     px4.run(20.0)
     np.testing.assert_allclose(px4.ap.position, [20.0, 10.0, -5.0], atol=0.1)
-    px4.deliver(px4.client.command_int_encode(1, 1, M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0,
-                                              math.nan, 5, 5, -5.0))
+    px4.deliver(
+        px4.client.command_int_encode(
+            1, 1, M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, math.nan, 5, 5, -5.0
+        )
+    )
     assert px4.last("COMMAND_ACK").result == M.MAV_RESULT_UNSUPPORTED  # a local frame is not a reposition's
 
 
@@ -219,8 +247,11 @@ def test_body_frame_velocity_follows_the_heading(px4: SimVehicle) -> None:
 def test_position_setpoint(px4: SimVehicle) -> None:
     px4.take_off()
     for _ in range(300):
-        px4.deliver(px4.client.set_position_target_local_ned_encode(
-            0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3576, 5.0, -3.0, -4.0, 0, 0, 0, 0, 0, 0, 0, 0))
+        px4.deliver(
+            px4.client.set_position_target_local_ned_encode(
+                0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3576, 5.0, -3.0, -4.0, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        )
         if px4.ap.mode is not Mode.OFFBOARD:
             px4.set_mode(6)
         px4.run(0.05)
@@ -280,8 +311,11 @@ def test_ardupilot_offset_frames(ardupilot: SimVehicle) -> None:
     sim.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0)
     sim.run_until(lambda: sim.ap.landed_state == M.MAV_LANDED_STATE_IN_AIR, 20)
     here = sim.ap.position.copy()
-    sim.deliver(sim.client.set_position_target_local_ned_encode(
-        0, 1, 1, M.MAV_FRAME_LOCAL_OFFSET_NED, 3576, 4.0, 2.0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    sim.deliver(
+        sim.client.set_position_target_local_ned_encode(
+            0, 1, 1, M.MAV_FRAME_LOCAL_OFFSET_NED, 3576, 4.0, 2.0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0
+        )
+    )
     sim.run(12.0)
     np.testing.assert_allclose(sim.ap.position, here + [4.0, 2.0, 0.0], atol=0.1)
 
@@ -303,8 +337,7 @@ def test_commands_for_another_system_are_ignored(px4: SimVehicle) -> None:
 
 
 def test_broadcast_commands_are_answered(px4: SimVehicle) -> None:
-    assert px4.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, target=0) == \
-        M.MAV_RESULT_ACCEPTED
+    assert px4.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, target=0) == M.MAV_RESULT_ACCEPTED
 
 
 def test_request_message_sends_after_the_ack(px4: SimVehicle) -> None:
@@ -314,8 +347,9 @@ def test_request_message_sends_after_the_ack(px4: SimVehicle) -> None:
     version = px4.sent[1]
     assert version.capabilities & M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     assert version.capabilities & M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-    assert px4.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == \
-        M.MAV_RESULT_TEMPORARILY_REJECTED  # no home before the estimator
+    assert (
+        px4.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    )  # no home before the estimator
     assert px4.command(M.MAV_CMD_REQUEST_MESSAGE, 9999) == M.MAV_RESULT_UNSUPPORTED
 
 
@@ -323,12 +357,16 @@ def test_set_message_interval_changes_rates(px4: SimVehicle) -> None:
     att = M.MAVLINK_MSG_ID_ATTITUDE
     assert px4.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 40_000) == M.MAV_RESULT_ACCEPTED  # 25 Hz
     assert px4.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GPS_RAW_INT, -1) == M.MAV_RESULT_ACCEPTED
-    assert px4.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 100_000) == \
-        M.MAV_RESULT_ACCEPTED
+    assert (
+        px4.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 100_000)
+        == M.MAV_RESULT_ACCEPTED
+    )
     px4.sent.clear()
     px4.run(4.0)
-    count = {t: sum(m.get_type() == t for m in px4.sent)
-             for t in ("ATTITUDE", "GPS_RAW_INT", "ATTITUDE_QUATERNION", "HEARTBEAT")}
+    count = {
+        t: sum(m.get_type() == t for m in px4.sent)
+        for t in ("ATTITUDE", "GPS_RAW_INT", "ATTITUDE_QUATERNION", "HEARTBEAT")
+    }
     assert abs(count["HEARTBEAT"] - 4) <= 1  # untouched
     assert count["GPS_RAW_INT"] == 0
     assert abs(count["ATTITUDE"] - 100) <= 1 and abs(count["ATTITUDE_QUATERNION"] - 40) <= 1
@@ -384,8 +422,9 @@ def test_param_set_limit_applies(px4: SimVehicle) -> None:
     assert px4.vehicle.model.velocity_ned[0] == pytest.approx(3.0, abs=0.05)
 
 
-@pytest.mark.parametrize("mission_type", [M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE,
-                                          M.MAV_MISSION_TYPE_RALLY])
+@pytest.mark.parametrize(
+    "mission_type", [M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY]
+)
 def test_mission_list_is_empty(px4: SimVehicle, mission_type: int) -> None:
     px4.deliver(px4.client.mission_request_list_encode(1, 1, mission_type))
     count = px4.last("MISSION_COUNT")
@@ -411,8 +450,11 @@ def test_global_local_and_home_agree() -> None:
     sim.run(25.0)
     home, gpos, lpos = sim.last("HOME_POSITION"), sim.last("GLOBAL_POSITION_INT"), sim.last("LOCAL_POSITION_NED")
     h = sim.vehicle.config.home
-    assert (home.latitude, home.longitude, home.altitude) == (round(h.lat_deg * 1e7), round(h.lon_deg * 1e7),
-                                                              round(h.alt_m * 1000))
+    assert (home.latitude, home.longitude, home.altitude) == (
+        round(h.lat_deg * 1e7),
+        round(h.lon_deg * 1e7),
+        round(h.alt_m * 1000),
+    )
     north, east, down = h.to_local(gpos.lat * 1e-7, gpos.lon * 1e-7, gpos.alt * 1e-3)
     assert (north, east, down) == pytest.approx((lpos.x, lpos.y, lpos.z), abs=0.02)
     assert gpos.relative_alt == pytest.approx(-lpos.z * 1000, abs=2)
@@ -431,16 +473,19 @@ def test_home_is_configurable() -> None:
 
 
 # ------------------------------------------------------------------------- bad setpoints
-@pytest.mark.parametrize("kwargs, text", [
-    ({"vn": math.nan}, "setpoint with NaN/inf ignored"),
-    ({"vn": math.inf}, "setpoint with NaN/inf ignored"),
-    ({"vn": 1e9}, "setpoint out of range ignored"),
-    ({"frame": M.MAV_FRAME_GLOBAL_INT}, "setpoint frame 5 unsupported"),
-    ({"mask": 3527 & ~64}, "setpoint type_mask 3463: accel/force unsupported"),
-    ({"mask": 3527 | 8}, "setpoint type_mask 3535 unsupported"),
-    ({"mask": 0xFFF}, "setpoint type_mask 4095: accel/force unsupported"),
-    ({"mask": 3527 | 512}, "setpoint type_mask 4039: accel/force unsupported"),
-])
+@pytest.mark.parametrize(
+    "kwargs, text",
+    [
+        ({"vn": math.nan}, "setpoint with NaN/inf ignored"),
+        ({"vn": math.inf}, "setpoint with NaN/inf ignored"),
+        ({"vn": 1e9}, "setpoint out of range ignored"),
+        ({"frame": M.MAV_FRAME_GLOBAL_INT}, "setpoint frame 5 unsupported"),
+        ({"mask": 3527 & ~64}, "setpoint type_mask 3463: accel/force unsupported"),
+        ({"mask": 3527 | 8}, "setpoint type_mask 3535 unsupported"),
+        ({"mask": 0xFFF}, "setpoint type_mask 4095: accel/force unsupported"),
+        ({"mask": 3527 | 512}, "setpoint type_mask 4039: accel/force unsupported"),
+    ],
+)
 def test_bad_setpoints_are_refused_and_announced(px4: SimVehicle, kwargs: dict, text: str) -> None:
     px4.enter_offboard()
     before = px4.ap.setpoint

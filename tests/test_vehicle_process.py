@@ -88,13 +88,16 @@ def test_bad_bytes_are_survived_and_ignored() -> None:
 
 def test_a_flood_of_setpoints_does_not_stall_the_vehicle() -> None:
     with vehicle_process() as (proc, gcs):
-        sp = gcs.mav.set_position_target_local_ned_encode(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3527, 0, 0, 0,
-                                                           math.nan, 0, 0, 0, 0, 0, 0, 0)
+        sp = gcs.mav.set_position_target_local_ned_encode(
+            0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3527, 0, 0, 0, math.nan, 0, 0, 0, 0, 0, 0, 0
+        )
         for _ in range(20000):
             gcs.send(sp)
         # The kernel drops what overflows the socket buffer, so the command may be lost: resend.
-        assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout=5.0,
-                           attempts=10) == M.MAV_RESULT_ACCEPTED
+        assert (
+            gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout=5.0, attempts=10)
+            == M.MAV_RESULT_ACCEPTED
+        )
         gcs.wait("HEARTBEAT", 3)
         texts = [t for t in gcs.statustexts() if t == "setpoint with NaN/inf ignored"]
         assert 1 <= len(texts) <= 5  # rate-limited

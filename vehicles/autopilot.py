@@ -127,8 +127,9 @@ class Autopilot:
     def landed_state(self) -> int:
         if self.on_ground and not (self.armed and self.mode is Mode.TAKEOFF):
             return mavlink.MAV_LANDED_STATE_ON_GROUND
-        if self.mode is Mode.TAKEOFF or (self._taking_off and self.persona.takeoff_needs_guided
-                                         and self.mode is Mode.OFFBOARD):
+        if self.mode is Mode.TAKEOFF or (
+            self._taking_off and self.persona.takeoff_needs_guided and self.mode is Mode.OFFBOARD
+        ):
             return mavlink.MAV_LANDED_STATE_TAKEOFF
         if self.mode is Mode.LAND:
             return mavlink.MAV_LANDED_STATE_LANDING
@@ -219,13 +220,19 @@ class Autopilot:
             reason = "Takeoff denied: disarmed"
         elif self.persona.takeoff_needs_guided and self.mode is not Mode.OFFBOARD:
             reason = "Takeoff denied: not in GUIDED"
-        elif not self.on_ground and self.landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND and \
-                self.persona.takeoff_needs_guided:
+        elif (
+            not self.on_ground
+            and self.landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND
+            and self.persona.takeoff_needs_guided
+        ):
             reason = "Takeoff denied: already flying"
         else:
             reason = None
-        alt = self.settings.takeoff_alt_m if altitude_rel_m is None or not math.isfinite(altitude_rel_m) \
+        alt = (
+            self.settings.takeoff_alt_m
+            if altitude_rel_m is None or not math.isfinite(altitude_rel_m)
             else altitude_rel_m
+        )
         if reason is None and not 0.5 <= alt <= 500.0:
             reason = "Takeoff denied: bad altitude"
         if reason:
@@ -315,8 +322,13 @@ class Autopilot:
             self._hold_here()
             self._enter(Mode.HOLD)
             self.say(mavlink.MAV_SEVERITY_WARNING, "Failsafe: offboard signal lost, holding")
-        elif self.persona.setpoints_need_offboard_mode and age > self.settings.guided_timeout_s \
-                and not self._guided_stopped and self._setpoint is not None and self._setpoint.velocity:
+        elif (
+            self.persona.setpoints_need_offboard_mode
+            and age > self.settings.guided_timeout_s
+            and not self._guided_stopped
+            and self._setpoint is not None
+            and self._setpoint.velocity
+        ):
             self._guided_stopped = True
             self._hold_here()
 
@@ -388,8 +400,9 @@ class Autopilot:
         self.settings = replace(self.settings, **changes)
 
 
-def setpoint_to_ned(frame: int, position: np.ndarray | None, velocity: np.ndarray | None,
-                    here: np.ndarray, yaw: float) -> tuple[np.ndarray | None, np.ndarray | None]:
+def setpoint_to_ned(
+    frame: int, position: np.ndarray | None, velocity: np.ndarray | None, here: np.ndarray, yaw: float
+) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Express a setpoint given in ``frame`` in the local NED frame."""
     c, s = portable.cos(float(yaw)), portable.sin(float(yaw))
 

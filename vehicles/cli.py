@@ -47,14 +47,19 @@ def run(config: VehicleProcessConfig) -> int:
     clock = f"lockstep {config.lockstep_s:g} s" if config.lockstep_s else "wall clock"
     for member, link in zip(members, links):
         (host, port), target = link.address, config.vehicle_config(member).target
-        print(f"vehicle {member.id}: {member.persona} persona, system id {member.id + 1}, "
-              f"udp {host}:{port} -> {target[0]}:{target[1]}, {clock}", file=sys.stderr, flush=True)
+        print(
+            f"vehicle {member.id}: {member.persona} persona, system id {member.id + 1}, "
+            f"udp {host}:{port} -> {target[0]}:{target[1]}, {clock}",
+            file=sys.stderr,
+            flush=True,
+        )
     server.run(duration_s=config.duration_s)
     return 0
 
 
-def _server(config: VehicleProcessConfig,
-            members: tuple[VehicleOptions, ...]) -> tuple[Vehicle | VehicleHost, list[MavlinkLink]]:
+def _server(
+    config: VehicleProcessConfig, members: tuple[VehicleOptions, ...]
+) -> tuple[Vehicle | VehicleHost, list[MavlinkLink]]:
     """The bare vehicle, or the vehicles on a run's bus; with their links. The compiled model
     steps are loaded first, so that the first update does not wait for them (0.2-0.3 s)."""
     from vehicles.model import warm_up

@@ -21,8 +21,12 @@ Params = tuple[float, float, float, float, float, float, float]
 FORCE_MAGIC = 21196
 MAX_INTERVAL_US = 100_000_000
 """SET_MESSAGE_INTERVAL: the longest interval accepted (100 s); MESSAGE_INTERVAL's int32 holds it."""
-GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                 M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+GLOBAL_FRAMES = (
+    M.MAV_FRAME_GLOBAL,
+    M.MAV_FRAME_GLOBAL_INT,
+    M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+)
 """COMMAND_INT frames DO_REPOSITION takes (latitude and longitude in 1e-7 degrees), as PX4's."""
 MAX_ALTITUDE_M = 1000.0
 """DO_REPOSITION: the highest target accepted, m above home."""
@@ -62,8 +66,9 @@ class CommandHandler:
             M.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_interval,
             M.MAV_CMD_REQUEST_MESSAGE: self._request_message,
             M.MAV_CMD_DO_GRIPPER: self._gripper,
-            M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-                lambda p, m, f: self._request_message((M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0), m, f),
+            M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda p, m, f: self._request_message(
+                (M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0), m, f
+            ),
         }
         self._pending: list[mavlink.MAVLink_message] = []
 
@@ -134,16 +139,23 @@ class CommandHandler:
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             return DENIED
         target = np.array(home.to_local(lat, lon, alt))
-        if not (np.all(np.isfinite(target)) and -target[2] <= MAX_ALTITUDE_M and target[2] <= 0.0
-                and math.sqrt(target[0] ** 2 + target[1] ** 2) <= MAX_REPOSITION_M):
+        if not (
+            np.all(np.isfinite(target))
+            and -target[2] <= MAX_ALTITUDE_M
+            and target[2] <= 0.0
+            and math.sqrt(target[0] ** 2 + target[1] ** 2) <= MAX_REPOSITION_M
+        ):
             self.v.warn("DO_REPOSITION: target out of range")
             return DENIED
         return ap.reposition(target)[0]
 
     def _set_interval(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
         msg_id, interval = p[0], p[1]
-        if not (math.isfinite(msg_id) and math.isfinite(interval)) or not self.v.telemetry.supports(int(msg_id)) \
-                or int(msg_id) == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+        if (
+            not (math.isfinite(msg_id) and math.isfinite(interval))
+            or not self.v.telemetry.supports(int(msg_id))
+            or int(msg_id) == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+        ):
             return UNSUPPORTED
         msg_id = int(msg_id)
         if interval == 0:

@@ -56,24 +56,31 @@ class VehicleOptions(ArgvConfig):
     PROG = "vehicle"
 
     id: int = option("--id", "vehicle index N: system id N+1, ports 14580+N / 14540+N", INT, default=0)
-    persona: str = option("--persona", f"the autopilot it presents as: {', '.join(sorted(PERSONAS))}", STR,
-                          default="px4")
-    bind: Address | None = option("--bind", "local HOST:PORT to receive on (default 127.0.0.1:14580+N; "
-                                  "0.0.0.0:PORT listens on every interface)", ADDRESS, default=None)
-    target: Address | None = option("--target", "HOST:PORT to send to (default 127.0.0.1:14540+N)", ADDRESS,
-                                    default=None)
+    persona: str = option(
+        "--persona", f"the autopilot it presents as: {', '.join(sorted(PERSONAS))}", STR, default="px4"
+    )
+    bind: Address | None = option(
+        "--bind",
+        "local HOST:PORT to receive on (default 127.0.0.1:14580+N; 0.0.0.0:PORT listens on every interface)",
+        ADDRESS,
+        default=None,
+    )
+    target: Address | None = option(
+        "--target", "HOST:PORT to send to (default 127.0.0.1:14540+N)", ADDRESS, default=None
+    )
     home: Home = option("--home", "LAT,LON,ALT of home (PX4 SITL's Zurich by default)", HOME, default_factory=Home)
     payload_kg: float = option("--payload", "payload mass at start, kg", FLOAT, default=0.0)
-    update_hz: float = option("--update-hz", "autopilot rate: position control, mode logic, handling of "
-                              "waiting input", FLOAT, default=10.0)
-    wind_ned: tuple[float, float, float] = option("--wind", "mean wind N,E,D in m/s", TRIPLE,
-                                                  default=(0.0, 0.0, 0.0))
+    update_hz: float = option(
+        "--update-hz", "autopilot rate: position control, mode logic, handling of waiting input", FLOAT, default=10.0
+    )
+    wind_ned: tuple[float, float, float] = option("--wind", "mean wind N,E,D in m/s", TRIPLE, default=(0.0, 0.0, 0.0))
     gust_mps: float = option("--gust", "gust standard deviation, m/s", FLOAT, default=0.0)
     position_noise_m: float = option("--position-noise", "position sensor noise, m", FLOAT, default=0.0)
     velocity_noise_mps: float = option("--velocity-noise", "velocity sensor noise, m/s", FLOAT, default=0.0)
     seed: int = option("--seed", "seed of the wind and noise", INT, default=0)
-    offset_ne: tuple[float, float] = option("--offset", "N,E of home in the scenario frame, m (positions in "
-                                            "truth messages)", PAIR, default=(0.0, 0.0))
+    offset_ne: tuple[float, float] = option(
+        "--offset", "N,E of home in the scenario frame, m (positions in truth messages)", PAIR, default=(0.0, 0.0)
+    )
 
     def __post_init__(self) -> None:
         persona(self.persona)
@@ -84,8 +91,13 @@ class VehicleOptions(ArgvConfig):
 
     @property
     def disturbances(self) -> Disturbances:
-        return Disturbances(wind_ned=self.wind_ned, gust_std=self.gust_mps, position_noise_std=self.position_noise_m,
-                            velocity_noise_std=self.velocity_noise_mps, seed=self.seed)
+        return Disturbances(
+            wind_ned=self.wind_ned,
+            gust_std=self.gust_mps,
+            position_noise_std=self.position_noise_m,
+            velocity_noise_std=self.velocity_noise_mps,
+            seed=self.seed,
+        )
 
 
 @dataclass(frozen=True)
@@ -96,17 +108,35 @@ class VehicleProcessConfig(ArgvConfig):
 
     vehicle: VehicleOptions = nested(VehicleOptions)
     duration_s: float | None = option("--duration", "stop after this many simulated seconds", FLOAT, default=None)
-    bus: str | None = option("--bus", "the run's Zenoh router, e.g. tcp/127.0.0.1:7447: publish ground truth "
-                             "and the raw link there", STR, default=None)
+    bus: str | None = option(
+        "--bus",
+        "the run's Zenoh router, e.g. tcp/127.0.0.1:7447: publish ground truth and the raw link there",
+        STR,
+        default=None,
+    )
     run: str = option("--run", "the run's key prefix swarm/RUN/", STR, default="run")
-    lockstep_s: float | None = option("--lockstep", "clocked by the link: one tick of this many seconds per "
-                                      "datagram received (needs --bus)", FLOAT, default=None)
-    epoch_ns: int = option("--epoch-ns", "on the wall clock: the run's t = 0 as Unix ns (bus messages are "
-                           "stamped against it)", INT, default=0)
-    exit_with_parent: bool = option("--exit-with-parent", "get SIGTERM when the parent process dies", SWITCH,
-                                    default=False)
-    group: Path | None = option("--group", "serve several vehicles in this process (lockstep): FILE is a JSON "
-                                "list of per-vehicle argument lists (VehicleOptions.to_argv)", PATH, default=None)
+    lockstep_s: float | None = option(
+        "--lockstep",
+        "clocked by the link: one tick of this many seconds per datagram received (needs --bus)",
+        FLOAT,
+        default=None,
+    )
+    epoch_ns: int = option(
+        "--epoch-ns",
+        "on the wall clock: the run's t = 0 as Unix ns (bus messages are stamped against it)",
+        INT,
+        default=0,
+    )
+    exit_with_parent: bool = option(
+        "--exit-with-parent", "get SIGTERM when the parent process dies", SWITCH, default=False
+    )
+    group: Path | None = option(
+        "--group",
+        "serve several vehicles in this process (lockstep): FILE is a JSON "
+        "list of per-vehicle argument lists (VehicleOptions.to_argv)",
+        PATH,
+        default=None,
+    )
 
     def __post_init__(self) -> None:
         if self.lockstep_s is not None and not self.bus:
@@ -126,10 +156,20 @@ class VehicleProcessConfig(ArgvConfig):
         from vehicles.link import MAX_PAYLOAD
         from vehicles.vehicle import VehicleConfig
 
-        lockstep: dict[str, Any] = {} if self.lockstep_s is None else {
-            "update_hz": 1.0 / self.lockstep_s, "datagram_bytes": MAX_PAYLOAD, "exclusive": True}
-        kwargs: dict[str, Any] = {"id": v.id, "persona": v.persona, "home": v.home, "payload_kg": v.payload_kg,
-                  "update_hz": v.update_hz, "disturbances": v.disturbances, **lockstep}
+        lockstep: dict[str, Any] = (
+            {}
+            if self.lockstep_s is None
+            else {"update_hz": 1.0 / self.lockstep_s, "datagram_bytes": MAX_PAYLOAD, "exclusive": True}
+        )
+        kwargs: dict[str, Any] = {
+            "id": v.id,
+            "persona": v.persona,
+            "home": v.home,
+            "payload_kg": v.payload_kg,
+            "update_hz": v.update_hz,
+            "disturbances": v.disturbances,
+            **lockstep,
+        }
         if v.bind is not None:
             kwargs["bind_host"], kwargs["bind_port"] = v.bind
         if v.target is not None:
@@ -138,4 +178,3 @@ class VehicleProcessConfig(ArgvConfig):
             return VehicleConfig(**kwargs)
         except ValueError as exc:
             raise ConfigError(f"vehicle {v.id}: {exc}") from exc
-

@@ -109,8 +109,17 @@ def _clip(value: float, lo: float, hi: float) -> float:
 
 
 @numba.njit(inline="always")
-def _plant_vehicle(x: np.ndarray, buffer: np.ndarray, p: PlantArrays, k: int, u: np.ndarray, head: int,
-                   wind: np.ndarray, i: int, w: int) -> None:
+def _plant_vehicle(
+    x: np.ndarray,
+    buffer: np.ndarray,
+    p: PlantArrays,
+    k: int,
+    u: np.ndarray,
+    head: int,
+    wind: np.ndarray,
+    i: int,
+    w: int,
+) -> None:
     """One step of vehicle ``i``'s six channels, in place: its state ``x`` (3, 6) and input
     history ``buffer`` (6, L), mass class ``k``, inputs ``u`` (6,), and row ``w`` of ``wind``
     (S, V, 6), none when ``w < 0``."""
@@ -131,8 +140,9 @@ def _plant_vehicle(x: np.ndarray, buffer: np.ndarray, p: PlantArrays, k: int, u:
 
 
 @numba.njit(inline="always")
-def _tilt_reference(k: Constants, err_n: float, err_e: float, integral_n: float, integral_e: float,
-                    on: bool) -> tuple[float, float, float, float]:
+def _tilt_reference(
+    k: Constants, err_n: float, err_e: float, integral_n: float, integral_e: float, on: bool
+) -> tuple[float, float, float, float]:
     """Horizontal velocity PI with a tilt-norm limit, integrating only while unsaturated:
     (tilt reference N, E, new integral N, E)."""
     raw_n = k.velocity_kp * err_n + integral_n
@@ -181,8 +191,16 @@ def _rest_on_ground(x: np.ndarray, was: bool, held_n: float, held_e: float) -> b
 
 
 @numba.njit(cache=True)
-def _fly_vehicles(lo: int, hi: int, p: PlantArrays, loop: LoopArrays, ref: References, k: Constants,
-                  wind: np.ndarray, heads: np.ndarray) -> None:
+def _fly_vehicles(
+    lo: int,
+    hi: int,
+    p: PlantArrays,
+    loop: LoopArrays,
+    ref: References,
+    k: Constants,
+    wind: np.ndarray,
+    heads: np.ndarray,
+) -> None:
     """``_fly_vehicle`` for vehicles ``lo`` to ``hi - 1``."""
     u = np.empty(CHANNELS)
     for i in range(lo, hi):
@@ -190,8 +208,16 @@ def _fly_vehicles(lo: int, hi: int, p: PlantArrays, loop: LoopArrays, ref: Refer
 
 
 @numba.njit(inline="always")
-def _fly_vehicle(i: int, p: PlantArrays, loop: LoopArrays, ref: References, k: Constants, wind: np.ndarray,
-                 heads: np.ndarray, u: np.ndarray) -> None:
+def _fly_vehicle(
+    i: int,
+    p: PlantArrays,
+    loop: LoopArrays,
+    ref: References,
+    k: Constants,
+    wind: np.ndarray,
+    heads: np.ndarray,
+    u: np.ndarray,
+) -> None:
     """``len(heads)`` internal steps of vehicle ``i``; ``heads`` (S,) the input history's head
     at each step, ``wind`` (S or 1 or 0, V, 6) per step, constant, or none; ``u`` (6,) scratch."""
     steps, rows = heads.shape[0], wind.shape[0]
@@ -201,8 +227,9 @@ def _fly_vehicle(i: int, p: PlantArrays, loop: LoopArrays, ref: References, k: C
     v_n, v_e, climb = ref.velocity[i, 0], ref.velocity[i, 1], -ref.velocity[i, 2]
     int_n, int_e, int_climb = loop.velocity_integral[i, 0], loop.velocity_integral[i, 1], loop.climb_integral[i]
     for s in range(steps):
-        tilt_n, tilt_e, int_n, int_e = _tilt_reference(k, v_n - x[LAT_VEL, LAT_N], v_e - x[LAT_VEL, LAT_E],
-                                                       int_n, int_e, on)
+        tilt_n, tilt_e, int_n, int_e = _tilt_reference(
+            k, v_n - x[LAT_VEL, LAT_N], v_e - x[LAT_VEL, LAT_E], int_n, int_e, on
+        )
         thrust, int_climb = _thrust(k, climb - x[VERT_VEL, VERT], int_climb, on)
         if ref.use_rate[i]:
             yaw_rate = ref.yaw_rate[i]
@@ -228,14 +255,16 @@ def _fly_vehicle(i: int, p: PlantArrays, loop: LoopArrays, ref: References, k: C
 # the parallel loop, its results differed from the serial loop's (numba's parallel transforms
 # of the loop body), and a call per span costs less than a call per vehicle.
 @numba.njit(cache=True)
-def _closed_loop_serial(p: PlantArrays, loop: LoopArrays, ref: References, k: Constants, wind: np.ndarray,
-                        heads: np.ndarray) -> None:
+def _closed_loop_serial(
+    p: PlantArrays, loop: LoopArrays, ref: References, k: Constants, wind: np.ndarray, heads: np.ndarray
+) -> None:
     _fly_vehicles(0, p.state.shape[0], p, loop, ref, k, wind, heads)
 
 
 @numba.njit(cache=True, parallel=True)
-def _closed_loop_parallel(p: PlantArrays, loop: LoopArrays, ref: References, k: Constants, wind: np.ndarray,
-                          heads: np.ndarray) -> None:
+def _closed_loop_parallel(
+    p: PlantArrays, loop: LoopArrays, ref: References, k: Constants, wind: np.ndarray, heads: np.ndarray
+) -> None:
     v = p.state.shape[0]
     spans = min(v, SPANS)
     for j in numba.prange(spans):
@@ -249,8 +278,9 @@ def _open_loop(p: PlantArrays, u: np.ndarray, wind: np.ndarray, head: int) -> No
         _plant_vehicle(p.state[i], p.buffer[i], p, p.mass_class[i], u[i], head, wind, i, wind.shape[0] - 1)
 
 
-def closed_loop(p: PlantArrays, loop: LoopArrays, ref: References, k: Constants, wind: np.ndarray,
-                heads: np.ndarray) -> None:
+def closed_loop(
+    p: PlantArrays, loop: LoopArrays, ref: References, k: Constants, wind: np.ndarray, heads: np.ndarray
+) -> None:
     """Step every vehicle ``len(heads)`` internal steps under its controllers, in place."""
     parallel = p.state.shape[0] * heads.shape[0] >= PARALLEL_FROM
     (_closed_loop_parallel if parallel else _closed_loop_serial)(p, loop, ref, k, wind, heads)

@@ -35,8 +35,11 @@ RECEIVE_BUDGET_S = 0.02
 """The longest ``receive`` reads on the wall clock before the loop gets on with its update."""
 
 
-_INT_RANGES = {f"{sign}int{bits}_t": ((0, 2**bits - 1) if sign else (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1))
-               for sign in ("u", "") for bits in (8, 16, 32, 64)}
+_INT_RANGES = {
+    f"{sign}int{bits}_t": ((0, 2**bits - 1) if sign else (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1))
+    for sign in ("u", "")
+    for bits in (8, 16, 32, 64)
+}
 
 
 def clamp_fields(msg: mavlink.MAVLink_message) -> int:
@@ -97,22 +100,29 @@ class LinkStats:
 
 class MavlinkLink:
     """Args:
-        system_id, component_id: this end's ids.
-        bind: local address to receive on.
-        target: where to send when nobody has talked to us yet, and always.
-        tap: called with ``(direction, bytes)`` for every datagram received ("in") and every
-            frame sent ("out"), e.g. by a recorder; None for no tap.
-        pack_bytes: frames are packed into datagrams up to this size; in lockstep, where one
-            datagram is one tick, it is ``MAX_PAYLOAD`` (everything of a tick in one datagram).
-        exclusive_system: only the target talks to this link, as this system id: datagrams from
-            any other address are dropped before they are read (nor tapped, nor answered), frames
-            of any other system are dropped, both counted in ``stats``; frames go to the target
-            only. None: every address that talks is a peer.
+    system_id, component_id: this end's ids.
+    bind: local address to receive on.
+    target: where to send when nobody has talked to us yet, and always.
+    tap: called with ``(direction, bytes)`` for every datagram received ("in") and every
+        frame sent ("out"), e.g. by a recorder; None for no tap.
+    pack_bytes: frames are packed into datagrams up to this size; in lockstep, where one
+        datagram is one tick, it is ``MAX_PAYLOAD`` (everything of a tick in one datagram).
+    exclusive_system: only the target talks to this link, as this system id: datagrams from
+        any other address are dropped before they are read (nor tapped, nor answered), frames
+        of any other system are dropped, both counted in ``stats``; frames go to the target
+        only. None: every address that talks is a peer.
     """
 
-    def __init__(self, system_id: int, component_id: int, bind: Address, target: Address,
-                 tap: Callable[[str, bytes], None] | None = None, pack_bytes: int = PACK_BYTES,
-                 exclusive_system: int | None = None) -> None:
+    def __init__(
+        self,
+        system_id: int,
+        component_id: int,
+        bind: Address,
+        target: Address,
+        tap: Callable[[str, bytes], None] | None = None,
+        pack_bytes: int = PACK_BYTES,
+        exclusive_system: int | None = None,
+    ) -> None:
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.target = target

@@ -168,8 +168,10 @@ class DelayLine:
         head = int(self.advance(1)[0])
         self.buffer[..., head] = u
         channels = np.arange(self.buffer.shape[-2])
-        return (self.buffer[..., channels, self.tap_tables[0][head]],
-                self.buffer[..., channels, self.tap_tables[1][head]])
+        return (
+            self.buffer[..., channels, self.tap_tables[0][head]],
+            self.buffer[..., channels, self.tap_tables[1][head]],
+        )
 
     def fill(self, channel: int, value: FloatArray | float, mask: FloatArray | None = None) -> None:
         """Set one channel's whole history to ``value`` (all vehicles, or where ``mask``)."""

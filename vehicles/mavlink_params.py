@@ -136,5 +136,6 @@ class ParameterTable:
         return None
 
     def value_message(self, mav: mavlink.MAVLink, spec: ParamSpec) -> mavlink.MAVLink_message:
-        return mav.param_value_encode(spec.name.encode(), self.get(spec), mavlink.MAV_PARAM_TYPE_REAL32,
-                                      len(SPECS), self.index(spec))
+        return mav.param_value_encode(
+            spec.name.encode(), self.get(spec), mavlink.MAV_PARAM_TYPE_REAL32, len(SPECS), self.index(spec)
+        )

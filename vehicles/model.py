@@ -56,8 +56,9 @@ class Multirotor:
     Every vehicle starts on the ground at the origin, motors off.
     """
 
-    def __init__(self, params: VehicleParams | None = None, batch: tuple[int, ...] = (1, 1),
-                 seeds: tuple[int, ...] | None = None) -> None:
+    def __init__(
+        self, params: VehicleParams | None = None, batch: tuple[int, ...] = (1, 1), seeds: tuple[int, ...] | None = None
+    ) -> None:
         self.params = params if params is not None else VehicleParams()
         self.batch = tuple(batch)
         self.plant = Plant(self.params, self.batch)
@@ -151,14 +152,22 @@ class Multirotor:
             return
         v_ref = self.clip_reference(velocity_ref)
         max_rate = self.params.yaw.max_rate
-        rate = np.zeros(self.batch) if yaw_rate_ref is None else \
-            np.minimum(np.maximum(np.asarray(yaw_rate_ref, dtype=np.float64), -max_rate), max_rate)
+        rate = (
+            np.zeros(self.batch)
+            if yaw_rate_ref is None
+            else np.minimum(np.maximum(np.asarray(yaw_rate_ref, dtype=np.float64), -max_rate), max_rate)
+        )
         target, use_rate = self._heading_target(yaw_ref)
-        ref = kernel.References(v_ref.reshape(-1, 3), np.broadcast_to(rate, self.batch).reshape(-1),
-                                target.reshape(-1), use_rate.reshape(-1))
+        ref = kernel.References(
+            v_ref.reshape(-1, 3),
+            np.broadcast_to(rate, self.batch).reshape(-1),
+            target.reshape(-1),
+            use_rate.reshape(-1),
+        )
         wind = self._wind_rows(steps) if self._wind_on else self.plant.wind_rows()
-        kernel.closed_loop(self.plant.arrays(), self._loop_arrays(), ref, self._constants(), wind,
-                           self.plant.delay.advance(steps))
+        kernel.closed_loop(
+            self.plant.arrays(), self._loop_arrays(), ref, self._constants(), wind, self.plant.delay.advance(steps)
+        )
 
     def _heading_target(self, yaw_ref: FloatArray | None) -> tuple[FloatArray, FloatArray]:
         """(*batch,) the heading to turn to, unwrapped next to the current one (the short way
@@ -173,16 +182,33 @@ class Multirotor:
     def _constants(self) -> kernel.Constants:
         g, lim, h = self.params.gains, self.params.limits, self.params.dt
         return kernel.Constants(
-            velocity_kp=g.velocity_kp, velocity_gain=g.velocity_kp / g.velocity_ti_s * h, max_tilt=lim.max_tilt,
-            tilt_kp=g.tilt_kp, tilt_kd=g.tilt_kd, climb_kp=g.climb_kp, climb_gain=g.climb_kp / g.climb_ti_s * h,
-            max_thrust=self.params.vertical.max_thrust, yaw_gain=self.params.yaw.angle_gain,
-            max_yaw_rate=self.params.yaw.max_rate)
+            velocity_kp=g.velocity_kp,
+            velocity_gain=g.velocity_kp / g.velocity_ti_s * h,
+            max_tilt=lim.max_tilt,
+            tilt_kp=g.tilt_kp,
+            tilt_kd=g.tilt_kd,
+            climb_kp=g.climb_kp,
+            climb_gain=g.climb_kp / g.climb_ti_s * h,
+            max_thrust=self.params.vertical.max_thrust,
+            yaw_gain=self.params.yaw.angle_gain,
+            max_yaw_rate=self.params.yaw.max_rate,
+        )
 
     def _loop_arrays(self) -> kernel.LoopArrays:
         """Flat views (the kernel writes through them)."""
-        return kernel.LoopArrays(*(np.reshape(a, (-1,) + a.shape[len(self.batch):], copy=False) for a in (
-            self.velocity_integral, self.climb_integral, self.motors_on, self._grounded,
-            self._lateral_velocity_before, self._climb_before)))
+        return kernel.LoopArrays(
+            *(
+                np.reshape(a, (-1,) + a.shape[len(self.batch) :], copy=False)
+                for a in (
+                    self.velocity_integral,
+                    self.climb_integral,
+                    self.motors_on,
+                    self._grounded,
+                    self._lateral_velocity_before,
+                    self._climb_before,
+                )
+            )
+        )
 
     # ----------------------------------------------------------------- disturbances
     def _wind_rows(self, steps: int) -> FloatArray:
@@ -275,10 +301,14 @@ class Multirotor:
         if not d.noise_enabled:
             return true
         out = dict(true)
-        for key, std in (("position_ned", d.position_noise_std), ("velocity_ned", d.velocity_noise_std),
-                         ("attitude", d.attitude_noise_std)):
-            noise = self._normal(3) if index is None else \
-                portable.standard_normal(self._rngs[index], 3).reshape(1, 1, 3)
+        for key, std in (
+            ("position_ned", d.position_noise_std),
+            ("velocity_ned", d.velocity_noise_std),
+            ("attitude", d.attitude_noise_std),
+        ):
+            noise = (
+                self._normal(3) if index is None else portable.standard_normal(self._rngs[index], 3).reshape(1, 1, 3)
+            )
             out[key] = out[key] + std * noise
         return out
 

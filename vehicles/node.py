@@ -64,8 +64,9 @@ class Member:
 class VehicleNode:
     """One vehicle on a bus session it is given: publishes its truth and raw link."""
 
-    def __init__(self, member: Member, session: zenoh.Session, options: BusOptions,
-                 model: ModelSlot | None = None) -> None:
+    def __init__(
+        self, member: Member, session: zenoh.Session, options: BusOptions, model: ModelSlot | None = None
+    ) -> None:
         self.options = options
         self.offset_ne = member.offset_ne
         keys = bus.Keys(options.run)
@@ -89,8 +90,10 @@ class VehicleNode:
         return self.vehicle.link
 
     def close(self) -> None:
-        print(f"vehicle {self.vehicle.config.id}: stopped at t={self.now_ns / NS:.1f} s ({self.link.stats})",
-              file=sys.stderr)
+        print(
+            f"vehicle {self.vehicle.config.id}: stopped at t={self.now_ns / NS:.1f} s ({self.link.stats})",
+            file=sys.stderr,
+        )
         self._token.undeclare()
         self.link.close()
 

@@ -77,8 +77,13 @@ class Px4Persona(Persona):
         Mode.LAND: _Px4Mode(4, 6),
         Mode.OFFBOARD: _Px4Mode(6, 0),
     }
-    _NAMES = {Mode.HOLD: "AUTO.LOITER", Mode.TAKEOFF: "AUTO.TAKEOFF", Mode.RTL: "AUTO.RTL",
-              Mode.LAND: "AUTO.LAND", Mode.OFFBOARD: "OFFBOARD"}
+    _NAMES = {
+        Mode.HOLD: "AUTO.LOITER",
+        Mode.TAKEOFF: "AUTO.TAKEOFF",
+        Mode.RTL: "AUTO.RTL",
+        Mode.LAND: "AUTO.LAND",
+        Mode.OFFBOARD: "OFFBOARD",
+    }
 
     def custom_mode(self, mode: Mode) -> int:
         m = self._MODES[mode]
@@ -106,8 +111,14 @@ class ArduPilotPersona(Persona):
 
     name = "ardupilot"
     autopilot = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-    setpoint_frames = frozenset({mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
-                                 mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED})
+    setpoint_frames = frozenset(
+        {
+            mavlink.MAV_FRAME_LOCAL_NED,
+            mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
+            mavlink.MAV_FRAME_BODY_NED,
+            mavlink.MAV_FRAME_BODY_OFFSET_NED,
+        }
+    )
     disarm_after_land_s = 0.0
     takeoff_needs_guided = True
     setpoints_need_offboard_mode = True
@@ -119,8 +130,13 @@ class ArduPilotPersona(Persona):
         return self._NUMBERS[mode]
 
     def mode_from_custom(self, main: int, sub: int) -> Mode | None:
-        return {self.GUIDED: Mode.OFFBOARD, self.LOITER: Mode.HOLD, self.BRAKE: Mode.HOLD,
-                self.RTL: Mode.RTL, self.LAND: Mode.LAND}.get(main)
+        return {
+            self.GUIDED: Mode.OFFBOARD,
+            self.LOITER: Mode.HOLD,
+            self.BRAKE: Mode.HOLD,
+            self.RTL: Mode.RTL,
+            self.LAND: Mode.LAND,
+        }.get(main)
 
     def mode_from_custom_mode(self, custom_mode: int) -> Mode | None:
         return self.mode_from_custom(custom_mode, 0)

@@ -151,17 +151,30 @@ class Plant:
         g1, ge (wind) and drift (gravity), each (3 slots, 6 channels)."""
         discs = [channel_discretization(self.params, k, mass_ratio) for k in range(Ch.COUNT)]
         phi = np.stack([d.phi for d in discs], axis=-1)  # (to, from, channel)
-        return (np.swapaxes(phi, 0, 1), np.stack([d.g0 for d in discs], axis=-1),
-                np.stack([d.g1 for d in discs], axis=-1), np.stack([d.ge[:, 0] for d in discs], axis=-1),
-                np.stack([d.ge[:, 1] for d in discs], axis=-1))
+        return (
+            np.swapaxes(phi, 0, 1),
+            np.stack([d.g0 for d in discs], axis=-1),
+            np.stack([d.g1 for d in discs], axis=-1),
+            np.stack([d.ge[:, 0] for d in discs], axis=-1),
+            np.stack([d.ge[:, 1] for d in discs], axis=-1),
+        )
 
     def arrays(self) -> kernel.PlantArrays:
         """Flat views for ``vehicles.kernel`` (V = prod(batch) vehicles)."""
         phi, g0, g1, ge, drift = self._matrices
         tap0, tap1 = self.delay.tap_tables
-        return kernel.PlantArrays(np.reshape(self.state, (-1, SLOTS, Ch.COUNT), copy=False), phi, g0, g1, ge, drift,
-                                  self._mass_class, np.reshape(self.delay.buffer, (-1, Ch.COUNT, self.delay.length),
-                                                               copy=False), tap0, tap1)
+        return kernel.PlantArrays(
+            np.reshape(self.state, (-1, SLOTS, Ch.COUNT), copy=False),
+            phi,
+            g0,
+            g1,
+            ge,
+            drift,
+            self._mass_class,
+            np.reshape(self.delay.buffer, (-1, Ch.COUNT, self.delay.length), copy=False),
+            tap0,
+            tap1,
+        )
 
     def wind_rows(self) -> FloatArray:
         """(1, V, 6) the held wind for the kernel, or (0, V, 6) without wind."""

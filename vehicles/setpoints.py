@@ -70,8 +70,9 @@ def parse_setpoint(msg: mavlink.MAVLink_message, persona: Persona, here: np.ndar
     scalars = [v for v in (yaw_sp, rate_sp) if v is not None]
     if not all(np.all(np.isfinite(v)) for v in values) or not all(math.isfinite(s) for s in scalars):
         raise SetpointRefused("setpoint with NaN/inf ignored")
-    if (pos is not None and np.max(np.abs(pos)) > MAX_ABS_POSITION_M) or \
-            (vel is not None and np.max(np.abs(vel)) > MAX_ABS_VELOCITY):
+    if (pos is not None and np.max(np.abs(pos)) > MAX_ABS_POSITION_M) or (
+        vel is not None and np.max(np.abs(vel)) > MAX_ABS_VELOCITY
+    ):
         raise SetpointRefused("setpoint out of range ignored")
     if yaw_sp is not None and abs(yaw_sp) > MAX_ABS_YAW:
         raise SetpointRefused(f"setpoint yaw {yaw_sp:g} rad outside [-2 pi, 2 pi] ignored")
@@ -81,5 +82,8 @@ def parse_setpoint(msg: mavlink.MAVLink_message, persona: Persona, here: np.ndar
     return Setpoint(
         position=None if pos_ned is None else _triple(pos_ned),
         velocity=None if vel_ned is None else _triple(vel_ned),
-        yaw=yaw_sp, yaw_rate=rate_sp, frame=msg.coordinate_frame, type_mask=mask,
+        yaw=yaw_sp,
+        yaw_rate=rate_sp,
+        frame=msg.coordinate_frame,
+        type_mask=mask,
     )

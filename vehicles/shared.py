@@ -29,8 +29,8 @@ class SharedParamsError(ValueError):
 
 class SharedModel:
     """Args:
-        params: the vehicles' common parameters (no wind, no noise).
-        count: K, the number of vehicles.
+    params: the vehicles' common parameters (no wind, no noise).
+    count: K, the number of vehicles.
     """
 
     def __init__(self, params: VehicleParams, count: int, seeds: tuple[int, ...] | None = None) -> None:

@@ -14,17 +14,30 @@ from vehicles.geo import Home
 from vehicles.personas import Mode
 
 M = mavlink
-SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
-           | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_GPS
-           | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-           | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-           | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-           | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK)
+SENSORS = (
+    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | M.MAV_SYS_STATUS_SENSOR_GPS
+    | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | M.MAV_SYS_STATUS_SENSOR_BATTERY
+    | M.MAV_SYS_STATUS_PREARM_CHECK
+)
 """Sensors present and enabled; health clears GPS and PREARM_CHECK while they are not ready."""
 
-CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-                | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+)
 
 DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
@@ -85,8 +98,12 @@ def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, f
     cr, sr = portable.cos(roll / 2), portable.sin(roll / 2)
     cp, sp = portable.cos(pitch / 2), portable.sin(pitch / 2)
     cy, sy = portable.cos(yaw / 2), portable.sin(yaw / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
 
 
 class Telemetry:
@@ -133,8 +150,11 @@ class Telemetry:
         m = self.ap.model
         meas = m.measured()
         self._state = {
-            "pos": meas["position_ned"], "vel": meas["velocity_ned"], "att": meas["attitude"],
-            "rates": m.body_rates, "thrust": m.thrust,
+            "pos": meas["position_ned"],
+            "vel": meas["velocity_ned"],
+            "att": meas["attitude"],
+            "rates": m.body_rates,
+            "thrust": m.thrust,
         }
         return self._state
 
@@ -169,8 +189,9 @@ class Telemetry:
             status = M.MAV_STATE_BOOT
         else:
             status = M.MAV_STATE_ACTIVE if ap.armed else M.MAV_STATE_STANDBY
-        return self.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, ap.persona.autopilot, base,
-                                         ap.persona.custom_mode(ap.mode), status)
+        return self.mav.heartbeat_encode(
+            M.MAV_TYPE_QUADROTOR, ap.persona.autopilot, base, ap.persona.custom_mode(ap.mode), status
+        )
 
     def sys_status(self) -> mavlink.MAVLink_message:
         ap = self.ap
@@ -181,8 +202,9 @@ class Telemetry:
             health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
         pct = ap.battery_pct
         current_ca = 1000 if ap.armed else 50  # 10 A flying, 0.5 A idle, in cA
-        return self.mav.sys_status_encode(SENSORS, SENSORS, health, 200, self._voltage_mv(pct), current_ca,
-                                          int(pct), 0, 0, 0, 0, 0, 0)
+        return self.mav.sys_status_encode(
+            SENSORS, SENSORS, health, 200, self._voltage_mv(pct), current_ca, int(pct), 0, 0, 0, 0, 0, 0
+        )
 
     @staticmethod
     def _voltage_mv(pct: float) -> int:
@@ -197,9 +219,16 @@ class Telemetry:
         lat, lon, alt = self._global()
         hdg = int(round(math.degrees(s["att"][2]) * 100)) % 36000
         return self.mav.global_position_int_encode(
-            self._boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-            int(round(-pos[2] * 1000)), int(round(vel[0] * 100)), int(round(vel[1] * 100)),
-            int(round(vel[2] * 100)), hdg)
+            self._boot_ms,
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round(alt * 1000)),
+            int(round(-pos[2] * 1000)),
+            int(round(vel[0] * 100)),
+            int(round(vel[1] * 100)),
+            int(round(vel[2] * 100)),
+            hdg,
+        )
 
     def local_position_ned(self) -> mavlink.MAVLink_message:
         pos, vel = self._s["pos"], self._s["vel"]
@@ -221,35 +250,62 @@ class Telemetry:
         vel = s["vel"]
         cog = int(round(math.degrees(portable.atan2(float(vel[1]), float(vel[0]))) * 100)) % 36000
         return self.mav.gps_raw_int_encode(
-            self.ap.now_ns // 1000, M.GPS_FIX_TYPE_3D_FIX if ready else M.GPS_FIX_TYPE_NO_FIX,
-            int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)), 80, 120,
-            int(round(portable.hypot(float(vel[0]), float(vel[1])) * 100)), cog, 12 if ready else 0)
+            self.ap.now_ns // 1000,
+            M.GPS_FIX_TYPE_3D_FIX if ready else M.GPS_FIX_TYPE_NO_FIX,
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round(alt * 1000)),
+            80,
+            120,
+            int(round(portable.hypot(float(vel[0]), float(vel[1])) * 100)),
+            cog,
+            12 if ready else 0,
+        )
 
     def home_position(self) -> mavlink.MAVLink_message:
         h = self.home
-        return self.mav.home_position_encode(int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)),
-                                             int(round(h.alt_m * 1000)), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
-                                             0.0, 0.0, 0.0, self.ap.now_ns // 1000)
+        return self.mav.home_position_encode(
+            int(round(h.lat_deg * 1e7)),
+            int(round(h.lon_deg * 1e7)),
+            int(round(h.alt_m * 1000)),
+            0.0,
+            0.0,
+            0.0,
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+            self.ap.now_ns // 1000,
+        )
 
     def battery_status(self) -> mavlink.MAVLink_message:
         pct = self.ap.battery_pct
         cell = self._voltage_mv(pct) // 4
         voltages = [cell] * 4 + [65535] * 6
-        return self.mav.battery_status_encode(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500,
-                                              voltages, 1000 if self.ap.armed else 50, -1, -1, int(pct))
+        return self.mav.battery_status_encode(
+            0,
+            M.MAV_BATTERY_FUNCTION_ALL,
+            M.MAV_BATTERY_TYPE_LIPO,
+            2500,
+            voltages,
+            1000 if self.ap.armed else 50,
+            -1,
+            -1,
+            int(pct),
+        )
 
     def position_target(self) -> mavlink.MAVLink_message:
         sp = self.ap.setpoint
         nan = math.nan
         if sp is None:
-            return self.mav.position_target_local_ned_encode(self._boot_ms, M.MAV_FRAME_LOCAL_NED, 0xFFF,
-                                                             *([nan] * 11))
+            return self.mav.position_target_local_ned_encode(self._boot_ms, M.MAV_FRAME_LOCAL_NED, 0xFFF, *([nan] * 11))
         pos = sp.position or (nan, nan, nan)
         vel = sp.velocity or (nan, nan, nan)
         yaw = nan if sp.yaw is None else sp.yaw
         rate = nan if sp.yaw_rate is None else sp.yaw_rate
-        return self.mav.position_target_local_ned_encode(self._boot_ms, M.MAV_FRAME_LOCAL_NED, sp.type_mask,
-                                                         *pos, *vel, nan, nan, nan, yaw, rate)
+        return self.mav.position_target_local_ned_encode(
+            self._boot_ms, M.MAV_FRAME_LOCAL_NED, sp.type_mask, *pos, *vel, nan, nan, nan, yaw, rate
+        )
 
     def vfr_hud(self) -> mavlink.MAVLink_message:
         s = self._s
@@ -265,8 +321,9 @@ class Telemetry:
 
     def autopilot_version(self) -> mavlink.MAVLink_message:
         version = (1 << 24) | (15 << 16) | (0 << 8) | 255  # 1.15.0 release, as PX4 encodes it
-        return self.mav.autopilot_version_encode(CAPABILITIES, version, version, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                                                 0, 0, self.uid)
+        return self.mav.autopilot_version_encode(
+            CAPABILITIES, version, version, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.uid
+        )
 
     def statustext(self, severity: int, text: str) -> mavlink.MAVLink_message:
         return self.mav.statustext_encode(severity, text.encode()[:50])

@@ -77,8 +77,14 @@ class Oscillation:
         return math.pi * self.amplitude / (4.0 * self.relay)
 
 
-def run_mrft(step: Callable[[float], float], beta: float, relay: float, dt: float,
-             duration_s: float = 30.0, measure_periods: int = 20) -> Oscillation:
+def run_mrft(
+    step: Callable[[float], float],
+    beta: float,
+    relay: float,
+    dt: float,
+    duration_s: float = 30.0,
+    measure_periods: int = 20,
+) -> Oscillation:
     """Close ``step`` (input -> output after one step) with the MRFT around a zero reference."""
     mrft = Mrft(beta, relay)
     y, ys, switches = 0.0, [], []
@@ -92,7 +98,7 @@ def run_mrft(step: Callable[[float], float], beta: float, relay: float, dt: floa
     if len(switches) < measure_periods + 2:
         raise RuntimeError("MRFT did not settle into an oscillation")
     first = switches[-measure_periods - 1]
-    window = np.asarray(ys[first:switches[-1]])
+    window = np.asarray(ys[first : switches[-1]])
     period = (switches[-1] - first) * dt / measure_periods
     return Oscillation(amplitude=float(window.max() - window.min()) / 2.0, period_s=period, relay=relay)
 
@@ -158,9 +164,12 @@ def derive_gains(params: VehicleParams | None = None) -> Tuning:
     vel = run_mrft(_velocity_experiment(p, tilt_kp, tilt_kd), beta_v, relay=0.05, dt=p.dt)
     climb = run_mrft(_climb_experiment(p), beta_v, relay=0.05, dt=p.dt, duration_s=10.0)
     gains = Gains(
-        tilt_kp=tilt_kp, tilt_kd=tilt_kd,
-        velocity_kp=c1_v / vel.plant_gain, velocity_ti_s=TYREUS_LUYBEN_TI * vel.period_s,
-        climb_kp=c1_v / climb.plant_gain, climb_ti_s=TYREUS_LUYBEN_TI * climb.period_s,
+        tilt_kp=tilt_kp,
+        tilt_kd=tilt_kd,
+        velocity_kp=c1_v / vel.plant_gain,
+        velocity_ti_s=TYREUS_LUYBEN_TI * vel.period_s,
+        climb_kp=c1_v / climb.plant_gain,
+        climb_ti_s=TYREUS_LUYBEN_TI * climb.period_s,
     )
     return Tuning(gains=gains, attitude=att, velocity=vel, climb=climb)
 
@@ -224,13 +233,16 @@ def stability_problem(params: VehicleParams) -> str | None:
     """Why ``params.gains`` do not keep every loop stable with ``MIN_*`` margins, or None."""
     for loop, m in loop_margins(params).items():
         if not (m.gain_margin_db >= MIN_GAIN_MARGIN_DB and m.phase_margin_deg >= MIN_PHASE_MARGIN_DEG):
-            return (f"the {loop} loop would keep {m.gain_margin_db:.1f} dB / {m.phase_margin_deg:.0f} deg "
-                    f"of margin (needs {MIN_GAIN_MARGIN_DB:g} dB / {MIN_PHASE_MARGIN_DEG:g} deg)")
+            return (
+                f"the {loop} loop would keep {m.gain_margin_db:.1f} dB / {m.phase_margin_deg:.0f} deg "
+                f"of margin (needs {MIN_GAIN_MARGIN_DB:g} dB / {MIN_PHASE_MARGIN_DEG:g} deg)"
+            )
     return None
 
 
-def stable_range(attr: str, params: VehicleParams | None = None, span: float = 100.0,
-                 bisections: int = 12) -> tuple[float, float]:
+def stable_range(
+    attr: str, params: VehicleParams | None = None, span: float = 100.0, bisections: int = 12
+) -> tuple[float, float]:
     """The interval of one gain, the others as in ``params``, in which ``stability_problem`` finds
     nothing: outward from the default by factors of 1.25 until it fails (or ``span`` times the
     default), then bisected on a log scale."""
@@ -243,12 +255,12 @@ def stable_range(attr: str, params: VehicleParams | None = None, span: float = 1
     bounds = []
     for direction in (-1.0, 1.0):
         inside, factor = default, 1.25
-        while factor <= span and ok(default * factor ** direction):
-            inside, factor = default * factor ** direction, factor * 1.25
+        while factor <= span and ok(default * factor**direction):
+            inside, factor = default * factor**direction, factor * 1.25
         if factor > span:
             bounds.append(inside)
             continue
-        outside = default * factor ** direction
+        outside = default * factor**direction
         for _ in range(bisections):
             mid = math.sqrt(inside * outside)
             inside, outside = (mid, outside) if ok(mid) else (inside, mid)
@@ -264,8 +276,10 @@ def main() -> None:
         print(f"  {name:9s} a0 = {osc.amplitude:.5g}  T0 = {osc.period_s:.4f} s  |G(jw0)| = {osc.plant_gain:.5g}")
     print(f"derived: {t.gains}")
     for name, m in loop_margins(p.with_gains(t.gains)).items():
-        print(f"  {name:9s} GM = {m.gain_margin_db:5.1f} dB  PM = {m.phase_margin_deg:5.1f} deg  "
-              f"crossover = {m.crossover_hz:.3f} Hz")
+        print(
+            f"  {name:9s} GM = {m.gain_margin_db:5.1f} dB  PM = {m.phase_margin_deg:5.1f} deg  "
+            f"crossover = {m.crossover_hz:.3f} Hz"
+        )
     print(f"ranges keeping {MIN_GAIN_MARGIN_DB:g} dB / {MIN_PHASE_MARGIN_DEG:g} deg in every loop (others at default):")
     for attr in TUNABLE:
         lo, hi = stable_range(attr, p)

@@ -122,8 +122,13 @@ PARAMS_PER_BURST = 10
 class Vehicle:
     """The vehicle process's state and its message handlers."""
 
-    def __init__(self, config: VehicleConfig, clock: Clock | None = None,
-                 tap: Callable[[str, bytes], None] | None = None, model: Multirotor | ModelSlot | None = None) -> None:
+    def __init__(
+        self,
+        config: VehicleConfig,
+        clock: Clock | None = None,
+        tap: Callable[[str, bytes], None] | None = None,
+        model: Multirotor | ModelSlot | None = None,
+    ) -> None:
         """``model``: the vehicle's own batch-of-one model by default; a ``ModelSlot`` when the
         vehicle shares one batch with the other vehicles of its process (``vehicles.shared``)."""
         self.config = config
@@ -131,8 +136,15 @@ class Vehicle:
         self.model = Single(model if model is not None else Multirotor(VehicleParams(disturbances=config.disturbances)))
         self.model.set_payload(config.payload_kg)
         self.autopilot = Autopilot(self.model, persona(config.persona), config.settings)
-        self.link = MavlinkLink(config.system_id, COMPONENT_ID, config.bind, config.target, tap,
-                                config.datagram_bytes, config.system_id if config.exclusive else None)
+        self.link = MavlinkLink(
+            config.system_id,
+            COMPONENT_ID,
+            config.bind,
+            config.target,
+            tap,
+            config.datagram_bytes,
+            config.system_id if config.exclusive else None,
+        )
         self.telemetry = Telemetry(self.link.mav, self.autopilot, config.home, uid=config.system_id)
         self.params = ParameterTable(self.autopilot)
         self.schedule = Schedule(DEFAULT_RATES_HZ)
@@ -272,8 +284,11 @@ class Vehicle:
         kind = msg.get_type()
         self.handler_errors[kind] = self.handler_errors.get(kind, 0) + 1
         if self.handler_errors[kind] == 1:
-            print(f"vehicle {self.config.id}: handling {kind} failed: {exc!r}\n"
-                  + "".join(traceback.format_exception(exc)), file=sys.stderr)
+            print(
+                f"vehicle {self.config.id}: handling {kind} failed: {exc!r}\n"
+                + "".join(traceback.format_exception(exc)),
+                file=sys.stderr,
+            )
         self.warn(f"internal error handling {kind}", M.MAV_SEVERITY_ERROR)
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             try:
@@ -302,8 +317,9 @@ class Vehicle:
         self.autopilot.say(severity, text)
 
     def ack(self, msg: mavlink.MAVLink_message, command: int, result: int) -> None:
-        self.link.send(self.link.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(),
-                                                         msg.get_srcComponent()))
+        self.link.send(
+            self.link.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        )
 
     def _on_command_long(self, msg: mavlink.MAVLink_message) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
@@ -373,19 +389,24 @@ class Vehicle:
 
     # ------------------------------------------------------------------ missions, time
     def _on_mission_request_list(self, msg: mavlink.MAVLink_message) -> None:
-        self.link.send(self.link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                          msg.mission_type))
+        self.link.send(
+            self.link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type)
+        )
 
     def _on_mission_count(self, msg: mavlink.MAVLink_message) -> None:
         result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
         if msg.count:
             self.warn("missions are not supported")
-        self.link.send(self.link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
-                                                        msg.mission_type))
+        self.link.send(
+            self.link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result, msg.mission_type)
+        )
 
     def _on_mission_clear(self, msg: mavlink.MAVLink_message) -> None:
-        self.link.send(self.link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                        M.MAV_MISSION_ACCEPTED, msg.mission_type))
+        self.link.send(
+            self.link.mav.mission_ack_encode(
+                msg.get_srcSystem(), msg.get_srcComponent(), M.MAV_MISSION_ACCEPTED, msg.mission_type
+            )
+        )
 
     def _on_timesync(self, msg: mavlink.MAVLink_message) -> None:
         if msg.tc1 == 0:
@@ -393,8 +414,9 @@ class Vehicle:
 
     def _on_ping(self, msg: mavlink.MAVLink_message) -> None:
         if msg.target_system == 0:
-            self.link.send(self.link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(),
-                                                     msg.get_srcComponent()))
+            self.link.send(
+                self.link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent())
+            )
 
 
 def _param_name(raw: str | bytes) -> str:

@@ -23,8 +23,7 @@ is an error where the policy is loaded (``agents.policy.policy_file``), never a 
 
 
 def names() -> list[str]:
-    return sorted(p.name.removesuffix(".npz") for p in resources.files(__name__).iterdir()
-                  if p.name.endswith(".npz"))
+    return sorted(p.name.removesuffix(".npz") for p in resources.files(__name__).iterdir() if p.name.endswith(".npz"))
 
 
 def path(spec: str) -> Path | None:
@@ -32,4 +31,3 @@ def path(spec: str) -> Path | None:
     name = spec.removeprefix(PREFIX)
     p = Path(str(resources.files(__name__) / f"{name}.npz"))
     return p if p.is_file() else None
-
