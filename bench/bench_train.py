@@ -1,6 +1,6 @@
 """Wall-clock to the success targets: ``swarm train`` with the default config and seed, on this
 machine, until its early stop (the last curriculum stage and every one of
-``agents.train.VALIDATION_CASES``, random swarms, at >= ``stop_at`` success), or a finished run's
+``agents.train_config.VALIDATION_CASES``, random swarms, at >= ``stop_at`` success), or a finished run's
 ``metrics.csv`` re-read.
 The baseline is the issue's goal, 30 minutes; the ratio is goal / measured (above 1 is faster).
 

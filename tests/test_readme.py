@@ -120,3 +120,11 @@ def test_the_readme_vehicle_lines_run_as_written(tmp_path):
         done = _run_until_up(argv, "persona, system id", tmp_path)
         assert done.returncode == 0, (line, done.stderr)
     assert "ardupilot persona, system id 2" in _run_until_up(shlex.split(lines[1])[1:], "persona", tmp_path).stderr
+
+
+def test_the_readme_lint_format_and_type_lines_are_what_ci_runs():
+    """CI runs them as written (``.ci/run`` fails on any of them), so the README's lines must be
+    those very lines."""
+    ci = (README.parent / ".ci" / "run").read_text().splitlines()
+    habits = [line for line in _shell_lines() if re.match(r"^\.venv/bin/(ruff|mypy)\b", line)]
+    assert len(habits) == 3 and all(line in ci for line in habits), habits
