@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from contracts.errors import LinkTimeout
 from harness.ports import free_udp_port
 from harness.supervise import stop_process
+from vehicles.config import VehicleOptions
 
 M = mavlink
 
@@ -126,22 +127,13 @@ def _answering(ts1: int) -> Callable[[mavlink.MAVLink_message], bool]:
 @contextmanager
 def vehicle_process(*args: str, vehicle_id: int = 0) -> Iterator[tuple[subprocess.Popen, GroundStation]]:
     """A vehicle subprocess on fresh ports and a ground station at its target; both stopped after.
+    ``args``: more of the vehicle's command line (``"--persona", "ardupilot"``), as a user types it.
 
     Yields once the vehicle's first HEARTBEAT has arrived.
     """
     gcs_port, vehicle_port = free_udp_port(), free_udp_port()
-    cmd = [
-        sys.executable,
-        "-m",
-        "vehicles",
-        "--id",
-        str(vehicle_id),
-        "--bind",
-        f"127.0.0.1:{vehicle_port}",
-        "--target",
-        f"127.0.0.1:{gcs_port}",
-        *args,
-    ]
+    where = VehicleOptions(id=vehicle_id, bind=("127.0.0.1", vehicle_port), target=("127.0.0.1", gcs_port))
+    cmd = [sys.executable, "-m", "vehicles", *where.to_argv(), *args]
     gcs = GroundStation(gcs_port, vehicle_port)
     log = tempfile.TemporaryFile()  # a file, not a pipe: a chatty child can never block on it
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
