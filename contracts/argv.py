@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -38,7 +39,7 @@ class Codec:
 def _floats(count: int, metavar: str) -> Codec:
     def parse(text: str) -> tuple[float, ...]:
         try:
-            values = tuple(float(x) for x in text.split(","))
+            values = tuple(_finite(x) for x in text.split(","))
         except ValueError:
             values = ()
         if len(values) != count:
@@ -65,8 +66,16 @@ def _json_object(text: str) -> dict:
     return value
 
 
+def _finite(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
 INT = Codec(int, str)
-FLOAT = Codec(float, repr)
+FLOAT = Codec(_finite, repr)
+"""A finite number: no NaN or infinity reaches a process from its command line."""
 STR = Codec(str, str)
 PATH = Codec(Path, str, "FILE")
 ADDRESS = Codec(_address, lambda a: f"{a[0]}:{a[1]}", "HOST:PORT")

@@ -142,7 +142,19 @@ def test_a_bad_value_is_refused_naming_what_is_wrong(config, argv, message):
         config.from_args(argv)
 
 
-@pytest.mark.parametrize("argv", [["--home=1,2"], ["--bind=nohost"], ["--wind=1,2,x"], ["--id=three"]])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--home=1,2"],
+        ["--bind=nohost"],
+        ["--wind=1,2,x"],
+        ["--id=three"],
+        ["--payload=nan"],
+        ["--update-hz=inf"],
+        ["--wind=0,nan,0"],
+        ["--bind=h:70000"],
+    ],
+)
 def test_a_malformed_value_is_a_usage_error(argv, capsys):
     with pytest.raises(SystemExit) as exit_:
         VehicleOptions.from_args(argv)
