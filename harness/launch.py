@@ -224,6 +224,17 @@ def make_plan(
 ) -> Plan:
     """Choose ports and fill in the defaults (seed and clock from the scenario)."""
     realtime = scenario.clock == "realtime" if realtime is None else realtime
+    external = [v.index for v in scenario.vehicles if v.external]
+    if external and not realtime:
+        raise ConfigError(
+            f"vehicles[{external[0]}] is an autopilot (mavlink = ...): a run with one is on the wall "
+            "clock, never in lockstep"
+        )
+    if external:
+        raise ConfigError(
+            f"vehicles[{external[0]}] is an autopilot (mavlink = ...): swarm run does not fly "
+            "external vehicles yet; swarm check validates such a file"
+        )
     if group_size < 1 or (realtime and group_size != 1):
         raise ConfigError(f"group size must be >= 1, and 1 on the wall clock; got {group_size}")
     udp = free_ports(2 * len(scenario.vehicles), socket.SOCK_DGRAM)

@@ -11,6 +11,7 @@ Coordinates are metres north and east of the environment's centre, whose WGS-84 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import tomllib
@@ -22,6 +23,7 @@ from typing import Any
 from agents import policies
 from contracts import portable
 from contracts.errors import ConfigError
+from contracts.mavlink_url import MavlinkUrl, parse_url
 from vehicles.geo import Home
 from vehicles.personas import PERSONAS
 
@@ -79,6 +81,14 @@ class VehicleSpec:
     target: Point
     payload_kg: float = 0.0
     persona: str = "px4"
+    mavlink: MavlinkUrl | None = None
+    """An autopilot (PX4 or ArduPilot, SITL or hardware) at this URL instead of an emulator."""
+    system_id: int | None = None
+    """The external autopilot's MAVLink system id; None: the first autopilot heard on the link."""
+
+    @property
+    def external(self) -> bool:
+        return self.mavlink is not None
 
 
 @dataclass(frozen=True)
@@ -288,7 +298,7 @@ class _Checker:
             description=self.text(data, "", "description", ""),
             seed=self.integer(data, "", "seed", 0, 0, 2**32 - 1),
             duration_s=self.number(data, "", "duration_s", positive=True),
-            clock=self.choice(data, "", "clock", "lockstep", CLOCKS),
+            clock=self.clock(data, vehicles),
             environment=env,
             vehicles=tuple(vehicles),
             agents=agents,
@@ -331,6 +341,19 @@ class _Checker:
             **noise,
         )
 
+    def clock(self, data: dict, vehicles: list[VehicleSpec]) -> str:
+        """Lockstep by default; the wall clock, and only it, when any vehicle is an autopilot
+        (real firmware cannot be clocked by the harness)."""
+        external = next((v.index for v in vehicles if v.external), None)
+        clock = self.choice(data, "", "clock", "lockstep" if external is None else "realtime", CLOCKS)
+        if external is not None and clock == "lockstep":
+            self.fail(
+                "clock",
+                f"lockstep needs every vehicle emulated, and vehicles[{external}] is an autopilot "
+                '(mavlink = ...): use clock = "realtime"',
+            )
+        return clock
+
     def vehicles(self, data: dict, env: Environment) -> list[VehicleSpec]:
         listed, fleet = data.get("vehicles"), data.get("fleet")
         if (listed is None) == (fleet is None):
@@ -341,7 +364,23 @@ class _Checker:
             self.fail("vehicles", f"need 1..253 vehicles (system ids 1..254), got {len(specs)}")
         self.separated([s.start for s in specs], "start")
         self.separated([s.target for s in specs], "target")
+        self.one_autopilot_each(specs)
         return specs
+
+    def one_autopilot_each(self, specs: list[VehicleSpec]) -> None:
+        """Vehicles on one link must be told apart by their system ids."""
+        by_link: dict[str, list[VehicleSpec]] = {}
+        for s in specs:
+            if s.mavlink is not None:
+                by_link.setdefault(s.mavlink.url, []).append(s)
+        for url, group in by_link.items():
+            ids = [s.system_id for s in group]
+            if len(group) > 1 and (None in ids or len(set(ids)) < len(ids)):
+                listed = ", ".join(str(s.index) for s in group)
+                self.fail(
+                    f"vehicles[{group[-1].index}].system_id",
+                    f"vehicles {listed} share the link {url}: give each its own system_id",
+                )
 
     def vehicle_list(self, listed: Any, env: Environment) -> list[VehicleSpec]:
         if not isinstance(listed, list) or not all(isinstance(v, dict) for v in listed):
@@ -350,17 +389,35 @@ class _Checker:
         specs = []
         for i, v in enumerate(listed):
             path = f"vehicles[{i}]"
-            self.known(v, path, {"start", "target", "payload_kg", "persona"})
-            specs.append(
-                VehicleSpec(
-                    index=i,
-                    start=self.point(v.get("start"), f"{path}.start", env),
-                    target=self.point(v.get("target"), f"{path}.target", env),
-                    payload_kg=self.number(v, path, "payload_kg", 0.0, lo=0.0, hi=20.0),
-                    persona=self.choice(v, path, "persona", "px4", tuple(PERSONAS)),
-                )
+            self.known(v, path, {"start", "target", "payload_kg", "persona", "mavlink", "system_id"})
+            spec = VehicleSpec(
+                index=i,
+                start=self.point(v.get("start"), f"{path}.start", env),
+                target=self.point(v.get("target"), f"{path}.target", env),
+                payload_kg=self.number(v, path, "payload_kg", 0.0, lo=0.0, hi=20.0),
+                persona=self.choice(v, path, "persona", "px4", tuple(PERSONAS)),
             )
+            specs.append(self.external(v, path, spec) if "mavlink" in v or "system_id" in v else spec)
         return specs
+
+    def external(self, v: dict, path: str, spec: VehicleSpec) -> VehicleSpec:
+        """An entry that names an autopilot: its URL, its system id if given. What only an
+        emulator has (a persona, a payload to start with) is refused: the autopilot says what it is."""
+        if "mavlink" not in v:
+            self.fail(f"{path}.system_id", "only for an external vehicle (mavlink = URL)")
+            return spec
+        try:
+            url = parse_url(v["mavlink"])
+        except ConfigError as exc:
+            self.fail(f"{path}.mavlink", str(exc))
+            url = None
+        for emulated in ("persona", "payload_kg"):
+            if emulated in v:
+                self.fail(
+                    f"{path}.{emulated}", "only for an emulated vehicle: an external one is what its autopilot is"
+                )
+        system_id = self.integer(v, path, "system_id", None, 1, 254) if "system_id" in v else None
+        return dataclasses.replace(spec, mavlink=url, system_id=system_id)
 
     def fleet(self, fleet: Any, env: Environment) -> list[VehicleSpec]:
         if not isinstance(fleet, dict):

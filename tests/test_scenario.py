@@ -85,7 +85,7 @@ def test_minimal_scenario_gets_the_defaults() -> None:
 def test_unknown_field_is_named_with_its_line() -> None:
     text = MINIMAL + "paylaod_kg = 0.1\n"
     assert problems(text) == [
-        ("vehicles[0].paylaod_kg", 11, "unknown field (known: payload_kg, persona, start, target)")
+        ("vehicles[0].paylaod_kg", 11, "unknown field (known: mavlink, payload_kg, persona, start, system_id, target)")
     ]
 
 
@@ -167,3 +167,85 @@ def test_swarm_check_command(tmp_path: Path) -> None:
         [sys.executable, "-m", "harness.cli", "check", str(bad)], capture_output=True, text=True, timeout=60
     )
     assert out.returncode == 2 and f"{bad}:11: vehicles[0].colour: unknown field" in out.stderr
+
+
+# ------------------------------------------------------------------------- external vehicles
+MIXED = (
+    MINIMAL
+    + """
+[[vehicles]]
+start = [0.0, 20.0]
+target = [10.0, 20.0]
+mavlink = "tcpout://127.0.0.1:5760"
+system_id = 2
+"""
+)
+
+
+def test_a_vehicle_may_name_an_autopilot_and_the_run_is_then_on_the_wall_clock() -> None:
+    s = parse_scenario(MIXED)
+    emulated, external = s.vehicles
+    assert not emulated.external and emulated.mavlink is None
+    assert external.external and external.mavlink.url == "tcpout://127.0.0.1:5760" and external.system_id == 2
+    assert s.clock == "realtime"
+    assert parse_scenario(MIXED.replace("system_id = 2\n", "")).vehicles[1].system_id is None
+
+
+def test_lockstep_with_an_autopilot_is_refused_before_anything_starts(tmp_path: Path) -> None:
+    assert problems('clock = "lockstep"\n' + MIXED) == [
+        (
+            "clock",
+            1,
+            "lockstep needs every vehicle emulated, and vehicles[1] is an autopilot (mavlink = ...): "
+            'use clock = "realtime"',
+        )
+    ]
+    from contracts.errors import ConfigError
+    from harness.launch import make_plan
+
+    for realtime in (False, None):  # swarm rerun asks for lockstep; swarm run flies what the file says
+        with pytest.raises(ConfigError, match=r"vehicles\[1\] is an autopilot"):
+            make_plan(parse_scenario(MIXED), tmp_path / "s.toml", tmp_path / "r.mcap", "r", realtime=realtime)
+
+
+@pytest.mark.parametrize(
+    "entry, field, reason",
+    [
+        ('mavlink = "udp://0.0.0.0:14550"', "vehicles[1].mavlink", "not a MAVLink URL"),
+        ('mavlink = "udpin://0.0.0.0:99999"', "vehicles[1].mavlink", "port must be 1..65535"),
+        ("mavlink = 14550", "vehicles[1].mavlink", "a MAVLink URL is a string"),
+        ('mavlink = "udpin://0.0.0.0:14550"\npersona = "ardupilot"', "vehicles[1].persona", "only for an emulated"),
+        ('mavlink = "udpin://0.0.0.0:14550"\npayload_kg = 1.0', "vehicles[1].payload_kg", "only for an emulated"),
+        ('mavlink = "udpin://0.0.0.0:14550"\nsystem_id = 255', "vehicles[1].system_id", "must be in [1, 254]"),
+        ("system_id = 3", "vehicles[1].system_id", "only for an external vehicle"),
+    ],
+)
+def test_a_bad_external_vehicle_names_its_field(entry: str, field: str, reason: str) -> None:
+    text = MINIMAL + f"[[vehicles]]\nstart = [0.0, 20.0]\ntarget = [10.0, 20.0]\n{entry}\n"
+    found = problems(text)
+    assert [(f, r) for f, _, r in found if f == field and reason in r], found
+
+
+def test_vehicles_on_one_link_need_their_own_system_ids() -> None:
+    twice = (
+        MIXED
+        + """
+[[vehicles]]
+start = [0.0, 40.0]
+target = [10.0, 40.0]
+mavlink = "tcpout://127.0.0.1:5760"
+system_id = 2
+"""
+    )
+    found = problems(twice)
+    assert [f for f, _, r in found if "share the link tcpout://127.0.0.1:5760" in r] == ["vehicles[2].system_id"]
+    assert len(parse_scenario(twice.replace("system_id = 2\n", "system_id = 3\n", 1)).vehicles) == 3
+
+
+def test_swarm_check_accepts_a_mixed_swarm(tmp_path: Path) -> None:
+    path = tmp_path / "mixed.toml"
+    path.write_text(MIXED)
+    out = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "check", str(path)], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0, out.stderr
