@@ -30,6 +30,8 @@ VEHICLE = VehicleOptions(
     position_noise_m=0.1,
     velocity_noise_mps=0.05,
     seed=-3,
+    tcp=("127.0.0.1", 5760),
+    serial=("/dev/ttyUSB0", 115200),
     offset_ne=(-12.5, 40.0),
 )
 AGENT = AgentConfig(

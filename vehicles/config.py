@@ -30,6 +30,7 @@ from contracts.argv import (
     read_group,
 )
 from contracts.errors import ConfigError
+from contracts.mavlink_url import parse_url
 from vehicles.geo import Home
 from vehicles.model_params import Disturbances
 from vehicles.personas import PERSONAS, persona
@@ -47,6 +48,17 @@ def _home(text: str) -> Home:
 
 
 HOME = Codec(_home, lambda h: f"{h.lat_deg!r},{h.lon_deg!r},{h.alt_m!r}", "LAT,LON,ALT")
+
+
+def _serial(text: str) -> tuple[str, int]:
+    try:
+        url = parse_url(f"serial://{text}")
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return url.device, url.baud
+
+
+SERIAL = Codec(_serial, lambda s: f"{s[0]}:{s[1]}", "DEVICE[:BAUD]")
 
 
 @dataclass(frozen=True)
@@ -78,6 +90,18 @@ class VehicleOptions(ArgvConfig):
     position_noise_m: float = option("--position-noise", "position sensor noise, m", FLOAT, default=0.0)
     velocity_noise_mps: float = option("--velocity-noise", "velocity sensor noise, m/s", FLOAT, default=0.0)
     seed: int = option("--seed", "seed of the wind and noise", INT, default=0)
+    tcp: Address | None = option(
+        "--tcp",
+        "also serve MAVLink on a TCP server at HOST:PORT (as ArduPilot SITL serves tcp:5760); wall clock only",
+        ADDRESS,
+        default=None,
+    )
+    serial: tuple[str, int] | None = option(
+        "--serial",
+        "also speak MAVLink on this serial device (57600 baud unless given); wall clock only",
+        SERIAL,
+        default=None,
+    )
     offset_ne: tuple[float, float] = option(
         "--offset", "N,E of home in the scenario frame, m (positions in truth messages)", PAIR, default=(0.0, 0.0)
     )
@@ -163,6 +187,8 @@ class VehicleProcessConfig(ArgvConfig):
         )
         kwargs: dict[str, Any] = {
             "id": v.id,
+            "tcp": v.tcp,
+            "serial": v.serial,
             "persona": v.persona,
             "home": v.home,
             "payload_kg": v.payload_kg,

@@ -36,6 +36,7 @@ from vehicles.personas import persona
 from vehicles.setpoints import SetpointRefused, parse_setpoint
 from vehicles.shared import ModelSlot
 from vehicles.single import Single
+from vehicles.streams import StreamLink
 from vehicles.telemetry import DEFAULT_RATES_HZ, Schedule, Telemetry
 
 M = mavlink
@@ -88,6 +89,10 @@ class VehicleConfig:
     """Wind and sensor noise, off by default."""
     datagram_bytes: int = PACK_BYTES
     """Frames are packed into UDP datagrams up to this size (lockstep: all of a tick in one)."""
+    tcp: Address | None = None
+    """Also serve MAVLink on a TCP server here (as ArduPilot SITL serves tcp:5760); wall clock only."""
+    serial: tuple[str, int] | None = None
+    """Also speak MAVLink on this serial device at this baud rate; wall clock only."""
     exclusive: bool = False
     """Only the target (the vehicle's agent, with this vehicle's system id) talks to it; every
     other datagram or frame is refused and counted (``MavlinkLink``). Set in lockstep, where the
@@ -101,6 +106,8 @@ class VehicleConfig:
             raise ValueError(f"update_hz must be in [1, 100], got {self.update_hz}")
         if not (math.isfinite(self.payload_kg) and self.payload_kg >= 0):
             raise ValueError(f"payload_kg must be >= 0, got {self.payload_kg}")
+        if self.exclusive and (self.tcp is not None or self.serial is not None):
+            raise ValueError("TCP and serial links are for the wall clock (in lockstep only the agent talks)")
 
     @property
     def system_id(self) -> int:
@@ -145,6 +152,12 @@ class Vehicle:
             config.datagram_bytes,
             config.system_id if config.exclusive else None,
         )
+        self.streams = (
+            StreamLink(config.system_id, COMPONENT_ID, config.tcp, config.serial)
+            if config.tcp is not None or config.serial is not None
+            else None
+        )
+        """MAVLink over TCP and a serial line beside the UDP link (the wall clock only)."""
         self.telemetry = Telemetry(self.link.mav, self.autopilot, config.home, uid=config.system_id)
         self.params = ParameterTable(self.autopilot)
         self.schedule = Schedule(DEFAULT_RATES_HZ)
@@ -184,14 +197,30 @@ class Vehicle:
             while not self.stopping and (end_ns is None or self._physics_ns < end_ns):
                 self.clock.wait(self.next_event_ns())
                 now = self.clock.now_ns()
-                if self.link.receive(self.handle):
+                received = self.link.receive(self.handle)
+                if self.streams is not None:
+                    received += self.streams.receive(self.handle)
+                if received:
                     self.replan(now)
                 self.step_to(now)
-                self.link.flush()
+                self.flush()
                 if after_step is not None:
                     after_step(now)
         finally:
             self.link.close()
+            if self.streams is not None:
+                self.streams.close()
+
+    def send(self, msg: mavlink.MAVLink_message) -> None:
+        """Queue ``msg`` on every link: UDP, and the streams if any (each with its own sequence)."""
+        self.link.send(msg)
+        if self.streams is not None:
+            self.streams.send(msg)
+
+    def flush(self) -> None:
+        self.link.flush()
+        if self.streams is not None:
+            self.streams.flush()
 
     @property
     def reference(self) -> Reference:
@@ -254,7 +283,7 @@ class Vehicle:
             for msg_id in due:
                 msg = self.telemetry.build(msg_id)
                 if msg is not None:
-                    self.link.send(msg)
+                    self.send(msg)
             self.telemetry.end()
         self.send_params()
         self.send_texts()
@@ -264,7 +293,7 @@ class Vehicle:
         ap = self.autopilot
         while ap.messages:
             severity, text = ap.messages.popleft()
-            self.link.send(self.telemetry.statustext(severity, text))
+            self.send(self.telemetry.statustext(severity, text))
 
     # ------------------------------------------------------------------ dispatch
     def handle(self, msg: mavlink.MAVLink_message) -> None:
@@ -317,9 +346,7 @@ class Vehicle:
         self.autopilot.say(severity, text)
 
     def ack(self, msg: mavlink.MAVLink_message, command: int, result: int) -> None:
-        self.link.send(
-            self.link.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        )
+        self.send(self.link.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
 
     def _on_command_long(self, msg: mavlink.MAVLink_message) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
@@ -332,7 +359,7 @@ class Vehicle:
     def _run_command(self, msg: mavlink.MAVLink_message, params: tuple, frame: int | None) -> None:
         self.ack(msg, msg.command, self.commands.run(msg.command, params, msg, frame))
         for out in self.commands.after_ack():
-            self.link.send(out)
+            self.send(out)
 
     def _on_set_mode(self, msg: mavlink.MAVLink_message) -> None:
         if not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -365,7 +392,7 @@ class Vehicle:
             return
         end = min(self._param_stream + PARAMS_PER_BURST, len(self.params))
         for i in range(self._param_stream, end):
-            self.link.send(self.params.value_message(self.link.mav, self.params.at(i)))
+            self.send(self.params.value_message(self.link.mav, self.params.at(i)))
         self._param_stream = None if end == len(self.params) else end
 
     def _on_param_read(self, msg: mavlink.MAVLink_message) -> None:
@@ -374,7 +401,7 @@ class Vehicle:
         if spec is None:
             self.warn(f"unknown parameter {name}")
             return
-        self.link.send(self.params.value_message(self.link.mav, spec))
+        self.send(self.params.value_message(self.link.mav, spec))
 
     def _on_param_set(self, msg: mavlink.MAVLink_message) -> None:
         name = _param_name(msg.param_id)
@@ -385,24 +412,22 @@ class Vehicle:
         reason = self.params.set(spec, float(msg.param_value))
         if reason:
             self.warn(reason)
-        self.link.send(self.params.value_message(self.link.mav, spec))  # the value now in force
+        self.send(self.params.value_message(self.link.mav, spec))  # the value now in force
 
     # ------------------------------------------------------------------ missions, time
     def _on_mission_request_list(self, msg: mavlink.MAVLink_message) -> None:
-        self.link.send(
-            self.link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type)
-        )
+        self.send(self.link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type))
 
     def _on_mission_count(self, msg: mavlink.MAVLink_message) -> None:
         result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
         if msg.count:
             self.warn("missions are not supported")
-        self.link.send(
+        self.send(
             self.link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result, msg.mission_type)
         )
 
     def _on_mission_clear(self, msg: mavlink.MAVLink_message) -> None:
-        self.link.send(
+        self.send(
             self.link.mav.mission_ack_encode(
                 msg.get_srcSystem(), msg.get_srcComponent(), M.MAV_MISSION_ACCEPTED, msg.mission_type
             )
@@ -410,13 +435,11 @@ class Vehicle:
 
     def _on_timesync(self, msg: mavlink.MAVLink_message) -> None:
         if msg.tc1 == 0:
-            self.link.send(self.link.mav.timesync_encode(self.autopilot.now_ns, msg.ts1))
+            self.send(self.link.mav.timesync_encode(self.autopilot.now_ns, msg.ts1))
 
     def _on_ping(self, msg: mavlink.MAVLink_message) -> None:
         if msg.target_system == 0:
-            self.link.send(
-                self.link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent())
-            )
+            self.send(self.link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
 
 
 def _param_name(raw: str | bytes) -> str:

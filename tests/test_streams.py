@@ -1,0 +1,130 @@
+"""The emulated vehicle serves MAVLink on TCP (as ArduPilot SITL serves tcp:5760) and on a
+serial line (a pseudo-terminal pair stands in for the wire), beside its UDP link."""
+
+from __future__ import annotations
+
+import os
+import select
+import socket
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from contracts.errors import ConfigError
+from harness.gcs import vehicle_process
+from harness.ports import free_port
+from vehicles.config import VehicleOptions, VehicleProcessConfig
+
+M = mavlink
+
+
+class StreamClient:
+    """A ground station on a byte stream: ``write`` and ``read`` of the transport, one parser."""
+
+    def __init__(self, write, read) -> None:  # noqa: ANN001 - the transport's own callables
+        self.write, self.read = write, read
+        self.mav = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.mav.robust_parsing = True
+        self.backlog: list[M.MAVLink_message] = []
+        """Parsed and not yet waited for (one read may hold the answer and what follows it)."""
+
+    def wait(self, mtype: str, timeout: float = 10.0, condition=None) -> M.MAVLink_message:  # noqa: ANN001
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            while self.backlog:
+                m = self.backlog.pop(0)
+                if m.get_type() == mtype and (condition is None or condition(m)):
+                    return m
+            try:
+                data = self.read()
+            except (BlockingIOError, socket.timeout):
+                data = b""
+            self.backlog += [m for m in self.mav.parse_buffer(data) or [] if m.get_type() != "BAD_DATA"]
+        raise AssertionError(f"no {mtype} within {timeout} s")
+
+    def command(self, command: int, *params: float) -> int:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.write(self.mav.command_long_encode(1, 1, command, 0, *p).pack(self.mav))
+        return self.wait("COMMAND_ACK", condition=lambda a: a.command == command).result
+
+
+def _tcp_client(port: int) -> tuple[socket.socket, StreamClient]:
+    conn = socket.create_connection(("127.0.0.1", port), timeout=10.0)
+    conn.settimeout(0.2)
+    return conn, StreamClient(conn.sendall, lambda: conn.recv(4096))
+
+
+def test_a_vehicle_serves_mavlink_to_tcp_clients_as_sitl_does():
+    port = free_port()
+    with vehicle_process("--tcp", f"127.0.0.1:{port}") as (proc, udp):
+        first, a = _tcp_client(port)
+        second, b = _tcp_client(port)
+        try:
+            assert a.wait("HEARTBEAT").autopilot == M.MAV_AUTOPILOT_PX4
+            assert b.wait("HEARTBEAT").get_srcSystem() == 1
+            assert a.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == M.MAV_RESULT_ACCEPTED
+            a.wait("AUTOPILOT_VERSION")
+            first.close()  # one client goes; the others and UDP are served on
+            assert b.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+            assert udp.wait("HEARTBEAT", timeout=3.0, condition=lambda h: h.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            assert proc.poll() is None
+        finally:
+            first.close()
+            second.close()
+
+
+def test_a_frame_split_across_tcp_segments_is_still_one_frame():
+    port = free_port()
+    with vehicle_process("--tcp", f"127.0.0.1:{port}"):
+        conn, client = _tcp_client(port)
+        try:
+            client.wait("HEARTBEAT")
+            frame = client.mav.command_long_encode(
+                1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0
+            ).pack(client.mav)
+            conn.sendall(b"\x00garbage" + frame[:7])
+            client.wait("HEARTBEAT")  # the vehicle has read the first part by now
+            conn.sendall(frame[7:])
+            assert client.wait("COMMAND_ACK").result == M.MAV_RESULT_ACCEPTED
+        finally:
+            conn.close()
+
+
+@pytest.mark.parametrize(
+    "persona, autopilot", [("px4", M.MAV_AUTOPILOT_PX4), ("ardupilot", M.MAV_AUTOPILOT_ARDUPILOTMEGA)]
+)
+def test_a_vehicle_speaks_mavlink_on_a_serial_line(persona, autopilot):
+    master, slave = os.openpty()
+    device = os.ttyname(slave)
+    os.set_blocking(master, False)
+    try:
+        with vehicle_process("--persona", persona, "--serial", f"{device}:115200") as (proc, _):
+            client = StreamClient(lambda data: os.write(master, data), lambda: _read(master))
+            assert client.wait("HEARTBEAT").autopilot == autopilot
+            assert (
+                client.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == M.MAV_RESULT_ACCEPTED
+            )
+            assert proc.poll() is None
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def _read(fd: int) -> bytes:
+    """What the pty has, waiting up to 0.2 s for it to become readable."""
+    ready, _, _ = select.select([fd], [], [], 0.2)
+    return os.read(fd, 4096) if ready else b""
+
+
+def test_streams_are_for_the_wall_clock_only():
+    with pytest.raises(ConfigError, match="wall clock"):
+        VehicleProcessConfig(vehicle=VehicleOptions(tcp=("127.0.0.1", 5760)), bus="b", lockstep_s=0.1).vehicle_config(
+            VehicleOptions(tcp=("127.0.0.1", 5760))
+        )
+
+
+@pytest.mark.parametrize("argv", [["--serial=/dev/ttyUSB0:12345"], ["--serial=ttyUSB0"], ["--tcp=nohost"]])
+def test_a_bad_stream_option_is_a_usage_error(argv):
+    with pytest.raises(SystemExit):
+        VehicleOptions.from_args(argv)
