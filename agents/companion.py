@@ -86,7 +86,8 @@ class OwnState:
 class Companion:
     """Args:
     mav: the link's codec (this end's system/component ids).
-    target_system: the vehicle's system id.
+    target_system: the vehicle's system id; 0: the first autopilot heard on the link (an
+        external vehicle whose id the scenario does not give).
     origin: the scenario frame's origin (to place home in it).
     altitude_m: flight height above home.
     period_s: decision period; also the LOCAL_POSITION_NED interval asked for.
@@ -113,6 +114,8 @@ class Companion:
 
     # ------------------------------------------------------------------ input
     def ingest(self, msg: mavlink.MAVLink_message) -> None:
+        if self.target_system == 0 and _autopilot_heartbeat(msg):
+            self.target_system = msg.get_srcSystem()
         if msg.get_srcSystem() != self.target_system:
             return
         kind = msg.get_type()
@@ -173,19 +176,21 @@ class Companion:
     def step(self, now_ns: int, velocity_ne: np.ndarray | None) -> list[mavlink.MAVLink_message]:
         """Advance the start-up sequence and return what to send now; ``velocity_ne`` is the
         policy's command, used once flying."""
-        out: list[mavlink.MAVLink_message] = []
-        if self._last_heartbeat_ns is None or now_ns - self._last_heartbeat_ns >= NS:
-            self._last_heartbeat_ns = now_ns
-            out.append(
-                self.mav.heartbeat_encode(
-                    M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE
-                )
-            )
+        out = self.heartbeat(now_ns)
         if self.phase is not Phase.FAILED:
             self._advance(now_ns)
         out.extend(self._setpoints(velocity_ne))
         out.extend(self._command_out(now_ns))
         return out
+
+    def heartbeat(self, now_ns: int) -> list[mavlink.MAVLink_message]:
+        """This companion's HEARTBEAT if one is due (1 Hz), else nothing."""
+        if self._last_heartbeat_ns is not None and now_ns - self._last_heartbeat_ns < NS:
+            return []
+        self._last_heartbeat_ns = now_ns
+        return [
+            self.mav.heartbeat_encode(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
+        ]
 
     def _advance(self, now_ns: int) -> None:
         s, p = self.state, self.persona
@@ -287,3 +292,12 @@ class Companion:
                 self.target_system, M.MAV_COMP_ID_AUTOPILOT1, head.command, min(head.attempts - 1, 255), *head.params
             )
         ]
+
+
+def _autopilot_heartbeat(msg: mavlink.MAVLink_message) -> bool:
+    """A HEARTBEAT of an autopilot (not of a ground station, a camera or another companion)."""
+    return (
+        msg.get_type() == "HEARTBEAT"
+        and msg.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1
+        and msg.autopilot != M.MAV_AUTOPILOT_INVALID
+    )

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from agents import policies
-from contracts.argv import ADDRESS, FLOAT, INT, PATH, STR, SWITCH, Address, ArgvConfig, nested, option, read_group
+from contracts.argv import ADDRESS, FLOAT, INT, PATH, STR, SWITCH, URL, Address, ArgvConfig, nested, option, read_group
+from contracts.mavlink_url import MavlinkUrl
 from vehicles.config import HOME
 from vehicles.geo import Home
 
@@ -39,6 +40,19 @@ class AgentConfig(ArgvConfig):
     neighbours: int = option("--neighbours", "k nearest neighbours observed", INT, default=2)
     decision_hz: float = option("--decision-hz", "decisions per second", FLOAT, default=10.0)
     realtime: bool = option("--realtime", "wall clock instead of the harness's lockstep ticks", SWITCH, default=False)
+    mavlink: MavlinkUrl | None = option(
+        "--mavlink",
+        "the vehicle at a MAVLink URL (udpin://, udpout://, tcpin://, tcpout://HOST:PORT or serial://DEVICE[:BAUD]) "
+        "instead of --bind/--vehicle: an autopilot the harness did not start; wall clock only",
+        URL,
+        default=None,
+    )
+    vehicle_system_id: int | None = option(
+        "--vehicle-system-id",
+        "with --mavlink: the autopilot's system id (default: the first autopilot heard on the link)",
+        INT,
+        default=None,
+    )
     epoch_ns: int = option(
         "--epoch-ns", "with --realtime: the run's t = 0 as Unix ns (states are stamped against it)", INT, default=0
     )
@@ -57,6 +71,10 @@ class AgentConfig(ArgvConfig):
             raise ValueError("max_speed, observation_range_m and decision_hz must be > 0")
         if self.neighbours < 0:
             raise ValueError("neighbours must be >= 0")
+        if self.mavlink is not None and not self.realtime:
+            raise ValueError("--mavlink reaches an autopilot on the wall clock: it needs --realtime")
+        if self.vehicle_system_id is not None and (self.mavlink is None or not 1 <= self.vehicle_system_id <= 254):
+            raise ValueError("--vehicle-system-id is 1..254, and only with --mavlink")
 
     @property
     def system_id(self) -> int:
@@ -65,6 +83,14 @@ class AgentConfig(ArgvConfig):
     @property
     def lockstep(self) -> bool:
         return not self.realtime
+
+    @property
+    def vehicle_system(self) -> int:
+        """The vehicle's system id: its own for an emulated one (id + 1); for an autopilot at a
+        URL the one given, or 0 for the first autopilot heard."""
+        if self.mavlink is None:
+            return self.system_id
+        return self.vehicle_system_id or 0
 
     @property
     def telemetry_address(self) -> Address:

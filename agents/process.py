@@ -32,6 +32,7 @@ from contracts import bus, portable
 from contracts.errors import HarnessError
 from contracts.messages import canonical_json
 from contracts.observation import observe
+from vehicles.endpoints import Endpoint, open_endpoint
 from vehicles.link import MAX_PAYLOAD, PACK_BYTES, MavlinkLink
 
 T = TypeVar("T")
@@ -58,7 +59,7 @@ class Agent:
         self.policy = policy if policy is not None else load_policy(config.policy, config.max_speed)
         self.link = link
         self.companion = Companion(
-            link.mav, config.system_id, config.origin, config.altitude_m, 1.0 / config.decision_hz
+            link.mav, config.vehicle_system, config.origin, config.altitude_m, 1.0 / config.decision_hz
         )
         self.target = np.zeros(2)
         self._events_done_ns = -1
@@ -80,6 +81,12 @@ class Agent:
         for msg in self.companion.step(now_ns, command):
             self.link.send(msg)
         return canonical_json(self._state_message(now_ns, position, -1 if tick is None else int(tick["t_ns"])))
+
+    def announce(self, now_ns: int) -> None:
+        """Send the companion's heartbeat if due: an autopilot reached by ``udpout://`` or a
+        stream learns of us only from what we send, and answers only then."""
+        for msg in self.companion.heartbeat(now_ns):
+            self.link.send(msg)
 
     def _act(self, position: np.ndarray, neighbours: list[dict]) -> np.ndarray:
         c, m = self.config, max(1, len(neighbours))
@@ -121,13 +128,20 @@ class Agent:
 
 
 class AgentNode(Agent):
-    """Agent i on a bus session it is given, with its own UDP MAVLink link."""
+    """Agent i on a bus session it is given, with its own MAVLink link: UDP to the emulated
+    vehicle the harness started, or the autopilot at ``config.mavlink``."""
 
     def __init__(self, config: AgentConfig, session: zenoh.Session, policy: Policy | None = None) -> None:
-        pack = MAX_PAYLOAD if config.lockstep else PACK_BYTES
-        self.link: MavlinkLink = MavlinkLink(
-            config.system_id, COMPONENT_ID, config.telemetry_address, config.vehicle_address, pack_bytes=pack
-        )
+        self.udp: MavlinkLink | None = None
+        """The UDP link to an emulated vehicle (what lockstep runs on); None for a URL's end."""
+        self.link: Endpoint
+        if config.mavlink is not None:
+            self.link = open_endpoint(config.mavlink, config.system_id, COMPONENT_ID)
+        else:
+            pack = MAX_PAYLOAD if config.lockstep else PACK_BYTES
+            self.link = self.udp = MavlinkLink(
+                config.system_id, COMPONENT_ID, config.telemetry_address, config.vehicle_address, pack_bytes=pack
+            )
         super().__init__(config, self.link, policy)
         keys = bus.Keys(config.run)
         self._state = bus.Publisher(session, keys.agent(config.id, "state"))
@@ -165,6 +179,10 @@ class AgentHost:
         keys = bus.Keys(first.run)
         self._ticks = bus.Inbox(self._session, *(keys.agent(c.id, "tick") for c in configs))
         self.agents = {c.id: AgentNode(c, self._session) for c in configs}
+        self._udp = {i: a.udp for i, a in self.agents.items() if a.udp is not None}
+        """Lockstep: each agent's UDP link (its datagrams are the vehicle's clock)."""
+        if first.lockstep and len(self._udp) != len(self.agents):
+            raise ValueError("lockstep agents fly emulated vehicles over UDP")
         self._tick: dict | None = None
         self._waiting: dict | None = None
         """Lockstep: the agents still waiting for their vehicle's datagram, by socket."""
@@ -192,16 +210,16 @@ class AgentHost:
             for i, state in states.items():  # the harness waits for these; the vehicles not yet
                 self.agents[i].publish(ticks[i]["t_ns"], state)
             for i in states:
-                self.agents[i].link.flush(always=True)
+                self._udp[i].flush(always=True)
 
     def _receive_telemetry(self) -> bool:
         """Wait (at most POLL_S at a time) until every agent has its vehicle's datagram of the tick."""
         if self._waiting is None:
-            self._waiting = {a.link.socket: a for a in self.agents.values()}
+            self._waiting = {self._udp[i].socket: a for i, a in self.agents.items()}
         readable, _, _ = select.select(list(self._waiting), [], [], POLL_S)
         for sock in readable:
             agent = self._waiting[sock]
-            if agent.link.receive_one(agent.companion.ingest, 0.0):
+            if self._udp[agent.config.id].receive_one(agent.companion.ingest, 0.0):
                 del self._waiting[sock]
         if self._waiting:
             return False
@@ -225,11 +243,14 @@ class AgentHost:
             agent.link.receive_one(agent.companion.ingest, POLL_S)
             for received in self._ticks.drain():
                 self._tick = json.loads(received.payload)
+            now = time.time_ns() - self.config.epoch_ns
             if agent.companion.state.time_ns not in (before, -1):
-                now = time.time_ns() - self.config.epoch_ns
                 state = agent.decide(now, self._tick)
                 agent.link.flush()
                 agent.publish(now, state)
+            elif self.config.mavlink is not None:  # an emulated vehicle talks first; an autopilot may not
+                agent.announce(now)
+                agent.link.flush()
 
     def _next_tick(self) -> bus.Received | None:
         try:

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, ClassVar, Self, TypeVar
 
 from contracts.errors import ConfigError
+from contracts.mavlink_url import MavlinkUrl, parse_url
 
 Address = tuple[str, int]
 
@@ -82,6 +83,17 @@ ADDRESS = Codec(_address, lambda a: f"{a[0]}:{a[1]}", "HOST:PORT")
 JSON = Codec(_json_object, lambda v: json.dumps(v, sort_keys=True, separators=(",", ":")), "JSON")
 PAIR = _floats(2, "A,B")
 TRIPLE = _floats(3, "A,B,C")
+
+
+def _url(text: str) -> MavlinkUrl:
+    try:
+        return parse_url(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+URL = Codec(_url, lambda u: u.url, "URL")
+"""A MAVLink connection URL (``contracts.mavlink_url``)."""
 SWITCH = Codec(bool, str)
 """A flag without a value: present means True."""
 

@@ -13,6 +13,7 @@ import pytest
 from agents.config import AgentConfig, AgentProcessConfig
 from contracts.argv import ArgvConfig, read_group, write_group
 from contracts.errors import ConfigError
+from contracts.mavlink_url import parse_url
 from harness.recorder import RecorderConfig
 from vehicles.config import VehicleOptions, VehicleProcessConfig
 from vehicles.geo import Home
@@ -48,8 +49,13 @@ AGENT = AgentConfig(
     neighbours=0,
     decision_hz=20.0,
     realtime=True,
+    mavlink=parse_url("tcpout://127.0.0.1:5760"),
+    vehicle_system_id=42,
     epoch_ns=1_700_000_000_123_456_789,
 )
+
+
+LOCKSTEP_AGENT = dataclasses.replace(AGENT, realtime=False, mavlink=None, vehicle_system_id=None)
 
 
 def _samples(tmp: Path) -> list[ArgvConfig]:
@@ -67,7 +73,7 @@ def _samples(tmp: Path) -> list[ArgvConfig]:
             group=group,
         ),
         AGENT,
-        AgentProcessConfig(agent=dataclasses.replace(AGENT, realtime=False), exit_with_parent=True, group=group),
+        AgentProcessConfig(agent=LOCKSTEP_AGENT, exit_with_parent=True, group=group),
         RecorderConfig(
             bus="tcp/127.0.0.1:7002",
             run="r3",
@@ -135,6 +141,8 @@ def test_group_files_hold_each_members_command_line(tmp_path):
         (AgentConfig, ["--id=3"], "--bus"),
         (AgentConfig, ["--bus=b", "--max-speed=0"], "max_speed"),
         (AgentProcessConfig, ["--bus=b", "--realtime", "--group=g.json"], "--group is for lockstep"),
+        (AgentConfig, ["--bus=b", "--mavlink=udpin://0.0.0.0:14550"], "needs --realtime"),
+        (AgentConfig, ["--bus=b", "--realtime", "--vehicle-system-id=3"], "only with --mavlink"),
         (RecorderConfig, ["--bus=b", "--run=r", "--out=o", "--attach=nameonly"], "NAME=PATH"),
         (RecorderConfig, ["--bus=b", "--run=r", "--out=o", '--metadata={"run": {"seed": 7}}'], "string"),
     ],

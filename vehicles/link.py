@@ -102,7 +102,8 @@ class MavlinkLink:
     """Args:
     system_id, component_id: this end's ids.
     bind: local address to receive on.
-    target: where to send when nobody has talked to us yet, and always.
+    target: where to send when nobody has talked to us yet, and always; None: only to those
+        that talked (``udpin://``: a ground station's end, which waits to be talked to).
     tap: called with ``(direction, bytes)`` for every datagram received ("in") and every
         frame sent ("out"), e.g. by a recorder; None for no tap.
     pack_bytes: frames are packed into datagrams up to this size; in lockstep, where one
@@ -118,11 +119,13 @@ class MavlinkLink:
         system_id: int,
         component_id: int,
         bind: Address,
-        target: Address,
+        target: Address | None,
         tap: Callable[[str, bytes], None] | None = None,
         pack_bytes: int = PACK_BYTES,
         exclusive_system: int | None = None,
     ) -> None:
+        if exclusive_system is not None and target is None:
+            raise ValueError("an exclusive link needs its target")
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.target = target
@@ -173,7 +176,7 @@ class MavlinkLink:
         if not self._pending and not always:
             return
         data, self._pending = bytes(self._pending), bytearray()
-        for addr in (self.target, *self._peers):
+        for addr in (*((self.target,) if self.target is not None else ()), *self._peers):
             try:
                 self._sock.sendto(data, addr)
                 self.stats.datagrams_out += 1

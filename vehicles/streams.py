@@ -10,6 +10,7 @@ reading is dropped rather than let it block the vehicle: writes never wait.
 from __future__ import annotations
 
 import os
+import select
 import socket
 import termios
 import tty
@@ -21,6 +22,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from vehicles.link import MAX_FRAMES, Address, pack
 
 MAX_CLIENTS = 8
+CONNECT_TIMEOUT_S = 10.0
+"""How long a client's end waits for the server to accept it."""
 READ_BYTES = 4096
 """Read at most this much from one stream per ``receive``."""
 BAUD_CONSTANTS = {
@@ -86,10 +89,16 @@ class StreamLink:
     system_id, component_id: this end's ids.
     tcp: serve a TCP server on this address (None: no TCP).
     serial: a serial device and its baud rate (None: no serial line).
+    connect: connect to the TCP server at this address (a client's end, ``tcpout://``).
     """
 
     def __init__(
-        self, system_id: int, component_id: int, tcp: Address | None = None, serial: tuple[str, int] | None = None
+        self,
+        system_id: int,
+        component_id: int,
+        tcp: Address | None = None,
+        serial: tuple[str, int] | None = None,
+        connect: Address | None = None,
     ) -> None:
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.ids = (system_id, component_id)
@@ -102,6 +111,11 @@ class StreamLink:
         if tcp is not None:
             self._server = socket.create_server(tcp, backlog=MAX_CLIENTS)
             self._server.setblocking(False)
+        if connect is not None:
+            conn = socket.create_connection(connect, timeout=CONNECT_TIMEOUT_S)
+            conn.setblocking(False)
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._streams.append(_Stream(conn, conn.fileno(), *self.ids))
 
     @property
     def tcp_address(self) -> Address | None:
@@ -151,6 +165,18 @@ class StreamLink:
                 handle(msg)
                 delivered += 1
         return delivered
+
+    def receive_one(self, handle: Callable[[mavlink.MAVLink_message], None], timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for input on any stream, then ``receive``; whether any
+        message was delivered."""
+        fds = [s.fd for s in self._streams] + ([self._server.fileno()] if self._server is not None else [])
+        ready, _, _ = select.select(fds, [], [], timeout_s)
+        return bool(ready) and self.receive(handle) > 0
+
+    @property
+    def connected(self) -> bool:
+        """Whether any stream is open (a client's end is lost with its connection)."""
+        return bool(self._streams)
 
     def close(self) -> None:
         self.flush()

@@ -1,0 +1,195 @@
+"""An agent flies a vehicle it did not start, at a MAVLink URL, as it would fly PX4 or ArduPilot:
+over ``udpin://``, ``udpout://``, ``tcpout://`` (the emulator serving TCP, as SITL serves 5760)
+and ``serial://`` (two pseudo-terminals joined by a null modem), in both personas. The vehicle
+is an emulator started by the test, outside any harness, and the agent's system id is not the
+vehicle's: it learns the vehicle's from the first autopilot heartbeat."""
+
+from __future__ import annotations
+
+import os
+import select
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import numpy as np
+import pytest
+
+from agents.companion import COMPONENT_ID
+from agents.config import AgentConfig
+from agents.policies import PACE
+from agents.process import Agent
+from contracts.mavlink_url import parse_url
+from harness.ports import free_port, free_udp_port
+from harness.supervise import stop_process
+from vehicles.endpoints import open_endpoint
+
+TARGET_NE = (8.0, -3.0)
+"""Where the agent is sent, m north and east of the vehicle's home (the scenario's origin)."""
+
+
+@contextmanager
+def emulator(*args: str) -> Iterator[subprocess.Popen]:
+    """A vehicle process, up once it has printed its banner (its links are open by then)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "vehicles", *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        assert proc.stderr is not None
+        ready, _, _ = select.select([proc.stderr], [], [], 30.0)
+        assert ready and "persona, system id" in proc.stderr.readline(), "the vehicle did not come up"
+        yield proc
+    finally:
+        stop_process(proc)
+
+
+@contextmanager
+def null_modem() -> Iterator[tuple[str, str]]:
+    """Two pseudo-terminals whose masters a thread joins byte for byte: a wire between the
+    device paths it yields."""
+    (a_master, a_slave), (b_master, b_slave) = os.openpty(), os.openpty()
+    stop = threading.Event()
+
+    def pump() -> None:
+        while not stop.is_set():
+            ready, _, _ = select.select([a_master, b_master], [], [], 0.1)
+            for fd in ready:
+                try:
+                    data = os.read(fd, 4096)
+                except OSError:
+                    return
+                os.write(b_master if fd == a_master else a_master, data)
+
+    thread = threading.Thread(target=pump, daemon=True)
+    thread.start()
+    try:
+        yield os.ttyname(a_slave), os.ttyname(b_slave)
+    finally:
+        stop.set()
+        thread.join(timeout=5.0)
+        for fd in (a_master, a_slave, b_master, b_slave):
+            os.close(fd)
+
+
+def fly(url: str, timeout_s: float = 60.0) -> Agent:
+    """The agent at ``url`` flies its vehicle to ``TARGET_NE``; returns it there (or fails)."""
+    config = AgentConfig(
+        id=6, bus="unused", realtime=True, mavlink=parse_url(url), policy=PACE, max_speed=5.0, altitude_m=3.0
+    )
+    link = open_endpoint(config.mavlink, config.system_id, COMPONENT_ID)
+    agent = Agent(config, link)
+    tick = {"t_ns": 0, "target": list(TARGET_NE), "events": [], "neighbours": []}
+    deadline = time.monotonic() + timeout_s
+    try:
+        while time.monotonic() < deadline:
+            before = agent.companion.state.time_ns
+            link.receive_one(agent.companion.ingest, 0.1)
+            now = time.monotonic_ns()
+            if agent.companion.state.time_ns not in (before, -1):
+                agent.decide(now, tick)
+            else:
+                agent.announce(now)
+            link.flush()
+            position = agent.companion.position_ne()
+            if agent.companion.flying and position is not None and np.hypot(*(position - TARGET_NE)) < 1.0:
+                return agent
+        raise AssertionError(
+            f"not at the target in {timeout_s} s: phase {agent.companion.phase}, "
+            f"failure {agent.companion.failure!r}, position {agent.companion.position_ne()}"
+        )
+    finally:
+        link.close()
+
+
+@pytest.mark.parametrize("persona", ["px4", pytest.param("ardupilot", marks=pytest.mark.slow)])
+def test_an_agent_flies_a_vehicle_over_tcp(persona):
+    port = free_port()
+    with emulator("--persona", persona, "--id", "2", "--tcp", f"127.0.0.1:{port}"):
+        agent = fly(f"tcpout://127.0.0.1:{port}")
+    assert agent.companion.target_system == 3 and agent.link.mav.srcSystem == 7  # learnt, not assumed
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("persona", ["px4", "ardupilot"])
+def test_an_agent_flies_a_vehicle_that_sends_to_it_over_udp(persona):
+    port = free_udp_port()
+    with emulator("--persona", persona, "--bind", f"127.0.0.1:{free_udp_port()}", "--target", f"127.0.0.1:{port}"):
+        fly(f"udpin://127.0.0.1:{port}")
+
+
+def test_an_agent_flies_a_vehicle_it_must_talk_to_first_over_udp():
+    """``udpout://``: the vehicle sends to a port nobody listens on, and answers the agent only
+    once the agent has talked (its heartbeat)."""
+    port = free_udp_port()
+    with emulator("--bind", f"127.0.0.1:{port}", "--target", f"127.0.0.1:{free_udp_port()}"):
+        fly(f"udpout://127.0.0.1:{port}")
+
+
+@pytest.mark.parametrize("persona", ["px4", pytest.param("ardupilot", marks=pytest.mark.slow)])
+def test_an_agent_flies_a_vehicle_over_a_serial_line(persona):
+    with null_modem() as (vehicle_end, agent_end):
+        with emulator(
+            "--persona", persona, "--serial", f"{vehicle_end}:115200", "--target", f"127.0.0.1:{free_udp_port()}"
+        ):
+            fly(f"serial://{agent_end}:115200")
+
+
+def test_the_agent_process_flies_an_autopilot_at_a_url():
+    """``python -m agents --realtime --mavlink tcpout://...`` (the field setup's process): its
+    target comes in tick messages on the bus, and its states say where it is."""
+    import json
+
+    from contracts import bus
+
+    port, endpoint = free_port(), f"tcp/127.0.0.1:{free_port()}"
+    keys = bus.Keys("field")
+    with bus.open_session(endpoint, router=True) as session, emulator("--tcp", f"127.0.0.1:{port}"):
+        states = bus.Inbox(session, keys.agent(0, "state"))
+        ticks = bus.Publisher(session, keys.agent(0, "tick"))
+        agent = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "agents",
+                "--id",
+                "0",
+                "--bus",
+                endpoint,
+                "--run",
+                "field",
+                "--realtime",
+                f"--mavlink=tcpout://127.0.0.1:{port}",
+                f"--policy={PACE}",
+                "--max-speed=5",
+                "--altitude=3",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            start_new_session=True,
+        )
+        try:
+            deadline = time.monotonic() + 60.0
+            remaining = None
+            while time.monotonic() < deadline and (remaining is None or remaining > 1.0):
+                ticks.put(
+                    0,
+                    json.dumps(
+                        {"t_ns": 0, "tick": 0, "target": list(TARGET_NE), "events": [], "neighbours": []}
+                    ).encode(),
+                )
+                try:
+                    state = json.loads(states.get(1.0).payload)
+                except bus.BusTimeout:
+                    continue
+                if state["phase"] == "flying":
+                    remaining = state["remaining_m"]
+            assert remaining is not None and remaining <= 1.0, remaining
+        finally:
+            stop_process(agent)
