@@ -54,6 +54,9 @@ class Phase(enum.Enum):
     TAKING_OFF = "taking_off"
     ENTERING_OFFBOARD = "entering_offboard"
     FLYING = "flying"
+    YIELDED = "yielded"
+    """A pilot or a ground station changed the mode while the agent flew: the agent sends no
+    more setpoints (it never takes control back)."""
     FAILED = "failed"
 
 
@@ -103,6 +106,9 @@ class Companion:
         self.period_ns = int(round(period_s * NS))
         self.phase = Phase.CONNECTING
         self.failure = ""
+        self.yielded_to = ""
+        """The mode someone else put the vehicle in, when the agent yielded to it."""
+        self._in_offboard = False
         self.state = OwnState()
         self.persona: Persona | None = None
         self._commands: deque[_Command] = deque()
@@ -143,6 +149,18 @@ class Companion:
                 return
         self.state.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
         self.state.mode = self.persona.mode_from_custom_mode(msg.custom_mode)
+        if self.phase is Phase.FLYING:
+            self._watch_mode()
+
+    def _watch_mode(self) -> None:
+        """Yield once the vehicle, seen in the agent's mode (OFFBOARD, ArduPilot's GUIDED), leaves
+        it: someone else took over. Before it is seen there, a heartbeat may still show the mode
+        of the take-off."""
+        if self.state.mode is Mode.OFFBOARD:
+            self._in_offboard = True
+        elif self._in_offboard:
+            mode = "an unknown mode" if self.state.mode is None else self.state.mode.name
+            self.phase, self.yielded_to = Phase.YIELDED, mode
 
     def _on_ack(self, msg: mavlink.MAVLink_message) -> None:
         if msg.target_system not in (0, self.mav.srcSystem) or msg.target_component not in (0, self.mav.srcComponent):
@@ -234,6 +252,8 @@ class Companion:
 
     def _enter(self, phase: Phase) -> None:
         self.phase = phase
+        if phase is Phase.FLYING:  # ArduPilot is in GUIDED already; PX4's next heartbeat says OFFBOARD
+            self._in_offboard = self.state.mode is Mode.OFFBOARD
 
     def _fail(self, reason: str) -> None:
         self.phase, self.failure = Phase.FAILED, reason

@@ -12,13 +12,13 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import numpy as np
 import pytest
 
-from agents.companion import COMPONENT_ID
+from agents.companion import COMPONENT_ID, Phase
 from agents.config import AgentConfig
 from agents.policies import PACE
 from agents.process import Agent
@@ -26,6 +26,7 @@ from contracts.mavlink_url import parse_url
 from harness.ports import free_port, free_udp_port
 from harness.supervise import stop_process
 from vehicles.endpoints import open_endpoint
+from vehicles.personas import Mode
 
 TARGET_NE = (8.0, -3.0)
 """Where the agent is sent, m north and east of the vehicle's home (the scenario's origin)."""
@@ -78,34 +79,58 @@ def null_modem() -> Iterator[tuple[str, str]]:
             os.close(fd)
 
 
-def fly(url: str, timeout_s: float = 60.0) -> Agent:
-    """The agent at ``url`` flies its vehicle to ``TARGET_NE``; returns it there (or fails)."""
-    config = AgentConfig(
-        id=6, bus="unused", realtime=True, mavlink=parse_url(url), policy=PACE, max_speed=5.0, altitude_m=3.0
-    )
-    link = open_endpoint(config.mavlink, config.system_id, COMPONENT_ID)
-    agent = Agent(config, link)
-    tick = {"t_ns": 0, "target": list(TARGET_NE), "events": [], "neighbours": []}
-    deadline = time.monotonic() + timeout_s
-    try:
-        while time.monotonic() < deadline:
-            before = agent.companion.state.time_ns
-            link.receive_one(agent.companion.ingest, 0.1)
-            now = time.monotonic_ns()
-            if agent.companion.state.time_ns not in (before, -1):
-                agent.decide(now, tick)
-            else:
-                agent.announce(now)
-            link.flush()
-            position = agent.companion.position_ne()
-            if agent.companion.flying and position is not None and np.hypot(*(position - TARGET_NE)) < 1.0:
-                return agent
-        raise AssertionError(
-            f"not at the target in {timeout_s} s: phase {agent.companion.phase}, "
-            f"failure {agent.companion.failure!r}, position {agent.companion.position_ne()}"
+class Pilot:
+    """An agent on the link at ``url``, stepped by hand as its process steps it on the wall clock."""
+
+    def __init__(self, url: str) -> None:
+        self.config = AgentConfig(
+            id=6, bus="unused", realtime=True, mavlink=parse_url(url), policy=PACE, max_speed=5.0, altitude_m=3.0
         )
+        self.link = open_endpoint(parse_url(url), self.config.system_id, COMPONENT_ID)
+        self.agent = Agent(self.config, self.link)
+        self.sent: list[str] = []
+        send = self.link.send
+        self.link.send = lambda msg: (self.sent.append(msg.get_type()), send(msg))[1]  # type: ignore[method-assign]
+        self.tick = {"t_ns": 0, "target": list(TARGET_NE), "events": [], "neighbours": []}
+
+    def step(self) -> None:
+        companion = self.agent.companion
+        before = companion.state.time_ns
+        self.link.receive_one(companion.ingest, 0.1)
+        now = time.monotonic_ns()
+        if companion.state.time_ns not in (before, -1):
+            self.agent.decide(now, self.tick)
+        else:
+            self.agent.announce(now)
+        self.link.flush()
+
+    def until(self, done: Callable[[], bool], what: str, timeout_s: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.step()
+            if done():
+                return
+        c = self.agent.companion
+        raise AssertionError(
+            f"{what}: not within {timeout_s} s (phase {c.phase}, failure {c.failure!r}, position {c.position_ne()})"
+        )
+
+    def at_target(self) -> bool:
+        position = self.agent.companion.position_ne()
+        return self.agent.companion.flying and position is not None and np.hypot(*(position - TARGET_NE)) < 1.0
+
+    def close(self) -> None:
+        self.link.close()
+
+
+def fly(url: str) -> Agent:
+    """The agent at ``url`` flies its vehicle to ``TARGET_NE``; returns it there (or fails)."""
+    pilot = Pilot(url)
+    try:
+        pilot.until(pilot.at_target, "at the target")
+        return pilot.agent
     finally:
-        link.close()
+        pilot.close()
 
 
 @pytest.mark.parametrize("persona", ["px4", pytest.param("ardupilot", marks=pytest.mark.slow)])
@@ -193,3 +218,43 @@ def test_the_agent_process_flies_an_autopilot_at_a_url():
             assert remaining is not None and remaining <= 1.0, remaining
         finally:
             stop_process(agent)
+
+
+@pytest.mark.parametrize("persona", ["px4", pytest.param("ardupilot", marks=pytest.mark.slow)])
+def test_an_agent_yields_when_a_pilot_changes_the_mode(persona):
+    """A ground station switches the vehicle to HOLD (PX4 AUTO.LOITER, ArduPilot LOITER) in
+    flight: the agent stops sending setpoints and commands, and the vehicle stays in the pilot's mode."""
+    from harness.gcs import GroundStation, M
+
+    takeover = (
+        (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3) if persona == "px4" else (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 5)
+    )
+    tcp, gcs_port, vehicle_port = free_port(), free_udp_port(), free_udp_port()
+    gcs = GroundStation(gcs_port, vehicle_port)
+    pilot: Pilot | None = None
+    args = (
+        "--persona",
+        persona,
+        "--tcp",
+        f"127.0.0.1:{tcp}",
+        "--bind",
+        f"127.0.0.1:{vehicle_port}",
+        "--target",
+        f"127.0.0.1:{gcs_port}",
+    )
+    try:
+        with emulator(*args):
+            pilot = Pilot(f"tcpout://127.0.0.1:{tcp}")
+            companion = pilot.agent.companion
+            pilot.until(lambda: companion.flying and companion.state.mode is Mode.OFFBOARD, "flying in OFFBOARD")
+            assert gcs.command(M.MAV_CMD_DO_SET_MODE, *takeover, attempts=3) == M.MAV_RESULT_ACCEPTED
+            pilot.until(lambda: companion.phase is Phase.YIELDED, "yielded", timeout_s=5.0)
+            pilot.sent.clear()
+            for _ in range(20):  # two more seconds of the agent's loop
+                pilot.step()
+            assert "SET_POSITION_TARGET_LOCAL_NED" not in pilot.sent and "COMMAND_LONG" not in pilot.sent
+            assert companion.yielded_to == "HOLD" and companion.state.mode is Mode.HOLD
+    finally:
+        if pilot is not None:
+            pilot.close()
+        gcs.close()
