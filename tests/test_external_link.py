@@ -82,11 +82,12 @@ def null_modem() -> Iterator[tuple[str, str]]:
 class Pilot:
     """An agent on the link at ``url``, stepped by hand as its process steps it on the wall clock."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, text: str) -> None:
+        url = parse_url(text)
         self.config = AgentConfig(
-            id=6, bus="unused", realtime=True, mavlink=parse_url(url), policy=PACE, max_speed=5.0, altitude_m=3.0
+            id=6, bus="unused", realtime=True, mavlink=url, policy=PACE, max_speed=5.0, altitude_m=3.0
         )
-        self.link = open_endpoint(parse_url(url), self.config.system_id, COMPONENT_ID)
+        self.link = open_endpoint(url, self.config.system_id, COMPONENT_ID)
         self.agent = Agent(self.config, self.link)
         self.sent: list[str] = []
         send = self.link.send
