@@ -68,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _check(args: argparse.Namespace) -> int:
     from contracts.errors import ConfigError
-    from harness.scenario import resolve
+    from harness.bundled import resolve
 
     try:
         s, _ = resolve(args.scenario)

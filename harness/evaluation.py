@@ -6,7 +6,7 @@ import numpy as np
 
 from agents.env import EnvConfig
 from agents.evaluate import RANDOM_AGENTS, RANDOM_SPEEDS, Case, random_case, step_limit
-from harness.scenario import bundled
+from harness.bundled import bundled
 
 PAPER_CASES = (
     ("training", 1.0),

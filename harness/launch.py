@@ -15,13 +15,13 @@ from pathlib import Path
 
 from agents.config import AgentConfig, AgentProcessConfig
 from agents.policy import policy_file
+from agents.scenario import Scenario
 from contracts import __version__
 from contracts.argv import Address, write_group
 from contracts.errors import ConfigError
 from harness.ports import free_port, free_ports
 from harness.recorder import RecorderConfig
 from harness.run_facts import METADATA_NAME, RunFacts
-from harness.scenario import Scenario
 from harness.supervise import ProcessSpec
 from vehicles.config import VehicleOptions, VehicleProcessConfig
 from vehicles.geo import Home

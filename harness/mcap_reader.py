@@ -19,9 +19,9 @@ from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
 from mcap.records import Attachment
 
+from agents.scenario import Scenario, parse_scenario
 from contracts.errors import HarnessError
 from harness.run_facts import METADATA_NAME, RunFacts, RunFactsError
-from harness.scenario import Scenario, parse_scenario
 
 END_MAGIC = b"\x89MCAP0\r\n"
 

@@ -25,12 +25,12 @@ import numpy as np
 import zenoh
 
 import vehicles.model
+from agents.scenario import Scenario, TimelineEvent
 from contracts import bus, observation, portable
 from contracts.errors import HarnessError, ProcessError
 from contracts.messages import canonical_json, event
 from contracts.units import NS
 from harness.launch import Plan
-from harness.scenario import Scenario, TimelineEvent
 from harness.score import Score
 from harness.supervise import ProcessEvent, Supervisor
 

@@ -17,10 +17,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from agents.scenario import Scenario
 from contracts.errors import ConfigError
+from harness.bundled import resolve
 from harness.launch import make_plan
 from harness.run import EXIT_COMPLETED, Outcome, execute
-from harness.scenario import Scenario, resolve
 
 EXIT_CONFIG = 2
 

@@ -174,8 +174,8 @@ def test_a_malformed_value_is_a_usage_error(argv, capsys):
 def test_the_launchers_argv_is_what_the_processes_parse(tmp_path):
     """A planned run's recorder, agent and vehicle command lines, parsed back by the processes' own
     configs, give the plan's configs (the real ``main``s parse with the same classes)."""
+    from harness.bundled import bundled
     from harness.launch import make_plan
-    from harness.scenario import bundled
 
     scenario_file = tmp_path / "s.toml"
     scenario_file.write_text("")

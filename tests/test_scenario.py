@@ -9,15 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from harness.scenario import (
-    DEMO,
-    ScenarioError,
-    bundled,
-    bundled_names,
-    formation,
-    load_scenario,
-    parse_scenario,
-)
+from agents.scenario import ScenarioError, formation, load_scenario, parse_scenario
+from harness.bundled import DEMO, bundled, bundled_names
 
 MINIMAL = """
 name = "t"

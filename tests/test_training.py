@@ -476,7 +476,7 @@ def test_swarm_eval_prints_a_table_and_writes_json(tmp_path):
 def test_bundled_policy_specs_resolve_or_fail_clearly(tmp_path):
     from agents.policies import DEFAULT
     from agents.policy import policy_file
-    from harness.scenario import ScenarioError, parse_scenario
+    from agents.scenario import ScenarioError, parse_scenario
 
     assert policy_file("builtin:pace") is None and policy_file("a/b.npz").name == "b.npz"
     with pytest.raises(ConfigError, match="no bundled policy"):

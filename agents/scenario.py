@@ -16,7 +16,6 @@ import math
 import re
 import tomllib
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -33,8 +32,6 @@ ACTIONS = ("drop_payload", "new_target")
 LAYOUTS = ("grid", "line", "circle")
 MIN_SEPARATION_M = 1.0
 """Closest two vehicles may start (or be sent) to each other."""
-DEMO = "high_speed"
-"""The bundled scenario ``swarm run`` flies when given none (``bundled("demo")``)."""
 
 
 @dataclass(frozen=True)
@@ -150,29 +147,6 @@ def parse_scenario(text: str, source: str = "<string>", base_dir: Path | None = 
         raise ScenarioError(source, checker.problems)
     assert scenario is not None
     return scenario
-
-
-def bundled_names() -> list[str]:
-    """Names of the scenarios shipped with the package."""
-    return sorted(p.name[:-5] for p in resources.files("harness.scenarios").iterdir() if p.name.endswith(".toml"))
-
-
-def bundled(name: str) -> Scenario:
-    """A scenario shipped with the package, by name; ``demo`` names ``DEMO``."""
-    name = DEMO if name == "demo" else name
-    if name not in bundled_names():
-        raise ConfigError(f"no bundled scenario {name!r}; there are: {', '.join(bundled_names())}")
-    ref = resources.files("harness.scenarios") / f"{name}.toml"
-    return parse_scenario(ref.read_text(), f"{name}.toml (bundled)")
-
-
-def resolve(name_or_path: str) -> tuple[Scenario, str]:
-    """A bundled scenario by name, or a scenario file; with the file's text (for the recording)."""
-    if name_or_path == "demo" or name_or_path in bundled_names():
-        name = DEMO if name_or_path == "demo" else name_or_path
-        return bundled(name), (resources.files("harness.scenarios") / f"{name}.toml").read_text()
-    scenario = load_scenario(name_or_path)
-    return scenario, Path(name_or_path).read_text()
 
 
 # ----------------------------------------------------------------------------- checking
