@@ -2,13 +2,39 @@
 
 from __future__ import annotations
 
+import dataclasses
 import signal
 import sys
+from pathlib import Path
 
-from agents.config import AgentProcessConfig
+from agents.config import AgentConfig, AgentProcessConfig
 from contracts.argv import parse_args
 from contracts.errors import ConfigError, HarnessError
 from vehicles.cli import one_blas_thread
+
+
+def from_scenario(path: Path, given: AgentConfig) -> AgentConfig:
+    """Agent ``given.id`` of the scenario at ``path``, talking where ``given`` says."""
+    from agents.scenario import agent_config, load_scenario
+
+    scenario = load_scenario(path)
+    if not 0 <= given.id < len(scenario.vehicles):
+        raise ConfigError(f"{path}: --id {given.id}, the scenario has vehicles 0..{len(scenario.vehicles) - 1}")
+    config = agent_config(
+        scenario,
+        given.id,
+        scenario.agents.policy,
+        bus=given.bus,
+        run=given.run,
+        realtime=True,
+        epoch_ns=given.epoch_ns,
+        listen=given.listen,
+    )
+    if given.mavlink is not None:
+        config = dataclasses.replace(config, mavlink=given.mavlink, vehicle_system_id=given.vehicle_system_id)
+    if config.mavlink is None:
+        raise ConfigError(f"{path}: vehicles[{given.id}] names no autopilot (mavlink = URL): give --mavlink")
+    return config
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -26,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
             from contracts.lifecycle import exit_with_parent
 
             exit_with_parent()
-        node = AgentHost(list(config.members()))
+        members = list(config.members()) if config.scenario is None else [from_scenario(config.scenario, config.agent)]
+        node = AgentHost(members)
     except (ConfigError, ValueError, OSError, HarnessError) as exc:
         print(f"agent: {exc}", file=sys.stderr)
         return 2

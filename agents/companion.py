@@ -17,6 +17,7 @@ from __future__ import annotations
 import enum
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,6 +59,9 @@ class Phase(enum.Enum):
     """A pilot or a ground station changed the mode while the agent flew: the agent sends no
     more setpoints (it never takes control back)."""
     FAILED = "failed"
+    ENDING = "ending"
+    """The agent is stopping: it puts the vehicle in a hold, then lands it or returns it home."""
+    ENDED = "ended"
 
 
 @dataclass
@@ -94,10 +98,17 @@ class Companion:
     origin: the scenario frame's origin (to place home in it).
     altitude_m: flight height above home.
     period_s: decision period; also the LOCAL_POSITION_NED interval asked for.
+    max_altitude_m: above this height over home no setpoint climbs (it descends); None: no limit.
     """
 
     def __init__(
-        self, mav: mavlink.MAVLink, target_system: int, origin: Home, altitude_m: float, period_s: float
+        self,
+        mav: mavlink.MAVLink,
+        target_system: int,
+        origin: Home,
+        altitude_m: float,
+        period_s: float,
+        max_altitude_m: float | None = None,
     ) -> None:
         self.mav = mav
         self.target_system = target_system
@@ -117,6 +128,12 @@ class Companion:
         self._last_heartbeat_ns: int | None = None
         self.command_ne = np.zeros(2)
         """The velocity last commanded (north, east), m/s."""
+        self.max_altitude_m = max_altitude_m
+        self.altitude_limited = False
+        self.arm_check: Callable[[np.ndarray], str] | None = None
+        """Asked with the position in the scenario frame before arming: a reason not to arm
+        (the vehicle is not where the scenario says), or "" to go on."""
+        """Whether the last setpoint descended because the vehicle was above ``max_altitude_m``."""
 
     # ------------------------------------------------------------------ input
     def ingest(self, msg: mavlink.MAVLink_message) -> None:
@@ -187,6 +204,20 @@ class Companion:
             return None
         return np.array([s.home_ne[0] + s.position[0], s.home_ne[1] + s.position[1]])
 
+    def end(self, on_end: str) -> None:
+        """Leave the vehicle safe: a hold, then (``on_end`` ``"land"`` or ``"rtl"``) LAND or RTL.
+        Nothing for a vehicle not armed, or one a pilot took over (the agent yielded to them)."""
+        if self.phase in (Phase.ENDING, Phase.ENDED):
+            return
+        if not self.state.armed or self.phase is Phase.YIELDED or self.persona is None:
+            self._enter(Phase.ENDED)
+            return
+        self._commands.clear()
+        self._enter(Phase.ENDING)
+        modes = [Mode.HOLD] + ([] if on_end == "hold" else [Mode.LAND if on_end == "land" else Mode.RTL])
+        for mode in modes:
+            self._queue(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *self.persona.set_mode_params(mode))
+
     def release_payload(self) -> None:
         """Queue DO_GRIPPER release (the payload drop-off)."""
         self._queue(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_RELEASE)
@@ -214,7 +245,9 @@ class Companion:
         s, p = self.state, self.persona
         if p is None:
             return  # nothing is known of the autopilot before its first heartbeat
-        if self.phase is Phase.CONNECTING:
+        if self.phase is Phase.ENDING and not self._commands:
+            self._enter(Phase.ENDED)
+        elif self.phase is Phase.CONNECTING:
             self._enter(Phase.CONFIGURING)
             for stream in (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE):
                 self._queue(M.MAV_CMD_SET_MESSAGE_INTERVAL, stream, self.period_ns / 1000)
@@ -224,6 +257,13 @@ class Companion:
                     M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *p.set_mode_params(Mode.OFFBOARD)
                 )
         elif self.phase is Phase.CONFIGURING and not self._commands and s.home_ne is not None:
+            if self.arm_check is not None:
+                here = self.position_ne()
+                refusal = "no position yet" if here is None else self.arm_check(here)
+                if refusal:
+                    if here is not None:
+                        self._fail(refusal)
+                    return
             self._enter(Phase.ARMING)
             self._queue(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         elif self.phase is Phase.ARMING and not self._commands:
@@ -272,6 +312,9 @@ class Companion:
     def _velocity_setpoint(self, velocity_ne: np.ndarray) -> mavlink.MAVLink_message:
         self.command_ne = np.asarray(velocity_ne, dtype=float)
         vz = float(climb_velocity(self.state.position[2], self.altitude_m))
+        self.altitude_limited = self.max_altitude_m is not None and -self.state.position[2] > self.max_altitude_m
+        if self.altitude_limited:
+            vz = MAX_CLIMB  # down: above the ceiling nothing climbs
         return self.mav.set_position_target_local_ned_encode(
             max(self.state.time_ns, 0) // 1_000_000,
             self.target_system,

@@ -7,14 +7,39 @@ them in lockstep). The launcher and process replay fill them; the process reads 
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
 from agents import policies
-from contracts.argv import ADDRESS, FLOAT, INT, PATH, STR, SWITCH, URL, Address, ArgvConfig, nested, option, read_group
+from contracts.argv import (
+    ADDRESS,
+    FLOAT,
+    INT,
+    PAIR,
+    PATH,
+    STR,
+    SWITCH,
+    URL,
+    Address,
+    ArgvConfig,
+    Codec,
+    nested,
+    option,
+    read_group,
+)
 from contracts.mavlink_url import MavlinkUrl
 from vehicles.config import HOME
 from vehicles.geo import Home
+
+ON_END = ("land", "rtl", "hold")
+"""What an agent leaves its vehicle doing when it stops: a hold, then land or RTL (or the hold)."""
+
+
+def _on_end(text: str) -> str:
+    if text not in ON_END:
+        raise argparse.ArgumentTypeError(f"expected one of {', '.join(ON_END)}, got {text!r}")
+    return text
 
 
 @dataclass(frozen=True)
@@ -24,7 +49,14 @@ class AgentConfig(ArgvConfig):
     PROG = "agent"
 
     id: int = option("--id", "vehicle index N (system id N+1)", INT, default=0)
-    bus: str = option("--bus", "the run's Zenoh router, tcp/HOST:PORT", STR, default="")
+    bus: str = option("--bus", "the Zenoh router (or a peer) to connect to, tcp/HOST:PORT", STR, default="")
+    listen: str = option(
+        "--listen",
+        "be a Zenoh peer listening on this endpoint (tcp/HOST:PORT, port 0: any), so that peers "
+        "keep hearing each other without the router; default: a client of --bus",
+        STR,
+        default="",
+    )
     run: str = option("--run", "the run's key prefix swarm/RUN/", STR, default="run")
     bind: Address | None = option(
         "--bind", "HOST:PORT the telemetry arrives on (default 127.0.0.1:14540+N)", ADDRESS, default=None
@@ -34,6 +66,17 @@ class AgentConfig(ArgvConfig):
     )
     origin: Home = option("--origin", "LAT,LON,ALT of the scenario frame's origin", HOME, default_factory=Home)
     altitude_m: float = option("--altitude", "flight height above home, m", FLOAT, default=10.0)
+    target: tuple[float, float] | None = option(
+        "--target", "N,E: where to fly, m in the scenario frame (until the harness names another)", PAIR, default=None
+    )
+    start: tuple[float, float] | None = option(
+        "--start",
+        "N,E: where the vehicle should stand, m in the scenario frame; it is not armed farther away than "
+        "--start-tolerance (for a vehicle the harness did not place)",
+        PAIR,
+        default=None,
+    )
+    start_tolerance_m: float = option("--start-tolerance", "m, with --start", FLOAT, default=5.0)
     policy: str = option("--policy", "builtin:NAME, bundled:NAME or a policy file", STR, default=policies.DEFAULT)
     max_speed: float = option("--max-speed", "m/s", FLOAT, default=1.0)
     observation_range_m: float = option("--observation-range", "m", FLOAT, default=50.0)
@@ -52,6 +95,24 @@ class AgentConfig(ArgvConfig):
         "with --mavlink: the autopilot's system id (default: the first autopilot heard on the link)",
         INT,
         default=None,
+    )
+    on_end: str = option(
+        "--on-end",
+        "with --mavlink: leave the vehicle in a hold, then land, rtl or hold",
+        Codec(_on_end, str),
+        default="land",
+    )
+    fence_m: tuple[float, float] | None = option(
+        "--fence",
+        "HALF_N,HALF_E: a geofence of +-HALF m around the origin; setpoints that leave it are refused",
+        PAIR,
+        default=None,
+    )
+    max_altitude_m: float | None = option(
+        "--max-altitude", "no climb above this height over home, m", FLOAT, default=None
+    )
+    speed_limit_mps: float | None = option(
+        "--speed-limit", "no horizontal setpoint faster than this, m/s", FLOAT, default=None
     )
     epoch_ns: int = option(
         "--epoch-ns", "with --realtime: the run's t = 0 as Unix ns (states are stamped against it)", INT, default=0
@@ -73,6 +134,10 @@ class AgentConfig(ArgvConfig):
             raise ValueError("neighbours must be >= 0")
         if self.mavlink is not None and not self.realtime:
             raise ValueError("--mavlink reaches an autopilot on the wall clock: it needs --realtime")
+        if self.fence_m is not None and min(self.fence_m) <= 0:
+            raise ValueError("--fence half extents must be > 0")
+        if any(x is not None and x <= 0 for x in (self.max_altitude_m, self.speed_limit_mps)):
+            raise ValueError("--max-altitude and --speed-limit must be > 0")
         if self.vehicle_system_id is not None and (self.mavlink is None or not 1 <= self.vehicle_system_id <= 254):
             raise ValueError("--vehicle-system-id is 1..254, and only with --mavlink")
 
@@ -122,7 +187,18 @@ class AgentProcessConfig(ArgvConfig):
         default=None,
     )
 
+    scenario: Path | None = option(
+        "--scenario",
+        "fly agent --id of this scenario file, on the wall clock, without a harness (the field setup): "
+        "the file gives what the agent is (target, policy, limits, its vehicle's URL); the command line "
+        "where it talks (--bus, --listen, --run, and --mavlink, which wins over the file's)",
+        PATH,
+        default=None,
+    )
+
     def __post_init__(self) -> None:
+        if self.scenario is not None and self.group is not None:
+            raise ValueError("--scenario flies one agent; --group serves several in lockstep")
         if self.group is not None and self.agent.realtime:
             raise ValueError("--group is for lockstep runs (on the wall clock a process serves one agent)")
 

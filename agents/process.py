@@ -13,7 +13,6 @@ LOCAL_POSITION_NED with the newest tick message.
 
 from __future__ import annotations
 
-import json
 import math
 import select
 import sys
@@ -25,12 +24,14 @@ import numpy as np
 import zenoh
 from pymavlink.dialects.v20 import common as mavlink
 
-from agents.companion import COMPONENT_ID, Companion
+from agents.companion import COMPONENT_ID, Companion, Phase
 from agents.config import AgentConfig
+from agents.neighbours import HEARD, PeerRefused, Peers, PeerTable, tick_input
 from agents.policy import Policy, load_policy
+from agents.safety import MAX_ALTITUDE, Limits
 from contracts import bus, portable
 from contracts.errors import HarnessError
-from contracts.messages import canonical_json
+from contracts.messages import canonical_json, event
 from contracts.observation import observe
 from vehicles.endpoints import Endpoint, open_endpoint
 from vehicles.link import MAX_PAYLOAD, PACK_BYTES, MavlinkLink
@@ -38,6 +39,9 @@ from vehicles.link import MAX_PAYLOAD, PACK_BYTES, MavlinkLink
 T = TypeVar("T")
 POLL_S = 0.2
 """Longest single wait, so that a stop request is seen promptly."""
+END_S = 4.0
+"""Longest the agent of an autopilot spends leaving it safe once told to stop (within the
+supervisor's first grace period)."""
 
 
 class FrameSink(Protocol):
@@ -59,9 +63,24 @@ class Agent:
         self.policy = policy if policy is not None else load_policy(config.policy, config.max_speed)
         self.link = link
         self.companion = Companion(
-            link.mav, config.vehicle_system, config.origin, config.altitude_m, 1.0 / config.decision_hz
+            link.mav,
+            config.vehicle_system,
+            config.origin,
+            config.altitude_m,
+            1.0 / config.decision_hz,
+            config.max_altitude_m,
         )
-        self.target = np.zeros(2)
+        self.target = np.zeros(2) if config.target is None else np.array(config.target, dtype=float)
+        self.limits = Limits(config.fence_m, config.speed_limit_mps)
+        if config.start is not None:
+            self.companion.arm_check = self._at_start
+        self.peers: Peers | None = None
+        """On the wall clock: the peers heard on the bus (their states, not the tick's, are the
+        neighbours); None in lockstep, where the tick message brings them."""
+        self.events: list[dict] = []
+        """Events of the decisions so far not yet taken by the caller (``take_events``)."""
+        self._binding: set[str] = set()
+        self._phase = self.companion.phase
         self._events_done_ns = -1
         """The tick whose one-shot events were acted on: on the wall clock a tick is the input of
         every decision until the next one arrives, and its events must count once."""
@@ -75,12 +94,78 @@ class Agent:
                 self.companion.release_payload()
             self._events_done_ns = int(tick["t_ns"])
         position = self.companion.position_ne()
-        command = None
+        command, heard = None, None
         if position is not None and self.companion.flying:
-            command = self._act(position, [] if tick is None else tick["neighbours"])
+            neighbours = [] if tick is None else tick["neighbours"]
+            if self.peers is not None:
+                neighbours = self.peers.heard({"phase": Phase.FLYING.value, "position": list(position)}, *self._radio)
+                heard = [[int(n["id"]), int(n["t_ns"])] for n in neighbours]
+            command = self._limit(now_ns, position, self._act(position, neighbours))
         for msg in self.companion.step(now_ns, command):
             self.link.send(msg)
-        return canonical_json(self._state_message(now_ns, position, -1 if tick is None else int(tick["t_ns"])))
+        self._watch(now_ns)
+        state = self._state_message(now_ns, position, -1 if tick is None else int(tick["t_ns"]))
+        if heard is not None:
+            state["heard"] = heard
+        return canonical_json(state)
+
+    def _at_start(self, position: np.ndarray) -> str:
+        """Why not to arm a vehicle the harness did not place: it is not at its start."""
+        assert self.config.start is not None
+        off = portable.hypot(*(float(x) for x in position - np.asarray(self.config.start)))
+        if off <= self.config.start_tolerance_m:
+            return ""
+        return (
+            f"the vehicle is {off:.1f} m from its start {list(self.config.start)} (tolerance "
+            f"{self.config.start_tolerance_m:g} m): not armed"
+        )
+
+    @property
+    def _radio(self) -> tuple[float, int]:
+        return self.config.observation_range_m, max(HEARD, self.config.neighbours)
+
+    def end(self) -> None:
+        """Begin leaving the vehicle safe (``config.on_end``); ``decide`` carries it out."""
+        self.companion.end(self.config.on_end)
+
+    def take_events(self) -> list[dict]:
+        out, self.events = self.events, []
+        return out
+
+    def _limit(self, now_ns: int, position: np.ndarray, command: np.ndarray) -> np.ndarray:
+        """The policy's command within the limits; a limit that starts to bind is an event."""
+        if not np.all(np.isfinite(command)):
+            self._record(now_ns, "safety", "invalid_command", command=[repr(float(x)) for x in command])
+            command = np.zeros(2)
+        limited, bound = self.limits.apply(position, command)
+        if self.companion.altitude_limited:
+            bound.append(MAX_ALTITUDE)
+        for name in sorted(set(bound) - self._binding):
+            self._record(
+                now_ns,
+                "safety",
+                name,
+                position=[float(x) for x in position],
+                asked=[float(x) for x in command],
+                sent=[float(x) for x in limited],
+            )
+        self._binding = set(bound)
+        return limited
+
+    def _watch(self, now_ns: int) -> None:
+        """Phases that a run's events should show: a yield to a pilot, a failure, the end."""
+        c = self.companion
+        if c.phase is self._phase:
+            return
+        self._phase = c.phase
+        if c.phase in (Phase.YIELDED, Phase.FAILED, Phase.ENDING, Phase.ENDED):
+            detail = {"yielded_to": c.yielded_to} if c.phase is Phase.YIELDED else {}
+            if c.phase is Phase.FAILED:
+                detail["reason"] = c.failure
+            self._record(now_ns, "phase", c.phase.value, **detail)
+
+    def _record(self, now_ns: int, kind: str, name: str, **detail: object) -> None:
+        self.events.append(event(now_ns, kind, name, agent=self.config.id, **detail))
 
     def announce(self, now_ns: int) -> None:
         """Send the companion's heartbeat if due: an autopilot reached by ``udpout://`` or a
@@ -145,10 +230,14 @@ class AgentNode(Agent):
         super().__init__(config, self.link, policy)
         keys = bus.Keys(config.run)
         self._state = bus.Publisher(session, keys.agent(config.id, "state"))
+        self._events = bus.Publisher(session, keys.agent(config.id, "event"))
         self._token = bus.declare_alive(session, keys, "agent", config.id)
 
     def publish(self, now_ns: int, state: bytes) -> None:
+        """The state of a decision, then the events it raised."""
         self._state.put(now_ns, state)
+        for e in self.take_events():
+            self._events.put(e["t_ns"], canonical_json(e))
 
     def close(self) -> None:
         self._token.undeclare()
@@ -175,10 +264,16 @@ class AgentHost:
             raise ValueError("on the wall clock a process serves one agent")
         self.config = first
         self.stopping = False
-        self._session = bus.open_session(first.bus)
+        self._session = bus.open_session(first.bus, listen=first.listen)
         keys = bus.Keys(first.run)
         self._ticks = bus.Inbox(self._session, *(keys.agent(c.id, "tick") for c in configs))
+        self._peer_states = None if first.lockstep else bus.Inbox(self._session, keys.agent("*", "state"))
+        self.refused_ticks = 0
         self.agents = {c.id: AgentNode(c, self._session) for c in configs}
+        self._peers = {c.id: PeerTable(c.id) for c in configs if c.realtime}
+        """Wall clock: the peers each agent heard."""
+        for i, table in self._peers.items():
+            self.agents[i].peers = table
         self._udp = {i: a.udp for i, a in self.agents.items() if a.udp is not None}
         """Lockstep: each agent's UDP link (its datagrams are the vehicle's clock)."""
         if first.lockstep and len(self._udp) != len(self.agents):
@@ -233,24 +328,64 @@ class AgentHost:
             received = self._wait(self._next_tick, "the harness's tick", limit_s)
             if received is None:
                 return {}
-            ticks[int(received.key.rsplit("/", 2)[-2])] = json.loads(received.payload)
+            try:
+                ticks[_index_of(received.key)] = tick_input(received.payload)
+            except (PeerRefused, ValueError) as exc:
+                raise HarnessError(f"agents {sorted(self.agents)}: a tick message on {received.key}: {exc}") from None
         return ticks
 
     def _run_realtime(self) -> None:
         (agent,) = self.agents.values()
-        while not self.stopping:
-            before = agent.companion.state.time_ns
-            agent.link.receive_one(agent.companion.ingest, POLL_S)
-            for received in self._ticks.drain():
-                self._tick = json.loads(received.payload)
+        try:
+            while not self.stopping:
+                self._realtime_step(agent)
+        finally:
+            if self.config.mavlink is not None:
+                self._leave_safe(agent)
+
+    def _realtime_step(self, agent: AgentNode) -> None:
+        """Wait for telemetry (at most POLL_S); take the newest tick and the peers' states; decide
+        on a new position."""
+        before = agent.companion.state.time_ns
+        agent.link.receive_one(agent.companion.ingest, POLL_S)
+        self._take_inputs(agent)
+        now = time.time_ns() - self.config.epoch_ns
+        if agent.companion.state.time_ns not in (before, -1):
+            state = agent.decide(now, self._tick)
+            agent.link.flush()
+            agent.publish(now, state)
+        elif self.config.mavlink is not None:  # an emulated vehicle talks first; an autopilot may not
+            agent.announce(now)
+            agent.link.flush()
+
+    def _take_inputs(self, agent: AgentNode) -> None:
+        """The harness's newest tick (target, events) and the peers' states, each checked."""
+        for received in self._ticks.drain():
+            try:
+                self._tick = tick_input(received.payload)
+            except PeerRefused as exc:
+                self.refused_ticks += 1
+                print(f"agent {agent.config.id}: refused a tick message: {exc}", file=sys.stderr)
+        assert self._peer_states is not None
+        table, arrived = self._peers[agent.config.id], time.monotonic_ns()
+        for received in self._peer_states.drain():
+            try:
+                table.take(_index_of(received.key), received.payload, arrived)
+            except ValueError:
+                table.refused += 1
+        table.forget_stale(arrived)
+
+    def _leave_safe(self, agent: AgentNode) -> None:
+        """On the way out (a stop, a failure): a hold, then land or RTL, for at most END_S."""
+        agent.end()
+        deadline = time.monotonic() + END_S
+        while agent.companion.phase is Phase.ENDING and time.monotonic() < deadline:
+            agent.link.receive_one(agent.companion.ingest, 0.05)
             now = time.time_ns() - self.config.epoch_ns
-            if agent.companion.state.time_ns not in (before, -1):
-                state = agent.decide(now, self._tick)
-                agent.link.flush()
-                agent.publish(now, state)
-            elif self.config.mavlink is not None:  # an emulated vehicle talks first; an autopilot may not
-                agent.announce(now)
-                agent.link.flush()
+            state = agent.decide(now, self._tick)
+            agent.link.flush()
+            agent.publish(now, state)
+        print(f"agent {agent.config.id}: left the vehicle {agent.companion.phase.value}", file=sys.stderr)
 
     def _next_tick(self) -> bus.Received | None:
         try:
@@ -269,3 +404,8 @@ class AgentHost:
             if result:
                 return result
         raise HarnessError(f"agents {sorted(self.agents)}: no {what} for {limit_s:g} s")
+
+
+def _index_of(key: str) -> int:
+    """N of ``swarm/<run>/agent/N/<stream>``; ``ValueError`` if N is not a number."""
+    return int(key.rsplit("/", 2)[-2])

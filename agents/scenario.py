@@ -20,7 +20,10 @@ from pathlib import Path
 from typing import Any
 
 from agents import policies
+from agents.config import ON_END, AgentConfig
+from agents.safety import fence_for
 from contracts import portable
+from contracts.argv import Address
 from contracts.errors import ConfigError
 from contracts.mavlink_url import MavlinkUrl, parse_url
 from vehicles.geo import Home
@@ -97,6 +100,23 @@ class AgentSpec:
     observation_range_m: float
     neighbours: int
     decision_hz: float
+    on_end: str = "land"
+    """What each agent of an autopilot leaves it doing when the run ends, is interrupted or the
+    agent fails: ``land`` or ``rtl`` after a hold, or ``hold``."""
+
+
+@dataclass(frozen=True)
+class Safety:
+    """Limits every agent enforces before it sends a setpoint (``agents.safety``)."""
+
+    fence_margin_m: float
+    """The geofence is the environment's area plus this margin on every side."""
+    max_altitude_m: float
+    """No setpoint climbs above this height over home."""
+    max_speed_mps: float
+    """No horizontal setpoint is faster."""
+    start_tolerance_m: float
+    """An external vehicle must be this close to its start before its agent arms it."""
 
 
 @dataclass(frozen=True)
@@ -121,6 +141,7 @@ class Scenario:
     agents: AgentSpec
     timeline: tuple[TimelineEvent, ...]
     goal_radius_m: float
+    safety: Safety
     source: str = field(default="<string>", compare=False)
 
 
@@ -147,6 +168,50 @@ def parse_scenario(text: str, source: str = "<string>", base_dir: Path | None = 
         raise ScenarioError(source, checker.problems)
     assert scenario is not None
     return scenario
+
+
+def agent_config(
+    scenario: Scenario,
+    i: int,
+    policy: str,
+    *,
+    bus: str,
+    run: str,
+    realtime: bool,
+    epoch_ns: int = 0,
+    bind: Address | None = None,
+    vehicle: Address | None = None,
+    listen: str = "",
+) -> AgentConfig:
+    """Agent i of a scenario: what it is (from the scenario: its target, the swarm's policy and
+    limits, its vehicle's URL and start if it is an autopilot) and where it talks (the rest)."""
+    s, a, v = scenario, scenario.agents, scenario.vehicles[i]
+    return AgentConfig(
+        id=i,
+        bus=bus,
+        listen=listen,
+        run=run,
+        bind=None if v.external else bind,
+        vehicle=None if v.external else vehicle,
+        origin=s.environment.origin,
+        altitude_m=s.environment.altitude_m,
+        target=v.target,
+        start=v.start if v.external else None,
+        start_tolerance_m=s.safety.start_tolerance_m,
+        policy=policy,
+        max_speed=a.max_speed,
+        observation_range_m=a.observation_range_m,
+        neighbours=a.neighbours,
+        decision_hz=a.decision_hz,
+        realtime=realtime,
+        mavlink=v.mavlink,
+        vehicle_system_id=v.system_id,
+        on_end=a.on_end,
+        fence_m=fence_for(s.environment.size_m, s.safety.fence_margin_m),
+        max_altitude_m=s.safety.max_altitude_m,
+        speed_limit_mps=s.safety.max_speed_mps,
+        epoch_ns=epoch_ns,
+    )
 
 
 # ----------------------------------------------------------------------------- checking
@@ -258,6 +323,7 @@ class _Checker:
                 "agents",
                 "timeline",
                 "success",
+                "safety",
             },
         )
         env = self.environment(self.table(data, "environment"))
@@ -278,9 +344,26 @@ class _Checker:
             agents=agents,
             timeline=tuple(timeline),
             goal_radius_m=goal,
+            safety=self.safety(self.table(data, "safety", required=False), env, agents),
             source=source,
         )
         return scenario
+
+    def safety(self, t: dict, env: Environment, agents: AgentSpec) -> Safety:
+        """Defaults that never bind in a flight the scenario describes: the ceiling 10 m over the
+        flight height, the speed limit 1.5 x max_speed (an actor commands each axis up to
+        max_speed, so up to 1.41 x in a diagonal)."""
+        self.known(t, "safety", {"fence_margin_m", "max_altitude_m", "max_speed_mps", "start_tolerance_m"})
+        ceiling = self.number(t, "safety", "max_altitude_m", env.altitude_m + 10.0, positive=True)
+        if ceiling < env.altitude_m:
+            self.fail("safety.max_altitude_m", f"{ceiling:g} m is below the flight height of {env.altitude_m:g} m")
+        speed = self.number(t, "safety", "max_speed_mps", 1.5 * agents.max_speed, positive=True)
+        return Safety(
+            fence_margin_m=self.number(t, "safety", "fence_margin_m", 10.0, lo=0.0, hi=1e4),
+            max_altitude_m=ceiling,
+            max_speed_mps=speed,
+            start_tolerance_m=self.number(t, "safety", "start_tolerance_m", 5.0, positive=True),
+        )
 
     def environment(self, t: dict) -> Environment:
         self.known(
@@ -429,7 +512,7 @@ class _Checker:
                     return
 
     def agents(self, t: dict) -> AgentSpec:
-        self.known(t, "agents", {"policy", "max_speed", "observation_range_m", "neighbours", "decision_hz"})
+        self.known(t, "agents", {"policy", "max_speed", "observation_range_m", "neighbours", "decision_hz", "on_end"})
         policy = self.text(t, "agents", "policy", policies.DEFAULT)
         if policy.startswith(policies.PREFIX):
             if policies.path(policy) is None:
@@ -452,6 +535,7 @@ class _Checker:
             observation_range_m=self.number(t, "agents", "observation_range_m", 50.0, positive=True),
             neighbours=self.integer(t, "agents", "neighbours", 2, 0, 16),
             decision_hz=self.number(t, "agents", "decision_hz", 10.0, lo=0.5, hi=100.0),
+            on_end=self.choice(t, "agents", "on_end", "land", ON_END),
         )
 
     def timeline(self, events: Any, env: Environment, count: int) -> list[TimelineEvent]:

@@ -1,11 +1,12 @@
 """The Zenoh bus of one run: sessions, keys, stamped publishing and queue-backed inboxes.
 
 Topology: the harness opens the run's only router (``mode: router`` on an explicit
-``tcp/127.0.0.1:PORT``); every child opens a client session to it. One session's messages reach
-one subscriber in the order they were put, across keys. Nothing more is ordered: not the
-callbacks of two subscribers, not messages of different sessions, not even causally (what a
-client published before an acknowledgement may reach a third party after the router's answer
-to it).
+``tcp/127.0.0.1:PORT``); every child opens a client session to it, except the agents of a
+wall-clock run: they are peers, linked to each other directly once the router introduced them.
+One session's messages reach one subscriber in the order they were put, across keys. Nothing
+more is ordered: not the callbacks of two subscribers, not messages of different sessions, not
+even causally (what a client published before an acknowledgement may reach a third party after
+the router's answer to it).
 The lockstep protocol therefore never relies on cross-session order: the harness builds each
 agent's input itself. Multicast scouting is off: one run never hears another.
 
@@ -19,6 +20,7 @@ and tokens live as long as their session (closing it undeclares them).
 
 from __future__ import annotations
 
+import json
 import queue
 import struct
 from dataclasses import dataclass
@@ -77,21 +79,24 @@ class Keys:
         return f"{self.prefix}/alive/{role}/{index}"
 
 
-def config(endpoint: str, router: bool) -> zenoh.Config:
-    """A session for the run's router (``router=True``, listening on ``endpoint``) or a client of it."""
+def config(endpoint: str, router: bool, listen: str = "") -> zenoh.Config:
+    """A session for the run's router (``router=True``, listening on ``endpoint``), a client of
+    it, or (``listen`` given) a peer that listens there and connects to ``endpoint``: peers learn
+    of each other through the router (gossip) and link up directly, so that they keep hearing
+    each other when the router is gone."""
     conf = zenoh.Config()
-    conf.insert_json5("mode", '"router"' if router else '"client"')
+    conf.insert_json5("mode", '"router"' if router else '"peer"' if listen else '"client"')
     conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("listen/endpoints" if router else "connect/endpoints", f'["{endpoint}"]')
+    conf.insert_json5("listen/endpoints" if router else "connect/endpoints", json.dumps([endpoint]))
     if not router:
-        conf.insert_json5("listen/endpoints", "[]")
+        conf.insert_json5("listen/endpoints", json.dumps([listen] if listen else []))
     return conf
 
 
-def open_session(endpoint: str, router: bool = False) -> zenoh.Session:
+def open_session(endpoint: str, router: bool = False, listen: str = "") -> zenoh.Session:
     """Open a session (use it as a context manager: ``with open_session(...) as s:``)."""
     try:
-        return zenoh.open(config(endpoint, router))
+        return zenoh.open(config(endpoint, router, listen))
     except zenoh.ZError as exc:
         raise HarnessError(f"cannot open a Zenoh session on {endpoint}: {exc}") from None
 

@@ -65,16 +65,21 @@ AGENT_STATE = _obj(
     "What agent i knows of itself (from its vehicle's MAVLink) and last commanded.",
 )
 
+AGENT_STATE["properties"]["heard"] = {
+    "type": "array",
+    "items": {**_vec(2, "id, t_ns"), "items": _INT},
+    "description": "wall clock only: the peers' states this decision heard, as (id, t_ns), for process replay",
+}
+EVENT = _obj(
+    "Event",
+    {"kind": _STR, "name": _STR, "detail": {"type": "object"}},
+    "Process starts and exits, timeline events, the run's outcome; an agent's phases and safety limits.",
+)
+
 SCHEMAS: dict[str, tuple[str, dict]] = {
     "clock": ("swarm.Clock", _obj("Clock", {"tick": _INT}, "The lockstep clock: tick k starts at t_ns = k * period.")),
-    "event": (
-        "swarm.Event",
-        _obj(
-            "Event",
-            {"kind": _STR, "name": _STR, "detail": {"type": "object"}},
-            "Process starts and exits, timeline events, the run's outcome.",
-        ),
-    ),
+    "event": ("swarm.Event", EVENT),
+    "agent/*/event": ("swarm.Event", EVENT),
     "vehicle/*/truth": (
         "swarm.VehicleTruth",
         _obj(

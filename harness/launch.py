@@ -15,9 +15,9 @@ from pathlib import Path
 
 from agents.config import AgentConfig, AgentProcessConfig
 from agents.policy import policy_file
-from agents.scenario import Scenario
+from agents.scenario import Scenario, agent_config
 from contracts import __version__
-from contracts.argv import Address, write_group
+from contracts.argv import write_group
 from contracts.errors import ConfigError
 from harness.ports import free_port, free_ports
 from harness.recorder import RecorderConfig
@@ -27,6 +27,8 @@ from vehicles.config import VehicleOptions, VehicleProcessConfig
 from vehicles.geo import Home
 
 PYTHON = sys.executable
+PEER_LISTEN = "tcp/127.0.0.1:0"
+"""Where a wall-clock agent listens as a Zenoh peer (any free port; the router tells the others)."""
 
 
 @dataclass(frozen=True)
@@ -113,10 +115,21 @@ class Plan:
         return [tuple(range(a, min(a + k, n))) for a in range(0, n, k)]
 
     def agents(self, ids: tuple[int, ...]) -> ProcessSpec:
-        """The process of the agents ``ids``."""
+        """The process of the agents ``ids``. The agent of an autopilot outlives the harness: it
+        flies its vehicle on to its target (and leaves it safe when stopped) if the harness dies."""
         members = [self.agent_config(i) for i in ids]
-        config = AgentProcessConfig(agent=members[0], exit_with_parent=True, group=self._group("agent", ids, members))
+        config = AgentProcessConfig(
+            agent=members[0], exit_with_parent=not self.external(ids), group=self._group("agent", ids, members)
+        )
         return self._spec("agent", ids, ("agents", *config.to_argv()))
+
+    def external(self, ids: tuple[int, ...]) -> bool:
+        """Whether the vehicles ``ids`` (one, on the wall clock) are autopilots the harness does not start."""
+        return any(self.scenario.vehicles[i].external for i in ids)
+
+    def emulated_groups(self) -> list[tuple[int, ...]]:
+        """The groups whose vehicles the harness starts."""
+        return [ids for ids in self.groups() if not self.external(ids)]
 
     def vehicles(self, ids: tuple[int, ...]) -> ProcessSpec:
         """The process of the vehicles ``ids``."""
@@ -156,6 +169,7 @@ class Plan:
             epoch_ns=self.epoch_ns if self.realtime else 0,
             bind=("127.0.0.1", link.agent_port),
             vehicle=("127.0.0.1", link.vehicle_port),
+            listen=PEER_LISTEN if self.realtime else "",
         )
 
     def vehicle_options(self, i: int) -> VehicleOptions:
@@ -178,38 +192,6 @@ class Plan:
         )
 
 
-def agent_config(
-    scenario: Scenario,
-    i: int,
-    policy: str,
-    *,
-    bus: str,
-    run: str,
-    realtime: bool,
-    epoch_ns: int = 0,
-    bind: Address | None = None,
-    vehicle: Address | None = None,
-) -> AgentConfig:
-    """Agent i of a scenario: what it is (from the scenario) and where it talks (the rest)."""
-    s, a = scenario, scenario.agents
-    return AgentConfig(
-        id=i,
-        bus=bus,
-        run=run,
-        bind=bind,
-        vehicle=vehicle,
-        origin=s.environment.origin,
-        altitude_m=s.environment.altitude_m,
-        policy=policy,
-        max_speed=a.max_speed,
-        observation_range_m=a.observation_range_m,
-        neighbours=a.neighbours,
-        decision_hz=a.decision_hz,
-        realtime=realtime,
-        epoch_ns=epoch_ns,
-    )
-
-
 def make_plan(
     scenario: Scenario,
     scenario_file: Path,
@@ -229,11 +211,6 @@ def make_plan(
         raise ConfigError(
             f"vehicles[{external[0]}] is an autopilot (mavlink = ...): a run with one is on the wall "
             "clock, never in lockstep"
-        )
-    if external:
-        raise ConfigError(
-            f"vehicles[{external[0]}] is an autopilot (mavlink = ...): swarm run does not fly "
-            "external vehicles yet; swarm check validates such a file"
         )
     if group_size < 1 or (realtime and group_size != 1):
         raise ConfigError(f"group size must be >= 1, and 1 on the wall clock; got {group_size}")

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -37,10 +38,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from agents.companion import COMPONENT_ID
 from agents.process import Agent
+from agents.scenario import agent_config
 from contracts.errors import ConfigError
 from contracts.messages import schema_for
 from harness.diff import DEFAULT_IGNORE, EXACT, DiffResult, Stream, Tolerance, diff_streams
-from harness.launch import agent_config
 from harness.mcap_reader import Message, RecordedRun, Recording
 from harness.mcap_writer import McapWriter
 
@@ -117,13 +118,22 @@ def replay_agent(path: Path, index: int, policy: str | None = None) -> Replayed:
             raise ConfigError(f"{path}: no {', '.join(missing)}; nothing to replay agent {index} with")
         recorded: dict[str, Stream] = {topics["state"]: [], topics["setpoints"]: []}
         inputs = []
-        for m in rec.messages([f"{prefix}/{t}" for t in topics.values()]):
+        peers = [t for t in rec.topics if re.fullmatch(rf"{re.escape(prefix)}/agent/\d+/state", t)]
+        peer_states: dict[tuple[int, int], dict] = {}
+        """Wall clock: every agent's states by (id, t_ns), for the ones a decision heard."""
+        for m in rec.messages(sorted({*(f"{prefix}/{t}" for t in topics.values()), *(() if lockstep else peers)})):
             relative = m.topic.removeprefix(prefix + "/")
             if relative in recorded:
                 recorded[relative].append((m.log_time_ns, m.data))
-            else:
+            if relative.startswith("agent/") and relative.endswith("/state"):
+                peer_states[int(relative.split("/")[1]), m.log_time_ns] = m.json()
+            if relative not in recorded:
                 inputs.append(dataclasses.replace(m, topic=relative))
-        steps = _lockstep(replaying, inputs, topics) if lockstep else _wall_clock(replaying, inputs, recorded, topics)
+        steps = (
+            _lockstep(replaying, inputs, topics)
+            if lockstep
+            else _wall_clock(replaying, inputs, recorded, topics, peer_states)
+        )
         replayed: dict[str, Stream] = {topics["state"]: [], topics["setpoints"]: []}
         for t_ns, state, datagram in steps:
             replayed[topics["state"]].append((t_ns, state))
@@ -135,11 +145,12 @@ def replay_agent(path: Path, index: int, policy: str | None = None) -> Replayed:
 
 
 def _in_order(recorded: dict[str, Stream], replayed: dict[str, Stream], topic: str) -> None:
-    """Wall clock: datagrams are compared by their order (the vehicle stamped them on arrival),
-    those of decisions after the vehicle's last recorded datagram not at all (it was stopped
-    before it could record them)."""
+    """Wall clock: datagrams are compared by their order (the vehicle stamped them when its loop
+    read them, up to a period after the decision), those after the vehicle's last recorded one
+    not at all (it was stopped before it could record them): decisions after that time, and the
+    replayed datagrams beyond the recorded count."""
     last = recorded[topic][-1][0] if recorded[topic] else -1
-    replayed[topic] = [(t, data) for t, data in replayed[topic] if t <= last]
+    replayed[topic] = [(t, data) for t, data in replayed[topic] if t <= last][: len(recorded[topic])]
     for streams in (recorded, replayed):
         streams[topic] = [(i, data) for i, (_, data) in enumerate(streams[topic])]
 
@@ -167,16 +178,33 @@ def _lockstep(
             yield m.log_time_ns, state, replaying.link.take()
 
 
+@dataclass
+class RecalledPeers:
+    """The neighbours' states one recorded decision heard (its state's ``heard``: ids and times)."""
+
+    states: list[dict]
+
+    def heard(self, own: dict, range_m: float, most: int) -> list[dict]:
+        return self.states
+
+
 def _wall_clock(
-    replaying: ReplayedAgent, inputs: list[Message], recorded: dict[str, Stream], topics: dict[str, str]
+    replaying: ReplayedAgent,
+    inputs: list[Message],
+    recorded: dict[str, Stream],
+    topics: dict[str, str],
+    peer_states: dict[tuple[int, int], dict],
 ) -> Iterator[tuple[int, bytes, bytes]]:
     """Decision by decision, as the agent decides on the wall clock: after each telemetry
     datagram with a new LOCAL_POSITION_NED, with the tick message that recorded decision used
-    (its state's ``tick_ns``; which tick had arrived was a race on the wall clock), stamped at
-    the recorded decision's time."""
+    (its state's ``tick_ns``; which tick had arrived was a race on the wall clock) and the
+    peers' states it heard (its ``heard``), stamped at the recorded decision's time."""
     agent = replaying.agent
     ticks = {m.log_time_ns: m for m in inputs if m.topic == topics["tick"]}
-    decisions = iter([(t, int(json.loads(data)["tick_ns"])) for t, data in recorded[topics["state"]]])
+    states = [json.loads(data) for _, data in recorded[topics["state"]]]
+    decisions = iter(
+        [(s["t_ns"], int(s["tick_ns"]), [peer_states[j, t] for j, t in s.get("heard", [])]) for s in states]
+    )
     for m in inputs:
         if m.topic != topics["telemetry"]:
             continue
@@ -187,7 +215,8 @@ def _wall_clock(
         decision = next(decisions, None)
         if decision is None:
             return
-        t_ns, tick_ns = decision
+        t_ns, tick_ns, heard = decision
+        agent.peers = RecalledPeers(heard)
         tick = ticks.get(tick_ns)
         state = agent.decide(t_ns, tick.json() if tick is not None else None)
         yield t_ns, state, replaying.link.take()

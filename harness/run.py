@@ -25,8 +25,9 @@ import numpy as np
 import zenoh
 
 import vehicles.model
+from agents.neighbours import AIRBORNE_PHASES, HEARD, medium
 from agents.scenario import Scenario, TimelineEvent
-from contracts import bus, observation, portable
+from contracts import bus, observation
 from contracts.errors import HarnessError, ProcessError
 from contracts.messages import canonical_json, event
 from contracts.units import NS
@@ -42,10 +43,6 @@ RECORDER_FINISH_S = 30.0
 POLL_S = 0.2
 CHECK_EVERY = 10
 """Ticks between looks at the children's exits (every wait longer than POLL_S looks too)."""
-AIRBORNE_PHASES = ("taking_off", "entering_offboard", "flying")
-HEARD = 8
-"""Most neighbours one agent hears per tick (at least its k): the nearest within range."""
-"""Agent phases whose states the medium delivers to neighbours."""
 
 
 class Interrupted(HarnessError):
@@ -108,7 +105,13 @@ class SwarmRun:
         self.period_ns = int(round(plan.period_s * NS))
         self.score = Score(self.s.goal_radius_m)
         self.timeline = Timeline(self.s.timeline, np.array([v.target for v in self.s.vehicles], dtype=float))
-        self.inbox = bus.Inbox(session, self.keys.agent("*", "state"), self.keys.vehicle("*", "truth"))
+        self.inbox = bus.Inbox(
+            session, self.keys.agent("*", "state"), self.keys.vehicle("*", "truth"), self.keys.agent("*", "event")
+        )
+        self.external = [v.index for v in self.s.vehicles if v.external]
+        """Vehicles that are autopilots: their truth is what their agent reports."""
+        self.failures: dict[int, str] = {}
+        """Why agents failed, from their events."""
         self.presence = bus.Presence(session, self.keys)
         self.clock = bus.Publisher(session, self.keys.clock)
         self.events = bus.Publisher(session, self.keys.event)
@@ -154,9 +157,9 @@ class SwarmRun:
         for ids in p.groups():
             self.supervisor.start(p.agents(ids))
         self._await_alive({f"agent/{i}" for i in range(self.n)}, stopping)
-        for ids in p.groups():
+        for ids in p.emulated_groups():
             self.supervisor.start(p.vehicles(ids))
-        self._await_alive({f"vehicle/{i}" for i in range(self.n)}, stopping)
+        self._await_alive({f"vehicle/{i}" for ids in p.emulated_groups() for i in ids}, stopping)
 
     def _await_alive(self, names: set[str], stopping: Stopping) -> None:
         deadline = time.monotonic() + START_TIMEOUT_S
@@ -229,18 +232,24 @@ class SwarmRun:
             if e.action == "drop_payload":
                 for i in e.vehicles:
                     self._pending_events[i].append("drop_payload")
-        previous = self._newest if self.plan.realtime else self.arrived.pop(t - self.period_ns, Tick())
-        a = self.s.agents
-        for i, heard in enumerate(medium(previous.states, self.n, a.observation_range_m, max(HEARD, a.neighbours))):
-            msg = tick_message(
-                t, k, self.timeline.targets[i], self._pending_events.pop(i, []), [previous.raw_states[j] for j in heard]
-            )
+        for i, heard in enumerate(self._radio(t)):
+            msg = tick_message(t, k, self.timeline.targets[i], self._pending_events.pop(i, []), heard)
             self.ticks[i].put(t, msg)
         self.clock.put(t, canonical_json({"t_ns": t, "tick": k}))
         if k == 0 or any(e.action == "new_target" for e in fired):
             self.targets.put(t, canonical_json({"t_ns": t, "targets": self.timeline.targets.tolist()}))
         for e in fired:
             self.publish_event("timeline", e.action, vehicles=list(e.vehicles))
+
+    def _radio(self, t: int) -> list[list[bytes]]:
+        """Lockstep: the states each agent hears, as published at the previous tick. On the wall
+        clock the agents hear each other directly, and the harness is not in that path."""
+        if self.plan.realtime:
+            return [[] for _ in range(self.n)]
+        previous = self.arrived.pop(t - self.period_ns, Tick())
+        a = self.s.agents
+        heard = medium(previous.states, self.n, a.observation_range_m, max(HEARD, a.neighbours))
+        return [[previous.raw_states[j] for j in row] for row in heard]
 
     def _collect(self, stopping: Stopping) -> Tick:
         """Wait until every state and truth of this tick has arrived (lockstep)."""
@@ -269,13 +278,24 @@ class SwarmRun:
                     raise ProcessError(late()) from None
 
     def _take(self, r: bus.Received, slot: Tick | None = None) -> None:
-        role, index, _ = r.key.removeprefix(self.keys.prefix + "/").split("/", 2)
-        slot = self.arrived[r.time_ns] if slot is None else slot
+        role, index, stream = r.key.removeprefix(self.keys.prefix + "/").split("/", 2)
         i = int(index)
+        if stream == "event":
+            self._agent_event(i, json.loads(r.payload))
+            return
+        slot = self.arrived[r.time_ns] if slot is None else slot
         if role == "agent":
             slot.states[i], slot.raw_states[i] = json.loads(r.payload), r.payload
+            if i in self.external:
+                slot.truths[i] = reported_truth(slot.states[i])
         else:
             slot.truths[i] = json.loads(r.payload)
+
+    def _agent_event(self, i: int, e: dict) -> None:
+        if e["kind"] == "phase" and e["name"] == "failed":
+            self.failures[i] = e["detail"].get("reason", "")
+        if self.progress is not None and e["kind"] in ("phase", "safety"):
+            print(f"  agent {i}: {e['kind']} {e['name']} {json.dumps(e['detail'])}", file=self.progress, flush=True)
 
     def _late(self, tick: Tick) -> str:
         agents = sorted(set(range(self.n)) - set(tick.states))
@@ -288,7 +308,9 @@ class SwarmRun:
     def _check_agents(self, tick: Tick) -> None:
         failed = [i for i, s in tick.states.items() if s["phase"] == "failed"]
         if failed:
-            raise ProcessError(f"agents {failed} failed to take off (logs: {self._log(f'agent/{failed[0]}')})")
+            why = self.failures.get(failed[0], "")
+            log = self._log(f"agent/{failed[0]}")
+            raise ProcessError(f"agents {failed} failed to take off{': ' + why if why else ''} (logs: {log})")
 
     # ------------------------------------------------------------------ real time
     def _wait_wall(self, stopping: Stopping) -> Tick:
@@ -389,21 +411,17 @@ class SwarmRun:
         )
 
 
-def medium(states: dict[int, dict], n: int, range_m: float, most: int) -> list[list[int]]:
-    """The radio: for each of ``n`` agents, the airborne agents it hears, nearest first: those
-    within ``range_m`` of it, at most ``most`` (a bounded neighbour table, so that an agent's
-    input does not grow with the swarm)."""
-    heard = [i for i in sorted(states) if states[i]["phase"] in AIRBORNE_PHASES]
-    out: list[list[int]] = [[] for _ in range(n)]
-    if not heard:
-        return out
-    pos = np.array([states[i]["position"] for i in heard])
-    d = portable.ufunc("hypot")(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
-    np.fill_diagonal(d, np.inf)
-    order = np.argsort(d, axis=1, kind="stable")[:, :most]
-    for a, i in enumerate(heard):
-        out[i] = [heard[b] for b in order[a] if d[a, b] <= range_m]
-    return out
+def reported_truth(state: dict) -> dict:
+    """An autopilot's "truth" for scoring: what its agent reports from the vehicle's telemetry
+    (the harness has no other view of a real vehicle)."""
+    airborne = state["phase"] in AIRBORNE_PHASES or (state["phase"] == "yielded" and state["altitude_m"] > 0.5)
+    return {
+        "position": [*state["position"], -state["altitude_m"]],
+        "velocity": [*state["velocity"], 0.0],
+        "on_ground": not airborne,
+        "refused_datagrams": 0,
+        "refused_frames": 0,
+    }
 
 
 def tick_message(t_ns: int, tick: int, target: np.ndarray, events: list[str], neighbours: list[bytes]) -> bytes:

@@ -51,6 +51,14 @@ AGENT = AgentConfig(
     realtime=True,
     mavlink=parse_url("tcpout://127.0.0.1:5760"),
     vehicle_system_id=42,
+    listen="tcp/127.0.0.1:0",
+    target=(-30.5, 12.25),
+    start=(4.0, -5.0),
+    start_tolerance_m=2.5,
+    on_end="rtl",
+    fence_m=(60.0, 45.5),
+    max_altitude_m=30.0,
+    speed_limit_mps=7.5,
     epoch_ns=1_700_000_000_123_456_789,
 )
 

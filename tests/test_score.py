@@ -7,10 +7,11 @@ import json
 import numpy as np
 import pytest
 
+from agents.neighbours import medium
 from agents.scenario import TimelineEvent
 from contracts.messages import canonical_json
 from contracts.units import NS
-from harness.run import Timeline, medium, tick_message
+from harness.run import Timeline, tick_message
 from harness.score import Score
 
 T = NS // 10
