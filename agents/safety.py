@@ -3,9 +3,10 @@ in the companion, a maximum altitude). A field user expects them from a companio
 whatever its policy commands; each time one starts to bind, the agent records an event.
 
 The geofence is a box of ``+-fence_m`` around the scenario frame's origin (the scenario's area
-plus a margin). A command is checked where it would carry the vehicle within ``LOOKAHEAD_S``:
-each horizontal component that would leave the box, or go further out of it, is refused (set
-to zero); the components back inside are kept, so a vehicle outside can always come home.
+plus a margin). Each horizontal component of a command may carry the vehicle at most to the
+side it heads for within ``LOOKAHEAD_S``: near the fence the vehicle slows (as PX4 and
+ArduPilot brake at theirs), at the fence and beyond it the outward component is refused (zero);
+the components back inside are kept, so a vehicle outside can always come home.
 """
 
 from __future__ import annotations
@@ -39,10 +40,13 @@ class Limits:
                 command *= self.speed_limit_mps / speed
                 bound.append(SPEED_LIMIT)
         if self.fence_m is not None:
-            ahead = position_ne + command * LOOKAHEAD_S
-            outward = (np.abs(ahead) > np.asarray(self.fence_m)) & (np.sign(command) == np.sign(ahead))
-            if outward.any():
-                command[outward] = 0.0
+            direction = np.sign(command)
+            room = np.asarray(self.fence_m) - direction * position_ne
+            """Per axis: metres to the fence's side the command heads for (negative: beyond it)."""
+            fastest = np.maximum(room, 0.0) / LOOKAHEAD_S
+            over = np.abs(command) > fastest
+            if over.any():
+                command[over] = direction[over] * fastest[over]
                 bound.append(GEOFENCE)
         return command, bound
 

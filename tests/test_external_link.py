@@ -14,6 +14,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import Any
 
 import numpy as np
 import pytest
@@ -82,10 +83,10 @@ def null_modem() -> Iterator[tuple[str, str]]:
 class Pilot:
     """An agent on the link at ``url``, stepped by hand as its process steps it on the wall clock."""
 
-    def __init__(self, text: str) -> None:
+    def __init__(self, text: str, **config: Any) -> None:
         url = parse_url(text)
         self.config = AgentConfig(
-            id=6, bus="unused", realtime=True, mavlink=url, policy=PACE, max_speed=5.0, altitude_m=3.0
+            id=6, bus="unused", realtime=True, mavlink=url, policy=PACE, max_speed=5.0, altitude_m=3.0, **config
         )
         self.link = open_endpoint(url, self.config.system_id, COMPONENT_ID)
         self.agent = Agent(self.config, self.link)
@@ -259,3 +260,56 @@ def test_an_agent_yields_when_a_pilot_changes_the_mode(persona):
         if pilot is not None:
             pilot.close()
         gcs.close()
+
+
+def test_a_setpoint_that_would_leave_the_geofence_is_refused():
+    """The target lies beyond the fence (3 m north of home): the agent flies up to the fence and
+    no further, and records the geofence event once."""
+    port = free_port()
+    with emulator("--tcp", f"127.0.0.1:{port}"):
+        pilot = Pilot(f"tcpout://127.0.0.1:{port}", fence_m=(3.0, 20.0))
+        try:
+            companion = pilot.agent.companion
+            pilot.until(lambda: companion.flying, "flying")
+            events: list[dict] = []
+            farthest = 0.0
+            for _ in range(100):  # ten seconds: at 5 m/s the target would be reached in two
+                pilot.step()
+                events += pilot.agent.take_events()
+                position = companion.position_ne()
+                farthest = max(farthest, float(position[0])) if position is not None else farthest
+            assert [e["name"] for e in events if e["kind"] == "safety"] == ["geofence"]
+            assert 2.0 < farthest <= 3.0 + 0.3, farthest  # at the fence, with the vehicle's overshoot
+        finally:
+            pilot.close()
+
+
+@pytest.mark.parametrize(("persona", "on_end", "mode"), [("px4", "land", Mode.LAND), ("ardupilot", "rtl", Mode.RTL)])
+def test_a_stopping_agent_leaves_its_vehicle_in_a_hold_then_lands_or_returns(persona, on_end, mode):
+    port = free_port()
+    with emulator("--persona", persona, "--tcp", f"127.0.0.1:{port}"):
+        pilot = Pilot(f"tcpout://127.0.0.1:{port}", on_end=on_end)
+        try:
+            companion = pilot.agent.companion
+            pilot.until(lambda: companion.flying, "flying")
+            pilot.agent.end()
+            pilot.sent.clear()
+            pilot.until(lambda: companion.phase is Phase.ENDED, "ended", timeout_s=10.0)
+            pilot.until(lambda: companion.state.mode is mode, f"in {mode}", timeout_s=5.0)
+            assert "SET_POSITION_TARGET_LOCAL_NED" not in pilot.sent  # no setpoint once ending
+            events = [e["name"] for e in pilot.agent.take_events() if e["kind"] == "phase"]
+            assert events == ["ending", "ended"]
+        finally:
+            pilot.close()
+
+
+def test_a_vehicle_away_from_its_start_is_not_armed():
+    port = free_port()
+    with emulator("--tcp", f"127.0.0.1:{port}"):
+        pilot = Pilot(f"tcpout://127.0.0.1:{port}", start=(20.0, 0.0), start_tolerance_m=5.0)
+        try:
+            companion = pilot.agent.companion
+            pilot.until(lambda: companion.phase is Phase.FAILED, "refused")
+            assert "20.0 m from its start" in companion.failure and not companion.state.armed
+        finally:
+            pilot.close()
