@@ -1,0 +1,169 @@
+"""Autopilots in a swarm run: a scenario vehicle at a MAVLink URL is not started by the harness;
+its agent flies it beside emulated ones, on the wall clock, and outlives the harness.
+
+The autopilot here is the emulator, started by the test outside the harness (CI has no PX4 or
+ArduPilot), with a ground station of the test's own on a second link to watch it."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from harness.gcs import GroundStation
+from harness.ports import free_port, free_udp_port
+from harness.supervise import stop_process
+from tests.test_external_link import emulator
+from vehicles.geo import Home
+from vehicles.personas import PERSONAS, Mode
+
+START, TARGET = (0.0, -3.0), (6.0, -3.0)
+"""The external vehicle's start and target in the scenario frame (its home is the start)."""
+
+SCENARIO = """
+name = "{name}"
+duration_s = 60.0
+clock = "realtime"
+
+[environment]
+size_m = [40.0, 40.0]
+altitude_m = 3.0
+
+[agents]
+policy = "builtin:pace"
+max_speed = 3.0
+observation_range_m = 30.0
+on_end = "land"
+
+[[vehicles]]
+start = [0.0, -3.0]
+target = [6.0, -3.0]
+mavlink = "{url}"
+
+[[vehicles]]
+start = [0.0, 3.0]
+target = [6.0, 3.0]
+"""
+
+
+@contextmanager
+def autopilot(persona: str = "px4") -> Iterator[tuple[str, GroundStation]]:
+    """An emulator at ``tcpout://`` (as SITL serves TCP), homed at ``START``, and a ground
+    station on its UDP link; yields the agent's URL and the ground station."""
+    tcp, gcs_port, vehicle_port = free_port(), free_udp_port(), free_udp_port()
+    lat, lon, alt = Home().to_global(*START, 0.0)
+    args = ("--persona", persona, "--tcp", f"127.0.0.1:{tcp}", f"--home={lat!r},{lon!r},{alt!r}")
+    gcs = GroundStation(gcs_port, vehicle_port)
+    try:
+        with emulator(*args, "--bind", f"127.0.0.1:{vehicle_port}", "--target", f"127.0.0.1:{gcs_port}"):
+            yield f"tcpout://127.0.0.1:{tcp}", gcs
+    finally:
+        gcs.close()
+
+
+def scenario_file(tmp: Path, name: str, url: str) -> Path:
+    path = tmp / f"{name}.toml"
+    path.write_text(SCENARIO.format(name=name, url=url))
+    return path
+
+
+def mode_of(gcs: GroundStation, persona: str = "px4", timeout: float = 5.0) -> Mode | None:
+    beat = gcs.wait("HEARTBEAT", timeout, lambda m: m.get_srcComponent() == 1)
+    return PERSONAS[persona]().mode_from_custom_mode(beat.custom_mode)
+
+
+def local_position(gcs: GroundStation) -> np.ndarray:
+    m = gcs.wait("LOCAL_POSITION_NED", 5.0)
+    return np.array([m.x, m.y, m.z])
+
+
+def agents_of(url: str) -> list[int]:
+    """Pids of agent processes flying the vehicle at ``url`` (an orphan's, once its harness died)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        try:
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"agents" in argv and f"--mavlink={url}".encode() in argv:
+            pids.append(int(entry.name))
+    return pids
+
+
+def test_a_mixed_swarm_reaches_its_targets_and_the_autopilot_is_left_landing(tmp_path):
+    with autopilot() as (url, gcs):
+        out = tmp_path / "mixed.mcap"
+        result = subprocess.run(
+            [sys.executable, "-m", "harness.cli", "run", str(scenario_file(tmp_path, "mixed2", url))]
+            + ["--out", str(out), "--summary", str(out.with_suffix(".json")), "--quiet"],
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
+        assert result.returncode == 0, result.stderr
+        summary = json.loads(out.with_suffix(".json").read_text())
+        assert summary["success"] and summary["clock"] == "realtime", summary
+        deadline = time.monotonic() + 10.0
+        while mode_of(gcs) is not Mode.LAND and time.monotonic() < deadline:
+            pass
+        assert mode_of(gcs) is Mode.LAND  # on_end: a hold, then land
+    with open(out, "rb") as f:
+        topics = {c.topic.split("/", 2)[-1] for c in make_reader(f).get_summary().channels.values()}
+    assert {"agent/0/state", "agent/1/state", "vehicle/1/truth"} <= topics
+    assert "vehicle/0/truth" not in topics  # the harness has no truth of a real vehicle: its agent reports
+
+
+def test_the_agent_of_an_autopilot_flies_on_to_its_target_when_the_harness_is_killed(tmp_path):
+    """SIGKILL the harness once the external vehicle is under way: its agent (a Zenoh peer, not
+    a child that dies with the harness) flies it to the target; stopped, it lands it."""
+    with autopilot() as (url, gcs):
+        harness = subprocess.Popen(
+            [sys.executable, "-m", "harness.cli", "run", str(scenario_file(tmp_path, "killed2", url))]
+            + ["--out", str(tmp_path / "killed.mcap"), "--quiet"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        try:
+            deadline = time.monotonic() + 90.0
+            while local_position(gcs)[0] < 1.0:  # north of home: it is flying to the target
+                assert time.monotonic() < deadline and harness.poll() is None, "never under way"
+            harness.kill()
+            harness.wait(10.0)
+            (agent,) = agents_of(url)
+            deadline = time.monotonic() + 30.0
+            while np.hypot(*(local_position(gcs)[:2] - (np.array(TARGET) - START))) > 1.0:
+                assert time.monotonic() < deadline, "the orphaned agent did not reach the target"
+            os.kill(agent, signal.SIGINT)
+            deadline = time.monotonic() + 10.0
+            while mode_of(gcs) is not Mode.LAND:
+                assert time.monotonic() < deadline, "not landing after the agent was stopped"
+        finally:
+            stop_process(harness)
+            for pid in agents_of(url):
+                os.kill(pid, signal.SIGKILL)
+
+
+@pytest.mark.parametrize("field", ["mavlink", "start"])
+def test_swarm_check_names_the_field_of_a_bad_external_vehicle(tmp_path, field):
+    text = SCENARIO.format(name="bad", url="udp://nowhere")
+    if field == "start":
+        text = SCENARIO.format(name="bad", url="tcpout://127.0.0.1:5760").replace(
+            "start = [0.0, -3.0]", "start = [0.0, -300.0]"
+        )
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    result = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "check", str(path)], capture_output=True, text=True, timeout=60
+    )
+    assert result.returncode == 2 and f"vehicles[0].{field}" in result.stderr, result.stderr
