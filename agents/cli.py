@@ -47,7 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = AgentProcessConfig.parser()
     parser.description = "The companion computer of vehicle N."
     try:
-        config = AgentProcessConfig.from_namespace(parse_args(parser, argv))
+        args = parse_args(parser, argv)
+        args.realtime = args.realtime or args.scenario is not None  # the field setup is on the wall clock
+        config = AgentProcessConfig.from_namespace(args)
         if config.exit_with_parent:
             from contracts.lifecycle import exit_with_parent
 

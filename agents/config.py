@@ -189,7 +189,7 @@ class AgentProcessConfig(ArgvConfig):
 
     scenario: Path | None = option(
         "--scenario",
-        "fly agent --id of this scenario file, on the wall clock, without a harness (the field setup): "
+        "fly agent --id of this scenario file without a harness (the field setup; implies --realtime): "
         "the file gives what the agent is (target, policy, limits, its vehicle's URL); the command line "
         "where it talks (--bus, --listen, --run, and --mavlink, which wins over the file's)",
         PATH,

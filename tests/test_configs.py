@@ -82,6 +82,7 @@ def _samples(tmp: Path) -> list[ArgvConfig]:
         ),
         AGENT,
         AgentProcessConfig(agent=LOCKSTEP_AGENT, exit_with_parent=True, group=group),
+        AgentProcessConfig(agent=AGENT, scenario=tmp / "swarm.toml"),
         RecorderConfig(
             bus="tcp/127.0.0.1:7002",
             run="r3",
@@ -104,13 +105,20 @@ def test_every_config_round_trips_through_its_command_line(tmp_path):
 
 
 def test_the_samples_set_every_field_away_from_its_default(tmp_path):
-    """So the round trip checks every field, including one added later without a sample value."""
+    """So the round trip checks every field, including one added later without a sample value
+    (in some sample of its config: fields that exclude each other need two)."""
+    unset: dict[str, set[str]] = {}
     for config in _samples(tmp_path):
+        at_default = set()
         for f in _argv_fields(config):
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
                 continue  # a required flag: every round trip has it
             default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-            assert getattr(config, f.name) != default, f"{type(config).__name__}.{f.name} is at its default"
+            if getattr(config, f.name) == default:
+                at_default.add(f.name)
+        name = type(config).__name__
+        unset[name] = unset.get(name, at_default) & at_default
+    assert all(not fields for fields in unset.values()), {k: v for k, v in unset.items() if v}
 
 
 def test_defaults_write_a_command_line_that_reads_back_to_them():

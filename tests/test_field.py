@@ -57,11 +57,11 @@ target = [6.0, 3.0]
 
 
 @contextmanager
-def autopilot(persona: str = "px4") -> Iterator[tuple[str, GroundStation]]:
-    """An emulator at ``tcpout://`` (as SITL serves TCP), homed at ``START``, and a ground
+def autopilot(persona: str = "px4", start: tuple[float, float] = START) -> Iterator[tuple[str, GroundStation]]:
+    """An emulator at ``tcpout://`` (as SITL serves TCP), homed at ``start``, and a ground
     station on its UDP link; yields the agent's URL and the ground station."""
     tcp, gcs_port, vehicle_port = free_port(), free_udp_port(), free_udp_port()
-    lat, lon, alt = Home().to_global(*START, 0.0)
+    lat, lon, alt = Home().to_global(*start, 0.0)
     args = ("--persona", persona, "--tcp", f"127.0.0.1:{tcp}", f"--home={lat!r},{lon!r},{alt!r}")
     gcs = GroundStation(gcs_port, vehicle_port)
     try:
@@ -167,3 +167,76 @@ def test_swarm_check_names_the_field_of_a_bad_external_vehicle(tmp_path, field):
         [sys.executable, "-m", "harness.cli", "check", str(path)], capture_output=True, text=True, timeout=60
     )
     assert result.returncode == 2 and f"vehicles[0].{field}" in result.stderr, result.stderr
+
+
+FIELD = """
+name = "field2"
+duration_s = 60.0
+clock = "realtime"
+
+[environment]
+size_m = [40.0, 40.0]
+altitude_m = 3.0
+
+[agents]
+policy = "builtin:pace"
+max_speed = 3.0
+observation_range_m = 30.0
+
+[[vehicles]]
+start = [0.0, -3.0]
+target = [6.0, -3.0]
+mavlink = "tcpout://127.0.0.1:1"
+
+[[vehicles]]
+start = [0.0, 3.0]
+target = [6.0, 3.0]
+mavlink = "tcpout://127.0.0.1:2"
+"""
+
+
+@contextmanager
+def standalone_agent(scenario: Path, index: int, url: str, listen: str, peer: str) -> Iterator[subprocess.Popen]:
+    """``python -m agents --scenario`` as docs/field.md runs it on a companion computer."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "agents", "--scenario", str(scenario), "--id", str(index), f"--mavlink={url}"]
+        + [f"--listen={listen}", f"--bus={peer}", "--run=field2"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        yield proc
+    finally:
+        stop_process(proc)
+
+
+def test_standalone_agents_hear_each_other_and_fly_without_any_harness(tmp_path):
+    """The field setup: two companions, each `python -m agents --scenario`, each a Zenoh peer of
+    the other; no harness, no router. Both reach their targets having heard each other."""
+    from contracts import bus
+
+    scenario = tmp_path / "field2.toml"
+    scenario.write_text(FIELD)
+    a, b = (f"tcp/127.0.0.1:{free_port()}" for _ in range(2))
+    with autopilot() as (url0, gcs0), autopilot(start=(0.0, 3.0)) as (url1, gcs1):
+        with standalone_agent(scenario, 0, url0, a, b), standalone_agent(scenario, 1, url1, b, a):
+            with bus.open_session(a, listen="tcp/127.0.0.1:0") as session:  # as a ground laptop joins
+                states = bus.Inbox(session, bus.Keys("field2").agent("*", "state"))
+                heard: dict[int, set[int]] = {0: set(), 1: set()}
+                arrived: set[int] = set()
+                deadline = time.monotonic() + 90.0
+                while arrived != {0, 1}:
+                    assert time.monotonic() < deadline, (arrived, heard)
+                    try:
+                        s = json.loads(states.get(1.0).payload)
+                    except bus.BusTimeout:
+                        continue
+                    heard[s["id"]] |= {j for j, _ in s.get("heard", [])}
+                    if s["phase"] == "flying" and s["remaining_m"] < 1.0:
+                        arrived.add(s["id"])
+                assert heard == {0: {1}, 1: {0}}
+        for gcs in (gcs0, gcs1):  # stopped: each left its vehicle landing
+            deadline = time.monotonic() + 10.0
+            while mode_of(gcs) is not Mode.LAND:
+                assert time.monotonic() < deadline

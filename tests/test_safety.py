@@ -80,7 +80,7 @@ def test_a_limit_is_an_event_when_it_starts_to_bind_not_at_every_decision():
     agent._limit(3, position, np.array([9.0, 0.0]))  # the speed limit again
     events = agent.take_events()
     assert [(e["t_ns"], e["name"]) for e in events] == [(1, GEOFENCE), (3, SPEED_LIMIT)]
-    assert events[0]["detail"]["sent"] == [0.0, 0.0] and events[0]["detail"]["agent"] == 0
+    assert events[0]["detail"]["sent"] == [0.5, 0.0] and events[0]["detail"]["agent"] == 0  # 0.5 m to go
 
 
 def test_a_command_that_is_not_finite_is_refused_and_the_agent_holds():

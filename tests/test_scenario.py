@@ -196,9 +196,11 @@ def test_lockstep_with_an_autopilot_is_refused_before_anything_starts(tmp_path: 
     from contracts.errors import ConfigError
     from harness.launch import make_plan
 
-    for realtime in (False, None):  # swarm rerun asks for lockstep; swarm run flies what the file says
-        with pytest.raises(ConfigError, match=r"vehicles\[1\] is an autopilot"):
-            make_plan(parse_scenario(MIXED), tmp_path / "s.toml", tmp_path / "r.mcap", "r", realtime=realtime)
+    with pytest.raises(ConfigError, match=r"vehicles\[1\] is an autopilot"):  # as swarm rerun asks
+        make_plan(parse_scenario(MIXED), tmp_path / "s.toml", tmp_path / "r.mcap", "r", realtime=False)
+    plan = make_plan(parse_scenario(MIXED), tmp_path / "s.toml", tmp_path / "r.mcap", "r")
+    assert plan.realtime and plan.emulated_groups() == [(0,)]  # no process for the autopilot
+    assert plan.agent_config(1).mavlink is not None and plan.agent_config(1).start is not None
 
 
 @pytest.mark.parametrize(
