@@ -34,6 +34,11 @@ VELOCITY_ONLY = 0b0000_1101_1100_0111
 ACK_TIMEOUT_S = 1.0
 RETRY_AFTER_S = 0.5
 MAX_ATTEMPTS = 30
+ARM_ATTEMPTS = 240
+"""Arming is retried for two minutes: real firmware refuses it while its pre-arm checks (EKF,
+GPS, gyros) settle, which takes tens of seconds after boot."""
+REPORTED_SEVERITY = M.MAV_SEVERITY_WARNING
+"""STATUSTEXT at this severity or worse becomes a run event (pre-arm reasons, failsafes)."""
 ALTITUDE_TOLERANCE_M = 0.5
 STREAM_BEFORE_OFFBOARD = 5
 """Setpoints sent before asking for OFFBOARD (PX4 refuses the switch without a stream)."""
@@ -71,6 +76,7 @@ class _Command:
     sent_ns: int | None = None
     attempts: int = 0
     refused_ns: int | None = None
+    max_attempts: int = MAX_ATTEMPTS
 
 
 @dataclass
@@ -128,6 +134,13 @@ class Companion:
         self._last_heartbeat_ns: int | None = None
         self.command_ne = np.zeros(2)
         """The velocity last commanded (north, east), m/s."""
+        self.notes: list[tuple[str, dict]] = []
+        """What the autopilot said that a run's events should show (STATUSTEXT, refusals), as
+        (name, detail), until the caller takes them."""
+        self._last_note: tuple[str, dict] | None = None
+        self._wanted_mode: Mode | None = None
+        """The mode the start-up sequence put the vehicle in (ArduPilot's GUIDED), watched until
+        the take-off: firmware that resets it (ArduPilot's boot does) is asked again."""
         self.max_altitude_m = max_altitude_m
         self.altitude_limited = False
         self.arm_check: Callable[[np.ndarray], str] | None = None
@@ -157,6 +170,15 @@ class Companion:
             self.state.landed_state = msg.landed_state
         elif kind == "COMMAND_ACK":
             self._on_ack(msg)
+        elif kind == "STATUSTEXT" and msg.severity <= REPORTED_SEVERITY:
+            self._note("statustext", text=msg.text, severity=int(msg.severity))
+
+    def _note(self, name: str, **detail: object) -> None:
+        """Keep a note for the run's events, unless it repeats the previous one (an autopilot
+        refusing to arm says so at every attempt)."""
+        if (name, detail) != self._last_note:
+            self.notes.append((name, detail))
+        self._last_note = (name, detail)
 
     def _on_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
         if self.persona is None:
@@ -164,10 +186,33 @@ class Companion:
             if self.persona is None:
                 self._fail(f"unknown autopilot {msg.autopilot}")
                 return
+        was_armed = self.state.armed
         self.state.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
         self.state.mode = self.persona.mode_from_custom_mode(msg.custom_mode)
         if self.phase is Phase.FLYING:
             self._watch_mode()
+        elif self.phase in (Phase.CONFIGURING, Phase.ARMING, Phase.TAKING_OFF):
+            self._keep_start_up(was_armed)
+
+    def _keep_start_up(self, was_armed: bool) -> None:
+        """Before the vehicle is in the air: ask again for the mode the sequence set if the
+        vehicle left it, and arm again if it disarmed (ArduPilot disarms an armed vehicle that
+        does not take off within DISARM_DELAY)."""
+        s, p = self.state, self.persona
+        assert p is not None
+        pending = {c.command for c in self._commands}
+        if self._wanted_mode is not None and s.mode is not self._wanted_mode and M.MAV_CMD_DO_SET_MODE not in pending:
+            self._note("mode_lost", wanted=self._wanted_mode.name, mode=s.mode.name if s.mode else "unknown")
+            self._commands.appendleft(
+                self._command(
+                    M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *p.set_mode_params(self._wanted_mode)
+                )
+            )
+        if self.phase is Phase.TAKING_OFF and was_armed and not s.armed and not self._took_off():
+            self._note("disarmed_before_takeoff")
+            self._commands.clear()
+            self._enter(Phase.ARMING)
+            self._queue(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, max_attempts=ARM_ATTEMPTS)
 
     def _watch_mode(self) -> None:
         """Yield once the vehicle, seen in the agent's mode (OFFBOARD, ArduPilot's GUIDED), leaves
@@ -189,7 +234,10 @@ class Companion:
             self._commands.popleft()
         elif msg.result == M.MAV_RESULT_IN_PROGRESS:
             head.sent_ns = None if head.sent_ns is None else head.sent_ns + self.period_ns
-        else:
+        elif msg.result == M.MAV_RESULT_UNSUPPORTED:
+            self._commands.popleft()  # asking again will not help; the sequence goes on without it
+            self._note("unsupported", command=int(msg.command))
+        else:  # denied, temporarily rejected, failed: retried after RETRY_AFTER_S
             head.refused_ns = head.sent_ns if head.sent_ns is not None else 0
 
     # ------------------------------------------------------------------ output
@@ -222,13 +270,17 @@ class Companion:
         """Queue DO_GRIPPER release (the payload drop-off)."""
         self._queue(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_RELEASE)
 
-    def step(self, now_ns: int, velocity_ne: np.ndarray | None) -> list[mavlink.MAVLink_message]:
+    def step(
+        self, now_ns: int, velocity_ne: np.ndarray | None, setpoints: bool = True
+    ) -> list[mavlink.MAVLink_message]:
         """Advance the start-up sequence and return what to send now; ``velocity_ne`` is the
-        policy's command, used once flying."""
+        policy's command, used once flying; ``setpoints=False``: no setpoint this time (a step
+        between decisions)."""
         out = self.heartbeat(now_ns)
         if self.phase is not Phase.FAILED:
             self._advance(now_ns)
-        out.extend(self._setpoints(velocity_ne))
+        if setpoints:
+            out.extend(self._setpoints(velocity_ne))
         out.extend(self._command_out(now_ns))
         return out
 
@@ -253,6 +305,7 @@ class Companion:
                 self._queue(M.MAV_CMD_SET_MESSAGE_INTERVAL, stream, self.period_ns / 1000)
             self._queue(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
             if p.takeoff_needs_guided:
+                self._wanted_mode = Mode.OFFBOARD
                 self._queue(
                     M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *p.set_mode_params(Mode.OFFBOARD)
                 )
@@ -265,12 +318,13 @@ class Companion:
                         self._fail(refusal)
                     return
             self._enter(Phase.ARMING)
-            self._queue(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            self._queue(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, max_attempts=ARM_ATTEMPTS)
         elif self.phase is Phase.ARMING and not self._commands:
             self._enter(Phase.TAKING_OFF)
             alt = self.altitude_m + (s.home_alt_m if p.name == "px4" else 0.0)  # PX4: AMSL, ArduPilot: relative
             self._queue(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, alt)
         elif self.phase is Phase.TAKING_OFF and not self._commands and self._took_off():
+            self._wanted_mode = None
             self._enter(Phase.ENTERING_OFFBOARD)
             if p.setpoints_need_offboard_mode:
                 self._enter(Phase.FLYING)  # GUIDED already takes setpoints
@@ -298,8 +352,12 @@ class Companion:
     def _fail(self, reason: str) -> None:
         self.phase, self.failure = Phase.FAILED, reason
 
-    def _queue(self, command: int, *params: float) -> None:
-        self._commands.append(_Command(command, tuple(params) + (0.0,) * (7 - len(params))))
+    def _queue(self, command: int, *params: float, max_attempts: int = MAX_ATTEMPTS) -> None:
+        self._commands.append(self._command(command, *params, max_attempts=max_attempts))
+
+    @staticmethod
+    def _command(command: int, *params: float, max_attempts: int = MAX_ATTEMPTS) -> _Command:
+        return _Command(command, tuple(params) + (0.0,) * (7 - len(params)), max_attempts=max_attempts)
 
     def _setpoints(self, velocity_ne: np.ndarray | None) -> list[mavlink.MAVLink_message]:
         if self.phase is Phase.ENTERING_OFFBOARD:
@@ -344,7 +402,7 @@ class Companion:
             head.refused_ns, head.sent_ns = None, None
         if head.sent_ns is not None and now_ns - head.sent_ns < ACK_TIMEOUT_S * NS:
             return []
-        if head.attempts >= MAX_ATTEMPTS:
+        if head.attempts >= head.max_attempts:
             self._fail(f"command {head.command} not accepted after {head.attempts} attempts")
             self._commands.clear()
             return []

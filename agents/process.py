@@ -153,8 +153,12 @@ class Agent:
         return limited
 
     def _watch(self, now_ns: int) -> None:
-        """Phases that a run's events should show: a yield to a pilot, a failure, the end."""
+        """What a run's events should show: what the autopilot said (STATUSTEXT, refusals), and
+        the phases of a yield to a pilot, a failure, the end."""
         c = self.companion
+        for name, detail in c.notes:
+            self._record(now_ns, "autopilot", name, **detail)
+        c.notes.clear()
         if c.phase is self._phase:
             return
         self._phase = c.phase
@@ -167,11 +171,14 @@ class Agent:
     def _record(self, now_ns: int, kind: str, name: str, **detail: object) -> None:
         self.events.append(event(now_ns, kind, name, agent=self.config.id, **detail))
 
-    def announce(self, now_ns: int) -> None:
-        """Send the companion's heartbeat if due: an autopilot reached by ``udpout://`` or a
-        stream learns of us only from what we send, and answers only then."""
-        for msg in self.companion.heartbeat(now_ns):
+    def service(self, now_ns: int) -> None:
+        """Between decisions (no new position): the companion's heartbeat, start-up sequence and
+        command protocol go on, without a setpoint. An autopilot reached by ``udpout://`` or a
+        stream hears of us only from what we send, and ArduPilot streams no LOCAL_POSITION_NED
+        until it is asked for it."""
+        for msg in self.companion.step(now_ns, None, setpoints=False):
             self.link.send(msg)
+        self._watch(now_ns)
 
     def _act(self, position: np.ndarray, neighbours: list[dict]) -> np.ndarray:
         c, m = self.config, max(1, len(neighbours))
@@ -355,7 +362,7 @@ class AgentHost:
             agent.link.flush()
             agent.publish(now, state)
         elif self.config.mavlink is not None:  # an emulated vehicle talks first; an autopilot may not
-            agent.announce(now)
+            agent.service(now)
             agent.link.flush()
 
     def _take_inputs(self, agent: AgentNode) -> None:

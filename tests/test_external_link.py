@@ -103,7 +103,7 @@ class Pilot:
         if companion.state.time_ns not in (before, -1):
             self.agent.decide(now, self.tick)
         else:
-            self.agent.announce(now)
+            self.agent.service(now)
         self.link.flush()
 
     def until(self, done: Callable[[], bool], what: str, timeout_s: float = 60.0) -> None:
