@@ -96,6 +96,15 @@ class AgentConfig(ArgvConfig):
         INT,
         default=None,
     )
+    swarm_size: int = option(
+        "--swarm-size",
+        "on the wall clock: hover after the take-off until this many agents (itself included) are "
+        "heard flying, or --start-wait passes, so that a swarm whose vehicles boot at their own pace "
+        "starts together",
+        INT,
+        default=1,
+    )
+    start_wait_s: float = option("--start-wait", "longest hover for the swarm, s", FLOAT, default=180.0)
     on_end: str = option(
         "--on-end",
         "with --mavlink: leave the vehicle in a hold, then land, rtl or hold",
@@ -134,6 +143,8 @@ class AgentConfig(ArgvConfig):
             raise ValueError("neighbours must be >= 0")
         if self.mavlink is not None and not self.realtime:
             raise ValueError("--mavlink reaches an autopilot on the wall clock: it needs --realtime")
+        if self.swarm_size < 1 or self.start_wait_s < 0:
+            raise ValueError("--swarm-size must be >= 1 and --start-wait >= 0")
         if self.fence_m is not None and min(self.fence_m) <= 0:
             raise ValueError("--fence half extents must be > 0")
         if any(x is not None and x <= 0 for x in (self.max_altitude_m, self.speed_limit_mps)):

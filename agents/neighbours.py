@@ -117,6 +117,10 @@ class Peers(Protocol):
 
     def heard(self, own: dict, range_m: float, most: int) -> list[dict]: ...
 
+    def flying(self) -> int:
+        """How many peers were heard flying so far (the swarm's start)."""
+        ...
+
 
 @dataclass
 class PeerTable:
@@ -132,6 +136,8 @@ class PeerTable:
     arrived_ns: dict[int, int] = field(default_factory=dict)
     refused: int = 0
     last_refusal: str = ""
+    seen_flying: set[int] = field(default_factory=set)
+    """Peers heard in phase ``flying`` at least once."""
 
     def take(self, key_id: int, payload: bytes, now_ns: int) -> bool:
         """File one received state; False (and counted) if refused."""
@@ -144,7 +150,12 @@ class PeerTable:
             self.last_refusal = f"agent {key_id}: {exc}"
             return False
         self.states[key_id], self.raw[key_id], self.arrived_ns[key_id] = msg, payload, now_ns
+        if msg["phase"] == "flying":
+            self.seen_flying.add(key_id)
         return True
+
+    def flying(self) -> int:
+        return len(self.seen_flying)
 
     def forget_stale(self, now_ns: int) -> list[int]:
         """Drop the peers silent for longer than ``stale_s``; returns their ids."""

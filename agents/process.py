@@ -80,6 +80,9 @@ class Agent:
         self.events: list[dict] = []
         """Events of the decisions so far not yet taken by the caller (``take_events``)."""
         self._binding: set[str] = set()
+        self._flying_since_ns: int | None = None
+        self._released = config.swarm_size <= 1
+        """Whether the swarm has started (see ``_holding``)."""
         self._phase = self.companion.phase
         self._events_done_ns = -1
         """The tick whose one-shot events were acted on: on the wall clock a tick is the input of
@@ -101,13 +104,30 @@ class Agent:
                 neighbours = self.peers.heard({"phase": Phase.FLYING.value, "position": list(position)}, *self._radio)
                 heard = [[int(n["id"]), int(n["t_ns"])] for n in neighbours]
             command = self._limit(now_ns, position, self._act(position, neighbours))
+            if self._holding(now_ns):
+                command = np.zeros(2)
         for msg in self.companion.step(now_ns, command):
             self.link.send(msg)
         self._watch(now_ns)
         state = self._state_message(now_ns, position, -1 if tick is None else int(tick["t_ns"]))
         if heard is not None:
             state["heard"] = heard
+            if self._flying_since_ns is not None and not self._released:
+                state["holding"] = True
         return canonical_json(state)
+
+    def _holding(self, now_ns: int) -> bool:
+        """On the wall clock, once flying: hover until every agent of the swarm was heard flying
+        (or ``start_wait_s`` passed); then never again."""
+        if self._released or self.peers is None:
+            return False
+        if self._flying_since_ns is None:
+            self._flying_since_ns = now_ns
+        waited_s = (now_ns - self._flying_since_ns) / 1e9
+        if self.peers.flying() >= self.config.swarm_size - 1 or waited_s > self.config.start_wait_s:
+            self._released = True
+            self._record(now_ns, "phase", "swarm_started", waited_s=waited_s, heard_flying=self.peers.flying())
+        return not self._released
 
     def _at_start(self, position: np.ndarray) -> str:
         """Why not to arm a vehicle the harness did not place: it is not at its start."""

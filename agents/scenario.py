@@ -207,6 +207,7 @@ def agent_config(
         mavlink=v.mavlink,
         vehicle_system_id=v.system_id,
         on_end=a.on_end,
+        swarm_size=len(s.vehicles) if realtime else 1,
         fence_m=fence_for(s.environment.size_m, s.safety.fence_margin_m),
         max_altitude_m=s.safety.max_altitude_m,
         speed_limit_mps=s.safety.max_speed_mps,

@@ -70,6 +70,10 @@ AGENT_STATE["properties"]["heard"] = {
     "items": {**_vec(2, "id, t_ns"), "items": _INT},
     "description": "wall clock only: the peers' states this decision heard, as (id, t_ns), for process replay",
 }
+AGENT_STATE["properties"]["holding"] = {
+    **_BOOL,
+    "description": "wall clock only, while true: flying, hovering until the whole swarm is flying",
+}
 EVENT = _obj(
     "Event",
     {"kind": _STR, "name": _STR, "detail": {"type": "object"}},

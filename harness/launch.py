@@ -28,7 +28,10 @@ from vehicles.geo import Home
 
 PYTHON = sys.executable
 PEER_LISTEN = "tcp/127.0.0.1:0"
-"""Where a wall-clock agent listens as a Zenoh peer (any free port; the router tells the others)."""
+"""Where the agent of an autopilot listens as a Zenoh peer (any free port; the router tells the
+others), so that it keeps hearing the other autopilots' agents if the harness dies. The agents of
+emulated vehicles stay clients of the router: they stop with the harness anyway, and a full mesh
+of 50 peers on one machine costs what the machine has (docs/benchmarks.md)."""
 
 
 @dataclass(frozen=True)
@@ -169,7 +172,7 @@ class Plan:
             epoch_ns=self.epoch_ns if self.realtime else 0,
             bind=("127.0.0.1", link.agent_port),
             vehicle=("127.0.0.1", link.vehicle_port),
-            listen=PEER_LISTEN if self.realtime else "",
+            listen=PEER_LISTEN if self.external((i,)) else "",
         )
 
     def vehicle_options(self, i: int) -> VehicleOptions:

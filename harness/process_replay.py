@@ -180,12 +180,18 @@ def _lockstep(
 
 @dataclass
 class RecalledPeers:
-    """The neighbours' states one recorded decision heard (its state's ``heard``: ids and times)."""
+    """The neighbours' states one recorded decision heard (its state's ``heard``: ids and times),
+    and whether it still held for the swarm to start (its ``holding``)."""
 
     states: list[dict]
+    holding: bool
+    swarm_size: int
 
     def heard(self, own: dict, range_m: float, most: int) -> list[dict]:
         return self.states
+
+    def flying(self) -> int:
+        return 0 if self.holding else self.swarm_size
 
 
 def _wall_clock(
@@ -203,7 +209,10 @@ def _wall_clock(
     ticks = {m.log_time_ns: m for m in inputs if m.topic == topics["tick"]}
     states = [json.loads(data) for _, data in recorded[topics["state"]]]
     decisions = iter(
-        [(s["t_ns"], int(s["tick_ns"]), [peer_states[j, t] for j, t in s.get("heard", [])]) for s in states]
+        [
+            (s["t_ns"], int(s["tick_ns"]), [peer_states[j, t] for j, t in s.get("heard", [])], s.get("holding", False))
+            for s in states
+        ]
     )
     for m in inputs:
         if m.topic != topics["telemetry"]:
@@ -215,8 +224,8 @@ def _wall_clock(
         decision = next(decisions, None)
         if decision is None:
             return
-        t_ns, tick_ns, heard = decision
-        agent.peers = RecalledPeers(heard)
+        t_ns, tick_ns, heard, holding = decision
+        agent.peers = RecalledPeers(heard, holding, agent.config.swarm_size)
         tick = ticks.get(tick_ns)
         state = agent.decide(t_ns, tick.json() if tick is not None else None)
         yield t_ns, state, replaying.link.take()
