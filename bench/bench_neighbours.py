@@ -74,7 +74,7 @@ def worker(i: int, n: int, endpoint: str, peer: bool, start_ns: int, count: int,
         time.sleep(max(0.0, (start_ns - time.time_ns()) / 1e9))
         t0 = time.process_time()
         for seq in range(count):
-            due = start_ns + int(seq * 1e9 / hz)
+            due = start_ns + int((seq + i / n) * 1e9 / hz)  # agents decide at their own phases
             time.sleep(max(0.0, (due - time.time_ns()) / 1e9))
             pub.put(seq, state(i, seq, time.time_ns()))
         time.sleep(DRAIN_S)
