@@ -68,18 +68,17 @@ class Relay:
                 data, peer = sock.recvfrom(65535)
                 now = time.monotonic_ns()
                 if sock is self.to_agent and peer == self.vehicle:
-                    sock_out, dest = self.to_vehicle, self.agent
+                    self.to_vehicle.sendto(data, self.agent)
+                    sent = time.monotonic_ns()  # the relay's own parsing is not the agent's time
                     if marker is not None or b"LOCAL_POSITION_NED" in self._types(data):
-                        self._telemetry_ns = now
+                        self._telemetry_ns = sent
                 elif sock is self.to_vehicle and peer == self.agent:
-                    sock_out, dest = self.to_agent, self.vehicle
+                    self.to_agent.sendto(data, self.vehicle)
                     setpoint = marker is not None or b"SET_POSITION_TARGET_LOCAL_NED" in self._types(data)
                     if setpoint and self._telemetry_ns is not None:
                         self.latencies_ns.append(now - self._telemetry_ns)
                         self._telemetry_ns = None
-                else:
-                    continue  # each end also answers whoever talked to it: not relayed twice
-                sock_out.sendto(data, dest)
+                # else: each end also answers whoever talked to it; that is not relayed twice
 
     def _types(self, data: bytes) -> bytes:
         return b" ".join(m.get_type().encode() for m in self._parser.parse_buffer(data) or [])
