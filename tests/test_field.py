@@ -169,30 +169,8 @@ def test_swarm_check_names_the_field_of_a_bad_external_vehicle(tmp_path, field):
     assert result.returncode == 2 and f"vehicles[0].{field}" in result.stderr, result.stderr
 
 
-FIELD = """
-name = "field2"
-duration_s = 60.0
-clock = "realtime"
-
-[environment]
-size_m = [40.0, 40.0]
-altitude_m = 3.0
-
-[agents]
-policy = "builtin:pace"
-max_speed = 3.0
-observation_range_m = 30.0
-
-[[vehicles]]
-start = [0.0, -3.0]
-target = [6.0, -3.0]
-mavlink = "tcpout://127.0.0.1:1"
-
-[[vehicles]]
-start = [0.0, 3.0]
-target = [6.0, 3.0]
-mavlink = "tcpout://127.0.0.1:2"
-"""
+FIELD = SCENARIO.format(name="field2", url="tcpout://127.0.0.1:1") + 'mavlink = "tcpout://127.0.0.1:2"\n'
+"""Both vehicles autopilots (the URLs are given on each agent's command line, as in the field)."""
 
 
 @contextmanager
