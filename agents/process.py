@@ -406,12 +406,15 @@ class AgentHost:
         """On the way out (a stop, a failure): a hold, then land or RTL, for at most END_S."""
         agent.end()
         deadline = time.monotonic() + END_S
-        while agent.companion.phase is Phase.ENDING and time.monotonic() < deadline:
-            agent.link.receive_one(agent.companion.ingest, 0.05)
-            now = time.time_ns() - self.config.epoch_ns
-            state = agent.decide(now, self._tick)
-            agent.link.flush()
-            agent.publish(now, state)
+        try:
+            while agent.companion.phase is Phase.ENDING and time.monotonic() < deadline:
+                agent.link.receive_one(agent.companion.ingest, 0.05)
+                now = time.time_ns() - self.config.epoch_ns
+                state = agent.decide(now, self._tick)
+                agent.link.flush()
+                agent.publish(now, state)
+        except (OSError, HarnessError) as exc:  # the link that failed the loop may be gone too
+            print(f"agent {agent.config.id}: could not leave the vehicle safe: {exc}", file=sys.stderr)
         print(f"agent {agent.config.id}: left the vehicle {agent.companion.phase.value}", file=sys.stderr)
 
     def _next_tick(self) -> bus.Received | None:

@@ -128,3 +128,35 @@ def test_streams_are_for_the_wall_clock_only():
 def test_a_bad_stream_option_is_a_usage_error(argv):
     with pytest.raises(SystemExit):
         VehicleOptions.from_args(argv)
+
+
+def test_a_tcp_client_waits_for_its_server_and_reconnects_when_it_comes_back():
+    """``tcpout://`` to an autopilot that is not up yet, then restarts (SITL does): the client's
+    end tries again every second and hears the new server."""
+    from vehicles.streams import StreamLink
+
+    address = ("127.0.0.1", free_port())
+    client = StreamLink(7, 191, connect=address)  # nothing listens yet
+    heard: list[str] = []
+
+    def serve_one_heartbeat() -> None:
+        server = StreamLink(1, 1, tcp=address)
+        try:
+            deadline = time.monotonic() + 10.0
+            while not heard and time.monotonic() < deadline:
+                server.receive_one(lambda m: None, 0.05)  # accepts the client
+                server.send(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
+                server.flush()
+                client.receive_one(lambda m: heard.append(m.get_type()), 0.05)
+            assert heard == ["HEARTBEAT"], heard
+        finally:
+            server.close()
+
+    try:
+        assert not client.connected
+        serve_one_heartbeat()
+        heard.clear()
+        serve_one_heartbeat()  # the first server is gone: the client noticed and reconnected
+        assert client.stats.connects == 2
+    finally:
+        client.close()

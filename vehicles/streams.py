@@ -13,6 +13,7 @@ import os
 import select
 import socket
 import termios
+import time
 import tty
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,8 +23,10 @@ from pymavlink.dialects.v20 import common as mavlink
 from vehicles.link import MAX_FRAMES, Address, pack
 
 MAX_CLIENTS = 8
-CONNECT_TIMEOUT_S = 10.0
-"""How long a client's end waits for the server to accept it."""
+CONNECT_TIMEOUT_S = 0.2
+"""How long one connection attempt of a client's end may block its loop."""
+RECONNECT_S = 1.0
+"""A client's end without a connection tries again this often (SITL restarted, a radio back)."""
 READ_BYTES = 4096
 """Read at most this much from one stream per ``receive``."""
 BAUD_CONSTANTS = {
@@ -43,6 +46,8 @@ class StreamStats:
     """TCP clients accepted so far."""
     dropped_clients: int = 0
     """TCP clients dropped: closed, reset, or not reading (their buffer full)."""
+    connects: int = 0
+    """Connections a client's end made (more than one: it reconnected)."""
 
 
 class _Stream:
@@ -89,7 +94,8 @@ class StreamLink:
     system_id, component_id: this end's ids.
     tcp: serve a TCP server on this address (None: no TCP).
     serial: a serial device and its baud rate (None: no serial line).
-    connect: connect to the TCP server at this address (a client's end, ``tcpout://``).
+    connect: connect to the TCP server at this address (a client's end, ``tcpout://``); while
+        not connected (the server is not up yet, or went away) it tries again every RECONNECT_S.
     """
 
     def __init__(
@@ -111,11 +117,10 @@ class StreamLink:
         if tcp is not None:
             self._server = socket.create_server(tcp, backlog=MAX_CLIENTS)
             self._server.setblocking(False)
-        if connect is not None:
-            conn = socket.create_connection(connect, timeout=CONNECT_TIMEOUT_S)
-            conn.setblocking(False)
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._streams.append(_Stream(conn, conn.fileno(), *self.ids))
+        self._connect = connect
+        self._client: _Stream | None = None
+        self._next_connect = 0.0
+        self._reconnect()
 
     @property
     def tcp_address(self) -> Address | None:
@@ -149,6 +154,7 @@ class StreamLink:
         """Accept waiting TCP clients, read what each stream has, hand each good message to
         ``handle``; returns how many were delivered."""
         self._accept()
+        self._reconnect()
         delivered = 0
         for stream in list(self._streams):
             try:
@@ -169,9 +175,25 @@ class StreamLink:
     def receive_one(self, handle: Callable[[mavlink.MAVLink_message], None], timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` for input on any stream, then ``receive``; whether any
         message was delivered."""
+        self._reconnect()
         fds = [s.fd for s in self._streams] + ([self._server.fileno()] if self._server is not None else [])
         ready, _, _ = select.select(fds, [], [], timeout_s)
         return bool(ready) and self.receive(handle) > 0
+
+    def _reconnect(self) -> None:
+        """A client's end without a connection: one attempt, at most every RECONNECT_S."""
+        if self._connect is None or self._client is not None or time.monotonic() < self._next_connect:
+            return
+        self._next_connect = time.monotonic() + RECONNECT_S
+        try:
+            conn = socket.create_connection(self._connect, timeout=CONNECT_TIMEOUT_S)
+        except OSError:
+            return
+        conn.setblocking(False)
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._client = _Stream(conn, conn.fileno(), *self.ids)
+        self._streams.append(self._client)
+        self.stats.connects += 1
 
     @property
     def connected(self) -> bool:
@@ -205,6 +227,8 @@ class StreamLink:
         stream.close()
         self._streams.remove(stream)
         self.stats.dropped_clients += 1
+        if stream is self._client:
+            self._client = None
 
 
 def _open_serial(device: str, baud: int) -> int:
