@@ -99,10 +99,8 @@ class Agent:
         position = self.companion.position_ne()
         command, heard = None, None
         if position is not None and self.companion.flying:
-            neighbours = [] if tick is None else tick["neighbours"]
-            if self.peers is not None:
-                neighbours = self.peers.heard({"phase": Phase.FLYING.value, "position": list(position)}, *self._radio)
-                heard = [[int(n["id"]), int(n["t_ns"])] for n in neighbours]
+            neighbours = self._neighbours(position, tick)
+            heard = None if self.peers is None else [[int(n["id"]), int(n["t_ns"])] for n in neighbours]
             command = self._limit(now_ns, position, self._act(position, neighbours))
             if self._holding(now_ns):
                 command = np.zeros(2)
@@ -115,6 +113,12 @@ class Agent:
             if self._flying_since_ns is not None and not self._released:
                 state["holding"] = True
         return canonical_json(state)
+
+    def _neighbours(self, position: np.ndarray, tick: dict | None) -> list[dict]:
+        """The states this decision hears: its peers' on the wall clock, the tick's in lockstep."""
+        if self.peers is not None:
+            return self.peers.heard({"phase": Phase.FLYING.value, "position": list(position)}, *self._radio)
+        return [] if tick is None else tick["neighbours"]
 
     def _holding(self, now_ns: int) -> bool:
         """On the wall clock, once flying: hover until every agent of the swarm was heard flying
