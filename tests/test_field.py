@@ -100,6 +100,7 @@ def agents_of(url: str) -> list[int]:
     return pids
 
 
+@pytest.mark.slow  # about 30 s of flight on the wall clock; .ci/run runs it
 def test_a_mixed_swarm_reaches_its_targets_and_the_autopilot_is_left_landing(tmp_path):
     with autopilot() as (url, gcs):
         out = tmp_path / "mixed.mcap"
@@ -123,6 +124,7 @@ def test_a_mixed_swarm_reaches_its_targets_and_the_autopilot_is_left_landing(tmp
     assert "vehicle/0/truth" not in topics  # the harness has no truth of a real vehicle: its agent reports
 
 
+@pytest.mark.slow  # about 30 s of flight on the wall clock; .ci/run runs it
 def test_the_agent_of_an_autopilot_flies_on_to_its_target_when_the_harness_is_killed(tmp_path):
     """SIGKILL the harness once the external vehicle is under way: its agent (a Zenoh peer, not
     a child that dies with the harness) flies it to the target; stopped, it lands it."""
@@ -189,6 +191,7 @@ def standalone_agent(scenario: Path, index: int, url: str, listen: str, peer: st
         stop_process(proc)
 
 
+@pytest.mark.slow  # about 30 s of flight on the wall clock; .ci/run runs it
 def test_standalone_agents_hear_each_other_and_fly_without_any_harness(tmp_path):
     """The field setup: two companions, each `python -m agents --scenario`, each a Zenoh peer of
     the other; no harness, no router. Both reach their targets having heard each other."""
