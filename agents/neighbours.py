@@ -131,8 +131,6 @@ class PeerTable:
     own_id: int
     stale_s: float = STALE_S
     states: dict[int, dict] = field(default_factory=dict)
-    raw: dict[int, bytes] = field(default_factory=dict)
-    """The state messages as published (handed to the policy's input unchanged)."""
     arrived_ns: dict[int, int] = field(default_factory=dict)
     refused: int = 0
     last_refusal: str = ""
@@ -149,7 +147,7 @@ class PeerTable:
             self.refused += 1
             self.last_refusal = f"agent {key_id}: {exc}"
             return False
-        self.states[key_id], self.raw[key_id], self.arrived_ns[key_id] = msg, payload, now_ns
+        self.states[key_id], self.arrived_ns[key_id] = msg, now_ns
         if msg["phase"] == "flying":
             self.seen_flying.add(key_id)
         return True
@@ -161,7 +159,7 @@ class PeerTable:
         """Drop the peers silent for longer than ``stale_s``; returns their ids."""
         old = [j for j, t in self.arrived_ns.items() if now_ns - t > self.stale_s * 1e9]
         for j in old:
-            del self.states[j], self.raw[j], self.arrived_ns[j]
+            del self.states[j], self.arrived_ns[j]
         return old
 
     def heard(self, own: dict, range_m: float, most: int) -> list[dict]:

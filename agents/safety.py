@@ -50,10 +50,6 @@ class Limits:
                 bound.append(GEOFENCE)
         return command, bound
 
-    def inside(self, position_ne: np.ndarray) -> bool:
-        """Whether a position is within the fence (True without one)."""
-        return self.fence_m is None or bool(np.all(np.abs(position_ne) <= np.asarray(self.fence_m)))
-
 
 def fence_for(size_m: tuple[float, float], margin_m: float) -> tuple[float, float]:
     """The fence of a scenario: its area (``size_m`` around the origin) plus ``margin_m``."""

@@ -40,6 +40,20 @@ while True:
 """
 
 
+LOCAL_POSITION_NED = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+SET_POSITION_TARGET = mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
+
+
+def message_ids(data: bytes) -> set[int]:
+    """The message ids of the MAVLink 2 frames of a datagram, from their headers alone (the relay
+    must not spend the agent's time parsing): magic, length, flags, ..., a 3-byte id at 7."""
+    ids, at = set(), 0
+    while at + 12 <= len(data) and data[at] == 0xFD:
+        ids.add(data[at + 7] | data[at + 8] << 8 | data[at + 9] << 16)
+        at += 12 + data[at + 1] + (13 if data[at + 2] & 1 else 0)
+    return ids
+
+
 class Relay:
     """Between a vehicle (``vehicle_port``) and an agent (``agent_port``): datagrams from the
     vehicle arrive on ``to_agent`` and go on to the agent; the agent's arrive on ``to_vehicle``
@@ -53,8 +67,6 @@ class Relay:
         self.latencies_ns: list[int] = []
         self.stop = threading.Event()
         self._telemetry_ns: int | None = None
-        self._parser = mavlink.MAVLink(None)
-        self._parser.robust_parsing = True
 
     def port(self, sock: socket.socket) -> int:
         return sock.getsockname()[1]
@@ -69,19 +81,16 @@ class Relay:
                 now = time.monotonic_ns()
                 if sock is self.to_agent and peer == self.vehicle:
                     self.to_vehicle.sendto(data, self.agent)
-                    sent = time.monotonic_ns()  # the relay's own parsing is not the agent's time
-                    if marker is not None or b"LOCAL_POSITION_NED" in self._types(data):
+                    sent = time.monotonic_ns()
+                    if marker is not None or LOCAL_POSITION_NED in message_ids(data):
                         self._telemetry_ns = sent
                 elif sock is self.to_vehicle and peer == self.agent:
                     self.to_agent.sendto(data, self.vehicle)
-                    setpoint = marker is not None or b"SET_POSITION_TARGET_LOCAL_NED" in self._types(data)
+                    setpoint = marker is not None or SET_POSITION_TARGET in message_ids(data)
                     if setpoint and self._telemetry_ns is not None:
                         self.latencies_ns.append(now - self._telemetry_ns)
                         self._telemetry_ns = None
                 # else: each end also answers whoever talked to it; that is not relayed twice
-
-    def _types(self, data: bytes) -> bytes:
-        return b" ".join(m.get_type().encode() for m in self._parser.parse_buffer(data) or [])
 
 
 def floor(seconds: float) -> np.ndarray:

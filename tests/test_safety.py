@@ -42,7 +42,6 @@ def test_components_that_would_leave_the_fence_slow_down_and_stop_at_it(position
 def test_a_vehicle_outside_the_fence_may_come_back():
     limited, bound = FENCE.apply(np.array([12.0, -25.0]), np.array([-2.0, 3.0]))
     assert limited.tolist() == [-2.0, 3.0] and bound == []
-    assert not FENCE.inside(np.array([12.0, 0.0])) and FENCE.inside(np.array([-10.0, 20.0]))
 
 
 def test_the_speed_limit_scales_the_command_down_keeping_its_direction():
