@@ -221,3 +221,30 @@ def test_standalone_agents_hear_each_other_and_fly_without_any_harness(tmp_path)
             deadline = time.monotonic() + 10.0
             while mode_of(gcs) is not Mode.LAND:
                 assert time.monotonic() < deadline
+
+
+@pytest.mark.slow  # about 20 s of flight on the wall clock; .ci/run runs it
+def test_an_agent_whose_loop_fails_in_flight_still_leaves_its_vehicle_landing():
+    """A bug in the decision (here: the policy raises once flying) ends the agent's loop; on the
+    way out it puts its autopilot in a hold, then lands it, and the error still propagates."""
+    from agents.config import AgentConfig
+    from agents.process import AgentHost
+    from contracts import bus
+    from contracts.mavlink_url import parse_url
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with bus.open_session(endpoint, router=True), autopilot() as (url, gcs):
+        config = AgentConfig(bus=endpoint, run="failing", realtime=True, mavlink=parse_url(url), altitude_m=3.0)
+        host = AgentHost([config])
+        (agent,) = host.agents.values()
+
+        def broken(position, neighbours):  # noqa: ANN001, ANN202 - stands in for Agent._act
+            raise RuntimeError("a bug in the policy")
+
+        agent._act = broken  # type: ignore[method-assign]
+        with pytest.raises(RuntimeError, match="a bug in the policy"):
+            host.run()
+        assert agent.companion.phase.value == "ended"
+        deadline = time.monotonic() + 10.0
+        while mode_of(gcs) is not Mode.LAND:
+            assert time.monotonic() < deadline, "not landing after the agent failed"
