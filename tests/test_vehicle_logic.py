@@ -139,6 +139,22 @@ def test_px4_takeoff_param7_is_amsl(px4: SimVehicle) -> None:
     assert -px4.ap.position[2] == pytest.approx(6.0, abs=0.05)
 
 
+@pytest.mark.parametrize(("above_home_m", "climbs_to_m", "said"), [(1.0, 2.5, True), (2.45, 2.5, False)])
+def test_px4_raises_a_takeoff_below_its_minimum_as_px4_does(px4, above_home_m, climbs_to_m, said) -> None:
+    """MAVProxy's ``takeoff 10`` sends 10 m AMSL, far below home: PX4 climbs to home +
+    MIS_TAKEOFF_ALT and says so (not "bad altitude"); within 10 cm it says nothing."""
+    px4.take_off(px4.vehicle.config.home.alt_m + above_home_m)
+    px4.run(3.0)
+    assert -px4.ap.position[2] == pytest.approx(climbs_to_m, abs=0.05)
+    assert ("Using minimum takeoff altitude: 2.50 m" in px4.texts()) is said
+
+
+def test_px4_mavproxy_takeoff_10_is_not_refused(px4: SimVehicle) -> None:
+    px4.take_off(10.0)  # AMSL, 478 m below home
+    px4.run(3.0)
+    assert -px4.ap.position[2] == pytest.approx(2.5, abs=0.05)
+
+
 def test_takeoff_while_disarmed_is_denied(px4: SimVehicle) -> None:
     px4.run(1.5)
     assert px4.command(M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)) == M.MAV_RESULT_DENIED

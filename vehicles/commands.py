@@ -95,10 +95,23 @@ class CommandHandler:
 
     def _takeoff(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
         ap = self.v.autopilot
-        alt = p[6]
-        if ap.persona.name == "px4" and math.isfinite(alt):
-            alt = alt - self.v.home.alt_m  # PX4's param7 is AMSL
-        return ap.takeoff(alt if math.isfinite(alt) else None)[0]
+        if ap.persona.name == "px4":
+            return ap.takeoff(self._px4_takeoff_altitude(p[6]))[0]
+        return ap.takeoff(p[6] if math.isfinite(p[6]) else None)[0]  # ArduPilot: param7 above home
+
+    def _px4_takeoff_altitude(self, amsl_m: float) -> float:
+        """PX4's rule (Navigator's Takeoff::set_takeoff_position): param7 is AMSL; a request below
+        home + MIS_TAKEOFF_ALT is raised to it, with a critical "Using minimum takeoff altitude"
+        when 10 cm or more below; none (NaN) takes it, with the same text as info."""
+        minimum = self.v.autopilot.settings.takeoff_alt_m
+        text = f"Using minimum takeoff altitude: {minimum:.2f} m"
+        if not math.isfinite(amsl_m):
+            self.v.warn(text, M.MAV_SEVERITY_INFO)
+            return minimum
+        above_home = amsl_m - self.v.home.alt_m
+        if above_home < minimum - 0.1:
+            self.v.warn(text, M.MAV_SEVERITY_CRITICAL)
+        return max(above_home, minimum)
 
     def _gripper(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
         """DO_GRIPPER: release (param2 = GRIPPER_ACTION_RELEASE) drops the payload; the emulated
