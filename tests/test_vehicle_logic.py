@@ -369,6 +369,22 @@ def test_request_message_sends_after_the_ack(px4: SimVehicle) -> None:
     assert px4.command(M.MAV_CMD_REQUEST_MESSAGE, 9999) == M.MAV_RESULT_UNSUPPORTED
 
 
+def test_get_home_position_is_answered_as_request_message_is(px4: SimVehicle) -> None:
+    """MAV_CMD_GET_HOME_POSITION (410), deprecated but what MAVProxy sends."""
+    px4.run(1.5)  # estimator ready: a home to report
+    px4.sent.clear()
+    assert px4.command(M.MAV_CMD_GET_HOME_POSITION) == M.MAV_RESULT_ACCEPTED
+    assert "HOME_POSITION" in [m.get_type() for m in px4.sent]
+
+
+def test_sys_status_reports_no_fence_breach(px4: SimVehicle) -> None:
+    """The geofence health bit is set while the fence is neither present nor breached, as
+    ArduPilot sets it: MAVProxy announces "fence breach" when that bit is clear."""
+    status = px4.vehicle.telemetry.sys_status()
+    assert status.onboard_control_sensors_health & M.MAV_SYS_STATUS_GEOFENCE
+    assert not status.onboard_control_sensors_present & M.MAV_SYS_STATUS_GEOFENCE
+
+
 def test_set_message_interval_changes_rates(px4: SimVehicle) -> None:
     att = M.MAVLINK_MSG_ID_ATTITUDE
     assert px4.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 40_000) == M.MAV_RESULT_ACCEPTED  # 25 Hz

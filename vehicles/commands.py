@@ -69,6 +69,9 @@ class CommandHandler:
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda p, m, f: self._request_message(
                 (M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0), m, f
             ),
+            M.MAV_CMD_GET_HOME_POSITION: lambda p, m, f: self._request_message(  # deprecated; MAVProxy sends it
+                (M.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0), m, f
+            ),
         }
         self._pending: list[mavlink.MAVLink_message] = []
 

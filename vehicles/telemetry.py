@@ -200,6 +200,7 @@ class Telemetry:
             health &= ~M.MAV_SYS_STATUS_SENSOR_GPS
         if ap.prearm_failure() is not None and not ap.armed:
             health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
+        health |= M.MAV_SYS_STATUS_GEOFENCE  # no fence, so none breached: as ArduPilot reports it
         pct = ap.battery_pct
         current_ca = 1000 if ap.armed else 50  # 10 A flying, 0.5 A idle, in cA
         return self.mav.sys_status_encode(
