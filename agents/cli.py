@@ -15,7 +15,8 @@ from vehicles.cli import one_blas_thread
 
 def from_scenario(path: Path, given: AgentConfig) -> AgentConfig:
     """Agent ``given.id`` of the scenario at ``path``, talking where ``given`` says."""
-    from agents.scenario import agent_config, load_scenario
+    from agents.config import agent_config
+    from agents.scenario import load_scenario
 
     scenario = load_scenario(path)
     if not 0 <= given.id < len(scenario.vehicles):

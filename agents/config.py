@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from agents import policies
+from agents.safety import ON_END, fence_for
+from agents.scenario import Scenario
 from contracts.argv import (
     ADDRESS,
     FLOAT,
@@ -31,9 +33,6 @@ from contracts.argv import (
 from contracts.mavlink_url import MavlinkUrl
 from vehicles.config import HOME
 from vehicles.geo import Home
-
-ON_END = ("land", "rtl", "hold")
-"""What an agent leaves its vehicle doing when it stops: a hold, then land or RTL (or the hold)."""
 
 
 def _on_end(text: str) -> str:
@@ -216,3 +215,48 @@ class AgentProcessConfig(ArgvConfig):
     def members(self) -> tuple[AgentConfig, ...]:
         """The agents it serves: ``agent``, or those of the group file; ``ConfigError`` if unreadable."""
         return (self.agent,) if self.group is None else read_group(self.group, AgentConfig)
+
+
+def agent_config(
+    scenario: Scenario,
+    i: int,
+    policy: str,
+    *,
+    bus: str,
+    run: str,
+    realtime: bool,
+    epoch_ns: int = 0,
+    bind: Address | None = None,
+    vehicle: Address | None = None,
+    listen: str = "",
+) -> AgentConfig:
+    """Agent i of a scenario: what it is (from the scenario: its target, the swarm's policy and
+    limits, its vehicle's URL and start if it is an autopilot) and where it talks (the rest)."""
+    s, a, v = scenario, scenario.agents, scenario.vehicles[i]
+    return AgentConfig(
+        id=i,
+        bus=bus,
+        listen=listen,
+        run=run,
+        bind=None if v.external else bind,
+        vehicle=None if v.external else vehicle,
+        origin=s.environment.origin,
+        altitude_m=s.environment.altitude_m,
+        target=v.target,
+        start=v.start if v.external else None,
+        start_tolerance_m=s.safety.start_tolerance_m,
+        policy=policy,
+        max_speed=a.max_speed,
+        observation_range_m=a.observation_range_m,
+        neighbours=a.neighbours,
+        decision_hz=a.decision_hz,
+        realtime=realtime,
+        mavlink=v.mavlink,
+        vehicle_system_id=v.system_id,
+        on_end=a.on_end,
+        swarm_size=len(s.vehicles) if realtime else 1,
+        fence_m=fence_for(s.environment.size_m, s.safety.fence_margin_m),
+        max_altitude_m=s.safety.max_altitude_m,
+        speed_limit_mps=s.safety.max_speed_mps,
+        epoch_ns=epoch_ns,
+    )

@@ -20,10 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from agents import policies
-from agents.config import ON_END, AgentConfig
-from agents.safety import fence_for
+from agents.safety import ON_END
 from contracts import portable
-from contracts.argv import Address
 from contracts.errors import ConfigError
 from contracts.mavlink_url import MavlinkUrl, parse_url
 from vehicles.geo import Home
@@ -168,51 +166,6 @@ def parse_scenario(text: str, source: str = "<string>", base_dir: Path | None = 
         raise ScenarioError(source, checker.problems)
     assert scenario is not None
     return scenario
-
-
-def agent_config(
-    scenario: Scenario,
-    i: int,
-    policy: str,
-    *,
-    bus: str,
-    run: str,
-    realtime: bool,
-    epoch_ns: int = 0,
-    bind: Address | None = None,
-    vehicle: Address | None = None,
-    listen: str = "",
-) -> AgentConfig:
-    """Agent i of a scenario: what it is (from the scenario: its target, the swarm's policy and
-    limits, its vehicle's URL and start if it is an autopilot) and where it talks (the rest)."""
-    s, a, v = scenario, scenario.agents, scenario.vehicles[i]
-    return AgentConfig(
-        id=i,
-        bus=bus,
-        listen=listen,
-        run=run,
-        bind=None if v.external else bind,
-        vehicle=None if v.external else vehicle,
-        origin=s.environment.origin,
-        altitude_m=s.environment.altitude_m,
-        target=v.target,
-        start=v.start if v.external else None,
-        start_tolerance_m=s.safety.start_tolerance_m,
-        policy=policy,
-        max_speed=a.max_speed,
-        observation_range_m=a.observation_range_m,
-        neighbours=a.neighbours,
-        decision_hz=a.decision_hz,
-        realtime=realtime,
-        mavlink=v.mavlink,
-        vehicle_system_id=v.system_id,
-        on_end=a.on_end,
-        swarm_size=len(s.vehicles) if realtime else 1,
-        fence_m=fence_for(s.environment.size_m, s.safety.fence_margin_m),
-        max_altitude_m=s.safety.max_altitude_m,
-        speed_limit_mps=s.safety.max_speed_mps,
-        epoch_ns=epoch_ns,
-    )
 
 
 # ----------------------------------------------------------------------------- checking

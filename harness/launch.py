@@ -13,9 +13,9 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from agents.config import AgentConfig, AgentProcessConfig
+from agents.config import AgentConfig, AgentProcessConfig, agent_config
 from agents.policy import policy_file
-from agents.scenario import Scenario, agent_config
+from agents.scenario import Scenario
 from contracts import __version__
 from contracts.argv import write_group
 from contracts.errors import ConfigError

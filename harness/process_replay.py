@@ -37,8 +37,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from agents.companion import COMPONENT_ID
+from agents.config import agent_config
 from agents.process import Agent
-from agents.scenario import agent_config
 from contracts.errors import ConfigError
 from contracts.messages import schema_for
 from harness.diff import DEFAULT_IGNORE, EXACT, DiffResult, Stream, Tolerance, diff_streams
