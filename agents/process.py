@@ -320,9 +320,20 @@ class AgentHost:
         try:
             (self._run_lockstep if self.config.lockstep else self._run_realtime)()
         finally:
+            self._report_refusals()
             for agent in self.agents.values():
                 agent.close()
             self._session.close()
+
+    def _report_refusals(self) -> None:
+        """What the edge refused over the run, in the log: tick messages and peers' states."""
+        peers = {i: (t.refused, t.last_refusal) for i, t in self._peers.items() if t.refused}
+        if self.refused_ticks or peers:
+            print(
+                f"agents {sorted(self.agents)}: refused {self.refused_ticks} tick messages; "
+                f"peer states refused (count, last reason): {peers}",
+                file=sys.stderr,
+            )
 
     # ------------------------------------------------------------------ loops
     def _run_lockstep(self) -> None:
