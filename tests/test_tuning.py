@@ -39,10 +39,10 @@ def test_mrft_switching_rule() -> None:
 def test_the_gain_parameters_ranges_are_the_derived_stable_ranges() -> None:
     """Each SIM_* gain's range is where every loop keeps its minimum margins (others at default),
     rounded inward; a set that leaves the region, alone or in combination, is refused."""
-    from vehicles.mavlink_params import BY_NAME
+    from vehicles.param_tables import MODEL_SPECS
     from vehicles.tuning import TUNABLE, stable_range
 
-    specs = {s.attr: s for s in BY_NAME.values() if s.group == "gains"}
+    specs = {s.where.split(".")[1]: s for s in MODEL_SPECS if s.where.startswith("gains.")}
     assert set(specs) == set(TUNABLE)
     for attr in TUNABLE:
         lo, hi = stable_range(attr)

@@ -172,13 +172,25 @@ def test_land_disarms_after_touchdown(px4: SimVehicle) -> None:
 
 
 def test_return_to_launch(px4: SimVehicle) -> None:
+    """At RTL_RETURN_ALT (PX4's default is 60 m; 10 m here), then down at MPC_Z_V_AUTO_DN and,
+    below MPC_LAND_ALT2, at MPC_LAND_SPEED."""
+    px4.deliver(px4.client.param_set_encode(1, 1, b"RTL_RETURN_ALT", 10.0, M.MAV_PARAM_TYPE_REAL32))
     px4.take_off()
     px4.ap.reposition(np.array([15.0, -5.0, -4.0]))
     px4.run(15.0)
     assert px4.ap.position[0] == pytest.approx(15.0, abs=0.2)
     assert px4.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == M.MAV_RESULT_ACCEPTED
-    px4.run_until(lambda: not px4.ap.armed, 60)
+    heights, descents = [], []
+
+    def track() -> bool:
+        heights.append(-px4.ap.position[2])
+        descents.append((heights[-1], px4.ap.model.velocity_ned[2]))
+        return not px4.ap.armed
+
+    px4.run_until(track, 60)
     assert np.hypot(*px4.ap.position[:2]) < 0.6
+    assert 9.5 < max(heights) < 10.5
+    assert max(v for h, v in descents if h < 4.0) == pytest.approx(0.7, abs=0.05)  # MPC_LAND_SPEED
 
 
 def test_reposition_goes_to_a_global_point(px4: SimVehicle) -> None:
@@ -461,11 +473,6 @@ def test_mission_list_is_empty(px4: SimVehicle, mission_type: int) -> None:
     px4.deliver(px4.client.mission_request_list_encode(1, 1, mission_type))
     count = px4.last("MISSION_COUNT")
     assert count.count == 0 and count.mission_type == mission_type and count.target_system == 255
-
-
-def test_mission_upload_is_refused(px4: SimVehicle) -> None:
-    px4.deliver(px4.client.mission_count_encode(1, 1, 3, 0))
-    assert px4.last("MISSION_ACK").type == M.MAV_MISSION_UNSUPPORTED
 
 
 def test_timesync_reply(px4: SimVehicle) -> None:

@@ -11,46 +11,27 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from contracts import portable
 from contracts.units import NS
-from vehicles.personas import Mode, Persona
+from vehicles import guidance
+from vehicles.fence import Breach, FenceType, Geofence, Zone
+from vehicles.mission_mode import MissionMode
+from vehicles.personas import FenceResponse, Mode, Persona
+from vehicles.settings import AutopilotSettings
 from vehicles.single import Single
 
 ACCEPTED, DENIED, UNSUPPORTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED
-
-
-@dataclass(frozen=True)
-class AutopilotSettings:
-    """Autopilot behaviour; each field is also a parameter (``vehicles.mavlink_params``)."""
-
-    takeoff_alt_m: float = 2.5
-    """Default takeoff height above home (PX4 MIS_TAKEOFF_ALT)."""
-    takeoff_speed: float = 1.5
-    """Climb rate of a takeoff, m/s (PX4 MPC_TKO_SPEED)."""
-    land_speed: float = 0.7
-    """Descent rate of a landing, m/s (PX4 MPC_LAND_SPEED)."""
-    offboard_loss_s: float = 1.0
-    """PX4: setpoint stream loss after which OFFBOARD is left for hold (COM_OF_LOSS_T)."""
-    guided_timeout_s: float = 3.0
-    """ArduPilot: GUIDED velocity control stops after this long without a setpoint."""
-    disarm_preflight_s: float = 10.0
-    """Armed on the ground without taking off for this long -> disarm (COM_DISARM_PRFLT)."""
-    position_gain: float = 0.95
-    """Position hold P gain, 1/s (PX4 MPC_XY_P)."""
-    altitude_gain: float = 1.0
-    """Altitude hold P gain, 1/s (PX4 MPC_Z_P)."""
-    rtl_alt_m: float = 10.0
-    """Lowest height of a return to launch."""
-    estimator_ready_s: float = 1.0
-    """Simulated time after boot until the position estimate (and home) is valid."""
-    battery_endurance_s: float = 1200.0
-    """Flight time from full to empty battery."""
-    battery_min_pct: float = 15.0
-    """Arming is refused below this charge."""
+PREARM_TEXTS = {
+    "estimator": ("Arming denied: no position estimate", "PreArm: Need Position Estimate"),
+    "battery": ("Arming denied: battery low", "PreArm: Battery 1 below minimum arming capacity"),
+    "mass": ("Arming denied: too heavy to fly", "PreArm: too heavy to fly"),
+}
+"""Each pre-arm check's refusal: (PX4's words, ArduPilot's)."""
 
 
 @dataclass(frozen=True)
@@ -100,6 +81,19 @@ class Autopilot:
         self._last_setpoint_ns: int | None = None
         self._guided_stopped = False
         self.has_flown = False
+        self.mission = MissionMode(self)
+        self.fence_zones: tuple[Zone, ...] = ()
+        """The uploaded fence list's zones."""
+        self.rally_points: tuple[tuple[float, float], ...] = ()
+        """The uploaded rally points (local north, east): a return goes to the nearest of them and home."""
+        self.fence_breach: Breach | None = None
+        self.breach_count = 0
+        self.breach_ms = 0
+        """Time of boot (ms) of the last breach (FENCE_STATUS)."""
+        self._fence: tuple[AutopilotSettings, tuple[Zone, ...], Geofence] | None = None
+        self._auto_xy = (0.0, 0.0)
+        """The last horizontal reference of ``goto``: where its acceleration limit starts."""
+        self._auto_ns: int | None = None
 
     # ------------------------------------------------------------------ state
     @property
@@ -145,17 +139,33 @@ class Autopilot:
 
     # ------------------------------------------------------------------ commands
     def prearm_failure(self) -> str | None:
-        """Why arming would be refused now, or None when every check passes."""
-        if not self.estimator_ready:
-            return "Arming denied: no position estimate"
-        if self.battery_pct < self.settings.battery_min_pct:
-            return "Arming denied: battery low"
-        if self.model.mass_ratio > 0.8 * self.model.params.vertical.max_thrust:
-            return "Arming denied: too heavy to fly"
+        """Why arming would be refused now, or None when every check passes; in the persona's
+        words (ArduPilot's "PreArm:" checks are skipped with ARMING_CHECK 0)."""
+        ardupilot = self.persona.name == "ardupilot"
+        if not ardupilot or self.settings.arming_check != 0:
+            failed = self._sensor_check()
+            if failed:
+                return PREARM_TEXTS[failed][ardupilot]
+        if ardupilot and (
+            self.mode in (Mode.LAND, Mode.RTL) or (self.mode is Mode.MISSION and not self.settings.auto_options & 1)
+        ):
+            return "Arm: Mode not armable"
         if self.mode in (Mode.LAND, Mode.RTL):
             return f"Arming denied: not in {self.persona.mode_name(self.mode)}"
+        if self.mode is Mode.MISSION and not self.mission.flyable:
+            return "Arming denied: no valid mission"
         if self.mode is Mode.OFFBOARD and not self.persona.setpoints_need_offboard_mode and not self._stream_ok():
             return "Arming denied: no offboard signal"
+        return None
+
+    def _sensor_check(self) -> str | None:
+        """The first failing check of ``PREARM_TEXTS``, or None."""
+        if not self.estimator_ready:
+            return "estimator"
+        if self.battery_pct < self.settings.battery_min_pct:
+            return "battery"
+        if self.model.mass_ratio > 0.8 * self.model.params.vertical.max_thrust:
+            return "mass"
         return None
 
     def arm(self, force: bool = False) -> tuple[int, str | None]:
@@ -170,6 +180,8 @@ class Autopilot:
         self.model.set_motors(True)
         self._hold_here()
         self.say(mavlink.MAV_SEVERITY_INFO, "Armed")
+        if self.mode is Mode.MISSION and (self.persona.name == "px4" or self.settings.auto_options & 2):
+            self.mission.start()
         return ACCEPTED, None
 
     def disarm(self, force: bool = False) -> tuple[int, str | None]:
@@ -187,6 +199,8 @@ class Autopilot:
         self.model.set_motors(False)
         self._touchdown_ns = None
         self._taking_off = False
+        if self.mode is Mode.MISSION:
+            self.mission.touched_down()
         if self.mode in (Mode.LAND, Mode.TAKEOFF, Mode.RTL):
             self.mode = Mode.HOLD
         self.say(mavlink.MAV_SEVERITY_INFO, text)
@@ -202,6 +216,8 @@ class Autopilot:
             return self.land()
         if mode is Mode.RTL:
             return self.return_to_launch()
+        if mode is Mode.MISSION:
+            return self._enter_mission()
         if mode is Mode.OFFBOARD:
             self._guided_stopped = self._setpoint is None
         if mode is Mode.HOLD or mode is Mode.OFFBOARD:
@@ -211,8 +227,38 @@ class Autopilot:
 
     def _enter(self, mode: Mode) -> None:
         if mode is not self.mode:
+            if self.mode is Mode.MISSION:
+                self.mission.stop()
             self.mode = mode
             self.say(mavlink.MAV_SEVERITY_INFO, f"Mode {self.persona.mode_name(mode)}")
+
+    def _enter_mission(self) -> tuple[int, str | None]:
+        if not self.mission.flyable:
+            reason = f"Mode {self.persona.mode_name(Mode.MISSION)} denied: no mission"
+            self.say(mavlink.MAV_SEVERITY_CRITICAL, reason)
+            return DENIED, reason
+        was = self.mode
+        self._enter(Mode.MISSION)
+        flying = self.armed and not self.on_ground
+        if was is not Mode.MISSION and (flying or (self.armed and self.persona.name == "px4")):
+            self.mission.start()
+        return ACCEPTED, None
+
+    def start_mission(self, first: int | None) -> tuple[int, str | None]:
+        """MAV_CMD_MISSION_START: the mission mode, flying from ``first`` (None: the current item)."""
+        if not self.armed:
+            reason = "Mission start denied: disarmed"
+        elif not self.mission.flyable:
+            reason = "Mission start denied: no mission"
+        else:
+            reason = None
+        if reason:
+            self.say(mavlink.MAV_SEVERITY_CRITICAL, reason)
+            return DENIED, reason
+        self._enter(Mode.MISSION)
+        if not self.mission.start(first):
+            return DENIED, "Mission start denied: no such item"
+        return ACCEPTED, None
 
     def takeoff(self, altitude_rel_m: float | None) -> tuple[int, str | None]:
         """Climb to ``altitude_rel_m`` above home (None: the default height) and hold."""
@@ -256,9 +302,20 @@ class Autopilot:
             reason = "RTL denied: not flying"
             self.say(mavlink.MAV_SEVERITY_CRITICAL, reason)
             return DENIED, reason
-        self._hold_target = np.array([0.0, 0.0, min(self.position[2], -self.settings.rtl_alt_m)])
+        north, east = self._return_point()
+        self._hold_target = np.array([north, east, min(self.position[2], -self.settings.rtl_alt_m)])
         self._enter(Mode.RTL)
         return ACCEPTED, None
+
+    def _return_point(self) -> tuple[float, float]:
+        """Home or the nearest rally point (both firmwares' default return)."""
+        here = self.position
+        best, best_d = (0.0, 0.0), portable.hypot(float(here[0]), float(here[1]))
+        for north, east in self.rally_points:
+            d = portable.hypot(float(here[0]) - north, float(here[1]) - east)
+            if d < best_d:
+                best, best_d = (north, east), d
+        return best
 
     def reposition(self, target_ned: np.ndarray) -> tuple[int, str | None]:
         """Go to a point and hold there (DO_REPOSITION)."""
@@ -297,6 +354,7 @@ class Autopilot:
         if self.armed:
             self._check_ground()
             self._check_setpoint_loss()
+            self._check_fence()
         return self._reference()
 
     def _check_ground(self) -> None:
@@ -308,10 +366,13 @@ class Autopilot:
         if self._touchdown_ns is None:
             self._touchdown_ns = self.now_ns
         rested = (self.now_ns - self._touchdown_ns) / NS
-        if self.mode is Mode.LAND or (self.mode is Mode.RTL and self.has_flown):
-            if rested >= self.persona.disarm_after_land_s:
+        landing = self.mode is Mode.LAND or (
+            self.has_flown and (self.mode is Mode.RTL or (self.mode is Mode.MISSION and self.mission.landing))
+        )
+        if landing:
+            if 0 <= s.disarm_after_land_s <= rested:
                 self._disarm("Landing detected, disarmed")
-        elif not self._taking_off and not self.has_flown and rested >= s.disarm_preflight_s:
+        elif not self._taking_off and not self.has_flown and 0 < s.disarm_preflight_s <= rested:
             self._disarm("Disarmed: no takeoff")
 
     def _check_setpoint_loss(self) -> None:
@@ -335,12 +396,17 @@ class Autopilot:
     def _reference(self) -> Reference:
         if not self.armed:
             return Reference(np.zeros(3), math.nan, 0.0)
-        if self.on_ground and not self._taking_off and self.mode is not Mode.OFFBOARD:
+        flying_mission = self.mode is Mode.MISSION and self.mission.running
+        if self.on_ground and not self._taking_off and self.mode is not Mode.OFFBOARD and not flying_mission:
+            self._auto_ns = None
             return Reference(np.array([0.0, 0.0, 0.5]), math.nan, 0.0)  # ground idle: stay down
         if self.mode is Mode.LAND:
-            return self._hold_xy(self.settings.land_speed)
+            return Reference(self.descend(self._hold_target), self._hold_yaw, 0.0)
         if self.mode is Mode.RTL:
-            return self._rtl()
+            return Reference(self._rtl(), self._hold_yaw, 0.0)
+        if self.mode is Mode.MISSION:
+            return Reference(self.mission.velocity(), self._hold_yaw, 0.0)
+        self._auto_ns = None
         if self._taking_off:
             return self._takeoff_reference()
         if self.mode is Mode.OFFBOARD and self._setpoint is not None and not self._guided_stopped:
@@ -355,10 +421,25 @@ class Autopilot:
             v += feedforward
         return Reference(v, self._hold_yaw if yaw is None else yaw, 0.0)
 
-    def _hold_xy(self, descent: float) -> Reference:
-        ref = self._hold(self._hold_target)
-        ref.velocity_ned[2] = descent
-        return ref
+    def goto(self, point: np.ndarray, speed: float) -> np.ndarray:
+        """Velocity reference (3,) toward ``point`` (local NED) at up to ``speed`` horizontally,
+        within the persona's acceleration, climb and descent (``vehicles.guidance``)."""
+        if self._auto_ns is None:
+            velocity = self.model.velocity_ned
+            self._auto_xy, dt = (float(velocity[0]), float(velocity[1])), 0.0
+        else:
+            dt = (self.now_ns - self._auto_ns) / NS
+        self._auto_ns = self.now_ns
+        v = guidance.toward(self.position, point, speed, self.settings, self._auto_xy, dt)
+        self._auto_xy = (float(v[0]), float(v[1]))
+        return v
+
+    def descend(self, point: np.ndarray) -> np.ndarray:
+        """Velocity reference (3,) of a landing above ``point``'s north and east."""
+        v = self._hold(np.asarray(point, dtype=np.float64)).velocity_ned
+        v[2] = guidance.descent_rate(-float(self.position[2]), self.settings)
+        self._auto_ns = None
+        return v
 
     def _takeoff_reference(self) -> Reference:
         ref = self._hold(self._hold_target)
@@ -370,18 +451,59 @@ class Autopilot:
                 self._enter(Mode.HOLD)
         return ref
 
-    def _rtl(self) -> Reference:
-        pos = self.position
-        above = pos[2] <= self._hold_target[2] + 0.5
-        home_xy = portable.hypot(float(pos[0]), float(pos[1])) < 0.5
-        if home_xy:
-            self._hold_target[:2] = 0.0
-            ref = self._hold_xy(self.settings.land_speed)
-            return ref
-        target = self._hold_target.copy()
-        if not above:
-            target[:2] = pos[:2]
-        return self._hold(target)
+    def _rtl(self) -> np.ndarray:
+        """Climb to the return height where the vehicle is, fly back at cruise speed, land."""
+        pos, target = self.position, self._hold_target
+        if portable.hypot(float(pos[0] - target[0]), float(pos[1] - target[1])) < 0.5:
+            return self.descend(target)
+        if pos[2] > target[2] + 0.5:
+            return self.goto(np.array([pos[0], pos[1], target[2]]), 0.0)
+        return self.goto(target, self.settings.cruise_speed)
+
+    # ------------------------------------------------------------------ geofence
+    @property
+    def geofence(self) -> Geofence:
+        """The fence in force: the uploaded zones and the persona's fence parameters."""
+        s = self.settings
+        cached = self._fence
+        if cached is None or cached[0] is not s or cached[1] is not self.fence_zones:
+            ardupilot = self.persona.name == "ardupilot"
+            fence = Geofence(
+                self.fence_zones,
+                s.fence_radius_m,
+                s.fence_alt_max_m,
+                FenceType(s.fence_types) if ardupilot else FenceType(7),
+                union=not ardupilot,
+            )
+            cached = self._fence = (s, self.fence_zones, fence)
+        return cached[2]
+
+    def _check_fence(self) -> None:
+        fence = self.geofence
+        breach = fence.breach(*map(float, self.position)) if self.settings.fence_enabled and fence.defined else None
+        if breach is None or self.fence_breach is not None:
+            self.fence_breach = breach
+            return
+        self.fence_breach = breach
+        self.breach_count += 1
+        self.breach_ms = self.now_ns // 1_000_000
+        response = self.persona.fence_response(self.settings.fence_action)
+        self.say(mavlink.MAV_SEVERITY_CRITICAL, f"Fence breached: {breach.name.lower()}, {response.value}")
+        if self.on_ground:
+            return
+        if response is FenceResponse.HOLD:
+            self.set_mode(Mode.HOLD)
+        elif response is FenceResponse.RTL:
+            self.return_to_launch()
+        elif response is FenceResponse.LAND:
+            self.land()
+        elif response is FenceResponse.TERMINATE:
+            self.terminate()
+
+    def terminate(self) -> None:
+        """Flight termination: the motors stop, wherever the vehicle is."""
+        if self.armed:
+            self._disarm("Flight termination")
 
     def _setpoint_reference(self, sp: Setpoint) -> Reference:
         yaw = math.nan if sp.yaw is None else sp.yaw
@@ -396,7 +518,8 @@ class Autopilot:
             self._hold_yaw = self.yaw
         return Reference(np.asarray(sp.velocity, dtype=np.float64), yaw, rate)
 
-    def apply_settings(self, **changes: float) -> None:
+    def apply_settings(self, **changes: Any) -> None:
+        """Replace settings by name: each value of its field's type (``AutopilotSettings``)."""
         self.settings = replace(self.settings, **changes)
 
 

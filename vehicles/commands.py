@@ -12,6 +12,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from vehicles.autopilot import ACCEPTED, DENIED, UNSUPPORTED, Autopilot
 from vehicles.geo import Home
 from vehicles.link import MavlinkLink
+from vehicles.missions import MissionServer
 from vehicles.personas import Mode
 from vehicles.single import Single
 from vehicles.telemetry import DEFAULT_RATES_HZ, Schedule, Telemetry
@@ -42,6 +43,7 @@ class CommandTarget(Protocol):
     link: MavlinkLink
     telemetry: Telemetry
     schedule: Schedule
+    missions: MissionServer
 
     @property
     def home(self) -> Home: ...
@@ -72,6 +74,10 @@ class CommandHandler:
             M.MAV_CMD_GET_HOME_POSITION: lambda p, m, f: self._request_message(  # deprecated; MAVProxy sends it
                 (M.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0), m, f
             ),
+            M.MAV_CMD_MISSION_START: self._mission_start,
+            M.MAV_CMD_DO_SET_MISSION_CURRENT: self._set_mission_current,
+            M.MAV_CMD_DO_FENCE_ENABLE: self._fence_enable,
+            M.MAV_CMD_DO_FLIGHTTERMINATION: self._terminate,
         }
         self._pending: list[mavlink.MAVLink_message] = []
 
@@ -208,4 +214,31 @@ class CommandHandler:
         if out is None:
             return M.MAV_RESULT_TEMPORARILY_REJECTED
         self._pending.append(out)
+        return ACCEPTED
+
+    def _mission_start(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
+        """PX4 starts at param1's item; ArduPilot ignores the params and resumes."""
+        first = None
+        if self.v.autopilot.persona.name == "px4" and math.isfinite(p[0]) and p[0] >= 0:
+            first = int(p[0])
+        return self.v.autopilot.start_mission(first)[0]
+
+    def _set_mission_current(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
+        if not math.isfinite(p[0]) or not self.v.missions.set_current(int(p[0])):
+            self.v.warn("DO_SET_MISSION_CURRENT: no such item")
+            return DENIED
+        return ACCEPTED
+
+    def _fence_enable(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
+        """DO_FENCE_ENABLE: param1 1 enables, 0 disables (ArduPilot's FENCE_ENABLE)."""
+        if p[0] not in (0.0, 1.0):
+            return DENIED
+        self.v.autopilot.apply_settings(fence_enabled=p[0] == 1.0)
+        return ACCEPTED
+
+    def _terminate(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
+        """DO_FLIGHTTERMINATION: param1 > 0.5 stops the motors, flying or not."""
+        if not (math.isfinite(p[0]) and p[0] > 0.5):
+            return DENIED
+        self.v.autopilot.terminate()
         return ACCEPTED

@@ -105,6 +105,13 @@ class VehicleOptions(ArgvConfig):
     offset_ne: tuple[float, float] = option(
         "--offset", "N,E of home in the scenario frame, m (positions in truth messages)", PAIR, default=(0.0, 0.0)
     )
+    params: Path | None = option(
+        "--params",
+        "set these parameters at boot: a MAVProxy/Mission Planner file (NAME VALUE lines) or a "
+        "QGroundControl .params file, in the persona's names",
+        PATH,
+        default=None,
+    )
 
     def __post_init__(self) -> None:
         persona(self.persona)
@@ -196,6 +203,10 @@ class VehicleProcessConfig(ArgvConfig):
             "disturbances": v.disturbances,
             **lockstep,
         }
+        if v.params is not None:
+            from vehicles.param_files import load
+
+            kwargs["params"] = load(v.params, v.persona)
         if v.bind is not None:
             kwargs["bind_host"], kwargs["bind_port"] = v.bind
         if v.target is not None:

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from vehicles.settings import AutopilotSettings
+
 
 class Mode(enum.Enum):
     """Internal flight modes. OFFBOARD is PX4 OFFBOARD and ArduPilot GUIDED."""
@@ -20,6 +22,50 @@ class Mode(enum.Enum):
     LAND = "land"
     RTL = "rtl"
     OFFBOARD = "offboard"
+    MISSION = "mission"
+    """PX4 AUTO.MISSION, ArduPilot AUTO."""
+
+
+class FenceResponse(enum.Enum):
+    """What a geofence breach makes the vehicle do (``Persona.fence_response``)."""
+
+    REPORT = "report"
+    HOLD = "hold"
+    RTL = "rtl"
+    LAND = "land"
+    TERMINATE = "terminate"
+
+
+@dataclass(frozen=True)
+class Firmware:
+    """What AUTOPILOT_VERSION says of the firmware."""
+
+    version: tuple[int, int, int]
+    """(major, minor, patch) of a release."""
+    capabilities: int
+    """MAV_PROTOCOL_CAPABILITY bits of what the emulator really supports in this persona."""
+
+    @property
+    def sw_version(self) -> int:
+        """flight_sw_version: major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE."""
+        major, minor, patch = self.version
+        return (major << 24) | (minor << 16) | (patch << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
+
+
+C = mavlink
+SHARED_CAPABILITIES = (
+    C.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | C.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | C.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | C.MAV_PROTOCOL_CAPABILITY_FTP
+    | C.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | C.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
+    | C.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | C.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | C.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+)
+"""Both personas: missions (float and int items, fence and rally), COMMAND_INT, MAVFTP, local
+setpoints, flight termination, MAVLink 2. Not attitude or global setpoints, nor terrain."""
 
 
 class Persona:
@@ -27,12 +73,22 @@ class Persona:
 
     name: str
     autopilot: int
+    firmware: Firmware
     setpoint_frames: frozenset[int]
-    disarm_after_land_s: float
     takeoff_needs_guided: bool
     """ArduPilot takes off only in GUIDED; PX4 switches to AUTO.TAKEOFF itself."""
     setpoints_need_offboard_mode: bool
     """ArduPilot ignores setpoints outside GUIDED; PX4 buffers them (that is its stream check)."""
+    home_is_mission_item_0: bool
+    """ArduPilot keeps home as mission item 0 (the flight starts at item 1); PX4 does not."""
+
+    def default_settings(self) -> AutopilotSettings:
+        """The firmware's own defaults of the parameters the persona serves."""
+        raise NotImplementedError
+
+    def fence_response(self, action: int) -> FenceResponse:
+        """What the firmware does on a breach, given its fence action parameter."""
+        raise NotImplementedError
 
     def custom_mode(self, mode: Mode) -> int:
         raise NotImplementedError
@@ -61,18 +117,19 @@ class _Px4Mode:
 
 class Px4Persona(Persona):
     """PX4: ``custom_mode = main << 16 | sub << 24``; main 4 AUTO (sub 2 TAKEOFF, 3 LOITER,
-    5 RTL, 6 LAND), main 6 OFFBOARD."""
+    4 MISSION, 5 RTL, 6 LAND), main 6 OFFBOARD."""
 
     name = "px4"
     autopilot = mavlink.MAV_AUTOPILOT_PX4
+    firmware = Firmware((1, 15, 4), SHARED_CAPABILITIES | C.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
     setpoint_frames = frozenset({mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED})
-    disarm_after_land_s = 2.0
-    """COM_DISARM_LAND."""
     takeoff_needs_guided = False
     setpoints_need_offboard_mode = False
+    home_is_mission_item_0 = False
     _MODES = {
         Mode.HOLD: _Px4Mode(4, 3),
         Mode.TAKEOFF: _Px4Mode(4, 2),
+        Mode.MISSION: _Px4Mode(4, 4),
         Mode.RTL: _Px4Mode(4, 5),
         Mode.LAND: _Px4Mode(4, 6),
         Mode.OFFBOARD: _Px4Mode(6, 0),
@@ -80,10 +137,19 @@ class Px4Persona(Persona):
     _NAMES = {
         Mode.HOLD: "AUTO.LOITER",
         Mode.TAKEOFF: "AUTO.TAKEOFF",
+        Mode.MISSION: "AUTO.MISSION",
         Mode.RTL: "AUTO.RTL",
         Mode.LAND: "AUTO.LAND",
         Mode.OFFBOARD: "OFFBOARD",
     }
+    _FENCE = {1: FenceResponse.REPORT, 2: FenceResponse.HOLD, 3: FenceResponse.RTL, 4: FenceResponse.TERMINATE}
+    """GF_ACTION: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land."""
+
+    def default_settings(self) -> AutopilotSettings:
+        return AutopilotSettings()  # PX4's are the settings' own defaults
+
+    def fence_response(self, action: int) -> FenceResponse:
+        return FenceResponse.LAND if action == 5 else self._FENCE.get(action, FenceResponse.REPORT)
 
     def custom_mode(self, mode: Mode) -> int:
         m = self._MODES[mode]
@@ -107,10 +173,11 @@ class Px4Persona(Persona):
 
 
 class ArduPilotPersona(Persona):
-    """ArduPilot Copter: plain mode numbers (GUIDED 4, LOITER 5, RTL 6, LAND 9, BRAKE 17)."""
+    """ArduPilot Copter: plain mode numbers (AUTO 3, GUIDED 4, LOITER 5, RTL 6, LAND 9, BRAKE 17)."""
 
     name = "ardupilot"
     autopilot = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    firmware = Firmware((4, 6, 2), SHARED_CAPABILITIES | C.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
     setpoint_frames = frozenset(
         {
             mavlink.MAV_FRAME_LOCAL_NED,
@@ -119,18 +186,62 @@ class ArduPilotPersona(Persona):
             mavlink.MAV_FRAME_BODY_OFFSET_NED,
         }
     )
-    disarm_after_land_s = 0.0
     takeoff_needs_guided = True
     setpoints_need_offboard_mode = True
-    GUIDED, LOITER, RTL, LAND, BRAKE = 4, 5, 6, 9, 17
-    _NUMBERS = {Mode.HOLD: LOITER, Mode.TAKEOFF: GUIDED, Mode.RTL: RTL, Mode.LAND: LAND, Mode.OFFBOARD: GUIDED}
-    _NAMES = {GUIDED: "GUIDED", LOITER: "LOITER", RTL: "RTL", LAND: "LAND", BRAKE: "BRAKE"}
+    home_is_mission_item_0 = True
+    AUTO, GUIDED, LOITER, RTL, LAND, BRAKE = 3, 4, 5, 6, 9, 17
+    _NUMBERS = {
+        Mode.HOLD: LOITER,
+        Mode.TAKEOFF: GUIDED,
+        Mode.MISSION: AUTO,
+        Mode.RTL: RTL,
+        Mode.LAND: LAND,
+        Mode.OFFBOARD: GUIDED,
+    }
+    _NAMES = {AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER", RTL: "RTL", LAND: "LAND", BRAKE: "BRAKE"}
+    _FENCE = {
+        1: FenceResponse.RTL,
+        2: FenceResponse.LAND,
+        3: FenceResponse.RTL,
+        4: FenceResponse.HOLD,
+        5: FenceResponse.RTL,
+        6: FenceResponse.HOLD,
+    }
+    """FENCE_ACTION: 0 report, 1 RTL or land, 2 land, 3 SmartRTL or RTL, 4 brake or land,
+    5 SmartRTL or land, 6 guided; SmartRTL is taken as RTL and brake and guided as a hold."""
+
+    def default_settings(self) -> AutopilotSettings:
+        """ArduCopter's defaults, as its SITL reports them (docs/personas.md)."""
+        return AutopilotSettings(
+            takeoff_alt_m=2.5,
+            takeoff_speed=2.5,
+            land_speed=0.5,
+            land_alt2_m=10.0,
+            disarm_after_land_s=0.0,
+            position_gain=1.0,
+            rtl_alt_m=15.0,
+            cruise_speed=10.0,
+            cruise_accel=2.5,
+            auto_climb=2.5,
+            auto_descent=1.5,
+            acceptance_radius_m=2.0,
+            fence_enabled=False,
+            fence_action=1,
+            fence_radius_m=150.0,
+            fence_alt_max_m=100.0,
+            battery_capacity_mah=3300.0,
+            battery_min_pct=0.0,
+        )
+
+    def fence_response(self, action: int) -> FenceResponse:
+        return self._FENCE.get(action, FenceResponse.REPORT)
 
     def custom_mode(self, mode: Mode) -> int:
         return self._NUMBERS[mode]
 
     def mode_from_custom(self, main: int, sub: int) -> Mode | None:
         return {
+            self.AUTO: Mode.MISSION,
             self.GUIDED: Mode.OFFBOARD,
             self.LOITER: Mode.HOLD,
             self.BRAKE: Mode.HOLD,

@@ -31,14 +31,6 @@ SENSORS = (
 )
 """Sensors present and enabled; health clears GPS and PREARM_CHECK while they are not ready."""
 
-CAPABILITIES = (
-    M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-)
-
 DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
     M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
@@ -53,6 +45,8 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 2.0,
     M.MAVLINK_MSG_ID_VFR_HUD: 2.0,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: 0.5,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    M.MAVLINK_MSG_ID_FENCE_STATUS: 1.0,
 }
 """Streamed messages and their rates at start; SET_MESSAGE_INTERVAL changes them."""
 
@@ -114,7 +108,7 @@ class Telemetry:
         self.mav = mav
         self.ap = autopilot
         self.home = home
-        self._builders: dict[int, Callable[[], mavlink.MAVLink_message]] = {
+        self._builders: dict[int, Callable[[], mavlink.MAVLink_message | None]] = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
             M.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.extended_sys_state,
@@ -129,8 +123,13 @@ class Telemetry:
             M.MAVLINK_MSG_ID_VFR_HUD: self.vfr_hud,
             M.MAVLINK_MSG_ID_SYSTEM_TIME: self.system_time,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
+            M.MAVLINK_MSG_ID_FENCE_STATUS: self.fence_status,
         }
         self._state: dict | None = None
+
+    def register(self, msg_id: int, builder: Callable[[], mavlink.MAVLink_message | None]) -> None:
+        """Build ``msg_id`` with ``builder`` (a message whose state lives elsewhere: MISSION_CURRENT)."""
+        self._builders[msg_id] = builder
 
     def supports(self, msg_id: int) -> bool:
         return msg_id in self._builders
@@ -200,11 +199,17 @@ class Telemetry:
             health &= ~M.MAV_SYS_STATUS_SENSOR_GPS
         if ap.prearm_failure() is not None and not ap.armed:
             health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
-        health |= M.MAV_SYS_STATUS_GEOFENCE  # no fence, so none breached: as ArduPilot reports it
+        present = enabled = SENSORS
+        if ap.geofence.defined:
+            present |= M.MAV_SYS_STATUS_GEOFENCE
+        if ap.settings.fence_enabled and ap.geofence.defined:
+            enabled |= M.MAV_SYS_STATUS_GEOFENCE
+        if ap.fence_breach is None:
+            health |= M.MAV_SYS_STATUS_GEOFENCE  # healthy unless breached: as ArduPilot reports it
         pct = ap.battery_pct
         current_ca = 1000 if ap.armed else 50  # 10 A flying, 0.5 A idle, in cA
         return self.mav.sys_status_encode(
-            SENSORS, SENSORS, health, 200, self._voltage_mv(pct), current_ca, int(pct), 0, 0, 0, 0, 0, 0
+            present, enabled, health, 200, self._voltage_mv(pct), current_ca, int(pct), 0, 0, 0, 0, 0, 0
         )
 
     @staticmethod
@@ -321,10 +326,21 @@ class Telemetry:
         return self.mav.system_time_encode(EPOCH_US + self.ap.now_ns // 1000, self._boot_ms)
 
     def autopilot_version(self) -> mavlink.MAVLink_message:
-        version = (1 << 24) | (15 << 16) | (0 << 8) | 255  # 1.15.0 release, as PX4 encodes it
+        """The persona's firmware release (``Persona.firmware``); board, vendor and product 0, as
+        both firmwares' SITL builds report them."""
+        fw = self.ap.persona.firmware
         return self.mav.autopilot_version_encode(
-            CAPABILITIES, version, version, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.uid
+            fw.capabilities, fw.sw_version, fw.sw_version, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.uid
         )
+
+    def fence_status(self) -> mavlink.MAVLink_message | None:
+        """FENCE_STATUS while a fence is enforced (None: not sent, as ArduPilot does)."""
+        ap = self.ap
+        if not (ap.settings.fence_enabled and ap.geofence.defined):
+            return None
+        breach = ap.fence_breach
+        kind = M.FENCE_BREACH_NONE if breach is None else breach.value
+        return self.mav.fence_status_encode(int(breach is not None), ap.breach_count % 65536, kind, ap.breach_ms)
 
     def statustext(self, severity: int, text: str) -> mavlink.MAVLink_message:
         return self.mav.statustext_encode(severity, text.encode()[:50])

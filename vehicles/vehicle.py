@@ -27,9 +27,11 @@ from pymavlink.dialects.v20 import common as mavlink
 from contracts.units import NS
 from vehicles.autopilot import UNSUPPORTED, Autopilot, AutopilotSettings, Reference
 from vehicles.commands import CommandHandler
+from vehicles.ftp import PARAM_FILE, FtpServer, pack_params
 from vehicles.geo import Home
 from vehicles.link import PACK_BYTES, Address, MavlinkLink
 from vehicles.mavlink_params import ParameterTable
+from vehicles.missions import MissionServer
 from vehicles.model import Multirotor
 from vehicles.model_params import Disturbances, VehicleParams
 from vehicles.personas import persona
@@ -84,7 +86,11 @@ class VehicleConfig:
     """Autopilot rate: position control, mode logic, and when waiting input is handled.
     Telemetry is sent when due, at up to the physics rate (100 Hz)."""
     payload_kg: float = 0.0
-    settings: AutopilotSettings = field(default_factory=AutopilotSettings)
+    settings: AutopilotSettings | None = None
+    """The autopilot's settings; None: the persona's firmware defaults."""
+    params: tuple[tuple[str, float], ...] = ()
+    """Parameters set at boot, in the persona's names and units (a parameter file's lines,
+    ``vehicles.param_files``), after ``settings``."""
     disturbances: Disturbances = field(default_factory=Disturbances)
     """Wind and sensor noise, off by default."""
     datagram_bytes: int = PACK_BYTES
@@ -142,7 +148,8 @@ class Vehicle:
         self.clock = clock if clock is not None else WallClock()
         self.model = Single(model if model is not None else Multirotor(VehicleParams(disturbances=config.disturbances)))
         self.model.set_payload(config.payload_kg)
-        self.autopilot = Autopilot(self.model, persona(config.persona), config.settings)
+        kind = persona(config.persona)
+        self.autopilot = Autopilot(self.model, kind, config.settings or kind.default_settings())
         self.link = MavlinkLink(
             config.system_id,
             COMPONENT_ID,
@@ -159,7 +166,12 @@ class Vehicle:
         )
         """MAVLink over TCP and a serial line beside the UDP link (the wall clock only)."""
         self.telemetry = Telemetry(self.link.mav, self.autopilot, config.home, uid=config.system_id)
-        self.params = ParameterTable(self.autopilot)
+        self.params = ParameterTable(self.autopilot, config.system_id)
+        self._load_params(config.params)
+        self._param_defaults = {spec.name: self.params.get(spec) for spec in self.params.specs}
+        """Each parameter's value at boot: its default in ``@PARAM/param.pck?withdefaults=1``."""
+        self.ftp = FtpServer(self._ftp_file, self._ftp_send)
+        self._ftp_peer = (0, 0)
         self.schedule = Schedule(DEFAULT_RATES_HZ)
         self.stopping = False
         self._physics_ns = 0
@@ -180,12 +192,13 @@ class Vehicle:
             "PARAM_REQUEST_LIST": self._on_param_list,
             "PARAM_REQUEST_READ": self._on_param_read,
             "PARAM_SET": self._on_param_set,
-            "MISSION_REQUEST_LIST": self._on_mission_request_list,
-            "MISSION_COUNT": self._on_mission_count,
-            "MISSION_CLEAR_ALL": self._on_mission_clear,
+            "FILE_TRANSFER_PROTOCOL": self._on_ftp,
             "TIMESYNC": self._on_timesync,
             "PING": self._on_ping,
         }
+        self.missions = MissionServer(self)
+        self._handlers.update(self.missions.handlers)
+        self.telemetry.register(M.MAVLINK_MSG_ID_MISSION_CURRENT, self.missions.current_message)
         self.commands = CommandHandler(self)
 
     # ------------------------------------------------------------------ loop
@@ -252,6 +265,7 @@ class Vehicle:
         self._physics_ns = now_ns
         if now_ns >= self._next_update_ns:
             self._reference = self.autopilot.update(self._physics_ns)
+            self.missions.poll()
             self._next_update_ns += self._update_ns
             if self._next_update_ns <= now_ns:  # fell behind: skip, do not burst
                 self._next_update_ns = now_ns + self._update_ns
@@ -381,6 +395,14 @@ class Vehicle:
             self.warn(reason, M.MAV_SEVERITY_INFO)
 
     # ------------------------------------------------------------------ parameters
+    def _load_params(self, values: tuple[tuple[str, float], ...]) -> None:
+        """Set boot parameters; ``ValueError`` naming the first one refused."""
+        for name, value in values:
+            spec = self.params.spec(name=name)
+            reason = f"no parameter {name}" if spec is None else self.params.set(spec, value)
+            if reason:
+                raise ValueError(f"parameter {name} = {value:g}: {reason}")
+
     def _on_param_list(self, msg: mavlink.MAVLink_message) -> None:
         """Start (or restart, as PX4 does) the paced stream of the whole table: ``send_params``
         sends ``PARAMS_PER_BURST`` at a time, so a flood of requests costs no more than one."""
@@ -409,30 +431,28 @@ class Vehicle:
         if spec is None:
             self.warn(f"unknown parameter {name}")
             return
-        reason = self.params.set(spec, float(msg.param_value))
+        reason = self.params.set(spec, self.params.decode(spec, float(msg.param_value), msg.param_type))
         if reason:
             self.warn(reason)
         self.send(self.params.value_message(self.link.mav, spec))  # the value now in force
 
-    # ------------------------------------------------------------------ missions, time
-    def _on_mission_request_list(self, msg: mavlink.MAVLink_message) -> None:
-        self.send(self.link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type))
+    # ------------------------------------------------------------------ MAVFTP
+    def _on_ftp(self, msg: mavlink.MAVLink_message) -> None:
+        self._ftp_peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        self.ftp.handle(bytes(msg.payload), self.autopilot.now_ns)
 
-    def _on_mission_count(self, msg: mavlink.MAVLink_message) -> None:
-        result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
-        if msg.count:
-            self.warn("missions are not supported")
-        self.send(
-            self.link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result, msg.mission_type)
-        )
+    def _ftp_send(self, payload: bytes) -> None:
+        self.send(self.link.mav.file_transfer_protocol_encode(0, *self._ftp_peer, payload))
 
-    def _on_mission_clear(self, msg: mavlink.MAVLink_message) -> None:
-        self.send(
-            self.link.mav.mission_ack_encode(
-                msg.get_srcSystem(), msg.get_srcComponent(), M.MAV_MISSION_ACCEPTED, msg.mission_type
-            )
-        )
+    def _ftp_file(self, path: str) -> bytes | None:
+        """ArduPilot's parameter file (``vehicles.ftp``); no other file exists."""
+        name, _, query = path.partition("?")
+        if name != PARAM_FILE or self.autopilot.persona.name != "ardupilot":
+            return None
+        values = ((s, self.params.get(s), self._param_defaults[s.name]) for s in self.params.specs)
+        return pack_params(values, with_defaults=query == "withdefaults=1")
 
+    # ------------------------------------------------------------------ time
     def _on_timesync(self, msg: mavlink.MAVLink_message) -> None:
         if msg.tc1 == 0:
             self.send(self.link.mav.timesync_encode(self.autopilot.now_ns, msg.ts1))
