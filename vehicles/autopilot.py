@@ -397,7 +397,8 @@ class Autopilot:
         if not self.armed:
             return Reference(np.zeros(3), math.nan, 0.0)
         flying_mission = self.mode is Mode.MISSION and self.mission.running
-        if self.on_ground and not self._taking_off and self.mode is not Mode.OFFBOARD and not flying_mission:
+        px4_offboard = self.mode is Mode.OFFBOARD and not self.persona.takeoff_needs_guided  # lifts off on setpoints
+        if self.on_ground and not self._taking_off and not px4_offboard and not flying_mission:
             self._auto_ns = None
             return Reference(np.array([0.0, 0.0, 0.5]), math.nan, 0.0)  # ground idle: stay down
         if self.mode is Mode.LAND:
