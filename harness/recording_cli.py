@@ -43,9 +43,17 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     plot.add_argument("file", type=Path)
     plot.add_argument("--out", type=Path, help="the PNG (default: FILE with .png)")
     plot.set_defaults(func=_plot)
-    export = sub.add_parser("export", help="export a recording's MAVLink traffic as one .tlog per vehicle")
+    export = sub.add_parser(
+        "export", help="export a recording's MAVLink traffic: a .tlog per vehicle, or decoded for Foxglove"
+    )
     export.add_argument("file", type=Path)
-    export.add_argument("--tlog", type=Path, required=True, metavar="DIR", help="write DIR/vehicle_<i>.tlog")
+    export.add_argument("--tlog", type=Path, metavar="DIR", help="write DIR/vehicle_<i>.tlog")
+    export.add_argument(
+        "--mavlink-json",
+        type=Path,
+        metavar="OUT",
+        help="write OUT.mcap: every MAVLink message decoded, a JSON topic (and schema) per type",
+    )
     export.set_defaults(func=_export)
 
 
@@ -289,14 +297,25 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
+    from harness.mavlink_json import export_mavlink_json
     from harness.mcap_reader import RecordingError
     from harness.tlog import export_tlogs
 
+    if args.tlog is None and args.mavlink_json is None:
+        print("swarm export: say --tlog DIR, --mavlink-json OUT.mcap, or both", file=sys.stderr)
+        return EXIT_USAGE
+    written: dict = {}
     try:
-        written = export_tlogs(args.file, args.tlog)
-    except RecordingError as exc:
+        if args.tlog is not None:
+            written = export_tlogs(args.file, args.tlog)
+        if args.mavlink_json is not None:
+            counts = export_mavlink_json(args.file, args.mavlink_json)
+    except (RecordingError, OSError) as exc:
         print(f"swarm export: {exc}", file=sys.stderr)
         return EXIT_USAGE
     for index, path in written.items():
         print(f"vehicle {index}: {path} ({path.stat().st_size:,} bytes)")
+    if args.mavlink_json is not None:
+        print(f"{args.mavlink_json}: {sum(counts.values()):,} messages on {len(counts)} topics")
+        written = written or counts
     return 0 if written else 1

@@ -218,3 +218,10 @@ def test_autopilot_version_is_the_personas_release(persona: str, version: tuple,
         M.MAV_PROTOCOL_CAPABILITY_TERRAIN,
     ):
         assert not v.capabilities & unsupported, unsupported
+
+
+def test_docs_personas_lists_every_parameter_served() -> None:
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "personas.md").read_text()
+    for spec in PX4_SPECS + ARDUPILOT_SPECS:
+        if not spec.name.startswith("SIM_"):
+            assert f"| {spec.name} |" in doc, spec.name

@@ -74,3 +74,29 @@ def test_mavlogdump_reads_the_export(tmp_path):
         1 for _, kind in frame_types("swarm/crossing3/vehicle/0/mavlink/out") if kind == "LOCAL_POSITION_NED"
     )
     assert lines[0].startswith("2026-01-01 00:00:00") and "LOCAL_POSITION_NED" in lines[0]
+
+
+def test_mavlink_json_export_decodes_every_frame_with_a_schema_per_type(tmp_path, capsys):
+    """What Foxglove needs to show MAVLink fields: JSON messages under a JSON schema, one topic per
+    type; the values are pymavlink's decoding of the recorded frames, and the file checks clean."""
+    out = tmp_path / "decoded.mcap"
+    assert main(["export", str(GOLDEN), "--mavlink-json", str(out)]) == 0
+    assert "messages on" in capsys.readouterr().out
+    raw = frame_types("swarm/crossing3/vehicle/0/mavlink/out")
+    with Recording(out) as rec:
+        topic = "swarm/crossing3/vehicle/0/mavlink/out/LOCAL_POSITION_NED"
+        decoded = [(m.log_time_ns, m.json()) for m in rec.messages([topic])]
+        schema = rec.schema(topic)
+    assert [t for t, _ in decoded] == [t for t, kind in raw if kind == "LOCAL_POSITION_NED"]
+    with Recording(GOLDEN) as rec:
+        first = next(
+            f
+            for m in rec.messages(["swarm/crossing3/vehicle/0/mavlink/out"])
+            for f in decode_strict(m.data)
+            if f.get_type() == "LOCAL_POSITION_NED"
+        )
+    assert decoded[0][1]["x"] == first.x and decoded[0][1]["_sysid"] == 1
+    assert schema is not None
+    props = schema["properties"]
+    assert props["x"] == {"type": ["number", "null"], "description": "m"} and props["time_boot_ms"]["type"] == "integer"
+    assert main(["doctor", str(out)]) == 0

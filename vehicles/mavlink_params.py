@@ -105,6 +105,16 @@ class ParameterTable:
             return f"{name}: {exc}"
         return None
 
+    def align(self) -> None:
+        """Give every further place a parameter drives (``ParamSpec.also``) the parameter's value,
+        as the firmware has one number for them (at boot: ArduPilot's WPNAV_SPEED is GUIDED's
+        limit as well as the cruise speed); ``ValueError`` if the model refuses it."""
+        for spec in self.specs:
+            if spec.also:
+                reason = self.set(spec, self.get(spec))
+                if reason:
+                    raise ValueError(reason)
+
     def decode(self, spec: ParamSpec, raw: float, sent_type: int) -> float:
         """A PARAM_SET's value: PX4's INT32 parameters arrive as their bits in the float when the
         sender says INT32 (QGroundControl, MAVSDK); a REAL32 value is taken as the number it is

@@ -136,7 +136,7 @@ ARDUPILOT_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("PSC_POSXY_P", "settings.position_gain", 0.5, 2.0),
     ParamSpec("PSC_POSZ_P", "settings.altitude_gain", 1.0, 3.0),
     ParamSpec("FENCE_ENABLE", "settings.fence_enabled", 0, 1, kind=INT8),
-    ParamSpec("FENCE_TYPE", "settings.fence_types", 0, 15, kind=INT8),
+    ParamSpec("FENCE_TYPE", "settings.fence_types", 0, 7, kind=INT8),  # no floor (bit 8)
     ParamSpec("FENCE_ACTION", "settings.fence_action", 0, 6, kind=INT8),
     ParamSpec("FENCE_ALT_MAX", "settings.fence_alt_max_m", 10.0, 1000.0, units="m"),
     ParamSpec("FENCE_RADIUS", "settings.fence_radius_m", 30.0, 10000.0, units="m"),

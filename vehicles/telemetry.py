@@ -285,9 +285,11 @@ class Telemetry:
         )
 
     def battery_status(self) -> mavlink.MAVLink_message:
+        """The pack's charge and what it has given (the capacity parameter's share used)."""
         pct = self.ap.battery_pct
         cell = self._voltage_mv(pct) // 4
         voltages = [cell] * 4 + [65535] * 6
+        consumed_mah = int(round(self.ap.settings.battery_capacity_mah * (100.0 - pct) / 100.0))
         return self.mav.battery_status_encode(
             0,
             M.MAV_BATTERY_FUNCTION_ALL,
@@ -295,7 +297,7 @@ class Telemetry:
             2500,
             voltages,
             1000 if self.ap.armed else 50,
-            -1,
+            consumed_mah,
             -1,
             int(pct),
         )

@@ -167,6 +167,7 @@ class Vehicle:
         """MAVLink over TCP and a serial line beside the UDP link (the wall clock only)."""
         self.telemetry = Telemetry(self.link.mav, self.autopilot, config.home, uid=config.system_id)
         self.params = ParameterTable(self.autopilot, config.system_id)
+        self.params.align()
         self._load_params(config.params)
         self._param_defaults = {spec.name: self.params.get(spec) for spec in self.params.specs}
         """Each parameter's value at boot: its default in ``@PARAM/param.pck?withdefaults=1``."""
