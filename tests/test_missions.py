@@ -11,6 +11,8 @@ import struct
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from tests.sim import SimVehicle
@@ -431,3 +433,56 @@ def test_px4_ceiling_from_gf_max_ver_dist(px4: SimVehicle) -> None:
     px4.stream(5.0, 0.0, 0.0, -1.5)
     assert px4.ap.breach_count == 1 and px4.ap.mode.value == "land"  # GF_ACTION 5
     assert px4.ap.fence_breach is None and -px4.ap.position[2] < 6.0  # back under it, descending
+
+
+# ---------------------------------------------------------------------------------------- fuzz
+_PARAMS = st.one_of(st.floats(-1e6, 1e6, width=32), st.sampled_from([0.0, -1.0, -2.0, 1.0, 2.0, math.nan, math.inf]))
+_ITEM = st.builds(
+    lambda cmd, north, east, alt, p1, p2, here: item(cmd, north, east, alt, p1, p2, here=here),
+    st.sampled_from(
+        [
+            M.MAV_CMD_NAV_WAYPOINT,
+            M.MAV_CMD_NAV_TAKEOFF,
+            M.MAV_CMD_NAV_LAND,
+            M.MAV_CMD_NAV_LOITER_TIME,
+            M.MAV_CMD_NAV_LOITER_UNLIM,
+            M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+            M.MAV_CMD_DO_CHANGE_SPEED,
+            M.MAV_CMD_DO_JUMP,
+        ]
+    ),
+    st.floats(-300, 300),
+    st.floats(-300, 300),
+    st.floats(-50, 200),
+    _PARAMS,
+    _PARAMS,
+    st.booleans(),
+)
+
+
+@pytest.mark.parametrize("persona", ["px4", "ardupilot"])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(items=st.lists(_ITEM, min_size=1, max_size=8), fence=st.booleans())
+def test_any_accepted_mission_flies_without_harm(persona: str, items: list[dict], fence: bool) -> None:
+    """Whatever list an upload gets accepted, flying it for a minute leaves the vehicle sane:
+    no handler error, finite state, never below the ground nor past the 10 km limit."""
+    sim = SimVehicle(persona)
+    try:
+        if persona == "ardupilot":
+            items = [item(M.MAV_CMD_NAV_WAYPOINT)] + items
+            param(sim, "AUTO_OPTIONS", 3.0, M.MAV_PARAM_TYPE_INT32)
+        if fence:
+            upload(sim, polygon(60.0), FENCE)
+        accepted = upload(sim, items) == M.MAV_MISSION_ACCEPTED
+        sim.run(1.5)
+        if accepted:
+            sim.set_mode(*((4, 4) if persona == "px4" else (3,)))
+        sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        for _ in range(60):
+            sim.run(1.0)
+            assert np.all(np.isfinite(sim.ap.position)) and sim.ap.position[2] <= 1e-6
+            assert np.hypot(*sim.ap.position[:2]) < 10_000.0
+        assert not sim.vehicle.handler_errors, sim.vehicle.handler_errors
+        download(sim)
+    finally:
+        sim.close()

@@ -133,6 +133,24 @@ _FLOATS = st.one_of(
     st.sampled_from([0.0, -1.0, 1.0, 1e30, -1e30, 3e9, math.nan, math.inf]),
 )
 _IDS = st.integers(0, 255)
+PARAM_NAMES = [
+    b"SIM_PAYLOAD_KG",
+    b"MPC_XY_VEL_MAX",
+    b"MIS_TAKEOFF_ALT",
+    b"GF_ACTION",
+    b"GF_MAX_HOR_DIST",
+    b"NAV_ACC_RAD",
+    b"WPNAV_SPEED",
+    b"ANGLE_MAX",
+    b"FENCE_ENABLE",
+    b"FENCE_RADIUS",
+    b"AUTO_OPTIONS",
+    b"ARMING_CHECK",
+    b"RTL_ALT",
+    b"NOPE",
+    b"\xff",
+]
+MISSION_COMMANDS = [16, 17, 19, 20, 21, 22, 177, 178, 5001, 5002, 5003, 5004, 5100, 183, 0, 65535]
 
 
 def _message(draw, client: M.MAVLink) -> M.MAVLink_message:
@@ -147,6 +165,10 @@ def _message(draw, client: M.MAVLink) -> M.MAVLink_message:
                 "param_read",
                 "param_list",
                 "mission_count",
+                "mission_item",
+                "mission_request",
+                "mission_other",
+                "ftp",
                 "timesync",
                 "ping",
             ]
@@ -154,7 +176,9 @@ def _message(draw, client: M.MAVLink) -> M.MAVLink_message:
     )
     f = [draw(_FLOATS) for _ in range(16)]
     if kind == "command_long":
-        cmd = draw(st.sampled_from([16, 20, 21, 22, 176, 192, 211, 400, 410, 511, 512, 519, 520, 0, 65535]))
+        cmd = draw(
+            st.sampled_from([16, 20, 21, 22, 176, 185, 192, 207, 211, 224, 300, 400, 410, 511, 512, 519, 520, 0, 65535])
+        )
         return client.command_long_encode(1, 1, cmd, 0, *f[:7])
     if kind == "command_int":
         cmd = draw(st.sampled_from([192, 176, 400, 511, 0]))
@@ -177,14 +201,49 @@ def _message(draw, client: M.MAVLink) -> M.MAVLink_message:
     if kind == "set_mode":
         return client.set_mode_encode(1, draw(_IDS), draw(st.integers(0, 2**32 - 1)))
     if kind == "param_set":
-        name = draw(st.sampled_from([b"SIM_PAYLOAD_KG", b"MPC_XY_VEL_MAX", b"MIS_TAKEOFF_ALT", b"NOPE", b"\xff"]))
-        return client.param_set_encode(1, 1, name, f[0], 9)
+        name = draw(st.sampled_from(PARAM_NAMES))
+        return client.param_set_encode(1, 1, name, f[0], draw(st.sampled_from([9, 6, 4, 2, 1, 0, 255])))
     if kind == "param_read":
         return client.param_request_read_encode(1, 1, b"MPC_XY_P", draw(st.integers(-32768, 32767)))
     if kind == "param_list":
         return client.param_request_list_encode(1, 1)
     if kind == "mission_count":
-        return client.mission_count_encode(1, 1, draw(st.integers(0, 65535)), draw(_IDS))
+        count = draw(st.one_of(st.integers(0, 6), st.integers(0, 65535)))
+        return client.mission_count_encode(1, 1, count, draw(st.sampled_from([0, 1, 2, 255, 7])))
+    if kind == "mission_item":
+        return client.mission_item_int_encode(
+            1,
+            1,
+            draw(st.integers(0, 8)),
+            draw(st.sampled_from([0, 2, 3, 5, 6, 1, 255])),
+            draw(st.sampled_from(MISSION_COMMANDS)),
+            draw(st.integers(0, 255)),
+            draw(st.integers(0, 255)),
+            *f[:4],
+            draw(st.one_of(st.integers(473977000, 473980000), st.integers(-(2**31), 2**31 - 1))),
+            draw(st.one_of(st.integers(85455000, 85458000), st.integers(-(2**31), 2**31 - 1))),
+            f[4],
+            draw(st.sampled_from([0, 1, 2, 255])),
+        )
+    if kind == "mission_request":
+        return client.mission_request_int_encode(1, 1, draw(st.integers(0, 65535)), draw(st.sampled_from([0, 1, 2, 9])))
+    if kind == "mission_other":
+        return draw(
+            st.sampled_from(
+                [
+                    client.mission_request_list_encode(1, 1, draw(_IDS)),
+                    client.mission_clear_all_encode(1, 1, draw(_IDS)),
+                    client.mission_set_current_encode(1, 1, draw(st.integers(0, 65535))),
+                    client.set_mode_encode(1, 1, draw(st.sampled_from([3, 4 << 16 | 4 << 24]))),
+                ]
+            )
+        )
+    if kind == "ftp":
+        head = bytes([draw(_IDS), 0, draw(_IDS), draw(st.sampled_from([1, 2, 3, 4, 5, 14, 15, 7, 0, 255]))])
+        body = head + bytes([draw(_IDS)]) + draw(st.binary(min_size=0, max_size=246))
+        if draw(st.booleans()):
+            body = body[:12] + b"@PARAM/param.pck" + body[28:]
+        return client.file_transfer_protocol_encode(0, 1, 1, body.ljust(251, b"\0")[:251])
     if kind == "timesync":
         return client.timesync_encode(draw(st.integers(-(2**63), 2**63 - 1)), draw(st.integers(-(2**63), 2**63 - 1)))
     return client.ping_encode(draw(st.integers(0, 2**64 - 1)), draw(st.integers(0, 2**32 - 1)), 0, 0)
