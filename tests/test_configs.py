@@ -34,6 +34,7 @@ VEHICLE = VehicleOptions(
     tcp=("127.0.0.1", 5760),
     serial=("/dev/ttyUSB0", 115200),
     offset_ne=(-12.5, 40.0),
+    params=Path("copter params/my copter.parm"),
 )
 AGENT = AgentConfig(
     id=4,

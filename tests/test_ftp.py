@@ -56,7 +56,7 @@ def test_ardupilot_param_pck_decodes_with_mavproxy() -> None:
     params = {name.decode(): value for name, value, _ in decoded.params}
     defaults = {name.decode(): value for name, value, _ in decoded.defaults}
     assert len(params) == len(sim.vehicle.params)
-    assert params["WPNAV_SPEED"] == 500.0 and defaults["WPNAV_SPEED"] == 1000.0
+    assert params["WPNAV_SPEED"] == 500.0 and defaults["WPNAV_SPEED"] == 1200.0
     assert params["RTL_ALT"] == 1500 and params["ANGLE_MAX"] == 3500 and params["FENCE_ENABLE"] == 0
     types = {name.decode(): ptype for name, _, ptype in decoded.params}
     assert (types["WPNAV_SPEED"], types["ANGLE_MAX"], types["RTL_ALT"], types["FENCE_ENABLE"]) == (4, 2, 3, 1)

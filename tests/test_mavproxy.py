@@ -3,21 +3,11 @@ the parameters downloaded at once, a 2-waypoint mission loaded from a QGC WPL fi
 
 from __future__ import annotations
 
-import queue
-import shutil
-import subprocess
-import sys
-import threading
-import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
 
-from harness.ports import free_udp_port
-from harness.supervise import stop_process
-from vehicles.config import VehicleOptions
+from harness.mavproxy import mavproxy_and_vehicle
 from vehicles.geo import Home
 
 pytestmark = pytest.mark.slow
@@ -42,79 +32,6 @@ def wpl(persona: str) -> str:
     for i, (cmd, lat, lon, alt) in enumerate(rows, first):
         lines.append(f"{i}\t0\t3\t{cmd}\t0\t0\t0\t0\t{lat:.7f}\t{lon:.7f}\t{alt}\t1")
     return "\n".join(lines) + "\n"
-
-
-class MavProxy:
-    """mavproxy.py in a subprocess: commands go to its stdin, each line of its output is timed."""
-
-    def __init__(self, proc: subprocess.Popen) -> None:
-        self.proc = proc
-        self.lines: queue.Queue[tuple[float, str]] = queue.Queue()
-        self.seen: list[tuple[float, str]] = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.put((time.monotonic(), line.rstrip()))
-
-    def send(self, command: str) -> None:
-        assert self.proc.stdin is not None
-        self.proc.stdin.write(command + "\n")
-        self.proc.stdin.flush()
-
-    def wait(self, text: str, timeout_s: float) -> float:
-        """When a line containing ``text`` came (monotonic s); waits on the output, not a timer."""
-        for at, line in self.seen:
-            if text in line:
-                return at
-        deadline = time.monotonic() + timeout_s
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise AssertionError(f"MAVProxy never said {text!r}; it said:\n" + self.transcript())
-            try:
-                at, line = self.lines.get(timeout=left)
-            except queue.Empty:
-                continue
-            self.seen.append((at, line))
-            if text in line:
-                return at
-
-    def transcript(self) -> str:
-        return "\n".join(line for _, line in self.seen)
-
-
-@contextmanager
-def mavproxy_and_vehicle(persona: str, workdir: Path) -> Iterator[MavProxy]:
-    exe = shutil.which("mavproxy.py", path=str(Path(sys.executable).parent))
-    assert exe, "mavproxy.py is not installed (it is in the test extra)"
-    gcs_port, vehicle_port = free_udp_port(), free_udp_port()
-    where = VehicleOptions(bind=("127.0.0.1", vehicle_port), target=("127.0.0.1", gcs_port), persona=persona)
-    vehicle = subprocess.Popen(
-        [sys.executable, "-m", "vehicles", *where.to_argv()], stderr=subprocess.DEVNULL, start_new_session=True
-    )
-    proxy = None
-    try:
-        proxy = subprocess.Popen(
-            [
-                exe,
-                f"--master=udpin:127.0.0.1:{gcs_port}",
-                "--nowait",
-                "--default-modules=param,ftp,wp,mode,arm,misc,cmdlong",
-            ],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            cwd=workdir,
-            start_new_session=True,
-        )
-        yield MavProxy(proxy)
-    finally:
-        if proxy is not None:
-            stop_process(proxy)
-        stop_process(vehicle)
 
 
 def test_ardupilot_parameters_by_ftp_at_once_and_a_mission_flown(tmp_path: Path) -> None:

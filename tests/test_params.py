@@ -49,11 +49,13 @@ def test_each_persona_serves_its_firmware_names_only() -> None:
 
 
 def test_ardupilot_values_are_in_its_units_and_types() -> None:
-    """ArduCopter's defaults as its SITL reports them, in cm, cm/s and centidegrees; the model's
-    own tilt limit (35 deg) as ANGLE_MAX."""
+    """ArduCopter's defaults as its SITL reports them, in cm, cm/s and centidegrees, but for the
+    model's own limits (35 deg tilt, 12 m/s, 3 m/s up), which an airframe's values set."""
     p = listing(SimVehicle("ardupilot"))
     expect = {
-        "WPNAV_SPEED": (1000.0, M.MAV_PARAM_TYPE_REAL32),
+        "WPNAV_SPEED": (1200.0, M.MAV_PARAM_TYPE_REAL32),
+        "WPNAV_SPEED_UP": (300.0, M.MAV_PARAM_TYPE_REAL32),
+        "WPNAV_ACCEL": (250.0, M.MAV_PARAM_TYPE_REAL32),
         "WPNAV_RADIUS": (200.0, M.MAV_PARAM_TYPE_REAL32),
         "WPNAV_SPEED_DN": (150.0, M.MAV_PARAM_TYPE_REAL32),
         "RTL_ALT": (1500.0, M.MAV_PARAM_TYPE_INT32),

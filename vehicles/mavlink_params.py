@@ -106,14 +106,20 @@ class ParameterTable:
         return None
 
     def align(self) -> None:
-        """Give every further place a parameter drives (``ParamSpec.also``) the parameter's value,
-        as the firmware has one number for them (at boot: ArduPilot's WPNAV_SPEED is GUIDED's
-        limit as well as the cruise speed); ``ValueError`` if the model refuses it."""
+        """At boot: one number for every place a parameter drives (``ParamSpec.also``), as the
+        firmware has. Where one of them is the model's limit, the model's value (the airframe's:
+        ArduPilot's WPNAV_SPEED is then the model's 12 m/s, GUIDED's limit and the cruise speed);
+        the model itself is not changed (vehicles sharing a model could not)."""
         for spec in self.specs:
-            if spec.also:
-                reason = self.set(spec, self.get(spec))
-                if reason:
-                    raise ValueError(reason)
+            wheres = (spec.where, *spec.also)
+            model = [w for w in wheres if w.startswith(("limits.", "gains."))]
+            if not model:
+                continue
+            group, _, attr = model[0].partition(".")
+            stored = float(getattr(getattr(self.ap.model.params, group), attr))
+            for where in wheres:
+                if where.startswith("settings."):
+                    self._store(spec.name, where, stored)
 
     def decode(self, spec: ParamSpec, raw: float, sent_type: int) -> float:
         """A PARAM_SET's value: PX4's INT32 parameters arrive as their bits in the float when the
