@@ -288,10 +288,20 @@ def test_position_setpoint(px4: SimVehicle) -> None:
 
 # ------------------------------------------------------------------------- ArduPilot guided
 def test_ardupilot_takeoff_needs_guided(ardupilot: SimVehicle) -> None:
+    """ArduCopter answers a refused NAV_TAKEOFF with FAILED (its do_user_takeoff said no)."""
     ardupilot.run(1.5)
     ardupilot.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert ardupilot.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == M.MAV_RESULT_DENIED
+    assert ardupilot.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == M.MAV_RESULT_FAILED
     assert "Takeoff denied: not in GUIDED" in ardupilot.texts()
+
+
+@pytest.mark.parametrize("param7", [math.nan, 0.0, -3.0])
+def test_ardupilot_takeoff_must_go_up(ardupilot: SimVehicle, param7: float) -> None:
+    ardupilot.run(1.5)
+    ardupilot.set_mode(4)
+    ardupilot.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ardupilot.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, param7) == M.MAV_RESULT_FAILED
+    assert "Takeoff failed: altitude not above the vehicle" in ardupilot.texts()
 
 
 def test_ardupilot_guided_flight(ardupilot: SimVehicle) -> None:

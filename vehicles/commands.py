@@ -106,7 +106,18 @@ class CommandHandler:
         ap = self.v.autopilot
         if ap.persona.name == "px4":
             return ap.takeoff(self._px4_takeoff_altitude(p[6]))[0]
-        return ap.takeoff(p[6] if math.isfinite(p[6]) else None)[0]  # ArduPilot: param7 above home
+        return self._ardupilot_takeoff(p[6])
+
+    def _ardupilot_takeoff(self, above_home_m: float) -> int:
+        """ArduCopter's NAV_TAKEOFF: param7 is above home; whatever its do_user_takeoff refuses
+        (disarmed, not GUIDED, flying, or not upward: not a number, or not above the vehicle) is
+        FAILED, not DENIED."""
+        ap = self.v.autopilot
+        if not (math.isfinite(above_home_m) and above_home_m > -float(ap.position[2])):
+            self.v.warn("Takeoff failed: altitude not above the vehicle")
+            return M.MAV_RESULT_FAILED
+        result = ap.takeoff(above_home_m)[0]
+        return M.MAV_RESULT_FAILED if result == DENIED else result
 
     def _px4_takeoff_altitude(self, amsl_m: float) -> float:
         """PX4's rule (Navigator's Takeoff::set_takeoff_position): param7 is AMSL; a request below
