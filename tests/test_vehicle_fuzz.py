@@ -147,6 +147,9 @@ PARAM_NAMES = [
     b"AUTO_OPTIONS",
     b"ARMING_CHECK",
     b"RTL_ALT",
+    b"NAV_DLL_ACT",
+    b"FS_GCS_ENABLE",
+    b"FS_GCS_TIMEOUT",
     b"NOPE",
     b"\xff",
 ]
@@ -235,6 +238,7 @@ def _message(draw, client: M.MAVLink) -> M.MAVLink_message:
                     client.mission_clear_all_encode(1, 1, draw(_IDS)),
                     client.mission_set_current_encode(1, 1, draw(st.integers(0, 65535))),
                     client.set_mode_encode(1, 1, draw(st.sampled_from([3, 4 << 16 | 4 << 24]))),
+                    client.heartbeat_encode(draw(st.sampled_from([6, 18, 2])), 8, 0, 0, 4),
                 ]
             )
         )

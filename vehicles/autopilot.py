@@ -21,7 +21,7 @@ from contracts.units import NS
 from vehicles import guidance
 from vehicles.fence import Breach, FenceType, Geofence, Zone
 from vehicles.mission_mode import MissionMode
-from vehicles.personas import FenceResponse, Mode, Persona
+from vehicles.personas import Failsafe, Mode, Persona
 from vehicles.settings import AutopilotSettings
 from vehicles.single import Single
 
@@ -32,6 +32,11 @@ PREARM_TEXTS = {
     "mass": ("Arming denied: too heavy to fly", "PreArm: too heavy to fly"),
 }
 """Each pre-arm check's refusal: (PX4's words, ArduPilot's)."""
+GCS_TEXTS = {
+    "px4": ("Connection to ground station lost", "Connection to ground station regained"),
+    "ardupilot": ("GCS Failsafe", "GCS Failsafe Cleared"),
+}
+"""The link-loss failsafe's texts, (lost, regained), per persona."""
 
 
 @dataclass(frozen=True)
@@ -94,6 +99,9 @@ class Autopilot:
         self._auto_xy = (0.0, 0.0)
         """The last horizontal reference of ``goto``: where its acceleration limit starts."""
         self._auto_ns: int | None = None
+        self._gcs_ns: int | None = None
+        """When the ground station's heartbeat was last heard; None: never (no failsafe then)."""
+        self.gcs_lost = False
 
     # ------------------------------------------------------------------ state
     @property
@@ -355,6 +363,7 @@ class Autopilot:
             self._check_ground()
             self._check_setpoint_loss()
             self._check_fence()
+            self._check_gcs()
         return self._reference()
 
     def _check_ground(self) -> None:
@@ -490,15 +499,42 @@ class Autopilot:
         self.breach_ms = self.now_ns // 1_000_000
         response = self.persona.fence_response(self.settings.fence_action)
         self.say(mavlink.MAV_SEVERITY_CRITICAL, f"Fence breached: {breach.name.lower()}, {response.value}")
-        if self.on_ground:
+        if not self.on_ground:
+            self._failsafe(response)
+
+    # ------------------------------------------------------------------ ground station link
+    def heard_gcs(self) -> None:
+        """The ground station's heartbeat (``Persona.is_gcs``) arrived now."""
+        self._gcs_ns = self.now_ns
+        if self.gcs_lost:
+            self.gcs_lost = False
+            self.say(mavlink.MAV_SEVERITY_INFO, GCS_TEXTS[self.persona.name][1])
+
+    def _check_gcs(self) -> None:
+        """The link-loss failsafe: armed, a ground station heard once and silent for the timeout."""
+        s = self.settings
+        heard = self._gcs_ns
+        if self.gcs_lost or heard is None or s.gcs_loss_action == 0 or self.now_ns - heard <= s.gcs_timeout_s * NS:
             return
-        if response is FenceResponse.HOLD:
+        response = self.persona.gcs_loss_response(s.gcs_loss_action, self.mode is Mode.MISSION)
+        if response is None:
+            return
+        self.gcs_lost = True
+        self.say(mavlink.MAV_SEVERITY_CRITICAL, GCS_TEXTS[self.persona.name][0])
+        if not self.on_ground:
+            self._failsafe(response)
+        elif self.persona.name == "ardupilot":  # landed: ArduCopter disarms, PX4 does nothing
+            self._disarm("Disarmed: ground station lost")
+
+    def _failsafe(self, response: Failsafe) -> None:
+        """Carry out a failsafe's response in flight."""
+        if response is Failsafe.HOLD:
             self.set_mode(Mode.HOLD)
-        elif response is FenceResponse.RTL:
+        elif response is Failsafe.RTL:
             self.return_to_launch()
-        elif response is FenceResponse.LAND:
+        elif response is Failsafe.LAND:
             self.land()
-        elif response is FenceResponse.TERMINATE:
+        elif response is Failsafe.TERMINATE:
             self.terminate()
 
     def terminate(self) -> None:

@@ -83,6 +83,7 @@ PX4_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("BAT1_CAPACITY", "settings.battery_capacity_mah", 1.0, 100000.0, units="mAh"),
     ParamSpec("BAT_LOW_THR", "settings.battery_min_pct", 0.12, 0.5, 0.01, units="norm"),
     ParamSpec("COM_DISARM_LAND", "settings.disarm_after_land_s", -1.0, 20.0, units="s"),
+    ParamSpec("COM_DL_LOSS_T", "settings.gcs_timeout_s", 5, 300, kind=INT32, units="s"),
     ParamSpec("COM_DISARM_PRFLT", "settings.disarm_preflight_s", -1.0, 20.0, units="s"),
     ParamSpec("COM_OF_LOSS_T", "settings.offboard_loss_s", 0.0, 60.0, units="s"),
     ParamSpec("GF_ACTION", "settings.fence_action", 0, 5, kind=INT32),
@@ -105,6 +106,7 @@ PX4_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_Z_V_AUTO_DN", "settings.auto_descent", 0.5, 4.0, units="m/s"),
     ParamSpec("MPC_Z_V_AUTO_UP", "settings.auto_climb", 0.5, 8.0, units="m/s"),
     ParamSpec("NAV_ACC_RAD", "settings.acceptance_radius_m", 0.05, 200.0, units="m"),
+    ParamSpec("NAV_DLL_ACT", "settings.gcs_loss_action", 0, 6, kind=INT32),
     ParamSpec("RTL_RETURN_ALT", "settings.rtl_alt_m", 0.0, 150.0, units="m"),
 )
 PX4_SPECS = tuple(sorted(PX4_SPECS + MODEL_SPECS, key=lambda s: s.name))
@@ -112,6 +114,9 @@ PX4_SPECS = tuple(sorted(PX4_SPECS + MODEL_SPECS, key=lambda s: s.name))
 
 ARDUPILOT_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("SYSID_THISMAV", "identity.system_id", 1, 255, kind=INT16),
+    ParamSpec("SYSID_MYGCS", "settings.gcs_system_id", 1, 255, kind=INT16),
+    ParamSpec("FS_GCS_ENABLE", "settings.gcs_loss_action", 0, 7, kind=INT8),
+    ParamSpec("FS_GCS_TIMEOUT", "settings.gcs_timeout_s", 2.0, 120.0, units="s"),
     ParamSpec("ARMING_CHECK", "settings.arming_check", 0, 2**31 - 1, kind=INT32),
     ParamSpec("ANGLE_MAX", "limits.max_tilt", 1000, 6000, CM * DEG, INT16, "cdeg"),  # model: <= 60 deg
     ParamSpec("DISARM_DELAY", "settings.disarm_preflight_s", 0, 127, kind=INT8, units="s"),

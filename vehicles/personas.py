@@ -26,8 +26,9 @@ class Mode(enum.Enum):
     """PX4 AUTO.MISSION, ArduPilot AUTO."""
 
 
-class FenceResponse(enum.Enum):
-    """What a geofence breach makes the vehicle do (``Persona.fence_response``)."""
+class Failsafe(enum.Enum):
+    """What a failsafe makes the vehicle do: a geofence breach (``Persona.fence_response``), the
+    ground station's link lost (``Persona.gcs_loss_response``)."""
 
     REPORT = "report"
     HOLD = "hold"
@@ -86,8 +87,16 @@ class Persona:
         """The firmware's own defaults of the parameters the persona serves."""
         raise NotImplementedError
 
-    def fence_response(self, action: int) -> FenceResponse:
+    def fence_response(self, action: int) -> Failsafe:
         """What the firmware does on a breach, given its fence action parameter."""
+        raise NotImplementedError
+
+    def gcs_loss_response(self, action: int, in_mission: bool) -> Failsafe | None:
+        """What the firmware does when its ground station goes silent; None: nothing (off)."""
+        raise NotImplementedError
+
+    def is_gcs(self, msg: mavlink.MAVLink_message, settings: AutopilotSettings) -> bool:
+        """Whether a HEARTBEAT is the ground station's, the one the link-loss failsafe watches."""
         raise NotImplementedError
 
     def custom_mode(self, mode: Mode) -> int:
@@ -142,14 +151,23 @@ class Px4Persona(Persona):
         Mode.LAND: "AUTO.LAND",
         Mode.OFFBOARD: "OFFBOARD",
     }
-    _FENCE = {1: FenceResponse.REPORT, 2: FenceResponse.HOLD, 3: FenceResponse.RTL, 4: FenceResponse.TERMINATE}
+    _FENCE = {1: Failsafe.REPORT, 2: Failsafe.HOLD, 3: Failsafe.RTL, 4: Failsafe.TERMINATE}
     """GF_ACTION: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land."""
 
     def default_settings(self) -> AutopilotSettings:
         return AutopilotSettings()  # PX4's are the settings' own defaults
 
-    def fence_response(self, action: int) -> FenceResponse:
-        return FenceResponse.LAND if action == 5 else self._FENCE.get(action, FenceResponse.REPORT)
+    def fence_response(self, action: int) -> Failsafe:
+        return Failsafe.LAND if action == 5 else self._FENCE.get(action, Failsafe.REPORT)
+
+    _LINK_LOSS = {1: Failsafe.HOLD, 2: Failsafe.RTL, 3: Failsafe.LAND, 5: Failsafe.TERMINATE, 6: Failsafe.TERMINATE}
+    """NAV_DLL_ACT: 0 disabled, 1 hold, 2 return, 3 land, 5 terminate, 6 lockdown (motors off)."""
+
+    def gcs_loss_response(self, action: int, in_mission: bool) -> Failsafe | None:
+        return self._LINK_LOSS.get(action)
+
+    def is_gcs(self, msg: mavlink.MAVLink_message, settings: AutopilotSettings) -> bool:
+        return msg.type == mavlink.MAV_TYPE_GCS  # PX4's data link: any ground station
 
     def custom_mode(self, mode: Mode) -> int:
         m = self._MODES[mode]
@@ -200,12 +218,12 @@ class ArduPilotPersona(Persona):
     }
     _NAMES = {AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER", RTL: "RTL", LAND: "LAND", BRAKE: "BRAKE"}
     _FENCE = {
-        1: FenceResponse.RTL,
-        2: FenceResponse.LAND,
-        3: FenceResponse.RTL,
-        4: FenceResponse.HOLD,
-        5: FenceResponse.RTL,
-        6: FenceResponse.HOLD,
+        1: Failsafe.RTL,
+        2: Failsafe.LAND,
+        3: Failsafe.RTL,
+        4: Failsafe.HOLD,
+        5: Failsafe.RTL,
+        6: Failsafe.HOLD,
     }
     """FENCE_ACTION: 0 report, 1 RTL or land, 2 land, 3 SmartRTL or RTL, 4 brake or land,
     5 SmartRTL or land, 6 guided; SmartRTL is taken as RTL and brake and guided as a hold."""
@@ -231,10 +249,24 @@ class ArduPilotPersona(Persona):
             fence_alt_max_m=100.0,
             battery_capacity_mah=3300.0,
             battery_min_pct=0.0,
+            gcs_timeout_s=5.0,
         )
 
-    def fence_response(self, action: int) -> FenceResponse:
-        return self._FENCE.get(action, FenceResponse.REPORT)
+    def fence_response(self, action: int) -> Failsafe:
+        return self._FENCE.get(action, Failsafe.REPORT)
+
+    _GCS_LOSS = {1: Failsafe.RTL, 3: Failsafe.RTL, 4: Failsafe.LAND, 5: Failsafe.LAND, 6: Failsafe.RTL, 7: Failsafe.LAND}
+    """FS_GCS_ENABLE: 0 off, 1 RTL, 2 RTL or go on with the mission, 3 SmartRTL or RTL, 4 SmartRTL
+    or land, 5 land, 6 the mission's landing or RTL, 7 brake or land; SmartRTL is taken as RTL
+    (3), as landing (4), and the mission's landing as RTL."""
+
+    def gcs_loss_response(self, action: int, in_mission: bool) -> Failsafe | None:
+        if action == 2:
+            return Failsafe.REPORT if in_mission else Failsafe.RTL
+        return self._GCS_LOSS.get(action)
+
+    def is_gcs(self, msg: mavlink.MAVLink_message, settings: AutopilotSettings) -> bool:
+        return msg.get_srcSystem() == settings.gcs_system_id  # SYSID_MYGCS's heartbeats only
 
     def custom_mode(self, mode: Mode) -> int:
         return self._NUMBERS[mode]

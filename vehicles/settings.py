@@ -65,6 +65,14 @@ class AutopilotSettings:
     auto_options: int = 0
     """ArduPilot AUTO_OPTIONS: bit 0 allows arming in AUTO, bit 1 starts its mission without
     MISSION_START (a pilot's throttle, here)."""
+    gcs_loss_action: int = 0
+    """What the ground station's silence does, in the persona's numbers (PX4 NAV_DLL_ACT,
+    ArduPilot FS_GCS_ENABLE; ``Persona.gcs_loss_response``); 0 nothing."""
+    gcs_timeout_s: float = 10.0
+    """Silence of the ground station's heartbeat that is a loss (PX4 COM_DL_LOSS_T, ArduPilot
+    FS_GCS_TIMEOUT)."""
+    gcs_system_id: int = 255
+    """ArduPilot SYSID_MYGCS: the system whose heartbeats are the ground station's."""
     arming_check: int = 1
     """ArduPilot ARMING_CHECK: 1 all pre-arm checks, 0 none, else the bits of those that run."""
     estimator_ready_s: float = 1.0

@@ -194,6 +194,7 @@ class Vehicle:
             "PARAM_REQUEST_READ": self._on_param_read,
             "PARAM_SET": self._on_param_set,
             "FILE_TRANSFER_PROTOCOL": self._on_ftp,
+            "HEARTBEAT": self._on_heartbeat,
             "TIMESYNC": self._on_timesync,
             "PING": self._on_ping,
         }
@@ -436,6 +437,11 @@ class Vehicle:
         if reason:
             self.warn(reason)
         self.send(self.params.value_message(self.link.mav, spec))  # the value now in force
+
+    def _on_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
+        ap = self.autopilot
+        if ap.persona.is_gcs(msg, ap.settings):
+            ap.heard_gcs()
 
     # ------------------------------------------------------------------ MAVFTP
     def _on_ftp(self, msg: mavlink.MAVLink_message) -> None:
