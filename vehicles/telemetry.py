@@ -336,9 +336,9 @@ class Telemetry:
         )
 
     def fence_status(self) -> mavlink.MAVLink_message | None:
-        """FENCE_STATUS while a fence is enforced (None: not sent, as ArduPilot does)."""
+        """FENCE_STATUS while a fence is enforced, ArduPilot's (None: not sent; PX4 sends none)."""
         ap = self.ap
-        if not (ap.settings.fence_enabled and ap.geofence.defined):
+        if ap.persona.name != "ardupilot" or not (ap.settings.fence_enabled and ap.geofence.defined):
             return None
         breach = ap.fence_breach
         kind = M.FENCE_BREACH_NONE if breach is None else breach.value
