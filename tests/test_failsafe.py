@@ -51,12 +51,12 @@ def test_a_silent_ground_station_fires_the_personas_failsafe(persona, name, acti
     fly(sim)
     before = sim.ap.mode
     heartbeats_for(sim, 10)
-    assert not sim.ap.gcs_lost and sim.ap.mode is before
-    waited = sim.run_until(lambda: sim.ap.gcs_lost, timeout + 2)
+    assert not sim.ap.failsafes.gcs_lost and sim.ap.mode is before
+    waited = sim.run_until(lambda: sim.ap.failsafes.gcs_lost, timeout + 2)
     assert timeout - 1.0 < waited <= timeout + 0.2  # the last heartbeat was up to 1 s ago
     assert sim.ap.mode.value == mode and text in sim.texts()
     gcs_heartbeat(sim)
-    assert not sim.ap.gcs_lost  # regained; the return or landing goes on, as both firmwares do
+    assert not sim.ap.failsafes.gcs_lost  # regained; the return or landing goes on, as both firmwares do
     assert sim.ap.mode.value == mode
 
 
@@ -67,12 +67,12 @@ def test_off_by_default_and_never_before_a_ground_station_was_heard(persona):
     before = sim.ap.mode
     heartbeats_for(sim, 3)
     sim.run(30.0)
-    assert not sim.ap.gcs_lost and sim.ap.mode is before  # defaults: NAV_DLL_ACT 0, FS_GCS_ENABLE 0
+    assert not sim.ap.failsafes.gcs_lost and sim.ap.mode is before  # defaults: NAV_DLL_ACT 0, FS_GCS_ENABLE 0
     other = SimVehicle(persona)
     param(other, "NAV_DLL_ACT" if persona == "px4" else "FS_GCS_ENABLE", 2.0, M.MAV_PARAM_TYPE_INT32)
     fly(other)
     other.run(30.0)  # no ground station ever heard: nothing to lose
-    assert not other.ap.gcs_lost
+    assert not other.ap.failsafes.gcs_lost
 
 
 def test_what_counts_as_the_ground_station():
@@ -82,12 +82,12 @@ def test_what_counts_as_the_ground_station():
     param(px4, "COM_DL_LOSS_T", 5, M.MAV_PARAM_TYPE_INT32)
     fly(px4)
     heartbeats_for(px4, 8, mav_type=M.MAV_TYPE_ONBOARD_CONTROLLER)  # a companion, not a GCS
-    assert px4.ap._gcs_ns is None and not px4.ap.gcs_lost
+    assert px4.ap.failsafes.gcs_heard_ns is None and not px4.ap.failsafes.gcs_lost
     ardupilot = SimVehicle("ardupilot")
     param(ardupilot, "SYSID_MYGCS", 200, M.MAV_PARAM_TYPE_INT16)
     fly(ardupilot)
     heartbeats_for(ardupilot, 3)  # from system 255: not SYSID_MYGCS any more
-    assert ardupilot.ap._gcs_ns is None
+    assert ardupilot.ap.failsafes.gcs_heard_ns is None
 
 
 def test_ardupilot_goes_on_with_its_mission_under_option_2():
@@ -99,5 +99,5 @@ def test_ardupilot_goes_on_with_its_mission_under_option_2():
     fly(sim)
     heartbeats_for(sim, 2)
     sim.set_mode(3)
-    sim.run_until(lambda: sim.ap.gcs_lost, 10)
+    sim.run_until(lambda: sim.ap.failsafes.gcs_lost, 10)
     assert sim.ap.mode.value == "mission" and sim.ap.mission.running

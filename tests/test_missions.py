@@ -389,7 +389,7 @@ def polygon(half: float) -> list[dict]:
 def fly_out(sim: SimVehicle, north_m: float) -> None:
     sim.velocity(0.0, 0.0, 0.0)
     sim.set_mode(6 if sim.ap.persona.name == "px4" else 4)
-    while sim.ap.fence_breach is None and sim.ap.position[0] < north_m:
+    while sim.ap.failsafes.breach is None and sim.ap.position[0] < north_m:
         sim.stream(0.5, 3.0)
 
 
@@ -397,7 +397,7 @@ def test_px4_holds_at_a_polygon_fence_breach(px4: SimVehicle) -> None:
     assert upload(px4, polygon(30.0), FENCE) == M.MAV_MISSION_ACCEPTED
     px4.take_off()
     fly_out(px4, 60.0)
-    assert px4.ap.fence_breach is not None and 30.0 < px4.ap.position[0] < 32.5
+    assert px4.ap.failsafes.breach is not None and 30.0 < px4.ap.position[0] < 32.5
     assert px4.ap.mode.value == "hold"  # GF_ACTION 2: hold
     sys_status = [m for m in px4.sent if m.get_type() == "SYS_STATUS"]
     px4.run(1.1)
@@ -416,11 +416,11 @@ def test_ardupilot_enforces_its_fence_only_when_enabled(ardupilot: SimVehicle) -
     ardupilot.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0)
     ardupilot.run_until(lambda: not ardupilot.ap._taking_off, 20)
     fly_out(ardupilot, 45.0)
-    assert ardupilot.ap.fence_breach is None
+    assert ardupilot.ap.failsafes.breach is None
     ardupilot.sent.clear()
     assert ardupilot.command(M.MAV_CMD_DO_FENCE_ENABLE, 1) == M.MAV_RESULT_ACCEPTED
     ardupilot.run(0.2)
-    assert ardupilot.ap.fence_breach is not None and ardupilot.ap.mode.value == "rtl"
+    assert ardupilot.ap.failsafes.breach is not None and ardupilot.ap.mode.value == "rtl"
     ardupilot.run(1.1)
     status = ardupilot.last("FENCE_STATUS")
     assert (status.breach_status, status.breach_count, status.breach_type) == (1, 1, M.FENCE_BREACH_BOUNDARY)
@@ -431,8 +431,8 @@ def test_px4_ceiling_from_gf_max_ver_dist(px4: SimVehicle) -> None:
     param(px4, "GF_ACTION", 5.0, M.MAV_PARAM_TYPE_INT32)  # land
     px4.enter_offboard()
     px4.stream(5.0, 0.0, 0.0, -1.5)
-    assert px4.ap.breach_count == 1 and px4.ap.mode.value == "land"  # GF_ACTION 5
-    assert px4.ap.fence_breach is None and -px4.ap.position[2] < 6.0  # back under it, descending
+    assert px4.ap.failsafes.breach_count == 1 and px4.ap.mode.value == "land"  # GF_ACTION 5
+    assert px4.ap.failsafes.breach is None and -px4.ap.position[2] < 6.0  # back under it, descending
 
 
 # ---------------------------------------------------------------------------------------- fuzz

@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from contracts import portable
 from contracts.units import NS
 from vehicles import guidance
-from vehicles.fence import Breach, FenceType, Geofence, Zone
+from vehicles.failsafes import Failsafes
 from vehicles.mission_mode import MissionMode
 from vehicles.personas import Failsafe, Mode, Persona
 from vehicles.settings import AutopilotSettings
@@ -32,11 +32,6 @@ PREARM_TEXTS = {
     "mass": ("Arming denied: too heavy to fly", "PreArm: too heavy to fly"),
 }
 """Each pre-arm check's refusal: (PX4's words, ArduPilot's)."""
-GCS_TEXTS = {
-    "px4": ("Connection to ground station lost", "Connection to ground station regained"),
-    "ardupilot": ("GCS Failsafe", "GCS Failsafe Cleared"),
-}
-"""The link-loss failsafe's texts, (lost, regained), per persona."""
 
 
 @dataclass(frozen=True)
@@ -87,21 +82,12 @@ class Autopilot:
         self._guided_stopped = False
         self.has_flown = False
         self.mission = MissionMode(self)
-        self.fence_zones: tuple[Zone, ...] = ()
-        """The uploaded fence list's zones."""
         self.rally_points: tuple[tuple[float, float], ...] = ()
         """The uploaded rally points (local north, east): a return goes to the nearest of them and home."""
-        self.fence_breach: Breach | None = None
-        self.breach_count = 0
-        self.breach_ms = 0
-        """Time of boot (ms) of the last breach (FENCE_STATUS)."""
-        self._fence: tuple[AutopilotSettings, tuple[Zone, ...], Geofence] | None = None
         self._auto_xy = (0.0, 0.0)
         """The last horizontal reference of ``goto``: where its acceleration limit starts."""
         self._auto_ns: int | None = None
-        self._gcs_ns: int | None = None
-        """When the ground station's heartbeat was last heard; None: never (no failsafe then)."""
-        self.gcs_lost = False
+        self.failsafes = Failsafes(self)
 
     # ------------------------------------------------------------------ state
     @property
@@ -362,8 +348,7 @@ class Autopilot:
         if self.armed:
             self._check_ground()
             self._check_setpoint_loss()
-            self._check_fence()
-            self._check_gcs()
+            self.failsafes.check()
         return self._reference()
 
     def _check_ground(self) -> None:
@@ -470,64 +455,8 @@ class Autopilot:
             return self.goto(np.array([pos[0], pos[1], target[2]]), 0.0)
         return self.goto(target, self.settings.cruise_speed)
 
-    # ------------------------------------------------------------------ geofence
-    @property
-    def geofence(self) -> Geofence:
-        """The fence in force: the uploaded zones and the persona's fence parameters."""
-        s = self.settings
-        cached = self._fence
-        if cached is None or cached[0] is not s or cached[1] is not self.fence_zones:
-            ardupilot = self.persona.name == "ardupilot"
-            fence = Geofence(
-                self.fence_zones,
-                s.fence_radius_m,
-                s.fence_alt_max_m,
-                FenceType(s.fence_types) if ardupilot else FenceType(7),
-                union=not ardupilot,
-            )
-            cached = self._fence = (s, self.fence_zones, fence)
-        return cached[2]
-
-    def _check_fence(self) -> None:
-        fence = self.geofence
-        breach = fence.breach(*map(float, self.position)) if self.settings.fence_enabled and fence.defined else None
-        if breach is None or self.fence_breach is not None:
-            self.fence_breach = breach
-            return
-        self.fence_breach = breach
-        self.breach_count += 1
-        self.breach_ms = self.now_ns // 1_000_000
-        response = self.persona.fence_response(self.settings.fence_action)
-        self.say(mavlink.MAV_SEVERITY_CRITICAL, f"Fence breached: {breach.name.lower()}, {response.value}")
-        if not self.on_ground:
-            self._failsafe(response)
-
-    # ------------------------------------------------------------------ ground station link
-    def heard_gcs(self) -> None:
-        """The ground station's heartbeat (``Persona.is_gcs``) arrived now."""
-        self._gcs_ns = self.now_ns
-        if self.gcs_lost:
-            self.gcs_lost = False
-            self.say(mavlink.MAV_SEVERITY_INFO, GCS_TEXTS[self.persona.name][1])
-
-    def _check_gcs(self) -> None:
-        """The link-loss failsafe: armed, a ground station heard once and silent for the timeout."""
-        s = self.settings
-        heard = self._gcs_ns
-        if self.gcs_lost or heard is None or s.gcs_loss_action == 0 or self.now_ns - heard <= s.gcs_timeout_s * NS:
-            return
-        response = self.persona.gcs_loss_response(s.gcs_loss_action, self.mode is Mode.MISSION)
-        if response is None:
-            return
-        self.gcs_lost = True
-        self.say(mavlink.MAV_SEVERITY_CRITICAL, GCS_TEXTS[self.persona.name][0])
-        if not self.on_ground:
-            self._failsafe(response)
-        elif self.persona.name == "ardupilot":  # landed: ArduCopter disarms, PX4 does nothing
-            self._disarm("Disarmed: ground station lost")
-
-    def _failsafe(self, response: Failsafe) -> None:
-        """Carry out a failsafe's response in flight."""
+    def failsafe(self, response: Failsafe) -> None:
+        """Carry out a failsafe's response in flight (``vehicles.failsafes``)."""
         if response is Failsafe.HOLD:
             self.set_mode(Mode.HOLD)
         elif response is Failsafe.RTL:
@@ -541,6 +470,11 @@ class Autopilot:
         """Flight termination: the motors stop, wherever the vehicle is."""
         if self.armed:
             self._disarm("Flight termination")
+
+    def disarm_now(self, text: str) -> None:
+        """Disarm at once, saying ``text`` (a failsafe on the ground)."""
+        if self.armed:
+            self._disarm(text)
 
     def _setpoint_reference(self, sp: Setpoint) -> Reference:
         yaw = math.nan if sp.yaw is None else sp.yaw

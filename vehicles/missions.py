@@ -163,7 +163,7 @@ class MissionServer:
         ap, home = self.v.autopilot, self.v.home
         self.lists[kind] = tuple(items)
         if kind == FENCE:
-            ap.fence_zones = zones(items, home)
+            ap.failsafes.zones = zones(items, home)
         elif kind == RALLY:
             ap.rally_points = tuple((n, e) for n, e, _ in (i.local(home) for i in items))
         else:

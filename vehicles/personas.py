@@ -255,7 +255,14 @@ class ArduPilotPersona(Persona):
     def fence_response(self, action: int) -> Failsafe:
         return self._FENCE.get(action, Failsafe.REPORT)
 
-    _GCS_LOSS = {1: Failsafe.RTL, 3: Failsafe.RTL, 4: Failsafe.LAND, 5: Failsafe.LAND, 6: Failsafe.RTL, 7: Failsafe.LAND}
+    _GCS_LOSS = {
+        1: Failsafe.RTL,
+        3: Failsafe.RTL,
+        4: Failsafe.LAND,
+        5: Failsafe.LAND,
+        6: Failsafe.RTL,
+        7: Failsafe.LAND,
+    }
     """FS_GCS_ENABLE: 0 off, 1 RTL, 2 RTL or go on with the mission, 3 SmartRTL or RTL, 4 SmartRTL
     or land, 5 land, 6 the mission's landing or RTL, 7 brake or land; SmartRTL is taken as RTL
     (3), as landing (4), and the mission's landing as RTL."""

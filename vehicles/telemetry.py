@@ -200,11 +200,11 @@ class Telemetry:
         if ap.prearm_failure() is not None and not ap.armed:
             health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
         present = enabled = SENSORS
-        if ap.geofence.defined:
+        if ap.failsafes.geofence.defined:
             present |= M.MAV_SYS_STATUS_GEOFENCE
-        if ap.settings.fence_enabled and ap.geofence.defined:
+        if ap.failsafes.enforced:
             enabled |= M.MAV_SYS_STATUS_GEOFENCE
-        if ap.fence_breach is None:
+        if ap.failsafes.breach is None:
             health |= M.MAV_SYS_STATUS_GEOFENCE  # healthy unless breached: as ArduPilot reports it
         pct = ap.battery_pct
         current_ca = 1000 if ap.armed else 50  # 10 A flying, 0.5 A idle, in cA
@@ -337,12 +337,11 @@ class Telemetry:
 
     def fence_status(self) -> mavlink.MAVLink_message | None:
         """FENCE_STATUS while a fence is enforced, ArduPilot's (None: not sent; PX4 sends none)."""
-        ap = self.ap
-        if ap.persona.name != "ardupilot" or not (ap.settings.fence_enabled and ap.geofence.defined):
+        fs = self.ap.failsafes
+        if self.ap.persona.name != "ardupilot" or not fs.enforced:
             return None
-        breach = ap.fence_breach
-        kind = M.FENCE_BREACH_NONE if breach is None else breach.value
-        return self.mav.fence_status_encode(int(breach is not None), ap.breach_count % 65536, kind, ap.breach_ms)
+        kind = M.FENCE_BREACH_NONE if fs.breach is None else fs.breach.value
+        return self.mav.fence_status_encode(int(fs.breach is not None), fs.breach_count % 65536, kind, fs.breach_ms)
 
     def statustext(self, severity: int, text: str) -> mavlink.MAVLink_message:
         return self.mav.statustext_encode(severity, text.encode()[:50])

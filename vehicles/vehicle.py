@@ -441,7 +441,7 @@ class Vehicle:
     def _on_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
         ap = self.autopilot
         if ap.persona.is_gcs(msg, ap.settings):
-            ap.heard_gcs()
+            ap.failsafes.heard_gcs()
 
     # ------------------------------------------------------------------ MAVFTP
     def _on_ftp(self, msg: mavlink.MAVLink_message) -> None:
