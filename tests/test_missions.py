@@ -279,7 +279,7 @@ def test_ardupilot_auto_is_not_armable_unless_auto_options_say_so(ardupilot: Sim
     assert upload(ardupilot, [item(M.MAV_CMD_NAV_WAYPOINT)] + square()) == M.MAV_MISSION_ACCEPTED
     ardupilot.run(1.5)
     assert ardupilot.set_mode(3) == M.MAV_RESULT_ACCEPTED
-    assert ardupilot.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_DENIED
+    assert ardupilot.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED
     assert "Arm: Mode not armable" in ardupilot.texts()
     param(ardupilot, "AUTO_OPTIONS", 3.0, M.MAV_PARAM_TYPE_INT32)  # allow arming, start without throttle
     assert ardupilot.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED

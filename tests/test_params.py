@@ -112,8 +112,8 @@ def test_unknown_and_read_only_names_are_refused(sim: SimVehicle) -> None:
 def test_arming_check_0_skips_ardupilots_prearm_checks() -> None:
     ap = SimVehicle("ardupilot")
     ap.set_mode(4)
-    assert ap.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_DENIED
-    assert "PreArm: Need Position Estimate" in ap.texts()
+    assert ap.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED  # ArduCopter's answer
+    assert "Arm: Need Position Estimate" in ap.texts()
     ap.deliver(ap.client.param_set_encode(1, 1, b"ARMING_CHECK", 0.0, M.MAV_PARAM_TYPE_INT32))
     assert ap.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
 

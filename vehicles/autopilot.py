@@ -27,9 +27,9 @@ from vehicles.single import Single
 
 ACCEPTED, DENIED, UNSUPPORTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED
 PREARM_TEXTS = {
-    "estimator": ("Arming denied: no position estimate", "PreArm: Need Position Estimate"),
-    "battery": ("Arming denied: battery low", "PreArm: Battery 1 below minimum arming capacity"),
-    "mass": ("Arming denied: too heavy to fly", "PreArm: too heavy to fly"),
+    "estimator": ("Arming denied: no position estimate", "Arm: Need Position Estimate"),
+    "battery": ("Arming denied: battery low", "Arm: Battery 1 below minimum arming capacity"),
+    "mass": ("Arming denied: too heavy to fly", "Arm: too heavy to fly"),
 }
 """Each pre-arm check's refusal: (PX4's words, ArduPilot's)."""
 
@@ -134,7 +134,8 @@ class Autopilot:
     # ------------------------------------------------------------------ commands
     def prearm_failure(self) -> str | None:
         """Why arming would be refused now, or None when every check passes; in the persona's
-        words (ArduPilot's "PreArm:" checks are skipped with ARMING_CHECK 0)."""
+        words (ArduCopter's, "Arm: ...", as it says them on an attempt to arm; its checks are
+        skipped with ARMING_CHECK 0)."""
         ardupilot = self.persona.name == "ardupilot"
         if not ardupilot or self.settings.arming_check != 0:
             failed = self._sensor_check()

@@ -96,7 +96,9 @@ class CommandHandler:
     def _arm_disarm(self, p: Params, msg: mavlink.MAVLink_message, frame: int | None) -> int:
         force = int(p[1]) == FORCE_MAGIC if math.isfinite(p[1]) else False
         if p[0] == 1.0:
-            return self.v.autopilot.arm(force)[0]
+            result = self.v.autopilot.arm(force)[0]
+            ardupilot = self.v.autopilot.persona.name == "ardupilot"
+            return M.MAV_RESULT_FAILED if ardupilot and result == DENIED else result  # as ArduCopter
         if p[0] == 0.0:
             return self.v.autopilot.disarm(force)[0]
         self.v.warn("ARM_DISARM: param1 must be 0 or 1")
