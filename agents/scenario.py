@@ -509,10 +509,14 @@ class _Checker:
             else:
                 self.choice(e, path, "on", None, ("arrival",))
             ids = e.get("vehicles", list(range(count)))
-            if not isinstance(ids, list) or not all(isinstance(v, int) and 0 <= v < count for v in ids) or not ids:
+            if not isinstance(ids, list) or not ids or not all(_index(v) and 0 <= v < count for v in ids):
                 self.fail(f"{path}.vehicles", f"must list vehicle indices in 0..{count - 1}, got {ids!r}")
                 ids = []
-            targets = tuple(self.point(p, f"{path}.targets[{k}]", env) for k, p in enumerate(e.get("targets", [])))
+            points = e.get("targets", [])
+            if not isinstance(points, list):
+                self.fail(f"{path}.targets", f"must be an array of [north, east] points, got {points!r}")
+                points = []
+            targets = tuple(self.point(p, f"{path}.targets[{k}]", env) for k, p in enumerate(points))
             if action == "new_target" and len(targets) != len(ids):
                 self.fail(f"{path}.targets", f"needs one target per listed vehicle ({len(ids)}), got {len(targets)}")
             if action == "drop_payload" and targets:
@@ -539,6 +543,11 @@ def formation(kind: str, count: int, center: Point, spacing: float, radius: floa
         (center[0] + (i // cols - (rows - 1) / 2) * spacing, center[1] + (i % cols - (cols - 1) / 2) * spacing)
         for i in range(count)
     ]
+
+
+def _index(value: Any) -> bool:
+    """An integer that is not a boolean (TOML's true is no vehicle index)."""
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def _join(path: str, key: str) -> str:
