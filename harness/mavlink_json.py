@@ -85,9 +85,11 @@ def export_mavlink_json(path: Path, out: Path) -> dict[str, int]:
                 if msg.get_type() == "BAD_DATA":
                     continue
                 topic = f"{m.topic}/{msg.get_type()}"
-                writer.channel(topic, f"mavlink.{msg.get_type()}", message_schema(msg))
+                if topic not in counts:  # its schema once, at its first message
+                    writer.channel(topic, f"mavlink.{msg.get_type()}", message_schema(msg))
+                    counts[topic] = 0
                 writer.write_json(topic, m.log_time_ns, message_json(msg))
-                counts[topic] = counts.get(topic, 0) + 1
+                counts[topic] += 1
     return counts
 
 

@@ -1,4 +1,5 @@
-"""Options of the test suite: ``--update-refs`` regenerates the golden recordings on purpose."""
+"""Options of the test suite (``--update-refs`` regenerates the golden recordings on purpose) and
+the fixtures many modules share: a vehicle of each persona on a manual clock (``tests.sim``)."""
 
 from __future__ import annotations
 
@@ -16,3 +17,21 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 @pytest.fixture
 def update_refs(request: pytest.FixtureRequest) -> bool:
     return bool(request.config.getoption("--update-refs"))
+
+
+def _sim(persona: str):
+    from tests.sim import SimVehicle  # here, not at collection: most modules need no vehicle
+
+    sim = SimVehicle(persona)
+    yield sim
+    sim.close()
+
+
+@pytest.fixture
+def px4():
+    yield from _sim("px4")
+
+
+@pytest.fixture
+def ardupilot():
+    yield from _sim("ardupilot")

@@ -86,20 +86,6 @@ def square(takeoff: bool = True, land: bool = True) -> list[dict]:
     return items + ([item(M.MAV_CMD_NAV_LAND, here=True)] if land else [])
 
 
-@pytest.fixture
-def px4():
-    sim = SimVehicle("px4")
-    yield sim
-    sim.close()
-
-
-@pytest.fixture
-def ardupilot():
-    sim = SimVehicle("ardupilot")
-    yield sim
-    sim.close()
-
-
 def param(sim: SimVehicle, name: str, value: float, kind: int = M.MAV_PARAM_TYPE_REAL32) -> None:
     """PARAM_SET as QGroundControl sends it (PX4's INT32 bytewise), and check the echo."""
     bytewise = sim.ap.persona.name == "px4" and kind == M.MAV_PARAM_TYPE_INT32

@@ -31,6 +31,14 @@ def as_int(value: float) -> int:
     return struct.unpack("<i", struct.pack("<f", value))[0]
 
 
+def assert_reads_back(got: dict[str, mavlink.MAVLink_message], values: tuple, persona: str) -> None:
+    """Each (name, value) is what the listing says, PX4's INT32 decoded from its bits."""
+    for name, value in values:
+        m = got[name]
+        bytewise = persona == "px4" and m.param_type == M.MAV_PARAM_TYPE_INT32
+        assert (as_int(m.param_value) if bytewise else m.param_value) == pytest.approx(value), name
+
+
 @pytest.fixture(params=["px4", "ardupilot"])
 def sim(request):
     s = SimVehicle(request.param)
@@ -146,10 +154,7 @@ def test_a_parameter_file_loads_at_boot_and_reads_back(tmp_path: Path, persona: 
     cfg = VehicleProcessConfig(vehicle=VehicleOptions(persona=persona, params=path, bind=("127.0.0.1", 0)))
     sim = SimVehicle(persona, params=cfg.vehicle_config(cfg.vehicle).params)
     got = listing(sim)
-    for name, value in parse(text, persona):
-        m = got[name]
-        read = as_int(m.param_value) if persona == "px4" and m.param_type == M.MAV_PARAM_TYPE_INT32 else m.param_value
-        assert read == pytest.approx(value), name
+    assert_reads_back(got, parse(text, persona), persona)
     table = PX4_SPECS if persona == "px4" else ARDUPILOT_SPECS
     specs = {s.name: s for s in table}
     saved = dump([(specs[n], v) for n, v in parse(text, persona)], persona)
@@ -164,10 +169,7 @@ def test_a_file_loaded_over_mavlink_reads_back(persona: str) -> None:
     for name, value in parse(text, persona):
         sim.deliver(sim.client.param_set_encode(1, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32))
     got = listing(sim)
-    for name, value in parse(text, persona):
-        m = got[name]
-        read = as_int(m.param_value) if persona == "px4" and m.param_type == M.MAV_PARAM_TYPE_INT32 else m.param_value
-        assert read == pytest.approx(value), name
+    assert_reads_back(got, parse(text, persona), persona)
 
 
 @pytest.mark.parametrize(

@@ -19,20 +19,6 @@ PX4_OFFBOARD = 6 << 16
 PX4_LOITER = (4 << 16) | (3 << 24)
 
 
-@pytest.fixture
-def px4():
-    sim = SimVehicle("px4")
-    yield sim
-    sim.close()
-
-
-@pytest.fixture
-def ardupilot():
-    sim = SimVehicle("ardupilot")
-    yield sim
-    sim.close()
-
-
 def update_period(sim: SimVehicle) -> float:
     """Seconds between two autopilot updates: the resolution of every rule's timing."""
     return 1.0 / sim.vehicle.config.update_hz

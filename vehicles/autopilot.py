@@ -27,11 +27,18 @@ from vehicles.single import Single
 
 ACCEPTED, DENIED, UNSUPPORTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED
 PREARM_TEXTS = {
-    "estimator": ("Arming denied: no position estimate", "Arm: Need Position Estimate"),
-    "battery": ("Arming denied: battery low", "Arm: Battery 1 below minimum arming capacity"),
-    "mass": ("Arming denied: too heavy to fly", "Arm: too heavy to fly"),
+    "px4": {
+        "estimator": "Arming denied: no position estimate",
+        "battery": "Arming denied: battery low",
+        "mass": "Arming denied: too heavy to fly",
+    },
+    "ardupilot": {
+        "estimator": "Arm: Need Position Estimate",
+        "battery": "Arm: Battery 1 below minimum arming capacity",
+        "mass": "Arm: too heavy to fly",
+    },
 }
-"""Each pre-arm check's refusal: (PX4's words, ArduPilot's)."""
+"""Each persona's words for each failed pre-arm check."""
 
 
 @dataclass(frozen=True)
@@ -140,7 +147,7 @@ class Autopilot:
         if not ardupilot or self.settings.arming_check != 0:
             failed = self._sensor_check()
             if failed:
-                return PREARM_TEXTS[failed][ardupilot]
+                return PREARM_TEXTS[self.persona.name][failed]
         if ardupilot and (
             self.mode in (Mode.LAND, Mode.RTL) or (self.mode is Mode.MISSION and not self.settings.auto_options & 1)
         ):

@@ -6,7 +6,7 @@ which the autopilot carries out (``Autopilot.failsafe``).
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -16,11 +16,17 @@ from vehicles.fence import Breach, FenceType, Geofence, Zone
 from vehicles.personas import Failsafe, Mode, Persona
 from vehicles.settings import AutopilotSettings
 
+
+class LinkTexts(NamedTuple):
+    lost: str
+    regained: str
+
+
 GCS_TEXTS = {
-    "px4": ("Connection to ground station lost", "Connection to ground station regained"),
-    "ardupilot": ("GCS Failsafe", "GCS Failsafe Cleared"),
+    "px4": LinkTexts("Connection to ground station lost", "Connection to ground station regained"),
+    "ardupilot": LinkTexts("GCS Failsafe", "GCS Failsafe Cleared"),
 }
-"""The link-loss failsafe's texts, (lost, regained), per persona."""
+"""The link-loss failsafe's texts per persona."""
 
 
 class Guarded(Protocol):
@@ -105,7 +111,7 @@ class Failsafes:
         self.gcs_heard_ns = self.ap.now_ns
         if self.gcs_lost:
             self.gcs_lost = False
-            self.ap.say(mavlink.MAV_SEVERITY_INFO, GCS_TEXTS[self.ap.persona.name][1])
+            self.ap.say(mavlink.MAV_SEVERITY_INFO, GCS_TEXTS[self.ap.persona.name].regained)
 
     def _check_gcs(self) -> None:
         """The link-loss failsafe: a ground station heard once and silent for the timeout."""
@@ -117,11 +123,11 @@ class Failsafes:
         if response is None:
             return
         self.gcs_lost = True
-        ap.say(mavlink.MAV_SEVERITY_CRITICAL, GCS_TEXTS[ap.persona.name][0])
+        ap.say(mavlink.MAV_SEVERITY_CRITICAL, GCS_TEXTS[ap.persona.name].lost)
         if not ap.on_ground:
             ap.failsafe(response)
         elif ap.persona.name == "ardupilot":  # landed: ArduCopter disarms, PX4 does nothing
             ap.disarm_now("Disarmed: ground station lost")
 
 
-__all__ = ["GCS_TEXTS", "Failsafes", "Guarded"]
+__all__ = ["GCS_TEXTS", "Failsafes", "Guarded", "LinkTexts"]

@@ -27,7 +27,10 @@ class ParameterTable:
         self.specs = TABLES[autopilot.persona.name]
         self._by_name = {s.name: s for s in self.specs}
         self._index = {s.name: i for i, s in enumerate(self.specs)}
-        self.bytewise = autopilot.persona.name == "px4"
+        self.bytewise = bool(
+            autopilot.persona.firmware.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        )
+        """INT32 values travel as their bits (what the persona advertises: PX4)."""
 
     def __len__(self) -> int:
         return len(self.specs)

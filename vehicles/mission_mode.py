@@ -13,6 +13,7 @@ from typing import Protocol
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from contracts import portable
 from vehicles.navigator import NAMES, Leg, LegKind, Navigator
 from vehicles.personas import Persona
 from vehicles.settings import AutopilotSettings
@@ -153,8 +154,6 @@ class MissionMode:
 
 
 def _horizontal(v: np.ndarray) -> float:
-    from contracts import portable
-
     return portable.hypot(float(v[0]), float(v[1]))
 
 

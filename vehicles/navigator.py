@@ -81,7 +81,7 @@ class Navigator:
 
     def set_current(self, seq: int) -> bool:
         """Go on from item ``seq`` (MISSION_SET_CURRENT); False when there is no such item."""
-        if not self.first <= seq < max(len(self.items), self.first + 1):
+        if not self.first <= seq < len(self.items):
             return False
         self.current, self._leg, self._arrived_ns = seq, None, None
         return True
