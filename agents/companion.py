@@ -45,6 +45,9 @@ STREAM_BEFORE_OFFBOARD = 5
 CLIMB_GAIN = 1.0
 """1/s: vertical speed per metre of altitude error while flying at the scenario's height."""
 MAX_CLIMB = 1.0
+LINK_LOSS_S = 3.0
+"""The vehicle's heartbeat silent this long (its time: the tick in lockstep) is a lost link, as
+MAVSDK counts one (2-3 s after the last heartbeat)."""
 
 
 def climb_velocity(down_m: np.ndarray | float, altitude_m: float) -> np.ndarray:
@@ -67,6 +70,9 @@ class Phase(enum.Enum):
     ENDING = "ending"
     """The agent is stopping: it puts the vehicle in a hold, then lands it or returns it home."""
     ENDED = "ended"
+    LOST = "lost"
+    """The vehicle's link is lost (no heartbeat for LINK_LOSS_S): no setpoints, nothing heard of
+    it; the phase it had comes back with the link."""
 
 
 @dataclass
@@ -132,6 +138,11 @@ class Companion:
         self._asked_offboard = False
         self._streamed = 0
         self._last_heartbeat_ns: int | None = None
+        self._heartbeats = 0
+        """The vehicle's heartbeats so far; ``_watch_link`` notes when the count moves."""
+        self._heard = (0, -1)
+        """(heartbeats, at ns) when the count last moved."""
+        self._phase_before_loss: Phase | None = None
         self.command_ne = np.zeros(2)
         """The velocity last commanded (north, east), m/s."""
         self.notes: list[tuple[str, dict]] = []
@@ -181,6 +192,7 @@ class Companion:
         self._last_note = (name, detail)
 
     def _on_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
+        self._heartbeats += 1
         if self.persona is None:
             self.persona = persona_of_autopilot(msg.autopilot)
             if self.persona is None:
@@ -277,12 +289,26 @@ class Companion:
         policy's command, used once flying; ``setpoints=False``: no setpoint this time (a step
         between decisions)."""
         out = self.heartbeat(now_ns)
-        if self.phase is not Phase.FAILED:
+        self._watch_link(now_ns)
+        if self.phase not in (Phase.FAILED, Phase.LOST):
             self._advance(now_ns)
         if setpoints:
             out.extend(self._setpoints(velocity_ne))
         out.extend(self._command_out(now_ns))
         return out
+
+    def _watch_link(self, now_ns: int) -> None:
+        """Enter LOST when the vehicle's heartbeat has been silent for LINK_LOSS_S once it was
+        heard; leave it, back to the phase it had, at the next heartbeat."""
+        count, at = self._heard
+        if self._heartbeats != count:
+            self._heard = (self._heartbeats, now_ns)
+            if self.phase is Phase.LOST and self._phase_before_loss is not None:
+                self.phase, self._phase_before_loss = self._phase_before_loss, None
+                self._note("link_regained")
+        elif count and self.phase not in (Phase.LOST, Phase.FAILED, Phase.ENDED) and now_ns - at > LINK_LOSS_S * NS:
+            self._phase_before_loss, self.phase = self.phase, Phase.LOST
+            self._note("link_lost", silent_s=(now_ns - at) / NS)
 
     def heartbeat(self, now_ns: int) -> list[mavlink.MAVLink_message]:
         """This companion's HEARTBEAT if one is due (1 Hz), else nothing."""

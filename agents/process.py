@@ -186,7 +186,7 @@ class Agent:
         if c.phase is self._phase:
             return
         self._phase = c.phase
-        if c.phase in (Phase.YIELDED, Phase.FAILED, Phase.ENDING, Phase.ENDED):
+        if c.phase in (Phase.YIELDED, Phase.FAILED, Phase.ENDING, Phase.ENDED, Phase.LOST):
             detail = {"yielded_to": c.yielded_to} if c.phase is Phase.YIELDED else {}
             if c.phase is Phase.FAILED:
                 detail["reason"] = c.failure

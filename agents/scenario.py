@@ -29,7 +29,20 @@ from vehicles.personas import PERSONAS
 
 Point = tuple[float, float]
 CLOCKS = ("lockstep", "realtime")
-ACTIONS = ("drop_payload", "new_target")
+FAULTS = ("kill", "freeze", "link", "radio", "gps_loss", "battery")
+ACTIONS = ("drop_payload", "new_target", *FAULTS)
+PROCESSES = ("vehicle", "agent", "recorder")
+MAX_FREEZE_S = 600.0
+FAULT_TAKES = {
+    "kill": {"process"},
+    "freeze": {"process", "for_s"},
+    "link": {"drop_percent", "delay_ms", "for_s"},
+    "radio": {"drop_percent", "delay_ms", "for_s"},
+    "gps_loss": {"for_s"},
+    "battery": {"level_percent"},
+}
+"""The fields each fault action takes, beside action, at_s and vehicles."""
+FAULT_FIELDS = set().union(*FAULT_TAKES.values())
 LAYOUTS = ("grid", "line", "circle")
 MIN_SEPARATION_M = 1.0
 """Closest two vehicles may start (or be sent) to each other."""
@@ -118,13 +131,38 @@ class Safety:
 
 
 @dataclass(frozen=True)
+class Fault:
+    """What a fault of the timeline does (docs/faults.md). Which fields count depends on the action:
+
+    - ``kill``, ``freeze``: ``process`` (SIGKILL; SIGSTOP, then SIGCONT after ``for_s``);
+    - ``link`` (a vehicle's MAVLink), ``radio`` (an agent's Zenoh): ``drop``, ``delay_ms``, ``for_s``;
+    - ``gps_loss``: ``for_s``;
+    - ``battery``: ``level``.
+    """
+
+    process: str = ""
+    """kill, freeze: ``vehicle``, ``agent`` or ``recorder`` (the process that serves the listed
+    vehicles or agents: with grouping, the whole group)."""
+    for_s: float | None = None
+    """How long it lasts: a freeze in wall seconds (in lockstep simulated time stands still
+    meanwhile); link, radio, gps_loss in simulated seconds. None: to the end of the run."""
+    drop: float = 0.0
+    """link, radio: the share of messages lost, 0..1 (``drop_percent`` in the file)."""
+    delay_ms: float = 0.0
+    """link, radio: how late the others arrive."""
+    level: float = 0.0
+    """battery: what remains, 0..1 of the capacity (``level_percent`` in the file)."""
+
+
+@dataclass(frozen=True)
 class TimelineEvent:
     action: str
-    """``drop_payload`` or ``new_target``."""
+    """``drop_payload``, ``new_target``, or a fault (``FAULTS``, with ``fault``)."""
     at_s: float | None
     """Simulated time, or None: on arrival (all listed vehicles within the goal radius)."""
     vehicles: tuple[int, ...]
     targets: tuple[Point, ...] = ()
+    fault: Fault | None = None
 
 
 @dataclass(frozen=True)
@@ -141,6 +179,16 @@ class Scenario:
     goal_radius_m: float
     safety: Safety
     source: str = field(default="<string>", compare=False)
+
+    @property
+    def faults(self) -> tuple[TimelineEvent, ...]:
+        """The timeline's faults (each at its own time, whatever its place in the file)."""
+        return tuple(e for e in self.timeline if e.fault is not None)
+
+    @property
+    def events(self) -> tuple[TimelineEvent, ...]:
+        """The timeline's other events (targets, payload drops), fired in file order."""
+        return tuple(e for e in self.timeline if e.fault is None)
 
 
 # ----------------------------------------------------------------------------- loading
@@ -496,33 +544,66 @@ class _Checker:
         if not isinstance(events, list) or not all(isinstance(e, dict) for e in events):
             self.fail("timeline", "must be an array of tables ([[timeline]])")
             return []
-        out = []
-        for i, e in enumerate(events):
-            path = f"timeline[{i}]"
-            self.known(e, path, {"action", "at_s", "on", "vehicles", "targets"})
-            action = self.choice(e, path, "action", None, ACTIONS)
-            at_s = None
-            if ("at_s" in e) == ("on" in e):
-                self.fail(path, 'give either at_s = SECONDS or on = "arrival"')
-            elif "at_s" in e:
-                at_s = self.number(e, path, "at_s", positive=True)
-            else:
-                self.choice(e, path, "on", None, ("arrival",))
-            ids = e.get("vehicles", list(range(count)))
-            if not isinstance(ids, list) or not ids or not all(_index(v) and 0 <= v < count for v in ids):
-                self.fail(f"{path}.vehicles", f"must list vehicle indices in 0..{count - 1}, got {ids!r}")
-                ids = []
-            points = e.get("targets", [])
-            if not isinstance(points, list):
-                self.fail(f"{path}.targets", f"must be an array of [north, east] points, got {points!r}")
-                points = []
-            targets = tuple(self.point(p, f"{path}.targets[{k}]", env) for k, p in enumerate(points))
-            if action == "new_target" and len(targets) != len(ids):
-                self.fail(f"{path}.targets", f"needs one target per listed vehicle ({len(ids)}), got {len(targets)}")
-            if action == "drop_payload" and targets:
-                self.fail(f"{path}.targets", "drop_payload takes no targets")
-            out.append(TimelineEvent(action=action, at_s=at_s, vehicles=tuple(ids), targets=targets))
-        return out
+        return [self.timeline_event(e, f"timeline[{i}]", env, count) for i, e in enumerate(events)]
+
+    def timeline_event(self, e: dict, path: str, env: Environment, count: int) -> TimelineEvent:
+        self.known(e, path, {"action", "at_s", "on", "vehicles", "targets", *FAULT_FIELDS})
+        action = self.choice(e, path, "action", None, ACTIONS)
+        at_s = None
+        if ("at_s" in e) == ("on" in e):
+            self.fail(path, 'give either at_s = SECONDS or on = "arrival"')
+        elif "at_s" in e:
+            at_s = self.number(e, path, "at_s", positive=True)
+        else:
+            self.choice(e, path, "on", None, ("arrival",))
+        ids = e.get("vehicles", list(range(count)))
+        if not isinstance(ids, list) or not ids or not all(_index(v) and 0 <= v < count for v in ids):
+            self.fail(f"{path}.vehicles", f"must list vehicle indices in 0..{count - 1}, got {ids!r}")
+            ids = []
+        points = e.get("targets", [])
+        if not isinstance(points, list):
+            self.fail(f"{path}.targets", f"must be an array of [north, east] points, got {points!r}")
+            points = []
+        targets = tuple(self.point(p, f"{path}.targets[{k}]", env) for k, p in enumerate(points))
+        if action == "new_target" and len(targets) != len(ids):
+            self.fail(f"{path}.targets", f"needs one target per listed vehicle ({len(ids)}), got {len(targets)}")
+        if action != "new_target" and targets:
+            self.fail(f"{path}.targets", f"{action} takes no targets")
+        fault = self.fault(e, path, action) if action in FAULTS else None
+        if fault is None:
+            for key in FAULT_FIELDS & set(e):
+                self.fail(f"{path}.{key}", f"{action} takes no {key}")
+        elif fault.process == "recorder":
+            ids = []
+        return TimelineEvent(action=action, at_s=at_s, vehicles=tuple(ids), targets=targets, fault=fault)
+
+    def fault(self, e: dict, path: str, action: str) -> Fault:
+        """The fields of a fault event: each action takes its own (``Fault``), and a time."""
+        if "on" in e:
+            self.fail(f"{path}.on", "a fault happens at a time: give at_s")
+        takes = FAULT_TAKES[action]
+        for key in FAULT_FIELDS & (set(e) - takes):
+            self.fail(f"{path}.{key}", f"{action} takes no {key} (it takes {', '.join(sorted(takes)) or 'none'})")
+        if action in ("kill", "freeze"):
+            process = self.choice(e, path, "process", None, PROCESSES)
+            if process == "recorder" and "vehicles" in e:
+                self.fail(f"{path}.vehicles", "the recorder is one process: give no vehicles")
+            if process != "recorder" and "vehicles" not in e:
+                self.fail(f"{path}.vehicles", f"required: whose {process} to {action}")
+            for_s = self.number(e, path, "for_s", None, hi=MAX_FREEZE_S, positive=True) if action == "freeze" else None
+            return Fault(process=process, for_s=for_s)
+        if "vehicles" not in e:
+            self.fail(f"{path}.vehicles", f"required: which vehicles the {action} strikes")
+        for_s = self.number(e, path, "for_s", positive=True) if "for_s" in e else None
+        if action == "battery":
+            return Fault(level=self.number(e, path, "level_percent", None, 0.0, 100.0) / 100.0)
+        if action == "gps_loss":
+            return Fault(for_s=for_s)
+        drop = self.number(e, path, "drop_percent", 0.0, 0.0, 100.0) / 100.0
+        delay = self.number(e, path, "delay_ms", 0.0, 0.0, 60_000.0)
+        if drop == 0.0 and delay == 0.0:
+            self.fail(path, f"a {action} fault needs drop_percent > 0 or delay_ms > 0")
+        return Fault(for_s=for_s, drop=drop, delay_ms=delay)
 
 
 def formation(kind: str, count: int, center: Point, spacing: float, radius: float, heading: float) -> list[Point]:

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, ClassVar, Self, TypeVar
 
 from contracts.errors import ConfigError
+from contracts.faults import FaultPlan
 from contracts.mavlink_url import MavlinkUrl, parse_url
 
 Address = tuple[str, int]
@@ -92,6 +93,15 @@ def _url(text: str) -> MavlinkUrl:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _faults(text: str) -> FaultPlan:
+    try:
+        return FaultPlan.from_json(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+FAULTS = Codec(_faults, lambda f: f.to_json(), "JSON")
+"""A ``contracts.faults.FaultPlan`` (the faults a scenario scripts in a process)."""
 URL = Codec(_url, lambda u: u.url, "URL")
 """A MAVLink connection URL (``contracts.mavlink_url``)."""
 SWITCH = Codec(bool, str)

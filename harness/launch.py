@@ -19,6 +19,7 @@ from agents.scenario import Scenario
 from contracts import __version__
 from contracts.argv import write_group
 from contracts.errors import ConfigError
+from harness.faults import VEHICLE_FAULTS, plan_of
 from harness.ports import free_port, free_ports
 from harness.recorder import RecorderConfig
 from harness.run_facts import METADATA_NAME, RunFacts
@@ -157,8 +158,13 @@ class Plan:
         return path
 
     def _spec(self, role: str, ids: tuple[int, ...], module_argv: tuple[str, ...]) -> ProcessSpec:
-        name = f"{role}/{ids[0]}" if len(ids) == 1 else f"{role}s/{ids[0]}-{ids[-1]}"
+        name = process_name(role, ids)
         return ProcessSpec(name, (PYTHON, "-m", *module_argv), self.logs / (name.replace("/", "_") + ".log"))
+
+    def process_of(self, role: str, i: int) -> tuple[str, tuple[int, ...]]:
+        """The process that serves ``role`` (vehicle or agent) ``i``: its name and every member."""
+        ids = next(ids for ids in self.groups() if i in ids)
+        return process_name(role, ids), ids
 
     def agent_config(self, i: int) -> AgentConfig:
         link = self.links[i]
@@ -192,7 +198,13 @@ class Plan:
             gust_mps=e.gust_std_mps,
             position_noise_m=e.position_noise_m,
             velocity_noise_mps=e.velocity_noise_mps,
+            faults=plan_of(s, i),
         )
+
+
+def process_name(role: str, ids: tuple[int, ...]) -> str:
+    """``agent/3``, or ``agents/0-24`` for a group."""
+    return f"{role}/{ids[0]}" if len(ids) == 1 else f"{role}s/{ids[0]}-{ids[-1]}"
 
 
 def make_plan(
@@ -215,6 +227,16 @@ def make_plan(
             f"vehicles[{external[0]}] is an autopilot (mavlink = ...): a run with one is on the wall "
             "clock, never in lockstep"
         )
+    in_vehicles = [
+        e for e in scenario.faults if e.action in VEHICLE_FAULTS or (e.fault and e.fault.process == "vehicle")
+    ]
+    for e in in_vehicles:
+        struck = [i for i in e.vehicles if scenario.vehicles[i].external]
+        if struck:
+            raise ConfigError(
+                f"vehicles[{struck[0]}] is an autopilot at a URL: the harness cannot play {e.action} in it "
+                "(it runs no vehicle process there)"
+            )
     if group_size < 1 or (realtime and group_size != 1):
         raise ConfigError(f"group size must be >= 1, and 1 on the wall clock; got {group_size}")
     udp = free_ports(2 * len(scenario.vehicles), socket.SOCK_DGRAM)

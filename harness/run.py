@@ -31,7 +31,9 @@ from contracts import bus, observation
 from contracts.errors import HarnessError, ProcessError
 from contracts.messages import canonical_json, event
 from contracts.units import NS
+from harness.faults import FaultPlayer, Radio, describe, process_state, radio_faults
 from harness.launch import Plan
+from harness.mcap_writer import recover
 from harness.score import Score
 from harness.supervise import ProcessEvent, Supervisor
 
@@ -43,6 +45,8 @@ RECORDER_FINISH_S = 30.0
 POLL_S = 0.2
 CHECK_EVERY = 10
 """Ticks between looks at the children's exits (every wait longer than POLL_S looks too)."""
+LATE_REPORT_S = 2.0
+"""A tick waited on this long (wall clock) is reported on the progress stream, with who is late."""
 
 
 class Interrupted(HarnessError):
@@ -104,7 +108,10 @@ class SwarmRun:
         self.progress = progress
         self.period_ns = int(round(plan.period_s * NS))
         self.score = Score(self.s.goal_radius_m)
-        self.timeline = Timeline(self.s.timeline, np.array([v.target for v in self.s.vehicles], dtype=float))
+        self.timeline = Timeline(self.s.events, np.array([v.target for v in self.s.vehicles], dtype=float))
+        self.faults = FaultPlayer(plan, self.supervisor, self.recorder)
+        self.radio = Radio({i: radio_faults(self.s, i) for i in range(self.n)}, plan.seed)
+        """Lockstep: the agents' radio faults, in the medium (on the wall clock, in the agents)."""
         self.inbox = bus.Inbox(
             session, self.keys.agent("*", "state"), self.keys.vehicle("*", "truth"), self.keys.agent("*", "event")
         )
@@ -131,7 +138,11 @@ class SwarmRun:
         self._last_progress = 0.0
         self._newest = Tick()
         """Real time: the newest state and truth of everyone."""
+        self._last_truths: dict[int, dict] = {}
+        """Each vehicle's newest truth (a lost vehicle is scored where it was last seen)."""
         self.pids: dict[str, int] = {}
+        self.recovered: dict | None = None
+        """What was recovered of a recording whose recorder the timeline killed."""
         self._motion_pending: tuple | None = None
 
     # ------------------------------------------------------------------ start
@@ -173,8 +184,13 @@ class SwarmRun:
     def _check(self, stopping: Stopping) -> None:
         if stopping():
             raise Interrupted("interrupted")
-        for e in self.recorder.poll() + self.supervisor.poll():
-            raise ProcessError(f"{e.name} exited with code {e.returncode} (log: {self._log(e.name)})")
+        self._refuse_exits(self.recorder.poll() + self.supervisor.poll())
+
+    def _refuse_exits(self, exits: list[ProcessEvent]) -> None:
+        """A child's exit fails the run, unless the timeline killed it."""
+        for e in exits:
+            if e.name not in self.faults.expected_exits:
+                raise ProcessError(f"{e.name} exited with code {e.returncode} (log: {self._log(e.name)})")
 
     def _log(self, name: str) -> str:
         return str(self.plan.logs / (name.replace("/", "_") + ".log"))
@@ -189,7 +205,7 @@ class SwarmRun:
         try:
             for k in range(first, end_ns // self.period_ns + 1):
                 self.t_ns = k * self.period_ns
-                self._begin_tick(k)
+                self._begin_tick(k, stopping)
                 self._score_motion()  # of the previous tick, while the agents work on this one
                 tick = self._collect(stopping) if not self.plan.realtime else self._wait_wall(stopping)
                 self._score(tick)
@@ -213,19 +229,23 @@ class SwarmRun:
         published it): its truth of the next tick says so. Without this the end of a recording
         would depend on how fast the vehicles were when the swarm was stopped."""
         after = self.arrived[self.t_ns + self.period_ns]
+        alive = set(range(self.n)) - self.faults.lost_vehicles
         self._take_until(
-            lambda: len(after.truths) == self.n,
+            lambda: alive <= after.truths.keys(),
             stopping,
             lambda: (
-                f"vehicles {sorted(set(range(self.n)) - set(after.truths))} did not take the "
+                f"vehicles {sorted(alive - set(after.truths))} did not take the "
                 f"last tick's datagram (logs in {self.plan.logs})"
             ),
         )
 
-    def _begin_tick(self, k: int) -> None:
-        """Fire the timeline, send every agent its tick message (first: they are what the tick
-        waits on), then the clock, targets and events (for the recording)."""
+    def _begin_tick(self, k: int, stopping: Stopping) -> None:
+        """Strike the faults due, fire the timeline, send every agent its tick message (first:
+        they are what the tick waits on), then the clock, targets and events (for the recording)."""
         t = self.t_ns
+        for fault in self.faults.due(t):
+            self._strike(fault, k, stopping)
+        self.faults.tick(k)
         started = self.score.mission_start_ns is not None
         fired = self.timeline.fire(t, self._last_distance, self.s.goal_radius_m, started)
         for e in fired:
@@ -233,6 +253,8 @@ class SwarmRun:
                 for i in e.vehicles:
                     self._pending_events[i].append("drop_payload")
         for i, heard in enumerate(self._radio(t)):
+            if i in self.faults.lost_agents:
+                continue
             msg = tick_message(t, k, self.timeline.targets[i], self._pending_events.pop(i, []), heard)
             self.ticks[i].put(t, msg)
         self.clock.put(t, canonical_json({"t_ns": t, "tick": k}))
@@ -248,34 +270,69 @@ class SwarmRun:
             return [[] for _ in range(self.n)]
         previous = self.arrived.pop(t - self.period_ns, Tick())
         a = self.s.agents
-        heard = medium(previous.states, self.n, a.observation_range_m, max(HEARD, a.neighbours))
+        states = {i: s for i, s in previous.states.items() if i not in self.faults.lost_agents}
+        heard = medium(states, self.n, a.observation_range_m, max(HEARD, a.neighbours))
+        if self.radio:
+            return self.radio.carry(t, heard, previous.raw_states)
         return [[previous.raw_states[j] for j in row] for row in heard]
+
+    # ------------------------------------------------------------------ faults
+    def _strike(self, e: TimelineEvent, k: int, stopping: Stopping) -> None:
+        """One fault of the timeline, recorded as an event. A kill in lockstep waits for the
+        struck members' truths of this tick, so that it falls between the same datagrams in
+        every run."""
+        assert e.fault is not None
+        detail = describe(e)
+        if e.action in ("kill", "freeze"):
+            for name, ids in self.faults.processes(e):
+                if e.action == "kill":
+                    self._kill(e.fault.process, name, ids, k, stopping)
+                else:
+                    self.faults.freeze(e.fault.process, name, e.fault.for_s or 0.0)
+                self._say(f"fault: {e.action} {name}")
+        self.faults.struck.append(dict(detail))
+        detail.pop("at_s")
+        self.publish_event("fault", e.action, **detail)
+
+    def _kill(self, role: str, name: str, ids: tuple[int, ...], k: int, stopping: Stopping) -> None:
+        if not self.plan.realtime and role != "recorder":
+            tick = self.arrived[self.t_ns]
+            wanted = set(ids) - self.faults.lost_vehicles
+            self._take_until(lambda: wanted <= tick.truths.keys(), stopping, lambda: self._late(tick))
+        self._refuse_exits(self.faults.kill(role, name, ids, k, self.t_ns))
+
+    def _say(self, text: str) -> None:
+        if self.progress is not None:
+            print(f"  t={self.t_ns / NS:7.1f} s  {text}", file=self.progress, flush=True)
 
     def _collect(self, stopping: Stopping) -> Tick:
         """Wait until every state and truth of this tick has arrived (lockstep)."""
         tick = self.arrived[self.t_ns]
         if stopping():
             raise Interrupted("interrupted")
-        self._take_until(
-            lambda: len(tick.states) == self.n and len(tick.truths) == self.n, stopping, lambda: self._late(tick)
-        )
+        self._take_until(lambda: not self._missing(tick), stopping, lambda: self._late(tick))
         self._check_agents(tick)
         return tick
 
     def _take_until(self, done: Callable[[], bool], stopping: Stopping, late: Callable[[], str]) -> None:
         """Take states and truths until ``done()``; look at the children at every quiet POLL_S,
         give up (``late()`` says why) after the tick timeout."""
-        waited = 0.0
+        waited = quiet = 0.0
         while not done():
             try:
                 self._take(self.inbox.get(POLL_S))
                 for r in self.inbox.drain():
                     self._take(r)
             except bus.BusTimeout:
-                waited += POLL_S
+                quiet += POLL_S
+                if not self.faults.frozen():  # a scripted freeze is no one's lateness
+                    waited += POLL_S
                 self._check(stopping)
                 if waited > self.plan.tick_timeout_s:
                     raise ProcessError(late()) from None
+                if quiet >= LATE_REPORT_S:
+                    quiet = 0.0
+                    self._say(f"waiting: {late()}")
 
     def _take(self, r: bus.Received, slot: Tick | None = None) -> None:
         role, index, stream = r.key.removeprefix(self.keys.prefix + "/").split("/", 2)
@@ -297,13 +354,30 @@ class SwarmRun:
         if self.progress is not None and e["kind"] in ("phase", "safety"):
             print(f"  agent {i}: {e['kind']} {e['name']} {json.dumps(e['detail'])}", file=self.progress, flush=True)
 
+    def _missing(self, tick: Tick) -> tuple[list[int], list[int]] | None:
+        """The agents and vehicles (not lost to a fault) whose state and truth of ``tick`` are
+        still missing; None when nothing is."""
+        agents = sorted(set(range(self.n)) - self.faults.lost_agents - tick.states.keys())
+        vehicles = sorted(set(range(self.n)) - self.faults.lost_vehicles - tick.truths.keys())
+        return (agents, vehicles) if agents or vehicles else None
+
     def _late(self, tick: Tick) -> str:
-        agents = sorted(set(range(self.n)) - set(tick.states))
-        vehicles = sorted(set(range(self.n)) - set(tick.truths))
+        agents, vehicles = self._missing(tick) or ([], [])
+        notes = [self._late_process(role, i) for role, ids in (("agent", agents), ("vehicle", vehicles)) for i in ids]
+        why = "; ".join(n for n in dict.fromkeys(notes) if n)
         return (
             f"tick at t={self.t_ns / NS:.1f} s: no state from agents {agents}, no truth from vehicles {vehicles} "
-            f"after {self.plan.tick_timeout_s:g} s (logs in {self.plan.logs})"
+            f"after {self.plan.tick_timeout_s:g} s{' (' + why + ')' if why else ''} (logs in {self.plan.logs})"
         )
+
+    def _late_process(self, role: str, i: int) -> str:
+        """What is known of the late member's process: frozen by the timeline, stopped, a zombie."""
+        name, _ = self.plan.process_of(role, i)
+        if name in self.faults.frozen():
+            return f"{name} frozen by the timeline"
+        pid = self.pids.get(name)
+        state = process_state(pid) if pid is not None else ""
+        return f"{name} is {state}" if state else ""
 
     def _check_agents(self, tick: Tick) -> None:
         failed = [i for i, s in tick.states.items() if s["phase"] == "failed"]
@@ -326,16 +400,24 @@ class SwarmRun:
 
     # ------------------------------------------------------------------ scoring
     def _score(self, tick: Tick) -> None:
-        if len(tick.truths) < self.n or len(tick.states) < self.n:
+        """One tick's score over the members a fault has not struck: a lost vehicle is no
+        obstacle any more, the vehicle of a lost agent still is, and neither counts for success."""
+        if self._missing(tick):
             return  # real time, before everyone has spoken
-        ids = range(self.n)
-        pos = np.array([tick.truths[i]["position"] for i in ids])
-        vel = np.array([tick.truths[i]["velocity"] for i in ids])
-        airborne = np.array([not tick.truths[i]["on_ground"] for i in ids])
-        self.refused = [(tick.truths[i]["refused_datagrams"], tick.truths[i]["refused_frames"]) for i in ids]
-        flying = np.array([tick.states[i]["phase"] == "flying" for i in ids])
-        command = np.array([tick.states[i]["command"] for i in ids])
-        self._last_distance = self.score.goal(self.t_ns, pos, flying, self.timeline.targets, self.timeline.done)
+        self._last_truths.update(tick.truths)
+        ids, lost_v, lost_a = range(self.n), self.faults.lost_vehicles, self.faults.lost_agents
+        truths = [self._last_truths[i] for i in ids]
+        pos = np.array([t["position"] for t in truths])
+        vel = np.array([t["velocity"] for t in truths])
+        airborne = np.array([not t["on_ground"] and i not in lost_v for i, t in enumerate(truths)])
+        self.refused = [(t["refused_datagrams"], t["refused_frames"]) for t in truths]
+        states = [tick.states.get(i) if i not in lost_a else None for i in ids]
+        flying = np.array([s is not None and s["phase"] == "flying" for s in states])
+        command = np.array([s["command"] if s is not None else [0.0, 0.0] for s in states])
+        counted = np.array([i not in lost_v and i not in lost_a for i in ids])
+        self._last_distance = self.score.goal(
+            self.t_ns, pos, flying, self.timeline.targets, self.timeline.done, counted
+        )
         self._motion_pending = (pos, vel, airborne, flying, command)
         if not self.plan.realtime:
             self.arrived[self.t_ns] = Tick(states=tick.states, raw_states=tick.raw_states)  # the medium's input
@@ -362,6 +444,7 @@ class SwarmRun:
     def shutdown(self, summary: dict | None) -> None:
         """Stop the swarm (its exits are recorded), hand the recorder the run's facts and the
         end, let it finish by itself; escalate only if it does not."""
+        self.faults.close()
         self.supervisor.shutdown()
         if self.supervisor.survivors:
             self.publish_event("processes_survived", "supervisor", pids=self.supervisor.survivors)
@@ -371,12 +454,30 @@ class SwarmRun:
         self._to_recorder({"kind": "stop", "end_ns": self.t_ns})
         self.recorder.wait(RECORDER_FINISH_S)
         self.recorder.shutdown()
+        if self.faults.recorder_lost_ns is not None:
+            self._recover_recording()
+
+    def _recover_recording(self) -> None:
+        """The timeline killed the recorder: keep its file as ``*.killed`` and write what a
+        streaming read gets of it (every chunk written before the kill) as the recording."""
+        out = self.plan.out
+        if not out.exists():
+            return
+        killed = out.with_name(out.name + ".killed")
+        out.replace(killed)
+        report = recover(killed, out)
+        self.recovered = {"messages": report.messages, "complete": report.complete, "killed_file": str(killed)}
+        self._say(f"recorder killed: recovered {report.messages} messages into {out} (the original: {killed})")
 
     def _to_recorder(self, command: dict) -> None:
         self.to_recorder.put(self.t_ns, json.dumps(command).encode())
 
     def summary(self) -> dict:
         out = self.score.summary()
+        out["faults"] = self.faults.struck
+        out["lost"] = {"agents": sorted(self.faults.lost_agents), "vehicles": sorted(self.faults.lost_vehicles)}
+        if self.faults.recorder_lost_ns is not None:
+            out["recorder_killed_s"] = self.faults.recorder_lost_ns / NS
         out["refused_datagrams"] = sum(d for d, _ in self.refused)
         out["refused_frames"] = sum(f for _, f in self.refused)
         for v, (d, f) in zip(out["vehicles"], self.refused):
@@ -462,4 +563,6 @@ def execute(plan: Plan, stopping: Stopping, progress: TextIO | None = sys.stderr
             outcome = Outcome(EXIT_FAILED, swarm.summary(), str(exc))
         finally:
             swarm.shutdown(outcome.summary)
+            if outcome.summary is not None and swarm.recovered is not None:
+                outcome.summary["recovered"] = swarm.recovered
     return outcome

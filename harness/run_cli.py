@@ -125,9 +125,33 @@ def report(outcome: Outcome, summary_path: Path | None, logs: Path) -> None:
             f"min separation {_num(s['min_separation_m'], '.2f')} m, collisions {s['collisions']}, "
             f"max speed {s['max_speed_mps']:.2f} m/s, smoothness {_num(s['smoothness_mps'], '.3f')} m/s"
         )
+        for line in fault_lines(s):
+            print(line)
         if summary_path is not None:
             summary_path.write_text(json.dumps(s, indent=2) + "\n")
     print(f"  logs: {logs}", file=sys.stderr)
+
+
+def fault_lines(s: dict) -> list[str]:
+    """The summary's faults, what they cost, and what was recovered of a killed recorder."""
+    if not s.get("faults"):
+        return []
+    names = [f"{f['action']} {f.get('process', '')} {f['vehicles'] or ''} at {f['at_s']:g} s" for f in s["faults"]]
+    lines = ["  faults: " + "; ".join(" ".join(n.split()) for n in names)]
+    lost = s["lost"]
+    if lost["agents"] or lost["vehicles"]:
+        left = len(s["vehicles"]) - len(set(lost["agents"]) | set(lost["vehicles"]))
+        lines.append(
+            f"  lost: agents {lost['agents']}, vehicles {lost['vehicles']}; scored on the {left} "
+            f"of {len(s['vehicles'])} left whole"
+        )
+    if "recorder_killed_s" in s:
+        got = s.get("recovered") or {}
+        lines.append(
+            f"  recorder killed at {s['recorder_killed_s']:g} s: {got.get('messages', 0)} messages recovered "
+            f"(the killed file: {got.get('killed_file', '-')})"
+        )
+    return lines
 
 
 def _num(x: float | None, fmt: str) -> str:

@@ -48,6 +48,7 @@ class Score:
     _colliding: set[tuple[int, int]] = field(default_factory=set)
     _last_position: np.ndarray | None = None
     _last_command: np.ndarray | None = None
+    _counted: np.ndarray | None = None
 
     def update(
         self,
@@ -75,24 +76,35 @@ class Score:
         self._motion(position, velocity, command, flying)
 
     def goal(
-        self, t_ns: int, position: np.ndarray, flying: np.ndarray, target: np.ndarray, final_targets: bool
+        self,
+        t_ns: int,
+        position: np.ndarray,
+        flying: np.ndarray,
+        target: np.ndarray,
+        final_targets: bool,
+        counted: np.ndarray | None = None,
     ) -> np.ndarray:
-        """The mission start, arrivals and success of one tick; the (N,) distances to target, m."""
+        """The mission start, arrivals and success of one tick; the (N,) distances to target, m.
+        ``counted`` (N,) bool: the members a fault has not struck (all by default); only they
+        start the mission and must arrive, and with none left nobody arrives."""
         n = len(position)
+        counted = np.ones(n, dtype=bool) if counted is None else counted
         if not self._vehicles:
             self._vehicles = [_PerVehicle() for _ in range(n)]
         self.ticks += 1
-        if self.mission_start_ns is None and flying.all():
+        if self.mission_start_ns is None and counted.any() and flying[counted].all():
             self.mission_start_ns = t_ns
         distance = portable.ufunc("hypot")(*(position[:, :2] - target).T)
         in_goal = distance <= self.goal_radius_m
         start = self.mission_start_ns
         for i, v in enumerate(self._vehicles):
             v.final_distance_m = float(distance[i])
-            if start is not None and final_targets and in_goal[i] and v.arrival_s is None:
+            if start is not None and final_targets and in_goal[i] and counted[i] and v.arrival_s is None:
                 v.arrival_s = (t_ns - start) / NS
-        if start is not None and final_targets and self.arrived_ns is None and in_goal.all():
+        whole = counted.any() and in_goal[counted].all()
+        if start is not None and final_targets and self.arrived_ns is None and whole:
             self.arrived_ns = t_ns
+        self._counted = counted
         return distance
 
     def _separation(self, position: np.ndarray, airborne: np.ndarray) -> None:
@@ -135,7 +147,8 @@ class Score:
 
     def summary(self) -> dict:
         """The run's figures (times in simulated seconds from the mission start)."""
-        arrivals = [v.arrival_s for v in self._vehicles]
+        counted = self._counted if self._counted is not None else np.ones(len(self._vehicles), dtype=bool)
+        arrivals = [v.arrival_s for v, c in zip(self._vehicles, counted) if c]
         known = [a for a in arrivals if a is not None]
         smooth_n = sum(v.smooth_count for v in self._vehicles)
         start, arrived = self.mission_start_ns, self.arrived_ns

@@ -206,6 +206,23 @@ class Supervisor:
         self._emit(ProcessEvent(spec.name, "started", proc.pid))
         return proc.pid
 
+    def pgid(self, name: str) -> int | None:
+        """The process group of the running child ``name`` (its pid: each leads its own), or None."""
+        for c in self._children:
+            if c.spec.name == name and c.proc.poll() is None:
+                return c.proc.pid
+        return None
+
+    def kill(self, name: str, timeout_s: float = 10.0) -> list[ProcessEvent]:
+        """SIGKILL child ``name``'s group (a fault) and wait for its exit; returns the exits not
+        reported before (its own among them, unless it was not running)."""
+        pgid = self.pgid(name)
+        if pgid is not None:
+            child = next(c for c in self._children if c.proc.pid == pgid)
+            _signal_group(child.proc, signal.SIGKILL)
+            child.proc.wait(timeout_s)
+        return self._collect()
+
     @property
     def running(self) -> list[str]:
         return [c.spec.name for c in self._children if c.proc.poll() is None]

@@ -95,6 +95,12 @@ class Autopilot:
         """The last horizontal reference of ``goto``: where its acceleration limit starts."""
         self._auto_ns: int | None = None
         self.failsafes = Failsafes(self)
+        self.gps_lost = False
+        """The position estimate is bad (a GPS loss, ``contracts.faults``): no position telemetry,
+        and after ``failsafes.POSITION_LOSS_S`` a landing without position."""
+        self._blind_landing = False
+        self._battery_drop_pct = 0.0
+        """Charge taken by a battery fault, on top of what the flight used."""
 
     # ------------------------------------------------------------------ state
     @property
@@ -114,9 +120,25 @@ class Autopilot:
         return self.now_ns >= self.settings.estimator_ready_s * NS
 
     @property
+    def position_known(self) -> bool:
+        """The position estimate is valid: the estimator has settled and GPS is not lost."""
+        return self.estimator_ready and not self.gps_lost
+
+    @property
     def battery_pct(self) -> float:
         used = self._flight_time_ns / NS / self.settings.battery_endurance_s
-        return max(0.0, 100.0 * (1.0 - used))
+        return max(0.0, 100.0 * (1.0 - used) - self._battery_drop_pct)
+
+    def drain_battery(self, remaining_pct: float) -> None:
+        """A battery fault: the charge falls to ``remaining_pct`` now (if it is not lower), and
+        drains on from there."""
+        self._battery_drop_pct += max(0.0, self.battery_pct - remaining_pct)
+
+    def land_without_position(self) -> None:
+        """Descend where the vehicle is, holding no position (PX4's descend, ArduPilot's LAND
+        without GPS)."""
+        self.land()
+        self._blind_landing = True
 
     @property
     def landed_state(self) -> int:
@@ -162,7 +184,7 @@ class Autopilot:
 
     def _sensor_check(self) -> str | None:
         """The first failing check of ``PREARM_TEXTS``, or None."""
-        if not self.estimator_ready:
+        if not self.position_known:
             return "estimator"
         if self.battery_pct < self.settings.battery_min_pct:
             return "battery"
@@ -229,6 +251,7 @@ class Autopilot:
 
     def _enter(self, mode: Mode) -> None:
         if mode is not self.mode:
+            self._blind_landing = False
             if self.mode is Mode.MISSION:
                 self.mission.stop()
             self.mode = mode
@@ -385,6 +408,9 @@ class Autopilot:
             self._hold_here()
             self._enter(Mode.HOLD)
             self.say(mavlink.MAV_SEVERITY_WARNING, "Failsafe: offboard signal lost, holding")
+            response = self.persona.offboard_loss_response(self.settings)
+            if response is not None:
+                self.failsafes.later(response)
         elif (
             self.persona.setpoints_need_offboard_mode
             and age > self.settings.guided_timeout_s
@@ -438,8 +464,12 @@ class Autopilot:
         return v
 
     def descend(self, point: np.ndarray) -> np.ndarray:
-        """Velocity reference (3,) of a landing above ``point``'s north and east."""
-        v = self._hold(np.asarray(point, dtype=np.float64)).velocity_ned
+        """Velocity reference (3,) of a landing above ``point``'s north and east; without a
+        position estimate, straight down from where it is."""
+        if self._blind_landing and self.mode is Mode.LAND:
+            v = np.zeros(3)
+        else:
+            v = self._hold(np.asarray(point, dtype=np.float64)).velocity_ned
         v[2] = guidance.descent_rate(-float(self.position[2]), self.settings)
         self._auto_ns = None
         return v

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 from contracts.argv import (
     ADDRESS,
+    FAULTS,
     FLOAT,
     INT,
     PAIR,
@@ -30,6 +31,7 @@ from contracts.argv import (
     read_group,
 )
 from contracts.errors import ConfigError
+from contracts.faults import FaultPlan
 from contracts.mavlink_url import parse_url
 from vehicles.geo import Home
 from vehicles.model_params import Disturbances
@@ -110,6 +112,13 @@ class VehicleOptions(ArgvConfig):
         "set these parameters at boot: a MAVProxy/Mission Planner file (NAME VALUE lines) or a "
         "QGroundControl .params file, in the persona's names",
         PATH,
+        default=None,
+    )
+
+    faults: FaultPlan | None = option(
+        "--faults",
+        "faults to play on simulated time: a JSON FaultPlan (contracts.faults; the launcher writes it)",
+        FAULTS,
         default=None,
     )
 
@@ -201,6 +210,7 @@ class VehicleProcessConfig(ArgvConfig):
             "payload_kg": v.payload_kg,
             "update_hz": v.update_hz,
             "disturbances": v.disturbances,
+            "faults": v.faults or FaultPlan(),
             **lockstep,
         }
         if v.params is not None:

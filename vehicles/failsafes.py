@@ -1,7 +1,11 @@
-"""The failsafes that watch the vehicle's surroundings: the geofence and the ground station's link.
-Each update checks both (``Failsafes.check``); what fires is said in the persona's words and
-answered with the persona's action (``Persona.fence_response``, ``Persona.gcs_loss_response``),
-which the autopilot carries out (``Autopilot.failsafe``).
+"""The failsafes that watch the vehicle and its surroundings: the geofence, the ground station's
+link, the offboard setpoints' follow-up, the position estimate and the battery. Each update
+checks them all (``Failsafes.check``); what fires is said in the persona's words and answered with
+the persona's action (``Persona.fence_response``, ``gcs_loss_response``, ``offboard_loss_response``,
+``battery_response``), which the autopilot carries out (``Autopilot.failsafe``).
+
+PX4 holds for COM_FAIL_ACT_T before the action of an offboard loss or a battery failsafe
+(``Failsafes.later``): a command that changes the mode meanwhile cancels it, as a pilot's would.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from contracts.units import NS
 from vehicles.fence import Breach, FenceType, Geofence, Zone
-from vehicles.personas import Failsafe, Mode, Persona
+from vehicles.personas import BatteryLevel, Failsafe, Mode, Persona
 from vehicles.settings import AutopilotSettings
 
 
@@ -27,6 +31,22 @@ GCS_TEXTS = {
     "ardupilot": LinkTexts("GCS Failsafe", "GCS Failsafe Cleared"),
 }
 """The link-loss failsafe's texts per persona."""
+POSITION_LOSS_S = 1.0
+"""How long the position estimate may be bad before its failsafe (PX4 COM_POS_FS_DELAY; ArduPilot:
+10 EKF checks at 10 Hz)."""
+NEEDS_POSITION = (Mode.HOLD, Mode.OFFBOARD, Mode.MISSION, Mode.RTL, Mode.TAKEOFF)
+BATTERY_TEXTS = {
+    "px4": {
+        BatteryLevel.LOW: "Low battery level! Return advised",
+        BatteryLevel.CRITICAL: "Critical battery level! Land now",
+        BatteryLevel.EMERGENCY: "Emergency battery level! Landing",
+    },
+    "ardupilot": {
+        BatteryLevel.LOW: "Battery 1 is low",
+        BatteryLevel.CRITICAL: "Battery 1 is critical",
+        BatteryLevel.EMERGENCY: "Battery 1 is critical",
+    },
+}
 
 
 class Guarded(Protocol):
@@ -36,9 +56,13 @@ class Guarded(Protocol):
     settings: AutopilotSettings
     now_ns: int
     mode: Mode
+    gps_lost: bool
 
     @property
     def position(self) -> np.ndarray: ...
+
+    @property
+    def battery_pct(self) -> float: ...
 
     @property
     def on_ground(self) -> bool: ...
@@ -48,6 +72,8 @@ class Guarded(Protocol):
     def failsafe(self, response: Failsafe) -> None: ...
 
     def disarm_now(self, text: str) -> None: ...
+
+    def land_without_position(self) -> None: ...
 
 
 class Failsafes:
@@ -65,11 +91,45 @@ class Failsafes:
         self.gcs_heard_ns: int | None = None
         """When the ground station's heartbeat was last heard; None: never (no failsafe then)."""
         self.gcs_lost = False
+        self.pending: tuple[Failsafe, int, Mode] | None = None
+        """A delayed action: what, when (ns), and the mode it waits in (a change cancels it)."""
+        self.position_bad_ns: int | None = None
+        """Since when the position estimate is bad; None while it is good."""
+        self.position_failsafe = False
+        self.battery_level = BatteryLevel.OK
 
     def check(self) -> None:
         """Once an update, while armed."""
         self._check_fence()
         self._check_gcs()
+        self._check_position()
+        self._check_battery()
+        self._check_pending()
+
+    def later(self, response: Failsafe) -> None:
+        """``response`` after PX4's COM_FAIL_ACT_T in a hold (at once without a delay, and for
+        ArduPilot, which has none). Nothing on the ground."""
+        ap = self.ap
+        if ap.on_ground:
+            return
+        delay = ap.settings.failsafe_delay_s if ap.persona.name == "px4" else 0.0
+        if response is Failsafe.HOLD or delay <= 0:
+            ap.failsafe(response)
+            return
+        if ap.mode is not Mode.HOLD:
+            ap.failsafe(Failsafe.HOLD)
+        self.pending = (response, ap.now_ns + int(delay * NS), ap.mode)
+
+    def _check_pending(self) -> None:
+        if self.pending is None:
+            return
+        response, due_ns, mode = self.pending
+        if self.ap.mode is not mode:
+            self.pending = None  # someone changed the mode: the failsafe is theirs now
+        elif self.ap.now_ns >= due_ns:
+            self.pending = None
+            self.ap.say(mavlink.MAV_SEVERITY_CRITICAL, f"Failsafe activated: switching to {response.value}")
+            self.ap.failsafe(response)
 
     @property
     def geofence(self) -> Geofence:
@@ -128,6 +188,49 @@ class Failsafes:
             ap.failsafe(response)
         elif ap.persona.name == "ardupilot":  # landed: ArduCopter disarms, PX4 does nothing
             ap.disarm_now("Disarmed: ground station lost")
+
+    def _check_position(self) -> None:
+        """A bad position estimate for POSITION_LOSS_S: a landing without position, in the modes
+        that need one (PX4's descend, ArduPilot's EKF failsafe)."""
+        ap = self.ap
+        if not ap.gps_lost:
+            if self.position_failsafe and ap.persona.name == "ardupilot":
+                ap.say(mavlink.MAV_SEVERITY_CRITICAL, "EKF Failsafe Cleared")
+            self.position_bad_ns, self.position_failsafe = None, False
+            return
+        if self.position_bad_ns is None:
+            self.position_bad_ns = ap.now_ns
+        if self.position_failsafe or ap.now_ns - self.position_bad_ns < POSITION_LOSS_S * NS:
+            return
+        self.position_failsafe = True
+        self.pending = None
+        if ap.persona.name == "ardupilot":
+            ap.say(mavlink.MAV_SEVERITY_CRITICAL, "EKF variance")
+        if ap.on_ground or ap.mode not in NEEDS_POSITION:
+            ap.say(
+                mavlink.MAV_SEVERITY_CRITICAL,
+                "EKF Failsafe" if ap.persona.name == "ardupilot" else "No position estimate",
+            )
+            return
+        ap.land_without_position()
+        ap.say(
+            mavlink.MAV_SEVERITY_CRITICAL,
+            "EKF Failsafe: changed to LAND Mode"
+            if ap.persona.name == "ardupilot"
+            else "Failsafe activated: no position estimate, descending",
+        )
+
+    def _check_battery(self) -> None:
+        """Each new warning level is said once, and answered with the persona's action."""
+        ap = self.ap
+        level = ap.persona.battery_level(ap.battery_pct, ap.settings)
+        if level <= self.battery_level:
+            return
+        self.battery_level = level
+        ap.say(mavlink.MAV_SEVERITY_CRITICAL, BATTERY_TEXTS[ap.persona.name][level])
+        response = ap.persona.battery_response(level, ap.settings)
+        if response is not Failsafe.REPORT and not self.position_failsafe:
+            self.later(response)
 
 
 __all__ = ["GCS_TEXTS", "Failsafes", "Guarded", "LinkTexts"]

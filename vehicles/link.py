@@ -160,9 +160,17 @@ class MavlinkLink:
     def send(self, msg: mavlink.MAVLink_message) -> None:
         """Encode ``msg`` with the next sequence number and queue it for the target and every
         peer; ``flush`` (or a full datagram) sends it."""
+        self.send_frame(self.encode(msg))
+
+    def encode(self, msg: mavlink.MAVLink_message) -> bytes:
+        """``msg``'s frame with the next sequence number (a frame a faulty link may then lose)."""
         frame, clamped = pack(msg, self.mav)
         self.stats.clamped += clamped
         self.mav.seq = (self.mav.seq + 1) % 256
+        return frame
+
+    def send_frame(self, frame: bytes) -> None:
+        """Queue an encoded frame (``encode``) as ``send`` does."""
         self.stats.sent += 1
         if self.tap:
             self.tap("out", frame)

@@ -81,10 +81,15 @@ MODEL_SPECS: tuple[ParamSpec, ...] = (
 
 PX4_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("BAT1_CAPACITY", "settings.battery_capacity_mah", 1.0, 100000.0, units="mAh"),
+    ParamSpec("BAT_CRIT_THR", "settings.battery_critical_pct", 0.05, 0.5, 0.01, units="norm"),
+    ParamSpec("BAT_EMERGEN_THR", "settings.battery_emergency_pct", 0.03, 0.5, 0.01, units="norm"),
     ParamSpec("BAT_LOW_THR", "settings.battery_min_pct", 0.12, 0.5, 0.01, units="norm"),
     ParamSpec("COM_DISARM_LAND", "settings.disarm_after_land_s", -1.0, 20.0, units="s"),
     ParamSpec("COM_DL_LOSS_T", "settings.gcs_timeout_s", 5, 300, kind=INT32, units="s"),
     ParamSpec("COM_DISARM_PRFLT", "settings.disarm_preflight_s", -1.0, 20.0, units="s"),
+    ParamSpec("COM_FAIL_ACT_T", "settings.failsafe_delay_s", 0.0, 25.0, units="s"),
+    ParamSpec("COM_LOW_BAT_ACT", "settings.battery_low_action", 0, 3, kind=INT32),
+    ParamSpec("COM_OBL_RC_ACT", "settings.offboard_loss_action", 0, 7, kind=INT32),
     ParamSpec("COM_OF_LOSS_T", "settings.offboard_loss_s", 0.0, 60.0, units="s"),
     ParamSpec("GF_ACTION", "settings.fence_action", 0, 5, kind=INT32),
     ParamSpec("GF_MAX_HOR_DIST", "settings.fence_radius_m", 0.0, 10000.0, units="m"),
@@ -146,6 +151,11 @@ ARDUPILOT_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("FENCE_ALT_MAX", "settings.fence_alt_max_m", 10.0, 1000.0, units="m"),
     ParamSpec("FENCE_RADIUS", "settings.fence_radius_m", 30.0, 10000.0, units="m"),
     ParamSpec("BATT_CAPACITY", "settings.battery_capacity_mah", 1, 1000000, kind=INT32, units="mAh"),
+    ParamSpec("BATT_LOW_MAH", "settings.battery_low_mah", 0.0, 1000000.0, units="mAh"),
+    ParamSpec("BATT_CRT_MAH", "settings.battery_critical_mah", 0.0, 1000000.0, units="mAh"),
+    ParamSpec("BATT_FS_LOW_ACT", "settings.battery_low_action", 0, 5, kind=INT8),
+    ParamSpec("BATT_FS_CRT_ACT", "settings.battery_critical_action", 0, 5, kind=INT8),
+    ParamSpec("FS_EKF_ACTION", "settings.ekf_action", 1, 3, kind=INT8),
 ) + MODEL_SPECS
 """ArduCopter 4.6 names, in ArduPilot's own (unsorted) order."""
 

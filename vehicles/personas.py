@@ -37,6 +37,15 @@ class Failsafe(enum.Enum):
     TERMINATE = "terminate"
 
 
+class BatteryLevel(enum.IntEnum):
+    """A battery's warning level, as BATTERY_STATUS's MAV_BATTERY_CHARGE_STATE counts them."""
+
+    OK = 1
+    LOW = 2
+    CRITICAL = 3
+    EMERGENCY = 4
+
+
 @dataclass(frozen=True)
 class Firmware:
     """What AUTOPILOT_VERSION says of the firmware."""
@@ -97,6 +106,18 @@ class Persona:
 
     def is_gcs(self, msg: mavlink.MAVLink_message, settings: AutopilotSettings) -> bool:
         """Whether a HEARTBEAT is the ground station's, the one the link-loss failsafe watches."""
+        raise NotImplementedError
+
+    def offboard_loss_response(self, settings: AutopilotSettings) -> Failsafe | None:
+        """What follows the hold when the offboard/guided setpoints stop; None: the hold stays."""
+        raise NotImplementedError
+
+    def battery_level(self, pct: float, settings: AutopilotSettings) -> BatteryLevel:
+        """The warning level of a battery at ``pct`` % of its charge."""
+        raise NotImplementedError
+
+    def battery_response(self, level: BatteryLevel, settings: AutopilotSettings) -> Failsafe:
+        """What the firmware does when the battery reaches ``level`` (REPORT: a warning only)."""
         raise NotImplementedError
 
     def custom_mode(self, mode: Mode) -> int:
@@ -168,6 +189,30 @@ class Px4Persona(Persona):
 
     def is_gcs(self, msg: mavlink.MAVLink_message, settings: AutopilotSettings) -> bool:
         return msg.type == mavlink.MAV_TYPE_GCS  # PX4's data link: any ground station
+
+    _OFFBOARD_LOSS = {3: Failsafe.RTL, 5: Failsafe.HOLD, 6: Failsafe.TERMINATE, 7: Failsafe.TERMINATE}
+    """COM_OBL_RC_ACT; 0-2 (position, altitude, manual) need RC, and PX4 falls back to a landing
+    without one, as 4 does."""
+
+    def offboard_loss_response(self, settings: AutopilotSettings) -> Failsafe | None:
+        return self._OFFBOARD_LOSS.get(settings.offboard_loss_action, Failsafe.LAND)
+
+    def battery_level(self, pct: float, settings: AutopilotSettings) -> BatteryLevel:
+        if pct <= settings.battery_emergency_pct:
+            return BatteryLevel.EMERGENCY
+        if pct <= settings.battery_critical_pct:
+            return BatteryLevel.CRITICAL
+        return BatteryLevel.LOW if pct <= settings.battery_min_pct else BatteryLevel.OK
+
+    def battery_response(self, level: BatteryLevel, settings: AutopilotSettings) -> Failsafe:
+        """COM_LOW_BAT_ACT acts from the critical level on: 1 return, 2 land, 3 return, then land
+        at the emergency level; 0 and the low level only warn (PX4's failsafe table)."""
+        action = settings.battery_low_action
+        if level < BatteryLevel.CRITICAL or action == 0:
+            return Failsafe.REPORT
+        if action == 2 or (action == 3 and level is BatteryLevel.EMERGENCY):
+            return Failsafe.LAND
+        return Failsafe.RTL
 
     def custom_mode(self, mode: Mode) -> int:
         m = self._MODES[mode]
@@ -274,6 +319,27 @@ class ArduPilotPersona(Persona):
 
     def is_gcs(self, msg: mavlink.MAVLink_message, settings: AutopilotSettings) -> bool:
         return msg.get_srcSystem() == settings.gcs_system_id  # SYSID_MYGCS's heartbeats only
+
+    def offboard_loss_response(self, settings: AutopilotSettings) -> Failsafe | None:
+        return None  # GUIDED stops after GUID_TIMEOUT and holds; only FS_GCS_ENABLE lands it
+
+    def battery_level(self, pct: float, settings: AutopilotSettings) -> BatteryLevel:
+        remaining = settings.battery_capacity_mah * pct / 100.0
+        if 0 < settings.battery_critical_mah and remaining <= settings.battery_critical_mah:
+            return BatteryLevel.CRITICAL
+        if 0 < settings.battery_low_mah and remaining <= settings.battery_low_mah:
+            return BatteryLevel.LOW
+        return BatteryLevel.OK
+
+    _BATTERY = {1: Failsafe.LAND, 2: Failsafe.RTL, 3: Failsafe.RTL, 4: Failsafe.LAND, 5: Failsafe.TERMINATE}
+    """BATT_FS_LOW_ACT / BATT_FS_CRT_ACT: 0 warn, 1 land, 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or
+    land, 5 terminate (SmartRTL taken as its fallback)."""
+
+    def battery_response(self, level: BatteryLevel, settings: AutopilotSettings) -> Failsafe:
+        if level is BatteryLevel.OK:
+            return Failsafe.REPORT
+        action = settings.battery_critical_action if level >= BatteryLevel.CRITICAL else settings.battery_low_action
+        return self._BATTERY.get(action, Failsafe.REPORT)
 
     def custom_mode(self, mode: Mode) -> int:
         return self._NUMBERS[mode]

@@ -82,7 +82,30 @@ class AutopilotSettings:
     battery_capacity_mah: float = 5000.0
     """The pack's capacity (PX4 BAT1_CAPACITY, ArduPilot BATT_CAPACITY)."""
     battery_min_pct: float = 15.0
-    """Arming is refused below this charge (PX4 BAT_LOW_THR)."""
+    """Arming is refused below this charge, and PX4's low-battery warning (PX4 BAT_LOW_THR)."""
+    battery_critical_pct: float = 7.0
+    """PX4's critical level (BAT_CRIT_THR), where COM_LOW_BAT_ACT acts."""
+    battery_emergency_pct: float = 5.0
+    """PX4's emergency level (BAT_EMERGEN_THR)."""
+    battery_low_mah: float = 0.0
+    """ArduPilot's low level, remaining mAh (BATT_LOW_MAH); 0: not watched."""
+    battery_critical_mah: float = 0.0
+    """ArduPilot's critical level, remaining mAh (BATT_CRT_MAH); 0: not watched."""
+    battery_low_action: int = 0
+    """PX4 COM_LOW_BAT_ACT (0 warn, 1 return, 2 land, 3 return, then land at the emergency level);
+    ArduPilot BATT_FS_LOW_ACT (0 warn, 1 land, 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or land, 5
+    terminate); ``Persona.battery_response``."""
+    battery_critical_action: int = 0
+    """ArduPilot BATT_FS_CRT_ACT (as BATT_FS_LOW_ACT)."""
+    offboard_loss_action: int = 0
+    """PX4 COM_OBL_RC_ACT, what follows an offboard loss (``Persona.offboard_loss_response``):
+    0 position, 1 altitude, 2 manual (each needs RC: without one, land), 3 return, 4 land,
+    5 hold, 6 terminate, 7 disarm."""
+    failsafe_delay_s: float = 5.0
+    """PX4 COM_FAIL_ACT_T: a failsafe holds this long before its action (a pilot may take over)."""
+    ekf_action: int = 1
+    """ArduPilot FS_EKF_ACTION when the position estimate goes bad: 1 land, 2 AltHold (taken as
+    land: the model has no mode without position), 3 land even in stabilize."""
 
 
 __all__ = ["AutopilotSettings"]

@@ -126,6 +126,7 @@ class Telemetry:
             M.MAVLINK_MSG_ID_FENCE_STATUS: self.fence_status,
         }
         self._state: dict | None = None
+        self._last_global: mavlink.MAVLink_message | None = None
 
     def register(self, msg_id: int, builder: Callable[[], mavlink.MAVLink_message | None]) -> None:
         """Build ``msg_id`` with ``builder`` (a message whose state lives elsewhere: MISSION_CURRENT)."""
@@ -195,7 +196,7 @@ class Telemetry:
     def sys_status(self) -> mavlink.MAVLink_message:
         ap = self.ap
         health = SENSORS
-        if not ap.estimator_ready:
+        if not ap.position_known:
             health &= ~M.MAV_SYS_STATUS_SENSOR_GPS
         if ap.prearm_failure() is not None and not ap.armed:
             health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
@@ -219,7 +220,15 @@ class Telemetry:
     def extended_sys_state(self) -> mavlink.MAVLink_message:
         return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_MC, self.ap.landed_state)
 
-    def global_position_int(self) -> mavlink.MAVLink_message:
+    def global_position_int(self) -> mavlink.MAVLink_message | None:
+        """The position estimate. Without GPS PX4 stops sending it; ArduPilot repeats the last
+        (its dead reckoning is not modelled)."""
+        if self.ap.gps_lost:
+            return self._last_global if self.ap.persona.name == "ardupilot" else None
+        self._last_global = self._global_position_int()
+        return self._last_global
+
+    def _global_position_int(self) -> mavlink.MAVLink_message:
         s = self._s
         pos, vel = s["pos"], s["vel"]
         lat, lon, alt = self._global()
@@ -236,7 +245,10 @@ class Telemetry:
             hdg,
         )
 
-    def local_position_ned(self) -> mavlink.MAVLink_message:
+    def local_position_ned(self) -> mavlink.MAVLink_message | None:
+        """Sent only while the position estimate is good (both firmwares)."""
+        if self.ap.gps_lost:
+            return None
         pos, vel = self._s["pos"], self._s["vel"]
         return self.mav.local_position_ned_encode(self._boot_ms, *map(float, pos), *map(float, vel))
 
@@ -252,7 +264,7 @@ class Telemetry:
     def gps_raw_int(self) -> mavlink.MAVLink_message:
         s = self._s
         lat, lon, alt = self._global()
-        ready = self.ap.estimator_ready
+        ready = self.ap.position_known
         vel = s["vel"]
         cog = int(round(math.degrees(portable.atan2(float(vel[1]), float(vel[0]))) * 100)) % 36000
         return self.mav.gps_raw_int_encode(

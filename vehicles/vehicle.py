@@ -24,6 +24,7 @@ from typing import Protocol
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from contracts.faults import FaultPlan, ImpairedLink
 from contracts.units import NS
 from vehicles.autopilot import UNSUPPORTED, Autopilot, AutopilotSettings, Reference
 from vehicles.commands import CommandHandler
@@ -99,6 +100,8 @@ class VehicleConfig:
     """Also serve MAVLink on a TCP server here (as ArduPilot SITL serves tcp:5760); wall clock only."""
     serial: tuple[str, int] | None = None
     """Also speak MAVLink on this serial device at this baud rate; wall clock only."""
+    faults: FaultPlan = field(default_factory=FaultPlan)
+    """Faults the scenario scripts in this vehicle (its link, GPS, battery), on simulated time."""
     exclusive: bool = False
     """Only the target (the vehicle's agent, with this vehicle's system id) talks to it; every
     other datagram or frame is refused and counted (``MavlinkLink``). Set in lockstep, where the
@@ -202,6 +205,15 @@ class Vehicle:
         self._handlers.update(self.missions.handlers)
         self.telemetry.register(M.MAVLINK_MSG_ID_MISSION_CURRENT, self.missions.current_message)
         self.commands = CommandHandler(self)
+        self.faults = config.faults
+        seed = f"{config.disturbances.seed}/vehicle/{config.id}/link"
+        self._faulty_in = (
+            ImpairedLink[mavlink.MAVLink_message](config.faults.link, seed + "/in") if config.faults.link else None
+        )
+        self._faulty_out = ImpairedLink[bytes](config.faults.link, seed + "/out") if config.faults.link else None
+        """The MAVLink link's faults, each way: what the agent sends is recorded as sent, what
+        the vehicle sends as it arrives (``contracts.faults``)."""
+        self._battery_faults = sorted(config.faults.battery, key=lambda b: b.at_ns)
 
     # ------------------------------------------------------------------ loop
     def run(self, duration_s: float | None = None, after_step: Callable[[int], None] | None = None) -> None:
@@ -227,10 +239,31 @@ class Vehicle:
                 self.streams.close()
 
     def send(self, msg: mavlink.MAVLink_message) -> None:
-        """Queue ``msg`` on every link: UDP, and the streams if any (each with its own sequence)."""
-        self.link.send(msg)
+        """Queue ``msg`` on every link: UDP (through its faults, if any), and the streams if any
+        (each with its own sequence)."""
+        if self._faulty_out is None:
+            self.link.send(msg)
+        else:
+            self._faulty_out.send(self._physics_ns, self.link.encode(msg))
+            self._release_out()
         if self.streams is not None:
             self.streams.send(msg)
+
+    def _release_out(self) -> None:
+        if self._faulty_out is not None:
+            for frame in self._faulty_out.arrived(self._physics_ns):
+                self.link.send_frame(frame)
+
+    def _play_faults(self) -> None:
+        """The scripted faults at the physics' time: GPS, battery, and delayed frames due."""
+        now = self._physics_ns
+        self.autopilot.gps_lost = self.faults.gps_lost(now)
+        while self._battery_faults and self._battery_faults[0].at_ns <= now:
+            self.autopilot.drain_battery(100.0 * self._battery_faults.pop(0).remaining)
+        if self._faulty_in is not None:
+            for msg in self._faulty_in.arrived(now):
+                self._dispatch(msg)
+        self._release_out()
 
     def flush(self) -> None:
         self.link.flush()
@@ -265,6 +298,8 @@ class Vehicle:
         """The physics is at ``now_ns`` (stepped here, or by the host of a shared model): update
         the autopilot if its period has come, and send the telemetry that is due."""
         self._physics_ns = now_ns
+        if self.faults:
+            self._play_faults()
         if now_ns >= self._next_update_ns:
             self._reference = self.autopilot.update(self._physics_ns)
             self.missions.poll()
@@ -277,6 +312,8 @@ class Vehicle:
         """After input (a setpoint, a command): the old reference holds until now, the new one
         from now on, without waiting for the next update."""
         self._advance_to(now_ns)
+        if self.faults:
+            self._play_faults()
         self._reference = self.autopilot.update(self._physics_ns)
         self.send_texts()
 
@@ -313,6 +350,15 @@ class Vehicle:
 
     # ------------------------------------------------------------------ dispatch
     def handle(self, msg: mavlink.MAVLink_message) -> None:
+        """Take one message from the link: at once, or through the link's faults."""
+        if self._faulty_in is None:
+            self._dispatch(msg)
+        else:
+            self._faulty_in.send(self._physics_ns, msg)
+            for m in self._faulty_in.arrived(self._physics_ns):
+                self._dispatch(m)
+
+    def _dispatch(self, msg: mavlink.MAVLink_message) -> None:
         """Dispatch one message. A handler's failure is this vehicle's bug, never the sender's
         doing nor a reason to stop: it is counted (``handler_errors``), reported once per
         message type on stderr and as a STATUSTEXT, and a command gets COMMAND_ACK FAILED."""
