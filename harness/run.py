@@ -233,9 +233,9 @@ class SwarmRun:
         self._take_until(
             lambda: alive <= after.truths.keys(),
             stopping,
-            lambda: (
+            lambda waited: (
                 f"vehicles {sorted(alive - set(after.truths))} did not take the "
-                f"last tick's datagram (logs in {self.plan.logs})"
+                f"last tick's datagram for {waited:.1f} s (logs in {self.plan.logs})"
             ),
         )
 
@@ -298,7 +298,7 @@ class SwarmRun:
         if not self.plan.realtime and role != "recorder":
             tick = self.arrived[self.t_ns]
             wanted = set(ids) - self.faults.lost_vehicles
-            self._take_until(lambda: wanted <= tick.truths.keys(), stopping, lambda: self._late(tick))
+            self._take_until(lambda: wanted <= tick.truths.keys(), stopping, lambda w: self._late(tick, w))
         self._refuse_exits(self.faults.kill(role, name, ids, k, self.t_ns))
 
     def _say(self, text: str) -> None:
@@ -310,14 +310,16 @@ class SwarmRun:
         tick = self.arrived[self.t_ns]
         if stopping():
             raise Interrupted("interrupted")
-        self._take_until(lambda: not self._missing(tick), stopping, lambda: self._late(tick))
+        self._take_until(lambda: not self._missing(tick), stopping, lambda w: self._late(tick, w))
         self._check_agents(tick)
         return tick
 
-    def _take_until(self, done: Callable[[], bool], stopping: Stopping, late: Callable[[], str]) -> None:
+    def _take_until(self, done: Callable[[], bool], stopping: Stopping, late: Callable[[float], str]) -> None:
         """Take states and truths until ``done()``; look at the children at every quiet POLL_S,
-        give up (``late()`` says why) after the tick timeout."""
+        say who is late every LATE_REPORT_S, give up (``late(seconds)`` says why) after the tick
+        timeout (a scripted freeze does not count)."""
         waited = quiet = 0.0
+        wall0 = time.monotonic()
         while not done():
             try:
                 self._take(self.inbox.get(POLL_S))
@@ -329,10 +331,10 @@ class SwarmRun:
                     waited += POLL_S
                 self._check(stopping)
                 if waited > self.plan.tick_timeout_s:
-                    raise ProcessError(late()) from None
+                    raise ProcessError(late(waited)) from None
                 if quiet >= LATE_REPORT_S:
                     quiet = 0.0
-                    self._say(f"waiting: {late()}")
+                    self._say(f"waiting: {late(time.monotonic() - wall0)}")
 
     def _take(self, r: bus.Received, slot: Tick | None = None) -> None:
         role, index, stream = r.key.removeprefix(self.keys.prefix + "/").split("/", 2)
@@ -361,13 +363,13 @@ class SwarmRun:
         vehicles = sorted(set(range(self.n)) - self.faults.lost_vehicles - tick.truths.keys())
         return (agents, vehicles) if agents or vehicles else None
 
-    def _late(self, tick: Tick) -> str:
+    def _late(self, tick: Tick, waited_s: float) -> str:
         agents, vehicles = self._missing(tick) or ([], [])
         notes = [self._late_process(role, i) for role, ids in (("agent", agents), ("vehicle", vehicles)) for i in ids]
         why = "; ".join(n for n in dict.fromkeys(notes) if n)
         return (
             f"tick at t={self.t_ns / NS:.1f} s: no state from agents {agents}, no truth from vehicles {vehicles} "
-            f"after {self.plan.tick_timeout_s:g} s{' (' + why + ')' if why else ''} (logs in {self.plan.logs})"
+            f"for {waited_s:.1f} s{' (' + why + ')' if why else ''} (logs in {self.plan.logs})"
         )
 
     def _late_process(self, role: str, i: int) -> str:

@@ -35,9 +35,15 @@ class SimVehicle:
         self.vehicle = Vehicle(cfg, clock=self.clock)
         self.sent: list[mavlink.MAVLink_message] = []
         self.vehicle.link.send = self.sent.append  # type: ignore[method-assign]
+        self.vehicle.link.send_frame = self._sent_frame  # type: ignore[method-assign]
+        self._out_parser = M.MAVLink(None)
         self.client = M.MAVLink(None, srcSystem=255, srcComponent=190)
         self._parser = M.MAVLink(None)
         self._until = 0
+
+    def _sent_frame(self, frame: bytes) -> None:
+        """A frame that went out through the link's faults (``Vehicle.send`` encodes those itself)."""
+        self.sent.extend(self._out_parser.parse_buffer(frame) or [])
 
     def close(self) -> None:
         self.vehicle.link.close()

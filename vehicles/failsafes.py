@@ -217,7 +217,7 @@ class Failsafes:
             mavlink.MAV_SEVERITY_CRITICAL,
             "EKF Failsafe: changed to LAND Mode"
             if ap.persona.name == "ardupilot"
-            else "Failsafe activated: no position estimate, descending",
+            else "Failsafe: no position estimate, descending",
         )
 
     def _check_battery(self) -> None:

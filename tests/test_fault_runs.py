@@ -1,0 +1,216 @@
+"""Faults in whole lockstep runs: what the harness notices and records, how the survivors fly on,
+and that a run with faults is as repeatable as one without (tests/scenarios/faults4.toml).
+
+Run A strikes every fault there is; run B is run A with a vehicle frozen for longer than the
+lateness report's interval. Lockstep hides a freeze, so the two must not differ but for the
+freeze's own event.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from agents.scenario import parse_scenario
+from contracts.units import NS
+from harness.diff import DEFAULT_IGNORE, diff
+from harness.inspection import doctor
+from harness.mcap_reader import Recording
+from harness.run_cli import RunOptions, run_scenario
+
+SCENARIO = Path(__file__).resolve().parent / "scenarios" / "faults4.toml"
+FAULTS = """
+[[timeline]]
+action = "kill"
+process = "agent"
+vehicles = [0]
+at_s = 8.0
+
+[[timeline]]
+action = "kill"
+process = "vehicle"
+vehicles = [1]
+at_s = 8.0
+
+[[timeline]]
+action = "link"
+vehicles = [2]
+at_s = 8.0
+drop_percent = 30
+delay_ms = 300
+for_s = 5
+
+[[timeline]]
+action = "radio"
+vehicles = [3]
+at_s = 8.0
+drop_percent = 20
+delay_ms = 200
+
+[[timeline]]
+action = "gps_loss"
+vehicles = [0]
+at_s = 10.0
+
+[[timeline]]
+action = "battery"
+vehicles = [3]
+at_s = 12.0
+level_percent = 10
+"""
+FREEZE = """
+[[timeline]]
+action = "freeze"
+process = "vehicle"
+vehicles = [3]
+at_s = 10.0
+for_s = 2.5
+"""
+
+
+@dataclass
+class Run:
+    path: Path
+    code: int
+    summary: dict
+    stderr: str
+
+
+def _run(tmp: Path, name: str, extra: str) -> Run:
+    text = SCENARIO.read_text() + extra
+    out = tmp / f"{name}.mcap"
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(err):
+        code = run_scenario(parse_scenario(text, str(SCENARIO)), text, out, RunOptions(), tmp / f"{name}.json")
+    return Run(out, code, json.loads((tmp / f"{name}.json").read_text()), err.getvalue())
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> tuple[Run, Run]:
+    tmp = tmp_path_factory.mktemp("faults")
+    return _run(tmp, "a", FAULTS), _run(tmp, "b", FAULTS + FREEZE)
+
+
+def _messages(path: Path, suffix: str) -> list[tuple[int, bytes]]:
+    with Recording(path) as rec:
+        return [(m.log_time_ns, m.data) for m in rec.messages() if m.topic.endswith(suffix)]
+
+
+def _events(path: Path) -> list[dict]:
+    return [json.loads(data) for _, data in _messages(path, "/event")]
+
+
+def _frames(path: Path, vehicle: int) -> list[tuple[int, mavlink.MAVLink_message]]:
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    return [
+        (t, f) for t, data in _messages(path, f"vehicle/{vehicle}/mavlink/out") for f in parser.parse_buffer(data) or []
+    ]
+
+
+def _texts(path: Path, vehicle: int) -> list[tuple[float, str]]:
+    return [(t / NS, f.text) for t, f in _frames(path, vehicle) if f.get_type() == "STATUSTEXT"]
+
+
+def test_the_run_goes_on_and_is_scored_on_what_remains(runs) -> None:
+    a, _ = runs
+    assert a.code == 0, a.stderr
+    s = a.summary
+    assert s["success"] and s["end"] == "arrived"
+    assert s["lost"] == {"agents": [0], "vehicles": [1]}
+    assert [f["action"] for f in s["faults"]] == ["kill", "kill", "link", "radio", "gps_loss", "battery"]
+    assert {v["id"] for v in s["vehicles"] if v["arrival_s"] is not None} == {2, 3}
+    assert "lost: agents [0], vehicles [1]; scored on the 2 of 4 left whole" in a.stderr
+    assert doctor(a.path).ok
+
+
+def test_every_fault_and_the_kills_exits_are_recorded_at_their_tick(runs) -> None:
+    a, _ = runs
+    events = _events(a.path)
+    faults = [(e["t_ns"], e["name"]) for e in events if e["kind"] == "fault"]
+    assert faults == [
+        (8 * NS, "kill"),
+        (8 * NS, "kill"),
+        (8 * NS, "link"),
+        (8 * NS, "radio"),
+        (10 * NS, "gps_loss"),
+        (12 * NS, "battery"),
+    ]
+    exits = {e["name"]: (e["t_ns"], e["detail"]["returncode"]) for e in events if e["kind"] == "process_exited"}
+    assert exits["agent/0"] == exits["vehicle/1"] == (8 * NS, -9)
+
+
+def test_neighbours_stop_hearing_a_dead_agent_at_the_tick_it_dies(runs) -> None:
+    a, _ = runs
+    heard_zero = [
+        t for t, data in _messages(a.path, "agent/2/tick") if any(n["id"] == 0 for n in json.loads(data)["neighbours"])
+    ]
+    assert heard_zero and max(heard_zero) < 8 * NS
+    assert max(t for t, _ in _messages(a.path, "agent/0/tick")) < 8 * NS  # the dead get no ticks
+
+
+def test_the_vehicle_of_a_dead_agent_holds_then_lands_on_simulated_time(runs) -> None:
+    a, _ = runs
+    texts = _texts(a.path, 0)
+    hold = next(t for t, text in texts if text == "Failsafe: offboard signal lost, holding")
+    descend = next(t for t, text in texts if text == "Failsafe: no position estimate, descending")
+    assert hold == pytest.approx(9.0, abs=0.15)  # COM_OF_LOSS_T after the last setpoint
+    assert descend == pytest.approx(11.0, abs=0.15)  # the GPS loss at 10 s, after COM_POS_FS_DELAY
+    truths = [json.loads(d) for _, d in _messages(a.path, "vehicle/0/truth")]
+    assert truths[-1]["on_ground"] and not truths[80]["on_ground"]
+
+
+def test_the_agent_of_a_dead_vehicle_loses_its_link_and_the_vehicle_is_gone(runs) -> None:
+    a, _ = runs
+    lost = [e for e in _events(a.path) if e["kind"] == "phase" and e["name"] == "lost"]
+    assert [(e["detail"]["agent"], e["t_ns"]) for e in lost] == [(1, pytest.approx(11.1 * NS, abs=0.15 * NS))]
+    assert max(t for t, _ in _messages(a.path, "vehicle/1/truth")) == 8 * NS
+
+
+def test_a_degraded_link_loses_a_share_of_the_frames(runs) -> None:
+    a, _ = runs
+    window = (8 * NS, 13 * NS)
+
+    def count(vehicle: int) -> int:
+        return sum(window[0] <= t < window[1] for t, _ in _frames(a.path, vehicle))
+
+    assert 0.55 < count(2) / count(3) < 0.85  # 30 % dropped (vehicle 3: the same telemetry, whole)
+
+
+def test_a_degraded_radio_delays_what_its_agent_hears(runs) -> None:
+    a, _ = runs
+    ages = [(t, t - n["t_ns"]) for t, data in _messages(a.path, "agent/3/tick") for n in json.loads(data)["neighbours"]]
+    assert all(age == NS // 10 for t, age in ages if t < 8 * NS)
+    later = [age for t, age in ages if t >= 9 * NS]
+    assert later and all(age >= 3 * NS // 10 for age in later)
+
+
+def test_a_battery_fault_sets_the_level(runs) -> None:
+    a, _ = runs
+    levels = [(t, f.battery_remaining) for t, f in _frames(a.path, 3) if f.get_type() == "SYS_STATUS"]
+    assert all(level > 50 for t, level in levels if t < 12 * NS)
+    assert all(level <= 10 for t, level in levels if t > 12 * NS)
+
+
+def test_a_frozen_vehicle_is_reported_late_and_the_lockstep_run_does_not_change(runs) -> None:
+    a, b = runs
+    assert b.code == 0, b.stderr
+    assert re.search(
+        r"waiting: tick at t=10\.[01] s: no state from agents \[3\], no truth from vehicles \[3\] for 2\.\d s", b.stderr
+    )
+    assert "(vehicle/3 frozen by the timeline)" in b.stderr
+    result = diff(
+        a.path,
+        b.path,
+        ignore=(*DEFAULT_IGNORE, "event", "metadata/recorder", "attachment/scenario.toml", "metadata/summary:faults*"),
+    )
+    assert result.equal, result.report()
+    assert [e["name"] for e in _events(b.path) if e["kind"] == "fault"][-1:] == ["battery"]
+    assert "freeze" in [e["name"] for e in _events(b.path) if e["kind"] == "fault"]
