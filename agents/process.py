@@ -270,6 +270,10 @@ class AgentNode(Agent):
         for e in self.take_events():
             self._events.put(e["t_ns"], canonical_json(e))
 
+    @property
+    def publishers(self) -> list[bus.Publisher]:
+        return [self._state, self._events]
+
     def close(self) -> None:
         self._token.undeclare()
         self.link.close()
@@ -321,6 +325,9 @@ class AgentHost:
             (self._run_lockstep if self.config.lockstep else self._run_realtime)()
         finally:
             self._report_refusals()
+            ids = sorted(self.agents)
+            publishers = [p for agent in self.agents.values() for p in agent.publishers]
+            bus.report_sent(self._session, bus.Keys(self.config.run), f"agent-{ids[0]}-{ids[-1]}", publishers)
             for agent in self.agents.values():
                 agent.close()
             self._session.close()

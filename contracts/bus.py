@@ -30,7 +30,9 @@ import zenoh
 
 from contracts.errors import HarnessError
 
-STAMP = struct.Struct("<q")
+STAMP = struct.Struct("<qQ")
+"""A sample's attachment: its simulated time (ns) and its publisher's sequence number (0, 1, ...
+per key), by which the recorder counts what it did not get."""
 
 
 class BusTimeout(HarnessError):
@@ -67,6 +69,15 @@ class Keys:
     def recorder_control(self) -> str:
         """The harness's instructions to the recorder (metadata, stop); not recorded."""
         return f"{self.prefix}/recorder/control"
+
+    @property
+    def sent_reports(self) -> str:
+        """Where each process reports, as it stops, how many messages it put on each key
+        (``report_sent``); the recorder's to read, not recorded."""
+        return f"{self.prefix}/sent/*"
+
+    def sent(self, name: str) -> str:
+        return f"{self.prefix}/sent/{name.replace('/', '-')}"
 
     def vehicle(self, index: int | str, stream: str) -> str:
         return f"{self.prefix}/vehicle/{index}/{stream}"
@@ -110,13 +121,17 @@ def _drain(q: queue.SimpleQueue) -> list:
             return out
 
 
-def stamp_of(sample: zenoh.Sample) -> int:
-    """The simulated time a sample was stamped with (ns); -1 when it carries none."""
+def stamp_of(sample: zenoh.Sample) -> tuple[int, int]:
+    """The simulated time (ns) and sequence number a sample was stamped with; (-1, -1) when it
+    carries no stamp (a stranger's sample)."""
     att = sample.attachment
     if att is None:
-        return -1
+        return -1, -1
     raw = att.to_bytes()
-    return STAMP.unpack(raw)[0] if len(raw) == STAMP.size else -1
+    if len(raw) != STAMP.size:
+        return -1, -1
+    time_ns, seq = STAMP.unpack(raw)
+    return time_ns, seq
 
 
 class Publisher:
@@ -127,14 +142,26 @@ class Publisher:
 
     def __init__(self, session: zenoh.Session, key: str) -> None:
         self.key = key
+        self.sent = 0
+        """Messages put so far: the next one's sequence number."""
         self._pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def put(self, time_ns: int, payload: bytes) -> None:
-        self._pub.put(payload, attachment=STAMP.pack(time_ns))
+        self._pub.put(payload, attachment=STAMP.pack(time_ns, self.sent))
+        self.sent += 1
 
     def has_subscribers(self) -> bool:
         """Whether some subscriber matches the key now (Zenoh's matching status)."""
         return bool(self._pub.matching_status.matching)  # type: ignore[attr-defined]  # the stub says bool; it is a MatchingStatus
+
+
+def report_sent(session: zenoh.Session, keys: Keys, name: str, publishers: list[Publisher]) -> None:
+    """Tell the recorder how many messages ``publishers`` put, each on its key (a process's last
+    words: the recorder then knows what never reached it, the tail included)."""
+    counts = {p.key: p.sent for p in publishers}
+    session.put(
+        keys.sent(name), json.dumps(counts, sort_keys=True).encode(), congestion_control=zenoh.CongestionControl.BLOCK
+    )
 
 
 @dataclass(frozen=True)
@@ -142,10 +169,13 @@ class Received:
     key: str
     time_ns: int
     payload: bytes
+    seq: int = -1
+    """The publisher's sequence number on this key; -1 when the sample had no stamp."""
 
     @classmethod
     def of(cls, sample: zenoh.Sample) -> Received:
-        return cls(str(sample.key_expr), stamp_of(sample), sample.payload.to_bytes())
+        time_ns, seq = stamp_of(sample)
+        return cls(str(sample.key_expr), time_ns, sample.payload.to_bytes(), seq)
 
 
 class Inbox:

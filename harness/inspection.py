@@ -64,15 +64,26 @@ JSON_TYPES: dict[str, type | tuple[type, ...]] = {
 def info(path: str | Path) -> str:
     """A readable description of a recording: duration, topics, metadata, attachments."""
     with Recording(path) as rec:
+        channels = delivery(rec)
         lines = [
             f"file:        {rec.path} ({rec.path.stat().st_size:,} bytes, {rec.header.library})",
             f"duration:    {rec.duration_s:.3f} s simulated ({rec.start_ns} .. {rec.end_ns} ns)",
             f"messages:    {rec.message_count:,} on {len(rec.topics)} topics",
+            f"delivery:    {_delivery_line(channels)}",
             "topics:",
         ]
         width = max((len(t) for t in rec.topics), default=0)
+        prefix = rec.run_prefix() + "/"
         for topic in rec.topics.values():
-            lines.append(f"  {topic.name:<{width}}  {topic.count:>7,}  {topic.schema_name} ({topic.message_encoding})")
+            c = channels.get(topic.name.removeprefix(prefix))
+            note = (
+                ""
+                if c is None or not c["lost"]
+                else f"  LOST {c['lost']:,} of {c['sent'] or c['received'] + c['lost']:,}"
+            )
+            lines.append(
+                f"  {topic.name:<{width}}  {topic.count:>7,}  {topic.schema_name} ({topic.message_encoding}){note}"
+            )
         lines.append("metadata:")
         for name, values in rec.metadata().items():
             lines.append(f"  {name}:")
@@ -80,6 +91,30 @@ def info(path: str | Path) -> str:
         lines.append("attachments:")
         lines += [f"  {a.name}  {a.media_type}  {len(a.data):,} bytes" for a in rec.attachments().values()]
     return "\n".join(lines)
+
+
+def delivery(rec: Recording) -> dict[str, dict]:
+    """Per key (relative to the run prefix): what its publisher sent, what the recorder received,
+    wrote and lost (the ``recorder`` metadata's ``channels``); empty for an older recording."""
+    raw = rec.metadata().get("recorder", {}).get("channels")
+    try:
+        channels = json.loads(raw) if raw else {}
+    except ValueError:
+        return {}
+    return channels if isinstance(channels, dict) else {}
+
+
+def _delivery_line(channels: dict[str, dict]) -> str:
+    if not channels:
+        return "not counted (a recording without sequence numbers)"
+    lost = sum(c.get("lost", 0) for c in channels.values())
+    sent = sum(c.get("sent") or c.get("received", 0) for c in channels.values())
+    silent = sorted(k for k, c in channels.items() if c.get("sent") is None)
+    text = f"{lost:,} lost of {sent:,} sent"
+    if silent:
+        text += f"; no count from the publishers of {len(silent)} keys (killed?): {', '.join(silent[:4])}"
+        text += " ..." if len(silent) > 4 else ""
+    return text
 
 
 def _short(value: str, most: int = 100) -> str:

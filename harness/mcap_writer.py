@@ -29,7 +29,8 @@ from contracts.messages import LIBRARY, PROFILE, canonical_json
 TRUNCATION_ERRORS = (McapError, EOFError, ValueError, OSError, struct.error, zstandard.ZstdError)
 """What the streaming reader raises where a file stops mid-record or mid-chunk."""
 CHUNK_BYTES = 256 * 1024
-"""Chunk size: what a killed recorder can lose at most (the open chunk)."""
+"""Chunk size: what a killed recorder can lose at most (the open chunk), unless it ``flush``es
+sooner (the recorder does, every half second of simulated time)."""
 
 
 class McapWriter:
@@ -87,6 +88,11 @@ class McapWriter:
 
     def attach(self, name: str, media_type: str, data: bytes, time_ns: int = 0) -> None:
         self._writer.add_attachment(create_time=time_ns, log_time=time_ns, name=name, media_type=media_type, data=data)
+
+    def flush(self) -> None:
+        """End the open chunk and hand everything written to the kernel (no fsync): a SIGKILL
+        after this loses none of it."""
+        self._writer.flush()
 
     def close(self) -> None:
         if self._closed:

@@ -13,7 +13,17 @@ is written.
 
 The harness talks to the recorder on ``swarm/<run>/recorder/control`` (not recorded): metadata
 records (the facts that differ between runs: pids, host, wall time) and, last, ``stop`` with the
-run's end time. On stop the recorder takes what is still in flight until the bus has been quiet
+run's end time and how many messages the harness put on each key.
+
+Nothing lost goes unnoticed: every message carries its publisher's sequence number, so the
+recorder counts the gaps on each key, and each process reports, as it stops, how many it put on
+each (``swarm/<run>/sent/*``, not recorded), which reveals a lost tail. The ``recorder`` metadata
+record holds, per key, what was sent, received, written and missing (``ChannelCount``);
+``swarm info`` shows it.
+
+Flush policy: the recorder ends the open chunk (and hands it to the kernel) whenever the
+written messages reach a new ``FLUSH_NS`` of simulated time, so a SIGKILL loses at most the
+messages stamped in the last ``FLUSH_NS`` + ``LAG_TICKS`` ticks before it (docs/faults.md). On stop the recorder takes what is still in flight until the bus has been quiet
 for ``QUIET_S``, writes everything stamped up to the end time (later stamps, such as a vehicle's
 truth of the tick after the end, are dropped so that every run ends alike), and exits. SIGINT or
 SIGTERM (a harness that died): write what is buffered and finish. A SIGKILL loses at most the
@@ -43,6 +53,45 @@ POLL_S = 0.005
 """Pause when the bus had nothing: the recorder is off the critical path, batches are cheaper."""
 LAG_TICKS = 3
 QUIET_S = 0.2
+EXIT_CANNOT_WRITE = 74
+"""EX_IOERR: the recording could not be written (the harness names it so)."""
+FLUSH_NS = 500_000_000
+"""The open chunk goes to the file at each new half second of simulated time written."""
+
+
+@dataclass
+class ChannelCount:
+    """One key's messages: what its publisher sent and what the recorder got of them."""
+
+    received: int = 0
+    written: int = 0
+    missing: int = 0
+    """Sequence numbers skipped (lost on the way)."""
+    reordered: int = 0
+    """Messages whose sequence number was below one already seen."""
+    next_seq: int = 0
+    sent: int | None = None
+    """The publisher's own count, when it reported one."""
+
+    def take(self, seq: int) -> None:
+        self.received += 1
+        if seq < 0:
+            return
+        if seq < self.next_seq:
+            self.reordered += 1
+            self.missing -= 1  # it was counted missing when a later one overtook it
+            return
+        self.missing += seq - self.next_seq
+        self.next_seq = seq + 1
+
+    @property
+    def lost(self) -> int:
+        """Missing in the sequence, and the tail the publisher sent after the last one received."""
+        tail = 0 if self.sent is None else max(0, self.sent - self.next_seq)
+        return max(0, self.missing) + tail
+
+    def as_dict(self) -> dict:
+        return {"sent": self.sent, "received": self.received, "written": self.written, "lost": self.lost}
 
 
 class RunRecorder:
@@ -66,6 +115,8 @@ class RunRecorder:
         self.written = 0
         self.late = 0
         self.dropped = 0
+        self.counts: dict[str, ChannelCount] = defaultdict(ChannelCount)
+        self._flushed_ns = 0
         self.end_ns: int | None = None
         """Set by the harness's stop: the run is over."""
         for topic, (name, schema) in foxglove.SCHEMAS.items():
@@ -75,6 +126,10 @@ class RunRecorder:
         if received.key == self.keys.recorder_control:
             self._control(json.loads(received.payload))
             return
+        if received.key.startswith(self.keys.sent("")):
+            self._sent(json.loads(received.payload))
+            return
+        self.counts[received.key].take(received.seq)
         self._buffer.append((received.time_ns, received.key, received.payload))
         self.late += received.time_ns < self._horizon_ns
         if received.key == self.keys.clock:
@@ -87,6 +142,13 @@ class RunRecorder:
             self.out.metadata(command["name"], command["values"])
         elif command["kind"] == "stop":
             self.end_ns = command["end_ns"]
+            self._sent(command.get("sent", {}))
+
+    def _sent(self, counts: dict) -> None:
+        """A publisher's report of how many messages it put on each key."""
+        for key, sent in counts.items():
+            if isinstance(key, str) and key.startswith(self.keys.prefix + "/") and isinstance(sent, int):
+                self.counts[key].sent = sent
 
     def finish(self) -> None:
         """Write what is buffered (up to the end time, if the harness gave one) and the stats."""
@@ -95,8 +157,17 @@ class RunRecorder:
             self.dropped = len(self._buffer) - len(kept)
             self._buffer = kept
         self.flush()
+        prefix = self.keys.prefix + "/"
+        channels = {k.removeprefix(prefix): c.as_dict() for k, c in sorted(self.counts.items()) if c.sent or c.received}
         self.out.metadata(
-            "recorder", {"messages": str(self.written), "late": str(self.late), "after_end": str(self.dropped)}
+            "recorder",
+            {
+                "messages": str(self.written),
+                "late": str(self.late),
+                "after_end": str(self.dropped),
+                "lost": str(sum(c.lost for c in self.counts.values())),
+                "channels": json.dumps(channels, sort_keys=True, separators=(",", ":")),
+            },
         )
 
     def flush(self, before_ns: int | None = None) -> None:
@@ -118,6 +189,7 @@ class RunRecorder:
                 self.out.channel(key, *schema_for(relative))
             self.out.write(key, t_ns, data)
             self.written += 1
+            self.counts[key].written += 1
             role, _, rest = relative.partition("/")
             index, _, stream = rest.partition("/")
             if role == "vehicle" and stream == "truth":
@@ -128,6 +200,9 @@ class RunRecorder:
                 self._targets = dict(enumerate(json.loads(data)["targets"]))
         for t_ns in sorted(by_time):
             self._derive(t_ns, by_time[t_ns], commands.get(t_ns, {}))
+        if ready and ready[-1][0] // FLUSH_NS > self._flushed_ns // FLUSH_NS:
+            self._flushed_ns = ready[-1][0]
+            self.out.flush()
 
     def _derive(self, t_ns: int, truths: dict[int, dict], commands: dict[int, list[float]]) -> None:
         """Transforms and velocities every tick; the scene when the targets change and once a
@@ -181,6 +256,17 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stopping.append(True))
     if config.exit_with_parent:
         exit_with_parent()
+    try:
+        rec = _serve(config, lambda: bool(stopping))
+    except OSError as exc:  # a full disk, a vanished directory: the run cannot be recorded
+        print(f"recorder: cannot write {config.out}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_CANNOT_WRITE
+    print(f"recorder: {rec.written} messages -> {config.out}", file=sys.stderr)
+    return 0
+
+
+def _serve(config: RecorderConfig, stopping: Callable[[], bool]) -> RunRecorder:
+    """Record the run until the harness's stop (or a signal); the recorder's stats."""
     keys = bus.Keys(config.run)
     with McapWriter(config.out) as out, bus.open_session(config.bus) as session:
         for name, values in config.metadata.items():
@@ -195,11 +281,10 @@ def main(argv: list[str] | None = None) -> int:
         rec = RunRecorder(out, keys, config.goal_radius_m)
         inbox = bus.PolledInbox(session, keys.everything)  # one subscriber: each process's order is kept
         token = bus.declare_alive(session, keys, "recorder", 0)
-        _record(rec, inbox, lambda: bool(stopping))
+        _record(rec, inbox, stopping)
         rec.finish()
         token.undeclare()
-    print(f"recorder: {rec.written} messages -> {config.out}", file=sys.stderr)
-    return 0
+    return rec
 
 
 def _record(rec: RunRecorder, inbox: bus.PolledInbox, stopping: Callable[[], bool]) -> None:

@@ -34,6 +34,7 @@ from contracts.units import NS
 from harness.faults import FaultPlayer, Radio, describe, process_state, radio_faults
 from harness.launch import Plan
 from harness.mcap_writer import recover
+from harness.recorder import EXIT_CANNOT_WRITE
 from harness.score import Score
 from harness.supervise import ProcessEvent, Supervisor
 
@@ -189,8 +190,11 @@ class SwarmRun:
     def _refuse_exits(self, exits: list[ProcessEvent]) -> None:
         """A child's exit fails the run, unless the timeline killed it."""
         for e in exits:
-            if e.name not in self.faults.expected_exits:
-                raise ProcessError(f"{e.name} exited with code {e.returncode} (log: {self._log(e.name)})")
+            if e.name in self.faults.expected_exits:
+                continue
+            if e.name == "recorder" and e.returncode == EXIT_CANNOT_WRITE:
+                raise ProcessError(f"the recorder cannot write {self.plan.out} (log: {self._log(e.name)})")
+            raise ProcessError(f"{e.name} exited with code {e.returncode} (log: {self._log(e.name)})")
 
     def _log(self, name: str) -> str:
         return str(self.plan.logs / (name.replace("/", "_") + ".log"))
@@ -453,7 +457,8 @@ class SwarmRun:
             print(f"swarm: processes {self.supervisor.survivors} survived SIGKILL", file=sys.stderr)
         if summary is not None:
             self.publish_facts(summary)
-        self._to_recorder({"kind": "stop", "end_ns": self.t_ns})
+        harness = [self.clock, self.events, self.targets, *self.ticks]
+        self._to_recorder({"kind": "stop", "end_ns": self.t_ns, "sent": {p.key: p.sent for p in harness}})
         self.recorder.wait(RECORDER_FINISH_S)
         self.recorder.shutdown()
         if self.faults.recorder_lost_ns is not None:

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import re
+import shutil
 import signal
 import sys
 import tempfile
@@ -66,12 +68,50 @@ class RunOptions:
     """An actor file to run instead of the scenario's policy (see ``Plan.policy_source``)."""
 
 
+MIN_FREE_BYTES = 64 * 1024 * 1024
+"""A run is not started with less free space where its recording goes (a minute of a 50-vehicle
+swarm takes about 10 MB; docs/benchmarks.md)."""
+PROBE_BYTES = 64 * 1024
+
+
+def check_output(out: Path) -> None:
+    """Fail before anything starts if the recording cannot be written: its directory cannot be
+    made, the file cannot be written (a read-only disk, a full one, a directory in its place), or
+    less than MIN_FREE_BYTES are free there. ``ConfigError`` names the path and the reason."""
+    if out.parent.exists() and not out.parent.is_dir():
+        raise ConfigError(f"cannot write the recording {out}: {out.parent} is a file, not a directory")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot make the recording's directory {out.parent}: {exc.strerror or exc}") from None
+    existed = out.exists()
+    try:
+        with open(out, "ab") as f:
+            f.write(bytes(PROBE_BYTES))
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as exc:
+        raise ConfigError(f"cannot write the recording {out}: {exc.strerror or exc}") from None
+    finally:
+        if not existed and out.is_file():
+            out.unlink()
+    free = shutil.disk_usage(out.parent).free
+    if free < MIN_FREE_BYTES:
+        raise ConfigError(
+            f"only {free / 2**20:.1f} MiB free in {out.parent}: a run needs at least {MIN_FREE_BYTES // 2**20} MiB"
+        )
+
+
 def run_scenario(
     scenario: Scenario, text: str, out: Path, options: RunOptions = RunOptions(), summary: Path | None = None
 ) -> int:
     """Run ``scenario`` (``text``: its file, attached to the recording ``out``) and report; the
     exit code of ``swarm run``. Ctrl-C and SIGTERM stop the run (the recording is finished)."""
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        check_output(out)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_CONFIG
     stopping: list[int] = []
     previous = {
         sig: signal.signal(sig, lambda signum, _: stopping.append(signum)) for sig in (signal.SIGINT, signal.SIGTERM)

@@ -89,6 +89,10 @@ class VehicleNode:
     def link(self) -> MavlinkLink:
         return self.vehicle.link
 
+    @property
+    def publishers(self) -> list[bus.Publisher]:
+        return [self._truth, self._raw_in, self._raw_out]
+
     def close(self) -> None:
         print(
             f"vehicle {self.vehicle.config.id}: stopped at t={self.now_ns / NS:.1f} s ({self.link.stats})",
@@ -181,6 +185,9 @@ class VehicleHost:
             else:
                 self._run_lockstep(self.shared, self.options.lockstep_period_s, duration_s)
         finally:
+            ids = [node.vehicle.config.id for node in self.nodes]
+            publishers = [p for node in self.nodes for p in node.publishers]
+            bus.report_sent(self._session, bus.Keys(self.options.run), f"vehicle-{ids[0]}-{ids[-1]}", publishers)
             for node in self.nodes:
                 node.close()
             self._session.close()
