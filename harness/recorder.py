@@ -21,13 +21,15 @@ each (``swarm/<run>/sent/*``, not recorded), which reveals a lost tail. The ``re
 record holds, per key, what was sent, received, written and missing (``ChannelCount``);
 ``swarm info`` shows it.
 
+On stop the recorder takes what is still in flight until the bus has been quiet for
+``QUIET_S``, writes everything stamped up to the end time (later stamps, such as a vehicle's
+truth of the tick after the end, are dropped so that every run ends alike), and exits. SIGINT or
+SIGTERM (a harness that died): write what is buffered and finish.
+
 Flush policy: the recorder ends the open chunk (and hands it to the kernel) whenever the
 written messages reach a new ``FLUSH_NS`` of simulated time, so a SIGKILL loses at most the
-messages stamped in the last ``FLUSH_NS`` + ``LAG_TICKS`` ticks before it (docs/faults.md). On stop the recorder takes what is still in flight until the bus has been quiet
-for ``QUIET_S``, writes everything stamped up to the end time (later stamps, such as a vehicle's
-truth of the tick after the end, are dropped so that every run ends alike), and exits. SIGINT or
-SIGTERM (a harness that died): write what is buffered and finish. A SIGKILL loses at most the
-open chunk.
+messages stamped in the last ``FLUSH_NS`` + ``LAG_TICKS`` ticks before it (docs/faults.md). A
+file it cannot write (a full disk) ends it with ``EXIT_CANNOT_WRITE``.
 """
 
 from __future__ import annotations
