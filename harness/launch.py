@@ -19,7 +19,7 @@ from agents.scenario import Scenario
 from contracts import __version__
 from contracts.argv import write_group
 from contracts.errors import ConfigError
-from harness.faults import VEHICLE_FAULTS, plan_of
+from harness.fault_plan import VEHICLE_FAULTS, plan_of
 from harness.ports import free_port, free_ports
 from harness.recorder import RecorderConfig
 from harness.run_facts import METADATA_NAME, RunFacts
@@ -237,6 +237,10 @@ def make_plan(
                 f"vehicles[{struck[0]}] is an autopilot at a URL: the harness cannot play {e.action} in it "
                 "(it runs no vehicle process there)"
             )
+    if realtime and any(e.action == "radio" for e in scenario.faults):
+        raise ConfigError(
+            "a radio fault is played in lockstep only (on the wall clock the agents hear each other directly)"
+        )
     if group_size < 1 or (realtime and group_size != 1):
         raise ConfigError(f"group size must be >= 1, and 1 on the wall clock; got {group_size}")
     udp = free_ports(2 * len(scenario.vehicles), socket.SOCK_DGRAM)

@@ -31,7 +31,8 @@ from contracts import bus, observation
 from contracts.errors import HarnessError, ProcessError
 from contracts.messages import canonical_json, event
 from contracts.units import NS
-from harness.faults import FaultPlayer, Radio, describe, process_state, radio_faults
+from harness.fault_plan import describe, radio_faults
+from harness.faults import FaultPlayer, Radio, process_state
 from harness.launch import Plan
 from harness.mcap_writer import recover
 from harness.recorder import EXIT_CANNOT_WRITE

@@ -13,6 +13,7 @@ import pytest
 from agents.config import AgentConfig, AgentProcessConfig
 from contracts.argv import ArgvConfig, read_group, write_group
 from contracts.errors import ConfigError
+from contracts.faults import BatteryFault, FaultPlan, GpsLoss, LinkFault, Window
 from contracts.mavlink_url import parse_url
 from harness.recorder import RecorderConfig
 from vehicles.config import VehicleOptions, VehicleProcessConfig
@@ -35,6 +36,11 @@ VEHICLE = VehicleOptions(
     serial=("/dev/ttyUSB0", 115200),
     offset_ne=(-12.5, 40.0),
     params=Path("copter params/my copter.parm"),
+    faults=FaultPlan(
+        link=(LinkFault(Window(2_000_000_000, 5_000_000_000), 0.25, 300_000_000),),
+        gps=(GpsLoss(Window(7_000_000_000)),),
+        battery=(BatteryFault(9_000_000_000, 0.125),),
+    ),
 )
 AGENT = AgentConfig(
     id=4,

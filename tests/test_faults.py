@@ -12,7 +12,8 @@ from agents.companion import LINK_LOSS_S, Companion, Phase
 from agents.scenario import ScenarioError, parse_scenario
 from contracts.faults import BatteryFault, DelayLine, FaultPlan, GpsLoss, Impairment, LinkFault, Window
 from contracts.units import NS
-from harness.faults import Radio, plan_of
+from harness.fault_plan import plan_of
+from harness.faults import Radio
 from tests.sim import SimVehicle
 from vehicles.geo import Home
 from vehicles.personas import Mode
