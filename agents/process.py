@@ -33,6 +33,7 @@ from contracts import bus, portable
 from contracts.errors import HarnessError
 from contracts.messages import canonical_json, event
 from contracts.observation import observe
+from contracts.units import NS
 from vehicles.endpoints import Endpoint, open_endpoint
 from vehicles.link import MAX_PAYLOAD, PACK_BYTES, MavlinkLink
 
@@ -304,6 +305,11 @@ class AgentHost:
         self._ticks = bus.Inbox(self._session, *(keys.agent(c.id, "tick") for c in configs))
         self._peer_states = None if first.lockstep else bus.Inbox(self._session, keys.agent("*", "state"))
         self.refused_ticks = 0
+        self.last_refused_tick = ""
+        self._tick_seq: dict[int, int] = {}
+        self._tick_ns: dict[int, int] = {}
+        """Lockstep, per hosted agent: the next tick message's lowest sequence number, the last tick's time."""
+        self._period_ns = int(round(NS / first.decision_hz))
         self.agents = {c.id: AgentNode(c, self._session) for c in configs}
         self._peers = {c.id: PeerTable(c.id) for c in configs if c.realtime}
         """Wall clock: the peers each agent heard."""
@@ -337,8 +343,8 @@ class AgentHost:
         peers = {i: (t.refused, t.last_refusal) for i, t in self._peers.items() if t.refused}
         if self.refused_ticks or peers:
             print(
-                f"agents {sorted(self.agents)}: refused {self.refused_ticks} tick messages; "
-                f"peer states refused (count, last reason): {peers}",
+                f"agents {sorted(self.agents)}: refused {self.refused_ticks} tick messages "
+                f"(the last: {self.last_refused_tick or '-'}); peer states refused (count, last reason): {peers}",
                 file=sys.stderr,
             )
 
@@ -377,11 +383,32 @@ class AgentHost:
             received = self._wait(self._next_tick, "the harness's tick", limit_s)
             if received is None:
                 return {}
-            try:
-                ticks[_index_of(received.key)] = tick_input(received.payload)
-            except (PeerRefused, ValueError) as exc:
-                raise HarnessError(f"agents {sorted(self.agents)}: a tick message on {received.key}: {exc}") from None
+            taken = self._checked_tick(received)
+            if taken is not None:
+                ticks[taken[0]] = taken[1]
         return ticks
+
+    def _checked_tick(self, r: bus.Received) -> tuple[int, dict] | None:
+        """A tick message of the harness (lockstep), or None: refused and counted. It must be
+        stamped with its own time, carry a sequence number no lower than the next expected on its
+        key, and be the tick after the agent's last one (a stranger's or a replayed tick is not)."""
+        try:
+            i = _index_of(r.key)
+            tick = tick_input(r.payload)
+            expected = self._tick_seq.get(i, 0)
+            last = self._tick_ns.get(i)
+            if r.seq < expected:
+                raise PeerRefused(f"replayed: sequence number {r.seq}, expected {expected} or later")
+            if r.time_ns != tick["t_ns"]:
+                raise PeerRefused(f"stamped {r.time_ns} ns, says t_ns {tick['t_ns']}")
+            if last is not None and tick["t_ns"] != last + self._period_ns:
+                raise PeerRefused(f"t_ns {tick['t_ns']} is not the tick after {last}")
+        except (PeerRefused, ValueError) as exc:
+            self.refused_ticks += 1
+            self.last_refused_tick = f"{r.key}: {exc}"
+            return None
+        self._tick_seq[i], self._tick_ns[i] = r.seq + 1, tick["t_ns"]
+        return i, tick
 
     def _run_realtime(self) -> None:
         (agent,) = self.agents.values()

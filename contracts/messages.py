@@ -145,6 +145,19 @@ def schema_for(relative_key: str) -> tuple[str, dict | None, str]:
     return "swarm.Unknown", {"type": "object"}, "json"
 
 
+def known_key(relative_key: str, members: int | None = None) -> bool:
+    """Whether a key below the run prefix is one of the run's layout (a schema's, or a raw link),
+    and, given the run's ``members``, of one of its vehicles or agents."""
+    patterns = ("vehicle/*/mavlink/in", "vehicle/*/mavlink/out", *SCHEMAS)
+    if not any(fnmatch.fnmatchcase(relative_key, pattern) for pattern in patterns):
+        return False
+    role, _, rest = relative_key.partition("/")
+    if members is None or role not in ("vehicle", "agent"):
+        return True
+    index = rest.partition("/")[0]
+    return index.isdigit() and int(index) < members
+
+
 def canonical_json(obj: Any) -> bytes:
     """JSON bytes that depend only on the value: sorted keys, no whitespace, no NaN."""
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()

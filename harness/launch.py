@@ -105,6 +105,7 @@ class Plan:
             run=self.run_id,
             out=self.out,
             goal_radius_m=self.scenario.goal_radius_m,
+            members=len(self.scenario.vehicles),
             metadata=self.metadata(),
             attach=tuple(attach),
             exit_with_parent=True,

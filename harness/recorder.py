@@ -38,16 +38,16 @@ import json
 import signal
 import sys
 import time
-from collections import defaultdict, deque
+from collections import Counter, defaultdict, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from contracts import bus
-from contracts.argv import FLOAT, JSON, PATH, STR, SWITCH, ArgvConfig, option
+from contracts.argv import FLOAT, INT, JSON, PATH, STR, SWITCH, ArgvConfig, option
 from contracts.errors import ConfigError
 from contracts.lifecycle import exit_with_parent
-from contracts.messages import canonical_json, schema_for
+from contracts.messages import canonical_json, known_key, schema_for
 from harness import foxglove
 from harness.mcap_writer import McapWriter
 
@@ -57,6 +57,8 @@ LAG_TICKS = 3
 QUIET_S = 0.2
 EXIT_CANNOT_WRITE = 74
 """EX_IOERR: the recording could not be written (the harness names it so)."""
+FUTURE_NS = 10_000_000_000
+"""A message stamped this far past the newest clock is a stranger's (nobody runs ahead of it)."""
 FLUSH_NS = 500_000_000
 """The open chunk goes to the file at each new half second of simulated time written."""
 
@@ -69,20 +71,13 @@ class ChannelCount:
     written: int = 0
     missing: int = 0
     """Sequence numbers skipped (lost on the way)."""
-    reordered: int = 0
-    """Messages whose sequence number was below one already seen."""
     next_seq: int = 0
     sent: int | None = None
     """The publisher's own count, when it reported one."""
 
     def take(self, seq: int) -> None:
+        """A message numbered ``seq`` (never below ``next_seq``: the recorder refuses those)."""
         self.received += 1
-        if seq < 0:
-            return
-        if seq < self.next_seq:
-            self.reordered += 1
-            self.missing -= 1  # it was counted missing when a later one overtook it
-            return
         self.missing += seq - self.next_seq
         self.next_seq = seq + 1
 
@@ -90,7 +85,7 @@ class ChannelCount:
     def lost(self) -> int:
         """Missing in the sequence, and the tail the publisher sent after the last one received."""
         tail = 0 if self.sent is None else max(0, self.sent - self.next_seq)
-        return max(0, self.missing) + tail
+        return self.missing + tail
 
     def as_dict(self) -> dict:
         return {"sent": self.sent, "received": self.received, "written": self.written, "lost": self.lost}
@@ -103,9 +98,11 @@ class RunRecorder:
     goal_radius_m: drawn around the targets in the scene.
     """
 
-    def __init__(self, recorder: McapWriter, keys: bus.Keys, goal_radius_m: float) -> None:
+    def __init__(self, recorder: McapWriter, keys: bus.Keys, goal_radius_m: float, members: int | None = None) -> None:
         self.out = recorder
         self.keys = keys
+        self.members = members
+        """How many vehicles (and agents) the run has: keys of others are a stranger's; None: any."""
         self.goal_radius_m = goal_radius_m
         self._buffer: list[tuple[int, str, bytes]] = []
         self._clocks: deque[int] = deque(maxlen=LAG_TICKS + 1)
@@ -118,6 +115,8 @@ class RunRecorder:
         self.late = 0
         self.dropped = 0
         self.counts: dict[str, ChannelCount] = defaultdict(ChannelCount)
+        self.refused: Counter[str] = Counter()
+        """Messages not recorded, by reason (``_refusal``)."""
         self._flushed_ns = 0
         self.end_ns: int | None = None
         """Set by the harness's stop: the run is over."""
@@ -131,6 +130,10 @@ class RunRecorder:
         if received.key.startswith(self.keys.sent("")):
             self._sent(json.loads(received.payload))
             return
+        reason = self._refusal(received)
+        if reason:
+            self.refused[reason] += 1
+            return
         self.counts[received.key].take(received.seq)
         self._buffer.append((received.time_ns, received.key, received.payload))
         self.late += received.time_ns < self._horizon_ns
@@ -138,6 +141,24 @@ class RunRecorder:
             self._clocks.append(received.time_ns)
             if len(self._clocks) > LAG_TICKS:
                 self.flush(before_ns=self._clocks[-1 - LAG_TICKS])
+
+    def _refusal(self, r: bus.Received) -> str:
+        """Why a message is not recorded (a stranger's: unstamped, off the run's layout, or
+        replaying a sequence number already seen on its key), or "" to record it."""
+        if r.seq < 0 or r.time_ns < 0:
+            return "unstamped"
+        relative = r.key.removeprefix(self.keys.prefix + "/")
+        if not known_key(relative, self.members):
+            return "not a key of the run"
+        if self._clocks and r.time_ns > self._clocks[-1] + FUTURE_NS:
+            return "from the future"
+        count = self.counts.get(r.key)
+        if count is not None and r.seq < count.next_seq:
+            return "replayed"
+        if not relative.startswith("vehicle/") or not relative.endswith(("/in", "/out")):
+            if r.payload[:1] != b"{" or r.payload[-1:] != b"}":
+                return "not a JSON object"
+        return ""
 
     def _control(self, command: dict) -> None:
         if command["kind"] == "metadata":
@@ -168,6 +189,7 @@ class RunRecorder:
                 "late": str(self.late),
                 "after_end": str(self.dropped),
                 "lost": str(sum(c.lost for c in self.counts.values())),
+                "refused": json.dumps(dict(sorted(self.refused.items())), separators=(",", ":")),
                 "channels": json.dumps(channels, sort_keys=True, separators=(",", ":")),
             },
         )
@@ -227,6 +249,9 @@ class RecorderConfig(ArgvConfig):
     run: str = option("--run", "the run's key prefix swarm/RUN/", STR)
     out: Path = option("--out", "the .mcap file to write", PATH)
     goal_radius_m: float = option("--goal-radius", "drawn around each target in the scene, m", FLOAT, default=2.0)
+    members: int | None = option(
+        "--members", "the run's vehicles (and agents): keys of others are not recorded", INT, default=None
+    )
     metadata: dict[str, dict[str, str]] = option(
         "--metadata", 'JSON {"name": {"key": "value"}} written at the start', JSON, default_factory=dict
     )
@@ -280,7 +305,7 @@ def _serve(config: RecorderConfig, stopping: Callable[[], bool]) -> RunRecorder:
                 "application/octet-stream" if not name.endswith(".toml") else "application/toml",
                 Path(path).read_bytes(),
             )
-        rec = RunRecorder(out, keys, config.goal_radius_m)
+        rec = RunRecorder(out, keys, config.goal_radius_m, config.members)
         inbox = bus.PolledInbox(session, keys.everything)  # one subscriber: each process's order is kept
         token = bus.declare_alive(session, keys, "recorder", 0)
         _record(rec, inbox, stopping)

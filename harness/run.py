@@ -33,6 +33,7 @@ from contracts.messages import canonical_json, event
 from contracts.units import NS
 from harness.fault_plan import describe, radio_faults
 from harness.faults import FaultPlayer, Radio, process_state
+from harness.intake import Intake
 from harness.launch import Plan
 from harness.mcap_writer import recover
 from harness.recorder import EXIT_CANNOT_WRITE
@@ -114,6 +115,8 @@ class SwarmRun:
         self.faults = FaultPlayer(plan, self.supervisor, self.recorder)
         self.radio = Radio({i: radio_faults(self.s, i) for i in range(self.n)}, plan.seed)
         """Lockstep: the agents' radio faults, in the medium (on the wall clock, in the agents)."""
+        self.intake = Intake(self.keys, self.n)
+        """The edge: what arrives on the bus is checked before it is used."""
         self.inbox = bus.Inbox(
             session, self.keys.agent("*", "state"), self.keys.vehicle("*", "truth"), self.keys.agent("*", "event")
         )
@@ -342,18 +345,22 @@ class SwarmRun:
                     self._say(f"waiting: {late(time.monotonic() - wall0)}")
 
     def _take(self, r: bus.Received, slot: Tick | None = None) -> None:
-        role, index, stream = r.key.removeprefix(self.keys.prefix + "/").split("/", 2)
-        i = int(index)
-        if stream == "event":
-            self._agent_event(i, json.loads(r.payload))
+        """One message from the bus, through the edge (``Intake``: a stranger's is refused)."""
+        latest = None if self.plan.realtime else self.t_ns + 2 * self.period_ns
+        m = self.intake.take(r, latest)
+        if m is None:
             return
-        slot = self.arrived[r.time_ns] if slot is None else slot
-        if role == "agent":
-            slot.states[i], slot.raw_states[i] = json.loads(r.payload), r.payload
+        i = m.index
+        if m.stream == "event":
+            self._agent_event(i, m.message)
+            return
+        slot = self.arrived[m.time_ns] if slot is None else slot
+        if m.role == "agent":
+            slot.states[i], slot.raw_states[i] = m.message, m.payload
             if i in self.external:
                 slot.truths[i] = reported_truth(slot.states[i])
         else:
-            slot.truths[i] = json.loads(r.payload)
+            slot.truths[i] = m.message
 
     def _agent_event(self, i: int, e: dict) -> None:
         if e["kind"] == "phase" and e["name"] == "failed":
@@ -486,6 +493,7 @@ class SwarmRun:
         out["lost"] = {"agents": sorted(self.faults.lost_agents), "vehicles": sorted(self.faults.lost_vehicles)}
         if self.faults.recorder_lost_ns is not None:
             out["recorder_killed_s"] = self.faults.recorder_lost_ns / NS
+        out["refused_bus_messages"] = dict(self.intake.refused)
         out["refused_datagrams"] = sum(d for d, _ in self.refused)
         out["refused_frames"] = sum(f for _, f in self.refused)
         for v, (d, f) in zip(out["vehicles"], self.refused):

@@ -167,6 +167,10 @@ def report(outcome: Outcome, summary_path: Path | None, logs: Path) -> None:
         )
         for line in fault_lines(s):
             print(line)
+        refused = s.get("refused_bus_messages") or {}
+        if refused:
+            reasons = ", ".join(f"{n} {why}" for why, n in sorted(refused.items()))
+            print(f"  refused from the bus: {sum(refused.values())} ({reasons})")
         if summary_path is not None:
             summary_path.write_text(json.dumps(s, indent=2) + "\n")
     print(f"  logs: {logs}", file=sys.stderr)

@@ -97,6 +97,7 @@ def _samples(tmp: Path) -> list[ArgvConfig]:
             run="r3",
             out=tmp / "out.mcap",
             goal_radius_m=3.5,
+            members=12,
             metadata={"run": {"seed": "7", "scenario": "demo"}},
             attach=("a.toml=/x/a.toml", "p=/y=z"),
             exit_with_parent=True,

@@ -1,9 +1,11 @@
 """Nobody but its agent drives a lockstep vehicle: a stranger's datagrams neither tick its clock
 nor reach its recording, they are counted; frames of another system from the agent's address
-are dropped too. A standalone vehicle listens on loopback only."""
+are dropped too. A standalone vehicle listens on loopback only. A stranger on the run's bus is
+refused at every edge (harness, agents, recorder) and counted, and changes nothing recorded."""
 
 from __future__ import annotations
 
+import json
 import re
 import socket
 import subprocess
@@ -13,6 +15,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from contracts import bus
 from harness.diff import DEFAULT_IGNORE, EXACT, diff
 from harness.mcap_reader import Recording
 from vehicles.link import MavlinkLink
@@ -127,3 +130,120 @@ def test_an_exclusive_link_refuses_other_addresses_and_other_systems():
 def test_a_standalone_vehicle_listens_on_loopback_unless_asked():
     assert VehicleConfig().bind == ("127.0.0.1", 14580)
     assert VehicleConfig(id=3, bind_host="0.0.0.0").bind == ("0.0.0.0", 14583)
+
+
+# ----------------------------------------------------------------------------- the bus
+def _bus_of(parent: int) -> str | None:
+    """The Zenoh endpoint the children of ``parent`` were given (``--bus=...``), if one has started."""
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            argv = (stat.parent / "cmdline").read_bytes().split(b"\0") if ppid == parent else []
+        except (OSError, IndexError, ValueError):
+            continue
+        for arg in argv:
+            if arg.startswith(b"--bus="):
+                return arg.removeprefix(b"--bus=").decode()
+    return None
+
+
+class BusStranger(threading.Thread):
+    """Joins a run's router once its clock ticks, then publishes what a stranger might on the
+    run's keys until told to stop: unstamped garbage, a flood, replays through the run's own
+    publisher class (numbered from 0 again), a forged tick and forged neighbour states, keys off
+    the run's layout, stamps from the future, malformed events. ``sent`` counts them."""
+
+    def __init__(self, harness: subprocess.Popen, run: str) -> None:
+        super().__init__(daemon=True)
+        self.harness, self.keys = harness, bus.Keys(run)
+        self.done = threading.Event()
+        self.sent = 0
+
+    def run(self) -> None:
+        endpoint = None
+        while endpoint is None and not self.done.wait(0.05):
+            endpoint = _bus_of(self.harness.pid)
+        if endpoint is None:
+            return
+        with bus.open_session(endpoint) as session:
+            clock = bus.Inbox(session, self.keys.clock)
+            try:
+                while json.loads(clock.get(30).payload)["tick"] < 20:
+                    pass
+            except bus.BusTimeout:
+                return
+            while not self.done.wait(0.005):
+                self._spray(session)
+
+    def _spray(self, session) -> None:
+        k = self.keys
+        state = {
+            "t_ns": 0,
+            "id": 0,
+            "phase": "flying",
+            "position": [0.0, 0.0],
+            "velocity": [0.0, 0.0],
+            "remaining_m": 1.0,
+            "altitude_m": 3.0,
+            "command": [0.0, 0.0],
+            "tick_ns": 0,
+        }
+        for key, payload in (
+            (k.agent(0, "state"), b"\x00garbage"),
+            (k.vehicle(1, "truth"), b'{"position": [NaN, 0, 0]}'),
+            (k.clock, b'{"t_ns": 1, "tick": 99}'),
+        ):
+            for _ in range(50):  # a flood, unstamped
+                session.put(key, payload)
+                self.sent += 1
+        for key, payload in (
+            (k.agent(0, "state"), json.dumps(state).encode()),  # a forged neighbour state
+            (
+                k.agent(1, "tick"),
+                json.dumps({"t_ns": 0, "tick": 0, "target": [0.0, 0.0], "events": [], "neighbours": [state]}).encode(),
+            ),
+            (k.vehicle(0, "truth"), b'{"position": [1e9, 0, 0]}'),
+            (k.prefix + "/agent/77/state", json.dumps(state).encode()),
+            (k.prefix + "/intruder/0/orders", b'{"go": "home"}'),
+        ):
+            bus.Publisher(session, key).put(0, payload)  # numbered from 0: a replay on a busy key
+            self.sent += 1
+        session.put(k.agent(0, "event"), b"not an event", attachment=bus.STAMP.pack(0, 10**9))
+        session.put(k.agent(0, "state"), json.dumps(state).encode(), attachment=bus.STAMP.pack(10**18, 10**9))
+        self.sent += 2
+
+
+def _run_with(out: Path, stranger_of) -> tuple[str, object]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "harness.cli", "run", str(SCENARIO), "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    stranger = stranger_of(proc)
+    stranger.start()
+    try:
+        stdout, stderr = proc.communicate(timeout=240)
+    finally:
+        proc.kill()
+        stranger.done.set()
+        stranger.join(10)
+    assert proc.returncode == 0, stderr[-2000:]
+    return stdout, stranger
+
+
+BUS_REFUSED = ("metadata/summary:refused_bus_messages*", "metadata/recorder:refused*")
+
+
+def test_a_stranger_on_the_runs_bus_is_refused_and_counted_and_changes_nothing(tmp_path):
+    sprayed = tmp_path / "sprayed.mcap"
+    stdout, stranger = _run_with(sprayed, lambda proc: BusStranger(proc, "pace2"))
+    assert stranger.sent > 500, stranger.sent
+    result = diff(SCENARIO.with_suffix(".mcap"), sprayed, EXACT, DEFAULT_IGNORE + BUS_REFUSED)
+    assert result.equal, result.report()
+    meta = Recording(sprayed).metadata()
+    harness = json.loads(meta["summary"]["refused_bus_messages"])
+    recorder = json.loads(meta["recorder"]["refused"])
+    assert {"unstamped", "replayed", "not a key of the run", "from the future", "not JSON"} <= set(harness), harness
+    assert {"unstamped", "replayed", "not a key of the run"} <= set(recorder), recorder
+    assert sum(harness.values()) > 300 and "refused from the bus" in stdout
