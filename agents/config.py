@@ -77,6 +77,9 @@ class AgentConfig(ArgvConfig):
     )
     start_tolerance_m: float = option("--start-tolerance", "m, with --start", FLOAT, default=5.0)
     policy: str = option("--policy", "builtin:NAME, bundled:NAME or a policy file", STR, default=policies.DEFAULT)
+    signing_key: Path | None = option(
+        "--signing-key", "sign every MAVLink frame with this key file and take only signed ones", PATH, default=None
+    )
     max_speed: float = option("--max-speed", "m/s", FLOAT, default=1.0)
     observation_range_m: float = option("--observation-range", "m", FLOAT, default=50.0)
     neighbours: int = option("--neighbours", "k nearest neighbours observed", INT, default=2)
@@ -254,6 +257,7 @@ def agent_config(
         mavlink=v.mavlink,
         vehicle_system_id=v.system_id,
         on_end=a.on_end,
+        signing_key=a.signing_key,
         swarm_size=len(s.vehicles) if realtime else 1,
         fence_m=fence_for(s.environment.size_m, s.safety.fence_margin_m),
         max_altitude_m=s.safety.max_altitude_m,

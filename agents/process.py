@@ -34,6 +34,7 @@ from contracts.errors import HarnessError
 from contracts.messages import canonical_json, event
 from contracts.observation import observe
 from contracts.units import NS
+from vehicles import signing
 from vehicles.endpoints import Endpoint, open_endpoint
 from vehicles.link import MAX_PAYLOAD, PACK_BYTES, MavlinkLink
 
@@ -259,6 +260,9 @@ class AgentNode(Agent):
             self.link = self.udp = MavlinkLink(
                 config.system_id, COMPONENT_ID, config.telemetry_address, config.vehicle_address, pack_bytes=pack
             )
+        if config.signing_key is not None:
+            stamp = signing.wall_timestamp() if config.realtime else signing.timestamp(0)
+            signing.enable(self.link.mav, signing.load_key(config.signing_key), stamp)
         super().__init__(config, self.link, policy)
         keys = bus.Keys(config.run)
         self._state = bus.Publisher(session, keys.agent(config.id, "state"))

@@ -24,6 +24,7 @@ from agents.safety import ON_END
 from contracts import portable
 from contracts.errors import ConfigError
 from contracts.mavlink_url import MavlinkUrl, parse_url
+from vehicles import signing
 from vehicles.geo import Home
 from vehicles.personas import PERSONAS
 
@@ -114,6 +115,10 @@ class AgentSpec:
     on_end: str = "land"
     """What each agent of an autopilot leaves it doing when the run ends, is interrupted or the
     agent fails: ``land`` or ``rtl`` after a hold, or ``hold``."""
+    signing_key: Path | None = None
+    """A MAVLink 2 signing key file (resolved next to the scenario): every agent signs with it,
+    and every emulated vehicle boots with it and takes only signed frames. The key itself is
+    never in the scenario, nor in a recording."""
 
 
 @dataclass(frozen=True)
@@ -514,7 +519,11 @@ class _Checker:
                     return
 
     def agents(self, t: dict) -> AgentSpec:
-        self.known(t, "agents", {"policy", "max_speed", "observation_range_m", "neighbours", "decision_hz", "on_end"})
+        self.known(
+            t,
+            "agents",
+            {"policy", "max_speed", "observation_range_m", "neighbours", "decision_hz", "on_end", "signing_key"},
+        )
         policy = self.text(t, "agents", "policy", policies.DEFAULT)
         if policy.startswith(policies.PREFIX):
             if policies.path(policy) is None:
@@ -538,7 +547,19 @@ class _Checker:
             neighbours=self.integer(t, "agents", "neighbours", 2, 0, 16),
             decision_hz=self.number(t, "agents", "decision_hz", 10.0, lo=0.5, hi=100.0),
             on_end=self.choice(t, "agents", "on_end", "land", ON_END),
+            signing_key=self.signing_key(t),
         )
+
+    def signing_key(self, t: dict) -> Path | None:
+        if "signing_key" not in t:
+            return None
+        name = self.text(t, "agents", "signing_key")
+        path = Path(name) if self.base_dir is None else self.base_dir / name
+        try:
+            signing.load_key(path)
+        except ConfigError as exc:
+            self.fail("agents.signing_key", str(exc))
+        return path.resolve()
 
     def timeline(self, events: Any, env: Environment, count: int) -> list[TimelineEvent]:
         if not isinstance(events, list) or not all(isinstance(e, dict) for e in events):

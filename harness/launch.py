@@ -200,6 +200,7 @@ class Plan:
             position_noise_m=e.position_noise_m,
             velocity_noise_mps=e.velocity_noise_mps,
             faults=plan_of(s, i),
+            signing_key=s.agents.signing_key,
         )
 
 

@@ -22,7 +22,16 @@ def test_three_runs_at_once_are_each_their_solo_run(tmp_path: Path) -> None:
     outs = [tmp_path / f"{i}_{name}.mcap" for i, name in enumerate(names)]
     procs = [
         subprocess.Popen(
-            [sys.executable, "-m", "harness.cli", "run", str(RECORDINGS / f"{name}.toml"), "--out", str(out), "--quiet"],
+            [
+                sys.executable,
+                "-m",
+                "harness.cli",
+                "run",
+                str(RECORDINGS / f"{name}.toml"),
+                "--out",
+                str(out),
+                "--quiet",
+            ],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,

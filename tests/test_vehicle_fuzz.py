@@ -267,9 +267,24 @@ def _messages(draw) -> list[bytes]:
 
 
 @pytest.mark.parametrize("persona", ["px4", "ardupilot"])
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(frames=_messages())
 def test_any_intake_leaves_the_vehicle_alive_answering_and_sane(persona, frames):
+    """CI's fuzz of the intake: 150 examples a persona (about 30 s in all)."""
+    _fuzz_intake(persona, frames)
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("persona", ["px4", "ardupilot"])
+@settings(max_examples=3000, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=False)
+@given(frames=_messages())
+def test_a_long_fuzz_of_the_intake(persona, frames):
+    """``pytest -m long``: 3,000 examples a persona (about 10 minutes in all), random each run."""
+    _fuzz_intake(persona, frames)
+
+
+def _fuzz_intake(persona: str, frames: list[bytes]) -> None:
+    """0 crashes, 0 handler errors, 0 NaN states: alive, answering and sane after any intake."""
     sim = PackingSim(persona)
     try:
         sim.airborne()

@@ -115,6 +115,9 @@ class VehicleOptions(ArgvConfig):
         default=None,
     )
 
+    signing_key: Path | None = option(
+        "--signing-key", "boot with this MAVLink 2 signing key installed: take only signed frames", PATH, default=None
+    )
     faults: FaultPlan | None = option(
         "--faults",
         "faults to play on simulated time: a JSON FaultPlan (contracts.faults; the launcher writes it)",
@@ -213,6 +216,10 @@ class VehicleProcessConfig(ArgvConfig):
             "faults": v.faults or FaultPlan(),
             **lockstep,
         }
+        if v.signing_key is not None:
+            from vehicles.signing import load_key
+
+            kwargs["signing_key"] = load_key(v.signing_key)
         if v.params is not None:
             from vehicles.param_files import load
 

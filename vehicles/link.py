@@ -95,7 +95,8 @@ class LinkStats:
     refused_datagrams: int = 0
     """Exclusive links: datagrams from an address other than the target, dropped unread."""
     refused_frames: int = 0
-    """Exclusive links: frames (from the target's address) of a system other than the expected one."""
+    """Exclusive links: frames (from the target's address) of a system other than the expected
+    one; signing links: frames unsigned, forged or replayed (``vehicles.signing``)."""
 
 
 class MavlinkLink:
@@ -135,6 +136,8 @@ class MavlinkLink:
         self.stats = LinkStats()
         self._peers: OrderedDict[Address, None] = OrderedDict()
         self._pending = bytearray()
+        self._rejected = 0
+        """The codec's count of frames refused by signing, as of the last datagram."""
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(bind)
         self._sock.setblocking(False)
@@ -258,6 +261,9 @@ class MavlinkLink:
             self.stats.bad += 1
             return []
         good = []
+        refused, self._rejected = self.mav.signing.reject_count - self._rejected, self.mav.signing.reject_count
+        self.stats.refused_frames += refused  # unsigned, forged or replayed (vehicles.signing)
+        self.stats.bad -= refused  # each of those also came out as BAD_DATA
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 self.stats.bad += 1

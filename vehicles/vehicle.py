@@ -26,6 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from contracts.faults import FaultPlan, ImpairedLink
 from contracts.units import NS
+from vehicles import signing
 from vehicles.autopilot import UNSUPPORTED, Autopilot, AutopilotSettings, Reference
 from vehicles.commands import CommandHandler
 from vehicles.ftp import PARAM_FILE, FtpServer, pack_params
@@ -100,6 +101,9 @@ class VehicleConfig:
     """Also serve MAVLink on a TCP server here (as ArduPilot SITL serves tcp:5760); wall clock only."""
     serial: tuple[str, int] | None = None
     """Also speak MAVLink on this serial device at this baud rate; wall clock only."""
+    signing_key: bytes | None = None
+    """A MAVLink 2 signing key installed at boot (as on PX4's SD card): from the first frame on,
+    only signed ones are taken (``vehicles.signing``); None: signing off until a SETUP_SIGNING."""
     faults: FaultPlan = field(default_factory=FaultPlan)
     """Faults the scenario scripts in this vehicle (its link, GPS, battery), on simulated time."""
     exclusive: bool = False
@@ -200,11 +204,14 @@ class Vehicle:
             "HEARTBEAT": self._on_heartbeat,
             "TIMESYNC": self._on_timesync,
             "PING": self._on_ping,
+            "SETUP_SIGNING": self._on_setup_signing,
         }
         self.missions = MissionServer(self)
         self._handlers.update(self.missions.handlers)
         self.telemetry.register(M.MAVLINK_MSG_ID_MISSION_CURRENT, self.missions.current_message)
         self.commands = CommandHandler(self)
+        if config.signing_key is not None:
+            signing.enable(self.link.mav, config.signing_key, signing.timestamp(0))
         self.faults = config.faults
         seed = f"{config.disturbances.seed}/vehicle/{config.id}/link"
         self._faulty_in = (
@@ -509,6 +516,19 @@ class Vehicle:
     def _on_timesync(self, msg: mavlink.MAVLink_message) -> None:
         if msg.tc1 == 0:
             self.send(self.link.mav.timesync_encode(self.autopilot.now_ns, msg.ts1))
+
+    def _on_setup_signing(self, msg: mavlink.MAVLink_message) -> None:
+        """A ground station installs a key (all zeros: signing off). Once signing is on, an
+        unsigned SETUP_SIGNING never gets here: only one signed with the current key does."""
+        if msg.target_system != self.config.system_id:
+            return
+        key = bytes(msg.secret_key)
+        if not any(key):
+            signing.disable(self.link.mav)
+            self.warn("Signing disabled", M.MAV_SEVERITY_INFO)
+            return
+        signing.enable(self.link.mav, key, max(signing.timestamp(self._physics_ns), int(msg.initial_timestamp)))
+        self.warn("Signing enabled", M.MAV_SEVERITY_INFO)
 
     def _on_ping(self, msg: mavlink.MAVLink_message) -> None:
         if msg.target_system == 0:
