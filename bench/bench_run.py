@@ -3,8 +3,9 @@
 For 3, 10 and 50 vehicles (the bundled ``training``, ``line_10`` and ``swarm_50`` scenarios,
 cut to ``--duration`` simulated seconds) it runs ``swarm run`` with one process per vehicle and
 per agent (the default) and with process groups (``--group K``), and prints the real-time
-factor of the tick loop, the messages per simulated second in the recording and the CPU the
-run's processes used per simulated second.
+factor of the tick loop, the messages per simulated second in the recording, the CPU the
+run's processes used per simulated second, and how many messages the recorder lost (its
+sequence-number count: 0 expected).
 
 Baseline, measured in the same run: the bare tick handshake on the same bus with the same
 number of client processes and no work at all (the harness publishes one tick message per
@@ -60,7 +61,9 @@ def run_case(scenario: str, group: int, duration: float, workdir: Path) -> dict:
         raise SystemExit(f"{scenario} --group {group} failed:\n{result.stderr}")
     summary = json.loads(out.with_suffix(".json").read_text())
     with open(out, "rb") as f:
-        count = make_reader(f).get_summary().statistics.message_count
+        reader = make_reader(f)
+        count = reader.get_summary().statistics.message_count
+        recorder = next((m.metadata for m in reader.iter_metadata() if m.name == "recorder"), {})
     sim_s = summary["simulated_s"]
     cpu_s = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
     return {
@@ -69,6 +72,7 @@ def run_case(scenario: str, group: int, duration: float, workdir: Path) -> dict:
         "cpu_per_sim_s": cpu_s / sim_s,
         "success": summary["success"],
         "sim_s": sim_s,
+        "lost": int(recorder.get("lost", -1)),
     }
 
 
@@ -116,7 +120,7 @@ def main() -> None:
     args = parser.parse_args()
     print(
         f"{'vehicles':>8} {'group':>5} {'processes':>9} {'RTF':>6} {'floor RTF':>9} {'ratio':>6} "
-        f"{'msg/sim-s':>9} {'CPU s/sim-s':>11}  success"
+        f"{'msg/sim-s':>9} {'CPU s/sim-s':>11} {'lost':>5}  success"
     )
     with tempfile.TemporaryDirectory() as tmp:
         for n in (int(x) for x in args.sizes.split(",")):
@@ -127,7 +131,7 @@ def main() -> None:
                 r = run_case(scenario, group, args.duration, Path(tmp))
                 print(
                     f"{n:>8} {group:>5} {processes:>9} {r['rtf']:>5.1f}x {floor:>8.1f}x {r['rtf'] / floor:>6.2f} "
-                    f"{r['messages_per_sim_s']:>9.0f} {r['cpu_per_sim_s']:>11.3f}  {r['success']}",
+                    f"{r['messages_per_sim_s']:>9.0f} {r['cpu_per_sim_s']:>11.3f} {r['lost']:>5}  {r['success']}",
                     flush=True,
                 )
 
