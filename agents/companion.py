@@ -46,8 +46,8 @@ CLIMB_GAIN = 1.0
 """1/s: vertical speed per metre of altitude error while flying at the scenario's height."""
 MAX_CLIMB = 1.0
 LINK_LOSS_S = 3.0
-"""The vehicle's heartbeat silent this long (its time: the tick in lockstep) is a lost link, as
-MAVSDK counts one (2-3 s after the last heartbeat)."""
+"""The vehicle silent this long (no message at all; its time: the tick in lockstep) is a lost
+link, as MAVSDK counts one (2-3 s after the last heartbeat)."""
 
 
 def climb_velocity(down_m: np.ndarray | float, altitude_m: float) -> np.ndarray:
@@ -71,8 +71,8 @@ class Phase(enum.Enum):
     """The agent is stopping: it puts the vehicle in a hold, then lands it or returns it home."""
     ENDED = "ended"
     LOST = "lost"
-    """The vehicle's link is lost (no heartbeat for LINK_LOSS_S): no setpoints, nothing heard of
-    it; the phase it had comes back with the link."""
+    """The vehicle's link is lost (nothing from it for LINK_LOSS_S): no setpoints, nothing heard
+    of it; the phase it had comes back with the link."""
 
 
 @dataclass
@@ -138,10 +138,10 @@ class Companion:
         self._asked_offboard = False
         self._streamed = 0
         self._last_heartbeat_ns: int | None = None
-        self._heartbeats = 0
-        """The vehicle's heartbeats so far; ``_watch_link`` notes when the count moves."""
+        self._heard_count = 0
+        """Messages from the vehicle so far; ``_watch_link`` notes when the count moves."""
         self._heard = (0, -1)
-        """(heartbeats, at ns) when the count last moved."""
+        """(messages, at ns) when the count last moved."""
         self._phase_before_loss: Phase | None = None
         self.command_ne = np.zeros(2)
         """The velocity last commanded (north, east), m/s."""
@@ -165,6 +165,7 @@ class Companion:
             self.target_system = msg.get_srcSystem()
         if msg.get_srcSystem() != self.target_system:
             return
+        self._heard_count += 1
         kind = msg.get_type()
         if kind == "LOCAL_POSITION_NED":
             s = self.state
@@ -192,7 +193,6 @@ class Companion:
         self._last_note = (name, detail)
 
     def _on_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
-        self._heartbeats += 1
         if self.persona is None:
             self.persona = persona_of_autopilot(msg.autopilot)
             if self.persona is None:
@@ -298,11 +298,11 @@ class Companion:
         return out
 
     def _watch_link(self, now_ns: int) -> None:
-        """Enter LOST when the vehicle's heartbeat has been silent for LINK_LOSS_S once it was
-        heard; leave it, back to the phase it had, at the next heartbeat."""
+        """Enter LOST when the vehicle has been silent for LINK_LOSS_S once it was heard; leave
+        it, back to the phase it had, at its next message."""
         count, at = self._heard
-        if self._heartbeats != count:
-            self._heard = (self._heartbeats, now_ns)
+        if self._heard_count != count:
+            self._heard = (self._heard_count, now_ns)
             if self.phase is Phase.LOST and self._phase_before_loss is not None:
                 self.phase, self._phase_before_loss = self._phase_before_loss, None
                 self._note("link_regained")

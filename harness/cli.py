@@ -38,7 +38,15 @@ def build_parser() -> argparse.ArgumentParser:
         "(lockstep; default 1: a process each). Fewer processes: faster on small machines",
     )
     run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.add_argument(
+        "--hosts", type=Path, help="spread the run over machines: a hosts file (docs/hosts.md); each runs swarm worker"
+    )
     run.set_defaults(func=_run)
+    worker = sub.add_parser("worker", help="serve this host's share of runs that span machines (docs/hosts.md)")
+    worker.add_argument("--hosts", type=Path, required=True, help="the hosts file")
+    worker.add_argument("--name", required=True, help="this host's name in it")
+    worker.add_argument("--logs", type=Path, default=Path("worker-logs"), help="the processes' logs, per run")
+    worker.set_defaults(func=_worker)
     train = sub.add_parser("train", help="train the agents' actor (MADDPG, centralized critic, curriculum)")
     train.add_argument(
         "config", nargs="?", type=Path, help="a TOML file setting TrainConfig fields (default: the paper's setup)"
@@ -95,7 +103,14 @@ def _run(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         group_size=args.group,
         quiet=args.quiet,
+        hosts=args.hosts,
     )
+
+
+def _worker(args: argparse.Namespace) -> int:
+    from harness.worker import main as worker_main
+
+    return worker_main(["--hosts", str(args.hosts), "--name", args.name, "--logs", str(args.logs)])
 
 
 def _train(args: argparse.Namespace) -> int:

@@ -190,7 +190,7 @@ class FaultPlayer:
                     old.close()
                 continue
             link = self.plan.links[i]
-            vehicle, agent = ("127.0.0.1", link.vehicle_port), ("127.0.0.1", link.agent_port)
+            vehicle, agent = link.vehicle, link.agent
             if role == "agent":
                 self._stand_ins[(role, i)] = StandIn(bind=agent, peer=vehicle, first_tick=k)
             else:

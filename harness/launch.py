@@ -20,6 +20,7 @@ from contracts import __version__
 from contracts.argv import write_group
 from contracts.errors import ConfigError
 from harness.fault_plan import VEHICLE_FAULTS, plan_of
+from harness.hosts import Host, Hosts
 from harness.ports import free_port, free_ports
 from harness.recorder import RecorderConfig
 from harness.run_facts import METADATA_NAME, RunFacts
@@ -37,10 +38,20 @@ of 50 peers on one machine costs what the machine has (docs/benchmarks.md)."""
 
 @dataclass(frozen=True)
 class Links:
-    """Loopback ports of one vehicle/agent pair."""
+    """The UDP addresses of one vehicle/agent pair (loopback, unless a hosts file spreads them)."""
 
     vehicle_port: int
     agent_port: int
+    vehicle_host: str = "127.0.0.1"
+    agent_host: str = "127.0.0.1"
+
+    @property
+    def vehicle(self) -> tuple[str, int]:
+        return self.vehicle_host, self.vehicle_port
+
+    @property
+    def agent(self) -> tuple[str, int]:
+        return self.agent_host, self.agent_port
 
 
 @dataclass(frozen=True)
@@ -65,6 +76,20 @@ class Plan:
     policy_source: Path | None = None
     """The actor file the agents run instead of the one the scenario's policy names (a
     recording's attachment, on a re-run); the recording still names the scenario's policy."""
+    hosts: Hosts | None = None
+    """Which machines run which processes (``harness.hosts``); None: all on this one."""
+
+    def host(self, role: str, ids: tuple[int, ...]) -> Host | None:
+        """The other machine that runs the process of ``role`` ``ids``, or None for this one."""
+        if self.hosts is None:
+            return None
+        h = self.hosts.host_of(role, ids[0])
+        return None if h is self.hosts.harness else h
+
+    def bus_for(self, role: str, ids: tuple[int, ...]) -> str:
+        """The router the process connects to: its own host's."""
+        h = self.host(role, ids)
+        return self.endpoint if h is None else h.endpoint
 
     @property
     def period_s(self) -> float:
@@ -141,7 +166,7 @@ class Plan:
         members = [self.vehicle_options(i) for i in ids]
         config = VehicleProcessConfig(
             vehicle=members[0],
-            bus=self.endpoint,
+            bus=self.bus_for("vehicle", ids),
             run=self.run_id,
             lockstep_s=None if self.realtime else self.period_s,
             epoch_ns=self.epoch_ns if self.realtime else 0,
@@ -173,12 +198,12 @@ class Plan:
             self.scenario,
             i,
             self.policy,
-            bus=self.endpoint,
+            bus=self.bus_for("agent", (i,)),
             run=self.run_id,
             realtime=self.realtime,
             epoch_ns=self.epoch_ns if self.realtime else 0,
-            bind=("127.0.0.1", link.agent_port),
-            vehicle=("127.0.0.1", link.vehicle_port),
+            bind=link.agent,
+            vehicle=link.vehicle,
             listen=PEER_LISTEN if self.external((i,)) else "",
         )
 
@@ -189,8 +214,8 @@ class Plan:
         return VehicleOptions(
             id=i,
             persona=v.persona,
-            bind=("127.0.0.1", link.vehicle_port),
-            target=("127.0.0.1", link.agent_port),
+            bind=link.vehicle,
+            target=link.agent,
             home=Home(lat, lon, alt),
             payload_kg=v.payload_kg,
             seed=self.seed + i,
@@ -220,6 +245,7 @@ def make_plan(
     epoch_ns: int = 0,
     group_size: int = 1,
     policy_source: Path | None = None,
+    hosts: Hosts | None = None,
 ) -> Plan:
     """Choose ports and fill in the defaults (seed and clock from the scenario)."""
     realtime = scenario.clock == "realtime" if realtime is None else realtime
@@ -245,14 +271,22 @@ def make_plan(
         )
     if group_size < 1 or (realtime and group_size != 1):
         raise ConfigError(f"group size must be >= 1, and 1 on the wall clock; got {group_size}")
-    udp = free_ports(2 * len(scenario.vehicles), socket.SOCK_DGRAM)
-    links = tuple(Links(udp[2 * i], udp[2 * i + 1]) for i in range(len(scenario.vehicles)))
+    if hosts is not None:
+        hosts.check(len(scenario.vehicles))
+        if group_size != 1:
+            raise ConfigError("a run across hosts serves one vehicle (and one agent) per process: no --group")
+        remote = [e for e in scenario.faults if e.fault and e.fault.process in ("vehicle", "agent")]
+        for e in remote:
+            role = e.fault.process if e.fault else ""
+            if any(hosts.host_of(role, i) is not hosts.harness for i in e.vehicles):
+                raise ConfigError(f"a {e.action} of a process on another host is not played yet (docs/hosts.md)")
+    links = _links(len(scenario.vehicles), hosts)
     logs = logs if logs is not None else out.with_suffix(".logs")
     logs.mkdir(parents=True, exist_ok=True)
     return Plan(
         scenario=scenario,
         run_id=run_id,
-        endpoint=f"tcp/127.0.0.1:{free_port()}",
+        endpoint=f"tcp/127.0.0.1:{free_port()}" if hosts is None else hosts.harness.endpoint,
         seed=scenario.seed if seed is None else seed,
         realtime=realtime,
         out=out,
@@ -262,4 +296,20 @@ def make_plan(
         epoch_ns=epoch_ns,
         group_size=group_size,
         policy_source=policy_source,
+        hosts=hosts,
     )
+
+
+def _links(n: int, hosts: Hosts | None) -> tuple[Links, ...]:
+    """Each pair's UDP addresses: free loopback ports; across hosts, each process at its host's
+    address, on the harness's machine free ports, elsewhere ``udp_base + 2 i`` (+1 the agent's)."""
+    udp = free_ports(2 * n, socket.SOCK_DGRAM)
+    if hosts is None:
+        return tuple(Links(udp[2 * i], udp[2 * i + 1]) for i in range(n))
+    out = []
+    for i in range(n):
+        v, a = hosts.host_of("vehicle", i), hosts.host_of("agent", i)
+        v_port = udp[2 * i] if v is hosts.harness else v.udp_base + 2 * i
+        a_port = udp[2 * i + 1] if a is hosts.harness else a.udp_base + 2 * i + 1
+        out.append(Links(v_port, a_port, v.address, a.address))
+    return tuple(out)

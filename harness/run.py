@@ -33,12 +33,14 @@ from contracts.messages import canonical_json, event
 from contracts.units import NS
 from harness.fault_plan import describe, radio_faults
 from harness.faults import FaultPlayer, Radio, process_state
+from harness.hosts import Host
 from harness.intake import Intake
 from harness.launch import Plan
 from harness.mcap_writer import recover
 from harness.recorder import EXIT_CANNOT_WRITE
 from harness.score import Score
-from harness.supervise import ProcessEvent, Supervisor
+from harness.supervise import ProcessEvent, ProcessSpec, Supervisor
+from harness.worker import Workers
 
 Stopping = Callable[[], bool]
 """Asked between waits: True once the run should stop (a signal arrived)."""
@@ -125,6 +127,8 @@ class SwarmRun:
         self.failures: dict[int, str] = {}
         """Why agents failed, from their events."""
         self.presence = bus.Presence(session, self.keys)
+        self.workers = None if plan.hosts is None else Workers(session, plan.hosts, plan.run_id, self.on_process)
+        """The other hosts' workers, when the run spans machines (``harness.worker``)."""
         self.clock = bus.Publisher(session, self.keys.clock)
         self.events = bus.Publisher(session, self.keys.event)
         self.targets = bus.Publisher(session, self.keys.targets)
@@ -171,11 +175,19 @@ class SwarmRun:
         self._await_alive({"recorder/0"}, stopping)
         self.publish_event("process_started", "recorder")
         for ids in p.groups():
-            self.supervisor.start(p.agents(ids))
+            self._start(p.agents(ids), p.host("agent", ids))
         self._await_alive({f"agent/{i}" for i in range(self.n)}, stopping)
         for ids in p.emulated_groups():
-            self.supervisor.start(p.vehicles(ids))
+            self._start(p.vehicles(ids), p.host("vehicle", ids))
         self._await_alive({f"vehicle/{i}" for ids in p.emulated_groups() for i in ids}, stopping)
+
+    def _start(self, spec: ProcessSpec, host: Host | None) -> None:
+        """A process here, or on its host through that host's worker."""
+        if host is None:
+            self.supervisor.start(spec)
+        else:
+            assert self.workers is not None
+            self.workers.start(host, [spec])
 
     def _await_alive(self, names: set[str], stopping: Stopping) -> None:
         deadline = time.monotonic() + START_TIMEOUT_S
@@ -189,7 +201,8 @@ class SwarmRun:
     def _check(self, stopping: Stopping) -> None:
         if stopping():
             raise Interrupted("interrupted")
-        self._refuse_exits(self.recorder.poll() + self.supervisor.poll())
+        remote = [] if self.workers is None else self.workers.poll()
+        self._refuse_exits(self.recorder.poll() + self.supervisor.poll() + remote)
 
     def _refuse_exits(self, exits: list[ProcessEvent]) -> None:
         """A child's exit fails the run, unless the timeline killed it."""
@@ -460,6 +473,8 @@ class SwarmRun:
         end, let it finish by itself; escalate only if it does not."""
         self.faults.close()
         self.supervisor.shutdown()
+        if self.workers is not None:
+            self.workers.stop()
         if self.supervisor.survivors:
             self.publish_event("processes_survived", "supervisor", pids=self.supervisor.survivors)
             print(f"swarm: processes {self.supervisor.survivors} survived SIGKILL", file=sys.stderr)

@@ -22,6 +22,7 @@ from pathlib import Path
 from agents.scenario import Scenario
 from contracts.errors import ConfigError
 from harness.bundled import resolve
+from harness.hosts import Hosts, load_hosts
 from harness.launch import make_plan
 from harness.run import EXIT_COMPLETED, Outcome, execute
 
@@ -37,9 +38,11 @@ def run_command(
     duration_s: float | None = None,
     group_size: int = 1,
     quiet: bool = False,
+    hosts: Path | None = None,
 ) -> int:
     try:
         scenario, text = resolve(scenario_arg)
+        spread = None if hosts is None else load_hosts(hosts)
         if duration_s is not None:
             if not duration_s > 0:
                 raise ConfigError(f"--duration must be > 0, got {duration_s}")
@@ -48,7 +51,7 @@ def run_command(
         print(exc, file=sys.stderr)
         return EXIT_CONFIG
     out = out if out is not None else Path("runs") / f"{scenario.name}.mcap"
-    options = RunOptions(seed=seed, realtime=realtime or None, group_size=group_size, quiet=quiet)
+    options = RunOptions(seed=seed, realtime=realtime or None, group_size=group_size, quiet=quiet, hosts=spread)
     return run_scenario(scenario, text, out, options, summary)
 
 
@@ -66,6 +69,8 @@ class RunOptions:
     """The key prefix swarm/RUN/; None: from the scenario's name."""
     policy_source: Path | None = None
     """An actor file to run instead of the scenario's policy (see ``Plan.policy_source``)."""
+    hosts: Hosts | None = None
+    """Which machines run which processes; None: all on this one."""
 
 
 MIN_FREE_BYTES = 64 * 1024 * 1024
@@ -131,6 +136,7 @@ def run_scenario(
                     epoch_ns=time.time_ns(),
                     group_size=options.group_size,
                     policy_source=options.policy_source,
+                    hosts=options.hosts,
                 )
             except ConfigError as exc:
                 print(exc, file=sys.stderr)
