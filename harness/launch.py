@@ -89,7 +89,7 @@ class Plan:
     def bus_for(self, role: str, ids: tuple[int, ...]) -> str:
         """The router the process connects to: its own host's."""
         h = self.host(role, ids)
-        return self.endpoint if h is None else h.endpoint
+        return self.endpoint if h is None else h.local_endpoint
 
     @property
     def period_s(self) -> float:
@@ -286,7 +286,7 @@ def make_plan(
     return Plan(
         scenario=scenario,
         run_id=run_id,
-        endpoint=f"tcp/127.0.0.1:{free_port()}" if hosts is None else hosts.harness.endpoint,
+        endpoint=f"tcp/127.0.0.1:{free_port()}" if hosts is None else hosts.harness.local_endpoint,
         seed=scenario.seed if seed is None else seed,
         realtime=realtime,
         out=out,

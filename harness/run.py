@@ -33,7 +33,7 @@ from contracts.messages import canonical_json, event
 from contracts.units import NS
 from harness.fault_plan import describe, radio_faults
 from harness.faults import FaultPlayer, Radio, process_state
-from harness.hosts import Host
+from harness.hosts import Host, Hosts, router_config
 from harness.intake import Intake
 from harness.launch import Plan
 from harness.mcap_writer import recover
@@ -564,6 +564,13 @@ def tick_message(t_ns: int, tick: int, target: np.ndarray, events: list[str], ne
     return b"".join((head, b',"neighbours":[', b",".join(neighbours), b"],", tail))
 
 
+def _router(hosts: Hosts) -> zenoh.Session:
+    try:
+        return zenoh.open(router_config(hosts, hosts.harness))
+    except zenoh.ZError as exc:
+        raise ProcessError(f"cannot open the harness's router ({hosts.harness.endpoint}): {exc}") from None
+
+
 # ----------------------------------------------------------------------------- the whole run
 EXIT_COMPLETED, EXIT_FAILED, EXIT_INTERRUPTED = 0, 3, 130
 
@@ -577,7 +584,8 @@ class Outcome:
 
 def execute(plan: Plan, stopping: Stopping, progress: TextIO | None = sys.stderr) -> Outcome:
     """Start, run and stop everything of ``plan``; the recording is finalized in every case."""
-    with bus.open_session(plan.endpoint, router=True) as session:
+    router = bus.open_session(plan.endpoint, router=True) if plan.hosts is None else _router(plan.hosts)
+    with router as session:
         swarm = SwarmRun(plan, session, progress)
         outcome = Outcome(EXIT_FAILED, None, "not started")
         try:

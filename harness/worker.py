@@ -29,7 +29,7 @@ import zenoh
 
 from contracts import bus
 from contracts.errors import ConfigError, ProcessError
-from harness.hosts import Host, Hosts
+from harness.hosts import Host, Hosts, router_config
 from harness.supervise import ProcessEvent, ProcessSpec, Supervisor
 
 MODULES = ("vehicles", "agents")
@@ -42,16 +42,6 @@ POLL_S = 0.2
 def keys_of(name: str) -> dict[str, str]:
     base = f"workers/{name}"
     return {"alive": f"{base}/alive", "start": f"{base}/start", "stop": f"{base}/stop", "event": f"{base}/event"}
-
-
-def router_config(host: Host, harness: Host) -> zenoh.Config:
-    """A router on ``host``'s address, connected to the harness's (retried until it is up)."""
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"router"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("listen/endpoints", json.dumps([host.endpoint]))
-    conf.insert_json5("connect/endpoints", json.dumps([harness.endpoint]))
-    return conf
 
 
 def checked_spec(item: object, logs: Path) -> ProcessSpec:
@@ -69,19 +59,19 @@ def checked_spec(item: object, logs: Path) -> ProcessSpec:
 class Worker:
     """One host's worker: ``serve`` until ``stopping``."""
 
+    hosts: Hosts
     host: Host
-    harness: Host
     logs: Path
     _run: str = ""
     """The run whose processes it serves now."""
 
     def serve(self, stopping: list[int]) -> None:
         k = keys_of(self.host.name)
-        with zenoh.open(router_config(self.host, self.harness)) as session:
+        with zenoh.open(router_config(self.hosts, self.host, connect=self.hosts.harness)) as session:
             inbox = bus.Inbox(session, k["start"], k["stop"])
             token = session.liveliness().declare_token(k["alive"])
             print(
-                f"worker {self.host.name}: router {self.host.endpoint}, harness {self.harness.endpoint}",
+                f"worker {self.host.name}: router {self.host.endpoint}, harness {self.hosts.harness.endpoint}",
                 file=sys.stderr,
             )
             supervisor: Supervisor | None = None
@@ -226,5 +216,5 @@ def main(argv: list[str]) -> int:
     stopping: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _: stopping.append(signum))
-    Worker(host, hosts.harness, args.logs).serve(stopping)
+    Worker(hosts, host, args.logs).serve(stopping)
     return 0

@@ -5,6 +5,7 @@ namespaces joined by a veth pair), each equal to the golden single-host run."""
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import subprocess
@@ -19,6 +20,7 @@ from contracts.errors import ConfigError
 from harness.diff import DEFAULT_IGNORE, EXACT, diff
 from harness.hosts import load_hosts
 from harness.launch import make_plan
+from harness.mcap_reader import Recording
 from harness.ports import free_port
 from harness.supervise import stop_process
 from harness.worker import checked_spec
@@ -178,3 +180,136 @@ def test_a_lockstep_run_across_two_network_namespaces_is_the_single_host_run(tmp
         hosts = _hosts_file(tmp_path, ip_harness, 7447, ip_air, 7448, 21000)
         with _worker(hosts, tmp_path / "worker-logs", ("ip", "netns", "exec", ns_air)):
             _run(hosts, tmp_path / "netns.mcap", ("ip", "netns", "exec", ns_harness))
+
+
+# ----------------------------------------------------------------------------- TLS and access control
+def _openssl(*args: str) -> None:
+    subprocess.run(["openssl", *args], check=True, capture_output=True)
+
+
+def _certificates(tmp: Path, ips: tuple[str, ...]) -> Path:
+    """A CA, the members' certificate (CN swarm-host, for ``ips``), and two a stranger might hold:
+    one of the CA with another name, and a self-signed one."""
+    d = tmp / "pki"
+    d.mkdir()
+    ec = ("-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes")
+    _openssl(
+        "req", "-x509", *ec, "-keyout", str(d / "ca.key"), "-out", str(d / "ca.pem"), "-days", "2", "-subj", "/CN=ca"
+    )
+    (d / "ext.cnf").write_text(
+        f"subjectAltName={','.join(f'IP:{ip}' for ip in ips)}\nbasicConstraints=CA:FALSE\n"
+        "extendedKeyUsage=serverAuth,clientAuth\n"
+    )
+    for name, cn in (("host", "swarm-host"), ("intruder", "intruder")):
+        _openssl("req", *ec, "-keyout", str(d / f"{name}.key"), "-out", str(d / f"{name}.csr"), "-subj", f"/CN={cn}")
+        _openssl(
+            "x509",
+            "-req",
+            "-in",
+            str(d / f"{name}.csr"),
+            "-CA",
+            str(d / "ca.pem"),
+            "-CAkey",
+            str(d / "ca.key"),
+            "-CAcreateserial",
+            "-out",
+            str(d / f"{name}.pem"),
+            "-days",
+            "2",
+            "-extfile",
+            str(d / "ext.cnf"),
+        )
+    _openssl(
+        "req",
+        "-x509",
+        *ec,
+        "-keyout",
+        str(d / "self.key"),
+        "-out",
+        str(d / "self.pem"),
+        "-days",
+        "2",
+        "-subj",
+        "/CN=swarm-host",
+    )
+    return d
+
+
+STRANGER = """
+import json, sys, time, zenoh
+pki, endpoint, key = sys.argv[1], sys.argv[2], sys.argv[3]
+def conf(scheme, cert):
+    c = zenoh.Config()
+    c.insert_json5("mode", '"client"')
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("connect/endpoints", json.dumps([endpoint.replace("tls/", scheme + "/")]))
+    c.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(pki + "/ca.pem"))
+    if cert:
+        c.insert_json5("transport/link/tls/enable_mtls", "true")
+        c.insert_json5("transport/link/tls/connect_private_key", json.dumps(f"{pki}/{cert}.key"))
+        c.insert_json5("transport/link/tls/connect_certificate", json.dumps(f"{pki}/{cert}.pem"))
+    return c
+def tries(scheme, cert):
+    try:
+        zenoh.open(conf(scheme, cert)).close()
+        return "opened"
+    except zenoh.ZError:
+        return "refused"
+out, deadline = {}, time.monotonic() + 60
+while time.monotonic() < deadline:
+    try:
+        s = zenoh.open(conf("tls", "intruder"))
+        break
+    except zenoh.ZError:
+        time.sleep(0.2)
+else:
+    sys.exit("the harness's router never came up")
+sent = 0
+for _ in range(300):
+    s.put(key, b"garbage")
+    sent += 1
+    time.sleep(0.01)
+s.close()
+print(json.dumps({
+    "intruder_sent": sent,
+    "tcp": tries("tcp", None),
+    "no_certificate": tries("tls", None),
+    "self_signed": tries("tls", "self"),
+}))
+"""
+
+
+@pytest.mark.slow
+def test_across_namespaces_with_tls_a_strangers_session_is_refused(tmp_path: Path) -> None:
+    """The hosts' links use TLS with client certificates and access control: a stranger on the
+    network is refused without a certificate of the CA, and one of the CA with another name
+    publishes into nothing; the run equals the single-host run and its harness refused nothing."""
+    why = _can_make_namespaces() or ("" if shutil.which("openssl") else "needs openssl")
+    if why:
+        pytest.fail(f"this test makes network namespaces and certificates and cannot here: {why}")
+    with _namespaces() as (ns_harness, ns_air, ip_harness, ip_air):
+        pki = _certificates(tmp_path, (ip_harness, ip_air))
+        hosts = _hosts_file(tmp_path, ip_harness, 7447, ip_air, 7448, 21000)
+        hosts.write_text(
+            hosts.read_text()
+            + '\n[tls]\nca = "pki/ca.pem"\ncertificate = "pki/host.pem"\nprivate_key = "pki/host.key"\n'
+            + 'common_names = ["swarm-host"]\n'
+        )
+        script = tmp_path / "stranger.py"
+        script.write_text(STRANGER)
+        stranger_argv = ["ip", "netns", "exec", ns_air, sys.executable, str(script), str(pki)]
+        stranger_argv += [f"tls/{ip_harness}:7447", "swarm/pace2/agent/0/state"]
+        with _worker(hosts, tmp_path / "worker-logs", ("ip", "netns", "exec", ns_air)):
+            stranger = subprocess.Popen(stranger_argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            try:
+                out = tmp_path / "tls.mcap"
+                _run(hosts, out, ("ip", "netns", "exec", ns_harness))
+                found, err = stranger.communicate(timeout=120)
+            finally:
+                stranger.kill()
+                stranger.wait()
+    assert stranger.returncode == 0, err[-1500:]
+    seen = json.loads(found)
+    assert seen == {"intruder_sent": 300, "tcp": "refused", "no_certificate": "refused", "self_signed": "refused"}
+    with Recording(out) as rec:
+        assert json.loads(rec.metadata()["summary"]["refused_bus_messages"]) == {}
