@@ -16,6 +16,7 @@ from agents.safety import ON_END, fence_for
 from agents.scenario import Scenario
 from contracts.argv import (
     ADDRESS,
+    FAULTS,
     FLOAT,
     INT,
     PAIR,
@@ -30,6 +31,7 @@ from contracts.argv import (
     option,
     read_group,
 )
+from contracts.faults import FaultPlan, LinkFault
 from contracts.mavlink_url import MavlinkUrl
 from vehicles.config import HOME
 from vehicles.geo import Home
@@ -77,6 +79,12 @@ class AgentConfig(ArgvConfig):
     )
     start_tolerance_m: float = option("--start-tolerance", "m, with --start", FLOAT, default=5.0)
     policy: str = option("--policy", "builtin:NAME, bundled:NAME or a policy file", STR, default=policies.DEFAULT)
+    faults: FaultPlan | None = option(
+        "--faults",
+        "wall clock: radio faults on the neighbour states sent and heard (a JSON FaultPlan's link list)",
+        FAULTS,
+        default=None,
+    )
     signing_key: Path | None = option(
         "--signing-key", "sign every MAVLink frame with this key file and take only signed ones", PATH, default=None
     )
@@ -232,9 +240,11 @@ def agent_config(
     bind: Address | None = None,
     vehicle: Address | None = None,
     listen: str = "",
+    radio: tuple[LinkFault, ...] = (),
 ) -> AgentConfig:
     """Agent i of a scenario: what it is (from the scenario: its target, the swarm's policy and
-    limits, its vehicle's URL and start if it is an autopilot) and where it talks (the rest)."""
+    limits, its vehicle's URL and start if it is an autopilot) and where it talks (the rest);
+    ``radio``: its radio's faults on the wall clock (in lockstep the harness's medium plays them)."""
     s, a, v = scenario, scenario.agents, scenario.vehicles[i]
     return AgentConfig(
         id=i,
@@ -258,6 +268,7 @@ def agent_config(
         vehicle_system_id=v.system_id,
         on_end=a.on_end,
         signing_key=a.signing_key,
+        faults=FaultPlan(link=radio) if radio else None,
         swarm_size=len(s.vehicles) if realtime else 1,
         fence_m=fence_for(s.environment.size_m, s.safety.fence_margin_m),
         max_altitude_m=s.safety.max_altitude_m,

@@ -13,6 +13,7 @@ LOCAL_POSITION_NED with the newest tick message.
 
 from __future__ import annotations
 
+import json
 import math
 import select
 import sys
@@ -31,6 +32,7 @@ from agents.policy import Policy, load_policy
 from agents.safety import MAX_ALTITUDE, Limits
 from contracts import bus, portable
 from contracts.errors import HarnessError
+from contracts.faults import ImpairedLink
 from contracts.messages import canonical_json, event
 from contracts.observation import observe
 from contracts.units import NS
@@ -323,6 +325,12 @@ class AgentHost:
         """Lockstep: each agent's UDP link (its datagrams are the vehicle's clock)."""
         if first.lockstep and len(self._udp) != len(self.agents):
             raise ValueError("lockstep agents fly emulated vehicles over UDP")
+        radio = first.faults.link if first.faults is not None and first.realtime else ()
+        seed = f"radio/{first.id}"
+        self._radio_out = ImpairedLink[bytes](radio, seed + "/out") if radio else None
+        self._radio_in = ImpairedLink[tuple[int, bytes]](radio, seed + "/in") if radio else None
+        """Wall clock: the radio's faults on the states this agent sends and hears (in lockstep the
+        harness's medium plays them)."""
         self._tick: dict | None = None
         self._waiting: dict | None = None
         """Lockstep: the agents still waiting for their vehicle's datagram, by socket."""
@@ -433,10 +441,23 @@ class AgentHost:
         if agent.companion.state.time_ns not in (before, -1):
             state = agent.decide(now, self._tick)
             agent.link.flush()
-            agent.publish(now, state)
-        elif self.config.mavlink is not None:  # an emulated vehicle talks first; an autopilot may not
+            self._publish(agent, now, state)
+            return
+        if self.config.mavlink is not None:  # an emulated vehicle talks first; an autopilot may not
             agent.service(now)
             agent.link.flush()
+        self._publish(agent, now, None)  # what the radio delayed
+
+    def _publish(self, agent: AgentNode, now: int, state: bytes | None) -> None:
+        """A decision's state (None: none now), through the radio's faults when it has any."""
+        if self._radio_out is None:
+            if state is not None:
+                agent.publish(now, state)
+            return
+        if state is not None:
+            self._radio_out.send(now, state)
+        for due in self._radio_out.arrived(now):
+            agent.publish(json.loads(due)["t_ns"], due)
 
     def _take_inputs(self, agent: AgentNode) -> None:
         """The harness's newest tick (target, events) and the peers' states, each checked."""
@@ -448,12 +469,23 @@ class AgentHost:
                 print(f"agent {agent.config.id}: refused a tick message: {exc}", file=sys.stderr)
         assert self._peer_states is not None
         table, arrived = self._peers[agent.config.id], time.monotonic_ns()
-        for received in self._peer_states.drain():
+        for index, payload in self._heard(self._peer_states.drain()):
             try:
-                table.take(_index_of(received.key), received.payload, arrived)
+                table.take(index, payload, arrived)
             except ValueError:
                 table.refused += 1
         table.forget_stale(arrived)
+
+    def _heard(self, received: list[bus.Received]) -> list[tuple[int, bytes]]:
+        """The peers' states that reach this agent now: all of them, or what the radio's faults
+        let through, when they arrive (a key that names no agent is -1, refused by the table)."""
+        states = [(_index_or_none(r.key), r.payload) for r in received]
+        if self._radio_in is None:
+            return states
+        now = time.time_ns() - self.config.epoch_ns
+        for item in states:
+            self._radio_in.send(now, item)
+        return self._radio_in.arrived(now)
 
     def _leave_safe(self, agent: AgentNode) -> None:
         """On the way out (a stop, a failure): a hold, then land or RTL, for at most END_S."""
@@ -487,6 +519,13 @@ class AgentHost:
             if result:
                 return result
         raise HarnessError(f"agents {sorted(self.agents)}: no {what} for {limit_s:g} s")
+
+
+def _index_or_none(key: str) -> int:
+    try:
+        return _index_of(key)
+    except ValueError:
+        return -1
 
 
 def _index_of(key: str) -> int:

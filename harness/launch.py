@@ -19,7 +19,7 @@ from agents.scenario import Scenario
 from contracts import __version__
 from contracts.argv import write_group
 from contracts.errors import ConfigError
-from harness.fault_plan import VEHICLE_FAULTS, plan_of
+from harness.fault_plan import VEHICLE_FAULTS, plan_of, radio_faults
 from harness.hosts import Host, Hosts
 from harness.ports import free_port, free_ports
 from harness.recorder import RecorderConfig
@@ -205,6 +205,7 @@ class Plan:
             bind=link.agent,
             vehicle=link.vehicle,
             listen=PEER_LISTEN if self.external((i,)) else "",
+            radio=radio_faults(self.scenario, i) if self.realtime else (),
         )
 
     def vehicle_options(self, i: int) -> VehicleOptions:
@@ -265,10 +266,6 @@ def make_plan(
                 f"vehicles[{struck[0]}] is an autopilot at a URL: the harness cannot play {e.action} in it "
                 "(it runs no vehicle process there)"
             )
-    if realtime and any(e.action == "radio" for e in scenario.faults):
-        raise ConfigError(
-            "a radio fault is played in lockstep only (on the wall clock the agents hear each other directly)"
-        )
     if group_size < 1 or (realtime and group_size != 1):
         raise ConfigError(f"group size must be >= 1, and 1 on the wall clock; got {group_size}")
     if hosts is not None:

@@ -36,6 +36,7 @@ VEHICLE = VehicleOptions(
     serial=("/dev/ttyUSB0", 115200),
     offset_ne=(-12.5, 40.0),
     params=Path("copter params/my copter.parm"),
+    signing_key=Path("/etc/swarm/vehicle.key"),
     faults=FaultPlan(
         link=(LinkFault(Window(2_000_000_000, 5_000_000_000), 0.25, 300_000_000),),
         gps=(GpsLoss(Window(7_000_000_000)),),
@@ -69,6 +70,8 @@ AGENT = AgentConfig(
     max_altitude_m=30.0,
     speed_limit_mps=7.5,
     epoch_ns=1_700_000_000_123_456_789,
+    signing_key=Path("keys/swarm key.hex"),
+    faults=FaultPlan(link=(LinkFault(Window(1_000_000_000), 0.5, 200_000_000),)),
 )
 
 

@@ -25,6 +25,7 @@ from harness.inspection import doctor
 from harness.mcap_reader import Recording
 from harness.run_cli import RunOptions, run_scenario
 
+pytestmark = pytest.mark.slow
 SCENARIO = Path(__file__).resolve().parent / "scenarios" / "faults4.toml"
 FAULTS = """
 [[timeline]]
@@ -214,3 +215,18 @@ def test_a_frozen_vehicle_is_reported_late_and_the_lockstep_run_does_not_change(
     assert result.equal, result.report()
     assert [e["name"] for e in _events(b.path) if e["kind"] == "fault"][-1:] == ["battery"]
     assert "freeze" in [e["name"] for e in _events(b.path) if e["kind"] == "fault"]
+
+
+# ----------------------------------------------------------------------------- the wall clock
+def test_on_the_wall_clock_an_agents_radio_fault_delays_what_it_sends_and_hears(tmp_path) -> None:
+    """The agents hear each other directly on the wall clock; the faulty agent's process plays
+    its radio fault: its states reach its neighbour half a second late (the run still flies)."""
+    scenario = Path(__file__).resolve().parent / "scenarios" / "realtime2.toml"
+    text = scenario.read_text() + '\n[[timeline]]\naction = "radio"\nvehicles = [0]\nat_s = 0.1\ndelay_ms = 500\n'
+    out = tmp_path / "radio.mcap"
+    with contextlib.redirect_stdout(io.StringIO()):
+        code = run_scenario(parse_scenario(text, str(scenario)), text, out, RunOptions(quiet=True))
+    assert code == 0
+    states = [json.loads(d) for _, d in _messages(out, "agent/1/state")]
+    ages = [s["t_ns"] - t for s in states for i, t in s.get("heard", []) if i == 0]
+    assert ages and min(ages) >= 500_000_000, ages[:5]

@@ -80,6 +80,7 @@ def _check_killed_run(tmp: Path, kill_at_s: float, reference: dict) -> None:
         assert got.get(topic, [])[: len(wanted)] == wanted, f"{topic}: lost more than {LOSS_BOUND_S} s before the kill"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kill_at_s", CI_POINTS)
 def test_a_killed_recorder_keeps_all_but_the_last_second(kill_at_s: float, reference, tmp_path) -> None:
     _check_killed_run(tmp_path, kill_at_s, reference)

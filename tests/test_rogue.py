@@ -13,6 +13,7 @@ import sys
 import threading
 from pathlib import Path
 
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from contracts import bus
@@ -235,6 +236,7 @@ def _run_with(out: Path, stranger_of) -> tuple[str, object]:
 BUS_REFUSED = ("metadata/summary:refused_bus_messages*", "metadata/recorder:refused*")
 
 
+@pytest.mark.slow
 def test_a_stranger_on_the_runs_bus_is_refused_and_counted_and_changes_nothing(tmp_path):
     sprayed = tmp_path / "sprayed.mcap"
     stdout, stranger = _run_with(sprayed, lambda proc: BusStranger(proc, "pace2"))
