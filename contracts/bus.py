@@ -71,6 +71,11 @@ class Keys:
         return f"{self.prefix}/recorder/control"
 
     @property
+    def recorder_flushed(self) -> str:
+        """The recorder's word of how far its file is on disk (``{"t_ns": ...}``); not recorded."""
+        return f"{self.prefix}/recorder/flushed"
+
+    @property
     def sent_reports(self) -> str:
         """Where each process reports, as it stops, how many messages it put on each key
         (``report_sent``); the recorder's to read, not recorded."""

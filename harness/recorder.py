@@ -27,8 +27,10 @@ truth of the tick after the end, are dropped so that every run ends alike), and 
 SIGTERM (a harness that died): write what is buffered and finish.
 
 Flush policy: the recorder ends the open chunk (and hands it to the kernel) whenever the
-written messages reach a new ``FLUSH_NS`` of simulated time, so a SIGKILL loses at most the
-messages stamped in the last ``FLUSH_NS`` + ``LAG_TICKS`` ticks before it (docs/faults.md). A
+written messages reach a new ``FLUSH_NS`` of simulated time, and says so on
+``swarm/<run>/recorder/flushed``; in lockstep the harness holds the clock while the file lags
+more than ``harness.run.RECORDER_LAG_S`` behind it, so a SIGKILL loses at most that much,
+however loaded the machine (docs/faults.md). A
 file it cannot write (a full disk) ends it with ``EXIT_CANNOT_WRITE``.
 """
 
@@ -103,6 +105,8 @@ class RunRecorder:
         self.keys = keys
         self.members = members
         """How many vehicles (and agents) the run has: keys of others are a stranger's; None: any."""
+        self.on_flush: Callable[[int], None] | None = None
+        """Called with the newest stamp on disk after each flush (the process tells the harness)."""
         self.goal_radius_m = goal_radius_m
         self._buffer: list[tuple[int, str, bytes]] = []
         self._clocks: deque[int] = deque(maxlen=LAG_TICKS + 1)
@@ -127,6 +131,8 @@ class RunRecorder:
         if received.key == self.keys.recorder_control:
             self._control(json.loads(received.payload))
             return
+        if received.key == self.keys.recorder_flushed:
+            return  # its own word to the harness
         if received.key.startswith(self.keys.sent("")):
             self._sent(json.loads(received.payload))
             return
@@ -227,6 +233,8 @@ class RunRecorder:
         if ready and ready[-1][0] // FLUSH_NS > self._flushed_ns // FLUSH_NS:
             self._flushed_ns = ready[-1][0]
             self.out.flush()
+            if self.on_flush is not None:
+                self.on_flush(self._flushed_ns)
 
     def _derive(self, t_ns: int, truths: dict[int, dict], commands: dict[int, list[float]]) -> None:
         """Transforms and velocities every tick; the scene when the targets change and once a
@@ -306,6 +314,8 @@ def _serve(config: RecorderConfig, stopping: Callable[[], bool]) -> RunRecorder:
                 Path(path).read_bytes(),
             )
         rec = RunRecorder(out, keys, config.goal_radius_m, config.members)
+        flushed = bus.Publisher(session, keys.recorder_flushed)
+        rec.on_flush = lambda t_ns: flushed.put(t_ns, json.dumps({"t_ns": t_ns}).encode())
         inbox = bus.PolledInbox(session, keys.everything)  # one subscriber: each process's order is kept
         token = bus.declare_alive(session, keys, "recorder", 0)
         _record(rec, inbox, stopping)

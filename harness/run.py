@@ -37,7 +37,7 @@ from harness.hosts import Host, Hosts, router_config
 from harness.intake import Intake
 from harness.launch import Plan
 from harness.mcap_writer import recover
-from harness.recorder import EXIT_CANNOT_WRITE
+from harness.recorder import EXIT_CANNOT_WRITE, FLUSH_NS, LAG_TICKS
 from harness.score import Score
 from harness.supervise import ProcessEvent, ProcessSpec, Supervisor
 from harness.worker import Workers
@@ -134,6 +134,9 @@ class SwarmRun:
         self.targets = bus.Publisher(session, self.keys.targets)
         self.ticks = [bus.Publisher(session, self.keys.agent(i, "tick")) for i in range(self.n)]
         self.to_recorder = bus.Publisher(session, self.keys.recorder_control)
+        self._flushed = bus.Inbox(session, self.keys.recorder_flushed)
+        self.flushed_ns = 0
+        """The newest stamp the recorder has on disk."""
         self.arrived: dict[int, Tick] = defaultdict(Tick)
         self.t_ns = 0
         self.t0_ns = 0
@@ -226,6 +229,7 @@ class SwarmRun:
         try:
             for k in range(first, end_ns // self.period_ns + 1):
                 self.t_ns = k * self.period_ns
+                self._await_recorder(stopping)
                 self._begin_tick(k, stopping)
                 self._score_motion()  # of the previous tick, while the agents work on this one
                 tick = self._collect(stopping) if not self.plan.realtime else self._wait_wall(stopping)
@@ -259,6 +263,36 @@ class SwarmRun:
                 f"last tick's datagram for {waited:.1f} s (logs in {self.plan.logs})"
             ),
         )
+
+    def _await_recorder(self, stopping: Stopping) -> None:
+        """Lockstep: hold the clock while the recording on disk lags more than ``recorder_lag_ns``
+        behind it (a recorder that falls behind on a loaded machine, or one the timeline froze),
+        so that a killed recorder never loses more than that (docs/faults.md)."""
+        if self.plan.realtime:
+            return
+        waited = 0.0
+        while True:
+            for r in self._flushed.drain():
+                self.flushed_ns = max(self.flushed_ns, r.time_ns)
+            if self.t_ns - self.flushed_ns <= self.recorder_lag_ns or self.faults.recorder_lost_ns is not None:
+                return
+            try:
+                self.flushed_ns = max(self.flushed_ns, self._flushed.get(POLL_S).time_ns)
+            except bus.BusTimeout:
+                self._check(stopping)
+                waited += 0.0 if self.faults.frozen() else POLL_S
+                if waited > self.plan.tick_timeout_s:
+                    raise ProcessError(
+                        f"the recorder has written nothing after t={self.flushed_ns / NS:.1f} s for "
+                        f"{waited:.1f} s (log: {self._log('recorder')})"
+                    ) from None
+
+    @property
+    def recorder_lag_ns(self) -> int:
+        """How far the recording on disk may lag the clock: the recorder's own lag (LAG_TICKS
+        behind the clock, writing what is stamped before that, one tick in flight) and a flush
+        interval: 1 s at 10 Hz."""
+        return FLUSH_NS + (LAG_TICKS + 2) * self.period_ns
 
     def _begin_tick(self, k: int, stopping: Stopping) -> None:
         """Strike the faults due, fire the timeline, send every agent its tick message (first:

@@ -2,8 +2,8 @@
 and that a run with faults is as repeatable as one without (tests/scenarios/faults4.toml).
 
 Run A strikes every fault there is; run B is run A with a vehicle frozen for longer than the
-lateness report's interval. Lockstep hides a freeze, so the two must not differ but for the
-freeze's own event.
+lateness report's interval, and the recorder frozen too. Lockstep hides a freeze, so the two must
+not differ but for the freezes' own events.
 """
 
 from __future__ import annotations
@@ -73,6 +73,12 @@ process = "vehicle"
 vehicles = [3]
 at_s = 10.0
 for_s = 2.5
+
+[[timeline]]
+action = "freeze"
+process = "recorder"
+at_s = 14.0
+for_s = 1.5
 """
 
 
@@ -213,8 +219,8 @@ def test_a_frozen_vehicle_is_reported_late_and_the_lockstep_run_does_not_change(
         ignore=(*DEFAULT_IGNORE, "event", "metadata/recorder", "attachment/scenario.toml", "metadata/summary:faults*"),
     )
     assert result.equal, result.report()
-    assert [e["name"] for e in _events(b.path) if e["kind"] == "fault"][-1:] == ["battery"]
-    assert "freeze" in [e["name"] for e in _events(b.path) if e["kind"] == "fault"]
+    faults = [(e["name"], e["detail"].get("process")) for e in _events(b.path) if e["kind"] == "fault"]
+    assert ("freeze", "vehicle") in faults and ("freeze", "recorder") in faults
 
 
 # ----------------------------------------------------------------------------- the wall clock

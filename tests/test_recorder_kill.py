@@ -38,7 +38,8 @@ from harness.supervise import stop_process
 
 SCENARIO = Path(__file__).resolve().parent.parent / "recordings" / "pace2.toml"
 LOSS_BOUND_S = 1.0
-"""The stated bound (docs/faults.md): the flush every 0.5 s plus the recorder's 3-tick lag."""
+"""The stated bound (docs/faults.md): the harness holds the clock while the file on disk lags
+more than a flush interval (0.5 s) and 5 ticks behind it."""
 CI_POINTS = [round(random.Random(16).uniform(0.5, 13.5), 1) for _ in range(5)]
 LONG_POINTS = [round(random.Random(1616).uniform(0.5, 13.5), 1) for _ in range(20)]
 
