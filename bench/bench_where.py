@@ -1,0 +1,175 @@
+"""Where a large lockstep run's time goes: CPU per simulated second by process kind, in steady state.
+
+It starts ``swarm run swarm_50`` (one process per vehicle and per agent, or ``--group K``), waits
+until the clock has run ``--settle`` simulated seconds (start-up and take-off behind it), then
+reads every process's CPU time (``/proc/<pid>/stat``) and the clock twice, ``--window`` wall
+seconds apart. It prints, per kind (harness, recorder, agents, vehicles), the CPU seconds spent per
+simulated second and its share, and the run's real-time factor over the window. The baseline is
+the machine's capacity: the cores times the wall time of the window; the ratio is how much of it
+the run uses. With ``--profile`` it also samples one agent, one vehicle, the harness and the
+recorder with py-spy (``pip install py-spy``) and prints each one's top functions.
+
+    python bench/bench_where.py [--group 1] [--settle 20] [--window 20] [--profile]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import zenoh
+
+TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def _processes(root: int) -> dict[int, str]:
+    """Every descendant of ``root`` with its kind (from its command line), ``root`` as the harness."""
+    parents: dict[int, list[int]] = defaultdict(list)
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            parents[int(stat.read_text().rsplit(")", 1)[1].split()[1])].append(int(stat.parent.name))
+        except (OSError, IndexError, ValueError):
+            continue
+    kinds, todo = {root: "harness"}, [root]
+    while todo:
+        for child in parents.get(todo.pop(), []):
+            try:
+                argv = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            module = argv[2].decode() if len(argv) > 2 and argv[1] == b"-m" else "other"
+            kinds[child] = {"vehicles": "vehicles", "agents": "agents", "harness.recorder": "recorder"}.get(
+                module, "other"
+            )
+            todo.append(child)
+    return kinds
+
+
+def _cpu_s(pid: int) -> float:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / TICKS
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+class Clock:
+    """The run's newest clock tick, heard on its router (found on a child's command line)."""
+
+    def __init__(self, endpoint: str, run: str) -> None:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        self.session = zenoh.open(conf)
+        self.t_ns = 0
+        self._sub = self.session.declare_subscriber(f"swarm/{run}/clock", self._take)
+
+    def _take(self, sample: zenoh.Sample) -> None:
+        self.t_ns = max(self.t_ns, json.loads(sample.payload.to_bytes())["t_ns"])
+
+    def close(self) -> None:
+        self.session.close()
+
+
+def _endpoint(kinds: dict[int, str]) -> str | None:
+    for pid in kinds:
+        for arg in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0") if Path(f"/proc/{pid}").exists() else []:
+            if arg.startswith(b"--bus="):
+                return arg.removeprefix(b"--bus=").decode()
+    return None
+
+
+def _profile(pid: int, seconds: float, out: Path) -> list[tuple[str, float]]:
+    """py-spy's top functions of ``pid`` (own samples), as shares of all its samples."""
+    subprocess.run(
+        [
+            "py-spy",
+            "record",
+            "--pid",
+            str(pid),
+            "--duration",
+            str(int(seconds)),
+            "--rate",
+            "50",
+            "--format",
+            "raw",
+            "--nonblocking",
+            "--output",
+            str(out),
+        ],
+        capture_output=True,
+    )
+    own: Counter[str] = Counter()
+    total = 0
+    for line in out.read_text().splitlines() if out.exists() else []:
+        stack, _, count = line.rpartition(" ")
+        total += int(count)
+        own[stack.split(";")[-1]] += int(count)
+    return [(frame, n / total) for frame, n in own.most_common(8)] if total else []
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--group", type=int, default=1)
+    parser.add_argument("--settle", type=float, default=20.0, help="simulated seconds before measuring")
+    parser.add_argument("--window", type=float, default=20.0, help="wall seconds measured")
+    parser.add_argument("--profile", action="store_true", help="also sample four processes with py-spy")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "where.mcap"
+        cmd = [sys.executable, "-m", "harness.cli", "run", "swarm_50", "--group", str(args.group), "--quiet"]
+        proc = subprocess.Popen(
+            [*cmd, "--duration", "600", "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+        try:
+            endpoint = None
+            while endpoint is None:
+                time.sleep(1.0)
+                endpoint = _endpoint(_processes(proc.pid))
+            clock = Clock(endpoint, "swarm_50")
+            while clock.t_ns < args.settle * 1e9:
+                time.sleep(0.5)
+            kinds = _processes(proc.pid)
+            before, t0, w0 = {p: _cpu_s(p) for p in kinds}, clock.t_ns, time.monotonic()
+            time.sleep(args.window)
+            after, t1, w1 = {p: _cpu_s(p) for p in kinds}, clock.t_ns, time.monotonic()
+            sim_s, wall_s = (t1 - t0) / 1e9, w1 - w0
+            by_kind: Counter[str] = Counter()
+            for p, kind in kinds.items():
+                by_kind[kind] += after[p] - before[p]
+            total = sum(by_kind.values())
+            rtf = sim_s / wall_s
+            print(f"swarm_50, group {args.group}: {sim_s:.1f} s simulated in {wall_s:.1f} s wall: {rtf:.2f}x real time")
+            print(f"{'kind':>10} {'processes':>9} {'CPU s/sim-s':>11} {'share':>6}")
+            for kind, cpu in by_kind.most_common():
+                n = sum(1 for k in kinds.values() if k == kind)
+                print(f"{kind:>10} {n:>9} {cpu / sim_s:>11.3f} {cpu / total:>6.1%}")
+            cores = os.cpu_count() or 1
+            capacity = cores * wall_s
+            used = f"used {total:.1f} ({total / capacity:.0%})"
+            print(f"baseline: {cores} cores x {wall_s:.1f} s = {capacity:.1f} CPU s; {used}")
+            if args.profile:
+                for kind in ("harness", "recorder", "agents", "vehicles"):
+                    pid = next(p for p, k in kinds.items() if k == kind)
+                    print(f"{kind} (pid {pid}), top own frames:")
+                    for frame, share in _profile(pid, 10, Path(tmp) / f"{kind}.txt"):
+                        print(f"  {share:6.1%}  {frame}")
+            clock.close()
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+if __name__ == "__main__":
+    main()
