@@ -91,7 +91,7 @@ def _profile(pid: int, seconds: float, out: Path) -> list[tuple[str, float]]:
     """py-spy's top functions of ``pid`` (own samples), as shares of all its samples."""
     subprocess.run(
         [
-            "py-spy",
+            str(Path(sys.executable).with_name("py-spy")),
             "record",
             "--pid",
             str(pid),
