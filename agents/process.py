@@ -13,7 +13,6 @@ LOCAL_POSITION_NED with the newest tick message.
 
 from __future__ import annotations
 
-import json
 import math
 import select
 import sys
@@ -327,7 +326,7 @@ class AgentHost:
             raise ValueError("lockstep agents fly emulated vehicles over UDP")
         radio = first.faults.link if first.faults is not None and first.realtime else ()
         seed = f"radio/{first.id}"
-        self._radio_out = ImpairedLink[bytes](radio, seed + "/out") if radio else None
+        self._radio_out = ImpairedLink[tuple[int, bytes]](radio, seed + "/out") if radio else None
         self._radio_in = ImpairedLink[tuple[int, bytes]](radio, seed + "/in") if radio else None
         """Wall clock: the radio's faults on the states this agent sends and hears (in lockstep the
         harness's medium plays them)."""
@@ -455,9 +454,9 @@ class AgentHost:
                 agent.publish(now, state)
             return
         if state is not None:
-            self._radio_out.send(now, state)
-        for due in self._radio_out.arrived(now):
-            agent.publish(json.loads(due)["t_ns"], due)
+            self._radio_out.send(now, (now, state))
+        for stamp, due in self._radio_out.arrived(now):
+            agent.publish(stamp, due)
 
     def _take_inputs(self, agent: AgentNode) -> None:
         """The harness's newest tick (target, events) and the peers' states, each checked."""

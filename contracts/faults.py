@@ -154,7 +154,6 @@ class Impairment:
         self.faults = faults
         self._rng = random.Random(seed)
         self.dropped = 0
-        self.delayed = 0
 
     def fate(self, t_ns: int) -> int | None:
         """When a frame sent at ``t_ns`` arrives; None: it is lost."""
@@ -164,8 +163,6 @@ class Impairment:
         if fault.drop > 0.0 and self._rng.random() < fault.drop:
             self.dropped += 1
             return None
-        if fault.delay_ns:
-            self.delayed += 1
         return t_ns + fault.delay_ns
 
 

@@ -61,6 +61,8 @@ EXIT_CANNOT_WRITE = 74
 """EX_IOERR: the recording could not be written (the harness names it so)."""
 FUTURE_NS = 10_000_000_000
 """A message stamped this far past the newest clock is a stranger's (nobody runs ahead of it)."""
+LAYOUT_CACHE = 4096
+"""Keys whose place in the run's layout the recorder remembers."""
 FLUSH_NS = 500_000_000
 """The open chunk goes to the file at each new half second of simulated time written."""
 
@@ -121,6 +123,9 @@ class RunRecorder:
         self.counts: dict[str, ChannelCount] = defaultdict(ChannelCount)
         self.refused: Counter[str] = Counter()
         """Messages not recorded, by reason (``_refusal``)."""
+        self._layout: dict[str, bool] = {}
+        """Whether each key heard so far is of the run's layout (asked once a key: every
+        message passes here)."""
         self._flushed_ns = 0
         self.end_ns: int | None = None
         """Set by the harness's stop: the run is over."""
@@ -154,7 +159,12 @@ class RunRecorder:
         if r.seq < 0 or r.time_ns < 0:
             return "unstamped"
         relative = r.key.removeprefix(self.keys.prefix + "/")
-        if not known_key(relative, self.members):
+        layout = self._layout.get(r.key)
+        if layout is None:
+            layout = known_key(relative, self.members)
+            if len(self._layout) < LAYOUT_CACHE:  # a stranger's distinct keys must not grow it
+                self._layout[r.key] = layout
+        if not layout:
             return "not a key of the run"
         if self._clocks and r.time_ns > self._clocks[-1] + FUTURE_NS:
             return "from the future"

@@ -140,7 +140,6 @@ class Workers:
         self.on_event = on_event
         self._events = bus.Inbox(session, "workers/*/event")
         self._started: set[str] = set()
-        self.exits: list[ProcessEvent] = []
 
     def start(self, host: Host, specs: list[ProcessSpec]) -> None:
         """Wait for ``host``'s worker (``START_TIMEOUT_S``), then send it its processes."""
@@ -160,22 +159,12 @@ class Workers:
         """The exits the workers reported since the last call (starts go to ``on_event``)."""
         out = []
         for r in self._events.drain():
-            e = self._event(r)
-            if e is not None:
+            e = _event(r)
+            if isinstance(e, ProcessEvent):
                 self.on_event(e)
                 if e.kind == "exited":
                     out.append(e)
-        self.exits += out
         return out
-
-    def _event(self, r: bus.Received) -> ProcessEvent | None:
-        try:
-            e = json.loads(r.payload)
-            if e.get("kind") in ("started", "exited"):
-                return ProcessEvent(str(e["name"]), e["kind"], int(e["pid"]), e.get("returncode"))
-        except (ValueError, KeyError, TypeError):
-            pass
-        return None
 
     def stop(self) -> None:
         """Tell every worker that started processes to stop them; wait until each says so."""
@@ -188,12 +177,24 @@ class Workers:
                 r = self._events.get(POLL_S)
             except bus.BusTimeout:
                 continue
-            e = self._event(r)
-            if e is not None:
+            e = _event(r)
+            if isinstance(e, ProcessEvent):
                 self.on_event(e)
-            elif b'"stopped"' in r.payload:
+            elif e == "stopped":
                 waiting.discard(r.key.split("/")[1])
         self._started = waiting
+
+
+def _event(r: bus.Received) -> ProcessEvent | str | None:
+    """A worker's report: a process's start or exit, or another kind by name ("stopped",
+    "refused"); None if it is not one."""
+    try:
+        e = json.loads(r.payload)
+        if e.get("kind") in ("started", "exited"):
+            return ProcessEvent(str(e["name"]), e["kind"], int(e["pid"]), e.get("returncode"))
+        return str(e.get("kind"))
+    except (ValueError, KeyError, TypeError, AttributeError):
+        return None
 
 
 def main(argv: list[str]) -> int:
