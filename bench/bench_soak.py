@@ -1,11 +1,15 @@
 """Soak: a 50-vehicle lockstep swarm for a long simulated time, twice.
 
 It runs the bundled ``swarm_50`` for ``--duration`` simulated seconds (600 by default), one
-process per vehicle and per agent, and prints, each ``--every`` wall seconds, the resident memory
-of the run's processes (the harness's children and theirs, summed, and the largest one), then
-the messages the recorder lost (its sequence-number count: 0 expected) and the real-time factor.
-It runs the same again and diffs the two recordings (equal expected). The baseline is the first
-memory sample: the last one's ratio to it says whether memory stays flat.
+process per vehicle and per agent. A run ends when the swarm arrives (about 110 s), so the soak's
+scenario is ``swarm_50`` with a timeline that sends the swarm back to its start grid and out
+again at every arrival (``new_target`` on arrival), more legs than the duration holds.
+
+It prints, each ``--every`` wall seconds, the resident memory of the run's processes (the
+harness's children and theirs, summed, and the largest one), then the messages the recorder lost
+(its sequence-number count: 0 expected) and the real-time factor. It runs the same again and
+diffs the two recordings (equal expected). The baseline is the first memory sample: the last
+one's ratio to it says whether memory stays flat.
 
     python bench/bench_soak.py [--duration 600] [--every 60] [--group 1]
 """
@@ -18,8 +22,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from importlib.resources import files
 from pathlib import Path
 
+from harness.bundled import bundled
 from harness.diff import DEFAULT_IGNORE, EXACT, diff
 from harness.mcap_reader import Recording
 
@@ -51,9 +57,25 @@ def _rss_mib(pid: int) -> float:
     return 0.0
 
 
-def soak(out: Path, duration: float, every: float, group: int) -> tuple[dict, list[tuple[float, float, float]]]:
+def soak_scenario(duration: float, out: Path) -> Path:
+    """``swarm_50`` flying between its two grids until ``duration``: a ``new_target`` at every
+    arrival (one leg is about 110 s; a leg more than the duration holds)."""
+    source = files("harness.scenarios") / "swarm_50.toml"
+    scenario = bundled("swarm_50")
+    grids = [[list(v.start) for v in scenario.vehicles], [list(v.target) for v in scenario.vehicles]]
+    text = source.read_text().replace("duration_s = 120.0", f"duration_s = {duration:.1f}")
+    for leg in range(int(duration // 60) + 1):
+        text += f'\n[[timeline]]\non = "arrival"\naction = "new_target"\ntargets = {json.dumps(grids[leg % 2])}\n'
+    out.write_text(text)
+    return out
+
+
+def soak(
+    scenario: Path, out: Path, duration: float, every: float, group: int
+) -> tuple[dict, list[tuple[float, float, float]]]:
     """One run; its summary and the memory samples (wall s, total MiB, largest MiB)."""
-    cmd = [sys.executable, "-m", "harness.cli", "run", "swarm_50", "--duration", str(duration), "--group", str(group)]
+    cmd = [sys.executable, "-m", "harness.cli", "run", str(scenario), "--duration", str(duration)]
+    cmd += ["--group", str(group)]
     cmd += ["--out", str(out), "--summary", str(out.with_suffix(".json")), "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     samples, t0 = [], time.monotonic()
@@ -81,14 +103,16 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         outs = [Path(tmp) / "a.mcap", Path(tmp) / "b.mcap"]
+        scenario = soak_scenario(args.duration, Path(tmp) / "swarm_50_soak.toml")
         for out in outs:
             print(f"swarm_50, {args.duration:g} s simulated, group {args.group}:", flush=True)
-            summary, samples = soak(out, args.duration, args.every, args.group)
+            summary, samples = soak(scenario, out, args.duration, args.every, args.group)
             with Recording(out) as rec:
                 lost = rec.metadata()["recorder"]["lost"]
             first, last = samples[0][1], samples[-1][1]
             print(
-                f"  real-time factor {summary['real_time_factor']:.2f}x, lost {lost} messages, memory "
+                f"  ended by {summary['end']} at {summary['simulated_s']:.0f} s simulated, "
+                f"real-time factor {summary['real_time_factor']:.2f}x, lost {lost} messages, memory "
                 f"{first:.0f} -> {last:.0f} MiB (x{last / first:.3f} of the first sample)",
                 flush=True,
             )

@@ -6,8 +6,8 @@ reads every process's CPU time (``/proc/<pid>/stat``) and the clock twice, ``--w
 seconds apart. It prints, per kind (harness, recorder, agents, vehicles), the CPU seconds spent per
 simulated second and its share, and the run's real-time factor over the window. The baseline is
 the machine's capacity: the cores times the wall time of the window; the ratio is how much of it
-the run uses. With ``--profile`` it also samples one agent, one vehicle, the harness and the
-recorder with py-spy (``pip install py-spy``) and prints each one's top functions.
+the run uses. With ``--profile`` it also samples ``--profile-processes`` agents and vehicles, the harness and
+the recorder with py-spy (``pip install py-spy``) and prints each kind's top functions.
 
     python bench/bench_where.py [--group 1] [--settle 20] [--window 20] [--profile]
 """
@@ -87,33 +87,35 @@ def _endpoint(kinds: dict[int, str]) -> str | None:
     return None
 
 
-def _profile(pid: int, seconds: float, out: Path) -> list[tuple[str, float]]:
-    """py-spy's top functions of ``pid`` (own samples), as shares of all its samples."""
-    subprocess.run(
-        [
-            str(Path(sys.executable).with_name("py-spy")),
-            "record",
-            "--pid",
-            str(pid),
-            "--duration",
-            str(int(seconds)),
-            "--rate",
-            "50",
-            "--format",
-            "raw",
-            "--nonblocking",
-            "--output",
-            str(out),
-        ],
-        capture_output=True,
-    )
-    own: Counter[str] = Counter()
-    total = 0
-    for line in out.read_text().splitlines() if out.exists() else []:
-        stack, _, count = line.rpartition(" ")
-        total += int(count)
-        own[stack.split(";")[-1]] += int(count)
-    return [(frame, n / total) for frame, n in own.most_common(8)] if total else []
+def _profile(groups: dict[str, list[int]], seconds: float, tmp: Path) -> dict[str, tuple[int, list[tuple[str, float]]]]:
+    """py-spy's top functions (own samples) of each kind's ``pids`` together, all sampled at the
+    same time (the run may end soon), as shares of the kind's samples; and its number of samples.
+    Each of 50 processes is busy a few percent of the time, so one process sampled alone yields
+    too few samples to mean anything."""
+    spy = str(Path(sys.executable).with_name("py-spy"))
+    outs = {(kind, pid): tmp / f"{kind}.{pid}.txt" for kind, pids in groups.items() for pid in pids}
+    procs = [
+        subprocess.Popen(
+            [spy, "record", "--pid", str(pid), "--duration", str(int(seconds)), "--rate", "200"]
+            + ["--format", "raw", "--gil", "--output", str(o)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        for (_, pid), o in outs.items()
+    ]
+    for p in procs:
+        p.wait()
+    result = {}
+    for kind in groups:
+        own: Counter[str] = Counter()
+        total = 0
+        for (k, _), o in outs.items():
+            for line in o.read_text().splitlines() if k == kind and o.exists() else []:
+                stack, _, count = line.rpartition(" ")
+                total += int(count)
+                own[stack.split(";")[-1]] += int(count)
+        result[kind] = (total, [(frame, n / total) for frame, n in own.most_common(12)] if total else [])
+    return result
 
 
 def main() -> None:
@@ -121,7 +123,8 @@ def main() -> None:
     parser.add_argument("--group", type=int, default=1)
     parser.add_argument("--settle", type=float, default=20.0, help="simulated seconds before measuring")
     parser.add_argument("--window", type=float, default=20.0, help="wall seconds measured")
-    parser.add_argument("--profile", action="store_true", help="also sample four processes with py-spy")
+    parser.add_argument("--profile", action="store_true", help="also sample the processes with py-spy")
+    parser.add_argument("--profile-processes", type=int, default=6, help="processes of each kind sampled")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "where.mcap"
@@ -157,10 +160,13 @@ def main() -> None:
             used = f"used {total:.1f} ({total / capacity:.0%})"
             print(f"baseline: {cores} cores x {wall_s:.1f} s = {capacity:.1f} CPU s; {used}")
             if args.profile:
-                for kind in ("harness", "recorder", "agents", "vehicles"):
-                    pid = next(p for p, k in kinds.items() if k == kind)
-                    print(f"{kind} (pid {pid}), top own frames:")
-                    for frame, share in _profile(pid, 10, Path(tmp) / f"{kind}.txt"):
+                groups = {
+                    kind: [p for p, k in kinds.items() if k == kind][: args.profile_processes]
+                    for kind in ("harness", "recorder", "agents", "vehicles")
+                }
+                for kind, (samples, top) in _profile(groups, 10, Path(tmp)).items():
+                    print(f"{kind} ({len(groups[kind])} processes, {samples} samples), top own frames:")
+                    for frame, share in top:
                         print(f"  {share:6.1%}  {frame}")
             clock.close()
         finally:

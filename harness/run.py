@@ -72,18 +72,24 @@ class Timeline:
         return self.fired == len(self.events)
 
     def fire(self, t_ns: int, distance: np.ndarray | None, goal_radius_m: float, started: bool) -> list[TimelineEvent]:
-        out = []
+        """The events due at ``t_ns``, given the (N,) distances to the targets of this tick. An
+        arrival at targets that an event of this very call changed is an arrival at the new
+        targets, so it waits for a tick that measured them (the swarm flies leg after leg)."""
+        out: list[TimelineEvent] = []
+        retargeted: set[int] = set()
         while not self.done:
             e = self.events[self.fired]
             if e.at_s is not None:
                 due = t_ns >= e.at_s * NS
             else:
-                due = started and distance is not None and bool((distance[list(e.vehicles)] <= goal_radius_m).all())
+                measured = distance is not None and not retargeted.intersection(e.vehicles)
+                due = started and measured and bool((distance[list(e.vehicles)] <= goal_radius_m).all())
             if not due:
                 break
             self.fired += 1
             for i, target in zip(e.vehicles, e.targets):
                 self.targets[i] = target
+            retargeted.update(e.vehicles if e.targets else ())
             out.append(e)
         return out
 

@@ -108,6 +108,21 @@ def test_timeline_fires_in_file_order_on_time_and_on_arrival():
     np.testing.assert_array_equal(tl.targets, [[9, 9], [1, 1]])
 
 
+def test_an_arrival_after_a_new_target_is_an_arrival_at_the_new_target():
+    """Legs on arrival: the second waits until the swarm has reached the first's targets."""
+    events = (
+        TimelineEvent("new_target", None, (0, 1), ((9, 9), (8, 8))),
+        TimelineEvent("new_target", None, (0,), ((0, 0),)),
+        TimelineEvent("drop_payload", None, (1,)),
+    )
+    tl = Timeline(events, np.zeros((2, 2)))
+    assert [e.targets for e in tl.fire(T, np.array([1.0, 1.0]), 2.0, started=True)] == [((9, 9), (8, 8))]
+    assert tl.fire(2 * T, np.array([12.0, 11.0]), 2.0, True) == []  # measured at the new targets: not there
+    assert [e.action for e in tl.fire(3 * T, np.array([1.0, 1.0]), 2.0, True)] == ["new_target", "drop_payload"]
+    np.testing.assert_array_equal(tl.targets, [[0, 0], [8, 8]])
+    assert tl.done
+
+
 def _state(i, pos, phase="flying"):
     return {
         "id": i,
