@@ -1,15 +1,15 @@
 """Soak: a 50-vehicle lockstep swarm for a long simulated time, twice.
 
 It runs the bundled ``swarm_50`` for ``--duration`` simulated seconds (600 by default), one
-process per vehicle and per agent. A run ends when the swarm arrives (about 110 s), so the soak's
-scenario is ``swarm_50`` with a timeline that sends the swarm back to its start grid and out
+process per vehicle and per agent. A run ends when the swarm arrives (after about 100 s), so the
+soak's scenario is ``swarm_50`` with a timeline that sends the swarm back to its start grid and out
 again at every arrival (``new_target`` on arrival), more legs than the duration holds.
 
 It prints, each ``--every`` wall seconds, the resident memory of the run's processes (the
-harness's children and theirs, summed, and the largest one), then the messages the recorder lost
+harness and its descendants, summed by kind), then the messages the recorder lost
 (its sequence-number count: 0 expected) and the real-time factor. It runs the same again and
-diffs the two recordings (equal expected). The baseline is the first memory sample: the last
-one's ratio to it says whether memory stays flat.
+diffs the two recordings (equal expected). The baseline is the first memory sample with every
+process up: the last one's ratio to it says whether memory stays flat.
 
     python bench/bench_soak.py [--duration 600] [--every 60] [--group 1]
 """
@@ -22,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
 
@@ -59,40 +60,89 @@ def _rss_mib(pid: int) -> float:
 
 def soak_scenario(duration: float, out: Path) -> Path:
     """``swarm_50`` flying between its two grids until ``duration``: a ``new_target`` at every
-    arrival (one leg is about 110 s; a leg more than the duration holds)."""
+    arrival (a leg of 120 m takes 35-40 s; more legs than the duration holds)."""
     source = files("harness.scenarios") / "swarm_50.toml"
     scenario = bundled("swarm_50")
     grids = [[list(v.start) for v in scenario.vehicles], [list(v.target) for v in scenario.vehicles]]
     text = source.read_text().replace("duration_s = 120.0", f"duration_s = {duration:.1f}")
-    for leg in range(int(duration // 60) + 1):
+    for leg in range(int(duration // 20) + 1):
         text += f'\n[[timeline]]\non = "arrival"\naction = "new_target"\ntargets = {json.dumps(grids[leg % 2])}\n'
     out.write_text(text)
     return out
 
 
-def soak(
-    scenario: Path, out: Path, duration: float, every: float, group: int
-) -> tuple[dict, list[tuple[float, float, float]]]:
-    """One run; its summary and the memory samples (wall s, total MiB, largest MiB)."""
+@dataclass(frozen=True)
+class Sample:
+    """The run's resident memory at one moment, MiB."""
+
+    wall_s: float
+    processes: int
+    by_kind: dict[str, float]
+
+    @property
+    def total(self) -> float:
+        return sum(self.by_kind.values())
+
+    def line(self) -> str:
+        kinds = ", ".join(f"{k} {v:.0f}" for k, v in sorted(self.by_kind.items()))
+        return f"  {self.wall_s:7.0f} s wall, {self.processes} processes: {self.total:8.0f} MiB ({kinds})"
+
+
+def _kind(pid: int) -> str:
+    try:
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return "gone"
+    head = b" ".join(argv[:3])
+    for marker, kind in ((b"-m agents", "agents"), (b"-m vehicles", "vehicles"), (b"recorder", "recorder")):
+        if marker in head:
+            return kind
+    return "harness"
+
+
+def _sample(root: int, t0: float) -> Sample:
+    by_kind: dict[str, float] = {}
+    pids = [root, *_children(root)]
+    for pid in pids:
+        kind = _kind(pid)
+        by_kind[kind] = by_kind.get(kind, 0.0) + _rss_mib(pid)
+    by_kind.pop("gone", None)
+    return Sample(time.monotonic() - t0, len(pids), by_kind)
+
+
+def soak(scenario: Path, out: Path, duration: float, every: float, group: int) -> tuple[dict, list[Sample]]:
+    """One run; its summary and the memory samples."""
     cmd = [sys.executable, "-m", "harness.cli", "run", str(scenario), "--duration", str(duration)]
     cmd += ["--group", str(group)]
     cmd += ["--out", str(out), "--summary", str(out.with_suffix(".json")), "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    samples, t0 = [], time.monotonic()
+    samples: list[Sample] = []
+    t0 = time.monotonic()
     try:
         while proc.poll() is None:
             time.sleep(min(every, 5.0))
-            if not samples or time.monotonic() - t0 - samples[-1][0] >= every:
-                rss = [_rss_mib(p) for p in [proc.pid, *_children(proc.pid)]]
-                samples.append((time.monotonic() - t0, sum(rss), max(rss, default=0.0)))
-                wall, total, largest = samples[-1]
-                print(f"  {wall:7.0f} s wall: {total:8.0f} MiB in all, largest {largest:5.0f} MiB", flush=True)
+            if not samples or time.monotonic() - t0 - samples[-1].wall_s >= every:
+                samples.append(_sample(proc.pid, t0))
+                print(samples[-1].line(), flush=True)
         _, err = proc.communicate()
     finally:
         proc.kill()
     if proc.returncode != 0:
         raise SystemExit(f"swarm_50 failed:\n{err[-2000:]}")
     return json.loads(out.with_suffix(".json").read_text()), samples
+
+
+def growth(samples: list[Sample]) -> str:
+    """The last sample against the baseline: the first one with every process of the run up
+    (before that, memory grows because processes start)."""
+    up = max(s.processes for s in samples)
+    base = next(s for s in samples if s.processes == up)
+    last = samples[-1]
+    kinds = ", ".join(f"{k} {last.by_kind.get(k, 0.0) - v:+.0f}" for k, v in sorted(base.by_kind.items()))
+    return (
+        f"memory {base.total:.0f} MiB at {base.wall_s:.0f} s (all {up} processes up) -> {last.total:.0f} MiB at "
+        f"{last.wall_s:.0f} s: x{last.total / base.total:.4f} ({kinds})"
+    )
 
 
 def main() -> None:
@@ -109,13 +159,12 @@ def main() -> None:
             summary, samples = soak(scenario, out, args.duration, args.every, args.group)
             with Recording(out) as rec:
                 lost = rec.metadata()["recorder"]["lost"]
-            first, last = samples[0][1], samples[-1][1]
             print(
                 f"  ended by {summary['end']} at {summary['simulated_s']:.0f} s simulated, "
-                f"real-time factor {summary['real_time_factor']:.2f}x, lost {lost} messages, memory "
-                f"{first:.0f} -> {last:.0f} MiB (x{last / first:.3f} of the first sample)",
+                f"real-time factor {summary['real_time_factor']:.2f}x, lost {lost} messages",
                 flush=True,
             )
+            print(f"  {growth(samples)}", flush=True)
         result = diff(outs[0], outs[1], EXACT, DEFAULT_IGNORE)
         print("the two recordings:", "EQUAL" if result.equal else result.report())
 

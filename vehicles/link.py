@@ -70,6 +70,25 @@ def pack(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink) -> tuple[bytes, int
         return msg.pack(mav), clamped
 
 
+def v2_frames(data: bytes, limit: int) -> tuple[list[bytearray], bool] | None:
+    """The first ``limit`` MAVLink 2 frames of ``data``, cut by their header's length and signed
+    flag, and whether bytes follow them; None when those are not whole MAVLink 2 frames (a
+    MAVLink 1 frame, garbage, a truncated frame, an unknown incompat flag): the byte-by-byte
+    parser then takes the datagram as it is."""
+    frames, i, end = [], 0, len(data)
+    while i < end and len(frames) < limit:
+        if data[i] != mavlink.PROTOCOL_MARKER_V2 or i + 3 > end or data[i + 2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
+            return None
+        length = mavlink.HEADER_LEN_V2 + 2 + data[i + 1]
+        if data[i + 2] & mavlink.MAVLINK_IFLAG_SIGNED:
+            length += mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+        if i + length > end:
+            return None
+        frames.append(bytearray(data[i : i + length]))
+        i += length
+    return frames, i < end
+
+
 def _clamp_int(v: float, lo: int, hi: int) -> int:
     if isinstance(v, int) and lo <= v <= hi:
         return v
@@ -245,21 +264,53 @@ class MavlinkLink:
         self.mav.have_prefix_error = False
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
-        """The frames of one datagram, at most ``MAX_FRAMES`` (pymavlink's ``parse_buffer`` with
-        a limit)."""
-        self._reset_parser()
-        msgs: list[mavlink.MAVLink_message] = []
+        """The frames of one datagram, at most ``MAX_FRAMES``: a datagram of whole MAVLink 2
+        frames (what every sender here sends) is cut at its frame lengths and each frame decoded
+        (``_decode_frames``); anything else goes through pymavlink's byte-by-byte parser
+        (``parse_buffer`` with a limit), which copes with garbage and MAVLink 1."""
+        cut = v2_frames(data, MAX_FRAMES)
         try:
-            m = self.mav.parse_char(data)
-            while m is not None:
-                msgs.append(m)
-                if len(msgs) == MAX_FRAMES:
-                    self.stats.dropped_frames += 1
-                    break
-                m = self.mav.parse_char(b"")
+            msgs = self._decode_frames(data, *cut) if cut is not None else self._parse_bytes(data)
         except Exception:  # noqa: BLE001 - pymavlink raises bare Exception subclasses on garbage
+            msgs = None
+        if msgs is None:
             self.stats.bad += 1
             return []
+        return self._sort(msgs)
+
+    def _decode_frames(self, data: bytes, frames: list[bytearray], more: bool) -> list[mavlink.MAVLink_message]:
+        """What pymavlink's parser makes of ``data``, cut into ``frames`` already (``more``: bytes
+        beyond them, dropped): each decoded (CRC, signature), a frame that fails as BAD_DATA, the
+        codec's counters kept as it keeps them."""
+        mav = self.mav
+        mav.total_bytes_received += len(data)
+        msgs: list[mavlink.MAVLink_message] = []
+        for frame in frames:
+            try:
+                m = mav.decode(frame)
+            except mavlink.MAVError as reason:
+                m = mavlink.MAVLink_bad_data(frame, reason.message)
+                mav.total_receive_errors += 1
+            mav.total_packets_received += 1
+            msgs.append(m)
+        self.stats.dropped_frames += more
+        return msgs
+
+    def _parse_bytes(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        """pymavlink's byte-by-byte parser over ``data`` (it raises on some garbage)."""
+        self._reset_parser()
+        msgs: list[mavlink.MAVLink_message] = []
+        m = self.mav.parse_char(data)
+        while m is not None:
+            msgs.append(m)
+            if len(msgs) == MAX_FRAMES:
+                self.stats.dropped_frames += self.mav.buf_len() > 0
+                break
+            m = self.mav.parse_char(b"")
+        return msgs
+
+    def _sort(self, msgs: list[mavlink.MAVLink_message]) -> list[mavlink.MAVLink_message]:
+        """The good messages of a datagram; the bad, unsigned and foreign ones counted."""
         good = []
         refused, self._rejected = self.mav.signing.reject_count - self._rejected, self.mav.signing.reject_count
         self.stats.refused_frames += refused  # unsigned, forged or replayed (vehicles.signing)

@@ -60,20 +60,19 @@ def parse_setpoint(msg: mavlink.MAVLink_message, persona: Persona, here: np.ndar
     pos_used, vel_used = _axes(mask, POSITION_BITS), _axes(mask, VELOCITY_BITS)
     if pos_used is None or vel_used is None or not (pos_used or vel_used):
         raise SetpointRefused(f"setpoint type_mask {mask} unsupported")
-    pos = np.array([msg.x, msg.y, msg.z], dtype=np.float64) if pos_used else None
-    vel = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64) if vel_used else None
+    pos_xyz = (float(msg.x), float(msg.y), float(msg.z)) if pos_used else ()
+    vel_xyz = (float(msg.vx), float(msg.vy), float(msg.vz)) if vel_used else ()
     yaw_sp = None if mask & YAW_BIT else float(msg.yaw)
     rate_sp = None if mask & YAW_RATE_BIT else float(msg.yaw_rate)
     if yaw_sp is not None:
         rate_sp = None  # both given: the heading wins, as in PX4
-    values = [v for v in (pos, vel) if v is not None]
     scalars = [v for v in (yaw_sp, rate_sp) if v is not None]
-    if not all(np.all(np.isfinite(v)) for v in values) or not all(math.isfinite(s) for s in scalars):
+    if not all(math.isfinite(v) for v in (*pos_xyz, *vel_xyz, *scalars)):
         raise SetpointRefused("setpoint with NaN/inf ignored")
-    if (pos is not None and np.max(np.abs(pos)) > MAX_ABS_POSITION_M) or (
-        vel is not None and np.max(np.abs(vel)) > MAX_ABS_VELOCITY
-    ):
+    if any(abs(v) > MAX_ABS_POSITION_M for v in pos_xyz) or any(abs(v) > MAX_ABS_VELOCITY for v in vel_xyz):
         raise SetpointRefused("setpoint out of range ignored")
+    pos = np.array(pos_xyz, dtype=np.float64) if pos_used else None
+    vel = np.array(vel_xyz, dtype=np.float64) if vel_used else None
     if yaw_sp is not None and abs(yaw_sp) > MAX_ABS_YAW:
         raise SetpointRefused(f"setpoint yaw {yaw_sp:g} rad outside [-2 pi, 2 pi] ignored")
     if rate_sp is not None and abs(rate_sp) > MAX_ABS_YAW_RATE:
