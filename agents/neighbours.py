@@ -10,13 +10,13 @@ each agent hears its peers' ``agent/<j>/state`` directly and applies the rule it
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
 from contracts import portable
+from contracts.messages import within
 
 AIRBORNE_PHASES = ("taking_off", "entering_offboard", "flying")
 """Agent phases whose states neighbours hear (on the ground a vehicle is no obstacle)."""
@@ -89,26 +89,22 @@ def _object(payload: bytes) -> dict:
 def _checked_state(msg: dict) -> dict:
     if not _integer(msg.get("t_ns")) or not _integer(msg.get("id")) or not isinstance(msg.get("phase"), str):
         raise PeerRefused("a state needs t_ns and id as integers and phase as a string")
-    for name, bound in (("position", MAX_COORDINATE_M), ("velocity", MAX_SPEED_MPS)):
-        _vector(msg, name, bound)
+    _vector(msg, "position", MAX_COORDINATE_M)
+    _vector(msg, "velocity", MAX_SPEED_MPS)
     remaining = msg.get("remaining_m")
-    if not (isinstance(remaining, int | float) and _number(remaining) and 0.0 <= remaining <= 2 * MAX_COORDINATE_M):
+    if not (within(remaining, 2 * MAX_COORDINATE_M) and remaining >= 0.0):  # type: ignore[operator]
         raise PeerRefused(f"remaining_m {remaining!r}")
     return msg
 
 
 def _vector(msg: dict, name: str, bound: float) -> None:
     v = msg.get(name)
-    if not (isinstance(v, list) and len(v) == 2 and all(_number(x) and abs(x) <= bound for x in v)):
+    if not (isinstance(v, list) and len(v) == 2 and within(v[0], bound) and within(v[1], bound)):
         raise PeerRefused(f"{name} {v!r} is not two finite numbers within {bound:g}")
 
 
 def _integer(x: object) -> bool:
     return isinstance(x, int) and not isinstance(x, bool)
-
-
-def _number(x: object) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
 
 class Peers(Protocol):

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import fnmatch
 import json
+import math
 from typing import Any
 
 from contracts import __version__
@@ -165,3 +166,20 @@ def canonical_json(obj: Any) -> bytes:
 
 def event(t_ns: int, kind: str, name: str, **detail: Any) -> dict:
     return {"t_ns": t_ns, "kind": kind, "name": name, "detail": detail}
+
+
+def finite_number(x: object) -> bool:
+    """``x`` is a finite int or float and not a bool: what a message's number must be (an int of
+    any size is finite, and is never converted to a float, which overflows past 1e308)."""
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        return False
+    return isinstance(x, int) or math.isfinite(x)
+
+
+def within(x: object, bound: float) -> bool:
+    """``x`` is a finite number (``finite_number``) in [-bound, bound]; ``bound`` is finite.
+    Every state and truth of every tick passes here, so the plain float and int that JSON gives
+    are checked first, by comparison alone (False for NaN and the infinities, exact for ints)."""
+    if type(x) is float or type(x) is int:
+        return -bound <= x <= bound
+    return finite_number(x) and -bound <= x <= bound  # type: ignore[operator]

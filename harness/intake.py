@@ -17,12 +17,12 @@ control's task (docs/faults.md).
 from __future__ import annotations
 
 import json
-import math
 from collections import Counter
 from dataclasses import dataclass, field
 
 from agents.neighbours import PeerRefused, peer_state
 from contracts import bus
+from contracts.messages import within
 
 MAX_POSITION_M = 1e6
 MAX_VELOCITY_MPS = 1e3
@@ -115,7 +115,7 @@ def checked_truth(msg: dict) -> dict:
     ``on_ground`` a boolean, the refusal counts integers. ``PeerRefused`` otherwise."""
     for name, bound in (("position", MAX_POSITION_M), ("velocity", MAX_VELOCITY_MPS)):
         v = msg.get(name)
-        if not (isinstance(v, list) and len(v) == 3 and all(_finite(x) and abs(x) <= bound for x in v)):
+        if not (isinstance(v, list) and len(v) == 3 and all(within(x, bound) for x in v)):
             raise PeerRefused(f"not a truth: {name} {v!r} is not three finite numbers within {bound:g}")
     if not isinstance(msg.get("on_ground"), bool):
         raise PeerRefused("not a truth: on_ground is not a boolean")
@@ -132,7 +132,3 @@ def _object(payload: bytes) -> dict:
     if not isinstance(msg, dict):
         raise PeerRefused("not JSON: not an object")
     return msg
-
-
-def _finite(x: object) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)

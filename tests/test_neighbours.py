@@ -8,6 +8,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -84,6 +85,10 @@ BAD_STATES = [
     json.dumps({**state(1, (0, 0)), "remaining_m": -1.0}).encode(),
     json.dumps({**state(1, (0, 0)), "phase": 3}).encode(),
     json.dumps({k: v for k, v in state(1, (0, 0)).items() if k != "t_ns"}).encode(),
+    json.dumps({**state(1, (0, 0)), "position": [10**400, 0.0]}).encode(),  # math.isfinite raised OverflowError
+    json.dumps({**state(1, (0, 0)), "remaining_m": 10**400}).encode(),
+    json.dumps({**state(1, (0, 0)), "velocity": [True, 0.0]}).encode(),
+    json.dumps({**state(1, (0, 0)), "remaining_m": -1e-9}).encode(),
 ]
 
 
@@ -131,6 +136,15 @@ def test_a_tick_message_is_a_tick_or_refused(payload):
     except PeerRefused:
         return
     assert np.all(np.isfinite(tick["target"])) and all(isinstance(e, str) for e in tick["events"])
+
+
+def test_a_tick_with_a_neighbour_too_big_for_a_float_is_refused():
+    huge = {**state(2, (1, 1)), "position": [10**400, 1]}
+    tick = {"t_ns": 5, "tick": 1, "target": [1.0, 2.0], "events": [], "neighbours": [huge]}
+    with pytest.raises(PeerRefused, match="position"):
+        tick_input(json.dumps(tick).encode())
+    with pytest.raises(PeerRefused, match="target"):
+        tick_input(json.dumps({**tick, "neighbours": [], "target": [-(10**400), 0]}).encode())
 
 
 def test_a_good_tick_and_a_good_state_pass():

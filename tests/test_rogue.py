@@ -249,3 +249,19 @@ def test_a_stranger_on_the_runs_bus_is_refused_and_counted_and_changes_nothing(t
     assert {"unstamped", "replayed", "not a key of the run", "from the future", "not JSON"} <= set(harness), harness
     assert {"unstamped", "replayed", "not a key of the run"} <= set(recorder), recorder
     assert sum(harness.values()) > 300 and "refused from the bus" in stdout
+
+
+def test_numbers_too_big_for_a_float_are_refused_at_the_harness_edge():
+    """JSON integers have no size limit; ``math.isfinite`` of one past 1e308 raised
+    OverflowError, which no edge caught: one such truth or state could stop the harness."""
+    from harness.intake import Intake
+
+    intake = Intake(bus.Keys("r"), members=2)
+    truth = {"position": [10**400, 0, 0], "velocity": [0, 0, 0], "on_ground": True}
+    truth |= {"refused_datagrams": 0, "refused_frames": 0}
+    state = {"id": 1, "t_ns": 0, "phase": "flying", "position": [0, 0], "velocity": [0, -(10**400)]}
+    state |= {"remaining_m": 1.0}
+    for seq, (key, msg) in enumerate((("r/vehicle/0/truth", truth), ("r/agent/1/state", state))):
+        received = bus.Received(f"swarm/{key}", 0, json.dumps(msg).encode(), seq)
+        assert intake.take(received, None) is None
+    assert intake.refused == {"not a truth": 1, "not a state": 1}

@@ -75,7 +75,8 @@ def v2_frames(data: bytes, limit: int) -> tuple[list[bytearray], bool] | None:
     flag, and whether bytes follow them; None when those are not whole MAVLink 2 frames (a
     MAVLink 1 frame, garbage, a truncated frame, an unknown incompat flag): the byte-by-byte
     parser then takes the datagram as it is."""
-    frames, i, end = [], 0, len(data)
+    frames: list[bytearray] = []
+    i, end = 0, len(data)
     while i < end and len(frames) < limit:
         if data[i] != mavlink.PROTOCOL_MARKER_V2 or i + 3 > end or data[i + 2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
             return None
