@@ -6,13 +6,19 @@ per channel, and stamps every message with simulated time (log time and publish 
 payloads are serialized canonically (sorted keys, no spaces), so the same messages give the same
 bytes. ``recover`` rewrites every message that a streaming reader can still decode from a file
 whose writer was killed before ``finish`` (the ordinary reader refuses such a file).
+
+The summary at the end of a file indexes every chunk, so a writer keeps each chunk's index until
+it finishes. The ``mcap`` library keeps a dict of offsets per channel in each (about 26 KiB a
+chunk at 300 channels: 8 MiB a simulated minute for a recorder that ends a chunk every half
+second); ``McapWriter`` packs each as the file will hold it (``PackedOffsets``, 10 bytes a
+channel), so a long run's recorder does not grow with it (docs/benchmarks.md, the soak).
 """
 
 from __future__ import annotations
 
 import json
 import struct
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,6 +39,31 @@ CHUNK_BYTES = 256 * 1024
 sooner (the recorder does, every half second of simulated time)."""
 
 
+class PackedOffsets(Mapping[int, int]):
+    """A chunk index's offsets (channel id -> file offset of its message index) packed as MCAP
+    writes them: uint16 and uint64 little-endian, 10 bytes a channel, in the dict's order."""
+
+    PAIR = struct.Struct("<HQ")
+
+    def __init__(self, offsets: Mapping[int, int]) -> None:
+        self._data = b"".join(self.PAIR.pack(k, v) for k, v in offsets.items())
+
+    def items(self) -> Iterator[tuple[int, int]]:  # type: ignore[override]  # what ChunkIndex.write iterates
+        return self.PAIR.iter_unpack(self._data)
+
+    def __getitem__(self, key: int) -> int:
+        for k, v in self.items():
+            if k == key:
+                return v
+        raise KeyError(key)
+
+    def __iter__(self) -> Iterator[int]:
+        return (k for k, _ in self.items())
+
+    def __len__(self) -> int:
+        return len(self._data) // self.PAIR.size
+
+
 class McapWriter:
     """Writes one MCAP file. Use as a context manager; ``close`` is safe to call twice.
 
@@ -51,6 +82,10 @@ class McapWriter:
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
         self._closed = False
+        self._chunk_indexes: list = getattr(self._writer, "_Writer__chunk_indices", [])
+        """The library's chunk indexes so far (a private list: another mcap version may lack it,
+        and then nothing is packed); those before ``_packed`` hold ``PackedOffsets``."""
+        self._packed = 0
 
     def __enter__(self) -> McapWriter:
         return self
@@ -79,6 +114,8 @@ class McapWriter:
         seq = self._sequence[channel_id]
         self._sequence[channel_id] = seq + 1
         self._writer.add_message(channel_id, log_time=time_ns, data=data, publish_time=time_ns, sequence=seq)
+        if len(self._chunk_indexes) > self._packed:  # a chunk was full and written
+            self._pack_indexes()
 
     def write_json(self, topic: str, time_ns: int, obj: Any) -> None:
         self.write(topic, time_ns, canonical_json(obj))
@@ -93,6 +130,13 @@ class McapWriter:
         """End the open chunk and hand everything written to the kernel (no fsync): a SIGKILL
         after this loses none of it."""
         self._writer.flush()
+        self._pack_indexes()
+
+    def _pack_indexes(self) -> None:
+        """Pack the offsets of the chunk indexes written since the last call."""
+        for index in self._chunk_indexes[self._packed :]:
+            index.message_index_offsets = PackedOffsets(index.message_index_offsets)
+        self._packed = len(self._chunk_indexes)
 
     def close(self) -> None:
         if self._closed:

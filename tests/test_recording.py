@@ -87,3 +87,44 @@ def test_recovering_a_complete_file_keeps_everything(tmp_path: Path) -> None:
     write_run(full)
     report = recover(full, copy)
     assert report.complete and report.messages == 600
+
+
+def _many_chunks(path: Path) -> McapWriter:
+    """300 channels, 40 chunks ended by flush and some by size: what a long run's recorder writes."""
+    w = McapWriter(path, chunk_size=64 * 1024)
+    topics = [f"swarm/r/vehicle/{i}/truth" for i in range(300)]
+    for t in topics:
+        w.channel(t, "truth", {"type": "object"})
+    for chunk in range(40):
+        for k, t in enumerate(topics):
+            w.write(t, chunk * 500_000_000 + k, canonical_json({"t": chunk, "k": k, "pad": "x" * (k % 50)}))
+        w.flush()
+    return w
+
+
+def test_packed_chunk_indexes_write_the_same_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The writer keeps each chunk's index packed (10 bytes a channel, not a dict): the file is
+    byte for byte the one the library writes with its dicts, and reads back whole."""
+    from harness.mcap_writer import PackedOffsets
+
+    packed = _many_chunks(tmp_path / "packed.mcap")
+    kept = packed._chunk_indexes
+    assert len(kept) >= 40 and all(isinstance(c.message_index_offsets, PackedOffsets) for c in kept)
+    assert len(kept[0].message_index_offsets) == 300
+    packed.close()
+    monkeypatch.setattr(McapWriter, "_pack_indexes", lambda self: None)
+    plain = _many_chunks(tmp_path / "plain.mcap")
+    assert not any(isinstance(c.message_index_offsets, PackedOffsets) for c in plain._chunk_indexes)
+    plain.close()
+    assert (tmp_path / "packed.mcap").read_bytes() == (tmp_path / "plain.mcap").read_bytes()
+    with open(tmp_path / "packed.mcap", "rb") as f:
+        assert sum(1 for _ in make_reader(f).iter_messages()) == 300 * 40
+
+
+def test_packed_offsets_are_the_dict_they_pack() -> None:
+    from harness.mcap_writer import PackedOffsets
+
+    offsets = {3: 10, 1: 2**40, 65535: 7}
+    packed = PackedOffsets(offsets)
+    assert dict(packed.items()) == offsets and list(packed) == [3, 1, 65535] and len(packed) == 3
+    assert packed[1] == 2**40 and 2 not in packed
