@@ -8,8 +8,8 @@ again at every arrival (``new_target`` on arrival), more legs than the duration 
 It prints, each ``--every`` wall seconds, the resident memory of the run's processes (the
 harness and its descendants, summed by kind), then the messages the recorder lost
 (its sequence-number count: 0 expected) and the real-time factor. It runs the same again and
-diffs the two recordings (equal expected). The baseline is the first memory sample with every
-process up: the last one's ratio to it says whether memory stays flat.
+diffs the two recordings (equal expected). The baseline is the memory sample after the first
+with every process up: the last one's ratio to it says whether memory stays flat.
 
     python bench/bench_soak.py [--duration 600] [--every 60] [--group 1]
 """
@@ -133,14 +133,15 @@ def soak(scenario: Path, out: Path, duration: float, every: float, group: int) -
 
 
 def growth(samples: list[Sample]) -> str:
-    """The last sample against the baseline: the first one with every process of the run up
-    (before that, memory grows because processes start)."""
+    """The last sample against the baseline: the one after the first with every process of the
+    run up (before it, memory grows because processes start and load their compiled code)."""
     up = max(s.processes for s in samples)
-    base = next(s for s in samples if s.processes == up)
+    first = next(k for k, s in enumerate(samples) if s.processes == up)
+    base = samples[min(first + 1, len(samples) - 1)]
     last = samples[-1]
     kinds = ", ".join(f"{k} {last.by_kind.get(k, 0.0) - v:+.0f}" for k, v in sorted(base.by_kind.items()))
     return (
-        f"memory {base.total:.0f} MiB at {base.wall_s:.0f} s (all {up} processes up) -> {last.total:.0f} MiB at "
+        f"memory {base.total:.0f} MiB at {base.wall_s:.0f} s ({up} processes) -> {last.total:.0f} MiB at "
         f"{last.wall_s:.0f} s: x{last.total / base.total:.4f} ({kinds})"
     )
 

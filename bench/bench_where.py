@@ -6,8 +6,10 @@ reads every process's CPU time (``/proc/<pid>/stat``) and the clock twice, ``--w
 seconds apart. It prints, per kind (harness, recorder, agents, vehicles), the CPU seconds spent per
 simulated second and its share, and the run's real-time factor over the window. The baseline is
 the machine's capacity: the cores times the wall time of the window; the ratio is how much of it
-the run uses. With ``--profile`` it also samples ``--profile-processes`` agents and vehicles, the harness and
-the recorder with py-spy (``pip install py-spy``) and prints each kind's top functions.
+the run uses. A second table splits each kind's CPU between its main threads and its Zenoh
+threads, user and system time. With ``--profile`` it also samples ``--profile-processes`` agents
+and vehicles, the harness and the recorder with py-spy (``pip install py-spy``; GIL-holding
+samples only) and prints each kind's top functions.
 
     python bench/bench_where.py [--group 1] [--settle 20] [--window 20] [--profile]
 """
@@ -58,6 +60,34 @@ def _cpu_s(pid: int) -> float:
         return (int(fields[11]) + int(fields[12])) / TICKS
     except (OSError, IndexError, ValueError):
         return 0.0
+
+
+def _threads(pid: int) -> dict[str, tuple[float, float]]:
+    """CPU seconds (user, system) of a process's threads: ``main``, and the others (Zenoh's
+    runtime and callback threads, the only other threads these processes have) as ``zenoh``."""
+    out = {"main": (0.0, 0.0), "zenoh": (0.0, 0.0)}
+    for stat in Path(f"/proc/{pid}/task").glob("*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        name = "main" if stat.parent.name == str(pid) else "zenoh"
+        user, system = out[name]
+        out[name] = (user + int(fields[11]) / TICKS, system + int(fields[12]) / TICKS)
+    return out
+
+
+def _thread_table(kinds: dict[int, str], before: dict, after: dict, sim_s: float) -> None:
+    """Per kind: CPU s per simulated s of the main threads and of the Zenoh threads, user + system."""
+    print(f"{'kind':>10} {'thread':>7} {'user':>6} {'system':>6}  (CPU s per simulated s)")
+    for kind in ("vehicles", "agents", "harness", "recorder"):
+        for thread in ("main", "zenoh"):
+            user = system = 0.0
+            for pid, k in kinds.items():
+                if k == kind and pid in after and pid in before:
+                    user += after[pid][thread][0] - before[pid][thread][0]
+                    system += after[pid][thread][1] - before[pid][thread][1]
+            print(f"{kind:>10} {thread:>7} {user / sim_s:6.3f} {system / sim_s:6.3f}")
 
 
 class Clock:
@@ -141,9 +171,11 @@ def main() -> None:
             while clock.t_ns < args.settle * 1e9:
                 time.sleep(0.5)
             kinds = _processes(proc.pid)
+            threads0 = {p: _threads(p) for p in kinds}
             before, t0, w0 = {p: _cpu_s(p) for p in kinds}, clock.t_ns, time.monotonic()
             time.sleep(args.window)
             after, t1, w1 = {p: _cpu_s(p) for p in kinds}, clock.t_ns, time.monotonic()
+            threads1 = {p: _threads(p) for p in kinds}
             sim_s, wall_s = (t1 - t0) / 1e9, w1 - w0
             by_kind: Counter[str] = Counter()
             for p, kind in kinds.items():
@@ -159,6 +191,7 @@ def main() -> None:
             capacity = cores * wall_s
             used = f"used {total:.1f} ({total / capacity:.0%})"
             print(f"baseline: {cores} cores x {wall_s:.1f} s = {capacity:.1f} CPU s; {used}")
+            _thread_table(kinds, threads0, threads1, sim_s)
             if args.profile:
                 groups = {
                     kind: [p for p, k in kinds.items() if k == kind][: args.profile_processes]
