@@ -2,7 +2,8 @@
 
 For 3, 10 and 50 vehicles (the bundled ``training``, ``line_10`` and ``swarm_50`` scenarios,
 cut to ``--duration`` simulated seconds) it runs ``swarm run`` with one process per vehicle and
-per agent (the default) and with process groups (``--group K``), and prints the real-time
+per agent (the default) and with process groups (``--group K``); for 100 and 200, ``swarm_50``
+with more vehicles, grouped by 25 only. It prints the real-time
 factor of the tick loop, the messages per simulated second in the recording, the CPU the
 run's processes used per simulated second, and how many messages the recorder lost (its
 sequence-number count: 0 expected).
@@ -30,11 +31,37 @@ from mcap.reader import make_reader
 
 CASES = {3: ("training", (1, 3)), 10: ("line_10", (1, 5)), 50: ("swarm_50", (1, 25))}
 """Vehicles -> (bundled scenario, group sizes to run)."""
+LARGE = {100: ((25,), 200.0, 60.0), 200: ((25,), 300.0, 80.0)}
+"""Vehicles -> (group sizes, environment side m, grid centres' distance from the middle m):
+``swarm_50`` with more vehicles (``large_scenario``), grouped only (a process each would be
+200 or 400 processes on 2 cores)."""
+
+
+def large_scenario(count: int, workdir: Path) -> tuple[str, tuple[int, ...]]:
+    """``swarm_50``'s grid-to-grid flight with ``count`` vehicles, written to ``workdir``."""
+    from importlib.resources import files
+
+    groups, side, centre = LARGE[count]
+    text = (files("harness.scenarios") / "swarm_50.toml").read_text()
+    for old, new in (
+        ('name = "swarm_50"', f'name = "swarm_{count}"'),
+        ("count = 50", f"count = {count}"),
+        ("size_m = [200.0, 200.0]", f"size_m = [{side}, {side}]"),
+        ("center = [-60.0, 0.0]", f"center = [{-centre}, 0.0]"),
+        ("center = [60.0, 0.0]", f"center = [{centre}, 0.0]"),
+    ):
+        assert old in text, old
+        text = text.replace(old, new)
+    path = workdir / f"swarm_{count}.toml"
+    path.write_text(text)
+    return str(path), groups
+
+
 BASELINE_TICKS = 200
 
 
 def run_case(scenario: str, group: int, duration: float, workdir: Path) -> dict:
-    out = workdir / f"{scenario}_g{group}.mcap"
+    out = workdir / f"{Path(scenario).stem}_g{group}.mcap"
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     result = subprocess.run(
         [
@@ -116,7 +143,7 @@ def baseline_ticks_per_s(clients: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=30.0, help="simulated seconds per run")
-    parser.add_argument("--sizes", default="3,10,50", help="vehicle counts, from 3, 10, 50")
+    parser.add_argument("--sizes", default="3,10,50", help="vehicle counts, from 3, 10, 50, 100, 200")
     args = parser.parse_args()
     print(
         f"{'vehicles':>8} {'group':>5} {'processes':>9} {'RTF':>6} {'floor RTF':>9} {'ratio':>6} "
@@ -124,7 +151,7 @@ def main() -> None:
     )
     with tempfile.TemporaryDirectory() as tmp:
         for n in (int(x) for x in args.sizes.split(",")):
-            scenario, groups = CASES[n]
+            scenario, groups = CASES[n] if n in CASES else large_scenario(n, Path(tmp))
             for group in groups:
                 processes = 2 * -(-n // group) + 2
                 floor = baseline_ticks_per_s(processes - 2) * 0.1  # ticks/s x 0.1 s per tick

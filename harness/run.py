@@ -82,8 +82,12 @@ class Timeline:
             if e.at_s is not None:
                 due = t_ns >= e.at_s * NS
             else:
-                measured = distance is not None and not retargeted.intersection(e.vehicles)
-                due = started and measured and bool((distance[list(e.vehicles)] <= goal_radius_m).all())
+                due = (
+                    started
+                    and distance is not None
+                    and not retargeted.intersection(e.vehicles)
+                    and bool((distance[list(e.vehicles)] <= goal_radius_m).all())
+                )
             if not due:
                 break
             self.fired += 1
@@ -371,9 +375,17 @@ class SwarmRun:
         tick = self.arrived[self.t_ns]
         if stopping():
             raise Interrupted("interrupted")
-        self._take_until(lambda: not self._missing(tick), stopping, lambda w: self._late(tick, w))
+        self._take_until(lambda: self._complete(tick), stopping, lambda w: self._late(tick, w))
         self._check_agents(tick)
         return tick
+
+    def _complete(self, tick: Tick) -> bool:
+        """Nothing of ``tick`` is missing; asked after every message, so the counts first (they
+        fall short until the last one of a tick, and ``_missing`` builds sets)."""
+        n, faults = self.n, self.faults
+        if len(tick.states) < n - len(faults.lost_agents) or len(tick.truths) < n - len(faults.lost_vehicles):
+            return False
+        return not self._missing(tick)
 
     def _take_until(self, done: Callable[[], bool], stopping: Stopping, late: Callable[[float], str]) -> None:
         """Take states and truths until ``done()``; look at the children at every quiet POLL_S,
