@@ -133,12 +133,12 @@ def soak(scenario: Path, out: Path, duration: float, every: float, group: int) -
 
 
 def growth(samples: list[Sample]) -> str:
-    """The last sample against the baseline: the one after the first with every process of the
-    run up (before it, memory grows because processes start and load their compiled code)."""
+    """The last sample with every process of the run up against the baseline: the one after the
+    first such (before it, memory grows because processes start and load their compiled code)."""
     up = max(s.processes for s in samples)
     first = next(k for k, s in enumerate(samples) if s.processes == up)
     base = samples[min(first + 1, len(samples) - 1)]
-    last = samples[-1]
+    last = [s for s in samples if s.processes == up][-1]  # not one taken as the run stopped
     kinds = ", ".join(f"{k} {last.by_kind.get(k, 0.0) - v:+.0f}" for k, v in sorted(base.by_kind.items()))
     return (
         f"memory {base.total:.0f} MiB at {base.wall_s:.0f} s ({up} processes) -> {last.total:.0f} MiB at "
