@@ -8,8 +8,8 @@
    (``tick_input``: every neighbour's fields) against ``json.loads`` of it alone (the baseline:
    what the check adds to decoding).
 
-Microseconds per call, best of ``--repeat`` rounds of ``--number`` calls, each side of a ratio
-measured in the same process, one after the other.
+Microseconds per call, best of ``--repeat`` rounds of ``--number`` calls, the two sides of each
+ratio measured in alternate rounds of one process.
 
     python bench/bench_intake.py [--number 2000] [--repeat 7]
 """
@@ -18,27 +18,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import timeit
-from pathlib import Path
 
 import numpy as np
+from bench_cold import COMMAND, flying_pair  # the pair the tests fly, flying OFFBOARD
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
-from test_agents import LockstepPair  # noqa: E402  (the pair the tests fly)
-
-from agents.companion import Phase  # noqa: E402
-from agents.neighbours import HEARD, tick_input  # noqa: E402
-from harness.run import tick_message  # noqa: E402
+from agents.neighbours import HEARD, tick_input
+from harness.run import tick_message
 
 
 def telemetry_datagram() -> bytes:
     """One tick's telemetry datagram of a vehicle flying OFFBOARD at 2 m/s."""
-    pair = LockstepPair("px4")
+    pair = flying_pair()
     try:
-        pair.run_until(Phase.FLYING)
-        pair.tick(np.array([2.0, 0.0]))
+        pair.tick(COMMAND)
         ready = pair.link.socket
         ready.setblocking(True)
         data = ready.recv(65535)
@@ -57,8 +50,14 @@ def tick_payload() -> bytes:
     return tick_message(100_000_000, 1, np.array([40.0, 0.0]), [], states)
 
 
-def best_us(fn, number: int, repeat: int) -> float:
-    return min(timeit.repeat(fn, number=number, repeat=repeat)) / number * 1e6
+def best_us(a, b, number: int, repeat: int) -> tuple[float, float]:
+    """Microseconds per call of ``a`` and ``b``, best of ``repeat`` rounds each, the rounds
+    alternating (this VM's speed drifts within a minute: one after the other misleads)."""
+    times: tuple[list[float], list[float]] = ([], [])
+    for _ in range(repeat):
+        for fn, out in zip((a, b), times):
+            out.append(timeit.timeit(fn, number=number) / number * 1e6)
+    return min(times[0]), min(times[1])
 
 
 def main() -> None:
@@ -71,13 +70,13 @@ def main() -> None:
     data = telemetry_datagram()
     with MavlinkLink(1, 191, ("127.0.0.1", 0), ("127.0.0.1", 9)) as link:
         frames = len(link._parse(data))
-        cut = best_us(lambda: link._parse(data), args.number, args.repeat)
-        bytewise = best_us(lambda: link._sort(link._parse_bytes(data)), args.number, args.repeat)
+        cut, bytewise = best_us(
+            lambda: link._parse(data), lambda: link._sort(link._parse_bytes(data)), args.number, args.repeat
+        )
     print(f"telemetry datagram ({len(data)} bytes, {frames} frames): cut by length {cut:.1f} us, ", end="")
     print(f"pymavlink byte parser {bytewise:.1f} us (baseline): x{bytewise / cut:.2f} faster")
     payload = tick_payload()
-    checked = best_us(lambda: tick_input(payload), args.number, args.repeat)
-    decoded = best_us(lambda: json.loads(payload), args.number, args.repeat)
+    checked, decoded = best_us(lambda: tick_input(payload), lambda: json.loads(payload), args.number, args.repeat)
     print(f"tick message ({len(payload)} bytes, {HEARD} neighbours): decoded and checked {checked:.1f} us, ", end="")
     print(f"json.loads alone {decoded:.1f} us (baseline): the check adds x{checked / decoded - 1:.2f}")
 

@@ -273,8 +273,6 @@ class MavlinkLink:
         try:
             msgs = self._decode_frames(data, *cut) if cut is not None else self._parse_bytes(data)
         except Exception:  # noqa: BLE001 - pymavlink raises bare Exception subclasses on garbage
-            msgs = None
-        if msgs is None:
             self.stats.bad += 1
             return []
         return self._sort(msgs)
