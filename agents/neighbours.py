@@ -9,14 +9,13 @@ each agent hears its peers' ``agent/<j>/state`` directly and applies the rule it
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
 from contracts import portable
-from contracts.messages import within
+from contracts.messages import parse_json, within
 
 AIRBORNE_PHASES = ("taking_off", "entering_offboard", "flying")
 """Agent phases whose states neighbours hear (on the ground a vehicle is no obstacle)."""
@@ -78,8 +77,8 @@ def tick_input(payload: bytes) -> dict:
 
 def _object(payload: bytes) -> dict:
     try:
-        msg = json.loads(payload)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        msg = parse_json(payload)
+    except ValueError as exc:
         raise PeerRefused(f"not JSON: {exc}") from None
     if not isinstance(msg, dict):
         raise PeerRefused("not an object")

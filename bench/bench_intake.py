@@ -1,12 +1,17 @@
-"""What reading a tick's input costs an agent: its vehicle's telemetry datagram and its tick message.
+"""What a tick's MAVLink and JSON cost at the edges: the telemetry a vehicle encodes and its agent
+reads, and the agent's tick message.
 
 1. **The telemetry datagram** of one lockstep tick (captured from a real vehicle flying OFFBOARD:
    its several MAVLink 2 frames in one datagram), parsed by the link as it parses every datagram
    (``MavlinkLink._parse``: cut by frame length, each frame decoded) against pymavlink's
    byte-by-byte parser on the same link (``_parse_bytes``, the baseline).
-2. **The tick message** with 8 neighbours (``HEARD``), decoded and checked at the agent's edge
-   (``tick_input``: every neighbour's fields) against ``json.loads`` of it alone (the baseline:
-   what the check adds to decoding).
+2. **The tick message** with 8 neighbours (``HEARD``): the edge's parser
+   (``contracts.messages.parse_json``, orjson) against ``json.loads`` (the baseline), and the
+   whole edge (``tick_input``: parsed, then every neighbour's fields checked) against
+   ``json.loads`` alone.
+
+3. **The telemetry's encoding**: the same frames encoded by the vehicle's codec
+   (``vehicles.codec.encode``) against pymavlink's ``pack`` (the baseline).
 
 Microseconds per call, best of ``--repeat`` rounds of ``--number`` calls, the two sides of each
 ratio measured in alternate rounds of one process.
@@ -24,6 +29,7 @@ import numpy as np
 from bench_cold import COMMAND, flying_pair  # the pair the tests fly, flying OFFBOARD
 
 from agents.neighbours import HEARD, tick_input
+from contracts.messages import parse_json
 from harness.run import tick_message
 
 
@@ -65,20 +71,32 @@ def main() -> None:
     parser.add_argument("--number", type=int, default=2000)
     parser.add_argument("--repeat", type=int, default=7)
     args = parser.parse_args()
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from vehicles import codec
     from vehicles.link import MavlinkLink
 
     data = telemetry_datagram()
     with MavlinkLink(1, 191, ("127.0.0.1", 0), ("127.0.0.1", 9)) as link:
-        frames = len(link._parse(data))
+        msgs = link._parse(data)
+        frames = len(msgs)
         cut, bytewise = best_us(
             lambda: link._parse(data), lambda: link._sort(link._parse_bytes(data)), args.number, args.repeat
         )
     print(f"telemetry datagram ({len(data)} bytes, {frames} frames): cut by length {cut:.1f} us, ", end="")
     print(f"pymavlink byte parser {bytewise:.1f} us (baseline): x{bytewise / cut:.2f} faster")
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    ours, theirs = best_us(
+        lambda: [codec.encode(m, mav) for m in msgs], lambda: [m.pack(mav) for m in msgs], args.number, args.repeat
+    )
+    print(f"telemetry encoded ({frames} frames): vehicles.codec {ours:.1f} us, ", end="")
+    print(f"pymavlink pack {theirs:.1f} us (baseline): x{theirs / ours:.2f} faster")
     payload = tick_payload()
+    parsed, decoded = best_us(lambda: parse_json(payload), lambda: json.loads(payload), args.number, args.repeat)
+    print(f"tick message ({len(payload)} bytes, {HEARD} neighbours): parse_json {parsed:.1f} us, ", end="")
+    print(f"json.loads {decoded:.1f} us (baseline): x{decoded / parsed:.2f} faster")
     checked, decoded = best_us(lambda: tick_input(payload), lambda: json.loads(payload), args.number, args.repeat)
-    print(f"tick message ({len(payload)} bytes, {HEARD} neighbours): decoded and checked {checked:.1f} us, ", end="")
-    print(f"json.loads alone {decoded:.1f} us (baseline): the check adds x{checked / decoded - 1:.2f}")
+    print(f"  parsed and checked (tick_input) {checked:.1f} us: x{decoded / checked:.2f} of json.loads alone")
 
 
 if __name__ == "__main__":

@@ -16,6 +16,8 @@ import json
 import math
 from typing import Any
 
+import orjson
+
 from contracts import __version__
 
 PROFILE = "swarm"
@@ -162,6 +164,19 @@ def known_key(relative_key: str, members: int | None = None) -> bool:
 def canonical_json(obj: Any) -> bytes:
     """JSON bytes that depend only on the value: sorted keys, no whitespace, no NaN."""
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+
+
+def parse_json(payload: bytes | str) -> Any:
+    """The value of a JSON document, or ``ValueError`` (``json.JSONDecodeError``).
+
+    orjson, 3-6x ``json.loads`` on a tick's messages (``bench/bench_intake.py``): for every
+    document ``json.dumps`` writes it gives the same value, float for float
+    (``tests/test_parse_json.py``). It is stricter on what no sender here writes: NaN and
+    Infinity, a number past a double's range, a lone surrogate, a byte-order mark, nesting
+    deeper than 1,024 (where ``json.loads`` raises ``RecursionError``, no ``ValueError``) are
+    each refused. An integer past 64 bits comes back as a float.
+    """
+    return orjson.loads(payload)
 
 
 def event(t_ns: int, kind: str, name: str, **detail: Any) -> dict:

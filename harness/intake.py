@@ -16,13 +16,12 @@ control's task (docs/faults.md).
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from dataclasses import dataclass, field
 
 from agents.neighbours import PeerRefused, peer_state
 from contracts import bus
-from contracts.messages import within
+from contracts.messages import parse_json, within
 
 MAX_POSITION_M = 1e6
 MAX_VELOCITY_MPS = 1e3
@@ -126,8 +125,8 @@ def checked_truth(msg: dict) -> dict:
 
 def _object(payload: bytes) -> dict:
     try:
-        msg = json.loads(payload)
-    except (UnicodeDecodeError, ValueError) as exc:
+        msg = parse_json(payload)
+    except ValueError as exc:
         raise PeerRefused(f"not JSON: {exc}") from None
     if not isinstance(msg, dict):
         raise PeerRefused("not JSON: not an object")

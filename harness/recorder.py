@@ -49,7 +49,7 @@ from contracts import bus
 from contracts.argv import FLOAT, INT, JSON, PATH, STR, SWITCH, ArgvConfig, option
 from contracts.errors import ConfigError
 from contracts.lifecycle import exit_with_parent
-from contracts.messages import canonical_json, known_key, schema_for
+from contracts.messages import canonical_json, known_key, parse_json, schema_for
 from harness import foxglove
 from harness.mcap_writer import McapWriter
 
@@ -134,12 +134,12 @@ class RunRecorder:
 
     def take(self, received: bus.Received) -> None:
         if received.key == self.keys.recorder_control:
-            self._control(json.loads(received.payload))
+            self._control(parse_json(received.payload))
             return
         if received.key == self.keys.recorder_flushed:
             return  # its own word to the harness
         if received.key.startswith(self.keys.sent("")):
-            self._sent(json.loads(received.payload))
+            self._sent(parse_json(received.payload))
             return
         reason = self._refusal(received)
         if reason:
@@ -233,11 +233,11 @@ class RunRecorder:
             role, _, rest = relative.partition("/")
             index, _, stream = rest.partition("/")
             if role == "vehicle" and stream == "truth":
-                by_time[t_ns][int(index)] = json.loads(data)
+                by_time[t_ns][int(index)] = parse_json(data)
             elif role == "agent" and stream == "state":
-                commands[t_ns][int(index)] = json.loads(data)["command"]
+                commands[t_ns][int(index)] = parse_json(data)["command"]
             elif relative == "targets":
-                self._targets = dict(enumerate(json.loads(data)["targets"]))
+                self._targets = dict(enumerate(parse_json(data)["targets"]))
         for t_ns in sorted(by_time):
             self._derive(t_ns, by_time[t_ns], commands.get(t_ns, {}))
         if ready and ready[-1][0] // FLUSH_NS > self._flushed_ns // FLUSH_NS:

@@ -141,13 +141,23 @@ def test_a_tick_message_is_a_tick_or_refused(payload):
 def test_a_tick_with_a_neighbour_too_big_for_a_float_is_refused():
     huge = {**state(2, (1, 1)), "position": [10**400, 1]}
     tick = {"t_ns": 5, "tick": 1, "target": [1.0, 2.0], "events": [], "neighbours": [huge]}
-    with pytest.raises(PeerRefused, match="position"):
+    with pytest.raises(PeerRefused, match="not JSON: number is infinity"):
         tick_input(json.dumps(tick).encode())
-    with pytest.raises(PeerRefused, match="target"):
+    with pytest.raises(PeerRefused, match="not JSON: number is infinity"):
         tick_input(json.dumps({**tick, "neighbours": [], "target": [-(10**400), 0]}).encode())
+    with pytest.raises(PeerRefused, match="position"):  # past 64 bits a float, within a double's range
+        tick_input(json.dumps({**tick, "neighbours": [{**huge, "position": [10**300, 1]}]}).encode())
 
 
 def test_a_good_tick_and_a_good_state_pass():
     tick = {"t_ns": 5, "tick": 1, "target": [1.0, 2.0], "events": ["drop_payload"], "neighbours": [state(2, (1, 1))]}
     assert tick_input(canonical_json(tick)) == tick
     assert peer_state(canonical_json(state(2, (1, 1))), 2)["id"] == 2
+
+
+def test_a_tick_nested_too_deep_is_refused_not_raised():
+    """``json.loads`` raised RecursionError (no ValueError) on 1,000 open brackets."""
+    with pytest.raises(PeerRefused, match="not JSON: depth"):
+        tick_input(b'{"t_ns":' + b"[" * 5000)
+    table = PeerTable(0)
+    assert not table.take(1, b"[" * 5000, 0) and table.refused == 1

@@ -253,7 +253,8 @@ def test_a_stranger_on_the_runs_bus_is_refused_and_counted_and_changes_nothing(t
 
 def test_numbers_too_big_for_a_float_are_refused_at_the_harness_edge():
     """JSON integers have no size limit; ``math.isfinite`` of one past 1e308 raised
-    OverflowError, which no edge caught: one such truth or state could stop the harness."""
+    OverflowError, which no edge caught: one such truth or state could stop the harness. The
+    parser now refuses a number past a double's range (a truth: not JSON; a state: not a state)."""
     from harness.intake import Intake
 
     intake = Intake(bus.Keys("r"), members=2)
@@ -264,4 +265,4 @@ def test_numbers_too_big_for_a_float_are_refused_at_the_harness_edge():
     for seq, (key, msg) in enumerate((("r/vehicle/0/truth", truth), ("r/agent/1/state", state))):
         received = bus.Received(f"swarm/{key}", 0, json.dumps(msg).encode(), seq)
         assert intake.take(received, None) is None
-    assert intake.refused == {"not a truth": 1, "not a state": 1}
+    assert intake.refused == {"not JSON": 1, "not a state": 1}

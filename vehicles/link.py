@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from vehicles import codec
+
 Address = tuple[str, int]
 MAX_PEERS = 16
 MAX_DATAGRAM = 65535
@@ -64,10 +66,10 @@ def pack(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink) -> tuple[bytes, int
     """``msg`` encoded by ``mav``, and how many of its fields had to be clamped: only a message
     that does not pack as it is gets clamped (``clamp_fields``), so the hot path pays nothing."""
     try:
-        return msg.pack(mav), 0
+        return codec.encode(msg, mav), 0
     except struct.error:
         clamped = clamp_fields(msg)
-        return msg.pack(mav), clamped
+        return codec.encode(msg, mav), clamped
 
 
 def v2_frames(data: bytes, limit: int) -> tuple[list[bytearray], bool] | None:
@@ -279,14 +281,14 @@ class MavlinkLink:
 
     def _decode_frames(self, data: bytes, frames: list[bytearray], more: bool) -> list[mavlink.MAVLink_message]:
         """What pymavlink's parser makes of ``data``, cut into ``frames`` already (``more``: bytes
-        beyond them, dropped): each decoded (CRC, signature), a frame that fails as BAD_DATA, the
-        codec's counters kept as it keeps them."""
+        beyond them, dropped): each decoded as pymavlink decodes it (``vehicles.codec``: CRC,
+        signature), a frame that fails as BAD_DATA, the codec's counters kept as it keeps them."""
         mav = self.mav
         mav.total_bytes_received += len(data)
         msgs: list[mavlink.MAVLink_message] = []
         for frame in frames:
             try:
-                m = mav.decode(frame)
+                m = codec.decode(mav, frame)
             except mavlink.MAVError as reason:
                 m = mavlink.MAVLink_bad_data(frame, reason.message)
                 mav.total_receive_errors += 1
