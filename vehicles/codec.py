@@ -22,6 +22,13 @@ _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 
 
+def _crc(buf: bytes) -> int:
+    """MAVLink's CRC-16/MCRF4XX of ``buf``, as pymavlink computes it: fastcrc's when pymavlink
+    has it (without pymavlink's wrapper object), else pymavlink's own."""
+    fast = mavlink.mcrf4xx
+    return fast(buf, 0xFFFF) if fast is not None else mavlink.x25crc(buf).crc
+
+
 @dataclass(frozen=True)
 class _Layout:
     """What pymavlink derives from a message type on every call."""
@@ -37,12 +44,16 @@ class _Layout:
     """Some field unpacks to bytes (a char field): its trailing NULs are cut."""
     wire_names: tuple[str, ...] | None
     """Flat types without strings: the fields in wire order (what ``encode`` packs); else None."""
+    template: dict | None
+    """Flat types without strings: what the type's ``__init__`` sets besides the fields and what
+    ``decode`` sets (its attributes do not depend on the field values); else None."""
 
 
 def _layout(msgtype: type[mavlink.MAVLink_message]) -> _Layout:
     lengths, orders = msgtype.lengths, msgtype.orders
     flat = sum(lengths) == len(lengths)
     strings = any(code in msgtype.unpacker.format for code in "sc")
+    simple = flat and not strings
     return _Layout(
         msgtype=msgtype,
         crc_extra=bytes((msgtype.crc_extra,)),
@@ -50,8 +61,17 @@ def _layout(msgtype: type[mavlink.MAVLink_message]) -> _Layout:
         orders=tuple(orders) if flat else None,
         arrays=() if flat else tuple((sum(lengths[:order]), lengths[order]) for order in orders),
         strings=strings,
-        wire_names=tuple(msgtype.ordered_fieldnames) if flat and not strings else None,
+        wire_names=tuple(msgtype.ordered_fieldnames) if simple else None,
+        template=_template(msgtype) if simple else None,
     )
+
+
+_SET_BY_DECODE = frozenset({"_signed", "_msgbuf", "_payload", "_crc", "_header"})
+
+
+def _template(msgtype: type[mavlink.MAVLink_message]) -> dict:
+    proto = msgtype(*[0] * len(msgtype.fieldnames))
+    return {k: v for k, v in vars(proto).items() if k not in msgtype.fieldnames and k not in _SET_BY_DECODE}
 
 
 LAYOUTS: dict[int, _Layout] = {msg_id: _layout(t) for msg_id, t in mavlink.mavlink_map.items()}
@@ -64,17 +84,22 @@ def decode(mav: mavlink.MAVLink, frame: bytearray) -> mavlink.MAVLink_message:
     if frame[2] or mav.signing.secret_key is not None or layout is None or frame[1] != len(frame) - 12:
         return mav.decode(frame)
     crc = frame[-2] | frame[-1] << 8
-    if mavlink.x25crc(bytes(frame[1:-2]) + layout.crc_extra).crc != crc:
+    if _crc(bytes(frame[1:-2]) + layout.crc_extra) != crc:
         return mav.decode(frame)  # its refusal, word for word
     size = layout.unpacker.size
     payload = frame[10:-2]
     if len(payload) < size:
         payload += bytes(size - len(payload))
-    t = layout.unpacker.unpack(payload[:size])
-    try:
-        m = layout.msgtype(*_fields(layout, t))
-    except Exception:  # noqa: BLE001 - pymavlink's own words for it
-        return mav.decode(frame)
+    fields = _fields(layout, layout.unpacker.unpack(payload[:size]))
+    if layout.template is not None:  # its __init__ only stores: the object made without the call
+        m = object.__new__(layout.msgtype)
+        m.__dict__.update(layout.template)
+        m.__dict__.update(zip(layout.msgtype.fieldnames, fields))
+    else:
+        try:
+            m = layout.msgtype(*fields)
+        except Exception:  # noqa: BLE001 - pymavlink's own words for it
+            return mav.decode(frame)
     m._signed = False
     m._msgbuf = frame
     m._payload = frame[6:-2]  # sic: pymavlink's offset, kept so that the objects are the same
@@ -107,7 +132,7 @@ def encode(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink) -> bytes:
     header = mavlink.MAVLink_header(msg.id, 0, 0, len(payload), mav.seq, mav.srcSystem, mav.srcComponent)
     buf = _HEADER.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg.id & 0xFFFF, msg.id >> 16)
     buf += payload
-    crc = mavlink.x25crc(buf[1:] + layout.crc_extra).crc
+    crc = _crc(buf[1:] + layout.crc_extra)
     frame = buf + _CRC.pack(crc)
     msg._payload, msg._header, msg._crc, msg._msgbuf = payload, header, crc, bytearray(frame)
     return frame
