@@ -79,6 +79,10 @@ class Multirotor:
         self._grounded = np.ones(self.batch, dtype=bool)
         self._lateral_velocity_before = np.zeros(self.batch + (2,))
         self._climb_before = np.zeros(self.batch)
+        self._loop = self._flat_loop_arrays()
+        """The kernel's views of the controller arrays above (only ever written in place)."""
+        self._constants_of: tuple[VehicleParams, kernel.Constants] | None = None
+        """The kernel's constants and the parameters they were derived from."""
 
     # ----------------------------------------------------------------- configuration
     def set_payload(self, payload_kg: FloatArray | float) -> None:
@@ -160,13 +164,13 @@ class Multirotor:
         target, use_rate = self._heading_target(yaw_ref)
         ref = kernel.References(
             v_ref.reshape(-1, 3),
-            np.broadcast_to(rate, self.batch).reshape(-1),
+            self._batched(rate).reshape(-1),
             target.reshape(-1),
             use_rate.reshape(-1),
         )
         wind = self._wind_rows(steps) if self._wind_on else self.plant.wind_rows()
         kernel.closed_loop(
-            self.plant.arrays(), self._loop_arrays(), ref, self._constants(), wind, self.plant.delay.advance(steps)
+            self.plant.arrays(), self._loop, ref, self._constants(), wind, self.plant.delay.advance(steps)
         )
 
     def _heading_target(self, yaw_ref: FloatArray | None) -> tuple[FloatArray, FloatArray]:
@@ -175,11 +179,21 @@ class Multirotor:
         here = self.plant.state[..., Yaw.ANGLE, Ch.YAW]
         if yaw_ref is None:
             return np.zeros(self.batch), np.ones(self.batch, dtype=bool)
-        yaw_ref = np.broadcast_to(np.asarray(yaw_ref, dtype=np.float64), self.batch)
+        yaw_ref = self._batched(np.asarray(yaw_ref, dtype=np.float64))
         use_rate = np.isnan(yaw_ref)
         return here + wrap_angle(np.where(use_rate, here, yaw_ref) - here), use_rate
 
+    def _batched(self, x: FloatArray) -> FloatArray:
+        """``x`` broadcast to (*batch); as it is when it has that shape (the vehicle's case)."""
+        return x if x.shape == self.batch else np.broadcast_to(x, self.batch)
+
     def _constants(self) -> kernel.Constants:
+        """The kernel's constants, derived again only when ``params`` is another object."""
+        if self._constants_of is None or self._constants_of[0] is not self.params:
+            self._constants_of = (self.params, self._derive_constants())
+        return self._constants_of[1]
+
+    def _derive_constants(self) -> kernel.Constants:
         g, lim, h = self.params.gains, self.params.limits, self.params.dt
         return kernel.Constants(
             velocity_kp=g.velocity_kp,
@@ -194,7 +208,7 @@ class Multirotor:
             max_yaw_rate=self.params.yaw.max_rate,
         )
 
-    def _loop_arrays(self) -> kernel.LoopArrays:
+    def _flat_loop_arrays(self) -> kernel.LoopArrays:
         """Flat views (the kernel writes through them)."""
         return kernel.LoopArrays(
             *(

@@ -145,6 +145,7 @@ class Plant:
         stacks = [self._stack(float(r)) for r in unique]
         self._matrices = [np.ascontiguousarray(np.stack(part)) for part in zip(*stacks)]
         self._mass_class = np.ascontiguousarray(inverse.reshape(-1), dtype=np.int64)
+        self._arrays: kernel.PlantArrays | None = None
 
     def _stack(self, mass_ratio: float) -> tuple[FloatArray, ...]:
         """The kernel's matrices at one mass: phi (3 from-slot, 3 to-slot, 6 channels), then g0,
@@ -160,7 +161,13 @@ class Plant:
         )
 
     def arrays(self) -> kernel.PlantArrays:
-        """Flat views for ``vehicles.kernel`` (V = prod(batch) vehicles)."""
+        """Flat views for ``vehicles.kernel`` (V = prod(batch) vehicles), made once per mass: the
+        state and the delay line are only ever written in place, never replaced."""
+        if self._arrays is None:
+            self._arrays = self._flat_views()
+        return self._arrays
+
+    def _flat_views(self) -> kernel.PlantArrays:
         phi, g0, g1, ge, drift = self._matrices
         tap0, tap1 = self.delay.tap_tables
         return kernel.PlantArrays(
