@@ -50,9 +50,12 @@ LINK_LOSS_S = 3.0
 link, as MAVSDK counts one (2-3 s after the last heartbeat)."""
 
 
-def climb_velocity(down_m: np.ndarray | float, altitude_m: float) -> np.ndarray:
+def climb_velocity(down_m: np.ndarray | float, altitude_m: float) -> np.ndarray | float:
     """Vertical speed (NED, m/s) that holds ``altitude_m`` above home: the companion's, and the
-    training environment's (the same function, so that both fly alike)."""
+    training environment's (the same function, so that both fly alike). A float for a float
+    (the same value as ``np.clip`` gives, NaN included, without its dispatch)."""
+    if isinstance(down_m, float):
+        return min(max(-CLIMB_GAIN * (down_m + altitude_m), -MAX_CLIMB), MAX_CLIMB)
     return np.clip(-CLIMB_GAIN * (np.asarray(down_m) + altitude_m), -MAX_CLIMB, MAX_CLIMB)
 
 

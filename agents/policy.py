@@ -115,8 +115,7 @@ class ActorPolicy:
         return mlp.forward(vec, self.weights, self.biases)
 
     def act(self, obs: Observation) -> np.ndarray:
-        speed = np.broadcast_to(self.max_speed.reshape(-1, 1), (len(obs.to_target), 1))
-        return self.forward(self.vector(obs)) * speed
+        return self.forward(self.vector(obs)) * self.max_speed.reshape(-1, 1)  # (B, 2) x (1 or B, 1)
 
 
 def _check_observation(path: str | Path, observation: dict, neighbours: int) -> None:

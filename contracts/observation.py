@@ -210,7 +210,8 @@ def observation_vector(obs: Observation, max_speed: float | FloatArray, observat
     offset saturated at ``NEAR_M`` (2), relative velocity / max_speed (2); zeros where a slot is
     empty. ``max_speed``: a number or (B,). The agent process and the exported actor use this."""
     b, k = obs.neighbour_present.shape
-    vmax = np.ascontiguousarray(np.broadcast_to(np.asarray(max_speed, dtype=np.float64).reshape(-1), (b,)))
+    vmax = np.asarray(max_speed, dtype=np.float64).reshape(-1)
+    vmax = np.ascontiguousarray(vmax if vmax.shape == (b,) else np.broadcast_to(vmax, (b,)))
     out = np.empty((b, observation_size(k)))
     f = _contiguous
     _features(
