@@ -275,16 +275,17 @@ class Multirotor:
     @property
     def attitude(self) -> FloatArray:
         """(*batch, 3) roll, pitch, yaw in rad: the N/E tilts seen from the body's heading."""
-        return self._to_body(self.plant.state[..., Tilt.ANGLE, Ch.TILT], self.yaw)
+        yaw = self.yaw
+        return self._to_body(self.plant.state[..., Tilt.ANGLE, Ch.TILT], yaw, yaw)
 
     @property
     def body_rates(self) -> FloatArray:
         """(*batch, 3) roll, pitch, yaw rates, rad/s."""
         x = self.plant.state
-        return self._to_body(x[..., Tilt.RATE, Ch.TILT], x[..., Yaw.RATE, Ch.YAW])
+        return self._to_body(x[..., Tilt.RATE, Ch.TILT], x[..., Yaw.RATE, Ch.YAW], self.yaw)
 
-    def _to_body(self, tilt_ne: FloatArray, third: FloatArray) -> FloatArray:
-        yaw = self.yaw
+    def _to_body(self, tilt_ne: FloatArray, third: FloatArray, yaw: FloatArray) -> FloatArray:
+        """(*batch, 3): N/E tilts (or rates) seen from the heading ``yaw``, then ``third``."""
         c, s = portable.ufunc("cos")(yaw), portable.ufunc("sin")(yaw)
         out = np.empty(self.batch + (3,))
         out[..., 0] = -s * tilt_ne[..., NORTH] + c * tilt_ne[..., EAST]

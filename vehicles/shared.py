@@ -40,10 +40,12 @@ class SharedModel:
         """The model's outputs for all K, computed once per step (each vehicle reads several)."""
 
     def output(self, name: str) -> FloatArray:
-        """``Multirotor.<name>`` for all K vehicles, as of the last step."""
+        """``Multirotor.<name>`` for all K vehicles, as of the last step: read-only (every
+        output is a new array, never written after, so a slot's view of it stays as it was)."""
         value = self._outputs.get(name)
         if value is None:
             value = self._outputs[name] = getattr(self.model, name)
+            value.flags.writeable = False
         return value
 
     def slot(self, j: int) -> ModelSlot:
@@ -83,7 +85,7 @@ class ModelSlot:
         self._cols = slice(j, j + 1)
         self._j = j
 
-    # the state, as (1, 1, ...) arrays (copies: the shared outputs stay as they are)
+    # the state, as read-only (1, 1, ...) views of the shared outputs of the last step
     position_ned = _Output()
     velocity_ned = _Output()
     attitude = _Output()
@@ -93,7 +95,7 @@ class ModelSlot:
     on_ground = _Output()
 
     def _out(self, name: str) -> FloatArray:
-        return self._shared.output(name)[:, self._cols].copy()
+        return self._shared.output(name)[:, self._cols]
 
     @property
     def motors_on(self) -> FloatArray:
