@@ -176,6 +176,8 @@ def main() -> None:
             time.sleep(args.window)
             after, t1, w1 = {p: _cpu_s(p) for p in kinds}, clock.t_ns, time.monotonic()
             threads1 = {p: _threads(p) for p in kinds}
+            if proc.poll() is not None or not all(Path(f"/proc/{p}").exists() for p in kinds):
+                raise SystemExit("the run ended inside the window (swarm_50 arrived): a shorter --settle or --window")
             sim_s, wall_s = (t1 - t0) / 1e9, w1 - w0
             by_kind: Counter[str] = Counter()
             for p, kind in kinds.items():

@@ -34,8 +34,12 @@ NORTH, EAST = 0, 1
 def warm_up() -> None:
     """Compile the internal steps as a vehicle process runs them, or load them from numba's
     cache: a harness calls this once before it starts many vehicle processes, which then all
-    find the compiled steps instead of compiling them at once (a few CPU-seconds each)."""
-    Multirotor().step(np.zeros((1, 1, 3)), np.zeros((1, 1)), np.full((1, 1), np.nan))
+    find the compiled steps instead of compiling them at once (a few CPU-seconds each). The
+    attitude's ufuncs too: numba builds a ufunc's wrapper in every process (about 0.1 s of CPU),
+    which is then done before the first tick, not in it."""
+    model = Multirotor()
+    model.step(np.zeros((1, 1, 3)), np.zeros((1, 1)), np.full((1, 1), np.nan))
+    _ = model.attitude
 
 
 def wrap_angle(angle: FloatArray) -> FloatArray:
