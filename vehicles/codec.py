@@ -70,6 +70,7 @@ _SET_BY_DECODE = frozenset({"_signed", "_msgbuf", "_payload", "_crc", "_header"}
 
 
 def _template(msgtype: type[mavlink.MAVLink_message]) -> dict:
+    """The attributes a plain type's ``__init__`` sets that are neither fields nor set by ``decode``."""
     proto = msgtype(*[0] * len(msgtype.fieldnames))
     return {k: v for k, v in vars(proto).items() if k not in msgtype.fieldnames and k not in _SET_BY_DECODE}
 
