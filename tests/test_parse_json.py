@@ -69,6 +69,6 @@ def test_any_decimal_number_reads_as_the_nearest_double_as_json_reads_it(number:
     "payload",
     [b"NaN", b"[Infinity]", b"1e400", b'"\\ud800"', b"[" * 5000, b"\xef\xbb\xbf{}", b"\xff", b"{}x", b""],
 )
-def test_what_json_writes_never_is_refused_as_a_value_error(payload: bytes) -> None:
+def test_what_json_dumps_never_writes_is_refused_as_a_value_error(payload: bytes) -> None:
     with pytest.raises(json.JSONDecodeError):
         parse_json(payload)

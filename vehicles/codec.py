@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-_HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 
 
@@ -131,8 +130,7 @@ def encode(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink) -> bytes:
     full = layout.unpacker.pack(*[getattr(msg, name) for name in layout.wire_names])
     payload = full.rstrip(b"\x00") or full[:1]  # MAVLink 2 cuts trailing zeros, keeping one byte
     header = mavlink.MAVLink_header(msg.id, 0, 0, len(payload), mav.seq, mav.srcSystem, mav.srcComponent)
-    buf = _HEADER.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg.id & 0xFFFF, msg.id >> 16)
-    buf += payload
+    buf = header.pack() + payload  # pymavlink's own header bytes
     crc = _crc(buf[1:] + layout.crc_extra)
     frame = buf + _CRC.pack(crc)
     msg._payload, msg._header, msg._crc, msg._msgbuf = payload, header, crc, bytearray(frame)
