@@ -25,6 +25,7 @@ import tempfile
 import time
 from collections import Counter, defaultdict
 from pathlib import Path
+from typing import IO
 
 import zenoh
 
@@ -148,6 +149,14 @@ def _profile(groups: dict[str, list[int]], seconds: float, tmp: Path) -> dict[st
     return result
 
 
+def _still_running(proc: subprocess.Popen, log: IO[bytes]) -> None:
+    """Stop with the run's last words if it ended before it was measured."""
+    if proc.poll() is not None:
+        log.seek(0)
+        tail = log.read().decode(errors="replace").splitlines()[-20:]
+        raise SystemExit(f"the run ended (exit {proc.returncode}) before it was measured:\n" + "\n".join(tail))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--group", type=int, default=1)
@@ -159,17 +168,18 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "where.mcap"
         cmd = [sys.executable, "-m", "harness.cli", "run", "swarm_50", "--group", str(args.group), "--quiet"]
-        proc = subprocess.Popen(
-            [*cmd, "--duration", "600", "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-        )
+        log = open(Path(tmp) / "run.log", "w+b")  # noqa: SIM115  # closed with the directory
+        proc = subprocess.Popen([*cmd, "--duration", "600", "--out", str(out)], stdout=log, stderr=subprocess.STDOUT)
         try:
             endpoint = None
             while endpoint is None:
                 time.sleep(1.0)
+                _still_running(proc, log)
                 endpoint = _endpoint(_processes(proc.pid))
             clock = Clock(endpoint, "swarm_50")
             while clock.t_ns < args.settle * 1e9:
                 time.sleep(0.5)
+                _still_running(proc, log)
             kinds = _processes(proc.pid)
             threads0 = {p: _threads(p) for p in kinds}
             before, t0, w0 = {p: _cpu_s(p) for p in kinds}, clock.t_ns, time.monotonic()
