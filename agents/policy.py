@@ -12,6 +12,7 @@ from typing import Protocol
 import numpy as np
 
 from agents import mlp, policies
+from agents.baselines import OrcaPolicy, StraightPolicy
 from contracts import portable
 from contracts.errors import ConfigError
 from contracts.observation import HORIZON_S, NEAR_M, SPEED_REF_MPS, Observation, observation_layout, observation_vector
@@ -174,7 +175,8 @@ def _actor_file(spec: str) -> Path:
 def load_policy(spec: str, max_speed: float | np.ndarray) -> Policy:
     """``builtin:NAME`` -> a built-in controller; ``bundled:NAME`` or a path -> an exported actor."""
     if spec.startswith(policies.BUILTIN_PREFIX):
-        if spec == policies.PACE:
-            return PacePolicy(max_speed)
+        builtin = {policies.PACE: PacePolicy, policies.ORCA: OrcaPolicy, policies.STRAIGHT: StraightPolicy}
+        if spec in builtin:
+            return builtin[spec](max_speed)
         raise ConfigError(f"unknown built-in policy {spec!r}; built-ins: {', '.join(policies.BUILTINS)}")
     return ActorPolicy(_actor_file(spec), max_speed)

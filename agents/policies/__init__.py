@@ -16,7 +16,15 @@ BUILTIN_PREFIX = "builtin:"
 PACE = "builtin:pace"
 """The hand-written controller (``agents.policy.PacePolicy``): straight at the target, at a speed
 from which it can still stop there."""
-BUILTINS = (PACE,)
+ORCA = "builtin:orca"
+"""Optimal reciprocal collision avoidance (``agents.baselines.OrcaPolicy``, RVO2): straight at the
+target, changed as little as needed to keep clear of the neighbours it observes."""
+STRAIGHT = "builtin:straight"
+"""Straight at the target at full speed, avoiding no one (``agents.baselines.StraightPolicy``): the
+lower bound."""
+BUILTINS = (PACE, ORCA, STRAIGHT)
+BASELINES = (ORCA, PACE, STRAIGHT)
+"""The classic policies every ``swarm eval`` table shows beside the policy it evaluates."""
 DEFAULT = "bundled:navigation"
 """What agents fly when a scenario or the agent's command line names no policy. A missing file
 is an error where the policy is loaded (``agents.policy.policy_file``), never a fallback."""

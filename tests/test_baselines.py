@@ -1,0 +1,282 @@
+"""The classic baselines (``agents.baselines``): straight-line flight and ORCA.
+
+ORCA's decisions are checked bit for bit against a plain-Python ORCA in single precision (RVO2's
+algorithm, the agent-agent part, each operation as RVO2 orders it): what the ``pyrvo`` wheel
+computes is fixed by IEEE arithmetic alone, on any CPU.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.baselines import OrcaPolicy, StraightPolicy, preferred_velocity
+from agents.env import EnvConfig
+from agents.evaluate import Case, rollout
+from agents.policy import load_policy
+from agents.scenario import parse_scenario
+from contracts.observation import observe
+from harness.process_replay import compare, replay_agent
+from harness.run_cli import RunOptions, run_scenario
+
+F = np.float32
+EPSILON = F(0.00001)
+ORCA2 = Path(__file__).parent / "scenarios" / "orca2.toml"
+
+
+# ---------------------------------------------------------------- a plain-Python ORCA (RVO2's order)
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1]
+
+
+def _det(a, b):
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def _mul(v, s):
+    return (v[0] * s, v[1] * s)
+
+
+def _add(a, b):
+    return (a[0] + b[0], a[1] + b[1])
+
+
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1])
+
+
+def _div(v, s):
+    inv = F(1) / s
+    return (v[0] * inv, v[1] * inv)
+
+
+def _normalize(v):
+    return _div(v, np.sqrt(_dot(v, v)))
+
+
+def _lp1(lines, no, radius, opt, direction_opt):
+    point, direction = lines[no]
+    dot = _dot(point, direction)
+    disc = dot * dot + radius * radius - _dot(point, point)
+    if disc < 0:
+        return None
+    root = np.sqrt(disc)
+    t_left, t_right = -dot - root, -dot + root
+    for i in range(no):
+        denominator = _det(direction, lines[i][1])
+        numerator = _det(lines[i][1], _sub(point, lines[i][0]))
+        if abs(denominator) <= EPSILON:
+            if numerator < 0:
+                return None
+            continue
+        t = numerator / denominator
+        if denominator >= 0:
+            t_right = min(t_right, t)
+        else:
+            t_left = max(t_left, t)
+        if t_left > t_right:
+            return None
+    if direction_opt:
+        t = t_right if _dot(opt, direction) > 0 else t_left
+    else:
+        t = min(max(_dot(direction, _sub(opt, point)), t_left), t_right)
+    return _add(point, _mul(direction, t))
+
+
+def _lp2(lines, radius, opt, direction_opt):
+    if direction_opt:
+        result = _mul(opt, radius)
+    elif _dot(opt, opt) > radius * radius:
+        result = _mul(_normalize(opt), radius)
+    else:
+        result = opt
+    for i, (point, direction) in enumerate(lines):
+        if _det(direction, _sub(point, result)) > 0:
+            moved = _lp1(lines, i, radius, opt, direction_opt)
+            if moved is None:
+                return i, result
+            result = moved
+    return len(lines), result
+
+
+def _lp3(lines, begin, radius, result):
+    distance = F(0)
+    for i in range(begin, len(lines)):
+        point, direction = lines[i]
+        if _det(direction, _sub(point, result)) > distance:
+            projected = []
+            for j in range(i):
+                determinant = _det(direction, lines[j][1])
+                if abs(determinant) <= EPSILON:
+                    if _dot(direction, lines[j][1]) > 0:
+                        continue
+                    p = _mul(_add(point, lines[j][0]), F(0.5))
+                else:
+                    along = _det(lines[j][1], _sub(point, lines[j][0])) / determinant
+                    p = _add(point, _mul(direction, along))
+                projected.append((p, _normalize(_sub(lines[j][1], direction))))
+            failed, candidate = _lp2(projected, radius, (-direction[1], direction[0]), True)
+            if failed >= len(projected):
+                result = candidate
+            distance = _det(direction, _sub(point, result))
+    return result
+
+
+def orca_reference(velocity, preferred, offsets, velocities, radius, horizon, step, max_speed, real=F):
+    """RVO2's new velocity of an agent at the origin, operation by operation, in ``real``
+    (float32, as RVO2; float64 only to show that the comparison is sharp)."""
+    v = (real(velocity[0]), real(velocity[1]))
+    others = [((real(o[0]), real(o[1])), (real(w[0]), real(w[1]))) for o, w in zip(offsets, velocities)]
+    others.sort(key=lambda pair: _dot(pair[0], pair[0]))  # RVO2's order: nearest first (no ties here)
+    r = real(radius) + real(radius)
+    r_sq = r * r
+    inv_horizon, inv_step = real(1) / real(horizon), real(1) / real(step)
+    lines = []
+    for rel_p, other_v in others:
+        rel_v = _sub(v, other_v)
+        dist_sq = _dot(rel_p, rel_p)
+        if dist_sq > r_sq:
+            w = _sub(rel_v, _mul(rel_p, inv_horizon))
+            w_sq = _dot(w, w)
+            dot = _dot(w, rel_p)
+            if dot < 0 and dot * dot > r_sq * w_sq:
+                w_len = np.sqrt(w_sq)
+                unit = _div(w, w_len)
+                direction = (unit[1], -unit[0])
+                u = _mul(unit, r * inv_horizon - w_len)
+            else:
+                leg = np.sqrt(dist_sq - r_sq)
+                if _det(rel_p, w) > 0:
+                    d = (rel_p[0] * leg - rel_p[1] * r, rel_p[0] * r + rel_p[1] * leg)
+                    direction = _div(d, dist_sq)
+                else:
+                    d = (rel_p[0] * leg + rel_p[1] * r, -rel_p[0] * r + rel_p[1] * leg)
+                    direction = _div(d, dist_sq)
+                    direction = (-direction[0], -direction[1])
+                u = _sub(_mul(direction, _dot(rel_v, direction)), rel_v)
+        else:
+            w = _sub(rel_v, _mul(rel_p, inv_step))
+            w_len = np.sqrt(_dot(w, w))
+            unit = _div(w, w_len)
+            direction = (unit[1], -unit[0])
+            u = _mul(unit, r * inv_step - w_len)
+        lines.append((_add(v, _mul(u, F(0.5))), direction))
+    speed = real(max_speed)
+    pref = (real(preferred[0]), real(preferred[1]))
+    failed, result = _lp2(lines, speed, pref, False)
+    if failed < len(lines):
+        result = _lp3(lines, failed, speed, result)
+    return float(result[0]), float(result[1])
+
+
+# ---------------------------------------------------------------- ORCA, bit for bit
+def _random_agent(rng: np.random.Generator) -> tuple:
+    m = int(rng.integers(0, 5))
+    spread = rng.choice([2.0, 6.0, 30.0])  # overlapping (the collision branch) to far apart
+    offsets = rng.uniform(-spread, spread, (m, 2))
+    return rng.uniform(-8, 8, 2), rng.uniform(-12, 12, 2), offsets, rng.uniform(-8, 8, (m, 2)), rng.uniform(1, 12)
+
+
+def test_orca_is_rvo2s_algorithm_in_single_precision_bit_for_bit():
+    rng = np.random.default_rng(11)
+    policy = OrcaPolicy(max_speed=1.0)
+    branches = {"lp3": 0, "overlap": 0}
+    for _ in range(3000):
+        velocity, preferred, offsets, velocities, vmax = _random_agent(rng)
+        got = policy.velocity(velocity, preferred, offsets, velocities, vmax)
+        want = orca_reference(velocity, preferred, offsets, velocities, 1.5, 5.0, 0.1, vmax)
+        assert got == want, (velocity, preferred, offsets, velocities, vmax)
+        branches["overlap"] += int(any(math.hypot(*o) <= 3.0 for o in offsets))
+        branches["lp3"] += int(math.hypot(*got) < vmax * 0.999 and math.hypot(*preferred) > vmax)
+    assert min(branches.values()) > 50, branches  # the cases reached every branch
+
+
+def test_the_comparison_is_sharp():
+    """The same algorithm in double precision differs in the last bits nearly always."""
+    rng = np.random.default_rng(12)
+    policy = OrcaPolicy(max_speed=1.0)
+    differ = 0
+    for _ in range(200):
+        velocity, preferred, offsets, velocities, vmax = _random_agent(rng)
+        got = policy.velocity(velocity, preferred, offsets, velocities, vmax)
+        in_double = orca_reference(velocity, preferred, offsets, velocities, 1.5, 5.0, 0.1, vmax, real=np.float64)
+        differ += got != in_double
+    assert differ > 150
+
+
+# ---------------------------------------------------------------- the policies
+def _obs(position, velocity, target, others, others_velocity, k=2):
+    n = len(others)
+    return observe(
+        np.array([position], float),
+        np.array([velocity], float),
+        np.array([target], float),
+        np.array([others], float).reshape(1, n, 2),
+        np.array([others_velocity], float).reshape(1, n, 2),
+        np.zeros((1, n)),
+        np.ones((1, n), bool),
+        k,
+        50.0,
+    )
+
+
+def test_straight_flies_at_full_speed_and_slows_only_to_stop_at_the_target():
+    far = _obs((0, 0), (0, 0), (30, 40), [(1.0, 1.0)], [(0, 0)])
+    assert np.allclose(StraightPolicy(4.0).act(far), [[2.4, 3.2]])  # a neighbour in the way changes nothing
+    near = _obs((0, 0), (0, 0), (3, 4), [], [])
+    assert np.allclose(StraightPolicy(4.0).act(near), [[1.5, 2.0]])  # 0.5 /s x 5 m
+
+
+def test_orca_flies_straight_when_no_one_is_near_and_swerves_when_someone_comes():
+    alone = _obs((0, 0), (4, 0), (100, 0), [], [])
+    assert np.allclose(OrcaPolicy(4.0).act(alone), preferred_velocity(alone, 4.0), atol=1e-6)
+    head_on = _obs((0, 0), (4, 0), (100, 0), [(12.0, 0.2)], [(-4.0, 0.0)])
+    command = OrcaPolicy(4.0).act(head_on)[0]
+    assert abs(command[1]) > 0.5  # sideways
+    assert math.hypot(*command) <= 4.0
+
+
+@pytest.mark.parametrize("spec", ["builtin:orca", "builtin:straight"])
+def test_the_baselines_are_built_in_policies(spec):
+    policy = load_policy(spec, np.array([3.0, 5.0]))
+    obs = observe(
+        np.zeros((2, 2)), np.zeros((2, 2)), np.array([[50.0, 0], [0, 50.0]]),
+        np.zeros((2, 0, 2)), np.zeros((2, 0, 2)), np.zeros((2, 0)), np.zeros((2, 0), bool), 2, 50.0,
+    )  # fmt: skip
+    assert np.allclose(np.hypot(*policy.act(obs).T), [3.0, 5.0])
+
+
+def _crossing_case(episodes: int) -> Case:
+    """Four agents whose straight paths all meet at the centre at the same time."""
+    angles = np.arange(4) * np.pi / 2 + 0.1
+    way = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    env = EnvConfig(agents=4, envs=episodes, size_m=(80.0, 80.0), max_speed=4.0, max_steps=600)
+    return Case("crossing 4", env, -25.0 * way, 25.0 * way, jitter_m=1.0)
+
+
+def test_orca_crosses_where_straight_flight_collides():
+    orca = rollout(_crossing_case(8), lambda obs, speeds: OrcaPolicy(speeds).act(obs))
+    straight = rollout(_crossing_case(8), lambda obs, speeds: StraightPolicy(speeds).act(obs))
+    assert straight["collision_rate"] == 1.0
+    assert orca["collision_rate"] == 0.0
+    assert orca["success_rate"] >= 0.75  # ORCA may deadlock in a symmetric crossing: 1 of these 8 does
+
+
+# ---------------------------------------------------------------- in swarm run
+def test_orca_flies_in_a_lockstep_run_and_its_agents_replay_exactly(tmp_path):
+    text = ORCA2.read_text()
+    out = tmp_path / "orca2.mcap"
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        code = run_scenario(parse_scenario(text, str(ORCA2)), text, out, RunOptions(quiet=True), tmp_path / "s.json")
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert code == 0, summary
+    assert summary["collisions"] == 0 and summary["min_separation_m"] > 2.0
+    for agent in (0, 1):
+        result = compare(replay_agent(out, agent), out)
+        assert result.equal, result.report()
