@@ -12,10 +12,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
+import numba
 import numpy as np
 
+from agents import stats
 from agents.env import EnvConfig, SwarmNavigation
 from agents.task import succeeded
 from contracts.observation import Observation
@@ -58,8 +60,13 @@ def step_limit(distance_m: float, speed: float) -> int:
     return int(math.ceil((3 * distance_m / speed + 30.0) / 0.1))
 
 
-def rollout(case: Case, act: Act, seed: int = 0) -> dict:
-    """Fly the case's episodes to their end; returns one table row."""
+def rollout(case: Case, act: Act, seed: int = 0, end_on_collision: bool = False) -> dict:
+    """Fly the case's episodes to their end; returns one table row (``row``'s fields).
+
+    An episode ends when the swarm is in its goal at once, or at the case's step limit. A
+    collision fails it but does not end it, so that every collision of the flight is counted;
+    ``end_on_collision`` ends it there instead (the same success rate, sooner: training's
+    evaluations)."""
     c = case.env
     env = SwarmNavigation(c, seed=seed)
     rng = np.random.default_rng(seed)
@@ -72,52 +79,139 @@ def rollout(case: Case, act: Act, seed: int = 0) -> dict:
     env.reset(starts=starts, targets=targets)
     if case.payload_kg is not None:
         env.model.set_payload(np.broadcast_to(case.payload_kg, (c.envs, c.agents)))
-    return _fly(case, env, act)
+    return row(case, _fly(c, env, act, end_on_collision))
 
 
-def _fly(case: Case, env: SwarmNavigation, act: Act) -> dict:
-    c = case.env
+@dataclass
+class Flights:
+    """What E episodes of N agents did, per episode (E,) unless said."""
+
+    success_t: np.ndarray
+    """Simulated s when the swarm was first in its goal at once; NaN if never."""
+    arrival: np.ndarray
+    """(E, N) s when each agent first reached its goal; NaN if never."""
+    collided: np.ndarray
+    """bool: some pair came closer than the collision distance."""
+    collisions: np.ndarray
+    """Collision events: a pair coming closer than the collision distance (again)."""
+    nearest_m: np.ndarray
+    """The smallest distance between two agents' centres (3-D) in the episode, m."""
+    flown_s: np.ndarray
+    """The episode's length, simulated s."""
+    smoothness: np.ndarray
+    """The mean change of the commanded velocity per decision, m/s."""
+
+
+def _fly(c: EnvConfig, env: SwarmNavigation, act: Act, end_on_collision: bool) -> Flights:
     e, n = c.envs, c.agents
     running = np.ones(e, dtype=bool)
-    success_t = np.full(e, np.nan)
-    arrival = np.full((e, n), np.nan)
-    collided = np.zeros(e, dtype=bool)
-    change_sum, change_count = np.zeros(e), np.zeros(e)
-    last = None
+    f = Flights(
+        np.full(e, np.nan), np.full((e, n), np.nan), np.zeros(e, dtype=bool), np.zeros(e, dtype=np.int64),
+        np.full(e, np.inf), np.zeros(e), np.zeros(e),
+    )  # fmt: skip
+    change_count = np.zeros(e)
+    close = np.zeros((e, n, n), dtype=bool)
+    last = np.zeros((e, n, 2))
     speeds = np.repeat(env.max_speed, n)
-    for _ in range(c.max_steps):
-        command = act(env.observation(), speeds).reshape(e, n, 2)
-        if last is not None:
-            change_sum += np.where(running, np.hypot(*(command - last).transpose(2, 0, 1)).mean(axis=1), 0.0)
+    for step in range(c.max_steps):
+        command = _act_running(act, env.observation(), speeds, running, n)
+        if step:
+            f.smoothness += np.where(running, np.hypot(*(command - last).transpose(2, 0, 1)).mean(axis=1), 0.0)
             change_count += running
         last = command
         out = env.step(command)
+        _separation(env.model.position_ned, running, c.collision_m, close, f.nearest_m, f.collisions)
         t = env.t * c.period_s
-        arrival = np.where(running[:, None] & out.in_goal & np.isnan(arrival), t[:, None], arrival)
+        f.arrival = np.where(running[:, None] & out.in_goal & np.isnan(f.arrival), t[:, None], f.arrival)
         done = running & out.in_goal.all(axis=1)
-        success_t[done] = t[done]
-        collided |= running & out.collided.any(axis=1)
-        running &= ~(out.terminated | out.truncated)
+        f.success_t[done & np.isnan(f.success_t)] = t[done & np.isnan(f.success_t)]
+        f.collided |= running & out.collided.any(axis=1)
+        f.flown_s[running] = t[running]
+        running &= ~(done | (f.collided & end_on_collision))
         if not running.any():
             break
-    ok = succeeded(~np.isnan(success_t), collided)
-    arrived = ~np.isnan(arrival).any(axis=1)
-    spread = np.where(arrived, np.max(np.nan_to_num(arrival), axis=1) - np.min(np.nan_to_num(arrival), axis=1), np.nan)
-    return {
+    f.smoothness /= np.maximum(change_count, 1)
+    return f
+
+
+def _act_running(act: Act, obs: Observation, speeds: np.ndarray, running: np.ndarray, n: int) -> np.ndarray:
+    """(E, N, 2) the commands of the running episodes' agents; zeros in the episodes that ended
+    (a policy decides for each agent alone, so who else is in the batch changes nothing)."""
+    rows = np.repeat(running, n)
+    command = np.zeros((len(rows), 2))
+    if rows.all():
+        command[:] = act(obs, speeds)
+    else:
+        taken = Observation(*(np.asarray(getattr(obs, f.name))[rows] for f in fields(Observation)))
+        command[rows] = act(taken, speeds[rows])
+    return command.reshape(-1, n, 2)
+
+
+@numba.njit(cache=True)
+def _separation(
+    position: np.ndarray,
+    running: np.ndarray,
+    collision_m: float,
+    close: np.ndarray,
+    nearest: np.ndarray,
+    events: np.ndarray,
+) -> None:
+    """For the running episodes: the nearest pair so far (``nearest`` (E,), m) and the collision
+    events (``events`` (E,)): pairs of ``position`` (E, N, 3) closer than ``collision_m`` that
+    were not the step before (``close`` (E, N, N), updated)."""
+    for e in range(position.shape[0]):
+        if not running[e]:
+            continue
+        for i in range(position.shape[1]):
+            for j in range(i + 1, position.shape[1]):
+                dx = position[e, i, 0] - position[e, j, 0]
+                dy = position[e, i, 1] - position[e, j, 1]
+                dz = position[e, i, 2] - position[e, j, 2]
+                d = math.sqrt(dx * dx + dy * dy + dz * dz)
+                nearest[e] = min(nearest[e], d)
+                now = d < collision_m
+                if now and not close[e, i, j]:
+                    events[e] += 1
+                close[e, i, j] = now
+
+
+def row(case: Case, f: Flights) -> dict:
+    """One table row: each figure with its 95 % interval (``*_ci``: [low, high]; Wilson for the
+    rates, exact Poisson for collisions per agent-hour, Student's t for the means over the
+    episodes they concern: times and spreads over the successful ones)."""
+    e, n = f.arrival.shape
+    ok = succeeded(~np.isnan(f.success_t), f.collided)
+    arrived = ~np.isnan(f.arrival).any(axis=1)
+    spread = np.nanmax(np.where(arrived[:, None], f.arrival, 0.0), axis=1) - np.nanmin(
+        np.where(arrived[:, None], f.arrival, 0.0), axis=1
+    )
+    agent_hours = float(n * f.flown_s.sum() / 3600.0)
+    per_hour = stats.poisson_rate(int(f.collisions.sum()), agent_hours) if agent_hours > 0 else (math.nan,) * 3
+    out = {
         "scenario": case.name,
         "agents": n,
         "episodes": e,
-        "max_speed_mps": c.max_speed,
+        "max_speed_mps": case.env.max_speed,
         "success_rate": float(ok.mean()),
-        "mean_time_to_success_s": _mean(success_t[ok]),
-        "arrival_spread_s": _mean(spread[ok]),
-        "collision_rate": float(collided.mean()),
-        "smoothness": _mean(change_sum / np.maximum(change_count, 1)),
+        "success_ci": list(stats.wilson(int(ok.sum()), e)),
+        "collision_rate": float(f.collided.mean()),
+        "collision_ci": list(stats.wilson(int(f.collided.sum()), e)),
+        "collisions": int(f.collisions.sum()),
+        "agent_hours": agent_hours,
+        "collisions_per_agent_hour": per_hour[0],
+        "collisions_per_agent_hour_ci": list(per_hour[1:]),
+        "worst_separation_m": float(f.nearest_m.min()) if n > 1 else None,
     }
-
-
-def _mean(x: np.ndarray) -> float | None:
-    return float(np.mean(x)) if len(x) else None
+    for key, values in (
+        ("mean_time_to_success_s", f.success_t[ok]),
+        ("arrival_spread_s", spread[ok]),
+        ("min_separation_m", f.nearest_m if n > 1 else np.array([])),
+        ("smoothness", f.smoothness),
+    ):
+        estimate = stats.mean_interval(values)
+        out[key] = None if estimate is None else estimate[0]
+        out[key.removesuffix("_s").removesuffix("_m") + "_ci"] = None if estimate is None else list(estimate[1:])
+    return out
 
 
 def policy_act(spec: str) -> Act:
@@ -135,28 +229,68 @@ def policy_act(spec: str) -> Act:
     return act
 
 
-def evaluate(act: Act, cases: list[Case], seed: int = 0, progress: Callable[[dict], None] | None = None) -> list[dict]:
+@dataclass(frozen=True)
+class Split:
+    """A set of cases and the seed of their episodes (``harness.evaluation``: the test split;
+    ``agents.train_config``: the validation split)."""
+
+    name: str
+    cases: tuple[Case, ...]
+    seed: int
+
+
+def evaluate(acts: dict[str, Act], split: Split, progress: Callable[[dict], None] | None = None) -> list[dict]:
+    """Every case of ``split`` flown by every policy of ``acts`` (name -> ``Act``), the same
+    episodes for each: rows case by case, the policies side by side (each row's ``policy``)."""
     rows = []
-    for case in cases:
-        rows.append(rollout(case, act, seed))
-        if progress is not None:
-            progress(rows[-1])
+    for case in split.cases:
+        for name, act in acts.items():
+            rows.append({"policy": name, "split": split.name, **rollout(case, act, split.seed)})
+            if progress is not None:
+                progress(rows[-1])
     return rows
 
 
+HEAD = (
+    f"{'scenario':<22} {'policy':<20} {'N':>3} {'eps':>4} {'success':>15} {'collide':>15} "
+    f"{'per agent-h':>17} {'t_success s':>12} {'spread s':>11} {'min sep m':>11} {'smooth':>6}"
+)
+
+
 def format_table(rows: list[dict]) -> str:
-    head = (
-        f"{'scenario':<28} {'N':>3} {'eps':>4} {'success':>8} {'t_success s':>11} {'spread s':>8} "
-        f"{'collide':>7} {'smooth':>7}"
-    )
-    lines = [head, "-" * len(head)]
+    """Rows as a text table: rates with their 95 % intervals in brackets, means +- the half-width of
+    theirs; min sep is the mean of the episodes' nearest approaches (the worst in brackets)."""
+    lines = [HEAD, "-" * len(HEAD)]
     for r in rows:
         lines.append(
-            f"{r['scenario']:<28} {r['agents']:>3} {r['episodes']:>4} {r['success_rate']:>8.0%} "
-            f"{_fmt(r['mean_time_to_success_s']):>11} {_fmt(r['arrival_spread_s']):>8} "
-            f"{r['collision_rate']:>7.0%} {_fmt(r['smoothness'], 3):>7}"
+            f"{r['scenario']:<22} {r.get('policy', '-'):<20} {r['agents']:>3} {r['episodes']:>4} "
+            f"{_rate(r['success_rate'], r['success_ci']):>15} {_rate(r['collision_rate'], r['collision_ci']):>15} "
+            f"{_per_hour(r):>17} {_mean_text(r, 'mean_time_to_success_s', 'mean_time_to_success_ci'):>12} "
+            f"{_mean_text(r, 'arrival_spread_s', 'arrival_spread_ci'):>11} {_separation_text(r):>11} "
+            f"{_fmt(r['smoothness'], 3):>6}"
         )
     return "\n".join(lines)
+
+
+def _rate(value: float, ci: list[float]) -> str:
+    return f"{100 * value:.0f}% [{100 * ci[0]:.0f},{100 * ci[1]:.0f}]"
+
+
+def _per_hour(r: dict) -> str:
+    lo, hi = r["collisions_per_agent_hour_ci"]
+    return f"{r['collisions_per_agent_hour']:.1f} [{lo:.1f},{hi:.1f}]"
+
+
+def _mean_text(r: dict, key: str, ci: str) -> str:
+    if r[key] is None:
+        return "-"
+    return f"{r[key]:.1f}+-{(r[ci][1] - r[ci][0]) / 2:.1f}"
+
+
+def _separation_text(r: dict) -> str:
+    if r["min_separation_m"] is None:
+        return "-"
+    return f"{r['min_separation_m']:.1f} ({r['worst_separation_m']:.1f})"
 
 
 def _fmt(x: float | None, digits: int = 1) -> str:

@@ -256,16 +256,18 @@ class Trainer:
             "charts/episodes": self.p.episodes,
             "charts/noise": self._noise(),
             "charts/episode_return": float(np.mean(returns)) if returns else None,
-            "eval/success_rate": rollout(stage_case, self._as_act(c.agents), seed)["success_rate"],
+            "eval/success_rate": rollout(stage_case, self._as_act(c.agents), seed, end_on_collision=True)[
+                "success_rate"
+            ],
             **losses,
         }
         if self.p.stage == len(self.plan) - 1 and row["eval/success_rate"] >= c.stop_at:
             for agents, speed in VALIDATION_CASES:
                 case = random_case(agents, speed, episodes=c.stop_episodes)
                 if c.algorithm == "maddpg" or agents == c.agents:  # one DDPG actor flies N = agents only
-                    row[_validation_key(agents, speed)] = rollout(case, self._as_act(agents), VALIDATION_SEED)[
-                        "success_rate"
-                    ]
+                    row[_validation_key(agents, speed)] = rollout(
+                        case, self._as_act(agents), VALIDATION_SEED, end_on_collision=True
+                    )["success_rate"]
         self.p.history.append(row)
         if (score := _score(row)) is not None and score > self.p.best_score and c.algorithm == "maddpg":
             self.p.best_score = score

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from agents.policies import BASELINES
 from contracts import __version__
 
 
@@ -60,12 +61,21 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = sub.add_parser("eval", help="fly the paper's and random scenarios in the batched environment")
     evaluate.add_argument(
         "--policy",
-        help="an exported actor file, bundled:NAME or builtin:NAME (default: the agents' default, bundled:navigation)",
+        action="append",
+        help="an exported actor file, bundled:NAME or builtin:NAME; repeat it for several "
+        "(default: the agents' default, bundled:navigation)",
+    )
+    evaluate.add_argument(
+        "--baselines",
+        default=",".join(BASELINES),
+        help=f"the policies shown beside them, comma-separated, or 'none' (default: {','.join(BASELINES)})",
+    )
+    evaluate.add_argument(
+        "--split", choices=("test", "validation"), default="test", help="the cases and their seed (default: test)"
     )
     evaluate.add_argument("--json", type=Path, help="also write the rows here")
-    evaluate.add_argument("--episodes", type=int, default=32, help="episodes per row (default 32)")
+    evaluate.add_argument("--episodes", type=int, default=100, help="episodes per row (default 100)")
     evaluate.add_argument("--only", help="rows whose scenario name contains this (e.g. 'training' or 'N=3')")
-    evaluate.add_argument("--seed", type=int, default=0)
     evaluate.set_defaults(func=_eval)
     recording_cli.add_commands(sub)
     demo = sub.add_parser("demo", help="start a vehicle and fly it with a scripted client")
@@ -131,28 +141,34 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
+    import dataclasses
     import json
 
-    from agents.evaluate import evaluate, format_table, policy_act
+    from agents.evaluate import HEAD, evaluate, format_table, policy_act
     from agents.policies import DEFAULT
     from contracts.errors import ConfigError
-    from harness.evaluation import standard_cases
+    from harness.evaluation import split
 
-    args.policy = args.policy or DEFAULT
-    try:
-        act = policy_act(args.policy)
-    except ConfigError as exc:
-        print(f"swarm eval: {exc}", file=sys.stderr)
+    if args.episodes < 1:
+        print("swarm eval: --episodes must be at least 1", file=sys.stderr)
         return 2
-    cases = [c for c in standard_cases(args.episodes) if args.only is None or args.only in c.name]
+    chosen = split(args.split, args.episodes)
+    cases = tuple(c for c in chosen.cases if args.only is None or args.only in c.name)
     if not cases:
         print(f"swarm eval: no scenario matches {args.only!r}", file=sys.stderr)
         return 2
-    print(f"policy: {args.policy}")
+    baselines = [] if args.baselines == "none" else [b for b in args.baselines.split(",") if b]
+    names = list(dict.fromkeys([*(args.policy or [DEFAULT]), *baselines]))
+    try:
+        acts = {name: policy_act(name) for name in names}
+    except ConfigError as exc:
+        print(f"swarm eval: {exc}", file=sys.stderr)
+        return 2
+    print(f"split: {chosen.name} (seed {chosen.seed}); policies: {', '.join(names)}")
+    print(HEAD, file=sys.stderr)
     rows = evaluate(
-        act,
-        cases,
-        seed=args.seed,
+        acts,
+        dataclasses.replace(chosen, cases=cases),
         progress=lambda r: print(format_table([r]).splitlines()[-1], file=sys.stderr, flush=True),
     )
     print(format_table(rows))

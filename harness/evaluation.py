@@ -5,8 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 from agents.env import EnvConfig
-from agents.evaluate import RANDOM_AGENTS, RANDOM_SPEEDS, Case, random_case, step_limit
+from agents.evaluate import RANDOM_AGENTS, RANDOM_SPEEDS, Case, Split, random_case, step_limit
+from agents.train_config import VALIDATION_CASES, VALIDATION_SEED
 from harness.bundled import bundled
+
+TEST_SEED = 2**40 + 17
+"""The test split's episodes. Training derives its seeds from its own (``seed + 100 * stage``, and
+``10_000`` plus the transitions so far for its evaluations), and selection flies
+``VALIDATION_SEED``: none of them comes near 2**40, so no test episode was ever trained on or
+picked on."""
+SPLITS = ("test", "validation")
 
 PAPER_CASES = (
     ("training", 1.0),
@@ -42,8 +50,18 @@ def scenario_case(name: str, speed: float, episodes: int) -> Case:
     return Case(f"{name} @{speed:g} m/s", env, starts, targets, payload if payload.any() else None)
 
 
-def standard_cases(episodes: int = 32) -> list[Case]:
-    """The table of ``swarm eval``: the paper's scenarios, then random swarms of every size and speed."""
+def standard_cases(episodes: int = 100) -> list[Case]:
+    """The test split's cases: the paper's scenarios, then random swarms of every size and speed."""
     cases = [scenario_case(name, speed, episodes) for name, speed in PAPER_CASES]
     cases += [random_case(n, v, episodes) for n in RANDOM_AGENTS for v in RANDOM_SPEEDS]
     return cases
+
+
+def split(name: str, episodes: int = 100) -> Split:
+    """``test`` (what ``swarm eval`` reports by default) or ``validation`` (training's checkpoint
+    picks: its random swarms and seed)."""
+    if name == "test":
+        return Split("test", tuple(standard_cases(episodes)), TEST_SEED)
+    if name == "validation":
+        return Split("validation", tuple(random_case(n, v, episodes) for n, v in VALIDATION_CASES), VALIDATION_SEED)
+    raise ValueError(f"unknown split {name!r}: {', '.join(SPLITS)}")

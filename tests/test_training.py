@@ -17,6 +17,7 @@ from agents.evaluate import format_table, random_case, rollout
 from agents.export import export_actor
 from agents.learners import MADDPG, CentralDDPG, LearnerConfig, agent_views
 from agents.networks import Actor, Critic
+from agents.policies import BASELINES
 from agents.policy import ActorPolicy, load_policy
 from agents.replay import NStep
 from agents.symmetry import D4, Frames, vector_layout
@@ -443,6 +444,13 @@ def test_evaluation_rows_have_the_issues_fields_and_the_pace_baseline_succeeds()
         "arrival_spread_s",
         "collision_rate",
         "smoothness",
+        "success_ci",
+        "collision_ci",
+        "collisions_per_agent_hour",
+        "collisions_per_agent_hour_ci",
+        "min_separation_m",
+        "worst_separation_m",
+        "smoothness_ci",
     ):
         assert key in row
     assert row["agents"] == 3 and row["episodes"] == 4 and row["success_rate"] == 1.0
@@ -461,9 +469,11 @@ def test_swarm_eval_prints_a_table_and_writes_json(tmp_path):
         timeout=240,
     )
     assert done.returncode == 0, done.stderr
-    assert "high_speed @12 m/s" in done.stdout
+    assert "high_speed @12 m/s" in done.stdout and "split: test (seed 1099511627793)" in done.stdout
     rows = json.loads(out.read_text())
-    assert rows[0]["scenario"] == "high_speed @12 m/s" and rows[0]["success_rate"] == 1.0
+    assert [r["policy"] for r in rows] == ["bundled:navigation", *BASELINES]  # side by side, the same episodes
+    assert {r["scenario"] for r in rows} == {"high_speed @12 m/s"} and {r["split"] for r in rows} == {"test"}
+    assert rows[0]["success_rate"] == 1.0
     bad = subprocess.run(
         [sys.executable, "-m", "harness.cli", "eval", "--policy", str(tmp_path / "none.npz")],
         capture_output=True,
@@ -471,6 +481,33 @@ def test_swarm_eval_prints_a_table_and_writes_json(tmp_path):
         timeout=60,
     )
     assert bad.returncode == 2 and "not an exported actor" in bad.stderr
+
+
+def test_swarm_eval_flies_the_validation_split_on_request(tmp_path):
+    out = tmp_path / "rows.json"
+    args = ["eval", "--split", "validation", "--only", "@1 m/s", "--episodes", "2", "--baselines", "none"]
+    done = subprocess.run(
+        [sys.executable, "-m", "harness.cli", *args, "--policy", "builtin:pace", "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert done.returncode == 0, done.stderr
+    rows = json.loads(out.read_text())
+    got = [(r["split"], r["policy"], r["scenario"]) for r in rows]
+    assert got == [("validation", "builtin:pace", "random N=3 @1 m/s")]
+
+
+def test_the_test_split_seed_is_none_that_training_or_selection_flies():
+    from agents.train_config import VALIDATION_SEED, TrainConfig
+    from harness.evaluation import TEST_SEED, split
+
+    config = TrainConfig()
+    budget = sum(stage.max_env_steps for stage in config.stages)
+    training = {config.seed + 100 * stage + t for stage in range(len(config.stages)) for t in (0, budget)}
+    assert TEST_SEED not in training | {10_000 + budget, VALIDATION_SEED}
+    assert TEST_SEED > 2**32 > 10_000 + 1000 * budget  # far beyond any seed training derives
+    assert split("test", 1).seed == TEST_SEED and split("validation", 1).seed == VALIDATION_SEED
 
 
 def test_bundled_policy_specs_resolve_or_fail_clearly(tmp_path):
