@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from agents import policies
 from agents.safety import ON_END
 from contracts import portable
@@ -44,7 +46,9 @@ FAULT_TAKES = {
 }
 """The fields each fault action takes, beside action, at_s and vehicles."""
 FAULT_FIELDS = set().union(*FAULT_TAKES.values())
-LAYOUTS = ("grid", "line", "circle")
+LAYOUTS = ("grid", "line", "circle", "random")
+RANDOM_MARGIN_M = 5.0
+"""A random layout keeps this far inside the environment's edges."""
 MIN_SEPARATION_M = 1.0
 """Closest two vehicles may start (or be sent) to each other."""
 
@@ -497,10 +501,12 @@ class _Checker:
 
     def layout(self, spec: Any, path: str, count: int, env: Environment) -> list[Point]:
         if not isinstance(spec, dict):
-            self.fail(path, 'must be a table: { layout = "grid" | "line" | "circle", center = [n, e], ... }')
+            self.fail(path, 'must be a table: { layout = "grid" | "line" | "circle" | "random", ... }')
             return [(0.0, 0.0)] * count
-        self.known(spec, path, {"layout", "center", "spacing_m", "radius_m", "heading_deg"})
+        self.known(spec, path, {"layout", "center", "spacing_m", "radius_m", "heading_deg", "seed"})
         kind = self.choice(spec, path, "layout", None, LAYOUTS)
+        if kind == "random" or "seed" in spec:
+            return self.random_layout(spec, path, count, env)
         center = self.point(spec.get("center", [0.0, 0.0]), f"{path}.center", env)
         spacing = self.number(spec, path, "spacing_m", 5.0, positive=True)
         radius = self.number(spec, path, "radius_m", 20.0, positive=True)
@@ -510,6 +516,20 @@ class _Checker:
         if outside:
             self.fail(path, f"{len(outside)} of {count} positions fall outside the environment")
         return points
+
+    def random_layout(self, spec: dict, path: str, count: int, env: Environment) -> list[Point]:
+        """``{ layout = "random", seed = S, spacing_m = 5 }``: uniform in the environment (less a
+        margin), each point ``spacing_m`` from the others, as the training environment draws them."""
+        if spec.get("layout") != "random":
+            self.fail(f"{path}.seed", 'only for layout = "random"')
+        self.known(spec, path, {"layout", "seed", "spacing_m"})
+        seed = self.integer(spec, path, "seed", None, 0, 2**63 - 1)
+        spacing = self.number(spec, path, "spacing_m", 5.0, lo=MIN_SEPARATION_M, hi=100.0)
+        half = (env.size_m[0] / 2 - RANDOM_MARGIN_M, env.size_m[1] / 2 - RANDOM_MARGIN_M)
+        if min(half) <= 0 or count * spacing**2 > 0.25 * 4 * half[0] * half[1]:  # sparse: drawn fast
+            self.fail(path, f"{count} points {spacing:g} m apart do not fit in the environment")
+            return [(0.0, 0.0)] * count
+        return random_layout(count, seed, half, spacing)
 
     def separated(self, points: list[Point], what: str) -> None:
         for i in range(len(points)):
@@ -645,6 +665,18 @@ def formation(kind: str, count: int, center: Point, spacing: float, radius: floa
         (center[0] + (i // cols - (rows - 1) / 2) * spacing, center[1] + (i % cols - (cols - 1) / 2) * spacing)
         for i in range(count)
     ]
+
+
+def random_layout(count: int, seed: int, half: Point, spacing: float) -> list[Point]:
+    """``count`` points uniform in [-half, half] (north, east), each ``spacing`` m or more from
+    those before it (drawn again until it is). numpy's generator: the same points on any machine."""
+    rng = np.random.default_rng(seed)
+    chosen: list[Point] = []
+    while len(chosen) < count:
+        n, e = (float(x) for x in rng.uniform((-half[0], -half[1]), half))
+        if all(portable.hypot(n - p[0], e - p[1]) >= spacing for p in chosen):
+            chosen.append((n, e))
+    return chosen
 
 
 def _index(value: Any) -> bool:

@@ -12,7 +12,7 @@ from pymavlink import mavutil
 from harness.cli import main
 from harness.inspection import decode_strict
 from harness.mcap_reader import Recording, recorded_run
-from harness.plots import flight_data
+from harness.plots import FlightData, flight_data
 from vehicles.telemetry import EPOCH_US
 
 GOLDEN = Path(__file__).resolve().parent.parent / "recordings" / "crossing3.mcap"
@@ -31,13 +31,27 @@ def test_the_flight_data_are_the_recorded_series():
     np.testing.assert_allclose(f.position_ne[0], [v.start for v in scenario.vehicles], atol=1e-9)
     np.testing.assert_array_equal(f.targets[0][1], [v.target for v in scenario.vehicles])
     k = 90
-    pairs = [np.linalg.norm(f.position_ne[k, i] - f.position_ne[k, j]) for i in range(3) for j in range(i + 1, 3)]
-    assert f.airborne[k].all() and f.min_separation[k] == min(pairs)
+    where = np.concatenate([f.position_ne, f.down[..., None]], axis=-1)
+    pairs = [np.linalg.norm(where[k, i] - where[k, j]) for i in range(3) for j in range(i + 1, 3)]
+    assert f.airborne[k].all() and f.min_separation[k] == min(pairs)  # 3-D, as the score judges collisions
+    assert f.collisions == [(93, 0, 1)]  # the golden flight's one collision (swarm info: collisions = 1)
     assert np.isnan(f.min_separation[0])  # all on the ground
     with Recording(GOLDEN) as rec:
         state = [m.json() for m in rec.messages(["swarm/crossing3/agent/1/state"])][k]
     np.testing.assert_array_equal(f.command_ne[k, 1], state["command"])
     assert f.speed[k, 1] == np.hypot(*f.velocity_ne[k, 1])
+
+
+def test_collisions_are_found_where_each_began():
+    t = np.arange(5) * 0.1
+    north = np.array([[0.0, 3.0], [0.0, 0.5], [0.0, 0.2], [0.0, 3.0], [0.0, 0.4]])  # closer than 1 m twice
+    position = np.stack([north, np.zeros_like(north)], axis=-1)
+    f = FlightData("t", t, position, np.full((5, 2), -5.0), np.zeros((5, 2, 2)), np.ones((5, 2), bool),
+                   np.zeros((5, 2, 2)), [], 2.0)  # fmt: skip
+    assert f.collisions == [(1, 0, 1), (4, 0, 1)]
+    grounded = FlightData("t", t, position, np.full((5, 2), -5.0), np.zeros((5, 2, 2)),
+                          np.array([[True, False]] * 5), np.zeros((5, 2, 2)), [], 2.0)  # fmt: skip
+    assert grounded.collisions == [] and np.isnan(grounded.min_separation).all()
 
 
 def test_swarm_plot_writes_a_png(tmp_path, capsys):
