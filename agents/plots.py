@@ -39,3 +39,31 @@ def plot_curve(metrics: Path, out: Path, title: str = "", others: dict[str, Path
     fig.tight_layout()
     fig.savefig(out, dpi=100)
     plt.close(fig)
+
+
+def plot_scaling(rows: list[dict], out: Path, title: str = "") -> None:
+    """Write ``out`` (PNG): success and collision rates (with their 95 % intervals) against the
+    number of agents, one line per policy, from ``swarm eval`` rows of random swarms."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (success, collide) = plt.subplots(1, 2, figsize=(11, 4.5), sharex=True)
+    for policy in dict.fromkeys(r["policy"] for r in rows):
+        mine = sorted((r for r in rows if r["policy"] == policy), key=lambda r: r["agents"])
+        n = [r["agents"] for r in mine]
+        for ax, key, ci in ((success, "success_rate", "success_ci"), (collide, "collision_rate", "collision_ci")):
+            value = [100 * r[key] for r in mine]
+            below = [100 * (r[key] - r[ci][0]) for r in mine]
+            above = [100 * (r[ci][1] - r[key]) for r in mine]
+            ax.errorbar(n, value, yerr=[below, above], marker="o", capsize=3, label=policy)
+    for ax, what in ((success, "success"), (collide, "episodes with a collision")):
+        ax.set(xscale="log", xlabel="agents (N)", ylabel=f"{what} (%)", ylim=(-3, 103), title=what)
+        ax.set_xticks(sorted({r["agents"] for r in rows}), [str(n) for n in sorted({r["agents"] for r in rows})])
+        ax.grid(alpha=0.3)
+    success.legend(fontsize="small")
+    fig.suptitle(title or "random swarms: 95 % intervals (Wilson)")
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)

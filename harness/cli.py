@@ -73,6 +73,13 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument(
         "--split", choices=("test", "validation"), default="test", help="the cases and their seed (default: test)"
     )
+    evaluate.add_argument(
+        "--sizes",
+        help="instead of the split's cases: random swarms of these sizes (comma-separated), at --speed, "
+        "from the split's seed",
+    )
+    evaluate.add_argument("--speed", type=float, default=4.0, help="their maximum speed, m/s (default 4)")
+    evaluate.add_argument("--plot", type=Path, help="also draw success and collisions against N (PNG)")
     evaluate.add_argument("--json", type=Path, help="also write the rows here")
     evaluate.add_argument("--episodes", type=int, default=100, help="episodes per row (default 100)")
     evaluate.add_argument("--only", help="rows whose scenario name contains this (e.g. 'training' or 'N=3')")
@@ -144,7 +151,7 @@ def _eval(args: argparse.Namespace) -> int:
     import dataclasses
     import json
 
-    from agents.evaluate import HEAD, evaluate, format_table, policy_act
+    from agents.evaluate import HEAD, evaluate, format_table, policy_act, random_case
     from agents.policies import DEFAULT
     from contracts.errors import ConfigError
     from harness.evaluation import split
@@ -153,6 +160,15 @@ def _eval(args: argparse.Namespace) -> int:
         print("swarm eval: --episodes must be at least 1", file=sys.stderr)
         return 2
     chosen = split(args.split, args.episodes)
+    if args.sizes:
+        try:
+            sizes = [int(n) for n in args.sizes.split(",")]
+            if min(sizes) < 1 or not args.speed > 0:
+                raise ValueError
+        except ValueError:
+            print("swarm eval: --sizes takes swarm sizes >= 1 (e.g. 3,6,10), --speed a speed > 0", file=sys.stderr)
+            return 2
+        chosen = dataclasses.replace(chosen, cases=tuple(random_case(n, args.speed, args.episodes) for n in sizes))
     cases = tuple(c for c in chosen.cases if args.only is None or args.only in c.name)
     if not cases:
         print(f"swarm eval: no scenario matches {args.only!r}", file=sys.stderr)
@@ -174,6 +190,10 @@ def _eval(args: argparse.Namespace) -> int:
     print(format_table(rows))
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
+    if args.plot:
+        from agents.plots import plot_scaling
+
+        plot_scaling(rows, args.plot, f"{chosen.name} split, {args.episodes} episodes a point")
     return 0
 
 

@@ -498,6 +498,31 @@ def test_swarm_eval_flies_the_validation_split_on_request(tmp_path):
     assert got == [("validation", "builtin:pace", "random N=3 @1 m/s")]
 
 
+def test_swarm_eval_draws_success_and_collisions_against_the_swarm_size(tmp_path):
+    out, png = tmp_path / "rows.json", tmp_path / "scaling.png"
+    args = ["eval", "--sizes", "3,6", "--speed", "4", "--episodes", "2", "--policy", "builtin:pace"]
+    done = subprocess.run(
+        [sys.executable, "-m", "harness.cli", *args, "--baselines", "builtin:straight", "--json", str(out)]
+        + ["--plot", str(png)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert done.returncode == 0, done.stderr
+    rows = json.loads(out.read_text())
+    assert [(r["scenario"], r["policy"]) for r in rows] == [
+        ("random N=3 @4 m/s", "builtin:pace"),
+        ("random N=3 @4 m/s", "builtin:straight"),
+        ("random N=6 @4 m/s", "builtin:pace"),
+        ("random N=6 @4 m/s", "builtin:straight"),
+    ]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "eval", "--sizes", "3,x"], capture_output=True, text=True, timeout=60
+    )
+    assert bad.returncode == 2 and "--sizes" in bad.stderr
+
+
 def test_the_test_split_seed_is_none_that_training_or_selection_flies():
     from agents.train_config import VALIDATION_SEED, TrainConfig
     from harness.evaluation import TEST_SEED, split
