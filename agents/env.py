@@ -58,6 +58,8 @@ CROSSING_APPROACH_M = (15.0, 35.0)
 """Crossing episodes: the distance of every start from the meeting point, drawn per episode."""
 CROSSING_BEYOND_M = (5.0, 35.0)
 """Crossing episodes: each target's distance beyond the meeting point, drawn per agent."""
+CROSSING_ATTEMPTS = 10_000
+"""Draws of a crossing episode before giving up (20 agents hardly ever fit around one point)."""
 CROSSING_CENTRE = 0.6
 """Crossing episodes meet in this central share of the area (per axis), leaving room for the paths."""
 
@@ -211,10 +213,11 @@ class SwarmNavigation:
     def _crossing_paths(self) -> tuple[FloatArray, FloatArray]:
         """(N, 2) starts and targets of one episode whose straight paths meet at one point, the
         starts all ``CROSSING_APPROACH_M`` from it; drawn again until every start and target lies
-        inside the area and they are ``min_start_separation_m`` apart."""
+        inside the area and they are ``min_start_separation_m`` apart; ``ValueError`` when no draw
+        of ``CROSSING_ATTEMPTS`` does (too many agents for one meeting point)."""
         c = self.config
         half = np.array(c.size_m) / 2 - min(c.goal_radius_m, c.min_start_separation_m)
-        while True:
+        for _ in range(CROSSING_ATTEMPTS):
             meet = self.rng.uniform(-half, half) * CROSSING_CENTRE
             heading = self.rng.uniform(0.0, 2.0 * np.pi, c.agents)
             way = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
@@ -223,6 +226,10 @@ class SwarmNavigation:
             starts, targets = meet - approach * way, meet + beyond * way
             if all(np.all(np.abs(p) <= half) and _separated(p, c.min_start_separation_m) for p in (starts, targets)):
                 return starts, targets
+        raise ValueError(
+            f"no crossing episode of {c.agents} agents {c.min_start_separation_m:g} m apart in {CROSSING_ATTEMPTS} "
+            "draws: fewer agents, or crossing_fraction = 0"
+        )
 
     # ------------------------------------------------------------------ stepping
     def step(self, action: FloatArray) -> Step:

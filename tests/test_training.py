@@ -170,6 +170,12 @@ def test_crossing_episodes_bring_every_agent_to_one_point_at_once():
     assert np.abs(np.concatenate([starts, env.target])).max() <= 50.0
 
 
+def test_a_crossing_that_cannot_fit_is_refused_not_drawn_forever():
+    env = SwarmNavigation(EnvConfig(agents=20, envs=1, crossing_fraction=1.0), seed=3)
+    with pytest.raises(ValueError, match="no crossing episode of 20 agents"):
+        env.reset()
+
+
 def test_resetting_some_environments_leaves_the_others_observations_alone():
     env = SwarmNavigation(EnvConfig(agents=3, envs=2), seed=1)
     env.reset()
