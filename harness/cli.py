@@ -58,6 +58,15 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(func=_train)
+    imitate = sub.add_parser("imitate", help="train the agents' actor to fly as a demonstrator does (DAgger; ORCA)")
+    imitate.add_argument(
+        "config", nargs="?", type=Path, help="a TOML file setting ImitationConfig fields (default: imitate ORCA)"
+    )
+    imitate.add_argument("--seed", type=int, help="override the config's seed")
+    imitate.add_argument("--name", help="override the run name (output folder <out-dir>/<name>)")
+    imitate.add_argument("--out-dir", help="override the output root (default runs/imitate)")
+    imitate.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
+    imitate.set_defaults(func=_imitate)
     evaluate = sub.add_parser("eval", help="fly the paper's and random scenarios in the batched environment")
     evaluate.add_argument(
         "--policy",
@@ -144,6 +153,22 @@ def _train(args: argparse.Namespace) -> int:
         return 2
     policy = Trainer(config, resume=args.resume, progress_bar=not args.no_progress).run()
     print(f"policy: {policy}")
+    return 0
+
+
+def _imitate(args: argparse.Namespace) -> int:
+    from agents.imitation import Imitation, ImitationConfig
+    from contracts.errors import ConfigError
+
+    given = (("seed", args.seed), ("name", args.name), ("out_dir", args.out_dir))
+    overrides = {k: v for k, v in given if v is not None}
+    try:
+        config = ImitationConfig.from_toml(args.config, **overrides) if args.config else ImitationConfig(**overrides)
+        imitation = Imitation(config, resume=args.resume)
+    except (ConfigError, TypeError) as exc:
+        print(f"swarm imitate: {exc}", file=sys.stderr)
+        return 2
+    print(f"policy: {imitation.run()}")
     return 0
 
 

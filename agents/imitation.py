@@ -1,0 +1,268 @@
+"""``swarm imitate``: an actor that learns to fly as a demonstrator does (DAgger).
+
+The demonstrator is a policy of the agents' protocol, ORCA by default (``builtin:orca``). It sees
+what the actor sees, the agent's own observation, so the actor can learn the same decisions.
+Read ``Imitation.run`` top to bottom. Each round:
+
+1. it flies E random swarms of one size (the sizes in turn, the episodes' maximum speeds drawn
+   from ``speed_range``);
+2. at every ``record_every``-th decision it labels every agent's observation with the
+   demonstrator's action (DAgger: Ross, Gordon and Bagnell, 2011). Who flies is the
+   demonstrator with probability ``beta`` per decision, else the actor itself, so that later
+   rounds gather the states the actor's own mistakes lead to;
+3. it fits the actor to all labels so far (mean squared error of the normalized velocities);
+4. it flies the validation split (training's checkpoint picks, ``agents.train_config``) and keeps
+   the actor whose worst validation success is the best so far.
+
+The episodes draw from ``seed``'s generators, and the validation split from its own seed. The
+test split of ``swarm eval`` (``harness.evaluation.TEST_SEED``) is never flown here. Outputs in
+``<out_dir>/<name>/``: ``metrics.csv``, ``checkpoint.pt`` (each round: ``--resume`` goes on from
+it), ``best.npz`` and ``policy.npz`` (the best actor), whose spec records the config, the
+provenance and the validation figures it was picked on.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from agents.env import EnvConfig, SwarmNavigation
+from agents.evaluate import Act, policy_act, random_case, rollout
+from agents.export import OFFSET_SCALE_M, export_actor
+from agents.networks import Actor
+from agents.train_config import VALIDATION_CASES, VALIDATION_SEED
+from agents.train_log import MetricsLog, provenance
+from contracts.errors import ConfigError
+from contracts.observation import Observation, observation_layout, observation_vector
+
+
+@dataclass(frozen=True)
+class ImitationConfig:
+    """Everything an imitation run depends on (``swarm imitate CONFIG.toml`` sets any of these)."""
+
+    name: str = "imitation"
+    """Run name: the output folder is ``<out_dir>/<name>``."""
+    out_dir: str = "runs/imitate"
+    seed: int = 1
+    """Seeds torch, numpy and the episodes."""
+    demonstrator: str = "builtin:orca"
+    """The policy imitated (any spec ``swarm eval`` takes)."""
+    sizes: tuple[int, ...] = (3, 6, 10, 20)
+    """Swarm sizes, one per round in turn; each flies in a square of ``100 * sqrt(N / 3)`` m, as
+    ``swarm eval``'s random swarms do."""
+    agent_episodes: int = 160
+    """Agents flown at once per round: E = agent_episodes // N swarms (at least 2)."""
+    speed_range: tuple[float, float] = (1.0, 12.0)
+    """Each episode's maximum speed, drawn log-uniformly, m/s."""
+    crossing_fraction: float = 0.5
+    """Share of episodes whose paths all cross at one point (swarms of up to 6: more do not fit)."""
+    rounds: int = 12
+    episode_steps: int = 400
+    """Decisions per round; episodes that end (arrival, collision, this limit) start again."""
+    record_every: int = 2
+    """Label every this many decisions (neighbouring decisions are nearly the same sample)."""
+    beta_decay: float = 0.5
+    """The demonstrator flies a decision with probability ``beta_decay ** round`` (1 in round 0)."""
+    epochs: int = 3
+    """Passes over all labels per round."""
+    batch_size: int = 512
+    lr: float = 1e-3
+    hidden: int = 64
+    """The paper's actor: 4 ReLU layers of this width, tanh outputs."""
+    neighbours: int = 2
+    observation_range_m: float = 50.0
+    validation_episodes: int = 16
+    """Episodes of each validation case per round."""
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if not self.sizes or min(self.sizes) < 1 or self.rounds < 1 or self.episode_steps < 1:
+            raise ConfigError("sizes must be >= 1, rounds and episode_steps >= 1")
+        if not 0 < self.beta_decay <= 1 or self.record_every < 1 or self.epochs < 1:
+            raise ConfigError("beta_decay must be in (0, 1], record_every and epochs >= 1")
+
+    @classmethod
+    def from_toml(cls, path: Path, **overrides: Any) -> ImitationConfig:
+        import tomllib
+
+        data: dict[str, Any] = tomllib.loads(path.read_text())
+        unknown = set(data) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ConfigError(f"{path}: unknown imitation options {sorted(unknown)}")
+        data = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return replace(cls(**data), **overrides)
+
+
+class Imitation:
+    """One imitation run: ``run()`` returns the policy file."""
+
+    def __init__(self, config: ImitationConfig, resume: bool = False) -> None:
+        c = self.c = config
+        self.out = Path(c.out_dir) / c.name
+        self.out.mkdir(parents=True, exist_ok=True)
+        torch.set_num_threads(c.threads)
+        random.seed(c.seed)
+        torch.manual_seed(c.seed)
+        self.rng = np.random.default_rng(c.seed)
+        self.demonstrator = policy_act(c.demonstrator)
+        dim = _obs_dim(c)
+        self.actor = Actor(dim, c.hidden)
+        self.opt = torch.optim.Adam(self.actor.parameters(), lr=c.lr)
+        self.inputs, self.labels = np.zeros((0, dim), np.float32), np.zeros((0, 2), np.float32)
+        self.history: list[dict] = []
+        self.round, self.best, self.transitions = 0, -1.0, 0
+        """Rounds done, the best worst validation success, swarm transitions flown (steps x E)."""
+        self.provenance = provenance()
+        self.log = MetricsLog(self.out)
+        if resume:
+            self._load()
+
+    def run(self) -> Path:
+        c = self.c
+        while self.round < c.rounds:
+            n = c.sizes[self.round % len(c.sizes)]
+            inputs, labels = self._fly(n, beta=c.beta_decay**self.round)
+            self.inputs = np.concatenate([self.inputs, inputs])
+            self.labels = np.concatenate([self.labels, labels])
+            loss = self._fit()
+            self.transitions += c.episode_steps * max(2, c.agent_episodes // n)
+            row = {
+                "charts/transitions": self.transitions,
+                "charts/round": self.round,
+                "charts/agents": n,
+                "charts/labels": len(self.labels),
+                "loss/mse": loss,
+            }
+            row.update(self._validate())
+            self.history.append(row)
+            self.log.write(self.history)
+            if row["val/worst"] >= self.best:  # ties: the later actor, which has seen more
+                self.best = row["val/worst"]
+                self._export(self.out / "best.npz", row)
+            self.round += 1
+            self._save()
+            print(f"round {row['charts/round']} N={n}: {len(self.labels)} labels, mse {loss:.4f}, " + _val_text(row))
+        self.log.close()
+        policy = self.out / "policy.npz"
+        policy.write_bytes((self.out / "best.npz").read_bytes())
+        return policy
+
+    # ------------------------------------------------------------------ one round
+    def _fly(self, n: int, beta: float) -> tuple[np.ndarray, np.ndarray]:
+        """Fly E swarms of ``n`` for ``episode_steps`` decisions; the labelled observations."""
+        c = self.c
+        envs = max(2, c.agent_episodes // n)
+        env = SwarmNavigation(self._env_config(n, envs), seed=c.seed * 100_003 + self.round)
+        env.reset()
+        inputs, labels = [], []
+        for step in range(c.episode_steps):
+            obs, speeds = env.observation(), np.repeat(env.max_speed, n)
+            vectors = observation_vector(obs, speeds, OFFSET_SCALE_M)
+            wanted = self.demonstrator(obs, speeds) / speeds[:, None]
+            if step % c.record_every == 0:
+                inputs.append(vectors.astype(np.float32))
+                labels.append(wanted.astype(np.float32))
+            flown = wanted if self.rng.random() < beta else self._act(vectors)
+            out = env.step((flown * speeds[:, None]).reshape(envs, n, 2))
+            done = out.terminated | out.truncated
+            if done.any():
+                env.reset(mask=done)
+        return np.concatenate(inputs), np.concatenate(labels)
+
+    def _env_config(self, n: int, envs: int) -> EnvConfig:
+        c = self.c
+        side = 100.0 * math.sqrt(n / 3)
+        return EnvConfig(
+            agents=n,
+            envs=envs,
+            size_m=(side, side),
+            speed_range=c.speed_range,
+            crossing_fraction=c.crossing_fraction if n <= 6 else 0.0,
+            max_steps=c.episode_steps,
+            neighbours=c.neighbours,
+            observation_range_m=c.observation_range_m,
+        )
+
+    def _fit(self) -> float:
+        """``epochs`` passes of Adam over every label so far; the last batch's loss."""
+        x, y = torch.as_tensor(self.inputs), torch.as_tensor(self.labels)
+        loss = torch.zeros(())
+        for _ in range(self.c.epochs):
+            order = torch.randperm(len(x))
+            for start in range(0, len(x), self.c.batch_size):
+                batch = order[start : start + self.c.batch_size]
+                loss = torch.mean((self.actor(x[batch]) - y[batch]) ** 2)
+                self.opt.zero_grad()
+                loss.backward()
+                self.opt.step()
+        return float(loss.detach())
+
+    def _validate(self) -> dict[str, float]:
+        row = {}
+        for agents, speed in VALIDATION_CASES:
+            case = random_case(agents, speed, self.c.validation_episodes)
+            result = rollout(case, self._as_act(), VALIDATION_SEED, end_on_collision=True)
+            row[f"val/random_{agents}_{speed:g}mps"] = result["success_rate"]
+        row["val/worst"] = min(row.values())
+        return row
+
+    # ------------------------------------------------------------------ the actor
+    @torch.no_grad()
+    def _act(self, vectors: np.ndarray) -> np.ndarray:
+        """(B, D) observation vectors -> (B, 2) normalized actions."""
+        return self.actor(torch.as_tensor(vectors, dtype=torch.float32)).numpy().astype(np.float64)
+
+    def _as_act(self) -> Act:
+        def act(obs: Observation, speeds: np.ndarray) -> np.ndarray:
+            return self._act(observation_vector(obs, speeds, OFFSET_SCALE_M)) * speeds[:, None]
+
+        return act
+
+    def _export(self, path: Path, row: dict) -> None:
+        trained = {**asdict(self.c), "method": "dagger", "result": row, "provenance": self.provenance}
+        export_actor(self.actor, path, neighbours=self.c.neighbours, trained=trained)
+
+    # ------------------------------------------------------------------ checkpoints
+    def _save(self) -> None:
+        state = {
+            "actor": self.actor.state_dict(),
+            "opt": self.opt.state_dict(),
+            "round": self.round,
+            "best": self.best,
+            "transitions": self.transitions,
+            "history": self.history,
+            "inputs": torch.as_tensor(self.inputs),
+            "labels": torch.as_tensor(self.labels),
+            "rng": self.rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+        }
+        tmp = self.out / "checkpoint.tmp.pt"
+        torch.save(state, tmp)
+        tmp.replace(self.out / "checkpoint.pt")
+
+    def _load(self) -> None:
+        path = self.out / "checkpoint.pt"
+        if not path.exists():
+            raise ConfigError(f"nothing to resume: no {path}")
+        state = torch.load(path, weights_only=False)
+        self.actor.load_state_dict(state["actor"])
+        self.opt.load_state_dict(state["opt"])
+        self.round, self.best, self.history = state["round"], state["best"], state["history"]
+        self.transitions = state["transitions"]
+        self.inputs, self.labels = state["inputs"].numpy(), state["labels"].numpy()
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+
+
+def _obs_dim(c: ImitationConfig) -> int:
+    return len(observation_layout(c.neighbours))
+
+
+def _val_text(row: dict) -> str:
+    return "validation " + " ".join(f"{k.removeprefix('val/')} {v:.0%}" for k, v in row.items() if k.startswith("val/"))

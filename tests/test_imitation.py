@@ -1,0 +1,89 @@
+"""``swarm imitate`` (``agents.imitation``): DAgger from a demonstrator into the exported actor."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from agents.evaluate import policy_act, random_case, rollout
+from agents.imitation import Imitation, ImitationConfig
+from agents.policy import ActorPolicy
+from contracts.errors import ConfigError
+
+
+def tiny(tmp_path, **kw) -> ImitationConfig:
+    base = ImitationConfig(
+        out_dir=str(tmp_path),
+        sizes=(3,),
+        agent_episodes=12,
+        rounds=2,
+        episode_steps=60,
+        validation_episodes=2,
+        demonstrator="builtin:straight",
+    )
+    return replace(base, **kw)
+
+
+def test_the_actor_learns_the_demonstrators_decisions_and_is_exported_with_its_provenance(tmp_path):
+    config = tiny(tmp_path, rounds=4, epochs=10, batch_size=64)
+    policy = Imitation(config).run()
+    actor = ActorPolicy(policy, 4.0)
+    trained = actor.spec["trained"]
+    assert trained["method"] == "dagger" and trained["demonstrator"] == "builtin:straight"
+    assert "command" in trained["provenance"] and "val/worst" in trained["result"]
+    # held-out decisions (the test split's seed is none of the run's): close to the demonstrator's
+    row = rollout(random_case(3, 4.0, 4), policy_act(str(policy)), seed=12345)
+    demo = rollout(random_case(3, 4.0, 4), policy_act("builtin:straight"), seed=12345)
+    assert row["success_rate"] == demo["success_rate"] == 1.0
+    history = (tmp_path / "imitation" / "metrics.csv").read_text().splitlines()
+    assert len(history) == 1 + 4 and "val/worst" in history[0]
+
+
+def test_a_resumed_run_ends_where_an_uninterrupted_one_does(tmp_path):
+    whole = Imitation(tiny(tmp_path, name="whole")).run()
+    Imitation(tiny(tmp_path, name="parts", rounds=1)).run()
+    parts = Imitation(tiny(tmp_path, name="parts"), resume=True).run()
+    a, b = np.load(whole), np.load(parts)
+    for key in a.files:
+        if key != "spec":
+            np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_bad_configs_and_a_missing_checkpoint_are_refused(tmp_path):
+    with pytest.raises(ConfigError):
+        ImitationConfig(sizes=())
+    with pytest.raises(ConfigError):
+        ImitationConfig(beta_decay=0.0)
+    with pytest.raises(ConfigError, match="nothing to resume"):
+        Imitation(tiny(tmp_path, name="none"), resume=True)
+    path = tmp_path / "bad.toml"
+    path.write_text("roundz = 3\n")
+    done = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "imitate", str(path)], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 2 and "unknown imitation options ['roundz']" in done.stderr
+
+
+def test_swarm_imitate_runs_from_a_config_file(tmp_path):
+    path = tmp_path / "tiny.toml"
+    c = tiny(tmp_path)
+    path.write_text(
+        "\n".join(
+            f"{k} = {json.dumps(list(v) if isinstance(v, tuple) else v)}"
+            for k, v in vars(c).items()
+            if k not in ("name",)
+        )
+    )
+    done = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "imitate", str(path), "--name", "cli"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "cli" / "policy.npz").exists() and "policy:" in done.stdout
