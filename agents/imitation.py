@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from agents.baselines import preferred_velocity
 from agents.env import EnvConfig, SwarmNavigation
 from agents.evaluate import Act, policy_act, random_case, rollout
 from agents.export import OFFSET_SCALE_M, export_actor
@@ -71,6 +72,10 @@ class ImitationConfig:
     """The demonstrator flies a decision with probability ``beta_decay ** round`` (1 in round 0)."""
     epochs: int = 3
     """Passes over all labels per round."""
+    avoidance_weight: float = 0.0
+    """Each label's weight in the loss is 1 + this times how far (normalized) the demonstrator's
+    velocity is from straight flight at the target: the rare decisions that avoid someone
+    count more than the many that fly straight."""
     batch_size: int = 512
     lr: float = 1e-3
     hidden: int = 64
@@ -115,6 +120,7 @@ class Imitation:
         self.actor = Actor(dim, c.hidden)
         self.opt = torch.optim.Adam(self.actor.parameters(), lr=c.lr)
         self.inputs, self.labels = np.zeros((0, dim), np.float32), np.zeros((0, 2), np.float32)
+        self.weights = np.zeros(0, np.float32)
         self.history: list[dict] = []
         self.round, self.best, self.transitions = 0, -1.0, 0
         """Rounds done, the best worst validation success, swarm transitions flown (steps x E)."""
@@ -127,9 +133,10 @@ class Imitation:
         c = self.c
         while self.round < c.rounds:
             n = c.sizes[self.round % len(c.sizes)]
-            inputs, labels = self._fly(n, beta=c.beta_decay**self.round)
+            inputs, labels, weights = self._fly(n, beta=c.beta_decay**self.round)
             self.inputs = np.concatenate([self.inputs, inputs])
             self.labels = np.concatenate([self.labels, labels])
+            self.weights = np.concatenate([self.weights, weights])
             loss = self._fit()
             self.transitions += c.episode_steps * max(2, c.agent_episodes // n)
             row = {
@@ -154,13 +161,14 @@ class Imitation:
         return policy
 
     # ------------------------------------------------------------------ one round
-    def _fly(self, n: int, beta: float) -> tuple[np.ndarray, np.ndarray]:
-        """Fly E swarms of ``n`` for ``episode_steps`` decisions; the labelled observations."""
+    def _fly(self, n: int, beta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Fly E swarms of ``n`` for ``episode_steps`` decisions; the labelled observations, their
+        labels and their weights."""
         c = self.c
         envs = max(2, c.agent_episodes // n)
         env = SwarmNavigation(self._env_config(n, envs), seed=c.seed * 100_003 + self.round)
         env.reset()
-        inputs, labels = [], []
+        inputs, labels, weights = [], [], []
         for step in range(c.episode_steps):
             obs, speeds = env.observation(), np.repeat(env.max_speed, n)
             vectors = observation_vector(obs, speeds, OFFSET_SCALE_M)
@@ -168,12 +176,14 @@ class Imitation:
             if step % c.record_every == 0:
                 inputs.append(vectors.astype(np.float32))
                 labels.append(wanted.astype(np.float32))
+                avoided = np.hypot(*(wanted - preferred_velocity(obs, speeds) / speeds[:, None]).T)
+                weights.append((1.0 + c.avoidance_weight * avoided).astype(np.float32))
             flown = wanted if self.rng.random() < beta else self._act(vectors)
             out = env.step((flown * speeds[:, None]).reshape(envs, n, 2))
             done = out.terminated | out.truncated
             if done.any():
                 env.reset(mask=done)
-        return np.concatenate(inputs), np.concatenate(labels)
+        return np.concatenate(inputs), np.concatenate(labels), np.concatenate(weights)
 
     def _env_config(self, n: int, envs: int) -> EnvConfig:
         c = self.c
@@ -191,13 +201,14 @@ class Imitation:
 
     def _fit(self) -> float:
         """``epochs`` passes of Adam over every label so far; the last batch's loss."""
-        x, y = torch.as_tensor(self.inputs), torch.as_tensor(self.labels)
+        x, y, w = torch.as_tensor(self.inputs), torch.as_tensor(self.labels), torch.as_tensor(self.weights)
         loss = torch.zeros(())
         for _ in range(self.c.epochs):
             order = torch.randperm(len(x))
             for start in range(0, len(x), self.c.batch_size):
                 batch = order[start : start + self.c.batch_size]
-                loss = torch.mean((self.actor(x[batch]) - y[batch]) ** 2)
+                squared = torch.sum((self.actor(x[batch]) - y[batch]) ** 2, dim=1)
+                loss = torch.sum(w[batch] * squared) / torch.sum(w[batch]) / 2
                 self.opt.zero_grad()
                 loss.backward()
                 self.opt.step()
@@ -239,6 +250,7 @@ class Imitation:
             "history": self.history,
             "inputs": torch.as_tensor(self.inputs),
             "labels": torch.as_tensor(self.labels),
+            "weights": torch.as_tensor(self.weights),
             "rng": self.rng.bit_generator.state,
             "torch_rng": torch.get_rng_state(),
         }
@@ -256,6 +268,7 @@ class Imitation:
         self.round, self.best, self.history = state["round"], state["best"], state["history"]
         self.transitions = state["transitions"]
         self.inputs, self.labels = state["inputs"].numpy(), state["labels"].numpy()
+        self.weights = state["weights"].numpy()
         self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
 
