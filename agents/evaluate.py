@@ -252,8 +252,8 @@ def evaluate(acts: dict[str, Act], split: Split, progress: Callable[[dict], None
 
 
 HEAD = (
-    f"{'scenario':<22} {'policy':<20} {'N':>3} {'eps':>4} {'success':>15} {'collide':>15} "
-    f"{'per agent-h':>17} {'t_success s':>12} {'spread s':>11} {'min sep m':>11} {'smooth':>6}"
+    f"{'scenario':<22} {'policy':<18} {'N':>3} {'eps':>4} {'success':>15} {'collide':>15} "
+    f"{'per agent-h':>17} {'t_success s':>13} {'spread s':>12} {'min sep m':>12} {'smooth':>6}"
 )
 
 
@@ -263,10 +263,10 @@ def format_table(rows: list[dict]) -> str:
     lines = [HEAD, "-" * len(HEAD)]
     for r in rows:
         lines.append(
-            f"{r['scenario']:<22} {r.get('policy', '-'):<20} {r['agents']:>3} {r['episodes']:>4} "
+            f"{r['scenario']:<22} {r.get('policy', '-'):<18} {r['agents']:>3} {r['episodes']:>4} "
             f"{_rate(r['success_rate'], r['success_ci']):>15} {_rate(r['collision_rate'], r['collision_ci']):>15} "
-            f"{_per_hour(r):>17} {_mean_text(r, 'mean_time_to_success_s', 'mean_time_to_success_ci'):>12} "
-            f"{_mean_text(r, 'arrival_spread_s', 'arrival_spread_ci'):>11} {_separation_text(r):>11} "
+            f"{_per_hour(r):>17} {_mean_text(r, 'mean_time_to_success_s', 'mean_time_to_success_ci'):>13} "
+            f"{_mean_text(r, 'arrival_spread_s', 'arrival_spread_ci'):>12} {_separation_text(r):>12} "
             f"{_fmt(r['smoothness'], 3):>6}"
         )
     return "\n".join(lines)

@@ -54,16 +54,16 @@ class ImitationConfig:
     """Seeds torch, numpy and the episodes."""
     demonstrator: str = "builtin:orca"
     """The policy imitated (any spec ``swarm eval`` takes)."""
-    sizes: tuple[int, ...] = (3, 6, 10, 20)
+    sizes: tuple[int, ...] = (3, 6, 10, 20, 50, 50)
     """Swarm sizes, one per round in turn; each flies in a square of ``100 * sqrt(N / 3)`` m, as
-    ``swarm eval``'s random swarms do."""
+    ``swarm eval``'s random swarms do. 50 twice: dense encounters are what the actor learns last."""
     agent_episodes: int = 160
     """Agents flown at once per round: E = agent_episodes // N swarms (at least 2)."""
     speed_range: tuple[float, float] = (1.0, 12.0)
     """Each episode's maximum speed, drawn log-uniformly, m/s."""
     crossing_fraction: float = 0.5
     """Share of episodes whose paths all cross at one point (swarms of up to 6: more do not fit)."""
-    rounds: int = 12
+    rounds: int = 18
     episode_steps: int = 400
     """Decisions per round; episodes that end (arrival, collision, this limit) start again."""
     record_every: int = 2
@@ -72,14 +72,15 @@ class ImitationConfig:
     """The demonstrator flies a decision with probability ``beta_decay ** round`` (1 in round 0)."""
     epochs: int = 3
     """Passes over all labels per round."""
-    avoidance_weight: float = 0.0
+    avoidance_weight: float = 10.0
     """Each label's weight in the loss is 1 + this times how far (normalized) the demonstrator's
     velocity is from straight flight at the target: the rare decisions that avoid someone
     count more than the many that fly straight."""
     batch_size: int = 512
     lr: float = 1e-3
-    hidden: int = 64
-    """The paper's actor: 4 ReLU layers of this width, tanh outputs."""
+    hidden: int = 128
+    """The actor: 4 ReLU layers of this width (the paper's 64 imitated ORCA less well: random
+    N=50 at 4 m/s 44 % against 69 %, docs/results.md), tanh outputs."""
     neighbours: int = 2
     observation_range_m: float = 50.0
     validation_episodes: int = 16

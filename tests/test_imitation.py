@@ -25,6 +25,8 @@ def tiny(tmp_path, **kw) -> ImitationConfig:
         episode_steps=60,
         validation_episodes=2,
         demonstrator="builtin:straight",
+        hidden=64,
+        avoidance_weight=0.0,
     )
     return replace(base, **kw)
 
