@@ -149,6 +149,50 @@ def test_formations_are_distinct_and_centred(kind: str) -> None:
     assert min(math.dist(a, b) for i, a in enumerate(pts) for b in pts[i + 1 :]) >= 4.0 - 1e-9
 
 
+FLEET = """
+name = "r"
+duration_s = 10.0
+[environment]
+size_m = [100.0, 100.0]
+[agents]
+max_speed = 2.0
+[fleet]
+count = 20
+start = { layout = "random", seed = 1 }
+target = { layout = "random", seed = 2, spacing_m = 8.0 }
+"""
+
+
+def test_a_random_layout_is_spread_seeded_and_inside() -> None:
+    s = parse_scenario(FLEET)
+    starts, targets = [v.start for v in s.vehicles], [v.target for v in s.vehicles]
+    assert starts == [v.start for v in parse_scenario(FLEET).vehicles]  # the same points from its seed
+    for points, spacing in ((starts, 5.0), (targets, 8.0)):
+        assert min(math.dist(a, b) for i, a in enumerate(points) for b in points[i + 1 :]) >= spacing
+        assert max(abs(c) for p in points for c in p) <= 45.0  # 5 m inside the edges
+    assert starts != targets
+    assert parse_scenario(FLEET.replace("seed = 2, ", "seed = 1, ")).vehicles[0].target == starts[0]
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ('{ layout = "random", seed = 1 }', None),
+        ('{ layout = "random" }', "fleet.start.seed"),
+        ('{ layout = "grid", seed = 1 }', 'only for layout = "random"'),
+        ('{ layout = "random", seed = 1, radius_m = 3.0 }', "radius_m: unknown field"),
+        ('{ layout = "random", seed = 1, spacing_m = 30.0 }', "do not fit"),
+    ],
+)
+def test_a_random_layout_refuses_what_it_cannot_draw(change: str, message: str | None) -> None:
+    text = FLEET.replace('{ layout = "random", seed = 1 }', change)
+    if message is None:
+        parse_scenario(text)
+        return
+    with pytest.raises(ScenarioError, match=message):
+        parse_scenario(text)
+
+
 def test_swarm_check_command(tmp_path: Path) -> None:
     ok = subprocess.run(
         [sys.executable, "-m", "harness.cli", "check", "load_dropoff"], capture_output=True, text=True, timeout=60
