@@ -32,7 +32,7 @@ def problems(text: str) -> list[tuple[str, int | None, str]]:
     return [(p.field, p.line, p.reason) for p in err.value.problems]
 
 
-def test_every_paper_case_is_bundled() -> None:
+def test_every_paper_case_is_bundled_and_random_50_beside_them() -> None:
     assert set(bundled_names()) == {
         "training",
         "high_speed",
@@ -41,6 +41,7 @@ def test_every_paper_case_is_bundled() -> None:
         "triangle_6",
         "line_10",
         "swarm_50",
+        "random_50",  # beyond the paper: swarm eval's random N=50 as a scenario (issue 17)
     }
     assert bundled("demo").name == DEMO
 
