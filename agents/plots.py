@@ -55,12 +55,13 @@ def plot_scaling(rows: list[dict], out: Path, title: str = "") -> None:
         n = [r["agents"] for r in mine]
         for ax, key, ci in ((success, "success_rate", "success_ci"), (collide, "collision_rate", "collision_ci")):
             value = [100 * r[key] for r in mine]
-            below = [100 * (r[key] - r[ci][0]) for r in mine]
-            above = [100 * (r[ci][1] - r[key]) for r in mine]
+            below = [100 * max(0.0, r[key] - r[ci][0]) for r in mine]
+            above = [100 * max(0.0, r[ci][1] - r[key]) for r in mine]
             ax.errorbar(n, value, yerr=[below, above], marker="o", capsize=3, label=policy)
     for ax, what in ((success, "success"), (collide, "episodes with a collision")):
         ax.set(xscale="log", xlabel="agents (N)", ylabel=f"{what} (%)", ylim=(-3, 103), title=what)
         ax.set_xticks(sorted({r["agents"] for r in rows}), [str(n) for n in sorted({r["agents"] for r in rows})])
+        ax.minorticks_off()
         ax.grid(alpha=0.3)
     success.legend(fontsize="small")
     fig.suptitle(title or "random swarms: 95 % intervals (Wilson)")

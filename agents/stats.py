@@ -22,7 +22,7 @@ def wilson(successes: int, trials: int) -> tuple[float, float]:
     z2 = Z * Z / trials
     centre = (p + z2 / 2) / (1 + z2)
     half = Z * math.sqrt(p * (1 - p) / trials + z2 / (4 * trials)) / (1 + z2)
-    return max(0.0, centre - half), min(1.0, centre + half)
+    return max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))  # p inside, to the last bit
 
 
 def poisson_rate(events: int, exposure: float) -> tuple[float, float, float]:

@@ -11,6 +11,9 @@ def test_wilson_matches_the_textbook_values_and_holds_at_the_edges():
     assert stats.wilson(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
     assert stats.wilson(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)  # not a point at 0 %
     assert stats.wilson(100, 100) == pytest.approx((0.9630, 1.0), abs=1e-4)
+    for k in range(0, 101):
+        lo, hi = stats.wilson(k, 100)
+        assert lo <= k / 100 <= hi  # the rate itself lies inside, to the last bit
     with pytest.raises(ValueError):
         stats.wilson(0, 0)
 
