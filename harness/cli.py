@@ -49,23 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
     worker.add_argument("--logs", type=Path, default=Path("worker-logs"), help="the processes' logs, per run")
     worker.set_defaults(func=_worker)
     train = sub.add_parser("train", help="train the agents' actor (MADDPG, centralized critic, curriculum)")
-    train.add_argument(
-        "config", nargs="?", type=Path, help="a TOML file setting TrainConfig fields (default: the paper's setup)"
-    )
-    train.add_argument("--seed", type=int, help="override the config's seed")
-    train.add_argument("--name", help="override the run name (output folder <out-dir>/<name>)")
-    train.add_argument("--out-dir", help="override the output root (default runs/train)")
-    train.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
+    _run_options(train, "TrainConfig fields (default: the paper's setup)", "runs/train")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(func=_train)
     imitate = sub.add_parser("imitate", help="train the agents' actor to fly as a demonstrator does (DAgger; ORCA)")
-    imitate.add_argument(
-        "config", nargs="?", type=Path, help="a TOML file setting ImitationConfig fields (default: imitate ORCA)"
-    )
-    imitate.add_argument("--seed", type=int, help="override the config's seed")
-    imitate.add_argument("--name", help="override the run name (output folder <out-dir>/<name>)")
-    imitate.add_argument("--out-dir", help="override the output root (default runs/imitate)")
-    imitate.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
+    _run_options(imitate, "ImitationConfig fields (default: imitate ORCA)", "runs/imitate")
     imitate.set_defaults(func=_imitate)
     evaluate = sub.add_parser("eval", help="fly the paper's and random scenarios in the batched environment")
     evaluate.add_argument(
@@ -154,6 +142,15 @@ def _train(args: argparse.Namespace) -> int:
     policy = Trainer(config, resume=args.resume, progress_bar=not args.no_progress).run()
     print(f"policy: {policy}")
     return 0
+
+
+def _run_options(parser: argparse.ArgumentParser, config: str, out_dir: str) -> None:
+    """The options of a training run: its config file, and what the command line overrides."""
+    parser.add_argument("config", nargs="?", type=Path, help=f"a TOML file setting {config}")
+    parser.add_argument("--seed", type=int, help="override the config's seed")
+    parser.add_argument("--name", help="override the run name (output folder <out-dir>/<name>)")
+    parser.add_argument("--out-dir", help=f"override the output root (default {out_dir})")
+    parser.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
 
 
 def _imitate(args: argparse.Namespace) -> int:
