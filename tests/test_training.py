@@ -389,10 +389,7 @@ def test_the_goal_bonus_makes_completing_worth_at_least_waiting_in_the_goal(tmp_
 def test_checkpoints_are_picked_on_validation_swarms_not_on_the_scored_cases(tmp_path):
     """Selection and the early stop fly VALIDATION_CASES (random swarms from their own seed); none
     of the paper's scenarios, which swarm eval scores, and no seed swarm eval uses."""
-    import inspect
-
-    from agents.evaluate import evaluate
-    from harness.evaluation import standard_cases
+    from harness.evaluation import TEST_SEED, standard_cases
 
     config = tiny_config(tmp_path, curriculum=False, stop_at=0.0, stop_episodes=1)
     trainer = Trainer(config, progress_bar=False)
@@ -400,7 +397,7 @@ def test_checkpoints_are_picked_on_validation_swarms_not_on_the_scored_cases(tmp
     assert trainer.p.done and len(trainer.p.history) == 1  # stop_at 0: done at the first evaluation
     flown = {k for k in trainer.p.history[0] if k.startswith(("val/", "eval/"))}
     assert flown == {"eval/success_rate"} | {f"val/random_{n}_{v:g}" for n, v in VALIDATION_CASES}
-    eval_seed = inspect.signature(evaluate).parameters["seed"].default  # swarm eval's test split
+    eval_seed = TEST_SEED  # swarm eval's test split
     training_seeds = {config.seed + 100 * stage for stage in range(len(config.stages))}
     assert VALIDATION_SEED != eval_seed and VALIDATION_SEED not in training_seeds
     assert not VALIDATION_SEED - 10_000 <= trainer.p.transitions  # nor a stage evaluation's 10_000 + transitions
