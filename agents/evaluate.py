@@ -181,10 +181,7 @@ def row(case: Case, f: Flights) -> dict:
     episodes they concern: times and spreads over the successful ones)."""
     e, n = f.arrival.shape
     ok = succeeded(~np.isnan(f.success_t), f.collided)
-    arrived = ~np.isnan(f.arrival).any(axis=1)
-    spread = np.nanmax(np.where(arrived[:, None], f.arrival, 0.0), axis=1) - np.nanmin(
-        np.where(arrived[:, None], f.arrival, 0.0), axis=1
-    )
+    spread = np.ptp(f.arrival[ok], axis=1)  # a success means every agent arrived
     agent_hours = float(n * f.flown_s.sum() / 3600.0)
     per_hour = stats.poisson_rate(int(f.collisions.sum()), agent_hours) if agent_hours > 0 else (math.nan,) * 3
     out = {
@@ -204,7 +201,7 @@ def row(case: Case, f: Flights) -> dict:
     }
     for key, values in (
         ("mean_time_to_success_s", f.success_t[ok]),
-        ("arrival_spread_s", spread[ok]),
+        ("arrival_spread_s", spread),
         ("min_separation_m", f.nearest_m if n > 1 else np.array([])),
         ("smoothness", f.smoothness),
     ):

@@ -139,7 +139,7 @@ class Imitation:
             self.labels = np.concatenate([self.labels, labels])
             self.weights = np.concatenate([self.weights, weights])
             loss = self._fit()
-            self.transitions += c.episode_steps * max(2, c.agent_episodes // n)
+            self.transitions += c.episode_steps * self._envs(n)
             row = {
                 "charts/transitions": self.transitions,
                 "charts/round": self.round,
@@ -166,7 +166,7 @@ class Imitation:
         """Fly E swarms of ``n`` for ``episode_steps`` decisions; the labelled observations, their
         labels and their weights."""
         c = self.c
-        envs = max(2, c.agent_episodes // n)
+        envs = self._envs(n)
         env = SwarmNavigation(self._env_config(n, envs), seed=c.seed * 100_003 + self.round)
         env.reset()
         inputs, labels, weights = [], [], []
@@ -185,6 +185,10 @@ class Imitation:
             if done.any():
                 env.reset(mask=done)
         return np.concatenate(inputs), np.concatenate(labels), np.concatenate(weights)
+
+    def _envs(self, n: int) -> int:
+        """E, the swarms of ``n`` flown at once in a round."""
+        return max(2, self.c.agent_episodes // n)
 
     def _env_config(self, n: int, envs: int) -> EnvConfig:
         c = self.c
