@@ -11,6 +11,9 @@ Every ``swarm eval`` table shows them beside the learned policy, and the agents 
   velocities, as heard) and its target. It wants to fly straight at the target, as
   ``StraightPolicy`` does, and ORCA changes that velocity as little as it can so that no
   neighbour is hit within ``time_horizon_s``, each side taking half of the avoidance.
+- ``PacedOrcaPolicy``: ORCA made for this swarm's task and vehicles. It wants pace's velocity
+  (``paced_velocity``: arrive when the slowest neighbour heard does) instead of full speed, and
+  its radius grows with the speed by the distance a vehicle lags behind its velocity reference.
 
 Both depend only on what one agent observes, so a decision in ``swarm run`` (a batch of one) is
 the same as in the batched evaluation. RVO2 computes in single precision with IEEE operations only
@@ -40,6 +43,20 @@ def preferred_velocity(obs: Observation, max_speed: float | np.ndarray) -> np.nd
     return obs.to_target * (speed / np.maximum(d, 1e-9))[:, None]
 
 
+def paced_velocity(obs: Observation, max_speed: float | np.ndarray, arrive_gain: float = ARRIVE_GAIN) -> np.ndarray:
+    """(B, 2) m/s: straight at the target, paced to arrive when the slowest neighbour heard does.
+
+    With d the own distance to go and D the largest of d and the neighbours' remaining distances,
+    the speed is ``max_speed * d / D`` (everyone heard arrives together at ``D / max_speed``), and
+    at most ``arrive_gain * d`` close to the target. ``max_speed``: a number or (B,)."""
+    d = obs.remaining
+    slowest = np.max(np.where(obs.neighbour_present, obs.neighbour_remaining, 0.0), axis=1, initial=0.0)
+    horizon = np.maximum(np.maximum(d, slowest), 1e-9)
+    speed = np.minimum(max_speed * d / horizon, arrive_gain * d)
+    direction = obs.to_target / np.maximum(d, 1e-9)[:, None]
+    return direction * speed[:, None]
+
+
 @dataclass(frozen=True)
 class StraightPolicy:
     """Straight-line flight at the maximum speed: the lower bound, avoiding no one."""
@@ -54,11 +71,7 @@ class StraightPolicy:
 @dataclass(frozen=True)
 class OrcaPolicy:
     """ORCA (RVO2) on what each agent observes: its preferred velocity (``preferred_velocity``)
-    made collision-free against its observed neighbours for ``time_horizon_s``.
-
-    Each row is one agent's own small RVO2 simulation: the agent at the origin with its velocity,
-    its present neighbours at their offsets with their velocities. The agent's new velocity is
-    RVO2's first step, which is all ORCA decides.
+    made collision-free against its observed neighbours for ``time_horizon_s`` (``orca_velocity``).
     """
 
     max_speed: float | np.ndarray
@@ -72,20 +85,9 @@ class OrcaPolicy:
     """The decision period (RVO2's time step: how fast an overlap is resolved)."""
 
     def act(self, obs: Observation) -> np.ndarray:
-        preferred = preferred_velocity(obs, self.max_speed)
-        vmax = np.broadcast_to(np.asarray(self.max_speed, dtype=float), (len(preferred),))
-        neighbour_velocity = obs.velocity[:, None, :] + obs.neighbour_velocity
-        out = np.empty_like(preferred)
-        for row in range(len(preferred)):
-            present = obs.neighbour_present[row]
-            out[row] = self.velocity(
-                obs.velocity[row],
-                preferred[row],
-                obs.neighbour_offset[row, present],
-                neighbour_velocity[row, present],
-                float(vmax[row]),
-            )
-        return _within(out, vmax)
+        vmax = _speeds(self.max_speed, len(obs.velocity))
+        radius = np.full(len(vmax), self.radius_m)
+        return orca_rows(obs, preferred_velocity(obs, vmax), vmax, radius, self.time_horizon_s, self.period_s)
 
     def velocity(
         self,
@@ -95,31 +97,118 @@ class OrcaPolicy:
         velocities: np.ndarray,
         max_speed: float,
     ) -> tuple[float, float]:
-        """One agent's ORCA velocity, m/s, as RVO2 computes it (in single precision).
+        """One agent's ORCA velocity with this policy's radius and horizon (``orca_velocity``)."""
+        return orca_velocity(
+            velocity, preferred, offsets, velocities, max_speed, self.radius_m, self.time_horizon_s, self.period_s
+        )
 
-        Args:
-            velocity, preferred: (2,) its velocity now and the one it wants.
-            offsets, velocities: (M, 2) its neighbours' positions relative to it and their velocities.
-            max_speed: m/s.
-        """
-        import pyrvo  # here, so that the agents import it only when they fly ORCA
 
-        sim = pyrvo.RVOSimulator()
-        sim.set_time_step(self.period_s)
-        horizon = self.time_horizon_s
-        sim.set_agent_defaults(NEIGHBOUR_DIST_M, max(len(offsets), 1), horizon, horizon, self.radius_m, max_speed)
-        sim.add_agent((0.0, 0.0))
-        sim.set_agent_velocity(0, _pair(velocity))
-        for offset, other in zip(offsets, velocities):
-            sim.set_agent_velocity(sim.add_agent(_pair(offset)), _pair(other))
-        sim.set_agent_pref_velocity(0, _pair(preferred))
-        sim.do_step()
-        v = sim.get_agent_velocity(0)
-        return v.x, v.y
+@dataclass(frozen=True)
+class PacedOrcaPolicy:
+    """ORCA for this task's vehicles: pace's velocity (``paced_velocity``) made collision-free
+    against the observed neighbours, with a radius that grows with the speed.
+
+    A vehicle lags behind its velocity reference, and ORCA's plain 1.5 m radius does not allow
+    for it: ORCA collides in 18 % of the random N=10 episodes at 12 m/s. Each agent's radius here
+    is ``radius_m + lag_s * max_speed / 2``, so that a pair keeps the distance both lag by.
+    """
+
+    max_speed: float | np.ndarray
+    """m/s; a number or (B,) one per row."""
+    radius_m: float = 1.5
+    """The radius at standstill, as ``OrcaPolicy``'s."""
+    lag_s: float = 0.3
+    """s: how far (in time at the maximum speed) a vehicle may be off its velocity reference.
+    Random N=10 at 12 m/s, 40 episodes: 0.1 s 5 % episodes with a collision, 0.2 s and 0.3 s 0 %;
+    N=3 at 12 m/s: 0.2 s 2 %, 0.3 s 0 %."""
+    time_horizon_s: float = 3.0
+    """ORCA's horizon, shorter than ``OrcaPolicy``'s 5 s: the larger radius keeps its margin."""
+    period_s: float = 0.1
+    """The decision period (RVO2's time step)."""
+
+    def act(self, obs: Observation) -> np.ndarray:
+        vmax = _speeds(self.max_speed, len(obs.velocity))
+        preferred = paced_velocity(obs, vmax)
+        radius = self.radius_m + self.lag_s * vmax / 2
+        return orca_rows(obs, preferred, vmax, radius, self.time_horizon_s, self.period_s)
+
+
+def orca_rows(
+    obs: Observation,
+    preferred: np.ndarray,
+    vmax: np.ndarray,
+    radius_m: np.ndarray,
+    time_horizon_s: float,
+    period_s: float,
+) -> np.ndarray:
+    """(B, 2) m/s: each row's ``orca_velocity`` against its present neighbours, within ``vmax``.
+
+    Args:
+        obs: B agents' observations.
+        preferred: (B, 2) the velocities they want, m/s.
+        vmax, radius_m: (B,) their maximum speeds (m/s) and radii (m).
+    """
+    neighbour_velocity = obs.velocity[:, None, :] + obs.neighbour_velocity
+    out = np.empty_like(preferred)
+    for row in range(len(preferred)):
+        present = obs.neighbour_present[row]
+        out[row] = orca_velocity(
+            obs.velocity[row],
+            preferred[row],
+            obs.neighbour_offset[row, present],
+            neighbour_velocity[row, present],
+            float(vmax[row]),
+            float(radius_m[row]),
+            time_horizon_s,
+            period_s,
+        )
+    return _within(out, vmax)
+
+
+def orca_velocity(
+    velocity: np.ndarray,
+    preferred: np.ndarray,
+    offsets: np.ndarray,
+    velocities: np.ndarray,
+    max_speed: float,
+    radius_m: float,
+    time_horizon_s: float,
+    period_s: float,
+) -> tuple[float, float]:
+    """One agent's ORCA velocity, m/s, as RVO2 computes it (in single precision).
+
+    Each call is one agent's own small RVO2 simulation: the agent at the origin with its
+    velocity, its neighbours at their offsets with theirs, all of radius ``radius_m``; the new
+    velocity is RVO2's first step, which is all ORCA decides.
+
+    Args:
+        velocity, preferred: (2,) its velocity now and the one it wants.
+        offsets, velocities: (M, 2) its neighbours' positions relative to it and their velocities.
+        max_speed: m/s.
+    """
+    import pyrvo  # here, so that the agents import it only when they fly ORCA
+
+    sim = pyrvo.RVOSimulator()
+    sim.set_time_step(period_s)
+    h = time_horizon_s
+    sim.set_agent_defaults(NEIGHBOUR_DIST_M, max(len(offsets), 1), h, h, radius_m, max_speed)
+    sim.add_agent((0.0, 0.0))
+    sim.set_agent_velocity(0, _pair(velocity))
+    for offset, other in zip(offsets, velocities):
+        sim.set_agent_velocity(sim.add_agent(_pair(offset)), _pair(other))
+    sim.set_agent_pref_velocity(0, _pair(preferred))
+    sim.do_step()
+    v = sim.get_agent_velocity(0)
+    return v.x, v.y
 
 
 NEIGHBOUR_DIST_M = 1e6
 """RVO2's neighbour range: every neighbour given counts (the observation has chosen them)."""
+
+
+def _speeds(max_speed: float | np.ndarray, rows: int) -> np.ndarray:
+    """(rows,) maximum speeds from a number or one per row."""
+    return np.broadcast_to(np.asarray(max_speed, dtype=float), (rows,))
 
 
 def _pair(v: np.ndarray) -> tuple[float, float]:

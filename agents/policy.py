@@ -12,7 +12,7 @@ from typing import Protocol
 import numpy as np
 
 from agents import mlp, policies
-from agents.baselines import OrcaPolicy, StraightPolicy
+from agents.baselines import OrcaPolicy, PacedOrcaPolicy, StraightPolicy, paced_velocity
 from contracts import portable
 from contracts.errors import ConfigError
 from contracts.observation import HORIZON_S, NEAR_M, SPEED_REF_MPS, Observation, observation_layout, observation_vector
@@ -46,12 +46,7 @@ class PacePolicy:
     """Neighbours closer than this repel."""
 
     def act(self, obs: Observation) -> np.ndarray:
-        d = obs.remaining
-        slowest = np.max(np.where(obs.neighbour_present, obs.neighbour_remaining, 0.0), axis=1, initial=0.0)
-        horizon = np.maximum(np.maximum(d, slowest), 1e-9)
-        speed = np.minimum(self.max_speed * d / horizon, self.arrive_gain * d)
-        direction = obs.to_target / np.maximum(d, 1e-9)[:, None]
-        command = direction * speed[:, None] + self._repulsion(obs)
+        command = paced_velocity(obs, self.max_speed, self.arrive_gain) + self._repulsion(obs)
         norm = portable.ufunc("hypot")(command[:, 0], command[:, 1])
         return command * np.minimum(1.0, self.max_speed / np.maximum(norm, 1e-9))[:, None]
 
@@ -175,7 +170,12 @@ def _actor_file(spec: str) -> Path:
 def load_policy(spec: str, max_speed: float | np.ndarray) -> Policy:
     """``builtin:NAME`` -> a built-in controller; ``bundled:NAME`` or a path -> an exported actor."""
     if spec.startswith(policies.BUILTIN_PREFIX):
-        builtin = {policies.PACE: PacePolicy, policies.ORCA: OrcaPolicy, policies.STRAIGHT: StraightPolicy}
+        builtin = {
+            policies.PACE: PacePolicy,
+            policies.ORCA: OrcaPolicy,
+            policies.PACED_ORCA: PacedOrcaPolicy,
+            policies.STRAIGHT: StraightPolicy,
+        }
         if spec in builtin:
             return builtin[spec](max_speed)
         raise ConfigError(f"unknown built-in policy {spec!r}; built-ins: {', '.join(policies.BUILTINS)}")

@@ -1,4 +1,4 @@
-"""The classic baselines (``agents.baselines``): straight-line flight and ORCA.
+"""The classic baselines (``agents.baselines``): straight-line flight, ORCA and paced ORCA.
 
 ORCA's decisions are checked bit for bit against a plain-Python ORCA in single precision (RVO2's
 algorithm, the agent-agent part, each operation as RVO2 orders it): what the ``pyrvo`` wheel
@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.baselines import OrcaPolicy, StraightPolicy, preferred_velocity
+from agents.baselines import OrcaPolicy, PacedOrcaPolicy, StraightPolicy, orca_velocity, preferred_velocity
 from agents.env import EnvConfig
-from agents.evaluate import Case, rollout
+from agents.evaluate import Case, random_case, rollout
 from agents.policy import load_policy
 from agents.scenario import parse_scenario
 from contracts.observation import observe
@@ -197,6 +197,17 @@ def test_orca_is_rvo2s_algorithm_in_single_precision_bit_for_bit():
     assert min(branches.values()) > 50, branches  # the cases reached every branch
 
 
+def test_orca_with_any_radius_and_horizon_is_rvo2s_algorithm_bit_for_bit():
+    """Paced ORCA's radii (growing with the speed) and horizon go through the same arithmetic."""
+    rng = np.random.default_rng(13)
+    for _ in range(1000):
+        velocity, preferred, offsets, velocities, vmax = _random_agent(rng)
+        radius, horizon = float(rng.uniform(1.5, 3.5)), float(rng.choice([3.0, 5.0]))
+        got = orca_velocity(velocity, preferred, offsets, velocities, vmax, radius, horizon, 0.1)
+        want = orca_reference(velocity, preferred, offsets, velocities, radius, horizon, 0.1, vmax)
+        assert got == want, (velocity, preferred, offsets, velocities, vmax, radius, horizon)
+
+
 def test_the_comparison_is_sharp():
     """The same algorithm in double precision differs in the last bits nearly always."""
     rng = np.random.default_rng(12)
@@ -242,7 +253,7 @@ def test_orca_flies_straight_when_no_one_is_near_and_swerves_when_someone_comes(
     assert math.hypot(*command) <= 4.0
 
 
-@pytest.mark.parametrize("spec", ["builtin:orca", "builtin:straight"])
+@pytest.mark.parametrize("spec", ["builtin:orca", "builtin:paced-orca", "builtin:straight"])
 def test_the_baselines_are_built_in_policies(spec):
     policy = load_policy(spec, np.array([3.0, 5.0]))
     obs = observe(
@@ -266,6 +277,23 @@ def test_orca_crosses_where_straight_flight_collides():
     assert straight["collision_rate"] == 1.0
     assert orca["collision_rate"] == 0.0
     assert orca["success_rate"] >= 0.75  # ORCA may deadlock in a symmetric crossing: 1 of these 8 does
+
+
+def _fly(policy: type, agents: int, speed: float, episodes: int) -> dict:
+    return rollout(random_case(agents, speed, episodes), lambda obs, speeds: policy(speeds).act(obs), seed=5)
+
+
+def test_paced_orca_arrives_closer_together_than_orca():
+    orca, paced = _fly(OrcaPolicy, 6, 4.0, 8), _fly(PacedOrcaPolicy, 6, 4.0, 8)
+    assert orca["success_rate"] == paced["success_rate"] == 1.0
+    assert paced["arrival_spread_s"] < 0.8 * orca["arrival_spread_s"]
+
+
+def test_paced_orca_keeps_clear_at_12_mps_where_orcas_radius_is_too_small():
+    """The vehicles lag behind their references at 12 m/s: ORCA's 1.5 m radius lets pairs collide."""
+    orca, paced = _fly(OrcaPolicy, 10, 12.0, 12), _fly(PacedOrcaPolicy, 10, 12.0, 12)
+    assert orca["collisions"] > 0
+    assert paced["collisions"] == 0 and paced["worst_separation_m"] > 2.0
 
 
 # ---------------------------------------------------------------- in swarm run

@@ -19,10 +19,13 @@ from which it can still stop there."""
 ORCA = "builtin:orca"
 """Optimal reciprocal collision avoidance (``agents.baselines.OrcaPolicy``, RVO2): straight at the
 target, changed as little as needed to keep clear of the neighbours it observes."""
+PACED_ORCA = "builtin:paced-orca"
+"""ORCA for this task's vehicles (``agents.baselines.PacedOrcaPolicy``): pace's velocity made
+collision-free, with a radius that grows with the speed by the vehicles' lag."""
 STRAIGHT = "builtin:straight"
 """Straight at the target at full speed, avoiding no one (``agents.baselines.StraightPolicy``): the
 lower bound."""
-BUILTINS = (PACE, ORCA, STRAIGHT)
+BUILTINS = (PACE, ORCA, PACED_ORCA, STRAIGHT)
 BASELINES = (ORCA, PACE, STRAIGHT)
 """The classic policies every ``swarm eval`` table shows beside the policy it evaluates."""
 DEFAULT = "bundled:navigation"
