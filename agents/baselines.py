@@ -25,10 +25,12 @@ against a plain-Python ORCA.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from contracts import portable
+from contracts.errors import ConfigError
 from contracts.observation import Observation
 
 ARRIVE_GAIN = 0.5
@@ -104,33 +106,71 @@ class OrcaPolicy:
 
 
 @dataclass(frozen=True)
-class PacedOrcaPolicy:
-    """ORCA for this task's vehicles: pace's velocity (``paced_velocity``) made collision-free
-    against the observed neighbours, with a radius that grows with the speed.
+class OrcaShield:
+    """ORCA as a safety filter: any wanted velocities made collision-free against the observed
+    neighbours (``orca_rows``), with a radius that grows with the speed.
 
     A vehicle lags behind its velocity reference, and ORCA's plain 1.5 m radius does not allow
     for it: ORCA collides in 18 % of the random N=10 episodes at 12 m/s. Each agent's radius here
     is ``radius_m + lag_s * max_speed / 2``, so that a pair keeps the distance both lag by.
+    ``PacedOrcaPolicy`` filters pace's velocity with it; an exported actor may name one in its
+    spec (``shield``), and then flies behind it.
     """
 
-    max_speed: float | np.ndarray
-    """m/s; a number or (B,) one per row."""
     radius_m: float = 1.5
     """The radius at standstill, as ``OrcaPolicy``'s."""
     lag_s: float = 0.3
     """s: how far (in time at the maximum speed) a vehicle may be off its velocity reference.
-    Random N=10 at 12 m/s, 40 episodes: 0.1 s 5 % episodes with a collision, 0.2 s and 0.3 s 0 %;
-    N=3 at 12 m/s: 0.2 s 2 %, 0.3 s 0 %."""
+    Paced ORCA, random N=10 at 12 m/s, 40 episodes: 0.1 s 5 % episodes with a collision, 0.2 s and
+    0.3 s 0 %; N=3 at 12 m/s: 0.2 s 2 %, 0.3 s 0 %."""
     time_horizon_s: float = 3.0
     """ORCA's horizon, shorter than ``OrcaPolicy``'s 5 s: the larger radius keeps its margin."""
     period_s: float = 0.1
     """The decision period (RVO2's time step)."""
 
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {
+        "radius_m": (0.1, 50.0),
+        "lag_s": (0.0, 10.0),
+        "time_horizon_s": (0.1, 60.0),
+        "period_s": (0.01, 10.0),
+    }
+
+    def filter(self, obs: Observation, wanted: np.ndarray, max_speed: float | np.ndarray) -> np.ndarray:
+        """(B, 2) m/s: ``wanted`` (B, 2) made collision-free, each row within its maximum speed."""
+        vmax = _speeds(max_speed, len(wanted))
+        radius = self.radius_m + self.lag_s * vmax / 2
+        return orca_rows(obs, wanted, vmax, radius, self.time_horizon_s, self.period_s)
+
+    def as_spec(self) -> dict[str, float | str]:
+        return {"method": "orca", **{name: getattr(self, name) for name in self.LIMITS}}
+
+    @classmethod
+    def from_spec(cls, spec: object) -> OrcaShield:
+        """The shield an actor file's spec names; ``ConfigError`` for anything else."""
+        if not isinstance(spec, dict) or spec.get("method") != "orca":
+            raise ConfigError(f"unknown shield {spec!r}: the one shield is {{'method': 'orca', ...}}")
+        values = {k: v for k, v in spec.items() if k != "method"}
+        if set(values) != set(cls.LIMITS):
+            raise ConfigError(f"shield {spec!r}: expected the fields {sorted(cls.LIMITS)}")
+        for name, (low, high) in cls.LIMITS.items():
+            v = values[name]
+            if isinstance(v, bool) or not isinstance(v, int | float) or not low <= v <= high:
+                raise ConfigError(f"shield {name} = {v!r}: must be a number in [{low:g}, {high:g}]")
+        return cls(**{k: float(v) for k, v in values.items()})
+
+
+@dataclass(frozen=True)
+class PacedOrcaPolicy:
+    """ORCA for this task's vehicles: pace's velocity (``paced_velocity``) through the lag-aware
+    ``OrcaShield``."""
+
+    max_speed: float | np.ndarray
+    """m/s; a number or (B,) one per row."""
+    shield: OrcaShield = OrcaShield()
+
     def act(self, obs: Observation) -> np.ndarray:
         vmax = _speeds(self.max_speed, len(obs.velocity))
-        preferred = paced_velocity(obs, vmax)
-        radius = self.radius_m + self.lag_s * vmax / 2
-        return orca_rows(obs, preferred, vmax, radius, self.time_horizon_s, self.period_s)
+        return self.shield.filter(obs, paced_velocity(obs, vmax), vmax)
 
 
 def orca_rows(

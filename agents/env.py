@@ -331,9 +331,9 @@ class SwarmNavigation:
             c.observation_range_m,
         )
 
-    def observations(self) -> FloatArray:
+    def observations(self, paced: bool = False) -> FloatArray:
         """(E, N, D) normalized observation vectors: ``observation_vector(self.observation(),
-        ...)``, computed in one compiled pass by the same row functions."""
+        ..., paced)``, computed in one compiled pass by the same row functions."""
         c = self.config
         return swarm_vectors(
             self._position,
@@ -344,6 +344,7 @@ class SwarmNavigation:
             self.max_speed,
             c.neighbours,
             c.observation_range_m,
+            paced,
         )
 
     def state(self) -> FloatArray:

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from torch import nn
 
+from agents.baselines import OrcaShield
 from agents.policy import FORMAT, VERSION
 from contracts.observation import HORIZON_S, NEAR_M, SPEED_REF_MPS, observation_layout
 
@@ -21,15 +22,21 @@ OFFSET_SCALE_M = 50.0
 """Neighbour offsets are divided by this (the training environment's observation range)."""
 
 
-def actor_spec(neighbours: int = 2, trained: dict | None = None) -> dict:
-    return {
+def actor_spec(
+    neighbours: int = 2, trained: dict | None = None, shield: OrcaShield | None = None, paced: bool = False
+) -> dict:
+    """The spec of an exported actor; ``shield``: the filter it flies behind (none if None);
+    ``paced``: it observes the paced layout (``contracts.observation.PACE_FEATURE`` per slot)."""
+    spec = {
         "format": FORMAT,
         "version": VERSION,
         "observation": {
-            "layout": list(observation_layout(neighbours)),
+            "layout": list(observation_layout(neighbours, paced)),
             "neighbours": neighbours,
+            "paced": paced,
             "target_far": "direction x min(distance / (max_speed x horizon_s), 1)",
             "near": "direction x min(distance / near_m, 1)",
+            "pace": "own distance to go / max(own, the neighbour's); 0 in an empty slot (paced layout)",
             "horizon_s": HORIZON_S,
             "near_m": NEAR_M,
             "velocity": "m/s / max_speed",
@@ -42,16 +49,26 @@ def actor_spec(neighbours: int = 2, trained: dict | None = None) -> dict:
         "action": "north/east velocity reference = output x max_speed",
         "trained": trained or {},
     }
+    if shield is not None:
+        spec["shield"] = shield.as_spec()
+    return spec
 
 
-def export_actor(actor: nn.Module, path: Path, neighbours: int = 2, trained: dict | None = None) -> None:
+def export_actor(
+    actor: nn.Module,
+    path: Path,
+    neighbours: int = 2,
+    trained: dict | None = None,
+    shield: OrcaShield | None = None,
+    paced: bool = False,
+) -> None:
     """Write ``actor`` (Linear layers with ReLU between and tanh after the last) to ``path``."""
     linears = [m for m in actor.modules() if isinstance(m, nn.Linear)]
     arrays: dict[str, Any] = {}
     for i, layer in enumerate(linears):
         arrays[f"w{i}"] = layer.weight.detach().numpy().T.astype(np.float32)
         arrays[f"b{i}"] = layer.bias.detach().numpy().astype(np.float32)
-    spec = json.dumps(actor_spec(neighbours, trained), sort_keys=True, default=str)
+    spec = json.dumps(actor_spec(neighbours, trained, shield, paced), sort_keys=True, default=str)
     tmp = Path(path).with_suffix(".tmp.npz")
     np.savez(tmp, spec=np.array(spec), **arrays)
     tmp.replace(path)

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.baselines import preferred_velocity
+from agents.baselines import OrcaShield, preferred_velocity
 from agents.env import EnvConfig, SwarmNavigation
 from agents.evaluate import Act, policy_act, random_case, rollout
 from agents.export import OFFSET_SCALE_M, export_actor
@@ -83,6 +83,14 @@ class ImitationConfig:
     N=50 at 4 m/s 44 % against 69 %, docs/results.md), tanh outputs."""
     neighbours: int = 2
     observation_range_m: float = 50.0
+    paced_observation: bool = False
+    """The actor observes the paced layout (``contracts.observation.PACE_FEATURE`` per neighbour
+    slot: how much farther the neighbour has to go), which a demonstrator that paces
+    (``builtin:paced-orca``) decides on and the plain layout does not show."""
+    shield: bool = False
+    """Fly, pick and export the actor behind ORCA (``agents.baselines.OrcaShield``): its velocities
+    are made collision-free against the neighbours it observes. DAgger then gathers the states the
+    shielded actor reaches, and the validation picks the shielded actor."""
     validation_episodes: int = 16
     """Episodes of each validation case per round."""
     threads: int = 1
@@ -117,6 +125,7 @@ class Imitation:
         torch.manual_seed(c.seed)
         self.rng = np.random.default_rng(c.seed)
         self.demonstrator = policy_act(c.demonstrator)
+        self.shield = OrcaShield() if c.shield else None
         dim = _obs_dim(c)
         self.actor = Actor(dim, c.hidden)
         self.opt = torch.optim.Adam(self.actor.parameters(), lr=c.lr)
@@ -172,14 +181,14 @@ class Imitation:
         inputs, labels, weights = [], [], []
         for step in range(c.episode_steps):
             obs, speeds = env.observation(), np.repeat(env.max_speed, n)
-            vectors = observation_vector(obs, speeds, OFFSET_SCALE_M)
+            vectors = observation_vector(obs, speeds, OFFSET_SCALE_M, c.paced_observation)
             wanted = self.demonstrator(obs, speeds) / speeds[:, None]
             if step % c.record_every == 0:
                 inputs.append(vectors.astype(np.float32))
                 labels.append(wanted.astype(np.float32))
                 avoided = np.hypot(*(wanted - preferred_velocity(obs, speeds) / speeds[:, None]).T)
                 weights.append((1.0 + c.avoidance_weight * avoided).astype(np.float32))
-            flown = wanted if self.rng.random() < beta else self._act(vectors)
+            flown = wanted if self.rng.random() < beta else self._learner(obs, vectors, speeds)
             out = env.step((flown * speeds[:, None]).reshape(envs, n, 2))
             done = out.terminated | out.truncated
             if done.any():
@@ -234,15 +243,26 @@ class Imitation:
         """(B, D) observation vectors -> (B, 2) normalized actions."""
         return self.actor(torch.as_tensor(vectors, dtype=torch.float32)).numpy().astype(np.float64)
 
+    def _learner(self, obs: Observation, vectors: np.ndarray, speeds: np.ndarray) -> np.ndarray:
+        """(B, 2) the normalized actions the actor flies, behind its shield if it has one."""
+        if self.shield is None:
+            return self._act(vectors)
+        return self.shield.filter(obs, self._act(vectors) * speeds[:, None], speeds) / speeds[:, None]
+
     def _as_act(self) -> Act:
+        """The actor as ``agents.policy.ActorPolicy`` flies it: velocities, behind its shield."""
+
         def act(obs: Observation, speeds: np.ndarray) -> np.ndarray:
-            return self._act(observation_vector(obs, speeds, OFFSET_SCALE_M)) * speeds[:, None]
+            vectors = observation_vector(obs, speeds, OFFSET_SCALE_M, self.c.paced_observation)
+            wanted = self._act(vectors) * speeds[:, None]
+            return wanted if self.shield is None else self.shield.filter(obs, wanted, speeds)
 
         return act
 
     def _export(self, path: Path, row: dict) -> None:
         trained = {**asdict(self.c), "method": "dagger", "result": row, "provenance": self.provenance}
-        export_actor(self.actor, path, neighbours=self.c.neighbours, trained=trained)
+        c = self.c
+        export_actor(self.actor, path, c.neighbours, trained, shield=self.shield, paced=c.paced_observation)
 
     # ------------------------------------------------------------------ checkpoints
     def _save(self) -> None:
@@ -279,7 +299,7 @@ class Imitation:
 
 
 def _obs_dim(c: ImitationConfig) -> int:
-    return len(observation_layout(c.neighbours))
+    return len(observation_layout(c.neighbours, c.paced_observation))
 
 
 def _val_text(row: dict) -> str:

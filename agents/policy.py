@@ -12,14 +12,17 @@ from typing import Protocol
 import numpy as np
 
 from agents import mlp, policies
-from agents.baselines import OrcaPolicy, PacedOrcaPolicy, StraightPolicy, paced_velocity
+from agents.baselines import OrcaPolicy, OrcaShield, PacedOrcaPolicy, StraightPolicy, paced_velocity
 from contracts import portable
 from contracts.errors import ConfigError
 from contracts.observation import HORIZON_S, NEAR_M, SPEED_REF_MPS, Observation, observation_layout, observation_vector
 
 FORMAT = "swarm-actor"
-VERSION = 2
-"""Of exported actor files. 2: near-field offsets and the maximum speed observed (1 had neither)."""
+VERSION = 3
+"""Of exported actor files. 3: an optional ``shield`` and the paced observation (``observation.paced``);
+2: near-field offsets and the maximum speed observed (1 had neither)."""
+READABLE = (2, 3)
+"""The versions ``ActorPolicy`` reads: a version-2 file has neither shield nor paced observation."""
 
 
 class Policy(Protocol):
@@ -64,6 +67,8 @@ class PacePolicy:
 class ActorPolicy:
     """An exported actor (``agents.export``): observation vector -> MLP (ReLU) -> tanh -> times
     the maximum speed, computed by ``agents.mlp`` in a fixed order (the same bits on any CPU).
+    An actor whose spec names a ``shield`` (``agents.baselines.OrcaShield``) flies behind it:
+    its velocities are what the shield makes of the network's.
 
     Args:
         path: the ``.npz`` file.
@@ -82,18 +87,25 @@ class ActorPolicy:
                 layers = [(f[f"w{i}"], f[f"b{i}"]) for i in range(count)]
         except (OSError, ValueError, KeyError) as exc:
             raise ConfigError(f"policy file {str(path)!r} is not an exported actor: {exc}") from None
-        if self.spec.get("format") != FORMAT or self.spec.get("version") != VERSION:
+        if self.spec.get("format") != FORMAT or self.spec.get("version") not in READABLE:
             raise ConfigError(
                 f"policy file {str(path)!r}: unknown format {self.spec.get('format')!r} "
-                f"version {self.spec.get('version')!r} (expected {FORMAT} {VERSION})"
+                f"version {self.spec.get('version')!r} (expected {FORMAT} {' or '.join(map(str, READABLE))})"
             )
         observation = self.spec.get("observation", {})
         self.neighbours = int(observation.get("neighbours", -1))
         self.offset_scale_m = float(observation.get("offset_scale_m", "nan"))
-        _check_observation(path, observation, self.neighbours)
+        self.paced = observation.get("paced", False)
+        if not isinstance(self.paced, bool):
+            raise ConfigError(f"policy file {str(path)!r}: observation paced = {self.paced!r}, not true or false")
+        _check_observation(path, observation, self.neighbours, self.paced)
+        try:
+            self.shield = None if self.spec.get("shield") is None else OrcaShield.from_spec(self.spec["shield"])
+        except ConfigError as exc:
+            raise ConfigError(f"policy file {str(path)!r}: {exc}") from None
         self.weights = tuple(np.ascontiguousarray(w, dtype=np.float32) for w, _ in layers)
         self.biases = tuple(np.ascontiguousarray(b, dtype=np.float32) for _, b in layers)
-        _check_shapes(path, self.weights, self.biases, len(observation_layout(self.neighbours)))
+        _check_shapes(path, self.weights, self.biases, len(observation_layout(self.neighbours, self.paced)))
         self.max_speed = np.asarray(max_speed, dtype=float)
         self.forward(np.zeros((1, self.weights[0].shape[0])))  # compiled (or loaded) now, not at the first tick
 
@@ -104,21 +116,22 @@ class ActorPolicy:
                 f"the policy observes {self.neighbours} neighbours, the agents "
                 f"{obs.neighbour_offset.shape[1]}: set agents.neighbours = {self.neighbours}"
             )
-        return observation_vector(obs, self.max_speed, self.offset_scale_m)
+        return observation_vector(obs, self.max_speed, self.offset_scale_m, self.paced)
 
     def forward(self, vec: np.ndarray) -> np.ndarray:
         """(B, D) -> (B, 2) normalized actions in [-1, 1], float64."""
         return mlp.forward(vec, self.weights, self.biases)
 
     def act(self, obs: Observation) -> np.ndarray:
-        return self.forward(self.vector(obs)) * self.max_speed.reshape(-1, 1)  # (B, 2) x (1 or B, 1)
+        wanted = self.forward(self.vector(obs)) * self.max_speed.reshape(-1, 1)  # (B, 2) x (1 or B, 1)
+        return wanted if self.shield is None else self.shield.filter(obs, wanted, self.max_speed)
 
 
-def _check_observation(path: str | Path, observation: dict, neighbours: int) -> None:
+def _check_observation(path: str | Path, observation: dict, neighbours: int, paced: bool) -> None:
     """Refuse an actor trained on another observation than ``agents.env`` builds, naming what differs."""
     if neighbours < 0:
         raise ConfigError(f"policy file {str(path)!r}: its spec does not say how many neighbours it observes")
-    stored, code = list(observation.get("layout", [])), list(observation_layout(neighbours))
+    stored, code = list(observation.get("layout", [])), list(observation_layout(neighbours, paced))
     if stored != code:
         missing = [c for c in code if c not in stored]
         extra = [c for c in stored if c not in code]

@@ -15,12 +15,12 @@ import numpy as np
 from contracts import portable
 from contracts.observation import (
     OWN_FEATURES,
-    SLOT_FEATURES,
     Observation,
     feature_row,
     nearest_row,
     observation_size,
     observe,
+    slot_layout,
 )
 
 FloatArray = np.ndarray
@@ -70,14 +70,16 @@ def swarm_vectors(
     max_speed: FloatArray,
     neighbours: int,
     observation_range_m: float,
+    paced: bool = False,
 ) -> FloatArray:
-    """(E, N, D) ``observation_vector(swarm_observation(...))`` in one pass: own ``position`` and
-    ``velocity`` (E, N, 3), ``target`` and heard states (E, N, 2), each episode's ``max_speed``
-    (E,); on every core from ``PARALLEL_ROWS`` agents."""
+    """(E, N, D) ``observation_vector(swarm_observation(...), paced=paced)`` in one pass: own
+    ``position`` and ``velocity`` (E, N, 3), ``target`` and heard states (E, N, 2), each episode's
+    ``max_speed`` (E,); on every core from ``PARALLEL_ROWS`` agents."""
     e, n = position.shape[:2]
-    out = np.empty((e, n, observation_size(neighbours)))
+    out = np.empty((e, n, observation_size(neighbours, paced)))
     vectors = _swarm_vectors_parallel if e * n >= PARALLEL_ROWS else _swarm_vectors_serial
-    vectors(position, velocity, target, heard_position, heard_velocity, max_speed, observation_range_m, out)
+    width = len(slot_layout(paced))
+    vectors(position, velocity, target, heard_position, heard_velocity, max_speed, observation_range_m, width, out)
     return out
 
 
@@ -132,14 +134,15 @@ def _vectors_span(
     heard_velocity: FloatArray,
     max_speed: FloatArray,
     observation_range_m: float,
+    slot_features: int,
     out: FloatArray,
 ) -> None:
     """``observation_vector(observe(...))`` of every agent of episodes ``lo`` to ``hi - 1`` in
     one pass, through the same row functions: own ``position``, ``velocity`` (E, N, 3), the
     ``target`` and the neighbours' heard states (E, N, 2), each episode's ``max_speed`` (E,)
-    into ``out`` (E, N, D), with D's neighbour slots k."""
+    into ``out`` (E, N, D), with D's neighbour slots k of ``slot_features`` columns each."""
     n = position.shape[1]
-    k = (out.shape[2] - OWN_FEATURES) // SLOT_FEATURES
+    k = (out.shape[2] - OWN_FEATURES) // slot_features
     cand_p, cand_v, cand_r = np.empty((n - 1, 2)), np.empty((n - 1, 2)), np.empty(n - 1)
     valid, dist = np.ones(n - 1, dtype=np.bool_), np.empty(n - 1)
     offset, rel_v, remaining, present = np.empty((k, 2)), np.empty((k, 2)), np.empty(k), np.empty(k, dtype=np.bool_)
@@ -167,8 +170,11 @@ def _vectors_span(
                 velocity[e, i, :2],
                 offset,
                 rel_v,
+                remaining,
+                present,
                 max_speed[e],
                 observation_range_m,
+                slot_features,
                 out[e, i],
             )
 
@@ -182,6 +188,7 @@ def _swarm_vectors_serial(
     heard_velocity: FloatArray,
     max_speed: FloatArray,
     observation_range_m: float,
+    slot_features: int,
     out: FloatArray,
 ) -> None:
     _vectors_span(
@@ -194,6 +201,7 @@ def _swarm_vectors_serial(
         heard_velocity,
         max_speed,
         observation_range_m,
+        slot_features,
         out,
     )
 
@@ -207,6 +215,7 @@ def _swarm_vectors_parallel(
     heard_velocity: FloatArray,
     max_speed: FloatArray,
     observation_range_m: float,
+    slot_features: int,
     out: FloatArray,
 ) -> None:
     """``_vectors_span`` over spans of episodes on every core (as ``vehicles.kernel`` does)."""
@@ -223,5 +232,6 @@ def _swarm_vectors_parallel(
             heard_velocity,
             max_speed,
             observation_range_m,
+            slot_features,
             out,
         )

@@ -186,41 +186,58 @@ SPEED_REF_MPS = 12.0
 grow with the square of the speed, so one policy for 1 to 12 m/s must know which it flies."""
 OBS_LAYOUT = ("target_far_n", "target_far_e", "target_near_n", "target_near_e", "velocity_n", "velocity_e", "max_speed")
 NEIGHBOUR_LAYOUT = ("offset_n", "offset_e", "offset_near_n", "offset_near_e", "relvel_n", "relvel_e")
+PACE_FEATURE = "pace"
+"""The paced layout's extra column per neighbour slot (``observation_layout(k, paced=True)``): the
+own distance to go over the larger of it and the neighbour's, in [0, 1]. Below 1 the neighbour
+has farther to go: an agent that paces (``agents.baselines.paced_velocity``) slows by the
+smallest of these."""
 # The layouts' columns as ints for the compiled feature builder (each pair is north, east).
 _FAR, _NEAR, _VELOCITY, _SPEED = (
     OBS_LAYOUT.index(f) for f in ("target_far_n", "target_near_n", "velocity_n", "max_speed")
 )
 _OFFSET, _OFFSET_NEAR, _RELVEL = (NEIGHBOUR_LAYOUT.index(f) for f in ("offset_n", "offset_near_n", "relvel_n"))
+_PACE = len(NEIGHBOUR_LAYOUT)
 OWN_FEATURES, SLOT_FEATURES = len(OBS_LAYOUT), len(NEIGHBOUR_LAYOUT)
 
 
-def observation_layout(neighbours: int) -> tuple[str, ...]:
+def slot_layout(paced: bool = False) -> tuple[str, ...]:
+    """The columns of one neighbour slot: ``NEIGHBOUR_LAYOUT``, and ``PACE_FEATURE`` if ``paced``."""
+    return NEIGHBOUR_LAYOUT + ((PACE_FEATURE,) if paced else ())
+
+
+def observation_layout(neighbours: int, paced: bool = False) -> tuple[str, ...]:
     """The names of ``observation_vector``'s columns."""
-    return OBS_LAYOUT + tuple(f"neighbour{j}_{q}" for j in range(neighbours) for q in NEIGHBOUR_LAYOUT)
+    return OBS_LAYOUT + tuple(f"neighbour{j}_{q}" for j in range(neighbours) for q in slot_layout(paced))
 
 
-def observation_size(neighbours: int) -> int:
-    return len(observation_layout(neighbours))
+def observation_size(neighbours: int, paced: bool = False) -> int:
+    return len(observation_layout(neighbours, paced))
 
 
-def observation_vector(obs: Observation, max_speed: float | FloatArray, observation_range_m: float) -> FloatArray:
-    """(B, 7 + 6 k) features, ``OBS_LAYOUT`` then ``NEIGHBOUR_LAYOUT`` per neighbour slot:
-    target offset saturated at ``max_speed * HORIZON_S`` (2) and at ``NEAR_M`` (2), own velocity
-    / max_speed (2), max_speed / SPEED_REF_MPS (1); per slot: offset / observation range (2),
-    offset saturated at ``NEAR_M`` (2), relative velocity / max_speed (2); zeros where a slot is
-    empty. ``max_speed``: a number or (B,). The agent process and the exported actor use this."""
+def observation_vector(
+    obs: Observation, max_speed: float | FloatArray, observation_range_m: float, paced: bool = False
+) -> FloatArray:
+    """(B, 7 + 6 k) features (7 + 7 k if ``paced``), ``OBS_LAYOUT`` then ``slot_layout(paced)`` per
+    neighbour slot: target offset saturated at ``max_speed * HORIZON_S`` (2) and at ``NEAR_M``
+    (2), own velocity / max_speed (2), max_speed / SPEED_REF_MPS (1); per slot: offset /
+    observation range (2), offset saturated at ``NEAR_M`` (2), relative velocity / max_speed (2),
+    if ``paced`` the ``PACE_FEATURE`` (1); zeros where a slot is empty. ``max_speed``: a number or
+    (B,). The agent process and the exported actor use this."""
     b, k = obs.neighbour_present.shape
     vmax = np.asarray(max_speed, dtype=np.float64).reshape(-1)
     vmax = np.ascontiguousarray(vmax if vmax.shape == (b,) else np.broadcast_to(vmax, (b,)))
-    out = np.empty((b, observation_size(k)))
+    out = np.empty((b, observation_size(k, paced)))
     f = _contiguous
     _features(
         f(obs.to_target),
         f(obs.velocity),
         f(obs.neighbour_offset),
         f(obs.neighbour_velocity),
+        f(obs.neighbour_remaining),
+        np.ascontiguousarray(obs.neighbour_present, dtype=bool),
         vmax,
         float(observation_range_m),
+        len(slot_layout(paced)),
         out,
     )
     return out
@@ -230,9 +247,8 @@ def warm_up() -> None:
     """Compile the observation (``observe``, ``observation_vector``) as an agent process runs
     it, or load it from numba's cache (see ``vehicles.model.warm_up``)."""
     one, none = np.zeros((1, 2)), np.zeros((1, 0, 2))
-    observation_vector(
-        observe(one, one, one, none, none, np.zeros((1, 0)), np.zeros((1, 0), dtype=bool), 2, 1.0), 1.0, 1.0
-    )
+    obs = observe(one, one, one, none, none, np.zeros((1, 0)), np.zeros((1, 0), dtype=bool), 2, 1.0)
+    observation_vector(obs, 1.0, 1.0)
 
 
 @numba.njit(inline="always")
@@ -252,8 +268,11 @@ def _features(
     velocity: FloatArray,
     offset: FloatArray,
     relative_velocity: FloatArray,
+    remaining: FloatArray,
+    present: FloatArray,
     vmax: FloatArray,
     observation_range_m: float,
+    slot_features: int,
     out: FloatArray,
 ) -> None:
     """``observation_vector`` row by row into ``out`` (B, D)."""
@@ -264,8 +283,11 @@ def _features(
             velocity[row],
             offset[row],
             relative_velocity[row],
+            remaining[row],
+            present[row],
             vmax[row],
             observation_range_m,
+            slot_features,
             out[row],
         )
 
@@ -277,19 +299,34 @@ def feature_row(
     velocity: FloatArray,
     offset: FloatArray,
     relative_velocity: FloatArray,
+    remaining: FloatArray,
+    present: FloatArray,
     vmax: float,
     observation_range_m: float,
+    slot_features: int,
     out: FloatArray,
 ) -> None:
     """One observation vector ``out`` (D,), in the layouts' column order, from an agent's target
-    offset, velocity (2,), neighbour slots (k, 2) and maximum speed."""
+    offset, velocity (2,), neighbour slots (offsets and relative velocities (k, 2), remaining
+    distances and presence (k,)) and maximum speed; ``slot_features`` columns per slot (the
+    paced layout's ``PACE_FEATURE`` where it is ``SLOT_FEATURES + 1``)."""
     out[_FAR], out[_FAR + 1] = _saturated(to_target_n, to_target_e, vmax * HORIZON_S)
     out[_NEAR], out[_NEAR + 1] = _saturated(to_target_n, to_target_e, NEAR_M)
     out[_VELOCITY], out[_VELOCITY + 1] = velocity[0] / vmax, velocity[1] / vmax
     out[_SPEED] = vmax / SPEED_REF_MPS
+    own_remaining = portable.jit_hypot(to_target_n, to_target_e)
     for slot in range(offset.shape[0]):
-        c = OWN_FEATURES + slot * SLOT_FEATURES
+        c = OWN_FEATURES + slot * slot_features
         on, oe = offset[slot, 0], offset[slot, 1]
         out[c + _OFFSET], out[c + _OFFSET + 1] = on / observation_range_m, oe / observation_range_m
         out[c + _OFFSET_NEAR], out[c + _OFFSET_NEAR + 1] = _saturated(on, oe, NEAR_M)
         out[c + _RELVEL], out[c + _RELVEL + 1] = relative_velocity[slot, 0] / vmax, relative_velocity[slot, 1] / vmax
+        if slot_features > SLOT_FEATURES:
+            out[c + _PACE] = _pace(own_remaining, remaining[slot]) if present[slot] else 0.0
+
+
+@numba.njit(inline="always")
+def _pace(own: float, other: float) -> float:
+    """``PACE_FEATURE``: own / max(own, other), 0 at the target."""
+    larger = own if own >= other else other
+    return own / larger if larger > 1e-9 else 0.0

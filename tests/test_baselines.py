@@ -16,12 +16,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.baselines import OrcaPolicy, PacedOrcaPolicy, StraightPolicy, orca_velocity, preferred_velocity
+from agents.baselines import OrcaPolicy, OrcaShield, PacedOrcaPolicy, StraightPolicy, orca_velocity, preferred_velocity
 from agents.env import EnvConfig
 from agents.evaluate import Case, random_case, rollout
+from agents.export import export_actor
+from agents.networks import Actor
 from agents.policy import load_policy
 from agents.scenario import parse_scenario
-from contracts.observation import observe
+from contracts.errors import ConfigError
+from contracts.observation import observation_size, observe
 from harness.process_replay import compare, replay_agent
 from harness.run_cli import RunOptions, run_scenario
 
@@ -294,6 +297,42 @@ def test_paced_orca_keeps_clear_at_12_mps_where_orcas_radius_is_too_small():
     orca, paced = _fly(OrcaPolicy, 10, 12.0, 12), _fly(PacedOrcaPolicy, 10, 12.0, 12)
     assert orca["collisions"] > 0
     assert paced["collisions"] == 0 and paced["worst_separation_m"] > 2.0
+
+
+def test_an_actor_files_shield_and_paced_fields_are_read_back_and_anything_else_refused(tmp_path):
+    shield = OrcaShield(radius_m=2.0, lag_s=0.2)
+    assert OrcaShield.from_spec(json.loads(json.dumps(shield.as_spec()))) == shield
+    good = shield.as_spec()
+    for bad, why in (
+        ("orca", "unknown shield"),
+        ({**good, "method": "cbf"}, "unknown shield"),
+        ({k: v for k, v in good.items() if k != "lag_s"}, "expected the fields"),
+        ({**good, "extra": 1.0}, "expected the fields"),
+        ({**good, "radius_m": float("nan")}, "radius_m = nan"),
+        ({**good, "time_horizon_s": 1e9}, "time_horizon_s"),
+        ({**good, "lag_s": True}, "lag_s = True"),
+        ({**good, "period_s": "0.1"}, "period_s"),
+    ):
+        with pytest.raises(ConfigError, match=why):
+            OrcaShield.from_spec(bad)
+    path = tmp_path / "actor.npz"
+    export_actor(Actor(observation_size(2)), path, shield=shield)
+    assert load_policy(str(path), 4.0).shield == shield  # type: ignore[attr-defined]
+    with np.load(path) as f:
+        arrays = {k: f[k] for k in f.files}
+    spec = json.loads(str(arrays["spec"]))
+    spec["shield"]["radius_m"] = -1.0
+    np.savez(tmp_path / "bad.npz", **{**arrays, "spec": np.array(json.dumps(spec))})
+    with pytest.raises(ConfigError, match="bad.npz.*radius_m = -1.0"):
+        load_policy(str(tmp_path / "bad.npz"), 4.0)
+    spec["shield"]["radius_m"], spec["observation"]["paced"] = 1.5, "yes"
+    np.savez(tmp_path / "bad.npz", **{**arrays, "spec": np.array(json.dumps(spec))})
+    with pytest.raises(ConfigError, match="paced = 'yes'"):
+        load_policy(str(tmp_path / "bad.npz"), 4.0)
+    spec["observation"]["paced"] = True  # the layout stored is the plain one
+    np.savez(tmp_path / "bad.npz", **{**arrays, "spec": np.array(json.dumps(spec))})
+    with pytest.raises(ConfigError, match="layout differs"):
+        load_policy(str(tmp_path / "bad.npz"), 4.0)
 
 
 # ---------------------------------------------------------------- in swarm run

@@ -14,7 +14,9 @@ from contracts.observation import (
     NEAR_M,
     NEIGHBOUR_LAYOUT,
     OBS_LAYOUT,
+    PACE_FEATURE,
     SPEED_REF_MPS,
+    observation_layout,
     observation_size,
     observation_vector,
 )
@@ -109,6 +111,34 @@ def test_the_environments_observations_are_observe_then_observation_vector(monke
         out = env.step(rng.uniform(-12, 12, (40, 5, 2)))
         expected = observation_vector(env.observation(), np.repeat(env.max_speed, 5), 30.0)
         assert np.array_equal(out.obs.reshape(200, -1), expected)
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_the_paced_layout_adds_each_neighbours_pace_to_the_same_columns(monkeypatch, parallel):
+    """``paced``: after each slot's columns, own distance to go / max(own, the neighbour's), 0 in
+    an empty slot; the other columns are the plain layout's, bit for bit; the batched pass equals
+    the agent's."""
+    monkeypatch.setattr(swarm_observation, "PARALLEL_ROWS", 0 if parallel else 10**9)
+    env = SwarmNavigation(EnvConfig(agents=4, envs=30, speed_range=(1.0, 12.0), observation_range_m=40.0), seed=3)
+    env.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        env.step(rng.uniform(-12, 12, (30, 4, 2)))
+    obs, speeds = env.observation(), np.repeat(env.max_speed, 4)
+    plain, paced = observation_vector(obs, speeds, 40.0), observation_vector(obs, speeds, 40.0, paced=True)
+    assert paced.shape == (120, observation_size(2, paced=True)) == (120, 7 + 7 * 2)
+    assert observation_layout(2, paced=True)[7 + 6] == "neighbour0_" + PACE_FEATURE
+    own, slot = len(OBS_LAYOUT), len(NEIGHBOUR_LAYOUT)
+    keep = [c for c in range(paced.shape[1]) if c < own or (c - own) % (slot + 1) != slot]
+    assert np.array_equal(paced[:, keep], plain)
+    for row in range(120):
+        d = obs.remaining[row]  # the portable hypot, as the feature computes it
+        for j in range(2):
+            other = obs.neighbour_remaining[row, j]
+            want = d / max(d, other) if obs.neighbour_present[row, j] else 0.0
+            assert paced[row, own + j * (slot + 1) + slot] == want
+    assert 0 < np.sum(~obs.neighbour_present) < 240 and np.any(paced[:, own + slot] < 1.0)  # both kinds seen
+    assert np.array_equal(env.observations(paced=True).reshape(120, -1), paced)
 
 
 def test_observation_vectors_saturate_far_targets_and_scale_speeds():

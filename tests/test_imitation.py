@@ -10,10 +10,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from agents.baselines import OrcaShield
 from agents.evaluate import policy_act, random_case, rollout
 from agents.imitation import Imitation, ImitationConfig
 from agents.policy import ActorPolicy
 from contracts.errors import ConfigError
+from contracts.observation import observation_size, observe
 
 
 def tiny(tmp_path, **kw) -> ImitationConfig:
@@ -89,3 +91,19 @@ def test_swarm_imitate_runs_from_a_config_file(tmp_path):
     )
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "cli" / "policy.npz").exists() and "policy:" in done.stdout
+
+
+def test_a_shielded_actor_is_picked_exported_and_flown_behind_its_shield(tmp_path):
+    """With ``shield``, what the run flies, validates and exports is the actor behind ORCA; with
+    ``paced_observation`` it observes the paced layout."""
+    config = tiny(tmp_path, name="shielded", shield=True, paced_observation=True, demonstrator="builtin:paced-orca")
+    policy = Imitation(replace(config, rounds=1)).run()
+    actor = ActorPolicy(policy, np.array([4.0, 2.0]))
+    assert actor.shield == OrcaShield() and actor.spec["trained"]["shield"] is True
+    assert actor.paced and actor.weights[0].shape[0] == observation_size(2, paced=True)
+    obs = observe(
+        np.zeros((2, 2)), np.zeros((2, 2)), np.array([[40.0, 0.0], [0.0, -30.0]]),
+        np.array([[[3.0, 0.5]], [[0.0, -2.5]]]), np.zeros((2, 1, 2)), np.zeros((2, 1)), np.ones((2, 1), bool), 2, 50.0,
+    )  # fmt: skip
+    wanted = actor.forward(actor.vector(obs)) * np.array([[4.0], [2.0]])
+    np.testing.assert_array_equal(actor.act(obs), OrcaShield().filter(obs, wanted, np.array([4.0, 2.0])))
