@@ -62,6 +62,9 @@ CROSSING_ATTEMPTS = 10_000
 """Draws of a crossing episode before giving up (20 agents hardly ever fit around one point)."""
 CROSSING_CENTRE = 0.6
 """Crossing episodes meet in this central share of the area (per axis), leaving room for the paths."""
+FORMATION_SPACING = (1.0, 1.4)
+"""Packed episodes: a formation's spacing, in multiples of ``min_start_separation_m``, drawn per
+formation."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +110,12 @@ class EnvConfig:
     from one random point and has its target beyond it on the same line, so that at equal
     speeds they all arrive there together (the conflicts that random starts and targets in a
     large area seldom make)."""
+    packed_fraction: float = 0.0
+    """Share of random 2-D episodes (after the crossing ones) whose targets form a tight grid
+    (``formation``): 1 to sqrt(N) rows, ``FORMATION_SPACING`` apart, turned at random, and whose
+    starts form another in half of them. The paper's line_10 and swarm_50 end in such
+    formations; random targets in a large area never do, and an agent must learn to reach its
+    goal between neighbours who already stand in theirs."""
 
     def __post_init__(self) -> None:
         if self.agents < 1 or self.envs < 1 or self.neighbours < 0:
@@ -115,8 +124,8 @@ class EnvConfig:
             raise ValueError("max_speed, goal_radius_m and period_s must be > 0")
         if self.speed_range is not None and not 0 < self.speed_range[0] <= self.speed_range[1]:
             raise ValueError("speed_range must be (lo, hi) with 0 < lo <= hi")
-        if not 0.0 <= self.crossing_fraction <= 1.0:
-            raise ValueError("crossing_fraction must be in [0, 1]")
+        if not 0.0 <= self.crossing_fraction <= 1.0 or not 0.0 <= self.packed_fraction <= 1.0 - self.crossing_fraction:
+            raise ValueError("crossing_fraction and packed_fraction must be in [0, 1], together at most 1")
 
 
 @dataclass(frozen=True)
@@ -162,7 +171,7 @@ class SwarmNavigation:
         altitude. ``starts``/``targets``: (E, N, 2) north/east, random when None. Returns obs."""
         c = self.config
         m = np.ones(c.envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        if starts is None and targets is None and c.crossing_fraction > 0 and c.dims == 2:
+        if starts is None and targets is None and c.crossing_fraction + c.packed_fraction > 0 and c.dims == 2:
             starts, targets = self._random_episodes(m)
         starts = self._random_points(m) if starts is None else np.asarray(starts, dtype=float)
         targets = self._random_targets(m, starts) if targets is None else np.asarray(targets, dtype=float)
@@ -202,13 +211,34 @@ class SwarmNavigation:
 
     def _random_episodes(self, mask: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(E, N, 2) starts and targets: crossing ones in ``crossing_fraction`` of the masked
-        environments, independent random points in the others."""
-        crossing = mask & (self.rng.random(self.config.envs) < self.config.crossing_fraction)
+        environments, packed ones in ``packed_fraction``, independent random points in the others."""
+        c = self.config
+        kind = self.rng.random(c.envs)
+        crossing = mask & (kind < c.crossing_fraction)
+        packed = mask & ~crossing & (kind < c.crossing_fraction + c.packed_fraction)
         starts = self._random_points(mask & ~crossing)
-        targets = self._random_targets(mask & ~crossing, starts)
+        targets = self._random_targets(mask & ~crossing & ~packed, starts)
         for e in np.flatnonzero(crossing):
             starts[e], targets[e] = self._crossing_paths()
+        for e in np.flatnonzero(packed):
+            targets[e] = self._formation()
+            if self.rng.random() < 0.5:
+                starts[e] = self._formation()
         return starts, targets
+
+    def _formation(self) -> FloatArray:
+        """(N, 2) the points of a grid inside the area, in random order: 1 to ceil(sqrt(N)) rows,
+        ``FORMATION_SPACING`` times ``min_start_separation_m`` apart, turned by a random angle."""
+        c = self.config
+        rows = int(self.rng.integers(1, math.ceil(math.sqrt(c.agents)) + 1))
+        cols = math.ceil(c.agents / rows)
+        spacing = c.min_start_separation_m * self.rng.uniform(*FORMATION_SPACING)
+        grid = np.stack(np.meshgrid(np.arange(cols) - (cols - 1) / 2, np.arange(rows) - (rows - 1) / 2), -1)
+        points = grid.reshape(-1, 2)[self.rng.permutation(rows * cols)[: c.agents]] * spacing
+        turn = self.rng.uniform(0.0, 2.0 * np.pi)
+        points = points @ np.array([[np.cos(turn), np.sin(turn)], [-np.sin(turn), np.cos(turn)]])
+        room = np.maximum(np.array(c.size_m) / 2 - c.goal_radius_m - np.abs(points).max(axis=0), 0.0)
+        return points + self.rng.uniform(-room, room)
 
     def _crossing_paths(self) -> tuple[FloatArray, FloatArray]:
         """(N, 2) starts and targets of one episode whose straight paths meet at one point, the

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
@@ -32,7 +33,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.baselines import OrcaShield, preferred_velocity
+from agents import policies
+from agents.baselines import OrcaShield, paced_velocity, preferred_velocity
 from agents.env import EnvConfig, SwarmNavigation
 from agents.evaluate import Act, policy_act, random_case, rollout
 from agents.export import OFFSET_SCALE_M, export_actor
@@ -41,6 +43,13 @@ from agents.train_config import VALIDATION_CASES, VALIDATION_SEED
 from agents.train_log import MetricsLog, provenance
 from contracts.errors import ConfigError
 from contracts.observation import Observation, observation_layout, observation_vector
+
+UNOBSTRUCTED: dict[str, Callable[[Observation, np.ndarray], np.ndarray]] = {
+    policies.PACE: paced_velocity,
+    policies.PACED_ORCA: paced_velocity,
+}
+"""What a demonstrator flies when no neighbour is near, (observation, (B,) maximum speeds) -> (B, 2)
+m/s; any other demonstrator: straight at the target (``agents.baselines.preferred_velocity``)."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +72,9 @@ class ImitationConfig:
     """Each episode's maximum speed, drawn log-uniformly, m/s."""
     crossing_fraction: float = 0.5
     """Share of episodes whose paths all cross at one point (swarms of up to 6: more do not fit)."""
+    packed_fraction: float = 0.0
+    """Share of episodes whose targets (and in half of them the starts) form a tight grid, as the
+    paper's line_10 and swarm_50 do (``agents.env.EnvConfig.packed_fraction``)."""
     rounds: int = 18
     episode_steps: int = 400
     """Decisions per round; episodes that end (arrival, collision, this limit) start again."""
@@ -74,8 +86,8 @@ class ImitationConfig:
     """Passes over all labels per round."""
     avoidance_weight: float = 10.0
     """Each label's weight in the loss is 1 + this times how far (normalized) the demonstrator's
-    velocity is from straight flight at the target: the rare decisions that avoid someone
-    count more than the many that fly straight."""
+    velocity is from the one it flies when no one is near (``UNOBSTRUCTED``): the rare decisions
+    that avoid someone count more than the many that fly on."""
     batch_size: int = 512
     lr: float = 1e-3
     hidden: int = 128
@@ -125,6 +137,7 @@ class Imitation:
         torch.manual_seed(c.seed)
         self.rng = np.random.default_rng(c.seed)
         self.demonstrator = policy_act(c.demonstrator)
+        self.unobstructed = UNOBSTRUCTED.get(c.demonstrator, preferred_velocity)
         self.shield = OrcaShield() if c.shield else None
         dim = _obs_dim(c)
         self.actor = Actor(dim, c.hidden)
@@ -186,7 +199,7 @@ class Imitation:
             if step % c.record_every == 0:
                 inputs.append(vectors.astype(np.float32))
                 labels.append(wanted.astype(np.float32))
-                avoided = np.hypot(*(wanted - preferred_velocity(obs, speeds) / speeds[:, None]).T)
+                avoided = np.hypot(*(wanted - self.unobstructed(obs, speeds) / speeds[:, None]).T)
                 weights.append((1.0 + c.avoidance_weight * avoided).astype(np.float32))
             flown = wanted if self.rng.random() < beta else self._learner(obs, vectors, speeds)
             out = env.step((flown * speeds[:, None]).reshape(envs, n, 2))
@@ -208,6 +221,7 @@ class Imitation:
             size_m=(side, side),
             speed_range=c.speed_range,
             crossing_fraction=c.crossing_fraction if n <= 6 else 0.0,
+            packed_fraction=c.packed_fraction,
             max_steps=c.episode_steps,
             neighbours=c.neighbours,
             observation_range_m=c.observation_range_m,

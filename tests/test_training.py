@@ -170,6 +170,27 @@ def test_crossing_episodes_bring_every_agent_to_one_point_at_once():
     assert np.abs(np.concatenate([starts, env.target])).max() <= 50.0
 
 
+def _is_grid(points: np.ndarray, spacing: tuple[float, float]) -> bool:
+    """Every point's nearest neighbour at one distance within ``spacing`` (a grid or a line)."""
+    gap = np.linalg.norm(points[:, None] - points[None], axis=-1) + np.diag(np.full(len(points), np.inf))
+    nearest = gap.min(axis=1)
+    return bool(np.ptp(nearest) < 1e-9 and spacing[0] - 1e-9 <= nearest[0] <= spacing[1] + 1e-9)
+
+
+def test_packed_episodes_end_in_a_tight_formation_inside_the_area():
+    env = SwarmNavigation(EnvConfig(agents=10, envs=60, size_m=(180.0, 180.0), packed_fraction=0.5), seed=4)
+    env.reset()
+    starts = env.model.position_ned[..., :2]
+    spacing = (5.0, 7.0)  # FORMATION_SPACING x min_start_separation_m
+    packed = np.array([_is_grid(env.target[e], spacing) for e in range(60)])
+    assert 18 <= packed.sum() <= 42
+    packed_starts = np.array([_is_grid(starts[e], spacing) for e in range(60)])
+    assert not packed_starts[~packed].any() and 0 < packed_starts[packed].sum() < packed.sum()  # in about half
+    assert np.abs(np.concatenate([starts, env.target])).max() <= 90.0 - 2.0  # inside, off the edge by the goal
+    with pytest.raises(ValueError, match="together at most 1"):
+        EnvConfig(crossing_fraction=0.6, packed_fraction=0.5)
+
+
 def test_a_crossing_that_cannot_fit_is_refused_not_drawn_forever():
     env = SwarmNavigation(EnvConfig(agents=20, envs=1, crossing_fraction=1.0), seed=3)
     with pytest.raises(ValueError, match="no crossing episode of 20 agents"):
