@@ -1,7 +1,11 @@
 """``swarm imitate``: an actor that learns to fly as a demonstrator does (DAgger).
 
-The demonstrator is a policy of the agents' protocol, ORCA by default (``builtin:orca``). It sees
-what the actor sees, the agent's own observation, so the actor can learn the same decisions.
+The demonstrator is a policy of the agents' protocol, paced ORCA by default
+(``builtin:paced-orca``: pace's arrival together, ORCA's avoidance). It sees what the actor sees,
+the agent's own observation (the paced layout, with each neighbour's pace), so the actor can
+learn the same decisions. By default the actor flies behind ORCA's shield
+(``agents.baselines.OrcaShield``), in the rounds, in validation and in its exported file: the
+shield catches what the imitation gets wrong.
 Read ``Imitation.run`` top to bottom. Each round:
 
 1. it flies E random swarms of one size (the sizes in turn, the episodes' maximum speeds drawn
@@ -61,7 +65,7 @@ class ImitationConfig:
     out_dir: str = "runs/imitate"
     seed: int = 1
     """Seeds torch, numpy and the episodes."""
-    demonstrator: str = "builtin:orca"
+    demonstrator: str = "builtin:paced-orca"
     """The policy imitated (any spec ``swarm eval`` takes)."""
     sizes: tuple[int, ...] = (3, 6, 10, 20, 50, 50)
     """Swarm sizes, one per round in turn; each flies in a square of ``100 * sqrt(N / 3)`` m, as
@@ -72,9 +76,11 @@ class ImitationConfig:
     """Each episode's maximum speed, drawn log-uniformly, m/s."""
     crossing_fraction: float = 0.5
     """Share of episodes whose paths all cross at one point (swarms of up to 6: more do not fit)."""
-    packed_fraction: float = 0.0
+    packed_fraction: float = 0.3
     """Share of episodes whose targets (and in half of them the starts) form a tight grid, as the
-    paper's line_10 and swarm_50 do (``agents.env.EnvConfig.packed_fraction``)."""
+    paper's line_10 and swarm_50 do (``agents.env.EnvConfig.packed_fraction``). Without them the
+    actor stopped short of goals between neighbours standing in theirs: line_10 31 %, swarm_50
+    39 % (docs/results.md)."""
     rounds: int = 18
     episode_steps: int = 400
     """Decisions per round; episodes that end (arrival, collision, this limit) start again."""
@@ -95,11 +101,11 @@ class ImitationConfig:
     N=50 at 4 m/s 44 % against 69 %, docs/results.md), tanh outputs."""
     neighbours: int = 2
     observation_range_m: float = 50.0
-    paced_observation: bool = False
+    paced_observation: bool = True
     """The actor observes the paced layout (``contracts.observation.PACE_FEATURE`` per neighbour
     slot: how much farther the neighbour has to go), which a demonstrator that paces
     (``builtin:paced-orca``) decides on and the plain layout does not show."""
-    shield: bool = False
+    shield: bool = True
     """Fly, pick and export the actor behind ORCA (``agents.baselines.OrcaShield``): its velocities
     are made collision-free against the neighbours it observes. DAgger then gathers the states the
     shielded actor reaches, and the validation picks the shielded actor."""

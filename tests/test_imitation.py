@@ -29,6 +29,9 @@ def tiny(tmp_path, **kw) -> ImitationConfig:
         demonstrator="builtin:straight",
         hidden=64,
         avoidance_weight=0.0,
+        paced_observation=False,
+        shield=False,  # the actor's own decisions, to compare with the demonstrator's
+        packed_fraction=0.0,
     )
     return replace(base, **kw)
 
@@ -96,7 +99,14 @@ def test_swarm_imitate_runs_from_a_config_file(tmp_path):
 def test_a_shielded_actor_is_picked_exported_and_flown_behind_its_shield(tmp_path):
     """With ``shield``, what the run flies, validates and exports is the actor behind ORCA; with
     ``paced_observation`` it observes the paced layout."""
-    config = tiny(tmp_path, name="shielded", shield=True, paced_observation=True, demonstrator="builtin:paced-orca")
+    config = tiny(
+        tmp_path,
+        name="shielded",
+        shield=True,
+        paced_observation=True,
+        demonstrator="builtin:paced-orca",
+        packed_fraction=0.5,
+    )
     policy = Imitation(replace(config, rounds=1)).run()
     actor = ActorPolicy(policy, np.array([4.0, 2.0]))
     assert actor.shield == OrcaShield() and actor.spec["trained"]["shield"] is True
