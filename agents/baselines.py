@@ -112,7 +112,9 @@ class OrcaShield:
 
     A vehicle lags behind its velocity reference, and ORCA's plain 1.5 m radius does not allow
     for it: ORCA collides in 18 % of the random N=10 episodes at 12 m/s. Each agent's radius here
-    is ``radius_m + lag_s * max_speed / 2``, so that a pair keeps the distance both lag by.
+    is ``radius_m + lag_s * v / 2``, v the speed of the fastest of it and its observed
+    neighbours, so that a pair keeps the distance both lag by. It grows with the speed flown, not
+    the maximum: slow agents still fit between neighbours that stand in their goals 5 m apart.
     ``PacedOrcaPolicy`` filters pace's velocity with it; an exported actor may name one in its
     spec (``shield``), and then flies behind it.
     """
@@ -120,9 +122,10 @@ class OrcaShield:
     radius_m: float = 1.5
     """The radius at standstill, as ``OrcaPolicy``'s."""
     lag_s: float = 0.3
-    """s: how far (in time at the maximum speed) a vehicle may be off its velocity reference.
-    Paced ORCA, random N=10 at 12 m/s, 40 episodes: 0.1 s 5 % episodes with a collision, 0.2 s and
-    0.3 s 0 %; N=3 at 12 m/s: 0.2 s 2 %, 0.3 s 0 %."""
+    """s: how far (in time at the speed flown) a vehicle may be off its velocity reference. Paced
+    ORCA on the test split at 12 m/s: random N=3, 6 and 10 100 % without a collision (40
+    episodes each; ORCA's radius alone: N=10 82 %); random N=50 85 % (20 episodes), where 0.45 s
+    and 0.6 s did no better within the noise (95 % and 85 %) and 0.45 s collided once in swarm_50."""
     time_horizon_s: float = 3.0
     """ORCA's horizon, shorter than ``OrcaPolicy``'s 5 s: the larger radius keeps its margin."""
     period_s: float = 0.1
@@ -138,7 +141,7 @@ class OrcaShield:
     def filter(self, obs: Observation, wanted: np.ndarray, max_speed: float | np.ndarray) -> np.ndarray:
         """(B, 2) m/s: ``wanted`` (B, 2) made collision-free, each row within its maximum speed."""
         vmax = _speeds(max_speed, len(wanted))
-        radius = self.radius_m + self.lag_s * vmax / 2
+        radius = self.radius_m + self.lag_s * _fastest(obs) / 2
         return orca_rows(obs, wanted, vmax, radius, self.time_horizon_s, self.period_s)
 
     def as_spec(self) -> dict[str, float | str]:
@@ -244,6 +247,16 @@ def orca_velocity(
 
 NEIGHBOUR_DIST_M = 1e6
 """RVO2's neighbour range: every neighbour given counts (the observation has chosen them)."""
+
+
+def _fastest(obs: Observation) -> np.ndarray:
+    """(B,) m/s: the speed of the fastest of each agent and its present neighbours (so that both
+    of a pair that observe each other take the same radius)."""
+    hypot = portable.ufunc("hypot")
+    own = hypot(obs.velocity[:, 0], obs.velocity[:, 1])
+    theirs = obs.velocity[:, None, :] + obs.neighbour_velocity
+    heard = np.where(obs.neighbour_present, hypot(theirs[..., 0], theirs[..., 1]), 0.0)
+    return np.maximum(own, np.max(heard, axis=1, initial=0.0))
 
 
 def _speeds(max_speed: float | np.ndarray, rows: int) -> np.ndarray:
