@@ -314,14 +314,15 @@ def feature_row(
     out[_NEAR], out[_NEAR + 1] = _saturated(to_target_n, to_target_e, NEAR_M)
     out[_VELOCITY], out[_VELOCITY + 1] = velocity[0] / vmax, velocity[1] / vmax
     out[_SPEED] = vmax / SPEED_REF_MPS
-    own_remaining = portable.jit_hypot(to_target_n, to_target_e)
+    paced = slot_features > SLOT_FEATURES
+    own_remaining = portable.jit_hypot(to_target_n, to_target_e) if paced else 0.0
     for slot in range(offset.shape[0]):
         c = OWN_FEATURES + slot * slot_features
         on, oe = offset[slot, 0], offset[slot, 1]
         out[c + _OFFSET], out[c + _OFFSET + 1] = on / observation_range_m, oe / observation_range_m
         out[c + _OFFSET_NEAR], out[c + _OFFSET_NEAR + 1] = _saturated(on, oe, NEAR_M)
         out[c + _RELVEL], out[c + _RELVEL + 1] = relative_velocity[slot, 0] / vmax, relative_velocity[slot, 1] / vmax
-        if slot_features > SLOT_FEATURES:
+        if paced:
             out[c + _PACE] = _pace(own_remaining, remaining[slot]) if present[slot] else 0.0
 
 
