@@ -46,7 +46,7 @@ from agents.networks import Actor
 from agents.train_config import VALIDATION_CASES, VALIDATION_SEED
 from agents.train_log import MetricsLog, provenance
 from contracts.errors import ConfigError
-from contracts.observation import Observation, observation_layout, observation_vector
+from contracts.observation import NEAR_M, Observation, observation_layout, observation_vector
 
 UNOBSTRUCTED: dict[str, Callable[[Observation, np.ndarray], np.ndarray]] = {
     policies.PACE: paced_velocity,
@@ -94,6 +94,11 @@ class ImitationConfig:
     """Each label's weight in the loss is 1 + this times how far (normalized) the demonstrator's
     velocity is from the one it flies when no one is near (``UNOBSTRUCTED``): the rare decisions
     that avoid someone count more than the many that fly on."""
+    arrival_weight: float = 10.0
+    """Labels within ``NEAR_M`` of the agent's target weigh up to 1 + this (linearly, the most at
+    the target): the few decisions that settle an agent in its goal decide the episode. Without
+    them the actor stopped 2-5 m short of its goal at 12 m/s, where the right speed is a small
+    share of the maximum: random N=3 at 12 m/s 73 %, N=6 51 % (docs/results.md)."""
     batch_size: int = 512
     lr: float = 1e-3
     hidden: int = 128
@@ -205,14 +210,20 @@ class Imitation:
             if step % c.record_every == 0:
                 inputs.append(vectors.astype(np.float32))
                 labels.append(wanted.astype(np.float32))
-                avoided = np.hypot(*(wanted - self.unobstructed(obs, speeds) / speeds[:, None]).T)
-                weights.append((1.0 + c.avoidance_weight * avoided).astype(np.float32))
+                weights.append(self._weights(obs, speeds, wanted).astype(np.float32))
             flown = wanted if self.rng.random() < beta else self._learner(obs, vectors, speeds)
             out = env.step((flown * speeds[:, None]).reshape(envs, n, 2))
             done = out.terminated | out.truncated
             if done.any():
                 env.reset(mask=done)
         return np.concatenate(inputs), np.concatenate(labels), np.concatenate(weights)
+
+    def _weights(self, obs: Observation, speeds: np.ndarray, wanted: np.ndarray) -> np.ndarray:
+        """(B,) each label's weight in the loss (``avoidance_weight``, ``arrival_weight``)."""
+        c = self.c
+        avoided = np.hypot(*(wanted - self.unobstructed(obs, speeds) / speeds[:, None]).T)
+        near = np.maximum(0.0, 1.0 - obs.remaining / NEAR_M)
+        return 1.0 + c.avoidance_weight * avoided + c.arrival_weight * near
 
     def _envs(self, n: int) -> int:
         """E, the swarms of ``n`` flown at once in a round."""

@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -117,3 +118,11 @@ def test_a_shielded_actor_is_picked_exported_and_flown_behind_its_shield(tmp_pat
     )  # fmt: skip
     wanted = actor.forward(actor.vector(obs)) * np.array([[4.0], [2.0]])
     np.testing.assert_array_equal(actor.act(obs), OrcaShield().filter(obs, wanted, np.array([4.0, 2.0])))
+
+
+@pytest.mark.parametrize(
+    "path", sorted((Path(__file__).parents[1] / "agents" / "configs" / "imitate").glob("*.toml")), ids=lambda p: p.stem
+)
+def test_the_imitation_configs_parse_and_name_their_variant(path):
+    config = ImitationConfig.from_toml(path)
+    assert config.name == path.stem and config != replace(ImitationConfig(), name=path.stem)
