@@ -1,9 +1,11 @@
 """The names of policies: trained actors shipped with the package (``policy = "bundled:NAME"`` in
 a scenario) and the built-in controllers (``policy = "builtin:NAME"``).
 
-``navigation.npz`` is the paper's task trained on 3 agents; it is regenerated, never edited, by
-the command in docs/results.md (``swarm train`` with the default config and seed, then copying
-its ``policy.npz`` here).
+``navigation.npz`` is the actor that ``swarm imitate --seed 1`` makes with the default config:
+paced ORCA imitated by DAgger over swarms of 3 to 50, flying behind ORCA's shield (its spec's
+``shield``), picked on the validation split. It is regenerated, never edited, by the commands in
+docs/results.md ("How the bundled policy is made"): the run, then copying its ``policy.npz``
+here. Its spec records the command, the seed, the commit and the validation figures.
 """
 
 from __future__ import annotations
