@@ -17,7 +17,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarm", description="MAVLink swarm co-simulation harness.")
     parser.add_argument("--version", action="version", version=f"swarm {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    vehicle = sub.add_parser("vehicle", help="run one emulated vehicle (as python -m vehicles)")
+    vehicle = sub.add_parser(
+        "vehicle",
+        help="run one emulated vehicle (as python -m vehicles), or ArduPilot SITL's physics (--backend)",
+    )
+    vehicle.add_argument(
+        "--backend",
+        choices=("mavlink", "ardupilot-json"),
+        default="mavlink",
+        help="mavlink: the emulated autopilot (default); ardupilot-json: the model as ArduPilot SITL's physics, "
+        "with its own options (swarm vehicle --backend ardupilot-json --help)",
+    )
     VehicleProcessConfig.add_arguments(vehicle)
     vehicle.set_defaults(func=_vehicle)
     check = sub.add_parser("check", help="validate a scenario file (or a bundled scenario by name)")
@@ -241,6 +251,12 @@ def _demo(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     from contracts.argv import parse_args
 
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["vehicle"]:
+        from vehicles import cli as vehicle_cli
+
+        if vehicle_cli.split_backend(argv[1:])[0] != "mavlink":  # another backend: its own options
+            return vehicle_cli.main(argv[1:])
     args = parse_args(build_parser(), argv)
     return args.func(args)
 

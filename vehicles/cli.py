@@ -77,9 +77,41 @@ def _server(
     return host, [node.link for node in host.nodes]
 
 
+BACKENDS = ("mavlink", "ardupilot-json")
+"""``--backend``: the emulated autopilot speaking MAVLink (the default), or the identified model as
+the physics of ArduPilot SITL's JSON interface (``vehicles.ardupilot_json``)."""
+
+
+def split_backend(argv: list[str]) -> tuple[str, list[str]]:
+    """The ``--backend`` of a vehicle command line (``--backend X`` or ``--backend=X``) and the rest."""
+    rest, backend, i = [], BACKENDS[0], 0
+    while i < len(argv):
+        word = argv[i]
+        if word == "--backend" and i + 1 < len(argv):
+            backend, i = argv[i + 1], i + 2
+            continue
+        if word.startswith("--backend="):
+            backend = word.split("=", 1)[1]
+        else:
+            rest.append(word)
+        i += 1
+    return backend, rest
+
+
 def main(argv: list[str] | None = None) -> int:
+    backend, argv = split_backend(list(sys.argv[1:] if argv is None else argv))
+    if backend not in BACKENDS:
+        print(f"vehicle: --backend {backend!r}: one of {', '.join(BACKENDS)}", file=sys.stderr)
+        return 2
+    if backend == "ardupilot-json":
+        from vehicles.ardupilot_json import main as json_main
+
+        return json_main(argv)
     parser = VehicleProcessConfig.parser()
-    parser.description = "One emulated MAVLink vehicle."
+    parser.description = (
+        "One emulated MAVLink vehicle. --backend ardupilot-json instead serves the model as the "
+        "physics of ArduPilot SITL (see --backend ardupilot-json --help)."
+    )
     try:
         config = VehicleProcessConfig.from_namespace(parse_args(parser, argv))
     except ConfigError as exc:

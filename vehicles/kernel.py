@@ -278,6 +278,18 @@ def _open_loop(p: PlantArrays, u: np.ndarray, wind: np.ndarray, head: int) -> No
         _plant_vehicle(p.state[i], p.buffer[i], p, p.mass_class[i], u[i], head, wind, i, wind.shape[0] - 1)
 
 
+@numba.njit(cache=True)
+def _open_loop_grounded(p: PlantArrays, loop: LoopArrays, u: np.ndarray, wind: np.ndarray, head: int) -> None:
+    """``_open_loop`` with the ground's contact after the step, as ``_fly_vehicle`` has it."""
+    for i in range(p.state.shape[0]):
+        x = p.state[i]
+        loop.lateral_before[i, 0], loop.lateral_before[i, 1] = x[LAT_VEL, LAT_N], x[LAT_VEL, LAT_E]
+        loop.climb_before[i] = x[VERT_VEL, VERT]
+        held_n, held_e = x[LAT_POS, LAT_N], x[LAT_POS, LAT_E]
+        _plant_vehicle(x, p.buffer[i], p, p.mass_class[i], u[i], head, wind, i, wind.shape[0] - 1)
+        loop.grounded[i] = _rest_on_ground(x, loop.grounded[i], held_n, held_e)
+
+
 def closed_loop(
     p: PlantArrays, loop: LoopArrays, ref: References, k: Constants, wind: np.ndarray, heads: np.ndarray
 ) -> None:
@@ -289,3 +301,9 @@ def closed_loop(
 def open_loop(p: PlantArrays, u: np.ndarray, wind: np.ndarray, head: int) -> None:
     """Step every vehicle's plant once with the inputs ``u`` (V, 6), in place."""
     _open_loop(p, u, wind, head)
+
+
+def open_loop_grounded(p: PlantArrays, loop: LoopArrays, u: np.ndarray, wind: np.ndarray, head: int) -> None:
+    """Step every vehicle's plant once with the inputs ``u`` (V, 6), then the ground, in place:
+    the model under a controller of its own (an autopilot's motor outputs)."""
+    _open_loop_grounded(p, loop, u, wind, head)

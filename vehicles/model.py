@@ -19,6 +19,8 @@ drop the vehicle has surplus thrust and climbs until the vertical integrator unw
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from contracts import portable
@@ -131,6 +133,21 @@ class Multirotor:
         self._lateral_velocity_before[m] = 0.0
         self._climb_before[m] = 0.0
 
+    def with_step(self, dt: float, inputs: FloatArray) -> Multirotor:
+        """The same vehicles stepping by ``dt`` from now on: the state, payload, gusts and the
+        wind's and noise's generators carry over; the new delay lines hold ``inputs`` (*batch, 6),
+        as if they had been held (the inputs in flight are not resampled)."""
+        new = Multirotor(replace(self.params, dt=dt), self.batch)
+        new.set_payload(self.payload_kg)
+        new.plant.state[...] = self.plant.state
+        new.velocity_integral[...], new.climb_integral[...] = self.velocity_integral, self.climb_integral
+        new.motors_on[...], new._grounded[...] = self.motors_on, self._grounded
+        new._rngs, new._gust = self._rngs, self._gust
+        held = np.broadcast_to(inputs, self.batch + (Ch.COUNT,))
+        for channel in range(Ch.COUNT):
+            new.plant.fill_inputs(channel, held[..., channel])
+        return new
+
     # ----------------------------------------------------------------- stepping
     def clip_reference(self, velocity_ref: FloatArray) -> FloatArray:
         """Apply the speed and climb/descent limits to (*batch, 3) NED velocity references."""
@@ -176,6 +193,17 @@ class Multirotor:
         kernel.closed_loop(
             self.plant.arrays(), self._loop, ref, self._constants(), wind, self.plant.delay.advance(steps)
         )
+
+    def step_open_loop(self, commands: FloatArray) -> None:
+        """Advance one internal step under another controller's commands, not this model's own:
+        the plant's inputs ``commands`` (*batch, 6) in ``Ch`` order (attitude commands N/E,
+        tilt angles for the lateral channels, thrust / nominal hover, yaw-rate reference), held
+        over the step, then wind and the ground as ``step`` has them
+        (``vehicles.servo_physics`` feeds ArduPilot's motor outputs through here)."""
+        u = np.ascontiguousarray(np.broadcast_to(commands, self.batch + (Ch.COUNT,)), dtype=np.float64)
+        wind = self._wind_rows(1) if self._wind_on else self.plant.wind_rows()
+        head = int(self.plant.delay.advance(1)[0])
+        kernel.open_loop_grounded(self.plant.arrays(), self._loop, u.reshape(-1, Ch.COUNT), wind, head)
 
     def _heading_target(self, yaw_ref: FloatArray | None) -> tuple[FloatArray, FloatArray]:
         """(*batch,) the heading to turn to, unwrapped next to the current one (the short way

@@ -1,0 +1,315 @@
+"""The identified model as ArduPilot SITL's JSON physics (issue 18), without the firmware: servo
+packets fabricated as ``SIM_JSON`` sends them, both sizes, and what the firmware would read back."""
+
+from __future__ import annotations
+
+import math
+import signal
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import orjson
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vehicles.ardupilot_json import (
+    MAGIC_16,
+    MAGIC_32,
+    JsonServer,
+    JsonSession,
+    PacketError,
+    parse_servo_packet,
+    servo_packet,
+)
+from vehicles.mixer import FRAMES, Mix, MotorCurve
+from vehicles.model_params import GRAVITY, Disturbances, VehicleParams
+from vehicles.servo_physics import ServoMapping, ServoPhysics, ned_to_body
+
+RATE = 1200
+CURVE = MotorCurve()
+
+
+def pwm_of(mix: Mix, frame: str = "quad-x", outputs: int = 16) -> tuple[int, ...]:
+    """The PWM ArduPilot's mixer and thrust curve make of ``mix``, padded to ``outputs``."""
+    motors = np.round(CURVE.pwm(FRAMES[frame].mix(mix))).astype(int).tolist()
+    return tuple(motors + [1000] * (outputs - len(motors)))
+
+
+HOVER = Mix(0.5, 0.0, 0.0, 0.0)
+"""All motors at half thrust: the model's weight (``VerticalParams.max_thrust`` = 2)."""
+
+
+def fly(session: JsonSession, pwm: tuple[int, ...], seconds: float, rate: int = RATE, first: int = 0) -> dict:
+    """Frames ``first``, ``first + 1``, ... for ``seconds``; the last answer, parsed."""
+    answer = b""
+    for n in range(first, first + round(seconds * rate)):
+        answer = session.handle(servo_packet(rate, n, pwm))
+    return orjson.loads(answer)
+
+
+def airborne_session(
+    yaw: float = 0.0, params: VehicleParams | None = None, mapping: ServoMapping | None = None
+) -> JsonSession:
+    physics = ServoPhysics(params, mapping)
+    physics.start((0.0, 0.0, -10.0), yaw=yaw, airborne=True)
+    return JsonSession(physics)
+
+
+# ----------------------------------------------------------------------------- the protocol
+
+
+@pytest.mark.parametrize("outputs, magic, size", [(16, MAGIC_16, 40), (32, MAGIC_32, 72)])
+def test_both_packet_sizes_parse(outputs, magic, size):
+    pwm = tuple(range(1000, 1000 + outputs))
+    data = servo_packet(400, 123456, pwm)
+    assert len(data) == size and int.from_bytes(data[:2], "little") == magic
+    packet = parse_servo_packet(data)
+    assert (packet.frame_rate_hz, packet.frame_count, packet.pwm) == (400, 123456, pwm)
+
+
+@pytest.mark.parametrize(
+    "data, reason",
+    [
+        (b"", "short"),
+        (b"\x1a", "short"),
+        ((1234).to_bytes(2, "little") + bytes(38), "magic"),
+        (servo_packet(1200, 1, (1500,) * 16)[:-2], "size"),
+        (servo_packet(1200, 1, (1500,) * 32) + b"\x00", "size"),
+        (servo_packet(0, 1, (1500,) * 16), "rate"),
+        (servo_packet(5, 1, (1500,) * 16), "rate"),
+        (servo_packet(60000, 1, (1500,) * 16), "rate"),
+    ],
+)
+def test_a_malformed_packet_is_refused_with_its_reason_and_counted(data, reason):
+    with pytest.raises(PacketError) as refused:
+        parse_servo_packet(data)
+    assert refused.value.reason == reason
+    session = JsonSession(ServoPhysics())
+    assert session.handle(data) is None
+    assert session.counts == {f"refused {reason}": 1} and session.physics.time_s == 0
+
+
+def test_the_answer_is_one_json_line_with_every_field_the_firmware_needs():
+    session = JsonSession(ServoPhysics())
+    answer = session.handle(servo_packet(RATE, 0, (1000,) * 16))
+    assert answer.startswith(b"\n") and answer.endswith(b"\n") and answer.count(b"\n") == 2
+    fields = orjson.loads(answer)
+    assert set(fields) == {"timestamp", "imu", "position", "velocity", "attitude"}
+    assert set(fields["imu"]) == {"gyro", "accel_body"}
+    assert fields["timestamp"] == pytest.approx(1 / RATE)
+
+
+# ----------------------------------------------------------------------------- physics
+
+
+def test_at_rest_on_the_ground_the_accelerometers_read_minus_g_and_nothing_moves():
+    session = JsonSession(ServoPhysics())
+    state = fly(session, (1000,) * 16, 1.0)  # disarmed: PWM at MOT_PWM_MIN
+    assert state["imu"]["accel_body"] == pytest.approx([0, 0, -GRAVITY], abs=1e-9)
+    assert state["position"] == [0, 0, 0] and state["velocity"] == [0, 0, 0]
+    assert state["timestamp"] == pytest.approx(1.0)
+
+
+LINEAR = ServoMapping(motor=MotorCurve(spin_min=0.0, spin_max=1.0, expo=0.0))
+"""MOT_SPIN_MIN = 0, MOT_SPIN_MAX = 1, MOT_THST_EXPO = 0: thrust = (PWM - 1000) / 1000, so hover is
+PWM 1500 exactly (the default curve puts it between two whole microseconds)."""
+
+
+@pytest.mark.parametrize("outputs", [16, 32])
+def test_hover_pwm_holds_altitude_in_steady_state(outputs):
+    session = airborne_session(mapping=LINEAR)
+    hover = (1500,) * 4 + (1000,) * (outputs - 4)
+    state = fly(session, hover, 5.0)
+    assert state["position"][2] == pytest.approx(-10.0, abs=1e-9)
+    assert state["velocity"] == pytest.approx([0, 0, 0], abs=1e-9)
+    assert state["imu"]["accel_body"] == pytest.approx([0, 0, -GRAVITY], abs=1e-9)
+    assert state["attitude"] == pytest.approx([0, 0, 0], abs=1e-9)
+
+
+def test_with_the_default_curve_hover_lies_between_two_whole_microseconds():
+    exact = float(CURVE.pwm(np.array([0.5]))[0])
+    below, above = airborne_session(), airborne_session()
+    sink = fly(below, (math.floor(exact),) * 16, 5.0)["velocity"][2]
+    climb = fly(above, (math.ceil(exact),) * 16, 5.0)["velocity"][2]
+    assert 0 < sink < 0.2 and -0.2 < climb < 0
+
+
+def test_more_thrust_climbs_and_the_accelerometers_feel_it():
+    session = airborne_session()
+    state = fly(session, pwm_of(Mix(0.6, 0, 0, 0)), 0.5)
+    assert state["velocity"][2] < -0.5 and state["position"][2] < -10.0
+    assert state["imu"]["accel_body"][2] < -GRAVITY - 1.0
+
+
+def test_on_the_ground_less_than_hover_thrust_does_not_lift_off_and_more_does():
+    session = JsonSession(ServoPhysics())
+    assert fly(session, pwm_of(Mix(0.45, 0, 0, 0)), 2.0)["position"][2] == 0.0
+    assert fly(session, pwm_of(Mix(0.9, 0, 0, 0)), 1.0, first=2 * RATE)["position"][2] < -1.0
+
+
+def test_a_roll_right_input_rolls_right_and_flies_right():
+    session = airborne_session()  # nose north: right is east
+    state = fly(session, pwm_of(Mix(0.5, 0.02, 0, 0)), 0.1)
+    assert state["imu"]["gyro"][0] > 0 and state["attitude"][0] > 0
+    state = fly(session, pwm_of(HOVER), 1.0, first=round(0.1 * RATE))
+    assert state["velocity"][1] > 0.1 and abs(state["velocity"][0]) < 1e-9
+
+
+def test_a_pitch_up_input_pitches_the_nose_up_and_flies_backwards():
+    session = airborne_session()
+    state = fly(session, pwm_of(Mix(0.5, 0, 0.02, 0)), 0.1)
+    assert state["imu"]["gyro"][1] > 0 and state["attitude"][1] > 0
+    state = fly(session, pwm_of(HOVER), 1.0, first=round(0.1 * RATE))
+    assert state["velocity"][0] < -0.1
+
+
+def test_roll_right_flies_south_when_the_nose_points_east():
+    session = airborne_session(yaw=math.pi / 2)
+    fly(session, pwm_of(Mix(0.5, 0.02, 0, 0)), 0.1)
+    state = fly(session, pwm_of(HOVER), 1.0, first=round(0.1 * RATE))
+    assert state["velocity"][0] < -0.1 and abs(state["velocity"][1]) < 1e-6
+    assert state["attitude"][0] > 0
+
+
+def test_a_positive_yaw_input_turns_clockwise_seen_from_above():
+    session = airborne_session()
+    state = fly(session, pwm_of(Mix(0.5, 0, 0, 0.05)), 0.5)
+    assert state["imu"]["gyro"][2] > 0.1 and state["attitude"][2] > 0
+
+
+def test_a_tilted_vehicle_feels_gravity_along_its_own_axes():
+    down = ned_to_body(np.array([0.0, 0.0, -GRAVITY]), np.array([0.0, 0.3, 0.0]))
+    assert down[0] == pytest.approx(GRAVITY * math.sin(0.3)) and down[2] == pytest.approx(-GRAVITY * math.cos(0.3))
+    right = ned_to_body(np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, math.pi / 2]))
+    assert right == pytest.approx([1.0, 0.0, 0.0])
+
+
+def test_wind_and_payload_apply_to_these_vehicles_too():
+    windy = airborne_session(params=VehicleParams(disturbances=Disturbances(wind_ned=(3.0, 0.0, 0.0))))
+    assert fly(windy, pwm_of(HOVER), 3.0)["velocity"][0] > 0.5
+    heavy = airborne_session()
+    heavy.physics.set_payload(0.3)
+    assert fly(heavy, pwm_of(HOVER), 1.0)["velocity"][2] > 0.3  # sinks: the same thrust, more mass
+
+
+@pytest.mark.parametrize("frame", sorted(FRAMES))
+def test_every_frame_unmixes_what_its_mixer_mixes(frame):
+    mix = Mix(0.45, 0.03, -0.02, 0.04)
+    back = FRAMES[frame].unmix(FRAMES[frame].mix(mix))
+    assert (back.throttle, back.roll, back.pitch, back.yaw) == pytest.approx((0.45, 0.03, -0.02, 0.04), abs=1e-12)
+
+
+def test_the_motor_curve_is_ardupilots_linearization_undone():
+    thrust = np.linspace(0.0, 1.0, 11)
+    assert CURVE.thrust(CURVE.pwm(thrust)) == pytest.approx(thrust, abs=1e-12)
+    assert CURVE.thrust(np.array([900.0, 1000.0, 1100.0, 2100.0])).tolist() == [0.0, 0.0, 0.0, 1.0]
+
+
+# ----------------------------------------------------------------------------- frames as they come
+
+
+def test_a_frame_rate_change_steps_by_the_new_rate_and_the_flight_goes_on_as_before():
+    climb = (1550,) * 4 + (1000,) * 12
+    changed, kept = airborne_session(mapping=LINEAR), airborne_session(mapping=LINEAR)
+    fly(changed, climb, 1.0)
+    state = fly(changed, climb, 2.0, rate=400, first=RATE)
+    assert changed.physics.rate_hz == 400 and changed.counts["rate_changes"] == 1
+    assert state["timestamp"] == pytest.approx(3.0, abs=1e-12)
+    same = fly(kept, climb, 3.0)
+    assert state["position"] == pytest.approx(same["position"], abs=1e-9) and state["position"][2] < -12
+    assert state["velocity"] == pytest.approx(same["velocity"], abs=1e-9)
+
+
+def test_a_lost_frame_is_counted_and_the_next_one_steps_once():
+    session = airborne_session()
+    fly(session, pwm_of(HOVER), 10 / RATE)
+    state = orjson.loads(session.handle(servo_packet(RATE, 13, pwm_of(HOVER))))
+    assert session.counts["lost"] == 3 and session.counts["frames"] == 11
+    assert state["timestamp"] == pytest.approx(11 / RATE)
+
+
+def test_a_frame_sent_again_gets_the_same_answer_without_a_step():
+    session = airborne_session()
+    first = session.handle(servo_packet(RATE, 0, pwm_of(Mix(0.6, 0, 0, 0))))
+    again = session.handle(servo_packet(RATE, 0, pwm_of(Mix(0.6, 0, 0, 0))))
+    assert again == first and session.counts["resent"] == 1 and session.physics.time_s == pytest.approx(1 / RATE)
+
+
+def test_a_restarted_firmware_starts_the_vehicle_over():
+    session = JsonSession(ServoPhysics())
+    fly(session, pwm_of(Mix(0.9, 0, 0, 0)), 1.0, first=500)
+    state = orjson.loads(session.handle(servo_packet(RATE, 0, (1000,) * 16)))
+    assert session.counts["restarts"] == 1
+    assert state["timestamp"] == pytest.approx(1 / RATE) and state["position"] == [0, 0, 0]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=80))
+def test_fuzz_no_datagram_raises_or_puts_a_nan_in_an_answer(data):
+    session = JsonSession(ServoPhysics())
+    answer = session.handle(data)
+    if answer is not None:
+        values = orjson.loads(answer)
+        flat = [values["timestamp"], *values["position"], *values["velocity"], *values["attitude"]]
+        assert all(math.isfinite(v) for v in flat + values["imu"]["gyro"] + values["imu"]["accel_body"])
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.integers(0, 65535), min_size=16, max_size=16), st.integers(20, 10_000))
+def test_fuzz_any_pwm_at_any_rate_gives_finite_physics(pwm, rate):
+    session = airborne_session()
+    for n in range(20):
+        state = orjson.loads(session.handle(servo_packet(rate, n, tuple(pwm))))
+    flat = [*state["position"], *state["velocity"], *state["attitude"], *state["imu"]["accel_body"]]
+    assert all(math.isfinite(v) for v in flat)
+
+
+# ----------------------------------------------------------------------------- the process
+
+
+def test_the_server_answers_refuses_garbage_and_stays_up():
+    session = JsonSession(ServoPhysics())
+    with JsonServer(session, ("127.0.0.1", 0)) as server, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as firmware:
+        firmware.settimeout(5)
+        for data in (b"garbage", servo_packet(RATE, 0, (1000,) * 16)):
+            firmware.sendto(data, server.address)
+            server.answer(*server.sock.recvfrom(4096))
+        answer, _ = firmware.recvfrom(4096)
+        assert orjson.loads(answer)["timestamp"] == pytest.approx(1 / RATE)
+        assert session.counts == {"refused magic": 1, "frames": 1}
+
+
+def test_a_handlers_bug_is_counted_and_the_server_goes_on(monkeypatch):
+    session = JsonSession(ServoPhysics())
+    with JsonServer(session, ("127.0.0.1", 0)) as server:
+        monkeypatch.setattr(session, "handle", lambda data: 1 / 0)
+        server.answer(b"x", ("127.0.0.1", 9))
+        assert server.failures == 1
+
+
+def test_python_m_vehicles_serves_the_json_backend_and_stops_on_sigint():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    argv = [sys.executable, "-m", "vehicles", "--backend", "ardupilot-json", "--bind", f"127.0.0.1:{port}"]
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
+    try:
+        assert "quad-x physics on udp 127.0.0.1" in proc.stderr.readline()
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as firmware:
+            firmware.settimeout(10)
+            firmware.sendto(servo_packet(RATE, 0, (1000,) * 32), ("127.0.0.1", port))
+            assert "accel_body" in firmware.recvfrom(4096)[0].decode()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+        assert "frames 1" in proc.stderr.read()
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def test_an_unknown_backend_is_refused():
+    done = subprocess.run([sys.executable, "-m", "vehicles", "--backend", "px4-gazebo"], capture_output=True, text=True)
+    assert done.returncode == 2 and "one of mavlink, ardupilot-json" in done.stderr

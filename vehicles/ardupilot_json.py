@@ -1,0 +1,263 @@
+"""ArduPilot SITL's JSON physics interface, served by the identified model.
+
+``python -m vehicles --backend ardupilot-json`` (or ``swarm vehicle --backend ardupilot-json``)
+is the physics of one ``arducopter --model JSON`` instance. The protocol
+(``libraries/SITL/examples/JSON/readme.md`` in ArduPilot):
+
+- each frame the firmware sends one binary servo packet to UDP port 9002 (+ 10 per instance),
+  little-endian ``uint16 magic, uint16 frame_rate, uint32 frame_count, uint16 pwm[N]``: N = 16
+  with magic 18458, or 32 with magic 29569 (``SERVO_32_ENABLE``);
+- the physics steps by ``1 / frame_rate`` and answers the sender with one JSON line (a newline
+  before and after): timestamp, IMU, position, velocity, attitude (``ServoPhysics.sensors``);
+- the firmware waits for that answer before its next frame: it runs in lockstep with the physics.
+
+``JsonSession`` decides what each datagram does, without a socket (tested on its own):
+a frame count that repeats is the firmware sending its frame again because no answer came,
+so the last answer is sent again without a step; one that goes back is a restarted firmware,
+so the vehicle starts over; one that skips counts the frames lost and steps once. A malformed
+datagram is refused and counted, and the process stays up.
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import orjson
+
+from contracts.argv import ADDRESS, FLOAT, INT, STR, SWITCH, TRIPLE, Address, ArgvConfig, option, parse_args
+from contracts.errors import ConfigError
+from vehicles.mixer import FRAMES
+from vehicles.model_params import Disturbances, VehicleParams
+from vehicles.servo_physics import MAX_STEP_S, ServoMapping, ServoPhysics
+
+MAGIC_16, MAGIC_32 = 18458, 29569
+"""The servo packet's first field: 16 outputs, or 32 (``SERVO_32_ENABLE = 1``)."""
+PACKETS = {MAGIC_16: struct.Struct("<HHI16H"), MAGIC_32: struct.Struct("<HHI32H")}
+PORT = 9002
+"""The physics' port for SITL instance 0; instance N uses ``PORT + 10 N``."""
+MAX_RATE_HZ = 10_000
+"""The fastest frame rate taken (SIM_RATE_HZ; 1200 Hz by default for a copter)."""
+
+
+class PacketError(ValueError):
+    """A datagram that is not a servo packet: ``reason`` is one of ``short``, ``magic``, ``size``
+    and ``rate`` (the key it is counted under), the message says the rest."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class ServoPacket:
+    frame_rate_hz: int
+    frame_count: int
+    pwm: tuple[int, ...]
+    """16 or 32 outputs, us."""
+
+
+def parse_servo_packet(data: bytes) -> ServoPacket:
+    """The packet in ``data``; ``PacketError`` (saying why) when it is not one."""
+    if len(data) < 2:
+        raise PacketError("short", f"{len(data)} bytes: too short for a servo packet")
+    magic = int.from_bytes(data[:2], "little")
+    layout = PACKETS.get(magic)
+    if layout is None:
+        raise PacketError("magic", f"magic {magic}: not {MAGIC_16} (16 outputs) or {MAGIC_32} (32 outputs)")
+    if len(data) != layout.size:
+        raise PacketError("size", f"magic {magic} packet of {len(data)} bytes, expected {layout.size}")
+    _, rate, count, *pwm = layout.unpack(data)
+    if not 1 / MAX_STEP_S <= rate <= MAX_RATE_HZ:
+        raise PacketError("rate", f"frame rate {rate} Hz outside [{1 / MAX_STEP_S:g}, {MAX_RATE_HZ}]")
+    return ServoPacket(rate, count, tuple(pwm))
+
+
+def servo_packet(frame_rate_hz: int, frame_count: int, pwm: tuple[int, ...]) -> bytes:
+    """The firmware's packet (16 or 32 outputs): for tests, benchmarks and tools."""
+    magic = MAGIC_16 if len(pwm) == 16 else MAGIC_32
+    return PACKETS[magic].pack(magic, frame_rate_hz, frame_count, *pwm)
+
+
+def sensor_line(physics: ServoPhysics) -> bytes:
+    """The answer to a frame: the JSON object between newlines, as the firmware's parser wants."""
+    return b"\n" + orjson.dumps(physics.sensors().as_json()) + b"\n"
+
+
+class JsonSession:
+    """The physics' side of one firmware's frames.
+
+    Attributes:
+        counts: ``frames`` stepped, ``resent`` (answered again), ``lost`` (frames skipped),
+            ``restarts``, ``rate_changes``, and ``refused <reason>`` per malformed datagram
+            (``PacketError.reason``).
+    """
+
+    def __init__(self, physics: ServoPhysics) -> None:
+        self.physics = physics
+        self.counts: Counter[str] = Counter()
+        self.last_count: int | None = None
+        self._answer = b""
+
+    def handle(self, data: bytes) -> bytes | None:
+        """The answer to one datagram, or None for a refused one."""
+        try:
+            packet = parse_servo_packet(data)
+        except PacketError as exc:
+            self.counts[f"refused {exc.reason}"] += 1
+            return None
+        return self.frame(packet)
+
+    def frame(self, packet: ServoPacket) -> bytes:
+        last = self.last_count
+        if last is not None and packet.frame_count == last:
+            self.counts["resent"] += 1
+            return self._answer
+        if last is not None and packet.frame_count < last:
+            self.counts["restarts"] += 1
+            self.physics.reset()
+        elif last is not None and packet.frame_count > last + 1:
+            self.counts["lost"] += packet.frame_count - last - 1
+        if packet.frame_rate_hz != self.physics.rate_hz:
+            self.counts["rate_changes"] += last is not None
+            self.physics.set_rate(packet.frame_rate_hz)
+        self.physics.step(np.asarray(packet.pwm, dtype=np.float64))
+        self.counts["frames"] += 1
+        self.last_count = packet.frame_count
+        self._answer = sensor_line(self.physics)
+        return self._answer
+
+
+class JsonServer:
+    """A UDP socket that answers one firmware's servo packets (``JsonSession``)."""
+
+    def __init__(self, session: JsonSession, bind: Address) -> None:
+        self.session = session
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(bind)
+        self.sock.settimeout(0.1)
+        self.address: Address = self.sock.getsockname()[:2]
+        self.failures = 0
+        """Datagrams whose handling raised (each is counted, and the server goes on)."""
+        self._running = True
+
+    def stop(self) -> None:
+        self._running = False
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def __enter__(self) -> JsonServer:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    def serve(self, until: Callable[[], bool] = lambda: False) -> None:
+        """Answer datagrams until ``stop()`` or ``until()`` (checked at least every 0.1 s)."""
+        while self._running and not until():
+            try:
+                data, sender = self.sock.recvfrom(4096)
+            except TimeoutError:
+                continue
+            except OSError:
+                if not self._running:
+                    return
+                raise
+            self.answer(data, sender)
+
+    def answer(self, data: bytes, sender: Address) -> None:
+        try:
+            reply = self.session.handle(data)
+        except Exception as exc:  # a handler's bug must not stop the physics
+            self.failures += 1
+            print(f"ardupilot-json: frame failed: {exc!r}", file=sys.stderr)
+            return
+        if reply is not None:
+            self.sock.sendto(reply, sender)
+
+
+@dataclass(frozen=True)
+class JsonBackendConfig(ArgvConfig):
+    """The physics of one ArduPilot SITL instance (``arducopter --model JSON``) on the identified model."""
+
+    PROG = "python -m vehicles --backend ardupilot-json"
+
+    instance: int = option("--instance", "SITL instance N (-I N): listen on UDP 9002 + 10 N", INT, default=0)
+    bind: Address | None = option(
+        "--bind", "HOST:PORT to listen on instead (default 127.0.0.1:9002+10N)", ADDRESS, default=None
+    )
+    frame: str = option(
+        "--frame", f"motor layout, as FRAME_CLASS/FRAME_TYPE: {', '.join(FRAMES)}", STR, default="quad-x"
+    )
+    payload_kg: float = option("--payload", "payload mass at start, kg", FLOAT, default=0.0)
+    wind_ned: tuple[float, float, float] = option("--wind", "mean wind N,E,D in m/s", TRIPLE, default=(0.0, 0.0, 0.0))
+    gust_mps: float = option("--gust", "gust standard deviation, m/s", FLOAT, default=0.0)
+    position_noise_m: float = option("--position-noise", "position sensor noise, m", FLOAT, default=0.0)
+    velocity_noise_mps: float = option("--velocity-noise", "velocity sensor noise, m/s", FLOAT, default=0.0)
+    seed: int = option("--seed", "seed of the wind and noise", INT, default=0)
+    duration_s: float | None = option("--duration", "stop after this many seconds of physics time", FLOAT, default=None)
+    exit_with_parent: bool = option(
+        "--exit-with-parent", "get SIGTERM when the parent process dies", SWITCH, default=False
+    )
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.instance <= 250:
+            raise ValueError(f"--instance must be in [0, 250], got {self.instance}")
+        if not min(self.gust_mps, self.position_noise_m, self.velocity_noise_mps, self.payload_kg) >= 0:
+            raise ValueError("--payload, --gust, --position-noise and --velocity-noise must be >= 0")
+        ServoMapping(frame=self.frame)
+
+    @property
+    def address(self) -> Address:
+        return self.bind if self.bind is not None else ("127.0.0.1", PORT + 10 * self.instance)
+
+    def physics(self) -> ServoPhysics:
+        d = Disturbances(
+            wind_ned=self.wind_ned,
+            gust_std=self.gust_mps,
+            position_noise_std=self.position_noise_m,
+            velocity_noise_std=self.velocity_noise_mps,
+            seed=self.seed,
+        )
+        physics = ServoPhysics(VehicleParams(disturbances=d), ServoMapping(frame=self.frame))
+        physics.set_payload(self.payload_kg)
+        return physics
+
+
+def main(argv: list[str]) -> int:
+    import signal
+
+    parser = JsonBackendConfig.parser()
+    try:
+        config = JsonBackendConfig.from_namespace(parse_args(parser, argv))
+    except ConfigError as exc:
+        print(f"vehicle: {exc}", file=sys.stderr)
+        return 2
+    if config.exit_with_parent:
+        from contracts.lifecycle import exit_with_parent
+
+        exit_with_parent()
+    session = JsonSession(config.physics())
+    try:
+        server = JsonServer(session, config.address)
+    except OSError as exc:
+        print(f"vehicle: cannot listen on {config.address}: {exc}", file=sys.stderr)
+        return 2
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: server.stop())
+    host, port = server.address
+    print(f"ardupilot-json: {config.frame} physics on udp {host}:{port}", file=sys.stderr, flush=True)
+    started = time.monotonic()
+    with server:
+        duration = config.duration_s
+        server.serve(until=lambda: duration is not None and session.physics.time_s >= duration)
+    counts = ", ".join(f"{k} {v}" for k, v in sorted(session.counts.items()))
+    print(f"ardupilot-json: {counts or 'no frames'} in {time.monotonic() - started:.1f} s", file=sys.stderr)
+    return 0

@@ -1,0 +1,211 @@
+"""The identified model driven by an autopilot's motor outputs: ArduPilot SITL's physics.
+
+``vehicles.model`` closes the model's loops with its own controllers. Here ArduCopter closes them:
+each frame it sends one PWM per motor, and ``ServoPhysics.step`` turns them into the plant's
+inputs and steps the same ``Multirotor`` (the same channels, delays, wind, ground and payload
+physics as training and the emulator) by the frame's time step, open loop:
+
+1. PWM -> each motor's thrust (``MotorCurve``, ArduPilot's own thrust curve undone);
+2. thrusts -> collective thrust and roll, pitch and yaw efforts (``Frame.unmix``);
+3. collective -> thrust / nominal hover (all motors at their most lift ``max_thrust`` times the
+   weight); roll and pitch efforts -> attitude commands of the body axes, rotated by the heading
+   onto the model's north and east tilt channels; yaw effort -> the yaw-rate reference;
+4. one step of the plant, then the ground.
+
+``sensors()`` is what ArduPilot's JSON backend reads back, in its conventions: NED position and
+velocity, roll/pitch/yaw, body (FRD) rates in rad/s and the accelerometers' specific force in
+the body frame, gravity included (``(0, 0, -g)`` at rest on level ground).
+
+docs/vehicle-model.md ("ArduPilot's firmware on the identified model") says what this can and
+cannot represent.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from contracts import portable
+from vehicles.channels import Ch, Tilt
+from vehicles.mixer import FRAMES, MotorCurve
+from vehicles.model import Multirotor
+from vehicles.model_params import GRAVITY, VehicleParams
+
+MAX_STEP_S = 0.05
+"""The longest frame the physics takes (ArduPilot's SIM_RATE_HZ is 1200 by default for a copter);
+a slower frame rate is refused, not stepped coarsely."""
+
+
+@dataclass(frozen=True)
+class ServoMapping:
+    """How the mixer's outputs become the identified channels' inputs."""
+
+    frame: str = "quad-x"
+    """The motor layout (``vehicles.mixer.FRAMES``): must be the firmware's FRAME_CLASS/TYPE."""
+    motor: MotorCurve = field(default_factory=MotorCurve)
+    """PWM -> thrust: must match the firmware's MOT_PWM_*, MOT_SPIN_* and MOT_THST_EXPO."""
+    attitude_per_effort: float = 1.0
+    """Attitude command (the identified tilt channel's input: steady rate ``K`` rad/s per unit)
+    per unit of the mixer's roll or pitch effort. 1: the identified command is the normalized
+    differential ESC command that the mixer's effort is."""
+    yaw_rate_per_effort: float = 10.0
+    """Yaw-rate reference of the model's yaw channel per unit of yaw effort, rad/s (*assumed*:
+    neither source identifies yaw)."""
+
+    def __post_init__(self) -> None:
+        if self.frame not in FRAMES:
+            raise ValueError(f"unknown frame {self.frame!r}: one of {', '.join(FRAMES)}")
+        if not (self.attitude_per_effort > 0 and self.yaw_rate_per_effort > 0):
+            raise ValueError("attitude_per_effort and yaw_rate_per_effort must be > 0")
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """One frame of what the physics reports, in ArduPilot's conventions."""
+
+    timestamp_s: float
+    """Physics time since the start (or the last restart)."""
+    gyro: tuple[float, float, float]
+    """Body rates about x (forward), y (right), z (down), rad/s."""
+    accel_body: tuple[float, float, float]
+    """Specific force in the body frame, m/s^2, gravity included."""
+    position: tuple[float, float, float]
+    """NED from the start, m."""
+    velocity: tuple[float, float, float]
+    """NED, m/s."""
+    attitude: tuple[float, float, float]
+    """Roll, pitch, yaw, rad."""
+
+    def as_json(self) -> dict:
+        """The JSON backend's fields (``libraries/SITL/examples/JSON/readme.md``)."""
+        return {
+            "timestamp": self.timestamp_s,
+            "imu": {"gyro": self.gyro, "accel_body": self.accel_body},
+            "position": self.position,
+            "velocity": self.velocity,
+            "attitude": self.attitude,
+        }
+
+
+class ServoPhysics:
+    """One vehicle of the identified model stepped by motor outputs.
+
+    Args:
+        params: the model; its ``dt`` is replaced by each frame's step.
+        mapping: frame, motor curve and the efforts' scales.
+        rate_hz: the first frame rate; ``step`` follows the firmware's.
+    """
+
+    def __init__(self, params: VehicleParams | None = None, mapping: ServoMapping | None = None, rate_hz: int = 1200):
+        self.params = params if params is not None else VehicleParams()
+        self.mapping = mapping if mapping is not None else ServoMapping()
+        self.frame = FRAMES[self.mapping.frame]
+        self.rate_hz = _checked_rate(rate_hz)
+        self.model = Multirotor(replace(self.params, dt=1.0 / self.rate_hz))
+        self._since_s, self._frames = 0.0, 0
+        """Physics time is ``_since_s + _frames / rate_hz``: counted in frames since the last rate
+        change, so that it does not drift by a rounding per frame."""
+        self.commands = np.zeros(Ch.COUNT)
+        """(6,) the plant's inputs of the last step."""
+
+    def reset(self) -> None:
+        """Back to the start: on the ground at the origin, time 0 (the firmware restarted)."""
+        payload = self.model.payload_kg
+        self.model = Multirotor(replace(self.params, dt=1.0 / self.rate_hz))
+        self.model.set_payload(payload)
+        self._since_s, self._frames = 0.0, 0
+        self.commands = np.zeros(Ch.COUNT)
+
+    def start(self, position_ned: tuple[float, float, float], yaw: float = 0.0, airborne: bool = False) -> None:
+        """Put the vehicle at ``position_ned`` at rest, heading ``yaw`` (rad), on the ground or
+        hovering in trim."""
+        self.model.reset(
+            position_ned=np.array(position_ned, dtype=np.float64).reshape(1, 1, 3),
+            yaw=np.full((1, 1), yaw),
+            airborne=airborne,
+        )
+        self.commands = np.zeros(Ch.COUNT)
+        self.commands[Ch.VERT] = float(self.model.thrust[0, 0])
+
+    @property
+    def time_s(self) -> float:
+        """Physics time since the start (or the last restart), s."""
+        return self._since_s + self._frames / self.rate_hz
+
+    def set_payload(self, payload_kg: float) -> None:
+        self.model.set_payload(payload_kg)
+
+    def set_rate(self, rate_hz: int) -> None:
+        """Step by ``1 / rate_hz`` from now on; the state, the wind's and the noise's generators
+        carry over, and the inputs in the delay lines are taken as the last ones held."""
+        rate = _checked_rate(rate_hz)
+        if rate == self.rate_hz:
+            return
+        self.model = self.model.with_step(1.0 / rate, self.commands.reshape(1, 1, Ch.COUNT))
+        self._since_s, self._frames = self.time_s, 0
+        self.rate_hz = rate
+
+    def step(self, pwm: np.ndarray) -> None:
+        """One frame: the motors' PWM (at least the frame's motor count; the rest are ignored)."""
+        if len(pwm) < self.frame.count:
+            raise ValueError(f"{len(pwm)} outputs for the {self.frame.count} motors of {self.frame.name}")
+        self.commands = self._commands(np.asarray(pwm[: self.frame.count], dtype=np.float64))
+        self.model.step_open_loop(self.commands.reshape(1, 1, Ch.COUNT))
+        self._frames += 1
+
+    def _commands(self, pwm: np.ndarray) -> np.ndarray:
+        """(6,) the plant's inputs for the motors' PWM (M,)."""
+        m, mix = self.mapping, self.frame.unmix(self.mapping.motor.thrust(pwm))
+        roll, pitch = mix.roll * m.attitude_per_effort, mix.pitch * m.attitude_per_effort
+        yaw = float(self.model.yaw[0, 0])
+        c, s = portable.ufunc("cos")(yaw), portable.ufunc("sin")(yaw)
+        x = self.model.plant.state[0, 0]
+        u = np.zeros(Ch.COUNT)
+        # body roll (right) and pitch (nose up) onto the north and east tilts (Multirotor._to_body inverted)
+        u[Ch.TILT_N] = -s * roll - c * pitch
+        u[Ch.TILT_E] = c * roll - s * pitch
+        u[Ch.LAT] = x[Tilt.ANGLE, Ch.TILT]
+        u[Ch.VERT] = mix.throttle * self.params.vertical.max_thrust
+        u[Ch.YAW] = mix.yaw * m.yaw_rate_per_effort
+        return u
+
+    def sensors(self) -> Sensors:
+        """The state as the firmware's JSON backend reads it, with the configured sensor noise."""
+        model = self.model
+        measured = model.add_noise(
+            {"position_ned": model.position_ned, "velocity_ned": model.velocity_ned, "attitude": model.attitude}
+        )
+        attitude = measured["attitude"][0, 0]
+        force_ned = model.acceleration_ned[0, 0] - np.array([0.0, 0.0, GRAVITY])
+        return Sensors(
+            timestamp_s=self.time_s,
+            gyro=_triple(model.body_rates[0, 0]),
+            accel_body=_triple(ned_to_body(force_ned, attitude)),
+            position=_triple(measured["position_ned"][0, 0]),
+            velocity=_triple(measured["velocity_ned"][0, 0]),
+            attitude=_triple(attitude),
+        )
+
+
+def ned_to_body(v: np.ndarray, attitude: np.ndarray) -> np.ndarray:
+    """(3,) the NED vector ``v`` in the body frame of roll, pitch, yaw ``attitude`` (3,): the
+    transpose of ``Rz(yaw) Ry(pitch) Rx(roll)``, in a fixed order of plain operations."""
+    cos, sin = portable.ufunc("cos"), portable.ufunc("sin")
+    cr, cp, cy = (float(x) for x in cos(attitude))
+    sr, sp, sy = (float(x) for x in sin(attitude))
+    n, e, d = (float(x) for x in v)
+    forward = cp * cy * n + cp * sy * e - sp * d
+    right = (sr * sp * cy - cr * sy) * n + (sr * sp * sy + cr * cy) * e + sr * cp * d
+    down = (cr * sp * cy + sr * sy) * n + (cr * sp * sy - sr * cy) * e + cr * cp * d
+    return np.array([forward, right, down])
+
+
+def _triple(v: np.ndarray) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])
+
+
+def _checked_rate(rate_hz: int) -> int:
+    if rate_hz * MAX_STEP_S < 1.0:
+        raise ValueError(f"frame rate {rate_hz} Hz: the physics steps at {1 / MAX_STEP_S:g} Hz or faster")
+    return int(rate_hz)
