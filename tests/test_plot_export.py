@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -34,7 +35,10 @@ def test_the_flight_data_are_the_recorded_series():
     where = np.concatenate([f.position_ne, f.down[..., None]], axis=-1)
     pairs = [np.linalg.norm(where[k, i] - where[k, j]) for i in range(3) for j in range(i + 1, 3)]
     assert f.airborne[k].all() and f.min_separation[k] == min(pairs)  # 3-D, as the score judges collisions
-    assert f.collisions == [(93, 0, 1)]  # the golden flight's one collision (swarm info: collisions = 1)
+    with Recording(GOLDEN) as rec:
+        summary = {k: json.loads(v) for k, v in rec.metadata()["summary"].items()}
+    assert len(f.collisions) == summary["collisions"]  # the series find what the run's score found
+    assert np.nanmin(f.min_separation) == summary["min_separation_m"]
     assert np.isnan(f.min_separation[0])  # all on the ground
     with Recording(GOLDEN) as rec:
         state = [m.json() for m in rec.messages(["swarm/crossing3/agent/1/state"])][k]

@@ -1,0 +1,180 @@
+"""The identified model as ArduPilot SITL's JSON physics: how fast it answers frames.
+
+    python bench/bench_json_physics.py [--frames 20000]
+    python bench/bench_json_physics.py --sitl /path/to/arducopter [--seconds 30] [--instances 1,3]
+
+Without ``--sitl``: a fabricated firmware sends quad-X servo packets and waits for each answer,
+as ``SIM_JSON`` does, first in the process (``JsonSession.handle``, no socket) and then over UDP
+to a ``python -m vehicles --backend ardupilot-json`` process. The baseline, measured in the same
+run on the same path, is a physics that answers every frame with one constant JSON line: the
+ratio is what the model itself costs. frames/s divided by ArduCopter's default 1200 Hz frame rate
+is the real-time factor the physics allows at most.
+
+With ``--sitl``: ArduCopter itself, 1 and 3 instances side by side, each on its own physics
+process, for ``--seconds`` of wall clock each; then the same number of instances of ArduCopter
+on its built-in multicopter physics (``--model quad --speedup 1000``). Each prints the firmware's
+own simulated time per wall second (the real-time factor, from SYSTEM_TIME's time_boot_ms).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import orjson
+
+from vehicles.ardupilot_json import PORT, JsonSession, parse_servo_packet, servo_packet
+from vehicles.servo_physics import ServoPhysics
+
+RATE_HZ = 1200
+HOVERISH = (1650, 1650, 1650, 1650) + (1000,) * 12
+CONSTANT = b"\n" + orjson.dumps(
+    {
+        "timestamp": 0.0,
+        "imu": {"gyro": [0, 0, 0], "accel_body": [0, 0, -9.80665]},
+        "position": [0, 0, 0],
+        "velocity": [0, 0, 0],
+        "attitude": [0, 0, 0],
+    }
+) + b"\n"
+
+CONSTANT_SERVER = """
+import socket, sys
+sys.path.insert(0, {root!r})
+from vehicles.ardupilot_json import parse_servo_packet
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+sock.bind(("127.0.0.1", {port}))
+print("ready", flush=True)
+while True:
+    data, sender = sock.recvfrom(4096)
+    parse_servo_packet(data)
+    sock.sendto({answer!r}, sender)
+"""
+
+
+def in_process(frames: int) -> tuple[float, float]:
+    """(model, constant) frames/s of the handler alone."""
+    session = JsonSession(ServoPhysics())
+    packets = [servo_packet(RATE_HZ, n, HOVERISH) for n in range(frames)]
+    t = time.perf_counter()
+    for p in packets:
+        session.handle(p)
+    model = frames / (time.perf_counter() - t)
+    t = time.perf_counter()
+    for p in packets:
+        parse_servo_packet(p)
+        _ = CONSTANT
+    return model, frames / (time.perf_counter() - t)
+
+
+def over_udp(argv: list[str], frames: int, port: int, ready: str) -> float:
+    """frames/s of a physics process at ``port``, one frame in flight at a time."""
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        stream = proc.stderr if "vehicles" in argv else proc.stdout
+        assert stream is not None and ready in stream.readline()
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as firmware:
+            firmware.settimeout(10)
+            for n in range(200):  # warm-up
+                firmware.sendto(servo_packet(RATE_HZ, n, HOVERISH), ("127.0.0.1", port))
+                firmware.recvfrom(4096)
+            t = time.perf_counter()
+            for n in range(200, 200 + frames):
+                firmware.sendto(servo_packet(RATE_HZ, n, HOVERISH), ("127.0.0.1", port))
+                firmware.recvfrom(4096)
+            return frames / (time.perf_counter() - t)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def physics_only(frames: int) -> None:
+    model, constant = in_process(frames)
+    print(f"in process   model {model:9.0f} frames/s   constant {constant:9.0f} frames/s   ratio {model / constant:.3f}")
+    port = free_port()
+    ours = over_udp([sys.executable, "-m", "vehicles", "--backend", "ardupilot-json", "--bind", f"127.0.0.1:{port}"], frames, port, "physics on udp")
+    port = free_port()
+    root = str(Path(__file__).resolve().parents[1])
+    code = CONSTANT_SERVER.format(root=root, port=port, answer=CONSTANT)
+    base = over_udp([sys.executable, "-c", code], frames, port, "ready")
+    print(
+        f"over UDP     model {ours:9.0f} frames/s   constant {base:9.0f} frames/s   ratio {ours / base:.3f}   "
+        f"real-time factor at {RATE_HZ} Hz at most: model {ours / RATE_HZ:.1f}, constant {base / RATE_HZ:.1f}"
+    )
+
+
+def sim_seconds(ports: list[int], wall_s: float) -> float:
+    """The slowest instance's simulated seconds over ``wall_s`` of wall clock (SYSTEM_TIME)."""
+    from pymavlink import mavutil
+
+    links = [mavutil.mavlink_connection(f"tcp:127.0.0.1:{p}", source_system=250, retries=50) for p in ports]
+    first = [link.recv_match(type="SYSTEM_TIME", blocking=True, timeout=60) for link in links]
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < wall_s:
+        for link in links:
+            link.recv_match(blocking=False)
+        time.sleep(0.01)
+    last = [link.recv_match(type="SYSTEM_TIME", blocking=True, timeout=10) for link in links]
+    wall = time.monotonic() - t0
+    return min((b.time_boot_ms - a.time_boot_ms) / 1000.0 for a, b in zip(first, last)) / wall
+
+
+def sitl_run(binary: Path, instances: int, json_physics: bool, seconds: float) -> float:
+    """Real-time factor of ``instances`` ArduCopter SITL side by side."""
+    defaults = binary.resolve().parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm"
+    procs: list[subprocess.Popen] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            for i in range(instances):
+                if json_physics:
+                    procs.append(subprocess.Popen([sys.executable, "-m", "vehicles", "--backend", "ardupilot-json", "--instance", str(i)], stderr=subprocess.DEVNULL))
+                model = ["--model", "JSON:127.0.0.1"] if json_physics else ["--model", "quad"]
+                argv = [str(binary), *model, "--speedup", "1000", "-I", str(i), "--defaults", str(defaults), "-w"]
+                procs.append(subprocess.Popen(argv, cwd=tmp, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            return sim_seconds([5760 + 10 * i for i in range(instances)], seconds)
+        finally:
+            for p in procs:
+                p.send_signal(signal.SIGTERM)
+            for p in procs:
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=20000)
+    parser.add_argument("--sitl", type=Path, help="an arducopter binary: measure the firmware too")
+    parser.add_argument("--seconds", type=float, default=30.0, help="wall clock per SITL measurement")
+    parser.add_argument("--instances", default="1,3")
+    args = parser.parse_args()
+    print(f"{os.cpu_count()} CPUs; JSON port of instance 0: {PORT}")
+    physics_only(args.frames)
+    if args.sitl is None:
+        return
+    for n in (int(x) for x in args.instances.split(",")):
+        ours = sitl_run(args.sitl, n, True, args.seconds)
+        builtin = sitl_run(args.sitl, n, False, args.seconds)
+        print(f"ArduCopter x{n}: on the identified model {ours:.2f}x real time, on its built-in physics {builtin:.2f}x, ratio {ours / builtin:.3f}")
+
+
+if __name__ == "__main__":
+    main()
