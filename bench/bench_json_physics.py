@@ -34,16 +34,21 @@ from vehicles.ardupilot_json import PORT, JsonSession, parse_servo_packet, servo
 from vehicles.servo_physics import ServoPhysics
 
 RATE_HZ = 1200
+PHYSICS = [sys.executable, "-m", "vehicles", "--backend", "ardupilot-json"]
 HOVERISH = (1650, 1650, 1650, 1650) + (1000,) * 12
-CONSTANT = b"\n" + orjson.dumps(
-    {
-        "timestamp": 0.0,
-        "imu": {"gyro": [0, 0, 0], "accel_body": [0, 0, -9.80665]},
-        "position": [0, 0, 0],
-        "velocity": [0, 0, 0],
-        "attitude": [0, 0, 0],
-    }
-) + b"\n"
+CONSTANT = (
+    b"\n"
+    + orjson.dumps(
+        {
+            "timestamp": 0.0,
+            "imu": {"gyro": [0, 0, 0], "accel_body": [0, 0, -9.80665]},
+            "position": [0, 0, 0],
+            "velocity": [0, 0, 0],
+            "attitude": [0, 0, 0],
+        }
+    )
+    + b"\n"
+)
 
 CONSTANT_SERVER = """
 import socket, sys
@@ -107,9 +112,10 @@ def free_port() -> int:
 
 def physics_only(frames: int) -> None:
     model, constant = in_process(frames)
-    print(f"in process   model {model:9.0f} frames/s   constant {constant:9.0f} frames/s   ratio {model / constant:.3f}")
+    ratio = model / constant
+    print(f"in process   model {model:9.0f} frames/s   constant {constant:9.0f} frames/s   ratio {ratio:.3f}")
     port = free_port()
-    ours = over_udp([sys.executable, "-m", "vehicles", "--backend", "ardupilot-json", "--bind", f"127.0.0.1:{port}"], frames, port, "physics on udp")
+    ours = over_udp([*PHYSICS, "--bind", f"127.0.0.1:{port}"], frames, port, "physics on udp")
     port = free_port()
     root = str(Path(__file__).resolve().parents[1])
     code = CONSTANT_SERVER.format(root=root, port=port, answer=CONSTANT)
@@ -144,7 +150,7 @@ def sitl_run(binary: Path, instances: int, json_physics: bool, seconds: float) -
         try:
             for i in range(instances):
                 if json_physics:
-                    procs.append(subprocess.Popen([sys.executable, "-m", "vehicles", "--backend", "ardupilot-json", "--instance", str(i)], stderr=subprocess.DEVNULL))
+                    procs.append(subprocess.Popen([*PHYSICS, "--instance", str(i)], stderr=subprocess.DEVNULL))
                 model = ["--model", "JSON:127.0.0.1"] if json_physics else ["--model", "quad"]
                 argv = [str(binary), *model, "--speedup", "1000", "-I", str(i), "--defaults", str(defaults), "-w"]
                 procs.append(subprocess.Popen(argv, cwd=tmp, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
@@ -173,7 +179,10 @@ def main() -> None:
     for n in (int(x) for x in args.instances.split(",")):
         ours = sitl_run(args.sitl, n, True, args.seconds)
         builtin = sitl_run(args.sitl, n, False, args.seconds)
-        print(f"ArduCopter x{n}: on the identified model {ours:.2f}x real time, on its built-in physics {builtin:.2f}x, ratio {ours / builtin:.3f}")
+        print(
+            f"ArduCopter x{n}: on the identified model {ours:.2f}x real time, "
+            f"on its built-in physics {builtin:.2f}x, ratio {ours / builtin:.3f}"
+        )
 
 
 if __name__ == "__main__":
