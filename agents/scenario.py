@@ -32,6 +32,9 @@ from vehicles.personas import PERSONAS
 
 Point = tuple[float, float]
 CLOCKS = ("lockstep", "realtime")
+FIRMWARES = ("ardupilot-sitl",)
+VEHICLE_KEYS = {"start", "target", "payload_kg", "persona", "mavlink", "system_id", "firmware", "firmware_path"}
+"""Firmware a vehicle entry can name for the harness to start on the identified model."""
 FAULTS = ("kill", "freeze", "link", "radio", "gps_loss", "battery")
 ACTIONS = ("drop_payload", "new_target", *FAULTS)
 PROCESSES = ("vehicle", "agent", "recorder")
@@ -101,10 +104,17 @@ class VehicleSpec:
     """An autopilot (PX4 or ArduPilot, SITL or hardware) at this URL instead of an emulator."""
     system_id: int | None = None
     """The external autopilot's MAVLink system id; None: the first autopilot heard on the link."""
+    firmware: str | None = None
+    """Real firmware the harness starts on the identified model (``FIRMWARES``: ``ardupilot-sitl``,
+    ArduCopter SITL with ``vehicles --backend ardupilot-json`` as its physics); its agent flies it
+    over MAVLink as any autopilot (``mavlink`` is then the URL the run gives it)."""
+    firmware_path: Path | None = None
+    """The firmware's binary; None: ``$ARDUPILOT_SITL`` when the run starts."""
 
     @property
     def external(self) -> bool:
-        return self.mavlink is not None
+        """An autopilot (at a URL, or firmware the harness starts): flown on the wall clock."""
+        return self.mavlink is not None or self.firmware is not None
 
 
 @dataclass(frozen=True)
@@ -411,14 +421,14 @@ class _Checker:
 
     def clock(self, data: dict, vehicles: list[VehicleSpec]) -> str:
         """Lockstep by default; the wall clock, and only it, when any vehicle is an autopilot
-        (real firmware cannot be clocked by the harness)."""
+        (real firmware is not clocked by the harness yet)."""
         external = next((v.index for v in vehicles if v.external), None)
         clock = self.choice(data, "", "clock", "lockstep" if external is None else "realtime", CLOCKS)
         if external is not None and clock == "lockstep":
             self.fail(
                 "clock",
                 f"lockstep needs every vehicle emulated, and vehicles[{external}] is an autopilot "
-                '(mavlink = ...): use clock = "realtime"',
+                '(mavlink = ... or firmware = ...): use clock = "realtime"',
             )
         return clock
 
@@ -457,7 +467,7 @@ class _Checker:
         specs = []
         for i, v in enumerate(listed):
             path = f"vehicles[{i}]"
-            self.known(v, path, {"start", "target", "payload_kg", "persona", "mavlink", "system_id"})
+            self.known(v, path, VEHICLE_KEYS)
             spec = VehicleSpec(
                 index=i,
                 start=self.point(v.get("start"), f"{path}.start", env),
@@ -465,8 +475,28 @@ class _Checker:
                 payload_kg=self.number(v, path, "payload_kg", 0.0, lo=0.0, hi=20.0),
                 persona=self.choice(v, path, "persona", "px4", tuple(PERSONAS)),
             )
-            specs.append(self.external(v, path, spec) if "mavlink" in v or "system_id" in v else spec)
+            if "firmware" in v or "firmware_path" in v:
+                spec = self.firmware(v, path, spec)
+            elif "mavlink" in v or "system_id" in v:
+                spec = self.external(v, path, spec)
+            specs.append(spec)
         return specs
+
+    def firmware(self, v: dict, path: str, spec: VehicleSpec) -> VehicleSpec:
+        """An entry that names firmware for the harness to start on the identified model: no URL
+        (the run gives it one), no persona (the firmware is what it is); a payload is the physics'."""
+        if "firmware" not in v:
+            self.fail(f"{path}.firmware_path", 'only with firmware = "ardupilot-sitl"')
+            return spec
+        for other in ("mavlink", "system_id", "persona"):
+            if other in v:
+                self.fail(f"{path}.{other}", "not with firmware: the harness starts it and gives it its link")
+        binary = None
+        if "firmware_path" in v:
+            name = self.text(v, path, "firmware_path")
+            binary = Path(name) if self.base_dir is None else self.base_dir / name
+        kind = self.choice(v, path, "firmware", None, FIRMWARES)
+        return dataclasses.replace(spec, firmware=kind, firmware_path=binary)
 
     def external(self, v: dict, path: str, spec: VehicleSpec) -> VehicleSpec:
         """An entry that names an autopilot: its URL, its system id if given. What only an

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -49,6 +50,12 @@ def build_parser() -> argparse.ArgumentParser:
         "(lockstep; default 1: a process each). Fewer processes: faster on small machines",
     )
     run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.add_argument(
+        "--firmware",
+        type=Path,
+        help='the ArduCopter SITL binary of vehicles with firmware = "ardupilot-sitl" that name none '
+        "(default: $ARDUPILOT_SITL)",
+    )
     run.add_argument(
         "--hosts", type=Path, help="spread the run over machines: a hosts file (docs/hosts.md); each runs swarm worker"
     )
@@ -128,6 +135,7 @@ def _run(args: argparse.Namespace) -> int:
         group_size=args.group,
         quiet=args.quiet,
         hosts=args.hosts,
+        firmware=args.firmware or (Path(os.environ["ARDUPILOT_SITL"]) if os.environ.get("ARDUPILOT_SITL") else None),
     )
 
 

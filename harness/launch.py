@@ -8,6 +8,7 @@ talk MAVLink over a pair of free loopback UDP ports; everyone joins the harness'
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 import sys
 from dataclasses import dataclass
@@ -20,6 +21,7 @@ from contracts import __version__
 from contracts.argv import write_group
 from contracts.errors import ConfigError
 from harness.fault_plan import VEHICLE_FAULTS, plan_of, radio_faults
+from harness.firmware import FirmwareVehicle, firmware_vehicles
 from harness.hosts import Host, Hosts
 from harness.ports import free_port, free_ports
 from harness.recorder import RecorderConfig
@@ -78,6 +80,9 @@ class Plan:
     recording's attachment, on a re-run); the recording still names the scenario's policy."""
     hosts: Hosts | None = None
     """Which machines run which processes (``harness.hosts``); None: all on this one."""
+    firmware: tuple[FirmwareVehicle, ...] = ()
+    """The vehicles that are firmware the run starts on the identified model (``harness.firmware``);
+    their specs in ``scenario`` carry the URL of their firmware."""
 
     def host(self, role: str, ids: tuple[int, ...]) -> Host | None:
         """The other machine that runs the process of ``role`` ``ids``, or None for this one."""
@@ -229,6 +234,23 @@ class Plan:
             signing_key=s.agents.signing_key,
         )
 
+    def firmware_processes(self, fw: FirmwareVehicle) -> tuple[ProcessSpec, ProcessSpec]:
+        """The physics and the firmware of one firmware vehicle, to start in that order."""
+        s, v = self.scenario, self.scenario.vehicles[fw.index]
+        e = s.environment
+        options = [
+            f"--payload={v.payload_kg!r}",
+            f"--wind={','.join(repr(x) for x in e.wind_ned)}",
+            f"--gust={e.gust_std_mps!r}",
+            f"--position-noise={e.position_noise_m!r}",
+            f"--velocity-noise={e.velocity_noise_mps!r}",
+            f"--seed={self.seed + fw.index}",
+        ]
+        home = e.origin.to_global(v.start[0], v.start[1], 0.0)
+        return fw.physics(options, self.logs / f"physics_{fw.index}.log"), fw.firmware(
+            home, self.logs / f"firmware_{fw.index}"
+        )
+
 
 def process_name(role: str, ids: tuple[int, ...]) -> str:
     """``agent/3``, or ``agents/0-24`` for a group."""
@@ -247,8 +269,10 @@ def make_plan(
     group_size: int = 1,
     policy_source: Path | None = None,
     hosts: Hosts | None = None,
+    firmware_binary: Path | None = None,
 ) -> Plan:
-    """Choose ports and fill in the defaults (seed and clock from the scenario)."""
+    """Choose ports and fill in the defaults (seed and clock from the scenario);
+    ``firmware_binary``: the firmware of vehicles that name none (``$ARDUPILOT_SITL``)."""
     realtime = scenario.clock == "realtime" if realtime is None else realtime
     external = [v.index for v in scenario.vehicles if v.external]
     if external and not realtime:
@@ -277,6 +301,13 @@ def make_plan(
             role = e.fault.process if e.fault else ""
             if any(hosts.host_of(role, i) is not hosts.harness for i in e.vehicles):
                 raise ConfigError(f"a {e.action} of a process on another host is not played yet (docs/hosts.md)")
+    firmware = _firmware(scenario, firmware_binary, hosts)
+    if firmware:
+        urls = {fw.index: fw.url for fw in firmware}
+        specs = tuple(
+            dataclasses.replace(v, mavlink=urls[v.index]) if v.index in urls else v for v in scenario.vehicles
+        )
+        scenario = dataclasses.replace(scenario, vehicles=specs)
     links = _links(len(scenario.vehicles), hosts)
     logs = logs if logs is not None else out.with_suffix(".logs")
     logs.mkdir(parents=True, exist_ok=True)
@@ -294,7 +325,17 @@ def make_plan(
         group_size=group_size,
         policy_source=policy_source,
         hosts=hosts,
+        firmware=firmware,
     )
+
+
+def _firmware(scenario: Scenario, binary: Path | None, hosts: Hosts | None) -> tuple[FirmwareVehicle, ...]:
+    """The scenario's firmware vehicles, each with its binary and SITL instance."""
+    indices = [v.index for v in scenario.vehicles if v.firmware is not None]
+    if indices and hosts is not None:
+        raise ConfigError("firmware vehicles run on the harness's machine: no hosts file")
+    paths = {v.index: v.firmware_path for v in scenario.vehicles}
+    return firmware_vehicles(indices, paths, binary) if indices else ()
 
 
 def _links(n: int, hosts: Hosts | None) -> tuple[Links, ...]:

@@ -19,6 +19,7 @@ import time
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any, TextIO
 
 import numpy as np
@@ -33,6 +34,7 @@ from contracts.messages import canonical_json, event
 from contracts.units import NS
 from harness.fault_plan import describe, radio_faults
 from harness.faults import FaultPlayer, Radio, process_state
+from harness.firmware import PHYSICS_UP, wait_for_line
 from harness.hosts import Host, Hosts, router_config
 from harness.intake import Intake
 from harness.launch import Plan
@@ -187,12 +189,24 @@ class SwarmRun:
         self.recorder.start(p.recorder())
         self._await_alive({"recorder/0"}, stopping)
         self.publish_event("process_started", "recorder")
+        self._start_firmware(stopping)
         for ids in p.groups():
             self._start(p.agents(ids), p.host("agent", ids))
         self._await_alive({f"agent/{i}" for i in range(self.n)}, stopping)
         for ids in p.emulated_groups():
             self._start(p.vehicles(ids), p.host("vehicle", ids))
         self._await_alive({f"vehicle/{i}" for ids in p.emulated_groups() for i in ids}, stopping)
+
+    def _start_firmware(self, stopping: Stopping) -> None:
+        """Each firmware vehicle's physics, then its firmware (which sends its first frame to the
+        physics at once), each up before the next starts and before its agent connects."""
+        check = partial(self._check, stopping)
+        for fw in self.plan.firmware:
+            physics, firmware = self.plan.firmware_processes(fw)
+            for spec, up in ((physics, PHYSICS_UP), (firmware, fw.up_line)):
+                assert spec.log_path is not None  # where it says that it is up
+                self.supervisor.start(spec)
+                wait_for_line(spec.log_path, up, check)
 
     def _start(self, spec: ProcessSpec, host: Host | None) -> None:
         """A process here, or on its host through that host's worker."""

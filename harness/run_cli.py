@@ -39,6 +39,7 @@ def run_command(
     group_size: int = 1,
     quiet: bool = False,
     hosts: Path | None = None,
+    firmware: Path | None = None,
 ) -> int:
     try:
         scenario, text = resolve(scenario_arg)
@@ -51,7 +52,9 @@ def run_command(
         print(exc, file=sys.stderr)
         return EXIT_CONFIG
     out = out if out is not None else Path("runs") / f"{scenario.name}.mcap"
-    options = RunOptions(seed=seed, realtime=realtime or None, group_size=group_size, quiet=quiet, hosts=spread)
+    options = RunOptions(
+        seed=seed, realtime=realtime or None, group_size=group_size, quiet=quiet, hosts=spread, firmware=firmware
+    )
     return run_scenario(scenario, text, out, options, summary)
 
 
@@ -71,6 +74,8 @@ class RunOptions:
     """An actor file to run instead of the scenario's policy (see ``Plan.policy_source``)."""
     hosts: Hosts | None = None
     """Which machines run which processes; None: all on this one."""
+    firmware: Path | None = None
+    """The firmware binary of vehicles that name none (``harness.firmware``; the CLI: ``$ARDUPILOT_SITL``)."""
 
 
 MIN_FREE_BYTES = 64 * 1024 * 1024
@@ -137,6 +142,7 @@ def run_scenario(
                     group_size=options.group_size,
                     policy_source=options.policy_source,
                     hosts=options.hosts,
+                    firmware_binary=options.firmware,
                 )
             except ConfigError as exc:
                 print(exc, file=sys.stderr)

@@ -139,6 +139,8 @@ class ProcessSpec:
     name: str
     argv: tuple[str, ...]
     log_path: Path | None = None
+    cwd: Path | None = None
+    """Its working directory (None: the harness's); made if missing."""
 
 
 @dataclass(frozen=True)
@@ -192,11 +194,13 @@ class Supervisor:
         """Start ``spec`` in a new session (its own process group); returns its pid."""
         if self._closed:
             raise ProcessError(f"cannot start {spec.name}: the supervisor has shut down")
+        if spec.cwd is not None:
+            spec.cwd.mkdir(parents=True, exist_ok=True)
         log = open(spec.log_path, "ab") if spec.log_path else None  # noqa: SIM115 - closed at shutdown
         sink = log if log is not None else subprocess.DEVNULL
         try:
             proc = subprocess.Popen(
-                spec.argv, stdin=subprocess.DEVNULL, stdout=sink, stderr=sink, start_new_session=True
+                spec.argv, stdin=subprocess.DEVNULL, stdout=sink, stderr=sink, start_new_session=True, cwd=spec.cwd
             )
         except OSError as exc:
             if log:

@@ -79,7 +79,7 @@ def test_minimal_scenario_gets_the_defaults() -> None:
 def test_unknown_field_is_named_with_its_line() -> None:
     text = MINIMAL + "paylaod_kg = 0.1\n"
     assert problems(text) == [
-        ("vehicles[0].paylaod_kg", 11, "unknown field (known: mavlink, payload_kg, persona, start, system_id, target)")
+        ("vehicles[0].paylaod_kg", 11, "unknown field (known: firmware, firmware_path, mavlink, payload_kg, persona, start, system_id, target)")
     ]
 
 
@@ -234,7 +234,7 @@ def test_lockstep_with_an_autopilot_is_refused_before_anything_starts(tmp_path: 
         (
             "clock",
             1,
-            "lockstep needs every vehicle emulated, and vehicles[1] is an autopilot (mavlink = ...): "
+            "lockstep needs every vehicle emulated, and vehicles[1] is an autopilot (mavlink = ... or firmware = ...): "
             'use clock = "realtime"',
         )
     ]

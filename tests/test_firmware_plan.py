@@ -1,0 +1,126 @@
+"""Firmware the harness starts on the identified model (issue 18), without firmware: what the
+scenario says, the plan the harness makes of it (instances, ports, command lines) and a firmware
+that dies at start. tests/test_sitl_json.py flies the real one when ARDUPILOT_SITL is set."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agents.scenario import ScenarioError, load_scenario, parse_scenario
+from contracts.errors import ConfigError
+from harness.firmware import JSON_BASE, SERIAL0_BASE, free_instances
+from harness.launch import make_plan
+
+SCENARIO = Path(__file__).parent / "scenarios" / "sitl_json3.toml"
+BASE = """
+name = "fw"
+duration_s = 30.0
+[environment]
+size_m = [60.0, 60.0]
+[agents]
+max_speed = 3.0
+[[vehicles]]
+start = [0.0, 0.0]
+target = [10.0, 0.0]
+"""
+
+
+def fake_firmware(tmp_path: Path, script: str = "exit 3") -> Path:
+    """An executable where SITL's binary would be, with the defaults file of its source tree."""
+    binary = tmp_path / "ardupilot" / "build" / "sitl" / "bin" / "arducopter"
+    binary.parent.mkdir(parents=True)
+    binary.write_text(f"#!/bin/sh\necho 'fake firmware' \"$@\"\n{script}\n")
+    binary.chmod(0o755)
+    defaults = tmp_path / "ardupilot" / "Tools" / "autotest" / "default_params" / "copter.parm"
+    defaults.parent.mkdir(parents=True)
+    defaults.write_text("FRAME_CLASS 1\n")
+    return binary
+
+
+def test_a_firmware_vehicle_is_an_autopilot_flown_on_the_wall_clock():
+    s = load_scenario(SCENARIO)
+    assert s.clock == "realtime" and all(v.external and v.firmware == "ardupilot-sitl" for v in s.vehicles)
+    assert s.vehicles[1].payload_kg == 0.2 and s.vehicles[0].mavlink is None  # the run gives it its URL
+
+
+@pytest.mark.parametrize(
+    "extra, problem",
+    [
+        ('firmware = "px4-sitl"', "vehicles[0].firmware: must be one of ardupilot-sitl"),
+        ('firmware = "ardupilot-sitl"\npersona = "px4"', "vehicles[0].persona: not with firmware"),
+        ('firmware = "ardupilot-sitl"\nmavlink = "udpin://0.0.0.0:14550"', "vehicles[0].mavlink: not with firmware"),
+        ('firmware_path = "arducopter"', "vehicles[0].firmware_path: only with firmware"),
+        ('firmware = "ardupilot-sitl"\nfirmware_path = 3', "vehicles[0].firmware_path: must be a string"),
+    ],
+)
+def test_a_firmware_entry_is_checked(extra, problem):
+    with pytest.raises(ScenarioError) as refused:
+        parse_scenario(BASE + extra + "\n")
+    assert problem in str(refused.value)
+
+
+def test_firmware_is_refused_in_lockstep():
+    with pytest.raises(ScenarioError) as refused:
+        parse_scenario(BASE.replace('name = "fw"', 'name = "fw"\nclock = "lockstep"') + 'firmware = "ardupilot-sitl"\n')
+    assert "lockstep needs every vehicle emulated" in str(refused.value)
+
+
+def test_firmware_path_is_found_next_to_the_scenario(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(BASE + 'firmware = "ardupilot-sitl"\nfirmware_path = "bin/arducopter"\n')
+    assert load_scenario(path).vehicles[0].firmware_path == tmp_path / "bin" / "arducopter"
+
+
+def test_the_plan_gives_each_firmware_its_own_instance_url_and_command_lines(tmp_path):
+    binary = fake_firmware(tmp_path)
+    plan = make_plan(load_scenario(SCENARIO), SCENARIO, tmp_path / "r.mcap", "fw3", firmware_binary=binary)
+    instances = [fw.instance for fw in plan.firmware]
+    assert len(set(instances)) == 3 and plan.realtime
+    for fw, v in zip(plan.firmware, plan.scenario.vehicles):
+        assert v.mavlink is not None and v.mavlink.url == f"tcpout://127.0.0.1:{SERIAL0_BASE + 10 * fw.instance}"
+        physics, firmware = plan.firmware_processes(fw)
+        assert physics.name == f"physics/{fw.index}" and f"--instance={fw.instance}" in physics.argv
+        assert f"--payload={v.payload_kg!r}" in physics.argv and f"--seed={plan.seed + fw.index}" in physics.argv
+        assert firmware.argv[:3] == (str(binary), "--model", "JSON:127.0.0.1") and f"-I{fw.instance}" in firmware.argv
+        home = plan.scenario.environment.origin.to_global(v.start[0], v.start[1], 0.0)
+        assert firmware.argv[firmware.argv.index("--home") + 1] == f"{home[0]!r},{home[1]!r},{home[2]!r},0"
+        assert firmware.cwd == plan.logs / f"firmware_{fw.index}"
+        agent = plan.agent_config(fw.index)
+        assert agent.mavlink == v.mavlink and agent.start == v.start  # flown as any autopilot
+
+
+def test_without_a_binary_the_plan_says_what_to_set(tmp_path):
+    with pytest.raises(ConfigError, match="set ARDUPILOT_SITL or firmware_path"):
+        make_plan(load_scenario(SCENARIO), SCENARIO, tmp_path / "r.mcap", "fw3")
+    with pytest.raises(ConfigError, match="no SITL defaults"):
+        lone = tmp_path / "arducopter"
+        lone.write_text("")
+        make_plan(load_scenario(SCENARIO), SCENARIO, tmp_path / "r.mcap", "fw3", firmware_binary=lone)
+
+
+def test_an_instance_whose_ports_are_taken_is_skipped():
+    first = free_instances(1)[0]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
+        busy.bind(("127.0.0.1", JSON_BASE + 10 * first))
+        assert first not in free_instances(3)
+
+
+def test_a_firmware_that_dies_at_start_fails_the_run_naming_its_log(tmp_path):
+    binary = fake_firmware(tmp_path)
+    out = tmp_path / "r.mcap"
+    done = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "run", str(SCENARIO), "--out", str(out), "--firmware", str(binary)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode != 0
+    assert "firmware/0" in done.stderr, done.stderr[-2000:]
+    assert "firmware/0 exited with code 3" in done.stderr and "firmware_0.log" in done.stderr
+    log = out.with_suffix(".logs") / "firmware_0.log"
+    assert "fake firmware --model JSON:127.0.0.1" in log.read_text()
