@@ -79,7 +79,11 @@ def test_minimal_scenario_gets_the_defaults() -> None:
 def test_unknown_field_is_named_with_its_line() -> None:
     text = MINIMAL + "paylaod_kg = 0.1\n"
     assert problems(text) == [
-        ("vehicles[0].paylaod_kg", 11, "unknown field (known: firmware, firmware_path, mavlink, payload_kg, persona, start, system_id, target)")
+        (
+            "vehicles[0].paylaod_kg",
+            11,
+            "unknown field (known: firmware, firmware_path, mavlink, payload_kg, persona, start, system_id, target)",
+        )
     ]
 
 
