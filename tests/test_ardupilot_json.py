@@ -181,9 +181,9 @@ def test_a_positive_yaw_input_turns_clockwise_seen_from_above():
 
 
 def test_a_tilted_vehicle_feels_gravity_along_its_own_axes():
-    down = ned_to_body(np.array([0.0, 0.0, -GRAVITY]), np.array([0.0, 0.3, 0.0]))
+    down = ned_to_body((0.0, 0.0, -GRAVITY), (0.0, 0.3, 0.0))
     assert down[0] == pytest.approx(GRAVITY * math.sin(0.3)) and down[2] == pytest.approx(-GRAVITY * math.cos(0.3))
-    right = ned_to_body(np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, math.pi / 2]))
+    right = ned_to_body((0.0, 1.0, 0.0), (0.0, 0.0, math.pi / 2))
     assert right == pytest.approx([1.0, 0.0, 0.0])
 
 
@@ -205,7 +205,7 @@ def test_every_frame_unmixes_what_its_mixer_mixes(frame):
 def test_the_motor_curve_is_ardupilots_linearization_undone():
     thrust = np.linspace(0.0, 1.0, 11)
     assert CURVE.thrust(CURVE.pwm(thrust)) == pytest.approx(thrust, abs=1e-12)
-    assert CURVE.thrust(np.array([900.0, 1000.0, 1100.0, 2100.0])).tolist() == [0.0, 0.0, 0.0, 1.0]
+    assert CURVE.thrust([900.0, 1000.0, 1100.0, 2100.0, float("nan")]) == [0.0, 0.0, 0.0, 1.0, 0.0]
 
 
 # ----------------------------------------------------------------------------- frames as they come
@@ -313,3 +313,15 @@ def test_python_m_vehicles_serves_the_json_backend_and_stops_on_sigint():
 def test_an_unknown_backend_is_refused():
     done = subprocess.run([sys.executable, "-m", "vehicles", "--backend", "px4-gazebo"], capture_output=True, text=True)
     assert done.returncode == 2 and "one of mavlink, ardupilot-json" in done.stderr
+
+
+def test_the_scalar_sensors_are_the_models_own_outputs_bit_for_bit():
+    session = airborne_session(yaw=2.5)
+    fly(session, pwm_of(Mix(0.55, 0.01, -0.02, 0.03)), 0.7)
+    model, sensors = session.physics.model, session.physics.sensors()
+    assert sensors.attitude == tuple(model.attitude[0, 0].tolist())
+    assert sensors.gyro == tuple(model.body_rates[0, 0].tolist())
+    assert sensors.position == tuple(model.position_ned[0, 0].tolist())
+    assert sensors.velocity == tuple(model.velocity_ned[0, 0].tolist())
+    force = model.acceleration_ned[0, 0].tolist()
+    assert sensors.accel_body == ned_to_body((force[0], force[1], force[2] - GRAVITY), sensors.attitude)

@@ -28,7 +28,6 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
 import orjson
 
 from contracts.argv import ADDRESS, FLOAT, INT, STR, SWITCH, TRIPLE, Address, ArgvConfig, option, parse_args
@@ -127,7 +126,7 @@ class JsonSession:
         if packet.frame_rate_hz != self.physics.rate_hz:
             self.counts["rate_changes"] += last is not None
             self.physics.set_rate(packet.frame_rate_hz)
-        self.physics.step(np.asarray(packet.pwm, dtype=np.float64))
+        self.physics.step(packet.pwm)
         self.counts["frames"] += 1
         self.last_count = packet.frame_count
         self._answer = sensor_line(self.physics)

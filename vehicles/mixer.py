@@ -20,6 +20,7 @@ Motor i is servo output i (``SERVOi_FUNCTION`` = Motor i, ArduPilot's default fo
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,7 +82,7 @@ class Frame:
     def count(self) -> int:
         return len(self.motors)
 
-    def unmix(self, thrusts: np.ndarray) -> Mix:
+    def unmix(self, thrusts: Sequence[float]) -> Mix:
         """The mix that gives the motors' thrusts (M,), each 0 to 1; the least squares one where a
         motor saturated."""
         t = [float(x) for x in thrusts]
@@ -125,12 +126,17 @@ class MotorCurve:
         if not (self.pwm_min < self.pwm_max and 0 <= self.spin_min < self.spin_max <= 1 and 0 <= self.expo <= 1):
             raise ValueError("motor curve: need pwm_min < pwm_max, 0 <= spin_min < spin_max <= 1, 0 <= expo <= 1")
 
-    def thrust(self, pwm: np.ndarray) -> np.ndarray:
-        """(M,) thrust 0 to 1 of each motor's most, for PWM (M,) in us; 0 below the spin range
-        (a disarmed or idling motor), 1 above it."""
-        out = (np.asarray(pwm, dtype=np.float64) - self.pwm_min) / (self.pwm_max - self.pwm_min)
-        spin = np.clip((out - self.spin_min) / (self.spin_max - self.spin_min), 0.0, 1.0)
-        return (1.0 - self.expo) * spin + self.expo * spin * spin
+    def thrust(self, pwm: Sequence[float]) -> list[float]:
+        """Thrust 0 to 1 of each motor's most, for each motor's PWM in us; 0 below the spin range
+        (a disarmed or idling motor), 1 above it. Scalars: a frame has a handful of motors."""
+        out = []
+        for p in pwm:
+            spin = ((p - self.pwm_min) / (self.pwm_max - self.pwm_min) - self.spin_min) / (
+                self.spin_max - self.spin_min
+            )
+            spin = 0.0 if not spin > 0.0 else min(spin, 1.0)  # NaN -> 0
+            out.append((1.0 - self.expo) * spin + self.expo * spin * spin)
+        return out
 
     def pwm(self, thrust: np.ndarray) -> np.ndarray:
         """(M,) the PWM that gives ``thrust`` (M,), 0 to 1: ArduPilot's linearization."""

@@ -200,7 +200,10 @@ class Multirotor:
         tilt angles for the lateral channels, thrust / nominal hover, yaw-rate reference), held
         over the step, then wind and the ground as ``step`` has them
         (``vehicles.servo_physics`` feeds ArduPilot's motor outputs through here)."""
-        u = np.ascontiguousarray(np.broadcast_to(commands, self.batch + (Ch.COUNT,)), dtype=np.float64)
+        shape = self.batch + (Ch.COUNT,)
+        u = commands
+        if u.shape != shape or u.dtype != np.float64 or not u.flags.c_contiguous:
+            u = np.ascontiguousarray(np.broadcast_to(commands, shape), dtype=np.float64)
         wind = self._wind_rows(1) if self._wind_on else self.plant.wind_rows()
         head = int(self.plant.delay.advance(1)[0])
         kernel.open_loop_grounded(self.plant.arrays(), self._loop, u.reshape(-1, Ch.COUNT), wind, head)

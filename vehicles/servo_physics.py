@@ -22,13 +22,14 @@ cannot represent.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from contracts import portable
-from vehicles.channels import Ch, Tilt
-from vehicles.mixer import FRAMES, MotorCurve
+from vehicles.channels import Ch, Lateral, Tilt, Vertical, Yaw
+from vehicles.mixer import FRAMES, Mix, MotorCurve
 from vehicles.model import Multirotor
 from vehicles.model_params import GRAVITY, VehicleParams
 
@@ -106,8 +107,10 @@ class ServoPhysics:
         self._since_s, self._frames = 0.0, 0
         """Physics time is ``_since_s + _frames / rate_hz``: counted in frames since the last rate
         change, so that it does not drift by a rounding per frame."""
-        self.commands = np.zeros(Ch.COUNT)
-        """(6,) the plant's inputs of the last step."""
+        self.commands = np.zeros((1, 1, Ch.COUNT))
+        """(1, 1, 6) the plant's inputs of the last step."""
+        self._velocity_before = (0.0, 0.0, 0.0)
+        """NED velocity before the last step (the accelerometers feel the change)."""
 
     def reset(self) -> None:
         """Back to the start: on the ground at the origin, time 0 (the firmware restarted)."""
@@ -115,7 +118,8 @@ class ServoPhysics:
         self.model = Multirotor(replace(self.params, dt=1.0 / self.rate_hz))
         self.model.set_payload(payload)
         self._since_s, self._frames = 0.0, 0
-        self.commands = np.zeros(Ch.COUNT)
+        self.commands = np.zeros((1, 1, Ch.COUNT))
+        self._velocity_before = (0.0, 0.0, 0.0)
 
     def start(self, position_ned: tuple[float, float, float], yaw: float = 0.0, airborne: bool = False) -> None:
         """Put the vehicle at ``position_ned`` at rest, heading ``yaw`` (rad), on the ground or
@@ -125,8 +129,9 @@ class ServoPhysics:
             yaw=np.full((1, 1), yaw),
             airborne=airborne,
         )
-        self.commands = np.zeros(Ch.COUNT)
-        self.commands[Ch.VERT] = float(self.model.thrust[0, 0])
+        self.commands = np.zeros((1, 1, Ch.COUNT))
+        self.commands[0, 0, Ch.VERT] = float(self.model.thrust[0, 0])
+        self._velocity_before = (0.0, 0.0, 0.0)
 
     @property
     def time_s(self) -> float:
@@ -142,66 +147,87 @@ class ServoPhysics:
         rate = _checked_rate(rate_hz)
         if rate == self.rate_hz:
             return
-        self.model = self.model.with_step(1.0 / rate, self.commands.reshape(1, 1, Ch.COUNT))
+        self.model = self.model.with_step(1.0 / rate, self.commands)
         self._since_s, self._frames = self.time_s, 0
         self.rate_hz = rate
 
-    def step(self, pwm: np.ndarray) -> None:
+    def step(self, pwm: Sequence[float]) -> None:
         """One frame: the motors' PWM (at least the frame's motor count; the rest are ignored)."""
-        if len(pwm) < self.frame.count:
-            raise ValueError(f"{len(pwm)} outputs for the {self.frame.count} motors of {self.frame.name}")
-        self.commands = self._commands(np.asarray(pwm[: self.frame.count], dtype=np.float64))
-        self.model.step_open_loop(self.commands.reshape(1, 1, Ch.COUNT))
+        count = self.frame.count
+        if len(pwm) < count:
+            raise ValueError(f"{len(pwm)} outputs for the {count} motors of {self.frame.name}")
+        mix = self.frame.unmix(self.mapping.motor.thrust([float(p) for p in pwm[:count]]))
+        x = self.model.plant.state[0, 0]
+        self._velocity_before = (
+            float(x[Lateral.VEL, Ch.LAT_N]),
+            float(x[Lateral.VEL, Ch.LAT_E]),
+            -float(x[Vertical.VEL, Ch.VERT]),
+        )
+        self._commands(mix, x)
+        self.model.step_open_loop(self.commands)
         self._frames += 1
 
-    def _commands(self, pwm: np.ndarray) -> np.ndarray:
-        """(6,) the plant's inputs for the motors' PWM (M,)."""
-        m, mix = self.mapping, self.frame.unmix(self.mapping.motor.thrust(pwm))
+    def _commands(self, mix: Mix, x: np.ndarray) -> None:
+        """The plant's inputs (``commands``) for the motors' ``mix``, the state ``x`` (3, 6) before the step."""
+        m = self.mapping
         roll, pitch = mix.roll * m.attitude_per_effort, mix.pitch * m.attitude_per_effort
-        yaw = float(self.model.yaw[0, 0])
-        c, s = portable.ufunc("cos")(yaw), portable.ufunc("sin")(yaw)
-        x = self.model.plant.state[0, 0]
-        u = np.zeros(Ch.COUNT)
+        yaw = float(x[Yaw.ANGLE, Ch.YAW])
+        c, s = portable.cos(yaw), portable.sin(yaw)
+        u = self.commands[0, 0]
         # body roll (right) and pitch (nose up) onto the north and east tilts (Multirotor._to_body inverted)
         u[Ch.TILT_N] = -s * roll - c * pitch
         u[Ch.TILT_E] = c * roll - s * pitch
         u[Ch.LAT] = x[Tilt.ANGLE, Ch.TILT]
         u[Ch.VERT] = mix.throttle * self.params.vertical.max_thrust
         u[Ch.YAW] = mix.yaw * m.yaw_rate_per_effort
-        return u
 
     def sensors(self) -> Sensors:
-        """The state as the firmware's JSON backend reads it, with the configured sensor noise."""
-        model = self.model
-        measured = model.add_noise(
-            {"position_ned": model.position_ned, "velocity_ned": model.velocity_ned, "attitude": model.attitude}
-        )
-        attitude = measured["attitude"][0, 0]
-        force_ned = model.acceleration_ned[0, 0] - np.array([0.0, 0.0, GRAVITY])
-        return Sensors(
-            timestamp_s=self.time_s,
-            gyro=_triple(model.body_rates[0, 0]),
-            accel_body=_triple(ned_to_body(force_ned, attitude)),
-            position=_triple(measured["position_ned"][0, 0]),
-            velocity=_triple(measured["velocity_ned"][0, 0]),
-            attitude=_triple(attitude),
-        )
+        """The state as the firmware's JSON backend reads it, with the configured sensor noise.
+
+        Read from the plant's state in scalars (a frame comes 1200 times a second): the same
+        arithmetic as ``Multirotor.attitude``, ``body_rates`` and ``acceleration_ned``, and the same
+        bits (``contracts.portable``'s scalar and array functions agree bit for bit)."""
+        x = self.model.plant.state[0, 0].tolist()
+        yaw = (x[Yaw.ANGLE][Ch.YAW] + portable.PI) % (2.0 * portable.PI) - portable.PI
+        c, s = portable.cos(yaw), portable.sin(yaw)
+        tilt_n, tilt_e = x[Tilt.ANGLE][Ch.TILT_N], x[Tilt.ANGLE][Ch.TILT_E]
+        rate_n, rate_e = x[Tilt.RATE][Ch.TILT_N], x[Tilt.RATE][Ch.TILT_E]
+        attitude = (-s * tilt_n + c * tilt_e, -(c * tilt_n + s * tilt_e), yaw)
+        gyro = (-s * rate_n + c * rate_e, -(c * rate_n + s * rate_e), x[Yaw.RATE][Ch.YAW])
+        position = (x[Lateral.POS][Ch.LAT_N], x[Lateral.POS][Ch.LAT_E], -x[Vertical.ALT][Ch.VERT])
+        velocity = (x[Lateral.VEL][Ch.LAT_N], x[Lateral.VEL][Ch.LAT_E], -x[Vertical.VEL][Ch.VERT])
+        h = 1.0 / self.rate_hz
+        before = self._velocity_before
+        force = tuple((v - b) / h for v, b in zip(velocity, before))
+        accel = ned_to_body((force[0], force[1], force[2] - GRAVITY), attitude)
+        if self.params.disturbances.noise_enabled:
+            position, velocity, attitude = self._measured(position, velocity, attitude)
+        return Sensors(self.time_s, gyro, accel, position, velocity, attitude)
+
+    def _measured(self, *true: Triple) -> tuple[Triple, Triple, Triple]:
+        """Position, velocity and attitude with the configured sensor noise (``Multirotor.add_noise``)."""
+        keys = ("position_ned", "velocity_ned", "attitude")
+        noisy = self.model.add_noise({k: np.array(v).reshape(1, 1, 3) for k, v in zip(keys, true)})
+        p, v, a = (_triple(noisy[k][0, 0]) for k in keys)
+        return p, v, a
 
 
-def ned_to_body(v: np.ndarray, attitude: np.ndarray) -> np.ndarray:
-    """(3,) the NED vector ``v`` in the body frame of roll, pitch, yaw ``attitude`` (3,): the
-    transpose of ``Rz(yaw) Ry(pitch) Rx(roll)``, in a fixed order of plain operations."""
-    cos, sin = portable.ufunc("cos"), portable.ufunc("sin")
-    cr, cp, cy = (float(x) for x in cos(attitude))
-    sr, sp, sy = (float(x) for x in sin(attitude))
-    n, e, d = (float(x) for x in v)
+Triple = tuple[float, float, float]
+
+
+def ned_to_body(v: Triple, attitude: Triple) -> Triple:
+    """The NED vector ``v`` in the body frame of roll, pitch, yaw ``attitude``: the transpose of
+    ``Rz(yaw) Ry(pitch) Rx(roll)``, in a fixed order of plain operations."""
+    cr, cp, cy = (portable.cos(a) for a in attitude)
+    sr, sp, sy = (portable.sin(a) for a in attitude)
+    n, e, d = v
     forward = cp * cy * n + cp * sy * e - sp * d
     right = (sr * sp * cy - cr * sy) * n + (sr * sp * sy + cr * cy) * e + sr * cp * d
     down = (cr * sp * cy + sr * sy) * n + (cr * sp * sy - sr * cy) * e + cr * cp * d
-    return np.array([forward, right, down])
+    return forward, right, down
 
 
-def _triple(v: np.ndarray) -> tuple[float, float, float]:
+def _triple(v: np.ndarray) -> Triple:
     return float(v[0]), float(v[1]), float(v[2])
 
 
