@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
@@ -43,14 +45,17 @@ def tcp_port(instance: int) -> int:
 
 
 @contextmanager
-def arducopter(instance: int, home: Home, workdir: Path, heading_deg: float = 0.0) -> Iterator[str]:
-    """One SITL instance, up once it listens on SERIAL0; yields its URL (``tcpout://``)."""
+def arducopter(
+    instance: int, home: Home, workdir: Path, heading_deg: float = 0.0, model: str = "quad", speedup: float = 1.0
+) -> Iterator[str]:
+    """One SITL instance, up once it listens on SERIAL0; yields its URL (``tcpout://``).
+    ``model``: SITL's own physics (``quad``) or ``JSON:127.0.0.1`` (``json_physics`` first)."""
     exe, defaults = binary()
     workdir.mkdir(parents=True, exist_ok=True)
     log = workdir / "arducopter.log"
     with open(log, "w") as sink:
         proc = subprocess.Popen(
-            [str(exe), "--model", "quad", "--speedup", "1", f"-I{instance}", "--defaults", str(defaults)]
+            [str(exe), "--model", model, "--speedup", repr(speedup), f"-I{instance}", "--defaults", str(defaults)]
             + ["--home", f"{home.lat_deg!r},{home.lon_deg!r},{home.alt_m!r},{heading_deg!r}"],
             cwd=workdir,
             stdout=sink,
@@ -65,3 +70,97 @@ def arducopter(instance: int, home: Home, workdir: Path, heading_deg: float = 0.
         yield f"tcpout://127.0.0.1:{tcp_port(instance)}"
     finally:
         stop_process(proc)
+
+
+@contextmanager
+def json_physics(instance: int, workdir: Path, *options: str) -> Iterator[Path]:
+    """The identified model as the physics of SITL instance ``instance`` (``vehicles --backend
+    ardupilot-json``), up once it listens; yields its log, whose last line counts its frames."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    log = workdir / "physics.log"
+    argv = [sys.executable, "-m", "vehicles", "--backend", "ardupilot-json", f"--instance={instance}", *options]
+    with open(log, "w") as sink:
+        proc = subprocess.Popen(argv, stdout=sink, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 30.0
+        while "physics on udp" not in log.read_text():
+            assert proc.poll() is None and time.monotonic() < deadline, f"the physics did not come up: {log}"
+            time.sleep(0.05)
+        yield log
+    finally:
+        stop_process(proc)
+
+
+@dataclass
+class GuidedFlight:
+    """What ``fly_guided`` saw: LOCAL_POSITION_NED samples (firmware time s, north, east, down, vn,
+    ve, vd) and when each phase began (firmware time)."""
+
+    samples: list[tuple[float, ...]] = field(default_factory=list)
+    phases: dict[str, float] = field(default_factory=dict)
+    firmware_s: float = 0.0
+    """The firmware's own clock at the end (time_boot_ms)."""
+
+
+def fly_guided(url: str, altitude_m: float = 10.0, north_mps: float = 2.0, north_s: float = 10.0) -> GuidedFlight:
+    """Arm ArduCopter in GUIDED, take off to ``altitude_m``, fly ``north_mps`` north for
+    ``north_s`` (velocity setpoints at 10 Hz of firmware time), land and wait until it disarms."""
+    from pymavlink import mavutil
+
+    link = mavutil.mavlink_connection(url.replace("tcpout://", "tcp:"), source_system=250, retries=100)
+    link.wait_heartbeat(timeout=60)
+    m = link.mav
+    m.request_data_stream_send(link.target_system, link.target_component, 0, 20, 1)
+    flight = GuidedFlight()
+
+    def now() -> float:
+        return flight.firmware_s
+
+    def pump(timeout_s: float = 1.0) -> None:
+        msg = link.recv_match(blocking=True, timeout=timeout_s)
+        if msg is None:
+            return
+        if msg.get_type() in ("SYSTEM_TIME", "ATTITUDE", "LOCAL_POSITION_NED") and hasattr(msg, "time_boot_ms"):
+            flight.firmware_s = max(flight.firmware_s, msg.time_boot_ms / 1000.0)
+        if msg.get_type() == "LOCAL_POSITION_NED":
+            flight.samples.append((msg.time_boot_ms / 1000.0, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
+
+    def until(done: Callable[[], bool], what: str, limit_s: float, every: Callable[[], None] | None = None) -> None:
+        deadline = time.monotonic() + limit_s
+        while not done():
+            assert time.monotonic() < deadline, f"ArduCopter: not {what} in {limit_s:g} s"
+            if every is not None:
+                every()
+            pump(0.2)
+
+    def z() -> float:
+        return flight.samples[-1][3] if flight.samples else 0.0
+
+    guided, land = 4, 9  # ArduCopter's custom modes
+    asked = [0.0]
+
+    def arm() -> None:  # pre-arm checks refuse for tens of seconds: ask again every second
+        if time.monotonic() - asked[0] > 1.0:
+            asked[0] = time.monotonic()
+            link.set_mode(guided)
+            link.arducopter_arm()
+
+    until(lambda: link.motors_armed() and link.flightmode == "GUIDED", "armed in GUIDED", 180, arm)
+    flight.phases["armed"] = now()
+    m.command_long_send(link.target_system, link.target_component, 22, 0, 0, 0, 0, 0, 0, 0, altitude_m)
+    until(lambda: -z() > altitude_m - 0.5, f"at {altitude_m:g} m", 60)
+    flight.phases["north"] = now()
+    velocity_only = 0b0000_1101_1100_0111
+
+    def north() -> None:
+        m.set_position_target_local_ned_send(0, link.target_system, link.target_component, 1, velocity_only,
+                                             0, 0, 0, north_mps, 0, 0, 0, 0, 0, 0, 0)  # fmt: skip
+
+    start = flight.phases["north"]
+    until(lambda: now() - start >= north_s, f"flown north {north_s:g} s", 4 * north_s + 30, north)
+    flight.phases["land"] = now()
+    link.set_mode(land)
+    until(lambda: not link.motors_armed(), "landed and disarmed", 120)
+    flight.phases["disarmed"] = now()
+    link.close()
+    return flight
