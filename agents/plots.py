@@ -41,6 +41,11 @@ def plot_curve(metrics: Path, out: Path, title: str = "", others: dict[str, Path
     plt.close(fig)
 
 
+DODGE = 1.04
+"""Each policy's points on the swarm-size axis are this factor apart."""
+MARKERS = ("o", "s", "^", "v", "D", "P")
+
+
 def plot_scaling(rows: list[dict], out: Path, title: str = "") -> None:
     """Write ``out`` (PNG): success and collision rates (with their 95 % intervals) against the
     number of agents, one line per policy, from ``swarm eval`` rows of random swarms."""
@@ -50,14 +55,16 @@ def plot_scaling(rows: list[dict], out: Path, title: str = "") -> None:
     import matplotlib.pyplot as plt
 
     fig, (success, collide) = plt.subplots(1, 2, figsize=(11, 4.5), sharex=True)
-    for policy in dict.fromkeys(r["policy"] for r in rows):
+    policies = list(dict.fromkeys(r["policy"] for r in rows))
+    for k, policy in enumerate(policies):
         mine = sorted((r for r in rows if r["policy"] == policy), key=lambda r: r["agents"])
-        n = [r["agents"] for r in mine]
+        # each policy a little to the side (on the log axis), so that equal rates do not hide each other
+        n = [r["agents"] * DODGE ** (k - (len(policies) - 1) / 2) for r in mine]
         for ax, key, ci in ((success, "success_rate", "success_ci"), (collide, "collision_rate", "collision_ci")):
             value = [100 * r[key] for r in mine]
             below = [100 * max(0.0, r[key] - r[ci][0]) for r in mine]
             above = [100 * max(0.0, r[ci][1] - r[key]) for r in mine]
-            ax.errorbar(n, value, yerr=[below, above], marker="o", capsize=3, label=policy)
+            ax.errorbar(n, value, yerr=[below, above], marker=MARKERS[k % len(MARKERS)], capsize=3, label=policy)
     for ax, what in ((success, "success"), (collide, "episodes with a collision")):
         ax.set(xscale="log", xlabel="agents (N)", ylabel=f"{what} (%)", ylim=(-3, 103), title=what)
         ax.set_xticks(sorted({r["agents"] for r in rows}), [str(n) for n in sorted({r["agents"] for r in rows})])
