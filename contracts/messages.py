@@ -111,6 +111,26 @@ SCHEMAS: dict[str, tuple[str, dict]] = {
             "Ground truth of one emulated vehicle (for scoring and the recording, never agents).",
         ),
     ),
+    "vehicle/*/physics": (
+        "swarm.ServoPhysics",
+        _obj(
+            "ServoPhysics",
+            {
+                "time_s": {**_NUM, "description": "physics time since the firmware's first frame (s)"},
+                "frame": {**_INT, "description": "the firmware's frame count"},
+                "pwm": {"type": "array", "items": _INT, "description": "the motors' servo outputs (us)"},
+                "mix": _vec(4, "throttle (0-1), roll, pitch, yaw efforts: ArduPilot's mixer inverted"),
+                "position": _vec(3, "north, east, down from the vehicle's home (m)"),
+                "velocity": _vec(3, "north, east, down (m/s)"),
+                "attitude": _vec(3, "roll, pitch, yaw (rad)"),
+                "gyro": _vec(3, "body rates x, y, z (rad/s)"),
+                "accel_body": _vec(3, "specific force in the body frame, gravity included (m/s^2)"),
+                "counts": {"type": "object", "description": "frames, resent, lost, restarts, refusals so far"},
+            },
+            "The identified model as real firmware's physics (vehicles --backend ardupilot-json): "
+            "what it answered and the servo outputs it was given, every 0.1 s of physics time.",
+        ),
+    ),
     "targets": (
         "swarm.Targets",
         _obj(

@@ -245,6 +245,10 @@ class Plan:
             f"--position-noise={e.position_noise_m!r}",
             f"--velocity-noise={e.velocity_noise_mps!r}",
             f"--seed={self.seed + fw.index}",
+            f"--bus={self.endpoint}",
+            f"--run={self.run_id}",
+            f"--id={fw.index}",
+            f"--epoch-ns={self.epoch_ns}",
         ]
         home = e.origin.to_global(v.start[0], v.start[1], 0.0)
         return fw.physics(options, self.logs / f"physics_{fw.index}.log"), fw.firmware(

@@ -15,8 +15,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from contracts import bus
+from contracts.messages import parse_json
+from harness.ports import free_port
 from vehicles.ardupilot_json import (
     MAGIC_16,
+    BusRecord,
     MAGIC_32,
     JsonServer,
     JsonSession,
@@ -325,3 +329,24 @@ def test_the_scalar_sensors_are_the_models_own_outputs_bit_for_bit():
     assert sensors.velocity == tuple(model.velocity_ned[0, 0].tolist())
     force = model.acceleration_ned[0, 0].tolist()
     assert sensors.accel_body == ned_to_body((force[0], force[1], force[2] - GRAVITY), sensors.attitude)
+
+
+def test_on_a_runs_bus_the_physics_and_the_servo_outputs_are_published_every_tenth_of_a_second():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with bus.open_session(endpoint, router=True) as router:
+        keys = bus.Keys("fw1")
+        inbox = bus.Inbox(router, keys.vehicle(2, "physics"), keys.sent("*"))
+        record = BusRecord(endpoint, "fw1", 2, epoch_ns=0)
+        session = airborne_session()
+        with JsonServer(session, ("127.0.0.1", 0), record) as server:
+            for n in range(round(0.35 * RATE)):
+                session.handle(servo_packet(RATE, n, pwm_of(HOVER)))
+                record.after_frame(session)
+            record.close()
+        got = [inbox.get(10.0) for _ in range(5)]
+    physics = [parse_json(r.payload) for r in got if r.key.endswith("physics")]
+    assert [round(m["time_s"], 4) for m in physics] == [round(1 / RATE, 4), 0.1, 0.2, 0.3]
+    assert physics[-1]["pwm"] == list(pwm_of(HOVER)[:4]) and physics[-1]["mix"][0] == pytest.approx(0.5, abs=1e-3)
+    assert physics[-1]["position"][2] == pytest.approx(-10.0, abs=0.05) and physics[-1]["counts"]["frames"] == 360
+    assert [r for r in got if r.key.endswith("physics-2")], "its last words: how many it sent"
+    assert server.failures == 0

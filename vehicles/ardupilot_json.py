@@ -31,7 +31,8 @@ from dataclasses import dataclass
 import orjson
 
 from contracts.argv import ADDRESS, FLOAT, INT, STR, SWITCH, TRIPLE, Address, ArgvConfig, option, parse_args
-from contracts.errors import ConfigError
+from contracts.errors import ConfigError, HarnessError
+from contracts.messages import canonical_json
 from vehicles.mixer import FRAMES
 from vehicles.model_params import Disturbances, VehicleParams
 from vehicles.servo_physics import MAX_STEP_S, ServoMapping, ServoPhysics
@@ -133,11 +134,58 @@ class JsonSession:
         return self._answer
 
 
-class JsonServer:
-    """A UDP socket that answers one firmware's servo packets (``JsonSession``)."""
+class BusRecord:
+    """The physics on a run's bus, for its recording: ``vehicle/<index>/physics`` (what it answered
+    and the servo outputs it was given) every ``period_s`` of physics time, stamped on the run's
+    wall clock (ns since ``epoch_ns``), as a vehicle of a wall-clock run stamps its truth."""
 
-    def __init__(self, session: JsonSession, bind: Address) -> None:
+    def __init__(self, endpoint: str, run: str, index: int, epoch_ns: int, period_s: float = 0.1) -> None:
+        from contracts import bus
+
+        self._bus = bus
+        self.session = bus.open_session(endpoint)
+        self.keys = bus.Keys(run)
+        self.publisher = bus.Publisher(self.session, self.keys.vehicle(index, "physics"))
+        self.index, self.epoch_ns, self.period_s = index, epoch_ns, period_s
+        self._next = 0
+        """The next message is due at ``_next * period_s`` of physics time."""
+
+    def after_frame(self, session: JsonSession) -> None:
+        physics = session.physics
+        t, period = physics.time_s, self.period_s
+        slack = 1e-9  # frame times are sums of 1 / rate: 360 / 1200 may come out a rounding short of 0.3
+        if t + slack < (self._next - 1) * period:  # the firmware restarted: physics time went back
+            self._next = 0
+        if t + slack < self._next * period:
+            return
+        self._next = int((t + slack) / period) + 1
+        sensors, mix = physics.sensors(), physics.mix
+        message = {
+            "time_s": t,
+            "frame": session.last_count,
+            "pwm": list(physics.pwm),
+            "mix": [mix.throttle, mix.roll, mix.pitch, mix.yaw],
+            "position": list(sensors.position),
+            "velocity": list(sensors.velocity),
+            "attitude": list(sensors.attitude),
+            "gyro": list(sensors.gyro),
+            "accel_body": list(sensors.accel_body),
+            "counts": dict(session.counts),
+        }
+        self.publisher.put(time.time_ns() - self.epoch_ns, canonical_json(message))
+
+    def close(self) -> None:
+        self._bus.report_sent(self.session, self.keys, f"physics-{self.index}", [self.publisher])
+        self.session.close()
+
+
+class JsonServer:
+    """A UDP socket that answers one firmware's servo packets (``JsonSession``); ``record``, when
+    given, is told after each frame (``BusRecord``)."""
+
+    def __init__(self, session: JsonSession, bind: Address, record: BusRecord | None = None) -> None:
         self.session = session
+        self.record = record
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(bind)
         self.sock.settimeout(0.1)
@@ -174,12 +222,13 @@ class JsonServer:
     def answer(self, data: bytes, sender: Address) -> None:
         try:
             reply = self.session.handle(data)
+            if reply is not None:
+                self.sock.sendto(reply, sender)
+                if self.record is not None:
+                    self.record.after_frame(self.session)
         except Exception as exc:  # a handler's bug must not stop the physics
             self.failures += 1
             print(f"ardupilot-json: frame failed: {exc!r}", file=sys.stderr)
-            return
-        if reply is not None:
-            self.sock.sendto(reply, sender)
 
 
 @dataclass(frozen=True)
@@ -202,6 +251,14 @@ class JsonBackendConfig(ArgvConfig):
     velocity_noise_mps: float = option("--velocity-noise", "velocity sensor noise, m/s", FLOAT, default=0.0)
     seed: int = option("--seed", "seed of the wind and noise", INT, default=0)
     duration_s: float | None = option("--duration", "stop after this many seconds of physics time", FLOAT, default=None)
+    bus: str | None = option(
+        "--bus", "a run's Zenoh router: publish vehicle/ID/physics there (state and servo outputs)", STR, default=None
+    )
+    run: str = option("--run", "the run's key prefix swarm/RUN/", STR, default="run")
+    id: int = option("--id", "the vehicle's index in the run", INT, default=0)
+    epoch_ns: int = option(
+        "--epoch-ns", "the run's t = 0 as Unix ns (what its messages are stamped against)", INT, default=0
+    )
     exit_with_parent: bool = option(
         "--exit-with-parent", "get SIGTERM when the parent process dies", SWITCH, default=False
     )
@@ -245,9 +302,10 @@ def main(argv: list[str]) -> int:
         exit_with_parent()
     session = JsonSession(config.physics())
     try:
-        server = JsonServer(session, config.address)
-    except OSError as exc:
-        print(f"vehicle: cannot listen on {config.address}: {exc}", file=sys.stderr)
+        record = None if config.bus is None else BusRecord(config.bus, config.run, config.id, config.epoch_ns)
+        server = JsonServer(session, config.address, record)
+    except (OSError, HarnessError) as exc:
+        print(f"vehicle: cannot listen on {config.address} or join {config.bus}: {exc}", file=sys.stderr)
         return 2
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: server.stop())
@@ -256,7 +314,11 @@ def main(argv: list[str]) -> int:
     started = time.monotonic()
     with server:
         duration = config.duration_s
-        server.serve(until=lambda: duration is not None and session.physics.time_s >= duration)
+        try:
+            server.serve(until=lambda: duration is not None and session.physics.time_s >= duration)
+        finally:
+            if record is not None:
+                record.close()
     counts = ", ".join(f"{k} {v}" for k, v in sorted(session.counts.items()))
     print(f"ardupilot-json: {counts or 'no frames'} in {time.monotonic() - started:.1f} s", file=sys.stderr)
     return 0

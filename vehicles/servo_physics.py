@@ -111,6 +111,10 @@ class ServoPhysics:
         """(1, 1, 6) the plant's inputs of the last step."""
         self._velocity_before = (0.0, 0.0, 0.0)
         """NED velocity before the last step (the accelerometers feel the change)."""
+        self.pwm: tuple[int, ...] = ()
+        """The motors' outputs of the last frame, us."""
+        self.mix = Mix(0.0, 0.0, 0.0, 0.0)
+        """What the last frame's motors asked for."""
 
     def reset(self) -> None:
         """Back to the start: on the ground at the origin, time 0 (the firmware restarted)."""
@@ -156,7 +160,8 @@ class ServoPhysics:
         count = self.frame.count
         if len(pwm) < count:
             raise ValueError(f"{len(pwm)} outputs for the {count} motors of {self.frame.name}")
-        mix = self.frame.unmix(self.mapping.motor.thrust([float(p) for p in pwm[:count]]))
+        self.pwm = tuple(int(p) for p in pwm[:count])
+        self.mix = mix = self.frame.unmix(self.mapping.motor.thrust([float(p) for p in self.pwm]))
         x = self.model.plant.state[0, 0]
         self._velocity_before = (
             float(x[Lateral.VEL, Ch.LAT_N]),
