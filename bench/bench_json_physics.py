@@ -30,6 +30,7 @@ from pathlib import Path
 
 import orjson
 
+from harness.firmware import SERIAL0_BASE, free_instances
 from vehicles.ardupilot_json import PORT, JsonSession, parse_servo_packet, servo_packet
 from vehicles.servo_physics import ServoPhysics
 
@@ -53,6 +54,7 @@ CONSTANT = (
 CONSTANT_SERVER = """
 import socket, sys
 sys.path.insert(0, {root!r})
+from harness.firmware import SERIAL0_BASE, free_instances
 from vehicles.ardupilot_json import parse_servo_packet
 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 sock.bind(("127.0.0.1", {port}))
@@ -127,34 +129,49 @@ def physics_only(frames: int) -> None:
 
 
 def sim_seconds(ports: list[int], wall_s: float) -> float:
-    """The slowest instance's simulated seconds over ``wall_s`` of wall clock (SYSTEM_TIME)."""
+    """The slowest instance's simulated seconds per wall second over ``wall_s`` (the firmware's
+    time_boot_ms, from every message that carries it)."""
     from pymavlink import mavutil
 
-    links = [mavutil.mavlink_connection(f"tcp:127.0.0.1:{p}", source_system=250, retries=50) for p in ports]
-    first = [link.recv_match(type="SYSTEM_TIME", blocking=True, timeout=60) for link in links]
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < wall_s:
-        for link in links:
-            link.recv_match(blocking=False)
-        time.sleep(0.01)
-    last = [link.recv_match(type="SYSTEM_TIME", blocking=True, timeout=10) for link in links]
+    links = [mavutil.mavlink_connection(f"tcp:127.0.0.1:{p}", source_system=250, retries=100) for p in ports]
+    for link in links:
+        link.wait_heartbeat(timeout=60)
+        link.mav.request_data_stream_send(link.target_system, link.target_component, 0, 10, 1)
+    boot = [0.0] * len(links)
+
+    def pump(until: float) -> None:
+        while time.monotonic() < until:
+            for k, link in enumerate(links):
+                while (msg := link.recv_match(blocking=False)) is not None:
+                    if hasattr(msg, "time_boot_ms"):
+                        boot[k] = max(boot[k], msg.time_boot_ms / 1000.0)
+            time.sleep(0.005)
+
+    pump(time.monotonic() + 2.0)  # the streams begin
+    first, t0 = list(boot), time.monotonic()
+    pump(t0 + wall_s)
     wall = time.monotonic() - t0
-    return min((b.time_boot_ms - a.time_boot_ms) / 1000.0 for a, b in zip(first, last)) / wall
+    for link in links:
+        link.close()
+    return min(b - a for a, b in zip(first, boot)) / wall
 
 
 def sitl_run(binary: Path, instances: int, json_physics: bool, seconds: float) -> float:
     """Real-time factor of ``instances`` ArduCopter SITL side by side."""
     defaults = binary.resolve().parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm"
     procs: list[subprocess.Popen] = []
+    numbers = free_instances(instances)
     with tempfile.TemporaryDirectory() as tmp:
         try:
-            for i in range(instances):
+            for i in numbers:
                 if json_physics:
                     procs.append(subprocess.Popen([*PHYSICS, "--instance", str(i)], stderr=subprocess.DEVNULL))
                 model = ["--model", "JSON:127.0.0.1"] if json_physics else ["--model", "quad"]
-                argv = [str(binary), *model, "--speedup", "1000", "-I", str(i), "--defaults", str(defaults), "-w"]
-                procs.append(subprocess.Popen(argv, cwd=tmp, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-            return sim_seconds([5760 + 10 * i for i in range(instances)], seconds)
+                argv = [str(binary), *model, "--speedup", "1000", "-I", str(i), "--defaults", str(defaults)]
+                workdir = Path(tmp) / f"sitl{i}"  # each its own eeprom.bin
+                workdir.mkdir()
+                procs.append(subprocess.Popen(argv, cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            return sim_seconds([SERIAL0_BASE + 10 * i for i in numbers], seconds)
         finally:
             for p in procs:
                 p.send_signal(signal.SIGTERM)
@@ -177,7 +194,9 @@ def main() -> None:
     if args.sitl is None:
         return
     for n in (int(x) for x in args.instances.split(",")):
+        print(f"ArduCopter x{n} ...", flush=True)
         ours = sitl_run(args.sitl, n, True, args.seconds)
+        print(f"  on the identified model {ours:.2f}x real time", flush=True)
         builtin = sitl_run(args.sitl, n, False, args.seconds)
         print(
             f"ArduCopter x{n}: on the identified model {ours:.2f}x real time, "
