@@ -20,8 +20,8 @@ from contracts.messages import parse_json
 from harness.ports import free_port
 from vehicles.ardupilot_json import (
     MAGIC_16,
-    BusRecord,
     MAGIC_32,
+    BusRecord,
     JsonServer,
     JsonSession,
     PacketError,
