@@ -278,7 +278,7 @@ class SwarmNavigation:
 
     def _read_model(self) -> None:
         """Read the vehicles' positions and velocities (E, N, 3) once per step."""
-        self._position, self._velocity = self.model.position_ned, self.model.velocity_ned
+        self._position, self._velocity = self.model.motion()
 
     def _admissible(self, action: FloatArray) -> FloatArray:
         """Limit the speed; zero the actions that would leave the environment (the paper ignores them)."""

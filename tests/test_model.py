@@ -302,3 +302,11 @@ def test_a_shared_model_steps_each_vehicle_as_its_own_model_would(windy):
     assert slots[1].plant.mass_ratio.shape == (1, 1) and slots[1].plant.mass_ratio[0, 0] > 1.0
     with pytest.raises(SharedParamsError):
         slots[0].params = VehicleParams(mass_kg=2.0)
+
+
+def test_motion_is_position_and_velocity_read_at_once():
+    model = Multirotor(batch=(4, 3))
+    rng = np.random.default_rng(3)
+    model.plant.state[...] = rng.normal(size=model.plant.state.shape)
+    position, velocity = model.motion()
+    assert np.array_equal(position, model.position_ned) and np.array_equal(velocity, model.velocity_ned)

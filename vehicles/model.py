@@ -284,6 +284,11 @@ class Multirotor:
         out[..., 2] = -x[..., Vertical.ALT, Ch.VERT]
         return out
 
+    def motion(self) -> tuple[FloatArray, FloatArray]:
+        """(*batch, 3) ``position_ned`` and (*batch, 3) ``velocity_ned``, read in one compiled pass."""
+        position, velocity = kernel.motion(self.plant.arrays().state)
+        return position.reshape(self.batch + (3,)), velocity.reshape(self.batch + (3,))
+
     @property
     def velocity_ned(self) -> FloatArray:
         """(*batch, 3) m/s."""
