@@ -100,6 +100,13 @@ class AgentConfig(ArgvConfig):
         URL,
         default=None,
     )
+    firmware_truth: bool = option(
+        "--firmware-truth",
+        "with --mavlink in lockstep: the vehicle is firmware on the run's physics (vehicles --backend "
+        "ardupilot-json --lockstep), whose truth of a tick says that the firmware's telemetry of it is all sent",
+        SWITCH,
+        default=False,
+    )
     vehicle_system_id: int | None = option(
         "--vehicle-system-id",
         "with --mavlink: the autopilot's system id (default: the first autopilot heard on the link)",
@@ -151,8 +158,12 @@ class AgentConfig(ArgvConfig):
             raise ValueError("max_speed, observation_range_m and decision_hz must be > 0")
         if self.neighbours < 0:
             raise ValueError("neighbours must be >= 0")
-        if self.mavlink is not None and not self.realtime:
-            raise ValueError("--mavlink reaches an autopilot on the wall clock: it needs --realtime")
+        if self.mavlink is not None and not self.realtime and not self.firmware_truth:
+            raise ValueError(
+                "--mavlink reaches an autopilot on the wall clock: it needs --realtime (or --firmware-truth)"
+            )
+        if self.firmware_truth and (self.mavlink is None or self.realtime):
+            raise ValueError("--firmware-truth is for firmware at --mavlink in lockstep")
         if self.swarm_size < 1 or self.start_wait_s < 0:
             raise ValueError("--swarm-size must be >= 1 and --start-wait >= 0")
         if self.fence_m is not None and min(self.fence_m) <= 0:
@@ -265,6 +276,7 @@ def agent_config(
         decision_hz=a.decision_hz,
         realtime=realtime,
         mavlink=v.mavlink,
+        firmware_truth=v.firmware is not None and not realtime,
         vehicle_system_id=v.system_id,
         on_end=a.on_end,
         signing_key=a.signing_key,

@@ -315,6 +315,11 @@ class AgentHost:
         self._tick_ns: dict[int, int] = {}
         """Lockstep, per hosted agent: the next tick message's lowest sequence number, the last tick's time."""
         self._period_ns = int(round(NS / first.decision_hz))
+        firmware = [c.id for c in configs if c.firmware_truth]
+        self._truths = {i: bus.Inbox(self._session, keys.vehicle(i, "truth")) for i in firmware}
+        """Lockstep, agents of firmware: their vehicle's truth of a tick (the physics holds the firmware
+        there, so everything it sent of the tick is in the agent's link). Subscribed before the agents
+        declare themselves alive: the physics sends its first truth once it sees them."""
         self.agents = {c.id: AgentNode(c, self._session) for c in configs}
         self._peers = {c.id: PeerTable(c.id) for c in configs if c.realtime}
         """Wall clock: the peers each agent heard."""
@@ -322,14 +327,16 @@ class AgentHost:
             self.agents[i].peers = table
         self._udp = {i: a.udp for i, a in self.agents.items() if a.udp is not None}
         """Lockstep: each agent's UDP link (its datagrams are the vehicle's clock)."""
-        if first.lockstep and len(self._udp) != len(self.agents):
-            raise ValueError("lockstep agents fly emulated vehicles over UDP")
+        if first.lockstep and len(self._udp) + len(self._truths) != len(self.agents):
+            raise ValueError("lockstep agents fly emulated vehicles over UDP, or firmware on the run's physics")
         radio = first.faults.link if first.faults is not None and first.realtime else ()
         seed = f"radio/{first.id}"
         self._radio_out = ImpairedLink[tuple[int, bytes]](radio, seed + "/out") if radio else None
         self._radio_in = ImpairedLink[tuple[int, bytes]](radio, seed + "/in") if radio else None
         """Wall clock: the radio's faults on the states this agent sends and hears (in lockstep the
         harness's medium plays them)."""
+        self._truth_ns: dict[int, int] = {}
+        """Lockstep, agents of firmware: the stamp of the newest truth of their vehicle."""
         self._tick: dict | None = None
         self._waiting: dict | None = None
         """Lockstep: the agents still waiting for their vehicle's datagram, by socket."""
@@ -371,12 +378,21 @@ class AgentHost:
             for i, state in states.items():  # the harness waits for these; the vehicles not yet
                 self.agents[i].publish(ticks[i]["t_ns"], state)
             for i in states:
-                self._udp[i].flush(always=True)
+                if i in self._udp:
+                    self._udp[i].flush(always=True)
+                else:
+                    self.agents[i].link.flush()
 
     def _receive_telemetry(self) -> bool:
-        """Wait (at most POLL_S at a time) until every agent has its vehicle's datagram of the tick."""
+        """Wait (at most POLL_S at a time) until every agent has its vehicle's datagram of the tick
+        (for firmware: its truth of the tick, then all the firmware sent)."""
+        if not self._firmware_telemetry():
+            return False
         if self._waiting is None:
-            self._waiting = {self._udp[i].socket: a for i, a in self.agents.items()}
+            self._waiting = {self._udp[i].socket: a for i, a in self.agents.items() if i in self._udp}
+        if not self._waiting:  # only firmware here: nothing to select (an empty select sleeps)
+            self._waiting = None
+            return True
         readable, _, _ = select.select(list(self._waiting), [], [], POLL_S)
         for sock in readable:
             agent = self._waiting[sock]
@@ -385,6 +401,24 @@ class AgentHost:
         if self._waiting:
             return False
         self._waiting = None
+        return True
+
+    def _firmware_telemetry(self) -> bool:
+        """Whether every agent of firmware has its vehicle's truth of the tick, and then took in
+        everything its link holds."""
+        for i, inbox in self._truths.items():
+            if self._truth_ns.get(i) == self._tick_ns.get(i):
+                continue
+            try:
+                truth = inbox.get(POLL_S)
+            except bus.BusTimeout:
+                return False
+            self._truth_ns[i] = truth.time_ns
+            if truth.time_ns != self._tick_ns.get(i):
+                return False
+            agent = self.agents[i]
+            while agent.link.receive_one(agent.companion.ingest, 0.0):
+                pass
         return True
 
     def _wait_ticks(self, limit_s: float) -> dict[int, dict]:

@@ -422,13 +422,15 @@ class _Checker:
     def clock(self, data: dict, vehicles: list[VehicleSpec]) -> str:
         """Lockstep by default; the wall clock, and only it, when any vehicle is an autopilot
         (real firmware is not clocked by the harness yet)."""
-        external = next((v.index for v in vehicles if v.external), None)
-        clock = self.choice(data, "", "clock", "lockstep" if external is None else "realtime", CLOCKS)
+        external = next((v.index for v in vehicles if v.mavlink is not None), None)
+        firmware = next((v.index for v in vehicles if v.firmware is not None), None)
+        default = "lockstep" if external is None and firmware is None else "realtime"
+        clock = self.choice(data, "", "clock", default, CLOCKS)
         if external is not None and clock == "lockstep":
             self.fail(
                 "clock",
-                f"lockstep needs every vehicle emulated, and vehicles[{external}] is an autopilot "
-                '(mavlink = ... or firmware = ...): use clock = "realtime"',
+                f"lockstep needs every vehicle emulated or firmware the harness starts, and vehicles[{external}] "
+                'is an autopilot at a URL (mavlink = ...): use clock = "realtime"',
             )
         return clock
 

@@ -28,6 +28,8 @@ SERIAL0_BASE, JSON_BASE = 5760, 9002
 """SITL instance I serves MAVLink on TCP 5760 + 10 I (and 5762, 5763 + 10 I), and sends its servo
 frames to UDP 9002 + 10 I (and takes them back on 9003 + 10 I)."""
 PHYSICS = (sys.executable, "-m", "vehicles", "--backend", "ardupilot-json")
+LOCKSTEP_SPEEDUP = "1000"
+"""SITL's ``--speedup`` on the run's clock: no pacing of its own (the physics holds it at each tick)."""
 PHYSICS_UP = "physics on udp"
 """What the physics process logs once it listens (``vehicles.ardupilot_json.main``)."""
 MAX_INSTANCE = 250
@@ -56,16 +58,17 @@ class FirmwareVehicle:
         argv = (*PHYSICS, f"--instance={self.instance}", *options)
         return ProcessSpec(f"physics/{self.index}", argv, log)
 
-    def firmware(self, home: tuple[float, float, float], workdir: Path) -> ProcessSpec:
+    def firmware(self, home: tuple[float, float, float], workdir: Path, lockstep: bool = False) -> ProcessSpec:
         """The firmware, homed at ``home`` (lat, lon, alt), its eeprom and logs in ``workdir``, its
-        output in ``workdir.log``."""
+        output in ``workdir.log``; in ``lockstep`` as fast as its physics lets it (the run's clock
+        paces it), else at real time."""
         lat, lon, alt = home
         argv = (
             str(self.binary),
             "--model",
             "JSON:127.0.0.1",
             "--speedup",
-            "1",
+            LOCKSTEP_SPEEDUP if lockstep else "1",
             f"-I{self.instance}",
             "--defaults",
             str(self.defaults),

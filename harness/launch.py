@@ -249,10 +249,13 @@ class Plan:
             f"--run={self.run_id}",
             f"--id={fw.index}",
             f"--epoch-ns={self.epoch_ns}",
+            f"--offset={v.start[0]!r},{v.start[1]!r}",
         ]
+        if not self.realtime:
+            options.append(f"--lockstep={self.period_s!r}")
         home = e.origin.to_global(v.start[0], v.start[1], 0.0)
         return fw.physics(options, self.logs / f"physics_{fw.index}.log"), fw.firmware(
-            home, self.logs / f"firmware_{fw.index}"
+            home, self.logs / f"firmware_{fw.index}", lockstep=not self.realtime
         )
 
 
@@ -278,12 +281,14 @@ def make_plan(
     """Choose ports and fill in the defaults (seed and clock from the scenario);
     ``firmware_binary``: the firmware of vehicles that name none (``$ARDUPILOT_SITL``)."""
     realtime = scenario.clock == "realtime" if realtime is None else realtime
-    external = [v.index for v in scenario.vehicles if v.external]
+    external = [v.index for v in scenario.vehicles if v.mavlink is not None]
     if external and not realtime:
         raise ConfigError(
             f"vehicles[{external[0]}] is an autopilot (mavlink = ...): a run with one is on the wall "
             "clock, never in lockstep"
         )
+    if any(v.firmware is not None for v in scenario.vehicles) and group_size != 1:
+        raise ConfigError("a run with firmware vehicles serves one vehicle (and one agent) per process: no --group")
     in_vehicles = [
         e for e in scenario.faults if e.action in VEHICLE_FAULTS or (e.fault and e.fault.process == "vehicle")
     ]

@@ -134,8 +134,11 @@ class SwarmRun:
         self.inbox = bus.Inbox(
             session, self.keys.agent("*", "state"), self.keys.vehicle("*", "truth"), self.keys.agent("*", "event")
         )
-        self.external = [v.index for v in self.s.vehicles if v.external]
-        """Vehicles that are autopilots: their truth is what their agent reports."""
+        self.external = [
+            v.index for v in self.s.vehicles if v.external and not (v.firmware is not None and not plan.realtime)
+        ]
+        """Vehicles that are autopilots: their truth is what their agent reports (firmware in lockstep
+        has its physics' truth)."""
         self.failures: dict[int, str] = {}
         """Why agents failed, from their events."""
         self.presence = bus.Presence(session, self.keys)

@@ -8,6 +8,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import orjson
@@ -25,6 +26,7 @@ from vehicles.ardupilot_json import (
     JsonServer,
     JsonSession,
     PacketError,
+    TickGate,
     parse_servo_packet,
     servo_packet,
 )
@@ -350,3 +352,50 @@ def test_on_a_runs_bus_the_physics_and_the_servo_outputs_are_published_every_ten
     assert physics[-1]["position"][2] == pytest.approx(-10.0, abs=0.05) and physics[-1]["counts"]["frames"] == 360
     assert [r for r in got if r.key.endswith("physics-2")], "its last words: how many it sent"
     assert server.failures == 0
+
+
+def test_in_lockstep_the_firmware_is_held_at_each_tick_until_its_agent_decided_on_it():
+    """TickGate with a fabricated firmware (frames one at a time, each waiting for its answer, as
+    SIM_JSON sends them) and a fabricated agent on the bus: the firmware never runs past the tick
+    whose decision is not made, and each truth says where the vehicle is at that tick."""
+    endpoint, rate, period = f"tcp/127.0.0.1:{free_port()}", 1200, 0.01  # 12 frames a tick
+    with bus.open_session(endpoint, router=True) as router:
+        keys = bus.Keys("ls1")
+        truths = bus.Inbox(router, keys.vehicle(0, "truth"))
+        states = bus.Publisher(router, keys.agent(0, "state"))
+        record = BusRecord(endpoint, "ls1", 0, epoch_ns=0)
+        session = airborne_session()
+        server = JsonServer(session, ("127.0.0.1", 0), record, TickGate(record, period, (5.0, -3.0)))
+        answered: list[int] = []
+
+        def firmware() -> None:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                sock.settimeout(2)  # held longer only once the test is over
+                for n in range(200):
+                    sock.sendto(servo_packet(rate, n, pwm_of(HOVER)), server.address)
+                    try:
+                        sock.recvfrom(4096)
+                    except OSError:
+                        return
+                    answered.append(n)
+
+        threads = [threading.Thread(target=server.serve), threading.Thread(target=firmware)]
+        token = bus.declare_alive(router, keys, "agent", 0)
+        try:
+            for t in threads:
+                t.start()
+            for k in range(5):
+                truth = truths.get(10.0)
+                assert truth.time_ns == round(k * period * 1e9)
+                assert len(answered) == 12 * k  # held at t_k: not a frame past it
+                where = parse_json(truth.payload)["position"]
+                assert where[0] == pytest.approx(5.0, abs=1e-6) and where[2] == pytest.approx(-10.0, abs=1e-3)
+                states.put(truth.time_ns, b"{}")  # the agent decided on tick k
+        finally:
+            server.stop()
+            for t in threads:
+                t.join(15)
+            token.undeclare()
+            record.close()
+            server.close()
+    assert session.counts["frames"] >= 48

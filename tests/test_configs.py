@@ -16,6 +16,7 @@ from contracts.errors import ConfigError
 from contracts.faults import BatteryFault, FaultPlan, GpsLoss, LinkFault, Window
 from contracts.mavlink_url import parse_url
 from harness.recorder import RecorderConfig
+from vehicles.ardupilot_json import JsonBackendConfig
 from vehicles.config import VehicleOptions, VehicleProcessConfig
 from vehicles.geo import Home
 
@@ -76,6 +77,26 @@ AGENT = AgentConfig(
 
 
 LOCKSTEP_AGENT = dataclasses.replace(AGENT, realtime=False, mavlink=None, vehicle_system_id=None)
+FIRMWARE_AGENT = dataclasses.replace(AGENT, realtime=False, firmware_truth=True)
+JSON_PHYSICS = JsonBackendConfig(
+    instance=3,
+    bind=("127.0.0.1", 9999),
+    frame="hexa-x",
+    payload_kg=0.25,
+    wind_ned=(1.0, -2.0, 0.5),
+    gust_mps=0.3,
+    position_noise_m=0.1,
+    velocity_noise_mps=0.05,
+    seed=9,
+    duration_s=20.0,
+    bus="tcp/127.0.0.1:7003",
+    run="r4",
+    id=2,
+    lockstep_s=0.1,
+    offset_ne=(-20.0, 8.0),
+    epoch_ns=17,
+    exit_with_parent=True,
+)
 
 
 def _samples(tmp: Path) -> list[ArgvConfig]:
@@ -93,6 +114,8 @@ def _samples(tmp: Path) -> list[ArgvConfig]:
             group=group,
         ),
         AGENT,
+        FIRMWARE_AGENT,
+        JSON_PHYSICS,
         AgentProcessConfig(agent=LOCKSTEP_AGENT, exit_with_parent=True, group=group),
         AgentProcessConfig(agent=AGENT, scenario=tmp / "swarm.toml"),
         RecorderConfig(
@@ -172,6 +195,9 @@ def test_group_files_hold_each_members_command_line(tmp_path):
         (AgentProcessConfig, ["--bus=b", "--realtime", "--group=g.json"], "--group is for lockstep"),
         (AgentConfig, ["--bus=b", "--mavlink=udpin://0.0.0.0:14550"], "needs --realtime"),
         (AgentConfig, ["--bus=b", "--realtime", "--vehicle-system-id=3"], "only with --mavlink"),
+        (AgentConfig, ["--bus=b", "--firmware-truth"], "for firmware at --mavlink in lockstep"),
+        (JsonBackendConfig, ["--lockstep=0.1"], "--lockstep needs --bus"),
+        (JsonBackendConfig, ["--frame=tri"], "unknown frame"),
         (RecorderConfig, ["--bus=b", "--run=r", "--out=o", "--attach=nameonly"], "NAME=PATH"),
         (RecorderConfig, ["--bus=b", "--run=r", "--out=o", '--metadata={"run": {"seed": 7}}'], "string"),
     ],

@@ -4,6 +4,7 @@ that dies at start. tests/test_sitl_json.py flies the real one when ARDUPILOT_SI
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 import subprocess
 import sys
@@ -64,10 +65,27 @@ def test_a_firmware_entry_is_checked(extra, problem):
     assert problem in str(refused.value)
 
 
-def test_firmware_is_refused_in_lockstep():
+def test_firmware_may_run_in_lockstep_and_an_autopilot_at_a_url_may_not():
+    lockstep = BASE.replace('name = "fw"', 'name = "fw"\nclock = "lockstep"')
+    assert parse_scenario(lockstep + 'firmware = "ardupilot-sitl"\n').clock == "lockstep"
     with pytest.raises(ScenarioError) as refused:
-        parse_scenario(BASE.replace('name = "fw"', 'name = "fw"\nclock = "lockstep"') + 'firmware = "ardupilot-sitl"\n')
-    assert "lockstep needs every vehicle emulated" in str(refused.value)
+        parse_scenario(lockstep + 'mavlink = "udpin://0.0.0.0:14550"\n')
+    assert "is an autopilot at a URL" in str(refused.value)
+
+
+def test_in_lockstep_the_physics_holds_the_firmware_at_each_tick_and_the_agent_waits_for_its_truth(tmp_path):
+    binary = fake_firmware(tmp_path)
+    s = dataclasses.replace(load_scenario(SCENARIO), clock="lockstep")
+    plan = make_plan(s, SCENARIO, tmp_path / "r.mcap", "fw3", firmware_binary=binary)
+    assert not plan.realtime
+    fw = plan.firmware[1]
+    physics, firmware = plan.firmware_processes(fw)
+    assert f"--lockstep={plan.period_s!r}" in physics.argv and "--offset=-20.0,0.0" in physics.argv
+    assert firmware.argv[firmware.argv.index("--speedup") + 1] == "1000"  # the run's clock paces it
+    agent = plan.agent_config(fw.index)
+    assert agent.firmware_truth and agent.lockstep and agent.mavlink == fw.url
+    with pytest.raises(ConfigError, match="no --group"):
+        make_plan(s, SCENARIO, tmp_path / "r.mcap", "fw3", firmware_binary=binary, group_size=3)
 
 
 def test_firmware_path_is_found_next_to_the_scenario(tmp_path):

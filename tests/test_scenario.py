@@ -238,8 +238,8 @@ def test_lockstep_with_an_autopilot_is_refused_before_anything_starts(tmp_path: 
         (
             "clock",
             1,
-            "lockstep needs every vehicle emulated, and vehicles[1] is an autopilot (mavlink = ... or firmware = ...): "
-            'use clock = "realtime"',
+            "lockstep needs every vehicle emulated or firmware the harness starts, and vehicles[1] is an "
+            'autopilot at a URL (mavlink = ...): use clock = "realtime"',
         )
     ]
     from contracts.errors import ConfigError

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from harness.firmware import free_instances
+from harness.mcap_reader import Recording
 from tests.sitl import arducopter, binary, fly_guided, json_physics
 from vehicles.geo import Home
 
@@ -52,3 +53,25 @@ def test_three_arducopter_on_the_identified_model_flown_by_the_bundled_policy_re
     assert done.returncode == 0, done.stderr[-3000:]
     summary = json.loads(out.with_suffix(".json").read_text())
     assert summary["success"] and summary["collisions"] == 0
+
+
+def test_the_three_in_lockstep_with_the_runs_clock_reach_their_targets_and_are_recorded(tmp_path):
+    """The same swarm on the harness's clock: each physics holds its firmware at every tick until
+    the agent decided on it, so the firmware, the models and the agents all step together."""
+    exe, _ = binary()
+    scenario = tmp_path / "sitl_json3_lockstep.toml"
+    scenario.write_text(SWARM.read_text().replace('clock = "realtime"', 'clock = "lockstep"'))
+    out = tmp_path / "lockstep.mcap"
+    done = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "run", str(scenario), "--out", str(out), "--firmware", str(exe)]
+        + ["--summary", str(out.with_suffix(".json")), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert summary["success"] and summary["collisions"] == 0 and summary["clock"] == "lockstep"
+    with Recording(out) as rec:
+        topics = set(rec.topics)
+    assert {f"swarm/sitl_json3/vehicle/{i}/{s}" for i in range(3) for s in ("truth", "physics")} <= topics

@@ -30,9 +30,11 @@ from dataclasses import dataclass
 
 import orjson
 
-from contracts.argv import ADDRESS, FLOAT, INT, STR, SWITCH, TRIPLE, Address, ArgvConfig, option, parse_args
+from contracts.argv import ADDRESS, FLOAT, INT, PAIR, STR, SWITCH, TRIPLE, Address, ArgvConfig, option, parse_args
+from contracts.bus import BusTimeout
 from contracts.errors import ConfigError, HarnessError
 from contracts.messages import canonical_json
+from contracts.units import NS
 from vehicles.mixer import FRAMES
 from vehicles.model_params import Disturbances, VehicleParams
 from vehicles.servo_physics import MAX_STEP_S, ServoMapping, ServoPhysics
@@ -179,13 +181,81 @@ class BusRecord:
         self.session.close()
 
 
+class TickGate:
+    """The firmware on a run's lockstep clock: one tick of physics time at a time.
+
+    When the physics reaches tick k's time t_k, the next frame is held: the gate publishes the
+    vehicle's truth of t_k (``vehicle/<index>/truth``, in the scenario frame, as an emulated vehicle
+    does) and waits for its agent's state of tick k (``agent/<index>/state`` stamped t_k: the
+    agent has decided on the telemetry the firmware sent up to t_k, and its setpoint is on its
+    way to the firmware). Then the firmware runs on to t_k+1. Nothing reads the wall clock: the
+    firmware runs as fast as the swarm's slowest member allows."""
+
+    def __init__(self, record: BusRecord, period_s: float, offset_ne: tuple[float, float], limit_s: float = 600.0):
+        from contracts import bus
+
+        self.record, self.period_s, self.offset_ne, self.limit_s = record, period_s, offset_ne, limit_s
+        self.truth = bus.Publisher(record.session, record.keys.vehicle(record.index, "truth"))
+        self.states = bus.Inbox(record.session, record.keys.agent(record.index, "state"))
+        self._presence = bus.Presence(record.session, record.keys)
+        """Until the agent is there, a truth would reach no one: the first waits for it."""
+        self.tick = 0
+        """The tick whose time the physics reaches next."""
+        self.stopping = False
+
+    def due(self, physics: ServoPhysics) -> bool:
+        """Whether the physics stands at the next tick's time (the next frame waits)."""
+        return physics.time_s + 1e-9 >= self.tick * self.period_s
+
+    def hold(self, session: JsonSession) -> bool:
+        """Publish the truth of this tick and wait for the agent's decision on it; False when
+        stopped or after ``limit_s`` without it."""
+        t_ns = round(self.tick * self.period_s * NS)
+        deadline = time.monotonic() + self.limit_s
+        agent = f"agent/{self.record.index}"
+        while agent not in self._presence.alive and not self.stopping and time.monotonic() < deadline:
+            self._presence.update(0.1)
+        self.truth.put(t_ns, canonical_json(self._truth(session, t_ns)))
+        while not self.stopping and time.monotonic() < deadline:
+            try:
+                state = self.states.get(0.1)
+            except BusTimeout:
+                continue
+            if state.time_ns == t_ns:
+                self.tick += 1
+                return True
+        return False
+
+    def _truth(self, session: JsonSession, t_ns: int) -> dict:
+        physics = session.physics
+        s = physics.sensors()
+        n, e, d = s.position
+        flying = physics.mix.throttle > 0.0
+        return {
+            "t_ns": t_ns,
+            "position": [n + self.offset_ne[0], e + self.offset_ne[1], d],
+            "velocity": list(s.velocity),
+            "attitude": list(s.attitude),
+            "armed": flying,
+            "mode": "FIRMWARE",
+            "on_ground": d >= 0.0 and not flying,
+            "payload_kg": float(physics.model.payload_kg[0, 0]),
+            "refused_datagrams": sum(v for k, v in session.counts.items() if k.startswith("refused")),
+            "refused_frames": 0,
+        }
+
+
 class JsonServer:
     """A UDP socket that answers one firmware's servo packets (``JsonSession``); ``record``, when
-    given, is told after each frame (``BusRecord``)."""
+    given, is told after each frame (``BusRecord``); ``gate``, when given, holds the firmware at
+    each tick of the run's clock (``TickGate``)."""
 
-    def __init__(self, session: JsonSession, bind: Address, record: BusRecord | None = None) -> None:
+    def __init__(
+        self, session: JsonSession, bind: Address, record: BusRecord | None = None, gate: TickGate | None = None
+    ) -> None:
         self.session = session
         self.record = record
+        self.gate = gate
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(bind)
         self.sock.settimeout(0.1)
@@ -196,6 +266,8 @@ class JsonServer:
 
     def stop(self) -> None:
         self._running = False
+        if self.gate is not None:
+            self.gate.stopping = True
 
     def close(self) -> None:
         self.sock.close()
@@ -217,7 +289,37 @@ class JsonServer:
                 if not self._running:
                     return
                 raise
+            if self.gate is not None and self._new_frame(data) and self.gate.due(self.session.physics):
+                held = self._held(data)
+                if held is None:
+                    return
+                data = held
             self.answer(data, sender)
+
+    def _new_frame(self, data: bytes) -> bool:
+        try:
+            return parse_servo_packet(data).frame_count != self.session.last_count
+        except PacketError:
+            return False
+
+    def _held(self, data: bytes) -> bytes | None:
+        """The frame to answer once the gate opens (the firmware's newest, when it sent its frame
+        again while it waited), or None when the gate gave up."""
+        assert self.gate is not None
+        if not self.gate.hold(self.session):
+            self._running = False
+            return None
+        self.sock.setblocking(False)
+        try:
+            while True:  # the frames sent again while held: only the newest counts
+                newer, _ = self.sock.recvfrom(4096)
+                self.session.counts["resent while held"] += 1
+                data = newer
+        except (BlockingIOError, OSError):
+            pass
+        finally:
+            self.sock.settimeout(0.1)
+        return data
 
     def answer(self, data: bytes, sender: Address) -> None:
         try:
@@ -256,6 +358,15 @@ class JsonBackendConfig(ArgvConfig):
     )
     run: str = option("--run", "the run's key prefix swarm/RUN/", STR, default="run")
     id: int = option("--id", "the vehicle's index in the run", INT, default=0)
+    lockstep_s: float | None = option(
+        "--lockstep",
+        "on the run's clock (needs --bus): hold the firmware at each tick of this many seconds",
+        FLOAT,
+        default=None,
+    )
+    offset_ne: tuple[float, float] = option(
+        "--offset", "N,E of home in the scenario frame, m (positions in truth messages)", PAIR, default=(0.0, 0.0)
+    )
     epoch_ns: int = option(
         "--epoch-ns", "the run's t = 0 as Unix ns (what its messages are stamped against)", INT, default=0
     )
@@ -269,6 +380,8 @@ class JsonBackendConfig(ArgvConfig):
         if not min(self.gust_mps, self.position_noise_m, self.velocity_noise_mps, self.payload_kg) >= 0:
             raise ValueError("--payload, --gust, --position-noise and --velocity-noise must be >= 0")
         ServoMapping(frame=self.frame)
+        if self.lockstep_s is not None and (self.bus is None or not 0.001 <= self.lockstep_s <= 2.0):
+            raise ValueError("--lockstep needs --bus and a tick in [0.001, 2] s")
 
     @property
     def address(self) -> Address:
@@ -303,7 +416,10 @@ def main(argv: list[str]) -> int:
     session = JsonSession(config.physics())
     try:
         record = None if config.bus is None else BusRecord(config.bus, config.run, config.id, config.epoch_ns)
-        server = JsonServer(session, config.address, record)
+        gate = None
+        if record is not None and config.lockstep_s is not None:
+            gate = TickGate(record, config.lockstep_s, config.offset_ne)
+        server = JsonServer(session, config.address, record, gate)
     except (OSError, HarnessError) as exc:
         print(f"vehicle: cannot listen on {config.address} or join {config.bus}: {exc}", file=sys.stderr)
         return 2
