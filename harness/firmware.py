@@ -30,6 +30,11 @@ frames to UDP 9002 + 10 I (and takes them back on 9003 + 10 I)."""
 PHYSICS = (sys.executable, "-m", "vehicles", "--backend", "ardupilot-json")
 LOCKSTEP_SPEEDUP = "1000"
 """SITL's ``--speedup`` on the run's clock: no pacing of its own (the physics holds it at each tick)."""
+GRIPPER_OUTPUT = 9
+"""The servo output of every firmware vehicle's gripper (SERVO9_FUNCTION = 28): the agent's
+DO_GRIPPER release (a timeline's drop_payload) moves it, and its physics drops the payload."""
+EXTRA_PARAMETERS = {"GRIP_ENABLE": 1, "GRIP_TYPE": 1, f"SERVO{GRIPPER_OUTPUT}_FUNCTION": 28}
+"""What the run adds to SITL's defaults: a servo gripper (GRIP_TYPE 1) on ``GRIPPER_OUTPUT``."""
 PHYSICS_UP = "physics on udp"
 """What the physics process logs once it listens (``vehicles.ardupilot_json.main``)."""
 MAX_INSTANCE = 250
@@ -55,7 +60,7 @@ class FirmwareVehicle:
 
     def physics(self, options: list[str], log: Path) -> ProcessSpec:
         """The physics process: ``options`` are the scenario's wind, noise, payload and seed for it."""
-        argv = (*PHYSICS, f"--instance={self.instance}", *options)
+        argv = (*PHYSICS, f"--instance={self.instance}", f"--gripper={GRIPPER_OUTPUT}", *options)
         return ProcessSpec(f"physics/{self.index}", argv, log)
 
     def firmware(self, home: tuple[float, float, float], workdir: Path, lockstep: bool = False) -> ProcessSpec:
@@ -63,6 +68,9 @@ class FirmwareVehicle:
         output in ``workdir.log``; in ``lockstep`` as fast as its physics lets it (the run's clock
         paces it), else at real time."""
         lat, lon, alt = home
+        workdir.mkdir(parents=True, exist_ok=True)
+        extra = (workdir / "swarm.parm").resolve()  # SITL runs in workdir
+        extra.write_text("".join(f"{name} {value}\n" for name, value in EXTRA_PARAMETERS.items()))
         argv = (
             str(self.binary),
             "--model",
@@ -71,7 +79,7 @@ class FirmwareVehicle:
             LOCKSTEP_SPEEDUP if lockstep else "1",
             f"-I{self.instance}",
             "--defaults",
-            str(self.defaults),
+            f"{self.defaults},{extra}",
             "--home",
             f"{lat!r},{lon!r},{alt!r},0",
         )

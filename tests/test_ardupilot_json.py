@@ -399,3 +399,15 @@ def test_in_lockstep_the_firmware_is_held_at_each_tick_until_its_agent_decided_o
             record.close()
             server.close()
     assert session.counts["frames"] >= 48
+
+
+def test_the_grippers_release_pulse_drops_the_payload_and_nothing_else_does():
+    session = airborne_session(mapping=ServoMapping(gripper=9))
+    session.physics.set_payload(0.3)
+    hover = list(pwm_of(HOVER))
+    for n, gripper in enumerate((0, 1500, 1900, 1500)):  # no pulse, neutral, grab
+        session.handle(servo_packet(RATE, n, tuple(hover[:8] + [gripper] + hover[9:])))
+    assert float(session.physics.model.payload_kg[0, 0]) == 0.3 and session.physics.released_at_s is None
+    session.handle(servo_packet(RATE, 4, tuple(hover[:8] + [1100] + hover[9:])))  # GRIP_RELEASE
+    assert float(session.physics.model.payload_kg[0, 0]) == 0.0
+    assert session.physics.released_at_s == pytest.approx(4 / RATE)

@@ -82,6 +82,7 @@ JSON_PHYSICS = JsonBackendConfig(
     instance=3,
     bind=("127.0.0.1", 9999),
     frame="hexa-x",
+    gripper=9,
     payload_kg=0.25,
     wind_ned=(1.0, -2.0, 0.5),
     gust_mps=0.3,

@@ -107,7 +107,10 @@ def test_the_plan_gives_each_firmware_its_own_instance_url_and_command_lines(tmp
         assert firmware.argv[:3] == (str(binary), "--model", "JSON:127.0.0.1") and f"-I{fw.instance}" in firmware.argv
         home = plan.scenario.environment.origin.to_global(v.start[0], v.start[1], 0.0)
         assert firmware.argv[firmware.argv.index("--home") + 1] == f"{home[0]!r},{home[1]!r},{home[2]!r},0"
-        assert firmware.cwd == plan.logs / f"firmware_{fw.index}"
+        assert firmware.cwd == plan.logs / f"firmware_{fw.index}" and "--gripper=9" in physics.argv
+        extra = (firmware.cwd / "swarm.parm").resolve()  # a servo gripper on output 9, for drop_payload
+        assert firmware.argv[firmware.argv.index("--defaults") + 1] == f"{fw.defaults},{extra}"
+        assert extra.read_text() == "GRIP_ENABLE 1\nGRIP_TYPE 1\nSERVO9_FUNCTION 28\n"
         agent = plan.agent_config(fw.index)
         assert agent.mavlink == v.mavlink and agent.start == v.start  # flown as any autopilot
 

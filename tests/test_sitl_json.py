@@ -57,10 +57,13 @@ def test_three_arducopter_on_the_identified_model_flown_by_the_bundled_policy_re
 
 def test_the_three_in_lockstep_with_the_runs_clock_reach_their_targets_and_are_recorded(tmp_path):
     """The same swarm on the harness's clock: each physics holds its firmware at every tick until
-    the agent decided on it, so the firmware, the models and the agents all step together."""
+    the agent decided on it, so the firmware, the models and the agents all step together. At 55 s
+    vehicle 1 drops its payload: its agent's DO_GRIPPER moves ArduCopter's gripper servo, whose
+    release its physics sees."""
     exe, _ = binary()
     scenario = tmp_path / "sitl_json3_lockstep.toml"
-    scenario.write_text(SWARM.read_text().replace('clock = "realtime"', 'clock = "lockstep"'))
+    drop = '\n[[timeline]]\nat_s = 55.0\naction = "drop_payload"\nvehicles = [1]\n'
+    scenario.write_text(SWARM.read_text().replace('clock = "realtime"', 'clock = "lockstep"') + drop)
     out = tmp_path / "lockstep.mcap"
     done = subprocess.run(
         [sys.executable, "-m", "harness.cli", "run", str(scenario), "--out", str(out), "--firmware", str(exe)]
@@ -74,4 +77,8 @@ def test_the_three_in_lockstep_with_the_runs_clock_reach_their_targets_and_are_r
     assert summary["success"] and summary["collisions"] == 0 and summary["clock"] == "lockstep"
     with Recording(out) as rec:
         topics = set(rec.topics)
+        carried = [(m.log_time_ns, m.json()["payload_kg"]) for m in rec.messages(["swarm/sitl_json3/vehicle/1/truth"])]
     assert {f"swarm/sitl_json3/vehicle/{i}/{s}" for i in range(3) for s in ("truth", "physics")} <= topics
+    before = [kg for t, kg in carried if t < 55e9]
+    after = [kg for t, kg in carried if t >= 56e9]
+    assert set(before) == {0.2} and set(after) == {0.0}

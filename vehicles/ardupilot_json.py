@@ -343,6 +343,12 @@ class JsonBackendConfig(ArgvConfig):
     bind: Address | None = option(
         "--bind", "HOST:PORT to listen on instead (default 127.0.0.1:9002+10N)", ADDRESS, default=None
     )
+    gripper: int | None = option(
+        "--gripper",
+        "the servo output (1-based) of the firmware's gripper (SERVOn_FUNCTION 28): its release drops the payload",
+        INT,
+        default=None,
+    )
     frame: str = option(
         "--frame", f"motor layout, as FRAME_CLASS/FRAME_TYPE: {', '.join(FRAMES)}", STR, default="quad-x"
     )
@@ -379,7 +385,7 @@ class JsonBackendConfig(ArgvConfig):
             raise ValueError(f"--instance must be in [0, 250], got {self.instance}")
         if not min(self.gust_mps, self.position_noise_m, self.velocity_noise_mps, self.payload_kg) >= 0:
             raise ValueError("--payload, --gust, --position-noise and --velocity-noise must be >= 0")
-        ServoMapping(frame=self.frame)
+        ServoMapping(frame=self.frame, gripper=self.gripper)
         if self.lockstep_s is not None and (self.bus is None or not 0.001 <= self.lockstep_s <= 2.0):
             raise ValueError("--lockstep needs --bus and a tick in [0.001, 2] s")
 
@@ -395,7 +401,7 @@ class JsonBackendConfig(ArgvConfig):
             velocity_noise_std=self.velocity_noise_mps,
             seed=self.seed,
         )
-        physics = ServoPhysics(VehicleParams(disturbances=d), ServoMapping(frame=self.frame))
+        physics = ServoPhysics(VehicleParams(disturbances=d), ServoMapping(frame=self.frame, gripper=self.gripper))
         physics.set_payload(self.payload_kg)
         return physics
 

@@ -33,6 +33,9 @@ from vehicles.mixer import FRAMES, Mix, MotorCurve
 from vehicles.model import Multirotor
 from vehicles.model_params import GRAVITY, VehicleParams
 
+GRIPPER_RELEASE_BELOW_US = 1300
+"""A gripper pulse of 900 us up to this releases the payload: between ArduPilot's GRIP_RELEASE
+(1100 us) and GRIP_NEUTRAL (1500 us, where the servo rests at boot). No pulse (0) changes nothing."""
 MAX_STEP_S = 0.05
 """The longest frame the physics takes (ArduPilot's SIM_RATE_HZ is 1200 by default for a copter);
 a slower frame rate is refused, not stepped coarsely."""
@@ -53,12 +56,17 @@ class ServoMapping:
     yaw_rate_per_effort: float = 10.0
     """Yaw-rate reference of the model's yaw channel per unit of yaw effort, rad/s (*assumed*:
     neither source identifies yaw)."""
+    gripper: int | None = None
+    """The servo output (1-based) of ArduPilot's servo gripper (SERVOn_FUNCTION = 28), or None:
+    while a payload is carried, a pulse below ``GRIPPER_RELEASE_BELOW_US`` releases it."""
 
     def __post_init__(self) -> None:
         if self.frame not in FRAMES:
             raise ValueError(f"unknown frame {self.frame!r}: one of {', '.join(FRAMES)}")
         if not (self.attitude_per_effort > 0 and self.yaw_rate_per_effort > 0):
             raise ValueError("attitude_per_effort and yaw_rate_per_effort must be > 0")
+        if self.gripper is not None and not 1 <= self.gripper <= 32:
+            raise ValueError(f"gripper output {self.gripper}: servo outputs are 1 to 32")
 
 
 @dataclass(frozen=True)
@@ -115,6 +123,8 @@ class ServoPhysics:
         """The motors' outputs of the last frame, us."""
         self.mix = Mix(0.0, 0.0, 0.0, 0.0)
         """What the last frame's motors asked for."""
+        self.released_at_s: float | None = None
+        """Physics time at which the gripper released the payload, if it did."""
 
     def reset(self) -> None:
         """Back to the start: on the ground at the origin, time 0 (the firmware restarted)."""
@@ -160,6 +170,7 @@ class ServoPhysics:
         count = self.frame.count
         if len(pwm) < count:
             raise ValueError(f"{len(pwm)} outputs for the {count} motors of {self.frame.name}")
+        self._watch_gripper(pwm)
         self.pwm = tuple(int(p) for p in pwm[:count])
         self.mix = mix = self.frame.unmix(self.mapping.motor.thrust([float(p) for p in self.pwm]))
         x = self.model.plant.state[0, 0]
@@ -171,6 +182,15 @@ class ServoPhysics:
         self._commands(mix, x)
         self.model.step_open_loop(self.commands)
         self._frames += 1
+
+    def _watch_gripper(self, pwm: Sequence[float]) -> None:
+        """Release the payload when the gripper's output says so (takes effect at this step)."""
+        g = self.mapping.gripper
+        if g is None or g > len(pwm) or not 900 <= pwm[g - 1] < GRIPPER_RELEASE_BELOW_US:
+            return
+        if float(self.model.payload_kg[0, 0]) > 0.0:
+            self.model.set_payload(0.0)
+            self.released_at_s = self.time_s
 
     def _commands(self, mix: Mix, x: np.ndarray) -> None:
         """The plant's inputs (``commands``) for the motors' ``mix``, the state ``x`` (3, 6) before the step."""
