@@ -107,6 +107,12 @@ class AgentConfig(ArgvConfig):
         SWITCH,
         default=False,
     )
+    record_link: bool = option(
+        "--record-link",
+        "with --mavlink: publish the link's raw MAVLink as vehicle/ID/mavlink/in and /out, for the recording",
+        SWITCH,
+        default=False,
+    )
     vehicle_system_id: int | None = option(
         "--vehicle-system-id",
         "with --mavlink: the autopilot's system id (default: the first autopilot heard on the link)",
@@ -162,6 +168,8 @@ class AgentConfig(ArgvConfig):
             raise ValueError(
                 "--mavlink reaches an autopilot on the wall clock: it needs --realtime (or --firmware-truth)"
             )
+        if self.record_link and self.mavlink is None:
+            raise ValueError("--record-link records the link at --mavlink")
         if self.firmware_truth and (self.mavlink is None or self.realtime):
             raise ValueError("--firmware-truth is for firmware at --mavlink in lockstep")
         if self.swarm_size < 1 or self.start_wait_s < 0:
@@ -277,6 +285,7 @@ def agent_config(
         realtime=realtime,
         mavlink=v.mavlink,
         firmware_truth=v.firmware is not None and not realtime,
+        record_link=v.firmware is not None,
         vehicle_system_id=v.system_id,
         on_end=a.on_end,
         signing_key=a.signing_key,

@@ -38,6 +38,7 @@ from contracts.units import NS
 from vehicles import signing
 from vehicles.endpoints import Endpoint, open_endpoint
 from vehicles.link import MAX_PAYLOAD, PACK_BYTES, MavlinkLink
+from vehicles.streams import StreamLink
 
 T = TypeVar("T")
 POLL_S = 0.2
@@ -268,17 +269,27 @@ class AgentNode(Agent):
         keys = bus.Keys(config.run)
         self._state = bus.Publisher(session, keys.agent(config.id, "state"))
         self._events = bus.Publisher(session, keys.agent(config.id, "event"))
+        self._raw: dict[str, bus.Publisher] = {}
+        self._chunks: dict[str, list[bytes]] = {"in": [], "out": []}
+        """The link's raw MAVLink since the last decision, by direction as the vehicle sees it."""
+        if config.record_link and isinstance(self.link, StreamLink):
+            self._raw = {d: bus.Publisher(session, keys.vehicle(config.id, f"mavlink/{d}")) for d in ("in", "out")}
+            self.link.tap = lambda direction, data: self._chunks[direction].append(data)
         self._token = bus.declare_alive(session, keys, "agent", config.id)
 
     def publish(self, now_ns: int, state: bytes) -> None:
-        """The state of a decision, then the events it raised."""
+        """The state of a decision, then the events it raised, and the raw link if it is recorded."""
         self._state.put(now_ns, state)
+        for direction, publisher in self._raw.items():
+            if self._chunks[direction]:
+                publisher.put(now_ns, b"".join(self._chunks[direction]))
+                self._chunks[direction].clear()
         for e in self.take_events():
             self._events.put(e["t_ns"], canonical_json(e))
 
     @property
     def publishers(self) -> list[bus.Publisher]:
-        return [self._state, self._events]
+        return [self._state, self._events, *self._raw.values()]
 
     def close(self) -> None:
         self._token.undeclare()

@@ -77,7 +77,7 @@ AGENT = AgentConfig(
 
 
 LOCKSTEP_AGENT = dataclasses.replace(AGENT, realtime=False, mavlink=None, vehicle_system_id=None)
-FIRMWARE_AGENT = dataclasses.replace(AGENT, realtime=False, firmware_truth=True)
+FIRMWARE_AGENT = dataclasses.replace(AGENT, realtime=False, firmware_truth=True, record_link=True)
 JSON_PHYSICS = JsonBackendConfig(
     instance=3,
     bind=("127.0.0.1", 9999),

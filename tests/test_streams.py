@@ -160,3 +160,32 @@ def test_a_tcp_client_waits_for_its_server_and_reconnects_when_it_comes_back():
         assert client.stats.connects == 2
     finally:
         client.close()
+
+
+def test_a_tap_sees_the_raw_mavlink_both_ways():
+    """What a recording of the link gets (an agent of firmware publishes it): every frame queued
+    for the far end, and every chunk read from it, byte for byte."""
+    from vehicles.streams import StreamLink
+
+    address = ("127.0.0.1", free_port())
+    server = StreamLink(1, 1, tcp=address)
+    client = StreamLink(7, 191, connect=address)
+    tapped: list[tuple[str, bytes]] = []
+    client.tap = lambda direction, data: tapped.append((direction, data))
+    try:
+        heard: list[M.MAVLink_message] = []
+        deadline = time.monotonic() + 10.0
+        while not heard and time.monotonic() < deadline:
+            server.receive_one(lambda m: None, 0.05)
+            server.send(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
+            server.flush()
+            client.receive_one(heard.append, 0.05)
+        client.send(mavlink.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3))
+        client.flush()
+        out = b"".join(d for k, d in tapped if k == "out")
+        sent = [d for k, d in tapped if k == "in"]
+        assert heard and out.startswith(heard[0].get_msgbuf()) and len(sent) == 1
+        assert M.MAVLink(None).parse_char(sent[0]).get_type() == "HEARTBEAT"
+    finally:
+        client.close()
+        server.close()

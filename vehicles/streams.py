@@ -118,6 +118,9 @@ class StreamLink:
             self._server = socket.create_server(tcp, backlog=MAX_CLIENTS)
             self._server.setblocking(False)
         self._connect = connect
+        self.tap: Callable[[str, bytes], None] | None = None
+        """Told the raw MAVLink as it goes: ``("in", frame)`` for each frame queued for the far end
+        (what it receives), ``("out", bytes)`` for each chunk read from it (what it sends)."""
         self._client: _Stream | None = None
         self._next_connect = 0.0
         self._reconnect()
@@ -132,6 +135,8 @@ class StreamLink:
         self.mav.seq = (self.mav.seq + 1) % 256
         self.stats.sent += 1
         self._pending += frame
+        if self.tap is not None:
+            self.tap("in", frame)
 
     def flush(self) -> None:
         """Write the queued frames to every stream without waiting: a TCP client that cannot take
@@ -167,6 +172,8 @@ class StreamLink:
             if not data and stream.tcp is not None:
                 self._drop(stream)  # the client closed its end
                 continue
+            if self.tap is not None:
+                self.tap("out", data)
             for msg in stream.frames(data, self.stats):
                 handle(msg)
                 delivered += 1
