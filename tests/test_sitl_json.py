@@ -78,7 +78,8 @@ def test_the_three_in_lockstep_with_the_runs_clock_reach_their_targets_and_are_r
     with Recording(out) as rec:
         topics = set(rec.topics)
         carried = [(m.log_time_ns, m.json()["payload_kg"]) for m in rec.messages(["swarm/sitl_json3/vehicle/1/truth"])]
-    assert {f"swarm/sitl_json3/vehicle/{i}/{s}" for i in range(3) for s in ("truth", "physics")} <= topics
+    streams = ("truth", "physics", "mavlink/in", "mavlink/out")  # the raw link: its agent's tap
+    assert {f"swarm/sitl_json3/vehicle/{i}/{s}" for i in range(3) for s in streams} <= topics
     before = [kg for t, kg in carried if t < 55e9]
     after = [kg for t, kg in carried if t >= 56e9]
     assert set(before) == {0.2} and set(after) == {0.0}
