@@ -3,7 +3,9 @@
 
 One agent-step is one agent's 0.1 s decision. Ours steps the identified multirotor under its
 controllers 10 internal steps per decision; VMAS steps its point-mass physics (its defaults for
-the scenario, torch on the CPU). Random actions; best of ``--repeats``. The ratio is ours / VMAS.
+the scenario, torch on the CPU). Random actions; best of ``--repeats``, the two interleaved (one
+of ours, one of VMAS, again) so that both see the same phases of a shared machine. The ratio is
+ours / VMAS.
 
     python bench/bench_env.py [--batches 1 64 1024 8192] [--repeats 3]
 """
@@ -56,9 +58,13 @@ def main() -> None:
     print(f"{'envs':>6} {'ours agent-steps/s':>19} {'VMAS agent-steps/s':>19} {'ratio':>7}")
     for e in args.batches:
         steps = max(20, min(300, 100_000 // e))  # the same steps for both, at least 20
-        mine = max(ours(e, steps) for _ in range(args.repeats))
-        theirs = [vmas_rate(e, steps) for _ in range(args.repeats)]
-        best = None if theirs[0] is None else max(theirs)
+        # interleaved, ours then VMAS in each repeat, so that both see the same phases of a
+        # shared machine (its speed moves by up to 2x over minutes); best of the repeats each
+        mine, theirs = 0.0, []
+        for _ in range(args.repeats):
+            mine = max(mine, ours(e, steps))
+            theirs.append(vmas_rate(e, steps))
+        best = None if theirs[0] is None else max(t for t in theirs if t is not None)
         ratio = "-" if best is None else f"{mine / best:.2f}x"
         print(
             f"{e:>6} {mine:>19,.0f} {('not installed' if best is None else f'{best:,.0f}'):>19} {ratio:>7}", flush=True
