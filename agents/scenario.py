@@ -33,8 +33,8 @@ from vehicles.personas import PERSONAS
 Point = tuple[float, float]
 CLOCKS = ("lockstep", "realtime")
 FIRMWARES = ("ardupilot-sitl",)
-VEHICLE_KEYS = {"start", "target", "payload_kg", "persona", "mavlink", "system_id", "firmware", "firmware_path"}
 """Firmware a vehicle entry can name for the harness to start on the identified model."""
+VEHICLE_KEYS = {"start", "target", "payload_kg", "persona", "mavlink", "system_id", "firmware", "firmware_path"}
 FAULTS = ("kill", "freeze", "link", "radio", "gps_loss", "battery")
 ACTIONS = ("drop_payload", "new_target", *FAULTS)
 PROCESSES = ("vehicle", "agent", "recorder")
@@ -113,7 +113,8 @@ class VehicleSpec:
 
     @property
     def external(self) -> bool:
-        """An autopilot (at a URL, or firmware the harness starts): flown on the wall clock."""
+        """An autopilot (at a URL, or firmware the harness starts): its agent flies it over its own
+        MAVLink link, not the emulator's; on the wall clock, or for firmware also in lockstep."""
         return self.mavlink is not None or self.firmware is not None
 
 
@@ -420,8 +421,8 @@ class _Checker:
         )
 
     def clock(self, data: dict, vehicles: list[VehicleSpec]) -> str:
-        """Lockstep by default; the wall clock, and only it, when any vehicle is an autopilot
-        (real firmware is not clocked by the harness yet)."""
+        """Lockstep by default; the wall clock by default when any vehicle is an autopilot, and
+        only it for an autopilot at a URL (firmware the harness starts is clocked by its physics)."""
         external = next((v.index for v in vehicles if v.mavlink is not None), None)
         firmware = next((v.index for v in vehicles if v.firmware is not None), None)
         default = "lockstep" if external is None and firmware is None else "realtime"

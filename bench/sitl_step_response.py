@@ -37,7 +37,7 @@ def firmware_step(model: str, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
     instance = free_instances(1)[0]
     if model == "json":
         with (
-            json_physics(instance, workdir),
+            json_physics(instance),
             arducopter(instance, Home(), workdir / "sitl", model="JSON:127.0.0.1") as url,
         ):
             flight = fly_guided(url, north_mps=STEP_MPS, north_s=STEP_S)

@@ -13,6 +13,7 @@ from contracts import __version__
 
 def build_parser() -> argparse.ArgumentParser:
     from harness import recording_cli
+    from vehicles.cli import BACKENDS
     from vehicles.config import VehicleProcessConfig
 
     parser = argparse.ArgumentParser(prog="swarm", description="MAVLink swarm co-simulation harness.")
@@ -24,8 +25,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     vehicle.add_argument(
         "--backend",
-        choices=("mavlink", "ardupilot-json"),
-        default="mavlink",
+        choices=BACKENDS,
+        default=BACKENDS[0],
         help="mavlink: the emulated autopilot (default); ardupilot-json: the model as ArduPilot SITL's physics, "
         "with its own options (swarm vehicle --backend ardupilot-json --help)",
     )
@@ -263,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["vehicle"]:
         from vehicles import cli as vehicle_cli
 
-        if vehicle_cli.split_backend(argv[1:])[0] != "mavlink":  # another backend: its own options
+        if vehicle_cli.split_backend(argv[1:])[0] != vehicle_cli.BACKENDS[0]:  # another backend: its own options
             return vehicle_cli.main(argv[1:])
     args = parse_args(build_parser(), argv)
     return args.func(args)

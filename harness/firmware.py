@@ -5,7 +5,9 @@ vehicles --backend ardupilot-json --instance I`` (the identified model, with the
 wind, gusts, noise and payload), and ``arducopter --model JSON:127.0.0.1 -I I`` homed at the
 vehicle's start. The firmware steps only when the physics answers its frame, so it runs in
 lockstep with the model. Its agent flies it over MAVLink at ``tcpout://127.0.0.1:5760+10 I``
-(SERIAL0) as it flies any autopilot, on the wall clock (issue 8's external-vehicle path).
+(SERIAL0) as it flies any autopilot (issue 8's external-vehicle path): on the wall clock, or in
+lockstep, where the physics holds the firmware at every tick of the run's clock
+(``vehicles.ardupilot_json.TickGate``).
 
 Each vehicle gets its own instance number I, whose ports (SITL's 5760 + 10 I and the JSON
 physics' 9002 + 10 I, and the ports beside them) are free when the run is planned.

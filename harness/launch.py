@@ -159,7 +159,8 @@ class Plan:
         return self._spec("agent", ids, ("agents", *config.to_argv()))
 
     def external(self, ids: tuple[int, ...]) -> bool:
-        """Whether the vehicles ``ids`` (one, on the wall clock) are autopilots the harness does not start."""
+        """Whether the vehicles ``ids`` (one) are autopilots: at a URL, or firmware the harness starts
+        beside its physics (``firmware_processes``), never an emulated vehicle process."""
         return any(self.scenario.vehicles[i].external for i in ids)
 
     def emulated_groups(self) -> list[tuple[int, ...]]:

@@ -10,6 +10,7 @@ the source tree, or where ``ARDUPILOT_SITL_DEFAULTS`` says.
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -73,22 +74,25 @@ def arducopter(
 
 
 @contextmanager
-def json_physics(instance: int, workdir: Path, *options: str) -> Iterator[Path]:
+def json_physics(instance: int, *options: str) -> Iterator[list[str]]:
     """The identified model as the physics of SITL instance ``instance`` (``vehicles --backend
-    ardupilot-json``), up once it listens; yields its log, whose last line counts its frames."""
-    workdir.mkdir(parents=True, exist_ok=True)
-    log = workdir / "physics.log"
+    ardupilot-json``), up once it says it listens; yields the list its output lines join when it
+    has stopped (the last counts its frames)."""
     argv = [sys.executable, "-m", "vehicles", "--backend", "ardupilot-json", f"--instance={instance}", *options]
-    with open(log, "w") as sink:
-        proc = subprocess.Popen(argv, stdout=sink, stderr=subprocess.STDOUT, start_new_session=True)
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    said: list[str] = []
     try:
-        deadline = time.monotonic() + 30.0
-        while "physics on udp" not in log.read_text():
-            assert proc.poll() is None and time.monotonic() < deadline, f"the physics did not come up: {log}"
-            time.sleep(0.05)
-        yield log
+        assert proc.stderr is not None
+        said.append(proc.stderr.readline())  # its first line, once it listens ("" if it died)
+        assert "physics on udp" in said[0], said[0] + proc.stderr.read()
+        yield said
     finally:
-        stop_process(proc)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)  # it stops and says what it counted
+        try:
+            said.extend(proc.communicate(timeout=30)[1].splitlines())
+        finally:
+            stop_process(proc)
 
 
 @dataclass

@@ -411,3 +411,13 @@ def test_the_grippers_release_pulse_drops_the_payload_and_nothing_else_does():
     session.handle(servo_packet(RATE, 4, tuple(hover[:8] + [1100] + hover[9:])))  # GRIP_RELEASE
     assert float(session.physics.model.payload_kg[0, 0]) == 0.0
     assert session.physics.released_at_s == pytest.approx(4 / RATE)
+
+
+def test_the_truth_has_no_sensor_noise_and_the_answer_draws_it_once():
+    noisy = VehicleParams(disturbances=Disturbances(position_noise_std=0.5, velocity_noise_std=0.2, seed=4))
+    session = airborne_session(params=noisy)
+    answer = orjson.loads(session.handle(servo_packet(RATE, 0, pwm_of(HOVER))))
+    physics = session.physics
+    assert session.answered is not None and answer["position"] == list(session.answered.position)
+    assert physics.truth().position == tuple(physics.model.position_ned[0, 0].tolist())
+    assert abs(session.answered.position[0] - physics.truth().position[0]) > 1e-6  # the noise, once

@@ -26,7 +26,7 @@ RATE_HZ = 1200
 
 def test_arducopter_takes_off_flies_north_and_lands_on_the_identified_model_in_lockstep(tmp_path):
     instance = free_instances(1)[0]
-    with json_physics(instance, tmp_path) as log:
+    with json_physics(instance) as said:
         with arducopter(instance, Home(), tmp_path / "sitl", model="JSON:127.0.0.1") as url:
             flight = fly_guided(url, altitude_m=10.0, north_mps=2.0, north_s=10.0)
     t, north, east, down = (list(c) for c in zip(*[s[:4] for s in flight.samples]))
@@ -35,7 +35,7 @@ def test_arducopter_takes_off_flies_north_and_lands_on_the_identified_model_in_l
     flown = north[at["land"]] - north[at["north"]]
     assert 14.0 < flown < 22.0 and abs(east[at["land"]] - east[at["north"]]) < 2.0  # 2 m/s for 10 s, with the lag
     assert down[-1] > -0.3  # landed
-    frames = int(re.findall(r"frames (\d+)", log.read_text())[-1])
+    frames = int(re.findall(r"frames (\d+)", "\n".join(said))[-1])
     # lockstep: the firmware's clock advanced by exactly the frames the physics answered
     assert abs(frames / RATE_HZ - flight.firmware_s) < 2.0, (frames, flight.firmware_s)
 

@@ -30,14 +30,14 @@ from dataclasses import dataclass
 
 import orjson
 
+from contracts import bus
 from contracts.argv import ADDRESS, FLOAT, INT, PAIR, STR, SWITCH, TRIPLE, Address, ArgvConfig, option, parse_args
-from contracts.bus import BusTimeout
 from contracts.errors import ConfigError, HarnessError
 from contracts.messages import canonical_json
 from contracts.units import NS
 from vehicles.mixer import FRAMES
 from vehicles.model_params import Disturbances, VehicleParams
-from vehicles.servo_physics import MAX_STEP_S, ServoMapping, ServoPhysics
+from vehicles.servo_physics import MAX_STEP_S, Sensors, ServoMapping, ServoPhysics
 
 MAGIC_16, MAGIC_32 = 18458, 29569
 """The servo packet's first field: 16 outputs, or 32 (``SERVO_32_ENABLE = 1``)."""
@@ -87,9 +87,9 @@ def servo_packet(frame_rate_hz: int, frame_count: int, pwm: tuple[int, ...]) -> 
     return PACKETS[magic].pack(magic, frame_rate_hz, frame_count, *pwm)
 
 
-def sensor_line(physics: ServoPhysics) -> bytes:
+def sensor_line(sensors: Sensors) -> bytes:
     """The answer to a frame: the JSON object between newlines, as the firmware's parser wants."""
-    return b"\n" + orjson.dumps(physics.sensors().as_json()) + b"\n"
+    return b"\n" + orjson.dumps(sensors.as_json()) + b"\n"
 
 
 class JsonSession:
@@ -105,6 +105,8 @@ class JsonSession:
         self.physics = physics
         self.counts: Counter[str] = Counter()
         self.last_count: int | None = None
+        self.answered: Sensors | None = None
+        """What the last answer said (the recording takes it from here: the noise is drawn once)."""
         self._answer = b""
 
     def handle(self, data: bytes) -> bytes | None:
@@ -132,7 +134,8 @@ class JsonSession:
         self.physics.step(packet.pwm)
         self.counts["frames"] += 1
         self.last_count = packet.frame_count
-        self._answer = sensor_line(self.physics)
+        self.answered = self.physics.sensors()
+        self._answer = sensor_line(self.answered)
         return self._answer
 
 
@@ -142,9 +145,6 @@ class BusRecord:
     wall clock (ns since ``epoch_ns``), as a vehicle of a wall-clock run stamps its truth."""
 
     def __init__(self, endpoint: str, run: str, index: int, epoch_ns: int, period_s: float = 0.1) -> None:
-        from contracts import bus
-
-        self._bus = bus
         self.session = bus.open_session(endpoint)
         self.keys = bus.Keys(run)
         self.publisher = bus.Publisher(self.session, self.keys.vehicle(index, "physics"))
@@ -155,13 +155,14 @@ class BusRecord:
     def after_frame(self, session: JsonSession) -> None:
         physics = session.physics
         t, period = physics.time_s, self.period_s
-        slack = 1e-9  # frame times are sums of 1 / rate: 360 / 1200 may come out a rounding short of 0.3
+        slack = 1e-9  # k * period may round above the frame's own time (3 * 0.1 > 360 / 1200)
         if t + slack < (self._next - 1) * period:  # the firmware restarted: physics time went back
             self._next = 0
         if t + slack < self._next * period:
             return
         self._next = int((t + slack) / period) + 1
-        sensors, mix = physics.sensors(), physics.mix
+        sensors, mix = session.answered, physics.mix
+        assert sensors is not None  # told after an answer
         message = {
             "time_s": t,
             "frame": session.last_count,
@@ -177,7 +178,7 @@ class BusRecord:
         self.publisher.put(time.time_ns() - self.epoch_ns, canonical_json(message))
 
     def close(self) -> None:
-        self._bus.report_sent(self.session, self.keys, f"physics-{self.index}", [self.publisher])
+        bus.report_sent(self.session, self.keys, f"physics-{self.index}", [self.publisher])
         self.session.close()
 
 
@@ -192,8 +193,6 @@ class TickGate:
     firmware runs as fast as the swarm's slowest member allows."""
 
     def __init__(self, record: BusRecord, period_s: float, offset_ne: tuple[float, float], limit_s: float = 600.0):
-        from contracts import bus
-
         self.record, self.period_s, self.offset_ne, self.limit_s = record, period_s, offset_ne, limit_s
         self.truth = bus.Publisher(record.session, record.keys.vehicle(record.index, "truth"))
         self.states = bus.Inbox(record.session, record.keys.agent(record.index, "state"))
@@ -219,7 +218,7 @@ class TickGate:
         while not self.stopping and time.monotonic() < deadline:
             try:
                 state = self.states.get(0.1)
-            except BusTimeout:
+            except bus.BusTimeout:
                 continue
             if state.time_ns == t_ns:
                 self.tick += 1
@@ -228,17 +227,16 @@ class TickGate:
 
     def _truth(self, session: JsonSession, t_ns: int) -> dict:
         physics = session.physics
-        s = physics.sensors()
+        s = physics.truth()
         n, e, d = s.position
-        flying = physics.mix.throttle > 0.0
         return {
             "t_ns": t_ns,
             "position": [n + self.offset_ne[0], e + self.offset_ne[1], d],
             "velocity": list(s.velocity),
             "attitude": list(s.attitude),
-            "armed": flying,
+            "armed": physics.armed,
             "mode": "FIRMWARE",
-            "on_ground": d >= 0.0 and not flying,
+            "on_ground": bool(physics.model.on_ground[0, 0]),
             "payload_kg": float(physics.model.payload_kg[0, 0]),
             "refused_datagrams": sum(v for k, v in session.counts.items() if k.startswith("refused")),
             "refused_frames": 0,
@@ -289,7 +287,7 @@ class JsonServer:
                 if not self._running:
                     return
                 raise
-            if self.gate is not None and self._new_frame(data) and self.gate.due(self.session.physics):
+            if self.gate is not None and self.gate.due(self.session.physics) and self._new_frame(data):
                 held = self._held(data)
                 if held is None:
                     return

@@ -206,8 +206,22 @@ class ServoPhysics:
         u[Ch.VERT] = mix.throttle * self.params.vertical.max_thrust
         u[Ch.YAW] = mix.yaw * m.yaw_rate_per_effort
 
+    @property
+    def armed(self) -> bool:
+        """Whether any motor gets more than MOT_PWM_MIN (ArduPilot's output while disarmed)."""
+        return any(p > self.mapping.motor.pwm_min for p in self.pwm)
+
     def sensors(self) -> Sensors:
-        """The state as the firmware's JSON backend reads it, with the configured sensor noise.
+        """What the firmware's JSON backend reads: ``truth`` with the configured sensor noise on
+        position, velocity and attitude (each call draws the noise anew)."""
+        true = self.truth()
+        if not self.params.disturbances.noise_enabled:
+            return true
+        position, velocity, attitude = self._measured(true.position, true.velocity, true.attitude)
+        return replace(true, position=position, velocity=velocity, attitude=attitude)
+
+    def truth(self) -> Sensors:
+        """The state as it is, without sensor noise.
 
         Read from the plant's state in scalars (a frame comes 1200 times a second): the same
         arithmetic as ``Multirotor.attitude``, ``body_rates`` and ``acceleration_ned``, and the same
@@ -223,10 +237,8 @@ class ServoPhysics:
         velocity = (x[Lateral.VEL][Ch.LAT_N], x[Lateral.VEL][Ch.LAT_E], -x[Vertical.VEL][Ch.VERT])
         h = 1.0 / self.rate_hz
         before = self._velocity_before
-        force = tuple((v - b) / h for v, b in zip(velocity, before))
-        accel = ned_to_body((force[0], force[1], force[2] - GRAVITY), attitude)
-        if self.params.disturbances.noise_enabled:
-            position, velocity, attitude = self._measured(position, velocity, attitude)
+        acceleration = tuple((v - b) / h for v, b in zip(velocity, before))
+        accel = ned_to_body((acceleration[0], acceleration[1], acceleration[2] - GRAVITY), attitude)
         return Sensors(self.time_s, gyro, accel, position, velocity, attitude)
 
     def _measured(self, *true: Triple) -> tuple[Triple, Triple, Triple]:
