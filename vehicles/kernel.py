@@ -3,9 +3,17 @@
 ``Multirotor.step`` (controllers, plant, ground) and ``Plant.step`` (the open-loop plant) call
 these with their arrays flat over the batch: V = prod(batch) vehicles, the first axis of every
 array. Each vehicle is stepped on its own, in the same order of floating-point operations
-whatever the batch (no BLAS, no reassociation: numba's default IEEE arithmetic), so a batch of
-one and a batch of many agree bit for bit. Large batches run on every core, small ones in the
-calling thread (starting the thread pool costs more than a vehicle process's whole step).
+whatever the batch (no BLAS, no reassociation, no fused multiply-add: numba's default IEEE
+arithmetic), so a batch of one and a batch of many agree bit for bit. Large batches run on every
+core, small ones in the calling thread (starting the thread pool costs more than a vehicle
+process's whole step).
+
+Vehicles are stepped in blocks of up to ``LANES`` of one mass class, side by side: the block's
+scratch holds each quantity of its vehicles in a row (``_at``), and every phase of a step
+(controllers, plant, wind, ground) is one loop over the lanes, which LLVM compiles to SIMD
+instructions. A SIMD lane does what a scalar operation does, IEEE-rounded the same, so the bits
+do not depend on the vector width; for that the loops have no branches (both sides of a choice
+are computed and one is selected) and read every operand into a local first.
 
 Layouts (``vehicles.plant``): ``state`` (V, 3 slots, 6 channels); the discrete matrices per
 mass class, ``phi`` (U, 3 from-slot, 3 to-slot, 6 channels) with ``next[r, c] = sum_j
@@ -35,6 +43,34 @@ PARALLEL_FROM = 512
 """Vehicle-steps per call from which the batch is split over the cores."""
 SPANS = 64
 """Spans of vehicles the parallel loop hands out (a few per core evens out their load)."""
+LANES = 64
+"""Vehicles of one block: enough to amortize a loop's set-up, few enough that the block's
+scratch stays in the first-level cache."""
+
+# Rows of a block's scratch, each LANES wide: the plant's state (slot * 6 + channel), its inputs,
+# the wind, then what the controllers and the ground use and keep.
+ROW_STATE = 0
+ROW_U = ROW_STATE + SLOTS * CHANNELS
+ROW_WIND = ROW_U + CHANNELS
+(
+    ROW_V_N,
+    ROW_V_E,
+    ROW_CLIMB,
+    ROW_YAW_TARGET,
+    ROW_YAW_RATE,
+    ROW_USE_RATE,
+    ROW_GATE,
+    ROW_INT_N,
+    ROW_INT_E,
+    ROW_INT_CLIMB,
+    ROW_RESTS,
+    ROW_HELD_N,
+    ROW_HELD_E,
+    ROW_LAT_BEFORE_N,
+    ROW_LAT_BEFORE_E,
+    ROW_CLIMB_BEFORE,
+    ROWS,
+) = range(ROW_WIND + CHANNELS, ROW_WIND + CHANNELS + 17)
 
 
 class Constants(NamedTuple):
@@ -98,47 +134,126 @@ class References(NamedTuple):
     """(V,) bool"""
 
 
+class Coefficients(NamedTuple):
+    """One row of one channel's update at one mass: ``next = from0 * s0 + from1 * s1 + from2 *
+    s2 + tap0 * u0 + tap1 * u1 + drift`` (in that order), then ``+ wind * w`` where there is wind."""
+
+    from0: float
+    from1: float
+    from2: float
+    tap0: float
+    tap1: float
+    drift: float
+    wind: float
+
+
+# ------------------------------------------------------------------------------ the block's rows
+@numba.njit(inline="always")
+def _at(row: int, lane: int) -> int:
+    """Index of ``lane`` of ``row`` in a block's scratch (ROWS * LANES) or input history."""
+    return row * LANES + lane
+
+
+@numba.njit(inline="always")
+def _row(block: np.ndarray, row: int) -> np.ndarray:
+    """Row ``row`` of a block's scratch or input history (LANES,), a view."""
+    return block[row * LANES : (row + 1) * LANES]
+
+
+@numba.njit(inline="always")
+def _state(slot: int, channel: int) -> int:
+    """The row of the plant's state ``state[slot, channel]``."""
+    return ROW_STATE + slot * CHANNELS + channel
+
+
 @numba.njit(inline="always")
 def _clip(value: float, lo: float, hi: float) -> float:
-    """``min(max(value, lo), hi)``, NaN passing through (numba's ``min``/``max`` are slow here)."""
-    if value < lo:
-        return lo
-    if value > hi:
-        return hi
-    return value
+    """``min(max(value, lo), hi)``, NaN passing through, as selects (numba's ``min``/``max`` are
+    slow here, and branches keep a loop from being vectorized)."""
+    out = lo if value < lo else value
+    return hi if value > hi else out
 
 
-@numba.njit(inline="always")
-def _plant_vehicle(
-    x: np.ndarray,
-    buffer: np.ndarray,
-    p: PlantArrays,
-    k: int,
-    u: np.ndarray,
-    head: int,
-    wind: np.ndarray,
-    i: int,
-    w: int,
-) -> None:
-    """One step of vehicle ``i``'s six channels, in place: its state ``x`` (3, 6) and input
-    history ``buffer`` (6, L), mass class ``k``, inputs ``u`` (6,), and row ``w`` of ``wind``
-    (S, V, 6), none when ``w < 0``."""
-    for c in range(CHANNELS):
-        buffer[c, head] = u[c]
-        t0, t1 = buffer[c, p.tap0[head, c]], buffer[c, p.tap1[head, c]]
-        s0, s1, s2 = x[0, c], x[1, c], x[2, c]
-        for r in range(SLOTS):
-            v = p.phi[k, 0, r, c] * s0
-            v += p.phi[k, 1, r, c] * s1
-            v += p.phi[k, 2, r, c] * s2
-            v += p.g0[k, r, c] * t0
-            v += p.g1[k, r, c] * t1
-            v += p.drift[k, r, c]
-            if w >= 0:
-                v += p.ge[k, r, c] * wind[w, i, c]
-            x[r, c] = v
+@numba.njit(cache=True)
+def _block_end(mass_class: np.ndarray, a: int, hi: int) -> int:
+    """End of the block from vehicle ``a``: up to LANES vehicles of its mass class, before ``hi``."""
+    limit = a + LANES if a + LANES < hi else hi
+    b = a + 1
+    while b < limit and mass_class[b] == mass_class[a]:
+        b += 1
+    return b
 
 
+@numba.njit(cache=True)
+def _load_plant(a: int, n: int, p: PlantArrays, x: np.ndarray, history: np.ndarray) -> None:
+    """Vehicles ``a`` to ``a + n - 1``'s plant states and input histories into the block."""
+    length = p.buffer.shape[2]
+    for j in range(n):
+        for slot in range(SLOTS):
+            for c in range(CHANNELS):
+                x[_at(_state(slot, c), j)] = p.state[a + j, slot, c]
+        for c in range(CHANNELS):
+            for h in range(length):
+                history[_at(c * length + h, j)] = p.buffer[a + j, c, h]
+
+
+@numba.njit(cache=True)
+def _store_plant(a: int, n: int, p: PlantArrays, x: np.ndarray, history: np.ndarray) -> None:
+    """The block's plant states and input histories back to vehicles ``a`` to ``a + n - 1``."""
+    length = p.buffer.shape[2]
+    for j in range(n):
+        for slot in range(SLOTS):
+            for c in range(CHANNELS):
+                p.state[a + j, slot, c] = x[_at(_state(slot, c), j)]
+        for c in range(CHANNELS):
+            for h in range(length):
+                p.buffer[a + j, c, h] = history[_at(c * length + h, j)]
+
+
+@numba.njit(cache=True)
+def _load_loop(a: int, n: int, loop: LoopArrays, x: np.ndarray) -> None:
+    """Vehicles ``a`` to ``a + n - 1``'s controller and ground memory into the block."""
+    for j in range(n):
+        i = a + j
+        x[_at(ROW_INT_N, j)], x[_at(ROW_INT_E, j)] = loop.velocity_integral[i, 0], loop.velocity_integral[i, 1]
+        x[_at(ROW_INT_CLIMB, j)] = loop.climb_integral[i]
+        x[_at(ROW_GATE, j)] = 1.0 if loop.motors_on[i] else 0.0
+        x[_at(ROW_RESTS, j)] = 1.0 if loop.grounded[i] else 0.0
+
+
+@numba.njit(cache=True)
+def _store_loop(a: int, n: int, loop: LoopArrays, x: np.ndarray) -> None:
+    """The block's controller and ground memory back to vehicles ``a`` to ``a + n - 1``."""
+    for j in range(n):
+        i = a + j
+        loop.velocity_integral[i, 0], loop.velocity_integral[i, 1] = x[_at(ROW_INT_N, j)], x[_at(ROW_INT_E, j)]
+        loop.climb_integral[i] = x[_at(ROW_INT_CLIMB, j)]
+        loop.grounded[i] = x[_at(ROW_RESTS, j)] != 0.0
+        loop.lateral_before[i, 0] = x[_at(ROW_LAT_BEFORE_N, j)]
+        loop.lateral_before[i, 1] = x[_at(ROW_LAT_BEFORE_E, j)]
+        loop.climb_before[i] = x[_at(ROW_CLIMB_BEFORE, j)]
+
+
+@numba.njit(cache=True)
+def _load_references(a: int, n: int, ref: References, x: np.ndarray) -> None:
+    """Vehicles ``a`` to ``a + n - 1``'s references into the block."""
+    for j in range(n):
+        i = a + j
+        x[_at(ROW_V_N, j)], x[_at(ROW_V_E, j)] = ref.velocity[i, 0], ref.velocity[i, 1]
+        x[_at(ROW_CLIMB, j)] = -ref.velocity[i, 2]
+        x[_at(ROW_YAW_TARGET, j)], x[_at(ROW_YAW_RATE, j)] = ref.yaw_target[i], ref.yaw_rate[i]
+        x[_at(ROW_USE_RATE, j)] = 1.0 if ref.use_rate[i] else 0.0
+
+
+@numba.njit(cache=True)
+def _load_inputs(a: int, n: int, u: np.ndarray, x: np.ndarray) -> None:
+    """Vehicles ``a`` to ``a + n - 1``'s plant inputs ``u`` (V, 6) into the block."""
+    for j in range(n):
+        for c in range(CHANNELS):
+            x[_at(ROW_U + c, j)] = u[a + j, c]
+
+
+# ---------------------------------------------------------------------------- one step of a block
 @numba.njit(inline="always")
 def _tilt_reference(
     k: Constants, err_n: float, err_e: float, integral_n: float, integral_e: float, on: bool
@@ -148,13 +263,15 @@ def _tilt_reference(
     raw_n = k.velocity_kp * err_n + integral_n
     raw_e = k.velocity_kp * err_e + integral_e
     norm = portable.jit_hypot(raw_n, raw_e)
-    if norm > k.max_tilt:
-        scale = k.max_tilt / norm
-        return raw_n * scale, raw_e * scale, integral_n, integral_e
-    if on:
-        integral_n += k.velocity_gain * err_n
-        integral_e += k.velocity_gain * err_e
-    return raw_n, raw_e, integral_n, integral_e
+    saturated = norm > k.max_tilt
+    scale = k.max_tilt / norm  # used only where saturated (norm > 0)
+    grow = on & (not saturated)
+    return (
+        raw_n * scale if saturated else raw_n,
+        raw_e * scale if saturated else raw_e,
+        integral_n + k.velocity_gain * err_n if grow else integral_n,
+        integral_e + k.velocity_gain * err_e if grow else integral_e,
+    )
 
 
 @numba.njit(inline="always")
@@ -164,32 +281,157 @@ def _thrust(k: Constants, err: float, integral: float, on: bool) -> tuple[float,
     (thrust command, new integral)."""
     raw = 1.0 + k.climb_kp * err + integral
     cmd = _clip(raw, 0.0, k.max_thrust)
-    if on and (raw == cmd or (raw > cmd) == (err < 0.0)):
-        integral += k.climb_gain * err
-    return cmd, integral
+    grow = on & ((raw == cmd) | ((raw > cmd) == (err < 0.0)))
+    return cmd, integral + k.climb_gain * err if grow else integral
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _controllers(n: int, k: Constants, x: np.ndarray) -> None:
+    """The controllers: the plant's inputs (rows ``ROW_U``) from the state and references, and
+    their integrals, for each lane. (``error_model="numpy"``: a division by zero whose result is
+    not selected need not be checked.)"""
+    for j in range(n):
+        gate = x[_at(ROW_GATE, j)]
+        on = gate != 0.0
+        err_n = x[_at(ROW_V_N, j)] - x[_at(_state(LAT_VEL, LAT_N), j)]
+        err_e = x[_at(ROW_V_E, j)] - x[_at(_state(LAT_VEL, LAT_E), j)]
+        tilt_n, tilt_e, x[_at(ROW_INT_N, j)], x[_at(ROW_INT_E, j)] = _tilt_reference(
+            k, err_n, err_e, x[_at(ROW_INT_N, j)], x[_at(ROW_INT_E, j)], on
+        )
+        err = x[_at(ROW_CLIMB, j)] - x[_at(_state(VERT_VEL, VERT), j)]
+        thrust, x[_at(ROW_INT_CLIMB, j)] = _thrust(k, err, x[_at(ROW_INT_CLIMB, j)], on)
+        turn = _clip(
+            k.yaw_gain * (x[_at(ROW_YAW_TARGET, j)] - x[_at(_state(YAW_ANGLE, YAW), j)]),
+            -k.max_yaw_rate,
+            k.max_yaw_rate,
+        )
+        rate = x[_at(ROW_YAW_RATE, j)]
+        angle_n, angle_e = x[_at(_state(TILT_ANGLE, TILT_N), j)], x[_at(_state(TILT_ANGLE, TILT_E), j)]
+        rate_n, rate_e = x[_at(_state(TILT_RATE, TILT_N), j)], x[_at(_state(TILT_RATE, TILT_E), j)]
+        x[_at(ROW_U + TILT_N, j)] = (k.tilt_kp * (tilt_n - angle_n) - k.tilt_kd * rate_n) * gate
+        x[_at(ROW_U + TILT_E, j)] = (k.tilt_kp * (tilt_e - angle_e) - k.tilt_kd * rate_e) * gate
+        x[_at(ROW_U + LAT_N, j)], x[_at(ROW_U + LAT_E, j)] = angle_n, angle_e
+        x[_at(ROW_U + VERT, j)] = thrust * gate
+        x[_at(ROW_U + YAW, j)] = rate if x[_at(ROW_USE_RATE, j)] != 0.0 else turn
+
+
+@numba.njit(cache=True)
+def _remember(n: int, x: np.ndarray) -> None:
+    """Keep the velocities before the step (``LoopArrays.lateral_before``, ``climb_before``) and
+    the position the ground holds a resting vehicle at."""
+    for j in range(n):
+        x[_at(ROW_LAT_BEFORE_N, j)] = x[_at(_state(LAT_VEL, LAT_N), j)]
+        x[_at(ROW_LAT_BEFORE_E, j)] = x[_at(_state(LAT_VEL, LAT_E), j)]
+        x[_at(ROW_CLIMB_BEFORE, j)] = x[_at(_state(VERT_VEL, VERT), j)]
+        x[_at(ROW_HELD_N, j)] = x[_at(_state(LAT_POS, LAT_N), j)]
+        x[_at(ROW_HELD_E, j)] = x[_at(_state(LAT_POS, LAT_E), j)]
 
 
 @numba.njit(inline="always")
-def _rest_on_ground(x: np.ndarray, was: bool, held_n: float, held_e: float) -> bool:
-    """The ground holds the vehicle: no sinking, and no sliding or tilting while it rests
-    (``held_*``: its position before the step, kept if it was resting then too). Returns
-    whether it rests now."""
-    if x[VERT_ALT, VERT] > 0.0:
-        return False
-    x[VERT_ALT, VERT] = 0.0
-    if x[VERT_VEL, VERT] < 0.0:
-        x[VERT_VEL, VERT] = 0.0
-    if was:
-        x[LAT_POS, LAT_N] = held_n
-        x[LAT_POS, LAT_E] = held_e
-    x[LAT_VEL, LAT_N] = 0.0
-    x[LAT_VEL, LAT_E] = 0.0
-    for slot in range(SLOTS):
-        x[slot, TILT_N] = 0.0
-        x[slot, TILT_E] = 0.0
-    return True
+def _coefficients(p: PlantArrays, m: int, r: int, c: int) -> Coefficients:
+    return Coefficients(
+        p.phi[m, 0, r, c],
+        p.phi[m, 1, r, c],
+        p.phi[m, 2, r, c],
+        p.g0[m, r, c],
+        p.g1[m, r, c],
+        p.drift[m, r, c],
+        p.ge[m, r, c],
+    )
 
 
+@numba.njit(inline="always")
+def _next(q: Coefficients, s0: float, s1: float, s2: float, u0: float, u1: float) -> float:
+    v = q.from0 * s0
+    v += q.from1 * s1
+    v += q.from2 * s2
+    v += q.tap0 * u0
+    v += q.tap1 * u1
+    v += q.drift
+    return v
+
+
+@numba.njit(cache=True)
+def _plant(n: int, p: PlantArrays, m: int, head: int, x: np.ndarray, history: np.ndarray) -> None:
+    """One step of the block's plant (mass class ``m``), in place: the inputs (rows ``ROW_U``)
+    go into the input history at ``head``, and each channel's three slots are updated from its
+    slots and its two delayed inputs."""
+    length = p.buffer.shape[2]
+    for c in range(CHANNELS):
+        newest, u = _row(history, c * length + head), _row(x, ROW_U + c)
+        for j in range(n):
+            newest[j] = u[j]
+        t0, t1 = _row(history, c * length + p.tap0[head, c]), _row(history, c * length + p.tap1[head, c])
+        x0, x1, x2 = _row(x, _state(0, c)), _row(x, _state(1, c)), _row(x, _state(2, c))
+        q0, q1, q2 = _coefficients(p, m, 0, c), _coefficients(p, m, 1, c), _coefficients(p, m, 2, c)
+        for j in range(n):
+            s0, s1, s2, u0, u1 = x0[j], x1[j], x2[j], t0[j], t1[j]
+            x0[j] = _next(q0, s0, s1, s2, u0, u1)
+            x1[j] = _next(q1, s0, s1, s2, u0, u1)
+            x2[j] = _next(q2, s0, s1, s2, u0, u1)
+
+
+@numba.njit(cache=True)
+def _wind(a: int, n: int, p: PlantArrays, m: int, wind: np.ndarray, w: int, x: np.ndarray) -> None:
+    """Add row ``w`` of ``wind`` (S, V, 6), the exogenous input, to the block's new state."""
+    for c in range(CHANNELS):
+        air = _row(x, ROW_WIND + c)
+        for j in range(n):
+            air[j] = wind[w, a + j, c]
+        for r in range(SLOTS):
+            e, out = p.ge[m, r, c], _row(x, _state(r, c))
+            for j in range(n):
+                out[j] += e * air[j]
+
+
+@numba.njit(cache=True)
+def _ground(n: int, x: np.ndarray) -> None:
+    """The ground holds each vehicle at or below zero altitude: no sinking, and no sliding or
+    tilting while it rests (at the position before the step, if it was resting then too)."""
+    for j in range(n):
+        alt, climb = x[_at(_state(VERT_ALT, VERT), j)], x[_at(_state(VERT_VEL, VERT), j)]
+        rests = not (alt > 0.0)
+        hold = rests & (x[_at(ROW_RESTS, j)] != 0.0)
+        held_n, held_e = x[_at(ROW_HELD_N, j)], x[_at(ROW_HELD_E, j)]
+        pos_n, pos_e = x[_at(_state(LAT_POS, LAT_N), j)], x[_at(_state(LAT_POS, LAT_E), j)]
+        x[_at(_state(VERT_ALT, VERT), j)] = 0.0 if rests else alt
+        x[_at(_state(VERT_VEL, VERT), j)] = 0.0 if rests & (climb < 0.0) else climb
+        x[_at(_state(LAT_POS, LAT_N), j)] = held_n if hold else pos_n
+        x[_at(_state(LAT_POS, LAT_E), j)] = held_e if hold else pos_e
+        for row in (_state(LAT_VEL, LAT_N), _state(LAT_VEL, LAT_E)):
+            value = x[_at(row, j)]
+            x[_at(row, j)] = 0.0 if rests else value
+        for slot in range(SLOTS):
+            for c in (TILT_N, TILT_E):
+                value = x[_at(_state(slot, c), j)]
+                x[_at(_state(slot, c), j)] = 0.0 if rests else value
+        x[_at(ROW_RESTS, j)] = 1.0 if rests else 0.0
+
+
+@numba.njit(cache=True)
+def _rest_integrals(n: int, x: np.ndarray) -> None:
+    """Clear the horizontal velocity integrals of the vehicles resting on the ground."""
+    for j in range(n):
+        rests = x[_at(ROW_RESTS, j)] != 0.0
+        for row in (ROW_INT_N, ROW_INT_E):
+            value = x[_at(row, j)]
+            x[_at(row, j)] = 0.0 if rests else value
+
+
+@numba.njit(inline="always")
+def _after_inputs(
+    a: int, n: int, p: PlantArrays, m: int, head: int, wind: np.ndarray, w: int, x: np.ndarray, history: np.ndarray
+) -> None:
+    """A step once the plant's inputs are in the block: the plant, the wind (row ``w``, none
+    when ``w < 0``) and the ground."""
+    _remember(n, x)
+    _plant(n, p, m, head, x, history)
+    if w >= 0:
+        _wind(a, n, p, m, wind, w, x)
+    _ground(n, x)
+
+
+# -------------------------------------------------------------------------------------- drivers
 @numba.njit(cache=True)
 def _fly_vehicles(
     lo: int,
@@ -201,53 +443,23 @@ def _fly_vehicles(
     wind: np.ndarray,
     heads: np.ndarray,
 ) -> None:
-    """``_fly_vehicle`` for vehicles ``lo`` to ``hi - 1``."""
-    u = np.empty(CHANNELS)
-    for i in range(lo, hi):
-        _fly_vehicle(i, p, loop, ref, k, wind, heads, u)
-
-
-@numba.njit(inline="always")
-def _fly_vehicle(
-    i: int,
-    p: PlantArrays,
-    loop: LoopArrays,
-    ref: References,
-    k: Constants,
-    wind: np.ndarray,
-    heads: np.ndarray,
-    u: np.ndarray,
-) -> None:
-    """``len(heads)`` internal steps of vehicle ``i``; ``heads`` (S,) the input history's head
-    at each step, ``wind`` (S or 1 or 0, V, 6) per step, constant, or none; ``u`` (6,) scratch."""
-    steps, rows = heads.shape[0], wind.shape[0]
-    x, buffer, mass = p.state[i], p.buffer[i], p.mass_class[i]
-    on, rests = loop.motors_on[i], loop.grounded[i]
-    gate = 1.0 if on else 0.0
-    v_n, v_e, climb = ref.velocity[i, 0], ref.velocity[i, 1], -ref.velocity[i, 2]
-    int_n, int_e, int_climb = loop.velocity_integral[i, 0], loop.velocity_integral[i, 1], loop.climb_integral[i]
-    for s in range(steps):
-        tilt_n, tilt_e, int_n, int_e = _tilt_reference(
-            k, v_n - x[LAT_VEL, LAT_N], v_e - x[LAT_VEL, LAT_E], int_n, int_e, on
-        )
-        thrust, int_climb = _thrust(k, climb - x[VERT_VEL, VERT], int_climb, on)
-        if ref.use_rate[i]:
-            yaw_rate = ref.yaw_rate[i]
-        else:
-            yaw_rate = _clip(k.yaw_gain * (ref.yaw_target[i] - x[YAW_ANGLE, YAW]), -k.max_yaw_rate, k.max_yaw_rate)
-        u[TILT_N] = (k.tilt_kp * (tilt_n - x[TILT_ANGLE, TILT_N]) - k.tilt_kd * x[TILT_RATE, TILT_N]) * gate
-        u[TILT_E] = (k.tilt_kp * (tilt_e - x[TILT_ANGLE, TILT_E]) - k.tilt_kd * x[TILT_RATE, TILT_E]) * gate
-        u[LAT_N], u[LAT_E] = x[TILT_ANGLE, TILT_N], x[TILT_ANGLE, TILT_E]
-        u[VERT], u[YAW] = thrust * gate, yaw_rate
-        loop.lateral_before[i, 0], loop.lateral_before[i, 1] = x[LAT_VEL, LAT_N], x[LAT_VEL, LAT_E]
-        loop.climb_before[i] = x[VERT_VEL, VERT]
-        held_n, held_e = x[LAT_POS, LAT_N], x[LAT_POS, LAT_E]
-        _plant_vehicle(x, buffer, p, mass, u, heads[s], wind, i, min(s, rows - 1))
-        rests = _rest_on_ground(x, rests, held_n, held_e)
-        if rests:
-            int_n = int_e = 0.0
-    loop.velocity_integral[i, 0], loop.velocity_integral[i, 1], loop.climb_integral[i] = int_n, int_e, int_climb
-    loop.grounded[i] = rests
+    """``len(heads)`` internal steps of vehicles ``lo`` to ``hi - 1`` under their controllers,
+    block by block; ``heads`` (S,) the input history's head at each step, ``wind`` (S or 1 or 0,
+    V, 6) per step, constant, or none."""
+    x, history = np.empty(ROWS * LANES), np.empty(CHANNELS * p.buffer.shape[2] * LANES)
+    rows, a = wind.shape[0], lo
+    while a < hi:
+        b = _block_end(p.mass_class, a, hi)
+        _load_plant(a, b - a, p, x, history)
+        _load_loop(a, b - a, loop, x)
+        _load_references(a, b - a, ref, x)
+        for s in range(heads.shape[0]):
+            _controllers(b - a, k, x)
+            _after_inputs(a, b - a, p, p.mass_class[a], heads[s], wind, s if s < rows else rows - 1, x, history)
+            _rest_integrals(b - a, x)
+        _store_plant(a, b - a, p, x, history)
+        _store_loop(a, b - a, loop, x)
+        a = b
 
 
 # Two drivers under their own names (numba's cache tells functions apart by name only). The
@@ -274,20 +486,33 @@ def _closed_loop_parallel(
 @numba.njit(cache=True)
 def _open_loop(p: PlantArrays, u: np.ndarray, wind: np.ndarray, head: int) -> None:
     """One step of every vehicle's plant with inputs ``u`` (V, 6); ``wind`` (1 or 0, V, 6)."""
-    for i in range(p.state.shape[0]):
-        _plant_vehicle(p.state[i], p.buffer[i], p, p.mass_class[i], u[i], head, wind, i, wind.shape[0] - 1)
+    x, history = np.empty(ROWS * LANES), np.empty(CHANNELS * p.buffer.shape[2] * LANES)
+    a = 0
+    while a < p.state.shape[0]:
+        b = _block_end(p.mass_class, a, p.state.shape[0])
+        _load_plant(a, b - a, p, x, history)
+        _load_inputs(a, b - a, u, x)
+        _plant(b - a, p, p.mass_class[a], head, x, history)
+        if wind.shape[0] > 0:
+            _wind(a, b - a, p, p.mass_class[a], wind, 0, x)
+        _store_plant(a, b - a, p, x, history)
+        a = b
 
 
 @numba.njit(cache=True)
 def _open_loop_grounded(p: PlantArrays, loop: LoopArrays, u: np.ndarray, wind: np.ndarray, head: int) -> None:
-    """``_open_loop`` with the ground's contact after the step, as ``_fly_vehicle`` has it."""
-    for i in range(p.state.shape[0]):
-        x = p.state[i]
-        loop.lateral_before[i, 0], loop.lateral_before[i, 1] = x[LAT_VEL, LAT_N], x[LAT_VEL, LAT_E]
-        loop.climb_before[i] = x[VERT_VEL, VERT]
-        held_n, held_e = x[LAT_POS, LAT_N], x[LAT_POS, LAT_E]
-        _plant_vehicle(x, p.buffer[i], p, p.mass_class[i], u[i], head, wind, i, wind.shape[0] - 1)
-        loop.grounded[i] = _rest_on_ground(x, loop.grounded[i], held_n, held_e)
+    """``_open_loop`` with the ground's contact after the step, as the closed loop has it."""
+    x, history = np.empty(ROWS * LANES), np.empty(CHANNELS * p.buffer.shape[2] * LANES)
+    a = 0
+    while a < p.state.shape[0]:
+        b = _block_end(p.mass_class, a, p.state.shape[0])
+        _load_plant(a, b - a, p, x, history)
+        _load_loop(a, b - a, loop, x)
+        _load_inputs(a, b - a, u, x)
+        _after_inputs(a, b - a, p, p.mass_class[a], head, wind, wind.shape[0] - 1, x, history)
+        _store_plant(a, b - a, p, x, history)
+        _store_loop(a, b - a, loop, x)
+        a = b
 
 
 @numba.njit(cache=True)
