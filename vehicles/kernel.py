@@ -264,7 +264,7 @@ def _tilt_reference(
     raw_e = k.velocity_kp * err_e + integral_e
     norm = portable.jit_hypot(raw_n, raw_e)
     saturated = norm > k.max_tilt
-    scale = k.max_tilt / norm  # used only where saturated (norm > 0)
+    scale = k.max_tilt / norm if saturated else 1.0  # (no division by zero where numba is off)
     grow = on & (not saturated)
     return (
         raw_n * scale if saturated else raw_n,
