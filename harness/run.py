@@ -406,25 +406,25 @@ class SwarmRun:
 
     def _take_until(self, done: Callable[[], bool], stopping: Stopping, late: Callable[[float], str]) -> None:
         """Take states and truths until ``done()``; look at the children at every quiet POLL_S,
-        say who is late every LATE_REPORT_S, give up (``late(seconds)`` says why) after the tick
-        timeout (a scripted freeze does not count)."""
-        waited = quiet = 0.0
-        wall0 = time.monotonic()
+        say who is late every LATE_REPORT_S of wall time, give up (``late(seconds)`` says why)
+        after the tick timeout (a scripted freeze does not count)."""
+        waited = 0.0
+        wall0 = reported = time.monotonic()
         while not done():
             try:
                 self._take(self.inbox.get(POLL_S))
                 for r in self.inbox.drain():
                     self._take(r)
             except bus.BusTimeout:
-                quiet += POLL_S
                 if not self.faults.frozen():  # a scripted freeze is no one's lateness
                     waited += POLL_S
                 self._check(stopping)
                 if waited > self.plan.tick_timeout_s:
                     raise ProcessError(late(waited)) from None
-                if quiet >= LATE_REPORT_S:
-                    quiet = 0.0
-                    self._say(f"waiting: {late(time.monotonic() - wall0)}")
+                now = time.monotonic()
+                if now - reported >= LATE_REPORT_S:  # on the wall clock: a busy machine polls late
+                    reported = now
+                    self._say(f"waiting: {late(now - wall0)}")
 
     def _take(self, r: bus.Received, slot: Tick | None = None) -> None:
         """One message from the bus, through the edge (``Intake``: a stranger's is refused)."""
