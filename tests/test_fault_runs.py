@@ -209,9 +209,11 @@ def test_a_battery_fault_sets_the_level(runs) -> None:
 def test_a_frozen_vehicle_is_reported_late_and_the_lockstep_run_does_not_change(runs) -> None:
     a, b = runs
     assert b.code == 0, b.stderr
-    assert re.search(
-        r"waiting: tick at t=10\.[01] s: no state from agents \[3\], no truth from vehicles \[3\] for 2\.\d s", b.stderr
-    )
+    # The freeze lands as tick 10.0 begins; vehicle 3 may have stepped to 10.0 and sent its
+    # agent that tick's telemetry just before (it does so once its agent's datagram of 9.9 is
+    # in, a race with the harness that lockstep hides): then agent 3's state of 10.0 is in.
+    late = r"waiting: tick at t=10\.[01] s: no state from agents \[3?\], no truth from vehicles \[3\] for 2\.\d s"
+    assert re.search(late, b.stderr)
     assert "(vehicle/3 frozen by the timeline)" in b.stderr
     result = diff(
         a.path,
