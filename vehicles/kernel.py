@@ -136,7 +136,8 @@ class References(NamedTuple):
 
 class Coefficients(NamedTuple):
     """One row of one channel's update at one mass: ``next = from0 * s0 + from1 * s1 + from2 *
-    s2 + tap0 * u0 + tap1 * u1 + drift`` (in that order), then ``+ wind * w`` where there is wind."""
+    s2 + tap0 * u0 + tap1 * u1 + drift`` (in that order; ``_wind`` then adds ``ge * w`` where
+    there is wind)."""
 
     from0: float
     from1: float
@@ -144,7 +145,6 @@ class Coefficients(NamedTuple):
     tap0: float
     tap1: float
     drift: float
-    wind: float
 
 
 # ------------------------------------------------------------------------------ the block's rows
@@ -329,14 +329,10 @@ def _remember(n: int, x: np.ndarray) -> None:
 
 @numba.njit(inline="always")
 def _coefficients(p: PlantArrays, m: int, r: int, c: int) -> Coefficients:
+    """Row ``r`` of channel ``c``'s update at mass class ``m``."""
+    phi = p.phi
     return Coefficients(
-        p.phi[m, 0, r, c],
-        p.phi[m, 1, r, c],
-        p.phi[m, 2, r, c],
-        p.g0[m, r, c],
-        p.g1[m, r, c],
-        p.drift[m, r, c],
-        p.ge[m, r, c],
+        phi[m, 0, r, c], phi[m, 1, r, c], phi[m, 2, r, c], p.g0[m, r, c], p.g1[m, r, c], p.drift[m, r, c]
     )
 
 
