@@ -22,13 +22,13 @@ from typing import Any
 import numpy as np
 
 from agents import policies
-from agents.safety import ON_END
+from agents.companion.safety import ON_END
 from contracts import portable
 from contracts.errors import ConfigError
 from contracts.mavlink_url import MavlinkUrl, parse_url
-from vehicles import signing
-from vehicles.geo import Home
-from vehicles.personas import PERSONAS
+from vehicles.autopilot.geo import Home
+from vehicles.autopilot.personas import PERSONAS
+from vehicles.mavlink import signing
 
 Point = tuple[float, float]
 CLOCKS = ("lockstep", "realtime")
@@ -138,7 +138,7 @@ class AgentSpec:
 
 @dataclass(frozen=True)
 class Safety:
-    """Limits every agent enforces before it sends a setpoint (``agents.safety``)."""
+    """Limits every agent enforces before it sends a setpoint (``agents.companion.safety``)."""
 
     fence_margin_m: float
     """The geofence is the environment's area plus this margin on every side."""

@@ -1,4 +1,4 @@
-"""Actor decision time: the fixed-order compiled forward pass (``agents.mlp``, the same bits on
+"""Actor decision time: the fixed-order compiled forward pass (``agents.policies.mlp``, the same bits on
 every CPU) against the numpy actor it replaced (``np.tanh(x @ w + b)`` through OpenBLAS), both
 on the bundled policy, measured in the same run.
 
@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from agents.policies import path
-from agents.policy import ActorPolicy
+from agents.policies.policy import ActorPolicy
 
 
 def numpy_forward(x: np.ndarray, weights: tuple[np.ndarray, ...], biases: tuple[np.ndarray, ...]) -> np.ndarray:

@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from test_agents import LockstepPair  # noqa: E402  (the pair the tests fly)
 
-from agents.companion import Phase  # noqa: E402
+from agents.companion.autopilot_link import Phase  # noqa: E402
 
 COMMAND = np.array([2.0, 0.0])
 

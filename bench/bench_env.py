@@ -1,4 +1,4 @@
-"""Environment throughput: agent-steps per second of ``agents.env.SwarmNavigation`` beside VMAS's
+"""Environment throughput: agent-steps per second of ``agents.learning.env.SwarmNavigation`` beside VMAS's
 ``navigation`` scenario, same agents (3) and environments, in one run.
 
 One agent-step is one agent's 0.1 s decision. Ours steps the identified multirotor under its
@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from agents.env import EnvConfig, SwarmNavigation
+from agents.learning.env import EnvConfig, SwarmNavigation
 
 AGENTS = 3
 

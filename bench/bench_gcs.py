@@ -23,8 +23,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from harness.mavproxy import mavproxy, vehicle
-from harness.ports import free_udp_port
+from harness.ground.mavproxy import mavproxy, vehicle
+from harness.run.ports import free_udp_port
 
 CASES = {
     "ardupilot, MAVFTP": ("ardupilot", (), False),

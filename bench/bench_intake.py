@@ -11,7 +11,7 @@ reads, and the agent's tick message.
    ``json.loads`` alone.
 
 3. **The telemetry's encoding**: the same frames encoded by the vehicle's codec
-   (``vehicles.codec.encode``) against pymavlink's ``pack`` (the baseline).
+   (``vehicles.mavlink.codec.encode``) against pymavlink's ``pack`` (the baseline).
 
 Microseconds per call, best of ``--repeat`` rounds of ``--number`` calls, the two sides of each
 ratio measured in alternate rounds of one process.
@@ -28,9 +28,9 @@ import timeit
 import numpy as np
 from bench_cold import COMMAND, flying_pair  # the pair the tests fly, flying OFFBOARD
 
-from agents.neighbours import HEARD, tick_input
+from agents.companion.neighbours import HEARD, tick_input
 from contracts.messages import parse_json
-from harness.run import tick_message
+from harness.run.execute import tick_message
 
 
 def telemetry_datagram() -> bytes:
@@ -73,8 +73,8 @@ def main() -> None:
     args = parser.parse_args()
     from pymavlink.dialects.v20 import common as mavlink
 
-    from vehicles import codec
-    from vehicles.link import MavlinkLink
+    from vehicles.mavlink import codec
+    from vehicles.mavlink.link import MavlinkLink
 
     data = telemetry_datagram()
     with MavlinkLink(1, 191, ("127.0.0.1", 0), ("127.0.0.1", 9)) as link:

@@ -30,9 +30,9 @@ from pathlib import Path
 
 import orjson
 
-from harness.firmware import SERIAL0_BASE, free_instances
-from vehicles.ardupilot_json import PORT, JsonSession, parse_servo_packet, servo_packet
-from vehicles.servo_physics import ServoPhysics
+from harness.run.firmware import SERIAL0_BASE, free_instances
+from vehicles.firmware_physics.ardupilot_json import PORT, JsonSession, parse_servo_packet, servo_packet
+from vehicles.firmware_physics.servo_physics import ServoPhysics
 
 RATE_HZ = 1200
 PHYSICS = [sys.executable, "-m", "vehicles", "--backend", "ardupilot-json"]
@@ -54,8 +54,8 @@ CONSTANT = (
 CONSTANT_SERVER = """
 import socket, sys
 sys.path.insert(0, {root!r})
-from harness.firmware import SERIAL0_BASE, free_instances
-from vehicles.ardupilot_json import parse_servo_packet
+from harness.run.firmware import SERIAL0_BASE, free_instances
+from vehicles.firmware_physics.ardupilot_json import parse_servo_packet
 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 sock.bind(("127.0.0.1", {port}))
 print("ready", flush=True)

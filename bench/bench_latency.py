@@ -30,7 +30,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from contracts import bus
 from contracts.messages import canonical_json
-from harness.ports import free_port, free_udp_port
+from harness.run.ports import free_port, free_udp_port
 
 ECHO = """
 import socket, sys

@@ -20,7 +20,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):  # as in the vehicle pr
 
 import numpy as np  # noqa: E402
 
-from vehicles.model import Multirotor  # noqa: E402
+from vehicles.dynamics.model import Multirotor  # noqa: E402
 
 SHAPES = ((1, 1), (100, 10), (10_000, 10))
 ACTION_STEPS = 10

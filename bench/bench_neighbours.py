@@ -33,7 +33,7 @@ import numpy as np
 
 from contracts import bus
 from contracts.messages import canonical_json
-from harness.ports import free_port
+from harness.run.ports import free_port
 
 SETTLE_S = 8.0
 """Time for every process to start and (as peers) to link up before the first message."""

@@ -29,13 +29,13 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 from contracts import bus
-from harness.bundled import resolve
-from harness.diff import diff
-from harness.inspection import doctor
-from harness.mcap_reader import Recording
-from harness.playback import PlaybackOptions, Player
-from harness.ports import free_port
-from harness.process_replay import replay_agent
+from harness.recording.diff import diff
+from harness.recording.inspection import doctor
+from harness.recording.playback import PlaybackOptions, Player
+from harness.recording.process_replay import replay_agent
+from harness.recording.reader import Recording
+from harness.run.ports import free_port
+from harness.scenarios.bundled import resolve
 
 WIND = """
 wind_mps = [2.0, 1.0, 0.0]

@@ -115,7 +115,7 @@ def baseline_ticks_per_s(clients: int) -> float:
         "        out.put(r.time_ns, b'{}')\n"
     )
     from contracts import bus
-    from harness.ports import free_port
+    from harness.run.ports import free_port
 
     endpoint, keys = f"tcp/127.0.0.1:{free_port()}", bus.Keys("bench")
     with bus.open_session(endpoint, router=True) as session:

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
 
-from harness.bundled import bundled
-from harness.diff import DEFAULT_IGNORE, EXACT, diff
-from harness.mcap_reader import Recording
+from harness.recording.diff import DEFAULT_IGNORE, EXACT, diff
+from harness.recording.reader import Recording
+from harness.scenarios.bundled import bundled
 
 
 def _children(pid: int) -> list[int]:

@@ -1,6 +1,6 @@
 """Wall-clock to the success targets: ``swarm train`` with the default config and seed, on this
 machine, until its early stop (the last curriculum stage and every one of
-``agents.train_config.VALIDATION_CASES``, random swarms, at >= ``stop_at`` success), or a finished run's
+``agents.learning.train_config.VALIDATION_CASES``, random swarms, at >= ``stop_at`` success), or a finished run's
 ``metrics.csv`` re-read.
 The baseline is the issue's goal, 30 minutes; the ratio is goal / measured (above 1 is faster).
 
@@ -21,14 +21,14 @@ def main() -> None:
     p.add_argument("--metrics", type=Path, help="report this finished run instead of training")
     args = p.parse_args()
     if args.metrics is None:
-        from agents.train import Trainer
-        from agents.train_config import TrainConfig
+        from agents.learning.train import Trainer
+        from agents.learning.train_config import TrainConfig
 
         trainer = Trainer(TrainConfig(out_dir=args.out_dir), progress_bar=True)
         trainer.run()
         args.metrics = trainer.out / "metrics.csv"
-    from agents.plots import read_metrics
-    from agents.train_config import VALIDATION_CASES, TrainConfig
+    from agents.learning.plots import read_metrics
+    from agents.learning.train_config import VALIDATION_CASES, TrainConfig
 
     rows = read_metrics(args.metrics)
     keys = ["eval/success_rate"] + [f"val/random_{n}_{speed:g}" for n, speed in VALIDATION_CASES]

@@ -29,8 +29,8 @@ import textwrap
 import time
 from collections.abc import Callable
 
-from harness.gcs import GroundStation, M, vehicle_process
-from harness.supervise import stop_process
+from harness.ground.gcs import GroundStation, M, vehicle_process
+from harness.run.supervise import stop_process
 
 BUDGET_MS = 10.0
 BASELINE = textwrap.dedent("""

@@ -48,7 +48,7 @@ def _processes(root: int) -> dict[int, str]:
             except OSError:
                 continue
             module = argv[2].decode() if len(argv) > 2 and argv[1] == b"-m" else "other"
-            kinds[child] = {"vehicles": "vehicles", "agents": "agents", "harness.recorder": "recorder"}.get(
+            kinds[child] = {"vehicles": "vehicles", "agents": "agents", "harness.recording.recorder": "recorder"}.get(
                 module, "other"
             )
             todo.append(child)

@@ -6,7 +6,7 @@ emulator's controllers on the same model, with the same setpoint (issue 18; docs
 ArduCopter SITL flies with ``vehicles --backend ardupilot-json`` as its physics: armed in GUIDED,
 up to 10 m, then 2 m/s north for 10 s (velocity setpoints, tests/sitl.py ``fly_guided``). The same
 firmware then flies the same on its own built-in multicopter physics (``--model quad``), for
-reference. The emulator (``vehicles.model.Multirotor``: the identified plant under the MRFT-tuned
+reference. The emulator (``vehicles.dynamics.model.Multirotor``: the identified plant under the MRFT-tuned
 loops) hovers at 10 m and gets the same 2 m/s north reference. Prints the rise time (10-90 %),
 the overshoot and the settling time (2 %) of each, and draws north speed against time from the
 step.
@@ -24,10 +24,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from harness.firmware import free_instances  # noqa: E402
+from harness.run.firmware import free_instances  # noqa: E402
 from tests.sitl import arducopter, fly_guided, json_physics  # noqa: E402
-from vehicles.geo import Home  # noqa: E402
-from vehicles.model import Multirotor  # noqa: E402
+from vehicles.autopilot.geo import Home  # noqa: E402
+from vehicles.dynamics.model import Multirotor  # noqa: E402
 
 STEP_MPS, STEP_S = 2.0, 10.0
 

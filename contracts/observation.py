@@ -6,7 +6,7 @@ actor's input, ``OBS_LAYOUT`` then ``NEIGHBOUR_LAYOUT`` per neighbour slot (the 
 
 Batch first throughout: B agents (or environments x agents), M candidate neighbours each. The
 agent process builds a batch of one from what it heard; the training environment
-(``agents.env``) builds the same arrays for whole batches through the same row functions, so an
+(``agents.learning.env``) builds the same arrays for whole batches through the same row functions, so an
 agent in flight sees what it saw in training. Compiled (numba): one pass per row, however large
 the batch.
 """
@@ -189,7 +189,7 @@ NEIGHBOUR_LAYOUT = ("offset_n", "offset_e", "offset_near_n", "offset_near_e", "r
 PACE_FEATURE = "pace"
 """The paced layout's extra column per neighbour slot (``observation_layout(k, paced=True)``): the
 own distance to go over the larger of it and the neighbour's, in [0, 1]. Below 1 the neighbour
-has farther to go: an agent that paces (``agents.baselines.paced_velocity``) slows by the
+has farther to go: an agent that paces (``agents.policies.baselines.paced_velocity``) slows by the
 smallest of these."""
 # The layouts' columns as ints for the compiled feature builder (each pair is north, east).
 _FAR, _NEAR, _VELOCITY, _SPEED = (
@@ -245,7 +245,7 @@ def observation_vector(
 
 def warm_up() -> None:
     """Compile the observation (``observe``, ``observation_vector``) as an agent process runs
-    it, or load it from numba's cache (see ``vehicles.model.warm_up``)."""
+    it, or load it from numba's cache (see ``vehicles.dynamics.model.warm_up``)."""
     one, none = np.zeros((1, 2)), np.zeros((1, 0, 2))
     obs = observe(one, one, one, none, none, np.zeros((1, 0)), np.zeros((1, 0), dtype=bool), 2, 1.0)
     observation_vector(obs, 1.0, 1.0)

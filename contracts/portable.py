@@ -252,7 +252,7 @@ _JIT = _compiled()
 jit_sin, jit_cos, jit_exp, jit_tanh, jit_log, jit_hypot = (
     _JIT[n] for n in ("sin", "cos", "exp", "tanh", "log", "hypot")
 )
-"""The compiled scalar functions, for other compiled code (``vehicles.kernel``, ``agents.mlp``)."""
+"""The compiled scalar functions, for other compiled code (``vehicles.dynamics.kernel``, ``agents.policies.mlp``)."""
 
 
 @functools.cache

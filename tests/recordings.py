@@ -9,9 +9,9 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from contracts.messages import MAVLINK_ENCODING, MAVLINK_SCHEMA, canonical_json, schema_for
-from harness.mcap_reader import Recording
-from harness.mcap_writer import McapWriter
-from harness.run_facts import METADATA_NAME, RunFacts
+from harness.recording.reader import Recording
+from harness.recording.run_facts import METADATA_NAME, RunFacts
+from harness.recording.writer import McapWriter
 
 PREFIX = "swarm/t"
 

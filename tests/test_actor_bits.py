@@ -1,4 +1,4 @@
-"""The actor's decision has the same bits on every CPU: ``agents.mlp`` equals, bit for bit, a
+"""The actor's decision has the same bits on every CPU: ``agents.policies.mlp`` equals, bit for bit, a
 plain-Python scalar reference that rounds to float32 after every product and every sum, in the
 order the module documents. Nothing here depends on this machine's BLAS or SIMD level."""
 
@@ -9,9 +9,8 @@ import struct
 import numpy as np
 import pytest
 
-from agents import mlp
-from agents.policies import path
-from agents.policy import ActorPolicy
+from agents.policies import mlp, path
+from agents.policies.policy import ActorPolicy
 from contracts import portable
 
 

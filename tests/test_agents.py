@@ -7,16 +7,16 @@ import socket
 import numpy as np
 import pytest
 
-from agents.companion import Companion, Phase
-from agents.policy import PacePolicy, load_policy
+from agents.companion.autopilot_link import Companion, Phase
+from agents.policies.policy import PacePolicy, load_policy
 from contracts.errors import ConfigError
 from contracts.observation import observe
-from harness.ports import free_ports
-from vehicles.geo import Home
-from vehicles.link import MAX_PAYLOAD, MavlinkLink
-from vehicles.model_params import VehicleParams
+from harness.run.ports import free_ports
+from vehicles.autopilot.geo import Home
+from vehicles.dynamics.model_params import VehicleParams
+from vehicles.dynamics.shared import SharedModel
+from vehicles.mavlink.link import MAX_PAYLOAD, MavlinkLink
 from vehicles.node import LockstepRounds
-from vehicles.shared import SharedModel
 from vehicles.vehicle import Vehicle, VehicleConfig
 
 PERIOD_NS = 100_000_000
@@ -193,8 +193,8 @@ def test_a_ticks_one_shot_event_counts_once_however_many_decisions_it_feeds():
     arrives: its drop_payload must queue one release, not one per decision."""
     from pymavlink.dialects.v20 import common as mavlink
 
-    from agents.process import Agent, AgentConfig
-    from harness.process_replay import CapturedLink
+    from agents.companion.process import Agent, AgentConfig
+    from harness.recording.process_replay import CapturedLink
 
     agent = Agent(AgentConfig(id=0, bus="tcp/127.0.0.1:7447", policy="builtin:pace"), CapturedLink(1, 191))
     tick = {"t_ns": 100, "tick": 1, "target": [5.0, 0.0], "events": ["drop_payload"], "neighbours": []}

@@ -18,8 +18,9 @@ from hypothesis import strategies as st
 
 from contracts import bus
 from contracts.messages import parse_json
-from harness.ports import free_port
-from vehicles.ardupilot_json import (
+from harness.run.ports import free_port
+from vehicles.dynamics.model_params import GRAVITY, Disturbances, VehicleParams
+from vehicles.firmware_physics.ardupilot_json import (
     MAGIC_16,
     MAGIC_32,
     BusRecord,
@@ -30,9 +31,8 @@ from vehicles.ardupilot_json import (
     parse_servo_packet,
     servo_packet,
 )
-from vehicles.mixer import FRAMES, Mix, MotorCurve
-from vehicles.model_params import GRAVITY, Disturbances, VehicleParams
-from vehicles.servo_physics import ServoMapping, ServoPhysics, ned_to_body
+from vehicles.firmware_physics.mixer import FRAMES, Mix, MotorCurve
+from vehicles.firmware_physics.servo_physics import ServoMapping, ServoPhysics, ned_to_body
 
 RATE = 1200
 CURVE = MotorCurve()

@@ -1,4 +1,4 @@
-"""The classic baselines (``agents.baselines``): straight-line flight, ORCA and paced ORCA.
+"""The classic baselines (``agents.policies.baselines``): straight-line flight, ORCA and paced ORCA.
 
 ORCA's decisions are checked bit for bit against a plain-Python ORCA in single precision (RVO2's
 algorithm, the agent-agent part, each operation as RVO2 orders it): what the ``pyrvo`` wheel
@@ -16,17 +16,24 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.baselines import OrcaPolicy, OrcaShield, PacedOrcaPolicy, StraightPolicy, orca_velocity, preferred_velocity
-from agents.env import EnvConfig
-from agents.evaluate import Case, random_case, rollout
-from agents.export import export_actor
-from agents.networks import Actor
-from agents.policy import load_policy
+from agents.learning.env import EnvConfig
+from agents.learning.evaluate import Case, random_case, rollout
+from agents.learning.export import export_actor
+from agents.learning.networks import Actor
+from agents.policies.baselines import (
+    OrcaPolicy,
+    OrcaShield,
+    PacedOrcaPolicy,
+    StraightPolicy,
+    orca_velocity,
+    preferred_velocity,
+)
+from agents.policies.policy import load_policy
 from agents.scenario import parse_scenario
 from contracts.errors import ConfigError
 from contracts.observation import observation_size, observe
-from harness.process_replay import compare, replay_agent
-from harness.run_cli import RunOptions, run_scenario
+from harness.recording.process_replay import compare, replay_agent
+from harness.run.command import RunOptions, run_scenario
 
 F = np.float32
 EPSILON = F(0.00001)

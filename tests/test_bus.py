@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from contracts import bus
-from harness.ports import free_port
+from harness.run.ports import free_port
 
 
 @pytest.fixture

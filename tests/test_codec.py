@@ -1,4 +1,4 @@
-"""``vehicles.codec`` encodes and decodes exactly as pymavlink does: the same frame bytes, the
+"""``vehicles.mavlink.codec`` encodes and decodes exactly as pymavlink does: the same frame bytes, the
 same message objects down to their private fields, the same refusals, for every message type of
 the dialect with random fields (zeros often, so that MAVLink 2's cut of trailing zeros and the
 zero padding of short payloads are exercised)."""
@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as M
 
-from vehicles import codec, signing
+from vehicles.mavlink import codec, signing
 
 TYPES = sorted(M.mavlink_map.values(), key=lambda t: t.id)
 _INT_BITS = {"int8_t": 8, "int16_t": 16, "int32_t": 32, "int64_t": 64}

@@ -7,9 +7,9 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from agents.companion import ARM_ATTEMPTS, Companion, Phase
-from vehicles.geo import Home
-from vehicles.personas import ArduPilotPersona
+from agents.companion.autopilot_link import ARM_ATTEMPTS, Companion, Phase
+from vehicles.autopilot.geo import Home
+from vehicles.autopilot.personas import ArduPilotPersona
 
 M = mavlink
 GUIDED, STABILIZE = ArduPilotPersona.GUIDED, 0

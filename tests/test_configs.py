@@ -10,15 +10,15 @@ from pathlib import Path
 
 import pytest
 
-from agents.config import AgentConfig, AgentProcessConfig
+from agents.companion.config import AgentConfig, AgentProcessConfig
 from contracts.argv import ArgvConfig, read_group, write_group
 from contracts.errors import ConfigError
 from contracts.faults import BatteryFault, FaultPlan, GpsLoss, LinkFault, Window
 from contracts.mavlink_url import parse_url
-from harness.recorder import RecorderConfig
-from vehicles.ardupilot_json import JsonBackendConfig
+from harness.recording.recorder import RecorderConfig
+from vehicles.autopilot.geo import Home
 from vehicles.config import VehicleOptions, VehicleProcessConfig
-from vehicles.geo import Home
+from vehicles.firmware_physics.ardupilot_json import JsonBackendConfig
 
 VEHICLE = VehicleOptions(
     id=7,
@@ -230,8 +230,8 @@ def test_a_malformed_value_is_a_usage_error(argv, capsys):
 def test_the_launchers_argv_is_what_the_processes_parse(tmp_path):
     """A planned run's recorder, agent and vehicle command lines, parsed back by the processes' own
     configs, give the plan's configs (the real ``main``s parse with the same classes)."""
-    from harness.bundled import bundled
-    from harness.launch import make_plan
+    from harness.run.launch import make_plan
+    from harness.scenarios.bundled import bundled
 
     scenario_file = tmp_path / "s.toml"
     scenario_file.write_text("")
@@ -253,7 +253,7 @@ def test_a_process_refuses_a_bad_command_line_with_exit_code_2():
 
 
 def test_run_facts_round_trip_through_the_metadata_record_and_name_a_bad_one():
-    from harness.run_facts import RunFacts, RunFactsError
+    from harness.recording.run_facts import RunFacts, RunFactsError
 
     facts = RunFacts(
         scenario="crossing3",

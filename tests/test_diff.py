@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from harness.cli import main
-from harness.diff import DEFAULT_IGNORE, Tolerance, diff, flatten
-from harness.mcap_writer import McapWriter
+from harness.cli.main import main
+from harness.recording.diff import DEFAULT_IGNORE, Tolerance, diff, flatten
+from harness.recording.writer import McapWriter
 from tests.recordings import PREFIX, copy_changed, frames, json_bytes, position, write_swarm_file
 
 TRUTH = f"{PREFIX}/vehicle/0/truth"

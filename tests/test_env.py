@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
-from agents import swarm_observation
-from agents.env import EnvConfig, SwarmNavigation
-from agents.parallel import SwarmParallelEnv
-from agents.policy import PacePolicy
+from agents.learning import swarm_observation
+from agents.learning.env import EnvConfig, SwarmNavigation
+from agents.learning.parallel import SwarmParallelEnv
+from agents.policies.policy import PacePolicy
 from contracts.observation import (
     NEAR_M,
     NEIGHBOUR_LAYOUT,

@@ -19,15 +19,15 @@ from typing import Any
 import numpy as np
 import pytest
 
-from agents.companion import COMPONENT_ID, Phase
-from agents.config import AgentConfig
+from agents.companion.autopilot_link import COMPONENT_ID, Phase
+from agents.companion.config import AgentConfig
+from agents.companion.process import Agent
 from agents.policies import PACE
-from agents.process import Agent
 from contracts.mavlink_url import parse_url
-from harness.ports import free_port, free_udp_port
-from harness.supervise import stop_process
-from vehicles.endpoints import open_endpoint
-from vehicles.personas import Mode
+from harness.run.ports import free_port, free_udp_port
+from harness.run.supervise import stop_process
+from vehicles.autopilot.personas import Mode
+from vehicles.mavlink.endpoints import open_endpoint
 
 TARGET_NE = (8.0, -3.0)
 """Where the agent is sent, m north and east of the vehicle's home (the scenario's origin)."""
@@ -226,7 +226,7 @@ def test_the_agent_process_flies_an_autopilot_at_a_url():
 def test_an_agent_yields_when_a_pilot_changes_the_mode(persona):
     """A ground station switches the vehicle to HOLD (PX4 AUTO.LOITER, ArduPilot LOITER) in
     flight: the agent stops sending setpoints and commands, and the vehicle stays in the pilot's mode."""
-    from harness.gcs import GroundStation, M
+    from harness.ground.gcs import GroundStation, M
 
     takeover = (
         (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3) if persona == "px4" else (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 5)

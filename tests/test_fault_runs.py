@@ -20,10 +20,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from agents.scenario import parse_scenario
 from contracts.units import NS
-from harness.diff import DEFAULT_IGNORE, diff
-from harness.inspection import doctor
-from harness.mcap_reader import Recording
-from harness.run_cli import RunOptions, run_scenario
+from harness.recording.diff import DEFAULT_IGNORE, diff
+from harness.recording.inspection import doctor
+from harness.recording.reader import Recording
+from harness.run.command import RunOptions, run_scenario
 
 pytestmark = pytest.mark.slow
 SCENARIO = Path(__file__).resolve().parent / "scenarios" / "faults4.toml"

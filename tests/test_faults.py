@@ -8,15 +8,15 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from agents.companion import LINK_LOSS_S, Companion, Phase
+from agents.companion.autopilot_link import LINK_LOSS_S, Companion, Phase
 from agents.scenario import ScenarioError, parse_scenario
 from contracts.faults import BatteryFault, DelayLine, FaultPlan, GpsLoss, Impairment, LinkFault, Window
 from contracts.units import NS
-from harness.fault_plan import plan_of
-from harness.faults import Radio
+from harness.run.fault_plan import plan_of
+from harness.run.faults import Radio
 from tests.sim import SimVehicle
-from vehicles.geo import Home
-from vehicles.personas import Mode
+from vehicles.autopilot.geo import Home
+from vehicles.autopilot.personas import Mode
 
 M = mavlink
 

@@ -20,12 +20,12 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from harness.gcs import GroundStation
-from harness.ports import free_port, free_udp_port
-from harness.supervise import stop_process
+from harness.ground.gcs import GroundStation
+from harness.run.ports import free_port, free_udp_port
+from harness.run.supervise import stop_process
 from tests.test_external_link import emulator
-from vehicles.geo import Home
-from vehicles.personas import PERSONAS, Mode
+from vehicles.autopilot.geo import Home
+from vehicles.autopilot.personas import PERSONAS, Mode
 
 START, TARGET = (0.0, -3.0), (6.0, -3.0)
 """The external vehicle's start and target in the scenario frame (its home is the start)."""
@@ -227,8 +227,8 @@ def test_standalone_agents_hear_each_other_and_fly_without_any_harness(tmp_path)
 def test_an_agent_whose_loop_fails_in_flight_still_leaves_its_vehicle_landing():
     """A bug in the decision (here: the policy raises once flying) ends the agent's loop; on the
     way out it puts its autopilot in a hold, then lands it, and the error still propagates."""
-    from agents.config import AgentConfig
-    from agents.process import AgentHost
+    from agents.companion.config import AgentConfig
+    from agents.companion.process import AgentHost
     from contracts import bus
     from contracts.mavlink_url import parse_url
 

@@ -14,8 +14,8 @@ import pytest
 
 from agents.scenario import ScenarioError, load_scenario, parse_scenario
 from contracts.errors import ConfigError
-from harness.firmware import JSON_BASE, SERIAL0_BASE, free_instances
-from harness.launch import make_plan
+from harness.run.firmware import JSON_BASE, SERIAL0_BASE, free_instances
+from harness.run.launch import make_plan
 
 SCENARIO = Path(__file__).parent / "scenarios" / "sitl_json3.toml"
 BASE = """

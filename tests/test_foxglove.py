@@ -13,8 +13,8 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.descriptor import Descriptor, FieldDescriptor
 
-from harness import foxglove
-from harness.mcap_reader import Recording
+from harness.recording import foxglove
+from harness.recording.reader import Recording
 
 ROOT = Path(__file__).resolve().parent.parent
 GOLDEN = ROOT / "recordings" / "crossing3.mcap"

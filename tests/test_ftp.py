@@ -11,7 +11,7 @@ from MAVProxy.modules.lib.param_ftp import ftp_param_decode
 from pymavlink.dialects.v20 import common as mavlink
 
 from tests.sim import SimVehicle
-from vehicles.ftp import ACK, ERR_EOF, ERR_ERRNO, ERR_PROTECTED, ERR_SESSION, ERR_UNKNOWN, HEADER, NAK
+from vehicles.autopilot.ftp import ACK, ERR_EOF, ERR_ERRNO, ERR_PROTECTED, ERR_SESSION, ERR_UNKNOWN, HEADER, NAK
 
 M = mavlink
 OPEN_RO, READ, BURST, TERMINATE, RESET, LIST, CRC32, WRITE = 4, 5, 15, 1, 2, 3, 14, 7

@@ -17,11 +17,11 @@ from pathlib import Path
 import pytest
 
 from agents.scenario import load_scenario
-from harness.diff import diff
-from harness.inspection import doctor
-from harness.mcap_reader import recorded_run
-from harness.rerun import rerun_into
-from harness.run_cli import RunOptions, run_scenario
+from harness.recording.diff import diff
+from harness.recording.inspection import doctor
+from harness.recording.reader import recorded_run
+from harness.run.command import RunOptions, run_scenario
+from harness.run.rerun import rerun_into
 from tests.recordings import copy_with_one_change, write_swarm_file
 
 RECORDINGS = Path(__file__).resolve().parent.parent / "recordings"

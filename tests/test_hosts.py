@@ -17,13 +17,13 @@ import pytest
 
 from agents.scenario import load_scenario
 from contracts.errors import ConfigError
-from harness.diff import DEFAULT_IGNORE, EXACT, diff
-from harness.hosts import load_hosts
-from harness.launch import make_plan
-from harness.mcap_reader import Recording
-from harness.ports import free_port
-from harness.supervise import stop_process
-from harness.worker import checked_spec
+from harness.recording.diff import DEFAULT_IGNORE, EXACT, diff
+from harness.recording.reader import Recording
+from harness.run.hosts import load_hosts
+from harness.run.launch import make_plan
+from harness.run.ports import free_port
+from harness.run.supervise import stop_process
+from harness.run.worker import checked_spec
 
 RECORDINGS = Path(__file__).resolve().parent.parent / "recordings"
 PACE2 = RECORDINGS / "pace2.toml"

@@ -1,4 +1,4 @@
-"""``swarm imitate`` (``agents.imitation``): DAgger from a demonstrator into the exported actor."""
+"""``swarm imitate`` (``agents.learning.imitation``): DAgger from a demonstrator into the exported actor."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.baselines import OrcaShield
-from agents.evaluate import policy_act, random_case, rollout
-from agents.imitation import Imitation, ImitationConfig
-from agents.policy import ActorPolicy
+from agents.learning.evaluate import policy_act, random_case, rollout
+from agents.learning.imitation import Imitation, ImitationConfig
+from agents.policies.baselines import OrcaShield
+from agents.policies.policy import ActorPolicy
 from contracts.errors import ConfigError
 from contracts.observation import observation_size, observe
 

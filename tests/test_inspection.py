@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from contracts.messages import AGENT_STATE
-from harness.cli import main
-from harness.inspection import decode_strict, doctor, json_problems
-from harness.mcap_writer import McapWriter
+from harness.cli.main import main
+from harness.recording.inspection import decode_strict, doctor, json_problems
+from harness.recording.writer import McapWriter
 from tests.recordings import PREFIX, frames, position, write_swarm_file
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.diff import DEFAULT_IGNORE, EXACT, diff
+from harness.recording.diff import DEFAULT_IGNORE, EXACT, diff
 
 RECORDINGS = Path(__file__).resolve().parent.parent / "recordings"
 

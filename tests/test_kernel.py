@@ -1,9 +1,9 @@
-"""The compiled kernel (``vehicles.kernel``: blocks of vehicles stepped side by side in SIMD loops)
+"""The compiled kernel (``vehicles.dynamics.kernel``: blocks of vehicles stepped side by side in SIMD loops)
 against a plain-Python reference, bit for bit.
 
 The reference steps one vehicle at a time with Python floats: IEEE double arithmetic, correctly
 rounded, no fused multiply-add, the same on every x86-64 CPU. It follows the model's definition
-(``vehicles.kernel``'s docstrings; the order of each sum as written there) and shares no code with
+(``vehicles.dynamics.kernel``'s docstrings; the order of each sum as written there) and shares no code with
 the kernel. Equal bits here mean the compiled code, whatever vector width this CPU gave it, computes
 what the plain definition computes, so a recording made on one machine re-runs on another.
 
@@ -20,10 +20,10 @@ import math
 import numpy as np
 import pytest
 
-from vehicles import kernel
-from vehicles.channels import SLOTS, Ch, Lateral, Tilt, Vertical, Yaw
-from vehicles.model import Multirotor
-from vehicles.model_params import Disturbances, VehicleParams
+from vehicles.dynamics import kernel
+from vehicles.dynamics.channels import SLOTS, Ch, Lateral, Tilt, Vertical, Yaw
+from vehicles.dynamics.model import Multirotor
+from vehicles.dynamics.model_params import Disturbances, VehicleParams
 
 
 def _clip(value: float, lo: float, hi: float) -> float:

@@ -50,7 +50,7 @@ def test_no_two_modules_import_each_other_round_any_circle():
 
 def test_the_check_sees_a_back_edge_and_a_circle(monkeypatch):
     """The checks themselves can fail: a vehicle importing the launcher, and a circle."""
-    monkeypatch.setitem(GRAPH, "vehicles.link", GRAPH["vehicles.link"] | {"harness.run"})
+    monkeypatch.setitem(GRAPH, "vehicles.mavlink.link", GRAPH["vehicles.mavlink.link"] | {"harness.run.execute"})
     try:
         test_every_import_goes_down_the_layers_or_stays_in_its_package()
     except AssertionError as exc:

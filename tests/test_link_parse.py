@@ -1,4 +1,4 @@
-"""The link's frame cutter (``vehicles.link.v2_frames``) makes of every datagram exactly what
+"""The link's frame cutter (``vehicles.mavlink.link.v2_frames``) makes of every datagram exactly what
 pymavlink's byte-by-byte parser makes of it: the same messages, the same refusals and counts,
 signed or not, whatever garbage, truncation or MAVLink 1 frame it holds."""
 
@@ -9,8 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as M
 
-from vehicles import signing
-from vehicles.link import MAX_FRAMES, MavlinkLink, v2_frames
+from vehicles.mavlink import signing
+from vehicles.mavlink.link import MAX_FRAMES, MavlinkLink, v2_frames
 
 KEY = bytes(range(32))
 

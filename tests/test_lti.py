@@ -7,9 +7,9 @@ import pytest
 from scipy import signal
 from scipy.linalg import expm
 
-from vehicles.lti import DelayLine, DelaySplit, discretize
-from vehicles.model_params import GRAVITY, VehicleParams
-from vehicles.plant import Ch, Lateral, Plant, Tilt, Vertical, Yaw
+from vehicles.dynamics.lti import DelayLine, DelaySplit, discretize
+from vehicles.dynamics.model_params import GRAVITY, VehicleParams
+from vehicles.dynamics.plant import Ch, Lateral, Plant, Tilt, Vertical, Yaw
 
 P = VehicleParams()
 H = P.dt

@@ -23,7 +23,7 @@ from mavsdk.plugins.action import Action
 from mavsdk.plugins.offboard import Offboard, VelocityNedYaw
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 
-from harness.gcs import free_udp_port, stop_process
+from harness.ground.gcs import free_udp_port, stop_process
 
 
 class Stream:

@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from tests.sim import SimVehicle
-from vehicles.geo import Home
-from vehicles.missions import RETRY_S, TIMEOUT_S
+from vehicles.autopilot.geo import Home
+from vehicles.autopilot.missions import RETRY_S, TIMEOUT_S
 
 M = mavlink
 HOME = Home()

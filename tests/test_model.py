@@ -9,10 +9,10 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from vehicles import kernel
-from vehicles.model import Multirotor
-from vehicles.model_params import Disturbances, VehicleParams
-from vehicles.plant import Ch, Lateral, Yaw
+from vehicles.dynamics import kernel
+from vehicles.dynamics.model import Multirotor
+from vehicles.dynamics.model_params import Disturbances, VehicleParams
+from vehicles.dynamics.plant import Ch, Lateral, Yaw
 
 DT = VehicleParams().dt
 
@@ -265,8 +265,8 @@ def test_a_shared_model_steps_each_vehicle_as_its_own_model_would(windy):
     """vehicles.shared: K vehicles in one batch, bit for bit what K separate models do; with
     gusts and sensor noise too, each vehicle's drawn from its own seed as it would be alone
     (and read at its own times: vehicle 1 measures twice as often)."""
-    from vehicles.autopilot import Reference
-    from vehicles.shared import SharedModel, SharedParamsError
+    from vehicles.autopilot.flight import Reference
+    from vehicles.dynamics.shared import SharedModel, SharedParamsError
 
     refs = [
         Reference(np.array([2.0, -1.0, -0.5]), 0.3, float("nan")),

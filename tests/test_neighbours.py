@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.neighbours import PeerRefused, PeerTable, medium, peer_state, tick_input
+from agents.companion.neighbours import PeerRefused, PeerTable, medium, peer_state, tick_input
 from contracts.messages import canonical_json
 
 

@@ -11,9 +11,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from contracts.errors import ConfigError
 from tests.sim import SimVehicle
+from vehicles.autopilot.param_files import dump, load, parse
+from vehicles.autopilot.param_tables import ARDUPILOT_SPECS, PX4_SPECS
 from vehicles.config import VehicleOptions, VehicleProcessConfig
-from vehicles.param_files import dump, load, parse
-from vehicles.param_tables import ARDUPILOT_SPECS, PX4_SPECS
 
 M = mavlink
 

@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 
 from contracts import bus
-from harness.mcap_reader import Recording
-from harness.playback import PlaybackClock, terminal_commands
-from harness.ports import free_port
+from harness.recording.playback import PlaybackClock, terminal_commands
+from harness.recording.reader import Recording
+from harness.run.ports import free_port
 
 GOLDEN = Path(__file__).resolve().parent.parent / "recordings" / "pace2.mcap"
 WAIT_S = 30.0

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
-from harness.cli import main
-from harness.inspection import decode_strict
-from harness.mcap_reader import Recording, recorded_run
-from harness.plots import FlightData, flight_data
-from vehicles.telemetry import EPOCH_US
+from harness.cli.main import main
+from harness.recording.inspection import decode_strict
+from harness.recording.plots import FlightData, flight_data
+from harness.recording.reader import Recording, recorded_run
+from vehicles.autopilot.telemetry import EPOCH_US
 
 GOLDEN = Path(__file__).resolve().parent.parent / "recordings" / "crossing3.mcap"
 MAVLOGDUMP = Path(sys.executable).parent / "mavlogdump.py"

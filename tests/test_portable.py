@@ -14,7 +14,7 @@ import pytest
 import scipy.linalg
 
 from contracts import portable
-from vehicles.lti import expm
+from vehicles.dynamics.lti import expm
 
 RNG = np.random.default_rng(20261217)
 SPECIAL = [
@@ -171,11 +171,11 @@ def test_expm_matches_scipy_without_blas():
 
 _FLIGHT = """
 import numpy as np
-from agents.mlp import forward
-from agents.policy import ActorPolicy
+from agents.policies.mlp import forward
+from agents.policies.policy import ActorPolicy
 from agents.policies import path
-from vehicles.model import Multirotor
-from vehicles.model_params import VehicleParams, Disturbances
+from vehicles.dynamics.model import Multirotor
+from vehicles.dynamics.model_params import VehicleParams, Disturbances
 from dataclasses import replace
 p = replace(VehicleParams(), disturbances=Disturbances(seed=5, wind_ned=(1.0, -0.5, 0.0), gust_std=0.8,
             position_noise_std=0.05, velocity_noise_std=0.05, attitude_noise_std=0.01))

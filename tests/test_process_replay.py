@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.cli import main
-from harness.inspection import decode_strict, doctor
-from harness.mcap_reader import Recording
-from harness.process_replay import CapturedLink, compare, replay_agent
+from harness.cli.main import main
+from harness.recording.inspection import decode_strict, doctor
+from harness.recording.process_replay import CapturedLink, compare, replay_agent
+from harness.recording.reader import Recording
 from tests.recordings import copy_changed, copy_with_one_change, position
 
 ROOT = Path(__file__).resolve().parent.parent

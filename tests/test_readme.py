@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from contracts.argv import parse_args
-from harness.cli import build_parser
+from harness.cli.main import build_parser
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 EXAMPLES = {

@@ -1,7 +1,7 @@
 """Nothing on the recorded path calls math whose last bit depends on the CPU: no BLAS (``@``,
 ``dot``, ``linalg``, scipy), no libm or numpy transcendental, no numpy normal draws. A static
 check of the source, so it holds on any machine (docs/architecture.md, "Bits that do not depend
-on the CPU"); ``contracts.portable`` and ``agents.mlp`` are what to call instead."""
+on the CPU"); ``contracts.portable`` and ``agents.policies.mlp`` are what to call instead."""
 
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ import pytest
 
 from tests.import_graph import MODULES, reachable
 
-PROCESSES = ("vehicles.__main__", "agents.__main__", "harness.recorder", "harness.run")
+PROCESSES = ("vehicles.__main__", "agents.__main__", "harness.recording.recorder", "harness.run.execute")
 """What runs between an input and what is recorded: the vehicle, agent and recorder processes, and
 the harness's clock and scoring."""
-EXEMPT = {"contracts.portable", "vehicles.tuning"}
-"""``contracts.portable`` is the replacement itself; ``vehicles.tuning`` derives gains offline and
+EXEMPT = {"contracts.portable", "vehicles.dynamics.tuning"}
+"""``contracts.portable`` is the replacement itself; ``vehicles.dynamics.tuning`` derives gains offline and
 only decides whether a ground station's gain change is stable (a yes or no, with margins to spare)."""
 RECORDED = sorted(MODULES[m] for m in reachable(*PROCESSES) - EXEMPT)
 """Every module those import, found from the source, so a new one cannot be left out."""

@@ -28,13 +28,13 @@ import pytest
 from agents.scenario import parse_scenario
 from contracts import bus
 from contracts.units import NS
-from harness import run_cli
-from harness.inspection import doctor, info
-from harness.mcap_reader import Recording
-from harness.ports import free_port
-from harness.recorder import EXIT_CANNOT_WRITE, RecorderConfig
-from harness.run_cli import EXIT_CONFIG, RunOptions, run_scenario
-from harness.supervise import stop_process
+from harness.recording.inspection import doctor, info
+from harness.recording.reader import Recording
+from harness.recording.recorder import EXIT_CANNOT_WRITE, RecorderConfig
+from harness.run import command as run_cli
+from harness.run.command import EXIT_CONFIG, RunOptions, run_scenario
+from harness.run.ports import free_port
+from harness.run.supervise import stop_process
 
 SCENARIO = Path(__file__).resolve().parent.parent / "recordings" / "pace2.toml"
 LOSS_BOUND_S = 1.0
@@ -122,7 +122,7 @@ def test_a_recorder_whose_disk_fills_mid_run_exits_with_a_clear_error() -> None:
     with bus.open_session(endpoint, router=True) as session:
         clock = bus.Publisher(session, keys.clock)
         proc = subprocess.Popen(
-            [sys.executable, "-m", "harness.recorder", *config.to_argv()], stderr=subprocess.PIPE, text=True
+            [sys.executable, "-m", "harness.recording.recorder", *config.to_argv()], stderr=subprocess.PIPE, text=True
         )
         try:
             presence = bus.Presence(session, keys)

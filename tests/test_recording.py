@@ -9,7 +9,7 @@ import pytest
 from mcap.reader import make_reader
 
 from contracts.messages import canonical_json
-from harness.mcap_writer import McapWriter, read_records, recover
+from harness.recording.writer import McapWriter, read_records, recover
 
 STATE_SCHEMA = {"type": "object", "properties": {"x": {"type": "number"}, "t": {"type": "integer"}}}
 
@@ -105,7 +105,7 @@ def _many_chunks(path: Path) -> McapWriter:
 def test_packed_chunk_indexes_write_the_same_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The writer keeps each chunk's index packed (10 bytes a channel, not a dict): the file is
     byte for byte the one the library writes with its dicts, and reads back whole."""
-    from harness.mcap_writer import PackedOffsets
+    from harness.recording.writer import PackedOffsets
 
     packed = _many_chunks(tmp_path / "packed.mcap")
     kept = packed._chunk_indexes
@@ -122,7 +122,7 @@ def test_packed_chunk_indexes_write_the_same_file(tmp_path: Path, monkeypatch: p
 
 
 def test_packed_offsets_are_the_dict_they_pack() -> None:
-    from harness.mcap_writer import PackedOffsets
+    from harness.recording.writer import PackedOffsets
 
     offsets = {3: 10, 1: 2**40, 65535: 7}
     packed = PackedOffsets(offsets)

@@ -17,9 +17,9 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from contracts import bus
-from harness.diff import DEFAULT_IGNORE, EXACT, diff
-from harness.mcap_reader import Recording
-from vehicles.link import MavlinkLink
+from harness.recording.diff import DEFAULT_IGNORE, EXACT, diff
+from harness.recording.reader import Recording
+from vehicles.mavlink.link import MavlinkLink
 from vehicles.vehicle import VehicleConfig
 
 SCENARIO = Path(__file__).resolve().parent.parent / "recordings" / "pace2.toml"
@@ -255,7 +255,7 @@ def test_numbers_too_big_for_a_float_are_refused_at_the_harness_edge():
     """JSON integers have no size limit; ``math.isfinite`` of one past 1e308 raised
     OverflowError, which no edge caught: one such truth or state could stop the harness. The
     parser now refuses a number past a double's range (a truth: not JSON; a state: not a state)."""
-    from harness.intake import Intake
+    from harness.run.intake import Intake
 
     intake = Intake(bus.Keys("r"), members=2)
     truth = {"position": [10**400, 0, 0], "velocity": [0, 0, 0], "on_ground": True}

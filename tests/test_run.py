@@ -15,8 +15,8 @@ from mcap.reader import make_reader
 from pymavlink.dialects.v20 import common as mavlink
 
 from contracts import __version__
-from harness.run_facts import RunFacts
-from harness.supervise import stop_process
+from harness.recording.run_facts import RunFacts
+from harness.run.supervise import stop_process
 
 SCENARIOS = Path(__file__).parent / "scenarios"
 QUICK = SCENARIOS / "quick3.toml"
@@ -259,8 +259,8 @@ def test_a_real_time_run_succeeds(tmp_path):
 def test_agents_fly_an_exported_actor_file_and_the_recording_carries_it(tmp_path):
     import torch
 
-    from agents.export import export_actor
-    from agents.networks import Actor
+    from agents.learning.export import export_actor
+    from agents.learning.networks import Actor
     from contracts.observation import observation_size
 
     torch.manual_seed(0)

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from agents.companion import Companion, Phase
-from agents.config import AgentConfig
+from agents.companion.autopilot_link import Companion, Phase
+from agents.companion.config import AgentConfig
+from agents.companion.process import Agent
+from agents.companion.safety import GEOFENCE, MAX_ALTITUDE, SPEED_LIMIT, Limits, fence_for
 from agents.policies import PACE
-from agents.process import Agent
-from agents.safety import GEOFENCE, MAX_ALTITUDE, SPEED_LIMIT, Limits, fence_for
-from harness.process_replay import CapturedLink
-from vehicles.geo import Home
+from harness.recording.process_replay import CapturedLink
+from vehicles.autopilot.geo import Home
 
 FENCE = Limits(fence_m=(10.0, 20.0))
 

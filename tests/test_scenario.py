@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from agents.scenario import ScenarioError, formation, load_scenario, parse_scenario
-from harness.bundled import DEMO, bundled, bundled_names
+from harness.scenarios.bundled import DEMO, bundled, bundled_names
 
 MINIMAL = """
 name = "t"
@@ -243,7 +243,7 @@ def test_lockstep_with_an_autopilot_is_refused_before_anything_starts(tmp_path: 
         )
     ]
     from contracts.errors import ConfigError
-    from harness.launch import make_plan
+    from harness.run.launch import make_plan
 
     with pytest.raises(ConfigError, match=r"vehicles\[1\] is an autopilot"):  # as swarm rerun asks
         make_plan(parse_scenario(MIXED), tmp_path / "s.toml", tmp_path / "r.mcap", "r", realtime=False)

@@ -7,12 +7,12 @@ import json
 import numpy as np
 import pytest
 
-from agents.neighbours import medium
+from agents.companion.neighbours import medium
 from agents.scenario import TimelineEvent
 from contracts.messages import canonical_json
 from contracts.units import NS
-from harness.run import Timeline, tick_message
-from harness.score import Score
+from harness.run.execute import Timeline, tick_message
+from harness.run.score import Score
 
 T = NS // 10
 
@@ -62,7 +62,7 @@ def test_a_collision_is_no_success_and_the_summary_says_which_condition_failed()
 
 
 def test_swarm_eval_and_swarm_run_share_the_definition():
-    from agents.task import succeeded
+    from agents.learning.task import succeeded
 
     assert succeeded(True, 0) and not succeeded(True, 1) and not succeeded(False, 0)
     assert succeeded(np.array([True, True, False]), np.array([False, True, False])).tolist() == [True, False, False]

@@ -13,13 +13,13 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from agents.scenario import ScenarioError, parse_scenario
 from contracts.errors import ConfigError, LinkTimeout
-from harness.diff import DEFAULT_IGNORE, EXACT, diff
-from harness.gcs import vehicle_process
-from harness.mcap_reader import Recording
-from harness.run_cli import RunOptions, run_scenario
+from harness.ground.gcs import vehicle_process
+from harness.recording.diff import DEFAULT_IGNORE, EXACT, diff
+from harness.recording.reader import Recording
+from harness.run.command import RunOptions, run_scenario
 from tests.sim import SimVehicle
-from vehicles import signing
-from vehicles.link import MavlinkLink
+from vehicles.mavlink import signing
+from vehicles.mavlink.link import MavlinkLink
 
 M = mavlink
 KEY = bytes(range(32))

@@ -16,12 +16,12 @@ from pathlib import Path
 
 import pytest
 
-from agents.companion import Phase
+from agents.companion.autopilot_link import Phase
 from agents.scenario import load_scenario
 from tests.sitl import arducopter
 from tests.test_external_link import Pilot
-from vehicles.geo import Home
-from vehicles.personas import Mode
+from vehicles.autopilot.geo import Home
+from vehicles.autopilot.personas import Mode
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 MIXED = Path(__file__).parent / "scenarios" / "sitl_mixed4.toml"

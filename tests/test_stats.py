@@ -1,10 +1,10 @@
-"""The evaluation's 95 % intervals (``agents.stats``) against published values."""
+"""The evaluation's 95 % intervals (``agents.learning.stats``) against published values."""
 
 from __future__ import annotations
 
 import pytest
 
-from agents import stats
+from agents.learning import stats
 
 
 def test_wilson_matches_the_textbook_values_and_holds_at_the_edges():

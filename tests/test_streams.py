@@ -12,8 +12,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from contracts.errors import ConfigError
-from harness.gcs import vehicle_process
-from harness.ports import free_port
+from harness.ground.gcs import vehicle_process
+from harness.run.ports import free_port
 from vehicles.config import VehicleOptions, VehicleProcessConfig
 
 M = mavlink
@@ -133,7 +133,7 @@ def test_a_bad_stream_option_is_a_usage_error(argv):
 def test_a_tcp_client_waits_for_its_server_and_reconnects_when_it_comes_back():
     """``tcpout://`` to an autopilot that is not up yet, then restarts (SITL does): the client's
     end tries again every second and hears the new server."""
-    from vehicles.streams import StreamLink
+    from vehicles.mavlink.streams import StreamLink
 
     address = ("127.0.0.1", free_port())
     client = StreamLink(7, 191, connect=address)  # nothing listens yet
@@ -165,7 +165,7 @@ def test_a_tcp_client_waits_for_its_server_and_reconnects_when_it_comes_back():
 def test_a_tap_sees_the_raw_mavlink_both_ways():
     """What a recording of the link gets (an agent of firmware publishes it): every frame queued
     for the far end, and every chunk read from it, byte for byte."""
-    from vehicles.streams import StreamLink
+    from vehicles.mavlink.streams import StreamLink
 
     address = ("127.0.0.1", free_port())
     server = StreamLink(1, 1, tcp=address)

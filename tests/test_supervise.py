@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from contracts.errors import ProcessError
-from harness.supervise import ProcessEvent, ProcessSpec, Supervisor, group_members, stop_all
+from harness.run.supervise import ProcessEvent, ProcessSpec, Supervisor, group_members, stop_all
 
 FAST = ((signal.SIGINT, 3.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 5.0))
 """Short graces, still long enough for a loaded machine to run a Python exit."""

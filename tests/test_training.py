@@ -12,20 +12,20 @@ import numpy as np
 import pytest
 import torch
 
-from agents.env import STATE_FEATURES, STATE_LAYOUT, EnvConfig, Step, SwarmNavigation
-from agents.evaluate import format_table, random_case, rollout
-from agents.export import export_actor
-from agents.learners import MADDPG, CentralDDPG, LearnerConfig, agent_views
-from agents.networks import Actor, Critic
+from agents.learning.env import STATE_FEATURES, STATE_LAYOUT, EnvConfig, Step, SwarmNavigation
+from agents.learning.evaluate import format_table, random_case, rollout
+from agents.learning.export import export_actor
+from agents.learning.learners import MADDPG, CentralDDPG, LearnerConfig, agent_views
+from agents.learning.networks import Actor, Critic
+from agents.learning.replay import NStep
+from agents.learning.symmetry import D4, Frames, vector_layout
+from agents.learning.train import Trainer
+from agents.learning.train_config import VALIDATION_CASES, VALIDATION_SEED, Stage, TrainConfig
 from agents.policies import BASELINES
-from agents.policy import ActorPolicy, load_policy
-from agents.replay import NStep
-from agents.symmetry import D4, Frames, vector_layout
-from agents.train import Trainer
-from agents.train_config import VALIDATION_CASES, VALIDATION_SEED, Stage, TrainConfig
+from agents.policies.policy import ActorPolicy, load_policy
 from contracts.errors import ConfigError
 from contracts.observation import observation_layout, observation_size, observe
-from harness.evaluation import scenario_case
+from harness.scenarios.evaluation import scenario_case
 
 OBS = observation_size(2)
 """An actor's input with k = 2 neighbours."""
@@ -410,7 +410,7 @@ def test_the_goal_bonus_makes_completing_worth_at_least_waiting_in_the_goal(tmp_
 def test_checkpoints_are_picked_on_validation_swarms_not_on_the_scored_cases(tmp_path):
     """Selection and the early stop fly VALIDATION_CASES (random swarms from their own seed); none
     of the paper's scenarios, which swarm eval scores, and no seed swarm eval uses."""
-    from harness.evaluation import TEST_SEED, standard_cases
+    from harness.scenarios.evaluation import TEST_SEED, standard_cases
 
     config = tiny_config(tmp_path, curriculum=False, stop_at=0.0, stop_episodes=1)
     trainer = Trainer(config, progress_bar=False)
@@ -548,8 +548,8 @@ def test_swarm_eval_draws_success_and_collisions_against_the_swarm_size(tmp_path
 
 
 def test_the_test_split_seed_is_none_that_training_or_selection_flies():
-    from agents.train_config import VALIDATION_SEED, TrainConfig
-    from harness.evaluation import TEST_SEED, split
+    from agents.learning.train_config import VALIDATION_SEED, TrainConfig
+    from harness.scenarios.evaluation import TEST_SEED, split
 
     config = TrainConfig()
     budget = sum(stage.max_env_steps for stage in config.stages)
@@ -561,7 +561,7 @@ def test_the_test_split_seed_is_none_that_training_or_selection_flies():
 
 def test_bundled_policy_specs_resolve_or_fail_clearly(tmp_path):
     from agents.policies import DEFAULT
-    from agents.policy import policy_file
+    from agents.policies.policy import policy_file
     from agents.scenario import ScenarioError, parse_scenario
 
     assert policy_file("builtin:pace") is None and policy_file("a/b.npz").name == "b.npz"
@@ -580,8 +580,8 @@ def test_bundled_policy_specs_resolve_or_fail_clearly(tmp_path):
 def test_a_missing_bundled_policy_is_an_error_not_a_fallback(monkeypatch):
     """Without its file the default policy fails to load, naming it; nothing flies pace instead."""
     from agents import policies
-    from agents.policy import load_policy
-    from agents.process import AgentConfig
+    from agents.companion.process import AgentConfig
+    from agents.policies.policy import load_policy
 
     monkeypatch.setattr(policies, "path", lambda spec: None)
     with pytest.raises(ConfigError, match="no bundled policy 'bundled:navigation'"):

@@ -6,8 +6,8 @@ from dataclasses import asdict
 
 import pytest
 
-from vehicles.model_params import Gains, VehicleParams
-from vehicles.tuning import Mrft, derive_gains, loop_margins
+from vehicles.dynamics.model_params import Gains, VehicleParams
+from vehicles.dynamics.tuning import Mrft, derive_gains, loop_margins
 
 
 def test_shipped_gains_equal_the_derived_ones() -> None:
@@ -39,8 +39,8 @@ def test_mrft_switching_rule() -> None:
 def test_the_gain_parameters_ranges_are_the_derived_stable_ranges() -> None:
     """Each SIM_* gain's range is where every loop keeps its minimum margins (others at default),
     rounded inward; a set that leaves the region, alone or in combination, is refused."""
-    from vehicles.param_tables import MODEL_SPECS
-    from vehicles.tuning import TUNABLE, stable_range
+    from vehicles.autopilot.param_tables import MODEL_SPECS
+    from vehicles.dynamics.tuning import TUNABLE, stable_range
 
     specs = {s.where.split(".")[1]: s for s in MODEL_SPECS if s.where.startswith("gains.")}
     assert set(specs) == set(TUNABLE)
@@ -55,7 +55,7 @@ def test_gains_that_would_destabilize_the_vehicle_are_refused() -> None:
     (pitch -240 rad, 324 m/s). Out of range now; and two values each in range but unstable together
     are refused by the margins check."""
     from tests.sim import M, SimVehicle
-    from vehicles.tuning import stability_problem
+    from vehicles.dynamics.tuning import stability_problem
 
     sim = SimVehicle("px4")
     try:

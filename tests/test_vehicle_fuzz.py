@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.sim import M, SimVehicle
-from vehicles.link import pack
+from vehicles.mavlink.link import pack
 
 
 class PackingSim(SimVehicle):
@@ -109,7 +109,7 @@ def test_a_flood_of_parameter_requests_costs_one_paced_list(sim):
     """Case 4: one 64 KB datagram of 4,679 PARAM_REQUEST_LIST stalled the vehicle for 5.7 s and
     drew 5.4 MB of PARAM_VALUE. Now a datagram gives at most MAX_FRAMES frames, and requests
     restart one paced stream, as PX4's do."""
-    from vehicles.link import MAX_FRAMES, MavlinkLink
+    from vehicles.mavlink.link import MAX_FRAMES, MavlinkLink
     from vehicles.vehicle import PARAMS_PER_BURST
 
     frame = sim.client.param_request_list_encode(1, 1).pack(sim.client)
@@ -343,7 +343,7 @@ def _answers(gcs, proc) -> None:
 def test_the_vehicle_process_survives_the_fuzzing_cases_and_random_datagrams(persona):
     """The process itself, over UDP: the six cases, then a hypothesis-driven stream of random and
     corrupted datagrams; after each batch it still lives, heartbeats, answers and stays sane."""
-    from harness.gcs import vehicle_process
+    from harness.ground.gcs import vehicle_process
 
     with vehicle_process("--persona", persona) as (proc, gcs):
         for data in _cases(gcs):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from tests.sim import M, SimVehicle
-from vehicles.personas import Mode
+from vehicles.autopilot.personas import Mode
 
 PX4_OFFBOARD = 6 << 16
 PX4_LOITER = (4 << 16) | (3 << 24)
@@ -498,7 +498,7 @@ def test_global_local_and_home_agree() -> None:
 
 
 def test_home_is_configurable() -> None:
-    from vehicles.geo import Home
+    from vehicles.autopilot.geo import Home
 
     sim = SimVehicle("px4", home=Home(-35.363261, 149.165230, 584.0))
     sim.run(2.5)
@@ -552,7 +552,7 @@ def test_a_flood_of_bad_setpoints_stays_quiet(px4: SimVehicle) -> None:
 
 
 def test_wind_pushes_a_hovering_vehicle_and_hold_brings_it_back() -> None:
-    from vehicles.model_params import Disturbances
+    from vehicles.dynamics.model_params import Disturbances
 
     sim = SimVehicle("px4", disturbances=Disturbances(wind_ned=(3.0, 0.0, 0.0), gust_std=0.5, seed=4))
     sim.take_off()

@@ -11,8 +11,8 @@ import time
 
 import pytest
 
-from harness.gcs import GroundStation, M, free_udp_port, vehicle_process
-from vehicles.link import MavlinkLink
+from harness.ground.gcs import GroundStation, M, free_udp_port, vehicle_process
+from vehicles.mavlink.link import MavlinkLink
 from vehicles.vehicle import VehicleConfig
 
 

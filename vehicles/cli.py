@@ -12,7 +12,7 @@ from contracts.errors import ConfigError
 from vehicles.config import VehicleOptions, VehicleProcessConfig
 
 if TYPE_CHECKING:
-    from vehicles.link import MavlinkLink
+    from vehicles.mavlink.link import MavlinkLink
     from vehicles.node import VehicleHost
     from vehicles.vehicle import Vehicle
 
@@ -62,7 +62,7 @@ def _server(
 ) -> tuple[Vehicle | VehicleHost, list[MavlinkLink]]:
     """The bare vehicle, or the vehicles on a run's bus; with their links. The compiled model
     steps are loaded first, so that the first update does not wait for them (0.2-0.3 s)."""
-    from vehicles.model import warm_up
+    from vehicles.dynamics.model import warm_up
 
     warm_up()
     if not config.bus:
@@ -79,7 +79,7 @@ def _server(
 
 BACKENDS = ("mavlink", "ardupilot-json")
 """``--backend``: the emulated autopilot speaking MAVLink (the default), or the identified model as
-the physics of ArduPilot SITL's JSON interface (``vehicles.ardupilot_json``)."""
+the physics of ArduPilot SITL's JSON interface (``vehicles.firmware_physics.ardupilot_json``)."""
 
 
 def split_backend(argv: list[str]) -> tuple[str, list[str]]:
@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"vehicle: --backend {backend!r}: one of {', '.join(BACKENDS)}", file=sys.stderr)
         return 2
     if backend == "ardupilot-json":
-        from vehicles.ardupilot_json import main as json_main
+        from vehicles.firmware_physics.ardupilot_json import main as json_main
 
         return json_main(argv)
     parser = VehicleProcessConfig.parser()

@@ -33,9 +33,9 @@ from contracts.argv import (
 from contracts.errors import ConfigError
 from contracts.faults import FaultPlan
 from contracts.mavlink_url import parse_url
-from vehicles.geo import Home
-from vehicles.model_params import Disturbances
-from vehicles.personas import PERSONAS, persona
+from vehicles.autopilot.geo import Home
+from vehicles.autopilot.personas import PERSONAS, persona
+from vehicles.dynamics.model_params import Disturbances
 
 if TYPE_CHECKING:
     from vehicles.vehicle import VehicleConfig
@@ -196,7 +196,7 @@ class VehicleProcessConfig(ArgvConfig):
     def vehicle_config(self, v: VehicleOptions) -> VehicleConfig:
         """The runtime config of member ``v``: in lockstep one autopilot update and one datagram per
         tick, and only the agent may talk to it (its datagrams are the clock)."""
-        from vehicles.link import MAX_PAYLOAD
+        from vehicles.mavlink.link import MAX_PAYLOAD
         from vehicles.vehicle import VehicleConfig
 
         lockstep: dict[str, Any] = (
@@ -217,11 +217,11 @@ class VehicleProcessConfig(ArgvConfig):
             **lockstep,
         }
         if v.signing_key is not None:
-            from vehicles.signing import load_key
+            from vehicles.mavlink.signing import load_key
 
             kwargs["signing_key"] = load_key(v.signing_key)
         if v.params is not None:
-            from vehicles.param_files import load
+            from vehicles.autopilot.param_files import load
 
             kwargs["params"] = load(v.params, v.persona)
         if v.bind is not None:

@@ -25,9 +25,9 @@ import zenoh
 from contracts import bus
 from contracts.messages import canonical_json
 from contracts.units import NS
-from vehicles.link import MavlinkLink
-from vehicles.model_params import VehicleParams
-from vehicles.shared import ModelSlot, SharedModel
+from vehicles.dynamics.model_params import VehicleParams
+from vehicles.dynamics.shared import ModelSlot, SharedModel
+from vehicles.mavlink.link import MavlinkLink
 from vehicles.vehicle import Vehicle, VehicleConfig
 
 POLL_S = 0.2
@@ -157,7 +157,7 @@ class VehicleHost:
 
     In lockstep the process works in rounds: it waits (a ``select`` over their sockets) until
     every vehicle has its agent's datagram of the tick, steps them all as one batch of the model
-    (``vehicles.shared``), then sends all the telemetry and then publishes. Hosting several
+    (``vehicles.dynamics.shared``), then sends all the telemetry and then publishes. Hosting several
     vehicles in one process (ROS 2's composition), one physics call for all and each kind of
     work back to back save the wake-ups and overheads that dominate a tick's cost on small
     machines (docs/benchmarks.md). The wall clock serves one vehicle per process.

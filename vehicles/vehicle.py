@@ -26,22 +26,22 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from contracts.faults import FaultPlan, ImpairedLink
 from contracts.units import NS
-from vehicles import signing
-from vehicles.autopilot import UNSUPPORTED, Autopilot, AutopilotSettings, Reference
-from vehicles.commands import CommandHandler
-from vehicles.ftp import PARAM_FILE, FtpServer, pack_params
-from vehicles.geo import Home
-from vehicles.link import PACK_BYTES, Address, MavlinkLink
-from vehicles.mavlink_params import ParameterTable
-from vehicles.missions import MissionServer
-from vehicles.model import Multirotor
-from vehicles.model_params import Disturbances, VehicleParams
-from vehicles.personas import persona
-from vehicles.setpoints import SetpointRefused, parse_setpoint
-from vehicles.shared import ModelSlot
-from vehicles.single import Single
-from vehicles.streams import StreamLink
-from vehicles.telemetry import DEFAULT_RATES_HZ, Schedule, Telemetry
+from vehicles.autopilot.commands import CommandHandler
+from vehicles.autopilot.flight import UNSUPPORTED, Autopilot, AutopilotSettings, Reference
+from vehicles.autopilot.ftp import PARAM_FILE, FtpServer, pack_params
+from vehicles.autopilot.geo import Home
+from vehicles.autopilot.mavlink_params import ParameterTable
+from vehicles.autopilot.missions import MissionServer
+from vehicles.autopilot.personas import persona
+from vehicles.autopilot.setpoints import SetpointRefused, parse_setpoint
+from vehicles.autopilot.telemetry import DEFAULT_RATES_HZ, Schedule, Telemetry
+from vehicles.dynamics.model import Multirotor
+from vehicles.dynamics.model_params import Disturbances, VehicleParams
+from vehicles.dynamics.shared import ModelSlot
+from vehicles.dynamics.single import Single
+from vehicles.mavlink import signing
+from vehicles.mavlink.link import PACK_BYTES, Address, MavlinkLink
+from vehicles.mavlink.streams import StreamLink
 
 M = mavlink
 COMPONENT_ID = M.MAV_COMP_ID_AUTOPILOT1
@@ -92,7 +92,7 @@ class VehicleConfig:
     """The autopilot's settings; None: the persona's firmware defaults."""
     params: tuple[tuple[str, float], ...] = ()
     """Parameters set at boot, in the persona's names and units (a parameter file's lines,
-    ``vehicles.param_files``), after ``settings``."""
+    ``vehicles.autopilot.param_files``), after ``settings``."""
     disturbances: Disturbances = field(default_factory=Disturbances)
     """Wind and sensor noise, off by default."""
     datagram_bytes: int = PACK_BYTES
@@ -103,7 +103,7 @@ class VehicleConfig:
     """Also speak MAVLink on this serial device at this baud rate; wall clock only."""
     signing_key: bytes | None = None
     """A MAVLink 2 signing key installed at boot (as on PX4's SD card): from the first frame on,
-    only signed ones are taken (``vehicles.signing``); None: signing off until a SETUP_SIGNING."""
+    only signed ones are taken (``vehicles.mavlink.signing``); None: signing off until a SETUP_SIGNING."""
     faults: FaultPlan = field(default_factory=FaultPlan)
     """Faults the scenario scripts in this vehicle (its link, GPS, battery), on simulated time."""
     exclusive: bool = False
@@ -150,7 +150,7 @@ class Vehicle:
         model: Multirotor | ModelSlot | None = None,
     ) -> None:
         """``model``: the vehicle's own batch-of-one model by default; a ``ModelSlot`` when the
-        vehicle shares one batch with the other vehicles of its process (``vehicles.shared``)."""
+        vehicle shares one batch with the other vehicles of its process (``vehicles.dynamics.shared``)."""
         self.config = config
         self.clock = clock if clock is not None else WallClock()
         self.model = Single(model if model is not None else Multirotor(VehicleParams(disturbances=config.disturbances)))
@@ -505,7 +505,7 @@ class Vehicle:
         self.send(self.link.mav.file_transfer_protocol_encode(0, *self._ftp_peer, payload))
 
     def _ftp_file(self, path: str) -> bytes | None:
-        """ArduPilot's parameter file (``vehicles.ftp``); no other file exists."""
+        """ArduPilot's parameter file (``vehicles.autopilot.ftp``); no other file exists."""
         name, _, query = path.partition("?")
         if name != PARAM_FILE or self.autopilot.persona.name != "ardupilot":
             return None

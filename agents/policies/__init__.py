@@ -1,5 +1,9 @@
-"""The names of policies: trained actors shipped with the package (``policy = "bundled:NAME"`` in
-a scenario) and the built-in controllers (``policy = "builtin:NAME"``).
+"""The policies an agent flies, which the companion and the learning both use: the built-in
+controllers and the exported actor (``policy``), its compiled forward pass (``mlp``), the classic
+baselines (``baselines``), and the bundled trained actor. No torch.
+
+This module holds their names: trained actors shipped with the package (``policy =
+"bundled:NAME"`` in a scenario) and the built-in controllers (``policy = "builtin:NAME"``).
 
 ``navigation.npz`` is the actor that ``swarm imitate --seed 1`` makes with the default config:
 paced ORCA imitated by DAgger over swarms of 3 to 50, flying behind ORCA's shield (its spec's
@@ -16,23 +20,23 @@ from pathlib import Path
 PREFIX = "bundled:"
 BUILTIN_PREFIX = "builtin:"
 PACE = "builtin:pace"
-"""The hand-written controller (``agents.policy.PacePolicy``): straight at the target, at a speed
+"""The hand-written controller (``agents.policies.policy.PacePolicy``): straight at the target, at a speed
 from which it can still stop there."""
 ORCA = "builtin:orca"
-"""Optimal reciprocal collision avoidance (``agents.baselines.OrcaPolicy``, RVO2): straight at the
+"""Optimal reciprocal collision avoidance (``agents.policies.baselines.OrcaPolicy``, RVO2): straight at the
 target, changed as little as needed to keep clear of the neighbours it observes."""
 PACED_ORCA = "builtin:paced-orca"
-"""ORCA for this task's vehicles (``agents.baselines.PacedOrcaPolicy``): pace's velocity made
+"""ORCA for this task's vehicles (``agents.policies.baselines.PacedOrcaPolicy``): pace's velocity made
 collision-free, with a radius that grows with the speed by the vehicles' lag."""
 STRAIGHT = "builtin:straight"
-"""Straight at the target at full speed, avoiding no one (``agents.baselines.StraightPolicy``): the
+"""Straight at the target at full speed, avoiding no one (``agents.policies.baselines.StraightPolicy``): the
 lower bound."""
 BUILTINS = (PACE, ORCA, PACED_ORCA, STRAIGHT)
 BASELINES = (ORCA, PACE, STRAIGHT)
 """The classic policies every ``swarm eval`` table shows beside the policy it evaluates."""
 DEFAULT = "bundled:navigation"
 """What agents fly when a scenario or the agent's command line names no policy. A missing file
-is an error where the policy is loaded (``agents.policy.policy_file``), never a fallback."""
+is an error where the policy is loaded (``agents.policies.policy.policy_file``), never a fallback."""
 
 
 def names() -> list[str]:

@@ -1,0 +1,577 @@
+"""The agent process: the companion computer of vehicle i.
+
+Each decision it takes its own state from the vehicle's MAVLink telemetry, the states its
+neighbours published at the previous tick (delivered by the harness's radio medium as
+``agent/<i>/tick``), keeps the k nearest within its observation range, runs its policy, sends a
+velocity setpoint to the vehicle and publishes its own state (``agent/<i>/state``).
+
+Lockstep: per tick, wait for the tick message, then for exactly one datagram from the vehicle
+(its telemetry of this tick); decide; send exactly one datagram (the vehicle's next tick, even
+if empty); publish the state (the harness's acknowledgement). Real time: decide on each
+LOCAL_POSITION_NED with the newest tick message.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import sys
+import time
+from collections.abc import Callable
+from typing import Protocol, TypeVar
+
+import numpy as np
+import zenoh
+from pymavlink.dialects.v20 import common as mavlink
+
+from agents.companion.autopilot_link import COMPONENT_ID, Companion, Phase
+from agents.companion.config import AgentConfig
+from agents.companion.neighbours import HEARD, PeerRefused, Peers, PeerTable, tick_input
+from agents.companion.safety import MAX_ALTITUDE, Limits
+from agents.policies.policy import Policy, load_policy
+from contracts import bus, portable
+from contracts.errors import HarnessError
+from contracts.faults import ImpairedLink
+from contracts.messages import canonical_json, event
+from contracts.observation import observe
+from contracts.units import NS
+from vehicles.mavlink import signing
+from vehicles.mavlink.endpoints import Endpoint, open_endpoint
+from vehicles.mavlink.link import MAX_PAYLOAD, PACK_BYTES, MavlinkLink
+from vehicles.mavlink.streams import StreamLink
+
+T = TypeVar("T")
+POLL_S = 0.2
+"""Longest single wait, so that a stop request is seen promptly."""
+END_S = 4.0
+"""Longest the agent of an autopilot spends leaving it safe once told to stop (within the
+supervisor's first grace period)."""
+
+
+class FrameSink(Protocol):
+    """Where an agent's MAVLink goes: a UDP link, or a recording's stand-in in process replay."""
+
+    mav: mavlink.MAVLink
+    """The codec of this end (its system and component ids, its sequence numbers)."""
+
+    def send(self, msg: mavlink.MAVLink_message) -> None: ...
+
+
+class Agent:
+    """The decisions of agent i, on a link it is given: it takes its vehicle's telemetry
+    (``companion.ingest``), and ``decide`` queues MAVLink on ``link`` and returns the state
+    message. No bus and no socket of its own, so process replay runs the same code."""
+
+    def __init__(self, config: AgentConfig, link: FrameSink, policy: Policy | None = None) -> None:
+        self.config = config
+        self.policy = policy if policy is not None else load_policy(config.policy, config.max_speed)
+        self.link = link
+        self.companion = Companion(
+            link.mav,
+            config.vehicle_system,
+            config.origin,
+            config.altitude_m,
+            1.0 / config.decision_hz,
+            config.max_altitude_m,
+        )
+        self.target = np.zeros(2) if config.target is None else np.array(config.target, dtype=float)
+        self.limits = Limits(config.fence_m, config.speed_limit_mps)
+        if config.start is not None:
+            self.companion.arm_check = self._at_start
+        self.peers: Peers | None = None
+        """On the wall clock: the peers heard on the bus (their states, not the tick's, are the
+        neighbours); None in lockstep, where the tick message brings them."""
+        self.events: list[dict] = []
+        """Events of the decisions so far not yet taken by the caller (``take_events``)."""
+        self._binding: set[str] = set()
+        self._flying_since_ns: int | None = None
+        self._released = config.swarm_size <= 1
+        """Whether the swarm has started (see ``_holding``)."""
+        self._phase = self.companion.phase
+        self._events_done_ns = -1
+        """The tick whose one-shot events were acted on: on the wall clock a tick is the input of
+        every decision until the next one arrives, and its events must count once."""
+
+    def decide(self, now_ns: int, tick: dict | None) -> bytes:
+        """One decision: take the tick's target and events, act if flying, queue the setpoint
+        (``link.flush`` sends it); returns the state message to publish."""
+        if tick is not None:
+            self.target = np.asarray(tick["target"], dtype=float)
+            if "drop_payload" in tick["events"] and tick["t_ns"] != self._events_done_ns:
+                self.companion.release_payload()
+            self._events_done_ns = int(tick["t_ns"])
+        position = self.companion.position_ne()
+        command, heard = None, None
+        if position is not None and self.companion.flying:
+            neighbours = self._neighbours(position, tick)
+            heard = None if self.peers is None else [[int(n["id"]), int(n["t_ns"])] for n in neighbours]
+            command = self._limit(now_ns, position, self._act(position, neighbours))
+            if self._holding(now_ns):
+                command = np.zeros(2)
+        for msg in self.companion.step(now_ns, command):
+            self.link.send(msg)
+        self._watch(now_ns)
+        state = self._state_message(now_ns, position, -1 if tick is None else int(tick["t_ns"]))
+        if heard is not None:
+            state["heard"] = heard
+            if self._flying_since_ns is not None and not self._released:
+                state["holding"] = True
+        return canonical_json(state)
+
+    def _neighbours(self, position: np.ndarray, tick: dict | None) -> list[dict]:
+        """The states this decision hears: its peers' on the wall clock, the tick's in lockstep."""
+        if self.peers is not None:
+            return self.peers.heard({"phase": Phase.FLYING.value, "position": list(position)}, *self._radio)
+        return [] if tick is None else tick["neighbours"]
+
+    def _holding(self, now_ns: int) -> bool:
+        """On the wall clock, once flying: hover until every agent of the swarm was heard flying
+        (or ``start_wait_s`` passed); then never again."""
+        if self._released or self.peers is None:
+            return False
+        if self._flying_since_ns is None:
+            self._flying_since_ns = now_ns
+        waited_s = (now_ns - self._flying_since_ns) / 1e9
+        if self.peers.flying() >= self.config.swarm_size - 1 or waited_s > self.config.start_wait_s:
+            self._released = True
+            self._record(now_ns, "phase", "swarm_started", waited_s=waited_s, heard_flying=self.peers.flying())
+        return not self._released
+
+    def _at_start(self, position: np.ndarray) -> str:
+        """Why not to arm a vehicle the harness did not place: it is not at its start."""
+        assert self.config.start is not None
+        off = portable.hypot(*(float(x) for x in position - np.asarray(self.config.start)))
+        if off <= self.config.start_tolerance_m:
+            return ""
+        return (
+            f"the vehicle is {off:.1f} m from its start {list(self.config.start)} (tolerance "
+            f"{self.config.start_tolerance_m:g} m): not armed"
+        )
+
+    @property
+    def _radio(self) -> tuple[float, int]:
+        return self.config.observation_range_m, max(HEARD, self.config.neighbours)
+
+    def end(self) -> None:
+        """Begin leaving the vehicle safe (``config.on_end``); ``decide`` carries it out."""
+        self.companion.end(self.config.on_end)
+
+    def take_events(self) -> list[dict]:
+        out, self.events = self.events, []
+        return out
+
+    def _limit(self, now_ns: int, position: np.ndarray, command: np.ndarray) -> np.ndarray:
+        """The policy's command within the limits; a limit that starts to bind is an event."""
+        if not np.all(np.isfinite(command)):
+            self._record(now_ns, "safety", "invalid_command", command=[repr(float(x)) for x in command])
+            command = np.zeros(2)
+        limited, bound = self.limits.apply(position, command)
+        if self.companion.altitude_limited:
+            bound.append(MAX_ALTITUDE)
+        for name in sorted(set(bound) - self._binding):
+            self._record(
+                now_ns,
+                "safety",
+                name,
+                position=[float(x) for x in position],
+                asked=[float(x) for x in command],
+                sent=[float(x) for x in limited],
+            )
+        self._binding = set(bound)
+        return limited
+
+    def _watch(self, now_ns: int) -> None:
+        """What a run's events should show: what the autopilot said (STATUSTEXT, refusals), and
+        the phases of a yield to a pilot, a failure, the end."""
+        c = self.companion
+        for name, detail in c.notes:
+            self._record(now_ns, "autopilot", name, **detail)
+        c.notes.clear()
+        if c.phase is self._phase:
+            return
+        self._phase = c.phase
+        if c.phase in (Phase.YIELDED, Phase.FAILED, Phase.ENDING, Phase.ENDED, Phase.LOST):
+            detail = {"yielded_to": c.yielded_to} if c.phase is Phase.YIELDED else {}
+            if c.phase is Phase.FAILED:
+                detail["reason"] = c.failure
+            self._record(now_ns, "phase", c.phase.value, **detail)
+
+    def _record(self, now_ns: int, kind: str, name: str, **detail: object) -> None:
+        self.events.append(event(now_ns, kind, name, agent=self.config.id, **detail))
+
+    def service(self, now_ns: int) -> None:
+        """Between decisions (no new position): the companion's heartbeat, start-up sequence and
+        command protocol go on, without a setpoint. An autopilot reached by ``udpout://`` or a
+        stream hears of us only from what we send, and ArduPilot streams no LOCAL_POSITION_NED
+        until it is asked for it."""
+        for msg in self.companion.step(now_ns, None, setpoints=False):
+            self.link.send(msg)
+        self._watch(now_ns)
+
+    def _act(self, position: np.ndarray, neighbours: list[dict]) -> np.ndarray:
+        c, m = self.config, max(1, len(neighbours))
+        pos, vel, rem = np.zeros((1, m, 2)), np.zeros((1, m, 2)), np.zeros((1, m))
+        valid = np.zeros((1, m), dtype=bool)
+        for j, n in enumerate(neighbours):
+            pos[0, j], vel[0, j], rem[0, j], valid[0, j] = n["position"], n["velocity"], n["remaining_m"], True
+        obs = observe(
+            position[None],
+            self.companion.state.velocity[None, :2],
+            self.target[None],
+            pos,
+            vel,
+            rem,
+            valid,
+            c.neighbours,
+            c.observation_range_m,
+        )
+        return self.policy.act(obs)[0]
+
+    def _state_message(self, now_ns: int, position: np.ndarray | None, tick_ns: int) -> dict:
+        s = self.companion.state
+        here, remaining = (
+            ([0.0, 0.0], 0.0)
+            if position is None
+            else ([float(x) for x in position], portable.hypot(*map(float, self.target - position)))
+        )
+        return {
+            "t_ns": now_ns,
+            "id": self.config.id,
+            "position": here,
+            "velocity": [float(s.velocity[0]), float(s.velocity[1])],
+            "altitude_m": float(-s.position[2]),
+            "remaining_m": remaining,
+            "phase": self.companion.phase.value,
+            "command": [float(x) for x in self.companion.command_ne],
+            "tick_ns": tick_ns,
+        }
+
+
+class AgentNode(Agent):
+    """Agent i on a bus session it is given, with its own MAVLink link: UDP to the emulated
+    vehicle the harness started, or the autopilot at ``config.mavlink``."""
+
+    def __init__(self, config: AgentConfig, session: zenoh.Session, policy: Policy | None = None) -> None:
+        self.udp: MavlinkLink | None = None
+        """The UDP link to an emulated vehicle (what lockstep runs on); None for a URL's end."""
+        self.link: Endpoint
+        if config.mavlink is not None:
+            self.link = open_endpoint(config.mavlink, config.system_id, COMPONENT_ID)
+        else:
+            pack = MAX_PAYLOAD if config.lockstep else PACK_BYTES
+            self.link = self.udp = MavlinkLink(
+                config.system_id, COMPONENT_ID, config.telemetry_address, config.vehicle_address, pack_bytes=pack
+            )
+        if config.signing_key is not None:
+            stamp = signing.wall_timestamp() if config.realtime else signing.timestamp(0)
+            signing.enable(self.link.mav, signing.load_key(config.signing_key), stamp)
+        super().__init__(config, self.link, policy)
+        keys = bus.Keys(config.run)
+        self._state = bus.Publisher(session, keys.agent(config.id, "state"))
+        self._events = bus.Publisher(session, keys.agent(config.id, "event"))
+        self._raw: dict[str, bus.Publisher] = {}
+        self._chunks: dict[str, list[bytes]] = {"in": [], "out": []}
+        """The link's raw MAVLink since the last decision, by direction as the vehicle sees it."""
+        if config.record_link and isinstance(self.link, StreamLink):
+            self._raw = {d: bus.Publisher(session, keys.vehicle(config.id, f"mavlink/{d}")) for d in ("in", "out")}
+            self.link.tap = lambda direction, data: self._chunks[direction].append(data)
+        self._token = bus.declare_alive(session, keys, "agent", config.id)
+
+    def publish(self, now_ns: int, state: bytes) -> None:
+        """The state of a decision, then the events it raised, and the raw link if it is recorded."""
+        self._state.put(now_ns, state)
+        for direction, publisher in self._raw.items():
+            if self._chunks[direction]:
+                publisher.put(now_ns, b"".join(self._chunks[direction]))
+                self._chunks[direction].clear()
+        for e in self.take_events():
+            self._events.put(e["t_ns"], canonical_json(e))
+
+    @property
+    def publishers(self) -> list[bus.Publisher]:
+        return [self._state, self._events, *self._raw.values()]
+
+    def close(self) -> None:
+        self._token.undeclare()
+        self.link.close()
+
+
+class AgentHost:
+    """Serves the agents of one process over one bus session; ``run`` until ``stop``.
+
+    Lockstep, per tick: wait for every hosted agent's tick message and its vehicle's telemetry
+    datagram; decide for each; publish each state (the harness's acknowledgement, on the
+    critical path); send each vehicle its datagram (its next tick, needed only by the end of
+    the next tick). Hosting several
+    agents in one process (ROS 2's composition) and doing each kind of work back to back saves
+    the wake-ups that dominate a tick's cost on small machines; the wall clock serves one agent
+    per process.
+    """
+
+    def __init__(self, configs: list[AgentConfig]) -> None:
+        first = configs[0]
+        if any((c.bus, c.run, c.lockstep) != (first.bus, first.run, first.lockstep) for c in configs):
+            raise ValueError("the agents of one process share one bus, run and clock")
+        if not first.lockstep and len(configs) != 1:
+            raise ValueError("on the wall clock a process serves one agent")
+        self.config = first
+        self.stopping = False
+        self._session = bus.open_session(first.bus, listen=first.listen)
+        keys = bus.Keys(first.run)
+        self._ticks = bus.Inbox(self._session, *(keys.agent(c.id, "tick") for c in configs))
+        self._peer_states = None if first.lockstep else bus.Inbox(self._session, keys.agent("*", "state"))
+        self.refused_ticks = 0
+        self.last_refused_tick = ""
+        self._tick_seq: dict[int, int] = {}
+        self._tick_ns: dict[int, int] = {}
+        """Lockstep, per hosted agent: the next tick message's lowest sequence number, the last tick's time."""
+        self._period_ns = int(round(NS / first.decision_hz))
+        firmware = [c.id for c in configs if c.firmware_truth]
+        self._truths = {i: bus.Inbox(self._session, keys.vehicle(i, "truth")) for i in firmware}
+        """Lockstep, agents of firmware: their vehicle's truth of a tick (the physics holds the firmware
+        there, so everything it sent of the tick is in the agent's link). Subscribed before the agents
+        declare themselves alive: the physics sends its first truth once it sees them."""
+        self.agents = {c.id: AgentNode(c, self._session) for c in configs}
+        self._peers = {c.id: PeerTable(c.id) for c in configs if c.realtime}
+        """Wall clock: the peers each agent heard."""
+        for i, table in self._peers.items():
+            self.agents[i].peers = table
+        self._udp = {i: a.udp for i, a in self.agents.items() if a.udp is not None}
+        """Lockstep: each agent's UDP link (its datagrams are the vehicle's clock)."""
+        if first.lockstep and len(self._udp) + len(self._truths) != len(self.agents):
+            raise ValueError("lockstep agents fly emulated vehicles over UDP, or firmware on the run's physics")
+        radio = first.faults.link if first.faults is not None and first.realtime else ()
+        seed = f"radio/{first.id}"
+        self._radio_out = ImpairedLink[tuple[int, bytes]](radio, seed + "/out") if radio else None
+        self._radio_in = ImpairedLink[tuple[int, bytes]](radio, seed + "/in") if radio else None
+        """Wall clock: the radio's faults on the states this agent sends and hears (in lockstep the
+        harness's medium plays them)."""
+        self._truth_ns: dict[int, int] = {}
+        """Lockstep, agents of firmware: the stamp of the newest truth of their vehicle."""
+        self._tick: dict | None = None
+        self._waiting: dict | None = None
+        """Lockstep: the agents still waiting for their vehicle's datagram, by socket."""
+
+    def stop(self) -> None:
+        self.stopping = True
+
+    def run(self) -> None:
+        try:
+            (self._run_lockstep if self.config.lockstep else self._run_realtime)()
+        finally:
+            self._report_refusals()
+            ids = sorted(self.agents)
+            publishers = [p for agent in self.agents.values() for p in agent.publishers]
+            bus.report_sent(self._session, bus.Keys(self.config.run), f"agent-{ids[0]}-{ids[-1]}", publishers)
+            for agent in self.agents.values():
+                agent.close()
+            self._session.close()
+
+    def _report_refusals(self) -> None:
+        """What the edge refused over the run, in the log: tick messages and peers' states."""
+        peers = {i: (t.refused, t.last_refusal) for i, t in self._peers.items() if t.refused}
+        if self.refused_ticks or peers:
+            print(
+                f"agents {sorted(self.agents)}: refused {self.refused_ticks} tick messages "
+                f"(the last: {self.last_refused_tick or '-'}); peer states refused (count, last reason): {peers}",
+                file=sys.stderr,
+            )
+
+    # ------------------------------------------------------------------ loops
+    def _run_lockstep(self) -> None:
+        limit = self.config.start_timeout_s
+        while not self.stopping:
+            ticks = self._wait_ticks(limit)
+            limit = self.config.tick_timeout_s
+            if not ticks or not self._wait(self._receive_telemetry, "the vehicles' telemetry", limit):
+                return
+            states = {i: self.agents[i].decide(ticks[i]["t_ns"], ticks[i]) for i in sorted(ticks)}
+            for i, state in states.items():  # the harness waits for these; the vehicles not yet
+                self.agents[i].publish(ticks[i]["t_ns"], state)
+            for i in states:
+                if i in self._udp:
+                    self._udp[i].flush(always=True)
+                else:
+                    self.agents[i].link.flush()
+
+    def _receive_telemetry(self) -> bool:
+        """Wait (at most POLL_S at a time) until every agent has its vehicle's datagram of the tick
+        (for firmware: its truth of the tick, then all the firmware sent)."""
+        if not self._firmware_telemetry():
+            return False
+        if self._waiting is None:
+            self._waiting = {self._udp[i].socket: a for i, a in self.agents.items() if i in self._udp}
+        if not self._waiting:  # only firmware here: nothing to select (an empty select sleeps)
+            self._waiting = None
+            return True
+        readable, _, _ = select.select(list(self._waiting), [], [], POLL_S)
+        for sock in readable:
+            agent = self._waiting[sock]
+            if self._udp[agent.config.id].receive_one(agent.companion.ingest, 0.0):
+                del self._waiting[sock]
+        if self._waiting:
+            return False
+        self._waiting = None
+        return True
+
+    def _firmware_telemetry(self) -> bool:
+        """Whether every agent of firmware has its vehicle's truth of the tick, and then took in
+        everything its link holds."""
+        for i, inbox in self._truths.items():
+            if self._truth_ns.get(i) == self._tick_ns.get(i):
+                continue
+            try:
+                truth = inbox.get(POLL_S)
+            except bus.BusTimeout:
+                return False
+            self._truth_ns[i] = truth.time_ns
+            if truth.time_ns != self._tick_ns.get(i):
+                return False
+            agent = self.agents[i]
+            while agent.link.receive_one(agent.companion.ingest, 0.0):
+                pass
+        return True
+
+    def _wait_ticks(self, limit_s: float) -> dict[int, dict]:
+        """Every hosted agent's tick message of the next tick, by agent index."""
+        ticks: dict[int, dict] = {}
+        while len(ticks) < len(self.agents):
+            received = self._wait(self._next_tick, "the harness's tick", limit_s)
+            if received is None:
+                return {}
+            taken = self._checked_tick(received)
+            if taken is not None:
+                ticks[taken[0]] = taken[1]
+        return ticks
+
+    def _checked_tick(self, r: bus.Received) -> tuple[int, dict] | None:
+        """A tick message of the harness (lockstep), or None: refused and counted. It must be
+        stamped with its own time, carry a sequence number no lower than the next expected on its
+        key, and be the tick after the agent's last one (a stranger's or a replayed tick is not)."""
+        try:
+            i = _index_of(r.key)
+            tick = tick_input(r.payload)
+            expected = self._tick_seq.get(i, 0)
+            last = self._tick_ns.get(i)
+            if r.seq < expected:
+                raise PeerRefused(f"replayed: sequence number {r.seq}, expected {expected} or later")
+            if r.time_ns != tick["t_ns"]:
+                raise PeerRefused(f"stamped {r.time_ns} ns, says t_ns {tick['t_ns']}")
+            if last is not None and tick["t_ns"] != last + self._period_ns:
+                raise PeerRefused(f"t_ns {tick['t_ns']} is not the tick after {last}")
+        except (PeerRefused, ValueError) as exc:
+            self.refused_ticks += 1
+            self.last_refused_tick = f"{r.key}: {exc}"
+            return None
+        self._tick_seq[i], self._tick_ns[i] = r.seq + 1, tick["t_ns"]
+        return i, tick
+
+    def _run_realtime(self) -> None:
+        (agent,) = self.agents.values()
+        try:
+            while not self.stopping:
+                self._realtime_step(agent)
+        finally:
+            if self.config.mavlink is not None:
+                self._leave_safe(agent)
+
+    def _realtime_step(self, agent: AgentNode) -> None:
+        """Wait for telemetry (at most POLL_S); take the newest tick and the peers' states; decide
+        on a new position."""
+        before = agent.companion.state.time_ns
+        agent.link.receive_one(agent.companion.ingest, POLL_S)
+        self._take_inputs(agent)
+        now = time.time_ns() - self.config.epoch_ns
+        if agent.companion.state.time_ns not in (before, -1):
+            state = agent.decide(now, self._tick)
+            agent.link.flush()
+            self._publish(agent, now, state)
+            return
+        if self.config.mavlink is not None:  # an emulated vehicle talks first; an autopilot may not
+            agent.service(now)
+            agent.link.flush()
+        self._publish(agent, now, None)  # what the radio delayed
+
+    def _publish(self, agent: AgentNode, now: int, state: bytes | None) -> None:
+        """A decision's state (None: none now), through the radio's faults when it has any."""
+        if self._radio_out is None:
+            if state is not None:
+                agent.publish(now, state)
+            return
+        if state is not None:
+            self._radio_out.send(now, (now, state))
+        for stamp, due in self._radio_out.arrived(now):
+            agent.publish(stamp, due)
+
+    def _take_inputs(self, agent: AgentNode) -> None:
+        """The harness's newest tick (target, events) and the peers' states, each checked."""
+        for received in self._ticks.drain():
+            try:
+                self._tick = tick_input(received.payload)
+            except PeerRefused as exc:
+                self.refused_ticks += 1
+                print(f"agent {agent.config.id}: refused a tick message: {exc}", file=sys.stderr)
+        assert self._peer_states is not None
+        table, arrived = self._peers[agent.config.id], time.monotonic_ns()
+        for index, payload in self._heard(self._peer_states.drain()):
+            try:
+                table.take(index, payload, arrived)
+            except ValueError:
+                table.refused += 1
+        table.forget_stale(arrived)
+
+    def _heard(self, received: list[bus.Received]) -> list[tuple[int, bytes]]:
+        """The peers' states that reach this agent now: all of them, or what the radio's faults
+        let through, when they arrive (a key that names no agent is -1, refused by the table)."""
+        states = [(_index_or_none(r.key), r.payload) for r in received]
+        if self._radio_in is None:
+            return states
+        now = time.time_ns() - self.config.epoch_ns
+        for item in states:
+            self._radio_in.send(now, item)
+        return self._radio_in.arrived(now)
+
+    def _leave_safe(self, agent: AgentNode) -> None:
+        """On the way out (a stop, a failure): a hold, then land or RTL, for at most END_S."""
+        agent.end()
+        deadline = time.monotonic() + END_S
+        try:
+            while agent.companion.phase is Phase.ENDING and time.monotonic() < deadline:
+                agent.link.receive_one(agent.companion.ingest, 0.05)
+                now = time.time_ns() - self.config.epoch_ns
+                state = agent.decide(now, self._tick)
+                agent.link.flush()
+                agent.publish(now, state)
+        except (OSError, HarnessError) as exc:  # the link that failed the loop may be gone too
+            print(f"agent {agent.config.id}: could not leave the vehicle safe: {exc}", file=sys.stderr)
+        print(f"agent {agent.config.id}: left the vehicle {agent.companion.phase.value}", file=sys.stderr)
+
+    def _next_tick(self) -> bus.Received | None:
+        try:
+            return self._ticks.get(POLL_S)
+        except bus.BusTimeout:
+            return None
+
+    def _wait(self, attempt: Callable[[], T | None], what: str, limit_s: float) -> T | None:
+        """Repeat ``attempt`` (a wait of at most POLL_S) until it yields, a stop, or ``limit_s``."""
+        for _ in range(max(1, math.ceil(limit_s / POLL_S))):
+            if self.stopping:
+                stats = {i: a.link.stats for i, a in self.agents.items()}
+                print(f"agents {sorted(self.agents)}: stopped while waiting for {what} ({stats})", file=sys.stderr)
+                return None
+            result = attempt()
+            if result:
+                return result
+        raise HarnessError(f"agents {sorted(self.agents)}: no {what} for {limit_s:g} s")
+
+
+def _index_or_none(key: str) -> int:
+    try:
+        return _index_of(key)
+    except ValueError:
+        return -1
+
+
+def _index_of(key: str) -> int:
+    """N of ``swarm/<run>/agent/N/<stream>``; ``ValueError`` if N is not a number."""
+    return int(key.rsplit("/", 2)[-2])

@@ -1,0 +1,149 @@
+"""Real firmware that a run starts itself: ArduCopter SITL flying the identified model.
+
+A scenario vehicle with ``firmware = "ardupilot-sitl"`` is two processes: its physics, ``python -m
+vehicles --backend ardupilot-json --instance I`` (the identified model, with the scenario's
+wind, gusts, noise and payload), and ``arducopter --model JSON:127.0.0.1 -I I`` homed at the
+vehicle's start. The firmware steps only when the physics answers its frame, so it runs in
+lockstep with the model. Its agent flies it over MAVLink at ``tcpout://127.0.0.1:5760+10 I``
+(SERIAL0) as it flies any autopilot (issue 8's external-vehicle path): on the wall clock, or in
+lockstep, where the physics holds the firmware at every tick of the run's clock
+(``vehicles.firmware_physics.ardupilot_json.TickGate``).
+
+Each vehicle gets its own instance number I, whose ports (SITL's 5760 + 10 I and the JSON
+physics' 9002 + 10 I, and the ports beside them) are free when the run is planned.
+"""
+
+from __future__ import annotations
+
+import socket
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from contracts.errors import ConfigError, ProcessError
+from contracts.mavlink_url import MavlinkUrl, parse_url
+from harness.run.supervise import ProcessSpec
+
+SERIAL0_BASE, JSON_BASE = 5760, 9002
+"""SITL instance I serves MAVLink on TCP 5760 + 10 I (and 5762, 5763 + 10 I), and sends its servo
+frames to UDP 9002 + 10 I (and takes them back on 9003 + 10 I)."""
+PHYSICS = (sys.executable, "-m", "vehicles", "--backend", "ardupilot-json")
+LOCKSTEP_SPEEDUP = "1000"
+"""SITL's ``--speedup`` on the run's clock: no pacing of its own (the physics holds it at each tick)."""
+GRIPPER_OUTPUT = 9
+"""The servo output of every firmware vehicle's gripper (SERVO9_FUNCTION = 28): the agent's
+DO_GRIPPER release (a timeline's drop_payload) moves it, and its physics drops the payload."""
+EXTRA_PARAMETERS = {"GRIP_ENABLE": 1, "GRIP_TYPE": 1, f"SERVO{GRIPPER_OUTPUT}_FUNCTION": 28}
+"""What the run adds to SITL's defaults: a servo gripper (GRIP_TYPE 1) on ``GRIPPER_OUTPUT``."""
+PHYSICS_UP = "physics on udp"
+"""What the physics process logs once it listens (``vehicles.firmware_physics.ardupilot_json.main``)."""
+MAX_INSTANCE = 250
+UP_S = 60.0
+"""How long a firmware may take to listen on SERIAL0 after it starts."""
+DEFAULTS = Path("Tools") / "autotest" / "default_params" / "copter.parm"
+"""The parameter defaults SITL boots with (the frame, among them), next to the firmware's source tree."""
+
+
+@dataclass(frozen=True)
+class FirmwareVehicle:
+    """One scenario vehicle that the run starts as firmware on the identified model."""
+
+    index: int
+    instance: int
+    """SITL's ``-I``: its ports."""
+    binary: Path
+    defaults: Path
+
+    @property
+    def url(self) -> MavlinkUrl:
+        return parse_url(f"tcpout://127.0.0.1:{SERIAL0_BASE + 10 * self.instance}")
+
+    def physics(self, options: list[str], log: Path) -> ProcessSpec:
+        """The physics process: ``options`` are the scenario's wind, noise, payload and seed for it."""
+        argv = (*PHYSICS, f"--instance={self.instance}", f"--gripper={GRIPPER_OUTPUT}", *options)
+        return ProcessSpec(f"physics/{self.index}", argv, log)
+
+    def firmware(self, home: tuple[float, float, float], workdir: Path, lockstep: bool = False) -> ProcessSpec:
+        """The firmware, homed at ``home`` (lat, lon, alt), its eeprom and logs in ``workdir``, its
+        output in ``workdir.log``; in ``lockstep`` as fast as its physics lets it (the run's clock
+        paces it), else at real time."""
+        lat, lon, alt = home
+        workdir.mkdir(parents=True, exist_ok=True)
+        extra = (workdir / "swarm.parm").resolve()  # SITL runs in workdir
+        extra.write_text("".join(f"{name} {value}\n" for name, value in EXTRA_PARAMETERS.items()))
+        argv = (
+            str(self.binary),
+            "--model",
+            "JSON:127.0.0.1",
+            "--speedup",
+            LOCKSTEP_SPEEDUP if lockstep else "1",
+            f"-I{self.instance}",
+            "--defaults",
+            f"{self.defaults},{extra}",
+            "--home",
+            f"{lat!r},{lon!r},{alt!r},0",
+        )
+        return ProcessSpec(f"firmware/{self.index}", argv, workdir.with_suffix(".log"), cwd=workdir)
+
+    @property
+    def up_line(self) -> str:
+        """What the firmware logs once it listens on SERIAL0."""
+        return f"SERIAL0 on TCP port {SERIAL0_BASE + 10 * self.instance}"
+
+
+def wait_for_line(log: Path, line: str, check: Callable[[], None], limit_s: float = UP_S) -> None:
+    """Until ``line`` is in the log (what a process says once it is up: the only event SITL gives);
+    ``check`` raises when the run must stop waiting (a child exited, an interrupt), and
+    ``ProcessError`` names the log after ``limit_s``."""
+    deadline = time.monotonic() + limit_s
+    while not (log.is_file() and line in log.read_text(errors="replace")):
+        check()
+        if time.monotonic() > deadline:
+            raise ProcessError(f"not up after {limit_s:g} s (no {line!r}): {log}")
+        time.sleep(0.1)  # a file has no event to wait on; SITL listens within about a second
+
+
+def firmware_vehicles(
+    indices: list[int], paths: dict[int, Path | None], default_binary: Path | None
+) -> tuple[FirmwareVehicle, ...]:
+    """The firmware vehicles ``indices`` with their binaries (their own ``firmware_path``, else
+    ``default_binary``, from ``$ARDUPILOT_SITL``) and free instance numbers."""
+    out: list[FirmwareVehicle] = []
+    instances = free_instances(len(indices))
+    for i, instance in zip(indices, instances):
+        binary = paths.get(i) or default_binary
+        if binary is None:
+            raise ConfigError(f"vehicles[{i}] is ArduPilot SITL firmware: set ARDUPILOT_SITL or firmware_path")
+        if not binary.is_file():
+            raise ConfigError(f"vehicles[{i}]: no firmware binary at {binary}")
+        defaults = binary.resolve().parents[3] / DEFAULTS
+        if not defaults.is_file():
+            raise ConfigError(f"vehicles[{i}]: no SITL defaults at {defaults} (the source tree of {binary})")
+        out.append(FirmwareVehicle(i, instance, binary, defaults))
+    return tuple(out)
+
+
+def free_instances(count: int) -> list[int]:
+    """``count`` SITL instance numbers whose MAVLink and physics ports are free now."""
+    found: list[int] = []
+    for instance in range(MAX_INSTANCE + 1):
+        if len(found) == count:
+            break
+        tcp = [SERIAL0_BASE + 10 * instance + k for k in (0, 2, 3)]
+        udp = [JSON_BASE + 10 * instance + k for k in (0, 1)]
+        if all(_free(p, socket.SOCK_STREAM) for p in tcp) and all(_free(p, socket.SOCK_DGRAM) for p in udp):
+            found.append(instance)
+    if len(found) < count:
+        raise ConfigError(f"only {len(found)} free SITL instances for {count} firmware vehicles")
+    return found
+
+
+def _free(port: int, kind: socket.SocketKind) -> bool:
+    with socket.socket(socket.AF_INET, kind) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True

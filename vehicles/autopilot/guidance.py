@@ -1,0 +1,60 @@
+"""Guidance of the automatic modes (missions, returns): a velocity reference toward a point within
+the persona's cruise speed, acceleration, climb and descent rates, and a landing's descent rate.
+
+Plain arithmetic and ``contracts.portable`` math: the references feed the model, so they must be
+the same on every CPU.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from contracts import portable
+from vehicles.autopilot.settings import AutopilotSettings
+
+
+def toward(
+    here: np.ndarray,
+    target: np.ndarray,
+    speed: float,
+    settings: AutopilotSettings,
+    previous_xy: tuple[float, float],
+    dt_s: float,
+) -> np.ndarray:
+    """Velocity reference (3,) NED toward ``target`` from ``here`` (both (3,), m).
+
+    Position error times the hold gains, the horizontal part at most ``speed`` and changing from
+    ``previous_xy`` (the last reference) by at most ``cruise_accel * dt_s``; the vertical part
+    within ``auto_climb`` up and ``auto_descent`` down.
+    """
+    s = settings
+    vn = s.position_gain * float(target[0] - here[0])
+    ve = s.position_gain * float(target[1] - here[1])
+    vn, ve = _clip_norm(vn, ve, speed)
+    dn, de = _clip_norm(vn - previous_xy[0], ve - previous_xy[1], s.cruise_accel * dt_s)
+    vd = min(max(s.altitude_gain * float(target[2] - here[2]), -s.auto_climb), s.auto_descent)
+    return np.array([previous_xy[0] + dn, previous_xy[1] + de, vd])
+
+
+def descent_rate(height_m: float, settings: AutopilotSettings) -> float:
+    """A landing's descent, m/s: ``auto_descent`` above ``land_alt1_m``, ``land_speed`` below
+    ``land_alt2_m``, linear in between (PX4's rule; ArduPilot's two heights are one)."""
+    s = settings
+    fast, slow = max(s.auto_descent, s.land_speed), s.land_speed
+    if height_m >= s.land_alt1_m:
+        return fast
+    if height_m <= s.land_alt2_m or s.land_alt1_m <= s.land_alt2_m:
+        return slow
+    share = (height_m - s.land_alt2_m) / (s.land_alt1_m - s.land_alt2_m)
+    return slow + share * (fast - slow)
+
+
+def _clip_norm(x: float, y: float, limit: float) -> tuple[float, float]:
+    norm = portable.hypot(x, y)
+    if norm <= limit or norm == 0.0:
+        return x, y
+    k = limit / norm
+    return x * k, y * k
+
+
+__all__ = ["descent_rate", "toward"]

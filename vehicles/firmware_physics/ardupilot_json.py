@@ -1,0 +1,444 @@
+"""ArduPilot SITL's JSON physics interface, served by the identified model.
+
+``python -m vehicles --backend ardupilot-json`` (or ``swarm vehicle --backend ardupilot-json``)
+is the physics of one ``arducopter --model JSON`` instance. The protocol
+(``libraries/SITL/examples/JSON/readme.md`` in ArduPilot):
+
+- each frame the firmware sends one binary servo packet to UDP port 9002 (+ 10 per instance),
+  little-endian ``uint16 magic, uint16 frame_rate, uint32 frame_count, uint16 pwm[N]``: N = 16
+  with magic 18458, or 32 with magic 29569 (``SERVO_32_ENABLE``);
+- the physics steps by ``1 / frame_rate`` and answers the sender with one JSON line (a newline
+  before and after): timestamp, IMU, position, velocity, attitude (``ServoPhysics.sensors``);
+- the firmware waits for that answer before its next frame: it runs in lockstep with the physics.
+
+``JsonSession`` decides what each datagram does, without a socket (tested on its own):
+a frame count that repeats is the firmware sending its frame again because no answer came,
+so the last answer is sent again without a step; one that goes back is a restarted firmware,
+so the vehicle starts over; one that skips counts the frames lost and steps once. A malformed
+datagram is refused and counted, and the process stays up.
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import orjson
+
+from contracts import bus
+from contracts.argv import ADDRESS, FLOAT, INT, PAIR, STR, SWITCH, TRIPLE, Address, ArgvConfig, option, parse_args
+from contracts.errors import ConfigError, HarnessError
+from contracts.messages import canonical_json
+from contracts.units import NS
+from vehicles.dynamics.model_params import Disturbances, VehicleParams
+from vehicles.firmware_physics.mixer import FRAMES
+from vehicles.firmware_physics.servo_physics import MAX_STEP_S, Sensors, ServoMapping, ServoPhysics
+
+MAGIC_16, MAGIC_32 = 18458, 29569
+"""The servo packet's first field: 16 outputs, or 32 (``SERVO_32_ENABLE = 1``)."""
+PACKETS = {MAGIC_16: struct.Struct("<HHI16H"), MAGIC_32: struct.Struct("<HHI32H")}
+PORT = 9002
+"""The physics' port for SITL instance 0; instance N uses ``PORT + 10 N``."""
+MAX_RATE_HZ = 10_000
+"""The fastest frame rate taken (SIM_RATE_HZ; 1200 Hz by default for a copter)."""
+
+
+class PacketError(ValueError):
+    """A datagram that is not a servo packet: ``reason`` is one of ``short``, ``magic``, ``size``
+    and ``rate`` (the key it is counted under), the message says the rest."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class ServoPacket:
+    frame_rate_hz: int
+    frame_count: int
+    pwm: tuple[int, ...]
+    """16 or 32 outputs, us."""
+
+
+def parse_servo_packet(data: bytes) -> ServoPacket:
+    """The packet in ``data``; ``PacketError`` (saying why) when it is not one."""
+    if len(data) < 2:
+        raise PacketError("short", f"{len(data)} bytes: too short for a servo packet")
+    magic = int.from_bytes(data[:2], "little")
+    layout = PACKETS.get(magic)
+    if layout is None:
+        raise PacketError("magic", f"magic {magic}: not {MAGIC_16} (16 outputs) or {MAGIC_32} (32 outputs)")
+    if len(data) != layout.size:
+        raise PacketError("size", f"magic {magic} packet of {len(data)} bytes, expected {layout.size}")
+    _, rate, count, *pwm = layout.unpack(data)
+    if not 1 / MAX_STEP_S <= rate <= MAX_RATE_HZ:
+        raise PacketError("rate", f"frame rate {rate} Hz outside [{1 / MAX_STEP_S:g}, {MAX_RATE_HZ}]")
+    return ServoPacket(rate, count, tuple(pwm))
+
+
+def servo_packet(frame_rate_hz: int, frame_count: int, pwm: tuple[int, ...]) -> bytes:
+    """The firmware's packet (16 or 32 outputs): for tests, benchmarks and tools."""
+    magic = MAGIC_16 if len(pwm) == 16 else MAGIC_32
+    return PACKETS[magic].pack(magic, frame_rate_hz, frame_count, *pwm)
+
+
+def sensor_line(sensors: Sensors) -> bytes:
+    """The answer to a frame: the JSON object between newlines, as the firmware's parser wants."""
+    return b"\n" + orjson.dumps(sensors.as_json()) + b"\n"
+
+
+class JsonSession:
+    """The physics' side of one firmware's frames.
+
+    Attributes:
+        counts: ``frames`` stepped, ``resent`` (answered again), ``lost`` (frames skipped),
+            ``restarts``, ``rate_changes``, and ``refused <reason>`` per malformed datagram
+            (``PacketError.reason``).
+    """
+
+    def __init__(self, physics: ServoPhysics) -> None:
+        self.physics = physics
+        self.counts: Counter[str] = Counter()
+        self.last_count: int | None = None
+        self.answered: Sensors | None = None
+        """What the last answer said (the recording takes it from here: the noise is drawn once)."""
+        self._answer = b""
+
+    def handle(self, data: bytes) -> bytes | None:
+        """The answer to one datagram, or None for a refused one."""
+        try:
+            packet = parse_servo_packet(data)
+        except PacketError as exc:
+            self.counts[f"refused {exc.reason}"] += 1
+            return None
+        return self.frame(packet)
+
+    def frame(self, packet: ServoPacket) -> bytes:
+        last = self.last_count
+        if last is not None and packet.frame_count == last:
+            self.counts["resent"] += 1
+            return self._answer
+        if last is not None and packet.frame_count < last:
+            self.counts["restarts"] += 1
+            self.physics.reset()
+        elif last is not None and packet.frame_count > last + 1:
+            self.counts["lost"] += packet.frame_count - last - 1
+        if packet.frame_rate_hz != self.physics.rate_hz:
+            self.counts["rate_changes"] += last is not None
+            self.physics.set_rate(packet.frame_rate_hz)
+        self.physics.step(packet.pwm)
+        self.counts["frames"] += 1
+        self.last_count = packet.frame_count
+        self.answered = self.physics.sensors()
+        self._answer = sensor_line(self.answered)
+        return self._answer
+
+
+class BusRecord:
+    """The physics on a run's bus, for its recording: ``vehicle/<index>/physics`` (what it answered
+    and the servo outputs it was given) every ``period_s`` of physics time, stamped on the run's
+    wall clock (ns since ``epoch_ns``), as a vehicle of a wall-clock run stamps its truth."""
+
+    def __init__(self, endpoint: str, run: str, index: int, epoch_ns: int, period_s: float = 0.1) -> None:
+        self.session = bus.open_session(endpoint)
+        self.keys = bus.Keys(run)
+        self.publisher = bus.Publisher(self.session, self.keys.vehicle(index, "physics"))
+        self.index, self.epoch_ns, self.period_s = index, epoch_ns, period_s
+        self._next = 0
+        """The next message is due at ``_next * period_s`` of physics time."""
+
+    def after_frame(self, session: JsonSession) -> None:
+        physics = session.physics
+        t, period = physics.time_s, self.period_s
+        slack = 1e-9  # k * period may round above the frame's own time (3 * 0.1 > 360 / 1200)
+        if t + slack < (self._next - 1) * period:  # the firmware restarted: physics time went back
+            self._next = 0
+        if t + slack < self._next * period:
+            return
+        self._next = int((t + slack) / period) + 1
+        sensors, mix = session.answered, physics.mix
+        assert sensors is not None  # told after an answer
+        message = {
+            "time_s": t,
+            "frame": session.last_count,
+            "pwm": list(physics.pwm),
+            "mix": [mix.throttle, mix.roll, mix.pitch, mix.yaw],
+            "position": list(sensors.position),
+            "velocity": list(sensors.velocity),
+            "attitude": list(sensors.attitude),
+            "gyro": list(sensors.gyro),
+            "accel_body": list(sensors.accel_body),
+            "counts": dict(session.counts),
+        }
+        self.publisher.put(time.time_ns() - self.epoch_ns, canonical_json(message))
+
+    def close(self) -> None:
+        bus.report_sent(self.session, self.keys, f"physics-{self.index}", [self.publisher])
+        self.session.close()
+
+
+class TickGate:
+    """The firmware on a run's lockstep clock: one tick of physics time at a time.
+
+    When the physics reaches tick k's time t_k, the next frame is held: the gate publishes the
+    vehicle's truth of t_k (``vehicle/<index>/truth``, in the scenario frame, as an emulated vehicle
+    does) and waits for its agent's state of tick k (``agent/<index>/state`` stamped t_k: the
+    agent has decided on the telemetry the firmware sent up to t_k, and its setpoint is on its
+    way to the firmware). Then the firmware runs on to t_k+1. Nothing reads the wall clock: the
+    firmware runs as fast as the swarm's slowest member allows."""
+
+    def __init__(self, record: BusRecord, period_s: float, offset_ne: tuple[float, float], limit_s: float = 600.0):
+        self.record, self.period_s, self.offset_ne, self.limit_s = record, period_s, offset_ne, limit_s
+        self.truth = bus.Publisher(record.session, record.keys.vehicle(record.index, "truth"))
+        self.states = bus.Inbox(record.session, record.keys.agent(record.index, "state"))
+        self._presence = bus.Presence(record.session, record.keys)
+        """Until the agent is there, a truth would reach no one: the first waits for it."""
+        self.tick = 0
+        """The tick whose time the physics reaches next."""
+        self.stopping = False
+
+    def due(self, physics: ServoPhysics) -> bool:
+        """Whether the physics stands at the next tick's time (the next frame waits)."""
+        return physics.time_s + 1e-9 >= self.tick * self.period_s
+
+    def hold(self, session: JsonSession) -> bool:
+        """Publish the truth of this tick and wait for the agent's decision on it; False when
+        stopped or after ``limit_s`` without it."""
+        t_ns = round(self.tick * self.period_s * NS)
+        deadline = time.monotonic() + self.limit_s
+        agent = f"agent/{self.record.index}"
+        while agent not in self._presence.alive and not self.stopping and time.monotonic() < deadline:
+            self._presence.update(0.1)
+        self.truth.put(t_ns, canonical_json(self._truth(session, t_ns)))
+        while not self.stopping and time.monotonic() < deadline:
+            try:
+                state = self.states.get(0.1)
+            except bus.BusTimeout:
+                continue
+            if state.time_ns == t_ns:
+                self.tick += 1
+                return True
+        return False
+
+    def _truth(self, session: JsonSession, t_ns: int) -> dict:
+        physics = session.physics
+        s = physics.truth()
+        n, e, d = s.position
+        return {
+            "t_ns": t_ns,
+            "position": [n + self.offset_ne[0], e + self.offset_ne[1], d],
+            "velocity": list(s.velocity),
+            "attitude": list(s.attitude),
+            "armed": physics.armed,
+            "mode": "FIRMWARE",
+            "on_ground": bool(physics.model.on_ground[0, 0]),
+            "payload_kg": float(physics.model.payload_kg[0, 0]),
+            "refused_datagrams": sum(v for k, v in session.counts.items() if k.startswith("refused")),
+            "refused_frames": 0,
+        }
+
+
+class JsonServer:
+    """A UDP socket that answers one firmware's servo packets (``JsonSession``); ``record``, when
+    given, is told after each frame (``BusRecord``); ``gate``, when given, holds the firmware at
+    each tick of the run's clock (``TickGate``)."""
+
+    def __init__(
+        self, session: JsonSession, bind: Address, record: BusRecord | None = None, gate: TickGate | None = None
+    ) -> None:
+        self.session = session
+        self.record = record
+        self.gate = gate
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(bind)
+        self.sock.settimeout(0.1)
+        self.address: Address = self.sock.getsockname()[:2]
+        self.failures = 0
+        """Datagrams whose handling raised (each is counted, and the server goes on)."""
+        self._running = True
+
+    def stop(self) -> None:
+        self._running = False
+        if self.gate is not None:
+            self.gate.stopping = True
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def __enter__(self) -> JsonServer:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    def serve(self, until: Callable[[], bool] = lambda: False) -> None:
+        """Answer datagrams until ``stop()`` or ``until()`` (checked at least every 0.1 s)."""
+        while self._running and not until():
+            try:
+                data, sender = self.sock.recvfrom(4096)
+            except TimeoutError:
+                continue
+            except OSError:
+                if not self._running:
+                    return
+                raise
+            if self.gate is not None and self.gate.due(self.session.physics) and self._new_frame(data):
+                held = self._held(data)
+                if held is None:
+                    return
+                data = held
+            self.answer(data, sender)
+
+    def _new_frame(self, data: bytes) -> bool:
+        try:
+            return parse_servo_packet(data).frame_count != self.session.last_count
+        except PacketError:
+            return False
+
+    def _held(self, data: bytes) -> bytes | None:
+        """The frame to answer once the gate opens (the firmware's newest, when it sent its frame
+        again while it waited), or None when the gate gave up."""
+        assert self.gate is not None
+        if not self.gate.hold(self.session):
+            self._running = False
+            return None
+        self.sock.setblocking(False)
+        try:
+            while True:  # the frames sent again while held: only the newest counts
+                newer, _ = self.sock.recvfrom(4096)
+                self.session.counts["resent while held"] += 1
+                data = newer
+        except (BlockingIOError, OSError):
+            pass
+        finally:
+            self.sock.settimeout(0.1)
+        return data
+
+    def answer(self, data: bytes, sender: Address) -> None:
+        try:
+            reply = self.session.handle(data)
+            if reply is not None:
+                self.sock.sendto(reply, sender)
+                if self.record is not None:
+                    self.record.after_frame(self.session)
+        except Exception as exc:  # a handler's bug must not stop the physics
+            self.failures += 1
+            print(f"ardupilot-json: frame failed: {exc!r}", file=sys.stderr)
+
+
+@dataclass(frozen=True)
+class JsonBackendConfig(ArgvConfig):
+    """The physics of one ArduPilot SITL instance (``arducopter --model JSON``) on the identified model."""
+
+    PROG = "python -m vehicles --backend ardupilot-json"
+
+    instance: int = option("--instance", "SITL instance N (-I N): listen on UDP 9002 + 10 N", INT, default=0)
+    bind: Address | None = option(
+        "--bind", "HOST:PORT to listen on instead (default 127.0.0.1:9002+10N)", ADDRESS, default=None
+    )
+    gripper: int | None = option(
+        "--gripper",
+        "the servo output (1-based) of the firmware's gripper (SERVOn_FUNCTION 28): its release drops the payload",
+        INT,
+        default=None,
+    )
+    frame: str = option(
+        "--frame", f"motor layout, as FRAME_CLASS/FRAME_TYPE: {', '.join(FRAMES)}", STR, default="quad-x"
+    )
+    payload_kg: float = option("--payload", "payload mass at start, kg", FLOAT, default=0.0)
+    wind_ned: tuple[float, float, float] = option("--wind", "mean wind N,E,D in m/s", TRIPLE, default=(0.0, 0.0, 0.0))
+    gust_mps: float = option("--gust", "gust standard deviation, m/s", FLOAT, default=0.0)
+    position_noise_m: float = option("--position-noise", "position sensor noise, m", FLOAT, default=0.0)
+    velocity_noise_mps: float = option("--velocity-noise", "velocity sensor noise, m/s", FLOAT, default=0.0)
+    seed: int = option("--seed", "seed of the wind and noise", INT, default=0)
+    duration_s: float | None = option("--duration", "stop after this many seconds of physics time", FLOAT, default=None)
+    bus: str | None = option(
+        "--bus", "a run's Zenoh router: publish vehicle/ID/physics there (state and servo outputs)", STR, default=None
+    )
+    run: str = option("--run", "the run's key prefix swarm/RUN/", STR, default="run")
+    id: int = option("--id", "the vehicle's index in the run", INT, default=0)
+    lockstep_s: float | None = option(
+        "--lockstep",
+        "on the run's clock (needs --bus): hold the firmware at each tick of this many seconds",
+        FLOAT,
+        default=None,
+    )
+    offset_ne: tuple[float, float] = option(
+        "--offset", "N,E of home in the scenario frame, m (positions in truth messages)", PAIR, default=(0.0, 0.0)
+    )
+    epoch_ns: int = option(
+        "--epoch-ns", "the run's t = 0 as Unix ns (what its messages are stamped against)", INT, default=0
+    )
+    exit_with_parent: bool = option(
+        "--exit-with-parent", "get SIGTERM when the parent process dies", SWITCH, default=False
+    )
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.instance <= 250:
+            raise ValueError(f"--instance must be in [0, 250], got {self.instance}")
+        if not min(self.gust_mps, self.position_noise_m, self.velocity_noise_mps, self.payload_kg) >= 0:
+            raise ValueError("--payload, --gust, --position-noise and --velocity-noise must be >= 0")
+        ServoMapping(frame=self.frame, gripper=self.gripper)
+        if self.lockstep_s is not None and (self.bus is None or not 0.001 <= self.lockstep_s <= 2.0):
+            raise ValueError("--lockstep needs --bus and a tick in [0.001, 2] s")
+
+    @property
+    def address(self) -> Address:
+        return self.bind if self.bind is not None else ("127.0.0.1", PORT + 10 * self.instance)
+
+    def physics(self) -> ServoPhysics:
+        d = Disturbances(
+            wind_ned=self.wind_ned,
+            gust_std=self.gust_mps,
+            position_noise_std=self.position_noise_m,
+            velocity_noise_std=self.velocity_noise_mps,
+            seed=self.seed,
+        )
+        physics = ServoPhysics(VehicleParams(disturbances=d), ServoMapping(frame=self.frame, gripper=self.gripper))
+        physics.set_payload(self.payload_kg)
+        return physics
+
+
+def main(argv: list[str]) -> int:
+    import signal
+
+    parser = JsonBackendConfig.parser()
+    try:
+        config = JsonBackendConfig.from_namespace(parse_args(parser, argv))
+    except ConfigError as exc:
+        print(f"vehicle: {exc}", file=sys.stderr)
+        return 2
+    if config.exit_with_parent:
+        from contracts.lifecycle import exit_with_parent
+
+        exit_with_parent()
+    session = JsonSession(config.physics())
+    try:
+        record = None if config.bus is None else BusRecord(config.bus, config.run, config.id, config.epoch_ns)
+        gate = None
+        if record is not None and config.lockstep_s is not None:
+            gate = TickGate(record, config.lockstep_s, config.offset_ne)
+        server = JsonServer(session, config.address, record, gate)
+    except (OSError, HarnessError) as exc:
+        print(f"vehicle: cannot listen on {config.address} or join {config.bus}: {exc}", file=sys.stderr)
+        return 2
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: server.stop())
+    host, port = server.address
+    print(f"ardupilot-json: {config.frame} physics on udp {host}:{port}", file=sys.stderr, flush=True)
+    started = time.monotonic()
+    with server:
+        duration = config.duration_s
+        try:
+            server.serve(until=lambda: duration is not None and session.physics.time_s >= duration)
+        finally:
+            if record is not None:
+                record.close()
+    counts = ", ".join(f"{k} {v}" for k, v in sorted(session.counts.items()))
+    print(f"ardupilot-json: {counts or 'no frames'} in {time.monotonic() - started:.1f} s", file=sys.stderr)
+    return 0
