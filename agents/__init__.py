@@ -1,8 +1,12 @@
 """The companion computer of each vehicle and the learning that makes its policy.
 
-In flight: ``process`` (one agent process: its vehicle's MAVLink, the neighbours' states on
-Zenoh, a decision per tick), ``companion`` (the PX4/ArduPilot arming and offboard sequences),
-``policy`` (built-in controllers and the exported actor, run by ``mlp``). For learning: ``env``
-(the batched task over the shared vehicle model), ``parallel`` (its PettingZoo face), ``train``
-(CTDE: MADDPG with a centralized critic), ``evaluate`` and ``export``.
+Rooms, bottom first (``tests/test_layers.py`` holds them to this order):
+
+- ``policies``: what an agent flies (built-in controllers, the exported actor run by a compiled
+  MLP, the classic baselines, the bundled trained actor); no torch;
+- ``scenario``: scenario files, validated whole (the model, its fields, fleets, timeline);
+- ``companion``: the agent process (``python -m agents``): its vehicle's MAVLink, the
+  neighbours' states on Zenoh, a decision per tick, the safety limits;
+- ``learning``: what makes a policy (the batched task, its PettingZoo face, CTDE training,
+  imitation, evaluation and export); the only room that uses torch.
 """

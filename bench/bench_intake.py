@@ -30,7 +30,7 @@ from bench_cold import COMMAND, flying_pair  # the pair the tests fly, flying OF
 
 from agents.companion.neighbours import HEARD, tick_input
 from contracts.messages import parse_json
-from harness.run.execute import tick_message
+from harness.run.medium import tick_message
 
 
 def telemetry_datagram() -> bytes:

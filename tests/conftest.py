@@ -3,7 +3,13 @@ the fixtures many modules share: a vehicle of each persona on a manual clock (``
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from typing import TYPE_CHECKING
+
 import pytest
+
+if TYPE_CHECKING:
+    from tests.sim import SimVehicle
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -19,7 +25,7 @@ def update_refs(request: pytest.FixtureRequest) -> bool:
     return bool(request.config.getoption("--update-refs"))
 
 
-def _sim(persona: str):
+def _sim(persona: str) -> Iterator[SimVehicle]:
     from tests.sim import SimVehicle  # here, not at collection: most modules need no vehicle
 
     sim = SimVehicle(persona)
@@ -28,10 +34,10 @@ def _sim(persona: str):
 
 
 @pytest.fixture
-def px4():
+def px4() -> Iterator[SimVehicle]:
     yield from _sim("px4")
 
 
 @pytest.fixture
-def ardupilot():
+def ardupilot() -> Iterator[SimVehicle]:
     yield from _sim("ardupilot")

@@ -27,7 +27,8 @@ def _imports(path: Path) -> set[str]:
             base = node.module or ""
             if node.level:
                 base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1] + [base]).strip(".")
-            found |= {base} | {f"{base}.{a.name}" for a in node.names}
+            modules = {f"{base}.{a.name}" for a in node.names} & MODULES.keys()
+            found |= modules or {base}  # ``from a import b``: the module a.b, else a's own names
     return {m for m in found if m.split(".")[0] in LAYERS and m in MODULES}
 
 
@@ -45,3 +46,35 @@ def reachable(*roots: str) -> set[str]:
             seen.add(m)
             todo += [d for d in GRAPH[m] if d not in LAYERS]
     return seen
+
+
+ROOMS: dict[str, set[str]] = {
+    "vehicles.dynamics": set(),
+    "vehicles.mavlink": set(),
+    "vehicles.autopilot": {"vehicles.dynamics", "vehicles.mavlink"},
+    "vehicles.firmware_physics": {"vehicles.dynamics"},
+    "vehicles": {"vehicles.dynamics", "vehicles.mavlink", "vehicles.autopilot", "vehicles.firmware_physics"},
+    "agents.policies": set(),
+    "agents.scenario": {"agents.policies"},
+    "agents.companion": {"agents.policies", "agents.scenario"},
+    "agents.learning": {"agents.policies", "agents.scenario", "agents.companion"},
+    "agents": {"agents.policies", "agents.scenario", "agents.companion", "agents.learning"},
+    "harness.scenarios": set(),
+    "harness.recording": set(),
+    "harness.run": {"harness.scenarios", "harness.recording"},
+    "harness.ground": {"harness.run"},
+    "harness.cli": {"harness.scenarios", "harness.recording", "harness.run", "harness.ground"},
+    "harness": set(),
+    "contracts": set(),
+}
+"""The rooms of each floor (its subpackages; the floor itself holds its process's own modules)
+and the rooms of the same floor each may import. Rooms of the floors below are always allowed."""
+
+
+def room_of(module: str) -> str:
+    """The room a module is in: the longest room name it starts with."""
+    parts = module.split(".")
+    for n in range(len(parts), 0, -1):
+        if ".".join(parts[:n]) in ROOMS:
+            return ".".join(parts[:n])
+    raise KeyError(module)

@@ -10,7 +10,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from contracts.messages import MAVLINK_ENCODING, MAVLINK_SCHEMA, canonical_json, schema_for
 from harness.recording.reader import Recording
-from harness.recording.run_facts import METADATA_NAME, RunFacts
+from harness.recording.run_facts import METADATA_NAME, Clock, RunFacts
 from harness.recording.writer import McapWriter
 
 PREFIX = "swarm/t"
@@ -29,7 +29,7 @@ def write_swarm_file(
     path: Path,
     ticks: int = 20,
     x0: float = 0.0,
-    clock: str = "lockstep",
+    clock: Clock = "lockstep",
     extra: Callable[[McapWriter], None] | None = None,
 ) -> None:
     """A small recording shaped like ``swarm run``'s: truth and raw MAVLink of one vehicle, the clock."""
@@ -39,7 +39,7 @@ def write_swarm_file(
             seed=1,
             clock=clock,
             software_version="test",
-            period_s=0.1,  # type: ignore[arg-type]
+            period_s=0.1,
             duration_s=2.0,
             group_size=1,
             vehicles=1,

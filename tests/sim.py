@@ -6,10 +6,13 @@ Messages go in through the real parser and dispatch; what the vehicle sends is c
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from contracts.units import NS
+from vehicles.autopilot.flight import Autopilot
 from vehicles.vehicle import Vehicle, VehicleConfig
 
 M = mavlink
@@ -29,17 +32,20 @@ class ManualClock:
 
 
 class SimVehicle:
-    def __init__(self, persona: str = "px4", **config: object) -> None:
+    def __init__(self, persona: str = "px4", **config: Any) -> None:
         self.clock = ManualClock()
         cfg = VehicleConfig(persona=persona, bind_host="127.0.0.1", bind_port=0, target_port=9, **config)
         self.vehicle = Vehicle(cfg, clock=self.clock)
         self.sent: list[mavlink.MAVLink_message] = []
-        self.vehicle.link.send = self.sent.append  # type: ignore[method-assign]
+        self.vehicle.link.send = self._sent_msg  # type: ignore[method-assign]
         self.vehicle.link.send_frame = self._sent_frame  # type: ignore[method-assign]
         self._out_parser = M.MAVLink(None)
         self.client = M.MAVLink(None, srcSystem=255, srcComponent=190)
         self._parser = M.MAVLink(None)
         self._until = 0
+
+    def _sent_msg(self, msg: mavlink.MAVLink_message) -> None:
+        self.sent.append(msg)
 
     def _sent_frame(self, frame: bytes) -> None:
         """A frame that went out through the link's faults (``Vehicle.send`` encodes those itself)."""
@@ -49,7 +55,7 @@ class SimVehicle:
         self.vehicle.link.close()
 
     @property
-    def ap(self):
+    def ap(self) -> Autopilot:
         return self.vehicle.autopilot
 
     def deliver(self, msg: mavlink.MAVLink_message) -> None:
@@ -67,7 +73,7 @@ class SimVehicle:
             self.vehicle.step_to(self.clock.t)
         self.clock.t = self._until
 
-    def run_until(self, condition, timeout_s: float) -> float:
+    def run_until(self, condition: Callable[[], object], timeout_s: float) -> float:
         """Tick until ``condition()``; returns the simulated seconds it took."""
         start = self.clock.t
         while not condition():
@@ -104,10 +110,20 @@ class SimVehicle:
             )
         )
 
-    def stream(self, seconds: float, vn: float, ve: float = 0.0, vd: float = 0.0, **kwargs: float) -> None:
+    def stream(
+        self,
+        seconds: float,
+        vn: float,
+        ve: float = 0.0,
+        vd: float = 0.0,
+        frame: int = M.MAV_FRAME_LOCAL_NED,
+        mask: int = 3527,
+        yaw: float = 0.0,
+        yaw_rate: float = 0.0,
+    ) -> None:
         """Send a velocity setpoint every 50 ms (MAVSDK's 20 Hz) for ``seconds``."""
         for _ in range(int(round(seconds / 0.05))):
-            self.velocity(vn, ve, vd, **kwargs)
+            self.velocity(vn, ve, vd, frame=frame, mask=mask, yaw=yaw, yaw_rate=yaw_rate)
             self.run(0.05)
 
     def enter_offboard(self, vn: float = 0.0, ve: float = 0.0, vd: float = 0.0) -> None:

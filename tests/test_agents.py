@@ -5,12 +5,13 @@ from __future__ import annotations
 import socket
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 
 from agents.companion.autopilot_link import Companion, Phase
 from agents.policies.policy import PacePolicy, load_policy
 from contracts.errors import ConfigError
-from contracts.observation import observe
+from contracts.observation import Observation, observe
 from harness.run.ports import free_ports
 from vehicles.autopilot.geo import Home
 from vehicles.dynamics.model_params import VehicleParams
@@ -22,14 +23,14 @@ from vehicles.vehicle import Vehicle, VehicleConfig
 PERIOD_NS = 100_000_000
 
 
-def _observe(others, k=2, range_m=10.0, valid=None):
-    others = np.asarray(others, dtype=float)[None]
-    m = others.shape[1]
+def _observe(others: npt.ArrayLike, k: int = 2, range_m: float = 10.0, valid: list[bool] | None = None) -> Observation:
+    rows = np.asarray(others, dtype=float)[None]
+    m = rows.shape[1]
     return observe(
         np.zeros((1, 2)),
         np.array([[1.0, 0.0]]),
         np.array([[10.0, 0.0]]),
-        others,
+        rows,
         np.zeros((1, m, 2)),
         np.arange(m, dtype=float)[None] + 1,
         np.ones((1, m), bool) if valid is None else np.asarray(valid)[None],
@@ -38,7 +39,7 @@ def _observe(others, k=2, range_m=10.0, valid=None):
     )
 
 
-def test_observation_keeps_the_k_nearest_in_range_nearest_first():
+def test_observation_keeps_the_k_nearest_in_range_nearest_first() -> None:
     obs = _observe([[5.0, 0.0], [0.0, 2.0], [20.0, 0.0], [0.0, -3.0]])
     np.testing.assert_array_equal(obs.neighbour_offset[0], [[0.0, 2.0], [0.0, -3.0]])
     np.testing.assert_array_equal(obs.neighbour_remaining[0], [2.0, 4.0])
@@ -47,7 +48,7 @@ def test_observation_keeps_the_k_nearest_in_range_nearest_first():
     np.testing.assert_array_equal(obs.to_target, [[10.0, 0.0]])
 
 
-def test_observation_pads_with_zeros_out_of_range_and_invalid():
+def test_observation_pads_with_zeros_out_of_range_and_invalid() -> None:
     obs = _observe([[5.0, 0.0], [0.0, 20.0], [1.0, 1.0]], k=3, valid=[True, True, False])
     assert obs.neighbour_present[0].tolist() == [True, False, False]
     np.testing.assert_array_equal(obs.neighbour_offset[0, 1:], 0.0)
@@ -56,7 +57,7 @@ def test_observation_pads_with_zeros_out_of_range_and_invalid():
     assert none.neighbour_offset.shape == (1, 2, 2) and not none.neighbour_present.any()
 
 
-def test_pace_slows_the_nearer_agent_so_both_arrive_together():
+def test_pace_slows_the_nearer_agent_so_both_arrive_together() -> None:
     policy = PacePolicy(max_speed=4.0)
     far = _observe([[0.0, 5.0]])  # a neighbour with 1 m to go: this agent is the slowest (10 m)
     near = observe(
@@ -75,7 +76,7 @@ def test_pace_slows_the_nearer_agent_so_both_arrive_together():
     assert v_near == pytest.approx([1.0, 0.0])  # 10 m while the neighbour has 40 m: a quarter of the speed
 
 
-def test_pace_settles_near_the_target_and_keeps_apart():
+def test_pace_settles_near_the_target_and_keeps_apart() -> None:
     policy = PacePolicy(max_speed=4.0)
     close = observe(
         np.zeros((1, 2)),
@@ -105,7 +106,7 @@ def test_pace_settles_near_the_target_and_keeps_apart():
     assert np.hypot(*policy.act(_observe([[0.0, 0.5]]))[0]) <= 4.0 + 1e-12
 
 
-def test_policies_by_name():
+def test_policies_by_name() -> None:
     assert isinstance(load_policy("builtin:pace", 2.0), PacePolicy)
     with pytest.raises(ConfigError, match="unknown built-in"):
         load_policy("builtin:nope", 2.0)
@@ -141,7 +142,7 @@ class LockstepPair:
         self.vehicle.link.close()
         self.link.close()
 
-    def tick(self, command=None) -> None:
+    def tick(self, command: np.ndarray | None = None) -> None:
         assert self.link.receive_one(self.companion.ingest, 2.0), "no telemetry datagram"
         for msg in self.companion.step(self.rounds.now_ns, command):
             self.link.send(msg)
@@ -159,24 +160,28 @@ class LockstepPair:
 
 
 @pytest.mark.parametrize("persona", ["px4", "ardupilot"])
-def test_companion_takes_off_and_flies_velocity_setpoints(persona):
+def test_companion_takes_off_and_flies_velocity_setpoints(persona: str) -> None:
     pair = LockstepPair(persona)
     try:
         pair.run_until(Phase.FLYING)
         assert pair.vehicle.autopilot.armed
         assert pair.vehicle.autopilot.mode.name == "OFFBOARD"  # PX4 OFFBOARD / ArduPilot GUIDED
         assert -pair.companion.state.position[2] == pytest.approx(3.0, abs=0.6)
-        start = pair.companion.position_ne().copy()
+        start = pair.companion.position_ne()
+        assert start is not None
+        start = start.copy()
         for _ in range(50):
             pair.tick(np.array([2.0, 0.0]))
-        moved = pair.companion.position_ne() - start
+        end = pair.companion.position_ne()
+        assert end is not None
+        moved = end - start
         assert 7.0 < moved[0] < 10.5 and abs(moved[1]) < 0.2  # 5 s at 2 m/s, after the velocity loop's lag
         assert -pair.companion.state.position[2] == pytest.approx(3.0, abs=0.3)
     finally:
         pair.close()
 
 
-def test_companion_releases_the_payload():
+def test_companion_releases_the_payload() -> None:
     pair = LockstepPair("px4", payload_kg=0.3)
     try:
         pair.run_until(Phase.FLYING)
@@ -188,12 +193,13 @@ def test_companion_releases_the_payload():
         pair.close()
 
 
-def test_a_ticks_one_shot_event_counts_once_however_many_decisions_it_feeds():
+def test_a_ticks_one_shot_event_counts_once_however_many_decisions_it_feeds() -> None:
     """On the wall clock the newest tick is the input of every decision until the next one
     arrives: its drop_payload must queue one release, not one per decision."""
     from pymavlink.dialects.v20 import common as mavlink
 
-    from agents.companion.process import Agent, AgentConfig
+    from agents.companion.agent import Agent
+    from agents.companion.config import AgentConfig
     from harness.recording.process_replay import CapturedLink
 
     agent = Agent(AgentConfig(id=0, bus="tcp/127.0.0.1:7447", policy="builtin:pace"), CapturedLink(1, 191))

@@ -50,10 +50,18 @@ HOVER = Mix(0.5, 0.0, 0.0, 0.0)
 
 def fly(session: JsonSession, pwm: tuple[int, ...], seconds: float, rate: int = RATE, first: int = 0) -> dict:
     """Frames ``first``, ``first + 1``, ... for ``seconds``; the last answer, parsed."""
-    answer = b""
+    answer: bytes | None = b""
     for n in range(first, first + round(seconds * rate)):
         answer = session.handle(servo_packet(rate, n, pwm))
+    assert answer is not None
     return orjson.loads(answer)
+
+
+def answered(session: JsonSession, data: bytes) -> bytes:
+    """The session's answer to ``data``, which must be one."""
+    answer = session.handle(data)
+    assert answer is not None
+    return answer
 
 
 def airborne_session(
@@ -68,7 +76,7 @@ def airborne_session(
 
 
 @pytest.mark.parametrize("outputs, magic, size", [(16, MAGIC_16, 40), (32, MAGIC_32, 72)])
-def test_both_packet_sizes_parse(outputs, magic, size):
+def test_both_packet_sizes_parse(outputs: int, magic: int, size: int) -> None:
     pwm = tuple(range(1000, 1000 + outputs))
     data = servo_packet(400, 123456, pwm)
     assert len(data) == size and int.from_bytes(data[:2], "little") == magic
@@ -89,7 +97,7 @@ def test_both_packet_sizes_parse(outputs, magic, size):
         (servo_packet(60000, 1, (1500,) * 16), "rate"),
     ],
 )
-def test_a_malformed_packet_is_refused_with_its_reason_and_counted(data, reason):
+def test_a_malformed_packet_is_refused_with_its_reason_and_counted(data: bytes, reason: str) -> None:
     with pytest.raises(PacketError) as refused:
         parse_servo_packet(data)
     assert refused.value.reason == reason
@@ -98,9 +106,9 @@ def test_a_malformed_packet_is_refused_with_its_reason_and_counted(data, reason)
     assert session.counts == {f"refused {reason}": 1} and session.physics.time_s == 0
 
 
-def test_the_answer_is_one_json_line_with_every_field_the_firmware_needs():
+def test_the_answer_is_one_json_line_with_every_field_the_firmware_needs() -> None:
     session = JsonSession(ServoPhysics())
-    answer = session.handle(servo_packet(RATE, 0, (1000,) * 16))
+    answer = answered(session, servo_packet(RATE, 0, (1000,) * 16))
     assert answer.startswith(b"\n") and answer.endswith(b"\n") and answer.count(b"\n") == 2
     fields = orjson.loads(answer)
     assert set(fields) == {"timestamp", "imu", "position", "velocity", "attitude"}
@@ -111,7 +119,7 @@ def test_the_answer_is_one_json_line_with_every_field_the_firmware_needs():
 # ----------------------------------------------------------------------------- physics
 
 
-def test_at_rest_on_the_ground_the_accelerometers_read_minus_g_and_nothing_moves():
+def test_at_rest_on_the_ground_the_accelerometers_read_minus_g_and_nothing_moves() -> None:
     session = JsonSession(ServoPhysics())
     state = fly(session, (1000,) * 16, 1.0)  # disarmed: PWM at MOT_PWM_MIN
     assert state["imu"]["accel_body"] == pytest.approx([0, 0, -GRAVITY], abs=1e-9)
@@ -125,7 +133,7 @@ PWM 1500 exactly (the default curve puts it between two whole microseconds)."""
 
 
 @pytest.mark.parametrize("outputs", [16, 32])
-def test_hover_pwm_holds_altitude_in_steady_state(outputs):
+def test_hover_pwm_holds_altitude_in_steady_state(outputs: int) -> None:
     session = airborne_session(mapping=LINEAR)
     hover = (1500,) * 4 + (1000,) * (outputs - 4)
     state = fly(session, hover, 5.0)
@@ -135,7 +143,7 @@ def test_hover_pwm_holds_altitude_in_steady_state(outputs):
     assert state["attitude"] == pytest.approx([0, 0, 0], abs=1e-9)
 
 
-def test_with_the_default_curve_hover_lies_between_two_whole_microseconds():
+def test_with_the_default_curve_hover_lies_between_two_whole_microseconds() -> None:
     exact = float(CURVE.pwm(np.array([0.5]))[0])
     below, above = airborne_session(), airborne_session()
     sink = fly(below, (math.floor(exact),) * 16, 5.0)["velocity"][2]
@@ -143,20 +151,20 @@ def test_with_the_default_curve_hover_lies_between_two_whole_microseconds():
     assert 0 < sink < 0.2 and -0.2 < climb < 0
 
 
-def test_more_thrust_climbs_and_the_accelerometers_feel_it():
+def test_more_thrust_climbs_and_the_accelerometers_feel_it() -> None:
     session = airborne_session()
     state = fly(session, pwm_of(Mix(0.6, 0, 0, 0)), 0.5)
     assert state["velocity"][2] < -0.5 and state["position"][2] < -10.0
     assert state["imu"]["accel_body"][2] < -GRAVITY - 1.0
 
 
-def test_on_the_ground_less_than_hover_thrust_does_not_lift_off_and_more_does():
+def test_on_the_ground_less_than_hover_thrust_does_not_lift_off_and_more_does() -> None:
     session = JsonSession(ServoPhysics())
     assert fly(session, pwm_of(Mix(0.45, 0, 0, 0)), 2.0)["position"][2] == 0.0
     assert fly(session, pwm_of(Mix(0.9, 0, 0, 0)), 1.0, first=2 * RATE)["position"][2] < -1.0
 
 
-def test_a_roll_right_input_rolls_right_and_flies_right():
+def test_a_roll_right_input_rolls_right_and_flies_right() -> None:
     session = airborne_session()  # nose north: right is east
     state = fly(session, pwm_of(Mix(0.5, 0.02, 0, 0)), 0.1)
     assert state["imu"]["gyro"][0] > 0 and state["attitude"][0] > 0
@@ -164,7 +172,7 @@ def test_a_roll_right_input_rolls_right_and_flies_right():
     assert state["velocity"][1] > 0.1 and abs(state["velocity"][0]) < 1e-9
 
 
-def test_a_pitch_up_input_pitches_the_nose_up_and_flies_backwards():
+def test_a_pitch_up_input_pitches_the_nose_up_and_flies_backwards() -> None:
     session = airborne_session()
     state = fly(session, pwm_of(Mix(0.5, 0, 0.02, 0)), 0.1)
     assert state["imu"]["gyro"][1] > 0 and state["attitude"][1] > 0
@@ -172,7 +180,7 @@ def test_a_pitch_up_input_pitches_the_nose_up_and_flies_backwards():
     assert state["velocity"][0] < -0.1
 
 
-def test_roll_right_flies_south_when_the_nose_points_east():
+def test_roll_right_flies_south_when_the_nose_points_east() -> None:
     session = airborne_session(yaw=math.pi / 2)
     fly(session, pwm_of(Mix(0.5, 0.02, 0, 0)), 0.1)
     state = fly(session, pwm_of(HOVER), 1.0, first=round(0.1 * RATE))
@@ -180,20 +188,20 @@ def test_roll_right_flies_south_when_the_nose_points_east():
     assert state["attitude"][0] > 0
 
 
-def test_a_positive_yaw_input_turns_clockwise_seen_from_above():
+def test_a_positive_yaw_input_turns_clockwise_seen_from_above() -> None:
     session = airborne_session()
     state = fly(session, pwm_of(Mix(0.5, 0, 0, 0.05)), 0.5)
     assert state["imu"]["gyro"][2] > 0.1 and state["attitude"][2] > 0
 
 
-def test_a_tilted_vehicle_feels_gravity_along_its_own_axes():
+def test_a_tilted_vehicle_feels_gravity_along_its_own_axes() -> None:
     down = ned_to_body((0.0, 0.0, -GRAVITY), (0.0, 0.3, 0.0))
     assert down[0] == pytest.approx(GRAVITY * math.sin(0.3)) and down[2] == pytest.approx(-GRAVITY * math.cos(0.3))
     right = ned_to_body((0.0, 1.0, 0.0), (0.0, 0.0, math.pi / 2))
     assert right == pytest.approx([1.0, 0.0, 0.0])
 
 
-def test_wind_and_payload_apply_to_these_vehicles_too():
+def test_wind_and_payload_apply_to_these_vehicles_too() -> None:
     windy = airborne_session(params=VehicleParams(disturbances=Disturbances(wind_ned=(3.0, 0.0, 0.0))))
     assert fly(windy, pwm_of(HOVER), 3.0)["velocity"][0] > 0.5
     heavy = airborne_session()
@@ -202,22 +210,22 @@ def test_wind_and_payload_apply_to_these_vehicles_too():
 
 
 @pytest.mark.parametrize("frame", sorted(FRAMES))
-def test_every_frame_unmixes_what_its_mixer_mixes(frame):
+def test_every_frame_unmixes_what_its_mixer_mixes(frame: str) -> None:
     mix = Mix(0.45, 0.03, -0.02, 0.04)
-    back = FRAMES[frame].unmix(FRAMES[frame].mix(mix))
+    back = FRAMES[frame].unmix(FRAMES[frame].mix(mix).tolist())
     assert (back.throttle, back.roll, back.pitch, back.yaw) == pytest.approx((0.45, 0.03, -0.02, 0.04), abs=1e-12)
 
 
-def test_the_motor_curve_is_ardupilots_linearization_undone():
+def test_the_motor_curve_is_ardupilots_linearization_undone() -> None:
     thrust = np.linspace(0.0, 1.0, 11)
-    assert CURVE.thrust(CURVE.pwm(thrust)) == pytest.approx(thrust, abs=1e-12)
+    assert CURVE.thrust(CURVE.pwm(thrust).tolist()) == pytest.approx(thrust, abs=1e-12)
     assert CURVE.thrust([900.0, 1000.0, 1100.0, 2100.0, float("nan")]) == [0.0, 0.0, 0.0, 1.0, 0.0]
 
 
 # ----------------------------------------------------------------------------- frames as they come
 
 
-def test_a_frame_rate_change_steps_by_the_new_rate_and_the_flight_goes_on_as_before():
+def test_a_frame_rate_change_steps_by_the_new_rate_and_the_flight_goes_on_as_before() -> None:
     climb = (1550,) * 4 + (1000,) * 12
     changed, kept = airborne_session(mapping=LINEAR), airborne_session(mapping=LINEAR)
     fly(changed, climb, 1.0)
@@ -229,32 +237,32 @@ def test_a_frame_rate_change_steps_by_the_new_rate_and_the_flight_goes_on_as_bef
     assert state["velocity"] == pytest.approx(same["velocity"], abs=1e-9)
 
 
-def test_a_lost_frame_is_counted_and_the_next_one_steps_once():
+def test_a_lost_frame_is_counted_and_the_next_one_steps_once() -> None:
     session = airborne_session()
     fly(session, pwm_of(HOVER), 10 / RATE)
-    state = orjson.loads(session.handle(servo_packet(RATE, 13, pwm_of(HOVER))))
+    state = orjson.loads(answered(session, servo_packet(RATE, 13, pwm_of(HOVER))))
     assert session.counts["lost"] == 3 and session.counts["frames"] == 11
     assert state["timestamp"] == pytest.approx(11 / RATE)
 
 
-def test_a_frame_sent_again_gets_the_same_answer_without_a_step():
+def test_a_frame_sent_again_gets_the_same_answer_without_a_step() -> None:
     session = airborne_session()
     first = session.handle(servo_packet(RATE, 0, pwm_of(Mix(0.6, 0, 0, 0))))
     again = session.handle(servo_packet(RATE, 0, pwm_of(Mix(0.6, 0, 0, 0))))
     assert again == first and session.counts["resent"] == 1 and session.physics.time_s == pytest.approx(1 / RATE)
 
 
-def test_a_restarted_firmware_starts_the_vehicle_over():
+def test_a_restarted_firmware_starts_the_vehicle_over() -> None:
     session = JsonSession(ServoPhysics())
     fly(session, pwm_of(Mix(0.9, 0, 0, 0)), 1.0, first=500)
-    state = orjson.loads(session.handle(servo_packet(RATE, 0, (1000,) * 16)))
+    state = orjson.loads(answered(session, servo_packet(RATE, 0, (1000,) * 16)))
     assert session.counts["restarts"] == 1
     assert state["timestamp"] == pytest.approx(1 / RATE) and state["position"] == [0, 0, 0]
 
 
 @settings(max_examples=300, deadline=None)
 @given(st.binary(max_size=80))
-def test_fuzz_no_datagram_raises_or_puts_a_nan_in_an_answer(data):
+def test_fuzz_no_datagram_raises_or_puts_a_nan_in_an_answer(data: bytes) -> None:
     session = JsonSession(ServoPhysics())
     answer = session.handle(data)
     if answer is not None:
@@ -265,10 +273,10 @@ def test_fuzz_no_datagram_raises_or_puts_a_nan_in_an_answer(data):
 
 @settings(max_examples=100, deadline=None)
 @given(st.lists(st.integers(0, 65535), min_size=16, max_size=16), st.integers(20, 10_000))
-def test_fuzz_any_pwm_at_any_rate_gives_finite_physics(pwm, rate):
+def test_fuzz_any_pwm_at_any_rate_gives_finite_physics(pwm: list[int], rate: int) -> None:
     session = airborne_session()
     for n in range(20):
-        state = orjson.loads(session.handle(servo_packet(rate, n, tuple(pwm))))
+        state = orjson.loads(answered(session, servo_packet(rate, n, tuple(pwm))))
     flat = [*state["position"], *state["velocity"], *state["attitude"], *state["imu"]["accel_body"]]
     assert all(math.isfinite(v) for v in flat)
 
@@ -276,7 +284,7 @@ def test_fuzz_any_pwm_at_any_rate_gives_finite_physics(pwm, rate):
 # ----------------------------------------------------------------------------- the process
 
 
-def test_the_server_answers_refuses_garbage_and_stays_up():
+def test_the_server_answers_refuses_garbage_and_stays_up() -> None:
     session = JsonSession(ServoPhysics())
     with JsonServer(session, ("127.0.0.1", 0)) as server, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as firmware:
         firmware.settimeout(5)
@@ -288,7 +296,7 @@ def test_the_server_answers_refuses_garbage_and_stays_up():
         assert session.counts == {"refused magic": 1, "frames": 1}
 
 
-def test_a_handlers_bug_is_counted_and_the_server_goes_on(monkeypatch):
+def test_a_handlers_bug_is_counted_and_the_server_goes_on(monkeypatch: pytest.MonkeyPatch) -> None:
     session = JsonSession(ServoPhysics())
     with JsonServer(session, ("127.0.0.1", 0)) as server:
         monkeypatch.setattr(session, "handle", lambda data: 1 / 0)
@@ -296,12 +304,13 @@ def test_a_handlers_bug_is_counted_and_the_server_goes_on(monkeypatch):
         assert server.failures == 1
 
 
-def test_python_m_vehicles_serves_the_json_backend_and_stops_on_sigint():
+def test_python_m_vehicles_serves_the_json_backend_and_stops_on_sigint() -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
     argv = [sys.executable, "-m", "vehicles", "--backend", "ardupilot-json", "--bind", f"127.0.0.1:{port}"]
     proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
     try:
         assert "quad-x physics on udp 127.0.0.1" in proc.stderr.readline()
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as firmware:
@@ -316,12 +325,12 @@ def test_python_m_vehicles_serves_the_json_backend_and_stops_on_sigint():
         proc.wait()
 
 
-def test_an_unknown_backend_is_refused():
+def test_an_unknown_backend_is_refused() -> None:
     done = subprocess.run([sys.executable, "-m", "vehicles", "--backend", "px4-gazebo"], capture_output=True, text=True)
     assert done.returncode == 2 and "one of mavlink, ardupilot-json" in done.stderr
 
 
-def test_the_scalar_sensors_are_the_models_own_outputs_bit_for_bit():
+def test_the_scalar_sensors_are_the_models_own_outputs_bit_for_bit() -> None:
     session = airborne_session(yaw=2.5)
     fly(session, pwm_of(Mix(0.55, 0.01, -0.02, 0.03)), 0.7)
     model, sensors = session.physics.model, session.physics.sensors()
@@ -333,7 +342,7 @@ def test_the_scalar_sensors_are_the_models_own_outputs_bit_for_bit():
     assert sensors.accel_body == ned_to_body((force[0], force[1], force[2] - GRAVITY), sensors.attitude)
 
 
-def test_on_a_runs_bus_the_physics_and_the_servo_outputs_are_published_every_tenth_of_a_second():
+def test_on_a_runs_bus_the_physics_and_the_servo_outputs_are_published_every_tenth_of_a_second() -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with bus.open_session(endpoint, router=True) as router:
         keys = bus.Keys("fw1")
@@ -354,7 +363,7 @@ def test_on_a_runs_bus_the_physics_and_the_servo_outputs_are_published_every_ten
     assert server.failures == 0
 
 
-def test_in_lockstep_the_firmware_is_held_at_each_tick_until_its_agent_decided_on_it():
+def test_in_lockstep_the_firmware_is_held_at_each_tick_until_its_agent_decided_on_it() -> None:
     """TickGate with a fabricated firmware (frames one at a time, each waiting for its answer, as
     SIM_JSON sends them) and a fabricated agent on the bus: the firmware never runs past the tick
     whose decision is not made, and each truth says where the vehicle is at that tick."""
@@ -401,7 +410,7 @@ def test_in_lockstep_the_firmware_is_held_at_each_tick_until_its_agent_decided_o
     assert session.counts["frames"] >= 48
 
 
-def test_the_grippers_release_pulse_drops_the_payload_and_nothing_else_does():
+def test_the_grippers_release_pulse_drops_the_payload_and_nothing_else_does() -> None:
     session = airborne_session(mapping=ServoMapping(gripper=9))
     session.physics.set_payload(0.3)
     hover = list(pwm_of(HOVER))
@@ -413,10 +422,11 @@ def test_the_grippers_release_pulse_drops_the_payload_and_nothing_else_does():
     assert session.physics.released_at_s == pytest.approx(4 / RATE)
 
 
-def test_the_truth_has_no_sensor_noise_and_the_answer_draws_it_once():
+def test_the_truth_has_no_sensor_noise_and_the_answer_draws_it_once() -> None:
     noisy = VehicleParams(disturbances=Disturbances(position_noise_std=0.5, velocity_noise_std=0.2, seed=4))
     session = airborne_session(params=noisy)
-    answer = orjson.loads(session.handle(servo_packet(RATE, 0, pwm_of(HOVER))))
+    answer = orjson.loads(answered(session, servo_packet(RATE, 0, pwm_of(HOVER))))
+
     physics = session.physics
     assert session.answered is not None and answer["position"] == list(session.answered.position)
     assert physics.truth().position == tuple(physics.model.position_ned[0, 0].tolist())

@@ -12,6 +12,7 @@ import io
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -31,7 +32,7 @@ from agents.policies.baselines import (
 from agents.policies.policy import load_policy
 from agents.scenario import parse_scenario
 from contracts.errors import ConfigError
-from contracts.observation import observation_size, observe
+from contracts.observation import Observation, observation_size, observe
 from harness.recording.process_replay import compare, replay_agent
 from harness.run.command import RunOptions, run_scenario
 
@@ -39,38 +40,44 @@ F = np.float32
 EPSILON = F(0.00001)
 ORCA2 = Path(__file__).parent / "scenarios" / "orca2.toml"
 
+Real = np.floating[Any]
+"""A scalar of the reference: float32 as RVO2's, or float64."""
+Vec = tuple[Real, Real]
+Line = tuple[Vec, Vec]
+"""An ORCA half-plane's boundary: a point and a unit direction."""
+
 
 # ---------------------------------------------------------------- a plain-Python ORCA (RVO2's order)
-def _dot(a, b):
+def _dot(a: Vec, b: Vec) -> Real:
     return a[0] * b[0] + a[1] * b[1]
 
 
-def _det(a, b):
+def _det(a: Vec, b: Vec) -> Real:
     return a[0] * b[1] - a[1] * b[0]
 
 
-def _mul(v, s):
+def _mul(v: Vec, s: Real) -> Vec:
     return (v[0] * s, v[1] * s)
 
 
-def _add(a, b):
+def _add(a: Vec, b: Vec) -> Vec:
     return (a[0] + b[0], a[1] + b[1])
 
 
-def _sub(a, b):
+def _sub(a: Vec, b: Vec) -> Vec:
     return (a[0] - b[0], a[1] - b[1])
 
 
-def _div(v, s):
+def _div(v: Vec, s: Real) -> Vec:
     inv = F(1) / s
     return (v[0] * inv, v[1] * inv)
 
 
-def _normalize(v):
+def _normalize(v: Vec) -> Vec:
     return _div(v, np.sqrt(_dot(v, v)))
 
 
-def _lp1(lines, no, radius, opt, direction_opt):
+def _lp1(lines: list[Line], no: int, radius: Real, opt: Vec, direction_opt: bool) -> Vec | None:
     point, direction = lines[no]
     dot = _dot(point, direction)
     disc = dot * dot + radius * radius - _dot(point, point)
@@ -99,7 +106,7 @@ def _lp1(lines, no, radius, opt, direction_opt):
     return _add(point, _mul(direction, t))
 
 
-def _lp2(lines, radius, opt, direction_opt):
+def _lp2(lines: list[Line], radius: Real, opt: Vec, direction_opt: bool) -> tuple[int, Vec]:
     if direction_opt:
         result = _mul(opt, radius)
     elif _dot(opt, opt) > radius * radius:
@@ -115,7 +122,7 @@ def _lp2(lines, radius, opt, direction_opt):
     return len(lines), result
 
 
-def _lp3(lines, begin, radius, result):
+def _lp3(lines: list[Line], begin: int, radius: Real, result: Vec) -> Vec:
     distance = F(0)
     for i in range(begin, len(lines)):
         point, direction = lines[i]
@@ -138,7 +145,17 @@ def _lp3(lines, begin, radius, result):
     return result
 
 
-def orca_reference(velocity, preferred, offsets, velocities, radius, horizon, step, max_speed, real=F):
+def orca_reference(
+    velocity: np.ndarray,
+    preferred: np.ndarray,
+    offsets: np.ndarray,
+    velocities: np.ndarray,
+    radius: float,
+    horizon: float,
+    step: float,
+    max_speed: float,
+    real: type[Real] = F,
+) -> tuple[float, float]:
     """RVO2's new velocity of an agent at the origin, operation by operation, in ``real``
     (float32, as RVO2; float64 only to show that the comparison is sharp)."""
     v = (real(velocity[0]), real(velocity[1]))
@@ -186,14 +203,14 @@ def orca_reference(velocity, preferred, offsets, velocities, radius, horizon, st
 
 
 # ---------------------------------------------------------------- ORCA, bit for bit
-def _random_agent(rng: np.random.Generator) -> tuple:
+def _random_agent(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     m = int(rng.integers(0, 5))
     spread = rng.choice([2.0, 6.0, 30.0])  # overlapping (the collision branch) to far apart
     offsets = rng.uniform(-spread, spread, (m, 2))
     return rng.uniform(-8, 8, 2), rng.uniform(-12, 12, 2), offsets, rng.uniform(-8, 8, (m, 2)), rng.uniform(1, 12)
 
 
-def test_orca_is_rvo2s_algorithm_in_single_precision_bit_for_bit():
+def test_orca_is_rvo2s_algorithm_in_single_precision_bit_for_bit() -> None:
     rng = np.random.default_rng(11)
     policy = OrcaPolicy(max_speed=1.0)
     branches = {"lp3": 0, "overlap": 0}
@@ -207,7 +224,7 @@ def test_orca_is_rvo2s_algorithm_in_single_precision_bit_for_bit():
     assert min(branches.values()) > 50, branches  # the cases reached every branch
 
 
-def test_orca_with_any_radius_and_horizon_is_rvo2s_algorithm_bit_for_bit():
+def test_orca_with_any_radius_and_horizon_is_rvo2s_algorithm_bit_for_bit() -> None:
     """Paced ORCA's radii (growing with the speed) and horizon go through the same arithmetic."""
     rng = np.random.default_rng(13)
     for _ in range(1000):
@@ -218,7 +235,7 @@ def test_orca_with_any_radius_and_horizon_is_rvo2s_algorithm_bit_for_bit():
         assert got == want, (velocity, preferred, offsets, velocities, vmax, radius, horizon)
 
 
-def test_the_comparison_is_sharp():
+def test_the_comparison_is_sharp() -> None:
     """The same algorithm in double precision differs in the last bits nearly always."""
     rng = np.random.default_rng(12)
     policy = OrcaPolicy(max_speed=1.0)
@@ -232,7 +249,14 @@ def test_the_comparison_is_sharp():
 
 
 # ---------------------------------------------------------------- the policies
-def _obs(position, velocity, target, others, others_velocity, k=2):
+def _obs(
+    position: tuple[float, float],
+    velocity: tuple[float, float],
+    target: tuple[float, float],
+    others: list[tuple[float, float]],
+    others_velocity: list[tuple[float, float]],
+    k: int = 2,
+) -> Observation:
     n = len(others)
     return observe(
         np.array([position], float),
@@ -247,14 +271,14 @@ def _obs(position, velocity, target, others, others_velocity, k=2):
     )
 
 
-def test_straight_flies_at_full_speed_and_slows_only_to_stop_at_the_target():
+def test_straight_flies_at_full_speed_and_slows_only_to_stop_at_the_target() -> None:
     far = _obs((0, 0), (0, 0), (30, 40), [(1.0, 1.0)], [(0, 0)])
     assert np.allclose(StraightPolicy(4.0).act(far), [[2.4, 3.2]])  # a neighbour in the way changes nothing
     near = _obs((0, 0), (0, 0), (3, 4), [], [])
     assert np.allclose(StraightPolicy(4.0).act(near), [[1.5, 2.0]])  # 0.5 /s x 5 m
 
 
-def test_orca_flies_straight_when_no_one_is_near_and_swerves_when_someone_comes():
+def test_orca_flies_straight_when_no_one_is_near_and_swerves_when_someone_comes() -> None:
     alone = _obs((0, 0), (4, 0), (100, 0), [], [])
     assert np.allclose(OrcaPolicy(4.0).act(alone), preferred_velocity(alone, 4.0), atol=1e-6)
     head_on = _obs((0, 0), (4, 0), (100, 0), [(12.0, 0.2)], [(-4.0, 0.0)])
@@ -264,7 +288,8 @@ def test_orca_flies_straight_when_no_one_is_near_and_swerves_when_someone_comes(
 
 
 @pytest.mark.parametrize("spec", ["builtin:orca", "builtin:paced-orca", "builtin:straight"])
-def test_the_baselines_are_built_in_policies(spec):
+def test_the_baselines_are_built_in_policies(spec: str) -> None:
+
     policy = load_policy(spec, np.array([3.0, 5.0]))
     obs = observe(
         np.zeros((2, 2)), np.zeros((2, 2)), np.array([[50.0, 0], [0, 50.0]]),
@@ -281,7 +306,7 @@ def _crossing_case(episodes: int) -> Case:
     return Case("crossing 4", env, -25.0 * way, 25.0 * way, jitter_m=1.0)
 
 
-def test_orca_crosses_where_straight_flight_collides():
+def test_orca_crosses_where_straight_flight_collides() -> None:
     orca = rollout(_crossing_case(8), lambda obs, speeds: OrcaPolicy(speeds).act(obs))
     straight = rollout(_crossing_case(8), lambda obs, speeds: StraightPolicy(speeds).act(obs))
     assert straight["collision_rate"] == 1.0
@@ -293,20 +318,20 @@ def _fly(policy: type, agents: int, speed: float, episodes: int) -> dict:
     return rollout(random_case(agents, speed, episodes), lambda obs, speeds: policy(speeds).act(obs), seed=5)
 
 
-def test_paced_orca_arrives_closer_together_than_orca():
+def test_paced_orca_arrives_closer_together_than_orca() -> None:
     orca, paced = _fly(OrcaPolicy, 6, 4.0, 8), _fly(PacedOrcaPolicy, 6, 4.0, 8)
     assert orca["success_rate"] == paced["success_rate"] == 1.0
     assert paced["arrival_spread_s"] < 0.8 * orca["arrival_spread_s"]
 
 
-def test_paced_orca_keeps_clear_at_12_mps_where_orcas_radius_is_too_small():
+def test_paced_orca_keeps_clear_at_12_mps_where_orcas_radius_is_too_small() -> None:
     """The vehicles lag behind their references at 12 m/s: ORCA's 1.5 m radius lets pairs collide."""
     orca, paced = _fly(OrcaPolicy, 10, 12.0, 12), _fly(PacedOrcaPolicy, 10, 12.0, 12)
     assert orca["collisions"] > 0
     assert paced["collisions"] == 0 and paced["worst_separation_m"] > 2.0
 
 
-def test_an_actor_files_shield_and_paced_fields_are_read_back_and_anything_else_refused(tmp_path):
+def test_an_actor_files_shield_and_paced_fields_are_read_back_and_anything_else_refused(tmp_path: Path) -> None:
     shield = OrcaShield(radius_m=2.0, lag_s=0.2)
     assert OrcaShield.from_spec(json.loads(json.dumps(shield.as_spec()))) == shield
     good = shield.as_spec()
@@ -343,7 +368,7 @@ def test_an_actor_files_shield_and_paced_fields_are_read_back_and_anything_else_
 
 
 # ---------------------------------------------------------------- in swarm run
-def test_orca_flies_in_a_lockstep_run_and_its_agents_replay_exactly(tmp_path):
+def test_orca_flies_in_a_lockstep_run_and_its_agents_replay_exactly(tmp_path: Path) -> None:
     text = ORCA2.read_text()
     out = tmp_path / "orca2.mcap"
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):

@@ -2,20 +2,23 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import pytest
+import zenoh
 
 from contracts import bus
 from harness.run.ports import free_port
 
 
 @pytest.fixture
-def router():
+def router() -> Iterator[tuple[str, zenoh.Session]]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with bus.open_session(endpoint, router=True) as session:
         yield endpoint, session
 
 
-def test_messages_carry_their_stamp_and_presence_follows_tokens(router):
+def test_messages_carry_their_stamp_and_presence_follows_tokens(router: tuple[str, zenoh.Session]) -> None:
     endpoint, session = router
     keys = bus.Keys("t1")
     presence = bus.Presence(session, keys)
@@ -32,7 +35,7 @@ def test_messages_carry_their_stamp_and_presence_follows_tokens(router):
             assert presence.update(5.0), "token removal not seen"
 
 
-def test_one_sessions_messages_reach_one_subscriber_in_order_across_keys(router):
+def test_one_sessions_messages_reach_one_subscriber_in_order_across_keys(router: tuple[str, zenoh.Session]) -> None:
     """What the recording's per-vehicle order may rely on: one session's puts on several keys
     reach one (wildcard) subscriber in the order they were put. Nothing relies on more: Zenoh
     does not order two subscribers' callbacks, nor messages of different sessions (not even

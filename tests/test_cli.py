@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -19,7 +20,7 @@ def test_version() -> None:
     assert out.returncode == 0 and __version__ in out.stdout
 
 
-def test_the_readme_main_command_runs_the_demo_scenario_to_success(tmp_path) -> None:
+def test_the_readme_main_command_runs_the_demo_scenario_to_success(tmp_path: Path) -> None:
     out = subprocess.run(
         [sys.executable, "-m", "harness.cli", "run", "--quiet"],
         capture_output=True,
@@ -32,7 +33,7 @@ def test_the_readme_main_command_runs_the_demo_scenario_to_success(tmp_path) -> 
     assert (tmp_path / "runs" / "high_speed.mcap").stat().st_size > 10_000
 
 
-def test_run_rejects_bad_options_before_starting(tmp_path) -> None:
+def test_run_rejects_bad_options_before_starting(tmp_path: Path) -> None:
     for bad in (["--duration", "-1"], ["--group", "0"], ["--realtime", "--group", "2"], ["no_such_scenario"]):
         out = subprocess.run(
             [sys.executable, "-m", "harness.cli", "run", *bad], capture_output=True, text=True, timeout=60, cwd=tmp_path

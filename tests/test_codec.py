@@ -8,6 +8,7 @@ from __future__ import annotations
 import copy
 import math
 import struct
+from typing import Literal
 
 import pytest
 from hypothesis import given, settings
@@ -30,14 +31,14 @@ def _value(draw: st.DrawFn, kind: str) -> object:
     if kind == "char":
         return draw(st.text(st.characters(min_codepoint=32, max_codepoint=126), max_size=3))
     assert kind in ("float", "double"), kind
-    width = 32 if kind == "float" else 64
+    width: Literal[32, 64] = 32 if kind == "float" else 64
     return draw(st.sampled_from([0.0, -0.0, math.nan, math.inf]) | st.floats(width=width, allow_nan=False))
 
 
 @st.composite
 def messages(draw: st.DrawFn) -> M.MAVLink_message:
     msgtype = draw(st.sampled_from(TYPES))
-    values = []
+    values: list[object] = []
     lengths = [msgtype.array_lengths[wire] for wire in msgtype.orders]  # array_lengths: wire order
     for kind, length in zip(msgtype.fieldtypes, lengths):
         if length and kind != "char":

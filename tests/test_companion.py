@@ -42,7 +42,7 @@ def commands(c: Companion, now_ns: int) -> list[int]:
     return [m.command for m in c.step(now_ns, None) if m.get_type() == "COMMAND_LONG"]
 
 
-def test_the_autopilot_is_the_first_autopilot_heartbeat_not_a_gcs_gimbal_or_camera():
+def test_the_autopilot_is_the_first_autopilot_heartbeat_not_a_gcs_gimbal_or_camera() -> None:
     c = companion()
     c.ingest(frame(heartbeat(0, autopilot=M.MAV_AUTOPILOT_INVALID), system=255, component=190))  # a GCS
     c.ingest(frame(heartbeat(0, autopilot=M.MAV_AUTOPILOT_INVALID), system=1, component=154))  # a gimbal
@@ -67,7 +67,7 @@ def _configured() -> Companion:
     return c
 
 
-def test_a_mode_the_boot_resets_is_asked_for_again():
+def test_a_mode_the_boot_resets_is_asked_for_again() -> None:
     c = _configured()
     c.step(10**9, None)
     assert not any(cmd.command == M.MAV_CMD_DO_SET_MODE for cmd in c._commands)
@@ -76,7 +76,7 @@ def test_a_mode_the_boot_resets_is_asked_for_again():
     assert ("mode_lost", {"wanted": "OFFBOARD", "mode": "unknown"}) in c.notes
 
 
-def test_a_vehicle_that_disarms_before_its_takeoff_is_armed_again():
+def test_a_vehicle_that_disarms_before_its_takeoff_is_armed_again() -> None:
     c = _configured()
     c.state.home_ne, c.state.time_ns = (0.0, 0.0), 1
     c.phase = Phase.TAKING_OFF
@@ -87,7 +87,7 @@ def test_a_vehicle_that_disarms_before_its_takeoff_is_armed_again():
     assert c._commands[0].max_attempts == ARM_ATTEMPTS
 
 
-def test_statustext_reasons_are_noted_once_until_they_change():
+def test_statustext_reasons_are_noted_once_until_they_change() -> None:
     c = companion()
     c.ingest(frame(heartbeat(STABILIZE)))
     for text in ["Arm: Gyros inconsistent"] * 5 + ["PreArm: Need Position Estimate"] * 3:
@@ -99,7 +99,7 @@ def test_statustext_reasons_are_noted_once_until_they_change():
     ]
 
 
-def test_an_unsupported_command_is_not_asked_again_and_the_sequence_goes_on():
+def test_an_unsupported_command_is_not_asked_again_and_the_sequence_goes_on() -> None:
     c = companion()
     c.ingest(frame(heartbeat(STABILIZE)))
     first = commands(c, 0)[0]
@@ -108,7 +108,7 @@ def test_an_unsupported_command_is_not_asked_again_and_the_sequence_goes_on():
     assert ("unsupported", {"command": first}) in c.notes and c.phase is not Phase.FAILED
 
 
-def test_arming_refused_for_a_minute_does_not_fail_the_flight():
+def test_arming_refused_for_a_minute_does_not_fail_the_flight() -> None:
     c = _configured()
     c.state.home_ne, c.state.time_ns = (0.0, 0.0), 1
     now = 2 * 10**9

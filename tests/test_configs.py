@@ -18,6 +18,7 @@ from contracts.mavlink_url import parse_url
 from harness.recording.recorder import RecorderConfig
 from vehicles.autopilot.geo import Home
 from vehicles.config import VehicleOptions, VehicleProcessConfig
+from vehicles.dynamics.options import DisturbanceOptions
 from vehicles.firmware_physics.ardupilot_json import JsonBackendConfig
 
 VEHICLE = VehicleOptions(
@@ -28,11 +29,9 @@ VEHICLE = VehicleOptions(
     home=Home(-35.363261, 149.165230, 584.0),
     payload_kg=0.25,
     update_hz=20.0,
-    wind_ned=(-1.5, 2.0, 0.125),
-    gust_mps=0.5,
-    position_noise_m=0.1,
-    velocity_noise_mps=0.05,
-    seed=-3,
+    disturbance=DisturbanceOptions(
+        wind_ned=(-1.5, 2.0, 0.125), gust_mps=0.5, position_noise_m=0.1, velocity_noise_mps=0.05, seed=-3
+    ),
     tcp=("127.0.0.1", 5760),
     serial=("/dev/ttyUSB0", 115200),
     offset_ne=(-12.5, 40.0),
@@ -84,11 +83,9 @@ JSON_PHYSICS = JsonBackendConfig(
     frame="hexa-x",
     gripper=9,
     payload_kg=0.25,
-    wind_ned=(1.0, -2.0, 0.5),
-    gust_mps=0.3,
-    position_noise_m=0.1,
-    velocity_noise_mps=0.05,
-    seed=9,
+    disturbance=DisturbanceOptions(
+        wind_ned=(1.0, -2.0, 0.5), gust_mps=0.3, position_noise_m=0.1, velocity_noise_mps=0.05, seed=9
+    ),
     duration_s=20.0,
     bus="tcp/127.0.0.1:7003",
     run="r4",
@@ -136,21 +133,24 @@ def _argv_fields(config: ArgvConfig) -> list[dataclasses.Field]:
     return [f for f in dataclasses.fields(config) if "argv" in f.metadata]  # type: ignore[arg-type]
 
 
-def test_every_config_round_trips_through_its_command_line(tmp_path):
+def test_every_config_round_trips_through_its_command_line(tmp_path: Path) -> None:
     for config in _samples(tmp_path):
         assert type(config).from_args(config.to_argv()) == config, type(config).__name__
 
 
-def test_the_samples_set_every_field_away_from_its_default(tmp_path):
+def test_the_samples_set_every_field_away_from_its_default(tmp_path: Path) -> None:
     """So the round trip checks every field, including one added later without a sample value
     (in some sample of its config: fields that exclude each other need two)."""
     unset: dict[str, set[str]] = {}
     for config in _samples(tmp_path):
         at_default = set()
         for f in _argv_fields(config):
-            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            if f.default is not dataclasses.MISSING:
+                default = f.default
+            elif f.default_factory is not dataclasses.MISSING:
+                default = f.default_factory()
+            else:
                 continue  # a required flag: every round trip has it
-            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
             if getattr(config, f.name) == default:
                 at_default.add(f.name)
         name = type(config).__name__
@@ -158,7 +158,7 @@ def test_the_samples_set_every_field_away_from_its_default(tmp_path):
     assert all(not fields for fields in unset.values()), {k: v for k, v in unset.items() if v}
 
 
-def test_defaults_write_a_command_line_that_reads_back_to_them():
+def test_defaults_write_a_command_line_that_reads_back_to_them() -> None:
     for config in (
         VehicleOptions(),
         VehicleProcessConfig(),
@@ -168,14 +168,14 @@ def test_defaults_write_a_command_line_that_reads_back_to_them():
         assert type(config).from_args(config.to_argv()) == config
 
 
-def test_negative_values_are_written_so_that_argparse_cannot_take_them_for_flags():
+def test_negative_values_are_written_so_that_argparse_cannot_take_them_for_flags() -> None:
     argv = VEHICLE.to_argv()
     assert "--home=-35.363261,149.16523,584.0" in argv and all(a.startswith("--") for a in argv)
 
 
-def test_group_files_hold_each_members_command_line(tmp_path):
+def test_group_files_hold_each_members_command_line(tmp_path: Path) -> None:
     members = [dataclasses.replace(VEHICLE, id=i) for i in range(3)]
-    write_group(tmp_path / "g.json", members)
+    write_group(tmp_path / "g.json", list[ArgvConfig](members))
     assert read_group(tmp_path / "g.json", VehicleOptions) == tuple(members)
     process = VehicleProcessConfig(vehicle=members[0], bus="b", lockstep_s=0.1, group=tmp_path / "g.json")
     assert process.members() == tuple(members)
@@ -203,7 +203,7 @@ def test_group_files_hold_each_members_command_line(tmp_path):
         (RecorderConfig, ["--bus=b", "--run=r", "--out=o", '--metadata={"run": {"seed": 7}}'], "string"),
     ],
 )
-def test_a_bad_value_is_refused_naming_what_is_wrong(config, argv, message):
+def test_a_bad_value_is_refused_naming_what_is_wrong(config: type[ArgvConfig], argv: list[str], message: str) -> None:
     with pytest.raises(ConfigError, match=message):
         config.from_args(argv)
 
@@ -221,13 +221,13 @@ def test_a_bad_value_is_refused_naming_what_is_wrong(config, argv, message):
         ["--bind=h:70000"],
     ],
 )
-def test_a_malformed_value_is_a_usage_error(argv, capsys):
+def test_a_malformed_value_is_a_usage_error(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exit_:
         VehicleOptions.from_args(argv)
     assert exit_.value.code == 2 and "error" in capsys.readouterr().err
 
 
-def test_the_launchers_argv_is_what_the_processes_parse(tmp_path):
+def test_the_launchers_argv_is_what_the_processes_parse(tmp_path: Path) -> None:
     """A planned run's recorder, agent and vehicle command lines, parsed back by the processes' own
     configs, give the plan's configs (the real ``main``s parse with the same classes)."""
     from harness.run.launch import make_plan
@@ -245,14 +245,14 @@ def test_the_launchers_argv_is_what_the_processes_parse(tmp_path):
     assert recorder.metadata == plan.metadata() and recorder.out == tmp_path / "r.mcap"
 
 
-def test_a_process_refuses_a_bad_command_line_with_exit_code_2():
+def test_a_process_refuses_a_bad_command_line_with_exit_code_2() -> None:
     out = subprocess.run(
         [sys.executable, "-m", "vehicles", "--persona", "inav"], capture_output=True, text=True, timeout=60
     )
     assert out.returncode == 2 and "persona" in out.stderr
 
 
-def test_run_facts_round_trip_through_the_metadata_record_and_name_a_bad_one():
+def test_run_facts_round_trip_through_the_metadata_record_and_name_a_bad_one() -> None:
     from harness.recording.run_facts import RunFacts, RunFactsError
 
     facts = RunFacts(

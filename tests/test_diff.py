@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -23,13 +24,13 @@ def a(tmp_path: Path) -> Path:
     return path
 
 
-def changed(source: Path, target: Path, topic: str, t_ns: int, edit) -> Path:
+def changed(source: Path, target: Path, topic: str, t_ns: int, edit: Callable[[bytes], bytes]) -> Path:
     """A copy of ``source`` whose message on ``topic`` at ``t_ns`` went through ``edit``."""
     copy_changed(source, target, lambda tp, t, data: edit(data) if (tp, t) == (topic, t_ns) else data)
     return target
 
 
-def shift_x(dx: float):
+def shift_x(dx: float) -> Callable[[bytes], bytes]:
     def edit(data: bytes) -> bytes:
         truth = json.loads(data)
         truth["position"][0] += dx
@@ -38,14 +39,14 @@ def shift_x(dx: float):
     return edit
 
 
-def test_tolerance_is_the_larger_of_absolute_and_relative():
+def test_tolerance_is_the_larger_of_absolute_and_relative() -> None:
     tol = Tolerance(abs_tol=0.01, rel_tol=0.1)
     assert tol.close(0.0, 0.01) and not tol.close(0.0, 0.0101)
     assert tol.close(100.0, 109.0) and not tol.close(100.0, 112.0)  # 0.1 * max(|a|, |b|)
     assert tol.close(float("nan"), float("nan")) and not tol.close(0.0, float("nan"))
 
 
-def test_a_file_equals_its_copy(a, tmp_path, capsys):
+def test_a_file_equals_its_copy(a: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     b = tmp_path / "b.mcap"
     copy_changed(a, b, lambda topic, t, data: data)
     assert diff(a, b).equal
@@ -53,7 +54,9 @@ def test_a_file_equals_its_copy(a, tmp_path, capsys):
     assert "EQUAL" in capsys.readouterr().out
 
 
-def test_a_field_beyond_tolerance_is_reported_with_its_path(a, tmp_path, capsys):
+def test_a_field_beyond_tolerance_is_reported_with_its_path(
+    a: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     b = changed(a, tmp_path / "b.mcap", TRUTH, 500_000_000, shift_x(0.01))
     result = diff(a, b)
     (d,) = result.differences
@@ -64,13 +67,13 @@ def test_a_field_beyond_tolerance_is_reported_with_its_path(a, tmp_path, capsys)
     assert "vehicle/0/truth #5 @ 0.500 s position[0]:" in capsys.readouterr().out
 
 
-def test_a_field_within_tolerance_is_equal(a, tmp_path):
+def test_a_field_within_tolerance_is_equal(a: Path, tmp_path: Path) -> None:
     b = changed(a, tmp_path / "b.mcap", TRUTH, 500_000_000, shift_x(1e-9))
     assert diff(a, b).equal
     assert not diff(a, b, Tolerance(abs_tol=0.0, rel_tol=0.0)).equal
 
 
-def test_integers_strings_and_shapes_must_match_exactly(a, tmp_path):
+def test_integers_strings_and_shapes_must_match_exactly(a: Path, tmp_path: Path) -> None:
     def edit(data: bytes) -> bytes:
         truth = json.loads(data)
         truth.update(mode="HOLD", velocity=[1.0, 0.0], t_ns=truth["t_ns"] + 1)
@@ -86,7 +89,7 @@ def test_integers_strings_and_shapes_must_match_exactly(a, tmp_path):
     }
 
 
-def test_ignored_fields_and_topics_are_skipped(a, tmp_path):
+def test_ignored_fields_and_topics_are_skipped(a: Path, tmp_path: Path) -> None:
     b = changed(a, tmp_path / "b.mcap", TRUTH, 500_000_000, shift_x(1.0))
     assert not diff(a, b).equal
     assert diff(a, b, ignore=("vehicle/*/truth:position*",)).equal
@@ -94,7 +97,7 @@ def test_ignored_fields_and_topics_are_skipped(a, tmp_path):
     assert result.equal and result.ignored == 2
 
 
-def test_counts_times_and_missing_topics_are_differences(a, tmp_path):
+def test_counts_times_and_missing_topics_are_differences(a: Path, tmp_path: Path) -> None:
     short, late = tmp_path / "short.mcap", tmp_path / "late.mcap"
     write_swarm_file(short, ticks=19)
 
@@ -108,7 +111,7 @@ def test_counts_times_and_missing_topics_are_differences(a, tmp_path):
     assert {(d.kind, d.topic, d.a, d.b) for d in diff(a, late).differences} == {("topic", "event", 0, 1)}
 
 
-def test_mavlink_payloads_are_compared_field_by_field(a, tmp_path):
+def test_mavlink_payloads_are_compared_field_by_field(a: Path, tmp_path: Path) -> None:
     def edit(_: bytes) -> bytes:
         return frames(position(300, 1.5 + 0.25))  # tick 3's x was 1.5
 
@@ -117,8 +120,9 @@ def test_mavlink_payloads_are_compared_field_by_field(a, tmp_path):
     assert d.field == "frames[0].LOCAL_POSITION_NED.x" and (d.a, d.b) == (1.5, 1.75)
 
 
-def test_metadata_is_compared_and_run_to_run_facts_are_ignored(tmp_path):
-    def facts(host: str, seed: str):
+def test_metadata_is_compared_and_run_to_run_facts_are_ignored(tmp_path: Path) -> None:
+    def facts(host: str, seed: str) -> Callable[[McapWriter], None]:
+
         def extra(rec: McapWriter) -> None:
             rec.metadata("run_facts", {"host": host})
             rec.metadata("summary", {"wall_s": host, "success": "true", "seed": seed})
@@ -134,7 +138,7 @@ def test_metadata_is_compared_and_run_to_run_facts_are_ignored(tmp_path):
     assert "metadata/run_facts" in DEFAULT_IGNORE
 
 
-def test_the_full_diff_file_holds_every_difference(a, tmp_path, capsys):
+def test_the_full_diff_file_holds_every_difference(a: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     b = tmp_path / "b.mcap"
     write_swarm_file(b, x0=1.0)
     out = tmp_path / "full.jsonl"
@@ -146,5 +150,5 @@ def test_the_full_diff_file_holds_every_difference(a, tmp_path, capsys):
     assert "... and 20 more" in report and "DIFFERENT: 40 differences in 2 topics" in report
 
 
-def test_flatten_names_nested_fields():
+def test_flatten_names_nested_fields() -> None:
     assert flatten({"a": [1, {"b": 2.0}], "c": {"d": "x"}}) == {"a.len": 2, "a[0]": 1, "a[1].b": 2.0, "c.d": "x"}

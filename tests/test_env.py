@@ -22,7 +22,7 @@ from contracts.observation import (
 )
 
 
-def test_the_parallel_env_passes_pettingzoos_api_test():
+def test_the_parallel_env_passes_pettingzoos_api_test() -> None:
     env = SwarmParallelEnv(EnvConfig(max_steps=60))
     parallel_api_test(env, num_cycles=300)
     env.reset(seed=3)
@@ -32,11 +32,11 @@ def test_the_parallel_env_passes_pettingzoos_api_test():
     parallel_api_test(varied, num_cycles=100)
 
 
-def line(*points):
+def line(*points: tuple[float, float]) -> np.ndarray:
     return np.array([points], dtype=float)
 
 
-def test_reward_is_the_papers_eq_8():
+def test_reward_is_the_papers_eq_8() -> None:
     c = EnvConfig(agents=2, goal_radius_m=2.0)
     env = SwarmNavigation(c)
     env.reset(starts=line((0.0, 0.0), (0.0, 20.0)), targets=line((30.0, 0.0), (1.0, 20.0)))
@@ -52,7 +52,7 @@ def test_reward_is_the_papers_eq_8():
     np.testing.assert_allclose(out.reward[0], -0.01 * d + 10.0 + 100.0)
 
 
-def test_a_collision_costs_100_each_and_ends_the_episode():
+def test_a_collision_costs_100_each_and_ends_the_episode() -> None:
     env = SwarmNavigation(EnvConfig(agents=3))
     env.reset(starts=line((0.0, 0.0), (0.0, 0.6), (30.0, 0.0)), targets=line((40.0, 0.0), (40.0, 5.0), (-40.0, 0.0)))
     out = env.step(np.zeros((1, 3, 2)))
@@ -60,7 +60,7 @@ def test_a_collision_costs_100_each_and_ends_the_episode():
     assert out.reward[0, 0] < -100 and out.reward[0, 2] > -1
 
 
-def test_actions_that_would_leave_the_environment_are_ignored():
+def test_actions_that_would_leave_the_environment_are_ignored() -> None:
     env = SwarmNavigation(EnvConfig(agents=1, size_m=(20.0, 20.0), max_speed=5.0))
     env.reset(starts=line((9.8, 0.0)), targets=line((0.0, 0.0)))
     for _ in range(20):
@@ -70,7 +70,7 @@ def test_actions_that_would_leave_the_environment_are_ignored():
     assert env.model.velocity_ned[0, 0, 0] < 0
 
 
-def test_environments_of_a_batch_are_independent_bit_for_bit():
+def test_environments_of_a_batch_are_independent_bit_for_bit() -> None:
     starts, targets = line((0.0, 0.0), (0.0, 10.0), (5.0, 5.0)), line((20.0, 0.0), (20.0, 10.0), (25.0, 5.0))
     one = SwarmNavigation(EnvConfig(envs=1))
     many = SwarmNavigation(EnvConfig(envs=4))
@@ -85,7 +85,7 @@ def test_environments_of_a_batch_are_independent_bit_for_bit():
             np.testing.assert_array_equal(o1.reward[0], o4.reward[e])
 
 
-def test_the_pace_controller_brings_a_swarm_home_through_the_shared_observation():
+def test_the_pace_controller_brings_a_swarm_home_through_the_shared_observation() -> None:
     c = EnvConfig(agents=3, max_speed=3.0, max_steps=400)
     env = SwarmNavigation(c, seed=2)
     env.reset(
@@ -100,7 +100,9 @@ def test_the_pace_controller_brings_a_swarm_home_through_the_shared_observation(
 
 
 @pytest.mark.parametrize("parallel", [False, True])
-def test_the_environments_observations_are_observe_then_observation_vector(monkeypatch, parallel):
+def test_the_environments_observations_are_observe_then_observation_vector(
+    monkeypatch: pytest.MonkeyPatch, parallel: bool
+) -> None:
     """``observations`` (one compiled pass, serial or on every core) equals what an agent
     process computes: ``observation_vector(observe(...))``, bit for bit."""
     monkeypatch.setattr(swarm_observation, "PARALLEL_ROWS", 0 if parallel else 10**9)
@@ -114,7 +116,9 @@ def test_the_environments_observations_are_observe_then_observation_vector(monke
 
 
 @pytest.mark.parametrize("parallel", [False, True])
-def test_the_paced_layout_adds_each_neighbours_pace_to_the_same_columns(monkeypatch, parallel):
+def test_the_paced_layout_adds_each_neighbours_pace_to_the_same_columns(
+    monkeypatch: pytest.MonkeyPatch, parallel: bool
+) -> None:
     """``paced``: after each slot's columns, own distance to go / max(own, the neighbour's), 0 in
     an empty slot; the other columns are the plain layout's, bit for bit; the batched pass equals
     the agent's."""
@@ -141,7 +145,7 @@ def test_the_paced_layout_adds_each_neighbours_pace_to_the_same_columns(monkeypa
     assert np.array_equal(env.observations(paced=True).reshape(120, -1), paced)
 
 
-def test_observation_vectors_saturate_far_targets_and_scale_speeds():
+def test_observation_vectors_saturate_far_targets_and_scale_speeds() -> None:
     env = SwarmNavigation(EnvConfig(agents=2, max_speed=2.0, observation_range_m=50.0))
     env.reset(starts=line((0.0, 0.0), (0.0, 4.0)), targets=line((100.0, 0.0), (0.0, 9.0)))
     vec = observation_vector(env.observation(), 2.0, 50.0).reshape(2, -1)

@@ -18,10 +18,11 @@ from typing import Any
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
+from agents.companion.agent import Agent
 from agents.companion.autopilot_link import COMPONENT_ID, Phase
 from agents.companion.config import AgentConfig
-from agents.companion.process import Agent
 from agents.policies import PACE
 from contracts.mavlink_url import parse_url
 from harness.run.ports import free_port, free_udp_port
@@ -92,7 +93,12 @@ class Pilot:
         self.agent = Agent(self.config, self.link)
         self.sent: list[str] = []
         send = self.link.send
-        self.link.send = lambda msg: (self.sent.append(msg.get_type()), send(msg))[1]  # type: ignore[method-assign]
+
+        def counted(msg: mavlink.MAVLink_message) -> None:
+            self.sent.append(msg.get_type())
+            send(msg)
+
+        self.link.send = counted  # type: ignore[method-assign]
         self.tick = {"t_ns": 0, "target": list(TARGET_NE), "events": [], "neighbours": []}
 
     def step(self) -> None:
@@ -136,7 +142,7 @@ def fly(url: str) -> Agent:
 
 
 @pytest.mark.parametrize("persona", ["px4", pytest.param("ardupilot", marks=pytest.mark.slow)])
-def test_an_agent_flies_a_vehicle_over_tcp(persona):
+def test_an_agent_flies_a_vehicle_over_tcp(persona: str) -> None:
     port = free_port()
     with emulator("--persona", persona, "--id", "2", "--tcp", f"127.0.0.1:{port}"):
         agent = fly(f"tcpout://127.0.0.1:{port}")
@@ -145,13 +151,13 @@ def test_an_agent_flies_a_vehicle_over_tcp(persona):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("persona", ["px4", "ardupilot"])
-def test_an_agent_flies_a_vehicle_that_sends_to_it_over_udp(persona):
+def test_an_agent_flies_a_vehicle_that_sends_to_it_over_udp(persona: str) -> None:
     port = free_udp_port()
     with emulator("--persona", persona, "--bind", f"127.0.0.1:{free_udp_port()}", "--target", f"127.0.0.1:{port}"):
         fly(f"udpin://127.0.0.1:{port}")
 
 
-def test_an_agent_flies_a_vehicle_it_must_talk_to_first_over_udp():
+def test_an_agent_flies_a_vehicle_it_must_talk_to_first_over_udp() -> None:
     """``udpout://``: the vehicle sends to a port nobody listens on, and answers the agent only
     once the agent has talked (its heartbeat)."""
     port = free_udp_port()
@@ -160,7 +166,7 @@ def test_an_agent_flies_a_vehicle_it_must_talk_to_first_over_udp():
 
 
 @pytest.mark.parametrize("persona", ["px4", pytest.param("ardupilot", marks=pytest.mark.slow)])
-def test_an_agent_flies_a_vehicle_over_a_serial_line(persona):
+def test_an_agent_flies_a_vehicle_over_a_serial_line(persona: str) -> None:
     with null_modem() as (vehicle_end, agent_end):
         with emulator(
             "--persona", persona, "--serial", f"{vehicle_end}:115200", "--target", f"127.0.0.1:{free_udp_port()}"
@@ -168,7 +174,7 @@ def test_an_agent_flies_a_vehicle_over_a_serial_line(persona):
             fly(f"serial://{agent_end}:115200")
 
 
-def test_the_agent_process_flies_an_autopilot_at_a_url():
+def test_the_agent_process_flies_an_autopilot_at_a_url() -> None:
     """``python -m agents --realtime --mavlink tcpout://...`` (the field setup's process): its
     target comes in tick messages on the bus, and its states say where it is."""
     import json
@@ -223,7 +229,7 @@ def test_the_agent_process_flies_an_autopilot_at_a_url():
 
 
 @pytest.mark.parametrize("persona", ["px4", pytest.param("ardupilot", marks=pytest.mark.slow)])
-def test_an_agent_yields_when_a_pilot_changes_the_mode(persona):
+def test_an_agent_yields_when_a_pilot_changes_the_mode(persona: str) -> None:
     """A ground station switches the vehicle to HOLD (PX4 AUTO.LOITER, ArduPilot LOITER) in
     flight: the agent stops sending setpoints and commands, and the vehicle stays in the pilot's mode."""
     from harness.ground.gcs import GroundStation, M
@@ -262,7 +268,7 @@ def test_an_agent_yields_when_a_pilot_changes_the_mode(persona):
         gcs.close()
 
 
-def test_a_setpoint_that_would_leave_the_geofence_is_refused():
+def test_a_setpoint_that_would_leave_the_geofence_is_refused() -> None:
     """The target lies beyond the fence (3 m north of home): the agent flies up to the fence and
     no further, and records the geofence event once."""
     port = free_port()
@@ -285,7 +291,10 @@ def test_a_setpoint_that_would_leave_the_geofence_is_refused():
 
 
 @pytest.mark.parametrize(("persona", "on_end", "mode"), [("px4", "land", Mode.LAND), ("ardupilot", "rtl", Mode.RTL)])
-def test_a_stopping_agent_leaves_its_vehicle_in_a_hold_then_lands_or_returns(persona, on_end, mode):
+def test_a_stopping_agent_leaves_its_vehicle_in_a_hold_then_lands_or_returns(
+    persona: str, on_end: str, mode: Mode
+) -> None:
+
     port = free_port()
     with emulator("--persona", persona, "--tcp", f"127.0.0.1:{port}"):
         pilot = Pilot(f"tcpout://127.0.0.1:{port}", on_end=on_end)
@@ -303,7 +312,7 @@ def test_a_stopping_agent_leaves_its_vehicle_in_a_hold_then_lands_or_returns(per
             pilot.close()
 
 
-def test_a_vehicle_away_from_its_start_is_not_armed():
+def test_a_vehicle_away_from_its_start_is_not_armed() -> None:
     port = free_port()
     with emulator("--tcp", f"127.0.0.1:{port}"):
         pilot = Pilot(f"tcpout://127.0.0.1:{port}", start=(20.0, 0.0), start_tolerance_m=5.0)

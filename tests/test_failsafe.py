@@ -43,7 +43,9 @@ def heartbeats_for(sim: SimVehicle, seconds: float, **kwargs: int) -> None:
         ("ardupilot", "FS_GCS_ENABLE", 1, "FS_GCS_TIMEOUT", 3, "rtl", "GCS Failsafe"),
     ],
 )
-def test_a_silent_ground_station_fires_the_personas_failsafe(persona, name, action, timeout_name, timeout, mode, text):
+def test_a_silent_ground_station_fires_the_personas_failsafe(
+    persona: str, name: str, action: int, timeout_name: str, timeout: int, mode: str, text: str
+) -> None:
     sim = SimVehicle(persona)
     kind = M.MAV_PARAM_TYPE_INT32 if persona == "px4" else M.MAV_PARAM_TYPE_INT8
     param(sim, name, action, kind)
@@ -61,7 +63,7 @@ def test_a_silent_ground_station_fires_the_personas_failsafe(persona, name, acti
 
 
 @pytest.mark.parametrize("persona", ["px4", "ardupilot"])
-def test_off_by_default_and_never_before_a_ground_station_was_heard(persona):
+def test_off_by_default_and_never_before_a_ground_station_was_heard(persona: str) -> None:
     sim = SimVehicle(persona)
     fly(sim)
     before = sim.ap.mode
@@ -75,7 +77,7 @@ def test_off_by_default_and_never_before_a_ground_station_was_heard(persona):
     assert not other.ap.failsafes.gcs_lost
 
 
-def test_what_counts_as_the_ground_station():
+def test_what_counts_as_the_ground_station() -> None:
     """PX4: a heartbeat of type GCS; ArduPilot: any heartbeat of system SYSID_MYGCS (255)."""
     px4 = SimVehicle("px4")
     param(px4, "NAV_DLL_ACT", 1, M.MAV_PARAM_TYPE_INT32)
@@ -90,7 +92,7 @@ def test_what_counts_as_the_ground_station():
     assert ardupilot.ap.failsafes.gcs_heard_ns is None
 
 
-def test_ardupilot_goes_on_with_its_mission_under_option_2():
+def test_ardupilot_goes_on_with_its_mission_under_option_2() -> None:
     from tests.test_missions import item, square, upload
 
     sim = SimVehicle("ardupilot")

@@ -100,7 +100,7 @@ def _run(tmp: Path, name: str, extra: str) -> Run:
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory) -> tuple[Run, Run]:
+def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Run, Run]:
     tmp = tmp_path_factory.mktemp("faults")
     return _run(tmp, "a", FAULTS), _run(tmp, "b", FAULTS + FREEZE)
 
@@ -126,7 +126,7 @@ def _texts(path: Path, vehicle: int) -> list[tuple[float, str]]:
     return [(t / NS, f.text) for t, f in _frames(path, vehicle) if f.get_type() == "STATUSTEXT"]
 
 
-def test_the_run_goes_on_and_is_scored_on_what_remains(runs) -> None:
+def test_the_run_goes_on_and_is_scored_on_what_remains(runs: tuple[Run, Run]) -> None:
     a, _ = runs
     assert a.code == 0, a.stderr
     s = a.summary
@@ -138,7 +138,7 @@ def test_the_run_goes_on_and_is_scored_on_what_remains(runs) -> None:
     assert doctor(a.path).ok
 
 
-def test_every_fault_and_the_kills_exits_are_recorded_at_their_tick(runs) -> None:
+def test_every_fault_and_the_kills_exits_are_recorded_at_their_tick(runs: tuple[Run, Run]) -> None:
     a, _ = runs
     events = _events(a.path)
     faults = [(e["t_ns"], e["name"]) for e in events if e["kind"] == "fault"]
@@ -154,7 +154,7 @@ def test_every_fault_and_the_kills_exits_are_recorded_at_their_tick(runs) -> Non
     assert exits["agent/0"] == exits["vehicle/1"] == (8 * NS, -9)
 
 
-def test_neighbours_stop_hearing_a_dead_agent_at_the_tick_it_dies(runs) -> None:
+def test_neighbours_stop_hearing_a_dead_agent_at_the_tick_it_dies(runs: tuple[Run, Run]) -> None:
     a, _ = runs
     heard_zero = [
         t for t, data in _messages(a.path, "agent/2/tick") if any(n["id"] == 0 for n in json.loads(data)["neighbours"])
@@ -163,7 +163,7 @@ def test_neighbours_stop_hearing_a_dead_agent_at_the_tick_it_dies(runs) -> None:
     assert max(t for t, _ in _messages(a.path, "agent/0/tick")) < 8 * NS  # the dead get no ticks
 
 
-def test_the_vehicle_of_a_dead_agent_holds_then_lands_on_simulated_time(runs) -> None:
+def test_the_vehicle_of_a_dead_agent_holds_then_lands_on_simulated_time(runs: tuple[Run, Run]) -> None:
     a, _ = runs
     texts = _texts(a.path, 0)
     hold = next(t for t, text in texts if text == "Failsafe: offboard signal lost, holding")
@@ -174,14 +174,14 @@ def test_the_vehicle_of_a_dead_agent_holds_then_lands_on_simulated_time(runs) ->
     assert truths[-1]["on_ground"] and not truths[80]["on_ground"]
 
 
-def test_the_agent_of_a_dead_vehicle_loses_its_link_and_the_vehicle_is_gone(runs) -> None:
+def test_the_agent_of_a_dead_vehicle_loses_its_link_and_the_vehicle_is_gone(runs: tuple[Run, Run]) -> None:
     a, _ = runs
     lost = [e for e in _events(a.path) if e["kind"] == "phase" and e["name"] == "lost"]
     assert [(e["detail"]["agent"], e["t_ns"]) for e in lost] == [(1, pytest.approx(11.1 * NS, abs=0.15 * NS))]
     assert max(t for t, _ in _messages(a.path, "vehicle/1/truth")) == 8 * NS
 
 
-def test_a_degraded_link_loses_a_share_of_the_frames(runs) -> None:
+def test_a_degraded_link_loses_a_share_of_the_frames(runs: tuple[Run, Run]) -> None:
     a, _ = runs
     window = (8 * NS, 13 * NS)
 
@@ -191,7 +191,7 @@ def test_a_degraded_link_loses_a_share_of_the_frames(runs) -> None:
     assert 0.55 < count(2) / count(3) < 0.85  # 30 % dropped (vehicle 3: the same telemetry, whole)
 
 
-def test_a_degraded_radio_delays_what_its_agent_hears(runs) -> None:
+def test_a_degraded_radio_delays_what_its_agent_hears(runs: tuple[Run, Run]) -> None:
     a, _ = runs
     ages = [(t, t - n["t_ns"]) for t, data in _messages(a.path, "agent/3/tick") for n in json.loads(data)["neighbours"]]
     assert all(age == NS // 10 for t, age in ages if t < 8 * NS)
@@ -199,14 +199,14 @@ def test_a_degraded_radio_delays_what_its_agent_hears(runs) -> None:
     assert later and all(age >= 3 * NS // 10 for age in later)
 
 
-def test_a_battery_fault_sets_the_level(runs) -> None:
+def test_a_battery_fault_sets_the_level(runs: tuple[Run, Run]) -> None:
     a, _ = runs
     levels = [(t, f.battery_remaining) for t, f in _frames(a.path, 3) if f.get_type() == "SYS_STATUS"]
     assert all(level > 50 for t, level in levels if t < 12 * NS)
     assert all(level <= 10 for t, level in levels if t > 12 * NS)
 
 
-def test_a_frozen_vehicle_is_reported_late_and_the_lockstep_run_does_not_change(runs) -> None:
+def test_a_frozen_vehicle_is_reported_late_and_the_lockstep_run_does_not_change(runs: tuple[Run, Run]) -> None:
     a, b = runs
     assert b.code == 0, b.stderr
     # The freeze lands as tick 10.0 begins; vehicle 3 may have stepped to 10.0 and sent its
@@ -226,7 +226,7 @@ def test_a_frozen_vehicle_is_reported_late_and_the_lockstep_run_does_not_change(
 
 
 # ----------------------------------------------------------------------------- the wall clock
-def test_on_the_wall_clock_an_agents_radio_fault_delays_what_it_sends_and_hears(tmp_path) -> None:
+def test_on_the_wall_clock_an_agents_radio_fault_delays_what_it_sends_and_hears(tmp_path: Path) -> None:
     """The agents hear each other directly on the wall clock; the faulty agent's process plays
     its radio fault: its states reach its neighbour half a second late (the run still flies)."""
     scenario = Path(__file__).resolve().parent / "scenarios" / "realtime2.toml"

@@ -119,7 +119,8 @@ def test_faults_are_read_with_their_units_and_kept_apart_from_the_events() -> No
     assert plan is not None and plan.link == (LinkFault(Window(4 * NS, 6 * NS), 0.25, 150_000_000),)
     zero = plan_of(s, 0)
     assert zero is not None and not zero.link and not zero.gps
-    assert [(b.at_ns, b.remaining) for b in zero.battery] == [(6 * NS, pytest.approx(0.08))]
+    assert [b.at_ns for b in zero.battery] == [6 * NS]
+    assert [b.remaining for b in zero.battery] == pytest.approx([0.08])
 
 
 @pytest.mark.parametrize(
@@ -148,6 +149,11 @@ def test_a_bad_fault_is_refused_by_field(event: str, field: str, reason: str) ->
 
 
 # ----------------------------------------------------------------------------- the vehicle
+def _mode(sim: SimVehicle) -> Mode:
+    """The vehicle's mode now (a call: each read is fresh, not what an earlier assert narrowed)."""
+    return sim.ap.mode
+
+
 def _flying(persona: str, **config: object) -> SimVehicle:
     """A vehicle in offboard/guided flight at 5 m, its setpoints stopped at the returned time."""
     sim = SimVehicle(persona, **config)
@@ -168,7 +174,7 @@ def _flying(persona: str, **config: object) -> SimVehicle:
     for _ in range(20):
         _setpoint(sim, 1.0)
         sim.run(0.1)
-    assert sim.ap.mode is Mode.OFFBOARD and not sim.ap.on_ground
+    assert _mode(sim) is Mode.OFFBOARD and not sim.ap.on_ground
     return sim
 
 
@@ -195,11 +201,11 @@ def test_px4_holds_when_its_offboard_setpoints_stop_then_lands_after_com_fail_ac
     sim = _flying("px4")
     sim.sent.clear()
     sim.run(1.05)
-    assert sim.ap.mode is Mode.HOLD and "Failsafe: offboard signal lost, holding" in _texts(sim)
+    assert _mode(sim) is Mode.HOLD and "Failsafe: offboard signal lost, holding" in _texts(sim)
     sim.run(4.8)
-    assert sim.ap.mode is Mode.HOLD
+    assert _mode(sim) is Mode.HOLD
     sim.run(0.3)
-    assert sim.ap.mode is Mode.LAND and "Failsafe activated: switching to land" in _texts(sim)
+    assert _mode(sim) is Mode.LAND and "Failsafe activated: switching to land" in _texts(sim)
     sim.run_until(lambda: not sim.ap.armed, 30.0)
     sim.close()
 
@@ -207,25 +213,25 @@ def test_px4_holds_when_its_offboard_setpoints_stop_then_lands_after_com_fail_ac
 def test_px4_with_com_obl_rc_act_hold_stays_in_the_hold() -> None:
     sim = _flying("px4", params=(("COM_OBL_RC_ACT", 5.0),))
     sim.run(15.0)
-    assert sim.ap.mode is Mode.HOLD and not sim.ap.on_ground
+    assert _mode(sim) is Mode.HOLD and not sim.ap.on_ground
     sim.close()
 
 
 def test_a_mode_change_during_the_hold_cancels_px4s_delayed_landing() -> None:
     sim = _flying("px4")
     sim.run(2.0)
-    assert sim.ap.mode is Mode.HOLD
+    assert _mode(sim) is Mode.HOLD
     p = sim.ap.persona
     sim.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *p.set_mode_params(Mode.RTL))
     sim.run(8.0)
-    assert sim.ap.mode is Mode.RTL
+    assert _mode(sim) is Mode.RTL
     sim.close()
 
 
 def test_ardupilot_stops_after_guid_timeout_and_holds_without_landing() -> None:
     sim = _flying("ardupilot")
     sim.run(15.0)
-    assert sim.ap.mode is Mode.OFFBOARD and not sim.ap.on_ground
+    assert _mode(sim) is Mode.OFFBOARD and not sim.ap.on_ground
     v = sim.vehicle.model.velocity_ned
     assert math.hypot(v[0], v[1]) < 0.1
     sim.close()
@@ -248,9 +254,9 @@ def test_a_gps_loss_stops_the_position_and_lands_without_one(persona: str, text:
     status = sim.vehicle.telemetry.build(M.MAVLINK_MSG_ID_SYS_STATUS)
     assert status is not None
     assert not status.onboard_control_sensors_health & M.MAV_SYS_STATUS_SENSOR_GPS
-    assert sim.ap.mode is Mode.OFFBOARD
+    assert _mode(sim) is Mode.OFFBOARD
     _stream_until(sim, start + 11 * NS // 10)
-    assert sim.ap.mode is Mode.LAND and any(text in t for t in _texts(sim))
+    assert _mode(sim) is Mode.LAND and any(text in t for t in _texts(sim))
     ne = sim.ap.position[:2].copy()
     sim.run_until(lambda: sim.ap.on_ground, 30.0)
     sim.close()
@@ -262,10 +268,10 @@ def test_a_battery_fault_at_the_critical_level_lands_px4_when_com_low_bat_act_sa
     sim = _flying("px4", params=(("COM_LOW_BAT_ACT", 2.0),), faults=FaultPlan(battery=(BatteryFault(at, 0.06),)))
     sim.sent.clear()
     sim.run((at - sim.clock.t) / NS + 0.2)
-    assert "Critical battery level! Land now" in _texts(sim) and sim.ap.mode is Mode.HOLD
+    assert "Critical battery level! Land now" in _texts(sim) and _mode(sim) is Mode.HOLD
     assert sim.ap.battery_pct == pytest.approx(6.0, abs=0.1)
     sim.run(5.0)
-    assert sim.ap.mode is Mode.LAND
+    assert _mode(sim) is Mode.LAND
     sim.close()
 
 
@@ -273,7 +279,7 @@ def test_a_battery_fault_only_warns_by_default() -> None:
     sim = _flying("px4", faults=FaultPlan(battery=(BatteryFault(20 * NS, 0.03),)))
     _stream_until(sim, 25 * NS)
     assert "Emergency battery level! Landing" in _texts(sim)
-    assert sim.ap.mode is Mode.OFFBOARD
+    assert _mode(sim) is Mode.OFFBOARD
     sim.close()
 
 
@@ -281,18 +287,18 @@ def test_ardupilot_lands_at_once_on_its_critical_battery_level() -> None:
     params = (("BATT_CRT_MAH", 500.0), ("BATT_FS_CRT_ACT", 1.0))
     sim = _flying("ardupilot", params=params, faults=FaultPlan(battery=(BatteryFault(20 * NS, 0.1),)))
     sim.run((20 * NS - sim.clock.t) / NS + 0.2)
-    assert sim.ap.mode is Mode.LAND and "Battery 1 is critical" in _texts(sim)
+    assert _mode(sim) is Mode.LAND and "Battery 1 is critical" in _texts(sim)
     sim.close()
 
 
 def test_a_cut_link_loses_the_setpoints_and_a_delayed_one_takes_them_late() -> None:
     cut = _flying("px4", faults=FaultPlan(link=(LinkFault(Window(20 * NS), drop=1.0),)))
     _stream_until(cut, 21 * NS)
-    assert cut.ap.mode is Mode.HOLD  # nothing got through: the offboard loss
+    assert _mode(cut) is Mode.HOLD  # nothing got through: the offboard loss
     cut.close()
     late = _flying("px4", faults=FaultPlan(link=(LinkFault(Window(20 * NS), delay_ns=500_000_000),)))
     _stream_until(late, 23 * NS)
-    assert late.ap.mode is Mode.OFFBOARD
+    assert _mode(late) is Mode.OFFBOARD
     late.sent.clear()
     late.run(0.6)  # the stream has stopped; what was sent in its last 0.5 s arrives now
     assert "Failsafe: offboard signal lost, holding" not in _texts(late)
@@ -312,23 +318,26 @@ def test_the_companion_is_lost_when_its_vehicle_falls_silent_and_back_when_it_sp
         for m in parser.parse_buffer(hb.pack(vehicle)) or []:
             c.ingest(m)
 
+    def phase() -> Phase:  # read afresh each time: not narrowed by the asserts before
+        return c.phase
+
     t = 0
     for _ in range(5):
         beat()
         c.step(t, None)
         t += NS
-    assert c.phase is not Phase.LOST
     before = c.phase
+    assert before is not Phase.LOST
     for _ in range(int(LINK_LOSS_S * 10) + 2):
         c.step(t, None)
         t += NS // 10
-    assert c.phase is Phase.LOST and ("link_lost", {"silent_s": 3.1}) in c.notes
+    assert phase() is Phase.LOST and ("link_lost", {"silent_s": 3.1}) in c.notes
     assert not c.step(t, None, setpoints=True) or all(
         m.get_type() != "SET_POSITION_TARGET_LOCAL_NED" for m in c.step(t, None)
     )
     beat()
     c.step(t, None)
-    assert c.phase is before
+    assert phase() is before
 
 
 # ----------------------------------------------------------------------------- the radio

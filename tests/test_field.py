@@ -101,7 +101,7 @@ def agents_of(url: str) -> list[int]:
 
 
 @pytest.mark.slow  # about 30 s of flight on the wall clock; .ci/run runs it
-def test_a_mixed_swarm_reaches_its_targets_and_the_autopilot_is_left_landing(tmp_path):
+def test_a_mixed_swarm_reaches_its_targets_and_the_autopilot_is_left_landing(tmp_path: Path) -> None:
     with autopilot() as (url, gcs):
         out = tmp_path / "mixed.mcap"
         result = subprocess.run(
@@ -119,13 +119,15 @@ def test_a_mixed_swarm_reaches_its_targets_and_the_autopilot_is_left_landing(tmp
             pass
         assert mode_of(gcs) is Mode.LAND  # on_end: a hold, then land
     with open(out, "rb") as f:
-        topics = {c.topic.split("/", 2)[-1] for c in make_reader(f).get_summary().channels.values()}
+        summary = make_reader(f).get_summary()
+        assert summary is not None
+        topics = {c.topic.split("/", 2)[-1] for c in summary.channels.values()}
     assert {"agent/0/state", "agent/1/state", "vehicle/1/truth"} <= topics
     assert "vehicle/0/truth" not in topics  # the harness has no truth of a real vehicle: its agent reports
 
 
 @pytest.mark.slow  # about 30 s of flight on the wall clock; .ci/run runs it
-def test_the_agent_of_an_autopilot_flies_on_to_its_target_when_the_harness_is_killed(tmp_path):
+def test_the_agent_of_an_autopilot_flies_on_to_its_target_when_the_harness_is_killed(tmp_path: Path) -> None:
     """SIGKILL the harness once the external vehicle is under way: its agent (a Zenoh peer, not
     a child that dies with the harness) flies it to the target; stopped, it lands it."""
     with autopilot() as (url, gcs):
@@ -157,7 +159,7 @@ def test_the_agent_of_an_autopilot_flies_on_to_its_target_when_the_harness_is_ki
 
 
 @pytest.mark.parametrize("field", ["mavlink", "start"])
-def test_swarm_check_names_the_field_of_a_bad_external_vehicle(tmp_path, field):
+def test_swarm_check_names_the_field_of_a_bad_external_vehicle(tmp_path: Path, field: str) -> None:
     text = SCENARIO.format(name="bad", url="udp://nowhere")
     if field == "start":
         text = SCENARIO.format(name="bad", url="tcpout://127.0.0.1:5760").replace(
@@ -192,7 +194,7 @@ def standalone_agent(scenario: Path, index: int, url: str, listen: str, peer: st
 
 
 @pytest.mark.slow  # about 30 s of flight on the wall clock; .ci/run runs it
-def test_standalone_agents_hear_each_other_and_fly_without_any_harness(tmp_path):
+def test_standalone_agents_hear_each_other_and_fly_without_any_harness(tmp_path: Path) -> None:
     """The field setup: two companions, each `python -m agents --scenario`, each a Zenoh peer of
     the other; no harness, no router. Both reach their targets having heard each other."""
     from contracts import bus
@@ -224,7 +226,7 @@ def test_standalone_agents_hear_each_other_and_fly_without_any_harness(tmp_path)
 
 
 @pytest.mark.slow  # about 20 s of flight on the wall clock; .ci/run runs it
-def test_an_agent_whose_loop_fails_in_flight_still_leaves_its_vehicle_landing():
+def test_an_agent_whose_loop_fails_in_flight_still_leaves_its_vehicle_landing() -> None:
     """A bug in the decision (here: the policy raises once flying) ends the agent's loop; on the
     way out it puts its autopilot in a hold, then lands it, and the error still propagates."""
     from agents.companion.config import AgentConfig
@@ -238,7 +240,7 @@ def test_an_agent_whose_loop_fails_in_flight_still_leaves_its_vehicle_landing():
         host = AgentHost([config])
         (agent,) = host.agents.values()
 
-        def broken(position, neighbours):  # noqa: ANN001, ANN202 - stands in for Agent._act
+        def broken(position: np.ndarray, neighbours: list[dict]) -> np.ndarray:  # stands in for Agent._act
             raise RuntimeError("a bug in the policy")
 
         agent._act = broken  # type: ignore[method-assign]

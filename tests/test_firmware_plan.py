@@ -43,7 +43,7 @@ def fake_firmware(tmp_path: Path, script: str = "exit 3") -> Path:
     return binary
 
 
-def test_a_firmware_vehicle_is_an_autopilot_flown_on_the_wall_clock():
+def test_a_firmware_vehicle_is_an_autopilot_flown_on_the_wall_clock() -> None:
     s = load_scenario(SCENARIO)
     assert s.clock == "realtime" and all(v.external and v.firmware == "ardupilot-sitl" for v in s.vehicles)
     assert s.vehicles[1].payload_kg == 0.2 and s.vehicles[0].mavlink is None  # the run gives it its URL
@@ -59,13 +59,13 @@ def test_a_firmware_vehicle_is_an_autopilot_flown_on_the_wall_clock():
         ('firmware = "ardupilot-sitl"\nfirmware_path = 3', "vehicles[0].firmware_path: must be a string"),
     ],
 )
-def test_a_firmware_entry_is_checked(extra, problem):
+def test_a_firmware_entry_is_checked(extra: str, problem: str) -> None:
     with pytest.raises(ScenarioError) as refused:
         parse_scenario(BASE + extra + "\n")
     assert problem in str(refused.value)
 
 
-def test_firmware_may_run_in_lockstep_and_an_autopilot_at_a_url_may_not():
+def test_firmware_may_run_in_lockstep_and_an_autopilot_at_a_url_may_not() -> None:
     lockstep = BASE.replace('name = "fw"', 'name = "fw"\nclock = "lockstep"')
     assert parse_scenario(lockstep + 'firmware = "ardupilot-sitl"\n').clock == "lockstep"
     with pytest.raises(ScenarioError) as refused:
@@ -73,7 +73,9 @@ def test_firmware_may_run_in_lockstep_and_an_autopilot_at_a_url_may_not():
     assert "is an autopilot at a URL" in str(refused.value)
 
 
-def test_in_lockstep_the_physics_holds_the_firmware_at_each_tick_and_the_agent_waits_for_its_truth(tmp_path):
+def test_in_lockstep_the_physics_holds_the_firmware_at_each_tick_and_the_agent_waits_for_its_truth(
+    tmp_path: Path,
+) -> None:
     binary = fake_firmware(tmp_path)
     s = dataclasses.replace(load_scenario(SCENARIO), clock="lockstep")
     plan = make_plan(s, SCENARIO, tmp_path / "r.mcap", "fw3", firmware_binary=binary)
@@ -88,13 +90,13 @@ def test_in_lockstep_the_physics_holds_the_firmware_at_each_tick_and_the_agent_w
         make_plan(s, SCENARIO, tmp_path / "r.mcap", "fw3", firmware_binary=binary, group_size=3)
 
 
-def test_firmware_path_is_found_next_to_the_scenario(tmp_path):
+def test_firmware_path_is_found_next_to_the_scenario(tmp_path: Path) -> None:
     path = tmp_path / "s.toml"
     path.write_text(BASE + 'firmware = "ardupilot-sitl"\nfirmware_path = "bin/arducopter"\n')
     assert load_scenario(path).vehicles[0].firmware_path == tmp_path / "bin" / "arducopter"
 
 
-def test_the_plan_gives_each_firmware_its_own_instance_url_and_command_lines(tmp_path):
+def test_the_plan_gives_each_firmware_its_own_instance_url_and_command_lines(tmp_path: Path) -> None:
     binary = fake_firmware(tmp_path)
     plan = make_plan(load_scenario(SCENARIO), SCENARIO, tmp_path / "r.mcap", "fw3", firmware_binary=binary)
     instances = [fw.instance for fw in plan.firmware]
@@ -115,7 +117,7 @@ def test_the_plan_gives_each_firmware_its_own_instance_url_and_command_lines(tmp
         assert agent.mavlink == v.mavlink and agent.start == v.start  # flown as any autopilot
 
 
-def test_without_a_binary_the_plan_says_what_to_set(tmp_path):
+def test_without_a_binary_the_plan_says_what_to_set(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="set ARDUPILOT_SITL or firmware_path"):
         make_plan(load_scenario(SCENARIO), SCENARIO, tmp_path / "r.mcap", "fw3")
     with pytest.raises(ConfigError, match="no SITL defaults"):
@@ -124,14 +126,14 @@ def test_without_a_binary_the_plan_says_what_to_set(tmp_path):
         make_plan(load_scenario(SCENARIO), SCENARIO, tmp_path / "r.mcap", "fw3", firmware_binary=lone)
 
 
-def test_an_instance_whose_ports_are_taken_is_skipped():
+def test_an_instance_whose_ports_are_taken_is_skipped() -> None:
     first = free_instances(1)[0]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
         busy.bind(("127.0.0.1", JSON_BASE + 10 * first))
         assert first not in free_instances(3)
 
 
-def test_a_firmware_that_dies_at_start_fails_the_run_naming_its_log(tmp_path):
+def test_a_firmware_that_dies_at_start_fails_the_run_naming_its_log(tmp_path: Path) -> None:
     binary = fake_firmware(tmp_path)
     out = tmp_path / "r.mcap"
     done = subprocess.run(

@@ -87,12 +87,12 @@ def foxglove_messages() -> dict[str, list[dict]]:
     return out
 
 
-def test_the_recording_has_every_foxglove_topic():
+def test_the_recording_has_every_foxglove_topic() -> None:
     assert set(foxglove_messages()) == set(OFFICIAL)
 
 
 @pytest.mark.parametrize("schema", sorted(OFFICIAL))
-def test_every_message_decodes_against_the_official_schema(schema):
+def test_every_message_decodes_against_the_official_schema(schema: str) -> None:
     messages = foxglove_messages()[schema]
     assert messages
     for message in messages:
@@ -100,7 +100,7 @@ def test_every_message_decodes_against_the_official_schema(schema):
 
 
 @pytest.mark.parametrize("schema", sorted(OFFICIAL))
-def test_the_embedded_json_schemas_name_only_official_fields(schema):
+def test_the_embedded_json_schemas_name_only_official_fields(schema: str) -> None:
     (ours,) = [s for name, s in foxglove.SCHEMAS.values() if name == schema]
 
     def walk(node: dict, descriptor: Descriptor, where: str) -> None:
@@ -114,7 +114,7 @@ def test_the_embedded_json_schemas_name_only_official_fields(schema):
     walk(ours, OFFICIAL[schema], schema)
 
 
-def test_the_checker_finds_what_the_official_schema_forbids():
+def test_the_checker_finds_what_the_official_schema_forbids() -> None:
     good = {
         "transforms": [
             {
@@ -134,7 +134,7 @@ def test_the_checker_finds_what_the_official_schema_forbids():
     assert len(problems(bad, FrameTransforms.DESCRIPTOR)) == 3
 
 
-def test_the_layout_shows_topics_and_fields_the_recordings_have():
+def test_the_layout_shows_topics_and_fields_the_recordings_have() -> None:
     layout = json.loads(LAYOUT.read_text())
     panels = layout["configById"]
     placed = set(re.findall(r"[A-Za-z0-9]+![A-Za-z0-9]+", json.dumps(layout["layout"])))
@@ -155,7 +155,7 @@ def test_the_layout_shows_topics_and_fields_the_recordings_have():
         assert isinstance(node, float), value
 
 
-def test_velocities_carry_actual_and_commanded_velocity():
+def test_velocities_carry_actual_and_commanded_velocity() -> None:
     truths = {0: {"velocity": [3.0, 4.0, 0.5]}, 1: {"velocity": [0.0, -1.0, 0.0]}}
     v = foxglove.velocities(1_500_000_000, truths, {0: [2.0, 0.0]})
     assert v["timestamp"] == {"sec": 1, "nsec": 500_000_000}

@@ -16,15 +16,33 @@ from vehicles.autopilot.ftp import ACK, ERR_EOF, ERR_ERRNO, ERR_PROTECTED, ERR_S
 M = mavlink
 OPEN_RO, READ, BURST, TERMINATE, RESET, LIST, CRC32, WRITE = 4, 5, 15, 1, 2, 3, 14, 7
 
+Reply = tuple[int, int, int, int, int, bytes]
+"""(opcode, size, req_opcode, burst_complete, offset, data)"""
 
-def request(sim: SimVehicle, seq: int, opcode: int, data: bytes = b"", session: int = 3, offset: int = 0, size=None):
+
+def param_file(sim: SimVehicle) -> bytes:
+    """The vehicle's @PARAM/param.pck (ArduPilot's: the persona must have one)."""
+    data = sim.vehicle.params._ftp_file("@PARAM/param.pck")
+    assert data is not None
+    return data
+
+
+def request(
+    sim: SimVehicle,
+    seq: int,
+    opcode: int,
+    data: bytes = b"",
+    session: int = 3,
+    offset: int = 0,
+    size: int | None = None,
+) -> list[Reply]:
     """Send one FTP request; returns the replies as (opcode, size, req_opcode, burst_complete,
     offset, data)."""
     size = len(data) if size is None else size
     payload = (HEADER.pack(seq, session, opcode, size, 0, 0, 0, offset) + data).ljust(251, b"\0")
     sim.sent.clear()
     sim.deliver(sim.client.file_transfer_protocol_encode(0, 1, 1, payload))
-    out = []
+    out: list[Reply] = []
     for m in sim.sent:
         if m.get_type() != "FILE_TRANSFER_PROTOCOL":
             continue
@@ -74,7 +92,7 @@ def test_a_long_file_comes_in_several_chunks_and_ends_with_eof() -> None:
     assert [r[3] for r in acks] == [0] * (len(acks) - 1) + [1]
     assert request(sim, 5, READ, offset=size, size=239)[0][:2] == (NAK, 1)
     assert request(sim, 6, READ, offset=size, size=239)[0][5] == bytes([ERR_EOF])
-    assert request(sim, 7, READ, offset=0, size=10)[0][5] == sim.vehicle._ftp_file("@PARAM/param.pck")[:10]
+    assert request(sim, 7, READ, offset=0, size=10)[0][5] == param_file(sim)[:10]
 
 
 @pytest.mark.parametrize("persona", ["px4", "ardupilot"])
@@ -95,14 +113,14 @@ def test_listing_and_crc() -> None:
     sim = SimVehicle("ardupilot")
     assert request(sim, 1, LIST, b"/")[0][5] == b"D@PARAM\0"
     entry = request(sim, 2, LIST, b"@PARAM")[0][5]
-    size = len(sim.vehicle._ftp_file("@PARAM/param.pck"))
+    size = len(param_file(sim))
     assert entry == b"Fparam.pck\t%d\0" % size
     crc = request(sim, 3, CRC32, b"@PARAM/param.pck")[0][5]
-    assert struct.unpack("<I", crc)[0] == zlib.crc32(sim.vehicle._ftp_file("@PARAM/param.pck"))
+    assert struct.unpack("<I", crc)[0] == zlib.crc32(param_file(sim))
 
 
 def test_a_short_or_garbage_request_is_counted_and_harmless() -> None:
     sim = SimVehicle("ardupilot")
-    sim.vehicle.ftp.handle(b"\x01\x02", 0)
-    sim.vehicle.ftp.handle(bytes(251), 0)  # opcode 0: unknown
-    assert sim.vehicle.ftp.refused == 2 and not sim.vehicle.handler_errors
+    sim.vehicle.params.ftp.handle(b"\x01\x02", 0)
+    sim.vehicle.params.ftp.handle(bytes(251), 0)  # opcode 0: unknown
+    assert sim.vehicle.params.ftp.refused == 2 and not sim.vehicle.handler_errors

@@ -40,7 +40,7 @@ def regenerate(name: str, tmp_path: Path) -> None:
 
 
 @pytest.fixture(params=GOLDEN)
-def golden(request, update_refs, tmp_path) -> Path:
+def golden(request: pytest.FixtureRequest, update_refs: bool, tmp_path: Path) -> Path:
     name = request.param
     if update_refs and name not in _regenerated:
         regenerate(name, tmp_path)
@@ -50,18 +50,18 @@ def golden(request, update_refs, tmp_path) -> Path:
     return path
 
 
-def test_there_are_golden_recordings():
+def test_there_are_golden_recordings() -> None:
     assert {"crossing3", "pace2"} <= set(GOLDEN)
 
 
-def test_a_golden_recording_is_sound_and_matches_its_scenario_file(golden):
+def test_a_golden_recording_is_sound_and_matches_its_scenario_file(golden: Path) -> None:
     assert doctor(golden).ok, doctor(golden).report()
     assert recorded_run(golden).text == golden.with_suffix(".toml").read_text(), (
         "the scenario file changed after its reference was made: pytest tests/test_golden.py --update-refs"
     )
 
 
-def test_a_golden_recording_reruns_without_a_difference(golden, tmp_path):
+def test_a_golden_recording_reruns_without_a_difference(golden: Path, tmp_path: Path) -> None:
     result = rerun_into(recorded_run(golden), golden, tmp_path / "again.mcap")
     assert not isinstance(result, int), f"the re-run failed with exit code {result}"
     assert result.equal, result.report()
@@ -71,7 +71,7 @@ def swarm(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "harness.cli", *args], capture_output=True, text=True, timeout=300)
 
 
-def test_rerun_finds_a_tampered_recording(tmp_path):
+def test_rerun_finds_a_tampered_recording(tmp_path: Path) -> None:
     """The command, end to end: a recording with one vehicle's truth moved by 1 cm at one tick
     re-runs into the untouched flight, which rerun reports (exit 1) with the field."""
     tampered = tmp_path / "tampered.mcap"
@@ -87,7 +87,7 @@ def test_rerun_finds_a_tampered_recording(tmp_path):
     assert len((tmp_path / "diff.jsonl").read_text().splitlines()) == 1
 
 
-def test_another_seed_gives_another_flight(tmp_path):
+def test_another_seed_gives_another_flight(tmp_path: Path) -> None:
     golden = RECORDINGS / "crossing3.mcap"
     other = tmp_path / "other.mcap"
     done = swarm("run", str(golden.with_suffix(".toml")), "--seed", "12", "--out", str(other), "--quiet")
@@ -98,7 +98,7 @@ def test_another_seed_gives_another_flight(tmp_path):
     assert {"vehicle/0/truth", "agent/0/state", "vehicle/0/mavlink/out", "metadata/run"} <= moved
 
 
-def test_a_wall_clock_recording_is_not_rerun(tmp_path):
+def test_a_wall_clock_recording_is_not_rerun(tmp_path: Path) -> None:
     path = tmp_path / "wall.mcap"
     write_swarm_file(path, clock="realtime")
     done = swarm("rerun", str(path))

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -19,7 +20,7 @@ from contracts.errors import ConfigError
 from contracts.observation import observation_size, observe
 
 
-def tiny(tmp_path, **kw) -> ImitationConfig:
+def tiny(tmp_path: Path, **kw: Any) -> ImitationConfig:
     base = ImitationConfig(
         out_dir=str(tmp_path),
         sizes=(3,),
@@ -37,7 +38,7 @@ def tiny(tmp_path, **kw) -> ImitationConfig:
     return replace(base, **kw)
 
 
-def test_the_actor_learns_the_demonstrators_decisions_and_is_exported_with_its_provenance(tmp_path):
+def test_the_actor_learns_the_demonstrators_decisions_and_is_exported_with_its_provenance(tmp_path: Path) -> None:
     config = tiny(tmp_path, rounds=4, epochs=10, batch_size=64)
     policy = Imitation(config).run()
     actor = ActorPolicy(policy, 4.0)
@@ -52,7 +53,7 @@ def test_the_actor_learns_the_demonstrators_decisions_and_is_exported_with_its_p
     assert len(history) == 1 + 4 and "val/worst" in history[0]
 
 
-def test_a_resumed_run_ends_where_an_uninterrupted_one_does(tmp_path):
+def test_a_resumed_run_ends_where_an_uninterrupted_one_does(tmp_path: Path) -> None:
     whole = Imitation(tiny(tmp_path, name="whole")).run()
     Imitation(tiny(tmp_path, name="parts", rounds=1)).run()
     parts = Imitation(tiny(tmp_path, name="parts"), resume=True).run()
@@ -62,7 +63,7 @@ def test_a_resumed_run_ends_where_an_uninterrupted_one_does(tmp_path):
             np.testing.assert_array_equal(a[key], b[key])
 
 
-def test_bad_configs_and_a_missing_checkpoint_are_refused(tmp_path):
+def test_bad_configs_and_a_missing_checkpoint_are_refused(tmp_path: Path) -> None:
     with pytest.raises(ConfigError):
         ImitationConfig(sizes=())
     with pytest.raises(ConfigError):
@@ -77,7 +78,7 @@ def test_bad_configs_and_a_missing_checkpoint_are_refused(tmp_path):
     assert done.returncode == 2 and "unknown imitation options ['roundz']" in done.stderr
 
 
-def test_swarm_imitate_runs_from_a_config_file(tmp_path):
+def test_swarm_imitate_runs_from_a_config_file(tmp_path: Path) -> None:
     path = tmp_path / "tiny.toml"
     c = tiny(tmp_path)
     path.write_text(
@@ -97,7 +98,7 @@ def test_swarm_imitate_runs_from_a_config_file(tmp_path):
     assert (tmp_path / "cli" / "policy.npz").exists() and "policy:" in done.stdout
 
 
-def test_a_shielded_actor_is_picked_exported_and_flown_behind_its_shield(tmp_path):
+def test_a_shielded_actor_is_picked_exported_and_flown_behind_its_shield(tmp_path: Path) -> None:
     """With ``shield``, what the run flies, validates and exports is the actor behind ORCA; with
     ``paced_observation`` it observes the paced layout."""
     config = tiny(
@@ -123,6 +124,6 @@ def test_a_shielded_actor_is_picked_exported_and_flown_behind_its_shield(tmp_pat
 @pytest.mark.parametrize(
     "path", sorted((Path(__file__).parents[1] / "agents" / "configs" / "imitate").glob("*.toml")), ids=lambda p: p.stem
 )
-def test_the_imitation_configs_parse_and_name_their_variant(path):
+def test_the_imitation_configs_parse_and_name_their_variant(path: Path) -> None:
     config = ImitationConfig.from_toml(path)
     assert config.name == path.stem and config != replace(ImitationConfig(), name=path.stem)

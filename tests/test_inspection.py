@@ -22,7 +22,7 @@ def good(tmp_path: Path) -> Path:
     return path
 
 
-def test_info_lists_duration_topics_metadata_and_attachments(good, capsys):
+def test_info_lists_duration_topics_metadata_and_attachments(good: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["info", str(good)]) == 0
     text = capsys.readouterr().out
     assert "duration:    1.900 s" in text
@@ -32,20 +32,22 @@ def test_info_lists_duration_topics_metadata_and_attachments(good, capsys):
     assert text.count(" 20  ") == 3  # three topics of 20 messages
 
 
-def test_info_on_a_truncated_file_points_to_recovery(good, tmp_path, capsys):
+def test_info_on_a_truncated_file_points_to_recovery(
+    good: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(good.read_bytes()[:-200])
     assert main(["info", str(cut)]) == 1
     assert "--recover" in capsys.readouterr().err
 
 
-def test_a_sound_file_passes_every_check(good):
+def test_a_sound_file_passes_every_check(good: Path) -> None:
     d = doctor(good)
     assert d.ok, d.report()
     assert d.counts["messages"] == 60 and d.counts["index entries"] == 60 and d.counts["MAVLink frames"] == 20
 
 
-def test_every_single_bit_flip_is_found(good):
+def test_every_single_bit_flip_is_found(good: Path) -> None:
     """Each byte of an MCAP file is covered by a CRC (chunks, attachments, data section,
     summary) or is structure; flipping any bit must be reported."""
     data = good.read_bytes()
@@ -58,7 +60,9 @@ def test_every_single_bit_flip_is_found(good):
         assert not doctor(bad).ok, f"a flip at byte {i} of {len(data)} went unnoticed"
 
 
-def test_a_truncated_file_is_reported_and_recovered(good, tmp_path, capsys):
+def test_a_truncated_file_is_reported_and_recovered(
+    good: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     cut, fixed = tmp_path / "cut.mcap", tmp_path / "fixed.mcap"
     cut.write_bytes(good.read_bytes()[: len(good.read_bytes()) * 2 // 3])
     assert "structure" in doctor(cut).problems
@@ -71,7 +75,8 @@ def test_a_truncated_file_is_reported_and_recovered(good, tmp_path, capsys):
     assert doctor(fixed).ok
 
 
-def _file_with(tmp_path: Path, writes) -> Path:
+def _file_with(tmp_path: Path, writes: list[tuple[str, int, bytes]]) -> Path:
+
     path = tmp_path / "odd.mcap"
 
     def extra(rec: McapWriter) -> None:
@@ -82,7 +87,7 @@ def _file_with(tmp_path: Path, writes) -> Path:
     return path
 
 
-def test_time_going_back_and_a_wrong_payload_time_are_found(tmp_path):
+def test_time_going_back_and_a_wrong_payload_time_are_found(tmp_path: Path) -> None:
     truth = json.dumps(
         {
             "t_ns": 5,
@@ -102,7 +107,7 @@ def test_time_going_back_and_a_wrong_payload_time_are_found(tmp_path):
     assert "log time goes back to 100 ns" in texts and "payload t_ns = 5" in texts
 
 
-def test_a_payload_that_breaks_its_schema_is_found(tmp_path):
+def test_a_payload_that_breaks_its_schema_is_found(tmp_path: Path) -> None:
     bad = json.dumps({"t_ns": 2_000_000_000, "position": [0, 0], "velocity": "fast"}).encode()
     d = doctor(_file_with(tmp_path, [(f"{PREFIX}/vehicle/0/truth", 2_000_000_000, bad)]))
     texts = " ".join(d.problems["schema"])
@@ -110,20 +115,20 @@ def test_a_payload_that_breaks_its_schema_is_found(tmp_path):
     assert "no 'armed'" in texts
 
 
-def test_a_bad_mavlink_frame_is_found(tmp_path):
+def test_a_bad_mavlink_frame_is_found(tmp_path: Path) -> None:
     data = bytearray(frames(position(0, 1.0)))
     data[-1] ^= 0xFF  # the checksum
     d = doctor(_file_with(tmp_path, [(f"{PREFIX}/vehicle/0/mavlink/out", 2_000_000_000, bytes(data))]))
     assert any("MAVLink" in t for t in d.problems["schema"])
 
 
-def test_mavlink_decoding_refuses_trailing_bytes():
+def test_mavlink_decoding_refuses_trailing_bytes() -> None:
     assert len(decode_strict(frames(position(0, 1.0), position(100, 2.0)))) == 2
     with pytest.raises(ValueError, match="after the last whole"):
         decode_strict(frames(position(0, 1.0)) + b"\xfd\x1c")
 
 
-def test_json_schema_checks_types_lengths_and_required_fields():
+def test_json_schema_checks_types_lengths_and_required_fields() -> None:
     state = {
         "t_ns": 1,
         "id": 0,

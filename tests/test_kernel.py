@@ -111,7 +111,14 @@ def _commands(
     return u
 
 
-def reference_closed_loop(p, loop, ref, k, wind, heads) -> None:
+def reference_closed_loop(
+    p: kernel.PlantArrays,
+    loop: kernel.LoopArrays,
+    ref: kernel.References,
+    k: kernel.Constants,
+    wind: np.ndarray,
+    heads: np.ndarray,
+) -> None:
     """``kernel.closed_loop`` one vehicle and one step at a time, in place."""
     rows = wind.shape[0]
     for i in range(p.state.shape[0]):
@@ -125,7 +132,9 @@ def reference_closed_loop(p, loop, ref, k, wind, heads) -> None:
                 loop.velocity_integral[i] = 0.0
 
 
-def reference_open_loop_grounded(p, loop, u, wind, head) -> None:
+def reference_open_loop_grounded(
+    p: kernel.PlantArrays, loop: kernel.LoopArrays, u: np.ndarray, wind: np.ndarray, head: int
+) -> None:
     """``kernel.open_loop_grounded`` one vehicle at a time, in place."""
     for i in range(p.state.shape[0]):
         held = _remember(loop, p.state[i], i)
@@ -133,11 +142,11 @@ def reference_open_loop_grounded(p, loop, u, wind, head) -> None:
         loop.grounded[i] = _ground(p.state[i], bool(loop.grounded[i]), held)
 
 
-def _copies(*groups):
-    return [type(g)(*(np.array(a) for a in g)) for g in groups]
+def _copies(p: kernel.PlantArrays, loop: kernel.LoopArrays) -> tuple[kernel.PlantArrays, kernel.LoopArrays]:
+    return kernel.PlantArrays(*(np.array(a) for a in p)), kernel.LoopArrays(*(np.array(a) for a in loop))
 
 
-def _same(a, b) -> bool:
+def _same(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]) -> bool:
     return all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 
@@ -145,20 +154,30 @@ class Checked:
     """Wraps the kernel's entry points: each call also runs the reference on copies of its
     arrays, and the results must agree bit for bit."""
 
-    def __init__(self, monkeypatch) -> None:
+    def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
         self.calls = {"closed": 0, "open": 0}
         self._closed, self._open = kernel.closed_loop, kernel.open_loop_grounded
         monkeypatch.setattr(kernel, "closed_loop", self.closed_loop)
         monkeypatch.setattr(kernel, "open_loop_grounded", self.open_loop_grounded)
 
-    def closed_loop(self, p, loop, ref, k, wind, heads) -> None:
+    def closed_loop(
+        self,
+        p: kernel.PlantArrays,
+        loop: kernel.LoopArrays,
+        ref: kernel.References,
+        k: kernel.Constants,
+        wind: np.ndarray,
+        heads: np.ndarray,
+    ) -> None:
         rp, rloop = _copies(p, loop)
         reference_closed_loop(rp, rloop, ref, k, wind, heads)
         self._closed(p, loop, ref, k, wind, heads)
         assert _same(p, rp) and _same(loop, rloop), f"closed-loop call {self.calls['closed']}"
         self.calls["closed"] += 1
 
-    def open_loop_grounded(self, p, loop, u, wind, head) -> None:
+    def open_loop_grounded(
+        self, p: kernel.PlantArrays, loop: kernel.LoopArrays, u: np.ndarray, wind: np.ndarray, head: int
+    ) -> None:
         rp, rloop = _copies(p, loop)
         reference_open_loop_grounded(rp, rloop, u, wind, head)
         self._open(p, loop, u, wind, head)
@@ -183,7 +202,7 @@ def _mixed_model(windy: bool) -> tuple[Multirotor, np.random.Generator]:
 
 
 @pytest.mark.parametrize("windy", [False, True])
-def test_the_kernel_computes_what_the_plain_python_reference_does(monkeypatch, windy: bool) -> None:
+def test_the_kernel_computes_what_the_plain_python_reference_does(monkeypatch: pytest.MonkeyPatch, windy: bool) -> None:
     checked = Checked(monkeypatch)
     m, rng = _mixed_model(windy)
     for t in range(24):
@@ -198,11 +217,19 @@ def test_the_kernel_computes_what_the_plain_python_reference_does(monkeypatch, w
     assert m._grounded.any() and not m._grounded.all()  # both sides of the ground's branch were taken
 
 
-def test_the_comparison_is_exact(monkeypatch) -> None:
+def test_the_comparison_is_exact(monkeypatch: pytest.MonkeyPatch) -> None:
     """A kernel one unit in the last place off in one coefficient is caught."""
     compiled = kernel.closed_loop
 
-    def nudged(p, loop, ref, k, wind, heads) -> None:
+    def nudged(
+        p: kernel.PlantArrays,
+        loop: kernel.LoopArrays,
+        ref: kernel.References,
+        k: kernel.Constants,
+        wind: np.ndarray,
+        heads: np.ndarray,
+    ) -> None:
+
         saved = p.phi[0, 0, 0, Ch.LAT_N]
         p.phi[0, 0, 0, Ch.LAT_N] = np.nextafter(saved, 2.0)
         compiled(p, loop, ref, k, wind, heads)

@@ -83,7 +83,7 @@ def _outcome(link: MavlinkLink, data: bytes) -> tuple:
 
 @settings(max_examples=400, deadline=None)
 @given(st.lists(datagrams(), min_size=1, max_size=4), st.booleans(), st.booleans())
-def test_the_cutter_parses_every_datagram_as_pymavlink_does(batch, signed, exclusive):
+def test_the_cutter_parses_every_datagram_as_pymavlink_does(batch: list[bytes], signed: bool, exclusive: bool) -> None:
     fast, reference = _link(MavlinkLink, signed, exclusive), _link(BytewiseLink, signed, exclusive)
     try:
         for data in batch:  # in sequence: signing's replay state carries from one to the next
@@ -93,18 +93,22 @@ def test_the_cutter_parses_every_datagram_as_pymavlink_does(batch, signed, exclu
         reference.close()
 
 
-def test_clean_frames_take_the_cutter_and_anything_else_does_not():
+def test_clean_frames_take_the_cutter_and_anything_else_does_not() -> None:
     clean = _frames(7, False, 3, v1=False)
-    frames, more = v2_frames(clean, MAX_FRAMES)
+    cut = v2_frames(clean, MAX_FRAMES)
+    assert cut is not None
+    frames, more = cut
     assert b"".join(frames) == clean and not more
     assert v2_frames(clean[:-1], MAX_FRAMES) is None  # truncated
     assert v2_frames(b"\x00" + clean, MAX_FRAMES) is None  # garbage first
     assert v2_frames(_frames(7, False, 1, v1=True), MAX_FRAMES) is None  # MAVLink 1
-    assert len(v2_frames(_frames(7, True, 2, v1=False), MAX_FRAMES)[0]) == 2  # signed: 13 bytes more each
+    signed = v2_frames(_frames(7, True, 2, v1=False), MAX_FRAMES)
+    assert signed is not None and len(signed[0]) == 2  # signed: 13 bytes more each
 
 
 @pytest.mark.parametrize("extra", [0, 1])
-def test_a_datagram_of_more_than_max_frames_counts_one_drop(extra):
+def test_a_datagram_of_more_than_max_frames_counts_one_drop(extra: int) -> None:
+
     data = _frames(7, False, MAX_FRAMES + extra, v1=False)
     for cls in (MavlinkLink, BytewiseLink):
         with _link(cls, signed=False, exclusive=False) as link:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 from scipy import signal
 from scipy.linalg import expm
@@ -16,7 +17,7 @@ H = P.dt
 STEPS = 600
 
 
-def continuous_step(num: list[float], den: list[float], tau: float, t: np.ndarray) -> np.ndarray:
+def continuous_step(num: npt.ArrayLike, den: npt.ArrayLike, tau: float, t: np.ndarray) -> np.ndarray:
     """Step response of num/den * e^{-tau s} at times t (zero before tau).
 
     Evaluated directly at each instant, y(t) = C int_0^{t - tau} e^{A s} ds B, from scipy's own

@@ -24,7 +24,7 @@ from contracts.mavlink_url import DEFAULT_BAUD, MavlinkUrl, parse_url
         ("serial:///dev/pts/7", MavlinkUrl("serial", device="/dev/pts/7", baud=DEFAULT_BAUD)),
     ],
 )
-def test_each_form_parses_and_writes_itself_back(text, expected):
+def test_each_form_parses_and_writes_itself_back(text: str, expected: MavlinkUrl) -> None:
     parsed = parse_url(text)
     assert parsed == expected and parse_url(parsed.url) == parsed
 
@@ -46,7 +46,7 @@ def test_each_form_parses_and_writes_itself_back(text, expected):
         ("serial:///dev/../etc/passwd:57600", "device"),
     ],
 )
-def test_a_bad_url_is_refused_with_the_reason(text, reason):
+def test_a_bad_url_is_refused_with_the_reason(text: str, reason: str) -> None:
     with pytest.raises(ConfigError, match=reason):
         parse_url(text)
 
@@ -62,7 +62,8 @@ def test_a_bad_url_is_refused_with_the_reason(text, reason):
         ),
     )
 )
-def test_any_text_is_a_url_that_writes_itself_back_or_a_config_error(text):
+def test_any_text_is_a_url_that_writes_itself_back_or_a_config_error(text: str) -> None:
+
     try:
         parsed = parse_url(text)
     except ConfigError:

@@ -15,6 +15,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -173,7 +174,7 @@ def test_default_ports_are_found_like_px4_sitl_instance_n() -> None:
 
 
 @pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
-def test_mavsdk_watches_a_vehicle_of_a_real_time_swarm_run(tmp_path) -> None:
+def test_mavsdk_watches_a_vehicle_of_a_real_time_swarm_run(tmp_path: Path) -> None:
     """--realtime is what outside clients need: MAVSDK joins a vehicle of a running swarm (the
     vehicle answers every peer) and sees its agent fly it in OFFBOARD."""
     out = tmp_path / "rt.mcap"
@@ -184,12 +185,15 @@ def test_mavsdk_watches_a_vehicle_of_a_real_time_swarm_run(tmp_path) -> None:
         text=True,
         start_new_session=True,
     )
+    assert run.stderr is not None
     try:
         for line in run.stderr:  # the first progress line: everyone is up
             if line.startswith("  t="):
                 break
         log = (tmp_path / "rt.logs" / "vehicle_0.log").read_text()
-        port = int(re.search(r"udp 127\.0\.0\.1:(\d+)", log).group(1))
+        found = re.search(r"udp 127\.0\.0\.1:(\d+)", log)
+        assert found is not None, log
+        port = int(found.group(1))
         m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         try:
             m.add_any_connection(f"udpout://127.0.0.1:{port}")

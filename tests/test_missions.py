@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from tests.sim import SimVehicle
+from vehicles.autopilot.flight import Reference
 from vehicles.autopilot.geo import Home
 from vehicles.autopilot.missions import RETRY_S, TIMEOUT_S
 
@@ -220,7 +221,7 @@ def test_px4_flies_takeoff_two_waypoints_and_land(px4: SimVehicle) -> None:
     items = square()
     original = px4.ap.update
 
-    def tracked(now_ns: int):
+    def tracked(now_ns: int) -> Reference:
         path.append(px4.ap.position.copy())
         return original(now_ns)
 
@@ -316,6 +317,13 @@ def test_mission_start_starts_ardupilot_auto_on_the_ground(ardupilot: SimVehicle
     ardupilot.run_until(lambda: -ardupilot.ap.position[2] > 4.0, 30)
 
 
+def _current_item(sim: SimVehicle) -> int:
+    """The mission item the navigator is on (a mission must be loaded)."""
+    navigator = sim.ap.mission.navigator
+    assert navigator is not None, "no mission loaded"
+    return navigator.current
+
+
 def test_loiter_time_and_change_speed(px4: SimVehicle) -> None:
     speeds: list[float] = []
     items = [
@@ -334,8 +342,8 @@ def test_loiter_time_and_change_speed(px4: SimVehicle) -> None:
         px4.run(0.1)
         speeds.append(float(np.hypot(*px4.ap.model.velocity_ned[:2])))
     assert max(speeds) == pytest.approx(2.0, abs=0.15)  # DO_CHANGE_SPEED, not MPC_XY_CRUISE's 5
-    px4.run_until(lambda: px4.ap.mission.navigator.current == 3, 60)
-    t = px4.run_until(lambda: px4.ap.mission.navigator.current == 4, 30)
+    px4.run_until(lambda: _current_item(px4) == 3, 60)
+    t = px4.run_until(lambda: _current_item(px4) == 4, 30)
     assert 6.0 <= t <= 7.0  # the loiter's 6 s, from its arrival
 
 

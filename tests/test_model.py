@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,11 +50,11 @@ def step_response(vref: float, axis: int = 0, seconds: float = 10.0) -> StepResp
     m = hover()
     ref = np.zeros((1, 1, 3))
     ref[..., axis] = vref
-    v = []
+    samples = []
     for _ in range(int(seconds / DT)):
         m.step(ref)
-        v.append(m.velocity_ned[0, 0, axis])
-    v = np.array(v) / vref
+        samples.append(m.velocity_ned[0, 0, axis])
+    v = np.array(samples) / vref
     err = v - 1.0
     outside = np.flatnonzero(np.abs(err) > 0.02)
     return StepResponse(
@@ -66,7 +67,7 @@ def step_response(vref: float, axis: int = 0, seconds: float = 10.0) -> StepResp
 
 @pytest.mark.parametrize("vref, max_overshoot, max_settling", [(1.0, 35.0, 4.0), (12.0, 5.0, 6.0), (-1.0, 35.0, 4.0)])
 def test_velocity_step_tracks_without_oscillation(
-    vref: float, max_overshoot: float, max_settling: float, record_property
+    vref: float, max_overshoot: float, max_settling: float, record_property: Callable[[str, object], None]
 ) -> None:
     r = step_response(vref)
     record_property("step_response", r)
@@ -151,7 +152,7 @@ def _fly_mixed(batch: tuple[int, ...]) -> np.ndarray:
     return np.array(out)
 
 
-def test_the_parallel_and_the_serial_kernel_agree_bit_for_bit(monkeypatch) -> None:
+def test_the_parallel_and_the_serial_kernel_agree_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(kernel, "PARALLEL_FROM", 10**12)
     serial = _fly_mixed((16, 8))
     monkeypatch.setattr(kernel, "PARALLEL_FROM", 0)
@@ -261,7 +262,7 @@ def test_disturbances_are_off_by_default_and_repeatable_from_the_seed() -> None:
 
 
 @pytest.mark.parametrize("windy", [False, True])
-def test_a_shared_model_steps_each_vehicle_as_its_own_model_would(windy):
+def test_a_shared_model_steps_each_vehicle_as_its_own_model_would(windy: bool) -> None:
     """vehicles.shared: K vehicles in one batch, bit for bit what K separate models do; with
     gusts and sensor noise too, each vehicle's drawn from its own seed as it would be alone
     (and read at its own times: vehicle 1 measures twice as often)."""
@@ -304,7 +305,7 @@ def test_a_shared_model_steps_each_vehicle_as_its_own_model_would(windy):
         slots[0].params = VehicleParams(mass_kg=2.0)
 
 
-def test_motion_is_position_and_velocity_read_at_once():
+def test_motion_is_position_and_velocity_read_at_once() -> None:
     model = Multirotor(batch=(4, 3))
     rng = np.random.default_rng(3)
     model.plant.state[...] = rng.normal(size=model.plant.state.shape)

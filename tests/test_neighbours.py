@@ -38,7 +38,9 @@ swarms = st.lists(
 
 @settings(max_examples=200, deadline=None)
 @given(swarms, st.floats(1.0, 80.0), st.integers(0, 9))
-def test_an_agent_hears_exactly_what_the_harness_would_deliver(swarm, range_m, most):
+def test_an_agent_hears_exactly_what_the_harness_would_deliver(
+    swarm: list[tuple[float, float, str]], range_m: float, most: int
+) -> None:
     states = {i: state(i, (n, e), phase) for i, (n, e, phase) in enumerate(swarm)}
     expected = medium(states, len(states), range_m, most)
     for i, own in states.items():
@@ -50,7 +52,7 @@ def test_an_agent_hears_exactly_what_the_harness_would_deliver(swarm, range_m, m
         assert [s["id"] for s in table.heard(own, range_m, most)] == expected[i]
 
 
-def test_the_nearest_come_first_and_ties_go_to_the_lower_id():
+def test_the_nearest_come_first_and_ties_go_to_the_lower_id() -> None:
     table = PeerTable(0)
     for j, p in ((1, (5.0, 0.0)), (2, (0.0, 3.0)), (3, (0.0, -3.0)), (4, (100.0, 0.0))):
         table.take(j, canonical_json(state(j, p)), 0)
@@ -58,7 +60,7 @@ def test_the_nearest_come_first_and_ties_go_to_the_lower_id():
     assert [s["id"] for s in table.heard(state(0, (0.0, 0.0)), 50.0, 1)] == [2]
 
 
-def test_a_silent_peer_is_forgotten_after_stale_s():
+def test_a_silent_peer_is_forgotten_after_stale_s() -> None:
     table = PeerTable(0, stale_s=1.0)
     table.take(1, canonical_json(state(1, (1.0, 1.0))), 0)
     table.take(2, canonical_json(state(2, (2.0, 2.0))), 900_000_000)
@@ -66,7 +68,7 @@ def test_a_silent_peer_is_forgotten_after_stale_s():
     assert list(table.states) == [2]
 
 
-def test_its_own_state_is_not_a_neighbour():
+def test_its_own_state_is_not_a_neighbour() -> None:
     table = PeerTable(3)
     assert not table.take(3, canonical_json(state(3, (0.0, 0.0))), 0)
     assert table.states == {} and table.refused == 0
@@ -92,7 +94,7 @@ BAD_STATES = [
 ]
 
 
-def test_states_that_are_not_states_are_refused_and_counted():
+def test_states_that_are_not_states_are_refused_and_counted() -> None:
     table = PeerTable(0)
     for payload in BAD_STATES:
         assert not table.take(1, payload, 0)
@@ -118,7 +120,7 @@ state_like = st.fixed_dictionaries(
         state_like.map(lambda v: json.dumps(v).encode()),
     )
 )
-def test_no_payload_makes_the_table_raise_or_hold_a_non_finite_value(payload):
+def test_no_payload_makes_the_table_raise_or_hold_a_non_finite_value(payload: bytes) -> None:
     table = PeerTable(0)
     if table.take(1, payload, 0):
         s = table.states[1]
@@ -130,7 +132,7 @@ def test_no_payload_makes_the_table_raise_or_hold_a_non_finite_value(payload):
 
 @settings(max_examples=300, deadline=None)
 @given(st.one_of(st.binary(max_size=200), json_values.map(lambda v: json.dumps(v).encode())))
-def test_a_tick_message_is_a_tick_or_refused(payload):
+def test_a_tick_message_is_a_tick_or_refused(payload: bytes) -> None:
     try:
         tick = tick_input(payload)
     except PeerRefused:
@@ -138,7 +140,7 @@ def test_a_tick_message_is_a_tick_or_refused(payload):
     assert np.all(np.isfinite(tick["target"])) and all(isinstance(e, str) for e in tick["events"])
 
 
-def test_a_tick_with_a_neighbour_too_big_for_a_float_is_refused():
+def test_a_tick_with_a_neighbour_too_big_for_a_float_is_refused() -> None:
     huge = {**state(2, (1, 1)), "position": [10**400, 1]}
     tick = {"t_ns": 5, "tick": 1, "target": [1.0, 2.0], "events": [], "neighbours": [huge]}
     with pytest.raises(PeerRefused, match="not JSON: number is infinity"):
@@ -149,13 +151,13 @@ def test_a_tick_with_a_neighbour_too_big_for_a_float_is_refused():
         tick_input(json.dumps({**tick, "neighbours": [{**huge, "position": [10**300, 1]}]}).encode())
 
 
-def test_a_good_tick_and_a_good_state_pass():
+def test_a_good_tick_and_a_good_state_pass() -> None:
     tick = {"t_ns": 5, "tick": 1, "target": [1.0, 2.0], "events": ["drop_payload"], "neighbours": [state(2, (1, 1))]}
     assert tick_input(canonical_json(tick)) == tick
     assert peer_state(canonical_json(state(2, (1, 1))), 2)["id"] == 2
 
 
-def test_a_tick_nested_too_deep_is_refused_not_raised():
+def test_a_tick_nested_too_deep_is_refused_not_raised() -> None:
     """``json.loads`` raised RecursionError (no ValueError) on 1,000 open brackets."""
     with pytest.raises(PeerRefused, match="not JSON: depth"):
         tick_input(b'{"t_ns":' + b"[" * 5000)

@@ -4,6 +4,7 @@ each ground station's format, loaded and read back; the version facts a ground s
 from __future__ import annotations
 
 import struct
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -40,7 +41,7 @@ def assert_reads_back(got: dict[str, mavlink.MAVLink_message], values: tuple, pe
 
 
 @pytest.fixture(params=["px4", "ardupilot"])
-def sim(request):
+def sim(request: pytest.FixtureRequest) -> Iterator[SimVehicle]:
     s = SimVehicle(request.param)
     yield s
     s.close()

@@ -32,12 +32,13 @@ def _same(a: object, b: object) -> bool:
     """Equal, of the same types all the way down, floats bit for bit (-0.0 is not 0.0)."""
     if type(a) is not type(b):
         return False
-    if isinstance(a, float):
-        return struct.pack("<d", a) == struct.pack("<d", b)  # type: ignore[arg-type]
-    if isinstance(a, list):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))  # type: ignore[arg-type]
-    if isinstance(a, dict):
-        return list(a) == list(b) and all(_same(a[k], b[k]) for k in a)  # type: ignore[call-overload]
+    if isinstance(a, float) and isinstance(b, float):
+        return struct.pack("<d", a) == struct.pack("<d", b)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, dict) and isinstance(b, dict):
+        return list(a) == list(b) and all(_same(a[k], b[k]) for k in a)
+
     return a == b
 
 

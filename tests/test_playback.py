@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -35,6 +36,7 @@ class Player:
         )
 
     def __enter__(self) -> Player:
+        assert self.proc.stderr is not None
         self.proc.stderr.readline()  # "swarm replay: FILE, listening on ...": subscribers may come
         return self
 
@@ -48,13 +50,20 @@ class Player:
         return self.proc.returncode, out + err
 
 
-def receive(endpoint: str, key: str, until, control: str | None = None, commands: tuple[str, ...] = ()) -> list:
+def receive(
+    endpoint: str,
+    key: str,
+    until: Callable[[list[bus.Received]], bool],
+    control: str | None = None,
+    commands: tuple[str, ...] = (),
+) -> list[bus.Received]:
     """Subscribe (retrying until the player's router is up), then take samples until ``until(got)``."""
     got: list[bus.Received] = []
     with bus.open_session(endpoint) as session:
         inbox = bus.Inbox(session, key)
         sender = bus.Publisher(session, control) if control else None
         for command in commands:
+            assert sender is not None, "commands need a control key"
             sender.put(0, command.encode())
             got.append(inbox.get(WAIT_S))
         while not until(got):
@@ -69,7 +78,7 @@ def recorded(topics: list[str] | None = None) -> list[tuple[str, int, bytes]]:
         return [(m.topic, m.log_time_ns, m.data) for m in rec.messages(topics, time_order=True)]
 
 
-def test_every_message_arrives_in_order_with_its_stamp_when_the_subscriber_comes_late():
+def test_every_message_arrives_in_order_with_its_stamp_when_the_subscriber_comes_late() -> None:
     expected = [m for m in recorded() if m[0].startswith("swarm/")]
     with Player("--rate", "20") as player:
         got = receive(player.endpoint, "swarm/pace2/**", lambda g: len(g) >= len(expected))
@@ -79,7 +88,7 @@ def test_every_message_arrives_in_order_with_its_stamp_when_the_subscriber_comes
     assert f"published {len(recorded())} messages" in output  # the Foxglove topics too
 
 
-def test_topics_start_and_run_id_select_and_rename():
+def test_topics_start_and_run_id_select_and_rename() -> None:
     expected = [m for m in recorded(["swarm/pace2/agent/0/state", "swarm/pace2/clock"]) if m[1] >= 5_000_000_000]
     with Player("--rate", "20", "--topics", "agent/0/st*", "swarm/pace2/clock", "--start", "5", "--run", "again") as p:
         got = receive(p.endpoint, "swarm/again/**", lambda g: len(g) >= len(expected))
@@ -92,7 +101,7 @@ def test_topics_start_and_run_id_select_and_rename():
     assert [r.time_ns for r in got] == [t for _, t, _ in expected]
 
 
-def test_foxglove_topics_lose_their_leading_slash():
+def test_foxglove_topics_lose_their_leading_slash() -> None:
     count = sum(1 for m in recorded() if m[0] == "/foxglove/scene")
     with Player("--rate", "20", "--topics", "/foxglove/scene") as player:
         got = receive(player.endpoint, "foxglove/**", lambda g: len(g) >= count)
@@ -100,7 +109,7 @@ def test_foxglove_topics_lose_their_leading_slash():
     assert {r.key for r in got} == {"foxglove/scene"}
 
 
-def test_paused_playback_publishes_one_message_per_step():
+def test_paused_playback_publishes_one_message_per_step() -> None:
     first = recorded(["swarm/pace2/clock"])[:3]
     with Player("--paused", "--topics", "clock") as player:
         got = receive(
@@ -116,7 +125,7 @@ def test_paused_playback_publishes_one_message_per_step():
     assert "published 3 messages" in output
 
 
-def test_a_loop_plays_again_until_interrupted():
+def test_a_loop_plays_again_until_interrupted() -> None:
     (target,) = recorded(["swarm/pace2/targets"])[:1]
     with Player("--loop", "--rate", "50", "--topics", "targets") as player:
         got = receive(player.endpoint, "swarm/pace2/targets", lambda g: len(g) >= 3)
@@ -127,7 +136,7 @@ def test_a_loop_plays_again_until_interrupted():
     assert "loops done" in output
 
 
-def test_the_playback_clock_runs_at_its_rate_stands_still_when_paused_and_jumps():
+def test_the_playback_clock_runs_at_its_rate_stands_still_when_paused_and_jumps() -> None:
     wall = [100.0]
     clock = PlaybackClock(5_000_000_000, rate=2.0, paused=False, wall=lambda: wall[0])
     wall[0] += 1.5
@@ -142,7 +151,7 @@ def test_the_playback_clock_runs_at_its_rate_stands_still_when_paused_and_jumps(
     assert clock.now_ns() == 9_500_000_000
 
 
-def test_a_player_can_join_an_existing_router_and_names_keys_nobody_heard():
+def test_a_player_can_join_an_existing_router_and_names_keys_nobody_heard() -> None:
     """--connect: the player is a client of the user's router; with --wait-for all and only the
     clock subscribed it starts after --wait and lists the keys that had no subscriber."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -184,7 +193,7 @@ def test_a_player_can_join_an_existing_router_and_names_keys_nobody_heard():
     assert "no subscriber when playback began: swarm/pace2/targets" in err
 
 
-def test_terminal_lines_become_commands():
+def test_terminal_lines_become_commands() -> None:
     read, write = os.pipe()
     try:
         poll = terminal_commands(read)

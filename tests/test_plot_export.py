@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from pymavlink import mavutil
 
 from harness.cli.main import main
@@ -25,7 +26,7 @@ def frame_types(topic: str) -> list[tuple[int, str]]:
         return [(m.log_time_ns, f.get_type()) for m in rec.messages([topic]) for f in decode_strict(m.data)]
 
 
-def test_the_flight_data_are_the_recorded_series():
+def test_the_flight_data_are_the_recorded_series() -> None:
     f = flight_data(GOLDEN)
     scenario = recorded_run(GOLDEN).scenario
     assert f.position_ne.shape == (101, 3, 2) and f.t_s[0] == 0.0 and f.t_s[-1] == 10.0
@@ -46,7 +47,7 @@ def test_the_flight_data_are_the_recorded_series():
     assert f.speed[k, 1] == np.hypot(*f.velocity_ne[k, 1])
 
 
-def test_collisions_are_found_where_each_began():
+def test_collisions_are_found_where_each_began() -> None:
     t = np.arange(5) * 0.1
     north = np.array([[0.0, 3.0], [0.0, 0.5], [0.0, 0.2], [0.0, 3.0], [0.0, 0.4]])  # closer than 1 m twice
     position = np.stack([north, np.zeros_like(north)], axis=-1)
@@ -58,14 +59,14 @@ def test_collisions_are_found_where_each_began():
     assert grounded.collisions == [] and np.isnan(grounded.min_separation).all()
 
 
-def test_swarm_plot_writes_a_png(tmp_path, capsys):
+def test_swarm_plot_writes_a_png(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "flight.png"
     assert main(["plot", str(GOLDEN), "--out", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
     assert "3 vehicles over 10.0 s" in capsys.readouterr().out
 
 
-def test_each_vehicle_gets_a_tlog_that_pymavlink_reads_in_order(tmp_path):
+def test_each_vehicle_gets_a_tlog_that_pymavlink_reads_in_order(tmp_path: Path) -> None:
     assert main(["export", str(GOLDEN), "--tlog", str(tmp_path)]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["vehicle_0.tlog", "vehicle_1.tlog", "vehicle_2.tlog"]
     expected = sorted(
@@ -82,7 +83,7 @@ def test_each_vehicle_gets_a_tlog_that_pymavlink_reads_in_order(tmp_path):
     assert {sysid for _, kind, sysid in got if kind == "SET_POSITION_TARGET_LOCAL_NED"} == {2}  # from the agent
 
 
-def test_mavlogdump_reads_the_export(tmp_path):
+def test_mavlogdump_reads_the_export(tmp_path: Path) -> None:
     assert main(["export", str(GOLDEN), "--tlog", str(tmp_path)]) == 0
     command = [sys.executable, str(MAVLOGDUMP), "--types", "LOCAL_POSITION_NED", str(tmp_path / "vehicle_0.tlog")]
     done = subprocess.run(command, capture_output=True, text=True, timeout=120)
@@ -94,7 +95,9 @@ def test_mavlogdump_reads_the_export(tmp_path):
     assert lines[0].startswith("2026-01-01 00:00:00") and "LOCAL_POSITION_NED" in lines[0]
 
 
-def test_mavlink_json_export_decodes_every_frame_with_a_schema_per_type(tmp_path, capsys):
+def test_mavlink_json_export_decodes_every_frame_with_a_schema_per_type(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """What Foxglove needs to show MAVLink fields: JSON messages under a JSON schema, one topic per
     type; the values are pymavlink's decoding of the recorded frames, and the file checks clean."""
     out = tmp_path / "decoded.mcap"

@@ -8,8 +8,10 @@ import math
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 import scipy.linalg
 
@@ -54,14 +56,14 @@ def _inputs(name: str) -> np.ndarray:
     return np.abs(wide) if name == "log" else wide
 
 
-def _bits(a) -> np.ndarray:
+def _bits(a: npt.ArrayLike) -> np.ndarray:
     """NaNs of any payload compare equal; everything else by its 64 bits."""
     a = np.asarray(a, dtype=np.float64)
     return np.where(np.isnan(a), np.int64(-1), a.view(np.int64))
 
 
 @pytest.mark.parametrize("name", ["sin", "cos", "exp", "expm1", "tanh", "log", "atan"])
-def test_each_compiled_function_is_its_plain_python_definition(name):
+def test_each_compiled_function_is_its_plain_python_definition(name: str) -> None:
     x = _inputs(name)
     reference = np.array([portable.REFERENCE[name](float(v)) for v in x])
     ufunc = portable.ufunc(name)
@@ -75,7 +77,7 @@ def test_each_compiled_function_is_its_plain_python_definition(name):
 
 
 @pytest.mark.parametrize("name", ["atan2", "hypot"])
-def test_two_argument_functions_are_their_definitions(name):
+def test_two_argument_functions_are_their_definitions(name: str) -> None:
     y, x = RNG.normal(0, 10, 3000), RNG.normal(0, 10, 3000)
     y[:8], x[:8] = [0.0, -0.0, 0.0, -0.0, 1.0, -1.0, math.inf, math.nan], [0.0, 0.0, -0.0, -0.0, 0.0, -0.0, 1.0, 1.0]
     reference = np.array([portable.REFERENCE[name](float(a), float(b)) for a, b in zip(y, x)])
@@ -86,7 +88,8 @@ ULPS = {"sin": 2, "cos": 2, "exp": 2, "expm1": 3, "tanh": 4, "log": 2, "atan": 3
 
 
 @pytest.mark.parametrize("name", list(ULPS))
-def test_accuracy_within_a_few_units_in_the_last_place(name):
+def test_accuracy_within_a_few_units_in_the_last_place(name: str) -> None:
+
     x = _inputs(name)
     x = x[np.isfinite(x) & (np.abs(x) < 2.0**19) & (np.abs(x) < 700) | (name in ("atan", "tanh")) & np.isfinite(x)]
     if name == "log":
@@ -97,7 +100,7 @@ def test_accuracy_within_a_few_units_in_the_last_place(name):
     assert ulp.max() <= ULPS[name], f"{name}: {ulp.max()} ulp at x = {x[np.argmax(ulp)]!r}"
 
 
-def test_atan2_quadrants_and_signed_zeros_follow_c():
+def test_atan2_quadrants_and_signed_zeros_follow_c() -> None:
     cases = [
         (0.0, 0.0),
         (-0.0, 0.0),
@@ -125,7 +128,7 @@ def test_atan2_quadrants_and_signed_zeros_follow_c():
     assert portable.acos(-0.25) == pytest.approx(math.acos(-0.25), rel=1e-15)
 
 
-def test_the_transcendentals_make_no_floating_point_warnings():
+def test_the_transcendentals_make_no_floating_point_warnings() -> None:
     with np.errstate(all="raise"):
         for name in ("sin", "cos", "exp", "tanh", "atan", "log"):
             portable.ufunc(name)(np.array([0.0, -0.0, 1.0, 3.0, 25.0]))
@@ -143,7 +146,7 @@ def _box_muller_reference(rng: np.random.Generator, count: int) -> list[float]:
     return out[:count]
 
 
-def test_standard_normal_is_box_muller_on_the_generators_uniforms():
+def test_standard_normal_is_box_muller_on_the_generators_uniforms() -> None:
     for count in (1, 3, 4, 1001):
         got = portable.standard_normal(np.random.default_rng(7), count)
         assert np.array_equal(_bits(got), _bits(_box_muller_reference(np.random.default_rng(7), count)))
@@ -156,7 +159,7 @@ def test_standard_normal_is_box_muller_on_the_generators_uniforms():
     assert abs(np.mean(np.abs(big) > 1.96) - 0.05) < 0.003 and np.abs(big).max() < 6.5
 
 
-def test_expm_matches_scipy_without_blas():
+def test_expm_matches_scipy_without_blas() -> None:
     """Accurate to the last bits where the plant's matrices are (A h of norm well below 1/2, no
     squaring), and to 1e-10 of the largest entry for norms up to 10."""
     for _ in range(200):
@@ -194,7 +197,7 @@ print(out.view(np.int64).tolist())
 """
 
 
-def _flight(tmp_path, **env: str) -> str:
+def _flight(tmp_path: Path, **env: str) -> str:
     done = subprocess.run(
         [sys.executable, "-c", _FLIGHT],
         capture_output=True,
@@ -207,7 +210,7 @@ def _flight(tmp_path, **env: str) -> str:
 
 
 @pytest.mark.slow  # > 15 s (three fresh compilations); .ci/run runs it
-def test_the_compiled_flight_equals_the_same_code_run_as_plain_python(tmp_path):
+def test_the_compiled_flight_equals_the_same_code_run_as_plain_python(tmp_path: Path) -> None:
     """Model, gusts, noise, actor and attitude outputs, compiled for this CPU, compiled for a
     generic x86-64 (SSE2 only: another instruction set, other vector widths), and with numba
     switched off (every compiled function then runs as the Python it is written in): the same

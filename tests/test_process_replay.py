@@ -23,7 +23,7 @@ CROSSING = ROOT / "recordings" / "crossing3.mcap"
 
 
 @pytest.mark.parametrize("agent", [0, 1, 2])
-def test_each_agent_of_a_lockstep_recording_replays_exactly(agent):
+def test_each_agent_of_a_lockstep_recording_replays_exactly(agent: int) -> None:
     replayed = replay_agent(CROSSING, agent)
     assert replayed.lockstep
     result = compare(replayed, CROSSING)
@@ -33,7 +33,7 @@ def test_each_agent_of_a_lockstep_recording_replays_exactly(agent):
     assert replayed.max_command_difference() == 0.0
 
 
-def test_another_policy_is_reported_with_its_setpoints(capsys, tmp_path):
+def test_another_policy_is_reported_with_its_setpoints(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     out = tmp_path / "replayed.mcap"
     code = main(
         ["replay", str(CROSSING), "--process", "agent", "--id", "1", "--policy", "builtin:pace", "--out", str(out)]
@@ -48,7 +48,7 @@ def test_another_policy_is_reported_with_its_setpoints(capsys, tmp_path):
         assert set(rec.topics) == {"swarm/crossing3/agent/1/state", "swarm/crossing3/vehicle/1/mavlink/in"}
 
 
-def test_the_recorded_policy_is_the_one_replayed(tmp_path):
+def test_the_recorded_policy_is_the_one_replayed(tmp_path: Path) -> None:
     """Replay runs the attached weights, not the bundled file: a recording whose attached policy
     was changed replays differently."""
     changed = tmp_path / "changed.mcap"
@@ -67,7 +67,7 @@ def test_the_recorded_policy_is_the_one_replayed(tmp_path):
     assert not compare(replay_agent(changed, 0), changed).equal
 
 
-def test_a_changed_input_changes_the_outputs(tmp_path):
+def test_a_changed_input_changes_the_outputs(tmp_path: Path) -> None:
     """The tick message is an input: a target moved by 5 m at 6 s changes what agent 2 commands."""
     changed = tmp_path / "changed.mcap"
 
@@ -79,7 +79,7 @@ def test_a_changed_input_changes_the_outputs(tmp_path):
     assert {(d.topic, d.time_ns) for d in result.differences} >= {("agent/2/state", 6_000_000_000)}
 
 
-def test_the_captured_link_numbers_frames_and_hands_them_out_once():
+def test_the_captured_link_numbers_frames_and_hands_them_out_once() -> None:
     link = CapturedLink(3, 191)
     link.send(position(0, 1.0))
     link.send(position(100, 2.0))
@@ -94,7 +94,7 @@ _regenerated: list[Path] = []
 
 
 @pytest.fixture
-def wall_clock_recording(update_refs, tmp_path_factory) -> Path:
+def wall_clock_recording(update_refs: bool, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A flight on the wall clock, kept as a reference: today's agent code must replay what the
     agents did then. With --update-refs it is flown again (once) and replaces the reference."""
     if update_refs and not _regenerated:
@@ -122,7 +122,9 @@ def wall_clock_recording(update_refs, tmp_path_factory) -> Path:
 
 
 @pytest.mark.parametrize("agent", [0, 1])
-def test_an_agent_of_a_wall_clock_recording_replays_decision_by_decision(wall_clock_recording, agent):
+def test_an_agent_of_a_wall_clock_recording_replays_decision_by_decision(
+    wall_clock_recording: Path, agent: int
+) -> None:
     assert doctor(wall_clock_recording).ok
     replayed = replay_agent(wall_clock_recording, agent)
     assert not replayed.lockstep
@@ -131,6 +133,6 @@ def test_an_agent_of_a_wall_clock_recording_replays_decision_by_decision(wall_cl
     assert result.topics[f"agent/{agent}/state"].count_a > 20
 
 
-def test_an_agent_that_is_not_there_is_a_usage_error(capsys):
+def test_an_agent_that_is_not_there_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["replay", str(CROSSING), "--process", "agent", "--id", "7"]) == 2
     assert "agents 0..2" in capsys.readouterr().err

@@ -8,6 +8,7 @@ quick start itself is ``tests/test_cli.py``'s main-command test and ``.ci/run``.
 
 from __future__ import annotations
 
+import argparse
 import re
 import shlex
 import signal
@@ -43,7 +44,8 @@ EXAMPLES = {
 
 def _shell_lines() -> list[str]:
     """The README's ``bash`` block lines, continuation lines joined, comments dropped."""
-    lines, block = [], False
+    lines: list[str] = []
+    block = False
     for raw in README.read_text().splitlines():
         if raw.startswith("```"):
             block = raw.strip() == "```bash" if not block else False
@@ -69,13 +71,13 @@ def _as_written(line: str) -> list[str]:
     return [EXAMPLES.get(w, w) for w in argv]
 
 
-def test_the_readme_has_swarm_command_lines():
+def test_the_readme_has_swarm_command_lines() -> None:
     lines = _swarm_lines()
     assert len(lines) >= 15 and any("--home -35." in line for line in lines)
 
 
 @pytest.mark.parametrize("line", _swarm_lines())
-def test_each_readme_command_line_parses_as_written(line):
+def test_each_readme_command_line_parses_as_written(line: str) -> None:
     try:
         args = parse_args(build_parser(), _as_written(line))
     except SystemExit as exc:
@@ -83,9 +85,11 @@ def test_each_readme_command_line_parses_as_written(line):
     assert args.func is not None
 
 
-def test_every_option_the_readme_names_exists():
+def test_every_option_the_readme_names_exists() -> None:
     parser = build_parser()
-    subcommands = next(a for a in parser._actions if a.dest == "command").choices
+    command = next(a for a in parser._actions if a.dest == "command")
+    assert isinstance(command, argparse._SubParsersAction)
+    subcommands = command.choices
     for line in _swarm_lines():
         sub = subcommands[line.split()[1]]
         known = set(sub._option_string_actions)
@@ -101,8 +105,10 @@ def _run_until_up(argv: list[str], ready: str, tmp_path: Path) -> subprocess.Com
     proc = subprocess.Popen(
         [sys.executable, "-m", "harness.cli", *argv], stderr=subprocess.PIPE, text=True, cwd=tmp_path
     )
+    assert proc.stderr is not None
     try:
         first = proc.stderr.readline()
+
         assert ready in first, first + proc.stderr.read()
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=30)
@@ -112,7 +118,7 @@ def _run_until_up(argv: list[str], ready: str, tmp_path: Path) -> subprocess.Com
     return subprocess.CompletedProcess(argv, proc.returncode, "", first)
 
 
-def test_the_readme_vehicle_lines_run_as_written(tmp_path):
+def test_the_readme_vehicle_lines_run_as_written(tmp_path: Path) -> None:
     lines = [line for line in _swarm_lines() if line.startswith("swarm vehicle")]
     assert len(lines) == 2
     for line in lines:
@@ -122,7 +128,7 @@ def test_the_readme_vehicle_lines_run_as_written(tmp_path):
     assert "ardupilot persona, system id 2" in _run_until_up(shlex.split(lines[1])[1:], "persona", tmp_path).stderr
 
 
-def test_the_readme_lint_format_and_type_lines_are_what_ci_runs():
+def test_the_readme_lint_format_and_type_lines_are_what_ci_runs() -> None:
     """CI runs them as written (``.ci/run`` fails on any of them), so the README's lines must be
     those very lines."""
     ci = (README.parent / ".ci" / "run").read_text().splitlines()

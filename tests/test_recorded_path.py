@@ -77,11 +77,12 @@ def _violations(path: Path) -> list[str]:
 
 
 @pytest.mark.parametrize("path", RECORDED, ids=lambda p: f"{p.parent.name}/{p.name}")
-def test_no_cpu_dependent_math_on_the_recorded_path(path):
+def test_no_cpu_dependent_math_on_the_recorded_path(path: Path) -> None:
+
     assert _violations(path) == []
 
 
-def test_the_check_finds_what_it_looks_for(tmp_path):
+def test_the_check_finds_what_it_looks_for(tmp_path: Path) -> None:
     bad = tmp_path / "bad.py"
     bad.write_text(
         "import math\nimport numpy as np\nfrom scipy.linalg import expm\n"

@@ -60,7 +60,7 @@ def _topics(path: Path) -> dict[str, list[tuple[int, bytes]]]:
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory) -> dict[str, list[tuple[int, bytes]]]:
+def reference(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[tuple[int, bytes]]]:
     out = tmp_path_factory.mktemp("reference") / "ref.mcap"
     assert _run(out, None) == 0
     assert "delivery:    0 lost of" in info(out)
@@ -83,18 +83,24 @@ def _check_killed_run(tmp: Path, kill_at_s: float, reference: dict) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kill_at_s", CI_POINTS)
-def test_a_killed_recorder_keeps_all_but_the_last_second(kill_at_s: float, reference, tmp_path) -> None:
+def test_a_killed_recorder_keeps_all_but_the_last_second(
+    kill_at_s: float, reference: dict[str, list[tuple[int, bytes]]], tmp_path: Path
+) -> None:
     _check_killed_run(tmp_path, kill_at_s, reference)
 
 
 @pytest.mark.long
 @pytest.mark.parametrize("kill_at_s", LONG_POINTS)
-def test_a_killed_recorder_at_20_more_points(kill_at_s: float, reference, tmp_path) -> None:
+def test_a_killed_recorder_at_20_more_points(
+    kill_at_s: float, reference: dict[str, list[tuple[int, bytes]]], tmp_path: Path
+) -> None:
     _check_killed_run(tmp_path, kill_at_s, reference)
 
 
 # ----------------------------------------------------------------------------- a disk that fails
-def test_a_recording_that_cannot_be_written_fails_before_anything_starts(tmp_path, capsys) -> None:
+def test_a_recording_that_cannot_be_written_fails_before_anything_starts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     text = SCENARIO.read_text()
     scenario = parse_scenario(text, str(SCENARIO))
     assert run_scenario(scenario, text, Path("/dev/full"), RunOptions(quiet=True)) == EXIT_CONFIG
@@ -106,7 +112,9 @@ def test_a_recording_that_cannot_be_written_fails_before_anything_starts(tmp_pat
     assert not list(tmp_path.glob("*.logs"))  # nothing started
 
 
-def test_too_little_free_space_refuses_the_run(tmp_path, monkeypatch, capsys) -> None:
+def test_too_little_free_space_refuses_the_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     usage = shutil.disk_usage(tmp_path)
     monkeypatch.setattr(run_cli.shutil, "disk_usage", lambda _: usage._replace(free=10 * 2**20))
     text = SCENARIO.read_text()

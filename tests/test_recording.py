@@ -6,7 +6,7 @@ import hashlib
 from pathlib import Path
 
 import pytest
-from mcap.reader import make_reader
+from mcap.reader import McapReader, make_reader
 
 from contracts.messages import canonical_json
 from harness.recording.writer import McapWriter, read_records, recover
@@ -26,12 +26,20 @@ def write_run(path: Path, messages: int = 300, chunk_size: int = 4096) -> None:
             rec.write_json("swarm/r1/vehicle/1/truth", t, {"x": -k * 0.5, "t": t})
 
 
+def message_count(reader: McapReader) -> int:
+    """The message count in the file's summary, which it must have."""
+    summary = reader.get_summary()
+    assert summary is not None and summary.statistics is not None
+    return summary.statistics.message_count
+
+
 def test_reads_back_with_schemas_metadata_and_attachments(tmp_path: Path) -> None:
     path = tmp_path / "run.mcap"
     write_run(path)
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
         assert summary.statistics.message_count == 600
         assert {c.topic for c in summary.channels.values()} == {"swarm/r1/vehicle/0/truth", "swarm/r1/vehicle/1/truth"}
         assert all(s.encoding == "jsonschema" and s.name == "swarm.VehicleTruth" for s in summary.schemas.values())
@@ -68,7 +76,7 @@ def test_a_killed_writer_is_recovered(tmp_path: Path, fraction: float) -> None:
     assert report.metadata == 1 and report.attachments == 1
     with open(fixed, "rb") as f:
         reader = make_reader(f)
-        assert reader.get_summary().statistics.message_count == readable
+        assert message_count(reader) == readable
         first = [m.log_time for _, _, m in reader.iter_messages(topics=["swarm/r1/vehicle/1/truth"])]
     assert first == sorted(first) and first[0] == 0
 
@@ -79,7 +87,7 @@ def test_a_file_cut_inside_its_header_recovers_to_an_empty_valid_file(tmp_path: 
     cut.write_bytes(full.read_bytes()[:5])
     assert recover(cut, fixed).messages == 0
     with open(fixed, "rb") as f:
-        assert make_reader(f).get_summary().statistics.message_count == 0
+        assert message_count(make_reader(f)) == 0
 
 
 def test_recovering_a_complete_file_keeps_everything(tmp_path: Path) -> None:

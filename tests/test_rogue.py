@@ -11,9 +11,11 @@ import socket
 import subprocess
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+import zenoh
 from pymavlink.dialects.v20 import common as mavlink
 
 from contracts import bus
@@ -92,7 +94,7 @@ def _run(out: Path, stranger: Stranger | None = None) -> None:
     assert proc.returncode == 0, stderr[-2000:]
 
 
-def test_a_stranger_during_a_lockstep_run_changes_nothing_but_the_count(tmp_path):
+def test_a_stranger_during_a_lockstep_run_changes_nothing_but_the_count(tmp_path: Path) -> None:
     clean, sprayed = tmp_path / "clean.mcap", tmp_path / "sprayed.mcap"
     _run(clean)
     stranger = Stranger(sprayed.with_suffix(".logs"), 2)
@@ -106,7 +108,7 @@ def test_a_stranger_during_a_lockstep_run_changes_nothing_but_the_count(tmp_path
     assert int(Recording(clean).metadata()["summary"]["refused_datagrams"]) == 0
 
 
-def test_an_exclusive_link_refuses_other_addresses_and_other_systems():
+def test_an_exclusive_link_refuses_other_addresses_and_other_systems() -> None:
     with MavlinkLink(2, 1, ("127.0.0.1", 0), ("127.0.0.1", 0)) as agent_end:
         agent = agent_end.address
         with (
@@ -128,7 +130,7 @@ def test_an_exclusive_link_refuses_other_addresses_and_other_systems():
             assert vehicle.stats.datagrams_out == 1  # to the agent only: the stranger is no peer
 
 
-def test_a_standalone_vehicle_listens_on_loopback_unless_asked():
+def test_a_standalone_vehicle_listens_on_loopback_unless_asked() -> None:
     assert VehicleConfig().bind == ("127.0.0.1", 14580)
     assert VehicleConfig(id=3, bind_host="0.0.0.0").bind == ("0.0.0.0", 14583)
 
@@ -176,7 +178,7 @@ class BusStranger(threading.Thread):
             while not self.done.wait(0.005):
                 self._spray(session)
 
-    def _spray(self, session) -> None:
+    def _spray(self, session: zenoh.Session) -> None:
         k = self.keys
         state = {
             "t_ns": 0,
@@ -214,7 +216,7 @@ class BusStranger(threading.Thread):
         self.sent += 2
 
 
-def _run_with(out: Path, stranger_of) -> tuple[str, object]:
+def _run_with(out: Path, stranger_of: Callable[[subprocess.Popen[str]], BusStranger]) -> tuple[str, BusStranger]:
     proc = subprocess.Popen(
         [sys.executable, "-m", "harness.cli", "run", str(SCENARIO), "--out", str(out), "--quiet"],
         stdout=subprocess.PIPE,
@@ -237,7 +239,7 @@ BUS_REFUSED = ("metadata/summary:refused_bus_messages*", "metadata/recorder:refu
 
 
 @pytest.mark.slow
-def test_a_stranger_on_the_runs_bus_is_refused_and_counted_and_changes_nothing(tmp_path):
+def test_a_stranger_on_the_runs_bus_is_refused_and_counted_and_changes_nothing(tmp_path: Path) -> None:
     sprayed = tmp_path / "sprayed.mcap"
     stdout, stranger = _run_with(sprayed, lambda proc: BusStranger(proc, "pace2"))
     assert stranger.sent > 500, stranger.sent
@@ -251,7 +253,7 @@ def test_a_stranger_on_the_runs_bus_is_refused_and_counted_and_changes_nothing(t
     assert sum(harness.values()) > 300 and "refused from the bus" in stdout
 
 
-def test_numbers_too_big_for_a_float_are_refused_at_the_harness_edge():
+def test_numbers_too_big_for_a_float_are_refused_at_the_harness_edge() -> None:
     """JSON integers have no size limit; ``math.isfinite`` of one past 1e308 raised
     OverflowError, which no edge caught: one such truth or state could stop the harness. The
     parser now refuses a number past a double's range (a truth: not JSON; a state: not a state)."""

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 from mcap.reader import make_reader
@@ -21,6 +22,9 @@ from harness.run.supervise import stop_process
 SCENARIOS = Path(__file__).parent / "scenarios"
 QUICK = SCENARIOS / "quick3.toml"
 RUN = "swarm/quick3"
+
+Quick = tuple[Path, dict[str, Any], subprocess.CompletedProcess[str]]
+"""The quick run's recording, its summary and the finished ``swarm run``."""
 
 
 def swarm_run(scenario: Path | str, out: Path, *extra: str, timeout: float = 240) -> subprocess.CompletedProcess:
@@ -50,14 +54,14 @@ def messages(path: Path) -> list[tuple[str, int, bytes]]:
 
 
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory):
+def quick(tmp_path_factory: pytest.TempPathFactory) -> Quick:
     out = tmp_path_factory.mktemp("quick") / "quick3.mcap"
     result = swarm_run(QUICK, out)
     assert result.returncode == 0, result.stderr
     return out, json.loads(out.with_suffix(".json").read_text()), result
 
 
-def test_a_three_vehicle_scenario_succeeds(quick):
+def test_a_three_vehicle_scenario_succeeds(quick: Quick) -> None:
     _, summary, result = quick
     assert summary["success"] is True and summary["end"] == "arrived" and summary["failed"] == []
     assert "SUCCESS" in result.stdout
@@ -69,11 +73,12 @@ def test_a_three_vehicle_scenario_succeeds(quick):
     assert all(v["final_distance_m"] <= 2.0 for v in summary["vehicles"])
 
 
-def test_the_recording_is_self_contained(quick):
+def test_the_recording_is_self_contained(quick: Quick) -> None:
     out, summary, _ = quick
     with open(out, "rb") as f:
         reader = make_reader(f)
         s = reader.get_summary()
+        assert s is not None
         schemas = {c.topic: s.schemas[c.schema_id] for c in s.channels.values()}
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         attachments = {a.name: a.data for a in reader.iter_attachments()}
@@ -99,7 +104,7 @@ def test_the_recording_is_self_contained(quick):
     assert attachments["scenario.toml"] == QUICK.read_bytes()
 
 
-def test_log_times_are_simulated_time_and_payloads_decode(quick):
+def test_log_times_are_simulated_time_and_payloads_decode(quick: Quick) -> None:
     out, _, _ = quick
     parser = mavlink.MAVLink(None)
     kinds = set()
@@ -141,7 +146,7 @@ def assert_same_messages(a: dict, b: dict) -> None:
 
 
 @pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
-def test_two_runs_record_the_same_messages_also_beside_a_cpu_burner(quick, tmp_path):
+def test_two_runs_record_the_same_messages_also_beside_a_cpu_burner(quick: Quick, tmp_path: Path) -> None:
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True) for _ in range(2)]
     try:
         result = swarm_run(QUICK, tmp_path / "again.mcap")
@@ -153,7 +158,7 @@ def test_two_runs_record_the_same_messages_also_beside_a_cpu_burner(quick, tmp_p
     assert messages(quick[0]) == messages(tmp_path / "again.mcap")  # the file's order too
 
 
-def test_process_groups_record_the_same_messages(quick, tmp_path):
+def test_process_groups_record_the_same_messages(quick: Quick, tmp_path: Path) -> None:
     result = swarm_run(QUICK, tmp_path / "grouped.mcap", "--group", "3")
     assert result.returncode == 0, result.stderr
     events = f"{RUN}/event"  # process names differ: agents/0-2 instead of agent/0, ...
@@ -162,7 +167,7 @@ def test_process_groups_record_the_same_messages(quick, tmp_path):
     assert {"agents/0-2", "vehicles/0-2"} <= names
 
 
-def test_a_bad_scenario_starts_nothing_and_names_the_problem(tmp_path):
+def test_a_bad_scenario_starts_nothing_and_names_the_problem(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text(QUICK.read_text().replace("max_speed = 3.0", "max_speed = -3.0"))
     out = tmp_path / "bad.mcap"
@@ -172,7 +177,7 @@ def test_a_bad_scenario_starts_nothing_and_names_the_problem(tmp_path):
     assert not out.exists() and not out.with_suffix(".logs").exists()
 
 
-def test_ctrl_c_mid_run_leaves_a_valid_recording_and_no_processes(tmp_path):
+def test_ctrl_c_mid_run_leaves_a_valid_recording_and_no_processes(tmp_path: Path) -> None:
     out = tmp_path / "interrupted.mcap"  # the paper's training case: 80 m at 1 m/s, far from done after 1 s
     proc = subprocess.Popen(
         [sys.executable, "-m", "harness.cli", "run", "training", "--out", str(out)],
@@ -180,6 +185,7 @@ def test_ctrl_c_mid_run_leaves_a_valid_recording_and_no_processes(tmp_path):
         text=True,
         start_new_session=True,
     )
+    assert proc.stderr is not None
     try:
         for line in proc.stderr:  # the first progress line: the swarm is flying
             if line.startswith("  t="):
@@ -191,7 +197,9 @@ def test_ctrl_c_mid_run_leaves_a_valid_recording_and_no_processes(tmp_path):
     assert proc.returncode == 130
     with open(out, "rb") as f:
         reader = make_reader(f)
-        assert reader.get_summary().statistics.message_count > 100
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count > 100
         pids = json.loads({m.name: m.metadata for m in reader.iter_metadata()}["run_facts"]["pids"])
     events = [json.loads(d) for topic, _, d in messages(out) if topic == "swarm/training/event"]
     assert sum(e["kind"] == "process_exited" for e in events) == 6
@@ -214,7 +222,7 @@ def _children(pid: int) -> list[int]:
     return out
 
 
-def test_a_harness_killed_outright_leaves_no_process_and_a_valid_recording(tmp_path):
+def test_a_harness_killed_outright_leaves_no_process_and_a_valid_recording(tmp_path: Path) -> None:
     out = tmp_path / "crashed.mcap"
     proc = subprocess.Popen(
         [sys.executable, "-m", "harness.cli", "run", "training", "--out", str(out)],
@@ -222,6 +230,7 @@ def test_a_harness_killed_outright_leaves_no_process_and_a_valid_recording(tmp_p
         text=True,
         start_new_session=True,
     )
+    assert proc.stderr is not None
     try:
         for line in proc.stderr:
             if line.startswith("  t="):
@@ -243,11 +252,13 @@ def test_a_harness_killed_outright_leaves_no_process_and_a_valid_recording(tmp_p
     finally:
         stop_process(proc)
     with open(out, "rb") as f:  # the recorder finished its file on the SIGTERM the kernel sent
-        assert make_reader(f).get_summary().statistics.message_count > 100
+        summary = make_reader(f).get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count > 100
 
 
 @pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
-def test_a_real_time_run_succeeds(tmp_path):
+def test_a_real_time_run_succeeds(tmp_path: Path) -> None:
     out = tmp_path / "rt.mcap"
     result = swarm_run(SCENARIOS / "realtime2.toml", out)
     assert result.returncode == 0, result.stderr
@@ -256,7 +267,7 @@ def test_a_real_time_run_succeeds(tmp_path):
     assert 0.7 < summary["real_time_factor"] < 1.3
 
 
-def test_agents_fly_an_exported_actor_file_and_the_recording_carries_it(tmp_path):
+def test_agents_fly_an_exported_actor_file_and_the_recording_carries_it(tmp_path: Path) -> None:
     import torch
 
     from agents.learning.export import export_actor

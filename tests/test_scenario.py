@@ -228,7 +228,8 @@ def test_a_vehicle_may_name_an_autopilot_and_the_run_is_then_on_the_wall_clock()
     s = parse_scenario(MIXED)
     emulated, external = s.vehicles
     assert not emulated.external and emulated.mavlink is None
-    assert external.external and external.mavlink.url == "tcpout://127.0.0.1:5760" and external.system_id == 2
+    assert external.external and external.mavlink is not None
+    assert external.mavlink.url == "tcpout://127.0.0.1:5760" and external.system_id == 2
     assert s.clock == "realtime"
     assert parse_scenario(MIXED.replace("system_id = 2\n", "")).vehicles[1].system_id is None
 

@@ -86,7 +86,7 @@ KEYS = st.sampled_from(
 
 
 @st.composite
-def mutated(draw) -> dict[str, Any]:
+def mutated(draw: st.DrawFn) -> dict[str, Any]:
     """quick3's document with 1-6 edits: a value replaced, a key removed or an unknown key added,
     anywhere in the tree (top level, a table, an entry of an array of tables)."""
     doc = json.loads(json.dumps(BASE))  # a deep copy of plain data
@@ -102,7 +102,7 @@ def mutated(draw) -> dict[str, Any]:
     return doc
 
 
-def _pick_table(draw, doc: dict[str, Any]) -> dict[str, Any]:
+def _pick_table(draw: st.DrawFn, doc: dict[str, Any]) -> dict[str, Any]:
     tables: list[dict[str, Any]] = [doc]
     for v in doc.values():
         if _is_table(v):

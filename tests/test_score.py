@@ -3,23 +3,35 @@
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 
 from agents.companion.neighbours import medium
 from agents.scenario import TimelineEvent
 from contracts.messages import canonical_json
 from contracts.units import NS
-from harness.run.execute import Timeline, tick_message
+from harness.run.medium import tick_message
 from harness.run.score import Score
+from harness.run.timeline import Timeline
 
 T = NS // 10
 
 
-def _tick(score, k, pos, flying=True, command=None, target=None, final=True):
-    n = len(pos)
-    pos3 = np.column_stack([np.asarray(pos, float), np.full(n, -5.0)])
+def _tick(
+    score: Score,
+    k: int,
+    pos: npt.ArrayLike,
+    flying: bool = True,
+    command: npt.ArrayLike | None = None,
+    target: npt.ArrayLike | None = None,
+    final: bool = True,
+) -> np.ndarray:
+    xy = np.asarray(pos, float)
+    n = len(xy)
+    pos3 = np.column_stack([xy, np.full(n, -5.0)])
     return score.update(
         k * T,
         pos3,
@@ -32,7 +44,7 @@ def _tick(score, k, pos, flying=True, command=None, target=None, final=True):
     )
 
 
-def test_success_needs_everyone_in_the_goal_at_once_after_the_mission_start():
+def test_success_needs_everyone_in_the_goal_at_once_after_the_mission_start() -> None:
     s = Score(goal_radius_m=2.0)
     _tick(s, 0, [[0.0, 0.0], [0.0, 10.0]], flying=False, target=[[0, 0], [0, 0]])  # not started: no arrival
     _tick(s, 1, [[0.0, 1.0], [0.0, 10.0]], target=[[0, 0], [0, 0]])  # mission starts, one in
@@ -47,7 +59,7 @@ def test_success_needs_everyone_in_the_goal_at_once_after_the_mission_start():
     assert out["arrival_spread_s"] == pytest.approx(0.4)
 
 
-def test_a_collision_is_no_success_and_the_summary_says_which_condition_failed():
+def test_a_collision_is_no_success_and_the_summary_says_which_condition_failed() -> None:
     """One definition (agents.task): in the goal at once and no collision, as swarm eval requires."""
     s = Score(goal_radius_m=2.0)
     _tick(s, 1, [[0.0, 5.0], [0.0, 5.5]], target=[[0, 0], [0, 10]])  # 0.5 m apart: a collision
@@ -61,20 +73,20 @@ def test_a_collision_is_no_success_and_the_summary_says_which_condition_failed()
     assert far.summary()["failed"] == ["not every vehicle in its goal at once", "1 collision"]
 
 
-def test_swarm_eval_and_swarm_run_share_the_definition():
+def test_swarm_eval_and_swarm_run_share_the_definition() -> None:
     from agents.learning.task import succeeded
 
     assert succeeded(True, 0) and not succeeded(True, 1) and not succeeded(False, 0)
     assert succeeded(np.array([True, True, False]), np.array([False, True, False])).tolist() == [True, False, False]
 
 
-def test_no_success_before_the_final_targets():
+def test_no_success_before_the_final_targets() -> None:
     s = Score(goal_radius_m=2.0)
     _tick(s, 1, [[0.0, 0.0]], final=False)
     assert not s.success and s.summary()["vehicles"][0]["arrival_s"] is None
 
 
-def test_collisions_count_each_approach_once_and_separation_is_the_minimum():
+def test_collisions_count_each_approach_once_and_separation_is_the_minimum() -> None:
     s = Score(goal_radius_m=2.0)
     for k, gap in enumerate([5.0, 0.8, 0.5, 3.0, 0.9]):
         _tick(s, k, [[0.0, 0.0], [0.0, gap], [50.0, 50.0]])
@@ -84,14 +96,14 @@ def test_collisions_count_each_approach_once_and_separation_is_the_minimum():
     assert out["vehicles"][2]["min_separation_m"] > 60
 
 
-def test_smoothness_is_the_mean_change_of_the_command():
+def test_smoothness_is_the_mean_change_of_the_command() -> None:
     s = Score(goal_radius_m=2.0)
     for k, c in enumerate([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.0, 3.0]]):
         _tick(s, k, [[0.0, 0.0]], command=[c])
     assert s.summary()["smoothness_mps"] == pytest.approx((1.0 + 0.0 + 3.0) / 3)
 
 
-def test_timeline_fires_in_file_order_on_time_and_on_arrival():
+def test_timeline_fires_in_file_order_on_time_and_on_arrival() -> None:
     events = (
         TimelineEvent("drop_payload", None, (0, 1)),
         TimelineEvent("new_target", None, (0, 1), ((9, 9), (8, 8))),
@@ -108,7 +120,7 @@ def test_timeline_fires_in_file_order_on_time_and_on_arrival():
     np.testing.assert_array_equal(tl.targets, [[9, 9], [1, 1]])
 
 
-def test_an_arrival_after_a_new_target_is_an_arrival_at_the_new_target():
+def test_an_arrival_after_a_new_target_is_an_arrival_at_the_new_target() -> None:
     """Legs on arrival: the second waits until the swarm has reached the first's targets."""
     events = (
         TimelineEvent("new_target", None, (0, 1), ((9, 9), (8, 8))),
@@ -123,7 +135,7 @@ def test_an_arrival_after_a_new_target_is_an_arrival_at_the_new_target():
     assert tl.done
 
 
-def _state(i, pos, phase="flying"):
+def _state(i: int, pos: list[float], phase: str = "flying") -> dict[str, Any]:
     return {
         "id": i,
         "t_ns": 0,
@@ -136,7 +148,7 @@ def _state(i, pos, phase="flying"):
     }
 
 
-def test_medium_delivers_the_nearest_airborne_states_within_range():
+def test_medium_delivers_the_nearest_airborne_states_within_range() -> None:
     states = {
         0: _state(0, [0.0, 0.0]),
         1: _state(1, [0.0, 10.0]),
@@ -149,7 +161,7 @@ def test_medium_delivers_the_nearest_airborne_states_within_range():
     assert medium({}, 2, 10.0, 8) == [[], []]
 
 
-def test_tick_messages_are_canonical_json_with_the_states_spliced_in():
+def test_tick_messages_are_canonical_json_with_the_states_spliced_in() -> None:
     states = [canonical_json(_state(1, [0.5, 1.0])), canonical_json(_state(2, [3.0, -1.0]))]
     for heard in ([], states):
         raw = tick_message(T, 1, np.array([1.0, -2.5]), ["drop_payload"], heard)

@@ -27,7 +27,7 @@ pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 MIXED = Path(__file__).parent / "scenarios" / "sitl_mixed4.toml"
 
 
-def test_an_agent_flies_arducopter_to_its_target_then_lands_it(tmp_path):
+def test_an_agent_flies_arducopter_to_its_target_then_lands_it(tmp_path: Path) -> None:
     with arducopter(0, Home(), tmp_path / "sitl0") as url:
         pilot = Pilot(url)
         try:
@@ -43,7 +43,7 @@ def test_an_agent_flies_arducopter_to_its_target_then_lands_it(tmp_path):
             pilot.close()
 
 
-def test_a_mixed_swarm_of_arducopter_and_emulated_vehicles_reaches_its_targets(tmp_path):
+def test_a_mixed_swarm_of_arducopter_and_emulated_vehicles_reaches_its_targets(tmp_path: Path) -> None:
     """docs/results.md: 2 ArduCopter SITL + 2 emulated vehicles, the bundled policy, one recording."""
     scenario = load_scenario(MIXED)
     homes = [Home(*scenario.environment.origin.to_global(*v.start, 0.0)) for v in scenario.vehicles[:2]]

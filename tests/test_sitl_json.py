@@ -24,7 +24,7 @@ RATE_HZ = 1200
 """SITL's default frame rate for a copter (SIM_RATE_HZ)."""
 
 
-def test_arducopter_takes_off_flies_north_and_lands_on_the_identified_model_in_lockstep(tmp_path):
+def test_arducopter_takes_off_flies_north_and_lands_on_the_identified_model_in_lockstep(tmp_path: Path) -> None:
     instance = free_instances(1)[0]
     with json_physics(instance) as said:
         with arducopter(instance, Home(), tmp_path / "sitl", model="JSON:127.0.0.1") as url:
@@ -40,7 +40,9 @@ def test_arducopter_takes_off_flies_north_and_lands_on_the_identified_model_in_l
     assert abs(frames / RATE_HZ - flight.firmware_s) < 2.0, (frames, flight.firmware_s)
 
 
-def test_three_arducopter_on_the_identified_model_flown_by_the_bundled_policy_reach_their_targets(tmp_path):
+def test_three_arducopter_on_the_identified_model_flown_by_the_bundled_policy_reach_their_targets(
+    tmp_path: Path,
+) -> None:
     exe, _ = binary()
     out = tmp_path / "sitl_json3.mcap"
     done = subprocess.run(
@@ -55,7 +57,7 @@ def test_three_arducopter_on_the_identified_model_flown_by_the_bundled_policy_re
     assert summary["success"] and summary["collisions"] == 0
 
 
-def test_the_three_in_lockstep_with_the_runs_clock_reach_their_targets_and_are_recorded(tmp_path):
+def test_the_three_in_lockstep_with_the_runs_clock_reach_their_targets_and_are_recorded(tmp_path: Path) -> None:
     """The same swarm on the harness's clock: each physics holds its firmware at every tick until
     the agent decided on it, so the firmware, the models and the agents all step together. At 55 s
     vehicle 1 drops its payload: its agent's DO_GRIPPER moves ArduCopter's gripper servo, whose

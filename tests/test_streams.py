@@ -7,6 +7,7 @@ import os
 import select
 import socket
 import time
+from collections.abc import Callable
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
@@ -22,14 +23,19 @@ M = mavlink
 class StreamClient:
     """A ground station on a byte stream: ``write`` and ``read`` of the transport, one parser."""
 
-    def __init__(self, write, read) -> None:  # noqa: ANN001 - the transport's own callables
+    def __init__(self, write: Callable[[bytes], object], read: Callable[[], bytes]) -> None:
         self.write, self.read = write, read
         self.mav = M.MAVLink(None, srcSystem=255, srcComponent=190)
         self.mav.robust_parsing = True
-        self.backlog: list[M.MAVLink_message] = []
+        self.backlog: list[mavlink.MAVLink_message] = []
         """Parsed and not yet waited for (one read may hold the answer and what follows it)."""
 
-    def wait(self, mtype: str, timeout: float = 10.0, condition=None) -> M.MAVLink_message:  # noqa: ANN001
+    def wait(
+        self,
+        mtype: str,
+        timeout: float = 10.0,
+        condition: Callable[[mavlink.MAVLink_message], object] | None = None,
+    ) -> mavlink.MAVLink_message:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             while self.backlog:
@@ -55,7 +61,7 @@ def _tcp_client(port: int) -> tuple[socket.socket, StreamClient]:
     return conn, StreamClient(conn.sendall, lambda: conn.recv(4096))
 
 
-def test_a_vehicle_serves_mavlink_to_tcp_clients_as_sitl_does():
+def test_a_vehicle_serves_mavlink_to_tcp_clients_as_sitl_does() -> None:
     port = free_port()
     with vehicle_process("--tcp", f"127.0.0.1:{port}") as (proc, udp):
         first, a = _tcp_client(port)
@@ -74,7 +80,7 @@ def test_a_vehicle_serves_mavlink_to_tcp_clients_as_sitl_does():
             second.close()
 
 
-def test_a_frame_split_across_tcp_segments_is_still_one_frame():
+def test_a_frame_split_across_tcp_segments_is_still_one_frame() -> None:
     port = free_port()
     with vehicle_process("--tcp", f"127.0.0.1:{port}"):
         conn, client = _tcp_client(port)
@@ -94,7 +100,7 @@ def test_a_frame_split_across_tcp_segments_is_still_one_frame():
 @pytest.mark.parametrize(
     "persona, autopilot", [("px4", M.MAV_AUTOPILOT_PX4), ("ardupilot", M.MAV_AUTOPILOT_ARDUPILOTMEGA)]
 )
-def test_a_vehicle_speaks_mavlink_on_a_serial_line(persona, autopilot):
+def test_a_vehicle_speaks_mavlink_on_a_serial_line(persona: str, autopilot: int) -> None:
     master, slave = os.openpty()
     device = os.ttyname(slave)
     os.set_blocking(master, False)
@@ -117,7 +123,7 @@ def _read(fd: int) -> bytes:
     return os.read(fd, 4096) if ready else b""
 
 
-def test_streams_are_for_the_wall_clock_only():
+def test_streams_are_for_the_wall_clock_only() -> None:
     with pytest.raises(ConfigError, match="wall clock"):
         VehicleProcessConfig(vehicle=VehicleOptions(tcp=("127.0.0.1", 5760)), bus="b", lockstep_s=0.1).vehicle_config(
             VehicleOptions(tcp=("127.0.0.1", 5760))
@@ -125,12 +131,12 @@ def test_streams_are_for_the_wall_clock_only():
 
 
 @pytest.mark.parametrize("argv", [["--serial=/dev/ttyUSB0:12345"], ["--serial=ttyUSB0"], ["--tcp=nohost"]])
-def test_a_bad_stream_option_is_a_usage_error(argv):
+def test_a_bad_stream_option_is_a_usage_error(argv: list[str]) -> None:
     with pytest.raises(SystemExit):
         VehicleOptions.from_args(argv)
 
 
-def test_a_tcp_client_waits_for_its_server_and_reconnects_when_it_comes_back():
+def test_a_tcp_client_waits_for_its_server_and_reconnects_when_it_comes_back() -> None:
     """``tcpout://`` to an autopilot that is not up yet, then restarts (SITL does): the client's
     end tries again every second and hears the new server."""
     from vehicles.mavlink.streams import StreamLink
@@ -162,7 +168,7 @@ def test_a_tcp_client_waits_for_its_server_and_reconnects_when_it_comes_back():
         client.close()
 
 
-def test_a_tap_sees_the_raw_mavlink_both_ways():
+def test_a_tap_sees_the_raw_mavlink_both_ways() -> None:
     """What a recording of the link gets (an agent of firmware publishes it): every frame queued
     for the far end, and every chunk read from it, byte for byte."""
     from vehicles.mavlink.streams import StreamLink
@@ -173,7 +179,8 @@ def test_a_tap_sees_the_raw_mavlink_both_ways():
     tapped: list[tuple[str, bytes]] = []
     client.tap = lambda direction, data: tapped.append((direction, data))
     try:
-        heard: list[M.MAVLink_message] = []
+        heard: list[mavlink.MAVLink_message] = []
+
         deadline = time.monotonic() + 10.0
         while not heard and time.monotonic() < deadline:
             server.receive_one(lambda m: None, 0.05)

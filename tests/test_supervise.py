@@ -7,6 +7,7 @@ import signal
 import socket
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -59,7 +60,8 @@ class Rendezvous:
 
 
 @pytest.fixture
-def rendezvous():
+def rendezvous() -> Iterator[Rendezvous]:
+
     r = Rendezvous()
     yield r
     r.close()

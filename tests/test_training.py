@@ -7,6 +7,7 @@ import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import Any, Literal
 
 import numpy as np
 import pytest
@@ -31,11 +32,11 @@ OBS = observation_size(2)
 """An actor's input with k = 2 neighbours."""
 
 
-def line(*points):
+def line(*points: tuple[float, float]) -> np.ndarray:
     return np.array([points], dtype=float)
 
 
-def test_the_networks_have_the_papers_shape():
+def test_the_networks_have_the_papers_shape() -> None:
     actor, critic = Actor(OBS), Critic(36, 6)
     assert sum(isinstance(m, torch.nn.Linear) for m in actor.modules()) == 5  # 4 hidden + output
     assert len(critic.state_path) == 14 and len(critic.action_path) == 2 and len(critic.joint) == 4
@@ -44,7 +45,7 @@ def test_the_networks_have_the_papers_shape():
     assert critic(torch.randn(7, 36), torch.randn(7, 6)).shape == (1, 7)
 
 
-def test_twin_critics_are_two_independent_critics_evaluated_together():
+def test_twin_critics_are_two_independent_critics_evaluated_together() -> None:
     torch.manual_seed(0)
     twin, single = Critic(36, 6, hidden=16, members=2), Critic(36, 6, hidden=16)
     state, action = torch.randn(5, 36), torch.randn(5, 6)
@@ -55,7 +56,7 @@ def test_twin_critics_are_two_independent_critics_evaluated_together():
         torch.testing.assert_close(single(state, action)[0], both[k])
 
 
-def test_numpy_and_torch_actors_agree_to_1e_5(tmp_path):
+def test_numpy_and_torch_actors_agree_to_1e_5(tmp_path: Path) -> None:
     torch.manual_seed(0)
     actor = Actor(OBS)
     path = tmp_path / "actor.npz"
@@ -73,7 +74,7 @@ def test_numpy_and_torch_actors_agree_to_1e_5(tmp_path):
     assert policy.spec["trained"] == {"seed": 0} and policy.spec["observation"]["neighbours"] == 2
 
 
-def test_the_agent_loader_runs_exported_files_and_refuses_others(tmp_path):
+def test_the_agent_loader_runs_exported_files_and_refuses_others(tmp_path: Path) -> None:
     path = tmp_path / "actor.npz"
     export_actor(Actor(OBS), path)
     policy = load_policy(str(path), 3.0)
@@ -108,16 +109,15 @@ def test_the_agent_loader_runs_exported_files_and_refuses_others(tmp_path):
         policy.act(three)
 
 
-def test_difference_rewards_credit_each_agent_with_its_effect_on_the_others():
+def test_difference_rewards_credit_each_agent_with_its_effect_on_the_others() -> None:
     starts = line((0.0, 0.0), (0.0, 0.5), (30.0, 0.0))
     targets = line((40.0, 0.0), (40.0, 5.0), (30.5, 0.0))
     local = SwarmNavigation(EnvConfig(agents=3))
     diff = SwarmNavigation(EnvConfig(agents=3, credit="difference"))
     team = SwarmNavigation(EnvConfig(agents=3, credit="team"))
-    outs = [
-        env.reset(starts=starts, targets=targets) is not None and env.step(np.zeros((1, 3, 2)))
-        for env in (local, diff, team)
-    ]
+    for env in (local, diff, team):
+        env.reset(starts=starts, targets=targets)
+    outs = [env.step(np.zeros((1, 3, 2))) for env in (local, diff, team)]
     r_local, r_diff, r_team = (o.reward[0] for o in outs)
     # 0 and 1 collide with each other: without either, the other would not have collided.
     np.testing.assert_allclose(r_diff[:2], r_local[:2] - 100.0)
@@ -125,7 +125,7 @@ def test_difference_rewards_credit_each_agent_with_its_effect_on_the_others():
     np.testing.assert_allclose(r_team, r_local.sum())
 
 
-def test_difference_rewards_count_the_swarm_bonus_an_agent_completes():
+def test_difference_rewards_count_the_swarm_bonus_an_agent_completes() -> None:
     env = SwarmNavigation(EnvConfig(agents=2, credit="difference"))
     env.reset(starts=line((0.0, 0.0), (0.0, 20.0)), targets=line((0.5, 0.0), (30.0, 20.0)))
     out = env.step(np.zeros((1, 2, 2)))
@@ -134,7 +134,7 @@ def test_difference_rewards_count_the_swarm_bonus_an_agent_completes():
     np.testing.assert_allclose(out.reward[0], local + [0.0, -100.0])
 
 
-def test_one_dimensional_targets_lie_due_north_or_south_and_speeds_vary_per_episode():
+def test_one_dimensional_targets_lie_due_north_or_south_and_speeds_vary_per_episode() -> None:
     env = SwarmNavigation(EnvConfig(agents=3, envs=50, dims=1, speed_range=(1.0, 12.0)), seed=3)
     env.reset()
     start = env.model.position_ned[..., :2]
@@ -156,7 +156,7 @@ def _meeting_residual(starts: np.ndarray, targets: np.ndarray) -> float:
     return float(np.sqrt(residual.sum()))
 
 
-def test_crossing_episodes_bring_every_agent_to_one_point_at_once():
+def test_crossing_episodes_bring_every_agent_to_one_point_at_once() -> None:
     env = SwarmNavigation(EnvConfig(agents=3, envs=40, crossing_fraction=0.5), seed=3)
     env.reset()
     starts = env.model.position_ned[..., :2]
@@ -177,7 +177,7 @@ def _is_grid(points: np.ndarray, spacing: tuple[float, float]) -> bool:
     return bool(np.ptp(nearest) < 1e-9 and spacing[0] - 1e-9 <= nearest[0] <= spacing[1] + 1e-9)
 
 
-def test_packed_episodes_end_in_a_tight_formation_inside_the_area():
+def test_packed_episodes_end_in_a_tight_formation_inside_the_area() -> None:
     env = SwarmNavigation(EnvConfig(agents=10, envs=60, size_m=(180.0, 180.0), packed_fraction=0.5), seed=4)
     env.reset()
     starts = env.model.position_ned[..., :2]
@@ -191,13 +191,13 @@ def test_packed_episodes_end_in_a_tight_formation_inside_the_area():
         EnvConfig(crossing_fraction=0.6, packed_fraction=0.5)
 
 
-def test_a_crossing_that_cannot_fit_is_refused_not_drawn_forever():
+def test_a_crossing_that_cannot_fit_is_refused_not_drawn_forever() -> None:
     env = SwarmNavigation(EnvConfig(agents=20, envs=1, crossing_fraction=1.0), seed=3)
     with pytest.raises(ValueError, match="no crossing episode of 20 agents"):
         env.reset()
 
 
-def test_resetting_some_environments_leaves_the_others_observations_alone():
+def test_resetting_some_environments_leaves_the_others_observations_alone() -> None:
     env = SwarmNavigation(EnvConfig(agents=3, envs=2), seed=1)
     env.reset()
     out = env.step(np.ones((2, 3, 2)))
@@ -237,7 +237,7 @@ def _learner_config(critics: int = 1, policy_delay: int = 1) -> LearnerConfig:
 @pytest.mark.parametrize(
     "learner, critics, delay", [(MADDPG, 1, 1), (CentralDDPG, 1, 1), (MADDPG, 2, 2), (CentralDDPG, 2, 2)]
 )
-def test_an_update_moves_the_critic_towards_its_targets(learner, critics, delay):
+def test_an_update_moves_the_critic_towards_its_targets(learner: type[MADDPG], critics: int, delay: int) -> None:
     torch.manual_seed(0)
     lrn = learner(_learner_config(critics, delay))
     b = 64
@@ -249,7 +249,7 @@ def test_an_update_moves_the_critic_towards_its_targets(learner, critics, delay)
     assert lrn.act(batch["obs"], batch["state"]).shape == (b, 3, 2)
 
 
-def test_a_policy_delay_moves_the_actor_and_the_targets_every_few_critic_updates():
+def test_a_policy_delay_moves_the_actor_and_the_targets_every_few_critic_updates() -> None:
     torch.manual_seed(0)
     lrn = MADDPG(_learner_config(critics=2, policy_delay=3))
     batch = _batch(32)
@@ -265,7 +265,7 @@ def test_a_policy_delay_moves_the_actor_and_the_targets_every_few_critic_updates
     assert all(not torch.equal(a, b) for a, b in zip(before, snapshot()))
 
 
-def test_twin_critics_bootstrap_from_the_smaller_target_value():
+def test_twin_critics_bootstrap_from_the_smaller_target_value() -> None:
     torch.manual_seed(0)
     lrn = MADDPG(_learner_config(critics=2))
     with torch.no_grad():  # constant critics: targets say 5 and 2, the critics 1 and 3
@@ -279,7 +279,7 @@ def test_twin_critics_bootstrap_from_the_smaller_target_value():
     assert lrn.update(batch)["loss/critic"] == pytest.approx(2.0)
 
 
-def test_n_step_transitions_sum_rewards_and_stop_at_episode_ends():
+def test_n_step_transitions_sum_rewards_and_stop_at_episode_ends() -> None:
     gamma, n, e, steps = 0.9, 3, 3, 12
     rng = np.random.default_rng(0)
     reward = rng.normal(size=(steps, e, 2))
@@ -322,7 +322,7 @@ def test_n_step_transitions_sum_rewards_and_stop_at_episode_ends():
 
 
 @pytest.mark.parametrize("element", range(8))
-def test_the_square_s_rotations_and_reflections_map_flights_onto_flights(element):
+def test_the_square_s_rotations_and_reflections_map_flights_onto_flights(element: int) -> None:
     """What ``symmetry`` augmentation relies on: fly a random episode and its image under a D4
     element; every observation, state and action of one is the image of the other's."""
     frames = Frames(obs=observation_layout(2), state=STATE_LAYOUT, action=vector_layout("action", 1))
@@ -341,11 +341,11 @@ def test_the_square_s_rotations_and_reflections_map_flights_onto_flights(element
         obs_a, obs_b = a.step(action).obs, b.step(image(action, "action")).obs
 
 
-def test_agent_views_put_each_agent_first():
+def test_agent_views_put_each_agent_first() -> None:
     assert agent_views(3).tolist() == [[0, 1, 2], [1, 0, 2], [2, 0, 1]]
 
 
-def tiny_config(tmp_path, **kw) -> TrainConfig:
+def tiny_config(tmp_path: Path, **kw: Any) -> TrainConfig:
     kw.setdefault("curriculum", True)
     return TrainConfig(
         out_dir=str(tmp_path),
@@ -365,7 +365,7 @@ def tiny_config(tmp_path, **kw) -> TrainConfig:
     )
 
 
-def test_training_writes_logs_checkpoints_curve_and_an_exported_actor_and_resumes(tmp_path):
+def test_training_writes_logs_checkpoints_curve_and_an_exported_actor_and_resumes(tmp_path: Path) -> None:
     config = tiny_config(tmp_path)
     trainer = Trainer(config, progress_bar=False)
     trainer.plan = (replace(trainer.plan[0], max_env_steps=400), replace(trainer.plan[1], max_env_steps=400))
@@ -386,7 +386,7 @@ def test_training_writes_logs_checkpoints_curve_and_an_exported_actor_and_resume
     assert longer.p.transitions > done
 
 
-def test_the_goal_bonus_makes_completing_worth_at_least_waiting_in_the_goal(tmp_path):
+def test_the_goal_bonus_makes_completing_worth_at_least_waiting_in_the_goal(tmp_path: Path) -> None:
     trainer = Trainer(tiny_config(tmp_path, shaping=0.0, reward_scale=1.0), progress_bar=False)
     env, gamma = trainer.env, trainer.c.gamma
     r_goal, radius = env.config.r_goal, env.config.goal_radius_m
@@ -395,9 +395,11 @@ def test_the_goal_bonus_makes_completing_worth_at_least_waiting_in_the_goal(tmp_
     before = np.array([[outside, inside, inside, outside]]).T.repeat(env.config.agents, 1)  # (E = 4, N)
     after = np.array([[inside, inside, outside, outside]]).T.repeat(env.config.agents, 1)
     eq8 = -env.config.omega * after + r_goal * (after <= radius)
-    out = Step(None, eq8, None, None, after <= radius, None, after)
+    unread = np.empty(0)  # the fields the learner's reward does not read
+    out = Step(unread, eq8, unread, unread, after <= radius, unread, after)
 
-    def paid(goal_bonus):
+    def paid(goal_bonus: Literal["on_entry", "absorbing", "per_step"]) -> np.ndarray:
+
         trainer.c = replace(trainer.c, goal_bonus=goal_bonus)
         return (trainer._learner_reward(out, before) + env.config.omega * after)[:, 0]
 
@@ -407,7 +409,7 @@ def test_the_goal_bonus_makes_completing_worth_at_least_waiting_in_the_goal(tmp_
     np.testing.assert_allclose(paid("on_entry"), [r_goal, 0.0, -r_goal, 0.0])
 
 
-def test_checkpoints_are_picked_on_validation_swarms_not_on_the_scored_cases(tmp_path):
+def test_checkpoints_are_picked_on_validation_swarms_not_on_the_scored_cases(tmp_path: Path) -> None:
     """Selection and the early stop fly VALIDATION_CASES (random swarms from their own seed); none
     of the paper's scenarios, which swarm eval scores, and no seed swarm eval uses."""
     from harness.scenarios.evaluation import TEST_SEED, standard_cases
@@ -433,13 +435,13 @@ def test_checkpoints_are_picked_on_validation_swarms_not_on_the_scored_cases(tmp
 @pytest.mark.parametrize(
     "path", sorted((Path(__file__).parents[1] / "agents" / "configs").glob("*.toml")), ids=lambda p: p.stem
 )
-def test_the_comparison_configs_parse_and_name_their_variant(path):
+def test_the_comparison_configs_parse_and_name_their_variant(path: Path) -> None:
     config = TrainConfig.from_toml(path)
     assert config.name == path.stem and config != replace(TrainConfig(), name=path.stem)
 
 
 @pytest.mark.parametrize("correlation_s", [0.0, 1.0])
-def test_exploration_noise_is_correlated_over_its_correlation_time(tmp_path, correlation_s):
+def test_exploration_noise_is_correlated_over_its_correlation_time(tmp_path: Path, correlation_s: float) -> None:
     trainer = Trainer(tiny_config(tmp_path, noise_correlation_s=correlation_s), progress_bar=False)
     obs, state = trainer.env.reset(), trainer.env.state()
     noise = np.array([trainer._explore(obs, state) for _ in range(2000)])  # the warm-up: noise alone
@@ -450,14 +452,14 @@ def test_exploration_noise_is_correlated_over_its_correlation_time(tmp_path, cor
 
 
 @pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
-def test_the_comparison_variants_and_options_train(tmp_path):
+def test_the_comparison_variants_and_options_train(tmp_path: Path) -> None:
     for kw in ({"algorithm": "ddpg"}, {"credit": "difference"}, {"curriculum": False}, {"symmetry": True, "n_step": 3}):
         config = tiny_config(tmp_path / next(iter(kw)), **kw)
         Trainer(config, progress_bar=False).run()
         assert (tmp_path / next(iter(kw)) / "tiny" / "metrics.csv").exists()
 
 
-def test_evaluation_rows_have_the_issues_fields_and_the_pace_baseline_succeeds():
+def test_evaluation_rows_have_the_issues_fields_and_the_pace_baseline_succeeds() -> None:
     row = rollout(scenario_case("training", 4.0, episodes=4), lambda obs, v: load_policy("builtin:pace", v).act(obs))
     for key in (
         "scenario",
@@ -484,7 +486,7 @@ def test_evaluation_rows_have_the_issues_fields_and_the_pace_baseline_succeeds()
     assert "random N=3" in format_table([row, hover])
 
 
-def test_swarm_eval_prints_a_table_and_writes_json(tmp_path):
+def test_swarm_eval_prints_a_table_and_writes_json(tmp_path: Path) -> None:
     out = tmp_path / "rows.json"
     done = subprocess.run(
         [sys.executable, "-m", "harness.cli", "eval", "--only", "high_speed", "--episodes", "2", "--json", str(out)],
@@ -507,7 +509,7 @@ def test_swarm_eval_prints_a_table_and_writes_json(tmp_path):
     assert bad.returncode == 2 and "not an exported actor" in bad.stderr
 
 
-def test_swarm_eval_flies_the_validation_split_on_request(tmp_path):
+def test_swarm_eval_flies_the_validation_split_on_request(tmp_path: Path) -> None:
     out = tmp_path / "rows.json"
     args = ["eval", "--split", "validation", "--only", "@1 m/s", "--episodes", "2", "--baselines", "none"]
     done = subprocess.run(
@@ -522,7 +524,7 @@ def test_swarm_eval_flies_the_validation_split_on_request(tmp_path):
     assert got == [("validation", "builtin:pace", "random N=3 @1 m/s")]
 
 
-def test_swarm_eval_draws_success_and_collisions_against_the_swarm_size(tmp_path):
+def test_swarm_eval_draws_success_and_collisions_against_the_swarm_size(tmp_path: Path) -> None:
     out, png = tmp_path / "rows.json", tmp_path / "scaling.png"
     args = ["eval", "--sizes", "3,6", "--speed", "4", "--episodes", "2", "--policy", "builtin:pace"]
     done = subprocess.run(
@@ -547,7 +549,7 @@ def test_swarm_eval_draws_success_and_collisions_against_the_swarm_size(tmp_path
     assert bad.returncode == 2 and "--sizes" in bad.stderr
 
 
-def test_the_test_split_seed_is_none_that_training_or_selection_flies():
+def test_the_test_split_seed_is_none_that_training_or_selection_flies() -> None:
     from agents.learning.train_config import VALIDATION_SEED, TrainConfig
     from harness.scenarios.evaluation import TEST_SEED, split
 
@@ -559,12 +561,13 @@ def test_the_test_split_seed_is_none_that_training_or_selection_flies():
     assert split("test", 1).seed == TEST_SEED and split("validation", 1).seed == VALIDATION_SEED
 
 
-def test_bundled_policy_specs_resolve_or_fail_clearly(tmp_path):
+def test_bundled_policy_specs_resolve_or_fail_clearly(tmp_path: Path) -> None:
     from agents.policies import DEFAULT
     from agents.policies.policy import policy_file
     from agents.scenario import ScenarioError, parse_scenario
 
-    assert policy_file("builtin:pace") is None and policy_file("a/b.npz").name == "b.npz"
+    named = policy_file("a/b.npz")
+    assert policy_file("builtin:pace") is None and named is not None and named.name == "b.npz"
     with pytest.raises(ConfigError, match="no bundled policy"):
         policy_file("bundled:nope")
     path = tmp_path / "s.toml"
@@ -574,13 +577,14 @@ def test_bundled_policy_specs_resolve_or_fail_clearly(tmp_path):
     )
     with pytest.raises(ScenarioError, match="bundled:nope"):
         parse_scenario(path.read_text())
-    assert DEFAULT == "bundled:navigation" and policy_file(DEFAULT).is_file()
+    default = policy_file(DEFAULT)
+    assert DEFAULT == "bundled:navigation" and default is not None and default.is_file()
 
 
-def test_a_missing_bundled_policy_is_an_error_not_a_fallback(monkeypatch):
+def test_a_missing_bundled_policy_is_an_error_not_a_fallback(monkeypatch: pytest.MonkeyPatch) -> None:
     """Without its file the default policy fails to load, naming it; nothing flies pace instead."""
     from agents import policies
-    from agents.companion.process import AgentConfig
+    from agents.companion.config import AgentConfig
     from agents.policies.policy import load_policy
 
     monkeypatch.setattr(policies, "path", lambda spec: None)

@@ -4,6 +4,9 @@ regression test, then a property-based fuzz of the whole intake (both personas).
 from __future__ import annotations
 
 import math
+import subprocess
+from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
@@ -12,6 +15,9 @@ from hypothesis import strategies as st
 
 from tests.sim import M, SimVehicle
 from vehicles.mavlink.link import pack
+
+if TYPE_CHECKING:
+    from harness.ground.gcs import GroundStation
 
 
 class PackingSim(SimVehicle):
@@ -52,13 +58,13 @@ class PackingSim(SimVehicle):
 
 
 @pytest.fixture(params=["px4", "ardupilot"])
-def sim(request):
+def sim(request: pytest.FixtureRequest) -> Iterator[PackingSim]:
     s = PackingSim(request.param)
     yield s
     s.close()
 
 
-def test_a_huge_message_interval_is_refused_and_get_interval_still_packs(sim):
+def test_a_huge_message_interval_is_refused_and_get_interval_still_packs(sim: PackingSim) -> None:
     """Case 1: 3e9 us was ACCEPTED, then GET_MESSAGE_INTERVAL crashed the process."""
     assert sim.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 3e9) == M.MAV_RESULT_DENIED
     assert sim.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE) == M.MAV_RESULT_ACCEPTED
@@ -66,8 +72,8 @@ def test_a_huge_message_interval_is_refused_and_get_interval_still_packs(sim):
     sim.healthy()
 
 
-def test_a_handlers_bug_is_a_failed_command_not_an_exit(sim, monkeypatch):
-    def broken(*_):
+def test_a_handlers_bug_is_a_failed_command_not_an_exit(sim: PackingSim, monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken(*_: object) -> None:
         raise RuntimeError("a bug")
 
     monkeypatch.setattr(sim.vehicle.commands, "run", broken)
@@ -77,20 +83,22 @@ def test_a_handlers_bug_is_a_failed_command_not_an_exit(sim, monkeypatch):
     sim.healthy()
 
 
-def test_a_huge_yaw_or_yaw_rate_setpoint_is_refused(sim):
+def test_a_huge_yaw_or_yaw_rate_setpoint_is_refused(sim: PackingSim) -> None:
     """Case 3: yaw 1e30 spun the vehicle at 2.25 rad/s; yaw_rate 1e30 was accepted."""
     sim.airborne()
     for field in ("yaw", "yaw_rate"):
         sim.sent.clear()
         mask = 0b100111000111 if field == "yaw" else 0b010111000111
-        sim.velocity(0.0, 0.0, 0.0, mask=mask, **{field: 1e30})
+        yaw, yaw_rate = (1e30, 0.0) if field == "yaw" else (0.0, 1e30)
+        sim.velocity(0.0, 0.0, 0.0, mask=mask, yaw=yaw, yaw_rate=yaw_rate)
+
         assert any("outside" in t for t in sim.texts()), sim.texts()
     sim.run(2.0)
     assert abs(sim.vehicle.model.body_rates[2]) < 0.1
     sim.healthy()
 
 
-def test_the_heartbeat_cannot_be_stopped_or_slowed_below_1_hz(sim):
+def test_the_heartbeat_cannot_be_stopped_or_slowed_below_1_hz(sim: PackingSim) -> None:
     """Case 5: SET_MESSAGE_INTERVAL(HEARTBEAT, -1) silenced it and a GCS lost the vehicle."""
     for interval in (-1, 5e6):
         assert sim.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, interval) == M.MAV_RESULT_DENIED
@@ -98,19 +106,19 @@ def test_the_heartbeat_cannot_be_stopped_or_slowed_below_1_hz(sim):
     sim.healthy()
 
 
-def test_a_reposition_far_above_the_limits_is_denied(sim):
+def test_a_reposition_far_above_the_limits_is_denied(sim: PackingSim) -> None:
     """Case 6: DO_REPOSITION to 3.4e38 m was ACCEPTED and the vehicle climbed for ever."""
     sim.airborne()
     assert sim.command(M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, math.nan, math.nan, 3.4e38) == M.MAV_RESULT_DENIED
     sim.healthy()
 
 
-def test_a_flood_of_parameter_requests_costs_one_paced_list(sim):
+def test_a_flood_of_parameter_requests_costs_one_paced_list(sim: PackingSim) -> None:
     """Case 4: one 64 KB datagram of 4,679 PARAM_REQUEST_LIST stalled the vehicle for 5.7 s and
     drew 5.4 MB of PARAM_VALUE. Now a datagram gives at most MAX_FRAMES frames, and requests
     restart one paced stream, as PX4's do."""
+    from vehicles.autopilot.param_server import PARAMS_PER_BURST
     from vehicles.mavlink.link import MAX_FRAMES, MavlinkLink
-    from vehicles.vehicle import PARAMS_PER_BURST
 
     frame = sim.client.param_request_list_encode(1, 1).pack(sim.client)
     flood = frame * (65000 // len(frame))
@@ -156,7 +164,7 @@ PARAM_NAMES = [
 MISSION_COMMANDS = [16, 17, 19, 20, 21, 22, 177, 178, 5001, 5002, 5003, 5004, 5100, 183, 0, 65535]
 
 
-def _message(draw, client: M.MAVLink) -> M.MAVLink_message:
+def _message(draw: st.DrawFn, client: M.MAVLink) -> M.MAVLink_message:
     kind = draw(
         st.sampled_from(
             [
@@ -254,7 +262,7 @@ def _message(draw, client: M.MAVLink) -> M.MAVLink_message:
 
 
 @st.composite
-def _messages(draw) -> list[bytes]:
+def _messages(draw: st.DrawFn) -> list[bytes]:
     client = M.MAVLink(None, srcSystem=255, srcComponent=190)
     out = []
     for _ in range(draw(st.integers(1, 12))):
@@ -269,7 +277,7 @@ def _messages(draw) -> list[bytes]:
 @pytest.mark.parametrize("persona", ["px4", "ardupilot"])
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(frames=_messages())
-def test_any_intake_leaves_the_vehicle_alive_answering_and_sane(persona, frames):
+def test_any_intake_leaves_the_vehicle_alive_answering_and_sane(persona: str, frames: list[bytes]) -> None:
     """CI's fuzz of the intake: 150 examples a persona (about 30 s in all)."""
     _fuzz_intake(persona, frames)
 
@@ -278,7 +286,7 @@ def test_any_intake_leaves_the_vehicle_alive_answering_and_sane(persona, frames)
 @pytest.mark.parametrize("persona", ["px4", "ardupilot"])
 @settings(max_examples=3000, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=False)
 @given(frames=_messages())
-def test_a_long_fuzz_of_the_intake(persona, frames):
+def test_a_long_fuzz_of_the_intake(persona: str, frames: list[bytes]) -> None:
     """``pytest -m long``: 3,000 examples a persona (about 10 minutes in all), random each run."""
     _fuzz_intake(persona, frames)
 
@@ -303,7 +311,7 @@ def _fuzz_intake(persona: str, frames: list[bytes]) -> None:
         sim.close()
 
 
-def _cases(gcs) -> list[bytes]:
+def _cases(gcs: GroundStation) -> list[bytes]:
     """The six cases fuzzing found, as the datagrams that did it (case 4 as one 64 KB datagram)."""
     mav = gcs.mav
     attitude, heartbeat = M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_HEARTBEAT
@@ -323,7 +331,7 @@ def _cases(gcs) -> list[bytes]:
     ]
 
 
-def _answers(gcs, proc) -> None:
+def _answers(gcs: GroundStation, proc: subprocess.Popen[bytes]) -> None:
     """Alive, heartbeating and answering a command, over its real socket."""
     assert proc.poll() is None, "the vehicle process died"
     gcs.wait("HEARTBEAT", timeout=3.0)
@@ -340,7 +348,7 @@ def _answers(gcs, proc) -> None:
 
 
 @pytest.mark.parametrize("persona", ["px4", "ardupilot"])
-def test_the_vehicle_process_survives_the_fuzzing_cases_and_random_datagrams(persona):
+def test_the_vehicle_process_survives_the_fuzzing_cases_and_random_datagrams(persona: str) -> None:
     """The process itself, over UDP: the six cases, then a hypothesis-driven stream of random and
     corrupted datagrams; after each batch it still lives, heartbeats, answers and stays sane."""
     from harness.ground.gcs import vehicle_process
@@ -352,7 +360,8 @@ def test_the_vehicle_process_survives_the_fuzzing_cases_and_random_datagrams(per
 
         @settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
         @given(frames=_messages())
-        def spray(frames):
+        def spray(frames: list[bytes]) -> None:
+
             gcs.send_raw(b"".join(frames))
             assert proc.poll() is None
 
@@ -362,7 +371,7 @@ def test_the_vehicle_process_survives_the_fuzzing_cases_and_random_datagrams(per
         _answers(gcs, proc)
 
 
-def test_a_field_outside_its_type_is_clamped_only_when_it_would_not_pack():
+def test_a_field_outside_its_type_is_clamped_only_when_it_would_not_pack() -> None:
     mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
     fine = mav.attitude_encode(10, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
     assert pack(fine, mav)[1] == 0

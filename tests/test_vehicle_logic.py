@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 from tests.sim import M, SimVehicle
 from vehicles.autopilot.personas import Mode
@@ -24,7 +25,7 @@ def update_period(sim: SimVehicle) -> float:
     return 1.0 / sim.vehicle.config.update_hz
 
 
-def heartbeat(sim: SimVehicle):
+def heartbeat(sim: SimVehicle) -> mavlink.MAVLink_message:
     sim.vehicle.link.send(sim.vehicle.telemetry.heartbeat())
     return sim.last("HEARTBEAT")
 
@@ -126,7 +127,9 @@ def test_px4_takeoff_param7_is_amsl(px4: SimVehicle) -> None:
 
 
 @pytest.mark.parametrize(("above_home_m", "climbs_to_m", "said"), [(1.0, 2.5, True), (2.45, 2.5, False)])
-def test_px4_raises_a_takeoff_below_its_minimum_as_px4_does(px4, above_home_m, climbs_to_m, said) -> None:
+def test_px4_raises_a_takeoff_below_its_minimum_as_px4_does(
+    px4: SimVehicle, above_home_m: float, climbs_to_m: float, said: bool
+) -> None:
     """MAVProxy's ``takeoff 10`` sends 10 m AMSL, far below home: PX4 climbs to home +
     MIS_TAKEOFF_ALT and says so (not "bad altitude"); within 10 cm it says nothing."""
     px4.take_off(px4.vehicle.config.home.alt_m + above_home_m)

@@ -7,6 +7,7 @@ import os
 import select
 import signal
 import subprocess
+import sys
 import time
 
 import pytest
@@ -25,7 +26,7 @@ def test_default_ports_follow_px4_sitl() -> None:
 
 def test_bad_config_is_refused_before_anything_starts() -> None:
     for bad in (["--id", "400"], ["--persona", "betaflight"], ["--payload", "-1"], ["--home", "95,0,0"]):
-        proc = subprocess.run([os.sys.executable, "-m", "vehicles", *bad], capture_output=True, text=True, timeout=60)
+        proc = subprocess.run([sys.executable, "-m", "vehicles", *bad], capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2, (bad, proc.stderr)
 
 

@@ -22,7 +22,6 @@ from contracts.argv import (
     PATH,
     STR,
     SWITCH,
-    TRIPLE,
     Address,
     ArgvConfig,
     Codec,
@@ -36,6 +35,7 @@ from contracts.mavlink_url import parse_url
 from vehicles.autopilot.geo import Home
 from vehicles.autopilot.personas import PERSONAS, persona
 from vehicles.dynamics.model_params import Disturbances
+from vehicles.dynamics.options import DisturbanceOptions
 
 if TYPE_CHECKING:
     from vehicles.vehicle import VehicleConfig
@@ -87,11 +87,7 @@ class VehicleOptions(ArgvConfig):
     update_hz: float = option(
         "--update-hz", "autopilot rate: position control, mode logic, handling of waiting input", FLOAT, default=10.0
     )
-    wind_ned: tuple[float, float, float] = option("--wind", "mean wind N,E,D in m/s", TRIPLE, default=(0.0, 0.0, 0.0))
-    gust_mps: float = option("--gust", "gust standard deviation, m/s", FLOAT, default=0.0)
-    position_noise_m: float = option("--position-noise", "position sensor noise, m", FLOAT, default=0.0)
-    velocity_noise_mps: float = option("--velocity-noise", "velocity sensor noise, m/s", FLOAT, default=0.0)
-    seed: int = option("--seed", "seed of the wind and noise", INT, default=0)
+    disturbance: DisturbanceOptions = nested(DisturbanceOptions)
     tcp: Address | None = option(
         "--tcp",
         "also serve MAVLink on a TCP server at HOST:PORT (as ArduPilot SITL serves tcp:5760); wall clock only",
@@ -127,20 +123,12 @@ class VehicleOptions(ArgvConfig):
 
     def __post_init__(self) -> None:
         persona(self.persona)
-        if not min(self.gust_mps, self.position_noise_m, self.velocity_noise_mps) >= 0:
-            raise ValueError("--gust, --position-noise and --velocity-noise must be >= 0")
-        if not all(math.isfinite(x) for x in (*self.wind_ned, *self.offset_ne)):
-            raise ValueError("--wind and --offset must be finite")
+        if not all(math.isfinite(x) for x in self.offset_ne):
+            raise ValueError("--offset must be finite")
 
     @property
     def disturbances(self) -> Disturbances:
-        return Disturbances(
-            wind_ned=self.wind_ned,
-            gust_std=self.gust_mps,
-            position_noise_std=self.position_noise_m,
-            velocity_noise_std=self.velocity_noise_mps,
-            seed=self.seed,
-        )
+        return self.disturbance.disturbances
 
 
 @dataclass(frozen=True)

@@ -28,10 +28,9 @@ from contracts.faults import FaultPlan, ImpairedLink
 from contracts.units import NS
 from vehicles.autopilot.commands import CommandHandler
 from vehicles.autopilot.flight import UNSUPPORTED, Autopilot, AutopilotSettings, Reference
-from vehicles.autopilot.ftp import PARAM_FILE, FtpServer, pack_params
 from vehicles.autopilot.geo import Home
-from vehicles.autopilot.mavlink_params import ParameterTable
 from vehicles.autopilot.missions import MissionServer
+from vehicles.autopilot.param_server import ParamServer
 from vehicles.autopilot.personas import persona
 from vehicles.autopilot.setpoints import SetpointRefused, parse_setpoint
 from vehicles.autopilot.telemetry import DEFAULT_RATES_HZ, Schedule, Telemetry
@@ -135,10 +134,6 @@ class VehicleConfig:
         return self.target_host, 14540 + self.id if self.target_port is None else self.target_port
 
 
-PARAMS_PER_BURST = 10
-"""PARAM_VALUEs sent per pass of the loop (each telemetry moment) while a list streams."""
-
-
 class Vehicle:
     """The vehicle process's state and its message handlers."""
 
@@ -173,13 +168,7 @@ class Vehicle:
         )
         """MAVLink over TCP and a serial line beside the UDP link (the wall clock only)."""
         self.telemetry = Telemetry(self.link.mav, self.autopilot, config.home, uid=config.system_id)
-        self.params = ParameterTable(self.autopilot, config.system_id)
-        self.params.align()
-        self._load_params(config.params)
-        self._param_defaults = {spec.name: self.params.get(spec) for spec in self.params.specs}
-        """Each parameter's value at boot: its default in ``@PARAM/param.pck?withdefaults=1``."""
-        self.ftp = FtpServer(self._ftp_file, self._ftp_send)
-        self._ftp_peer = (0, 0)
+        self.params = ParamServer(self, config.system_id, config.params)
         self.schedule = Schedule(DEFAULT_RATES_HZ)
         self.stopping = False
         self._physics_ns = 0
@@ -190,22 +179,17 @@ class Vehicle:
         self._warned: dict[str, int] = {}
         self.handler_errors: dict[str, int] = {}
         """Messages whose handler raised, by type (see ``handle``)."""
-        self._param_stream: int | None = None
-        """The next index of a streaming PARAM_REQUEST_LIST answer; None when none streams."""
         self._handlers: dict[str, Callable[[mavlink.MAVLink_message], None]] = {
             "COMMAND_LONG": self._on_command_long,
             "COMMAND_INT": self._on_command_int,
             "SET_POSITION_TARGET_LOCAL_NED": self._on_setpoint,
             "SET_MODE": self._on_set_mode,
-            "PARAM_REQUEST_LIST": self._on_param_list,
-            "PARAM_REQUEST_READ": self._on_param_read,
-            "PARAM_SET": self._on_param_set,
-            "FILE_TRANSFER_PROTOCOL": self._on_ftp,
             "HEARTBEAT": self._on_heartbeat,
             "TIMESYNC": self._on_timesync,
             "PING": self._on_ping,
             "SETUP_SIGNING": self._on_setup_signing,
         }
+        self._handlers.update(self.params.handlers)
         self.missions = MissionServer(self)
         self._handlers.update(self.missions.handlers)
         self.telemetry.register(M.MAVLINK_MSG_ID_MISSION_CURRENT, self.missions.current_message)
@@ -345,7 +329,7 @@ class Vehicle:
                 if msg is not None:
                     self.send(msg)
             self.telemetry.end()
-        self.send_params()
+        self.params.send_burst()
         self.send_texts()
 
     def send_texts(self) -> None:
@@ -449,68 +433,10 @@ class Vehicle:
         if reason:
             self.warn(reason, M.MAV_SEVERITY_INFO)
 
-    # ------------------------------------------------------------------ parameters
-    def _load_params(self, values: tuple[tuple[str, float], ...]) -> None:
-        """Set boot parameters; ``ValueError`` naming the first one refused."""
-        for name, value in values:
-            spec = self.params.spec(name=name)
-            reason = f"no parameter {name}" if spec is None else self.params.set(spec, value)
-            if reason:
-                raise ValueError(f"parameter {name} = {value:g}: {reason}")
-
-    def _on_param_list(self, msg: mavlink.MAVLink_message) -> None:
-        """Start (or restart, as PX4 does) the paced stream of the whole table: ``send_params``
-        sends ``PARAMS_PER_BURST`` at a time, so a flood of requests costs no more than one."""
-        self._param_stream = 0
-
-    def send_params(self) -> None:
-        """The next burst of a requested parameter list, if one is streaming."""
-        if self._param_stream is None:
-            return
-        end = min(self._param_stream + PARAMS_PER_BURST, len(self.params))
-        for i in range(self._param_stream, end):
-            self.send(self.params.value_message(self.link.mav, self.params.at(i)))
-        self._param_stream = None if end == len(self.params) else end
-
-    def _on_param_read(self, msg: mavlink.MAVLink_message) -> None:
-        name = _param_name(msg.param_id)
-        spec = self.params.spec(index=msg.param_index) if msg.param_index >= 0 else self.params.spec(name=name)
-        if spec is None:
-            self.warn(f"unknown parameter {name}")
-            return
-        self.send(self.params.value_message(self.link.mav, spec))
-
-    def _on_param_set(self, msg: mavlink.MAVLink_message) -> None:
-        name = _param_name(msg.param_id)
-        spec = self.params.spec(name=name)
-        if spec is None:
-            self.warn(f"unknown parameter {name}")
-            return
-        reason = self.params.set(spec, self.params.decode(spec, float(msg.param_value), msg.param_type))
-        if reason:
-            self.warn(reason)
-        self.send(self.params.value_message(self.link.mav, spec))  # the value now in force
-
     def _on_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
         ap = self.autopilot
         if ap.persona.is_gcs(msg, ap.settings):
             ap.failsafes.heard_gcs()
-
-    # ------------------------------------------------------------------ MAVFTP
-    def _on_ftp(self, msg: mavlink.MAVLink_message) -> None:
-        self._ftp_peer = (msg.get_srcSystem(), msg.get_srcComponent())
-        self.ftp.handle(bytes(msg.payload), self.autopilot.now_ns)
-
-    def _ftp_send(self, payload: bytes) -> None:
-        self.send(self.link.mav.file_transfer_protocol_encode(0, *self._ftp_peer, payload))
-
-    def _ftp_file(self, path: str) -> bytes | None:
-        """ArduPilot's parameter file (``vehicles.autopilot.ftp``); no other file exists."""
-        name, _, query = path.partition("?")
-        if name != PARAM_FILE or self.autopilot.persona.name != "ardupilot":
-            return None
-        values = ((s, self.params.get(s), self._param_defaults[s.name]) for s in self.params.specs)
-        return pack_params(values, with_defaults=query == "withdefaults=1")
 
     # ------------------------------------------------------------------ time
     def _on_timesync(self, msg: mavlink.MAVLink_message) -> None:
@@ -533,12 +459,6 @@ class Vehicle:
     def _on_ping(self, msg: mavlink.MAVLink_message) -> None:
         if msg.target_system == 0:
             self.send(self.link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
-
-
-def _param_name(raw: str | bytes) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", errors="replace")
-    return raw.split("\x00", 1)[0]
 
 
 __all__ = ["Clock", "Vehicle", "VehicleConfig", "WallClock"]

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from agents import policies
-from agents.companion.safety import ON_END, fence_for
-from agents.scenario import Scenario
+from agents.companion.safety import fence_for
+from agents.scenario.model import ON_END, Scenario
 from contracts.argv import (
     ADDRESS,
     FAULTS,

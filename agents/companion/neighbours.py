@@ -52,7 +52,7 @@ class PeerRefused(ValueError):
 def peer_state(payload: bytes, key_id: int) -> dict:
     """A peer's ``agent/<key_id>/state`` message, checked: an object with the schema's fields,
     its own id, finite coordinates and speeds within bounds. ``PeerRefused`` otherwise."""
-    msg = _object(payload)
+    msg = json_object(payload)
     if msg.get("id") != key_id:
         raise PeerRefused(f"id {msg.get('id')!r} on the key of agent {key_id}")
     return _checked_state(msg)
@@ -61,7 +61,7 @@ def peer_state(payload: bytes, key_id: int) -> dict:
 def tick_input(payload: bytes) -> dict:
     """An ``agent/<i>/tick`` message, checked as ``peer_state`` checks a state: its time, a
     finite target, events as strings, neighbours that are states. ``PeerRefused`` otherwise."""
-    msg = _object(payload)
+    msg = json_object(payload)
     if not isinstance(msg.get("t_ns"), int) or isinstance(msg.get("t_ns"), bool):
         raise PeerRefused("t_ns must be an integer")
     _vector(msg, "target", MAX_COORDINATE_M)
@@ -75,13 +75,14 @@ def tick_input(payload: bytes) -> dict:
     return msg
 
 
-def _object(payload: bytes) -> dict:
+def json_object(payload: bytes) -> dict:
+    """A JSON object from the bus; ``PeerRefused`` ("not JSON: ...") for anything else."""
     try:
         msg = parse_json(payload)
     except ValueError as exc:
         raise PeerRefused(f"not JSON: {exc}") from None
     if not isinstance(msg, dict):
-        raise PeerRefused("not an object")
+        raise PeerRefused("not JSON: not an object")
     return msg
 
 

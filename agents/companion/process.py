@@ -1,9 +1,8 @@
-"""The agent process: the companion computer of vehicle i.
+"""The agent process: the companion computer of vehicle i (or of a group of vehicles).
 
-Each decision it takes its own state from the vehicle's MAVLink telemetry, the states its
-neighbours published at the previous tick (delivered by the harness's radio medium as
-``agent/<i>/tick``), keeps the k nearest within its observation range, runs its policy, sends a
-velocity setpoint to the vehicle and publishes its own state (``agent/<i>/state``).
+It runs each vehicle's ``Agent`` (``agents.companion.agent``) against the bus and the vehicle's
+MAVLink link: the neighbours' states come from the harness's radio medium as ``agent/<i>/tick``,
+and each agent publishes its own state (``agent/<i>/state``).
 
 Lockstep: per tick, wait for the tick message, then for exactly one datagram from the vehicle
 (its telemetry of this tick); decide; send exactly one datagram (the vehicle's next tick, even
@@ -18,22 +17,19 @@ import select
 import sys
 import time
 from collections.abc import Callable
-from typing import Protocol, TypeVar
+from typing import TypeVar
 
-import numpy as np
 import zenoh
-from pymavlink.dialects.v20 import common as mavlink
 
-from agents.companion.autopilot_link import COMPONENT_ID, Companion, Phase
+from agents.companion.agent import Agent
+from agents.companion.autopilot_link import COMPONENT_ID, Phase
 from agents.companion.config import AgentConfig
-from agents.companion.neighbours import HEARD, PeerRefused, Peers, PeerTable, tick_input
-from agents.companion.safety import MAX_ALTITUDE, Limits
-from agents.policies.policy import Policy, load_policy
-from contracts import bus, portable
+from agents.companion.neighbours import PeerRefused, PeerTable, tick_input
+from agents.policies.policy import Policy
+from contracts import bus
 from contracts.errors import HarnessError
 from contracts.faults import ImpairedLink
-from contracts.messages import canonical_json, event
-from contracts.observation import observe
+from contracts.messages import canonical_json
 from contracts.units import NS
 from vehicles.mavlink import signing
 from vehicles.mavlink.endpoints import Endpoint, open_endpoint
@@ -46,205 +42,6 @@ POLL_S = 0.2
 END_S = 4.0
 """Longest the agent of an autopilot spends leaving it safe once told to stop (within the
 supervisor's first grace period)."""
-
-
-class FrameSink(Protocol):
-    """Where an agent's MAVLink goes: a UDP link, or a recording's stand-in in process replay."""
-
-    mav: mavlink.MAVLink
-    """The codec of this end (its system and component ids, its sequence numbers)."""
-
-    def send(self, msg: mavlink.MAVLink_message) -> None: ...
-
-
-class Agent:
-    """The decisions of agent i, on a link it is given: it takes its vehicle's telemetry
-    (``companion.ingest``), and ``decide`` queues MAVLink on ``link`` and returns the state
-    message. No bus and no socket of its own, so process replay runs the same code."""
-
-    def __init__(self, config: AgentConfig, link: FrameSink, policy: Policy | None = None) -> None:
-        self.config = config
-        self.policy = policy if policy is not None else load_policy(config.policy, config.max_speed)
-        self.link = link
-        self.companion = Companion(
-            link.mav,
-            config.vehicle_system,
-            config.origin,
-            config.altitude_m,
-            1.0 / config.decision_hz,
-            config.max_altitude_m,
-        )
-        self.target = np.zeros(2) if config.target is None else np.array(config.target, dtype=float)
-        self.limits = Limits(config.fence_m, config.speed_limit_mps)
-        if config.start is not None:
-            self.companion.arm_check = self._at_start
-        self.peers: Peers | None = None
-        """On the wall clock: the peers heard on the bus (their states, not the tick's, are the
-        neighbours); None in lockstep, where the tick message brings them."""
-        self.events: list[dict] = []
-        """Events of the decisions so far not yet taken by the caller (``take_events``)."""
-        self._binding: set[str] = set()
-        self._flying_since_ns: int | None = None
-        self._released = config.swarm_size <= 1
-        """Whether the swarm has started (see ``_holding``)."""
-        self._phase = self.companion.phase
-        self._events_done_ns = -1
-        """The tick whose one-shot events were acted on: on the wall clock a tick is the input of
-        every decision until the next one arrives, and its events must count once."""
-
-    def decide(self, now_ns: int, tick: dict | None) -> bytes:
-        """One decision: take the tick's target and events, act if flying, queue the setpoint
-        (``link.flush`` sends it); returns the state message to publish."""
-        if tick is not None:
-            self.target = np.asarray(tick["target"], dtype=float)
-            if "drop_payload" in tick["events"] and tick["t_ns"] != self._events_done_ns:
-                self.companion.release_payload()
-            self._events_done_ns = int(tick["t_ns"])
-        position = self.companion.position_ne()
-        command, heard = None, None
-        if position is not None and self.companion.flying:
-            neighbours = self._neighbours(position, tick)
-            heard = None if self.peers is None else [[int(n["id"]), int(n["t_ns"])] for n in neighbours]
-            command = self._limit(now_ns, position, self._act(position, neighbours))
-            if self._holding(now_ns):
-                command = np.zeros(2)
-        for msg in self.companion.step(now_ns, command):
-            self.link.send(msg)
-        self._watch(now_ns)
-        state = self._state_message(now_ns, position, -1 if tick is None else int(tick["t_ns"]))
-        if heard is not None:
-            state["heard"] = heard
-            if self._flying_since_ns is not None and not self._released:
-                state["holding"] = True
-        return canonical_json(state)
-
-    def _neighbours(self, position: np.ndarray, tick: dict | None) -> list[dict]:
-        """The states this decision hears: its peers' on the wall clock, the tick's in lockstep."""
-        if self.peers is not None:
-            return self.peers.heard({"phase": Phase.FLYING.value, "position": list(position)}, *self._radio)
-        return [] if tick is None else tick["neighbours"]
-
-    def _holding(self, now_ns: int) -> bool:
-        """On the wall clock, once flying: hover until every agent of the swarm was heard flying
-        (or ``start_wait_s`` passed); then never again."""
-        if self._released or self.peers is None:
-            return False
-        if self._flying_since_ns is None:
-            self._flying_since_ns = now_ns
-        waited_s = (now_ns - self._flying_since_ns) / 1e9
-        if self.peers.flying() >= self.config.swarm_size - 1 or waited_s > self.config.start_wait_s:
-            self._released = True
-            self._record(now_ns, "phase", "swarm_started", waited_s=waited_s, heard_flying=self.peers.flying())
-        return not self._released
-
-    def _at_start(self, position: np.ndarray) -> str:
-        """Why not to arm a vehicle the harness did not place: it is not at its start."""
-        assert self.config.start is not None
-        off = portable.hypot(*(float(x) for x in position - np.asarray(self.config.start)))
-        if off <= self.config.start_tolerance_m:
-            return ""
-        return (
-            f"the vehicle is {off:.1f} m from its start {list(self.config.start)} (tolerance "
-            f"{self.config.start_tolerance_m:g} m): not armed"
-        )
-
-    @property
-    def _radio(self) -> tuple[float, int]:
-        return self.config.observation_range_m, max(HEARD, self.config.neighbours)
-
-    def end(self) -> None:
-        """Begin leaving the vehicle safe (``config.on_end``); ``decide`` carries it out."""
-        self.companion.end(self.config.on_end)
-
-    def take_events(self) -> list[dict]:
-        out, self.events = self.events, []
-        return out
-
-    def _limit(self, now_ns: int, position: np.ndarray, command: np.ndarray) -> np.ndarray:
-        """The policy's command within the limits; a limit that starts to bind is an event."""
-        if not np.all(np.isfinite(command)):
-            self._record(now_ns, "safety", "invalid_command", command=[repr(float(x)) for x in command])
-            command = np.zeros(2)
-        limited, bound = self.limits.apply(position, command)
-        if self.companion.altitude_limited:
-            bound.append(MAX_ALTITUDE)
-        for name in sorted(set(bound) - self._binding):
-            self._record(
-                now_ns,
-                "safety",
-                name,
-                position=[float(x) for x in position],
-                asked=[float(x) for x in command],
-                sent=[float(x) for x in limited],
-            )
-        self._binding = set(bound)
-        return limited
-
-    def _watch(self, now_ns: int) -> None:
-        """What a run's events should show: what the autopilot said (STATUSTEXT, refusals), and
-        the phases of a yield to a pilot, a failure, the end."""
-        c = self.companion
-        for name, detail in c.notes:
-            self._record(now_ns, "autopilot", name, **detail)
-        c.notes.clear()
-        if c.phase is self._phase:
-            return
-        self._phase = c.phase
-        if c.phase in (Phase.YIELDED, Phase.FAILED, Phase.ENDING, Phase.ENDED, Phase.LOST):
-            detail = {"yielded_to": c.yielded_to} if c.phase is Phase.YIELDED else {}
-            if c.phase is Phase.FAILED:
-                detail["reason"] = c.failure
-            self._record(now_ns, "phase", c.phase.value, **detail)
-
-    def _record(self, now_ns: int, kind: str, name: str, **detail: object) -> None:
-        self.events.append(event(now_ns, kind, name, agent=self.config.id, **detail))
-
-    def service(self, now_ns: int) -> None:
-        """Between decisions (no new position): the companion's heartbeat, start-up sequence and
-        command protocol go on, without a setpoint. An autopilot reached by ``udpout://`` or a
-        stream hears of us only from what we send, and ArduPilot streams no LOCAL_POSITION_NED
-        until it is asked for it."""
-        for msg in self.companion.step(now_ns, None, setpoints=False):
-            self.link.send(msg)
-        self._watch(now_ns)
-
-    def _act(self, position: np.ndarray, neighbours: list[dict]) -> np.ndarray:
-        c, m = self.config, max(1, len(neighbours))
-        pos, vel, rem = np.zeros((1, m, 2)), np.zeros((1, m, 2)), np.zeros((1, m))
-        valid = np.zeros((1, m), dtype=bool)
-        for j, n in enumerate(neighbours):
-            pos[0, j], vel[0, j], rem[0, j], valid[0, j] = n["position"], n["velocity"], n["remaining_m"], True
-        obs = observe(
-            position[None],
-            self.companion.state.velocity[None, :2],
-            self.target[None],
-            pos,
-            vel,
-            rem,
-            valid,
-            c.neighbours,
-            c.observation_range_m,
-        )
-        return self.policy.act(obs)[0]
-
-    def _state_message(self, now_ns: int, position: np.ndarray | None, tick_ns: int) -> dict:
-        s = self.companion.state
-        here, remaining = (
-            ([0.0, 0.0], 0.0)
-            if position is None
-            else ([float(x) for x in position], portable.hypot(*map(float, self.target - position)))
-        )
-        return {
-            "t_ns": now_ns,
-            "id": self.config.id,
-            "position": here,
-            "velocity": [float(s.velocity[0]), float(s.velocity[1])],
-            "altitude_m": float(-s.position[2]),
-            "remaining_m": remaining,
-            "phase": self.companion.phase.value,
-            "command": [float(x) for x in self.companion.command_ne],
-            "tick_ns": tick_ns,
-        }
 
 
 class AgentNode(Agent):

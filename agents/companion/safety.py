@@ -20,8 +20,6 @@ from contracts import portable
 LOOKAHEAD_S = 1.0
 """How far ahead a command is checked against the fence: about the time to brake at 4 m/s."""
 GEOFENCE, SPEED_LIMIT, MAX_ALTITUDE = "geofence", "speed_limit", "max_altitude"
-ON_END = ("land", "rtl", "hold")
-"""What an agent leaves its vehicle doing when it stops: a hold, then land or RTL (or the hold)."""
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """Process replay: one agent fed its recorded inputs, its outputs compared with the recorded ones.
 
 ``swarm replay FILE --process agent --id N [--policy FILE]``, after openpilot's process replay.
-The agent's own code (``agents.companion.process.Agent``: the companion, the observation, the policy) runs
+The agent's own code (``agents.companion.agent.Agent``: the companion, the observation, the policy) runs
 in this process on a stand-in link; the inputs are what agent N received in the recording, in
 recorded order:
 
@@ -36,9 +36,9 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from agents.companion.agent import Agent
 from agents.companion.autopilot_link import COMPONENT_ID
 from agents.companion.config import agent_config
-from agents.companion.process import Agent
 from contracts.errors import ConfigError
 from contracts.messages import schema_for
 from harness.recording.diff import DEFAULT_IGNORE, EXACT, DiffResult, Stream, Tolerance, diff_streams

@@ -29,7 +29,7 @@ SIGTERM (a harness that died): write what is buffered and finish.
 Flush policy: the recorder ends the open chunk (and hands it to the kernel) whenever the
 written messages reach a new ``FLUSH_NS`` of simulated time, and says so on
 ``swarm/<run>/recorder/flushed``; in lockstep the harness holds the clock while the file lags
-more than ``harness.run.execute.RECORDER_LAG_S`` behind it, so a SIGKILL loses at most that much,
+more than ``harness.run.recorder_link.RecorderLink.lag_ns`` behind it, so a SIGKILL loses at most that much,
 however loaded the machine (docs/faults.md). A
 file it cannot write (a full disk) ends it with ``EXIT_CANNOT_WRITE``.
 """

@@ -12,102 +12,39 @@ harness holds all N states of tick k and all N truths of tick k.
 from __future__ import annotations
 
 import json
-import os
-import platform
 import sys
 import time
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import partial
 from typing import Any, TextIO
 
 import numpy as np
 import zenoh
 
-import vehicles.dynamics.model
-from agents.companion.neighbours import AIRBORNE_PHASES, HEARD, medium
 from agents.scenario import Scenario, TimelineEvent
-from contracts import bus, observation
+from contracts import bus
 from contracts.errors import HarnessError, ProcessError
 from contracts.messages import canonical_json, event
 from contracts.units import NS
-from harness.recording.recorder import EXIT_CANNOT_WRITE, FLUSH_NS, LAG_TICKS
-from harness.recording.writer import recover
+from harness.run.children import POLL_S, Children, Interrupted, Stopping
 from harness.run.fault_plan import describe, radio_faults
-from harness.run.faults import FaultPlayer, Radio, process_state
-from harness.run.firmware import PHYSICS_UP, wait_for_line
-from harness.run.hosts import Host, Hosts, router_config
+from harness.run.faults import Radio, process_state
+from harness.run.hosts import Hosts, router_config
 from harness.run.intake import Intake
 from harness.run.launch import Plan
-from harness.run.score import Score
-from harness.run.supervise import ProcessEvent, ProcessSpec, Supervisor
+from harness.run.medium import Tick, heard, tick_message
+from harness.run.recorder_link import RECORDER_FINISH_S, RecorderLink
+from harness.run.score import Score, reported_truth
+from harness.run.supervise import ProcessEvent
+from harness.run.timeline import Timeline
 from harness.run.worker import Workers
 
-Stopping = Callable[[], bool]
-"""Asked between waits: True once the run should stop (a signal arrived)."""
-START_TIMEOUT_S = 300.0
-RECORDER_FINISH_S = 30.0
-"""How long the recorder may take to write the rest after the stop before it is signalled."""
-POLL_S = 0.2
 CHECK_EVERY = 10
 """Ticks between looks at the children's exits (every wait longer than POLL_S looks too)."""
 LATE_REPORT_S = 2.0
 """A tick waited on this long (wall clock) is reported on the progress stream, with who is late."""
-
-
-class Interrupted(HarnessError):
-    """The run was stopped by a signal (Ctrl-C)."""
-
-
-@dataclass
-class Timeline:
-    """The scenario's events, fired in file order; arrival = all listed vehicles within the goal radius."""
-
-    events: tuple[TimelineEvent, ...]
-    targets: np.ndarray
-    """(N, 2) current targets."""
-    fired: int = 0
-
-    @property
-    def done(self) -> bool:
-        return self.fired == len(self.events)
-
-    def fire(self, t_ns: int, distance: np.ndarray | None, goal_radius_m: float, started: bool) -> list[TimelineEvent]:
-        """The events due at ``t_ns``, given the (N,) distances to the targets of this tick. An
-        arrival at targets that an event of this very call changed is an arrival at the new
-        targets, so it waits for a tick that measured them (the swarm flies leg after leg)."""
-        out: list[TimelineEvent] = []
-        retargeted: set[int] = set()
-        while not self.done:
-            e = self.events[self.fired]
-            if e.at_s is not None:
-                due = t_ns >= e.at_s * NS
-            else:
-                due = (
-                    started
-                    and distance is not None
-                    and not retargeted.intersection(e.vehicles)
-                    and bool((distance[list(e.vehicles)] <= goal_radius_m).all())
-                )
-            if not due:
-                break
-            self.fired += 1
-            for i, target in zip(e.vehicles, e.targets):
-                self.targets[i] = target
-            retargeted.update(e.vehicles if e.targets else ())
-            out.append(e)
-        return out
-
-
-@dataclass
-class Tick:
-    """What arrived for one tick time."""
-
-    states: dict[int, dict] = field(default_factory=dict)
-    raw_states: dict[int, bytes] = field(default_factory=dict)
-    """The state messages as published (forwarded to neighbours as they are)."""
-    truths: dict[int, dict] = field(default_factory=dict)
 
 
 class SwarmRun:
@@ -119,14 +56,15 @@ class SwarmRun:
         self.n = len(self.s.vehicles)
         self.keys = bus.Keys(plan.run_id)
         self.session = session
-        self.recorder = Supervisor(self.on_process)
-        """The recorder's supervisor: stopped last, so that it records everyone's exit."""
-        self.supervisor = Supervisor(self.on_process)
         self.progress = progress
         self.period_ns = int(round(plan.period_s * NS))
         self.score = Score(self.s.goal_radius_m)
         self.timeline = Timeline(self.s.events, np.array([v.target for v in self.s.vehicles], dtype=float))
-        self.faults = FaultPlayer(plan, self.supervisor, self.recorder)
+        self.presence = bus.Presence(session, self.keys)
+        workers = None if plan.hosts is None else Workers(session, plan.hosts, plan.run_id, self.on_process)
+        self.children = Children(plan, self.presence, workers, self.on_process)
+        self.faults = self.children.faults
+        self.recording = RecorderLink(plan, session, self.period_ns)
         self.radio = Radio({i: radio_faults(self.s, i) for i in range(self.n)}, plan.seed)
         """Lockstep: the agents' radio faults, in the medium (on the wall clock, in the agents)."""
         self.intake = Intake(self.keys, self.n)
@@ -141,17 +79,10 @@ class SwarmRun:
         has its physics' truth)."""
         self.failures: dict[int, str] = {}
         """Why agents failed, from their events."""
-        self.presence = bus.Presence(session, self.keys)
-        self.workers = None if plan.hosts is None else Workers(session, plan.hosts, plan.run_id, self.on_process)
-        """The other hosts' workers, when the run spans machines (``harness.run.worker``)."""
         self.clock = bus.Publisher(session, self.keys.clock)
         self.events = bus.Publisher(session, self.keys.event)
         self.targets = bus.Publisher(session, self.keys.targets)
         self.ticks = [bus.Publisher(session, self.keys.agent(i, "tick")) for i in range(self.n)]
-        self.to_recorder = bus.Publisher(session, self.keys.recorder_control)
-        self._flushed = bus.Inbox(session, self.keys.recorder_flushed)
-        self.flushed_ns = 0
-        """The newest stamp the recorder has on disk."""
         self.arrived: dict[int, Tick] = defaultdict(Tick)
         self.t_ns = 0
         self.t0_ns = 0
@@ -168,8 +99,6 @@ class SwarmRun:
         self._last_truths: dict[int, dict] = {}
         """Each vehicle's newest truth (a lost vehicle is scored where it was last seen)."""
         self.pids: dict[str, int] = {}
-        self.recovered: dict | None = None
-        """What was recovered of a recording whose recorder the timeline killed."""
         self._motion_pending: tuple | None = None
 
     # ------------------------------------------------------------------ start
@@ -184,67 +113,13 @@ class SwarmRun:
         self.publish_event(f"process_{e.kind}", e.name, **detail)
 
     def start(self, stopping: Stopping) -> None:
-        """The recorder, the agents (their ports must be bound when the vehicles send), the
-        vehicles; first the compiled code they all run, once here."""
-        p = self.plan
-        vehicles.dynamics.model.warm_up()
-        observation.warm_up()
-        self.recorder.start(p.recorder())
-        self._await_alive({"recorder/0"}, stopping)
+        """The recorder first (it records the others' starts), then the swarm."""
+        self.children.start(stopping)
         self.publish_event("process_started", "recorder")
-        self._start_firmware(stopping)
-        for ids in p.groups():
-            self._start(p.agents(ids), p.host("agent", ids))
-        self._await_alive({f"agent/{i}" for i in range(self.n)}, stopping)
-        for ids in p.emulated_groups():
-            self._start(p.vehicles(ids), p.host("vehicle", ids))
-        self._await_alive({f"vehicle/{i}" for ids in p.emulated_groups() for i in ids}, stopping)
-
-    def _start_firmware(self, stopping: Stopping) -> None:
-        """Each firmware vehicle's physics, then its firmware (which sends its first frame to the
-        physics at once), each up before the next starts and before its agent connects."""
-        check = partial(self._check, stopping)
-        for fw in self.plan.firmware:
-            physics, firmware = self.plan.firmware_processes(fw)
-            for spec, up in ((physics, PHYSICS_UP), (firmware, fw.up_line)):
-                assert spec.log_path is not None  # where it says that it is up
-                self.supervisor.start(spec)
-                wait_for_line(spec.log_path, up, check)
-
-    def _start(self, spec: ProcessSpec, host: Host | None) -> None:
-        """A process here, or on its host through that host's worker."""
-        if host is None:
-            self.supervisor.start(spec)
-        else:
-            assert self.workers is not None
-            self.workers.start(host, [spec])
-
-    def _await_alive(self, names: set[str], stopping: Stopping) -> None:
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while not names <= self.presence.alive:
-            self._check(stopping)
-            if time.monotonic() > deadline:
-                missing = ", ".join(sorted(names - self.presence.alive))
-                raise ProcessError(f"not ready after {START_TIMEOUT_S:g} s: {missing} (logs in {self.plan.logs})")
-            self.presence.update(POLL_S)
+        self.children.start_swarm(stopping)
 
     def _check(self, stopping: Stopping) -> None:
-        if stopping():
-            raise Interrupted("interrupted")
-        remote = [] if self.workers is None else self.workers.poll()
-        self._refuse_exits(self.recorder.poll() + self.supervisor.poll() + remote)
-
-    def _refuse_exits(self, exits: list[ProcessEvent]) -> None:
-        """A child's exit fails the run, unless the timeline killed it."""
-        for e in exits:
-            if e.name in self.faults.expected_exits:
-                continue
-            if e.name == "recorder" and e.returncode == EXIT_CANNOT_WRITE:
-                raise ProcessError(f"the recorder cannot write {self.plan.out} (log: {self._log(e.name)})")
-            raise ProcessError(f"{e.name} exited with code {e.returncode} (log: {self._log(e.name)})")
-
-    def _log(self, name: str) -> str:
-        return str(self.plan.logs / (name.replace("/", "_") + ".log"))
+        self.children.check(stopping)
 
     # ------------------------------------------------------------------ the clock
     def loop(self, stopping: Stopping) -> None:
@@ -292,34 +167,12 @@ class SwarmRun:
         )
 
     def _await_recorder(self, stopping: Stopping) -> None:
-        """Lockstep: hold the clock while the recording on disk lags more than ``recorder_lag_ns``
-        behind it (a recorder that falls behind on a loaded machine, or one the timeline froze),
-        so that a killed recorder never loses more than that (docs/faults.md)."""
-        if self.plan.realtime:
+        """Lockstep: hold the clock while the recording on disk lags too far behind it (unless
+        the timeline killed the recorder)."""
+        if self.plan.realtime or self.faults.recorder_lost_ns is not None:
             return
-        waited = 0.0
-        while True:
-            for r in self._flushed.drain():
-                self.flushed_ns = max(self.flushed_ns, r.time_ns)
-            if self.t_ns - self.flushed_ns <= self.recorder_lag_ns or self.faults.recorder_lost_ns is not None:
-                return
-            try:
-                self.flushed_ns = max(self.flushed_ns, self._flushed.get(POLL_S).time_ns)
-            except bus.BusTimeout:
-                self._check(stopping)
-                waited += 0.0 if self.faults.frozen() else POLL_S
-                if waited > self.plan.tick_timeout_s:
-                    raise ProcessError(
-                        f"the recorder has written nothing after t={self.flushed_ns / NS:.1f} s for "
-                        f"{waited:.1f} s (log: {self._log('recorder')})"
-                    ) from None
-
-    @property
-    def recorder_lag_ns(self) -> int:
-        """How far the recording on disk may lag the clock: the recorder's own lag (LAG_TICKS
-        behind the clock, writing what is stamped before that, one tick in flight) and a flush
-        interval: 1 s at 10 Hz."""
-        return FLUSH_NS + (LAG_TICKS + 2) * self.period_ns
+        check = partial(self._check, stopping)
+        self.recording.hold(self.t_ns, check, lambda: bool(self.faults.frozen()), self.children.log("recorder"))
 
     def _begin_tick(self, k: int, stopping: Stopping) -> None:
         """Strike the faults due, fire the timeline, send every agent its tick message (first:
@@ -334,10 +187,10 @@ class SwarmRun:
             if e.action == "drop_payload":
                 for i in e.vehicles:
                     self._pending_events[i].append("drop_payload")
-        for i, heard in enumerate(self._radio(t)):
+        for i, states in enumerate(self._radio(t)):
             if i in self.faults.lost_agents:
                 continue
-            msg = tick_message(t, k, self.timeline.targets[i], self._pending_events.pop(i, []), heard)
+            msg = tick_message(t, k, self.timeline.targets[i], self._pending_events.pop(i, []), states)
             self.ticks[i].put(t, msg)
         self.clock.put(t, canonical_json({"t_ns": t, "tick": k}))
         if k == 0 or any(e.action == "new_target" for e in fired):
@@ -351,12 +204,7 @@ class SwarmRun:
         if self.plan.realtime:
             return [[] for _ in range(self.n)]
         previous = self.arrived.pop(t - self.period_ns, Tick())
-        a = self.s.agents
-        states = {i: s for i, s in previous.states.items() if i not in self.faults.lost_agents}
-        heard = medium(states, self.n, a.observation_range_m, max(HEARD, a.neighbours))
-        if self.radio:
-            return self.radio.carry(t, heard, previous.raw_states)
-        return [[previous.raw_states[j] for j in row] for row in heard]
+        return heard(t, previous, self.faults.lost_agents, self.s.agents, self.radio, self.n)
 
     # ------------------------------------------------------------------ faults
     def _strike(self, e: TimelineEvent, k: int, stopping: Stopping) -> None:
@@ -381,7 +229,7 @@ class SwarmRun:
             tick = self.arrived[self.t_ns]
             wanted = set(ids) - self.faults.lost_vehicles
             self._take_until(lambda: wanted <= tick.truths.keys(), stopping, lambda w: self._late(tick, w))
-        self._refuse_exits(self.faults.kill(role, name, ids, k, self.t_ns))
+        self.children.refuse_exits(self.faults.kill(role, name, ids, k, self.t_ns))
 
     def _say(self, text: str) -> None:
         if self.progress is not None:
@@ -479,7 +327,7 @@ class SwarmRun:
         failed = [i for i, s in tick.states.items() if s["phase"] == "failed"]
         if failed:
             why = self.failures.get(failed[0], "")
-            log = self._log(f"agent/{failed[0]}")
+            log = self.children.log(f"agent/{failed[0]}")
             raise ProcessError(f"agents {failed} failed to take off{': ' + why if why else ''} (logs: {log})")
 
     # ------------------------------------------------------------------ real time
@@ -541,35 +389,18 @@ class SwarmRun:
         """Stop the swarm (its exits are recorded), hand the recorder the run's facts and the
         end, let it finish by itself; escalate only if it does not."""
         self.faults.close()
-        self.supervisor.shutdown()
-        if self.workers is not None:
-            self.workers.stop()
-        if self.supervisor.survivors:
-            self.publish_event("processes_survived", "supervisor", pids=self.supervisor.survivors)
-            print(f"swarm: processes {self.supervisor.survivors} survived SIGKILL", file=sys.stderr)
+        survivors = self.children.stop_swarm()
+        if survivors:
+            self.publish_event("processes_survived", "supervisor", pids=survivors)
+            print(f"swarm: processes {survivors} survived SIGKILL", file=sys.stderr)
         if summary is not None:
-            self.publish_facts(summary)
+            self.recording.publish_facts(self.t_ns, summary, self.wall_s, self.pids)
         harness = [self.clock, self.events, self.targets, *self.ticks]
-        self._to_recorder({"kind": "stop", "end_ns": self.t_ns, "sent": {p.key: p.sent for p in harness}})
-        self.recorder.wait(RECORDER_FINISH_S)
-        self.recorder.shutdown()
-        if self.faults.recorder_lost_ns is not None:
-            self._recover_recording()
-
-    def _recover_recording(self) -> None:
-        """The timeline killed the recorder: keep its file as ``*.killed`` and write what a
-        streaming read gets of it (every chunk written before the kill) as the recording."""
-        out = self.plan.out
-        if not out.exists():
-            return
-        killed = out.with_name(out.name + ".killed")
-        out.replace(killed)
-        report = recover(killed, out)
-        self.recovered = {"messages": report.messages, "complete": report.complete, "killed_file": str(killed)}
-        self._say(f"recorder killed: recovered {report.messages} messages into {out} (the original: {killed})")
-
-    def _to_recorder(self, command: dict) -> None:
-        self.to_recorder.put(self.t_ns, json.dumps(command).encode())
+        self.recording.stop(self.t_ns, {p.key: p.sent for p in harness})
+        self.children.recorder.wait(RECORDER_FINISH_S)
+        self.children.recorder.shutdown()
+        if self.faults.recorder_lost_ns is not None and (said := self.recording.recover()):
+            self._say(said)
 
     def summary(self) -> dict:
         out = self.score.summary()
@@ -595,42 +426,6 @@ class SwarmRun:
             }
         )
         return out
-
-    def publish_facts(self, summary: dict) -> None:
-        """Run-to-run facts into the recording's metadata (not messages)."""
-        values = {
-            "host": platform.node(),
-            "harness_pid": str(os.getpid()),
-            "pids": json.dumps(self.pids),
-            "wall_s": repr(self.wall_s),
-            "real_time_factor": repr(summary["real_time_factor"]),
-            "finished_unix_ns": str(time.time_ns()),
-        }
-        self._to_recorder({"kind": "metadata", "name": "run_facts", "values": values})
-        self._to_recorder(
-            {"kind": "metadata", "name": "summary", "values": {k: json.dumps(v) for k, v in summary.items()}}
-        )
-
-
-def reported_truth(state: dict) -> dict:
-    """An autopilot's "truth" for scoring: what its agent reports from the vehicle's telemetry
-    (the harness has no other view of a real vehicle)."""
-    airborne = state["phase"] in AIRBORNE_PHASES or (state["phase"] == "yielded" and state["altitude_m"] > 0.5)
-    return {
-        "position": [*state["position"], -state["altitude_m"]],
-        "velocity": [*state["velocity"], 0.0],
-        "on_ground": not airborne,
-        "refused_datagrams": 0,
-        "refused_frames": 0,
-    }
-
-
-def tick_message(t_ns: int, tick: int, target: np.ndarray, events: list[str], neighbours: list[bytes]) -> bytes:
-    """``agent/<i>/tick`` as canonical JSON, with the neighbours' state messages as they were
-    published (spliced in, not re-encoded: at 50 agents this is most of the harness's work)."""
-    head = canonical_json({"events": events})[:-1]
-    tail = canonical_json({"t_ns": t_ns, "target": [float(x) for x in target], "tick": tick})[1:]
-    return b"".join((head, b',"neighbours":[', b",".join(neighbours), b"],", tail))
 
 
 def _router(hosts: Hosts) -> zenoh.Session:
@@ -671,6 +466,6 @@ def execute(plan: Plan, stopping: Stopping, progress: TextIO | None = sys.stderr
             outcome = Outcome(EXIT_FAILED, swarm.summary(), str(exc))
         finally:
             swarm.shutdown(outcome.summary)
-            if outcome.summary is not None and swarm.recovered is not None:
-                outcome.summary["recovered"] = swarm.recovered
+            if outcome.summary is not None and swarm.recording.recovered is not None:
+                outcome.summary["recovered"] = swarm.recording.recovered
     return outcome

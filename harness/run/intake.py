@@ -19,9 +19,9 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass, field
 
-from agents.companion.neighbours import PeerRefused, peer_state
+from agents.companion.neighbours import PeerRefused, json_object, peer_state
 from contracts import bus
-from contracts.messages import parse_json, within
+from contracts.messages import within
 
 MAX_POSITION_M = 1e6
 MAX_VELOCITY_MPS = 1e3
@@ -97,7 +97,7 @@ class Intake:
                 return peer_state(payload, index)
             except PeerRefused as exc:
                 raise PeerRefused(f"not a state: {exc}") from None
-        msg = _object(payload)
+        msg = json_object(payload)
         if stream == "truth":
             return checked_truth(msg)
         if not (
@@ -122,12 +122,3 @@ def checked_truth(msg: dict) -> dict:
         raise PeerRefused("not a truth: its refusal counts are not integers")
     return msg
 
-
-def _object(payload: bytes) -> dict:
-    try:
-        msg = parse_json(payload)
-    except ValueError as exc:
-        raise PeerRefused(f"not JSON: {exc}") from None
-    if not isinstance(msg, dict):
-        raise PeerRefused("not JSON: not an object")
-    return msg

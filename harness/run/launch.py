@@ -29,6 +29,7 @@ from harness.run.ports import free_port, free_ports
 from harness.run.supervise import ProcessSpec
 from vehicles.autopilot.geo import Home
 from vehicles.config import VehicleOptions, VehicleProcessConfig
+from vehicles.dynamics.options import DisturbanceOptions
 
 PYTHON = sys.executable
 PEER_LISTEN = "tcp/127.0.0.1:0"
@@ -225,14 +226,21 @@ class Plan:
             target=link.agent,
             home=Home(lat, lon, alt),
             payload_kg=v.payload_kg,
-            seed=self.seed + i,
             offset_ne=(v.start[0], v.start[1]),
+            disturbance=self.disturbance(i),
+            faults=plan_of(s, i),
+            signing_key=s.agents.signing_key,
+        )
+
+    def disturbance(self, i: int) -> DisturbanceOptions:
+        """Vehicle i's wind and noise: the environment's, drawn from its own seed."""
+        e = self.scenario.environment
+        return DisturbanceOptions(
             wind_ned=e.wind_ned,
             gust_mps=e.gust_std_mps,
             position_noise_m=e.position_noise_m,
             velocity_noise_mps=e.velocity_noise_mps,
-            faults=plan_of(s, i),
-            signing_key=s.agents.signing_key,
+            seed=self.seed + i,
         )
 
     def firmware_processes(self, fw: FirmwareVehicle) -> tuple[ProcessSpec, ProcessSpec]:
@@ -241,11 +249,7 @@ class Plan:
         e = s.environment
         options = [
             f"--payload={v.payload_kg!r}",
-            f"--wind={','.join(repr(x) for x in e.wind_ned)}",
-            f"--gust={e.gust_std_mps!r}",
-            f"--position-noise={e.position_noise_m!r}",
-            f"--velocity-noise={e.velocity_noise_mps!r}",
-            f"--seed={self.seed + fw.index}",
+            *self.disturbance(fw.index).to_argv(),
             f"--bus={self.endpoint}",
             f"--run={self.run_id}",
             f"--id={fw.index}",

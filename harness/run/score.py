@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agents.companion.neighbours import AIRBORNE_PHASES
 from agents.learning.task import COLLISION_DISTANCE_M, failures, succeeded
 from contracts import portable
 from contracts.units import NS
@@ -190,3 +191,16 @@ def _s(ns: int | None) -> float | None:
 
 def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
+
+
+def reported_truth(state: dict) -> dict:
+    """An autopilot's "truth" for scoring: what its agent reports from the vehicle's telemetry
+    (the harness has no other view of a real vehicle)."""
+    airborne = state["phase"] in AIRBORNE_PHASES or (state["phase"] == "yielded" and state["altitude_m"] > 0.5)
+    return {
+        "position": [*state["position"], -state["altitude_m"]],
+        "velocity": [*state["velocity"], 0.0],
+        "on_ground": not airborne,
+        "refused_datagrams": 0,
+        "refused_frames": 0,
+    }

@@ -31,11 +31,12 @@ from dataclasses import dataclass
 import orjson
 
 from contracts import bus
-from contracts.argv import ADDRESS, FLOAT, INT, PAIR, STR, SWITCH, TRIPLE, Address, ArgvConfig, option, parse_args
+from contracts.argv import ADDRESS, FLOAT, INT, PAIR, STR, SWITCH, Address, ArgvConfig, nested, option, parse_args
 from contracts.errors import ConfigError, HarnessError
 from contracts.messages import canonical_json
 from contracts.units import NS
-from vehicles.dynamics.model_params import Disturbances, VehicleParams
+from vehicles.dynamics.model_params import VehicleParams
+from vehicles.dynamics.options import DisturbanceOptions
 from vehicles.firmware_physics.mixer import FRAMES
 from vehicles.firmware_physics.servo_physics import MAX_STEP_S, Sensors, ServoMapping, ServoPhysics
 
@@ -351,11 +352,7 @@ class JsonBackendConfig(ArgvConfig):
         "--frame", f"motor layout, as FRAME_CLASS/FRAME_TYPE: {', '.join(FRAMES)}", STR, default="quad-x"
     )
     payload_kg: float = option("--payload", "payload mass at start, kg", FLOAT, default=0.0)
-    wind_ned: tuple[float, float, float] = option("--wind", "mean wind N,E,D in m/s", TRIPLE, default=(0.0, 0.0, 0.0))
-    gust_mps: float = option("--gust", "gust standard deviation, m/s", FLOAT, default=0.0)
-    position_noise_m: float = option("--position-noise", "position sensor noise, m", FLOAT, default=0.0)
-    velocity_noise_mps: float = option("--velocity-noise", "velocity sensor noise, m/s", FLOAT, default=0.0)
-    seed: int = option("--seed", "seed of the wind and noise", INT, default=0)
+    disturbance: DisturbanceOptions = nested(DisturbanceOptions)
     duration_s: float | None = option("--duration", "stop after this many seconds of physics time", FLOAT, default=None)
     bus: str | None = option(
         "--bus", "a run's Zenoh router: publish vehicle/ID/physics there (state and servo outputs)", STR, default=None
@@ -381,8 +378,8 @@ class JsonBackendConfig(ArgvConfig):
     def __post_init__(self) -> None:
         if not 0 <= self.instance <= 250:
             raise ValueError(f"--instance must be in [0, 250], got {self.instance}")
-        if not min(self.gust_mps, self.position_noise_m, self.velocity_noise_mps, self.payload_kg) >= 0:
-            raise ValueError("--payload, --gust, --position-noise and --velocity-noise must be >= 0")
+        if not self.payload_kg >= 0:
+            raise ValueError("--payload must be >= 0")
         ServoMapping(frame=self.frame, gripper=self.gripper)
         if self.lockstep_s is not None and (self.bus is None or not 0.001 <= self.lockstep_s <= 2.0):
             raise ValueError("--lockstep needs --bus and a tick in [0.001, 2] s")
@@ -392,14 +389,8 @@ class JsonBackendConfig(ArgvConfig):
         return self.bind if self.bind is not None else ("127.0.0.1", PORT + 10 * self.instance)
 
     def physics(self) -> ServoPhysics:
-        d = Disturbances(
-            wind_ned=self.wind_ned,
-            gust_std=self.gust_mps,
-            position_noise_std=self.position_noise_m,
-            velocity_noise_std=self.velocity_noise_mps,
-            seed=self.seed,
-        )
-        physics = ServoPhysics(VehicleParams(disturbances=d), ServoMapping(frame=self.frame, gripper=self.gripper))
+        params = VehicleParams(disturbances=self.disturbance.disturbances)
+        physics = ServoPhysics(params, ServoMapping(frame=self.frame, gripper=self.gripper))
         physics.set_payload(self.payload_kg)
         return physics
 
