@@ -250,7 +250,7 @@ def read_group(path: Path, member: type[C]) -> tuple[C, ...]:
     return tuple(member.from_args([str(x) for x in a]) for a in lists)
 
 
-def write_group(path: Path, members: list[ArgvConfig]) -> None:
+def write_group(path: Path, members: Sequence[ArgvConfig]) -> None:
     """The group file that ``--group`` reads: each member's ``to_argv()``."""
     path.write_text(json.dumps([m.to_argv() for m in members], indent=1))
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 from scipy import stats
 
 LEVEL = 0.95
@@ -35,14 +36,14 @@ def poisson_rate(events: int, exposure: float) -> tuple[float, float, float]:
     return events / exposure, lo / exposure, hi / exposure
 
 
-def mean_interval(x: np.ndarray) -> tuple[float, float, float] | None:
+def mean_interval(x: npt.ArrayLike) -> tuple[float, float, float] | None:
     """The mean of ``x`` and Student's t interval of it; None when ``x`` is empty. One value has
     no spread: its interval is the value itself."""
-    x = np.asarray(x, dtype=float)
-    if len(x) == 0:
+    a = np.asarray(x, dtype=float)
+    if len(a) == 0:
         return None
-    mean = float(np.mean(x))
-    if len(x) == 1:
+    mean = float(np.mean(a))
+    if len(a) == 1:
         return mean, mean, mean
-    half = float(stats.t.ppf(0.5 + LEVEL / 2, len(x) - 1)) * float(np.std(x, ddof=1)) / math.sqrt(len(x))
+    half = float(stats.t.ppf(0.5 + LEVEL / 2, len(a) - 1)) * float(np.std(a, ddof=1)) / math.sqrt(len(a))
     return mean, mean - half, mean + half

@@ -121,4 +121,3 @@ def checked_truth(msg: dict) -> dict:
     if not all(isinstance(msg.get(k), int) and not isinstance(msg.get(k), bool) for k in TRUTH_COUNTS):
         raise PeerRefused("not a truth: its refusal counts are not integers")
     return msg
-

@@ -20,7 +20,7 @@ Motor i is servo output i (``SERVOi_FUNCTION`` = Motor i, ArduPilot's default fo
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,7 +82,7 @@ class Frame:
     def count(self) -> int:
         return len(self.motors)
 
-    def unmix(self, thrusts: Sequence[float]) -> Mix:
+    def unmix(self, thrusts: Iterable[float]) -> Mix:
         """The mix that gives the motors' thrusts (M,), each 0 to 1; the least squares one where a
         motor saturated."""
         t = [float(x) for x in thrusts]
@@ -126,7 +126,7 @@ class MotorCurve:
         if not (self.pwm_min < self.pwm_max and 0 <= self.spin_min < self.spin_max <= 1 and 0 <= self.expo <= 1):
             raise ValueError("motor curve: need pwm_min < pwm_max, 0 <= spin_min < spin_max <= 1, 0 <= expo <= 1")
 
-    def thrust(self, pwm: Sequence[float]) -> list[float]:
+    def thrust(self, pwm: Iterable[float]) -> list[float]:
         """Thrust 0 to 1 of each motor's most, for each motor's PWM in us; 0 below the spin range
         (a disarmed or idling motor), 1 above it. Scalars: a frame has a handful of motors."""
         out = []
