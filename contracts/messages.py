@@ -83,6 +83,12 @@ EVENT = _obj(
     "Process starts and exits, timeline events, the run's outcome; an agent's phases and safety limits.",
 )
 
+DROP_PAYLOAD = "drop_payload"
+"""A tick's one-shot event: release the payload (the timeline's drop_payload)."""
+SWARM_STARTED = "swarm_started"
+"""A tick's one-shot event in lockstep: every agent was flying at the tick before, so each agent
+hovering after its take-off flies on (the start gate; on the wall clock the agents hear it)."""
+
 SCHEMAS: dict[str, tuple[str, dict]] = {
     "clock": ("swarm.Clock", _obj("Clock", {"tick": _INT}, "The lockstep clock: tick k starts at t_ns = k * period.")),
     "event": ("swarm.Event", EVENT),
@@ -150,8 +156,9 @@ SCHEMAS: dict[str, tuple[str, dict]] = {
                 "events": {"type": "array", "items": _STR},
                 "neighbours": {"type": "array", "items": AGENT_STATE},
             },
-            "Agent i's input for one tick: its target, one-shot events (drop_payload), and the state "
-            "messages of the agents it heard, as they published them at the previous tick.",
+            "Agent i's input for one tick: its target, one-shot events (drop_payload; swarm_started: "
+            "every agent was flying at the previous tick), and the state messages of the agents it "
+            "heard, as they published them at the previous tick.",
         ),
     ),
 }

@@ -104,6 +104,8 @@ class GuidedFlight:
     phases: dict[str, float] = field(default_factory=dict)
     firmware_s: float = 0.0
     """The firmware's own clock at the end (time_boot_ms)."""
+    disarmed_in: str = ""
+    """The mode it was in when it disarmed itself (ArduCopter's land detector disarms in LAND)."""
 
 
 def fly_guided(url: str, altitude_m: float = 10.0, north_mps: float = 2.0, north_s: float = 10.0) -> GuidedFlight:
@@ -166,5 +168,6 @@ def fly_guided(url: str, altitude_m: float = 10.0, north_mps: float = 2.0, north
     link.set_mode(land)
     until(lambda: not link.motors_armed(), "landed and disarmed", 120)
     flight.phases["disarmed"] = now()
+    flight.disarmed_in = link.flightmode
     link.close()
     return flight

@@ -9,6 +9,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 
 import numpy as np
 import orjson
@@ -342,12 +343,18 @@ def test_the_scalar_sensors_are_the_models_own_outputs_bit_for_bit() -> None:
     assert sensors.accel_body == ned_to_body((force[0], force[1], force[2] - GRAVITY), sensors.attitude)
 
 
-def test_on_a_runs_bus_the_physics_and_the_servo_outputs_are_published_every_tenth_of_a_second() -> None:
+@pytest.mark.parametrize("lockstep", [False, True])
+def test_on_a_runs_bus_the_physics_and_the_servo_outputs_are_published_every_tenth_of_a_second(
+    lockstep: bool,
+) -> None:
+    """Stamped on the run's clock: in lockstep the physics' own time (the firmware's time is the
+    run's: a slow machine must not stamp it into the recorder's future), else the wall clock."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
+    wall0_ns = time.time_ns()
     with bus.open_session(endpoint, router=True) as router:
         keys = bus.Keys("fw1")
         inbox = bus.Inbox(router, keys.vehicle(2, "physics"), keys.sent("*"))
-        record = BusRecord(endpoint, "fw1", 2, epoch_ns=0)
+        record = BusRecord(endpoint, "fw1", 2, epoch_ns=0, lockstep=lockstep)
         session = airborne_session()
         with JsonServer(session, ("127.0.0.1", 0), record) as server:
             for n in range(round(0.35 * RATE)):
@@ -357,6 +364,11 @@ def test_on_a_runs_bus_the_physics_and_the_servo_outputs_are_published_every_ten
         got = [inbox.get(10.0) for _ in range(5)]
     physics = [parse_json(r.payload) for r in got if r.key.endswith("physics")]
     assert [round(m["time_s"], 4) for m in physics] == [round(1 / RATE, 4), 0.1, 0.2, 0.3]
+    stamps = [r.time_ns for r in got if r.key.endswith("physics")]
+    if lockstep:
+        assert stamps == [round(m["time_s"] * 1e9) for m in physics]
+    else:
+        assert all(s >= wall0_ns for s in stamps)
     assert physics[-1]["pwm"] == list(pwm_of(HOVER)[:4]) and physics[-1]["mix"][0] == pytest.approx(0.5, abs=1e-3)
     assert physics[-1]["position"][2] == pytest.approx(-10.0, abs=0.05) and physics[-1]["counts"]["frames"] == 360
     assert [r for r in got if r.key.endswith("physics-2")], "its last words: how many it sent"
@@ -372,7 +384,7 @@ def test_in_lockstep_the_firmware_is_held_at_each_tick_until_its_agent_decided_o
         keys = bus.Keys("ls1")
         truths = bus.Inbox(router, keys.vehicle(0, "truth"))
         states = bus.Publisher(router, keys.agent(0, "state"))
-        record = BusRecord(endpoint, "ls1", 0, epoch_ns=0)
+        record = BusRecord(endpoint, "ls1", 0, epoch_ns=0, lockstep=True)
         session = airborne_session()
         server = JsonServer(session, ("127.0.0.1", 0), record, TickGate(record, period, (5.0, -3.0)))
         answered: list[int] = []

@@ -5,6 +5,7 @@ that dies at start. tests/test_sitl_json.py flies the real one when ARDUPILOT_SI
 from __future__ import annotations
 
 import dataclasses
+import os
 import socket
 import subprocess
 import sys
@@ -14,6 +15,8 @@ import pytest
 
 from agents.scenario import ScenarioError, load_scenario, parse_scenario
 from contracts.errors import ConfigError
+from harness.recording.run_facts import METADATA_NAME, RunFacts
+from harness.recording.writer import McapWriter
 from harness.run.firmware import JSON_BASE, SERIAL0_BASE, free_instances
 from harness.run.launch import make_plan
 
@@ -147,3 +150,42 @@ def test_a_firmware_that_dies_at_start_fails_the_run_naming_its_log(tmp_path: Pa
     assert "firmware/0 exited with code 3" in done.stderr and "firmware_0.log" in done.stderr
     log = out.with_suffix(".logs") / "firmware_0.log"
     assert "fake firmware --model JSON:127.0.0.1" in log.read_text()
+
+
+def _firmware_recording(path: Path) -> None:
+    """A lockstep recording whose scenario names firmware (what ``swarm rerun`` reads of it)."""
+    scenario = BASE.replace('name = "fw"', 'name = "fw"\nclock = "lockstep"') + 'firmware = "ardupilot-sitl"\n'
+    facts = RunFacts(
+        scenario="fw",
+        seed=1,
+        clock="lockstep",
+        software_version="test",
+        period_s=0.1,
+        duration_s=30.0,
+        group_size=1,
+        vehicles=1,
+        policy="builtin:pace",
+        run_id="fwre",
+    )
+    with McapWriter(path) as rec:
+        rec.metadata(METADATA_NAME, facts.to_metadata())
+        rec.attach("scenario.toml", "application/toml", scenario.encode())
+
+
+@pytest.mark.parametrize("given", ["--firmware", "ARDUPILOT_SITL"])
+def test_a_rerun_of_a_firmware_recording_starts_the_firmware_it_is_given(tmp_path: Path, given: str) -> None:
+    """``swarm rerun`` takes the binary as ``swarm run`` does: ``--firmware``, else
+    ``$ARDUPILOT_SITL`` (it once passed none, and refused with "set ARDUPILOT_SITL")."""
+    binary = fake_firmware(tmp_path)
+    recording = tmp_path / "fw.mcap"
+    _firmware_recording(recording)
+    command = [sys.executable, "-m", "harness.cli", "rerun", str(recording)]
+    env = {k: v for k, v in os.environ.items() if k != "ARDUPILOT_SITL"}
+    if given == "--firmware":
+        command += ["--firmware", str(binary)]
+    else:
+        env["ARDUPILOT_SITL"] = str(binary)
+    done = subprocess.run(command, capture_output=True, text=True, timeout=120, env=env)
+    assert "set ARDUPILOT_SITL" not in done.stderr, done.stderr[-2000:]
+    assert "firmware/0 exited with code 3" in done.stderr, done.stderr[-2000:]
+    assert done.returncode == 3

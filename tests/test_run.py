@@ -69,6 +69,7 @@ def test_a_three_vehicle_scenario_succeeds(quick: Quick) -> None:
     assert 0 < summary["time_to_success_s"] < 30 and summary["arrival_spread_s"] < 3
     assert summary["max_speed_mps"] < 3.0 * 1.35  # the policy's 3 m/s and the velocity loop's overshoot
     assert summary["smoothness_mps"] > 0 and summary["real_time_factor"] > 0
+    assert summary["real_time_factor"] == pytest.approx(summary["simulated_s"] / summary["wall_s"])
     assert [v["id"] for v in summary["vehicles"]] == [0, 1, 2]
     assert all(v["final_distance_m"] <= 2.0 for v in summary["vehicles"])
 
@@ -265,6 +266,8 @@ def test_a_real_time_run_succeeds(tmp_path: Path) -> None:
     summary = json.loads(out.with_suffix(".json").read_text())
     assert summary["success"] and summary["clock"] == "realtime"
     assert 0.7 < summary["real_time_factor"] < 1.3
+    # one span for every figure: the start-up counts on both clocks (it once counted only on the run's)
+    assert summary["real_time_factor"] == pytest.approx(summary["simulated_s"] / summary["wall_s"])
 
 
 def test_agents_fly_an_exported_actor_file_and_the_recording_carries_it(tmp_path: Path) -> None:
@@ -289,3 +292,48 @@ def test_agents_fly_an_exported_actor_file_and_the_recording_carries_it(tmp_path
     with open(out, "rb") as f:
         attachments = {a.name: a.data for a in make_reader(f).iter_attachments()}
     assert attachments["policy/actor.npz"] == policy.read_bytes()
+
+
+def _gate(path: Path) -> tuple[dict[int, list[int]], dict[int, list[dict[str, Any]]]]:
+    """Per agent: the ticks whose events say ``swarm_started``, and its states in time order."""
+    started: dict[int, list[int]] = {}
+    states: dict[int, list[dict[str, Any]]] = {}
+    for topic, t, data in messages(path):
+        role, i, kind = (topic.split("/") + ["", "", "", ""])[2:5]
+        if role == "agent" and kind == "tick" and "swarm_started" in json.loads(data)["events"]:
+            started.setdefault(int(i), []).append(t)
+        elif role == "agent" and kind == "state":
+            states.setdefault(int(i), []).append(json.loads(data))
+    return started, {i: sorted(s, key=lambda s: s["t_ns"]) for i, s in states.items()}
+
+
+def test_in_lockstep_no_agent_flies_off_before_the_swarm_started(quick: Quick) -> None:
+    """The start gate in lockstep: the harness says ``swarm_started`` once, to every agent, at the
+    tick after every agent flew (the mission start); before it no agent commands a velocity."""
+    path, summary, _ = quick
+    started, states = _gate(path)
+    release = round(summary["mission_start_s"] * 1e9) + 100_000_000
+    assert started == {i: [release] for i in range(3)}
+    for i, seen in states.items():
+        assert all(s["command"] == [0.0, 0.0] for s in seen if s["t_ns"] < release), f"agent {i} flew off early"
+        assert not any(s.get("holding") for s in seen if s["t_ns"] >= release)
+
+
+def test_in_lockstep_the_early_agents_hover_until_the_late_one_flies(tmp_path: Path) -> None:
+    """One vehicle's link loses every frame for its first 4 s, so it takes off seconds late (as
+    firmware does after its pre-arm checks): the others hover (``holding``, no velocity) until the
+    tick after it flies, and then all start at once."""
+    out = tmp_path / "gate.mcap"
+    result = swarm_run(SCENARIOS / "start_gate3.toml", out)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(out.with_suffix(".json").read_text())
+    started, states = _gate(out)
+    release = round(summary["mission_start_s"] * 1e9) + 100_000_000
+    assert started == {i: [release] for i in range(3)}
+    first_flying = {i: next(s["t_ns"] for s in seen if s["phase"] == "flying") for i, seen in states.items()}
+    assert first_flying[2] - max(first_flying[0], first_flying[1]) > 2_000_000_000  # seconds late
+    for i in (0, 1):
+        held = [s for s in states[i] if s.get("holding")]
+        assert held and all(s["command"] == [0.0, 0.0] for s in held)
+        assert held[-1]["t_ns"] == release - 100_000_000  # held up to the release, not a tick longer
+    assert summary["success"]

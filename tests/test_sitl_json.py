@@ -34,7 +34,10 @@ def test_arducopter_takes_off_flies_north_and_lands_on_the_identified_model_in_l
     assert min(down[at["armed"] : at["land"]]) < -9.5  # took off to 10 m
     flown = north[at["land"]] - north[at["north"]]
     assert 14.0 < flown < 22.0 and abs(east[at["land"]] - east[at["north"]]) < 2.0  # 2 m/s for 10 s, with the lag
-    assert down[-1] > -0.3  # landed
+    # landed: the firmware's own land detector disarmed it in LAND, where it took off from (the
+    # estimator's height of the ground drifts by tenths of a metre over a flight, by build and machine)
+    assert "disarmed" in flight.phases and flight.disarmed_in == "LAND"
+    assert abs(down[-1] - down[at["armed"]]) < 1.0
     frames = int(re.findall(r"frames (\d+)", "\n".join(said))[-1])
     # lockstep: the firmware's clock advanced by exactly the frames the physics answered
     assert abs(frames / RATE_HZ - flight.firmware_s) < 2.0, (frames, flight.firmware_s)

@@ -20,7 +20,7 @@ from agents.companion.neighbours import HEARD, Peers
 from agents.companion.safety import MAX_ALTITUDE, Limits
 from agents.policies.policy import Policy, load_policy
 from contracts import portable
-from contracts.messages import canonical_json, event
+from contracts.messages import DROP_PAYLOAD, SWARM_STARTED, canonical_json, event
 from contracts.observation import observe
 
 
@@ -73,7 +73,7 @@ class Agent:
         (``link.flush`` sends it); returns the state message to publish."""
         if tick is not None:
             self.target = np.asarray(tick["target"], dtype=float)
-            if "drop_payload" in tick["events"] and tick["t_ns"] != self._events_done_ns:
+            if DROP_PAYLOAD in tick["events"] and tick["t_ns"] != self._events_done_ns:
                 self.companion.release_payload()
             self._events_done_ns = int(tick["t_ns"])
         position = self.companion.position_ne()
@@ -82,7 +82,7 @@ class Agent:
             neighbours = self._neighbours(position, tick)
             heard = None if self.peers is None else [[int(n["id"]), int(n["t_ns"])] for n in neighbours]
             command = self._limit(now_ns, position, self._act(position, neighbours))
-            if self._holding(now_ns):
+            if self._holding(now_ns, tick):
                 command = np.zeros(2)
         for msg in self.companion.step(now_ns, command):
             self.link.send(msg)
@@ -90,8 +90,8 @@ class Agent:
         state = self._state_message(now_ns, position, -1 if tick is None else int(tick["t_ns"]))
         if heard is not None:
             state["heard"] = heard
-            if self._flying_since_ns is not None and not self._released:
-                state["holding"] = True
+        if self._flying_since_ns is not None and not self._released:
+            state["holding"] = True
         return canonical_json(state)
 
     def _neighbours(self, position: np.ndarray, tick: dict | None) -> list[dict]:
@@ -100,17 +100,24 @@ class Agent:
             return self.peers.heard({"phase": Phase.FLYING.value, "position": list(position)}, *self._radio)
         return [] if tick is None else tick["neighbours"]
 
-    def _holding(self, now_ns: int) -> bool:
-        """On the wall clock, once flying: hover until every agent of the swarm was heard flying
-        (or ``start_wait_s`` passed); then never again."""
-        if self._released or self.peers is None:
+    def _holding(self, now_ns: int, tick: dict | None) -> bool:
+        """Once flying: hover until the swarm has started (or ``start_wait_s`` passed); then
+        never again. On the wall clock it has started when every agent of the swarm was heard
+        flying; in lockstep when the harness says so (``swarm_started`` among a tick's events:
+        every agent was flying at the tick before), since a tick brings only the neighbours."""
+        if self._released:
             return False
         if self._flying_since_ns is None:
             self._flying_since_ns = now_ns
         waited_s = (now_ns - self._flying_since_ns) / 1e9
-        if self.peers.flying() >= self.config.swarm_size - 1 or waited_s > self.config.start_wait_s:
+        if self.peers is not None:
+            heard: dict[str, object] = {"heard_flying": self.peers.flying()}
+            started = self.peers.flying() >= self.config.swarm_size - 1
+        else:
+            heard, started = {}, tick is not None and SWARM_STARTED in tick["events"]
+        if started or waited_s > self.config.start_wait_s:
             self._released = True
-            self._record(now_ns, "phase", "swarm_started", waited_s=waited_s, heard_flying=self.peers.flying())
+            self._record(now_ns, "phase", "swarm_started", waited_s=waited_s, **heard)
         return not self._released
 
     def _at_start(self, position: np.ndarray) -> str:

@@ -121,9 +121,10 @@ class AgentConfig(ArgvConfig):
     )
     swarm_size: int = option(
         "--swarm-size",
-        "on the wall clock: hover after the take-off until this many agents (itself included) are "
-        "heard flying, or --start-wait passes, so that a swarm whose vehicles boot at their own pace "
-        "starts together",
+        "hover after the take-off until the swarm of this many agents (itself included) has started, "
+        "or --start-wait passes, so that a swarm whose vehicles boot at their own pace starts "
+        "together: on the wall clock until all are heard flying, in lockstep until a tick says "
+        "swarm_started",
         INT,
         default=1,
     )
@@ -290,7 +291,7 @@ def agent_config(
         on_end=a.on_end,
         signing_key=a.signing_key,
         faults=FaultPlan(link=radio) if radio else None,
-        swarm_size=len(s.vehicles) if realtime else 1,
+        swarm_size=len(s.vehicles),
         fence_m=fence_for(s.environment.size_m, s.safety.fence_margin_m),
         max_altitude_m=s.safety.max_altitude_m,
         speed_limit_mps=s.safety.max_speed_mps,

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from agents.policies import BASELINES
 from contracts import __version__
+from harness.cli.options import add_firmware_option, firmware_binary
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -51,12 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(lockstep; default 1: a process each). Fewer processes: faster on small machines",
     )
     run.add_argument("--quiet", action="store_true", help="no progress lines")
-    run.add_argument(
-        "--firmware",
-        type=Path,
-        help='the ArduCopter SITL binary of vehicles with firmware = "ardupilot-sitl" that name none '
-        "(default: $ARDUPILOT_SITL)",
-    )
+    add_firmware_option(run)
     run.add_argument(
         "--hosts", type=Path, help="spread the run over machines: a hosts file (docs/hosts.md); each runs swarm worker"
     )
@@ -136,7 +132,7 @@ def _run(args: argparse.Namespace) -> int:
         group_size=args.group,
         quiet=args.quiet,
         hosts=args.hosts,
-        firmware=args.firmware or (Path(os.environ["ARDUPILOT_SITL"]) if os.environ.get("ARDUPILOT_SITL") else None),
+        firmware=firmware_binary(args, os.environ),
     )
 
 

@@ -26,7 +26,7 @@ import zenoh
 from agents.scenario import Scenario, TimelineEvent
 from contracts import bus
 from contracts.errors import HarnessError, ProcessError
-from contracts.messages import canonical_json, event
+from contracts.messages import DROP_PAYLOAD, SWARM_STARTED, canonical_json, event
 from contracts.units import NS
 from harness.run.children import POLL_S, Children, Interrupted, Stopping
 from harness.run.fault_plan import describe, radio_faults
@@ -85,13 +85,13 @@ class SwarmRun:
         self.ticks = [bus.Publisher(session, self.keys.agent(i, "tick")) for i in range(self.n)]
         self.arrived: dict[int, Tick] = defaultdict(Tick)
         self.t_ns = 0
-        self.t0_ns = 0
-        """The first tick's time: 0 in lockstep; on the wall clock, when the processes were up."""
         self.end_reason = ""
         self.refused: list[tuple[int, int]] = []
         """Per vehicle: the datagrams and frames it refused so far (its newest truth)."""
         self.wall_s = 0.0
         self._pending_events: dict[int, list[str]] = defaultdict(list)
+        self._swarm_started = False
+        """Lockstep: whether the agents were told that the swarm starts (``SWARM_STARTED``)."""
         self._last_distance: np.ndarray | None = None
         self._last_progress = 0.0
         self._newest = Tick()
@@ -126,8 +126,11 @@ class SwarmRun:
         """Run ticks until success, the duration limit, a failure or ``stopping()``."""
         wall0 = time.monotonic()
         end_ns = int(self.s.duration_s * NS)
-        first = 0 if not self.plan.realtime else -(-(time.time_ns() - self.plan.epoch_ns) // self.period_ns)
-        self.t0_ns = first * self.period_ns
+        first = 0
+        if self.plan.realtime:  # t = 0 is the epoch, before the processes started: the first tick is now
+            since_epoch_ns = time.time_ns() - self.plan.epoch_ns
+            first = -(-since_epoch_ns // self.period_ns)
+            wall0 -= since_epoch_ns / NS
         try:
             for k in range(first, end_ns // self.period_ns + 1):
                 self.t_ns = k * self.period_ns
@@ -182,11 +185,15 @@ class SwarmRun:
             self._strike(fault, k, stopping)
         self.faults.tick(k)
         started = self.score.mission_start_ns is not None
+        if started and not self._swarm_started and not self.plan.realtime:
+            self._swarm_started = True  # the start gate: every agent flew at the tick before
+            for i in range(self.n):
+                self._pending_events[i].append(SWARM_STARTED)
         fired = self.timeline.fire(t, self._last_distance, self.s.goal_radius_m, started)
         for e in fired:
-            if e.action == "drop_payload":
+            if e.action == DROP_PAYLOAD:
                 for i in e.vehicles:
-                    self._pending_events[i].append("drop_payload")
+                    self._pending_events[i].append(DROP_PAYLOAD)
         for i, states in enumerate(self._radio(t)):
             if i in self.faults.lost_agents:
                 continue
@@ -377,7 +384,7 @@ class SwarmRun:
             return
         self._last_progress = wall_s
         d = self._last_distance
-        rtf = (self.t_ns - self.t0_ns) / NS / max(wall_s, 1e-9)
+        rtf = self.t_ns / NS / max(wall_s, 1e-9)
         print(
             f"  t={self.t_ns / NS:7.1f} s  {rtf:5.1f}x real time  to goal: max {d.max():6.1f} m, "
             f"mean {d.mean():6.1f} m",
@@ -403,6 +410,10 @@ class SwarmRun:
             self._say(said)
 
     def summary(self) -> dict:
+        """The score and the run's facts. Its times all count from the run's t = 0 (lockstep: the
+        first tick; on the wall clock: the epoch, before the processes started) to its end:
+        ``simulated_s`` on the run's clock, ``wall_s`` on the wall clock, and ``real_time_factor``
+        is the one over the other."""
         out = self.score.summary()
         out["faults"] = self.faults.struck
         out["lost"] = {"agents": sorted(self.faults.lost_agents), "vehicles": sorted(self.faults.lost_vehicles)}
@@ -413,7 +424,6 @@ class SwarmRun:
         out["refused_frames"] = sum(f for _, f in self.refused)
         for v, (d, f) in zip(out["vehicles"], self.refused):
             v["refused_datagrams"], v["refused_frames"] = d, f
-        looped_s = (self.t_ns - self.t0_ns) / NS
         out.update(
             {
                 "scenario": self.s.name,
@@ -422,7 +432,7 @@ class SwarmRun:
                 "end": self.end_reason,
                 "simulated_s": self.t_ns / NS,
                 "wall_s": self.wall_s,
-                "real_time_factor": looped_s / self.wall_s if self.wall_s > 0 else None,
+                "real_time_factor": self.t_ns / NS / self.wall_s if self.wall_s > 0 else None,
             }
         )
         return out

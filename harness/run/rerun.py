@@ -46,9 +46,11 @@ def rerun(
     full_diff: Path | None = None,
     quiet: bool = True,
     group_size: int | None = None,
+    firmware: Path | None = None,
 ) -> int:
     """Re-run ``path`` into ``out`` (a temporary file when None), print the diff; the exit code:
-    0 equal within tolerance, 1 different, 2 not re-runnable, 3 the re-run failed."""
+    0 equal within tolerance, 1 different, 2 not re-runnable, 3 the re-run failed. ``firmware``:
+    the binary of firmware vehicles that name none (``swarm run --firmware``)."""
     try:
         recorded = rerunnable(path)
     except ConfigError as exc:
@@ -56,7 +58,14 @@ def rerun(
         return 2
     with tempfile.TemporaryDirectory(prefix="swarm-rerun-") as tmp:
         result = rerun_into(
-            recorded, path, out if out is not None else Path(tmp) / path.name, tolerance, ignore, quiet, group_size
+            recorded,
+            path,
+            out if out is not None else Path(tmp) / path.name,
+            tolerance,
+            ignore,
+            quiet,
+            group_size,
+            firmware,
         )
         if isinstance(result, int):
             return result
@@ -75,6 +84,7 @@ def rerun_into(
     ignore: tuple[str, ...] = DEFAULT_IGNORE,
     quiet: bool = True,
     group_size: int | None = None,
+    firmware: Path | None = None,
 ) -> DiffResult | int:
     """Run ``recorded`` into ``out`` and diff it against ``original``; the run's exit code if it failed."""
     with tempfile.TemporaryDirectory(prefix="swarm-policy-") as tmp:
@@ -86,6 +96,7 @@ def rerun_into(
             run_id=recorded.facts.run_id,
             group_size=group_size or recorded.facts.group_size,
             policy_source=source,
+            firmware=firmware,
         )
         code = run_scenario(recorded.scenario, recorded.text, out, options)
     if code != EXIT_COMPLETED:

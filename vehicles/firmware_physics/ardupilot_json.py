@@ -143,13 +143,17 @@ class JsonSession:
 class BusRecord:
     """The physics on a run's bus, for its recording: ``vehicle/<index>/physics`` (what it answered
     and the servo outputs it was given) every ``period_s`` of physics time, stamped on the run's
-    wall clock (ns since ``epoch_ns``), as a vehicle of a wall-clock run stamps its truth."""
+    clock. In lockstep that is the physics' own time (``TickGate`` holds the firmware at each
+    tick, so the firmware's time is the run's, however slow the machine); on the wall clock it
+    is ns since ``epoch_ns``, as a vehicle of a wall-clock run stamps its truth."""
 
-    def __init__(self, endpoint: str, run: str, index: int, epoch_ns: int, period_s: float = 0.1) -> None:
+    def __init__(
+        self, endpoint: str, run: str, index: int, epoch_ns: int, period_s: float = 0.1, lockstep: bool = False
+    ) -> None:
         self.session = bus.open_session(endpoint)
         self.keys = bus.Keys(run)
         self.publisher = bus.Publisher(self.session, self.keys.vehicle(index, "physics"))
-        self.index, self.epoch_ns, self.period_s = index, epoch_ns, period_s
+        self.index, self.epoch_ns, self.period_s, self.lockstep = index, epoch_ns, period_s, lockstep
         self._next = 0
         """The next message is due at ``_next * period_s`` of physics time."""
 
@@ -176,7 +180,8 @@ class BusRecord:
             "accel_body": list(sensors.accel_body),
             "counts": dict(session.counts),
         }
-        self.publisher.put(time.time_ns() - self.epoch_ns, canonical_json(message))
+        stamp = round(t * NS) if self.lockstep else time.time_ns() - self.epoch_ns
+        self.publisher.put(stamp, canonical_json(message))
 
     def close(self) -> None:
         bus.report_sent(self.session, self.keys, f"physics-{self.index}", [self.publisher])
@@ -410,7 +415,10 @@ def main(argv: list[str]) -> int:
         exit_with_parent()
     session = JsonSession(config.physics())
     try:
-        record = None if config.bus is None else BusRecord(config.bus, config.run, config.id, config.epoch_ns)
+        record = None
+        if config.bus is not None:
+            lockstep = config.lockstep_s is not None
+            record = BusRecord(config.bus, config.run, config.id, config.epoch_ns, lockstep=lockstep)
         gate = None
         if record is not None and config.lockstep_s is not None:
             gate = TickGate(record, config.lockstep_s, config.offset_ne)
