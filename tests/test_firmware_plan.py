@@ -17,7 +17,7 @@ from agents.scenario import ScenarioError, load_scenario, parse_scenario
 from contracts.errors import ConfigError
 from harness.recording.run_facts import METADATA_NAME, RunFacts
 from harness.recording.writer import McapWriter
-from harness.run.firmware import JSON_BASE, SERIAL0_BASE, free_instances
+from harness.run.firmware import JSON_BASE, PHYSICS_UP, SERIAL0_BASE, ArduPilotSitl, FirmwareBinaries, free_instances
 from harness.run.launch import make_plan
 
 SCENARIO = Path(__file__).parent / "scenarios" / "sitl_json3.toml"
@@ -55,7 +55,7 @@ def test_a_firmware_vehicle_is_an_autopilot_flown_on_the_wall_clock() -> None:
 @pytest.mark.parametrize(
     "extra, problem",
     [
-        ('firmware = "px4-sitl"', "vehicles[0].firmware: must be one of ardupilot-sitl"),
+        ('firmware = "px5-sitl"', "vehicles[0].firmware: must be one of ardupilot-sitl, px4-sitl"),
         ('firmware = "ardupilot-sitl"\npersona = "px4"', "vehicles[0].persona: not with firmware"),
         ('firmware = "ardupilot-sitl"\nmavlink = "udpin://0.0.0.0:14550"', "vehicles[0].mavlink: not with firmware"),
         ('firmware_path = "arducopter"', "vehicles[0].firmware_path: only with firmware"),
@@ -81,16 +81,19 @@ def test_in_lockstep_the_physics_holds_the_firmware_at_each_tick_and_the_agent_w
 ) -> None:
     binary = fake_firmware(tmp_path)
     s = dataclasses.replace(load_scenario(SCENARIO), clock="lockstep")
-    plan = make_plan(s, SCENARIO, tmp_path / "r.mcap", "fw3", firmware_binary=binary)
+    plan = make_plan(s, SCENARIO, tmp_path / "r.mcap", "fw3", firmware=FirmwareBinaries(ardupilot_sitl=binary))
     assert not plan.realtime
     fw = plan.firmware[1]
-    physics, firmware = plan.firmware_processes(fw)
+    assert isinstance(fw, ArduPilotSitl)
+    (physics, _), (firmware, _) = plan.firmware_processes(fw)
     assert f"--lockstep={plan.period_s!r}" in physics.argv and "--offset=-20.0,0.0" in physics.argv
     assert firmware.argv[firmware.argv.index("--speedup") + 1] == "1000"  # the run's clock paces it
     agent = plan.agent_config(fw.index)
     assert agent.firmware_truth and agent.lockstep and agent.mavlink == fw.url
     with pytest.raises(ConfigError, match="no --group"):
-        make_plan(s, SCENARIO, tmp_path / "r.mcap", "fw3", firmware_binary=binary, group_size=3)
+        make_plan(
+            s, SCENARIO, tmp_path / "r.mcap", "fw3", firmware=FirmwareBinaries(ardupilot_sitl=binary), group_size=3
+        )
 
 
 def test_firmware_path_is_found_next_to_the_scenario(tmp_path: Path) -> None:
@@ -101,12 +104,16 @@ def test_firmware_path_is_found_next_to_the_scenario(tmp_path: Path) -> None:
 
 def test_the_plan_gives_each_firmware_its_own_instance_url_and_command_lines(tmp_path: Path) -> None:
     binary = fake_firmware(tmp_path)
-    plan = make_plan(load_scenario(SCENARIO), SCENARIO, tmp_path / "r.mcap", "fw3", firmware_binary=binary)
+    plan = make_plan(
+        load_scenario(SCENARIO), SCENARIO, tmp_path / "r.mcap", "fw3", firmware=FirmwareBinaries(ardupilot_sitl=binary)
+    )
     instances = [fw.instance for fw in plan.firmware]
     assert len(set(instances)) == 3 and plan.realtime
     for fw, v in zip(plan.firmware, plan.scenario.vehicles):
+        assert isinstance(fw, ArduPilotSitl)
         assert v.mavlink is not None and v.mavlink.url == f"tcpout://127.0.0.1:{SERIAL0_BASE + 10 * fw.instance}"
-        physics, firmware = plan.firmware_processes(fw)
+        (physics, physics_up), (firmware, firmware_up) = plan.firmware_processes(fw)
+        assert physics_up == PHYSICS_UP and firmware_up == f"SERIAL0 on TCP port {SERIAL0_BASE + 10 * fw.instance}"
         assert physics.name == f"physics/{fw.index}" and f"--instance={fw.instance}" in physics.argv
         assert f"--payload={v.payload_kg!r}" in physics.argv and f"--seed={plan.seed + fw.index}" in physics.argv
         assert firmware.argv[:3] == (str(binary), "--model", "JSON:127.0.0.1") and f"-I{fw.instance}" in firmware.argv
@@ -126,7 +133,13 @@ def test_without_a_binary_the_plan_says_what_to_set(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="no SITL defaults"):
         lone = tmp_path / "arducopter"
         lone.write_text("")
-        make_plan(load_scenario(SCENARIO), SCENARIO, tmp_path / "r.mcap", "fw3", firmware_binary=lone)
+        make_plan(
+            load_scenario(SCENARIO),
+            SCENARIO,
+            tmp_path / "r.mcap",
+            "fw3",
+            firmware=FirmwareBinaries(ardupilot_sitl=lone),
+        )
 
 
 def test_an_instance_whose_ports_are_taken_is_skipped() -> None:

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from agents.scenario.fields import FieldReader
-from agents.scenario.model import FIRMWARES, Environment, Point, VehicleSpec
+from agents.scenario.model import FIRMWARES, PX4_SITL, Environment, Point, VehicleSpec
 from contracts import portable
 from contracts.errors import ConfigError
 from contracts.mavlink_url import parse_url
@@ -82,7 +82,7 @@ class FleetReader(FieldReader):
         """An entry that names firmware for the harness to start on the identified model: no URL
         (the run gives it one), no persona (the firmware is what it is); a payload is the physics'."""
         if "firmware" not in v:
-            self.fail(f"{path}.firmware_path", 'only with firmware = "ardupilot-sitl"')
+            self.fail(f"{path}.firmware_path", "only with firmware = " + " | ".join(f'"{f}"' for f in FIRMWARES))
             return spec
         for other in ("mavlink", "system_id", "persona"):
             if other in v:
@@ -92,6 +92,8 @@ class FleetReader(FieldReader):
             name = self.text(v, path, "firmware_path")
             binary = Path(name) if self.base_dir is None else self.base_dir / name
         kind = self.choice(v, path, "firmware", None, FIRMWARES)
+        if kind == PX4_SITL and "payload_kg" in v:
+            self.fail(f"{path}.payload_kg", "not with px4-sitl: PX4's SIH physics carries no payload")
         return dataclasses.replace(spec, firmware=kind, firmware_path=binary)
 
     def external(self, v: dict, path: str, spec: VehicleSpec) -> VehicleSpec:

@@ -16,8 +16,10 @@ from vehicles.autopilot.geo import Home
 
 Point = tuple[float, float]
 CLOCKS = ("lockstep", "realtime")
-FIRMWARES = ("ardupilot-sitl",)
-"""Firmware a vehicle entry can name for the harness to start on the identified model."""
+ARDUPILOT_SITL, PX4_SITL = "ardupilot-sitl", "px4-sitl"
+FIRMWARES = (ARDUPILOT_SITL, PX4_SITL)
+"""Firmware a vehicle entry can name for the harness to start: ArduCopter SITL on the identified
+model, PX4 SITL on its own SIH physics (wall clock only: SIH paces itself)."""
 ON_END = ("land", "rtl", "hold")
 """What an agent leaves its vehicle doing when it stops: a hold, then land or RTL (or the hold)."""
 FAULTS = ("kill", "freeze", "link", "radio", "gps_loss", "battery")
@@ -75,11 +77,12 @@ class VehicleSpec:
     system_id: int | None = None
     """The external autopilot's MAVLink system id; None: the first autopilot heard on the link."""
     firmware: str | None = None
-    """Real firmware the harness starts on the identified model (``FIRMWARES``: ``ardupilot-sitl``,
-    ArduCopter SITL with ``vehicles --backend ardupilot-json`` as its physics); its agent flies it
-    over MAVLink as any autopilot (``mavlink`` is then the URL the run gives it)."""
+    """Real firmware the harness starts (``FIRMWARES``: ``ardupilot-sitl``, ArduCopter SITL with
+    ``vehicles --backend ardupilot-json`` as its physics; ``px4-sitl``, PX4 SITL on SIH); its agent
+    flies it over MAVLink as any autopilot (``mavlink`` is then the URL the run gives it)."""
     firmware_path: Path | None = None
-    """The firmware's binary; None: ``$ARDUPILOT_SITL`` when the run starts."""
+    """The firmware's binary (PX4: its build folder); None: ``$ARDUPILOT_SITL`` or ``$PX4_SITL``
+    when the run starts."""
 
     @property
     def external(self) -> bool:

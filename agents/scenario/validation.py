@@ -15,12 +15,14 @@ from agents.scenario.fleets import FleetReader
 from agents.scenario.model import (
     CLOCKS,
     ON_END,
+    PX4_SITL,
     AgentSpec,
     Environment,
     Problem,
     Safety,
     Scenario,
     ScenarioError,
+    TimelineEvent,
     VehicleSpec,
 )
 from agents.scenario.timeline import TimelineReader
@@ -82,6 +84,7 @@ class ScenarioReader(FleetReader, TimelineReader):
         self.known(success, "success", {"goal_radius_m"})
         goal = self.number(success, "success", "goal_radius_m", 2.0, positive=True)
         timeline = self.timeline(data.get("timeline", []), env, len(vehicles))
+        self.on_sih(vehicles, env, timeline)
         scenario = Scenario(
             name=self.text(data, "", "name"),
             description=self.text(data, "", "description", ""),
@@ -160,7 +163,33 @@ class ScenarioReader(FleetReader, TimelineReader):
                 f"lockstep needs every vehicle emulated or firmware the harness starts, and vehicles[{external}] "
                 'is an autopilot at a URL (mavlink = ...): use clock = "realtime"',
             )
+        px4 = next((v.index for v in vehicles if v.firmware == PX4_SITL), None)
+        if clock == "lockstep" and px4 is not None:
+            self.fail(
+                "clock",
+                f"vehicles[{px4}] is px4-sitl, on PX4's SIH physics, which paces itself on the wall clock: "
+                'use clock = "realtime"',
+            )
         return clock
+
+    def on_sih(self, vehicles: list[VehicleSpec], env: Environment, timeline: list[TimelineEvent]) -> None:
+        """PX4 SITL flies its own SIH physics: no wind, none of the environment's sensor noise, no
+        payload to drop. A scenario that asks for them of such a vehicle is refused."""
+        px4 = [v.index for v in vehicles if v.firmware == PX4_SITL]
+        if not px4:
+            return
+        windy = any(env.wind_ned) or env.gust_std_mps or env.position_noise_m or env.velocity_noise_mps
+        if windy:
+            self.fail(
+                "environment",
+                f"vehicles[{px4[0]}] is px4-sitl: its SIH physics has no wind and no sensor noise of ours",
+            )
+        for k, e in enumerate(timeline):
+            if e.action == "drop_payload" and (struck := set(px4) & set(e.vehicles)):
+                self.fail(
+                    f"timeline[{k}].vehicles",
+                    f"vehicles[{min(struck)}] is px4-sitl: its SIH physics carries no payload",
+                )
 
     def agents(self, t: dict) -> AgentSpec:
         self.known(

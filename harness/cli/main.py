@@ -9,7 +9,7 @@ from pathlib import Path
 
 from agents.policies import BASELINES
 from contracts import __version__
-from harness.cli.options import add_firmware_option, firmware_binary
+from harness.cli.options import add_firmware_options, firmware_binaries
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(lockstep; default 1: a process each). Fewer processes: faster on small machines",
     )
     run.add_argument("--quiet", action="store_true", help="no progress lines")
-    add_firmware_option(run)
+    add_firmware_options(run)
     run.add_argument(
         "--hosts", type=Path, help="spread the run over machines: a hosts file (docs/hosts.md); each runs swarm worker"
     )
@@ -132,7 +132,7 @@ def _run(args: argparse.Namespace) -> int:
         group_size=args.group,
         quiet=args.quiet,
         hosts=args.hosts,
-        firmware=firmware_binary(args, os.environ),
+        firmware=firmware_binaries(args, os.environ),
     )
 
 

@@ -6,22 +6,38 @@ import argparse
 from collections.abc import Mapping
 from pathlib import Path
 
-FIRMWARE_VARIABLE = "ARDUPILOT_SITL"
+from harness.run.firmware import FirmwareBinaries
+
+ARDUPILOT_VARIABLE = "ARDUPILOT_SITL"
 """The environment variable that names the ArduCopter SITL binary when ``--firmware`` does not."""
+PX4_VARIABLE = "PX4_SITL"
+"""The environment variable that names PX4's ``px4_sitl_default`` build folder when ``--px4`` does not."""
 
 
-def add_firmware_option(parser: argparse.ArgumentParser) -> None:
+def add_firmware_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--firmware",
         type=Path,
         help='the ArduCopter SITL binary of vehicles with firmware = "ardupilot-sitl" that name none '
-        f"(default: ${FIRMWARE_VARIABLE})",
+        f"(default: ${ARDUPILOT_VARIABLE})",
+    )
+    parser.add_argument(
+        "--px4",
+        type=Path,
+        help='the PX4 build folder (px4_sitl_default) of vehicles with firmware = "px4-sitl" that name none '
+        f"(default: ${PX4_VARIABLE})",
     )
 
 
-def firmware_binary(args: argparse.Namespace, environ: Mapping[str, str]) -> Path | None:
-    """``--firmware``, else ``$ARDUPILOT_SITL`` of ``environ``, else None."""
-    if args.firmware is not None:
-        return Path(args.firmware)
-    named = environ.get(FIRMWARE_VARIABLE)
-    return Path(named) if named else None
+def firmware_binaries(args: argparse.Namespace, environ: Mapping[str, str]) -> FirmwareBinaries:
+    """``--firmware`` and ``--px4``, each else its variable of ``environ``, else None."""
+    return FirmwareBinaries(
+        ardupilot_sitl=_given(args.firmware, environ.get(ARDUPILOT_VARIABLE)),
+        px4_sitl=_given(args.px4, environ.get(PX4_VARIABLE)),
+    )
+
+
+def _given(flag: Path | None, variable: str | None) -> Path | None:
+    if flag is not None:
+        return Path(flag)
+    return Path(variable) if variable else None

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from harness.cli.options import add_firmware_option, firmware_binary
+from harness.cli.options import add_firmware_options, firmware_binaries
 
 if TYPE_CHECKING:
     from harness.recording.diff import Tolerance
@@ -39,7 +39,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     rerun.add_argument("--out", type=Path, help="keep the new recording here (default: a temporary file)")
     rerun.add_argument("--group", type=int, help="processes' group size (default: the recording's)")
     rerun.add_argument("--progress", action="store_true", help="show the run's progress lines")
-    add_firmware_option(rerun)
+    add_firmware_options(rerun)
     _add_diff_options(rerun, exact=True)
     rerun.set_defaults(func=_rerun)
     _add_replay(sub)
@@ -207,7 +207,7 @@ def _rerun(args: argparse.Namespace) -> int:
         args.full_diff,
         quiet=not args.progress,
         group_size=args.group,
-        firmware=firmware_binary(args, os.environ),
+        firmware=firmware_binaries(args, os.environ),
     )
 
 

@@ -16,7 +16,7 @@ from contracts import bus, observation
 from contracts.errors import HarnessError, ProcessError
 from harness.recording.recorder import EXIT_CANNOT_WRITE
 from harness.run.faults import FaultPlayer
-from harness.run.firmware import PHYSICS_UP, wait_for_line
+from harness.run.firmware import wait_for_line
 from harness.run.hosts import Host
 from harness.run.launch import Plan
 from harness.run.supervise import ProcessEvent, ProcessSpec, Supervisor
@@ -68,12 +68,12 @@ class Children:
         self.await_alive({f"vehicle/{i}" for ids in p.emulated_groups() for i in ids}, stopping)
 
     def _start_firmware(self, stopping: Stopping) -> None:
-        """Each firmware vehicle's physics, then its firmware (which sends its first frame to the
-        physics at once), each up before the next starts and before its agent connects."""
+        """Each firmware vehicle's processes in order (ArduCopter's physics, then ArduCopter,
+        which sends its first frame to the physics at once; PX4 alone), each up before the next
+        starts and before its agent connects."""
         check = partial(self.check, stopping)
         for fw in self.plan.firmware:
-            physics, firmware = self.plan.firmware_processes(fw)
-            for spec, up in ((physics, PHYSICS_UP), (firmware, fw.up_line)):
+            for spec, up in self.plan.firmware_processes(fw):
                 assert spec.log_path is not None  # where it says that it is up
                 self.swarm.start(spec)
                 wait_for_line(spec.log_path, up, check)

@@ -22,6 +22,7 @@ from pathlib import Path
 from agents.scenario import Scenario
 from contracts.errors import ConfigError
 from harness.run.execute import EXIT_COMPLETED, Outcome, execute
+from harness.run.firmware import FirmwareBinaries
 from harness.run.hosts import Hosts, load_hosts
 from harness.run.launch import make_plan
 from harness.scenarios.bundled import resolve
@@ -39,7 +40,7 @@ def run_command(
     group_size: int = 1,
     quiet: bool = False,
     hosts: Path | None = None,
-    firmware: Path | None = None,
+    firmware: FirmwareBinaries | None = None,
 ) -> int:
     try:
         scenario, text = resolve(scenario_arg)
@@ -53,7 +54,12 @@ def run_command(
         return EXIT_CONFIG
     out = out if out is not None else Path("runs") / f"{scenario.name}.mcap"
     options = RunOptions(
-        seed=seed, realtime=realtime or None, group_size=group_size, quiet=quiet, hosts=spread, firmware=firmware
+        seed=seed,
+        realtime=realtime or None,
+        group_size=group_size,
+        quiet=quiet,
+        hosts=spread,
+        firmware=firmware or FirmwareBinaries(),
     )
     return run_scenario(scenario, text, out, options, summary)
 
@@ -74,8 +80,9 @@ class RunOptions:
     """An actor file to run instead of the scenario's policy (see ``Plan.policy_source``)."""
     hosts: Hosts | None = None
     """Which machines run which processes; None: all on this one."""
-    firmware: Path | None = None
-    """The firmware binary of vehicles that name none (``harness.run.firmware``; the CLI: ``$ARDUPILOT_SITL``)."""
+    firmware: FirmwareBinaries = FirmwareBinaries()
+    """The firmware of vehicles that name none (``harness.run.firmware``; the CLI: ``--firmware``,
+    ``--px4``, ``$ARDUPILOT_SITL``, ``$PX4_SITL``)."""
 
 
 MIN_FREE_BYTES = 64 * 1024 * 1024
@@ -142,7 +149,7 @@ def run_scenario(
                     group_size=options.group_size,
                     policy_source=options.policy_source,
                     hosts=options.hosts,
-                    firmware_binary=options.firmware,
+                    firmware=options.firmware,
                 )
             except ConfigError as exc:
                 print(exc, file=sys.stderr)

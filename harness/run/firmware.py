@@ -1,4 +1,7 @@
-"""Real firmware that a run starts itself: ArduCopter SITL flying the identified model.
+"""Real firmware that a run starts itself: ArduCopter SITL flying the identified model, and PX4
+SITL on its own physics (``harness.run.px4_sitl``). ``firmware_vehicles`` gives each firmware
+vehicle of a scenario its binary and instance; each names its processes in start order, each
+with the line it logs once it is up.
 
 A scenario vehicle with ``firmware = "ardupilot-sitl"`` is two processes: its physics, ``python -m
 vehicles --backend ardupilot-json --instance I`` (the identified model, with the scenario's
@@ -21,10 +24,15 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 from contracts.errors import ConfigError, ProcessError
 from contracts.mavlink_url import MavlinkUrl, parse_url
+from harness.run import px4_sitl
+from harness.run.px4_sitl import Px4Sitl
 from harness.run.supervise import ProcessSpec
+
+KIND = "ardupilot-sitl"
 
 SERIAL0_BASE, JSON_BASE = 5760, 9002
 """SITL instance I serves MAVLink on TCP 5760 + 10 I (and 5762, 5763 + 10 I), and sends its servo
@@ -47,14 +55,27 @@ DEFAULTS = Path("Tools") / "autotest" / "default_params" / "copter.parm"
 
 
 @dataclass(frozen=True)
-class FirmwareVehicle:
-    """One scenario vehicle that the run starts as firmware on the identified model."""
+class FirmwareBinaries:
+    """Where a run finds the firmware of the vehicles whose entry names none (``firmware_path``):
+    ``swarm run --firmware`` / ``--px4``, else ``$ARDUPILOT_SITL`` / ``$PX4_SITL``."""
+
+    ardupilot_sitl: Path | None = None
+    """ArduCopter SITL's binary (``build/sitl/bin/arducopter`` of its source tree)."""
+    px4_sitl: Path | None = None
+    """PX4's ``px4_sitl_default`` build folder."""
+
+
+@dataclass(frozen=True)
+class ArduPilotSitl:
+    """One scenario vehicle that the run starts as ArduCopter SITL on the identified model."""
 
     index: int
     instance: int
     """SITL's ``-I``: its ports."""
     binary: Path
     defaults: Path
+
+    kind: ClassVar[str] = KIND
 
     @property
     def url(self) -> MavlinkUrl:
@@ -93,6 +114,10 @@ class FirmwareVehicle:
         return f"SERIAL0 on TCP port {SERIAL0_BASE + 10 * self.instance}"
 
 
+FirmwareVehicle = ArduPilotSitl | Px4Sitl
+"""A vehicle that the run starts as firmware, of one of the kinds a scenario can name."""
+
+
 def wait_for_line(log: Path, line: str, check: Callable[[], None], limit_s: float = UP_S) -> None:
     """Until ``line`` is in the log (what a process says once it is up: the only event SITL gives);
     ``check`` raises when the run must stop waiting (a child exited, an interrupt), and
@@ -106,23 +131,33 @@ def wait_for_line(log: Path, line: str, check: Callable[[], None], limit_s: floa
 
 
 def firmware_vehicles(
-    indices: list[int], paths: dict[int, Path | None], default_binary: Path | None
+    kinds: dict[int, str], paths: dict[int, Path | None], binaries: FirmwareBinaries
 ) -> tuple[FirmwareVehicle, ...]:
-    """The firmware vehicles ``indices`` with their binaries (their own ``firmware_path``, else
-    ``default_binary``, from ``$ARDUPILOT_SITL``) and free instance numbers."""
+    """The firmware vehicles (index -> kind) with their binaries (their own ``firmware_path``,
+    else ``binaries``'s) and free instance numbers, each kind counting its own."""
+    ardupilot = [i for i, kind in kinds.items() if kind == KIND]
+    px4 = [i for i, kind in kinds.items() if kind == px4_sitl.KIND]
     out: list[FirmwareVehicle] = []
-    instances = free_instances(len(indices))
-    for i, instance in zip(indices, instances):
-        binary = paths.get(i) or default_binary
-        if binary is None:
-            raise ConfigError(f"vehicles[{i}] is ArduPilot SITL firmware: set ARDUPILOT_SITL or firmware_path")
-        if not binary.is_file():
-            raise ConfigError(f"vehicles[{i}]: no firmware binary at {binary}")
+    for i, instance in zip(ardupilot, free_instances(len(ardupilot)) if ardupilot else []):
+        binary = _ardupilot_binary(i, paths.get(i) or binaries.ardupilot_sitl)
         defaults = binary.resolve().parents[3] / DEFAULTS
         if not defaults.is_file():
             raise ConfigError(f"vehicles[{i}]: no SITL defaults at {defaults} (the source tree of {binary})")
-        out.append(FirmwareVehicle(i, instance, binary, defaults))
-    return tuple(out)
+        out.append(ArduPilotSitl(i, instance, binary, defaults))
+    for i, instance in zip(px4, px4_sitl.free_instances(len(px4)) if px4 else []):
+        build = paths.get(i) or binaries.px4_sitl
+        if build is None:
+            raise ConfigError(f"vehicles[{i}] is PX4 SITL firmware: set PX4_SITL or firmware_path (its build folder)")
+        out.append(Px4Sitl(i, instance, px4_sitl.checked_build(build, i)))
+    return tuple(sorted(out, key=lambda fw: fw.index))
+
+
+def _ardupilot_binary(i: int, binary: Path | None) -> Path:
+    if binary is None:
+        raise ConfigError(f"vehicles[{i}] is ArduPilot SITL firmware: set ARDUPILOT_SITL or firmware_path")
+    if not binary.is_file():
+        raise ConfigError(f"vehicles[{i}]: no firmware binary at {binary}")
+    return binary
 
 
 def free_instances(count: int) -> list[int]:

@@ -23,9 +23,10 @@ from contracts.errors import ConfigError
 from harness.recording.recorder import RecorderConfig
 from harness.recording.run_facts import METADATA_NAME, RunFacts
 from harness.run.fault_plan import VEHICLE_FAULTS, plan_of, radio_faults
-from harness.run.firmware import FirmwareVehicle, firmware_vehicles
+from harness.run.firmware import PHYSICS_UP, FirmwareBinaries, FirmwareVehicle, firmware_vehicles
 from harness.run.hosts import Host, Hosts
 from harness.run.ports import free_port, free_ports
+from harness.run.px4_sitl import Px4Sitl
 from harness.run.supervise import ProcessSpec
 from vehicles.autopilot.geo import Home
 from vehicles.config import VehicleOptions, VehicleProcessConfig
@@ -243,10 +244,14 @@ class Plan:
             seed=self.seed + i,
         )
 
-    def firmware_processes(self, fw: FirmwareVehicle) -> tuple[ProcessSpec, ProcessSpec]:
-        """The physics and the firmware of one firmware vehicle, to start in that order."""
-        s, v = self.scenario, self.scenario.vehicles[fw.index]
-        e = s.environment
+    def firmware_processes(self, fw: FirmwareVehicle) -> tuple[tuple[ProcessSpec, str], ...]:
+        """The processes of one firmware vehicle in start order, each with the line it logs once
+        it is up: ArduCopter's physics, then ArduCopter; PX4 alone (SIH is inside it)."""
+        v = self.scenario.vehicles[fw.index]
+        home = self.scenario.environment.origin.to_global(v.start[0], v.start[1], 0.0)
+        workdir = self.logs / f"firmware_{fw.index}"
+        if isinstance(fw, Px4Sitl):
+            return ((fw.process(home, workdir), fw.up_line),)
         options = [
             f"--payload={v.payload_kg!r}",
             *self.disturbance(fw.index).to_argv(),
@@ -258,10 +263,8 @@ class Plan:
         ]
         if not self.realtime:
             options.append(f"--lockstep={self.period_s!r}")
-        home = e.origin.to_global(v.start[0], v.start[1], 0.0)
-        return fw.physics(options, self.logs / f"physics_{fw.index}.log"), fw.firmware(
-            home, self.logs / f"firmware_{fw.index}", lockstep=not self.realtime
-        )
+        physics = fw.physics(options, self.logs / f"physics_{fw.index}.log")
+        return (physics, PHYSICS_UP), (fw.firmware(home, workdir, lockstep=not self.realtime), fw.up_line)
 
 
 def process_name(role: str, ids: tuple[int, ...]) -> str:
@@ -281,10 +284,10 @@ def make_plan(
     group_size: int = 1,
     policy_source: Path | None = None,
     hosts: Hosts | None = None,
-    firmware_binary: Path | None = None,
+    firmware: FirmwareBinaries | None = None,
 ) -> Plan:
-    """Choose ports and fill in the defaults (seed and clock from the scenario);
-    ``firmware_binary``: the firmware of vehicles that name none (``$ARDUPILOT_SITL``)."""
+    """Choose ports and fill in the defaults (seed and clock from the scenario); ``firmware``:
+    that of the vehicles that name none (``$ARDUPILOT_SITL``, ``$PX4_SITL``)."""
     realtime = scenario.clock == "realtime" if realtime is None else realtime
     external = [v.index for v in scenario.vehicles if v.mavlink is not None]
     if external and not realtime:
@@ -315,9 +318,9 @@ def make_plan(
             role = e.fault.process if e.fault else ""
             if any(hosts.host_of(role, i) is not hosts.harness for i in e.vehicles):
                 raise ConfigError(f"a {e.action} of a process on another host is not played yet (docs/hosts.md)")
-    firmware = _firmware(scenario, firmware_binary, hosts)
-    if firmware:
-        urls = {fw.index: fw.url for fw in firmware}
+    started_firmware = _firmware(scenario, firmware or FirmwareBinaries(), hosts)
+    if started_firmware:
+        urls = {fw.index: fw.url for fw in started_firmware}
         specs = tuple(
             dataclasses.replace(v, mavlink=urls[v.index]) if v.index in urls else v for v in scenario.vehicles
         )
@@ -339,17 +342,17 @@ def make_plan(
         group_size=group_size,
         policy_source=policy_source,
         hosts=hosts,
-        firmware=firmware,
+        firmware=started_firmware,
     )
 
 
-def _firmware(scenario: Scenario, binary: Path | None, hosts: Hosts | None) -> tuple[FirmwareVehicle, ...]:
+def _firmware(scenario: Scenario, binaries: FirmwareBinaries, hosts: Hosts | None) -> tuple[FirmwareVehicle, ...]:
     """The scenario's firmware vehicles, each with its binary and SITL instance."""
-    indices = [v.index for v in scenario.vehicles if v.firmware is not None]
-    if indices and hosts is not None:
+    kinds = {v.index: v.firmware for v in scenario.vehicles if v.firmware is not None}
+    if kinds and hosts is not None:
         raise ConfigError("firmware vehicles run on the harness's machine: no hosts file")
     paths = {v.index: v.firmware_path for v in scenario.vehicles}
-    return firmware_vehicles(indices, paths, binary) if indices else ()
+    return firmware_vehicles(kinds, paths, binaries) if kinds else ()
 
 
 def _links(n: int, hosts: Hosts | None) -> tuple[Links, ...]:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import socket
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 from contracts.errors import ConfigError
 from contracts.mavlink_url import MavlinkUrl, parse_url
@@ -45,7 +46,7 @@ class Px4Sitl:
     build: Path
     """The ``px4_sitl_default`` build folder: ``bin/px4`` and ``etc``."""
 
-    kind = KIND
+    kind: ClassVar[str] = KIND
 
     @property
     def url(self) -> MavlinkUrl:

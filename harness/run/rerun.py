@@ -19,6 +19,7 @@ from harness.recording.diff import DEFAULT_IGNORE, EXACT, DiffResult, Tolerance,
 from harness.recording.reader import RecordedRun, RecordingError, recorded_run
 from harness.run.command import RunOptions, run_scenario
 from harness.run.execute import EXIT_COMPLETED
+from harness.run.firmware import FirmwareBinaries
 
 EXIT_EQUAL, EXIT_DIFFERENT = 0, 1
 
@@ -46,7 +47,7 @@ def rerun(
     full_diff: Path | None = None,
     quiet: bool = True,
     group_size: int | None = None,
-    firmware: Path | None = None,
+    firmware: FirmwareBinaries | None = None,
 ) -> int:
     """Re-run ``path`` into ``out`` (a temporary file when None), print the diff; the exit code:
     0 equal within tolerance, 1 different, 2 not re-runnable, 3 the re-run failed. ``firmware``:
@@ -84,7 +85,7 @@ def rerun_into(
     ignore: tuple[str, ...] = DEFAULT_IGNORE,
     quiet: bool = True,
     group_size: int | None = None,
-    firmware: Path | None = None,
+    firmware: FirmwareBinaries | None = None,
 ) -> DiffResult | int:
     """Run ``recorded`` into ``out`` and diff it against ``original``; the run's exit code if it failed."""
     with tempfile.TemporaryDirectory(prefix="swarm-policy-") as tmp:
@@ -96,7 +97,7 @@ def rerun_into(
             run_id=recorded.facts.run_id,
             group_size=group_size or recorded.facts.group_size,
             policy_source=source,
-            firmware=firmware,
+            firmware=firmware or FirmwareBinaries(),
         )
         code = run_scenario(recorded.scenario, recorded.text, out, options)
     if code != EXIT_COMPLETED:

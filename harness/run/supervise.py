@@ -141,6 +141,8 @@ class ProcessSpec:
     log_path: Path | None = None
     cwd: Path | None = None
     """Its working directory (None: the harness's); made if missing."""
+    env: tuple[tuple[str, str], ...] = ()
+    """Variables set in its environment, beside the harness's own (firmware reads its setup there)."""
 
 
 @dataclass(frozen=True)
@@ -200,7 +202,13 @@ class Supervisor:
         sink = log if log is not None else subprocess.DEVNULL
         try:
             proc = subprocess.Popen(
-                spec.argv, stdin=subprocess.DEVNULL, stdout=sink, stderr=sink, start_new_session=True, cwd=spec.cwd
+                spec.argv,
+                stdin=subprocess.DEVNULL,
+                stdout=sink,
+                stderr=sink,
+                start_new_session=True,
+                cwd=spec.cwd,
+                env={**os.environ, **dict(spec.env)} if spec.env else None,
             )
         except OSError as exc:
             if log:
