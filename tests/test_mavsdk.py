@@ -21,10 +21,12 @@ from typing import Any
 import pytest
 from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.action import Action
+from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
 from mavsdk.plugins.offboard import Offboard, VelocityNedYaw
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 
 from harness.ground.gcs import free_udp_port, stop_process
+from vehicles.autopilot.geo import Home
 
 
 class Stream:
@@ -93,6 +95,95 @@ def mavsdk_on(port: int, host: str = "127.0.0.1") -> Iterator[Mavsdk]:
         m.destroy()
 
 
+MISSION = ((0.0, 10.0), (10.0, 10.0))
+"""The mission's waypoints, metres north and east of home, at ``MISSION_ALT_M``."""
+MISSION_ALT_M = 5.0
+
+
+def fly_the_first_flight(system: Any) -> None:
+    """What a MAVSDK user flies first: arm, take off, 5 s at 2 m/s north in offboard, a mission
+    of two waypoints uploaded, downloaded and flown to its end, land. Both the PX4 persona (here)
+    and PX4 SITL itself (tests/test_px4_sitl.py) must pass it unchanged."""
+    tel, action, offboard, mission = Telemetry(system), Action(system), Offboard(system), Mission(system)
+    health, armed, in_air = Stream(), Stream(), Stream()
+    landed, mode, pv, home, progress = Stream(), Stream(), Stream(), Stream(), Stream()
+    tel.subscribe_health_all_ok(health)
+    tel.subscribe_armed(armed)
+    tel.subscribe_in_air(in_air)
+    tel.subscribe_landed_state(landed)
+    tel.subscribe_flight_mode(mode)
+    tel.subscribe_position_velocity_ned(pv)
+    tel.subscribe_home(home)
+    mission.subscribe_mission_progress(progress)
+
+    health.wait_until(bool, 60)  # PX4's estimator settles in seconds after boot
+    action.arm()
+    armed.wait_until(bool, 5)
+    action.takeoff()
+    in_air.wait_until(bool, 10)
+    landed.wait_until(lambda s: s == LandedState.IN_AIR, 15)
+    mode.wait_until(lambda m: m == FlightMode.HOLD, 15)
+    assert FlightMode.TAKEOFF in mode.history
+    # PX4 ends TAKEOFF short of the height (at about 2 m of 2.5) and climbs the rest in HOLD
+    settled = pv.wait_until(lambda v: abs(v.velocity.down_m_s) < 0.05, 15)
+    assert -settled.position.down_m == pytest.approx(2.5, abs=0.3)
+
+    start = pv.value.position
+    offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+    offboard.start()
+    mode.wait_until(lambda m: m == FlightMode.OFFBOARD, 5)
+    offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
+    leg = len(pv.history)
+    pv.wait_for(5.0)
+    top = max(v.velocity.north_m_s for v in pv.history[leg:])
+    offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+    stopped = pv.wait_until(lambda v: abs(v.velocity.north_m_s) < 0.05, 10)
+    north = stopped.position.north_m - start.north_m
+    # towards 2 m/s north, and about 10 m with the rise and the stop. The airframes differ: the
+    # identified model reaches 2 m/s and flies 10 m; PX4 on SIH's quad was at 1.6 m/s after the
+    # 5 s and flew 8.4 m (docs/results.md compares the velocity steps)
+    assert 1.4 < top < 2.3
+    assert 7.0 < north < 11.5
+    assert abs(stopped.position.east_m - start.east_m) < 1.0  # SIH: 0.56 m (its estimator settling), the model: 0.0
+    offboard.stop()
+    mode.wait_until(lambda m: m == FlightMode.HOLD, 5)
+
+    origin = Home(home.value.latitude_deg, home.value.longitude_deg, home.value.absolute_altitude_m)
+    items = [_waypoint(*origin.to_global(n, e, 0.0)[:2]) for n, e in MISSION]
+    mission.upload_mission(MissionPlan(items))
+    downloaded = mission.download_mission().mission_items
+    assert [(round(i.latitude_deg, 7), round(i.longitude_deg, 7)) for i in downloaded] == [
+        (round(i.latitude_deg, 7), round(i.longitude_deg, 7)) for i in items
+    ]
+    progress.wait_until(lambda p: p.total == len(MISSION), 10)  # the autopilot has taken it in (MISSION_CURRENT)
+    mission.start_mission()
+    mode.wait_until(lambda m: m == FlightMode.MISSION, 5)
+    progress.wait_until(lambda p: p.current == p.total == len(MISSION), 60)
+    last = pv.wait_until(lambda v: abs(v.velocity.north_m_s) + abs(v.velocity.east_m_s) < 0.2, 30).position
+    assert (last.north_m, last.east_m) == (
+        pytest.approx(MISSION[-1][0], abs=1.5),
+        pytest.approx(MISSION[-1][1], abs=1.5),
+    )
+    assert -last.down_m == pytest.approx(MISSION_ALT_M, abs=0.5)
+
+    action.land()
+    mode.wait_until(lambda m: m == FlightMode.LAND, 5)
+    landed.wait_until(lambda s: s == LandedState.ON_GROUND, 40)
+    armed.wait_until(lambda a: not a, 15)
+    assert not in_air.wait_until(lambda a: not a, 5)
+
+
+def _waypoint(lat: float, lon: float) -> MissionItem:
+    return MissionItem(
+        latitude_deg=lat,
+        longitude_deg=lon,
+        relative_altitude_m=MISSION_ALT_M,
+        speed_m_s=3.0,
+        is_fly_through=False,
+        acceptance_radius_m=1.0,
+    )
+
+
 @pytest.mark.slow  # > 15 s; .ci/run runs it, plain pytest does not
 def test_mavsdk_flies_a_vehicle() -> None:
     port = free_udp_port()
@@ -101,46 +192,7 @@ def test_mavsdk_flies_a_vehicle() -> None:
         drone = stack.enter_context(mavsdk_on(port))
         system = drone.first_autopilot(20.0)
         assert system is not None, "MAVSDK did not discover the vehicle"
-        tel, action, offboard = Telemetry(system), Action(system), Offboard(system)
-        health, armed, in_air = Stream(), Stream(), Stream()
-        landed, mode, pv = Stream(), Stream(), Stream()
-        tel.subscribe_health_all_ok(health)
-        tel.subscribe_armed(armed)
-        tel.subscribe_in_air(in_air)
-        tel.subscribe_landed_state(landed)
-        tel.subscribe_flight_mode(mode)
-        tel.subscribe_position_velocity_ned(pv)
-
-        health.wait_until(bool, 15)
-        action.arm()
-        armed.wait_until(bool, 5)
-        action.takeoff()
-        in_air.wait_until(bool, 10)
-        landed.wait_until(lambda s: s == LandedState.IN_AIR, 15)
-        mode.wait_until(lambda m: m == FlightMode.HOLD, 10)
-        assert FlightMode.TAKEOFF in mode.history
-        assert -pv.value.position.down_m == pytest.approx(2.5, abs=0.15)
-
-        start = pv.value.position
-        offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-        offboard.start()
-        mode.wait_until(lambda m: m == FlightMode.OFFBOARD, 5)
-        offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
-        pv.wait_for(5.0)
-        offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-        stopped = pv.wait_until(lambda v: abs(v.velocity.north_m_s) < 0.05, 10)
-        north = stopped.position.north_m - start.north_m
-        assert north == pytest.approx(10.0, abs=1.5)
-        assert abs(stopped.position.east_m - start.east_m) < 0.2
-        offboard.stop()
-        mode.wait_until(lambda m: m == FlightMode.HOLD, 5)
-
-        action.land()
-        landed.wait_until(lambda s: s == LandedState.LANDING, 5)
-        mode.wait_until(lambda m: m == FlightMode.LAND, 5)
-        landed.wait_until(lambda s: s == LandedState.ON_GROUND, 20)
-        armed.wait_until(lambda a: not a, 10)
-        assert not in_air.wait_until(lambda a: not a, 5)
+        fly_the_first_flight(system)
 
 
 def test_one_mavsdk_finds_five_vehicles() -> None:

@@ -1,0 +1,64 @@
+"""The agents and MAVSDK against real PX4: PX4 SITL v1.16 on its SIH physics, built from PX4's
+public source outside this project, named by ``PX4_SITL`` (tests/px4.py). CI has no firmware:
+there the PX4 persona of the emulator flies the same paths (tests/test_mavsdk.py,
+tests/test_px4_plan.py).
+
+What real PX4 does that the companion survives here: it refuses to arm ("Arming denied: Resolve
+system health failures first") until its estimator has settled, some seconds after boot; it
+switches to OFFBOARD only once setpoints stream.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from mavsdk import ComponentType, Configuration, Mavsdk
+
+from harness.recording.reader import Recording
+from tests.px4 import build, px4
+from tests.test_mavsdk import fly_the_first_flight
+from vehicles.autopilot.geo import Home
+
+pytestmark = [pytest.mark.px4, pytest.mark.slow]
+MIXED = Path(__file__).parent / "scenarios" / "px4_mixed3.toml"
+
+
+def test_mavsdk_flies_px4_sitl_as_it_flies_the_px4_persona(tmp_path: Path) -> None:
+    """The first flight of tests/test_mavsdk.py, unchanged, against PX4 itself."""
+    with px4(Home(), tmp_path / "px4") as fw:
+        drone = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            drone.add_any_connection(fw.url.url)
+            system = drone.first_autopilot(30.0)
+            assert system is not None, "MAVSDK did not discover PX4"
+            assert system.get_system_id() == fw.instance + 1
+            fly_the_first_flight(system)
+        finally:
+            drone.destroy()
+
+
+def test_a_mixed_swarm_of_px4_sitl_and_an_emulated_vehicle_reaches_its_targets(tmp_path: Path) -> None:
+    """2 PX4 SITL on SIH, started by the run, and 1 emulated vehicle; the bundled policy; one
+    recording with PX4's own MAVLink in it (docs/results.md)."""
+    out = tmp_path / "px4_mixed3.mcap"
+    result = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "run", str(MIXED), "--out", str(out), "--px4", str(build())]
+        + ["--summary", str(out.with_suffix(".json"))],
+        capture_output=True,
+        text=True,
+        timeout=400,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert summary["success"] and summary["collisions"] == 0, summary
+    assert all(v["final_distance_m"] <= 2.0 for v in summary["vehicles"])
+    with Recording(out) as rec:
+        topics = set(rec.topics)
+    links = {f"swarm/px4_mixed3/vehicle/{i}/mavlink/{way}" for i in (0, 1) for way in ("in", "out")}
+    assert links <= topics  # PX4's link as its agent heard it, both ways
+    logs = out.with_suffix(".logs")
+    assert "Ready for takeoff" in (logs / "firmware_0.log").read_text()
