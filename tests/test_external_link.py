@@ -174,17 +174,24 @@ def test_an_agent_flies_a_vehicle_over_a_serial_line(persona: str) -> None:
             fly(f"serial://{agent_end}:115200")
 
 
-def test_the_agent_process_flies_an_autopilot_at_a_url() -> None:
-    """``python -m agents --realtime --mavlink tcpout://...`` (the field setup's process): its
-    target comes in tick messages on the bus, and its states say where it is."""
+@pytest.mark.parametrize("scheme", ["tcpout", "udpin"])
+def test_the_agent_process_flies_an_autopilot_at_a_url(scheme: str) -> None:
+    """``python -m agents --realtime --mavlink URL`` (the field setup's process, and the agent of
+    firmware a run starts: ArduCopter at ``tcpout://``, PX4 at ``udpin://``): its target comes in
+    tick messages on the bus, its states say where it is, and with ``--record-link`` the raw
+    link goes on the bus both ways, named as the vehicle sees them."""
     import json
 
     from contracts import bus
 
-    port, endpoint = free_port(), f"tcp/127.0.0.1:{free_port()}"
+    port, endpoint = free_port() if scheme == "tcpout" else free_udp_port(), f"tcp/127.0.0.1:{free_port()}"
     keys = bus.Keys("field")
-    with bus.open_session(endpoint, router=True) as session, emulator("--tcp", f"127.0.0.1:{port}"):
+    vehicle = ("--tcp", f"127.0.0.1:{port}")
+    if scheme == "udpin":  # the vehicle sends to the agent's port, as PX4 sends to 14540 + N
+        vehicle = ("--bind", f"127.0.0.1:{free_udp_port()}", "--target", f"127.0.0.1:{port}")
+    with bus.open_session(endpoint, router=True) as session, emulator(*vehicle):
         states = bus.Inbox(session, keys.agent(0, "state"))
+        raw = bus.Inbox(session, keys.vehicle(0, "mavlink/*"))
         ticks = bus.Publisher(session, keys.agent(0, "tick"))
         agent = subprocess.Popen(
             [
@@ -198,7 +205,8 @@ def test_the_agent_process_flies_an_autopilot_at_a_url() -> None:
                 "--run",
                 "field",
                 "--realtime",
-                f"--mavlink=tcpout://127.0.0.1:{port}",
+                f"--mavlink={scheme}://127.0.0.1:{port}",
+                "--record-link",
                 f"--policy={PACE}",
                 "--max-speed=5",
                 "--altitude=3",
@@ -224,6 +232,13 @@ def test_the_agent_process_flies_an_autopilot_at_a_url() -> None:
                 if state["phase"] == "flying":
                     remaining = state["remaining_m"]
             assert remaining is not None and remaining <= 1.0, remaining
+            senders: dict[str, set[int]] = {"in": set(), "out": set()}
+            parser = mavlink.MAVLink(None)
+            for r in raw.drain():
+                for msg in parser.parse_buffer(r.payload) or []:
+                    senders[r.key.rsplit("/", 1)[1]].add(msg.get_srcComponent())
+            # "out": what the vehicle sent (its autopilot's frames), "in": what it got (the agent's)
+            assert senders == {"out": {mavlink.MAV_COMP_ID_AUTOPILOT1}, "in": {COMPONENT_ID}}
         finally:
             stop_process(agent)
 

@@ -39,6 +39,8 @@ from vehicles.mavlink.streams import StreamLink
 T = TypeVar("T")
 POLL_S = 0.2
 """Longest single wait, so that a stop request is seen promptly."""
+VEHICLE_SIDE = {"in": "out", "out": "in"}
+"""A direction on the agent's end of a link, as the vehicle at the other end sees it."""
 END_S = 4.0
 """Longest the agent of an autopilot spends leaving it safe once told to stop (within the
 supervisor's first grace period)."""
@@ -69,10 +71,19 @@ class AgentNode(Agent):
         self._raw: dict[str, bus.Publisher] = {}
         self._chunks: dict[str, list[bytes]] = {"in": [], "out": []}
         """The link's raw MAVLink since the last decision, by direction as the vehicle sees it."""
-        if config.record_link and isinstance(self.link, StreamLink):
+        if config.record_link:
             self._raw = {d: bus.Publisher(session, keys.vehicle(config.id, f"mavlink/{d}")) for d in ("in", "out")}
-            self.link.tap = lambda direction, data: self._chunks[direction].append(data)
+            self.link.tap = self._tap_stream if isinstance(self.link, StreamLink) else self._tap_udp
         self._token = bus.declare_alive(session, keys, "agent", config.id)
+
+    def _tap_stream(self, direction: str, data: bytes) -> None:
+        """A stream's tap names the directions as the vehicle sees them (``StreamLink``)."""
+        self._chunks[direction].append(data)
+
+    def _tap_udp(self, direction: str, data: bytes) -> None:
+        """A UDP link's tap names them as this end sees them: what the agent receives is what
+        the vehicle sends (its "out"), and the other way round."""
+        self._chunks[VEHICLE_SIDE[direction]].append(data)
 
     def publish(self, now_ns: int, state: bytes) -> None:
         """The state of a decision, then the events it raised, and the raw link if it is recorded."""
