@@ -186,7 +186,7 @@ def test_the_agent_process_flies_an_autopilot_at_a_url(scheme: str) -> None:
 
     port, endpoint = free_port() if scheme == "tcpout" else free_udp_port(), f"tcp/127.0.0.1:{free_port()}"
     keys = bus.Keys("field")
-    vehicle = ("--tcp", f"127.0.0.1:{port}")
+    vehicle: tuple[str, ...] = ("--tcp", f"127.0.0.1:{port}")
     if scheme == "udpin":  # the vehicle sends to the agent's port, as PX4 sends to 14540 + N
         vehicle = ("--bind", f"127.0.0.1:{free_udp_port()}", "--target", f"127.0.0.1:{port}")
     with bus.open_session(endpoint, router=True) as session, emulator(*vehicle):
