@@ -20,6 +20,7 @@ from mavsdk import ComponentType, Configuration, Mavsdk
 
 from harness.recording.reader import Recording
 from tests.px4 import build, px4
+from tests.sitl import binary as ardupilot_binary
 from tests.test_mavsdk import fly_the_first_flight
 from vehicles.autopilot.geo import Home
 
@@ -62,3 +63,22 @@ def test_a_mixed_swarm_of_px4_sitl_and_an_emulated_vehicle_reaches_its_targets(t
     assert links <= topics  # PX4's link as its agent heard it, both ways
     logs = out.with_suffix(".logs")
     assert "Ready for takeoff" in (logs / "firmware_0.log").read_text()
+
+
+@pytest.mark.sitl
+def test_px4_arducopter_and_an_emulated_vehicle_fly_one_swarm(tmp_path: Path) -> None:
+    """Every kind at once: PX4 SITL on SIH, ArduCopter SITL on the identified model, an emulated
+    vehicle; one scenario, one recording, the bundled policy (docs/results.md)."""
+    arducopter, _ = ardupilot_binary()
+    scenario = Path(__file__).parent / "scenarios" / "firmware_mixed3.toml"
+    out = tmp_path / "firmware_mixed3.mcap"
+    command = [sys.executable, "-m", "harness.cli", "run", str(scenario), "--out", str(out)]
+    command += ["--px4", str(build()), "--firmware", str(arducopter), "--summary", str(out.with_suffix(".json"))]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=500)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert summary["success"] and summary["collisions"] == 0, summary
+    with Recording(out) as rec:
+        topics = set(rec.topics)
+    raw = {f"swarm/firmware_mixed3/vehicle/{i}/mavlink/{way}" for i in (0, 1, 2) for way in ("in", "out")}
+    assert raw | {"swarm/firmware_mixed3/vehicle/1/physics"} <= topics
