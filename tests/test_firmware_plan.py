@@ -202,3 +202,32 @@ def test_a_rerun_of_a_firmware_recording_starts_the_firmware_it_is_given(tmp_pat
     assert "set ARDUPILOT_SITL" not in done.stderr, done.stderr[-2000:]
     assert "firmware/0 exited with code 3" in done.stderr, done.stderr[-2000:]
     assert done.returncode == 3
+
+
+def test_in_lockstep_a_firmwares_commands_are_sent_before_the_state_that_lets_it_run_on() -> None:
+    """The state an agent of firmware publishes releases its firmware to the next tick (the
+    physics' ``TickGate``); its commands of the tick must be in the firmware's link by then, or a
+    re-run differs by when they arrived. An emulated vehicle's datagram, its clock, goes last."""
+    from agents.companion.process import AgentHost
+
+    said: list[str] = []
+
+    class Link:
+        def __init__(self, name: str) -> None:
+            self.name = name
+
+        def flush(self, always: bool = False) -> None:
+            said.append(f"send {self.name}")
+
+    class Agent:
+        def __init__(self, i: int) -> None:
+            self.link = Link(f"firmware {i}")
+
+        def publish(self, now_ns: int, state: bytes) -> None:
+            said.append(f"state {state.decode()}")
+
+    host = AgentHost.__new__(AgentHost)  # its tick's last step alone, without a bus
+    host.agents = {0: Agent(0), 1: Agent(1)}  # type: ignore[dict-item]  # stand-ins: flush, publish
+    host._udp = {1: Link("emulated 1")}  # type: ignore[dict-item]
+    host._finish_tick({0: 5, 1: 5}, {0: b"0", 1: b"1"})
+    assert said == ["send firmware 0", "state 0", "state 1", "send emulated 1"]

@@ -194,13 +194,22 @@ class AgentHost:
             if not ticks or not self._wait(self._receive_telemetry, "the vehicles' telemetry", limit):
                 return
             states = {i: self.agents[i].decide(ticks[i]["t_ns"], ticks[i]) for i in sorted(ticks)}
-            for i, state in states.items():  # the harness waits for these; the vehicles not yet
-                self.agents[i].publish(ticks[i]["t_ns"], state)
-            for i in states:
-                if i in self._udp:
-                    self._udp[i].flush(always=True)
-                else:
-                    self.agents[i].link.flush()
+            self._finish_tick({i: ticks[i]["t_ns"] for i in states}, states)
+
+    def _finish_tick(self, times: dict[int, int], states: dict[int, bytes]) -> None:
+        """Send and publish what the agents decided, in the order the others wait on them: a
+        firmware's commands first (its state lets its physics run the firmware on, which must find
+        them in its link by then, or a re-run differs by when they arrived), then every state (what
+        the harness waits for), then the emulated vehicles' datagrams (needed only by the end of
+        the next tick: they are the vehicles' clock)."""
+        for i in states:
+            if i not in self._udp:
+                self.agents[i].link.flush()
+        for i, state in states.items():
+            self.agents[i].publish(times[i], state)
+        for i in states:
+            if i in self._udp:
+                self._udp[i].flush(always=True)
 
     def _receive_telemetry(self) -> bool:
         """Wait (at most POLL_S at a time) until every agent has its vehicle's datagram of the tick
