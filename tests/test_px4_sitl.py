@@ -11,8 +11,6 @@ switches to OFFBOARD only once setpoints stream.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -22,6 +20,7 @@ from harness.recording.reader import Recording
 from tests.px4 import build, px4
 from tests.sitl import binary as ardupilot_binary
 from tests.test_mavsdk import fly_the_first_flight
+from tests.test_run import swarm_run
 from vehicles.autopilot.geo import Home
 
 pytestmark = [pytest.mark.px4, pytest.mark.slow]
@@ -46,13 +45,7 @@ def test_a_mixed_swarm_of_px4_sitl_and_an_emulated_vehicle_reaches_its_targets(t
     """2 PX4 SITL on SIH, started by the run, and 1 emulated vehicle; the bundled policy; one
     recording with PX4's own MAVLink in it (docs/results.md)."""
     out = tmp_path / "px4_mixed3.mcap"
-    result = subprocess.run(
-        [sys.executable, "-m", "harness.cli", "run", str(MIXED), "--out", str(out), "--px4", str(build())]
-        + ["--summary", str(out.with_suffix(".json"))],
-        capture_output=True,
-        text=True,
-        timeout=400,
-    )
+    result = swarm_run(MIXED, out, "--px4", str(build()), timeout=400)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads(out.with_suffix(".json").read_text())
     assert summary["success"] and summary["collisions"] == 0, summary
@@ -72,9 +65,7 @@ def test_px4_arducopter_and_an_emulated_vehicle_fly_one_swarm(tmp_path: Path) ->
     arducopter, _ = ardupilot_binary()
     scenario = Path(__file__).parent / "scenarios" / "firmware_mixed3.toml"
     out = tmp_path / "firmware_mixed3.mcap"
-    command = [sys.executable, "-m", "harness.cli", "run", str(scenario), "--out", str(out)]
-    command += ["--px4", str(build()), "--firmware", str(arducopter), "--summary", str(out.with_suffix(".json"))]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=500)
+    result = swarm_run(scenario, out, "--px4", str(build()), "--firmware", str(arducopter), timeout=500)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads(out.with_suffix(".json").read_text())
     assert summary["success"] and summary["collisions"] == 0, summary
