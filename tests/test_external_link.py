@@ -36,9 +36,14 @@ TARGET_NE = (8.0, -3.0)
 
 @contextmanager
 def emulator(*args: str) -> Iterator[subprocess.Popen]:
-    """A vehicle process, up once it has printed its banner (its links are open by then)."""
+    """A vehicle process, up once it has printed its banner (its links are open by then). Its
+    UDP ports are free ones unless ``args`` name them: the defaults (14580 + id, 14540 + id) are
+    PX4 SITL's too."""
+    own = tuple(
+        word for flag in ("--bind", "--target") if flag not in args for word in (flag, f"127.0.0.1:{free_udp_port()}")
+    )
     proc = subprocess.Popen(
-        [sys.executable, "-m", "vehicles", *args],
+        [sys.executable, "-m", "vehicles", *args, *own],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,

@@ -93,9 +93,9 @@ def test_every_option_the_readme_names_exists() -> None:
     for line in _swarm_lines():
         sub = subcommands[line.split()[1]]
         known = set(sub._option_string_actions)
-        named = set(re.findall(r"(?<![\w-])(--[a-z][a-z-]*)", line))
+        named = set(re.findall(r"(?<![\w-])(--[a-z][a-z0-9-]*)", line))
         assert named <= known, f"{line!r}: {sorted(named - known)} unknown"
-    for option in re.findall(r"`(swarm \w+)[^`]*?(--[a-z-]+)", README.read_text()):
+    for option in re.findall(r"`(swarm \w+)[^`]*?(--[a-z][a-z0-9-]*)", README.read_text()):
         sub, opt = option[0].split()[1], option[1]
         assert opt in subcommands[sub]._option_string_actions, option
 
