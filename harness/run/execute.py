@@ -55,14 +55,12 @@ class SwarmRun:
         self.s: Scenario = plan.scenario
         self.n = len(self.s.vehicles)
         self.keys = bus.Keys(plan.run_id)
-        self.session = session
         self.progress = progress
         self.period_ns = int(round(plan.period_s * NS))
         self.score = Score(self.s.goal_radius_m)
         self.timeline = Timeline(self.s.events, np.array([v.target for v in self.s.vehicles], dtype=float))
-        self.presence = bus.Presence(session, self.keys)
         workers = None if plan.hosts is None else Workers(session, plan.hosts, plan.run_id, self.on_process)
-        self.children = Children(plan, self.presence, workers, self.on_process)
+        self.children = Children(plan, bus.Presence(session, self.keys), workers, self.on_process)
         self.faults = self.children.faults
         self.recording = RecorderLink(plan, session, self.period_ns)
         self.radio = Radio({i: radio_faults(self.s, i) for i in range(self.n)}, plan.seed)

@@ -29,6 +29,7 @@ from typing import ClassVar
 from contracts.errors import ConfigError, ProcessError
 from contracts.mavlink_url import MavlinkUrl, parse_url
 from harness.run import px4_sitl
+from harness.run.ports import is_free
 from harness.run.px4_sitl import Px4Sitl
 from harness.run.supervise import ProcessSpec
 
@@ -168,17 +169,8 @@ def free_instances(count: int) -> list[int]:
             break
         tcp = [SERIAL0_BASE + 10 * instance + k for k in (0, 2, 3)]
         udp = [JSON_BASE + 10 * instance + k for k in (0, 1)]
-        if all(_free(p, socket.SOCK_STREAM) for p in tcp) and all(_free(p, socket.SOCK_DGRAM) for p in udp):
+        if all(is_free(p, socket.SOCK_STREAM) for p in tcp) and all(is_free(p, socket.SOCK_DGRAM) for p in udp):
             found.append(instance)
     if len(found) < count:
         raise ConfigError(f"only {len(found)} free SITL instances for {count} firmware vehicles")
     return found
-
-
-def _free(port: int, kind: socket.SocketKind) -> bool:
-    with socket.socket(socket.AF_INET, kind) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True

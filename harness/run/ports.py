@@ -24,3 +24,13 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
 
 def free_udp_port() -> int:
     return free_port(socket.SOCK_DGRAM)
+
+
+def is_free(port: int, kind: int = socket.SOCK_STREAM) -> bool:
+    """Whether nobody holds loopback ``port`` now (for fixed ports a program insists on: SITL's)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True

@@ -15,6 +15,7 @@ at most 10 PX4 SITL vehicles.
 
 from __future__ import annotations
 
+import itertools
 import socket
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,7 @@ from typing import ClassVar
 
 from contracts.errors import ConfigError
 from contracts.mavlink_url import MavlinkUrl, parse_url
+from harness.run.ports import is_free
 from harness.run.supervise import ProcessSpec
 
 KIND = "px4-sitl"
@@ -83,16 +85,8 @@ def checked_build(build: Path, index: int) -> Path:
 
 def free_instances(count: int) -> list[int]:
     """``count`` PX4 instance numbers whose UDP ports are free now."""
-    found = [i for i in range(MAX_INSTANCES) if all(_free(base + i) for base in PORT_BASES)][:count]
+    free = (i for i in range(MAX_INSTANCES) if all(is_free(base + i, socket.SOCK_DGRAM) for base in PORT_BASES))
+    found = list(itertools.islice(free, count))
     if len(found) < count:
         raise ConfigError(f"only {len(found)} free PX4 SITL instances for {count} px4-sitl vehicles")
     return found
-
-
-def _free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
