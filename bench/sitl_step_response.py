@@ -24,9 +24,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from contracts.geo import Home  # noqa: E402
 from harness.run.firmware import free_instances  # noqa: E402
 from tests.sitl import arducopter, fly_guided, json_physics  # noqa: E402
-from vehicles.autopilot.geo import Home  # noqa: E402
 from vehicles.dynamics.model import Multirotor  # noqa: E402
 
 STEP_MPS, STEP_S = 2.0, 10.0

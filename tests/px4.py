@@ -15,11 +15,11 @@ from pathlib import Path
 
 import pytest
 
+from contracts.geo import Home
 from harness.run import px4_sitl
 from harness.run.firmware import wait_for_line
 from harness.run.px4_sitl import Px4Sitl
 from harness.run.supervise import Supervisor
-from vehicles.autopilot.geo import Home
 
 
 def build() -> Path:
@@ -31,15 +31,24 @@ def build() -> Path:
 
 
 @contextmanager
-def px4(home: Home, workdir: Path, instance: int | None = None) -> Iterator[Px4Sitl]:
-    """One PX4 SITL on SIH homed at ``home``, up once its offboard link is open; stopped after."""
-    fw = Px4Sitl(0, px4_sitl.free_instances(1)[0] if instance is None else instance, build())
-    spec = fw.process((home.lat_deg, home.lon_deg, home.alt_m), workdir)
+def px4(
+    home: Home, workdir: Path, instance: int | None = None, physics: str = px4_sitl.SIH, options: tuple[str, ...] = ()
+) -> Iterator[Px4Sitl]:
+    """One PX4 SITL homed at ``home`` on SIH, or on the identified model (``physics = "model"``,
+    its physics process given ``options`` too), up once its offboard link is open; stopped after."""
+    fw = Px4Sitl(0, px4_sitl.free_instances(1)[0] if instance is None else instance, build(), physics)
+    at = (home.lat_deg, home.lon_deg, home.alt_m)
+    specs = [(fw.process(at, workdir), fw.up_line)]
+    if physics == px4_sitl.MODEL:
+        specs.insert(
+            0, (fw.hil_physics(at, list(options), workdir.with_name(workdir.name + "_physics.log")), px4_sitl.HIL_UP)
+        )
     supervisor = Supervisor()
     try:
-        supervisor.start(spec)
-        assert spec.log_path is not None
-        wait_for_line(spec.log_path, fw.up_line, lambda: _alive(supervisor))
+        for spec, up in specs:
+            supervisor.start(spec)
+            assert spec.log_path is not None
+            wait_for_line(spec.log_path, up, lambda: _alive(supervisor))
         yield fw
     finally:
         supervisor.shutdown()

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import pytest
 
+from contracts.geo import Home
 from harness.run.supervise import stop_process
-from vehicles.autopilot.geo import Home
 
 
 def binary() -> tuple[Path, Path]:

@@ -11,9 +11,9 @@ import pytest
 from agents.companion.autopilot_link import Companion, Phase
 from agents.policies.policy import PacePolicy, load_policy
 from contracts.errors import ConfigError
+from contracts.geo import Home
 from contracts.observation import Observation, observe
 from harness.run.ports import free_ports
-from vehicles.autopilot.geo import Home
 from vehicles.dynamics.model_params import VehicleParams
 from vehicles.dynamics.shared import SharedModel
 from vehicles.mavlink.link import MAX_PAYLOAD, MavlinkLink

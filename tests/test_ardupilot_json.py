@@ -24,15 +24,14 @@ from vehicles.dynamics.model_params import GRAVITY, Disturbances, VehicleParams
 from vehicles.firmware_physics.ardupilot_json import (
     MAGIC_16,
     MAGIC_32,
-    BusRecord,
     JsonServer,
     JsonSession,
     PacketError,
-    TickGate,
     parse_servo_packet,
     servo_packet,
 )
 from vehicles.firmware_physics.mixer import FRAMES, Mix, MotorCurve
+from vehicles.firmware_physics.run_link import BusRecord, TickGate
 from vehicles.firmware_physics.servo_physics import ServoMapping, ServoPhysics, ned_to_body
 
 RATE = 1200

@@ -8,7 +8,7 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import common as mavlink
 
 from agents.companion.autopilot_link import ARM_ATTEMPTS, Companion, Phase
-from vehicles.autopilot.geo import Home
+from contracts.geo import Home
 from vehicles.autopilot.personas import ArduPilotPersona
 
 M = mavlink

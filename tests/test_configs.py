@@ -14,12 +14,13 @@ from agents.companion.config import AgentConfig, AgentProcessConfig
 from contracts.argv import ArgvConfig, read_group, write_group
 from contracts.errors import ConfigError
 from contracts.faults import BatteryFault, FaultPlan, GpsLoss, LinkFault, Window
+from contracts.geo import Home
 from contracts.mavlink_url import parse_url
 from harness.recording.recorder import RecorderConfig
-from vehicles.autopilot.geo import Home
 from vehicles.config import VehicleOptions, VehicleProcessConfig
 from vehicles.dynamics.options import DisturbanceOptions
 from vehicles.firmware_physics.ardupilot_json import JsonBackendConfig
+from vehicles.firmware_physics.run_link import RunLinkOptions
 
 VEHICLE = VehicleOptions(
     id=7,
@@ -87,12 +88,7 @@ JSON_PHYSICS = JsonBackendConfig(
         wind_ned=(1.0, -2.0, 0.5), gust_mps=0.3, position_noise_m=0.1, velocity_noise_mps=0.05, seed=9
     ),
     duration_s=20.0,
-    bus="tcp/127.0.0.1:7003",
-    run="r4",
-    id=2,
-    lockstep_s=0.1,
-    offset_ne=(-20.0, 8.0),
-    epoch_ns=17,
+    link=RunLinkOptions(bus="tcp/127.0.0.1:7003", run="r4", id=2, lockstep_s=0.1, offset_ne=(-20.0, 8.0), epoch_ns=17),
     exit_with_parent=True,
 )
 

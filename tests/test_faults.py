@@ -11,11 +11,11 @@ from pymavlink.dialects.v20 import common as mavlink
 from agents.companion.autopilot_link import LINK_LOSS_S, Companion, Phase
 from agents.scenario import ScenarioError, parse_scenario
 from contracts.faults import BatteryFault, DelayLine, FaultPlan, GpsLoss, Impairment, LinkFault, Window
+from contracts.geo import Home
 from contracts.units import NS
 from harness.run.fault_plan import plan_of
 from harness.run.faults import Radio
 from tests.sim import SimVehicle
-from vehicles.autopilot.geo import Home
 from vehicles.autopilot.personas import Mode
 
 M = mavlink

@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from contracts.geo import Home
 from harness.ground.gcs import GroundStation
 from harness.run.ports import free_port, free_udp_port
 from harness.run.supervise import stop_process
 from tests.test_external_link import emulator
-from vehicles.autopilot.geo import Home
 from vehicles.autopilot.personas import PERSONAS, Mode
 
 START, TARGET = (0.0, -3.0), (6.0, -3.0)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from contracts.geo import Home
 from harness.ground.mavproxy import mavproxy_and_vehicle
-from vehicles.autopilot.geo import Home
 
 pytestmark = pytest.mark.slow
 HOME = Home()

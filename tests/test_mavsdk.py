@@ -25,8 +25,8 @@ from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
 from mavsdk.plugins.offboard import Offboard, VelocityNedYaw
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 
+from contracts.geo import Home
 from harness.ground.gcs import free_udp_port, stop_process
-from vehicles.autopilot.geo import Home
 
 
 class Stream:

@@ -15,9 +15,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
+from contracts.geo import Home
 from tests.sim import SimVehicle
 from vehicles.autopilot.flight import Reference
-from vehicles.autopilot.geo import Home
 from vehicles.autopilot.missions import RETRY_S, TIMEOUT_S
 
 M = mavlink

@@ -59,7 +59,7 @@ def test_a_px4_vehicle_flies_on_the_wall_clock_and_lockstep_is_refused() -> None
     assert s.clock == "realtime" and [v.firmware for v in s.vehicles] == ["px4-sitl", "px4-sitl", None]
     with pytest.raises(ScenarioError) as refused:
         parse_scenario(MIXED.replace('name = "px4mix"', 'name = "px4mix"\nclock = "lockstep"'))
-    assert "vehicles[0] is px4-sitl, on PX4's SIH physics" in str(refused.value)
+    assert "vehicles[0] is px4-sitl on PX4's SIH physics" in str(refused.value)
 
 
 @pytest.mark.parametrize(
@@ -67,7 +67,7 @@ def test_a_px4_vehicle_flies_on_the_wall_clock_and_lockstep_is_refused() -> None
     [
         (("[environment]", "[environment]\nwind_mps = [2.0, 0.0, 0.0]"), "environment: vehicles[0] is px4-sitl"),
         (("[environment]", "[environment]\nposition_noise_m = 0.2"), "environment: vehicles[0] is px4-sitl"),
-        ((SECOND, SECOND + "\npayload_kg = 0.2"), "vehicles[1].payload_kg: not with px4-sitl"),
+        ((SECOND, SECOND + "\npayload_kg = 0.2"), 'vehicles[1].payload_kg: not on physics = "sih"'),
         (("", '[[timeline]]\non = "arrival"\naction = "drop_payload"\nvehicles = [1, 2]\n'),
          "timeline[0].vehicles: vehicles[1] is px4-sitl"),
     ],
@@ -101,6 +101,56 @@ def test_the_plan_gives_each_px4_its_instance_its_offboard_link_and_its_home(tmp
         agent = plan.agent_config(fw.index)
         assert agent.mavlink == v.mavlink and agent.start == v.start and agent.realtime and not agent.firmware_truth
     assert plan.scenario.vehicles[2].mavlink is None  # the emulated one
+
+
+ON_MODEL = MIXED.replace('firmware = "px4-sitl"', 'firmware = "px4-sitl"\nphysics = "model"')
+
+
+def test_px4_on_the_model_flies_in_lockstep_with_wind_and_a_payload() -> None:
+    text = ON_MODEL.replace('name = "px4mix"', 'name = "px4mix"\nclock = "lockstep"')
+    text = text.replace("[environment]", "[environment]\nwind_mps = [2.0, 0.0, 0.0]").replace(
+        SECOND, SECOND + "\npayload_kg = 0.2"
+    )
+    s = parse_scenario(text)
+    assert s.clock == "lockstep" and [v.physics for v in s.vehicles] == ["model", "model", None]
+    assert s.vehicles[1].payload_kg == 0.2 and not any(v.on_sih for v in s.vehicles)
+
+
+@pytest.mark.parametrize(
+    "change, problem",
+    [
+        (('firmware = "px4-sitl"', 'firmware = "ardupilot-sitl"\nphysics = "sih"'),
+         "vehicles[0].physics: must be one of"),
+        (('firmware = "px4-sitl"', 'physics = "model"'), "vehicles[0].physics: only with firmware ="),
+        (('firmware = "px4-sitl"', 'firmware = "px4-sitl"\nphysics = "gazebo"'),
+         "vehicles[0].physics: must be one of"),
+    ],
+)  # fmt: skip
+def test_a_physics_the_firmware_cannot_fly_is_refused(change: tuple[str, str], problem: str) -> None:
+    with pytest.raises(ScenarioError) as refused:
+        parse_scenario(MIXED.replace(*change, 1))
+    assert problem in str(refused.value)
+
+
+def test_the_plan_starts_px4_on_the_model_after_its_physics_in_lockstep(tmp_path: Path) -> None:
+    build = fake_px4(tmp_path)
+    s = parse_scenario(ON_MODEL.replace('name = "px4mix"', 'name = "px4mix"\nclock = "lockstep"'))
+    plan = make_plan(s, tmp_path / "s.toml", tmp_path / "r.mcap", "px4mix", firmware=FirmwareBinaries(px4_sitl=build))
+    assert not plan.realtime
+    for fw in plan.firmware:
+        assert isinstance(fw, Px4Sitl) and fw.physics == "model"
+        v = plan.scenario.vehicles[fw.index]
+        (physics, physics_up), (px4, px4_up) = plan.firmware_processes(fw)
+        lat, lon, alt = plan.scenario.environment.origin.to_global(v.start[0], v.start[1], 0.0)
+        assert physics.argv[1:5] == ("-m", "vehicles", "--backend", "px4-hil") and physics_up == "physics on tcp"
+        assert f"--instance={fw.instance}" in physics.argv and f"--home={lat!r},{lon!r},{alt!r}" in physics.argv
+        assert f"--lockstep={plan.period_s!r}" in physics.argv and f"--id={fw.index}" in physics.argv
+        env = dict(px4.env)
+        assert env["PX4_SYS_AUTOSTART"] == "10016" and env["PX4_SIM_MODEL"] == "none_iris"
+        assert "PX4_SIMULATOR" not in env  # so px4-rc.simulator starts simulator_mavlink on TCP 4560 + i
+        assert px4_up == f"on udp port {OFFBOARD_LOCAL + fw.instance} remote port {OFFBOARD_REMOTE + fw.instance}"
+        agent = plan.agent_config(fw.index)
+        assert not agent.realtime and agent.firmware_truth
 
 
 def test_without_a_build_folder_the_plan_says_what_to_set(tmp_path: Path) -> None:

@@ -16,12 +16,12 @@ from pathlib import Path
 import pytest
 from mavsdk import ComponentType, Configuration, Mavsdk
 
+from contracts.geo import Home
 from harness.recording.reader import Recording
 from tests.px4 import build, px4
 from tests.sitl import binary as ardupilot_binary
 from tests.test_mavsdk import fly_the_first_flight
 from tests.test_run import swarm_run
-from vehicles.autopilot.geo import Home
 
 pytestmark = [pytest.mark.px4, pytest.mark.slow]
 MIXED = Path(__file__).parent / "scenarios" / "px4_mixed3.toml"
@@ -39,6 +39,22 @@ def test_mavsdk_flies_px4_sitl_as_it_flies_the_px4_persona(tmp_path: Path) -> No
             fly_the_first_flight(system)
         finally:
             drone.destroy()
+
+
+def test_mavsdk_flies_px4_on_the_identified_model_as_on_sih(tmp_path: Path) -> None:
+    """The same first flight, PX4 flying the identified model through its simulator interface
+    (``vehicles --backend px4-hil``), paced at real time."""
+    with px4(Home(), tmp_path / "px4", physics="model", options=("--seed=3",)) as fw:
+        drone = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            drone.add_any_connection(fw.url.url)
+            system = drone.first_autopilot(30.0)
+            assert system is not None, "MAVSDK did not discover PX4"
+            fly_the_first_flight(system)
+        finally:
+            drone.destroy()
+    physics = (tmp_path / "px4_physics.log").read_text()
+    assert "refused" not in physics, physics
 
 
 def test_a_mixed_swarm_of_px4_sitl_and_an_emulated_vehicle_reaches_its_targets(tmp_path: Path) -> None:

@@ -13,8 +13,8 @@ from agents.companion.autopilot_link import Companion, Phase
 from agents.companion.config import AgentConfig
 from agents.companion.safety import GEOFENCE, MAX_ALTITUDE, SPEED_LIMIT, Limits, fence_for
 from agents.policies import PACE
+from contracts.geo import Home
 from harness.recording.process_replay import CapturedLink
-from vehicles.autopilot.geo import Home
 
 FENCE = Limits(fence_m=(10.0, 20.0))
 

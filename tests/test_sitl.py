@@ -18,9 +18,9 @@ import pytest
 
 from agents.companion.autopilot_link import Phase
 from agents.scenario import load_scenario
+from contracts.geo import Home
 from tests.sitl import arducopter
 from tests.test_external_link import Pilot
-from vehicles.autopilot.geo import Home
 from vehicles.autopilot.personas import Mode
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 
+from contracts.geo import Home
 from harness.recording.reader import Recording
 from harness.run.firmware import free_instances
 from tests.sitl import arducopter, binary, fly_guided, json_physics
-from vehicles.autopilot.geo import Home
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 SWARM = Path(__file__).parent / "scenarios" / "sitl_json3.toml"

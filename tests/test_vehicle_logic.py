@@ -501,7 +501,7 @@ def test_global_local_and_home_agree() -> None:
 
 
 def test_home_is_configurable() -> None:
-    from vehicles.autopilot.geo import Home
+    from contracts.geo import Home
 
     sim = SimVehicle("px4", home=Home(-35.363261, 149.165230, 584.0))
     sim.run(2.5)

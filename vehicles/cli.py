@@ -77,9 +77,10 @@ def _server(
     return host, [node.link for node in host.nodes]
 
 
-BACKENDS = ("mavlink", "ardupilot-json")
+BACKENDS = ("mavlink", "ardupilot-json", "px4-hil")
 """``--backend``: the emulated autopilot speaking MAVLink (the default), or the identified model as
-the physics of ArduPilot SITL's JSON interface (``vehicles.firmware_physics.ardupilot_json``)."""
+the physics of ArduPilot SITL's JSON interface (``vehicles.firmware_physics.ardupilot_json``) or
+of PX4 SITL's simulator interface (``vehicles.firmware_physics.px4_hil``)."""
 
 
 def split_backend(argv: list[str]) -> tuple[str, list[str]]:
@@ -107,10 +108,14 @@ def main(argv: list[str] | None = None) -> int:
         from vehicles.firmware_physics.ardupilot_json import main as json_main
 
         return json_main(argv)
+    if backend == "px4-hil":
+        from vehicles.firmware_physics.px4_hil import main as hil_main
+
+        return hil_main(argv)
     parser = VehicleProcessConfig.parser()
     parser.description = (
-        "One emulated MAVLink vehicle. --backend ardupilot-json instead serves the model as the "
-        "physics of ArduPilot SITL (see --backend ardupilot-json --help)."
+        "One emulated MAVLink vehicle. --backend ardupilot-json or px4-hil instead serves the model as "
+        "the physics of ArduPilot SITL or PX4 SITL (see --backend ardupilot-json --help, --backend px4-hil --help)."
     )
     try:
         config = VehicleProcessConfig.from_namespace(parse_args(parser, argv))

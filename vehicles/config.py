@@ -31,8 +31,8 @@ from contracts.argv import (
 )
 from contracts.errors import ConfigError
 from contracts.faults import FaultPlan
+from contracts.geo import Home
 from contracts.mavlink_url import parse_url
-from vehicles.autopilot.geo import Home
 from vehicles.autopilot.personas import PERSONAS, persona
 from vehicles.dynamics.model_params import Disturbances
 from vehicles.dynamics.options import DisturbanceOptions

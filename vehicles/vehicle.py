@@ -25,10 +25,10 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from contracts.faults import FaultPlan, ImpairedLink
+from contracts.geo import Home
 from contracts.units import NS
 from vehicles.autopilot.commands import CommandHandler
 from vehicles.autopilot.flight import UNSUPPORTED, Autopilot, AutopilotSettings, Reference
-from vehicles.autopilot.geo import Home
 from vehicles.autopilot.missions import MissionServer
 from vehicles.autopilot.param_server import ParamServer
 from vehicles.autopilot.personas import persona

@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from contracts.geo import Home
 from contracts.units import NS
-from vehicles.autopilot.geo import Home
 from vehicles.autopilot.personas import Mode, Persona, persona_of_autopilot
 
 M = mavlink

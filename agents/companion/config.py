@@ -32,8 +32,8 @@ from contracts.argv import (
     read_group,
 )
 from contracts.faults import FaultPlan, LinkFault
+from contracts.geo import Home
 from contracts.mavlink_url import MavlinkUrl
-from vehicles.autopilot.geo import Home
 from vehicles.config import HOME
 
 

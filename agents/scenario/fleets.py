@@ -11,13 +11,23 @@ from typing import Any
 import numpy as np
 
 from agents.scenario.fields import FieldReader
-from agents.scenario.model import FIRMWARES, PX4_SITL, Environment, Point, VehicleSpec
+from agents.scenario.model import FIRMWARES, PHYSICS, SIH, Environment, Point, VehicleSpec
 from contracts import portable
 from contracts.errors import ConfigError
 from contracts.mavlink_url import parse_url
 from vehicles.autopilot.personas import PERSONAS
 
-VEHICLE_KEYS = {"start", "target", "payload_kg", "persona", "mavlink", "system_id", "firmware", "firmware_path"}
+VEHICLE_KEYS = {
+    "start",
+    "target",
+    "payload_kg",
+    "persona",
+    "mavlink",
+    "system_id",
+    "firmware",
+    "firmware_path",
+    "physics",
+}
 LAYOUTS = ("grid", "line", "circle", "random")
 RANDOM_MARGIN_M = 5.0
 """A random layout keeps this far inside the environment's edges."""
@@ -71,7 +81,7 @@ class FleetReader(FieldReader):
                 payload_kg=self.number(v, path, "payload_kg", 0.0, lo=0.0, hi=20.0),
                 persona=self.choice(v, path, "persona", "px4", tuple(PERSONAS)),
             )
-            if "firmware" in v or "firmware_path" in v:
+            if "firmware" in v or "firmware_path" in v or "physics" in v:
                 spec = self.firmware(v, path, spec)
             elif "mavlink" in v or "system_id" in v:
                 spec = self.external(v, path, spec)
@@ -82,7 +92,8 @@ class FleetReader(FieldReader):
         """An entry that names firmware for the harness to start on the identified model: no URL
         (the run gives it one), no persona (the firmware is what it is); a payload is the physics'."""
         if "firmware" not in v:
-            self.fail(f"{path}.firmware_path", "only with firmware = " + " | ".join(f'"{f}"' for f in FIRMWARES))
+            key = "firmware_path" if "firmware_path" in v else "physics"
+            self.fail(f"{path}.{key}", "only with firmware = " + " | ".join(f'"{f}"' for f in FIRMWARES))
             return spec
         for other in ("mavlink", "system_id", "persona"):
             if other in v:
@@ -92,9 +103,12 @@ class FleetReader(FieldReader):
             name = self.text(v, path, "firmware_path")
             binary = Path(name) if self.base_dir is None else self.base_dir / name
         kind = self.choice(v, path, "firmware", None, FIRMWARES)
-        if kind == PX4_SITL and "payload_kg" in v:
-            self.fail(f"{path}.payload_kg", "not with px4-sitl: PX4's SIH physics carries no payload")
-        return dataclasses.replace(spec, firmware=kind, firmware_path=binary)
+        if kind is None:
+            return spec
+        physics = self.choice(v, path, "physics", PHYSICS[kind][0], PHYSICS[kind])
+        if physics == SIH and "payload_kg" in v:
+            self.fail(f"{path}.payload_kg", 'not on physics = "sih": PX4\'s SIH physics carries no payload')
+        return dataclasses.replace(spec, firmware=kind, firmware_path=binary, physics=physics)
 
     def external(self, v: dict, path: str, spec: VehicleSpec) -> VehicleSpec:
         """An entry that names an autopilot: its URL, its system id if given. What only an

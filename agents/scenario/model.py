@@ -11,13 +11,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from contracts.errors import ConfigError
+from contracts.geo import Home
 from contracts.mavlink_url import MavlinkUrl
-from vehicles.autopilot.geo import Home
 
 Point = tuple[float, float]
 CLOCKS = ("lockstep", "realtime")
 ARDUPILOT_SITL, PX4_SITL = "ardupilot-sitl", "px4-sitl"
 FIRMWARES = (ARDUPILOT_SITL, PX4_SITL)
+SIH, MODEL = "sih", "model"
+PHYSICS = {ARDUPILOT_SITL: (MODEL,), PX4_SITL: (SIH, MODEL)}
+"""What each firmware may fly (its first the default): the identified model (ArduPilot's JSON
+physics, PX4's simulator interface), or PX4's own SIH."""
 """Firmware a vehicle entry can name for the harness to start: ArduCopter SITL on the identified
 model, PX4 SITL on its own SIH physics (wall clock only: SIH paces itself)."""
 ON_END = ("land", "rtl", "hold")
@@ -83,6 +87,15 @@ class VehicleSpec:
     firmware_path: Path | None = None
     """The firmware's binary (PX4: its build folder); None: ``$ARDUPILOT_SITL`` or ``$PX4_SITL``
     when the run starts."""
+    physics: str | None = None
+    """What the firmware flies (``PHYSICS``): ``model``, the identified model (``vehicles
+    --backend ardupilot-json`` or ``px4-hil``, in lockstep with the firmware); ``sih``, PX4's own
+    SIH on the wall clock. None for a vehicle that is not firmware the harness starts."""
+
+    @property
+    def on_sih(self) -> bool:
+        """PX4 SITL on its own SIH physics: no wind, noise or payload of ours, the wall clock only."""
+        return self.physics == SIH
 
     @property
     def external(self) -> bool:

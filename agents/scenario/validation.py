@@ -27,7 +27,7 @@ from agents.scenario.model import (
 )
 from agents.scenario.timeline import TimelineReader
 from contracts.errors import ConfigError
-from vehicles.autopilot.geo import Home
+from contracts.geo import Home
 from vehicles.mavlink import signing
 
 
@@ -163,32 +163,32 @@ class ScenarioReader(FleetReader, TimelineReader):
                 f"lockstep needs every vehicle emulated or firmware the harness starts, and vehicles[{external}] "
                 'is an autopilot at a URL (mavlink = ...): use clock = "realtime"',
             )
-        px4 = next((v.index for v in vehicles if v.firmware == PX4_SITL), None)
-        if clock == "lockstep" and px4 is not None:
+        sih = next((v.index for v in vehicles if v.on_sih), None)
+        if clock == "lockstep" and sih is not None:
             self.fail(
                 "clock",
-                f"vehicles[{px4}] is px4-sitl, on PX4's SIH physics, which paces itself on the wall clock: "
-                'use clock = "realtime"',
+                f"vehicles[{sih}] is px4-sitl on PX4's SIH physics, which paces itself on the wall clock: "
+                'use clock = "realtime", or physics = "model"',
             )
         return clock
 
     def on_sih(self, vehicles: list[VehicleSpec], env: Environment, timeline: list[TimelineEvent]) -> None:
-        """PX4 SITL flies its own SIH physics: no wind, none of the environment's sensor noise, no
-        payload to drop. A scenario that asks for them of such a vehicle is refused."""
-        px4 = [v.index for v in vehicles if v.firmware == PX4_SITL]
-        if not px4:
-            return
+        """PX4 SITL on its own SIH physics has no wind, none of the environment's sensor noise, no
+        payload to drop; PX4 on the model has no gripper the run drives. A scenario that asks for
+        them of such a vehicle is refused."""
+        sih = [v.index for v in vehicles if v.on_sih]
         windy = any(env.wind_ned) or env.gust_std_mps or env.position_noise_m or env.velocity_noise_mps
-        if windy:
+        if sih and windy:
             self.fail(
                 "environment",
-                f"vehicles[{px4[0]}] is px4-sitl: its SIH physics has no wind and no sensor noise of ours",
+                f"vehicles[{sih[0]}] is px4-sitl on SIH: its physics has no wind and no sensor noise of ours",
             )
+        px4 = {v.index for v in vehicles if v.firmware == PX4_SITL}
         for k, e in enumerate(timeline):
-            if e.action == "drop_payload" and (struck := set(px4) & set(e.vehicles)):
+            if e.action == "drop_payload" and (struck := px4 & set(e.vehicles)):
                 self.fail(
                     f"timeline[{k}].vehicles",
-                    f"vehicles[{min(struck)}] is px4-sitl: its SIH physics carries no payload",
+                    f"vehicles[{min(struck)}] is px4-sitl: the run drives no gripper of PX4's",
                 )
 
     def agents(self, t: dict) -> AgentSpec:

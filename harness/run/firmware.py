@@ -132,10 +132,14 @@ def wait_for_line(log: Path, line: str, check: Callable[[], None], limit_s: floa
 
 
 def firmware_vehicles(
-    kinds: dict[int, str], paths: dict[int, Path | None], binaries: FirmwareBinaries
+    kinds: dict[int, str],
+    paths: dict[int, Path | None],
+    binaries: FirmwareBinaries,
+    physics: dict[int, str] | None = None,
 ) -> tuple[FirmwareVehicle, ...]:
     """The firmware vehicles (index -> kind) with their binaries (their own ``firmware_path``,
-    else ``binaries``'s) and free instance numbers, each kind counting its own."""
+    else ``binaries``'s), what each flies (``physics``: index -> ``sih`` or ``model``, PX4's SIH
+    where none is given) and free instance numbers, each kind counting its own."""
     ardupilot = [i for i, kind in kinds.items() if kind == KIND]
     px4 = [i for i, kind in kinds.items() if kind == px4_sitl.KIND]
     out: list[FirmwareVehicle] = []
@@ -149,7 +153,7 @@ def firmware_vehicles(
         build = paths.get(i) or binaries.px4_sitl
         if build is None:
             raise ConfigError(f"vehicles[{i}] is PX4 SITL firmware: set PX4_SITL or firmware_path (its build folder)")
-        out.append(Px4Sitl(i, instance, px4_sitl.checked_build(build, i)))
+        out.append(Px4Sitl(i, instance, px4_sitl.checked_build(build, i), (physics or {}).get(i, px4_sitl.SIH)))
     return tuple(sorted(out, key=lambda fw: fw.index))
 
 

@@ -20,15 +20,15 @@ from agents.scenario import Scenario
 from contracts import __version__
 from contracts.argv import write_group
 from contracts.errors import ConfigError
+from contracts.geo import Home
 from harness.recording.recorder import RecorderConfig
 from harness.recording.run_facts import METADATA_NAME, RunFacts
 from harness.run.fault_plan import VEHICLE_FAULTS, plan_of, radio_faults
 from harness.run.firmware import PHYSICS_UP, FirmwareBinaries, FirmwareVehicle, firmware_vehicles
 from harness.run.hosts import Host, Hosts
 from harness.run.ports import free_port, free_ports
-from harness.run.px4_sitl import Px4Sitl
+from harness.run.px4_sitl import HIL_UP, SIH, Px4Sitl
 from harness.run.supervise import ProcessSpec
-from vehicles.autopilot.geo import Home
 from vehicles.config import VehicleOptions, VehicleProcessConfig
 from vehicles.dynamics.options import DisturbanceOptions
 
@@ -246,25 +246,35 @@ class Plan:
 
     def firmware_processes(self, fw: FirmwareVehicle) -> tuple[tuple[ProcessSpec, str], ...]:
         """The processes of one firmware vehicle in start order, each with the line it logs once
-        it is up: ArduCopter's physics, then ArduCopter; PX4 alone (SIH is inside it)."""
+        it is up: the physics, then the firmware; PX4 on SIH alone (SIH is inside it)."""
         v = self.scenario.vehicles[fw.index]
         home = self.scenario.environment.origin.to_global(v.start[0], v.start[1], 0.0)
         workdir = self.logs / f"firmware_{fw.index}"
-        if isinstance(fw, Px4Sitl):
+        log = self.logs / f"physics_{fw.index}.log"
+        if isinstance(fw, Px4Sitl) and fw.physics == SIH:
             return ((fw.process(home, workdir), fw.up_line),)
+        if isinstance(fw, Px4Sitl):
+            physics = fw.hil_physics(home, self._physics_options(fw.index), log)
+            return (physics, HIL_UP), (fw.process(home, workdir), fw.up_line)
+        physics = fw.physics(self._physics_options(fw.index), log)
+        return (physics, PHYSICS_UP), (fw.firmware(home, workdir, lockstep=not self.realtime), fw.up_line)
+
+    def _physics_options(self, index: int) -> list[str]:
+        """A firmware physics' flags: the vehicle's payload and disturbances, its place in the run,
+        and on the run's clock the tick it holds the firmware at."""
+        v = self.scenario.vehicles[index]
         options = [
             f"--payload={v.payload_kg!r}",
-            *self.disturbance(fw.index).to_argv(),
+            *self.disturbance(index).to_argv(),
             f"--bus={self.endpoint}",
             f"--run={self.run_id}",
-            f"--id={fw.index}",
+            f"--id={index}",
             f"--epoch-ns={self.epoch_ns}",
             f"--offset={v.start[0]!r},{v.start[1]!r}",
         ]
         if not self.realtime:
             options.append(f"--lockstep={self.period_s!r}")
-        physics = fw.physics(options, self.logs / f"physics_{fw.index}.log")
-        return (physics, PHYSICS_UP), (fw.firmware(home, workdir, lockstep=not self.realtime), fw.up_line)
+        return options
 
 
 def process_name(role: str, ids: tuple[int, ...]) -> str:
@@ -352,7 +362,8 @@ def _firmware(scenario: Scenario, binaries: FirmwareBinaries, hosts: Hosts | Non
     if kinds and hosts is not None:
         raise ConfigError("firmware vehicles run on the harness's machine: no hosts file")
     paths = {v.index: v.firmware_path for v in scenario.vehicles}
-    return firmware_vehicles(kinds, paths, binaries) if kinds else ()
+    physics = {v.index: v.physics for v in scenario.vehicles if v.physics is not None}
+    return firmware_vehicles(kinds, paths, binaries, physics) if kinds else ()
 
 
 def _links(n: int, hosts: Hosts | None) -> tuple[Links, ...]:

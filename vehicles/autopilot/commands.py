@@ -9,8 +9,8 @@ from typing import Protocol
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from contracts.geo import Home
 from vehicles.autopilot.flight import ACCEPTED, DENIED, UNSUPPORTED, Autopilot
-from vehicles.autopilot.geo import Home
 from vehicles.autopilot.missions import MissionServer
 from vehicles.autopilot.personas import Mode
 from vehicles.autopilot.telemetry import DEFAULT_RATES_HZ, Schedule, Telemetry

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from vehicles.autopilot.geo import Home
+from contracts.geo import Home
 from vehicles.autopilot.mission_items import Item
 
 M = mavlink

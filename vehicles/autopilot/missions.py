@@ -20,10 +20,10 @@ from typing import Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from contracts.geo import Home
 from contracts.units import NS
 from vehicles.autopilot.fence import zones
 from vehicles.autopilot.flight import Autopilot
-from vehicles.autopilot.geo import Home
 from vehicles.autopilot.mission_items import FENCE, MAX_ITEMS, MISSION, MISSION_TYPES, RALLY, Item, check, check_list
 from vehicles.autopilot.navigator import Navigator
 from vehicles.autopilot.personas import Mode

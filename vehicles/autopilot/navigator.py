@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from contracts.geo import Home
 from contracts.units import NS
-from vehicles.autopilot.geo import Home
 from vehicles.autopilot.mission_items import Item
 
 M = mavlink

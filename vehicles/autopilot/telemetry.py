@@ -8,9 +8,9 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import common as mavlink
 
 from contracts import portable
+from contracts.geo import Home
 from contracts.units import NS
 from vehicles.autopilot.flight import Autopilot
-from vehicles.autopilot.geo import Home
 from vehicles.autopilot.personas import Mode
 
 M = mavlink

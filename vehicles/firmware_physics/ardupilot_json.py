@@ -30,14 +30,12 @@ from dataclasses import dataclass
 
 import orjson
 
-from contracts import bus
-from contracts.argv import ADDRESS, FLOAT, INT, PAIR, STR, SWITCH, Address, ArgvConfig, nested, option, parse_args
+from contracts.argv import ADDRESS, FLOAT, INT, STR, SWITCH, Address, ArgvConfig, nested, option, parse_args
 from contracts.errors import ConfigError, HarnessError
-from contracts.messages import canonical_json
-from contracts.units import NS
 from vehicles.dynamics.model_params import VehicleParams
 from vehicles.dynamics.options import DisturbanceOptions
 from vehicles.firmware_physics.mixer import FRAMES
+from vehicles.firmware_physics.run_link import BusRecord, RunLinkOptions, TickGate
 from vehicles.firmware_physics.servo_physics import MAX_STEP_S, Sensors, ServoMapping, ServoPhysics
 
 MAGIC_16, MAGIC_32 = 18458, 29569
@@ -138,115 +136,6 @@ class JsonSession:
         self.answered = self.physics.sensors()
         self._answer = sensor_line(self.answered)
         return self._answer
-
-
-class BusRecord:
-    """The physics on a run's bus, for its recording: ``vehicle/<index>/physics`` (what it answered
-    and the servo outputs it was given) every ``period_s`` of physics time, stamped on the run's
-    clock. In lockstep that is the physics' own time (``TickGate`` holds the firmware at each
-    tick, so the firmware's time is the run's, however slow the machine); on the wall clock it
-    is ns since ``epoch_ns``, as a vehicle of a wall-clock run stamps its truth."""
-
-    def __init__(
-        self, endpoint: str, run: str, index: int, epoch_ns: int, period_s: float = 0.1, lockstep: bool = False
-    ) -> None:
-        self.session = bus.open_session(endpoint)
-        self.keys = bus.Keys(run)
-        self.publisher = bus.Publisher(self.session, self.keys.vehicle(index, "physics"))
-        self.index, self.epoch_ns, self.period_s, self.lockstep = index, epoch_ns, period_s, lockstep
-        self._next = 0
-        """The next message is due at ``_next * period_s`` of physics time."""
-
-    def after_frame(self, session: JsonSession) -> None:
-        physics = session.physics
-        t, period = physics.time_s, self.period_s
-        slack = 1e-9  # k * period may round above the frame's own time (3 * 0.1 > 360 / 1200)
-        if t + slack < (self._next - 1) * period:  # the firmware restarted: physics time went back
-            self._next = 0
-        if t + slack < self._next * period:
-            return
-        self._next = int((t + slack) / period) + 1
-        sensors, mix = session.answered, physics.mix
-        assert sensors is not None  # told after an answer
-        message = {
-            "time_s": t,
-            "frame": session.last_count,
-            "pwm": list(physics.pwm),
-            "mix": [mix.throttle, mix.roll, mix.pitch, mix.yaw],
-            "position": list(sensors.position),
-            "velocity": list(sensors.velocity),
-            "attitude": list(sensors.attitude),
-            "gyro": list(sensors.gyro),
-            "accel_body": list(sensors.accel_body),
-            "counts": dict(session.counts),
-        }
-        stamp = round(t * NS) if self.lockstep else time.time_ns() - self.epoch_ns
-        self.publisher.put(stamp, canonical_json(message))
-
-    def close(self) -> None:
-        bus.report_sent(self.session, self.keys, f"physics-{self.index}", [self.publisher])
-        self.session.close()
-
-
-class TickGate:
-    """The firmware on a run's lockstep clock: one tick of physics time at a time.
-
-    When the physics reaches tick k's time t_k, the next frame is held: the gate publishes the
-    vehicle's truth of t_k (``vehicle/<index>/truth``, in the scenario frame, as an emulated vehicle
-    does) and waits for its agent's state of tick k (``agent/<index>/state`` stamped t_k: the
-    agent has decided on the telemetry the firmware sent up to t_k, and its setpoint is on its
-    way to the firmware). Then the firmware runs on to t_k+1. Nothing reads the wall clock: the
-    firmware runs as fast as the swarm's slowest member allows."""
-
-    def __init__(self, record: BusRecord, period_s: float, offset_ne: tuple[float, float], limit_s: float = 600.0):
-        self.record, self.period_s, self.offset_ne, self.limit_s = record, period_s, offset_ne, limit_s
-        self.truth = bus.Publisher(record.session, record.keys.vehicle(record.index, "truth"))
-        self.states = bus.Inbox(record.session, record.keys.agent(record.index, "state"))
-        self._presence = bus.Presence(record.session, record.keys)
-        """Until the agent is there, a truth would reach no one: the first waits for it."""
-        self.tick = 0
-        """The tick whose time the physics reaches next."""
-        self.stopping = False
-
-    def due(self, physics: ServoPhysics) -> bool:
-        """Whether the physics stands at the next tick's time (the next frame waits)."""
-        return physics.time_s + 1e-9 >= self.tick * self.period_s
-
-    def hold(self, session: JsonSession) -> bool:
-        """Publish the truth of this tick and wait for the agent's decision on it; False when
-        stopped or after ``limit_s`` without it."""
-        t_ns = round(self.tick * self.period_s * NS)
-        deadline = time.monotonic() + self.limit_s
-        agent = f"agent/{self.record.index}"
-        while agent not in self._presence.alive and not self.stopping and time.monotonic() < deadline:
-            self._presence.update(0.1)
-        self.truth.put(t_ns, canonical_json(self._truth(session, t_ns)))
-        while not self.stopping and time.monotonic() < deadline:
-            try:
-                state = self.states.get(0.1)
-            except bus.BusTimeout:
-                continue
-            if state.time_ns == t_ns:
-                self.tick += 1
-                return True
-        return False
-
-    def _truth(self, session: JsonSession, t_ns: int) -> dict:
-        physics = session.physics
-        s = physics.truth()
-        n, e, d = s.position
-        return {
-            "t_ns": t_ns,
-            "position": [n + self.offset_ne[0], e + self.offset_ne[1], d],
-            "velocity": list(s.velocity),
-            "attitude": list(s.attitude),
-            "armed": physics.armed,
-            "mode": "FIRMWARE",
-            "on_ground": bool(physics.model.on_ground[0, 0]),
-            "payload_kg": float(physics.model.payload_kg[0, 0]),
-            "refused_datagrams": sum(v for k, v in session.counts.items() if k.startswith("refused")),
-            "refused_frames": 0,
-        }
 
 
 class JsonServer:
@@ -359,23 +248,7 @@ class JsonBackendConfig(ArgvConfig):
     payload_kg: float = option("--payload", "payload mass at start, kg", FLOAT, default=0.0)
     disturbance: DisturbanceOptions = nested(DisturbanceOptions)
     duration_s: float | None = option("--duration", "stop after this many seconds of physics time", FLOAT, default=None)
-    bus: str | None = option(
-        "--bus", "a run's Zenoh router: publish vehicle/ID/physics there (state and servo outputs)", STR, default=None
-    )
-    run: str = option("--run", "the run's key prefix swarm/RUN/", STR, default="run")
-    id: int = option("--id", "the vehicle's index in the run", INT, default=0)
-    lockstep_s: float | None = option(
-        "--lockstep",
-        "on the run's clock (needs --bus): hold the firmware at each tick of this many seconds",
-        FLOAT,
-        default=None,
-    )
-    offset_ne: tuple[float, float] = option(
-        "--offset", "N,E of home in the scenario frame, m (positions in truth messages)", PAIR, default=(0.0, 0.0)
-    )
-    epoch_ns: int = option(
-        "--epoch-ns", "the run's t = 0 as Unix ns (what its messages are stamped against)", INT, default=0
-    )
+    link: RunLinkOptions = nested(RunLinkOptions)
     exit_with_parent: bool = option(
         "--exit-with-parent", "get SIGTERM when the parent process dies", SWITCH, default=False
     )
@@ -386,8 +259,6 @@ class JsonBackendConfig(ArgvConfig):
         if not self.payload_kg >= 0:
             raise ValueError("--payload must be >= 0")
         ServoMapping(frame=self.frame, gripper=self.gripper)
-        if self.lockstep_s is not None and (self.bus is None or not 0.001 <= self.lockstep_s <= 2.0):
-            raise ValueError("--lockstep needs --bus and a tick in [0.001, 2] s")
 
     @property
     def address(self) -> Address:
@@ -415,16 +286,10 @@ def main(argv: list[str]) -> int:
         exit_with_parent()
     session = JsonSession(config.physics())
     try:
-        record = None
-        if config.bus is not None:
-            lockstep = config.lockstep_s is not None
-            record = BusRecord(config.bus, config.run, config.id, config.epoch_ns, lockstep=lockstep)
-        gate = None
-        if record is not None and config.lockstep_s is not None:
-            gate = TickGate(record, config.lockstep_s, config.offset_ne)
+        record, gate = config.link.open()
         server = JsonServer(session, config.address, record, gate)
     except (OSError, HarnessError) as exc:
-        print(f"vehicle: cannot listen on {config.address} or join {config.bus}: {exc}", file=sys.stderr)
+        print(f"vehicle: cannot listen on {config.address} or join {config.link.bus}: {exc}", file=sys.stderr)
         return 2
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: server.stop())

@@ -12,10 +12,18 @@ propeller and -1 for a clockwise one, each column scaled so that its largest fac
 and the spin range (``MOT_SPIN_MIN``/``MAX``) to the PWM of each output.
 
 ``MotorCurve`` undoes the second step (PWM -> thrust, 0 to 1 of the motor's most) and
-``Frame.unmix`` the first. For the frames here the four columns are orthogonal, so the least
+``Frame.unmix`` the first. For ArduPilot's frames the four columns are orthogonal, so the least
 squares inverse is one projection per column, exact while no motor saturates.
 
 Motor i is servo output i (``SERVOi_FUNCTION`` = Motor i, ArduPilot's default for a copter).
+
+PX4 describes its rotors by geometry instead (``CA_ROTORi_PX``, ``_PY``, ``_KM``: position
+forward and right of the centre, and the moment ratio, positive for a counter-clockwise
+propeller). ``px4_frame`` turns that into the same factors, each column scaled the way
+ArduPilot scales its own: the roll factor from ``-PY``, the pitch factor from ``PX``, the yaw
+factor from the sign of ``KM``. The efforts are then physical: the same thrusts give the same
+efforts whichever firmware asked for them. An asymmetric frame (PX4's Iris) has columns that are
+not orthogonal; ``unmix`` then solves the least squares problem in full.
 """
 
 from __future__ import annotations
@@ -54,38 +62,31 @@ def _dot(a: list[float], b: list[float]) -> float:
 
 
 class Frame:
-    """A multirotor frame as ArduPilot's ``AP_MotorsMatrix`` lays it out.
+    """A multirotor frame: the roll, pitch and yaw factor of each motor, as a firmware's mixer
+    uses them (``ardupilot_frame`` and ``px4_frame`` make one).
 
     Args:
         name: how scenarios and the command line name it (``quad-x``).
-        motors: (angle in degrees clockwise from the nose, ``CCW`` or ``CW``) of motor 1, 2, ...
+        factors: (3, M) the roll, pitch and yaw factor of motor 1, 2, ..., each row's largest 0.5.
     """
 
-    def __init__(self, name: str, motors: tuple[tuple[float, float], ...]) -> None:
+    def __init__(self, name: str, factors: np.ndarray) -> None:
         self.name = name
-        self.motors = motors
-        angles = np.radians(np.array([a for a, _ in motors], dtype=np.float64))
-        cos = portable.ufunc("cos")
-        columns = np.stack([cos(angles + portable.HALF_PI), cos(angles), np.array([s for _, s in motors])])
-        columns[np.abs(columns) < 1e-9] = 0.0
-        self.factors = columns * (RPY_FACTOR_MAX / np.abs(columns).max(axis=1, keepdims=True))
+        self.factors = factors
         """(3, M): the roll, pitch and yaw factor of each motor."""
-        rows = [[1.0] * len(motors), *self.factors.tolist()]
-        for i in range(4):
-            for j in range(i + 1, 4):
-                if abs(_dot(rows[i], rows[j])) > 1e-9:
-                    raise ValueError(f"frame {name}: the mixer's columns are not orthogonal")
-        self._rows = rows[1:]
-        self._norms = [_dot(r, r) for r in self._rows]
+        self._rows, self._norms, self._inverse = _projections(name, [[1.0] * factors.shape[1], *factors.tolist()])
 
     @property
     def count(self) -> int:
-        return len(self.motors)
+        return int(self.factors.shape[1])
 
     def unmix(self, thrusts: Iterable[float]) -> Mix:
         """The mix that gives the motors' thrusts (M,), each 0 to 1; the least squares one where a
         motor saturated."""
         t = [float(x) for x in thrusts]
+        if self._inverse is not None:
+            throttle, roll, pitch, yaw = (_dot(row, t) for row in self._inverse)
+            return Mix(throttle, roll, pitch, yaw)
         roll, pitch, yaw = (_dot(row, t) / n for row, n in zip(self._rows, self._norms))
         return Mix(_dot([1.0] * len(t), t) / len(t), roll, pitch, yaw)
 
@@ -94,16 +95,102 @@ class Frame:
         return m.throttle + m.roll * self.factors[0] + m.pitch * self.factors[1] + m.yaw * self.factors[2]
 
 
+def _projections(name: str, rows: list[list[float]]) -> tuple[list[list[float]], list[float], list[list[float]] | None]:
+    """The roll, pitch and yaw rows and their squared norms when the four rows (collective
+    first) are orthogonal, with no inverse; else the rows of the least squares inverse
+    ``(A A^T)^-1 A`` too. ``ValueError`` when the efforts cannot be told apart."""
+    orthogonal = all(abs(_dot(rows[i], rows[j])) <= 1e-9 for i in range(4) for j in range(i + 1, 4))
+    norms = [_dot(r, r) for r in rows[1:]]
+    if orthogonal:
+        return rows[1:], norms, None
+    gram = [[_dot(a, b) for b in rows] for a in rows]
+    inverse = _inverse(gram, name)
+    motors = len(rows[0])
+    projection = [[_dot(inverse[i], [rows[k][m] for k in range(4)]) for m in range(motors)] for i in range(4)]
+    return rows[1:], norms, projection
+
+
+def _inverse(a: list[list[float]], name: str) -> list[list[float]]:
+    """The inverse of the square matrix ``a`` by Gauss-Jordan elimination with partial pivoting, in
+    a fixed order of plain operations (no LAPACK: the same bits on every CPU)."""
+    n = len(a)
+    m = [list(row) + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(a)]
+    for col in range(n):
+        pivot = max(range(col, n), key=lambda r: abs(m[r][col]))
+        if abs(m[pivot][col]) < 1e-12:
+            raise ValueError(f"frame {name}: its motors cannot tell roll, pitch, yaw and thrust apart")
+        m[col], m[pivot] = m[pivot], m[col]
+        p = m[col][col]
+        m[col] = [x / p for x in m[col]]
+        for r in range(n):
+            if r != col and m[r][col] != 0.0:
+                f = m[r][col]
+                m[r] = [x - f * y for x, y in zip(m[r], m[col])]
+    return [row[n:] for row in m]
+
+
+@dataclass(frozen=True)
+class Px4Rotor:
+    """One rotor of PX4's control allocation (``CA_ROTORi_*``), pointing up."""
+
+    px: float
+    """``CA_ROTORi_PX``: forward of the centre, m."""
+    py: float
+    """``CA_ROTORi_PY``: right of the centre, m."""
+    km: float
+    """``CA_ROTORi_KM``: moment ratio; positive for a counter-clockwise propeller."""
+
+
+PX4_IRIS = (
+    Px4Rotor(0.1515, 0.245, 0.05),
+    Px4Rotor(-0.1515, -0.1875, 0.05),
+    Px4Rotor(0.1515, -0.245, -0.05),
+    Px4Rotor(-0.1515, 0.1875, -0.05),
+)
+"""PX4's Iris quadrotor (airframes ``10015``-``10017``: gazebo-classic, none and jMAVSim), as
+``CA_ROTOR0`` to ``CA_ROTOR3`` of PX4 v1.16 set it; motor i is output i + 1 (``PWM_MAIN_FUNCi``
+= Motor i)."""
+
+
+def _scaled(columns: np.ndarray, name: str) -> np.ndarray:
+    """Each row scaled to its largest factor ``RPY_FACTOR_MAX`` (``normalise_rpy_factors``)."""
+    columns[np.abs(columns) < 1e-9] = 0.0
+    peak = np.abs(columns).max(axis=1, keepdims=True)
+    if not (peak > 0).all():
+        raise ValueError(f"frame {name}: no motor acts on one of roll, pitch or yaw")
+    return columns * (RPY_FACTOR_MAX / peak)
+
+
+def ardupilot_frame(name: str, motors: tuple[tuple[float, float], ...]) -> Frame:
+    """The frame of ArduPilot's ``AP_MotorsMatrix``: ``motors`` are (angle in degrees clockwise
+    from the nose, ``CCW`` or ``CW``) of motor 1, 2, ..."""
+    angles = np.radians(np.array([a for a, _ in motors], dtype=np.float64))
+    cos = portable.ufunc("cos")
+    columns = np.stack([cos(angles + portable.HALF_PI), cos(angles), np.array([s for _, s in motors])])
+    return Frame(name, _scaled(columns, name))
+
+
+def px4_frame(name: str, rotors: tuple[Px4Rotor, ...]) -> Frame:
+    """The frame of PX4's rotors, in ArduPilot's scale: roll from ``-PY``, pitch from ``PX``, yaw
+    from the spin (the sign of ``KM``)."""
+    columns = np.array(
+        [[-r.py for r in rotors], [r.px for r in rotors], [CCW if r.km > 0 else CW for r in rotors]], dtype=np.float64
+    )
+    return Frame(name, _scaled(columns, name))
+
+
 FRAMES = {
     f.name: f
     for f in (
-        Frame("quad-x", ((45, CCW), (-135, CCW), (-45, CW), (135, CW))),
-        Frame("quad-plus", ((90, CCW), (-90, CCW), (0, CW), (180, CW))),
-        Frame("hexa-x", ((90, CW), (-90, CCW), (-30, CW), (150, CCW), (30, CCW), (-150, CW))),
-        Frame("hexa-plus", ((0, CW), (180, CCW), (-120, CW), (60, CCW), (-60, CCW), (120, CW))),
+        ardupilot_frame("quad-x", ((45, CCW), (-135, CCW), (-45, CW), (135, CW))),
+        ardupilot_frame("quad-plus", ((90, CCW), (-90, CCW), (0, CW), (180, CW))),
+        ardupilot_frame("hexa-x", ((90, CW), (-90, CCW), (-30, CW), (150, CCW), (30, CCW), (-150, CW))),
+        ardupilot_frame("hexa-plus", ((0, CW), (180, CCW), (-120, CW), (60, CCW), (-60, CCW), (120, CW))),
+        px4_frame("px4-iris", PX4_IRIS),
     )
 }
-"""Frames by name, their motors in ArduPilot's order (``AP_MotorsMatrix::setup_*_matrix``)."""
+"""Frames by name, their motors in their firmware's order (ArduPilot's ``AP_MotorsMatrix::setup_*_matrix``,
+PX4's ``CA_ROTORi``)."""
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,180 @@
+"""A firmware's physics on a run's bus, for either firmware: what it recorded, and the firmware held
+at each tick of a lockstep run's clock.
+
+Both ``ardupilot_json.JsonSession`` and ``px4_hil.HilSession`` are ``Frames``: the physics they
+step, the last frame's number and answer, and their counts. ``BusRecord`` publishes them as
+``vehicle/<index>/physics``; ``TickGate`` holds the firmware whenever the physics reaches the next
+tick, until the vehicle's agent has decided on it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Protocol
+
+from contracts import bus
+from contracts.argv import FLOAT, INT, PAIR, STR, ArgvConfig, option
+from contracts.messages import canonical_json
+from contracts.units import NS
+from vehicles.firmware_physics.servo_physics import Sensors, ServoPhysics
+
+
+class Frames(Protocol):
+    """One firmware's frames as its physics answered them."""
+
+    physics: ServoPhysics
+    counts: Counter[str]
+    """What happened to its frames, by name; ``refused <reason>`` for each refused message."""
+    last_count: int | None
+    """The number of the last frame stepped."""
+    answered: Sensors | None
+    """The state the last answer reported (noise included)."""
+
+
+class BusRecord:
+    """The physics on a run's bus, for its recording: ``vehicle/<index>/physics`` (what it answered
+    and the servo outputs it was given) every ``period_s`` of physics time, stamped on the run's
+    clock. In lockstep that is the physics' own time (``TickGate`` holds the firmware at each
+    tick, so the firmware's time is the run's, however slow the machine); on the wall clock it
+    is ns since ``epoch_ns``, as a vehicle of a wall-clock run stamps its truth."""
+
+    def __init__(
+        self, endpoint: str, run: str, index: int, epoch_ns: int, period_s: float = 0.1, lockstep: bool = False
+    ) -> None:
+        self.session = bus.open_session(endpoint)
+        self.keys = bus.Keys(run)
+        self.publisher = bus.Publisher(self.session, self.keys.vehicle(index, "physics"))
+        self.index, self.epoch_ns, self.period_s, self.lockstep = index, epoch_ns, period_s, lockstep
+        self._next = 0
+        """The next message is due at ``_next * period_s`` of physics time."""
+
+    def after_frame(self, session: Frames) -> None:
+        physics = session.physics
+        t, period = physics.time_s, self.period_s
+        slack = 1e-9  # k * period may round above the frame's own time (3 * 0.1 > 360 / 1200)
+        if t + slack < (self._next - 1) * period:  # the firmware restarted: physics time went back
+            self._next = 0
+        if t + slack < self._next * period:
+            return
+        self._next = int((t + slack) / period) + 1
+        sensors, mix = session.answered, physics.mix
+        assert sensors is not None  # told after an answer
+        message = {
+            "time_s": t,
+            "frame": session.last_count,
+            "pwm": list(physics.pwm),
+            "mix": [mix.throttle, mix.roll, mix.pitch, mix.yaw],
+            "position": list(sensors.position),
+            "velocity": list(sensors.velocity),
+            "attitude": list(sensors.attitude),
+            "gyro": list(sensors.gyro),
+            "accel_body": list(sensors.accel_body),
+            "counts": dict(session.counts),
+        }
+        stamp = round(t * NS) if self.lockstep else time.time_ns() - self.epoch_ns
+        self.publisher.put(stamp, canonical_json(message))
+
+    def close(self) -> None:
+        bus.report_sent(self.session, self.keys, f"physics-{self.index}", [self.publisher])
+        self.session.close()
+
+
+class TickGate:
+    """The firmware on a run's lockstep clock: one tick of physics time at a time.
+
+    When the physics reaches tick k's time t_k, the next frame is held: the gate publishes the
+    vehicle's truth of t_k (``vehicle/<index>/truth``, in the scenario frame, as an emulated vehicle
+    does) and waits for its agent's state of tick k (``agent/<index>/state`` stamped t_k: the
+    agent has decided on the telemetry the firmware sent up to t_k, and its setpoint is on its
+    way to the firmware). Then the firmware runs on to t_k+1. Nothing reads the wall clock: the
+    firmware runs as fast as the swarm's slowest member allows."""
+
+    def __init__(self, record: BusRecord, period_s: float, offset_ne: tuple[float, float], limit_s: float = 600.0):
+        self.record, self.period_s, self.offset_ne, self.limit_s = record, period_s, offset_ne, limit_s
+        self.truth = bus.Publisher(record.session, record.keys.vehicle(record.index, "truth"))
+        self.states = bus.Inbox(record.session, record.keys.agent(record.index, "state"))
+        self._presence = bus.Presence(record.session, record.keys)
+        """Until the agent is there, a truth would reach no one: the first waits for it."""
+        self.tick = 0
+        """The tick whose time the physics reaches next."""
+        self.stopping = False
+
+    def due(self, physics: ServoPhysics) -> bool:
+        """Whether the physics stands at the next tick's time (the next frame waits)."""
+        return physics.time_s + 1e-9 >= self.tick * self.period_s
+
+    def hold(self, session: Frames) -> bool:
+        """Publish the truth of this tick and wait for the agent's decision on it; False when
+        stopped or after ``limit_s`` without it."""
+        t_ns = round(self.tick * self.period_s * NS)
+        deadline = time.monotonic() + self.limit_s
+        agent = f"agent/{self.record.index}"
+        while agent not in self._presence.alive and not self.stopping and time.monotonic() < deadline:
+            self._presence.update(0.1)
+        self.truth.put(t_ns, canonical_json(self._truth(session, t_ns)))
+        while not self.stopping and time.monotonic() < deadline:
+            try:
+                state = self.states.get(0.1)
+            except bus.BusTimeout:
+                continue
+            if state.time_ns == t_ns:
+                self.tick += 1
+                return True
+        return False
+
+    def _truth(self, session: Frames, t_ns: int) -> dict:
+        physics = session.physics
+        s = physics.truth()
+        n, e, d = s.position
+        return {
+            "t_ns": t_ns,
+            "position": [n + self.offset_ne[0], e + self.offset_ne[1], d],
+            "velocity": list(s.velocity),
+            "attitude": list(s.attitude),
+            "armed": physics.armed,
+            "mode": "FIRMWARE",
+            "on_ground": bool(physics.model.on_ground[0, 0]),
+            "payload_kg": float(physics.model.payload_kg[0, 0]),
+            "refused_datagrams": sum(v for k, v in session.counts.items() if k.startswith("refused")),
+            "refused_frames": 0,
+        }
+
+
+@dataclass(frozen=True)
+class RunLinkOptions(ArgvConfig):
+    """A firmware physics' place in a run: its bus, its vehicle, its clock."""
+
+    PROG = "run link"
+
+    bus: str | None = option(
+        "--bus", "a run's Zenoh router: publish vehicle/ID/physics there (state and motor outputs)", STR, default=None
+    )
+    run: str = option("--run", "the run's key prefix swarm/RUN/", STR, default="run")
+    id: int = option("--id", "the vehicle's index in the run", INT, default=0)
+    lockstep_s: float | None = option(
+        "--lockstep",
+        "on the run's clock (needs --bus): hold the firmware at each tick of this many seconds",
+        FLOAT,
+        default=None,
+    )
+    offset_ne: tuple[float, float] = option(
+        "--offset", "N,E of home in the scenario frame, m (positions in truth messages)", PAIR, default=(0.0, 0.0)
+    )
+    epoch_ns: int = option(
+        "--epoch-ns", "the run's t = 0 as Unix ns (what its messages are stamped against)", INT, default=0
+    )
+
+    def __post_init__(self) -> None:
+        if self.lockstep_s is not None and (self.bus is None or not 0.001 <= self.lockstep_s <= 2.0):
+            raise ValueError("--lockstep needs --bus and a tick in [0.001, 2] s")
+
+    def open(self) -> tuple[BusRecord | None, TickGate | None]:
+        """The record on the run's bus (None without ``--bus``) and, in lockstep, the gate."""
+        if self.bus is None:
+            return None, None
+        lockstep = self.lockstep_s is not None
+        record = BusRecord(self.bus, self.run, self.id, self.epoch_ns, lockstep=lockstep)
+        gate = TickGate(record, self.lockstep_s, self.offset_ne) if self.lockstep_s is not None else None
+        return record, gate
