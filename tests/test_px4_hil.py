@@ -295,3 +295,46 @@ def test_the_noise_is_drawn_from_the_seed() -> None:
 
     assert reading(3) == reading(3) != reading(4)
     assert abs(reading(3)[0]) < 0.2 and BARO & EVERY_STEP == BARO
+
+
+def test_a_firmware_that_boots_first_runs_on_until_its_agent_comes_then_the_runs_clock_starts() -> None:
+    """PX4 runs its start-up script on the simulator's clock: its gate lets the physics run (at real
+    time) until the agent is there; the run's t = 0 is then, and the recording is stamped from it."""
+    endpoint, period = f"tcp/127.0.0.1:{free_port()}", 0.02
+    with bus.open_session(endpoint, router=True) as router:
+        keys = bus.Keys("hil2")
+        truths = bus.Inbox(router, keys.vehicle(0, "truth"))
+        physics = bus.Inbox(router, keys.vehicle(0, "physics"))
+        states = bus.Publisher(router, keys.agent(0, "state"))
+        record = BusRecord(endpoint, "hil2", 0, epoch_ns=0, lockstep=True)
+        s = session(airborne=True)
+        gate = TickGate(record, period, (0.0, 0.0), boots_first=True)
+        server = HilServer(s, ("127.0.0.1", 0), record, gate)
+        answers, stop = threading.Event(), threading.Event()
+        answers.set()
+        thread = threading.Thread(target=server.serve)
+        token = None
+        try:
+            thread.start()
+            with fake_px4(server.address, answers, stop):
+                booted = threading.Event()
+                while not booted.wait(0.05):  # PX4 booting: the physics runs on without any agent
+                    if s.physics.time_s >= 0.3:
+                        booted.set()
+                token = bus.declare_alive(router, keys, "agent", 0)
+                for k in range(3):
+                    truth = truths.get(10.0)
+                    assert truth.time_ns == round(k * period * 1e9)
+                    states.put(truth.time_ns, b"{}")
+                origin = gate.origin_s
+                first = physics.get(10.0)
+        finally:
+            server.stop()
+            thread.join(15)
+            if token is not None:
+                token.undeclare()
+            record.close()
+            server.close()
+    assert gate.started and origin >= 0.3
+    recorded = parse_json(first.payload)
+    assert recorded["time_s"] >= origin and first.time_ns == round((recorded["time_s"] - origin) * 1e9)

@@ -17,6 +17,7 @@ import pytest
 from mavsdk import ComponentType, Configuration, Mavsdk
 
 from contracts.geo import Home
+from harness.recording.inspection import delivery
 from harness.recording.reader import Recording
 from tests.px4 import build, px4
 from tests.sitl import binary as ardupilot_binary
@@ -25,6 +26,7 @@ from tests.test_run import swarm_run
 
 pytestmark = [pytest.mark.px4, pytest.mark.slow]
 MIXED = Path(__file__).parent / "scenarios" / "px4_mixed3.toml"
+ON_MODEL = Path(__file__).parent / "scenarios" / "px4_model3.toml"
 
 
 def test_mavsdk_flies_px4_sitl_as_it_flies_the_px4_persona(tmp_path: Path) -> None:
@@ -89,3 +91,23 @@ def test_px4_arducopter_and_an_emulated_vehicle_fly_one_swarm(tmp_path: Path) ->
         topics = set(rec.topics)
     raw = {f"swarm/firmware_mixed3/vehicle/{i}/mavlink/{way}" for i in (0, 1, 2) for way in ("in", "out")}
     assert raw | {"swarm/firmware_mixed3/vehicle/1/physics"} <= topics
+
+
+def test_three_px4_on_the_identified_model_fly_the_swarm_in_lockstep(tmp_path: Path) -> None:
+    """Three PX4 SITL, each on its own ``px4-hil`` physics, held at every tick of the run's clock;
+    the bundled policy; the physics and PX4's MAVLink in the recording, nothing lost (docs/results.md)."""
+    out = tmp_path / "px4_model3.mcap"
+    result = swarm_run(ON_MODEL, out, "--px4", str(build()), timeout=400)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert summary["success"] and summary["collisions"] == 0, summary
+    assert all(v["final_distance_m"] <= 2.0 for v in summary["vehicles"])
+    with Recording(out) as rec:
+        topics = set(rec.topics)
+        channels = delivery(rec)
+    streams = {f"swarm/px4_model3/vehicle/{i}/{s}" for i in range(3) for s in ("physics", "truth", "mavlink/in")}
+    assert streams <= topics
+    assert all(c.get("lost", 0) == 0 and c.get("sent") is not None for c in channels.values()), channels
+    for i in range(3):
+        physics = (out.with_suffix(".logs") / f"physics_{i}.log").read_text()
+        assert "refused" not in physics and " late " not in physics, physics

@@ -82,7 +82,8 @@ def test_unknown_field_is_named_with_its_line() -> None:
         (
             "vehicles[0].paylaod_kg",
             11,
-            "unknown field (known: firmware, firmware_path, mavlink, payload_kg, persona, physics, start, system_id, target)",
+            "unknown field (known: firmware, firmware_path, mavlink, payload_kg, persona, physics, start, "
+            "system_id, target)",
         )
     ]
 

@@ -173,8 +173,7 @@ class HilServer:
         gate: TickGate | None = None,
         free_run: bool = False,
     ) -> None:
-        self.session, self.record, self.gate = session, record, gate
-        self.paced = gate is None and not free_run
+        self.session, self.record, self.gate, self.free_run = session, record, gate, free_run
         self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.listener.bind(bind)
@@ -234,10 +233,15 @@ class HilServer:
             if not self._answer(conn, due):
                 return
             now = time.monotonic()
-            if self.paced and now < due:
+            if self._paced() and now < due:
                 time.sleep(due - now)
             elif now > due + MAX_LAG_S:  # behind (a slow machine, a held gate): no burst to catch up
                 due = now
+
+    def _paced(self) -> bool:
+        """Whether the steps keep to real time: without a gate, unless free-running; with one, while
+        PX4 boots before its agent is there (``TickGate.started``)."""
+        return not self.free_run if self.gate is None else not self.gate.started
 
     def _step(self) -> bytes:
         try:
@@ -351,7 +355,7 @@ def main(argv: list[str]) -> int:
         exit_with_parent()
     session = config.session()
     try:
-        record, gate = config.link.open()
+        record, gate = config.link.open(boots_first=True)
         server = HilServer(session, config.address, record, gate, config.free_run)
     except (OSError, HarnessError) as exc:
         print(f"vehicle: cannot listen on {config.address} or join {config.link.bus}: {exc}", file=sys.stderr)

@@ -36,9 +36,9 @@ class Frames(Protocol):
 class BusRecord:
     """The physics on a run's bus, for its recording: ``vehicle/<index>/physics`` (what it answered
     and the servo outputs it was given) every ``period_s`` of physics time, stamped on the run's
-    clock. In lockstep that is the physics' own time (``TickGate`` holds the firmware at each
-    tick, so the firmware's time is the run's, however slow the machine); on the wall clock it
-    is ns since ``epoch_ns``, as a vehicle of a wall-clock run stamps its truth."""
+    clock. In lockstep that is the physics' own time since ``origin_s`` (``TickGate`` holds the
+    firmware at each tick, so the firmware's time is the run's, however slow the machine); on the
+    wall clock it is ns since ``epoch_ns``, as a vehicle of a wall-clock run stamps its truth."""
 
     def __init__(
         self, endpoint: str, run: str, index: int, epoch_ns: int, period_s: float = 0.1, lockstep: bool = False
@@ -46,12 +46,19 @@ class BusRecord:
         self.session = bus.open_session(endpoint)
         self.keys = bus.Keys(run)
         self.publisher = bus.Publisher(self.session, self.keys.vehicle(index, "physics"))
+        self.publishers = [self.publisher]
+        """Every publisher on this session (a gate adds its own): their counts are reported at close."""
         self.index, self.epoch_ns, self.period_s, self.lockstep = index, epoch_ns, period_s, lockstep
         self._next = 0
         """The next message is due at ``_next * period_s`` of physics time."""
+        self.origin_s: float | None = 0.0
+        """The physics time of the run's t = 0 in lockstep (``TickGate``); None: the run's clock has
+        not started (a firmware booting before its agent is there), and nothing is published."""
 
     def after_frame(self, session: Frames) -> None:
         physics = session.physics
+        if self.lockstep and self.origin_s is None:
+            return
         t, period = physics.time_s, self.period_s
         slack = 1e-9  # k * period may round above the frame's own time (3 * 0.1 > 360 / 1200)
         if t + slack < (self._next - 1) * period:  # the firmware restarted: physics time went back
@@ -73,11 +80,11 @@ class BusRecord:
             "accel_body": list(sensors.accel_body),
             "counts": dict(session.counts),
         }
-        stamp = round(t * NS) if self.lockstep else time.time_ns() - self.epoch_ns
+        stamp = round((t - (self.origin_s or 0.0)) * NS) if self.lockstep else time.time_ns() - self.epoch_ns
         self.publisher.put(stamp, canonical_json(message))
 
     def close(self) -> None:
-        bus.report_sent(self.session, self.keys, f"physics-{self.index}", [self.publisher])
+        bus.report_sent(self.session, self.keys, f"physics-{self.index}", self.publishers)
         self.session.close()
 
 
@@ -89,21 +96,48 @@ class TickGate:
     does) and waits for its agent's state of tick k (``agent/<index>/state`` stamped t_k: the
     agent has decided on the telemetry the firmware sent up to t_k, and its setpoint is on its
     way to the firmware). Then the firmware runs on to t_k+1. Nothing reads the wall clock: the
-    firmware runs as fast as the swarm's slowest member allows."""
+    firmware runs as fast as the swarm's slowest member allows.
 
-    def __init__(self, record: BusRecord, period_s: float, offset_ne: tuple[float, float], limit_s: float = 600.0):
+    A firmware that needs time to pass before it can talk to its agent (PX4 runs its start-up
+    script on the simulator's clock) is gated with ``boots_first``: until the agent is there the
+    physics runs on (``started`` is False), and the run's t = 0 is the physics time at which it
+    came (``origin_s``); ArduPilot waits for its link before its first frame, and its gate holds
+    from physics time 0."""
+
+    def __init__(
+        self,
+        record: BusRecord,
+        period_s: float,
+        offset_ne: tuple[float, float],
+        limit_s: float = 600.0,
+        boots_first: bool = False,
+    ):
         self.record, self.period_s, self.offset_ne, self.limit_s = record, period_s, offset_ne, limit_s
         self.truth = bus.Publisher(record.session, record.keys.vehicle(record.index, "truth"))
+        record.publishers.append(self.truth)
         self.states = bus.Inbox(record.session, record.keys.agent(record.index, "state"))
         self._presence = bus.Presence(record.session, record.keys)
         """Until the agent is there, a truth would reach no one: the first waits for it."""
         self.tick = 0
         """The tick whose time the physics reaches next."""
         self.stopping = False
+        self.origin_s = 0.0
+        """Physics time at the run's t = 0."""
+        self.started = not boots_first
+        if boots_first:
+            record.origin_s = None
 
     def due(self, physics: ServoPhysics) -> bool:
-        """Whether the physics stands at the next tick's time (the next frame waits)."""
-        return physics.time_s + 1e-9 >= self.tick * self.period_s
+        """Whether the physics stands at the next tick's time (the next frame waits); while a
+        ``boots_first`` firmware's agent is not there yet, never (and its coming starts the clock)."""
+        if not self.started:
+            self._presence.update(0.0)
+            if f"agent/{self.record.index}" not in self._presence.alive:
+                return False
+            self.started, self.origin_s = True, physics.time_s
+            self.record.origin_s = physics.time_s
+            return True
+        return physics.time_s + 1e-9 >= self.origin_s + self.tick * self.period_s
 
     def hold(self, session: Frames) -> bool:
         """Publish the truth of this tick and wait for the agent's decision on it; False when
@@ -170,11 +204,14 @@ class RunLinkOptions(ArgvConfig):
         if self.lockstep_s is not None and (self.bus is None or not 0.001 <= self.lockstep_s <= 2.0):
             raise ValueError("--lockstep needs --bus and a tick in [0.001, 2] s")
 
-    def open(self) -> tuple[BusRecord | None, TickGate | None]:
-        """The record on the run's bus (None without ``--bus``) and, in lockstep, the gate."""
+    def open(self, boots_first: bool = False) -> tuple[BusRecord | None, TickGate | None]:
+        """The record on the run's bus (None without ``--bus``) and, in lockstep, the gate
+        (``TickGate``'s ``boots_first`` for a firmware that boots on the physics' clock)."""
         if self.bus is None:
             return None, None
         lockstep = self.lockstep_s is not None
         record = BusRecord(self.bus, self.run, self.id, self.epoch_ns, lockstep=lockstep)
-        gate = TickGate(record, self.lockstep_s, self.offset_ne) if self.lockstep_s is not None else None
+        gate = None
+        if self.lockstep_s is not None:
+            gate = TickGate(record, self.lockstep_s, self.offset_ne, boots_first=boots_first)
         return record, gate
