@@ -9,7 +9,8 @@ PX4 persona of the emulator flies the same paths.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -20,6 +21,7 @@ from harness.run import px4_sitl
 from harness.run.firmware import wait_for_line
 from harness.run.px4_sitl import Px4Sitl
 from harness.run.supervise import Supervisor
+from tests.sitl import GuidedFlight
 
 
 def build() -> Path:
@@ -57,3 +59,70 @@ def px4(
 def _alive(supervisor: Supervisor) -> None:
     exits = supervisor.poll()
     assert not exits, f"PX4 exited: {exits}"
+
+
+OFFBOARD_MODE = 6
+"""PX4's main mode OFFBOARD (``custom_mode >> 16``), set with MAV_CMD_DO_SET_MODE."""
+POSITION_ONLY, VELOCITY_ONLY = 0b0000_1111_1111_1000, 0b0000_1111_1100_0111
+"""SET_POSITION_TARGET_LOCAL_NED type masks."""
+
+
+def fly_offboard(url: str, altitude_m: float = 10.0, north_mps: float = 2.0, north_s: float = 10.0) -> GuidedFlight:
+    """What a companion computer flies first with PX4: setpoints streaming, OFFBOARD, arm, climb to
+    ``altitude_m`` on a position setpoint and hold 3 s, ``north_mps`` north for ``north_s`` on
+    velocity setpoints (20 Hz), LAND, until it disarms itself. Samples and phases on PX4's clock."""
+    from pymavlink import mavutil
+
+    link = mavutil.mavlink_connection(url.replace("udpin://", "udpin:"), source_system=250)
+    link.wait_heartbeat(timeout=60)
+    m = link.mav
+    m.command_long_send(link.target_system, link.target_component, 511, 0, 32, 50_000, 0, 0, 0, 0, 0)
+    flight = GuidedFlight()
+    setpoint = [POSITION_ONLY, 0.0, 0.0, -altitude_m, 0.0]
+    sent = [0.0]
+
+    def pump() -> None:
+        if time.monotonic() - sent[0] >= 0.05:
+            sent[0] = time.monotonic()
+            mask, x, y, z, vx = setpoint
+            m.set_position_target_local_ned_send(0, link.target_system, link.target_component, 1, int(mask),
+                                                 x, y, z, vx, 0, 0, 0, 0, 0, 0, 0)  # fmt: skip
+        msg = link.recv_match(blocking=True, timeout=0.05)
+        if msg is not None and msg.get_type() == "LOCAL_POSITION_NED":
+            flight.firmware_s = msg.time_boot_ms / 1000.0
+            flight.samples.append((flight.firmware_s, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
+
+    def until(done: Callable[[], bool], what: str, limit_s: float, every: Callable[[], None] | None = None) -> None:
+        deadline = time.monotonic() + limit_s
+        while not done():
+            assert time.monotonic() < deadline, f"PX4: not {what} in {limit_s:g} s"
+            if every is not None:
+                every()
+            pump()
+
+    asked = [0.0]
+
+    def offboard_and_arm() -> None:  # PX4 refuses to arm until its estimator has settled: ask every second
+        if time.monotonic() - asked[0] > 1.0:
+            asked[0] = time.monotonic()
+            m.command_long_send(link.target_system, link.target_component, 176, 0, 1, OFFBOARD_MODE, 0, 0, 0, 0, 0)
+            m.command_long_send(link.target_system, link.target_component, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+
+    def z() -> float:
+        return flight.samples[-1][3] if flight.samples else 0.0
+
+    until(lambda: link.motors_armed() and (link.messages["HEARTBEAT"].custom_mode >> 16) & 0xFF == OFFBOARD_MODE,
+          "armed in OFFBOARD", 120, offboard_and_arm)  # fmt: skip
+    flight.phases["armed"] = flight.firmware_s
+    until(lambda: -z() > altitude_m - 0.3, f"at {altitude_m:g} m", 60)
+    climbed = flight.firmware_s
+    until(lambda: flight.firmware_s - climbed >= 3.0, "held", 30)
+    flight.phases["north"] = start = flight.firmware_s
+    setpoint[:] = [VELOCITY_ONLY, 0.0, 0.0, 0.0, north_mps]
+    until(lambda: flight.firmware_s - start >= north_s, f"flown north {north_s:g} s", 4 * north_s + 30)
+    flight.phases["land"] = flight.firmware_s
+    m.command_long_send(link.target_system, link.target_component, 21, 0, 0, 0, 0, 0, 0, 0, 0)
+    until(lambda: not link.motors_armed(), "landed and disarmed", 120)
+    flight.phases["disarmed"] = flight.firmware_s
+    link.close()
+    return flight

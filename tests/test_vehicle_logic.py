@@ -520,8 +520,8 @@ def test_home_is_configurable() -> None:
         ({"frame": M.MAV_FRAME_GLOBAL_INT}, "setpoint frame 5 unsupported"),
         ({"mask": 3527 & ~64}, "setpoint type_mask 3463: accel/force unsupported"),
         ({"mask": 3527 | 8}, "setpoint type_mask 3535 unsupported"),
-        ({"mask": 0xFFF}, "setpoint type_mask 4095: accel/force unsupported"),
-        ({"mask": 3527 | 512}, "setpoint type_mask 4039: accel/force unsupported"),
+        ({"mask": 0xFFF}, "setpoint type_mask 4095 unsupported"),
+        ({"mask": (3527 & ~64) | 512}, "setpoint type_mask 3975: accel/force unsupported"),
     ],
 )
 def test_bad_setpoints_are_refused_and_announced(px4: SimVehicle, kwargs: dict, text: str) -> None:
@@ -532,6 +532,25 @@ def test_bad_setpoints_are_refused_and_announced(px4: SimVehicle, kwargs: dict, 
     assert px4.ap.setpoint is before
     px4.run(0.05)
     assert text in px4.texts()
+
+
+@pytest.mark.parametrize("persona", ["px4", "ardupilot"])
+def test_the_force_bit_with_accelerations_ignored_is_flown(persona: str) -> None:
+    """PX4 v1.16 (``mavlink_receiver``) and ArduCopter (``GCS_MAVLink_Copter``) refuse FORCE_SET only
+    when an acceleration is used: a position-only mask of 0x0FF8 flies. Found by flying
+    bench/px4_step_response.py's dialogue against PX4 SITL and the persona."""
+    sim = SimVehicle(persona)
+    if persona == "px4":
+        sim.enter_offboard()
+    else:
+        sim.run(1.5)
+        assert sim.set_mode(4) == M.MAV_RESULT_ACCEPTED  # GUIDED
+        sim.take_off(5.0)
+    sim.velocity(1.0, 0.0, 0.0, mask=3527 | 512)
+    sim.run(0.05)
+    assert sim.ap.setpoint is not None and sim.ap.setpoint.velocity == (1.0, 0.0, 0.0)
+    assert not [t for t in sim.texts() if "unsupported" in t]
+    sim.close()
 
 
 def test_px4_refuses_ardupilot_only_frames(px4: SimVehicle) -> None:

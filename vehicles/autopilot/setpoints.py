@@ -55,7 +55,7 @@ def parse_setpoint(msg: mavlink.MAVLink_message, persona: Persona, here: np.ndar
     mask = msg.type_mask
     if msg.coordinate_frame not in persona.setpoint_frames:
         raise SetpointRefused(f"setpoint frame {msg.coordinate_frame} unsupported")
-    if mask & FORCE_BIT or (mask & ACCELERATION_BITS) != ACCELERATION_BITS:
+    if (mask & ACCELERATION_BITS) != ACCELERATION_BITS:  # FORCE_BIT matters only with them, in both firmwares
         raise SetpointRefused(f"setpoint type_mask {mask}: accel/force unsupported")
     pos_used, vel_used = _axes(mask, POSITION_BITS), _axes(mask, VELOCITY_BITS)
     if pos_used is None or vel_used is None or not (pos_used or vel_used):
