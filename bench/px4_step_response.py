@@ -49,7 +49,9 @@ def px4_step(physics: str, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
 def persona_step() -> tuple[np.ndarray, np.ndarray]:
     port = free_udp_port()
     argv = [sys.executable, "-m", "vehicles", "--persona", "px4", "--bind", f"127.0.0.1:{free_udp_port()}"]
-    vehicle = subprocess.Popen([*argv, "--target", f"127.0.0.1:{port}"], stderr=subprocess.DEVNULL)
+    vehicle = subprocess.Popen(
+        [*argv, "--target", f"127.0.0.1:{port}"], stderr=subprocess.DEVNULL, start_new_session=True
+    )
     try:
         return step_of(fly_offboard(f"udpin://127.0.0.1:{port}", north_mps=STEP_MPS, north_s=STEP_S))
     finally:
@@ -61,12 +63,16 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("px4_step.png"))
     parser.add_argument("--json", type=Path, help="also write the series here")
     args = parser.parse_args()
+    flights = {
+        "PX4 on the identified model (px4-hil)": lambda tmp: px4_step("model", tmp / "model"),
+        "the emulator's PX4 persona": lambda tmp: persona_step(),
+        "PX4 on its SIH quad": lambda tmp: px4_step("sih", tmp / "sih"),
+    }
+    curves = {}
     with tempfile.TemporaryDirectory() as tmp:
-        curves = {
-            "PX4 on the identified model (px4-hil)": px4_step("model", Path(tmp) / "model"),
-            "the emulator's PX4 persona": persona_step(),
-            "PX4 on its SIH quad": px4_step("sih", Path(tmp) / "sih"),
-        }
+        for name, fly in flights.items():
+            print(f"flying {name} ...", flush=True)
+            curves[name] = fly(Path(tmp))
     for name, (t, v) in curves.items():
         f = figures(t, v)
         rise, over, settle = f["rise_s"], f["overshoot_pct"], f["settling_s"]

@@ -63,9 +63,15 @@ def emulator_step() -> tuple[np.ndarray, np.ndarray]:
     return np.array(t), np.array(v)
 
 
+def _first(t: np.ndarray, reached: np.ndarray) -> float:
+    """The first time at which ``reached`` holds; NaN when it never does."""
+    return float(t[np.argmax(reached)]) if reached.any() else float("nan")
+
+
 def figures(t: np.ndarray, v: np.ndarray) -> dict[str, float]:
-    """Rise time 10-90 %, overshoot and 2 % settling time of a step to STEP_MPS."""
-    rise = t[np.argmax(v >= 0.9 * STEP_MPS)] - t[np.argmax(v >= 0.1 * STEP_MPS)]
+    """Rise time 10-90 %, overshoot and 2 % settling time of a step to STEP_MPS (NaN for what a
+    step that falls short never reaches)."""
+    rise = _first(t, v >= 0.9 * STEP_MPS) - _first(t, v >= 0.1 * STEP_MPS)
     outside = np.nonzero(np.abs(v - STEP_MPS) > 0.02 * STEP_MPS)[0]
     settle = t[outside[-1] + 1] if len(outside) and outside[-1] + 1 < len(t) else float("nan")
     return {"rise_s": float(rise), "overshoot_pct": float(100 * (v.max() / STEP_MPS - 1)), "settling_s": float(settle)}
