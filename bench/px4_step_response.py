@@ -15,7 +15,6 @@ each, and draws north speed against time from the step.
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import tempfile
@@ -25,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.sitl_step_response import STEP_MPS, STEP_S, figures  # noqa: E402
+from bench.sitl_step_response import STEP_MPS, STEP_S, report  # noqa: E402
 from contracts.geo import Home  # noqa: E402
 from harness.run.ports import free_udp_port  # noqa: E402
 from harness.run.supervise import stop_process  # noqa: E402
@@ -73,27 +72,7 @@ def main() -> None:
         for name, fly in flights.items():
             print(f"flying {name} ...", flush=True)
             curves[name] = fly(Path(tmp))
-    for name, (t, v) in curves.items():
-        f = figures(t, v)
-        rise, over, settle = f["rise_s"], f["overshoot_pct"], f["settling_s"]
-        print(f"{name:40s} rise {rise:.2f} s  overshoot {over:5.1f} %  settling {settle:.2f} s")
-    if args.json:
-        args.json.write_text(json.dumps({k: [t.tolist(), v.tolist()] for k, (t, v) in curves.items()}))
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    for (name, (t, v)), style in zip(curves.items(), ("-", "--", ":")):
-        ax.plot(t, v, style, label=name)
-    ax.axhline(STEP_MPS, color="grey", lw=0.8)
-    ax.set(xlabel="time from the setpoint, s", ylabel="north speed, m/s", title="PX4: 2 m/s north from a 10 m hover")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(args.out, dpi=110)
-    print(f"-> {args.out}")
+    report(curves, "PX4: 2 m/s north from a 10 m hover", args.out, args.json)
 
 
 if __name__ == "__main__":

@@ -77,6 +77,34 @@ def figures(t: np.ndarray, v: np.ndarray) -> dict[str, float]:
     return {"rise_s": float(rise), "overshoot_pct": float(100 * (v.max() / STEP_MPS - 1)), "settling_s": float(settle)}
 
 
+Curves = dict[str, tuple[np.ndarray, np.ndarray]]
+
+
+def report(curves: Curves, title: str, out: Path, series: Path | None = None) -> None:
+    """Print each step's figures, write the series (``series``) and draw them (``out``)."""
+    for name, (t, v) in curves.items():
+        f = figures(t, v)
+        rise, over, settle = f["rise_s"], f["overshoot_pct"], f["settling_s"]
+        print(f"{name:40s} rise {rise:.2f} s  overshoot {over:5.1f} %  settling {settle:.2f} s")
+    if series:
+        series.write_text(json.dumps({k: [t.tolist(), v.tolist()] for k, (t, v) in curves.items()}))
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for (name, (t, v)), style in zip(curves.items(), ("-", "--", ":")):
+        ax.plot(t, v, style, label=name)
+    ax.axhline(STEP_MPS, color="grey", lw=0.8)
+    ax.set(xlabel="time from the setpoint, s", ylabel="north speed, m/s", title=title)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    print(f"-> {out}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("sitl_step.png"))
@@ -88,27 +116,7 @@ def main() -> None:
             "the emulator on the identified model": emulator_step(),
             "ArduCopter on its built-in quad": firmware_step("quad", Path(tmp) / "quad"),
         }
-    for name, (t, v) in curves.items():
-        f = figures(t, v)
-        rise, over, settle = f["rise_s"], f["overshoot_pct"], f["settling_s"]
-        print(f"{name:40s} rise {rise:.2f} s  overshoot {over:5.1f} %  settling {settle:.2f} s")
-    if args.json:
-        args.json.write_text(json.dumps({k: [t.tolist(), v.tolist()] for k, (t, v) in curves.items()}))
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    for (name, (t, v)), style in zip(curves.items(), ("-", "--", ":")):
-        ax.plot(t, v, style, label=name)
-    ax.axhline(STEP_MPS, color="grey", lw=0.8)
-    ax.set(xlabel="time from the setpoint, s", ylabel="north speed, m/s", title="2 m/s north from a 10 m hover")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(args.out, dpi=110)
-    print(f"-> {args.out}")
+    report(curves, "2 m/s north from a 10 m hover", args.out, args.json)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ from mavsdk import ComponentType, Configuration, Mavsdk
 from contracts.geo import Home
 from harness.recording.inspection import delivery
 from harness.recording.reader import Recording
+from harness.run.px4_sitl import Px4Sitl
 from tests.px4 import build, px4
 from tests.sitl import binary as ardupilot_binary
 from tests.test_mavsdk import fly_the_first_flight
@@ -32,29 +33,27 @@ ON_MODEL = Path(__file__).parent / "scenarios" / "px4_model3.toml"
 def test_mavsdk_flies_px4_sitl_as_it_flies_the_px4_persona(tmp_path: Path) -> None:
     """The first flight of tests/test_mavsdk.py, unchanged, against PX4 itself."""
     with px4(Home(), tmp_path / "px4") as fw:
-        drone = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            drone.add_any_connection(fw.url.url)
-            system = drone.first_autopilot(30.0)
-            assert system is not None, "MAVSDK did not discover PX4"
-            assert system.get_system_id() == fw.instance + 1
-            fly_the_first_flight(system)
-        finally:
-            drone.destroy()
+        fly_with_mavsdk(fw)
+
+
+def fly_with_mavsdk(fw: Px4Sitl) -> None:
+    """MAVSDK finds PX4 on its offboard link, with PX4's own system id, and flies the first flight."""
+    drone = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        drone.add_any_connection(fw.url.url)
+        system = drone.first_autopilot(30.0)
+        assert system is not None, "MAVSDK did not discover PX4"
+        assert system.get_system_id() == fw.instance + 1
+        fly_the_first_flight(system)
+    finally:
+        drone.destroy()
 
 
 def test_mavsdk_flies_px4_on_the_identified_model_as_on_sih(tmp_path: Path) -> None:
     """The same first flight, PX4 flying the identified model through its simulator interface
     (``vehicles --backend px4-hil``), paced at real time."""
     with px4(Home(), tmp_path / "px4", physics="model", options=("--seed=3",)) as fw:
-        drone = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            drone.add_any_connection(fw.url.url)
-            system = drone.first_autopilot(30.0)
-            assert system is not None, "MAVSDK did not discover PX4"
-            fly_the_first_flight(system)
-        finally:
-            drone.destroy()
+        fly_with_mavsdk(fw)
     physics = (tmp_path / "px4_physics.log").read_text()
     assert "refused" not in physics, physics
 

@@ -23,19 +23,24 @@ from __future__ import annotations
 import socket
 import struct
 import sys
-import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import orjson
 
-from contracts.argv import ADDRESS, FLOAT, INT, STR, SWITCH, Address, ArgvConfig, nested, option, parse_args
-from contracts.errors import ConfigError, HarnessError
+from contracts.argv import ADDRESS, FLOAT, INT, STR, SWITCH, Address, ArgvConfig, nested, option
 from vehicles.dynamics.model_params import VehicleParams
 from vehicles.dynamics.options import DisturbanceOptions
 from vehicles.firmware_physics.mixer import FRAMES
-from vehicles.firmware_physics.run_link import BusRecord, RunLinkOptions, TickGate
+from vehicles.firmware_physics.run_link import (
+    BusRecord,
+    PhysicsServer,
+    RunLinkOptions,
+    TickGate,
+    read_config,
+    serve_physics,
+)
 from vehicles.firmware_physics.servo_physics import MAX_STEP_S, Sensors, ServoMapping, ServoPhysics
 
 MAGIC_16, MAGIC_32 = 18458, 29569
@@ -138,7 +143,7 @@ class JsonSession:
         return self._answer
 
 
-class JsonServer:
+class JsonServer(PhysicsServer):
     """A UDP socket that answers one firmware's servo packets (``JsonSession``); ``record``, when
     given, is told after each frame (``BusRecord``); ``gate``, when given, holds the firmware at
     each tick of the run's clock (``TickGate``)."""
@@ -146,30 +151,15 @@ class JsonServer:
     def __init__(
         self, session: JsonSession, bind: Address, record: BusRecord | None = None, gate: TickGate | None = None
     ) -> None:
+        super().__init__(record, gate)
         self.session = session
-        self.record = record
-        self.gate = gate
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(bind)
         self.sock.settimeout(0.1)
-        self.address: Address = self.sock.getsockname()[:2]
-        self.failures = 0
-        """Datagrams whose handling raised (each is counted, and the server goes on)."""
-        self._running = True
-
-    def stop(self) -> None:
-        self._running = False
-        if self.gate is not None:
-            self.gate.stopping = True
+        self.address = self.sock.getsockname()[:2]
 
     def close(self) -> None:
         self.sock.close()
-
-    def __enter__(self) -> JsonServer:
-        return self
-
-    def __exit__(self, *_: object) -> None:
-        self.close()
 
     def serve(self, until: Callable[[], bool] = lambda: False) -> None:
         """Answer datagrams until ``stop()`` or ``until()`` (checked at least every 0.1 s)."""
@@ -272,37 +262,15 @@ class JsonBackendConfig(ArgvConfig):
 
 
 def main(argv: list[str]) -> int:
-    import signal
-
-    parser = JsonBackendConfig.parser()
-    try:
-        config = JsonBackendConfig.from_namespace(parse_args(parser, argv))
-    except ConfigError as exc:
-        print(f"vehicle: {exc}", file=sys.stderr)
+    config = read_config(JsonBackendConfig, argv)
+    if config is None:
         return 2
-    if config.exit_with_parent:
-        from contracts.lifecycle import exit_with_parent
-
-        exit_with_parent()
     session = JsonSession(config.physics())
-    try:
-        record, gate = config.link.open()
-        server = JsonServer(session, config.address, record, gate)
-    except (OSError, HarnessError) as exc:
-        print(f"vehicle: cannot listen on {config.address} or join {config.link.bus}: {exc}", file=sys.stderr)
-        return 2
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: server.stop())
-    host, port = server.address
-    print(f"ardupilot-json: {config.frame} physics on udp {host}:{port}", file=sys.stderr, flush=True)
-    started = time.monotonic()
-    with server:
-        duration = config.duration_s
-        try:
-            server.serve(until=lambda: duration is not None and session.physics.time_s >= duration)
-        finally:
-            if record is not None:
-                record.close()
-    counts = ", ".join(f"{k} {v}" for k, v in sorted(session.counts.items()))
-    print(f"ardupilot-json: {counts or 'no frames'} in {time.monotonic() - started:.1f} s", file=sys.stderr)
-    return 0
+    return serve_physics(
+        "ardupilot-json",
+        session,
+        config.link,
+        lambda record, gate: JsonServer(session, config.address, record, gate),
+        lambda address: f"{config.frame} physics on udp {address[0]}:{address[1]}",
+        config.duration_s,
+    )

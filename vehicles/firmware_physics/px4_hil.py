@@ -36,14 +36,20 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from contracts.argv import ADDRESS, FLOAT, INT, STR, SWITCH, TRIPLE, Address, ArgvConfig, nested, option, parse_args
-from contracts.errors import ConfigError, HarnessError
+from contracts.argv import ADDRESS, FLOAT, INT, STR, SWITCH, TRIPLE, Address, ArgvConfig, nested, option
 from contracts.geo import Home
 from vehicles.dynamics.model_params import VehicleParams
 from vehicles.dynamics.options import DisturbanceOptions
 from vehicles.firmware_physics.hil_sensors import QUIET, HilSensors, SensorNoise
 from vehicles.firmware_physics.mixer import FRAMES, MotorCurve
-from vehicles.firmware_physics.run_link import BusRecord, RunLinkOptions, TickGate
+from vehicles.firmware_physics.run_link import (
+    BusRecord,
+    PhysicsServer,
+    RunLinkOptions,
+    TickGate,
+    read_config,
+    serve_physics,
+)
 from vehicles.firmware_physics.servo_physics import Sensors, ServoMapping, ServoPhysics
 
 PORT = 4560
@@ -159,7 +165,7 @@ class HilSession:
         return out
 
 
-class HilServer:
+class HilServer(PhysicsServer):
     """A TCP socket that PX4 connects to, and the loop of its steps (``HilSession``); ``record``,
     when given, is told after each step (``BusRecord``); ``gate``, when given, holds PX4 at each
     tick of the run's clock (``TickGate``). Without a gate the steps keep to real time, as a
@@ -173,30 +179,17 @@ class HilServer:
         gate: TickGate | None = None,
         free_run: bool = False,
     ) -> None:
-        self.session, self.record, self.gate, self.free_run = session, record, gate, free_run
+        super().__init__(record, gate)
+        self.session, self.free_run = session, free_run
         self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.listener.bind(bind)
         self.listener.listen(1)
         self.listener.settimeout(0.1)
-        self.address: Address = self.listener.getsockname()[:2]
-        self.failures = 0
-        """Steps whose handling raised (each is counted, and the server goes on)."""
-        self._running = True
-
-    def stop(self) -> None:
-        self._running = False
-        if self.gate is not None:
-            self.gate.stopping = True
+        self.address = self.listener.getsockname()[:2]
 
     def close(self) -> None:
         self.listener.close()
-
-    def __enter__(self) -> HilServer:
-        return self
-
-    def __exit__(self, *_: object) -> None:
-        self.close()
 
     def serve(self, until: Callable[[], bool] = lambda: False) -> None:
         """Serve PX4's connections, one at a time, until ``stop()`` or ``until()``."""
@@ -341,37 +334,16 @@ class Px4HilConfig(ArgvConfig):
 
 
 def main(argv: list[str]) -> int:
-    import signal
-
-    parser = Px4HilConfig.parser()
-    try:
-        config = Px4HilConfig.from_namespace(parse_args(parser, argv))
-    except ConfigError as exc:
-        print(f"vehicle: {exc}", file=sys.stderr)
+    config = read_config(Px4HilConfig, argv)
+    if config is None:
         return 2
-    if config.exit_with_parent:
-        from contracts.lifecycle import exit_with_parent
-
-        exit_with_parent()
     session = config.session()
-    try:
-        record, gate = config.link.open(boots_first=True)
-        server = HilServer(session, config.address, record, gate, config.free_run)
-    except (OSError, HarnessError) as exc:
-        print(f"vehicle: cannot listen on {config.address} or join {config.link.bus}: {exc}", file=sys.stderr)
-        return 2
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: server.stop())
-    host, port = server.address
-    print(f"px4-hil: {config.frame} physics on tcp {host}:{port}", file=sys.stderr, flush=True)
-    started = time.monotonic()
-    with server:
-        duration = config.duration_s
-        try:
-            server.serve(until=lambda: duration is not None and session.physics.time_s >= duration)
-        finally:
-            if record is not None:
-                record.close()
-    counts = ", ".join(f"{k} {v}" for k, v in sorted(session.counts.items()))
-    print(f"px4-hil: {counts or 'no steps'} in {time.monotonic() - started:.1f} s", file=sys.stderr)
-    return 0
+    return serve_physics(
+        "px4-hil",
+        session,
+        config.link,
+        lambda record, gate: HilServer(session, config.address, record, gate, config.free_run),
+        lambda address: f"{config.frame} physics on tcp {address[0]}:{address[1]}",
+        config.duration_s,
+        boots_first=True,
+    )

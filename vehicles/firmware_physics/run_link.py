@@ -9,13 +9,16 @@ tick, until the vehicle's agent has decided on it.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, Self, TypeVar
 
 from contracts import bus
-from contracts.argv import FLOAT, INT, PAIR, STR, ArgvConfig, option
+from contracts.argv import FLOAT, INT, PAIR, STR, Address, ArgvConfig, option, parse_args
+from contracts.errors import ConfigError, HarnessError
 from contracts.messages import canonical_json
 from contracts.units import NS
 from vehicles.firmware_physics.servo_physics import Sensors, ServoPhysics
@@ -215,3 +218,85 @@ class RunLinkOptions(ArgvConfig):
         if self.lockstep_s is not None:
             gate = TickGate(record, self.lockstep_s, self.offset_ne, boots_first=boots_first)
         return record, gate
+
+
+class PhysicsServer:
+    """What both firmware physics servers share: the run's record and gate, and their lifecycle
+    (``stop`` from a signal handler, ``close`` once served). A server binds ``address`` and
+    ``serve``s until stopped."""
+
+    address: Address
+
+    def __init__(self, record: BusRecord | None, gate: TickGate | None) -> None:
+        self.record, self.gate = record, gate
+        self.failures = 0
+        """Messages or steps whose handling raised (each is counted, and the server goes on)."""
+        self._running = True
+
+    def serve(self, until: Callable[[], bool] = lambda: False) -> None:
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        self._running = False
+        if self.gate is not None:
+            self.gate.stopping = True
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+
+Config = TypeVar("Config", bound=ArgvConfig)
+
+
+def read_config(config_type: type[Config], argv: list[str]) -> Config | None:
+    """The physics process's config from its command line; None (the reason printed) when refused."""
+    try:
+        config = config_type.from_namespace(parse_args(config_type.parser(), argv))
+    except ConfigError as exc:
+        print(f"vehicle: {exc}", file=sys.stderr)
+        return None
+    if getattr(config, "exit_with_parent", False):
+        from contracts.lifecycle import exit_with_parent
+
+        exit_with_parent()
+    return config
+
+
+def serve_physics(
+    name: str,
+    session: Frames,
+    link: RunLinkOptions,
+    server_of: Callable[[BusRecord | None, TickGate | None], PhysicsServer],
+    up_line: Callable[[Address], str],
+    duration_s: float | None,
+    boots_first: bool = False,
+) -> int:
+    """A physics process's life: join the run (``link``), make its server, say ``up_line`` once it
+    listens, serve until a signal or ``duration_s`` of physics time, and say its counts."""
+    import signal
+
+    try:
+        record, gate = link.open(boots_first)
+        server = server_of(record, gate)
+    except (OSError, HarnessError) as exc:
+        print(f"vehicle: cannot listen or join {link.bus}: {exc}", file=sys.stderr)
+        return 2
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: server.stop())
+    print(f"{name}: {up_line(server.address)}", file=sys.stderr, flush=True)
+    started = time.monotonic()
+    with server:
+        try:
+            server.serve(until=lambda: duration_s is not None and session.physics.time_s >= duration_s)
+        finally:
+            if record is not None:
+                record.close()
+    counts = ", ".join(f"{k} {v}" for k, v in sorted(session.counts.items()))
+    print(f"{name}: {counts or 'no frames'} in {time.monotonic() - started:.1f} s", file=sys.stderr)
+    return 0
