@@ -78,7 +78,7 @@ def test_off_by_default_and_never_before_a_ground_station_was_heard(persona: str
 
 
 def test_what_counts_as_the_ground_station() -> None:
-    """PX4: a heartbeat of type GCS; ArduPilot: any heartbeat of system SYSID_MYGCS (255)."""
+    """PX4: a heartbeat of type GCS; ArduPilot: any heartbeat of system MAV_GCS_SYSID (255)."""
     px4 = SimVehicle("px4")
     param(px4, "NAV_DLL_ACT", 1, M.MAV_PARAM_TYPE_INT32)
     param(px4, "COM_DL_LOSS_T", 5, M.MAV_PARAM_TYPE_INT32)
@@ -86,9 +86,9 @@ def test_what_counts_as_the_ground_station() -> None:
     heartbeats_for(px4, 8, mav_type=M.MAV_TYPE_ONBOARD_CONTROLLER)  # a companion, not a GCS
     assert px4.ap.failsafes.gcs_heard_ns is None and not px4.ap.failsafes.gcs_lost
     ardupilot = SimVehicle("ardupilot")
-    param(ardupilot, "SYSID_MYGCS", 200, M.MAV_PARAM_TYPE_INT16)
+    param(ardupilot, "MAV_GCS_SYSID", 200, M.MAV_PARAM_TYPE_INT16)
     fly(ardupilot)
-    heartbeats_for(ardupilot, 3)  # from system 255: not SYSID_MYGCS any more
+    heartbeats_for(ardupilot, 3)  # from system 255: not MAV_GCS_SYSID any more
     assert ardupilot.ap.failsafes.gcs_heard_ns is None
 
 

@@ -267,7 +267,7 @@ def test_ardupilot_auto_is_not_armable_unless_auto_options_say_so(ardupilot: Sim
     ardupilot.run(1.5)
     assert ardupilot.set_mode(3) == M.MAV_RESULT_ACCEPTED
     assert ardupilot.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED
-    assert "Arm: Mode not armable" in ardupilot.texts()
+    assert "Arm: AUTO mode not armable" in ardupilot.texts()
     param(ardupilot, "AUTO_OPTIONS", 3.0, M.MAV_PARAM_TYPE_INT32)  # allow arming, start without throttle
     assert ardupilot.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
     ardupilot.run_until(lambda: -ardupilot.ap.position[2] > 4.0, 30)

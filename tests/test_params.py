@@ -52,7 +52,7 @@ def test_each_persona_serves_its_firmware_names_only() -> None:
     assert {"MPC_XY_VEL_MAX", "MIS_TAKEOFF_ALT", "COM_OF_LOSS_T", "GF_ACTION", "NAV_ACC_RAD"} <= set(px4)
     assert not any(n.startswith(("WPNAV_", "FENCE_", "SYSID_")) for n in px4)
     assert {"WPNAV_SPEED", "ANGLE_MAX", "RTL_ALT", "GUID_TIMEOUT", "FENCE_ENABLE", "BATT_CAPACITY"} <= set(ardupilot)
-    assert {"SYSID_THISMAV", "ARMING_CHECK", "DISARM_DELAY", "LAND_SPEED", "WPNAV_RADIUS"} <= set(ardupilot)
+    assert {"MAV_SYSID", "ARMING_CHECK", "DISARM_DELAY", "LAND_SPEED", "WPNAV_RADIUS"} <= set(ardupilot)
     assert not any(n.startswith(("MPC_", "MIS_", "COM_", "GF_")) for n in ardupilot)
     assert list(px4) == sorted(px4)  # PX4 lists by name
 
@@ -73,7 +73,7 @@ def test_ardupilot_values_are_in_its_units_and_types() -> None:
         "FENCE_ENABLE": (0.0, M.MAV_PARAM_TYPE_INT8),
         "FENCE_ACTION": (1.0, M.MAV_PARAM_TYPE_INT8),
         "GUID_TIMEOUT": (3.0, M.MAV_PARAM_TYPE_REAL32),
-        "SYSID_THISMAV": (1.0, M.MAV_PARAM_TYPE_INT16),
+        "MAV_SYSID": (1.0, M.MAV_PARAM_TYPE_INT16),
         "BATT_CAPACITY": (3300.0, M.MAV_PARAM_TYPE_INT32),
     }
     for name, (value, kind) in expect.items():
@@ -112,7 +112,7 @@ def test_unknown_and_read_only_names_are_refused(sim: SimVehicle) -> None:
     sim.sent.clear()
     sim.deliver(sim.client.param_set_encode(1, 1, name, 1.0, M.MAV_PARAM_TYPE_REAL32))
     assert not [m for m in sim.sent if m.get_type() == "PARAM_VALUE"]  # no such parameter: no answer
-    ident = b"SYSID_THISMAV" if sim.ap.persona.name == "ardupilot" else b"MAV_SYS_ID"
+    ident = b"MAV_SYSID" if sim.ap.persona.name == "ardupilot" else b"MAV_SYS_ID"
     sim.deliver(sim.client.param_set_encode(1, 1, ident, 7.0, M.MAV_PARAM_TYPE_REAL32))
     assert sim.last("PARAM_VALUE").param_value in (1.0, struct.unpack("<f", struct.pack("<i", 1))[0])
     assert f"{ident.decode()} is read-only" in sim.texts()
@@ -198,16 +198,17 @@ def test_a_value_out_of_range_fails_the_boot() -> None:
 @pytest.mark.parametrize(
     ("persona", "version", "encoding"),
     [
-        ("px4", (1, 15, 4), M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE),
-        ("ardupilot", (4, 6, 2), M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT),
+        ("px4", (1, 16, 2, M.FIRMWARE_VERSION_TYPE_OFFICIAL), M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE),
+        ("ardupilot", (4, 7, 0, M.FIRMWARE_VERSION_TYPE_DEV), M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT),
     ],
 )
 def test_autopilot_version_is_the_personas_release(persona: str, version: tuple, encoding: int) -> None:
+    """The release each persona follows, the one its conformance transcript was recorded from."""
     sim = SimVehicle(persona)
     assert sim.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == M.MAV_RESULT_ACCEPTED
     v = sim.last("AUTOPILOT_VERSION")
     sw = v.flight_sw_version
-    assert ((sw >> 24) & 0xFF, (sw >> 16) & 0xFF, (sw >> 8) & 0xFF, sw & 0xFF) == (*version, 255)
+    assert ((sw >> 24) & 0xFF, (sw >> 16) & 0xFF, (sw >> 8) & 0xFF, sw & 0xFF) == version
     for bit in (
         encoding,
         M.MAV_PROTOCOL_CAPABILITY_MISSION_INT,

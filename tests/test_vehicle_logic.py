@@ -75,7 +75,7 @@ def test_time_boot_ms_is_simulated_time(px4: SimVehicle) -> None:
 
 # ------------------------------------------------------------------------- arming
 def test_arming_is_refused_until_the_estimator_is_ready(px4: SimVehicle) -> None:
-    assert px4.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_DENIED
+    assert px4.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_TEMPORARILY_REJECTED  # as PX4 v1.16
     assert "Arming denied: no position estimate" in px4.texts()
     assert px4.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196) == M.MAV_RESULT_ACCEPTED  # forced
     assert px4.ap.armed
@@ -91,7 +91,7 @@ def test_prearm_bit_in_sys_status(px4: SimVehicle) -> None:
 def test_too_heavy_payload_refuses_to_arm() -> None:
     sim = SimVehicle("px4", payload_kg=1.4)
     sim.run(1.5)
-    assert sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_DENIED
+    assert sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert "Arming denied: too heavy to fly" in sim.texts()
     sim.close()
 
@@ -377,7 +377,7 @@ def test_request_message_sends_after_the_ack(px4: SimVehicle) -> None:
     assert (
         px4.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == M.MAV_RESULT_TEMPORARILY_REJECTED
     )  # no home before the estimator
-    assert px4.command(M.MAV_CMD_REQUEST_MESSAGE, 9999) == M.MAV_RESULT_UNSUPPORTED
+    assert px4.command(M.MAV_CMD_REQUEST_MESSAGE, 9999) == M.MAV_RESULT_DENIED  # as PX4 v1.16 (tests/conformance)
 
 
 def test_get_home_position_is_answered_as_request_message_is(px4: SimVehicle) -> None:

@@ -97,8 +97,7 @@ class CommandHandler:
         force = int(p[1]) == FORCE_MAGIC if math.isfinite(p[1]) else False
         if p[0] == 1.0:
             result = self.v.autopilot.arm(force)[0]
-            ardupilot = self.v.autopilot.persona.name == "ardupilot"
-            return M.MAV_RESULT_FAILED if ardupilot and result == DENIED else result  # as ArduCopter
+            return self.v.autopilot.persona.arm_refused if result == DENIED else result
         if p[0] == 0.0:
             return self.v.autopilot.disarm(force)[0]
         self.v.warn("ARM_DISARM: param1 must be 0 or 1")
@@ -220,7 +219,7 @@ class CommandHandler:
             return DENIED
         msg_id = int(p[0])
         if not self.v.telemetry.supports(msg_id):
-            return UNSUPPORTED
+            return self.v.autopilot.persona.unknown_message
         self.v.telemetry.begin()
         out = self.v.telemetry.build(msg_id)
         self.v.telemetry.end()

@@ -173,7 +173,7 @@ class Autopilot:
         if ardupilot and (
             self.mode in (Mode.LAND, Mode.RTL) or (self.mode is Mode.MISSION and not self.settings.auto_options & 1)
         ):
-            return "Arm: Mode not armable"
+            return f"Arm: {self.persona.mode_name(self.mode)} mode not armable"
         if self.mode in (Mode.LAND, Mode.RTL):
             return f"Arming denied: not in {self.persona.mode_name(self.mode)}"
         if self.mode is Mode.MISSION and not self.mission.flyable:

@@ -115,11 +115,11 @@ PX4_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("RTL_RETURN_ALT", "settings.rtl_alt_m", 0.0, 150.0, units="m"),
 )
 PX4_SPECS = tuple(sorted(PX4_SPECS + MODEL_SPECS, key=lambda s: s.name))
-"""PX4 v1.15 names; PX4 lists its parameters sorted by name."""
+"""PX4 v1.16 names; PX4 lists its parameters sorted by name."""
 
 ARDUPILOT_SPECS: tuple[ParamSpec, ...] = (
-    ParamSpec("SYSID_THISMAV", "identity.system_id", 1, 255, kind=INT16),
-    ParamSpec("SYSID_MYGCS", "settings.gcs_system_id", 1, 255, kind=INT16),
+    ParamSpec("MAV_SYSID", "identity.system_id", 1, 255, kind=INT16),
+    ParamSpec("MAV_GCS_SYSID", "settings.gcs_system_id", 1, 255, kind=INT16),
     ParamSpec("FS_GCS_ENABLE", "settings.gcs_loss_action", 0, 7, kind=INT8),
     ParamSpec("FS_GCS_TIMEOUT", "settings.gcs_timeout_s", 2.0, 120.0, units="s"),
     ParamSpec("ARMING_CHECK", "settings.arming_check", 0, 2**31 - 1, kind=INT32),

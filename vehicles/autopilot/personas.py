@@ -54,12 +54,14 @@ class Firmware:
     """(major, minor, patch) of a release."""
     capabilities: int
     """MAV_PROTOCOL_CAPABILITY bits of what the emulator really supports in this persona."""
+    version_type: int = mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
+    """FIRMWARE_VERSION_TYPE: a release, or a development build (ArduPilot's master)."""
 
     @property
     def sw_version(self) -> int:
         """flight_sw_version: major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE."""
         major, minor, patch = self.version
-        return (major << 24) | (minor << 16) | (patch << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
+        return (major << 24) | (minor << 16) | (patch << 8) | self.version_type
 
 
 C = mavlink
@@ -91,6 +93,12 @@ class Persona:
     """ArduPilot ignores setpoints outside GUIDED; PX4 buffers them (that is its stream check)."""
     home_is_mission_item_0: bool
     """ArduPilot keeps home as mission item 0 (the flight starts at item 1); PX4 does not."""
+    arm_refused: int
+    """The COMMAND_ACK result of an arming the checks refuse: PX4 TEMPORARILY_REJECTED, ArduCopter
+    FAILED (tests/conformance, "arming")."""
+    unknown_message: int
+    """The result of MAV_CMD_REQUEST_MESSAGE for a message the firmware does not have: PX4
+    DENIED, ArduCopter FAILED (tests/conformance, "bad_commands")."""
 
     def default_settings(self) -> AutopilotSettings:
         """The firmware's own defaults of the parameters the persona serves."""
@@ -151,11 +159,18 @@ class Px4Persona(Persona):
 
     name = "px4"
     autopilot = mavlink.MAV_AUTOPILOT_PX4
-    firmware = Firmware((1, 15, 4), SHARED_CAPABILITIES | C.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+    firmware = Firmware(
+        (1, 16, 2),
+        SHARED_CAPABILITIES | C.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | C.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT,
+    )
+    """PX4 v1.16.2, the release its conformance transcript was recorded from; PX4 claims both
+    parameter encodings, and sends the bytewise one."""
     setpoint_frames = frozenset({mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED})
     takeoff_needs_guided = False
     setpoints_need_offboard_mode = False
     home_is_mission_item_0 = False
+    arm_refused = C.MAV_RESULT_TEMPORARILY_REJECTED
+    unknown_message = C.MAV_RESULT_DENIED
     _MODES = {
         Mode.HOLD: _Px4Mode(4, 3),
         Mode.TAKEOFF: _Px4Mode(4, 2),
@@ -240,7 +255,11 @@ class ArduPilotPersona(Persona):
 
     name = "ardupilot"
     autopilot = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-    firmware = Firmware((4, 6, 2), SHARED_CAPABILITIES | C.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
+    firmware = Firmware(
+        (4, 7, 0), SHARED_CAPABILITIES | C.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT, C.FIRMWARE_VERSION_TYPE_DEV
+    )
+    """ArduCopter 4.7-dev (master at 6a8c9b91f2), the build its conformance transcript was
+    recorded from: its names (MAV_SYSID, MAV_GCS_SYSID) and defaults."""
     setpoint_frames = frozenset(
         {
             mavlink.MAV_FRAME_LOCAL_NED,
@@ -252,6 +271,8 @@ class ArduPilotPersona(Persona):
     takeoff_needs_guided = True
     setpoints_need_offboard_mode = True
     home_is_mission_item_0 = True
+    arm_refused = C.MAV_RESULT_FAILED
+    unknown_message = C.MAV_RESULT_FAILED
     AUTO, GUIDED, LOITER, RTL, LAND, BRAKE = 3, 4, 5, 6, 9, 17
     _NUMBERS = {
         Mode.HOLD: LOITER,
@@ -294,6 +315,7 @@ class ArduPilotPersona(Persona):
             fence_alt_max_m=100.0,
             battery_capacity_mah=3300.0,
             battery_min_pct=0.0,
+            battery_low_action=0,
             gcs_timeout_s=5.0,
         )
 
@@ -318,7 +340,7 @@ class ArduPilotPersona(Persona):
         return self._GCS_LOSS.get(action)
 
     def is_gcs(self, msg: mavlink.MAVLink_message, settings: AutopilotSettings) -> bool:
-        return msg.get_srcSystem() == settings.gcs_system_id  # SYSID_MYGCS's heartbeats only
+        return msg.get_srcSystem() == settings.gcs_system_id  # MAV_GCS_SYSID's heartbeats only
 
     def offboard_loss_response(self, settings: AutopilotSettings) -> Failsafe | None:
         return None  # GUIDED stops after GUID_TIMEOUT and holds; only FS_GCS_ENABLE lands it

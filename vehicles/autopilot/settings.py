@@ -37,7 +37,7 @@ class AutopilotSettings:
     """Position hold P gain, 1/s (PX4 MPC_XY_P, ArduPilot PSC_POSXY_P)."""
     altitude_gain: float = 1.0
     """Altitude hold P gain, 1/s (PX4 MPC_Z_P, ArduPilot PSC_POSZ_P)."""
-    rtl_alt_m: float = 60.0
+    rtl_alt_m: float = 30.0
     """Lowest height of a return to launch (PX4 RTL_RETURN_ALT, ArduPilot RTL_ALT)."""
     cruise_speed: float = 5.0
     """Horizontal speed of missions, returns and repositions, m/s (PX4 MPC_XY_CRUISE,
@@ -48,7 +48,7 @@ class AutopilotSettings:
     """Climb rate of missions and returns, m/s (PX4 MPC_Z_V_AUTO_UP, ArduPilot WPNAV_SPEED_UP)."""
     auto_descent: float = 1.5
     """Descent rate of missions and returns, m/s (PX4 MPC_Z_V_AUTO_DN, ArduPilot WPNAV_SPEED_DN)."""
-    acceptance_radius_m: float = 10.0
+    acceptance_radius_m: float = 2.0
     """A waypoint whose own radius is 0 is reached within this (PX4 NAV_ACC_RAD, ArduPilot
     WPNAV_RADIUS)."""
     fence_enabled: bool = True
@@ -72,7 +72,7 @@ class AutopilotSettings:
     """Silence of the ground station's heartbeat that is a loss (PX4 COM_DL_LOSS_T, ArduPilot
     FS_GCS_TIMEOUT)."""
     gcs_system_id: int = 255
-    """ArduPilot SYSID_MYGCS: the system whose heartbeats are the ground station's."""
+    """ArduPilot MAV_GCS_SYSID (4.6: SYSID_MYGCS): the system whose heartbeats are the ground station's."""
     arming_check: int = 1
     """ArduPilot ARMING_CHECK: 1 all pre-arm checks, 0 none, else the bits of those that run."""
     estimator_ready_s: float = 1.0
@@ -91,7 +91,7 @@ class AutopilotSettings:
     """ArduPilot's low level, remaining mAh (BATT_LOW_MAH); 0: not watched."""
     battery_critical_mah: float = 0.0
     """ArduPilot's critical level, remaining mAh (BATT_CRT_MAH); 0: not watched."""
-    battery_low_action: int = 0
+    battery_low_action: int = 3
     """PX4 COM_LOW_BAT_ACT (0 warn, 1 return, 2 land, 3 return, then land at the emergency level);
     ArduPilot BATT_FS_LOW_ACT (0 warn, 1 land, 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or land, 5
     terminate); ``Persona.battery_response``."""

@@ -1,0 +1,288 @@
+"""The conformance dialogues: the exchanges a ground station or a companion computer has with an
+autopilot, each reduced to named observations (``field -> value``, JSON values).
+
+One dialogue is one function of a ``Link`` and the firmware family (``px4`` or ``ardupilot``: the
+mode numbers and the take-off rules differ). They run in the order of ``DIALOGUES`` on one
+vehicle, from its boot: each leaves it on the ground, disarmed, in its hold mode. The same
+functions make the firmware's transcript (``record.py``, with the firmware) and, in CI, the
+persona's observations that ``rules.py`` compares with it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from tests.conformance.link import Link
+
+M = mavlink
+Observations = dict[str, Any]
+PX4, ARDUPILOT = "px4", "ardupilot"
+PX4_MODES = {"AUTO.LOITER": (4, 3), "AUTO.TAKEOFF": (4, 2), "AUTO.MISSION": (4, 4), "AUTO.RTL": (4, 5),
+             "AUTO.LAND": (4, 6), "OFFBOARD": (6, 0), "POSCTL": (3, 0), "ALTCTL": (2, 0)}  # fmt: skip
+"""PX4's main and sub modes (``custom_mode`` bytes 2 and 3) of the modes the dialogue asks for."""
+ARDUPILOT_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9,
+                   "BRAKE": 17}  # fmt: skip
+HOLD = {PX4: "AUTO.LOITER", ARDUPILOT: "LOITER"}
+UNKNOWN_COMMAND = 31999
+"""A command id no firmware implements."""
+CAPABILITIES = {
+    name.removeprefix("MAV_PROTOCOL_CAPABILITY_"): value
+    for name, value in vars(M).items()
+    if name.startswith("MAV_PROTOCOL_CAPABILITY_") and name != "MAV_PROTOCOL_CAPABILITY_ENUM_END"
+}
+
+
+def _custom_mode(family: str, mode: str) -> int:
+    if family == PX4:
+        main, sub = PX4_MODES[mode]
+        return (main << 16) | (sub << 24)
+    return ARDUPILOT_MODES[mode]
+
+
+def set_mode(link: Link, family: str, mode: str) -> int | None:
+    """MAV_CMD_DO_SET_MODE to ``mode``; its ACK's result."""
+    if family == PX4:
+        main, sub = PX4_MODES[mode]
+        return link.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+    return link.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_MODES[mode])
+
+
+def _mode_after(link: Link, seconds: float = 1.5) -> int:
+    link.pump(seconds)
+    assert link.heartbeat is not None
+    return int(link.heartbeat.custom_mode)
+
+
+def heartbeat(link: Link, family: str) -> Observations:
+    """The autopilot's HEARTBEAT, and how often it comes (from the times of 6 of them)."""
+    arrivals = []
+    deadline = time.monotonic() + 10.0
+    while len(arrivals) < 6 and time.monotonic() < deadline:
+        if link.recv(("HEARTBEAT",), 2.0, lambda m: m.autopilot != M.MAV_AUTOPILOT_INVALID) is not None:
+            arrivals.append(time.monotonic())
+    hb = link.heartbeat
+    assert hb is not None
+    return {
+        "type": hb.type,
+        "autopilot": hb.autopilot,
+        "mavlink_version": hb.mavlink_version,
+        "custom_mode_enabled": bool(hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+        "armed": bool(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED),
+        "system_status": hb.system_status,
+        "boot_custom_mode": hb.custom_mode,
+        "rate_hz": round((len(arrivals) - 1) / (arrivals[-1] - arrivals[0]), 2) if len(arrivals) > 1 else 0.0,
+    }
+
+
+def autopilot_version(link: Link, family: str) -> Observations:
+    """AUTOPILOT_VERSION, asked for with MAV_CMD_REQUEST_MESSAGE."""
+    mark = link.received
+    result = link.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    msg = link.since("AUTOPILOT_VERSION", mark, 3.0)
+    assert msg is not None, "no AUTOPILOT_VERSION"
+    version = msg.flight_sw_version
+    return {
+        "request_result": result,
+        "capabilities": sorted(name for name, bit in CAPABILITIES.items() if msg.capabilities & bit),
+        "version": [version >> 24, (version >> 16) & 0xFF],
+        "version_type": version & 0xFF,
+    }
+
+
+def parameters(link: Link, family: str) -> Observations:
+    """The whole parameter list (PARAM_REQUEST_LIST, the missing indices read one by one): each
+    parameter's MAVLink type and value at boot."""
+    link.conn.mav.param_request_list_send(*link.target)
+    got: dict[int, Any] = {}
+    total = None
+    deadline = time.monotonic() + 60.0
+    bytewise = family == PX4
+    while time.monotonic() < deadline and (total is None or len(got) < total):
+        msg = link.recv(("PARAM_VALUE",), 2.0)
+        if msg is None:
+            for index in sorted(set(range(total or 0)) - got.keys())[:20]:
+                link.conn.mav.param_request_read_send(*link.target, b"", index)
+            continue
+        total = msg.param_count
+        got[msg.param_index] = (msg.param_id, msg.param_type, link.param_value(msg, bytewise))
+    assert total is not None and len(got) == total, f"{len(got)} of {total} parameters"
+    out: Observations = {"count": total}
+    for name, kind, value in got.values():
+        out[f"{name}"] = [kind, value]
+    return out
+
+
+def message_interval(link: Link, family: str) -> Observations:
+    """MAV_CMD_SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED at 10 Hz, the rate that comes, and
+    MAV_CMD_GET_MESSAGE_INTERVAL's answer (once the position is known: after arming)."""
+    wanted = M.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+    result = link.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, wanted, 100_000)
+    link.pump(1.0)
+    start, count = time.monotonic(), 0
+    while time.monotonic() - start < 4.0:
+        if link.recv(("LOCAL_POSITION_NED",), 0.5) is not None:
+            count += 1
+    mark = link.received
+    get_result = link.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, wanted)
+    answer = link.since("MESSAGE_INTERVAL", mark, 2.0)
+    return {
+        "set_result": result,
+        "rate_hz": count / 4.0,
+        "get_result": get_result,
+        "interval_us": None if answer is None else answer.interval_us,
+    }
+
+
+def bad_commands(link: Link, family: str) -> Observations:
+    """What a COMMAND_ACK says of a command no firmware has, and of a message that does not exist."""
+    return {
+        "unknown_command": link.command(UNKNOWN_COMMAND),
+        "request_unknown_message": link.command(M.MAV_CMD_REQUEST_MESSAGE, 59999),
+    }
+
+
+def modes(link: Link, family: str) -> Observations:
+    """Each mode asked for on the ground, disarmed: the ACK's result and the custom_mode the
+    HEARTBEAT says then (back to the hold mode after each)."""
+    out: Observations = {}
+    names = PX4_MODES if family == PX4 else ARDUPILOT_MODES
+    for name in names:
+        if name == HOLD[family]:
+            continue
+        out[f"{name}.result"] = set_mode(link, family, name)
+        out[f"{name}.custom_mode"] = _mode_after(link)
+        set_mode(link, family, HOLD[family])
+        link.pump(0.5)
+    out[f"{HOLD[family]}.result"] = set_mode(link, family, HOLD[family])
+    out[f"{HOLD[family]}.custom_mode"] = _mode_after(link)
+    return out
+
+
+def arming(link: Link, family: str) -> Observations:
+    """Arming refused in a mode that does not arm (LAND), then accepted in the take-off mode once
+    the autopilot is ready, and disarmed."""
+    out: Observations = {}
+    land = "AUTO.LAND" if family == PX4 else "LAND"
+    set_mode(link, family, land)
+    link.pump(1.0)
+    mark = len(link.texts)
+    out["in_land.result"] = link.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    link.pump(1.0)
+    out["in_land.texts"] = link.texts_since(mark)
+    out["in_land.armed"] = _armed(link)
+    if out["in_land.armed"]:
+        link.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)
+    armable = HOLD[PX4] if family == PX4 else "GUIDED"
+    set_mode(link, family, armable)
+    result, tries = _arm_when_ready(link)
+    out["ready.result"] = result
+    link.pump(1.0)
+    out["ready.armed"] = _armed(link)
+    mark = len(link.texts)
+    out["disarm.result"] = link.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    link.pump(1.0)
+    out["disarm.armed"] = _armed(link)
+    set_mode(link, family, HOLD[family])
+    link.pump(0.5)
+    return out
+
+
+def _armed(link: Link) -> bool:
+    assert link.heartbeat is not None
+    return bool(link.heartbeat.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+def _arm_when_ready(link: Link, limit_s: float = 90.0) -> tuple[int | None, int]:
+    """Arm, asking again every second until accepted (the pre-arm checks pass some seconds after
+    boot); the accepted result and how many tries it took."""
+    deadline = time.monotonic() + limit_s
+    tries = 0
+    while time.monotonic() < deadline:
+        tries += 1
+        result = link.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        if result == M.MAV_RESULT_ACCEPTED:
+            return result, tries
+        link.pump(1.0)
+    return None, tries
+
+
+def takeoff(link: Link, family: str) -> Observations:
+    """Armed, MAV_CMD_NAV_TAKEOFF (PX4 from its hold mode with its own height; ArduCopter in
+    GUIDED to 5 m), the height it stops at and the mode it holds in; then LAND, until it disarms."""
+    out: Observations = {}
+    if family == ARDUPILOT:
+        set_mode(link, family, "GUIDED")
+    out["arm_result"], _ = _arm_when_ready(link)
+    height = math.nan if family == PX4 else 5.0
+    out["result"] = link.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, height)
+    modes_seen: list[int] = []
+    top = _climb(link, modes_seen)
+    out["height_m"] = round(top, 2)
+    out["modes"] = _distinct(modes_seen)
+    out["land_result"] = link.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+    landed = link.recv(("HEARTBEAT",), 90.0, lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+    out["disarmed_after_land"] = landed is not None
+    if family == ARDUPILOT:
+        set_mode(link, family, HOLD[family])
+    link.pump(1.0)
+    return out
+
+
+def _climb(link: Link, modes_seen: list[int], limit_s: float = 40.0) -> float:
+    """The height above home (m) once the climb has stopped for 3 s, the modes seen on the way."""
+    deadline = time.monotonic() + limit_s
+    top, still_since = 0.0, None
+    while time.monotonic() < deadline:
+        msg = link.recv(("GLOBAL_POSITION_INT", "HEARTBEAT"), 1.0)
+        if msg is None:
+            continue
+        if msg.get_type() == "HEARTBEAT":
+            modes_seen.append(int(msg.custom_mode))
+            continue
+        height, climbing = msg.relative_alt / 1000.0, abs(msg.vz) > 10
+        top = max(top, height)
+        if height > 1.0 and not climbing:
+            still_since = still_since or time.monotonic()
+            if time.monotonic() - still_since > 3.0:
+                return height
+        else:
+            still_since = None
+    return top
+
+
+def _distinct(values: list[int]) -> list[int]:
+    out: list[int] = []
+    for v in values:
+        if not out or out[-1] != v:
+            out.append(v)
+    return out
+
+
+DIALOGUES: dict[str, Callable[[Link, str], Observations]] = {
+    "heartbeat": heartbeat,
+    "autopilot_version": autopilot_version,
+    "parameters": parameters,
+    "bad_commands": bad_commands,
+    "modes": modes,
+    "arming": arming,
+    "message_interval": message_interval,
+    "takeoff": takeoff,
+}
+"""Every dialogue, in the order one vehicle goes through them."""
+
+
+def converse(url: str, family: str, only: tuple[str, ...] = ()) -> dict[str, Observations]:
+    """The dialogues (``only`` these, when given) with the autopilot at ``url``."""
+    link = Link(url)
+    try:
+        link.wait_heartbeat()
+        if family == ARDUPILOT:  # as MAVProxy and Mission Planner ask for ArduPilot's streams (its SRn_*)
+            link.conn.mav.request_data_stream_send(*link.target, M.MAV_DATA_STREAM_ALL, 4, 1)
+        return {name: run(link, family) for name, run in DIALOGUES.items() if not only or name in only}
+    finally:
+        link.close()
