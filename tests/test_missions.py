@@ -162,7 +162,9 @@ def test_a_bad_item_is_refused_with_the_firmware_code(px4: SimVehicle, bad: dict
 
 
 def test_far_items_and_long_lists_are_refused(px4: SimVehicle) -> None:
-    assert upload(px4, [item(M.MAV_CMD_NAV_WAYPOINT, 20_000.0, 0.0, 5.0)]) == M.MAV_MISSION_INVALID_PARAM5_X
+    """50 km is taken, as both firmwares take it; 2,000 km is not (``MAX_DISTANCE_M``)."""
+    assert upload(px4, [item(M.MAV_CMD_NAV_WAYPOINT, 50_000.0, 0.0, 5.0)]) == M.MAV_MISSION_ACCEPTED
+    assert upload(px4, [item(M.MAV_CMD_NAV_WAYPOINT, 2_000_000.0, 0.0, 5.0)]) == M.MAV_MISSION_INVALID_PARAM5_X
     px4.deliver(px4.client.mission_count_encode(1, 1, 501, MISSION))
     assert px4.last("MISSION_ACK").type == M.MAV_MISSION_NO_SPACE
 
@@ -257,9 +259,23 @@ def test_mission_current_follows_the_flight(px4: SimVehicle) -> None:
 
 
 def test_arming_in_mission_mode_needs_a_mission(px4: SimVehicle) -> None:
+    """PX4 v1.16 takes AUTO.MISSION on the ground without a mission (tests/conformance, "modes")
+    and refuses the arming in it; in the air the mode itself is refused."""
     px4.run(1.5)
+    assert px4.set_mode(4, 4) == M.MAV_RESULT_ACCEPTED
+    assert px4.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert "Arming denied: no valid mission" in px4.texts()
+    px4.set_mode(4, 3)
+    px4.take_off()
     assert px4.set_mode(4, 4) == M.MAV_RESULT_DENIED
     assert "Mode AUTO.MISSION denied: no mission" in px4.texts()
+
+
+def test_armed_in_px4s_takeoff_mode_it_takes_off(px4: SimVehicle) -> None:
+    px4.run(1.5)
+    assert px4.set_mode(4, 2) == M.MAV_RESULT_ACCEPTED and not px4.ap.armed
+    assert px4.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    px4.run_until(lambda: -px4.ap.position[2] > 2.0, 20)
 
 
 def test_ardupilot_auto_is_not_armable_unless_auto_options_say_so(ardupilot: SimVehicle) -> None:
@@ -459,7 +475,7 @@ _ITEM = st.builds(
 @given(items=st.lists(_ITEM, min_size=1, max_size=8), fence=st.booleans())
 def test_any_accepted_mission_flies_without_harm(persona: str, items: list[dict], fence: bool) -> None:
     """Whatever list an upload gets accepted, flying it for a minute leaves the vehicle sane:
-    no handler error, finite state, never below the ground nor past the 10 km limit."""
+    no handler error, finite state, never below the ground nor farther than a minute's flight."""
     sim = SimVehicle(persona)
     try:
         if persona == "ardupilot":
@@ -475,7 +491,7 @@ def test_any_accepted_mission_flies_without_harm(persona: str, items: list[dict]
         for _ in range(60):
             sim.run(1.0)
             assert np.all(np.isfinite(sim.ap.position)) and sim.ap.position[2] <= 1e-6
-            assert np.hypot(*sim.ap.position[:2]) < 10_000.0
+            assert np.hypot(*sim.ap.position[:2]) < 60 * 15.0  # 60 s at most at the 12 m/s limit
         assert not sim.vehicle.handler_errors, sim.vehicle.handler_errors
         download(sim)
     finally:

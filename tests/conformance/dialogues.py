@@ -17,7 +17,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from tests.conformance.link import Link
+from tests.conformance.link import Item, Link, download, upload
 
 M = mavlink
 Observations = dict[str, Any]
@@ -164,9 +164,17 @@ def modes(link: Link, family: str) -> Observations:
 
 
 def arming(link: Link, family: str) -> Observations:
-    """Arming refused in a mode that does not arm (LAND), then accepted in the take-off mode once
-    the autopilot is ready, and disarmed."""
+    """Arming once the autopilot is ready (accepted, in the take-off mode) and disarming; then
+    arming in a mode that does not arm (LAND: refused, with what it says)."""
     out: Observations = {}
+    armable = HOLD[PX4] if family == PX4 else "GUIDED"
+    set_mode(link, family, armable)
+    out["ready.result"], _ = _arm_when_ready(link)
+    link.pump(1.0)
+    out["ready.armed"] = _armed(link)
+    out["disarm.result"] = link.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    link.pump(1.0)
+    out["disarm.armed"] = _armed(link)
     land = "AUTO.LAND" if family == PX4 else "LAND"
     set_mode(link, family, land)
     link.pump(1.0)
@@ -177,16 +185,6 @@ def arming(link: Link, family: str) -> Observations:
     out["in_land.armed"] = _armed(link)
     if out["in_land.armed"]:
         link.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)
-    armable = HOLD[PX4] if family == PX4 else "GUIDED"
-    set_mode(link, family, armable)
-    result, tries = _arm_when_ready(link)
-    out["ready.result"] = result
-    link.pump(1.0)
-    out["ready.armed"] = _armed(link)
-    mark = len(link.texts)
-    out["disarm.result"] = link.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
-    link.pump(1.0)
-    out["disarm.armed"] = _armed(link)
     set_mode(link, family, HOLD[family])
     link.pump(0.5)
     return out
@@ -263,6 +261,78 @@ def _distinct(values: list[int]) -> list[int]:
     return out
 
 
+MISSION_ALT_M = 5.0
+LEGS = ((0.0, 10.0), (10.0, 10.0))
+"""The mission's waypoints, metres north and east of home."""
+FAR_M = 50_000.0
+"""The far mission's waypoint, metres north of home: beyond any firmware's first-waypoint limit."""
+
+
+def _waypoints(link: Link, legs: tuple[tuple[float, float], ...], family: str, takeoff: bool = True) -> list[Item]:
+    """A take-off (``takeoff``) and waypoints at ``legs`` around home (the autopilot's
+    HOME_POSITION); for ArduPilot item 0 is home itself, as MAVProxy and Mission Planner send it."""
+    home = link.home()
+    items = [Item(M.MAV_CMD_NAV_TAKEOFF, round(home.lat_deg * 1e7), round(home.lon_deg * 1e7), MISSION_ALT_M)]
+    items = items if takeoff else []
+    for north, east in legs:
+        lat, lon, _ = home.to_global(north, east, 0.0)
+        items.append(Item(M.MAV_CMD_NAV_WAYPOINT, round(lat * 1e7), round(lon * 1e7), MISSION_ALT_M))
+    if family == ARDUPILOT:
+        items.insert(0, Item(M.MAV_CMD_NAV_WAYPOINT, round(home.lat_deg * 1e7), round(home.lon_deg * 1e7), 0.0,
+                             frame=M.MAV_FRAME_GLOBAL_INT))  # fmt: skip
+    return items
+
+
+def mission(link: Link, family: str) -> Observations:
+    """A mission uploaded, downloaded and flown (MISSION_START once armed), the items it says it
+    reached, then a landing; and a mission whose first waypoint is 50 km away: what the upload's
+    ACK and the autopilot say, and whether it takes the mission mode."""
+    out: Observations = {}
+    items = _waypoints(link, LEGS, family)
+    out["upload"] = upload(link, items)
+    got = download(link)
+    out["download_count"] = None if got is None else len(got)
+    out["download_equal"] = (
+        got is not None
+        and [(i.command, i.lat_e7, i.lon_e7) for i in got][-3:] == [(i.command, i.lat_e7, i.lon_e7) for i in items][-3:]
+    )
+    if family == ARDUPILOT:
+        set_mode(link, family, "GUIDED")
+    out["arm_result"], _ = _arm_when_ready(link)
+    out["start_result"] = link.command(M.MAV_CMD_MISSION_START, 0, 0)
+    reached: list[int] = []
+    last = len(items) - 1
+    deadline = time.monotonic() + 90.0
+    while time.monotonic() < deadline and (not reached or reached[-1] < last):
+        msg = link.recv(("MISSION_ITEM_REACHED",), 1.0)
+        if msg is not None and (not reached or msg.seq != reached[-1]):
+            reached.append(int(msg.seq))
+    out["reached"] = reached
+    link.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+    out["disarmed_after_land"] = (
+        link.recv(("HEARTBEAT",), 90.0, lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED) is not None
+    )
+    set_mode(link, family, HOLD[family])
+    link.pump(1.0)
+    mark_texts = len(link.texts)
+    out["far.upload"] = upload(link, _waypoints(link, ((FAR_M, 0.0),), family, takeoff=False))
+    link.pump(2.0)  # PX4 checks a mission after its ACK
+    out["far.texts"] = link.texts_since(mark_texts)
+    mission_mode = "AUTO.MISSION" if family == PX4 else "AUTO"
+    out["far.mode_result"] = set_mode(link, family, mission_mode)
+    out["far.custom_mode"] = _mode_after(link)
+    mark_texts = len(link.texts)
+    out["far.start_result"] = link.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)  # in the mission mode: its start
+    link.pump(2.0)
+    out["far.start_texts"] = link.texts_since(mark_texts)
+    out["far.started"] = _armed(link)
+    if out["far.started"]:
+        link.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)
+    set_mode(link, family, HOLD[family])
+    link.pump(0.5)
+    return out
+
+
 DIALOGUES: dict[str, Callable[[Link, str], Observations]] = {
     "heartbeat": heartbeat,
     "autopilot_version": autopilot_version,
@@ -272,6 +342,7 @@ DIALOGUES: dict[str, Callable[[Link, str], Observations]] = {
     "arming": arming,
     "message_interval": message_interval,
     "takeoff": takeoff,
+    "mission": mission,
 }
 """Every dialogue, in the order one vehicle goes through them."""
 

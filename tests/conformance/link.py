@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from contracts.geo import Home
+
 M = mavlink
 GCS_SYSTEM = 245
 """The dialogues speak as a ground station of this system id."""
@@ -89,6 +91,17 @@ class Link:
         ack = self.recv(("COMMAND_ACK",), timeout_s, lambda m: m.command == command)
         return None if ack is None else int(ack.result)
 
+    def home(self) -> Home:
+        """The autopilot's HOME_POSITION (asked for with REQUEST_MESSAGE every second until it has one)."""
+        msg = None
+        deadline = time.monotonic() + 60.0
+        while msg is None and time.monotonic() < deadline:
+            mark = self.received
+            self.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
+            msg = self.since("HOME_POSITION", mark, 1.0)
+        assert msg is not None, "no HOME_POSITION"
+        return Home(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
+
     def texts_since(self, mark: int) -> list[str]:
         return [t for _, t in self.texts[mark:]]
 
@@ -100,3 +113,53 @@ class Link:
         if bytewise:
             return struct.unpack("<i", struct.pack("<f", msg.param_value))[0]
         return int(msg.param_value)
+
+
+@dataclass(frozen=True)
+class Item:
+    """A mission item as MISSION_ITEM_INT carries it (global frame, relative altitude)."""
+
+    command: int
+    lat_e7: int = 0
+    lon_e7: int = 0
+    alt_m: float = 0.0
+    params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    frame: int = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+
+
+def upload(link: Link, items: list[Item], timeout_s: float = 5.0) -> int | None:
+    """The mission protocol's upload: MISSION_COUNT, each item as it is asked for; MISSION_ACK's
+    type, None without one."""
+    mav = link.conn.mav
+    mav.mission_count_send(*link.target, len(items), M.MAV_MISSION_TYPE_MISSION)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = link.recv(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), 1.0)
+        if msg is None:
+            continue
+        if msg.get_type() == "MISSION_ACK":
+            return int(msg.type)
+        if 0 <= msg.seq < len(items):
+            it = items[msg.seq]
+            mav.mission_item_int_send(*link.target, msg.seq, it.frame, it.command, 0, 1, *it.params,
+                                      it.lat_e7, it.lon_e7, it.alt_m, M.MAV_MISSION_TYPE_MISSION)  # fmt: skip
+    return None
+
+
+def download(link: Link, timeout_s: float = 5.0) -> list[Item] | None:
+    """The mission protocol's download: MISSION_REQUEST_LIST, each item asked for, MISSION_ACK."""
+    mav = link.conn.mav
+    mav.mission_request_list_send(*link.target, M.MAV_MISSION_TYPE_MISSION)
+    count = link.recv(("MISSION_COUNT",), timeout_s)
+    if count is None:
+        return None
+    items = []
+    for seq in range(count.count):
+        mav.mission_request_int_send(*link.target, seq, M.MAV_MISSION_TYPE_MISSION)
+        msg = link.recv(("MISSION_ITEM_INT",), timeout_s, lambda m, s=seq: m.seq == s)
+        if msg is None:
+            return None
+        params = (float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4))
+        items.append(Item(msg.command, msg.x, msg.y, float(msg.z), params, msg.frame))
+    mav.mission_ack_send(*link.target, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_MISSION)
+    return items

@@ -44,9 +44,8 @@ NOT_IN_FIRMWARE = "(not in the firmware)"
 _SIM = Differs("the identified model's own parameters (SIM_*): the firmware has none of them")
 _COUNT = Differs("the persona serves the parameters it implements, not the firmware's whole list")
 _RATE = Within(0.3)
-_ACTIVE_MODES = (
-    "the persona takes an automatic mode only where it can fly it (PX4 takes it on the ground and "
-    "falls back when it cannot): not emulated yet"
+_EVENTS = Differs(
+    "PX4 1.16 reports arming and its checks as events, not STATUSTEXT: the persona says them as STATUSTEXT"
 )
 _MANUAL = Differs("manual modes need a pilot's sticks: the persona has no RC input")
 
@@ -78,15 +77,13 @@ RULES: dict[str, list[tuple[str, Rule]]] = {
         ("bad_commands.*", Exact()),
         ("modes.POSCTL.*", _MANUAL),
         ("modes.ALTCTL.*", _MANUAL),
-        ("modes.AUTO.TAKEOFF.*", Differs(_ACTIVE_MODES)),
-        ("modes.AUTO.MISSION.*", Differs(_ACTIVE_MODES)),
-        ("modes.AUTO.RTL.*", Differs(_ACTIVE_MODES)),
-        ("modes.OFFBOARD.*", Differs(_ACTIVE_MODES)),
         ("modes.*", Exact()),
-        ("arming.in_land.texts", Differs("PX4 1.16 reports arming checks as events, not STATUSTEXT")),
+        ("arming.in_land.texts", _EVENTS),
+        ("mission.far.start_texts", _EVENTS),
         ("arming.*", Exact()),
         ("takeoff.height_m", Within(0.3)),
         ("takeoff.*", Exact()),
+        ("mission.*", Exact()),
     ],
     ARDUPILOT: [
         ("heartbeat.rate_hz", Within(0.7)),
@@ -121,13 +118,12 @@ RULES: dict[str, list[tuple[str, Rule]]] = {
         ("bad_commands.*", Exact()),
         ("modes.STABILIZE.*", _MANUAL),
         ("modes.ALT_HOLD.*", _MANUAL),
-        ("modes.AUTO.*", Differs(_ACTIVE_MODES)),
-        ("modes.RTL.*", Differs(_ACTIVE_MODES)),
         ("modes.BRAKE.custom_mode", Differs("not emulated yet: BRAKE is flown as LOITER, and reported so")),
         ("modes.*", Exact()),
         ("arming.*", Exact()),
         ("takeoff.height_m", Within(0.3)),
         ("takeoff.*", Exact()),
+        ("mission.*", Exact()),
     ],
 }
 """Each family's rules, the particular first."""

@@ -26,6 +26,9 @@ from vehicles.autopilot.settings import AutopilotSettings
 from vehicles.dynamics.single import Single
 
 ACCEPTED, DENIED, UNSUPPORTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED
+ON_GROUND_ONLY_MODE = frozenset({Mode.TAKEOFF, Mode.RTL, Mode.MISSION})
+"""The automatic modes that, asked for while disarmed, are only taken (nothing flies until the
+arming); OFFBOARD too is taken then without its setpoint stream (its arming checks for it)."""
 PREARM_TEXTS = {
     "px4": {
         "estimator": "Arming denied: no position estimate",
@@ -206,6 +209,8 @@ class Autopilot:
         self.say(mavlink.MAV_SEVERITY_INFO, "Armed")
         if self.mode is Mode.MISSION and (self.persona.name == "px4" or self.settings.auto_options & 2):
             self.mission.start()
+        if self.mode is Mode.TAKEOFF:  # armed in PX4's AUTO.TAKEOFF: it takes off
+            self.takeoff(None)
         return ACCEPTED, None
 
     def disarm(self, force: bool = False) -> tuple[int, str | None]:
@@ -230,7 +235,17 @@ class Autopilot:
         self.say(mavlink.MAV_SEVERITY_INFO, text)
 
     def set_mode(self, mode: Mode) -> tuple[int, str | None]:
-        if mode is Mode.OFFBOARD and not self.persona.setpoints_need_offboard_mode and not self._stream_ok():
+        if not self.armed and mode in ON_GROUND_ONLY_MODE:
+            # both firmwares take an automatic mode on the ground, disarmed, as the one to arm
+            # into; arming in it is checked then (tests/conformance, "modes")
+            self._enter(mode)
+            return ACCEPTED, None
+        if (
+            mode is Mode.OFFBOARD
+            and self.armed
+            and not self.persona.setpoints_need_offboard_mode
+            and not self._stream_ok()
+        ):
             reason = "Switching to OFFBOARD denied: no setpoints"
             self.say(mavlink.MAV_SEVERITY_CRITICAL, reason)
             return DENIED, reason

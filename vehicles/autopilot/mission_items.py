@@ -20,8 +20,10 @@ MISSION, FENCE, RALLY = M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE, M.
 MISSION_TYPES = (MISSION, FENCE, RALLY)
 MAX_ITEMS = 500
 """The most items of one type a vehicle stores (an upload of more gets NO_SPACE)."""
-MAX_DISTANCE_M = 10_000.0
-"""The farthest an item may lie from home."""
+MAX_DISTANCE_M = 1_000_000.0
+"""The farthest an item may lie from home: beyond any flight of a multirotor. Both firmwares take a
+mission whose first waypoint is 50 km away (PX4 v1.16.2 even starts it; tests/conformance,
+"mission"), and so do the personas."""
 MAX_ALTITUDE_M = 1000.0
 """The highest an item may lie above home."""
 
