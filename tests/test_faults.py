@@ -275,12 +275,20 @@ def test_a_battery_fault_at_the_critical_level_lands_px4_when_com_low_bat_act_sa
     sim.close()
 
 
-def test_a_battery_fault_only_warns_by_default() -> None:
+def test_px4s_default_battery_action_lands_at_the_emergency_level() -> None:
+    """PX4 v1.16's COM_LOW_BAT_ACT default, 3: a return at the critical level, a landing at the
+    emergency level (after the COM_FAIL_ACT_T hold); with 0 it only warns."""
     sim = _flying("px4", faults=FaultPlan(battery=(BatteryFault(20 * NS, 0.03),)))
     _stream_until(sim, 25 * NS)
     assert "Emergency battery level! Landing" in _texts(sim)
-    assert _mode(sim) is Mode.OFFBOARD
+    assert _mode(sim) is Mode.LAND
     sim.close()
+    warned = _flying(
+        "px4", params=(("COM_LOW_BAT_ACT", 0.0),), faults=FaultPlan(battery=(BatteryFault(20 * NS, 0.03),))
+    )
+    _stream_until(warned, 25 * NS)
+    assert "Emergency battery level! Landing" in _texts(warned) and _mode(warned) is Mode.OFFBOARD
+    warned.close()
 
 
 def test_ardupilot_lands_at_once_on_its_critical_battery_level() -> None:

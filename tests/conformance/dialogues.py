@@ -60,7 +60,7 @@ def _mode_after(link: Link, seconds: float = 1.5) -> int:
 
 def heartbeat(link: Link, family: str) -> Observations:
     """The autopilot's HEARTBEAT, and how often it comes (from the times of 6 of them)."""
-    arrivals = []
+    arrivals: list[float] = []
     deadline = time.monotonic() + 10.0
     while len(arrivals) < 6 and time.monotonic() < deadline:
         if link.recv(("HEARTBEAT",), 2.0, lambda m: m.autopilot != M.MAV_AUTOPILOT_INVALID) is not None:
@@ -333,6 +333,55 @@ def mission(link: Link, family: str) -> Observations:
     return out
 
 
+VELOCITY_ONLY = 0b0000_1101_1100_0111
+"""SET_POSITION_TARGET_LOCAL_NED's type mask of a velocity setpoint (yaw rate ignored too)."""
+SETPOINT_MPS = 1.0
+
+
+def _stream(link: Link, seconds: float, north_mps: float) -> None:
+    """Velocity setpoints north at 10 Hz for ``seconds``, reading what comes between them."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        link.conn.mav.set_position_target_local_ned_send(
+            0, *link.target, M.MAV_FRAME_LOCAL_NED, VELOCITY_ONLY, 0, 0, 0, north_mps, 0, 0, 0, 0, 0, 0, 0
+        )
+        link.pump(0.1)
+
+
+def _speed(link: Link) -> float:
+    msg = link.recv(("LOCAL_POSITION_NED",), 2.0)
+    return math.nan if msg is None else round(math.hypot(msg.vx, msg.vy), 2)
+
+
+def setpoints(link: Link, family: str) -> Observations:
+    """Offboard (PX4) or guided (ArduCopter) velocity setpoints: from a 5 m hover, 1 m/s north
+    streamed, the mode switched, 4 s flown; the stream stopped, what the autopilot does 5 s later
+    (its offboard-loss failsafe); then MAV_CMD_NAV_RETURN_TO_LAUNCH until it has landed and disarmed."""
+    out: Observations = {}
+    set_mode(link, family, HOLD[PX4] if family == PX4 else "GUIDED")
+    _arm_when_ready(link)
+    link.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan if family == PX4 else 5.0)
+    _climb(link, [])
+    _stream(link, 1.0, SETPOINT_MPS)
+    out["mode_result"] = set_mode(link, family, "OFFBOARD" if family == PX4 else "GUIDED")
+    _stream(link, 4.0, SETPOINT_MPS)
+    assert link.heartbeat is not None
+    out["custom_mode"] = int(link.heartbeat.custom_mode)
+    out["speed_mps"] = _speed(link)
+    link.pump(5.0)
+    out["after_loss.custom_mode"] = _mode_after(link, 0.5)
+    out["after_loss.speed_mps"] = _speed(link)
+    out["rtl.result"] = link.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    out["rtl.custom_mode"] = _mode_after(link, 1.0)
+    landed = link.recv(("HEARTBEAT",), 120.0, lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+    out["rtl.disarmed"] = landed is not None
+    position = link.recv(("LOCAL_POSITION_NED",), 2.0)
+    out["rtl.home_distance_m"] = None if position is None else round(math.hypot(position.x, position.y), 1)
+    set_mode(link, family, HOLD[family])
+    link.pump(0.5)
+    return out
+
+
 DIALOGUES: dict[str, Callable[[Link, str], Observations]] = {
     "heartbeat": heartbeat,
     "autopilot_version": autopilot_version,
@@ -343,6 +392,7 @@ DIALOGUES: dict[str, Callable[[Link, str], Observations]] = {
     "message_interval": message_interval,
     "takeoff": takeoff,
     "mission": mission,
+    "setpoints": setpoints,
 }
 """Every dialogue, in the order one vehicle goes through them."""
 

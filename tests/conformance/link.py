@@ -28,11 +28,11 @@ class Link:
     conn: mavutil.mavfile = field(init=False)
     texts: list[tuple[int, str]] = field(default_factory=list)
     """(severity, text) of every STATUSTEXT so far."""
-    heartbeat: M.MAVLink_heartbeat_message | None = None
+    heartbeat: mavlink.MAVLink_heartbeat_message | None = None
     """The autopilot's last HEARTBEAT."""
     received: int = 0
     """Messages from the autopilot so far."""
-    latest: dict[str, tuple[int, M.MAVLink_message]] = field(default_factory=dict)
+    latest: dict[str, tuple[int, mavlink.MAVLink_message]] = field(default_factory=dict)
     """The last message of each type, with its number (``received`` when it came)."""
 
     def __post_init__(self) -> None:
@@ -47,8 +47,8 @@ class Link:
         return self.conn.target_system, self.conn.target_component
 
     def recv(
-        self, types: tuple[str, ...], timeout_s: float, done: Callable[[M.MAVLink_message], bool] = lambda m: True
-    ) -> M.MAVLink_message | None:
+        self, types: tuple[str, ...], timeout_s: float, done: Callable[[mavlink.MAVLink_message], bool] = lambda m: True
+    ) -> mavlink.MAVLink_message | None:
         """The first message of ``types`` from the autopilot for which ``done`` holds, within
         ``timeout_s``; None after it."""
         deadline = time.monotonic() + timeout_s
@@ -67,14 +67,14 @@ class Link:
                 return msg
         return None
 
-    def since(self, kind: str, mark: int, timeout_s: float) -> M.MAVLink_message | None:
+    def since(self, kind: str, mark: int, timeout_s: float) -> mavlink.MAVLink_message | None:
         """A message of ``kind`` that came after message number ``mark`` (already, or within ``timeout_s``)."""
         seen = self.latest.get(kind)
         if seen is not None and seen[0] > mark:
             return seen[1]
         return self.recv((kind,), timeout_s)
 
-    def wait_heartbeat(self, timeout_s: float = 60.0) -> M.MAVLink_heartbeat_message:
+    def wait_heartbeat(self, timeout_s: float = 60.0) -> mavlink.MAVLink_heartbeat_message:
         msg = self.conn.wait_heartbeat(timeout=timeout_s)
         assert msg is not None, f"no HEARTBEAT from {self.url} in {timeout_s:g} s"
         self.heartbeat = msg
@@ -105,7 +105,7 @@ class Link:
     def texts_since(self, mark: int) -> list[str]:
         return [t for _, t in self.texts[mark:]]
 
-    def param_value(self, msg: M.MAVLink_message, bytewise: bool) -> float | int:
+    def param_value(self, msg: mavlink.MAVLink_message, bytewise: bool) -> float | int:
         """PARAM_VALUE's value: an integer type's bytes in the float (PX4, ``bytewise``) or the
         integer as a float (ArduPilot)."""
         if msg.param_type not in INT_TYPES:
@@ -156,10 +156,14 @@ def download(link: Link, timeout_s: float = 5.0) -> list[Item] | None:
     items = []
     for seq in range(count.count):
         mav.mission_request_int_send(*link.target, seq, M.MAV_MISSION_TYPE_MISSION)
-        msg = link.recv(("MISSION_ITEM_INT",), timeout_s, lambda m, s=seq: m.seq == s)
+        msg = link.recv(("MISSION_ITEM_INT",), timeout_s, _is_item(seq))
         if msg is None:
             return None
         params = (float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4))
         items.append(Item(msg.command, msg.x, msg.y, float(msg.z), params, msg.frame))
     mav.mission_ack_send(*link.target, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_MISSION)
     return items
+
+
+def _is_item(seq: int) -> Callable[[mavlink.MAVLink_message], bool]:
+    return lambda m: bool(m.seq == seq)

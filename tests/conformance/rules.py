@@ -84,6 +84,9 @@ RULES: dict[str, list[tuple[str, Rule]]] = {
         ("takeoff.height_m", Within(0.3)),
         ("takeoff.*", Exact()),
         ("mission.*", Exact()),
+        ("setpoints.*speed_mps", Within(0.3)),
+        ("setpoints.rtl.home_distance_m", Within(2.0)),
+        ("setpoints.*", Exact()),
     ],
     ARDUPILOT: [
         ("heartbeat.rate_hz", Within(0.7)),
@@ -124,6 +127,9 @@ RULES: dict[str, list[tuple[str, Rule]]] = {
         ("takeoff.height_m", Within(0.3)),
         ("takeoff.*", Exact()),
         ("mission.*", Exact()),
+        ("setpoints.*speed_mps", Within(0.3)),
+        ("setpoints.rtl.home_distance_m", Within(2.0)),
+        ("setpoints.*", Exact()),
     ],
 }
 """Each family's rules, the particular first."""
