@@ -17,7 +17,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from tests.conformance.link import Item, Link, download, upload
+from tests.conformance.link import GCS_SYSTEM, Item, Link, download, upload
 
 M = mavlink
 Observations = dict[str, Any]
@@ -336,12 +336,24 @@ def mission(link: Link, family: str) -> Observations:
 VELOCITY_ONLY = 0b0000_1101_1100_0111
 """SET_POSITION_TARGET_LOCAL_NED's type mask of a velocity setpoint (yaw rate ignored too)."""
 SETPOINT_MPS = 1.0
+GUIDED = {PX4: "OFFBOARD", ARDUPILOT: "GUIDED"}
+"""The mode that flies a companion's setpoints."""
 
 
-def _stream(link: Link, seconds: float, north_mps: float) -> None:
-    """Velocity setpoints north at 10 Hz for ``seconds``, reading what comes between them."""
+def _hover(link: Link, family: str) -> None:
+    """Armed once ready and taken off (PX4 from its hold mode to its own height, ArduCopter in
+    GUIDED to 5 m), until the climb has stopped."""
+    set_mode(link, family, HOLD[PX4] if family == PX4 else "GUIDED")
+    _arm_when_ready(link)
+    link.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan if family == PX4 else 5.0)
+    _climb(link, [])
+
+
+def _stream(link: Link, seconds: float, north_mps: float, until: Callable[[], bool] = lambda: False) -> None:
+    """Velocity setpoints north at 10 Hz for ``seconds`` or until ``until()``, reading what comes
+    between them."""
     end = time.monotonic() + seconds
-    while time.monotonic() < end:
+    while time.monotonic() < end and not until():
         link.conn.mav.set_position_target_local_ned_send(
             0, *link.target, M.MAV_FRAME_LOCAL_NED, VELOCITY_ONLY, 0, 0, 0, north_mps, 0, 0, 0, 0, 0, 0, 0
         )
@@ -353,17 +365,33 @@ def _speed(link: Link) -> float:
     return math.nan if msg is None else round(math.hypot(msg.vx, msg.vy), 2)
 
 
+def _distance(link: Link) -> float:
+    """The horizontal distance from home (m) of the last LOCAL_POSITION_NED; 0 before one."""
+    seen = link.latest.get("LOCAL_POSITION_NED")
+    return 0.0 if seen is None else math.hypot(seen[1].x, seen[1].y)
+
+
+def _until_disarmed(link: Link, limit_s: float = 120.0) -> tuple[bool, float]:
+    """Whether it disarmed within ``limit_s``, and the highest it was above home (m) meanwhile."""
+    deadline, top = time.monotonic() + limit_s, 0.0
+    while time.monotonic() < deadline:
+        msg = link.recv(("GLOBAL_POSITION_INT", "HEARTBEAT"), 1.0)
+        if msg is not None and msg.get_type() == "GLOBAL_POSITION_INT":
+            top = max(top, msg.relative_alt / 1000.0)
+        elif msg is not None and not msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED:
+            return True, top
+    return False, top
+
+
 def setpoints(link: Link, family: str) -> Observations:
-    """Offboard (PX4) or guided (ArduCopter) velocity setpoints: from a 5 m hover, 1 m/s north
+    """Offboard (PX4) or guided (ArduCopter) velocity setpoints: from a hover, 1 m/s north
     streamed, the mode switched, 4 s flown; the stream stopped, what the autopilot does 5 s later
-    (its offboard-loss failsafe); then MAV_CMD_NAV_RETURN_TO_LAUNCH until it has landed and disarmed."""
+    (its offboard-loss failsafe); then MAV_CMD_NAV_RETURN_TO_LAUNCH until it has landed and
+    disarmed: the modes on the way, how high it returned, where it landed."""
     out: Observations = {}
-    set_mode(link, family, HOLD[PX4] if family == PX4 else "GUIDED")
-    _arm_when_ready(link)
-    link.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan if family == PX4 else 5.0)
-    _climb(link, [])
+    _hover(link, family)
     _stream(link, 1.0, SETPOINT_MPS)
-    out["mode_result"] = set_mode(link, family, "OFFBOARD" if family == PX4 else "GUIDED")
+    out["mode_result"] = set_mode(link, family, GUIDED[family])
     _stream(link, 4.0, SETPOINT_MPS)
     assert link.heartbeat is not None
     out["custom_mode"] = int(link.heartbeat.custom_mode)
@@ -373,17 +401,117 @@ def setpoints(link: Link, family: str) -> Observations:
     out["after_loss.speed_mps"] = _speed(link)
     out["rtl.result"] = link.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
     out["rtl.custom_mode"] = _mode_after(link, 1.0)
-    landed = link.recv(("HEARTBEAT",), 120.0, lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
-    out["rtl.disarmed"] = landed is not None
-    position = link.recv(("LOCAL_POSITION_NED",), 2.0)
-    out["rtl.home_distance_m"] = None if position is None else round(math.hypot(position.x, position.y), 1)
+    out["rtl.disarmed"], top = _until_disarmed(link)
+    out["rtl.return_height_m"] = round(top, 1)
+    out["rtl.home_distance_m"] = round(_distance(link), 1)
     set_mode(link, family, HOLD[family])
     link.pump(0.5)
     return out
 
 
+FENCE_RADIUS_M = 30.0
+"""The circle fence about home: ArduCopter's smallest FENCE_RADIUS."""
+FENCE_ON = {
+    PX4: (("GF_MAX_HOR_DIST", FENCE_RADIUS_M),),
+    ARDUPILOT: (("FENCE_RADIUS", FENCE_RADIUS_M), ("FENCE_ENABLE", 1)),
+}
+FENCE_OFF = {PX4: (("GF_MAX_HOR_DIST", 0.0),), ARDUPILOT: (("FENCE_ENABLE", 0), ("FENCE_RADIUS", 150.0))}
+"""The fence's parameters set, and back to the firmware's defaults (each firmware's own fence action)."""
+FENCE_OUT_MPS = 3.0
+
+
+def _set_params(link: Link, family: str, params: tuple[tuple[str, float], ...]) -> dict[str, Any]:
+    return {f"set.{name}": link.set_param(name, value, family == PX4) for name, value in params}
+
+
+def fence(link: Link, family: str) -> Observations:
+    """A circle fence of FENCE_RADIUS_M about home (PX4 GF_MAX_HOR_DIST; ArduCopter FENCE_RADIUS and
+    FENCE_ENABLE), with each firmware's default action: from a hover, setpoints 3 m/s north until the
+    autopilot leaves offboard/guided (or 25 s); the mode it takes, what it says, how far out it got;
+    then a return until it has landed and disarmed, and the fence off again."""
+    out = _set_params(link, family, FENCE_ON[family])
+    _hover(link, family)
+    _stream(link, 1.0, FENCE_OUT_MPS)
+    out["mode_result"] = set_mode(link, family, GUIDED[family])
+    guided = _custom_mode(family, GUIDED[family])
+    _stream(link, 3.0, FENCE_OUT_MPS, lambda: link.heartbeat is not None and link.heartbeat.custom_mode == guided)
+    mark, farthest = len(link.texts), 0.0
+
+    def left_guided() -> bool:
+        nonlocal farthest
+        farthest = max(farthest, _distance(link))
+        return link.heartbeat is not None and link.heartbeat.custom_mode != guided
+
+    _stream(link, 25.0, FENCE_OUT_MPS, left_guided)
+    out["breached"] = left_guided()
+    out["breach.custom_mode"] = _mode_after(link, 2.0)
+    out["breach.farthest_m"] = round(max(farthest, _distance(link)), 1)
+    out["breach.texts"] = link.texts_since(mark)
+    status = link.latest.get("FENCE_STATUS")
+    out["fence_status"] = None if status is None else [status[1].breach_status, status[1].breach_type]
+    out["rtl.result"] = link.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    out["rtl.disarmed"], _ = _until_disarmed(link)
+    out.update({f"off.{k}": v for k, v in _set_params(link, family, FENCE_OFF[family]).items()})
+    set_mode(link, family, HOLD[family])
+    link.pump(0.5)
+    return out
+
+
+GCS_LOSS_ON = {PX4: (("NAV_DLL_ACT", 2),), ARDUPILOT: (("MAV_GCS_SYSID", GCS_SYSTEM), ("FS_GCS_ENABLE", 1))}
+GCS_LOSS_OFF = {PX4: (("NAV_DLL_ACT", 0),), ARDUPILOT: (("FS_GCS_ENABLE", 0), ("MAV_GCS_SYSID", 255))}
+"""The link-loss failsafe on (a return: PX4 NAV_DLL_ACT 2, ArduCopter FS_GCS_ENABLE 1 for the
+ground station MAV_GCS_SYSID names), and back to the firmware's defaults."""
+
+
+def link_loss(link: Link, family: str) -> Observations:
+    """The ground station's link lost: with the link-loss failsafe on, the dialogue's heartbeats
+    every second through a take-off and 3 s of hover, then none: the seconds until the autopilot
+    acts, the mode it takes and what it says; the heartbeats again: what it says; then until it has
+    landed and disarmed."""
+    link.beating = True
+    out = _set_params(link, family, GCS_LOSS_ON[family])
+    _hover(link, family)
+    link.pump(3.0)
+    assert link.heartbeat is not None
+    hovering = link.heartbeat.custom_mode
+    link.beating, mark, silent = False, len(link.texts), time.monotonic()
+    acted = link.recv(("HEARTBEAT",), 30.0, lambda m: m.custom_mode != hovering)
+    out["lost.after_s"] = None if acted is None else round(time.monotonic() - silent, 1)
+    out["lost.custom_mode"] = _mode_after(link, 1.0)
+    out["lost.texts"] = link.texts_since(mark)
+    link.beating, mark = True, len(link.texts)
+    link.pump(3.0)
+    out["regained.texts"] = link.texts_since(mark)
+    out["disarmed"], _ = _until_disarmed(link)
+    out.update({f"off.{k}": v for k, v in _set_params(link, family, GCS_LOSS_OFF[family]).items()})
+    link.beating = False
+    set_mode(link, family, HOLD[family])
+    link.pump(0.5)
+    return out
+
+
+TELEMETRY = ("HEARTBEAT", "SYS_STATUS", "EXTENDED_SYS_STATE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE",
+             "ATTITUDE_QUATERNION", "GPS_RAW_INT", "HOME_POSITION", "BATTERY_STATUS", "VFR_HUD", "SYSTEM_TIME",
+             "ALTITUDE", "POSITION_TARGET_LOCAL_NED", "MISSION_CURRENT", "FENCE_STATUS")  # fmt: skip
+"""The streamed messages whose rates the dialogue reports one by one; the others by name."""
+TELEMETRY_S = 5.0
+
+
+def telemetry(link: Link, family: str) -> Observations:
+    """What streams without a request (PX4's onboard link; ArduCopter's SERIAL0 after the streams
+    MAVProxy asks for at 4 Hz), on the ground, disarmed: each of TELEMETRY's rates over 5 s, and
+    which other messages came."""
+    before = dict(link.counts)
+    link.pump(TELEMETRY_S)
+    came = {kind: n - before.get(kind, 0) for kind, n in link.counts.items() if n > before.get(kind, 0)}
+    out: Observations = {f"{kind}_hz": round(came.get(kind, 0) / TELEMETRY_S, 1) for kind in TELEMETRY}
+    out["others"] = sorted(set(came) - set(TELEMETRY) - {"STATUSTEXT", "PARAM_VALUE", "COMMAND_ACK"})
+    return out
+
+
 DIALOGUES: dict[str, Callable[[Link, str], Observations]] = {
     "heartbeat": heartbeat,
+    "telemetry": telemetry,
     "autopilot_version": autopilot_version,
     "parameters": parameters,
     "bad_commands": bad_commands,
@@ -393,6 +521,8 @@ DIALOGUES: dict[str, Callable[[Link, str], Observations]] = {
     "takeoff": takeoff,
     "mission": mission,
     "setpoints": setpoints,
+    "fence": fence,
+    "link_loss": link_loss,
 }
 """Every dialogue, in the order one vehicle goes through them."""
 

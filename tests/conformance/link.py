@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import struct
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -34,6 +35,11 @@ class Link:
     """Messages from the autopilot so far."""
     latest: dict[str, tuple[int, mavlink.MAVLink_message]] = field(default_factory=dict)
     """The last message of each type, with its number (``received`` when it came)."""
+    counts: Counter[str] = field(default_factory=Counter)
+    """Messages from the autopilot so far, by type."""
+    beating: bool = False
+    """Send a ground station's HEARTBEAT every second while reading (the link-loss failsafes watch it)."""
+    _beat_due: float = 0.0
 
     def __post_init__(self) -> None:
         device = self.url.replace("udpin://", "udpin:").replace("tcpout://", "tcp:")
@@ -53,11 +59,13 @@ class Link:
         ``timeout_s``; None after it."""
         deadline = time.monotonic() + timeout_s
         while (left := deadline - time.monotonic()) > 0:
+            self._beat()
             msg = self.conn.recv_match(blocking=True, timeout=min(left, 0.2))
             if msg is None or msg.get_srcSystem() != self.conn.target_system and self.heartbeat is not None:
                 continue
             kind = msg.get_type()
             self.received += 1
+            self.counts[kind] += 1
             self.latest[kind] = (self.received, msg)
             if kind == "STATUSTEXT":
                 self.texts.append((msg.severity, msg.text))
@@ -66,6 +74,12 @@ class Link:
             if kind in types and done(msg):
                 return msg
         return None
+
+    def _beat(self) -> None:
+        now = time.monotonic()
+        if self.beating and now >= self._beat_due:
+            self.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
+            self._beat_due = now + 1.0
 
     def since(self, kind: str, mark: int, timeout_s: float) -> mavlink.MAVLink_message | None:
         """A message of ``kind`` that came after message number ``mark`` (already, or within ``timeout_s``)."""
@@ -104,6 +118,24 @@ class Link:
 
     def texts_since(self, mark: int) -> list[str]:
         return [t for _, t in self.texts[mark:]]
+
+    def set_param(self, name: str, value: float, bytewise: bool, timeout_s: float = 3.0) -> float | int | None:
+        """PARAM_SET of ``name`` (its type as the autopilot reports it); the value its PARAM_VALUE
+        then says, None without one."""
+        mav, wanted = self.conn.mav, name.encode()
+
+        def is_name(m: mavlink.MAVLink_message) -> bool:
+            return bool(m.param_id == name)
+
+        mav.param_request_read_send(*self.target, wanted, -1)
+        current = self.recv(("PARAM_VALUE",), timeout_s, is_name)
+        if current is None:
+            return None
+        kind = current.param_type
+        raw = struct.unpack("<f", struct.pack("<i", int(value)))[0] if bytewise and kind in INT_TYPES else value
+        mav.param_set_send(*self.target, wanted, raw, kind)
+        answer = self.recv(("PARAM_VALUE",), timeout_s, is_name)
+        return None if answer is None else self.param_value(answer, bytewise)
 
     def param_value(self, msg: mavlink.MAVLink_message, bytewise: bool) -> float | int:
         """PARAM_VALUE's value: an integer type's bytes in the float (PX4, ``bytewise``) or the
