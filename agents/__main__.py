@@ -1,5 +1,4 @@
-import sys
-
 from agents.companion.cli import main
+from contracts.lifecycle import exit_now
 
-sys.exit(main())
+exit_now(main())

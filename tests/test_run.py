@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from contracts import __version__
 from harness.recording.run_facts import RunFacts
+from harness.run.launch import member_names
 from harness.run.supervise import stop_process
 
 SCENARIOS = Path(__file__).parent / "scenarios"
@@ -46,6 +47,11 @@ def swarm_run(scenario: Path | str, out: Path, *extra: str, timeout: float = 240
         text=True,
         timeout=timeout,
     )
+
+
+def metadata_of(path: Path) -> dict[str, dict[str, str]]:
+    with open(path, "rb") as f:
+        return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
 
 
 def messages(path: Path) -> list[tuple[str, int, bytes]]:
@@ -100,8 +106,9 @@ def test_the_recording_is_self_contained(quick: Quick) -> None:
     assert (facts.scenario, facts.seed, facts.clock, facts.vehicles) == ("quick3", 7, "lockstep", 3)
     assert facts.software_version == __version__
     assert json.loads(metadata["summary"]["success"]) is True
-    pids = json.loads(metadata["run_facts"]["pids"])
-    assert set(pids) == {"recorder"} | {f"{r}/{i}" for r in ("agent", "vehicle") for i in range(3)}
+    pids = json.loads(metadata["run_facts"]["pids"])  # by process: agents/0-1 serves agent/0 and agent/1
+    served = sorted(m for name in pids for m in member_names(name))
+    assert served == sorted({"recorder"} | {f"{r}/{i}" for r in ("agent", "vehicle") for i in range(3)})
     assert attachments["scenario.toml"] == QUICK.read_bytes()
 
 
@@ -160,12 +167,24 @@ def test_two_runs_record_the_same_messages_also_beside_a_cpu_burner(quick: Quick
 
 
 def test_process_groups_record_the_same_messages(quick: Quick, tmp_path: Path) -> None:
-    result = swarm_run(QUICK, tmp_path / "grouped.mcap", "--group", "3")
-    assert result.returncode == 0, result.stderr
-    events = f"{RUN}/event"  # process names differ: agents/0-2 instead of agent/0, ...
-    assert_same_messages(by_topic(quick[0], skip=(events,)), by_topic(tmp_path / "grouped.mcap", skip=(events,)))
-    names = {json.loads(d)["name"] for _, d in by_topic(tmp_path / "grouped.mcap")[events]}
-    assert {"agents/0-2", "vehicles/0-2"} <= names
+    """Whatever the grouping (the quick run's is auto's for this machine), the same recording: its
+    process events name the members a group serves."""
+    for group in ("1", "3"):
+        out = tmp_path / f"group{group}.mcap"
+        result = swarm_run(QUICK, out, "--group", group)
+        assert result.returncode == 0, result.stderr
+        assert_same_messages(by_topic(quick[0]), by_topic(out))
+        assert messages(quick[0]) == messages(out)
+    pids = json.loads(metadata_of(out)["run_facts"]["pids"])
+    assert {"agents/0-2", "vehicles/0-2"} <= set(pids)
+
+
+def test_auto_grouping_says_what_it_chose_and_why(quick: Quick) -> None:
+    _, summary, result = quick
+    first = result.stderr.splitlines()[0]
+    grouping = summary["grouping"]
+    assert grouping["why"] in first and grouping["size"] >= 1
+    assert grouping["why"].startswith("a process each" if grouping["size"] == 1 else f"grouped by {grouping['size']}")
 
 
 def test_a_bad_scenario_starts_nothing_and_names_the_problem(tmp_path: Path) -> None:
@@ -226,7 +245,7 @@ def _children(pid: int) -> list[int]:
 def test_a_harness_killed_outright_leaves_no_process_and_a_valid_recording(tmp_path: Path) -> None:
     out = tmp_path / "crashed.mcap"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "harness.cli", "run", "training", "--out", str(out)],
+        [sys.executable, "-m", "harness.cli", "run", "training", "--out", str(out), "--group", "1"],
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,

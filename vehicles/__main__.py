@@ -1,7 +1,6 @@
 """``python -m vehicles``: one vehicle process."""
 
-import sys
-
+from contracts.lifecycle import exit_now
 from vehicles.cli import main
 
-sys.exit(main())
+exit_now(main())

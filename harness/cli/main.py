@@ -9,7 +9,7 @@ from pathlib import Path
 
 from agents.policies import BASELINES
 from contracts import __version__
-from harness.cli.options import add_firmware_options, firmware_binaries
+from harness.cli.options import add_firmware_options, firmware_binaries, group_size
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -45,11 +45,18 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, help="override the scenario's duration limit, simulated s")
     run.add_argument(
         "--group",
+        type=group_size,
+        default=None,
+        metavar="K|auto",
+        help="serve K vehicles per vehicle process and their K agents per agent process (lockstep); "
+        "1: a process each; auto (the default): a process each while there are no more vehicles "
+        "than cores, else as many groups as cores (the run's first line says which)",
+    )
+    run.add_argument(
+        "--cores",
         type=int,
-        default=1,
-        metavar="K",
-        help="serve K vehicles per vehicle process and their K agents per agent process "
-        "(lockstep; default 1: a process each). Fewer processes: faster on small machines",
+        metavar="N",
+        help="the cores --group auto sizes the groups for (default: those this process may run on)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress lines")
     add_firmware_options(run)
@@ -130,6 +137,7 @@ def _run(args: argparse.Namespace) -> int:
         realtime=args.realtime,
         duration_s=args.duration,
         group_size=args.group,
+        cores=args.cores,
         quiet=args.quiet,
         hosts=args.hosts,
         firmware=firmware_binaries(args, os.environ),

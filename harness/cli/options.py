@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from harness.run.firmware import FirmwareBinaries
+from harness.run.grouping import parse_group
 
 ARDUPILOT_VARIABLE = "ARDUPILOT_SITL"
 """The environment variable that names the ArduCopter SITL binary when ``--firmware`` does not."""
@@ -41,3 +42,11 @@ def _given(flag: Path | None, variable: str | None) -> Path | None:
     if flag is not None:
         return Path(flag)
     return Path(variable) if variable else None
+
+
+def group_size(text: str) -> int | None:
+    """``--group``: a size, or None for ``auto`` (``harness.run.grouping``)."""
+    try:
+        return parse_group(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None

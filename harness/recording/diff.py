@@ -37,10 +37,13 @@ DEFAULT_IGNORE = (
     "metadata/run_facts",
     "metadata/run:run_id",
     "metadata/run:software_version",
+    "metadata/run:group_size",
     "metadata/summary:wall_s",
     "metadata/summary:real_time_factor",
+    "metadata/summary:grouping.*",
 )
-"""What differs between two runs of the same scenario and seed whatever the software does."""
+"""What differs between two runs of the same scenario and seed whatever the software does (and
+however the run was grouped into processes)."""
 SHOWN = 20
 """Differences printed in the report; the full diff file has them all."""
 

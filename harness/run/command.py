@@ -37,7 +37,8 @@ def run_command(
     summary: Path | None = None,
     realtime: bool = False,
     duration_s: float | None = None,
-    group_size: int = 1,
+    group_size: int | None = None,
+    cores: int | None = None,
     quiet: bool = False,
     hosts: Path | None = None,
     firmware: FirmwareBinaries | None = None,
@@ -45,6 +46,8 @@ def run_command(
     try:
         scenario, text = resolve(scenario_arg)
         spread = None if hosts is None else load_hosts(hosts)
+        if cores is not None and cores < 1:
+            raise ConfigError(f"--cores must be >= 1, got {cores}")
         if duration_s is not None:
             if not duration_s > 0:
                 raise ConfigError(f"--duration must be > 0, got {duration_s}")
@@ -57,6 +60,7 @@ def run_command(
         seed=seed,
         realtime=realtime or None,
         group_size=group_size,
+        cores=cores,
         quiet=quiet,
         hosts=spread,
         firmware=firmware or FirmwareBinaries(),
@@ -72,7 +76,10 @@ class RunOptions:
     """None: the scenario's."""
     realtime: bool | None = None
     """None: the scenario's clock."""
-    group_size: int = 1
+    group_size: int | None = None
+    """Vehicles per process; None: chosen for ``cores`` (``harness.run.grouping``)."""
+    cores: int | None = None
+    """The cores auto grouping sizes for; None: those this process may run on."""
     quiet: bool = False
     run_id: str | None = None
     """The key prefix swarm/RUN/; None: from the scenario's name."""
@@ -147,6 +154,7 @@ def run_scenario(
                     realtime=options.realtime,
                     epoch_ns=time.time_ns(),
                     group_size=options.group_size,
+                    cores=options.cores,
                     policy_source=options.policy_source,
                     hosts=options.hosts,
                     firmware=options.firmware,
@@ -156,7 +164,8 @@ def run_scenario(
                 return EXIT_CONFIG
             clock = "real time" if plan.realtime else "lockstep"
             print(
-                f"swarm run {scenario.name}: {len(scenario.vehicles)} vehicles, {clock}, seed {plan.seed} -> {out}",
+                f"swarm run {scenario.name}: {len(scenario.vehicles)} vehicles, {clock}, seed {plan.seed}, "
+                f"{plan.grouping.why} -> {out}",
                 file=sys.stderr,
                 flush=True,
             )

@@ -33,7 +33,7 @@ from harness.run.fault_plan import describe, radio_faults
 from harness.run.faults import Radio, process_state
 from harness.run.hosts import Hosts, router_config
 from harness.run.intake import Intake
-from harness.run.launch import Plan
+from harness.run.launch import Plan, member_names
 from harness.run.medium import Tick, heard, tick_message
 from harness.run.recorder_link import RECORDER_FINISH_S, RecorderLink
 from harness.run.score import Score, reported_truth
@@ -108,7 +108,8 @@ class SwarmRun:
         if e.name == "recorder":
             return  # it cannot record its own start (published once it listens) or exit
         detail = {} if e.returncode is None else {"returncode": e.returncode}
-        self.publish_event(f"process_{e.kind}", e.name, **detail)
+        for member in member_names(e.name):
+            self.publish_event(f"process_{e.kind}", member, **detail)
 
     def start(self, stopping: Stopping) -> None:
         """The recorder first (it records the others' starts), then the swarm."""
@@ -411,7 +412,8 @@ class SwarmRun:
         """The score and the run's facts. Its times all count from the run's t = 0 (lockstep: the
         first tick; on the wall clock: the epoch, before the processes started) to its end:
         ``simulated_s`` on the run's clock, ``wall_s`` on the wall clock, and ``real_time_factor``
-        is the one over the other."""
+        is the one over the other. ``grouping``: the vehicles per process, and why (not part of
+        what a re-run compares: the recording is the same whatever the grouping)."""
         out = self.score.summary()
         out["faults"] = self.faults.struck
         out["lost"] = {"agents": sorted(self.faults.lost_agents), "vehicles": sorted(self.faults.lost_vehicles)}
@@ -431,6 +433,7 @@ class SwarmRun:
                 "simulated_s": self.t_ns / NS,
                 "wall_s": self.wall_s,
                 "real_time_factor": self.t_ns / NS / self.wall_s if self.wall_s > 0 else None,
+                "grouping": self.plan.grouping.to_summary(),
             }
         )
         return out

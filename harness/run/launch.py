@@ -25,6 +25,7 @@ from harness.recording.recorder import RecorderConfig
 from harness.recording.run_facts import METADATA_NAME, RunFacts
 from harness.run.fault_plan import VEHICLE_FAULTS, plan_of, radio_faults
 from harness.run.firmware import PHYSICS_UP, FirmwareBinaries, FirmwareVehicle, firmware_vehicles
+from harness.run.grouping import Grouping, choose, usable_cores
 from harness.run.hosts import Host, Hosts
 from harness.run.ports import free_port, free_ports
 from harness.run.px4_sitl import HIL_UP, SIH, Px4Sitl
@@ -75,8 +76,8 @@ class Plan:
     """Wall-clock time of the run's t = 0 (real time only: every process stamps against it)."""
     tick_timeout_s: float = 30.0
     """Longest the harness waits for the acknowledgements of one tick before it gives up."""
-    group_size: int = 1
-    """Vehicles served by one vehicle process, and agents by one agent process (1: one each)."""
+    grouping: Grouping = Grouping(1, "a process each")
+    """Vehicles served by one vehicle process, and agents by one agent process, and why."""
     policy_source: Path | None = None
     """The actor file the agents run instead of the one the scenario's policy names (a
     recording's attachment, on a re-run); the recording still names the scenario's policy."""
@@ -145,6 +146,11 @@ class Plan:
         return ProcessSpec(
             "recorder", (PYTHON, "-m", "harness.recording.recorder", *config.to_argv()), self.logs / "recorder.log"
         )
+
+    @property
+    def group_size(self) -> int:
+        """Vehicles per vehicle process (and agents per agent process); 1: a process each."""
+        return self.grouping.size
 
     def groups(self) -> list[tuple[int, ...]]:
         """Vehicle indices by process: ``group_size`` consecutive vehicles (and their agents) each."""
@@ -282,6 +288,17 @@ def process_name(role: str, ids: tuple[int, ...]) -> str:
     return f"{role}/{ids[0]}" if len(ids) == 1 else f"{role}s/{ids[0]}-{ids[-1]}"
 
 
+def member_names(name: str) -> list[str]:
+    """The members a process serves, by their own names: ``agents/0-2`` -> ``agent/0``, ``agent/1``,
+    ``agent/2``; any other name is its own. A recording names members, not processes, so that it is
+    the same whatever the grouping."""
+    role, _, span = name.partition("/")
+    first, dash, last = span.partition("-")
+    if not (dash and role.endswith("s") and first.isdigit() and last.isdigit()):
+        return [name]
+    return [f"{role[:-1]}/{i}" for i in range(int(first), int(last) + 1)]
+
+
 def make_plan(
     scenario: Scenario,
     scenario_file: Path,
@@ -291,12 +308,14 @@ def make_plan(
     realtime: bool | None = None,
     logs: Path | None = None,
     epoch_ns: int = 0,
-    group_size: int = 1,
+    group_size: int | None = 1,
     policy_source: Path | None = None,
     hosts: Hosts | None = None,
     firmware: FirmwareBinaries | None = None,
+    cores: int | None = None,
 ) -> Plan:
-    """Choose ports and fill in the defaults (seed and clock from the scenario); ``firmware``:
+    """Choose ports and fill in the defaults (seed and clock from the scenario); ``group_size``
+    None: chosen for ``cores`` (default: this machine's; ``harness.run.grouping``); ``firmware``:
     that of the vehicles that name none (``$ARDUPILOT_SITL``, ``$PX4_SITL``)."""
     realtime = scenario.clock == "realtime" if realtime is None else realtime
     external = [v.index for v in scenario.vehicles if v.mavlink is not None]
@@ -305,8 +324,6 @@ def make_plan(
             f"vehicles[{external[0]}] is an autopilot (mavlink = ...): a run with one is on the wall "
             "clock, never in lockstep"
         )
-    if any(v.firmware is not None for v in scenario.vehicles) and group_size != 1:
-        raise ConfigError("a run with firmware vehicles serves one vehicle (and one agent) per process: no --group")
     in_vehicles = [
         e for e in scenario.faults if e.action in VEHICLE_FAULTS or (e.fault and e.fault.process == "vehicle")
     ]
@@ -317,11 +334,10 @@ def make_plan(
                 f"vehicles[{struck[0]}] is an autopilot at a URL: the harness cannot play {e.action} in it "
                 "(it runs no vehicle process there)"
             )
-    if group_size < 1 or (realtime and group_size != 1):
-        raise ConfigError(f"group size must be >= 1, and 1 on the wall clock; got {group_size}")
+    grouping = _grouping(scenario, realtime, hosts, group_size, cores)
     if hosts is not None:
         hosts.check(len(scenario.vehicles))
-        if group_size != 1:
+        if grouping.size != 1:
             raise ConfigError("a run across hosts serves one vehicle (and one agent) per process: no --group")
         remote = [e for e in scenario.faults if e.fault and e.fault.process in ("vehicle", "agent")]
         for e in remote:
@@ -349,11 +365,30 @@ def make_plan(
         logs=logs,
         links=links,
         epoch_ns=epoch_ns,
-        group_size=group_size,
+        grouping=grouping,
         policy_source=policy_source,
         hosts=hosts,
         firmware=started_firmware,
     )
+
+
+def _grouping(scenario: Scenario, realtime: bool, hosts: Hosts | None, size: int | None, cores: int | None) -> Grouping:
+    """The group size asked for (checked), or the one ``grouping.choose`` picks (``size`` None)."""
+    if any(v.firmware is not None for v in scenario.vehicles):
+        cannot: str | None = "a run with firmware vehicles serves one vehicle (and one agent) per process"
+    elif realtime:
+        cannot = "a run on the wall clock serves one vehicle (and one agent) per process"
+    elif hosts is not None:
+        cannot = "a run across hosts serves one vehicle (and one agent) per process"
+    else:
+        cannot = None
+    if size is None:
+        return choose(len(scenario.vehicles), cores or usable_cores(), cannot)
+    if size < 1:
+        raise ConfigError(f"group size must be >= 1, got {size}")
+    if cannot is not None and size != 1:
+        raise ConfigError(f"{cannot}: no --group {size}")
+    return Grouping(size, "a process each: --group 1" if size == 1 else f"grouped by {size}: --group {size}")
 
 
 def _firmware(scenario: Scenario, binaries: FirmwareBinaries, hosts: Hosts | None) -> tuple[FirmwareVehicle, ...]:
