@@ -1,5 +1,6 @@
-"""The ground station link-loss failsafe of each persona: PX4's NAV_DLL_ACT after COM_DL_LOSS_T,
-ArduPilot's FS_GCS_ENABLE after FS_GCS_TIMEOUT, watching the heartbeats each firmware counts."""
+"""The ground station link-loss failsafe of each persona: PX4's NAV_DLL_ACT after COM_DL_LOSS_T
+(and a COM_FAIL_ACT_T hold), ArduPilot's FS_GCS_ENABLE after FS_GCS_TIMEOUT, watching the
+heartbeats each firmware counts."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from tests.sim import SimVehicle
 from tests.test_missions import param
+from vehicles.autopilot.personas import Mode
 
 M = mavlink
 
@@ -44,7 +46,7 @@ def heartbeats_for(sim: SimVehicle, seconds: float, **kwargs: int) -> None:
     ],
 )
 def test_a_silent_ground_station_fires_the_personas_failsafe(
-    persona: str, name: str, action: int, timeout_name: str, timeout: int, mode: str, text: str
+    persona: str, name: str, action: int, timeout_name: str, timeout: float, mode: str, text: str
 ) -> None:
     sim = SimVehicle(persona)
     kind = M.MAV_PARAM_TYPE_INT32 if persona == "px4" else M.MAV_PARAM_TYPE_INT8
@@ -54,9 +56,15 @@ def test_a_silent_ground_station_fires_the_personas_failsafe(
     before = sim.ap.mode
     heartbeats_for(sim, 10)
     assert not sim.ap.failsafes.gcs_lost and sim.ap.mode is before
+    timeout += sim.ap.persona.gcs_heartbeat_timeout_s  # PX4: 2.5 s before COM_DL_LOSS_T starts
     waited = sim.run_until(lambda: sim.ap.failsafes.gcs_lost, timeout + 2)
     assert timeout - 1.0 < waited <= timeout + 0.2  # the last heartbeat was up to 1 s ago
-    assert sim.ap.mode.value == mode and text in sim.texts()
+    assert text in sim.texts()
+    if persona == "px4":  # PX4 holds COM_FAIL_ACT_T first (PX4 v1.16.2 SITL: tests/conformance, "link_loss")
+        delay = sim.ap.settings.failsafe_delay_s
+        assert sim.ap.mode is Mode.HOLD
+        assert sim.run_until(lambda: sim.ap.mode.value == mode, delay + 0.5) == pytest.approx(delay, abs=0.15)
+    assert sim.ap.mode.value == mode
     gcs_heartbeat(sim)
     assert not sim.ap.failsafes.gcs_lost  # regained; the return or landing goes on, as both firmwares do
     assert sim.ap.mode.value == mode

@@ -197,8 +197,23 @@ def _texts(sim: SimVehicle) -> list[str]:
     return [m.text for m in sim.sent if m.get_type() == "STATUSTEXT"]
 
 
-def test_px4_holds_when_its_offboard_setpoints_stop_then_lands_after_com_fail_act_t() -> None:
+def test_px4_falls_back_to_position_mode_when_its_offboard_setpoints_stop_and_descends_without_a_pilot() -> None:
+    """COM_OBL_RC_ACT 0 (the default): POSCTL at COM_OF_LOSS_T, and with no sticks PX4's emergency
+    descent at MPC_LAND_SPEED, to the ground and a disarm (PX4 v1.16.2 SITL: tests/conformance)."""
     sim = _flying("px4")
+    sim.sent.clear()
+    sim.run(1.05)
+    assert _mode(sim) is Mode.NO_PILOT_POSCTL and "Failsafe: offboard signal lost, position mode" in _texts(sim)
+    sim.run(2.0)
+    assert sim.last("HEARTBEAT").custom_mode == 3 << 16  # POSCTL
+    assert sim.vehicle.model.velocity_ned[2] == pytest.approx(sim.ap.settings.land_speed, abs=0.1)
+    sim.run_until(lambda: not sim.ap.armed, 30.0)
+    assert "Landing detected, disarmed" in _texts(sim)
+    sim.close()
+
+
+def test_px4_with_com_obl_rc_act_land_holds_then_lands_after_com_fail_act_t() -> None:
+    sim = _flying("px4", params=(("COM_OBL_RC_ACT", 4.0),))
     sim.sent.clear()
     sim.run(1.05)
     assert _mode(sim) is Mode.HOLD and "Failsafe: offboard signal lost, holding" in _texts(sim)
@@ -218,7 +233,7 @@ def test_px4_with_com_obl_rc_act_hold_stays_in_the_hold() -> None:
 
 
 def test_a_mode_change_during_the_hold_cancels_px4s_delayed_landing() -> None:
-    sim = _flying("px4")
+    sim = _flying("px4", params=(("COM_OBL_RC_ACT", 4.0),))
     sim.run(2.0)
     assert _mode(sim) is Mode.HOLD
     p = sim.ap.persona
@@ -302,16 +317,16 @@ def test_ardupilot_lands_at_once_on_its_critical_battery_level() -> None:
 def test_a_cut_link_loses_the_setpoints_and_a_delayed_one_takes_them_late() -> None:
     cut = _flying("px4", faults=FaultPlan(link=(LinkFault(Window(20 * NS), drop=1.0),)))
     _stream_until(cut, 21 * NS)
-    assert _mode(cut) is Mode.HOLD  # nothing got through: the offboard loss
+    assert _mode(cut) is Mode.NO_PILOT_POSCTL  # nothing got through: the offboard loss
     cut.close()
     late = _flying("px4", faults=FaultPlan(link=(LinkFault(Window(20 * NS), delay_ns=500_000_000),)))
     _stream_until(late, 23 * NS)
     assert _mode(late) is Mode.OFFBOARD
     late.sent.clear()
     late.run(0.6)  # the stream has stopped; what was sent in its last 0.5 s arrives now
-    assert "Failsafe: offboard signal lost, holding" not in _texts(late)
+    assert "Failsafe: offboard signal lost, position mode" not in _texts(late)
     late.run(1.5)  # the loss at 1 s after the last arrival, its text 0.5 s late too
-    assert "Failsafe: offboard signal lost, holding" in _texts(late)
+    assert "Failsafe: offboard signal lost, position mode" in _texts(late)
     late.close()
 
 

@@ -14,7 +14,9 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from tests.sim import M, SimVehicle
+from vehicles.autopilot.guidance import px4_return_height
 from vehicles.autopilot.personas import Mode
+from vehicles.autopilot.settings import AutopilotSettings
 
 PX4_OFFBOARD = 6 << 16
 PX4_LOITER = (4 << 16) | (3 << 24)
@@ -182,6 +184,23 @@ def test_return_to_launch(px4: SimVehicle) -> None:
     assert max(v for h, v in descents if h < 4.0) == pytest.approx(0.7, abs=0.05)  # MPC_LAND_SPEED
 
 
+@pytest.mark.parametrize(
+    ("distance", "height", "expected"),
+    [
+        (17.0, 2.5, 30.0),  # beyond RTL_MIN_DIST: RTL_RETURN_ALT
+        (5.6, 0.0, 5.6),  # within it: the 45 deg cone
+        (3.0, 0.0, 4.0),  # never below 2 NAV_ACC_RAD outside the acceptance radius
+        (1.0, 0.0, 2.0),  # inside it: twice the distance
+        (1.0, 3.0, 3.0),  # and never a descent
+        (50.0, 40.0, 40.0),  # above RTL_RETURN_ALT: where it is
+    ],
+)
+def test_px4s_return_height_follows_its_cone(distance: float, height: float, expected: float) -> None:
+    """PX4 v1.16.2's ``calculate_return_alt_from_cone_half_angle`` (RTL_CONE_ANG 45, RTL_MIN_DIST
+    10, NAV_ACC_RAD 2, RTL_RETURN_ALT 30): its SITL returned from 5.6 m away at 5.2 m."""
+    assert px4_return_height(distance, height, AutopilotSettings()) == pytest.approx(expected, abs=1e-9)
+
+
 def test_reposition_goes_to_a_global_point(px4: SimVehicle) -> None:
     px4.take_off()
     home = px4.vehicle.config.home
@@ -234,21 +253,21 @@ def test_offboard_velocity_flies_ten_metres_north(px4: SimVehicle) -> None:
     assert abs(moved[1]) < 0.05 and abs(moved[2]) < 0.05
 
 
-def test_offboard_loss_falls_back_to_hold_and_says_so(px4: SimVehicle) -> None:
+def test_offboard_loss_falls_back_to_position_mode_and_says_so(px4: SimVehicle) -> None:
     px4.enter_offboard(1.0)
     px4.run(0.5)
     assert px4.ap.mode is Mode.OFFBOARD
-    waited = px4.run_until(lambda: px4.ap.mode is Mode.HOLD, 5)
+    waited = px4.run_until(lambda: px4.ap.mode is Mode.NO_PILOT_POSCTL, 5)
     assert 0.5 < waited <= 0.5 + update_period(px4) + 1e-9  # COM_OF_LOSS_T = 1 s after it, to one update
-    assert "Failsafe: offboard signal lost, holding" in px4.texts()
-    px4.run(5.0)
-    assert abs(px4.vehicle.model.velocity_ned[0]) < 0.05
+    assert "Failsafe: offboard signal lost, position mode" in px4.texts()
+    px4.run(3.0)
+    assert abs(px4.vehicle.model.velocity_ned[0]) < 0.05  # level, where it was, and coming down
 
 
 def test_offboard_loss_time_is_a_parameter(px4: SimVehicle) -> None:
     px4.deliver(px4.client.param_set_encode(1, 1, b"COM_OF_LOSS_T", 3.0, M.MAV_PARAM_TYPE_REAL32))
     px4.enter_offboard()
-    waited = px4.run_until(lambda: px4.ap.mode is Mode.HOLD, 5)
+    waited = px4.run_until(lambda: px4.ap.mode is not Mode.OFFBOARD, 5)
     assert 3.0 < waited <= 3.0 + update_period(px4) + 1e-9
 
 

@@ -383,11 +383,23 @@ def _until_disarmed(link: Link, limit_s: float = 120.0) -> tuple[bool, float]:
     return False, top
 
 
+AFTER_LOSS_S = {PX4: 2.0, ARDUPILOT: 5.0}
+"""How long after the last setpoint the dialogue looks: a second after each firmware's loss
+acts (PX4 COM_OF_LOSS_T 1 s; ArduCopter GUID_TIMEOUT 3 s, and its stop), and before PX4's
+descent without a pilot reaches the ground."""
+
+
+def _descent(link: Link) -> float:
+    """The vertical speed (m/s, down) of the next LOCAL_POSITION_NED."""
+    msg = link.recv(("LOCAL_POSITION_NED",), 2.0)
+    return math.nan if msg is None else round(msg.vz, 1)
+
+
 def setpoints(link: Link, family: str) -> Observations:
     """Offboard (PX4) or guided (ArduCopter) velocity setpoints: from a hover, 1 m/s north
-    streamed, the mode switched, 4 s flown; the stream stopped, what the autopilot does 5 s later
-    (its offboard-loss failsafe); then MAV_CMD_NAV_RETURN_TO_LAUNCH until it has landed and
-    disarmed: the modes on the way, how high it returned, where it landed."""
+    streamed, the mode switched, 4 s flown; the stream stopped, what the autopilot does after it
+    (AFTER_LOSS_S: its offboard-loss failsafe); then MAV_CMD_NAV_RETURN_TO_LAUNCH until it has
+    landed and disarmed: the modes on the way, how high it returned, where it landed."""
     out: Observations = {}
     _hover(link, family)
     _stream(link, 1.0, SETPOINT_MPS)
@@ -396,9 +408,10 @@ def setpoints(link: Link, family: str) -> Observations:
     assert link.heartbeat is not None
     out["custom_mode"] = int(link.heartbeat.custom_mode)
     out["speed_mps"] = _speed(link)
-    link.pump(5.0)
+    link.pump(AFTER_LOSS_S[family] - 0.5)
     out["after_loss.custom_mode"] = _mode_after(link, 0.5)
     out["after_loss.speed_mps"] = _speed(link)
+    out["after_loss.descent_mps"] = _descent(link)
     out["rtl.result"] = link.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
     out["rtl.custom_mode"] = _mode_after(link, 1.0)
     out["rtl.disarmed"], top = _until_disarmed(link)

@@ -4,8 +4,10 @@ checks them all (``Failsafes.check``); what fires is said in the persona's words
 the persona's action (``Persona.fence_response``, ``gcs_loss_response``, ``offboard_loss_response``,
 ``battery_response``), which the autopilot carries out (``Autopilot.failsafe``).
 
-PX4 holds for COM_FAIL_ACT_T before the action of an offboard loss or a battery failsafe
-(``Failsafes.later``): a command that changes the mode meanwhile cancels it, as a pilot's would.
+PX4 holds for COM_FAIL_ACT_T before the action of a link loss, an offboard loss or a battery
+failsafe (``Failsafes.later``): a command that changes the mode meanwhile cancels it, as a pilot's
+would. An offboard loss with COM_OBL_RC_ACT 0 (position mode) is not delayed: PX4 falls back to
+POSCTL at once, and without a pilot's sticks descends (``Mode.NO_PILOT_POSCTL``).
 """
 
 from __future__ import annotations
@@ -177,7 +179,8 @@ class Failsafes:
         """The link-loss failsafe: a ground station heard once and silent for the timeout."""
         ap, s = self.ap, self.ap.settings
         heard = self.gcs_heard_ns
-        if self.gcs_lost or heard is None or s.gcs_loss_action == 0 or ap.now_ns - heard <= s.gcs_timeout_s * NS:
+        timeout_s = ap.persona.gcs_heartbeat_timeout_s + s.gcs_timeout_s
+        if self.gcs_lost or heard is None or s.gcs_loss_action == 0 or ap.now_ns - heard <= timeout_s * NS:
             return
         response = ap.persona.gcs_loss_response(s.gcs_loss_action, ap.mode is Mode.MISSION)
         if response is None:
@@ -185,7 +188,7 @@ class Failsafes:
         self.gcs_lost = True
         ap.say(mavlink.MAV_SEVERITY_CRITICAL, GCS_TEXTS[ap.persona.name].lost)
         if not ap.on_ground:
-            ap.failsafe(response)
+            self.later(response)
         elif ap.persona.name == "ardupilot":  # landed: ArduCopter disarms, PX4 does nothing
             ap.disarm_now("Disarmed: ground station lost")
 

@@ -343,9 +343,18 @@ class Autopilot:
             self.say(mavlink.MAV_SEVERITY_CRITICAL, reason)
             return DENIED, reason
         north, east = self._return_point()
-        self._hold_target = np.array([north, east, min(self.position[2], -self.settings.rtl_alt_m)])
+        self._hold_target = np.array([north, east, -self._return_height(north, east)])
         self._enter(Mode.RTL)
         return ACCEPTED, None
+
+    def _return_height(self, north: float, east: float) -> float:
+        """How high above home the return flies (PX4: its cone; ArduPilot: RTL_ALT, or higher
+        where it is)."""
+        height = -float(self.position[2])
+        if self.persona.name != "px4":
+            return max(height, self.settings.rtl_alt_m)
+        distance = portable.hypot(float(self.position[0]) - north, float(self.position[1]) - east)
+        return guidance.px4_return_height(distance, height, self.settings)
 
     def _return_point(self) -> tuple[float, float]:
         """Home or the nearest rally point (both firmwares' default return)."""
@@ -406,7 +415,7 @@ class Autopilot:
         if self._touchdown_ns is None:
             self._touchdown_ns = self.now_ns
         rested = (self.now_ns - self._touchdown_ns) / NS
-        landing = self.mode is Mode.LAND or (
+        landing = self.mode in (Mode.LAND, Mode.NO_PILOT_POSCTL) or (
             self.has_flown and (self.mode is Mode.RTL or (self.mode is Mode.MISSION and self.mission.landing))
         )
         if landing:
@@ -421,9 +430,13 @@ class Autopilot:
         age = (self.now_ns - self._last_setpoint_ns) / NS
         if not self.persona.setpoints_need_offboard_mode and age > self.settings.offboard_loss_s:
             self._hold_here()
+            response = self.persona.offboard_loss_response(self.settings)
+            if response is Failsafe.POSCTL:
+                self.say(mavlink.MAV_SEVERITY_WARNING, "Failsafe: offboard signal lost, position mode")
+                self.failsafe(response)
+                return
             self._enter(Mode.HOLD)
             self.say(mavlink.MAV_SEVERITY_WARNING, "Failsafe: offboard signal lost, holding")
-            response = self.persona.offboard_loss_response(self.settings)
             if response is not None:
                 self.failsafes.later(response)
         elif (
@@ -446,6 +459,8 @@ class Autopilot:
             return Reference(np.array([0.0, 0.0, 0.5]), math.nan, 0.0)  # ground idle: stay down
         if self.mode is Mode.LAND:
             return Reference(self.descend(self._hold_target), self._hold_yaw, 0.0)
+        if self.mode is Mode.NO_PILOT_POSCTL:
+            return Reference(self._no_pilot_descent(), self._hold_yaw, 0.0)
         if self.mode is Mode.RTL:
             return Reference(self._rtl(), self._hold_yaw, 0.0)
         if self.mode is Mode.MISSION:
@@ -489,6 +504,14 @@ class Autopilot:
         self._auto_ns = None
         return v
 
+    def _no_pilot_descent(self) -> np.ndarray:
+        """PX4's emergency descent (FlightTaskDescend, where POSCTL has no sticks): down at
+        MPC_LAND_SPEED whatever the height; level, so the persona holds where it was."""
+        v = self._hold(self._hold_target).velocity_ned
+        v[2] = self.settings.land_speed
+        self._auto_ns = None
+        return v
+
     def _takeoff_reference(self) -> Reference:
         ref = self._hold(self._hold_target)
         ref.velocity_ned[2] = max(ref.velocity_ned[2], -self.settings.takeoff_speed)
@@ -518,6 +541,9 @@ class Autopilot:
             self.land()
         elif response is Failsafe.TERMINATE:
             self.terminate()
+        elif response is Failsafe.POSCTL:
+            self._hold_here()
+            self._enter(Mode.NO_PILOT_POSCTL)
 
     def terminate(self) -> None:
         """Flight termination: the motors stop, wherever the vehicle is."""

@@ -7,6 +7,8 @@ the same on every CPU.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from contracts import portable
@@ -47,6 +49,26 @@ def descent_rate(height_m: float, settings: AutopilotSettings) -> float:
         return slow
     share = (height_m - s.land_alt2_m) / (s.land_alt1_m - s.land_alt2_m)
     return slow + share * (fast - slow)
+
+
+def px4_return_height(distance_m: float, height_m: float, settings: AutopilotSettings) -> float:
+    """The height (m above the return point) PX4 returns at from ``distance_m`` away (horizontal)
+    and ``height_m`` up: RTL_RETURN_ALT, or within RTL_MIN_DIST the cone of RTL_CONE_ANG, never
+    below 2 NAV_ACC_RAD outside the acceptance radius, and never a descent (PX4 v1.16.2,
+    ``RTL::calculate_return_alt_from_cone_half_angle``)."""
+    s = settings
+    highest = s.rtl_alt_m
+    if s.rtl_cone_angle_deg <= 0:
+        return max(height_m, highest)
+    if distance_m <= s.acceptance_radius_m:
+        height = 2.0 * distance_m
+    else:
+        height = highest
+        if distance_m <= s.rtl_min_dist_m:
+            half_angle = math.radians(min(max(float(s.rtl_cone_angle_deg), 1.0), 89.0))
+            height = min(distance_m * portable.cos(half_angle) / portable.sin(half_angle), height)
+        height = max(height, 2.0 * s.acceptance_radius_m)
+    return height_m if height < height_m else min(height, highest)
 
 
 def _clip_norm(x: float, y: float, limit: float) -> tuple[float, float]:

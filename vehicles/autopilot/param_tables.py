@@ -112,6 +112,8 @@ PX4_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_Z_V_AUTO_UP", "settings.auto_climb", 0.5, 8.0, units="m/s"),
     ParamSpec("NAV_ACC_RAD", "settings.acceptance_radius_m", 0.05, 200.0, units="m"),
     ParamSpec("NAV_DLL_ACT", "settings.gcs_loss_action", 0, 6, kind=INT32),
+    ParamSpec("RTL_CONE_ANG", "settings.rtl_cone_angle_deg", 0, 90, kind=INT32, units="deg"),
+    ParamSpec("RTL_MIN_DIST", "settings.rtl_min_dist_m", 0.5, 100.0, units="m"),
     ParamSpec("RTL_RETURN_ALT", "settings.rtl_alt_m", 0.0, 150.0, units="m"),
 )
 PX4_SPECS = tuple(sorted(PX4_SPECS + MODEL_SPECS, key=lambda s: s.name))

@@ -24,6 +24,10 @@ class Mode(enum.Enum):
     OFFBOARD = "offboard"
     MISSION = "mission"
     """PX4 AUTO.MISSION, ArduPilot AUTO."""
+    NO_PILOT_POSCTL = "no_pilot_posctl"
+    """PX4's POSCTL entered by an offboard loss (COM_OBL_RC_ACT 0) with no pilot's sticks: PX4's
+    flight-task failsafe flies it, a descent at MPC_LAND_SPEED to the ground (what PX4 v1.16.2
+    SITL does, tests/conformance "setpoints"). Never asked for: POSCTL is a manual mode."""
 
 
 class Failsafe(enum.Enum):
@@ -35,6 +39,8 @@ class Failsafe(enum.Enum):
     RTL = "rtl"
     LAND = "land"
     TERMINATE = "terminate"
+    POSCTL = "position mode"
+    """PX4's fallback to position mode (``Mode.NO_PILOT_POSCTL`` without a pilot)."""
 
 
 class BatteryLevel(enum.IntEnum):
@@ -99,6 +105,10 @@ class Persona:
     unknown_message: int
     """The result of MAV_CMD_REQUEST_MESSAGE for a message the firmware does not have: PX4
     DENIED, ArduCopter FAILED (tests/conformance, "bad_commands")."""
+    gcs_heartbeat_timeout_s: float
+    """How long after its last heartbeat the ground station still counts as there, before the
+    link-loss timeout starts: PX4 2.5 s (its telemetry status's HEARTBEAT_TIMEOUT_US, then
+    COM_DL_LOSS_T), ArduCopter 0 (FS_GCS_TIMEOUT from the last heartbeat)."""
 
     def default_settings(self) -> AutopilotSettings:
         """The firmware's own defaults of the parameters the persona serves."""
@@ -171,6 +181,7 @@ class Px4Persona(Persona):
     home_is_mission_item_0 = False
     arm_refused = C.MAV_RESULT_TEMPORARILY_REJECTED
     unknown_message = C.MAV_RESULT_DENIED
+    gcs_heartbeat_timeout_s = 2.5
     _MODES = {
         Mode.HOLD: _Px4Mode(4, 3),
         Mode.TAKEOFF: _Px4Mode(4, 2),
@@ -178,6 +189,7 @@ class Px4Persona(Persona):
         Mode.RTL: _Px4Mode(4, 5),
         Mode.LAND: _Px4Mode(4, 6),
         Mode.OFFBOARD: _Px4Mode(6, 0),
+        Mode.NO_PILOT_POSCTL: _Px4Mode(3, 0),
     }
     _NAMES = {
         Mode.HOLD: "AUTO.LOITER",
@@ -186,6 +198,7 @@ class Px4Persona(Persona):
         Mode.RTL: "AUTO.RTL",
         Mode.LAND: "AUTO.LAND",
         Mode.OFFBOARD: "OFFBOARD",
+        Mode.NO_PILOT_POSCTL: "POSCTL",
     }
     _FENCE = {1: Failsafe.REPORT, 2: Failsafe.HOLD, 3: Failsafe.RTL, 4: Failsafe.TERMINATE}
     """GF_ACTION: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land."""
@@ -205,12 +218,12 @@ class Px4Persona(Persona):
     def is_gcs(self, msg: mavlink.MAVLink_message, settings: AutopilotSettings) -> bool:
         return msg.type == mavlink.MAV_TYPE_GCS  # PX4's data link: any ground station
 
-    _OFFBOARD_LOSS = {3: Failsafe.RTL, 5: Failsafe.HOLD, 6: Failsafe.TERMINATE, 7: Failsafe.TERMINATE}
-    """COM_OBL_RC_ACT; 0-2 (position, altitude, manual) need RC, and PX4 falls back to a landing
-    without one, as 4 does."""
+    _OFFBOARD_LOSS = {3: Failsafe.RTL, 4: Failsafe.LAND, 5: Failsafe.HOLD, 6: Failsafe.TERMINATE, 7: Failsafe.TERMINATE}
+    """COM_OBL_RC_ACT: 0 position mode (the default), 1 altitude, 2 stabilized, 3 return, 4 land,
+    5 hold, 6 terminate, 7 disarm. 1 and 2, manual modes without a pilot, are flown as 0 is."""
 
     def offboard_loss_response(self, settings: AutopilotSettings) -> Failsafe | None:
-        return self._OFFBOARD_LOSS.get(settings.offboard_loss_action, Failsafe.LAND)
+        return self._OFFBOARD_LOSS.get(settings.offboard_loss_action, Failsafe.POSCTL)
 
     def battery_level(self, pct: float, settings: AutopilotSettings) -> BatteryLevel:
         if pct <= settings.battery_emergency_pct:
@@ -235,7 +248,7 @@ class Px4Persona(Persona):
 
     def mode_from_custom(self, main: int, sub: int) -> Mode | None:
         for mode, m in self._MODES.items():
-            if m.main == main and (m.sub == sub or main == 6):
+            if m.main == main and (m.sub == sub or main == 6) and mode is not Mode.NO_PILOT_POSCTL:
                 return mode
         return None
 
@@ -273,6 +286,7 @@ class ArduPilotPersona(Persona):
     home_is_mission_item_0 = True
     arm_refused = C.MAV_RESULT_FAILED
     unknown_message = C.MAV_RESULT_FAILED
+    gcs_heartbeat_timeout_s = 0.0
     AUTO, GUIDED, LOITER, RTL, LAND, BRAKE = 3, 4, 5, 6, 9, 17
     _NUMBERS = {
         Mode.HOLD: LOITER,

@@ -38,7 +38,13 @@ class AutopilotSettings:
     altitude_gain: float = 1.0
     """Altitude hold P gain, 1/s (PX4 MPC_Z_P, ArduPilot PSC_POSZ_P)."""
     rtl_alt_m: float = 30.0
-    """Lowest height of a return to launch (PX4 RTL_RETURN_ALT, ArduPilot RTL_ALT)."""
+    """Height of a return to launch (PX4 RTL_RETURN_ALT, ArduPilot RTL_ALT); lower near home
+    where PX4's cone allows it (``guidance.px4_return_height``)."""
+    rtl_cone_angle_deg: int = 45
+    """PX4 RTL_CONE_ANG: the half angle of the cone above home, within RTL_MIN_DIST, whose
+    surface is the return height; 0 no cone."""
+    rtl_min_dist_m: float = 10.0
+    """PX4 RTL_MIN_DIST: the cone's radius, beyond which the return is at RTL_RETURN_ALT."""
     cruise_speed: float = 5.0
     """Horizontal speed of missions, returns and repositions, m/s (PX4 MPC_XY_CRUISE,
     ArduPilot WPNAV_SPEED)."""
