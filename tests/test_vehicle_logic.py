@@ -14,8 +14,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from tests.sim import M, SimVehicle
-from vehicles.autopilot.guidance import px4_return_height
-from vehicles.autopilot.personas import Mode
+from vehicles.autopilot.guidance import ardupilot_return_height, px4_return_height
+from vehicles.autopilot.personas import Mode, persona
 from vehicles.autopilot.settings import AutopilotSettings
 
 PX4_OFFBOARD = 6 << 16
@@ -201,6 +201,16 @@ def test_px4s_return_height_follows_its_cone(distance: float, height: float, exp
     assert px4_return_height(distance, height, AutopilotSettings()) == pytest.approx(expected, abs=1e-9)
 
 
+@pytest.mark.parametrize(
+    ("distance", "height", "expected"),
+    [(100.0, 5.0, 15.0), (2.0, 1.0, 6.0), (0.1, 1.0, 1.0), (0.0, 0.0, 0.3), (100.0, 40.0, 40.0)],
+)
+def test_arducopters_return_height_follows_its_cone(distance: float, height: float, expected: float) -> None:
+    """ArduCopter 4.7's ``compute_return_target`` (RTL_ALT 15 m, RTL_CONE_SLOPE 3)."""
+    settings = persona("ardupilot").default_settings()
+    assert ardupilot_return_height(distance, height, settings) == pytest.approx(expected, abs=1e-9)
+
+
 def test_reposition_goes_to_a_global_point(px4: SimVehicle) -> None:
     px4.take_off()
     home = px4.vehicle.config.home
@@ -339,8 +349,8 @@ def test_ardupilot_guided_flight(ardupilot: SimVehicle) -> None:
 def test_ardupilot_ignores_setpoints_outside_guided(ardupilot: SimVehicle) -> None:
     ardupilot.run(1.5)
     ardupilot.velocity(1.0, 0, 0)
-    assert ardupilot.ap.setpoint is None
-    assert "setpoint ignored: not in GUIDED" in ardupilot.texts()
+    assert ardupilot.ap.setpoint is None and ardupilot.ap.setpoints_ignored == 1
+    assert not [t for t in ardupilot.texts() if "setpoint" in t]  # without a word, as ArduCopter
 
 
 def test_ardupilot_set_mode_message(ardupilot: SimVehicle) -> None:

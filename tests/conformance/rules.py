@@ -48,6 +48,17 @@ _EVENTS = Differs(
     "PX4 1.16 reports arming and its checks as events, not STATUSTEXT: the persona says them as STATUSTEXT"
 )
 _MANUAL = Differs("manual modes need a pilot's sticks: the persona has no RC input")
+_STREAMS = Differs(
+    "the persona streams what a companion flies by at 10 Hz and the rest at about 1 Hz, not the firmware's "
+    "own profile: a swarm's links and recordings would be many times larger; SET_MESSAGE_INTERVAL sets any rate"
+)  # fmt: skip
+_SLOW_RATE = Within(0.5)
+"""A stream of about 1 Hz, counted over the dialogue's 5 s."""
+_OTHERS = Differs("the firmware streams messages the persona does not emulate (its estimator, sensors and Remote ID)")
+_PX4_FAILSAFE_TEXTS = Differs(
+    "PX4 1.16 says a failsafe as events, whose STATUSTEXT fallbacks reach a lost link once it is back: "
+    "the persona says it at once, in its own words"
+)  # fmt: skip
 
 RULES: dict[str, list[tuple[str, Rule]]] = {
     PX4: [
@@ -84,9 +95,25 @@ RULES: dict[str, list[tuple[str, Rule]]] = {
         ("takeoff.height_m", Within(0.3)),
         ("takeoff.*", Exact()),
         ("mission.*", Exact()),
-        ("setpoints.*speed_mps", Within(0.3)),
+        ("telemetry.HEARTBEAT_hz", _SLOW_RATE),
+        ("telemetry.SYSTEM_TIME_hz", _SLOW_RATE),
+        ("telemetry.MISSION_CURRENT_hz", _SLOW_RATE),
+        ("telemetry.HOME_POSITION_hz", _SLOW_RATE),
+        ("telemetry.BATTERY_STATUS_hz", _SLOW_RATE),
+        ("telemetry.FENCE_STATUS_hz", Exact()),
+        ("telemetry.others", _OTHERS),
+        ("telemetry.*", _STREAMS),
+        ("setpoints.*speed_mps", Within(0.5)),
+        ("setpoints.*descent_mps", Within(0.3)),
         ("setpoints.rtl.home_distance_m", Within(2.0)),
+        ("setpoints.rtl.return_height_m", Within(1.0)),
         ("setpoints.*", Exact()),
+        ("fence.breach.texts", _PX4_FAILSAFE_TEXTS),
+        ("fence.breach.farthest_m", Within(3.0)),
+        ("fence.*", Exact()),
+        ("link_loss.*texts", _PX4_FAILSAFE_TEXTS),
+        ("link_loss.lost.after_s", Within(1.5)),
+        ("link_loss.*", Exact()),
     ],
     ARDUPILOT: [
         ("heartbeat.rate_hz", Within(0.7)),

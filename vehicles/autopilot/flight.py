@@ -89,6 +89,8 @@ class Autopilot:
         """A takeoff is climbing to ``_hold_target`` (PX4: in AUTO.TAKEOFF; ArduPilot: in GUIDED)."""
         self._setpoint: Setpoint | None = None
         self._last_setpoint_ns: int | None = None
+        self.setpoints_ignored = 0
+        """Setpoints ArduCopter ignores outside GUIDED (silently, as it does)."""
         self._guided_stopped = False
         self.has_flown = False
         self.mission = MissionMode(self)
@@ -348,13 +350,12 @@ class Autopilot:
         return ACCEPTED, None
 
     def _return_height(self, north: float, east: float) -> float:
-        """How high above home the return flies (PX4: its cone; ArduPilot: RTL_ALT, or higher
-        where it is)."""
+        """How high above home the return flies: each firmware's RTL_ALT lowered by its cone."""
         height = -float(self.position[2])
-        if self.persona.name != "px4":
-            return max(height, self.settings.rtl_alt_m)
         distance = portable.hypot(float(self.position[0]) - north, float(self.position[1]) - east)
-        return guidance.px4_return_height(distance, height, self.settings)
+        if self.persona.name == "px4":
+            return guidance.px4_return_height(distance, height, self.settings)
+        return guidance.ardupilot_return_height(distance, height, self.settings)
 
     def _return_point(self) -> tuple[float, float]:
         """Home or the nearest rally point (both firmwares' default return)."""
@@ -375,9 +376,12 @@ class Autopilot:
         return ACCEPTED, None
 
     def offer_setpoint(self, sp: Setpoint) -> str | None:
-        """Take a validated setpoint; returns why it is ignored, or None."""
+        """Take a validated setpoint; returns why it is refused (said as a STATUSTEXT), or None:
+        taken, or ignored without a word outside GUIDED, as ArduCopter does (counted in
+        ``setpoints_ignored``)."""
         if self.persona.setpoints_need_offboard_mode and self.mode is not Mode.OFFBOARD:
-            return "setpoint ignored: not in GUIDED"
+            self.setpoints_ignored += 1
+            return None
         if self.persona.takeoff_needs_guided and self._taking_off:
             return "setpoint ignored: takeoff in progress"
         self._setpoint = sp

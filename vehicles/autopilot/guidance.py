@@ -71,6 +71,21 @@ def px4_return_height(distance_m: float, height_m: float, settings: AutopilotSet
     return height_m if height < height_m else min(height, highest)
 
 
+def ardupilot_return_height(distance_m: float, height_m: float, settings: AutopilotSettings) -> float:
+    """The height (m above home) ArduCopter returns at from ``distance_m`` away and ``height_m``
+    up: RTL_ALT, or where it is if higher, lowered near home to RTL_CONE_SLOPE times the distance
+    but never below where it is (ArduCopter 4.7, ``ModeRTL::compute_return_target``)."""
+    lowest = max(RTL_ALT_MIN_M, height_m)
+    height = max(settings.rtl_alt_m, lowest)
+    if settings.rtl_cone_slope >= RTL_MIN_CONE_SLOPE:
+        height = min(height, max(distance_m * settings.rtl_cone_slope, lowest))
+    return height
+
+
+RTL_ALT_MIN_M, RTL_MIN_CONE_SLOPE = 0.3, 0.5
+"""ArduCopter's lowest return height and shallowest cone (its config.h)."""
+
+
 def _clip_norm(x: float, y: float, limit: float) -> tuple[float, float]:
     norm = portable.hypot(x, y)
     if norm <= limit or norm == 0.0:

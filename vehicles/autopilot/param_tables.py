@@ -132,6 +132,7 @@ ARDUPILOT_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("LAND_ALT_LOW", "settings.land_alt1_m", 100, 10000, CM, INT16, "cm", also=("settings.land_alt2_m",)),
     ParamSpec("AUTO_OPTIONS", "settings.auto_options", 0, 2**31 - 1, kind=INT32),
     ParamSpec("RTL_ALT", "settings.rtl_alt_m", 200, 300000, CM, INT32, "cm"),
+    ParamSpec("RTL_CONE_SLOPE", "settings.rtl_cone_slope", 0.0, 10.0),
     ParamSpec("WPNAV_SPEED", "settings.cruise_speed", 20.0, 2000.0, CM, units="cm/s", also=("limits.max_speed",)),
     ParamSpec("WPNAV_ACCEL", "settings.cruise_accel", 50.0, 500.0, CM, units="cm/s/s"),
     ParamSpec("WPNAV_RADIUS", "settings.acceptance_radius_m", 5.0, 1000.0, CM, units="cm"),

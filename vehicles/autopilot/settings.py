@@ -45,6 +45,9 @@ class AutopilotSettings:
     surface is the return height; 0 no cone."""
     rtl_min_dist_m: float = 10.0
     """PX4 RTL_MIN_DIST: the cone's radius, beyond which the return is at RTL_RETURN_ALT."""
+    rtl_cone_slope: float = 3.0
+    """ArduPilot RTL_CONE_SLOPE: near home the return climbs at most this many metres per metre
+    of distance; below 0.5 no cone."""
     cruise_speed: float = 5.0
     """Horizontal speed of missions, returns and repositions, m/s (PX4 MPC_XY_CRUISE,
     ArduPilot WPNAV_SPEED)."""
