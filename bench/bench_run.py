@@ -2,7 +2,8 @@
 
 For 3, 10 and 50 vehicles (the bundled ``training``, ``line_10`` and ``swarm_50`` scenarios,
 cut to ``--duration`` simulated seconds) it runs ``swarm run`` with one process per vehicle and
-per agent (the default) and with process groups (``--group K``); for 100 and 200, ``swarm_50``
+per agent (``--group 1``) and with process groups (``--group K``; ``auto``, the default, picks
+K = vehicles / cores); for 100 and 200, ``swarm_50``
 with more vehicles, grouped by 25 only. It prints the real-time
 factor of the tick loop, the messages per simulated second in the recording, the CPU the
 run's processes used per simulated second, and how many messages the recorder lost (its

@@ -19,6 +19,7 @@ from contracts.geo import Home
 from tests.sim import SimVehicle
 from vehicles.autopilot.flight import Reference
 from vehicles.autopilot.missions import RETRY_S, TIMEOUT_S
+from vehicles.autopilot.personas import Mode
 
 M = mavlink
 HOME = Home()
@@ -434,6 +435,38 @@ def test_ardupilot_enforces_its_fence_only_when_enabled(ardupilot: SimVehicle) -
     ardupilot.run(1.1)
     status = ardupilot.last("FENCE_STATUS")
     assert (status.breach_status, status.breach_count, status.breach_type) == (1, 1, M.FENCE_BREACH_BOUNDARY)
+
+
+def _guided_at_5m(ardupilot: SimVehicle) -> None:
+    ardupilot.run(1.5)
+    ardupilot.set_mode(4)
+    ardupilot.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    ardupilot.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0)
+    ardupilot.run_until(lambda: not ardupilot.ap._taking_off, 20)
+
+
+def test_ardupilot_stops_a_guided_velocity_at_its_fence_and_slides_along_it(ardupilot: SimVehicle) -> None:
+    """AVOID_ENABLE's fence bit (on by default): 3 m/s north in GUIDED stops FENCE_MARGIN inside
+    a 30 m FENCE_RADIUS, without a breach; what runs along the fence is kept (ArduCopter 4.7
+    SITL did the same: tests/conformance, "fence")."""
+    param(ardupilot, "FENCE_RADIUS", 30.0)
+    param(ardupilot, "FENCE_ENABLE", 1.0, M.MAV_PARAM_TYPE_INT8)
+    _guided_at_5m(ardupilot)
+    ardupilot.stream(25.0, 3.0)
+    north = ardupilot.ap.position[0]
+    assert ardupilot.ap.failsafes.breach is None and ardupilot.ap.mode is Mode.OFFBOARD
+    assert 27.0 < north <= 28.0 and abs(ardupilot.vehicle.model.velocity_ned[0]) < 0.1
+    ardupilot.stream(3.0, 3.0, 2.0)  # north-east: it slides east along the fence
+    assert ardupilot.ap.position[1] > 3.0 and np.hypot(*ardupilot.ap.position[:2]) <= 28.0 + 0.1
+
+
+def test_ardupilot_without_fence_avoidance_breaches_and_returns(ardupilot: SimVehicle) -> None:
+    param(ardupilot, "FENCE_RADIUS", 30.0)
+    param(ardupilot, "FENCE_ENABLE", 1.0, M.MAV_PARAM_TYPE_INT8)
+    param(ardupilot, "AVOID_ENABLE", 0.0, M.MAV_PARAM_TYPE_INT8)
+    _guided_at_5m(ardupilot)
+    ardupilot.stream(15.0, 3.0)
+    assert ardupilot.ap.failsafes.breach_count == 1 and ardupilot.ap.mode is Mode.RTL
 
 
 def test_px4_ceiling_from_gf_max_ver_dist(px4: SimVehicle) -> None:

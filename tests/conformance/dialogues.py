@@ -366,9 +366,13 @@ def _speed(link: Link) -> float:
 
 
 def _distance(link: Link) -> float:
-    """The horizontal distance from home (m) of the last LOCAL_POSITION_NED; 0 before one."""
-    seen = link.latest.get("LOCAL_POSITION_NED")
-    return 0.0 if seen is None else math.hypot(seen[1].x, seen[1].y)
+    """The horizontal distance (m) of the last LOCAL_POSITION_NED from the home the last
+    HOME_POSITION gives (both firmwares set home where they arm); 0 before one."""
+    seen, home = link.latest.get("LOCAL_POSITION_NED"), link.latest.get("HOME_POSITION")
+    if seen is None:
+        return 0.0
+    north, east = (0.0, 0.0) if home is None else (home[1].x, home[1].y)
+    return math.hypot(seen[1].x - north, seen[1].y - east)
 
 
 def _until_disarmed(link: Link, limit_s: float = 120.0) -> tuple[bool, float]:
@@ -383,7 +387,7 @@ def _until_disarmed(link: Link, limit_s: float = 120.0) -> tuple[bool, float]:
     return False, top
 
 
-AFTER_LOSS_S = {PX4: 2.0, ARDUPILOT: 5.0}
+AFTER_LOSS_S = {PX4: 2.5, ARDUPILOT: 5.0}
 """How long after the last setpoint the dialogue looks: a second after each firmware's loss
 acts (PX4 COM_OF_LOSS_T 1 s; ArduCopter GUID_TIMEOUT 3 s, and its stop), and before PX4's
 descent without a pilot reaches the ground."""
@@ -507,12 +511,12 @@ TELEMETRY = ("HEARTBEAT", "SYS_STATUS", "EXTENDED_SYS_STATE", "GLOBAL_POSITION_I
              "ATTITUDE_QUATERNION", "GPS_RAW_INT", "HOME_POSITION", "BATTERY_STATUS", "VFR_HUD", "SYSTEM_TIME",
              "ALTITUDE", "POSITION_TARGET_LOCAL_NED", "MISSION_CURRENT", "FENCE_STATUS")  # fmt: skip
 """The streamed messages whose rates the dialogue reports one by one; the others by name."""
-TELEMETRY_S = 5.0
+TELEMETRY_S = 10.0
 
 
 def telemetry(link: Link, family: str) -> Observations:
     """What streams without a request (PX4's onboard link; ArduCopter's SERIAL0 after the streams
-    MAVProxy asks for at 4 Hz), on the ground, disarmed: each of TELEMETRY's rates over 5 s, and
+    MAVProxy asks for at 4 Hz), on the ground, disarmed: each of TELEMETRY's rates over 10 s, and
     which other messages came."""
     before = dict(link.counts)
     link.pump(TELEMETRY_S)

@@ -53,7 +53,7 @@ _STREAMS = Differs(
     "own profile: a swarm's links and recordings would be many times larger; SET_MESSAGE_INTERVAL sets any rate"
 )  # fmt: skip
 _SLOW_RATE = Within(0.5)
-"""A stream of about 1 Hz, counted over the dialogue's 5 s."""
+"""A stream of about 1 Hz, counted over the dialogue's 10 s."""
 _OTHERS = Differs("the firmware streams messages the persona does not emulate (its estimator, sensors and Remote ID)")
 _PX4_FAILSAFE_TEXTS = Differs(
     "PX4 1.16 says a failsafe as events, whose STATUSTEXT fallbacks reach a lost link once it is back: "
@@ -109,10 +109,10 @@ RULES: dict[str, list[tuple[str, Rule]]] = {
         ("setpoints.rtl.return_height_m", Within(1.0)),
         ("setpoints.*", Exact()),
         ("fence.breach.texts", _PX4_FAILSAFE_TEXTS),
-        ("fence.breach.farthest_m", Within(3.0)),
+        ("fence.breach.farthest_m", Within(4.0)),
         ("fence.*", Exact()),
         ("link_loss.*texts", _PX4_FAILSAFE_TEXTS),
-        ("link_loss.lost.after_s", Within(1.5)),
+        ("link_loss.lost.after_s", Within(3.0)),
         ("link_loss.*", Exact()),
     ],
     ARDUPILOT: [

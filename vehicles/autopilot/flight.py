@@ -570,7 +570,21 @@ class Autopilot:
             return Reference(ref.velocity_ned, yaw, rate)
         if sp.yaw_rate is not None:
             self._hold_yaw = self.yaw
-        return Reference(np.asarray(sp.velocity, dtype=np.float64), yaw, rate)
+        return Reference(self._avoid_fence(np.asarray(sp.velocity, dtype=np.float64)), yaw, rate)
+
+    def _avoid_fence(self, velocity: np.ndarray) -> np.ndarray:
+        """ArduCopter stops a GUIDED velocity FENCE_MARGIN inside its circle fence (AVOID_ENABLE
+        bit 1), until the fence is breached; PX4 has no such avoidance."""
+        s = self.settings
+        if (
+            self.persona.name != "ardupilot"
+            or not s.avoid_options & 1
+            or not (s.fence_enabled and s.fence_types & 2 and s.fence_radius_m > 0)
+            or self.failsafes.breach is not None
+        ):
+            return velocity
+        offset = (float(self.position[0]), float(self.position[1]))
+        return guidance.avoid_circle_fence(velocity, offset, s.fence_radius_m, s.fence_margin_m, s)
 
     def apply_settings(self, **changes: Any) -> None:
         """Replace settings by name: each value of its field's type (``AutopilotSettings``)."""

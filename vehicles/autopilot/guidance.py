@@ -82,6 +82,39 @@ def ardupilot_return_height(distance_m: float, height_m: float, settings: Autopi
     return height
 
 
+def avoid_circle_fence(
+    velocity: np.ndarray, offset_ne: tuple[float, float], radius_m: float, margin_m: float, settings: AutopilotSettings
+) -> np.ndarray:
+    """ArduCopter's avoidance of its circle fence in GUIDED velocity control, in radial form
+    (``AC_Avoid::adjust_velocity_circle_fence``, slide): the outward part of the horizontal
+    velocity (3,) at ``offset_ne`` from home is limited to the speed that stops FENCE_MARGIN
+    inside the fence under PSC_POSXY_P and WPNAV_ACCEL (its sqrt controller); the part along the
+    fence is kept. Outside the fence, or with nothing to avoid, the velocity as it is."""
+    north, east = offset_ne
+    distance = portable.hypot(north, east)
+    room = radius_m - margin_m - distance
+    if distance == 0.0 or distance > radius_m or margin_m > radius_m:
+        return velocity
+    out_n, out_e = north / distance, east / distance
+    outward = float(velocity[0]) * out_n + float(velocity[1]) * out_e
+    limit = _sqrt_controller(max(room, 0.0), settings.position_gain, settings.cruise_accel)
+    if outward <= limit:
+        return velocity
+    adjusted = np.array(velocity, dtype=np.float64)
+    adjusted[0] -= (outward - limit) * out_n
+    adjusted[1] -= (outward - limit) * out_e
+    return adjusted
+
+
+def _sqrt_controller(error: float, p: float, accel: float) -> float:
+    """ArduPilot's sqrt controller: the speed that closes ``error`` (m) under gain ``p`` (1/s)
+    and deceleration ``accel`` (m/s^2), linear near zero."""
+    if p <= 0.0:
+        return math.sqrt(2.0 * accel * error)
+    linear = accel / (p * p)
+    return error * p if error <= linear else math.sqrt(2.0 * accel * (error - linear / 2.0))
+
+
 RTL_ALT_MIN_M, RTL_MIN_CONE_SLOPE = 0.3, 0.5
 """ArduCopter's lowest return height and shallowest cone (its config.h)."""
 

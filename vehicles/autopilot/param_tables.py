@@ -153,6 +153,8 @@ ARDUPILOT_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("FENCE_ACTION", "settings.fence_action", 0, 6, kind=INT8),
     ParamSpec("FENCE_ALT_MAX", "settings.fence_alt_max_m", 10.0, 1000.0, units="m"),
     ParamSpec("FENCE_RADIUS", "settings.fence_radius_m", 30.0, 10000.0, units="m"),
+    ParamSpec("FENCE_MARGIN", "settings.fence_margin_m", 1.0, 10.0, units="m"),
+    ParamSpec("AVOID_ENABLE", "settings.avoid_options", 0, 7, kind=INT8),
     ParamSpec("BATT_CAPACITY", "settings.battery_capacity_mah", 1, 1000000, kind=INT32, units="mAh"),
     ParamSpec("BATT_LOW_MAH", "settings.battery_low_mah", 0.0, 1000000.0, units="mAh"),
     ParamSpec("BATT_CRT_MAH", "settings.battery_critical_mah", 0.0, 1000000.0, units="mAh"),

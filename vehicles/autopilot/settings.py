@@ -71,6 +71,11 @@ class AutopilotSettings:
     """Circle about home; 0 none (PX4 GF_MAX_HOR_DIST, ArduPilot FENCE_RADIUS)."""
     fence_alt_max_m: float = 0.0
     """Ceiling above home; 0 none (PX4 GF_MAX_VER_DIST, ArduPilot FENCE_ALT_MAX)."""
+    fence_margin_m: float = 2.0
+    """ArduPilot FENCE_MARGIN: where its avoidance stops a vehicle inside the fence."""
+    avoid_options: int = 3
+    """ArduPilot AVOID_ENABLE bits: 1 stop at the fence (in GUIDED velocity control,
+    ``guidance.avoid_circle_fence``), 2 proximity sensors (none here)."""
     auto_options: int = 0
     """ArduPilot AUTO_OPTIONS: bit 0 allows arming in AUTO, bit 1 starts its mission without
     MISSION_START (a pilot's throttle, here)."""
