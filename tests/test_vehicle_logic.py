@@ -211,6 +211,28 @@ def test_arducopters_return_height_follows_its_cone(distance: float, height: flo
     assert ardupilot_return_height(distance, height, settings) == pytest.approx(expected, abs=1e-9)
 
 
+def test_home_is_where_the_vehicle_is_armed(px4: SimVehicle) -> None:
+    """Both firmwares set home at arming: after a landing 20 m north, the next flight's return
+    goes there, and HOME_POSITION says so (PX4 v1.16.2 SITL: tests/conformance, "setpoints")."""
+    px4.take_off()
+    px4.ap.reposition(np.array([20.0, 0.0, -4.0]))
+    px4.run(12.0)
+    assert px4.command(M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
+    px4.run_until(lambda: not px4.ap.armed, 30)
+    assert px4.ap.home_ne == (0.0, 0.0)
+    px4.take_off()
+    assert px4.ap.home_ne[0] == pytest.approx(20.0, abs=0.3)
+    px4.ap.reposition(np.array([25.0, 5.0, -4.0]))
+    px4.run(8.0)
+    assert px4.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == M.MAV_RESULT_ACCEPTED
+    px4.run_until(lambda: not px4.ap.armed, 60)
+    assert np.hypot(px4.ap.position[0] - px4.ap.home_ne[0], px4.ap.position[1] - px4.ap.home_ne[1]) < 0.6
+    px4.run(2.5)
+    home = px4.last("HOME_POSITION")
+    assert (home.x, home.y) == pytest.approx(px4.ap.home_ne)
+    assert home.latitude > px4.vehicle.config.home.lat_deg * 1e7 + 1000  # 20 m north is ~1,800e-7 deg
+
+
 def test_reposition_goes_to_a_global_point(px4: SimVehicle) -> None:
     px4.take_off()
     home = px4.vehicle.config.home

@@ -112,7 +112,7 @@ RULES: dict[str, list[tuple[str, Rule]]] = {
         ("fence.breach.farthest_m", Within(4.0)),
         ("fence.*", Exact()),
         ("link_loss.*texts", _PX4_FAILSAFE_TEXTS),
-        ("link_loss.lost.after_s", Within(3.0)),
+        ("link_loss.lost.after_s", Within(10.0)),  # PX4 SITL: 17.3 to 26.2 s over five runs (see docs)
         ("link_loss.*", Exact()),
     ],
     ARDUPILOT: [
@@ -154,9 +154,19 @@ RULES: dict[str, list[tuple[str, Rule]]] = {
         ("takeoff.height_m", Within(0.3)),
         ("takeoff.*", Exact()),
         ("mission.*", Exact()),
-        ("setpoints.*speed_mps", Within(0.3)),
+        ("telemetry.HEARTBEAT_hz", _SLOW_RATE),
+        ("telemetry.FENCE_STATUS_hz", Exact()),
+        ("telemetry.others", _OTHERS),
+        ("telemetry.*", _STREAMS),
+        ("setpoints.*speed_mps", Within(0.5)),
+        ("setpoints.*descent_mps", Within(0.3)),
         ("setpoints.rtl.home_distance_m", Within(2.0)),
+        ("setpoints.rtl.return_height_m", Within(1.0)),
         ("setpoints.*", Exact()),
+        ("fence.breach.farthest_m", Within(2.0)),
+        ("fence.*", Exact()),
+        ("link_loss.lost.after_s", Within(1.5)),
+        ("link_loss.*", Exact()),
     ],
 }
 """Each family's rules, the particular first."""

@@ -59,6 +59,7 @@ class Guarded(Protocol):
     now_ns: int
     mode: Mode
     gps_lost: bool
+    home_ne: tuple[float, float]
 
     @property
     def position(self) -> np.ndarray: ...
@@ -89,7 +90,7 @@ class Failsafes:
         self.breach_count = 0
         self.breach_ms = 0
         """Time since boot (ms) of the last breach (FENCE_STATUS)."""
-        self._fence: tuple[AutopilotSettings, tuple[Zone, ...], Geofence] | None = None
+        self._fence: tuple[AutopilotSettings, tuple[Zone, ...], tuple[float, float], Geofence] | None = None
         self.gcs_heard_ns: int | None = None
         """When the ground station's heartbeat was last heard; None: never (no failsafe then)."""
         self.gcs_lost = False
@@ -137,8 +138,8 @@ class Failsafes:
     def geofence(self) -> Geofence:
         """The fence in force: the uploaded zones and the persona's fence parameters."""
         s = self.ap.settings
-        cached = self._fence
-        if cached is None or cached[0] is not s or cached[1] is not self.zones:
+        cached, home = self._fence, self.ap.home_ne
+        if cached is None or cached[0] is not s or cached[1] is not self.zones or cached[2] != home:
             ardupilot = self.ap.persona.name == "ardupilot"
             fence = Geofence(
                 self.zones,
@@ -146,9 +147,10 @@ class Failsafes:
                 s.fence_alt_max_m,
                 FenceType(s.fence_types) if ardupilot else FenceType(7),
                 union=not ardupilot,
+                home_ne=home,
             )
-            cached = self._fence = (s, self.zones, fence)
-        return cached[2]
+            cached = self._fence = (s, self.zones, home, fence)
+        return cached[3]
 
     @property
     def enforced(self) -> bool:

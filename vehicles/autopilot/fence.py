@@ -90,6 +90,8 @@ class Geofence:
     types: FenceType = FenceType.ALT_MAX | FenceType.CIRCLE | FenceType.POLYGON
     union: bool = True
     """Inside any inclusion zone is inside (PX4); False: inside all of them (ArduPilot's default)."""
+    home_ne: tuple[float, float] = (0.0, 0.0)
+    """Home (local north, east, m): the circle's centre."""
 
     @property
     def defined(self) -> bool:
@@ -103,7 +105,8 @@ class Geofence:
         """What the point (local NED, m) lies outside of, or None."""
         if FenceType.ALT_MAX in self.types and self.ceiling_m > 0 and -down > self.ceiling_m:
             return Breach.CEILING
-        if FenceType.CIRCLE in self.types and self.radius_m > 0 and north * north + east * east > self.radius_m**2:
+        dn, de = north - self.home_ne[0], east - self.home_ne[1]
+        if FenceType.CIRCLE in self.types and self.radius_m > 0 and dn * dn + de * de > self.radius_m**2:
             return Breach.BOUNDARY
         if FenceType.POLYGON in self.types and self.zones:
             inclusions = [z for z in self.zones if z.inclusion]

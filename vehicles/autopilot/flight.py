@@ -94,6 +94,10 @@ class Autopilot:
         self._guided_stopped = False
         self.has_flown = False
         self.mission = MissionMode(self)
+        self.home_ne: tuple[float, float] = (0.0, 0.0)
+        """Home (local north, east, m): the vehicle's start, then wherever it is armed, as both
+        firmwares set it (the return goes there, the circle fence is about it, HOME_POSITION
+        says it)."""
         self.rally_points: tuple[tuple[float, float], ...] = ()
         """The uploaded rally points (local north, east): a return goes to the nearest of them and home."""
         self._auto_xy = (0.0, 0.0)
@@ -206,6 +210,7 @@ class Autopilot:
             return DENIED, reason
         self.armed = True
         self.has_flown = False
+        self.home_ne = (float(self.position[0]), float(self.position[1]))
         self.model.set_motors(True)
         self._hold_here()
         self.say(mavlink.MAV_SEVERITY_INFO, "Armed")
@@ -272,7 +277,8 @@ class Autopilot:
             if self.mode is Mode.MISSION:
                 self.mission.stop()
             self.mode = mode
-            self.say(mavlink.MAV_SEVERITY_INFO, f"Mode {self.persona.mode_name(mode)}")
+            if self.persona.name == "px4":  # ArduCopter changes mode without a word
+                self.say(mavlink.MAV_SEVERITY_INFO, f"Mode {self.persona.mode_name(mode)}")
 
     def _enter_mission(self) -> tuple[int, str | None]:
         if not self.mission.flyable:
@@ -360,7 +366,8 @@ class Autopilot:
     def _return_point(self) -> tuple[float, float]:
         """Home or the nearest rally point (both firmwares' default return)."""
         here = self.position
-        best, best_d = (0.0, 0.0), portable.hypot(float(here[0]), float(here[1]))
+        best = self.home_ne
+        best_d = portable.hypot(float(here[0]) - best[0], float(here[1]) - best[1])
         for north, east in self.rally_points:
             d = portable.hypot(float(here[0]) - north, float(here[1]) - east)
             if d < best_d:
@@ -583,7 +590,7 @@ class Autopilot:
             or self.failsafes.breach is not None
         ):
             return velocity
-        offset = (float(self.position[0]), float(self.position[1]))
+        offset = (float(self.position[0]) - self.home_ne[0], float(self.position[1]) - self.home_ne[1])
         return guidance.avoid_circle_fence(velocity, offset, s.fence_radius_m, s.fence_margin_m, s)
 
     def apply_settings(self, **changes: Any) -> None:

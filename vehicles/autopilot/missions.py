@@ -194,9 +194,10 @@ class MissionServer:
         self.v.send(build(self.v.link.mav, target, seq, kind, current))
 
     def _home_item(self) -> Item:
-        h = self.v.home
-        lat, lon = round(h.lat_deg * 1e7), round(h.lon_deg * 1e7)
-        return Item(M.MAV_CMD_NAV_WAYPOINT, M.MAV_FRAME_GLOBAL, (0.0, 0.0, 0.0, 0.0), lat, lon, h.alt_m)
+        """Item 0 of ArduPilot's list: home, where the vehicle was armed."""
+        lat_deg, lon_deg, alt_m = self.v.home.to_global(*self.v.autopilot.home_ne, 0.0)
+        lat, lon = round(lat_deg * 1e7), round(lon_deg * 1e7)
+        return Item(M.MAV_CMD_NAV_WAYPOINT, M.MAV_FRAME_GLOBAL, (0.0, 0.0, 0.0, 0.0), lat, lon, alt_m)
 
     def on_clear(self, msg: mavlink.MAVLink_message) -> None:
         kinds = MISSION_TYPES if msg.mission_type == TYPE_ALL else (msg.mission_type,)

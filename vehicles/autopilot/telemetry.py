@@ -281,13 +281,15 @@ class Telemetry:
         )
 
     def home_position(self) -> mavlink.MAVLink_message:
-        h = self.home
+        """Where the autopilot was armed (before the first arming, the vehicle's start)."""
+        north, east = self.ap.home_ne
+        lat, lon, alt = self.home.to_global(north, east, 0.0)
         return self.mav.home_position_encode(
-            int(round(h.lat_deg * 1e7)),
-            int(round(h.lon_deg * 1e7)),
-            int(round(h.alt_m * 1000)),
-            0.0,
-            0.0,
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round(alt * 1000)),
+            north,
+            east,
             0.0,
             [1.0, 0.0, 0.0, 0.0],
             0.0,
