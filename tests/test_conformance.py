@@ -40,7 +40,13 @@ def spoken(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
         return family, converse(url, family)
 
 
+CONVERSATION_S = 900
+"""pytest's limit for a whole conversation (the 13 dialogues take 4-7 minutes, the firmware's
+longest; the default limit is 300 s)."""
+
+
 @pytest.mark.slow
+@pytest.mark.timeout(CONVERSATION_S)
 def test_the_persona_answers_as_its_firmwares_transcript(spoken: tuple[str, dict]) -> None:
     family, observed = spoken
     findings = compare(family, observed, transcript(family)["dialogues"])
@@ -94,12 +100,14 @@ def test_every_difference_has_its_reason_in_docs_personas(family: str) -> None:
 
 @pytest.mark.px4
 @pytest.mark.slow
+@pytest.mark.timeout(CONVERSATION_S)
 def test_px4_sitl_still_answers_as_its_transcript(tmp_path: Path) -> None:
     _still_as_recorded(PX4, tmp_path)
 
 
 @pytest.mark.sitl
 @pytest.mark.slow
+@pytest.mark.timeout(CONVERSATION_S)
 def test_arducopter_sitl_still_answers_as_its_transcript(tmp_path: Path) -> None:
     _still_as_recorded(ARDUPILOT, tmp_path)
 
