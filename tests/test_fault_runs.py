@@ -163,13 +163,14 @@ def test_neighbours_stop_hearing_a_dead_agent_at_the_tick_it_dies(runs: tuple[Ru
     assert max(t for t, _ in _messages(a.path, "agent/0/tick")) < 8 * NS  # the dead get no ticks
 
 
-def test_the_vehicle_of_a_dead_agent_holds_then_lands_on_simulated_time(runs: tuple[Run, Run]) -> None:
+def test_the_vehicle_of_a_dead_agent_falls_back_and_descends_on_simulated_time(runs: tuple[Run, Run]) -> None:
     a, _ = runs
     texts = _texts(a.path, 0)
-    hold = next(t for t, text in texts if text == "Failsafe: offboard signal lost, holding")
-    descend = next(t for t, text in texts if text == "Failsafe: no position estimate, descending")
-    assert hold == pytest.approx(9.0, abs=0.15)  # COM_OF_LOSS_T after the last setpoint
-    assert descend == pytest.approx(11.0, abs=0.15)  # the GPS loss at 10 s, after COM_POS_FS_DELAY
+    fallback = next(t for t, text in texts if text == "Failsafe: offboard signal lost, position mode")
+    assert fallback == pytest.approx(9.0, abs=0.15)  # COM_OF_LOSS_T after the last setpoint
+    # POSCTL without a pilot is PX4's emergency descent, which needs no position: the GPS loss at
+    # 10 s adds nothing to it
+    assert not [text for _, text in texts if text.startswith("Failsafe: no position estimate")]
     truths = [json.loads(d) for _, d in _messages(a.path, "vehicle/0/truth")]
     assert truths[-1]["on_ground"] and not truths[80]["on_ground"]
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from agents.scenario import parse_scenario
 from contracts.errors import ConfigError
 from harness.run.grouping import choose, parse_group
 from harness.run.launch import make_plan, member_names
@@ -65,8 +66,22 @@ def test_the_plan_groups_by_auto_and_refuses_a_group_where_it_cannot(tmp_path: P
     assert on_the_wall.group_size == 1 and "wall clock" in on_the_wall.grouping.why
     with pytest.raises(ConfigError, match="wall clock.*no --group 5"):
         make_plan(swarm, scenario_file, tmp_path / "r.mcap", "g", realtime=True, logs=tmp_path, group_size=5)
+    text = (Path(__file__).resolve().parent / "scenarios" / "faults4.toml").read_text()
+    faulty = parse_scenario(text + KILL)
+    chosen = make_plan(faulty, scenario_file, out, "g", logs=tmp_path, group_size=None, cores=1)
+    assert chosen.group_size == 1 and "kills or freezes" in chosen.grouping.why
+    assert make_plan(faulty, scenario_file, out, "g", logs=tmp_path, group_size=2).group_size == 2  # on purpose
     with pytest.raises(ConfigError, match=">= 1"):
         make_plan(swarm, scenario_file, tmp_path / "r.mcap", "g", logs=tmp_path, group_size=0)
+
+
+KILL = """
+[[timeline]]
+action = "kill"
+process = "agent"
+vehicles = [1]
+at_s = 8.0
+"""
 
 
 def swarm(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:

@@ -383,6 +383,9 @@ def _grouping(scenario: Scenario, realtime: bool, hosts: Hosts | None, size: int
     else:
         cannot = None
     if size is None:
+        struck = any(e.fault and e.fault.process in ("vehicle", "agent") for e in scenario.faults)
+        if cannot is None and struck:  # --group K still may: docs/faults.md
+            cannot = "the timeline kills or freezes processes, and a group's would take all its members"
         return choose(len(scenario.vehicles), cores or usable_cores(), cannot)
     if size < 1:
         raise ConfigError(f"group size must be >= 1, got {size}")
