@@ -173,9 +173,10 @@ def _atan(x: float) -> float:
     if x != x:
         return x
     t = abs(x)
-    invert = t > 1.0
-    inverse = 1.0 / max(t, 1.0)  # computed unconditionally: inside the branch LLVM would drop the
-    if invert:  # max and divide by 0 ahead of it (no wrong value, a spurious flag)
+    divisor = max(t, 1.0)
+    invert = divisor > 1.0  # decided on the divisor: were it decided on t, LLVM would know that
+    inverse = 1.0 / divisor  # the divisor is t here, divide by t ahead of the branch, and raise a
+    if invert:  # spurious divide-by-zero flag for t = 0 (no wrong value)
         t = inverse
     shifted = t > TAN_PI_12
     if shifted:
