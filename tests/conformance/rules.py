@@ -60,6 +60,15 @@ _PX4_FAILSAFE_TEXTS = Differs(
     "the persona says it at once, in its own words"
 )  # fmt: skip
 
+_SETPOINTS: list[tuple[str, Rule]] = [
+    ("setpoints.*speed_mps", Within(0.5)),
+    ("setpoints.*descent_mps", Within(0.3)),
+    ("setpoints.rtl.home_distance_m", Within(2.0)),
+    ("setpoints.rtl.return_height_m", Within(1.0)),
+    ("setpoints.*", Exact()),
+]
+"""Both families' setpoints dialogue: measured speeds, heights and distances within tolerances."""
+
 RULES: dict[str, list[tuple[str, Rule]]] = {
     PX4: [
         ("heartbeat.rate_hz", _RATE),
@@ -103,11 +112,7 @@ RULES: dict[str, list[tuple[str, Rule]]] = {
         ("telemetry.FENCE_STATUS_hz", Exact()),
         ("telemetry.others", _OTHERS),
         ("telemetry.*", _STREAMS),
-        ("setpoints.*speed_mps", Within(0.5)),
-        ("setpoints.*descent_mps", Within(0.3)),
-        ("setpoints.rtl.home_distance_m", Within(2.0)),
-        ("setpoints.rtl.return_height_m", Within(1.0)),
-        ("setpoints.*", Exact()),
+        *_SETPOINTS,
         ("fence.breach.texts", _PX4_FAILSAFE_TEXTS),
         ("fence.breach.farthest_m", Within(4.0)),
         ("fence.*", Exact()),
@@ -158,11 +163,7 @@ RULES: dict[str, list[tuple[str, Rule]]] = {
         ("telemetry.FENCE_STATUS_hz", Exact()),
         ("telemetry.others", _OTHERS),
         ("telemetry.*", _STREAMS),
-        ("setpoints.*speed_mps", Within(0.5)),
-        ("setpoints.*descent_mps", Within(0.3)),
-        ("setpoints.rtl.home_distance_m", Within(2.0)),
-        ("setpoints.rtl.return_height_m", Within(1.0)),
-        ("setpoints.*", Exact()),
+        *_SETPOINTS,
         ("fence.breach.farthest_m", Within(2.0)),
         ("fence.*", Exact()),
         ("link_loss.lost.after_s", Within(1.5)),
