@@ -1,7 +1,7 @@
 """The identified model as ArduPilot SITL's JSON physics: how fast it answers frames.
 
     python bench/bench_json_physics.py [--frames 20000]
-    python bench/bench_json_physics.py --sitl /path/to/arducopter [--seconds 30] [--instances 1,3]
+    python bench/bench_json_physics.py --sitl /path/to/arducopter [--seconds 30] [--instances 1,3] [--rates 1200,400]
 
 Without ``--sitl``: a fabricated firmware sends quad-X servo packets and waits for each answer,
 as ``SIM_JSON`` does, first in the process (``JsonSession.handle``, no socket) and then over UDP
@@ -13,7 +13,9 @@ is the real-time factor the physics allows at most.
 With ``--sitl``: ArduCopter itself, 1 and 3 instances side by side, each on its own physics
 process, for ``--seconds`` of wall clock each; then the same number of instances of ArduCopter
 on its built-in multicopter physics (``--model quad --speedup 1000``). Each prints the firmware's
-own simulated time per wall second (the real-time factor, from SYSTEM_TIME's time_boot_ms).
+own simulated time per wall second (the real-time factor, from SYSTEM_TIME's time_boot_ms). With
+``--rates``, each at those SIM_RATE_HZ (physics frames per simulated second; 1200 by default in
+SITL, ArduCopter's main loop runs at 400).
 """
 
 from __future__ import annotations
@@ -156,18 +158,22 @@ def sim_seconds(ports: list[int], wall_s: float) -> float:
     return min(b - a for a, b in zip(first, boot)) / wall
 
 
-def sitl_run(binary: Path, instances: int, json_physics: bool, seconds: float) -> float:
-    """Real-time factor of ``instances`` ArduCopter SITL side by side."""
-    defaults = binary.resolve().parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm"
+def sitl_run(binary: Path, instances: int, json_physics: bool, seconds: float, rate_hz: int) -> float:
+    """Real-time factor of ``instances`` ArduCopter SITL side by side, ``rate_hz`` physics frames
+    per simulated second (SIM_RATE_HZ)."""
+    copter = binary.resolve().parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm"
     procs: list[subprocess.Popen] = []
     numbers = free_instances(instances)
     with tempfile.TemporaryDirectory() as tmp:
+        rate = Path(tmp) / "rate.parm"
+        rate.write_text(f"SIM_RATE_HZ {rate_hz}\n")
+        defaults = f"{copter},{rate}"
         try:
             for i in numbers:
                 if json_physics:
                     procs.append(subprocess.Popen([*PHYSICS, "--instance", str(i)], stderr=subprocess.DEVNULL))
                 model = ["--model", "JSON:127.0.0.1"] if json_physics else ["--model", "quad"]
-                argv = [str(binary), *model, "--speedup", "1000", "-I", str(i), "--defaults", str(defaults)]
+                argv = [str(binary), *model, "--speedup", "1000", "-I", str(i), "--defaults", defaults]
                 workdir = Path(tmp) / f"sitl{i}"  # each its own eeprom.bin
                 workdir.mkdir()
                 procs.append(subprocess.Popen(argv, cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
@@ -188,20 +194,22 @@ def main() -> None:
     parser.add_argument("--sitl", type=Path, help="an arducopter binary: measure the firmware too")
     parser.add_argument("--seconds", type=float, default=30.0, help="wall clock per SITL measurement")
     parser.add_argument("--instances", default="1,3")
+    parser.add_argument("--rates", default=str(RATE_HZ), help="SIM_RATE_HZ values, Hz (ArduCopter's loop runs at 400)")
     args = parser.parse_args()
     print(f"{os.cpu_count()} CPUs; JSON port of instance 0: {PORT}")
     physics_only(args.frames)
     if args.sitl is None:
         return
-    for n in (int(x) for x in args.instances.split(",")):
-        print(f"ArduCopter x{n} ...", flush=True)
-        ours = sitl_run(args.sitl, n, True, args.seconds)
-        print(f"  on the identified model {ours:.2f}x real time", flush=True)
-        builtin = sitl_run(args.sitl, n, False, args.seconds)
-        print(
-            f"ArduCopter x{n}: on the identified model {ours:.2f}x real time, "
-            f"on its built-in physics {builtin:.2f}x, ratio {ours / builtin:.3f}"
-        )
+    for rate in (int(x) for x in args.rates.split(",")):
+        for n in (int(x) for x in args.instances.split(",")):
+            print(f"ArduCopter x{n}, SIM_RATE_HZ {rate} ...", flush=True)
+            ours = sitl_run(args.sitl, n, True, args.seconds, rate)
+            print(f"  on the identified model {ours:.2f}x real time", flush=True)
+            builtin = sitl_run(args.sitl, n, False, args.seconds, rate)
+            print(
+                f"ArduCopter x{n}, SIM_RATE_HZ {rate}: on the identified model {ours:.2f}x real time, "
+                f"on its built-in physics {builtin:.2f}x, ratio {ours / builtin:.3f}"
+            )
 
 
 if __name__ == "__main__":

@@ -2,12 +2,13 @@
 
 For 3, 10 and 50 vehicles (the bundled ``training``, ``line_10`` and ``swarm_50`` scenarios,
 cut to ``--duration`` simulated seconds) it runs ``swarm run`` with one process per vehicle and
-per agent (``--group 1``) and with process groups (``--group K``; ``auto``, the default, picks
-K = vehicles / cores); for 100 and 200, ``swarm_50``
-with more vehicles, grouped by 25 only. It prints the real-time
+per agent (``--group 1``) and with process groups (``--group K``, and ``auto``, the default:
+K = vehicles / cores); for 100, 200 and 250, ``swarm_50`` with more vehicles, grouped by 25 and
+auto (250: auto only). It prints the real-time
 factor of the tick loop, the messages per simulated second in the recording, the CPU the
-run's processes used per simulated second, and how many messages the recorder lost (its
-sequence-number count: 0 expected).
+run's processes used per simulated second, how many messages the recorder lost (its
+sequence-number count: 0 expected), and the run's peak resident memory (every process, sampled
+each second) per vehicle.
 
 Baseline, measured in the same run: the bare tick handshake on the same bus with the same
 number of client processes and no work at all (the harness publishes one tick message per
@@ -30,15 +31,20 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
-CASES = {3: ("training", (1, 3)), 10: ("line_10", (1, 5)), 50: ("swarm_50", (1, 25))}
-"""Vehicles -> (bundled scenario, group sizes to run)."""
-LARGE = {100: ((25,), 200.0, 60.0), 200: ((25,), 300.0, 80.0)}
-"""Vehicles -> (group sizes, environment side m, grid centres' distance from the middle m):
+CASES = {3: ("training", ("1", "3")), 10: ("line_10", ("1", "5")), 50: ("swarm_50", ("1", "25", "auto"))}
+"""Vehicles -> (bundled scenario, ``--group`` values to run)."""
+LARGE = {
+    100: (("25", "auto"), 200.0, 60.0),
+    200: (("25", "auto"), 300.0, 80.0),
+    250: (("auto",), 340.0, 90.0),
+}
+"""Vehicles -> (``--group`` values, environment side m, grid centres' distance from the middle m):
 ``swarm_50`` with more vehicles (``large_scenario``), grouped only (a process each would be
-200 or 400 processes on 2 cores)."""
+200 to 500 processes on 2 cores). 250 is near the most a scenario may have, 253: every vehicle
+has a MAVLink system id of its own (``agents/scenario/fleets.py``), and there are 254."""
 
 
-def large_scenario(count: int, workdir: Path) -> tuple[str, tuple[int, ...]]:
+def large_scenario(count: int, workdir: Path) -> tuple[str, tuple[str, ...]]:
     """``swarm_50``'s grid-to-grid flight with ``count`` vehicles, written to ``workdir``."""
     from importlib.resources import files
 
@@ -61,32 +67,22 @@ def large_scenario(count: int, workdir: Path) -> tuple[str, tuple[int, ...]]:
 BASELINE_TICKS = 200
 
 
-def run_case(scenario: str, group: int, duration: float, workdir: Path) -> dict:
+def run_case(scenario: str, group: str, duration: float, workdir: Path) -> dict:
     out = workdir / f"{Path(scenario).stem}_g{group}.mcap"
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "harness.cli",
-            "run",
-            scenario,
-            "--duration",
-            str(duration),
-            "--group",
-            str(group),
-            "--out",
-            str(out),
-            "--summary",
-            str(out.with_suffix(".json")),
-            "--quiet",
-        ],
-        capture_output=True,
-        text=True,
-    )
+    argv = [sys.executable, "-m", "harness.cli", "run", scenario, "--duration", str(duration), "--group", group]
+    argv += ["--out", str(out), "--summary", str(out.with_suffix(".json")), "--quiet"]
+    with tempfile.TemporaryFile("w+") as err:
+        proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=err, text=True)
+        peak_mib = 0.0
+        while proc.poll() is None:
+            peak_mib = max(peak_mib, tree_rss_mib(proc.pid))
+            time.sleep(1.0)
+        err.seek(0)
+        stderr = err.read()
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    if result.returncode != 0:
-        raise SystemExit(f"{scenario} --group {group} failed:\n{result.stderr}")
+    if proc.returncode != 0:
+        raise SystemExit(f"{scenario} --group {group} failed:\n{stderr}")
     summary = json.loads(out.with_suffix(".json").read_text())
     with open(out, "rb") as f:
         reader = make_reader(f)
@@ -101,7 +97,16 @@ def run_case(scenario: str, group: int, duration: float, workdir: Path) -> dict:
         "success": summary["success"],
         "sim_s": sim_s,
         "lost": int(recorder.get("lost", -1)),
+        "group": int(summary["grouping"]["size"]),
+        "peak_mib": peak_mib,
     }
+
+
+def tree_rss_mib(root: int) -> float:
+    """The resident memory of ``root`` and all its descendants, MiB (from /proc)."""
+    from bench_soak import _children, _rss_mib
+
+    return sum(_rss_mib(pid) for pid in (root, *_children(root)))
 
 
 def baseline_ticks_per_s(clients: int) -> float:
@@ -144,22 +149,24 @@ def baseline_ticks_per_s(clients: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=30.0, help="simulated seconds per run")
-    parser.add_argument("--sizes", default="3,10,50", help="vehicle counts, from 3, 10, 50, 100, 200")
+    parser.add_argument("--sizes", default="3,10,50", help="vehicle counts, from 3, 10, 50, 100, 200, 250")
     args = parser.parse_args()
     print(
-        f"{'vehicles':>8} {'group':>5} {'processes':>9} {'RTF':>6} {'floor RTF':>9} {'ratio':>6} "
-        f"{'msg/sim-s':>9} {'CPU s/sim-s':>11} {'lost':>5}  success"
+        f"{'vehicles':>8} {'group':>10} {'processes':>9} {'RTF':>6} {'floor RTF':>9} {'ratio':>6} "
+        f"{'msg/sim-s':>9} {'CPU s/sim-s':>11} {'lost':>5} {'MiB/vehicle':>11}  success"
     )
     with tempfile.TemporaryDirectory() as tmp:
         for n in (int(x) for x in args.sizes.split(",")):
             scenario, groups = CASES[n] if n in CASES else large_scenario(n, Path(tmp))
             for group in groups:
-                processes = 2 * -(-n // group) + 2
-                floor = baseline_ticks_per_s(processes - 2) * 0.1  # ticks/s x 0.1 s per tick
                 r = run_case(scenario, group, args.duration, Path(tmp))
+                processes = 2 * -(-n // r["group"]) + 2
+                floor = baseline_ticks_per_s(processes - 2) * 0.1  # ticks/s x 0.1 s per tick
+                label = f"{r['group']}" + (" (auto)" if group == "auto" else "")
                 print(
-                    f"{n:>8} {group:>5} {processes:>9} {r['rtf']:>5.1f}x {floor:>8.1f}x {r['rtf'] / floor:>6.2f} "
-                    f"{r['messages_per_sim_s']:>9.0f} {r['cpu_per_sim_s']:>11.3f} {r['lost']:>5}  {r['success']}",
+                    f"{n:>8} {label:>10} {processes:>9} {r['rtf']:>5.1f}x {floor:>8.1f}x {r['rtf'] / floor:>6.2f} "
+                    f"{r['messages_per_sim_s']:>9.0f} {r['cpu_per_sim_s']:>11.3f} {r['lost']:>5} "
+                    f"{r['peak_mib'] / n:>11.1f}  {r['success']}",
                     flush=True,
                 )
 

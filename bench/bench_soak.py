@@ -11,7 +11,7 @@ harness and its descendants, summed by kind), then the messages the recorder los
 diffs the two recordings (equal expected). The baseline is the memory sample after the first
 with every process up: the last one's ratio to it says whether memory stays flat.
 
-    python bench/bench_soak.py [--duration 600] [--every 60] [--group 1]
+    python bench/bench_soak.py [--duration 600] [--every 60] [--group 1] [--vehicles 50]
 """
 
 from __future__ import annotations
@@ -26,6 +26,9 @@ from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
 
+from bench_run import large_scenario
+
+from agents.scenario.validation import load_scenario
 from harness.recording.diff import DEFAULT_IGNORE, EXACT, diff
 from harness.recording.reader import Recording
 from harness.scenarios.bundled import bundled
@@ -58,13 +61,17 @@ def _rss_mib(pid: int) -> float:
     return 0.0
 
 
-def soak_scenario(duration: float, out: Path) -> Path:
-    """``swarm_50`` flying between its two grids until ``duration``: a ``new_target`` at every
-    arrival (a leg of 120 m takes 35-40 s; more legs than the duration holds)."""
-    source = files("harness.scenarios") / "swarm_50.toml"
-    scenario = bundled("swarm_50")
+def soak_scenario(duration: float, out: Path, vehicles: int = 50) -> Path:
+    """``swarm_50`` (or ``bench_run.py``'s larger grids for 100 or 200 ``vehicles``) flying between
+    its two grids until ``duration``: a ``new_target`` at every arrival (a leg of 120 m takes
+    35-40 s; more legs than the duration holds)."""
+    if vehicles == 50:
+        source, scenario = (files("harness.scenarios") / "swarm_50.toml").read_text(), bundled("swarm_50")
+    else:
+        path = Path(large_scenario(vehicles, out.parent)[0])
+        source, scenario = path.read_text(), load_scenario(path)
     grids = [[list(v.start) for v in scenario.vehicles], [list(v.target) for v in scenario.vehicles]]
-    text = source.read_text().replace("duration_s = 120.0", f"duration_s = {duration:.1f}")
+    text = source.replace("duration_s = 120.0", f"duration_s = {duration:.1f}")
     for leg in range(int(duration // 20) + 1):
         text += f'\n[[timeline]]\non = "arrival"\naction = "new_target"\ntargets = {json.dumps(grids[leg % 2])}\n'
     out.write_text(text)
@@ -110,10 +117,10 @@ def _sample(root: int, t0: float) -> Sample:
     return Sample(time.monotonic() - t0, len(pids), by_kind)
 
 
-def soak(scenario: Path, out: Path, duration: float, every: float, group: int) -> tuple[dict, list[Sample]]:
+def soak(scenario: Path, out: Path, duration: float, every: float, group: str) -> tuple[dict, list[Sample]]:
     """One run; its summary and the memory samples."""
     cmd = [sys.executable, "-m", "harness.cli", "run", str(scenario), "--duration", str(duration)]
-    cmd += ["--group", str(group)]
+    cmd += ["--group", group]
     cmd += ["--out", str(out), "--summary", str(out.with_suffix(".json")), "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     samples: list[Sample] = []
@@ -128,7 +135,7 @@ def soak(scenario: Path, out: Path, duration: float, every: float, group: int) -
     finally:
         proc.kill()
     if proc.returncode != 0:
-        raise SystemExit(f"swarm_50 failed:\n{err[-2000:]}")
+        raise SystemExit(f"{scenario.stem} failed:\n{err[-2000:]}")
     return json.loads(out.with_suffix(".json").read_text()), samples
 
 
@@ -150,13 +157,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=600.0, help="simulated seconds")
     parser.add_argument("--every", type=float, default=60.0, help="wall seconds between memory samples")
-    parser.add_argument("--group", type=int, default=1, help="vehicles (and agents) per process")
+    parser.add_argument("--group", default="1", help="vehicles (and agents) per process, or auto")
+    parser.add_argument("--vehicles", type=int, default=50, help="50 (swarm_50), 100 or 200 (bench_run's grids)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         outs = [Path(tmp) / "a.mcap", Path(tmp) / "b.mcap"]
-        scenario = soak_scenario(args.duration, Path(tmp) / "swarm_50_soak.toml")
+        scenario = soak_scenario(args.duration, Path(tmp) / f"swarm_{args.vehicles}_soak.toml", args.vehicles)
         for out in outs:
-            print(f"swarm_50, {args.duration:g} s simulated, group {args.group}:", flush=True)
+            print(f"swarm_{args.vehicles}, {args.duration:g} s simulated, group {args.group}:", flush=True)
             summary, samples = soak(scenario, out, args.duration, args.every, args.group)
             with Recording(out) as rec:
                 lost = rec.metadata()["recorder"]["lost"]

@@ -1,6 +1,7 @@
 """Where a large lockstep run's time goes: CPU per simulated second by process kind, in steady state.
 
-It starts ``swarm run swarm_50`` (one process per vehicle and per agent, or ``--group K``), waits
+It starts ``swarm run swarm_50`` (``--vehicles`` 100 or 200: ``bench_run.py``'s larger grids),
+one process per vehicle and per agent (or ``--group K``, or ``auto``), waits
 until the clock has run ``--settle`` simulated seconds (start-up and take-off behind it), then
 reads every process's CPU time (``/proc/<pid>/stat``) and the clock twice, ``--window`` wall
 seconds apart. It prints, per kind (harness, recorder, agents, vehicles), the CPU seconds spent per
@@ -28,6 +29,7 @@ from pathlib import Path
 from typing import IO
 
 import zenoh
+from bench_run import large_scenario
 
 TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -159,7 +161,8 @@ def _still_running(proc: subprocess.Popen, log: IO[bytes]) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--group", type=int, default=1)
+    parser.add_argument("--group", default="1", help="vehicles per process, or auto")
+    parser.add_argument("--vehicles", type=int, default=50, help="50 (swarm_50), 100 or 200 (bench_run's grids)")
     parser.add_argument("--settle", type=float, default=20.0, help="simulated seconds before measuring")
     parser.add_argument("--window", type=float, default=20.0, help="wall seconds measured")
     parser.add_argument("--profile", action="store_true", help="also sample the processes with py-spy")
@@ -167,7 +170,9 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "where.mcap"
-        cmd = [sys.executable, "-m", "harness.cli", "run", "swarm_50", "--group", str(args.group), "--quiet"]
+        scenario = "swarm_50" if args.vehicles == 50 else large_scenario(args.vehicles, Path(tmp))[0]
+        name = Path(scenario).stem
+        cmd = [sys.executable, "-m", "harness.cli", "run", scenario, "--group", args.group, "--quiet"]
         log = open(Path(tmp) / "run.log", "w+b")  # noqa: SIM115  # closed with the directory
         proc = subprocess.Popen([*cmd, "--duration", "600", "--out", str(out)], stdout=log, stderr=subprocess.STDOUT)
         try:
@@ -176,7 +181,7 @@ def main() -> None:
                 time.sleep(1.0)
                 _still_running(proc, log)
                 endpoint = _endpoint(_processes(proc.pid))
-            clock = Clock(endpoint, "swarm_50")
+            clock = Clock(endpoint, name)
             while clock.t_ns < args.settle * 1e9:
                 time.sleep(0.5)
                 _still_running(proc, log)
@@ -187,14 +192,14 @@ def main() -> None:
             after, t1, w1 = {p: _cpu_s(p) for p in kinds}, clock.t_ns, time.monotonic()
             threads1 = {p: _threads(p) for p in kinds}
             if proc.poll() is not None or not all(Path(f"/proc/{p}").exists() for p in kinds):
-                raise SystemExit("the run ended inside the window (swarm_50 arrived): a shorter --settle or --window")
+                raise SystemExit(f"the run ended inside the window ({name} arrived): a shorter --settle or --window")
             sim_s, wall_s = (t1 - t0) / 1e9, w1 - w0
             by_kind: Counter[str] = Counter()
             for p, kind in kinds.items():
                 by_kind[kind] += after[p] - before[p]
             total = sum(by_kind.values())
             rtf = sim_s / wall_s
-            print(f"swarm_50, group {args.group}: {sim_s:.1f} s simulated in {wall_s:.1f} s wall: {rtf:.2f}x real time")
+            print(f"{name}, group {args.group}: {sim_s:.1f} s simulated in {wall_s:.1f} s wall: {rtf:.2f}x real time")
             print(f"{'kind':>10} {'processes':>9} {'CPU s/sim-s':>11} {'share':>6}")
             for kind, cpu in by_kind.most_common():
                 n = sum(1 for k in kinds.values() if k == kind)

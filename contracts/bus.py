@@ -13,6 +13,13 @@ agent's input itself. Multicast scouting is off: one run never hears another.
 Every payload is stamped with its simulated time (nanoseconds, 8-byte little-endian Zenoh
 attachment), so the recorder never parses a payload to learn its log time.
 
+A process that serves a group of members puts each kind of its per-tick messages as one sample, a
+bundle (``Bundler``): ``vehicle/0-24/truth`` holds the truths of vehicles 0 to 24, each with its
+own key, stamp and sequence number, which the inboxes unpack (``received``), so that every
+consumer sees the members' messages as if each had been put alone. One sample instead of 25 saves
+a Zenoh put, a receive and a callback per member and subscriber: most of the bus's CPU at 100
+vehicles and more (docs/benchmarks.md).
+
 Zenoh callbacks only hand the sample to a ``queue.SimpleQueue``; all work happens on the
 owner's loop (``Inbox.get``), as the Zenoh documentation requires. Subscriptions, publishers
 and tokens live as long as their session (closing it undeclares them).
@@ -33,6 +40,11 @@ from contracts.errors import HarnessError
 STAMP = struct.Struct("<qQ")
 """A sample's attachment: its simulated time (ns) and its publisher's sequence number (0, 1, ...
 per key), by which the recorder counts what it did not get."""
+BUNDLE_MARK = b"bundle/1"
+"""A bundle's attachment (not a ``STAMP``'s size): its payload is parts, each a ``PART`` head,
+the member's key and its payload."""
+PART = struct.Struct("<HIqQ")
+"""A bundle part's head: the key's length, the payload's length, the stamp's time and sequence number."""
 
 
 class BusTimeout(HarnessError):
@@ -139,24 +151,77 @@ def stamp_of(sample: zenoh.Sample) -> tuple[int, int]:
     return time_ns, seq
 
 
+PARTS_PER_SAMPLE = 16
+"""A bundle is put once it holds this many parts (and at ``flush``): large enough to save most of
+the per-sample cost, small enough that its consumer works on the first parts while the rest are
+made. One sample for a group of 100 took a run of 200 vehicles from 1.07x to 0.73x: every stage
+of a tick then waited for the whole of the one before it."""
+
+
+class Bundler:
+    """Puts the messages of a group's publishers (one per member, one stream) as samples on
+    ``key``, ``<prefix>/<role>/<first>-<last>/<stream>``, ``PARTS_PER_SAMPLE`` at a time and the
+    rest at each ``flush``: what consumers of ``<role>/*/<stream>`` receive and unpack
+    (``received``)."""
+
+    def __init__(self, session: zenoh.Session, key: str, parts_per_sample: int = PARTS_PER_SAMPLE) -> None:
+        self.key = key
+        self._pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._parts: list[bytes] = []
+        self._limit = parts_per_sample
+
+    def add(self, key: str, time_ns: int, seq: int, payload: bytes) -> None:
+        self._parts.append(pack_part(key, time_ns, seq, payload))
+        if len(self._parts) >= self._limit:
+            self.flush()
+
+    def flush(self) -> None:
+        """Put what was added since the last flush (nothing if nothing was)."""
+        if self._parts:
+            self._pub.put(b"".join(self._parts), attachment=BUNDLE_MARK)
+            self._parts.clear()
+
+
+def pack_part(key: str, time_ns: int, seq: int, payload: bytes) -> bytes:
+    """One part of a bundle: ``PART``, the key, the payload."""
+    raw = key.encode()
+    return b"".join((PART.pack(len(raw), len(payload), time_ns, seq), raw, payload))
+
+
+def bundle_key(keys: Keys, role: str, ids: tuple[int, ...], stream: str) -> str:
+    """The key of a bundle of the members ``ids`` (consecutive) of ``role``."""
+    return f"{keys.prefix}/{role}/{ids[0]}-{ids[-1]}/{stream}"
+
+
 class Publisher:
     """Publishes stamped payloads on one key, reliably: ``BLOCK`` congestion control, because
     Zenoh's default (drop when a queue is full) loses messages that lockstep waits for.
     Not ``express``: on this machine an express put costs about 4x the CPU and the tick
-    round trip is slower (docs/benchmarks.md)."""
+    round trip is slower (docs/benchmarks.md). With a ``bundle``, ``put`` adds to it instead
+    (the bundle's ``flush`` puts it), stamped and counted the same."""
 
-    def __init__(self, session: zenoh.Session, key: str) -> None:
+    def __init__(self, session: zenoh.Session, key: str, bundle: Bundler | None = None) -> None:
         self.key = key
         self.sent = 0
         """Messages put so far: the next one's sequence number."""
-        self._pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._bundle = bundle
+        self._pub = (
+            None
+            if bundle is not None
+            else session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        )
 
     def put(self, time_ns: int, payload: bytes) -> None:
-        self._pub.put(payload, attachment=STAMP.pack(time_ns, self.sent))
+        if self._bundle is not None:
+            self._bundle.add(self.key, time_ns, self.sent, payload)
+        else:
+            assert self._pub is not None
+            self._pub.put(payload, attachment=STAMP.pack(time_ns, self.sent))
         self.sent += 1
 
     def has_subscribers(self) -> bool:
         """Whether some subscriber matches the key now (Zenoh's matching status)."""
+        assert self._pub is not None, "a bundled publisher has no matching status of its own"
         return bool(self._pub.matching_status.matching)  # type: ignore[attr-defined]  # the stub says bool; it is a MatchingStatus
 
 
@@ -183,6 +248,55 @@ class Received:
         return cls(str(sample.key_expr), time_ns, sample.payload.to_bytes(), seq)
 
 
+def received(sample: zenoh.Sample) -> list[Received]:
+    """A sample as what was put: itself, or a bundle's parts (``Bundler``). A bundle that does
+    not parse, or whose part names a key outside its span, comes as itself, unstamped: refused
+    and counted downstream as any stranger's sample is."""
+    att = sample.attachment
+    if att is None or att.to_bytes() != BUNDLE_MARK:
+        return [Received.of(sample)]
+    key, payload = str(sample.key_expr), sample.payload.to_bytes()
+    try:
+        return unbundle(key, payload)
+    except ValueError:
+        return [Received(key, -1, payload)]
+
+
+def unbundle(key: str, payload: bytes) -> list[Received]:
+    """The parts of bundle ``key``'s ``payload``; ``ValueError`` if it does not parse or names a
+    key that is not one of ``<prefix>/<role>/<i>/<stream>``, i in ``first``-``last`` of ``key``."""
+    prefix, span, stream = _bundle_parts(key)
+    first, last = (int(x) for x in span.split("-"))
+    out, at, size = [], 0, len(payload)
+    while at < size:
+        if at + PART.size > size:
+            raise ValueError(f"bundle {key}: a part's head is cut at byte {at}")
+        key_len, data_len, time_ns, seq = PART.unpack_from(payload, at)
+        start = at + PART.size
+        at = start + key_len + data_len
+        if at > size:
+            raise ValueError(f"bundle {key}: a part runs past its end")
+        part_key = payload[start : start + key_len].decode(errors="replace")
+        index = part_key.removeprefix(prefix).removesuffix(stream)
+        if not (part_key.startswith(prefix) and part_key.endswith(stream) and index.isdigit()):
+            raise ValueError(f"bundle {key}: a part of {part_key!r}")
+        if not first <= int(index) <= last:
+            raise ValueError(f"bundle {key}: a part of member {index}")
+        out.append(Received(part_key, time_ns, payload[start + key_len : at], seq))
+    return out
+
+
+def _bundle_parts(key: str) -> tuple[str, str, str]:
+    """``<prefix>/<role>/<first>-<last>/<stream>`` -> (``<prefix>/<role>/``, the span, ``/<stream>``)."""
+    for role in ("/vehicle/", "/agent/"):
+        head, found, tail = key.rpartition(role)
+        span, slash, stream = tail.partition("/")
+        first, dash, last = span.partition("-")
+        if found and slash and dash and first.isdigit() and last.isdigit() and int(first) <= int(last):
+            return head + role, span, "/" + stream
+    raise ValueError(f"{key!r} is not a bundle's key")
+
+
 class Inbox:
     """Samples on ``keys`` (wildcards allowed), queued by the callback, taken on the owner's loop.
     Samples of one key keep their order; with several keys, their interleaving is arbitrary."""
@@ -190,8 +304,11 @@ class Inbox:
     def __init__(self, session: zenoh.Session, *keys: str) -> None:
         self.key = ", ".join(keys)
         self._queue: queue.SimpleQueue[Received] = queue.SimpleQueue()
-        put, received = self._queue.put, Received.of
-        self._subs = [session.declare_subscriber(key, lambda sample: put(received(sample))) for key in keys]
+        self._subs = [session.declare_subscriber(key, self._take) for key in keys]
+
+    def _take(self, sample: zenoh.Sample) -> None:
+        for r in received(sample):
+            self._queue.put(r)
 
     def get(self, timeout_s: float | None = None) -> Received:
         """The next sample; ``BusTimeout`` after ``timeout_s`` seconds (None: wait forever)."""
@@ -218,7 +335,7 @@ class PolledInbox:
         """Everything queued now, in arrival order, without waiting."""
         out = []
         while (sample := self._sub.try_recv()) is not None:
-            out.append(Received.of(sample))
+            out += received(sample)
         return out
 
 

@@ -188,9 +188,32 @@ def known_key(relative_key: str, members: int | None = None) -> bool:
     return index.isdigit() and int(index) < members
 
 
+_ORJSON = orjson.OPT_SORT_KEYS | orjson.OPT_SERIALIZE_NUMPY
+
+
 def canonical_json(obj: Any) -> bytes:
-    """JSON bytes that depend only on the value: sorted keys, no whitespace, no NaN."""
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+    """JSON bytes that depend only on the value: sorted keys, no whitespace, no NaN or infinity
+    (``ValueError``).
+
+    orjson writes them, 10x faster than ``json.dumps`` (every message of a run passes here): a
+    float as its shortest round-trip digits, an exponent without padding or ``+`` (``1e-5``,
+    ``1e16``; ``json.dumps`` writes ``1e-05``, ``1e+16``). orjson writes NaN and the infinities as
+    ``null``, so a document with a ``null`` is checked for them (no message of a run's hot path
+    holds one). What orjson does not take (a dict with keys other than strings, an integer past 64
+    bits) is written by ``json.dumps``, in its own float format."""
+    try:
+        out = orjson.dumps(obj, option=_ORJSON)
+    except orjson.JSONEncodeError:
+        return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+    if b"null" in out:
+        json.dumps(obj, allow_nan=False, default=_plain)  # raises ValueError for a NaN or an infinity
+    return out
+
+
+def _plain(obj: Any) -> Any:
+    """What orjson wrote of an object ``json`` does not take, as far as NaN goes: a numpy value as
+    Python's (``tolist``), anything else (a dataclass, an enum) as nothing to check."""
+    return obj.tolist() if hasattr(obj, "tolist") else None
 
 
 def parse_json(payload: bytes | str) -> Any:

@@ -210,3 +210,41 @@ def test_a_ticks_one_shot_event_counts_once_however_many_decisions_it_feeds() ->
     assert len(releases) == 1
     agent.decide(300, {**tick, "t_ns": 300})  # a new tick with the event again: a new release
     assert sum(c.command == mavlink.MAV_CMD_DO_GRIPPER for c in agent.companion._commands) == 2
+
+
+@pytest.mark.parametrize("spec", ["bundled:navigation", "builtin:paced-orca", "builtin:orca", "builtin:pace"])
+def test_a_batch_of_decisions_has_the_bits_of_each_decision_alone(spec: str) -> None:
+    """A process serving a group asks its agents' policy as one batch (``act_together``): every
+    row must have the bits it has alone, with any number of neighbours (padding), ties in
+    distance, and neighbours out of range."""
+    from agents.companion.agent import Agent, Ask, act_together
+    from agents.companion.config import AgentConfig
+    from harness.recording.process_replay import CapturedLink
+
+    rng = np.random.default_rng(7)
+    policy = load_policy(spec, 4.0)
+    agents, asks = [], []
+    for i in range(23):
+        config = AgentConfig(id=i, bus="tcp/127.0.0.1:7447", policy=spec, max_speed=4.0)
+        agent = Agent(config, CapturedLink(i + 1, 191), policy)
+        agent.companion.state.velocity = np.array([*rng.uniform(-4, 4, 2), 0.0])
+        agent.target = rng.uniform(-60, 60, 2)
+        position = rng.uniform(-20, 20, 2)
+        count = int(rng.integers(0, 12))
+        offsets = rng.uniform(-25, 25, (count, 2))
+        if count >= 2:
+            offsets[1] = -offsets[0]  # a tie in distance
+        neighbours = [
+            {
+                "position": list(position + o),
+                "velocity": list(rng.uniform(-4, 4, 2)),
+                "remaining_m": float(rng.uniform(0, 80)),
+            }
+            for o in offsets
+        ]
+        agents.append(agent)
+        asks.append(Ask(position, neighbours, None))
+    together = act_together(list(zip(agents, asks)))
+    alone = [act_together([(a, ask)])[0] for a, ask in zip(agents, asks)]
+    assert np.array_equal(np.array(together), np.array(alone))
+    assert np.all(np.isfinite(together)) and np.any(np.array(together) != 0.0)

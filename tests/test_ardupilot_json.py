@@ -252,6 +252,20 @@ def test_a_frame_sent_again_gets_the_same_answer_without_a_step() -> None:
     assert again == first and session.counts["resent"] == 1 and session.physics.time_s == pytest.approx(1 / RATE)
 
 
+def test_in_lockstep_a_frame_sent_again_is_not_answered_twice() -> None:
+    """SITL repeats its frame after a second of wall time without an answer: in lockstep the
+    answer is on its way, and a second one would be a frame of its own to the firmware (its
+    counter and drivers run again), so a re-run on a faster machine would differ."""
+    session = airborne_session()
+    session.answer_once = True
+    first = session.handle(servo_packet(RATE, 0, pwm_of(Mix(0.6, 0, 0, 0))))
+    again = session.handle(servo_packet(RATE, 0, pwm_of(Mix(0.6, 0, 0, 0))))
+    assert first is not None and again is None and session.counts["resent"] == 1
+    assert session.physics.time_s == pytest.approx(1 / RATE)
+    assert session.handle(servo_packet(RATE, 1, pwm_of(Mix(0.6, 0, 0, 0)))) is not None
+    assert session.counts["frames"] == 2 and "lost" not in session.counts
+
+
 def test_a_restarted_firmware_starts_the_vehicle_over() -> None:
     session = JsonSession(ServoPhysics())
     fly(session, pwm_of(Mix(0.9, 0, 0, 0)), 1.0, first=500)
@@ -358,6 +372,8 @@ def test_on_a_runs_bus_the_physics_and_the_servo_outputs_are_published_every_ten
         with JsonServer(session, ("127.0.0.1", 0), record) as server:
             for n in range(round(0.35 * RATE)):
                 session.handle(servo_packet(RATE, n, pwm_of(HOVER)))
+                if n == 7:  # sent again
+                    session.handle(servo_packet(RATE, n, pwm_of(HOVER)))
                 record.after_frame(session)
             record.close()
         got = [inbox.get(10.0) for _ in range(5)]
@@ -370,6 +386,8 @@ def test_on_a_runs_bus_the_physics_and_the_servo_outputs_are_published_every_ten
         assert all(s >= wall0_ns for s in stamps)
     assert physics[-1]["pwm"] == list(pwm_of(HOVER)[:4]) and physics[-1]["mix"][0] == pytest.approx(0.5, abs=1e-3)
     assert physics[-1]["position"][2] == pytest.approx(-10.0, abs=0.05) and physics[-1]["counts"]["frames"] == 360
+    # what the wall clock decides (a frame sent again after a second) is not recorded in lockstep
+    assert ("resent" in physics[-1]["counts"]) is not lockstep
     assert [r for r in got if r.key.endswith("physics-2")], "its last words: how many it sent"
     assert server.failures == 0
 

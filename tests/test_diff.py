@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from harness.cli.main import main
-from harness.recording.diff import DEFAULT_IGNORE, Tolerance, diff, flatten
+from harness.recording.diff import DEFAULT_IGNORE, Difference, Tolerance, diff, flatten
 from harness.recording.writer import McapWriter
 from tests.recordings import PREFIX, copy_changed, frames, json_bytes, position, write_swarm_file
 
@@ -152,3 +152,10 @@ def test_the_full_diff_file_holds_every_difference(a: Path, tmp_path: Path, caps
 
 def test_flatten_names_nested_fields() -> None:
     assert flatten({"a": [1, {"b": 2.0}], "c": {"d": "x"}}) == {"a.len": 2, "a[0]": 1, "a[1].b": 2.0, "c.d": "x"}
+
+
+def test_a_mavlink_field_of_bytes_is_shown_in_the_report() -> None:
+    """A decoded frame's bytes field (a PARAM_EXT value, a payload) differs: the report's line
+    shows it as the full diff file does, and does not fail."""
+    d = Difference("field", "vehicle/0/mavlink/out", 3, 300_000_000, "frames[0].X.payload", bytearray(b"ab"), b"ac")
+    assert "bytearray(b'ab')" in d.describe() and "b'ac'" in d.describe()

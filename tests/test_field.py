@@ -240,10 +240,11 @@ def test_an_agent_whose_loop_fails_in_flight_still_leaves_its_vehicle_landing() 
         host = AgentHost([config])
         (agent,) = host.agents.values()
 
-        def broken(position: np.ndarray, neighbours: list[dict]) -> np.ndarray:  # stands in for Agent._act
-            raise RuntimeError("a bug in the policy")
+        class Broken:
+            def act(self, obs: object) -> np.ndarray:
+                raise RuntimeError("a bug in the policy")
 
-        agent._act = broken  # type: ignore[method-assign]
+        agent.policy = Broken()
         with pytest.raises(RuntimeError, match="a bug in the policy"):
             host.run()
         assert agent.companion.phase.value == "ended"

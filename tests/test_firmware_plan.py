@@ -88,6 +88,11 @@ def test_in_lockstep_the_physics_holds_the_firmware_at_each_tick_and_the_agent_w
     (physics, _), (firmware, _) = plan.firmware_processes(fw)
     assert f"--lockstep={plan.period_s!r}" in physics.argv and "--offset=-20.0,0.0" in physics.argv
     assert firmware.argv[firmware.argv.index("--speedup") + 1] == "1000"  # the run's clock paces it
+    assert firmware.argv[firmware.argv.index("--start-time") + 1] == "1767225600"  # no wall clock in its GPS time
+    assert "--wipe" in firmware.argv  # nothing of an earlier run into the same folder
+    extra = Path(firmware.argv[firmware.argv.index("--defaults") + 1].split(",")[1])
+    assert "LOG_BACKEND_TYPE 0\n" in extra.read_text()  # no log writer thread beside the main loop
+    assert dict(firmware.env)["GLIBC_TUNABLES"] == "glibc.cpu.hwcaps=-AVX2,-FMA,-FMA4"  # libm's bits, any CPU
     agent = plan.agent_config(fw.index)
     assert agent.firmware_truth and agent.lockstep and agent.mavlink == fw.url
     with pytest.raises(ConfigError, match="no --group"):
@@ -207,17 +212,25 @@ def test_a_rerun_of_a_firmware_recording_starts_the_firmware_it_is_given(tmp_pat
 def test_in_lockstep_a_firmwares_commands_are_sent_before_the_state_that_lets_it_run_on() -> None:
     """The state an agent of firmware publishes releases its firmware to the next tick (the
     physics' ``TickGate``); its commands of the tick must be in the firmware's link by then, or a
-    re-run differs by when they arrived. An emulated vehicle's datagram, its clock, goes last."""
+    re-run differs by when they arrived: the agent waits until the firmware's kernel has them
+    (``in_flight``). An emulated vehicle's datagram, its clock, goes last."""
     from agents.companion.process import AgentHost
 
     said: list[str] = []
 
     class Link:
         def __init__(self, name: str) -> None:
-            self.name = name
+            self.name, self.unacknowledged = name, 0
 
         def flush(self, always: bool = False) -> None:
             said.append(f"send {self.name}")
+            self.unacknowledged = 2  # the firmware's kernel takes them in two looks
+
+        def in_flight(self) -> int:
+            self.unacknowledged -= 1
+            if self.unacknowledged == 0:
+                said.append(f"in the socket of {self.name}")
+            return max(self.unacknowledged, 0)
 
     class Agent:
         def __init__(self, i: int) -> None:
@@ -229,5 +242,7 @@ def test_in_lockstep_a_firmwares_commands_are_sent_before_the_state_that_lets_it
     host = AgentHost.__new__(AgentHost)  # its tick's last step alone, without a bus
     host.agents = {0: Agent(0), 1: Agent(1)}  # type: ignore[dict-item]  # stand-ins: flush, publish
     host._udp = {1: Link("emulated 1")}  # type: ignore[dict-item]
+    host.undelivered, host._bundles = {}, {}
     host._finish_tick({0: 5, 1: 5}, {0: b"0", 1: b"1"})
-    assert said == ["send firmware 0", "state 0", "state 1", "send emulated 1"]
+    assert said == ["send firmware 0", "in the socket of firmware 0", "state 0", "state 1", "send emulated 1"]
+    assert host.undelivered == {}

@@ -165,3 +165,32 @@ def test_velocities_carry_actual_and_commanded_velocity() -> None:
         "commanded": {"north": 2.0, "east": 0.0, "speed": 2.0},
     }
     assert "commanded" not in v["vehicles"][1]
+
+
+def test_the_batched_quaternions_have_the_bits_of_the_scalar_formula() -> None:
+    """The transforms of every vehicle are computed as one batch: each must be, bit for bit, the
+    plain-Python formula on its own (``contracts.portable``'s scalar sin and cos)."""
+    import math
+    import random
+
+    import numpy as np
+
+    from contracts import portable
+    from harness.recording.foxglove import _quaternions_enu
+
+    rng = random.Random(5)
+    attitudes = [[rng.uniform(-3.2, 3.2) for _ in range(3)] for _ in range(200)] + [
+        [0.0, 0.0, 0.0],
+        [-0.0, 1e-300, 7.0],
+    ]
+    for (roll, pitch, yaw), q in zip(attitudes, _quaternions_enu(np.array(attitudes))):
+        r, p, y = roll / 2, -pitch / 2, (math.pi / 2 - yaw) / 2
+        cr, sr, cp, sp, cy, sy = (f(a) for a in (r, p, y) for f in (portable.cos, portable.sin))
+        expected = {
+            "w": cr * cp * cy + sr * sp * sy,
+            "x": sr * cp * cy - cr * sp * sy,
+            "y": cr * sp * cy + sr * cp * sy,
+            "z": cr * cp * sy - sr * sp * cy,
+        }
+        assert {k: v.hex() for k, v in q.items()} == {k: v.hex() for k, v in expected.items()}
+        assert all(type(v) is float for v in q.values())

@@ -110,29 +110,21 @@ def _many_chunks(path: Path) -> McapWriter:
     return w
 
 
-def test_packed_chunk_indexes_write_the_same_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The writer keeps each chunk's index packed (10 bytes a channel, not a dict): the file is
-    byte for byte the one the library writes with its dicts, and reads back whole."""
-    from harness.recording.writer import PackedOffsets
+def test_spilled_chunk_indexes_write_the_same_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The writer keeps no chunk index in memory once its chunk is written (``SpilledIndex``: its
+    record in a spill file): the file is byte for byte the one the library writes from its
+    indexes, and reads back whole."""
+    from harness.recording.writer import SpilledIndex
 
-    packed = _many_chunks(tmp_path / "packed.mcap")
-    kept = packed._chunk_indexes
-    assert len(kept) >= 40 and all(isinstance(c.message_index_offsets, PackedOffsets) for c in kept)
-    assert len(kept[0].message_index_offsets) == 300
-    packed.close()
-    monkeypatch.setattr(McapWriter, "_pack_indexes", lambda self: None)
+    spilled = _many_chunks(tmp_path / "spilled.mcap")
+    kept = spilled._chunk_indexes
+    assert len(kept) >= 40 and all(isinstance(c, SpilledIndex) for c in kept)
+    spilled.close()
+    monkeypatch.setattr(McapWriter, "_spill_indexes", lambda self: None)
     plain = _many_chunks(tmp_path / "plain.mcap")
-    assert not any(isinstance(c.message_index_offsets, PackedOffsets) for c in plain._chunk_indexes)
+    assert not any(isinstance(c, SpilledIndex) for c in plain._chunk_indexes)
+    assert len(plain._chunk_indexes[0].message_index_offsets) == 300
     plain.close()
-    assert (tmp_path / "packed.mcap").read_bytes() == (tmp_path / "plain.mcap").read_bytes()
-    with open(tmp_path / "packed.mcap", "rb") as f:
+    assert (tmp_path / "spilled.mcap").read_bytes() == (tmp_path / "plain.mcap").read_bytes()
+    with open(tmp_path / "spilled.mcap", "rb") as f:
         assert sum(1 for _ in make_reader(f).iter_messages()) == 300 * 40
-
-
-def test_packed_offsets_are_the_dict_they_pack() -> None:
-    from harness.recording.writer import PackedOffsets
-
-    offsets = {3: 10, 1: 2**40, 65535: 7}
-    packed = PackedOffsets(offsets)
-    assert dict(packed.items()) == offsets and list(packed) == [3, 1, 65535] and len(packed) == 3
-    assert packed[1] == 2**40 and 2 not in packed

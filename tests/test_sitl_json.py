@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -14,12 +15,15 @@ from pathlib import Path
 import pytest
 
 from contracts.geo import Home
-from harness.recording.reader import Recording
-from harness.run.firmware import free_instances
+from harness.recording.reader import Recording, recorded_run
+from harness.run.firmware import FirmwareBinaries, free_instances
+from harness.run.rerun import rerun_into
 from tests.sitl import arducopter, binary, fly_guided, json_physics
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 SWARM = Path(__file__).parent / "scenarios" / "sitl_json3.toml"
+GOLDEN = Path(__file__).resolve().parent.parent / "recordings" / "firmware" / "sitl_json3_lockstep.toml"
+"""The golden recording with firmware (its scenario, ``.mcap`` beside it): ``lockstep_scenario()``."""
 RATE_HZ = 1200
 """SITL's default frame rate for a copter (SIM_RATE_HZ)."""
 
@@ -60,16 +64,16 @@ def test_three_arducopter_on_the_identified_model_flown_by_the_bundled_policy_re
     assert summary["success"] and summary["collisions"] == 0
 
 
-def test_the_three_in_lockstep_with_the_runs_clock_reach_their_targets_and_are_recorded(tmp_path: Path) -> None:
-    """The same swarm on the harness's clock: each physics holds its firmware at every tick until
-    the agent decided on it, so the firmware, the models and the agents all step together. At 55 s
-    vehicle 1 drops its payload: its agent's DO_GRIPPER moves ArduCopter's gripper servo, whose
-    release its physics sees."""
+@pytest.fixture(scope="module")
+def lockstep_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The same swarm on the harness's clock, recorded once for the tests below: each physics holds
+    its firmware at every tick until the agent decided on it, so the firmware, the models and the
+    agents all step together. At 55 s vehicle 1 drops its payload."""
     exe, _ = binary()
-    scenario = tmp_path / "sitl_json3_lockstep.toml"
-    drop = '\n[[timeline]]\nat_s = 55.0\naction = "drop_payload"\nvehicles = [1]\n'
-    scenario.write_text(SWARM.read_text().replace('clock = "realtime"', 'clock = "lockstep"') + drop)
-    out = tmp_path / "lockstep.mcap"
+    tmp = tmp_path_factory.mktemp("lockstep")
+    scenario = tmp / "sitl_json3_lockstep.toml"
+    scenario.write_text(lockstep_scenario())
+    out = tmp / "lockstep.mcap"
     done = subprocess.run(
         [sys.executable, "-m", "harness.cli", "run", str(scenario), "--out", str(out), "--firmware", str(exe)]
         + ["--summary", str(out.with_suffix(".json")), "--quiet"],
@@ -78,6 +82,20 @@ def test_the_three_in_lockstep_with_the_runs_clock_reach_their_targets_and_are_r
         timeout=600,
     )
     assert done.returncode == 0, done.stderr[-3000:]
+    return out
+
+
+def lockstep_scenario() -> str:
+    """``sitl_json3`` on the run's clock, with a payload drop at 55 s (recordings/firmware has it too)."""
+    drop = '\n[[timeline]]\nat_s = 55.0\naction = "drop_payload"\nvehicles = [1]\n'
+    return SWARM.read_text().replace('clock = "realtime"', 'clock = "lockstep"') + drop
+
+
+def test_the_three_in_lockstep_with_the_runs_clock_reach_their_targets_and_are_recorded(
+    lockstep_recording: Path,
+) -> None:
+    """Vehicle 1's agent's DO_GRIPPER moves ArduCopter's gripper servo, whose release its physics sees."""
+    out = lockstep_recording
     summary = json.loads(out.with_suffix(".json").read_text())
     assert summary["success"] and summary["collisions"] == 0 and summary["clock"] == "lockstep"
     with Recording(out) as rec:
@@ -88,3 +106,51 @@ def test_the_three_in_lockstep_with_the_runs_clock_reach_their_targets_and_are_r
     before = [kg for t, kg in carried if t < 55e9]
     after = [kg for t, kg in carried if t >= 56e9]
     assert set(before) == {0.2} and set(after) == {0.0}
+
+
+def test_a_lockstep_run_with_three_arducopter_reruns_bit_for_bit(lockstep_recording: Path, tmp_path: Path) -> None:
+    """``swarm rerun`` of the recording flies the three firmware again and finds every message the
+    same, exactly: the firmware's MAVLink both ways, the physics, the truths, the agents' states
+    (docs/architecture.md, "Firmware in lockstep, bit for bit")."""
+    exe, _ = binary()
+    done = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "rerun", str(lockstep_recording), "--firmware", str(exe)]
+        + ["--out", str(tmp_path / "again.mcap")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0 and "EQUAL" in done.stdout, done.stdout[-3000:] + done.stderr[-2000:]
+
+
+def firmware_banner(path: Path) -> str:
+    """What the firmware said first on its link (``Init ArduCopter V4.7.0-dev (6a8c9b91)``): the build."""
+    with Recording(path) as rec:
+        name = next(t for t in rec.topics if t.endswith("vehicle/0/mavlink/out"))
+        first = bytes(next(iter(rec.messages([name]))).data)
+    return first.split(b"\n\n")[1].decode(errors="replace") if b"\n\n" in first else "?"
+
+
+def test_the_golden_recording_with_arducopter_reruns_bit_for_bit(update_refs: bool, tmp_path: Path) -> None:
+    """recordings/firmware/sitl_json3_lockstep: three ArduCopter in lockstep, re-run from the file
+    and exactly the same. The firmware's bits are its build's (the same source and compiler), so a
+    firmware other than the one it was recorded with is skipped, naming both."""
+    exe, _ = binary()
+    golden = GOLDEN.with_suffix(".mcap")
+    if update_refs:
+        done = subprocess.run(
+            [sys.executable, "-m", "harness.cli", "run", str(GOLDEN), "--out", str(tmp_path / "new.mcap")]
+            + ["--firmware", str(exe), "--quiet"],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+        assert done.returncode == 0, done.stderr[-3000:]
+        shutil.copyfile(tmp_path / "new.mcap", golden)
+    assert recorded_run(golden).text == GOLDEN.read_text(), "the scenario changed: --update-refs"
+    result = rerun_into(recorded_run(golden), golden, tmp_path / "again.mcap", firmware=FirmwareBinaries(exe))
+    assert not isinstance(result, int), f"the re-run failed with exit code {result}"
+    made_with, now = firmware_banner(golden), firmware_banner(tmp_path / "again.mcap")
+    if made_with != now:
+        pytest.skip(f"the golden recording was made with {made_with!r}, this firmware is {now!r}")
+    assert result.equal, result.report()

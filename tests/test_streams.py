@@ -196,3 +196,61 @@ def test_a_tap_sees_the_raw_mavlink_both_ways() -> None:
     finally:
         client.close()
         server.close()
+
+
+def test_what_a_client_flushed_is_in_flight_until_the_far_end_took_it_in() -> None:
+    """``in_flight``: the bytes the far end's kernel has not acknowledged (an agent of firmware in
+    lockstep waits for 0 before it lets its firmware run on). A peer that never reads still has
+    them in its socket: 0 once they are there, not once they are read."""
+    from vehicles.mavlink.streams import StreamLink
+
+    with socket.create_server(("127.0.0.1", 0)) as listener:
+        client = StreamLink(7, 191, connect=listener.getsockname()[:2])
+        peer, _ = listener.accept()
+        try:
+            assert client.connected and client.in_flight() == 0
+            for _ in range(20):
+                client.send(mavlink.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3))
+            client.flush()
+            deadline = time.monotonic() + 10.0
+            while client.in_flight() and time.monotonic() < deadline:
+                time.sleep(0.001)
+            assert client.in_flight() == 0
+            assert len(peer.recv(65536)) == 20 * len(
+                mavlink.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3).pack(M.MAVLink(None))
+            )
+        finally:
+            client.close()
+            peer.close()
+
+
+def test_what_the_far_end_wrote_is_in_flight_here_until_it_all_arrived() -> None:
+    """``peer_in_flight``: what the far end's socket holds unacknowledged toward this end (the
+    agent of firmware in lockstep waits for 0 before it takes the firmware's stream of a tick).
+    A far end that wrote more than this end's buffers take keeps the rest until this end reads."""
+    from vehicles.mavlink.streams import StreamLink
+
+    with socket.create_server(("127.0.0.1", 0)) as listener:
+        client = StreamLink(7, 191, connect=listener.getsockname()[:2])
+        peer, _ = listener.accept()
+        try:
+            assert client.connected and client.peer_in_flight() == 0
+            peer.sendall(b"\xfd" * 1000)
+            assert client.peer_in_flight() == 0  # acknowledged by this end's kernel: here, unread
+            peer.setblocking(False)
+            written = 1000
+            try:
+                while True:
+                    written += peer.send(b"\xfd" * 65536)
+            except BlockingIOError:
+                pass
+            assert client.peer_in_flight() > 0  # this end's buffers are full: the rest waits there
+            read, stream = 0, client._streams[0]
+            deadline = time.monotonic() + 10.0
+            while read < written and time.monotonic() < deadline:
+                if select.select([stream.fd], [], [], 0.1)[0]:
+                    read += len(stream.read())
+            assert read == written and client.peer_in_flight() == 0
+        finally:
+            client.close()
+            peer.close()

@@ -61,11 +61,20 @@ class Member:
     """m north, east of the scenario frame's centre (positions in truth messages)."""
 
 
+STREAMS = ("truth", "mavlink/in", "mavlink/out")
+"""What a vehicle publishes, each on ``vehicle/<i>/<stream>``."""
+
+
 class VehicleNode:
     """One vehicle on a bus session it is given: publishes its truth and raw link."""
 
     def __init__(
-        self, member: Member, session: zenoh.Session, options: BusOptions, model: ModelSlot | None = None
+        self,
+        member: Member,
+        session: zenoh.Session,
+        options: BusOptions,
+        model: ModelSlot | None = None,
+        bundles: dict[str, bus.Bundler] | None = None,
     ) -> None:
         self.options = options
         self.offset_ne = member.offset_ne
@@ -73,10 +82,10 @@ class VehicleNode:
         self._in: list[bytes] = []
         self._out: list[bytes] = []
         self.vehicle = Vehicle(member.config, tap=self._tap, model=model)
-        index = member.config.id
-        self._truth = bus.Publisher(session, keys.vehicle(index, "truth"))
-        self._raw_in = bus.Publisher(session, keys.vehicle(index, "mavlink/in"))
-        self._raw_out = bus.Publisher(session, keys.vehicle(index, "mavlink/out"))
+        index, bundles = member.config.id, bundles or {}
+        self._truth, self._raw_in, self._raw_out = (
+            bus.Publisher(session, keys.vehicle(index, stream), bundles.get(stream)) for stream in STREAMS
+        )
         self._token = bus.declare_alive(session, keys, "vehicle", index)
         self.now_ns = 0
         self._next_truth_ns = 0
@@ -171,7 +180,15 @@ class VehicleHost:
         self.shared = None if options.lockstep_period_s is None else _shared_model(members)
         self._session = bus.open_session(options.endpoint)
         slots = [None] * len(members) if self.shared is None else [self.shared.slot(j) for j in range(len(members))]
-        self.nodes = [VehicleNode(m, self._session, options, slot) for m, slot in zip(members, slots)]
+        ids = tuple(m.config.id for m in members)
+        keys = bus.Keys(options.run)
+        self._bundles = (
+            {s: bus.Bundler(self._session, bus.bundle_key(keys, "vehicle", ids, s)) for s in STREAMS}
+            if len(members) > 1
+            else {}
+        )
+        """A group's per-tick messages, one bundle per stream (``contracts.bus``)."""
+        self.nodes = [VehicleNode(m, self._session, options, slot, self._bundles) for m, slot in zip(members, slots)]
 
     def stop(self) -> None:
         self.stopping = True
@@ -207,6 +224,8 @@ class VehicleHost:
             node.send()
         for node in self.nodes:
             node.publish()
+        for bundle in self._bundles.values():
+            bundle.flush()
 
     def _receive_all(self) -> bool:
         """Wait until every vehicle has its datagram of this tick; False on a stop."""

@@ -9,6 +9,7 @@ replay (``harness.recording.process_replay``) runs it against a recording.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -21,7 +22,81 @@ from agents.companion.safety import MAX_ALTITUDE, Limits
 from agents.policies.policy import Policy, load_policy
 from contracts import portable
 from contracts.messages import DROP_PAYLOAD, SWARM_STARTED, canonical_json, event
-from contracts.observation import observe
+from contracts.observation import Observation, observe
+
+
+@dataclass(frozen=True)
+class Ask:
+    """What one decision asks its agent's policy, if anything (``flying``)."""
+
+    position: np.ndarray | None
+    """(2,) its north/east position, m; None before its vehicle reported one."""
+    neighbours: list[dict] | None
+    """The states it hears (``agents.companion.neighbours``), any number; None when it is not
+    flying (the policy is not asked)."""
+    heard: list[list[int]] | None
+    """On the wall clock: ``[id, t_ns]`` of each state heard (for its state message); None in
+    lockstep and when not flying."""
+
+    @property
+    def flying(self) -> bool:
+        return self.neighbours is not None
+
+
+def act_together(asks: list[tuple[Agent, Ask]]) -> list[np.ndarray]:
+    """The policies' (2,) velocities for ``asks`` (each flying), in order: the asks of agents with one
+    ``batch_key`` go through their policy as one batch. A row's velocity has the same bits in any
+    batch (``observe``, the actor and its shield compute row by row; ``tests/test_agents.py``)."""
+    out: dict[int, np.ndarray] = {}
+    batches: dict[tuple[int, int, float], list[int]] = {}
+    for row, (agent, _) in enumerate(asks):
+        batches.setdefault(agent.batch_key, []).append(row)
+    for rows in batches.values():
+        policy = asks[rows[0]][0].policy
+        out.update(zip(rows, policy.act(_observations([asks[r] for r in rows]))))
+    return [out[row] for row in range(len(asks))]
+
+
+def warm_up(policy: Policy, config: AgentConfig) -> None:
+    """Ask ``policy`` once as a flying agent with a neighbour in range: whatever it compiles or
+    loads at its first use (the shield's ufuncs, RVO2) is then loaded before the first tick, not
+    inside it (a tick that compiles a ufunc waits 0.1-0.3 s of CPU)."""
+    near = np.array([[[1.0, 1.0]]])
+    obs = observe(
+        np.zeros((1, 2)),
+        np.ones((1, 2)),
+        np.full((1, 2), 10.0),
+        near,
+        -near,
+        np.ones((1, 1)),
+        np.ones((1, 1), dtype=bool),
+        config.neighbours,
+        config.observation_range_m,
+    )
+    policy.act(obs)
+
+
+def _observations(asks: list[tuple[Agent, Ask]]) -> Observation:
+    """The observations of B agents that share a ``batch_key``; their neighbours padded to the
+    most any of them hears (padding is never observed)."""
+    config = asks[0][0].config
+    b, m = len(asks), max(1, *(len(a.neighbours or ()) for _, a in asks))
+    pos, vel, rem = np.zeros((b, m, 2)), np.zeros((b, m, 2)), np.zeros((b, m))
+    valid = np.zeros((b, m), dtype=bool)
+    for row, (_, ask) in enumerate(asks):
+        for j, n in enumerate(ask.neighbours or ()):
+            pos[row, j], vel[row, j], rem[row, j], valid[row, j] = n["position"], n["velocity"], n["remaining_m"], True
+    return observe(
+        np.array([ask.position for _, ask in asks]),
+        np.array([agent.companion.state.velocity[:2] for agent, _ in asks]),
+        np.array([agent.target for agent, _ in asks]),
+        pos,
+        vel,
+        rem,
+        valid,
+        config.neighbours,
+        config.observation_range_m,
+    )
 
 
 class FrameSink(Protocol):
@@ -70,29 +145,49 @@ class Agent:
 
     def decide(self, now_ns: int, tick: dict | None) -> bytes:
         """One decision: take the tick's target and events, act if flying, queue the setpoint
-        (``link.flush`` sends it); returns the state message to publish."""
+        (``link.flush`` sends it); returns the state message to publish. ``ask``, ``act_together``
+        and ``respond`` are the same in three steps, so that a process serving several agents
+        runs their policy as one batch."""
+        ask = self.ask(now_ns, tick)
+        wanted = act_together([(self, ask)])[0] if ask.flying else None
+        return self.respond(now_ns, tick, ask, wanted)
+
+    def ask(self, now_ns: int, tick: dict | None) -> Ask:
+        """Take the tick's target and events; what the policy is asked (``Ask.flying``: if at all)."""
         if tick is not None:
             self.target = np.asarray(tick["target"], dtype=float)
             if DROP_PAYLOAD in tick["events"] and tick["t_ns"] != self._events_done_ns:
                 self.companion.release_payload()
             self._events_done_ns = int(tick["t_ns"])
         position = self.companion.position_ne()
-        command, heard = None, None
-        if position is not None and self.companion.flying:
-            neighbours = self._neighbours(position, tick)
-            heard = None if self.peers is None else [[int(n["id"]), int(n["t_ns"])] for n in neighbours]
-            command = self._limit(now_ns, position, self._act(position, neighbours))
+        if position is None or not self.companion.flying:
+            return Ask(position, None, None)
+        neighbours = self._neighbours(position, tick)
+        heard = None if self.peers is None else [[int(n["id"]), int(n["t_ns"])] for n in neighbours]
+        return Ask(position, neighbours, heard)
+
+    def respond(self, now_ns: int, tick: dict | None, ask: Ask, wanted: np.ndarray | None) -> bytes:
+        """The policy's ``wanted`` velocity (None when it was not asked) within the limits, held
+        while the swarm has not started; queue the setpoint; the state message to publish."""
+        command = None
+        if ask.position is not None and wanted is not None:
+            command = self._limit(now_ns, ask.position, wanted)
             if self._holding(now_ns, tick):
                 command = np.zeros(2)
         for msg in self.companion.step(now_ns, command):
             self.link.send(msg)
         self._watch(now_ns)
-        state = self._state_message(now_ns, position, -1 if tick is None else int(tick["t_ns"]))
-        if heard is not None:
-            state["heard"] = heard
+        state = self._state_message(now_ns, ask.position, -1 if tick is None else int(tick["t_ns"]))
+        if ask.heard is not None:
+            state["heard"] = ask.heard
         if self._flying_since_ns is not None and not self._released:
             state["holding"] = True
         return canonical_json(state)
+
+    @property
+    def batch_key(self) -> tuple[int, int, float]:
+        """Agents with equal keys may be asked as one batch: one policy object, one observation."""
+        return id(self.policy), self.config.neighbours, self.config.observation_range_m
 
     def _neighbours(self, position: np.ndarray, tick: dict | None) -> list[dict]:
         """The states this decision hears: its peers' on the wall clock, the tick's in lockstep."""
@@ -190,25 +285,6 @@ class Agent:
         for msg in self.companion.step(now_ns, None, setpoints=False):
             self.link.send(msg)
         self._watch(now_ns)
-
-    def _act(self, position: np.ndarray, neighbours: list[dict]) -> np.ndarray:
-        c, m = self.config, max(1, len(neighbours))
-        pos, vel, rem = np.zeros((1, m, 2)), np.zeros((1, m, 2)), np.zeros((1, m))
-        valid = np.zeros((1, m), dtype=bool)
-        for j, n in enumerate(neighbours):
-            pos[0, j], vel[0, j], rem[0, j], valid[0, j] = n["position"], n["velocity"], n["remaining_m"], True
-        obs = observe(
-            position[None],
-            self.companion.state.velocity[None, :2],
-            self.target[None],
-            pos,
-            vel,
-            rem,
-            valid,
-            c.neighbours,
-            c.observation_range_m,
-        )
-        return self.policy.act(obs)[0]
 
     def _state_message(self, now_ns: int, position: np.ndarray | None, tick_ns: int) -> dict:
         s = self.companion.state

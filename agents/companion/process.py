@@ -21,11 +21,11 @@ from typing import TypeVar
 
 import zenoh
 
-from agents.companion.agent import Agent
+from agents.companion.agent import Agent, act_together, warm_up
 from agents.companion.autopilot_link import COMPONENT_ID, Phase
 from agents.companion.config import AgentConfig
 from agents.companion.neighbours import PeerRefused, PeerTable, tick_input
-from agents.policies.policy import Policy
+from agents.policies.policy import Policy, load_policy
 from contracts import bus
 from contracts.errors import HarnessError
 from contracts.faults import ImpairedLink
@@ -41,6 +41,10 @@ POLL_S = 0.2
 """Longest single wait, so that a stop request is seen promptly."""
 VEHICLE_SIDE = {"in": "out", "out": "in"}
 """A direction on the agent's end of a link, as the vehicle at the other end sees it."""
+DELIVERY_S = 2.0
+"""Lockstep: longest an agent of firmware waits for its commands to be in the firmware's socket,
+and for what the firmware wrote to be in its own (on a loopback they are there when the write
+returns, or microseconds later)."""
 END_S = 4.0
 """Longest the agent of an autopilot spends leaving it safe once told to stop (within the
 supervisor's first grace period)."""
@@ -50,7 +54,13 @@ class AgentNode(Agent):
     """Agent i on a bus session it is given, with its own MAVLink link: UDP to the emulated
     vehicle the harness started, or the autopilot at ``config.mavlink``."""
 
-    def __init__(self, config: AgentConfig, session: zenoh.Session, policy: Policy | None = None) -> None:
+    def __init__(
+        self,
+        config: AgentConfig,
+        session: zenoh.Session,
+        policy: Policy | None = None,
+        bundles: dict[str, bus.Bundler] | None = None,
+    ) -> None:
         self.udp: MavlinkLink | None = None
         """The UDP link to an emulated vehicle (what lockstep runs on); None for a URL's end."""
         self.link: Endpoint
@@ -66,8 +76,9 @@ class AgentNode(Agent):
             signing.enable(self.link.mav, signing.load_key(config.signing_key), stamp)
         super().__init__(config, self.link, policy)
         keys = bus.Keys(config.run)
-        self._state = bus.Publisher(session, keys.agent(config.id, "state"))
-        self._events = bus.Publisher(session, keys.agent(config.id, "event"))
+        bundles = bundles or {}
+        self._state = bus.Publisher(session, keys.agent(config.id, "state"), bundles.get("state"))
+        self._events = bus.Publisher(session, keys.agent(config.id, "event"), bundles.get("event"))
         self._raw: dict[str, bus.Publisher] = {}
         self._chunks: dict[str, list[bytes]] = {"in": [], "out": []}
         """The link's raw MAVLink since the last decision, by direction as the vehicle sees it."""
@@ -126,9 +137,27 @@ class AgentHost:
         self.stopping = False
         self._session = bus.open_session(first.bus, listen=first.listen)
         keys = bus.Keys(first.run)
-        self._ticks = bus.Inbox(self._session, *(keys.agent(c.id, "tick") for c in configs))
+        ids = tuple(c.id for c in configs)
+        grouped = len(configs) > 1
+        tick_keys = [keys.agent(i, "tick") for i in ids] + (
+            [bus.bundle_key(keys, "agent", ids, "tick")] if grouped else []
+        )
+        self._ticks = bus.Inbox(self._session, *tick_keys)
+        self._bundles = (
+            {s: bus.Bundler(self._session, bus.bundle_key(keys, "agent", ids, s)) for s in ("state", "event")}
+            if grouped
+            else {}
+        )
+        """A group's states and events of a tick, one bundle each (``contracts.bus``); the harness
+        sends a group's ticks as one bundle too."""
         self._peer_states = None if first.lockstep else bus.Inbox(self._session, keys.agent("*", "state"))
         self.refused_ticks = 0
+        self.undelivered: dict[int, int] = {}
+        """Lockstep, agents of firmware: the ticks at which a firmware had not taken in their
+        commands after DELIVERY_S (a re-run may then differ), by agent."""
+        self.late_streams: dict[int, int] = {}
+        """Lockstep, agents of firmware: the ticks at which what the firmware wrote had not all
+        arrived after DELIVERY_S (taken a tick later: a re-run may then differ), by agent."""
         self.last_refused_tick = ""
         self._tick_seq: dict[int, int] = {}
         self._tick_ns: dict[int, int] = {}
@@ -139,7 +168,16 @@ class AgentHost:
         """Lockstep, agents of firmware: their vehicle's truth of a tick (the physics holds the firmware
         there, so everything it sent of the tick is in the agent's link). Subscribed before the agents
         declare themselves alive: the physics sends its first truth once it sees them."""
-        self.agents = {c.id: AgentNode(c, self._session) for c in configs}
+        policies: dict[tuple[str, float], Policy] = {}
+        """One policy object per spec and maximum speed (they hold no state): loaded once, and
+        the agents that share one are asked as one batch."""
+        for c in configs:
+            if (c.policy, c.max_speed) not in policies:
+                policies[c.policy, c.max_speed] = load_policy(c.policy, c.max_speed)
+                warm_up(policies[c.policy, c.max_speed], c)
+        self.agents = {
+            c.id: AgentNode(c, self._session, policies[c.policy, c.max_speed], self._bundles) for c in configs
+        }
         self._peers = {c.id: PeerTable(c.id) for c in configs if c.realtime}
         """Wall clock: the peers each agent heard."""
         for i, table in self._peers.items():
@@ -178,6 +216,18 @@ class AgentHost:
     def _report_refusals(self) -> None:
         """What the edge refused over the run, in the log: tick messages and peers' states."""
         peers = {i: (t.refused, t.last_refusal) for i, t in self._peers.items() if t.refused}
+        if self.undelivered:
+            print(
+                f"agents {sorted(self.agents)}: commands not in the firmware's socket after {DELIVERY_S:g} s "
+                f"(ticks, by agent): {self.undelivered}; a re-run may differ",
+                file=sys.stderr,
+            )
+        if self.late_streams:
+            print(
+                f"agents {sorted(self.agents)}: the firmware's stream not all here after {DELIVERY_S:g} s "
+                f"(ticks, by agent): {self.late_streams}; a re-run may differ",
+                file=sys.stderr,
+            )
         if self.refused_ticks or peers:
             print(
                 f"agents {sorted(self.agents)}: refused {self.refused_ticks} tick messages "
@@ -193,8 +243,15 @@ class AgentHost:
             limit = self.config.tick_timeout_s
             if not ticks or not self._wait(self._receive_telemetry, "the vehicles' telemetry", limit):
                 return
-            states = {i: self.agents[i].decide(ticks[i]["t_ns"], ticks[i]) for i in sorted(ticks)}
-            self._finish_tick({i: ticks[i]["t_ns"] for i in states}, states)
+            self._finish_tick({i: ticks[i]["t_ns"] for i in sorted(ticks)}, self._decide(ticks))
+
+    def _decide(self, ticks: dict[int, dict]) -> dict[int, bytes]:
+        """Every hosted agent's decision of the tick, their policies asked as batches
+        (``agent.act_together``): the state messages by agent index."""
+        asks = {i: self.agents[i].ask(ticks[i]["t_ns"], ticks[i]) for i in sorted(ticks)}
+        flying = [i for i, ask in asks.items() if ask.flying]
+        wanted = dict(zip(flying, act_together([(self.agents[i], asks[i]) for i in flying])))
+        return {i: self.agents[i].respond(ticks[i]["t_ns"], ticks[i], ask, wanted.get(i)) for i, ask in asks.items()}
 
     def _finish_tick(self, times: dict[int, int], states: dict[int, bytes]) -> None:
         """Send and publish what the agents decided, in the order the others wait on them: a
@@ -205,11 +262,23 @@ class AgentHost:
         for i in states:
             if i not in self._udp:
                 self.agents[i].link.flush()
+        for i in states:
+            if i not in self._udp:
+                self._delivered(i)
         for i, state in states.items():
             self.agents[i].publish(times[i], state)
+        for bundle in self._bundles.values():
+            bundle.flush()
         for i in states:
             if i in self._udp:
                 self._udp[i].flush(always=True)
+
+    def _delivered(self, i: int) -> None:
+        """Wait until what agent i flushed to its firmware is in the firmware's socket (the far
+        end's kernel acknowledged it: ``Endpoint.in_flight``), so that the firmware finds it at the
+        first frame after its release, however busy the machine (else counted in ``undelivered``
+        and said at the end: a firmware that does not read its link)."""
+        _drain_wait(self.agents[i].link.in_flight, self.undelivered, i)
 
     def _receive_telemetry(self) -> bool:
         """Wait (at most POLL_S at a time) until every agent has its vehicle's datagram of the tick
@@ -245,9 +314,17 @@ class AgentHost:
             if truth.time_ns != self._tick_ns.get(i):
                 return False
             agent = self.agents[i]
+            self._arrived(i)
             while agent.link.receive_one(agent.companion.ingest, 0.0):
                 pass
         return True
+
+    def _arrived(self, i: int) -> None:
+        """Wait until everything agent i's firmware wrote before its physics held it is in the
+        agent's socket (the firmware's socket holds nothing unacknowledged: ``Endpoint.peer_in_flight``),
+        so that the agent takes the firmware's stream up to the frame held at the tick, however the
+        machine delivers it (else counted in ``late_streams``)."""
+        _drain_wait(self.agents[i].link.peer_in_flight, self.late_streams, i)
 
     def _wait_ticks(self, limit_s: float) -> dict[int, dict]:
         """Every hosted agent's tick message of the next tick, by agent index."""
@@ -380,6 +457,17 @@ class AgentHost:
             if result:
                 return result
         raise HarnessError(f"agents {sorted(self.agents)}: no {what} for {limit_s:g} s")
+
+
+def _drain_wait(queued: Callable[[], int], late: dict[int, int], i: int) -> None:
+    """Poll ``queued()`` (bytes still on their way) until it is 0, at most DELIVERY_S; past that,
+    count agent i in ``late`` and go on."""
+    deadline = time.monotonic() + DELIVERY_S
+    while queued() > 0:
+        if time.monotonic() > deadline:
+            late[i] = late.get(i, 0) + 1
+            return
+        time.sleep(0.0002)
 
 
 def _index_or_none(key: str) -> int:

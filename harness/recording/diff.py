@@ -88,7 +88,9 @@ class Difference:
 
 
 def _show(value: Any) -> str:
-    text = json.dumps(value) if not isinstance(value, str) else value
+    """A field's value in a line of the report (a MAVLink field of bytes, such as a payload, as
+    ``write_jsonl`` has it)."""
+    text = json.dumps(value, default=str) if not isinstance(value, str) else value
     return text if len(text) <= 60 else text[:57] + "..."
 
 

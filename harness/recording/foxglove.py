@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from contracts import portable
 from contracts.units import NS
 
@@ -115,17 +117,18 @@ def frame(index: int) -> str:
 
 def transforms(t_ns: int, truths: dict[int, dict]) -> dict:
     """world -> uav_i for every vehicle (truth messages by vehicle index)."""
+    ids = sorted(truths)
+    rotations = _quaternions_enu(np.array([truths[i]["attitude"] for i in ids], dtype=float).reshape(-1, 3))
     out = []
-    for i in sorted(truths):
+    for i, rotation in zip(ids, rotations):
         n, e, d = truths[i]["position"]
-        roll, pitch, yaw = truths[i]["attitude"]
         out.append(
             {
                 "timestamp": stamp(t_ns),
                 "parent_frame_id": WORLD,
                 "child_frame_id": frame(i),
                 "translation": {"x": e, "y": n, "z": -d},
-                "rotation": _quaternion_enu(roll, pitch, yaw),
+                "rotation": rotation,
             }
         )
     return {"transforms": out}
@@ -193,13 +196,14 @@ def _pose(x: float, y: float, z: float) -> dict:
     return {"position": {"x": x, "y": y, "z": z}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
 
 
-def _quaternion_enu(roll: float, pitch: float, yaw: float) -> dict:
-    """Body attitude from NED roll/pitch/yaw (FRD body) to ENU (FLU body), as a quaternion."""
-    r, p, y = roll / 2, -pitch / 2, (math.pi / 2 - yaw) / 2
-    cr, sr, cp, sp, cy, sy = (f(a) for a in (r, p, y) for f in (portable.cos, portable.sin))
-    return {
-        "w": cr * cp * cy + sr * sp * sy,
-        "x": sr * cp * cy - cr * sp * sy,
-        "y": cr * sp * cy + sr * cp * sy,
-        "z": cr * cp * sy - sr * sp * cy,
-    }
+def _quaternions_enu(attitude: np.ndarray) -> list[dict]:
+    """Body attitudes from NED (N, 3) roll/pitch/yaw (FRD body) to ENU (FLU body), as quaternions:
+    the same operations on each as on a scalar, so the same bits (``contracts.portable``'s ufuncs
+    are its scalar functions, bit for bit)."""
+    half = np.stack([attitude[:, 0] / 2, -attitude[:, 1] / 2, (math.pi / 2 - attitude[:, 2]) / 2])
+    (cr, cp, cy), (sr, sp, sy) = portable.ufunc("cos")(half), portable.ufunc("sin")(half)
+    w = cr * cp * cy + sr * sp * sy
+    x = sr * cp * cy - cr * sp * sy
+    y = cr * sp * cy + sr * cp * sy
+    z = cr * cp * sy - sr * sp * cy
+    return [{"w": a, "x": b, "y": c, "z": d} for a, b, c, d in zip(w.tolist(), x.tolist(), y.tolist(), z.tolist())]

@@ -10,20 +10,26 @@ whose writer was killed before ``finish`` (the ordinary reader refuses such a fi
 The summary at the end of a file indexes every chunk, so a writer keeps each chunk's index until
 it finishes. The ``mcap`` library keeps a dict of offsets per channel in each (about 26 KiB a
 chunk at 300 channels: 8 MiB a simulated minute for a recorder that ends a chunk every half
-second); ``McapWriter`` packs each as the file will hold it (``PackedOffsets``, 10 bytes a
-channel), so a long run's recorder does not grow with it (docs/benchmarks.md, the soak).
+second); packed as the file holds them (10 bytes a channel) they were still 2-3 MiB a simulated
+minute at 100 vehicles (800 channels, 15 chunks a simulated second). ``McapWriter`` writes each
+index, once its chunk is written, to an unnamed spill file beside it (``SpilledIndex``) and keeps
+where it is: about 60 bytes a chunk, so a long run's recorder does not grow with it
+(docs/benchmarks.md, the soak).
 """
 
 from __future__ import annotations
 
+import io
 import json
 import struct
-from collections.abc import Iterator, Mapping
+import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import zstandard
+from mcap.data_stream import RecordBuilder
 from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -39,29 +45,21 @@ CHUNK_BYTES = 256 * 1024
 sooner (the recorder does, every half second of simulated time)."""
 
 
-class PackedOffsets(Mapping[int, int]):
-    """A chunk index's offsets (channel id -> file offset of its message index) packed as MCAP
-    writes them: uint16 and uint64 little-endian, 10 bytes a channel, in the dict's order."""
+class SpilledIndex:
+    """A chunk index the writer has written to its spill file (the record's bytes, as the summary
+    will hold them): what stays in memory is where they are. The library's ``finish`` asks each
+    index of its list to ``write`` itself into the summary, and this one copies its bytes back."""
 
-    PAIR = struct.Struct("<HQ")
+    __slots__ = ("_spill", "_offset", "_length")
 
-    def __init__(self, offsets: Mapping[int, int]) -> None:
-        self._data = b"".join(self.PAIR.pack(k, v) for k, v in offsets.items())
+    def __init__(self, spill: BinaryIO, record: bytes) -> None:
+        self._spill = spill
+        self._offset = spill.seek(0, io.SEEK_END)
+        self._length = spill.write(record)
 
-    def items(self) -> Iterator[tuple[int, int]]:  # type: ignore[override]  # what ChunkIndex.write iterates
-        return self.PAIR.iter_unpack(self._data)
-
-    def __getitem__(self, key: int) -> int:
-        for k, v in self.items():
-            if k == key:
-                return v
-        raise KeyError(key)
-
-    def __iter__(self) -> Iterator[int]:
-        return (k for k, _ in self.items())
-
-    def __len__(self) -> int:
-        return len(self._data) // self.PAIR.size
+    def write(self, stream: RecordBuilder) -> None:
+        self._spill.seek(self._offset)
+        stream.write(self._spill.read(self._length))
 
 
 class McapWriter:
@@ -84,8 +82,9 @@ class McapWriter:
         self._closed = False
         self._chunk_indexes: list = getattr(self._writer, "_Writer__chunk_indices", [])
         """The library's chunk indexes so far (a private list: another mcap version may lack it,
-        and then nothing is packed); those before ``_packed`` hold ``PackedOffsets``."""
-        self._packed = 0
+        and then nothing is spilled); those before ``_spilled`` are ``SpilledIndex``es."""
+        self._spilled = 0
+        self._spill = tempfile.TemporaryFile(dir=self.path.parent)  # noqa: SIM115 - closed in close()
 
     def __enter__(self) -> McapWriter:
         return self
@@ -114,8 +113,8 @@ class McapWriter:
         seq = self._sequence[channel_id]
         self._sequence[channel_id] = seq + 1
         self._writer.add_message(channel_id, log_time=time_ns, data=data, publish_time=time_ns, sequence=seq)
-        if len(self._chunk_indexes) > self._packed:  # a chunk was full and written
-            self._pack_indexes()
+        if len(self._chunk_indexes) > self._spilled:  # a chunk was full and written
+            self._spill_indexes()
 
     def write_json(self, topic: str, time_ns: int, obj: Any) -> None:
         self.write(topic, time_ns, canonical_json(obj))
@@ -130,13 +129,15 @@ class McapWriter:
         """End the open chunk and hand everything written to the kernel (no fsync): a SIGKILL
         after this loses none of it."""
         self._writer.flush()
-        self._pack_indexes()
+        self._spill_indexes()
 
-    def _pack_indexes(self) -> None:
-        """Pack the offsets of the chunk indexes written since the last call."""
-        for index in self._chunk_indexes[self._packed :]:
-            index.message_index_offsets = PackedOffsets(index.message_index_offsets)
-        self._packed = len(self._chunk_indexes)
+    def _spill_indexes(self) -> None:
+        """Move the chunk indexes written since the last call to the spill file."""
+        record = RecordBuilder()
+        for k in range(self._spilled, len(self._chunk_indexes)):
+            self._chunk_indexes[k].write(record)
+            self._chunk_indexes[k] = SpilledIndex(self._spill, record.end())
+        self._spilled = len(self._chunk_indexes)
 
     def close(self) -> None:
         if self._closed:
@@ -146,6 +147,7 @@ class McapWriter:
             self._writer.finish()
         finally:
             self._file.close()
+            self._spill.close()
 
 
 @dataclass(frozen=True)

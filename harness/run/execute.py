@@ -80,7 +80,16 @@ class SwarmRun:
         self.clock = bus.Publisher(session, self.keys.clock)
         self.events = bus.Publisher(session, self.keys.event)
         self.targets = bus.Publisher(session, self.keys.targets)
-        self.ticks = [bus.Publisher(session, self.keys.agent(i, "tick")) for i in range(self.n)]
+        # Lockstep: an agent group's ticks as bundles (contracts.bus), by the group's members.
+        bundles = {
+            ids: bus.Bundler(session, bus.bundle_key(self.keys, "agent", ids, "tick"))
+            for ids in plan.groups()
+            if len(ids) > 1 and not plan.realtime
+        }
+        bundle_of = {i: bundle for ids, bundle in bundles.items() for i in ids}
+        self.group_ends = {ids[-1]: bundle for ids, bundle in bundles.items()}
+        """A group's bundle by its last member, whose tick completes it."""
+        self.ticks = [bus.Publisher(session, self.keys.agent(i, "tick"), bundle_of.get(i)) for i in range(self.n)]
         self.arrived: dict[int, Tick] = defaultdict(Tick)
         self.t_ns = 0
         self.end_reason = ""
@@ -194,10 +203,11 @@ class SwarmRun:
                 for i in e.vehicles:
                     self._pending_events[i].append(DROP_PAYLOAD)
         for i, states in enumerate(self._radio(t)):
-            if i in self.faults.lost_agents:
-                continue
-            msg = tick_message(t, k, self.timeline.targets[i], self._pending_events.pop(i, []), states)
-            self.ticks[i].put(t, msg)
+            if i not in self.faults.lost_agents:
+                msg = tick_message(t, k, self.timeline.targets[i], self._pending_events.pop(i, []), states)
+                self.ticks[i].put(t, msg)
+            if i in self.group_ends:
+                self.group_ends[i].flush()  # its agents start while the next group's ticks are made
         self.clock.put(t, canonical_json({"t_ns": t, "tick": k}))
         if k == 0 or any(e.action == "new_target" for e in fired):
             self.targets.put(t, canonical_json({"t_ns": t, "targets": self.timeline.targets.tolist()}))

@@ -18,6 +18,7 @@ physics' 9002 + 10 I, and the ports beside them) are free when the run is planne
 
 from __future__ import annotations
 
+import shutil
 import socket
 import sys
 import time
@@ -32,6 +33,7 @@ from harness.run import px4_sitl
 from harness.run.ports import is_free
 from harness.run.px4_sitl import Px4Sitl
 from harness.run.supervise import ProcessSpec
+from vehicles.autopilot.telemetry import EPOCH_US
 
 KIND = "ardupilot-sitl"
 
@@ -41,11 +43,28 @@ frames to UDP 9002 + 10 I (and takes them back on 9003 + 10 I)."""
 PHYSICS = (sys.executable, "-m", "vehicles", "--backend", "ardupilot-json")
 LOCKSTEP_SPEEDUP = "1000"
 """SITL's ``--speedup`` on the run's clock: no pacing of its own (the physics holds it at each tick)."""
+LOCKSTEP_START_TIME = str(EPOCH_US // 1_000_000)
+"""SITL's ``--start-time`` on the run's clock, Unix seconds: its simulated GPS's UTC (GPS week and
+time of week, the RTC it sets) is this plus the firmware's time, not the wall clock's at its start
+(SITL's default); the emulated vehicles' SYSTEM_TIME epoch."""
 GRIPPER_OUTPUT = 9
 """The servo output of every firmware vehicle's gripper (SERVO9_FUNCTION = 28): the agent's
 DO_GRIPPER release (a timeline's drop_payload) moves it, and its physics drops the payload."""
 EXTRA_PARAMETERS = {"GRIP_ENABLE": 1, "GRIP_TYPE": 1, f"SERVO{GRIPPER_OUTPUT}_FUNCTION": 28}
 """What the run adds to SITL's defaults: a servo gripper (GRIP_TYPE 1) on ``GRIPPER_OUTPUT``."""
+LOCKSTEP_PARAMETERS = {"LOG_BACKEND_TYPE": 0}
+"""What a lockstep run adds: no dataflash log. Its writer is SITL's one thread beside the main
+loop (``log_io``), on the wall clock; the main loop takes the log file's lock with a timeout
+(``AP_Logger_File::start_new_log`` as it arms), and a timed wait in SITL's main thread steps the
+simulation (``Semaphore::take``: ``delay_microseconds`` runs frames), so a busy machine would move
+the firmware's frames. Without a backend the thread has nothing to write and takes no lock. The
+run's recording has the firmware's MAVLink and the physics; docs/architecture.md, "Firmware in
+lockstep, bit for bit"."""
+LOCKSTEP_ENV = (("GLIBC_TUNABLES", "glibc.cpu.hwcaps=-AVX2,-FMA,-FMA4"),)
+"""The firmware's environment on the run's clock: glibc's libm takes its generic variants of
+``sinf``, ``expf``, ``atan2f`` and the rest, not the FMA ones it picks where the CPU has FMA, so
+the firmware's bits do not depend on that (the same flight bit for bit either way on this VM:
+docs/architecture.md, "Firmware in lockstep, bit for bit")."""
 PHYSICS_UP = "physics on udp"
 """What the physics process logs once it listens (``vehicles.firmware_physics.ardupilot_json.main``)."""
 MAX_INSTANCE = 250
@@ -90,24 +109,30 @@ class ArduPilotSitl:
     def firmware(self, home: tuple[float, float, float], workdir: Path, lockstep: bool = False) -> ProcessSpec:
         """The firmware, homed at ``home`` (lat, lon, alt), its eeprom and logs in ``workdir``, its
         output in ``workdir.log``; in ``lockstep`` as fast as its physics lets it (the run's clock
-        paces it), else at real time."""
+        paces it), with the run's fixed UTC, its eeprom wiped, no dataflash log and libm's generic
+        variants (what a re-run must find the same, on any x86-64), else at real time."""
         lat, lon, alt = home
         workdir.mkdir(parents=True, exist_ok=True)
         extra = (workdir / "swarm.parm").resolve()  # SITL runs in workdir
-        extra.write_text("".join(f"{name} {value}\n" for name, value in EXTRA_PARAMETERS.items()))
+        parameters = EXTRA_PARAMETERS | (LOCKSTEP_PARAMETERS if lockstep else {})
+        extra.write_text("".join(f"{name} {value}\n" for name, value in parameters.items()))
+        if lockstep:  # nothing of an earlier run into the same folder: its terrain tiles (the eeprom: --wipe)
+            shutil.rmtree(workdir / "terrain", ignore_errors=True)
         argv = (
             str(self.binary),
             "--model",
             "JSON:127.0.0.1",
             "--speedup",
             LOCKSTEP_SPEEDUP if lockstep else "1",
+            *(("--start-time", LOCKSTEP_START_TIME, "--wipe") if lockstep else ()),
             f"-I{self.instance}",
             "--defaults",
             f"{self.defaults},{extra}",
             "--home",
             f"{lat!r},{lon!r},{alt!r},0",
         )
-        return ProcessSpec(f"firmware/{self.index}", argv, workdir.with_suffix(".log"), cwd=workdir)
+        env = LOCKSTEP_ENV if lockstep else ()
+        return ProcessSpec(f"firmware/{self.index}", argv, workdir.with_suffix(".log"), cwd=workdir, env=env)
 
     @property
     def up_line(self) -> str:

@@ -64,10 +64,12 @@ _SETPOINTS: list[tuple[str, Rule]] = [
     ("setpoints.*speed_mps", Within(0.5)),
     ("setpoints.*descent_mps", Within(0.3)),
     ("setpoints.rtl.home_distance_m", Within(2.0)),
-    ("setpoints.rtl.return_height_m", Within(1.0)),
+    ("setpoints.rtl.return_height_m", Within(1.5)),
     ("setpoints.*", Exact()),
 ]
-"""Both families' setpoints dialogue: measured speeds, heights and distances within tolerances."""
+"""Both families' setpoints dialogue: measured speeds, heights and distances within tolerances.
+PX4's return height is its cone's at the distance flown, which the wall clock moves: PX4 SITL
+returned at 4.0-4.7 m in five runs, the persona at 4.5-5.1 m (5.1 in CI on a clean clone)."""
 
 RULES: dict[str, list[tuple[str, Rule]]] = {
     PX4: [

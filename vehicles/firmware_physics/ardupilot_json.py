@@ -12,10 +12,12 @@ is the physics of one ``arducopter --model JSON`` instance. The protocol
 - the firmware waits for that answer before its next frame: it runs in lockstep with the physics.
 
 ``JsonSession`` decides what each datagram does, without a socket (tested on its own):
-a frame count that repeats is the firmware sending its frame again because no answer came,
-so the last answer is sent again without a step; one that goes back is a restarted firmware,
-so the vehicle starts over; one that skips counts the frames lost and steps once. A malformed
-datagram is refused and counted, and the process stays up.
+a frame count that repeats is the firmware sending its frame again because no answer came for
+a second of wall time (``JSON::recv_fdm``), so the last answer is sent again without a step (on the
+wall clock; in lockstep the answer was sent and is on its way, so the repeat is dropped: a second
+answer would be a frame of its own to the firmware, see ``JsonSession.answer_once``); one that
+goes back is a restarted firmware, so the vehicle starts over; one that skips counts the frames
+lost and steps once. A malformed datagram is refused and counted, and the process stays up.
 """
 
 from __future__ import annotations
@@ -100,13 +102,19 @@ class JsonSession:
     """The physics' side of one firmware's frames.
 
     Attributes:
-        counts: ``frames`` stepped, ``resent`` (answered again), ``lost`` (frames skipped),
-            ``restarts``, ``rate_changes``, and ``refused <reason>`` per malformed datagram
-            (``PacketError.reason``).
+        counts: ``frames`` stepped, ``resent`` (answered again, or dropped with ``answer_once``),
+            ``lost`` (frames skipped), ``restarts``, ``rate_changes``, and ``refused <reason>`` per
+            malformed datagram (``PacketError.reason``).
+        answer_once: answer each frame once, and drop the firmware's repeats of a frame already
+            answered (lockstep). The firmware repeats a frame after a second of wall time without
+            an answer, so a repeat depends on the machine's speed; a second answer to it is a frame
+            of its own to the firmware (its frame counter moves on, its timers and drivers run
+            once more at the same time, drawing its sensor noise again), so a re-run would differ.
     """
 
-    def __init__(self, physics: ServoPhysics) -> None:
+    def __init__(self, physics: ServoPhysics, answer_once: bool = False) -> None:
         self.physics = physics
+        self.answer_once = answer_once
         self.counts: Counter[str] = Counter()
         self.last_count: int | None = None
         self.answered: Sensors | None = None
@@ -114,7 +122,7 @@ class JsonSession:
         self._answer = b""
 
     def handle(self, data: bytes) -> bytes | None:
-        """The answer to one datagram, or None for a refused one."""
+        """The answer to one datagram, or None for a refused one (or a repeat, ``answer_once``)."""
         try:
             packet = parse_servo_packet(data)
         except PacketError as exc:
@@ -122,11 +130,11 @@ class JsonSession:
             return None
         return self.frame(packet)
 
-    def frame(self, packet: ServoPacket) -> bytes:
+    def frame(self, packet: ServoPacket) -> bytes | None:
         last = self.last_count
         if last is not None and packet.frame_count == last:
             self.counts["resent"] += 1
-            return self._answer
+            return None if self.answer_once else self._answer
         if last is not None and packet.frame_count < last:
             self.counts["restarts"] += 1
             self.physics.reset()
@@ -265,7 +273,7 @@ def main(argv: list[str]) -> int:
     config = read_config(JsonBackendConfig, argv)
     if config is None:
         return 2
-    session = JsonSession(config.physics())
+    session = JsonSession(config.physics(), answer_once=config.link.lockstep_s is not None)
     return serve_physics(
         "ardupilot-json",
         session,

@@ -36,6 +36,11 @@ class Frames(Protocol):
     """The state the last answer reported (noise included)."""
 
 
+WALL_CLOCK_COUNTS = ("resent",)
+"""The counts (by prefix) that depend on the wall clock (ArduPilot repeats a frame after a second
+without an answer): in lockstep they stay out of the recording, in the process's log at its end."""
+
+
 class BusRecord:
     """The physics on a run's bus, for its recording: ``vehicle/<index>/physics`` (what it answered
     and the servo outputs it was given) every ``period_s`` of physics time, stamped on the run's
@@ -81,10 +86,16 @@ class BusRecord:
             "attitude": list(sensors.attitude),
             "gyro": list(sensors.gyro),
             "accel_body": list(sensors.accel_body),
-            "counts": dict(session.counts),
+            "counts": self._counts(session),
         }
         stamp = round((t - (self.origin_s or 0.0)) * NS) if self.lockstep else time.time_ns() - self.epoch_ns
         self.publisher.put(stamp, canonical_json(message))
+
+    def _counts(self, session: Frames) -> dict[str, int]:
+        counts = dict(session.counts)
+        if self.lockstep:  # a re-run must find the same
+            counts = {k: v for k, v in counts.items() if not k.startswith(WALL_CLOCK_COUNTS)}
+        return counts
 
     def close(self) -> None:
         bus.report_sent(self.session, self.keys, f"physics-{self.index}", self.publishers)

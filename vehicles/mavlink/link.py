@@ -10,10 +10,12 @@ system call costs more than the frames in it.
 
 from __future__ import annotations
 
+import fcntl
 import math
 import select
 import socket
 import struct
+import termios
 import time
 from collections import OrderedDict
 from collections.abc import Callable
@@ -121,6 +123,51 @@ class LinkStats:
     one; signing links: frames unsigned, forged or replayed (``vehicles.mavlink.signing``)."""
 
 
+def unsent(sock: socket.socket) -> int:
+    """What of the bytes written to ``sock`` has not reached the other end yet (Linux's SIOCOUTQ,
+    TIOCOUTQ's number): for TCP the bytes the peer's kernel has not acknowledged, so 0 means that
+    everything written is in the peer's socket, whenever the peer reads it; for UDP the datagrams
+    still in this host's send path. 0 where the call is refused (a closed socket)."""
+    try:
+        return int.from_bytes(fcntl.ioctl(sock.fileno(), termios.TIOCOUTQ, b"\0\0\0\0"), "little", signed=True)
+    except (OSError, ValueError):
+        return 0
+
+
+_NETLINK_SOCK_DIAG, _SOCK_DIAG_BY_FAMILY, _NLM_F_REQUEST, _NLMSG_ERROR = 4, 20, 1, 2
+_INET_DIAG_NOCOOKIE = 0xFFFFFFFF
+
+
+def peer_unsent(sock: socket.socket) -> int:
+    """What the far end of the TCP connection ``sock`` has written toward it that has not reached
+    ``sock`` yet: the write queue of the far end's socket (bytes it holds unacknowledged), asked of
+    the kernel by its 4-tuple (Linux's sock_diag, as ``ss`` asks; any user may). 0 means that all
+    the far end wrote so far is in ``sock``, read or not. 0 also where the kernel cannot say (not
+    Linux, not IPv4 TCP, the connection gone): the caller then takes what has arrived."""
+    try:
+        local_host, local_port = sock.getsockname()[:2]
+        remote_host, remote_port = sock.getpeername()[:2]
+        far_end = (
+            struct.pack("!HH", remote_port, local_port)
+            + socket.inet_aton(remote_host)
+            + bytes(12)
+            + socket.inet_aton(local_host)
+            + bytes(12)
+            + struct.pack("=III", 0, _INET_DIAG_NOCOOKIE, _INET_DIAG_NOCOOKIE)
+        )
+        request = struct.pack("=BBBBI", socket.AF_INET, socket.IPPROTO_TCP, 0, 0, 0xFFFFFFFF) + far_end
+        header = struct.pack("=IHHII", 16 + len(request), _SOCK_DIAG_BY_FAMILY, _NLM_F_REQUEST, 1, 0)
+        with socket.socket(socket.AF_NETLINK, socket.SOCK_DGRAM, _NETLINK_SOCK_DIAG) as netlink:
+            netlink.settimeout(1.0)
+            netlink.send(header + request)
+            answer = netlink.recv(4096)
+        if len(answer) < 16 + 72 or struct.unpack_from("=H", answer, 4)[0] == _NLMSG_ERROR:
+            return 0
+        return int(struct.unpack_from("=I", answer, 16 + 4 + 48 + 8)[0])  # inet_diag_msg.idiag_wqueue
+    except (OSError, ValueError, AttributeError, struct.error):
+        return 0
+
+
 class MavlinkLink:
     """Args:
     system_id, component_id: this end's ids.
@@ -171,6 +218,14 @@ class MavlinkLink:
     @property
     def address(self) -> Address:
         return self._sock.getsockname()
+
+    def in_flight(self) -> int:
+        """Bytes sent that the kernel still holds on their way (``unsent``)."""
+        return unsent(self._sock)
+
+    def peer_in_flight(self) -> int:
+        """0: a datagram the far end sent is here whole or not at all (nothing to wait for)."""
+        return 0
 
     def close(self) -> None:
         self.flush()

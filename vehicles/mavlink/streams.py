@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from vehicles.mavlink.link import MAX_FRAMES, Address, pack
+from vehicles.mavlink.link import MAX_FRAMES, Address, pack, peer_unsent, unsent
 
 MAX_CLIENTS = 8
 CONNECT_TIMEOUT_S = 0.2
@@ -154,6 +154,16 @@ class StreamLink:
                 continue
             if written < len(data) and stream.tcp is not None:
                 self._drop(stream)
+
+    def in_flight(self) -> int:
+        """Bytes written to the TCP streams that their far ends have not acknowledged yet
+        (``link.unsent``): 0 once all of it is in the far ends' sockets."""
+        return sum(unsent(s.tcp) for s in self._streams if s.tcp is not None)
+
+    def peer_in_flight(self) -> int:
+        """Bytes the far ends of the TCP streams have written that are not here yet
+        (``link.peer_unsent``): 0 once all they wrote so far can be read here."""
+        return sum(peer_unsent(s.tcp) for s in self._streams if s.tcp is not None)
 
     def receive(self, handle: Callable[[mavlink.MAVLink_message], None]) -> int:
         """Accept waiting TCP clients, read what each stream has, hand each good message to
