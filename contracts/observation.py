@@ -53,6 +53,28 @@ class Observation:
         """(B,) own distance to target, m."""
         return portable.ufunc("hypot")(self.to_target[:, 0], self.to_target[:, 1])
 
+    @property
+    def slots(self) -> int:
+        """k, the neighbour slots of each row."""
+        return int(self.neighbour_present.shape[1])
+
+    def nearest(self, k: int) -> Observation:
+        """The same rows with only their first ``k`` neighbour slots (``k <= slots``). The slots
+        are filled nearest first, so this is exactly the observation of k neighbours: a policy
+        whose network sees 2 and whose shield sees 8 is given one observation of 8."""
+        if k > self.slots:
+            raise ValueError(f"{k} neighbour slots asked of an observation of {self.slots}")
+        if k == self.slots:
+            return self
+        return Observation(
+            self.to_target,
+            self.velocity,
+            self.neighbour_offset[:, :k],
+            self.neighbour_velocity[:, :k],
+            self.neighbour_remaining[:, :k],
+            self.neighbour_present[:, :k],
+        )
+
 
 def observe(
     position: FloatArray,

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import socket
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 import pytest
 
 from agents.companion.autopilot_link import Companion, Phase
-from agents.policies.policy import PacePolicy, load_policy
+from agents.policies.policy import ActorPolicy, PacePolicy, load_policy
 from contracts.errors import ConfigError
 from contracts.geo import Home
 from contracts.observation import Observation, observe
@@ -248,3 +249,36 @@ def test_a_batch_of_decisions_has_the_bits_of_each_decision_alone(spec: str) -> 
     alone = [act_together([(a, ask)])[0] for a, ask in zip(agents, asks)]
     assert np.array_equal(np.array(together), np.array(alone))
     assert np.all(np.isfinite(together)) and np.any(np.array(together) != 0.0)
+
+
+def test_an_agent_observes_for_its_actors_shield_every_neighbour_it_hears(tmp_path: Path) -> None:
+    """The network reads its k = 2 nearest; the agent gives the policy all it hears (up to the
+    shield's bound), so that the shield avoids a third neighbour coming head on."""
+    from agents.companion.agent import Agent, Ask, act_together
+    from agents.companion.config import AgentConfig
+    from agents.learning.export import export_actor
+    from agents.learning.networks import Actor
+    from agents.policies.baselines import SHIELD_NEIGHBOURS, OrcaShield
+    from contracts.observation import observation_size
+    from harness.recording.process_replay import CapturedLink
+
+    path = tmp_path / "shielded.npz"
+    export_actor(Actor(observation_size(2)), path, shield=OrcaShield())
+    config = AgentConfig(id=0, bus="tcp/127.0.0.1:7447", policy=str(path), max_speed=4.0)
+    agent = Agent(config, CapturedLink(1, 191))
+    assert agent.slots == SHIELD_NEIGHBOURS and agent.batch_key[1] == SHIELD_NEIGHBOURS
+    agent.companion.state.velocity = np.array([4.0, 0.0, 0.0])
+    agent.target = np.array([100.0, 0.0])
+    heard = [((5.0, 10.0), (0.0, 0.0)), ((5.0, -10.0), (0.0, 0.0)), ((12.0, 0.0), (-4.0, 0.0))]
+    neighbours = [{"position": list(p), "velocity": list(v), "remaining_m": 50.0} for p, v in heard]
+    flown = act_together([(agent, Ask(np.zeros(2), neighbours, None))])[0]
+    obs = observe(
+        np.zeros((1, 2)), np.array([[4.0, 0.0]]), np.array([[100.0, 0.0]]),
+        np.array([[p for p, _ in heard]]), np.array([[v for _, v in heard]]), np.full((1, 3), 50.0),
+        np.ones((1, 3), bool), SHIELD_NEIGHBOURS, config.observation_range_m,
+    )  # fmt: skip
+    policy = agent.policy
+    assert isinstance(policy, ActorPolicy)
+    np.testing.assert_array_equal(flown, policy.act(obs)[0])
+    two = OrcaShield(neighbours=2).filter(obs, policy.wanted(obs), 4.0)[0]
+    assert not np.array_equal(flown, two)  # the third neighbour made the difference

@@ -17,11 +17,13 @@ from typing import Any
 import numpy as np
 import pytest
 
+from agents.companion.neighbours import HEARD
 from agents.learning.env import EnvConfig
 from agents.learning.evaluate import Case, random_case, rollout
 from agents.learning.export import export_actor
 from agents.learning.networks import Actor
 from agents.policies.baselines import (
+    SHIELD_NEIGHBOURS,
     OrcaPolicy,
     OrcaShield,
     PacedOrcaPolicy,
@@ -29,7 +31,7 @@ from agents.policies.baselines import (
     orca_velocity,
     preferred_velocity,
 )
-from agents.policies.policy import load_policy
+from agents.policies.policy import ActorPolicy, load_policy, observation_slots
 from agents.scenario import parse_scenario
 from contracts.errors import ConfigError
 from contracts.observation import Observation, observation_size, observe
@@ -367,6 +369,59 @@ def test_an_actor_files_shield_and_paced_fields_are_read_back_and_anything_else_
         load_policy(str(tmp_path / "bad.npz"), 4.0)
 
 
+def test_the_shield_avoids_a_neighbour_the_network_does_not_observe() -> None:
+    """Two neighbours abreast are the nearest (the network's k = 2); a third, farther, comes head
+    on. The shield that considers all it is given swerves; one that considers the network's two
+    flies on into the third."""
+    side, ahead = [(5.0, 10.0), (5.0, -10.0)], [(12.0, 0.0)]
+    wide = _obs((0, 0), (4, 0), (100, 0), side + ahead, [(0.0, 0.0)] * 2 + [(-4.0, 0.0)], k=8)
+    wanted = np.array([[4.0, 0.0]])
+    two = OrcaShield(neighbours=2).filter(wide, wanted, 4.0)[0]
+    every = OrcaShield().filter(wide, wanted, 4.0)[0]
+    assert OrcaShield().neighbours == SHIELD_NEIGHBOURS == HEARD  # every neighbour the radio delivers
+    assert abs(two[1]) < 0.05 and abs(every[1]) > 0.5
+    # the first k slots of a wider observation are the k-neighbour observation itself
+    narrow = _obs((0, 0), (4, 0), (100, 0), side + ahead, [(0.0, 0.0)] * 2 + [(-4.0, 0.0)], k=2)
+    for name in ("neighbour_offset", "neighbour_velocity", "neighbour_remaining", "neighbour_present"):
+        np.testing.assert_array_equal(getattr(wide.nearest(2), name), getattr(narrow, name))
+    np.testing.assert_array_equal(OrcaShield(neighbours=2).filter(narrow, wanted, 4.0)[0], two)
+    with pytest.raises(ValueError, match="9 neighbour slots asked of an observation of 8"):
+        wide.nearest(9)
+
+
+def test_an_actor_files_shield_says_how_many_it_considers_and_older_files_their_networks(tmp_path: Path) -> None:
+    shield = OrcaShield(neighbours=6)
+    assert shield.as_spec()["neighbours"] == 6 and OrcaShield.from_spec(shield.as_spec()) == shield
+    legacy = {k: v for k, v in shield.as_spec().items() if k != "neighbours"}
+    assert OrcaShield.from_spec(legacy, neighbours=2) == OrcaShield(neighbours=2)
+    for bad, why in (
+        (legacy, "expected the fields"),  # a version-4 file must say it
+        ({**shield.as_spec(), "neighbours": 2.0}, "neighbours = 2.0"),
+        ({**shield.as_spec(), "neighbours": True}, "neighbours = True"),
+        ({**shield.as_spec(), "neighbours": 65}, "neighbours = 65"),
+        ({**shield.as_spec(), "neighbours": -1}, "neighbours = -1"),
+    ):
+        with pytest.raises(ConfigError, match=why):
+            OrcaShield.from_spec(bad)
+    path = tmp_path / "actor.npz"
+    export_actor(Actor(observation_size(2)), path, shield=OrcaShield())
+    actor = load_policy(str(path), 4.0)
+    assert isinstance(actor, ActorPolicy) and actor.view == SHIELD_NEIGHBOURS and actor.neighbours == 2
+    assert observation_slots(actor, 2) == SHIELD_NEIGHBOURS and observation_slots(OrcaPolicy(4.0), 2) == 2
+    with pytest.raises(ConfigError, match="set agents.neighbours = 2"):
+        observation_slots(actor, 3)
+    with pytest.raises(ConfigError, match="reads 8 slots, the observation has 2"):
+        actor.act(_obs((0, 0), (4, 0), (100, 0), [(12.0, 0.0)], [(-4.0, 0.0)], k=2))
+    with np.load(path) as f:
+        arrays = {k: f[k] for k in f.files}
+    spec = json.loads(str(arrays["spec"]))
+    spec["version"] = 3
+    del spec["shield"]["neighbours"]
+    np.savez(tmp_path / "v3.npz", **{**arrays, "spec": np.array(json.dumps(spec))})
+    old = load_policy(str(tmp_path / "v3.npz"), 4.0)
+    assert isinstance(old, ActorPolicy) and old.shield == OrcaShield(neighbours=2) and old.view == 2
+
+
 # ---------------------------------------------------------------- in swarm run
 def test_orca_flies_in_a_lockstep_run_and_its_agents_replay_exactly(tmp_path: Path) -> None:
     text = ORCA2.read_text()
@@ -379,3 +434,41 @@ def test_orca_flies_in_a_lockstep_run_and_its_agents_replay_exactly(tmp_path: Pa
     for agent in (0, 1):
         result = compare(replay_agent(out, agent), out)
         assert result.equal, result.report()
+
+
+def test_swarm_evals_rows_say_what_a_shield_changed_and_fly_the_network_alone_beside_it(tmp_path: Path) -> None:
+    """A shielded actor's row counts the decisions its shield changed; ``with_bare_networks``
+    adds the same network without it, on the same episodes."""
+    from agents import policies
+    from agents.learning.evaluate import (
+        ActorAct,
+        Split,
+        conflict_case,
+        evaluate,
+        format_table,
+        policy_act,
+        with_bare_networks,
+    )
+
+    bundled = policies.path(policies.DEFAULT)
+    assert bundled is not None
+    with np.load(bundled) as f:
+        arrays = {k: f[k] for k in f.files}
+    paths = {}
+    for name, shield in (("every", OrcaShield()), ("none", OrcaShield(neighbours=0))):
+        spec = {**json.loads(str(arrays["spec"])), "version": 4, "shield": shield.as_spec()}
+        paths[name] = tmp_path / f"{name}.npz"  # the bundled network behind these shields
+        np.savez(paths[name], **{**arrays, "spec": np.array(json.dumps(spec))})
+    acts = with_bare_networks({name: policy_act(str(path)) for name, path in paths.items()})
+    acts["builtin:orca"] = policy_act("builtin:orca")
+    assert list(acts) == ["every", "every (no shield)", "none", "none (no shield)", "builtin:orca"]
+    assert isinstance(acts["every (no shield)"], ActorAct) and not acts["every (no shield)"].shielded
+    rows = evaluate(acts, Split("test", (conflict_case(6, 4.0, 2),), 5))
+    by = {r["policy"]: r for r in rows}
+    assert 0.0 < by["every"]["shield_changed"] <= 1.0 and by["every"]["shield_mean_change_mps"] > 0.0
+    assert by["none"]["shield_changed"] == 0.0  # no neighbour considered: it only caps the speed
+    assert by["every (no shield)"]["shield"] == "off" and by["every (no shield)"]["shield_changed"] is None
+    assert by["none (no shield)"]["success_rate"] == by["every (no shield)"]["success_rate"]  # one network
+    assert "shield" not in by["builtin:orca"]
+    table = format_table(rows)
+    assert "every (no shield)" in table and f"{100 * by['every']['shield_changed']:.0f}%" in table

@@ -7,7 +7,7 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 from agents.learning import swarm_observation
-from agents.learning.env import EnvConfig, SwarmNavigation
+from agents.learning.env import CONFLICT_RADIUS_M, EnvConfig, SwarmNavigation
 from agents.learning.parallel import SwarmParallelEnv
 from agents.policies.policy import PacePolicy
 from contracts.observation import (
@@ -159,3 +159,25 @@ def test_observation_vectors_saturate_far_targets_and_scale_speeds() -> None:
     np.testing.assert_array_equal(vec[0, own + slot :], 0.0)  # the empty second slot
     with pytest.raises(ValueError):
         EnvConfig(agents=0)
+
+
+@pytest.mark.parametrize("agents", [2, 6, 24, 40])
+def test_conflict_episodes_meet_at_one_point_at_the_same_time(agents: int) -> None:
+    """Every start on one circle, every target opposite: straight paths of equal length through
+    the centre, so at equal speeds everyone is there at once; neighbours on the circle are
+    ``min_start_separation_m`` apart however many there are, and all lies inside the area."""
+    side = 100.0 if agents <= 24 else 160.0
+    c = EnvConfig(agents=agents, envs=6, size_m=(side, side), conflict_fraction=1.0)
+    env = SwarmNavigation(c, seed=3)
+    env.reset()
+    starts, targets = env.model.position_ned[..., :2], env.target
+    centre = (starts + targets) / 2
+    np.testing.assert_allclose(centre, np.broadcast_to(centre[:, :1], centre.shape), atol=1e-9)
+    radius = np.hypot(*(starts - centre).transpose(2, 0, 1))
+    np.testing.assert_allclose(radius, np.broadcast_to(radius[:, :1], radius.shape), rtol=1e-12)
+    assert np.all(radius >= CONFLICT_RADIUS_M[0] - 1e-9)
+    gaps = np.hypot(*(starts[:, :, None] - starts[:, None]).transpose(3, 0, 1, 2)) + np.eye(agents) * 1e9
+    assert gaps.min() >= c.min_start_separation_m - 1e-9
+    assert np.all(np.abs(np.concatenate([starts, targets])) <= side / 2 - c.goal_radius_m + 1e-9)
+    with pytest.raises(ValueError, match="is too small"):
+        SwarmNavigation(EnvConfig(agents=80, envs=1, conflict_fraction=1.0)).reset()

@@ -85,7 +85,7 @@ def test_swarm_imitate_runs_from_a_config_file(tmp_path: Path) -> None:
         "\n".join(
             f"{k} = {json.dumps(list(v) if isinstance(v, tuple) else v)}"
             for k, v in vars(c).items()
-            if k not in ("name",)
+            if k not in ("name",) and v is not None  # TOML has no null: a None field is left out
         )
     )
     done = subprocess.run(
@@ -115,7 +115,8 @@ def test_a_shielded_actor_is_picked_exported_and_flown_behind_its_shield(tmp_pat
     assert actor.paced and actor.weights[0].shape[0] == observation_size(2, paced=True)
     obs = observe(
         np.zeros((2, 2)), np.zeros((2, 2)), np.array([[40.0, 0.0], [0.0, -30.0]]),
-        np.array([[[3.0, 0.5]], [[0.0, -2.5]]]), np.zeros((2, 1, 2)), np.zeros((2, 1)), np.ones((2, 1), bool), 2, 50.0,
+        np.array([[[3.0, 0.5]], [[0.0, -2.5]]]), np.zeros((2, 1, 2)), np.zeros((2, 1)), np.ones((2, 1), bool),
+        actor.view, 50.0,
     )  # fmt: skip
     wanted = actor.forward(actor.vector(obs)) * np.array([[4.0], [2.0]])
     np.testing.assert_array_equal(actor.act(obs), OrcaShield().filter(obs, wanted, np.array([4.0, 2.0])))

@@ -497,7 +497,9 @@ def test_swarm_eval_prints_a_table_and_writes_json(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
     assert "high_speed @12 m/s" in done.stdout and "split: test (seed 1099511627793)" in done.stdout
     rows = json.loads(out.read_text())
-    assert [r["policy"] for r in rows] == ["bundled:navigation", *BASELINES]  # side by side, the same episodes
+    # side by side, the same episodes; the shielded actor's network also alone
+    assert [r["policy"] for r in rows] == ["bundled:navigation", "bundled:navigation (no shield)", *BASELINES]
+    assert [r.get("shield") for r in rows[:2]] == ["on", "off"] and 0.0 <= rows[0]["shield_changed"] <= 1.0
     assert {r["scenario"] for r in rows} == {"high_speed @12 m/s"} and {r["split"] for r in rows} == {"test"}
     assert rows[0]["success_rate"] == 1.0
     bad = subprocess.run(

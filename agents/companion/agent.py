@@ -1,10 +1,11 @@
 """The agent: the companion computer's logic for vehicle i, without the process around it.
 
 Each decision it takes its own state from the vehicle's MAVLink telemetry and the states its
-neighbours published at the previous tick, keeps the k nearest within its observation range,
-runs its policy, checks the command against the safety limits and sends it as a velocity
-setpoint. ``agents.companion.process`` runs it against the bus and a MAVLink link; process
-replay (``harness.recording.process_replay``) runs it against a recording.
+neighbours published at the previous tick, keeps the nearest within its observation range (its
+policy's k, or all it hears for an actor's shield: ``Agent.slots``), runs its policy, checks the
+command against the safety limits and sends it as a velocity setpoint. ``agents.companion.process``
+runs it against the bus and a MAVLink link; process replay (``harness.recording.process_replay``)
+runs it against a recording.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from agents.companion.autopilot_link import Companion, Phase
 from agents.companion.config import AgentConfig
 from agents.companion.neighbours import HEARD, Peers
 from agents.companion.safety import MAX_ALTITUDE, Limits
-from agents.policies.policy import Policy, load_policy
+from agents.policies.policy import Policy, load_policy, observation_slots
 from contracts import portable
 from contracts.messages import DROP_PAYLOAD, SWARM_STARTED, canonical_json, event
 from contracts.observation import Observation, observe
@@ -70,7 +71,7 @@ def warm_up(policy: Policy, config: AgentConfig) -> None:
         -near,
         np.ones((1, 1)),
         np.ones((1, 1), dtype=bool),
-        config.neighbours,
+        observation_slots(policy, config.neighbours),
         config.observation_range_m,
     )
     policy.act(obs)
@@ -79,7 +80,7 @@ def warm_up(policy: Policy, config: AgentConfig) -> None:
 def _observations(asks: list[tuple[Agent, Ask]]) -> Observation:
     """The observations of B agents that share a ``batch_key``; their neighbours padded to the
     most any of them hears (padding is never observed)."""
-    config = asks[0][0].config
+    first = asks[0][0]
     b, m = len(asks), max(1, *(len(a.neighbours or ()) for _, a in asks))
     pos, vel, rem = np.zeros((b, m, 2)), np.zeros((b, m, 2)), np.zeros((b, m))
     valid = np.zeros((b, m), dtype=bool)
@@ -94,8 +95,8 @@ def _observations(asks: list[tuple[Agent, Ask]]) -> Observation:
         vel,
         rem,
         valid,
-        config.neighbours,
-        config.observation_range_m,
+        first.slots,
+        first.config.observation_range_m,
     )
 
 
@@ -116,6 +117,8 @@ class Agent:
     def __init__(self, config: AgentConfig, link: FrameSink, policy: Policy | None = None) -> None:
         self.config = config
         self.policy = policy if policy is not None else load_policy(config.policy, config.max_speed)
+        self.slots = observation_slots(self.policy, config.neighbours)
+        """The neighbour slots it observes: its k, or more for an actor whose shield considers more."""
         self.link = link
         self.companion = Companion(
             link.mav,
@@ -187,7 +190,7 @@ class Agent:
     @property
     def batch_key(self) -> tuple[int, int, float]:
         """Agents with equal keys may be asked as one batch: one policy object, one observation."""
-        return id(self.policy), self.config.neighbours, self.config.observation_range_m
+        return id(self.policy), self.slots, self.config.observation_range_m
 
     def _neighbours(self, position: np.ndarray, tick: dict | None) -> list[dict]:
         """The states this decision hears: its peers' on the wall clock, the tick's in lockstep."""
@@ -228,7 +231,7 @@ class Agent:
 
     @property
     def _radio(self) -> tuple[float, int]:
-        return self.config.observation_range_m, max(HEARD, self.config.neighbours)
+        return self.config.observation_range_m, max(HEARD, self.config.neighbours)  # as the harness's radio
 
     def end(self) -> None:
         """Begin leaving the vehicle safe (``config.on_end``); ``decide`` carries it out."""

@@ -62,6 +62,12 @@ CROSSING_ATTEMPTS = 10_000
 """Draws of a crossing episode before giving up (20 agents hardly ever fit around one point)."""
 CROSSING_CENTRE = 0.6
 """Crossing episodes meet in this central share of the area (per axis), leaving room for the paths."""
+CONFLICT_RADIUS_M = (20.0, 35.0)
+"""Conflict episodes: the radius of the circle the agents start on, drawn per episode (at least
+what ``min_start_separation_m`` between neighbours on it needs)."""
+CONFLICT_JITTER = 0.1
+"""Conflict episodes: each agent's bearing on the circle moves by up to this share of the even
+spacing, so that the conflict is symmetric but not exactly (exact symmetry is a tie no one breaks)."""
 FORMATION_SPACING = (1.0, 1.4)
 """Packed episodes: a formation's spacing, in multiples of ``min_start_separation_m``, drawn per
 formation."""
@@ -110,6 +116,11 @@ class EnvConfig:
     from one random point and has its target beyond it on the same line, so that at equal
     speeds they all arrive there together (the conflicts that random starts and targets in a
     large area seldom make)."""
+    conflict_fraction: float = 0.0
+    """Share of random 2-D episodes (after the crossing and packed ones) that are symmetric
+    conflicts: the agents evenly around a circle (``CONFLICT_RADIUS_M``), each target on the
+    opposite side, so that every straight path meets at the centre at the same time. Unlike
+    crossing episodes these fit any N (the circle grows)."""
     packed_fraction: float = 0.0
     """Share of random 2-D episodes (after the crossing ones) whose targets form a tight grid
     (``formation``): 1 to sqrt(N) rows, ``FORMATION_SPACING`` apart, turned at random, and whose
@@ -124,8 +135,9 @@ class EnvConfig:
             raise ValueError("max_speed, goal_radius_m and period_s must be > 0")
         if self.speed_range is not None and not 0 < self.speed_range[0] <= self.speed_range[1]:
             raise ValueError("speed_range must be (lo, hi) with 0 < lo <= hi")
-        if not 0.0 <= self.crossing_fraction <= 1.0 or not 0.0 <= self.packed_fraction <= 1.0 - self.crossing_fraction:
-            raise ValueError("crossing_fraction and packed_fraction must be in [0, 1], together at most 1")
+        fractions = (self.crossing_fraction, self.packed_fraction, self.conflict_fraction)
+        if min(fractions) < 0.0 or sum(fractions) > 1.0:
+            raise ValueError("crossing, packed and conflict fractions must be >= 0, together at most 1")
 
 
 @dataclass(frozen=True)
@@ -171,7 +183,8 @@ class SwarmNavigation:
         altitude. ``starts``/``targets``: (E, N, 2) north/east, random when None. Returns obs."""
         c = self.config
         m = np.ones(c.envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        if starts is None and targets is None and c.crossing_fraction + c.packed_fraction > 0 and c.dims == 2:
+        shaped = c.crossing_fraction + c.packed_fraction + c.conflict_fraction
+        if starts is None and targets is None and shaped > 0 and c.dims == 2:
             starts, targets = self._random_episodes(m)
         starts = self._random_points(m) if starts is None else np.asarray(starts, dtype=float)
         targets = self._random_targets(m, starts) if targets is None else np.asarray(targets, dtype=float)
@@ -211,15 +224,19 @@ class SwarmNavigation:
 
     def _random_episodes(self, mask: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(E, N, 2) starts and targets: crossing ones in ``crossing_fraction`` of the masked
-        environments, packed ones in ``packed_fraction``, independent random points in the others."""
+        environments, packed ones in ``packed_fraction``, conflicts in ``conflict_fraction``,
+        independent random points in the others."""
         c = self.config
         kind = self.rng.random(c.envs)
         crossing = mask & (kind < c.crossing_fraction)
         packed = mask & ~crossing & (kind < c.crossing_fraction + c.packed_fraction)
-        starts = self._random_points(mask & ~crossing)
-        targets = self._random_targets(mask & ~crossing & ~packed, starts)
+        conflict = mask & ~crossing & ~packed & (kind < c.crossing_fraction + c.packed_fraction + c.conflict_fraction)
+        starts = self._random_points(mask & ~crossing & ~conflict)
+        targets = self._random_targets(mask & ~crossing & ~packed & ~conflict, starts)
         for e in np.flatnonzero(crossing):
             starts[e], targets[e] = self._crossing_paths()
+        for e in np.flatnonzero(conflict):
+            starts[e], targets[e] = self._conflict_paths()
         for e in np.flatnonzero(packed):
             targets[e] = self._formation()
             if self.rng.random() < 0.5:
@@ -260,6 +277,28 @@ class SwarmNavigation:
             f"no crossing episode of {c.agents} agents {c.min_start_separation_m:g} m apart in {CROSSING_ATTEMPTS} "
             "draws: fewer agents, or crossing_fraction = 0"
         )
+
+    def _conflict_paths(self) -> tuple[FloatArray, FloatArray]:
+        """(N, 2) starts and targets of a symmetric conflict: N bearings evenly around a circle
+        (turned at random, each moved by up to ``CONFLICT_JITTER`` of the spacing), the starts
+        on it and each target opposite its start, the circle's centre anywhere it fits. Its
+        radius is drawn from ``CONFLICT_RADIUS_M``, and is at least what puts neighbouring
+        starts ``min_start_separation_m`` apart. ``ValueError`` where the area cannot hold it."""
+        c = self.config
+        n = c.agents
+        spacing = 2.0 * np.pi / n
+        bearing = self.rng.uniform(0.0, 2.0 * np.pi) + spacing * (
+            np.arange(n) + self.rng.uniform(-CONFLICT_JITTER, CONFLICT_JITTER, n)
+        )
+        closest = spacing * (1.0 - 2.0 * CONFLICT_JITTER)  # the smallest angle between neighbours
+        needed = c.min_start_separation_m / (2.0 * np.sin(closest / 2)) if n > 1 else 0.0
+        radius = max(self.rng.uniform(*CONFLICT_RADIUS_M), needed)
+        room = np.array(c.size_m) / 2 - c.goal_radius_m - radius
+        if np.any(room < 0):
+            raise ValueError(f"a conflict of {n} agents needs a circle of {radius:.1f} m: {c.size_m} m is too small")
+        centre = self.rng.uniform(-room, room)
+        way = np.stack([np.cos(bearing), np.sin(bearing)], axis=-1)
+        return centre + radius * way, centre - radius * way
 
     # ------------------------------------------------------------------ stepping
     def step(self, action: FloatArray) -> Step:
@@ -348,8 +387,10 @@ class SwarmNavigation:
         self._heard_velocity[m] = self._velocity[m, :, :2]
 
     # ------------------------------------------------------------------ what the agents see
-    def observation(self) -> Observation:
-        """Every agent's ``Observation``, flattened to a batch of E * N rows."""
+    def observation(self, slots: int | None = None) -> Observation:
+        """Every agent's ``Observation``, flattened to a batch of E * N rows, with ``slots``
+        neighbour slots (None: the config's k). Nearest first, so the first k of a wider view
+        (an actor's shield's) are the k-neighbour observation."""
         c = self.config
         return swarm_observation(
             self._position[..., :2],
@@ -357,7 +398,7 @@ class SwarmNavigation:
             self.target,
             self._heard_position,
             self._heard_velocity,
-            c.neighbours,
+            c.neighbours if slots is None else slots,
             c.observation_range_m,
         )
 

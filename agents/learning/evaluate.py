@@ -13,14 +13,19 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
 
 from agents.learning import stats
-from agents.learning.env import EnvConfig, SwarmNavigation
+from agents.learning.env import CONFLICT_RADIUS_M, EnvConfig, SwarmNavigation
 from agents.learning.task import succeeded
+from agents.policies.baselines import within_speed
 from contracts.observation import Observation
+
+if TYPE_CHECKING:
+    from agents.policies.policy import ActorPolicy
 
 Act = Callable[[Observation, np.ndarray], np.ndarray]
 """(observation of E*N agents, (E*N,) maximum speeds) -> (E*N, 2) velocity references, m/s."""
@@ -55,18 +60,39 @@ def random_case(agents: int, speed: float, episodes: int) -> Case:
     return Case(f"random N={agents} @{speed:g} m/s", env, None, None)
 
 
+CONFLICT_AGENTS = (6, 10, 16, 20, 24)
+CONFLICT_SPEED = 4.0
+CONFLICT_SIDE_M = 100.0
+"""The area of a conflict row: the largest circle (``agents.learning.env.CONFLICT_RADIUS_M``) fits."""
+
+
+def conflict_case(agents: int, speed: float, episodes: int) -> Case:
+    """Symmetric conflicts (``EnvConfig.conflict_fraction``): every straight path meets at one
+    point at the same time."""
+    env = EnvConfig(
+        agents=agents,
+        envs=episodes,
+        size_m=(CONFLICT_SIDE_M, CONFLICT_SIDE_M),
+        max_speed=speed,
+        conflict_fraction=1.0,
+        max_steps=step_limit(2 * CONFLICT_RADIUS_M[1], speed),
+    )
+    return Case(f"conflict N={agents} @{speed:g} m/s", env, None, None)
+
+
 def step_limit(distance_m: float, speed: float) -> int:
     """Decisions allowed: three times the straight flight at full speed, plus 30 s."""
     return int(math.ceil((3 * distance_m / speed + 30.0) / 0.1))
 
 
-def rollout(case: Case, act: Act, seed: int = 0, end_on_collision: bool = False) -> dict:
+def rollout(case: Case, act: Act, seed: int = 0, end_on_collision: bool = False, slots: int | None = None) -> dict:
     """Fly the case's episodes to their end; returns one table row (``row``'s fields).
 
     An episode ends when the swarm is in its goal at once, or at the case's step limit. A
     collision fails it but does not end it, so that every collision of the flight is counted;
     ``end_on_collision`` ends it there instead (the same success rate, sooner: training's
-    evaluations)."""
+    evaluations). ``slots``: the neighbour slots ``act`` is observed with, nearest first (an
+    actor's shield may consider more than the case's k, ``ActorAct.slots``); None: the k."""
     c = case.env
     env = SwarmNavigation(c, seed=seed)
     rng = np.random.default_rng(seed)
@@ -79,7 +105,7 @@ def rollout(case: Case, act: Act, seed: int = 0, end_on_collision: bool = False)
     env.reset(starts=starts, targets=targets)
     if case.payload_kg is not None:
         env.model.set_payload(np.broadcast_to(case.payload_kg, (c.envs, c.agents)))
-    return row(case, _fly(c, env, act, end_on_collision))
+    return row(case, _fly(c, env, act, end_on_collision, c.neighbours if slots is None else slots))
 
 
 @dataclass
@@ -102,7 +128,7 @@ class Flights:
     """The mean change of the commanded velocity per decision, m/s."""
 
 
-def _fly(c: EnvConfig, env: SwarmNavigation, act: Act, end_on_collision: bool) -> Flights:
+def _fly(c: EnvConfig, env: SwarmNavigation, act: Act, end_on_collision: bool, slots: int) -> Flights:
     e, n = c.envs, c.agents
     running = np.ones(e, dtype=bool)
     f = Flights(
@@ -114,7 +140,7 @@ def _fly(c: EnvConfig, env: SwarmNavigation, act: Act, end_on_collision: bool) -
     last = np.zeros((e, n, 2))
     speeds = np.repeat(env.max_speed, n)
     for step in range(c.max_steps):
-        command = _act_running(act, env.observation(), speeds, running, n)
+        command = _act_running(act, env.observation(slots), speeds, running, n)
         if step:
             f.smoothness += np.where(running, np.hypot(*(command - last).transpose(2, 0, 1)).mean(axis=1), 0.0)
             change_count += running
@@ -211,19 +237,80 @@ def row(case: Case, f: Flights) -> dict:
     return out
 
 
-def policy_act(spec: str) -> Act:
-    """The ``Act`` of a policy spec as ``agents.policies.policy.load_policy`` reads it (the agent's path)."""
+def policy_act(spec: str, shield: bool = True) -> Act:
+    """The ``Act`` of a policy spec as ``agents.policies.policy.load_policy`` reads it (the agent's
+    path): an ``ActorAct`` for an exported actor (``shield=False``: without its shield)."""
     from agents.policies.policy import ActorPolicy, load_policy
 
     policy = load_policy(spec, 1.0)  # fails now on a bad spec
+    if isinstance(policy, ActorPolicy):
+        return ActorAct(policy, shield)
 
     def act(obs: Observation, speeds: np.ndarray) -> np.ndarray:
-        if isinstance(policy, ActorPolicy):
-            policy.max_speed = speeds
-            return policy.act(obs)
         return load_policy(spec, speeds).act(obs)
 
     return act
+
+
+BARE = " (no shield)"
+"""Added to a shielded actor's name for its network flown alone (``with_bare_networks``)."""
+
+
+def with_bare_networks(acts: dict[str, Act]) -> dict[str, Act]:
+    """``acts`` with, after each shielded ``ActorAct``, the same network without its shield
+    (named with ``BARE``): how much of its safety is the network's own."""
+    out: dict[str, Act] = {}
+    for name, act in acts.items():
+        out[name] = act
+        if isinstance(act, ActorAct) and act.shielded:
+            out[name + BARE] = ActorAct(act.policy, shield=False)
+    return out
+
+
+SHIELD_CHANGE_MPS = 0.1
+"""A decision the shield changed by more than this counts as changed (``ActorAct``)."""
+
+
+class ActorAct:
+    """An exported actor as the agents fly it (an ``Act``): behind its shield, or without it
+    (``shield=False``: the network's own velocities). Behind it, it counts the decisions flown
+    since ``start``, those the shield changed by more than ``SHIELD_CHANGE_MPS`` and the sum of
+    the changes (``shield_figures``). A change is measured from the network's velocity within
+    the maximum speed: the environment (and the agent's limits) would cap it anyway."""
+
+    def __init__(self, policy: ActorPolicy, shield: bool = True) -> None:
+        self.policy = policy
+        self.shielded = shield and policy.shield is not None
+        self.start()
+
+    def start(self) -> None:
+        self.decisions, self.changed, self.change_sum_mps = 0, 0, 0.0
+
+    def slots(self, neighbours: int) -> int:
+        """The neighbour slots it is observed with where the agents observe ``neighbours``
+        (``agents.policies.policy.observation_slots``; the network's k without the shield)."""
+        from agents.policies.policy import observation_slots
+
+        return observation_slots(self.policy, neighbours) if self.shielded else neighbours
+
+    def __call__(self, obs: Observation, speeds: np.ndarray) -> np.ndarray:
+        self.policy.max_speed = speeds
+        if not self.shielded:
+            return self.policy.wanted(obs)
+        wanted, flown = self.policy.decide(obs)
+        change = np.hypot(*(flown - within_speed(wanted, speeds)).T)  # not the speed limit, which binds anyway
+        self.decisions += len(change)
+        self.changed += int(np.count_nonzero(change > SHIELD_CHANGE_MPS))
+        self.change_sum_mps += float(change.sum())
+        return flown
+
+    def shield_figures(self) -> dict:
+        """What the shield did since ``start``: ``shield`` (``on``, or ``off`` flown without it),
+        the share of decisions it changed and their mean change, m/s (None without it)."""
+        if not self.shielded:
+            return {"shield": "off", "shield_changed": None, "shield_mean_change_mps": None}
+        d = max(self.decisions, 1)
+        return {"shield": "on", "shield_changed": self.changed / d, "shield_mean_change_mps": self.change_sum_mps / d}
 
 
 @dataclass(frozen=True)
@@ -238,35 +325,51 @@ class Split:
 
 def evaluate(acts: dict[str, Act], split: Split, progress: Callable[[dict], None] | None = None) -> list[dict]:
     """Every case of ``split`` flown by every policy of ``acts`` (name -> ``Act``), the same
-    episodes for each: rows case by case, the policies side by side (each row's ``policy``)."""
+    episodes for each: rows case by case, the policies side by side (each row's ``policy``; an
+    ``ActorAct``'s rows add its ``shield_figures``)."""
     rows = []
     for case in split.cases:
         for name, act in acts.items():
-            rows.append({"policy": name, "split": split.name, **rollout(case, act, split.seed)})
+            slots, figures = None, {}
+            if isinstance(act, ActorAct):
+                act.start()
+                slots = act.slots(case.env.neighbours)
+            result = rollout(case, act, split.seed, slots=slots)
+            if isinstance(act, ActorAct):
+                figures = act.shield_figures()
+            rows.append({"policy": name, "split": split.name, **result, **figures})
             if progress is not None:
                 progress(rows[-1])
     return rows
 
 
 HEAD = (
-    f"{'scenario':<22} {'policy':<18} {'N':>3} {'eps':>4} {'success':>15} {'collide':>15} "
-    f"{'per agent-h':>17} {'t_success s':>13} {'spread s':>12} {'min sep m':>12} {'smooth':>6}"
+    f"{'scenario':<22} {'policy':<30} {'N':>3} {'eps':>4} {'success':>15} {'collide':>15} "
+    f"{'per agent-h':>17} {'t_success s':>13} {'spread s':>12} {'min sep m':>12} {'smooth':>6} {'shield':>11}"
 )
 
 
 def format_table(rows: list[dict]) -> str:
     """Rows as a text table: rates with their 95 % intervals in brackets, means +- the half-width of
-    theirs; min sep is the mean of the episodes' nearest approaches (the worst in brackets)."""
+    theirs; min sep is the mean of the episodes' nearest approaches (the worst in brackets); shield
+    is the share of decisions a shield changed by more than ``SHIELD_CHANGE_MPS`` and their mean
+    change, m/s."""
     lines = [HEAD, "-" * len(HEAD)]
     for r in rows:
         lines.append(
-            f"{r['scenario']:<22} {r.get('policy', '-'):<18} {r['agents']:>3} {r['episodes']:>4} "
+            f"{r['scenario']:<22} {r.get('policy', '-'):<30} {r['agents']:>3} {r['episodes']:>4} "
             f"{_rate(r['success_rate'], r['success_ci']):>15} {_rate(r['collision_rate'], r['collision_ci']):>15} "
             f"{_per_hour(r):>17} {_mean_text(r, 'mean_time_to_success_s', 'mean_time_to_success_ci'):>13} "
             f"{_mean_text(r, 'arrival_spread_s', 'arrival_spread_ci'):>12} {_separation_text(r):>12} "
-            f"{_fmt(r['smoothness'], 3):>6}"
+            f"{_fmt(r['smoothness'], 3):>6} {_shield_text(r):>11}"
         )
     return "\n".join(lines)
+
+
+def _shield_text(r: dict) -> str:
+    if r.get("shield_changed") is None:
+        return r.get("shield", "-")
+    return f"{100 * r['shield_changed']:.0f}% {r['shield_mean_change_mps']:.2f}"
 
 
 def _rate(value: float, ci: list[float]) -> str:

@@ -44,7 +44,7 @@ from agents.learning.export import OFFSET_SCALE_M, export_actor
 from agents.learning.networks import Actor
 from agents.learning.train_config import VALIDATION_CASES, VALIDATION_SEED
 from agents.learning.train_log import MetricsLog, provenance
-from agents.policies.baselines import OrcaShield, paced_velocity, preferred_velocity
+from agents.policies.baselines import SHIELD_NEIGHBOURS, OrcaShield, paced_velocity, preferred_velocity
 from contracts.errors import ConfigError
 from contracts.observation import NEAR_M, Observation, observation_layout, observation_vector
 
@@ -112,8 +112,15 @@ class ImitationConfig:
     (``builtin:paced-orca``) decides on and the plain layout does not show."""
     shield: bool = True
     """Fly, pick and export the actor behind ORCA (``agents.policies.baselines.OrcaShield``): its velocities
-    are made collision-free against the neighbours it observes. DAgger then gathers the states the
-    shielded actor reaches, and the validation picks the shielded actor."""
+    are made collision-free against the neighbours it hears (``shield_neighbours``). DAgger then
+    gathers the states the shielded actor reaches, and the validation picks the shielded actor."""
+    shield_neighbours: int = SHIELD_NEIGHBOURS
+    """The most neighbours the shield considers, nearest first: all an agent hears by default; the
+    shield of the actor files before version 4 considered the ``neighbours`` its network observes."""
+    demonstrator_neighbours: int | None = None
+    """The neighbours the demonstrator observes, nearest first; None: the actor's ``neighbours``.
+    More makes a privileged teacher: it avoids neighbours the actor does not observe, and the
+    actor learns what to do from what it does observe."""
     validation_episodes: int = 16
     """Episodes of each validation case per round."""
     threads: int = 1
@@ -149,7 +156,10 @@ class Imitation:
         self.rng = np.random.default_rng(c.seed)
         self.demonstrator = policy_act(c.demonstrator)
         self.unobstructed = UNOBSTRUCTED.get(c.demonstrator, preferred_velocity)
-        self.shield = OrcaShield() if c.shield else None
+        self.shield = OrcaShield(neighbours=c.shield_neighbours) if c.shield else None
+        self.teacher_slots = c.neighbours if c.demonstrator_neighbours is None else c.demonstrator_neighbours
+        self.view = max(c.neighbours, self.teacher_slots, self.shield.neighbours if self.shield else 0)
+        """The neighbour slots observed: the most that the network, the demonstrator or the shield reads."""
         dim = _obs_dim(c)
         self.actor = Actor(dim, c.hidden)
         self.opt = torch.optim.Adam(self.actor.parameters(), lr=c.lr)
@@ -204,13 +214,14 @@ class Imitation:
         env.reset()
         inputs, labels, weights = [], [], []
         for step in range(c.episode_steps):
-            obs, speeds = env.observation(), np.repeat(env.max_speed, n)
-            vectors = observation_vector(obs, speeds, OFFSET_SCALE_M, c.paced_observation)
-            wanted = self.demonstrator(obs, speeds) / speeds[:, None]
+            obs, speeds = env.observation(self.view), np.repeat(env.max_speed, n)
+            vectors = self._vectors(obs, speeds)
+            taught = obs.nearest(self.teacher_slots)
+            wanted = self.demonstrator(taught, speeds) / speeds[:, None]
             if step % c.record_every == 0:
                 inputs.append(vectors.astype(np.float32))
                 labels.append(wanted.astype(np.float32))
-                weights.append(self._weights(obs, speeds, wanted).astype(np.float32))
+                weights.append(self._weights(taught, speeds, wanted).astype(np.float32))
             flown = wanted if self.rng.random() < beta else self._learner(obs, vectors, speeds)
             out = env.step((flown * speeds[:, None]).reshape(envs, n, 2))
             done = out.terminated | out.truncated
@@ -263,12 +274,16 @@ class Imitation:
         row = {}
         for agents, speed in VALIDATION_CASES:
             case = random_case(agents, speed, self.c.validation_episodes)
-            result = rollout(case, self._as_act(), VALIDATION_SEED, end_on_collision=True)
+            result = rollout(case, self._as_act(), VALIDATION_SEED, end_on_collision=True, slots=self.view)
             row[f"val/random_{agents}_{speed:g}mps"] = result["success_rate"]
         row["val/worst"] = min(row.values())
         return row
 
     # ------------------------------------------------------------------ the actor
+    def _vectors(self, obs: Observation, speeds: np.ndarray) -> np.ndarray:
+        """(B, D) the network's input from an observation of ``view`` slots (its nearest k)."""
+        return observation_vector(obs.nearest(self.c.neighbours), speeds, OFFSET_SCALE_M, self.c.paced_observation)
+
     @torch.no_grad()
     def _act(self, vectors: np.ndarray) -> np.ndarray:
         """(B, D) observation vectors -> (B, 2) normalized actions."""
@@ -281,11 +296,11 @@ class Imitation:
         return self.shield.filter(obs, self._act(vectors) * speeds[:, None], speeds) / speeds[:, None]
 
     def _as_act(self) -> Act:
-        """The actor as ``agents.policies.policy.ActorPolicy`` flies it: velocities, behind its shield."""
+        """The actor as ``agents.policies.policy.ActorPolicy`` flies it: velocities, behind its shield
+        (from observations of ``view`` slots)."""
 
         def act(obs: Observation, speeds: np.ndarray) -> np.ndarray:
-            vectors = observation_vector(obs, speeds, OFFSET_SCALE_M, self.c.paced_observation)
-            wanted = self._act(vectors) * speeds[:, None]
+            wanted = self._act(self._vectors(obs, speeds)) * speeds[:, None]
             return wanted if self.shield is None else self.shield.filter(obs, wanted, speeds)
 
         return act

@@ -59,6 +59,12 @@ def paced_velocity(obs: Observation, max_speed: float | np.ndarray, arrive_gain:
     return direction * speed[:, None]
 
 
+SHIELD_NEIGHBOURS = 8
+"""The most neighbours ``OrcaShield`` considers by default: every one an agent hears (the radio's
+bounded table, ``agents.companion.neighbours.HEARD``; RVO2's own default is 10). Its cost grows
+with them: ``bench/bench_shield.py``."""
+
+
 @dataclass(frozen=True)
 class StraightPolicy:
     """Straight-line flight at the maximum speed: the lower bound, avoiding no one."""
@@ -117,6 +123,11 @@ class OrcaShield:
     the maximum: slow agents still fit between neighbours that stand in their goals 5 m apart.
     ``PacedOrcaPolicy`` filters pace's velocity with it; an exported actor may name one in its
     spec (``shield``), and then flies behind it.
+
+    It considers the first ``neighbours`` slots of the observation it is given, nearest first:
+    an actor behind it is observed with that many (``ActorPolicy.view``), however few its
+    network reads, so that the shield avoids every neighbour the agent hears. A baseline is
+    observed with the agents' k and so considers those.
     """
 
     radius_m: float = 1.5
@@ -130,6 +141,8 @@ class OrcaShield:
     """ORCA's horizon, shorter than ``OrcaPolicy``'s 5 s: the larger radius keeps its margin."""
     period_s: float = 0.1
     """The decision period (RVO2's time step)."""
+    neighbours: int = SHIELD_NEIGHBOURS
+    """The most neighbours it considers, nearest first (``SHIELD_NEIGHBOURS``: all an agent hears)."""
 
     LIMITS: ClassVar[dict[str, tuple[float, float]]] = {
         "radius_m": (0.1, 50.0),
@@ -137,29 +150,42 @@ class OrcaShield:
         "time_horizon_s": (0.1, 60.0),
         "period_s": (0.01, 10.0),
     }
+    """The number fields of its spec and their ranges (``neighbours``, an integer, has ``NEIGHBOUR_LIMITS``)."""
+    NEIGHBOUR_LIMITS: ClassVar[tuple[int, int]] = (0, 64)
 
     def filter(self, obs: Observation, wanted: np.ndarray, max_speed: float | np.ndarray) -> np.ndarray:
-        """(B, 2) m/s: ``wanted`` (B, 2) made collision-free, each row within its maximum speed."""
+        """(B, 2) m/s: ``wanted`` (B, 2) made collision-free against the first ``neighbours``
+        slots of ``obs`` (all of them where it has fewer), each row within its maximum speed."""
+        seen = obs.nearest(min(self.neighbours, obs.slots))
         vmax = _speeds(max_speed, len(wanted))
-        radius = self.radius_m + self.lag_s * _fastest(obs) / 2
-        return orca_rows(obs, wanted, vmax, radius, self.time_horizon_s, self.period_s)
+        radius = self.radius_m + self.lag_s * _fastest(seen) / 2
+        return orca_rows(seen, wanted, vmax, radius, self.time_horizon_s, self.period_s)
 
-    def as_spec(self) -> dict[str, float | str]:
-        return {"method": "orca", **{name: getattr(self, name) for name in self.LIMITS}}
+    def as_spec(self) -> dict[str, float | int | str]:
+        return {"method": "orca", **{name: getattr(self, name) for name in self.LIMITS}, "neighbours": self.neighbours}
 
     @classmethod
-    def from_spec(cls, spec: object) -> OrcaShield:
-        """The shield an actor file's spec names; ``ConfigError`` for anything else."""
+    def from_spec(cls, spec: object, neighbours: int | None = None) -> OrcaShield:
+        """The shield an actor file's spec names; ``ConfigError`` for anything else.
+
+        ``neighbours``: what a spec without that field considers (a version-3 actor file's shield
+        considered the neighbours its network observes); None: the field is required."""
         if not isinstance(spec, dict) or spec.get("method") != "orca":
             raise ConfigError(f"unknown shield {spec!r}: the one shield is {{'method': 'orca', ...}}")
         values = {k: v for k, v in spec.items() if k != "method"}
-        if set(values) != set(cls.LIMITS):
-            raise ConfigError(f"shield {spec!r}: expected the fields {sorted(cls.LIMITS)}")
+        if neighbours is not None and "neighbours" not in values:
+            values["neighbours"] = neighbours
+        if set(values) != {*cls.LIMITS, "neighbours"}:
+            raise ConfigError(f"shield {spec!r}: expected the fields {sorted({*cls.LIMITS, 'neighbours'})}")
         for name, (low, high) in cls.LIMITS.items():
             v = values[name]
             if isinstance(v, bool) or not isinstance(v, int | float) or not low <= v <= high:
                 raise ConfigError(f"shield {name} = {v!r}: must be a number in [{low:g}, {high:g}]")
-        return cls(**{k: float(v) for k, v in values.items()})
+        low_k, high_k = cls.NEIGHBOUR_LIMITS
+        k = values.pop("neighbours")
+        if isinstance(k, bool) or not isinstance(k, int) or not low_k <= k <= high_k:
+            raise ConfigError(f"shield neighbours = {k!r}: must be an integer in [{low_k}, {high_k}]")
+        return cls(**{name: float(v) for name, v in values.items()}, neighbours=k)
 
 
 @dataclass(frozen=True)
@@ -205,7 +231,7 @@ def orca_rows(
             time_horizon_s,
             period_s,
         )
-    return _within(out, vmax)
+    return within_speed(out, vmax)
 
 
 def orca_velocity(
@@ -268,7 +294,8 @@ def _pair(v: np.ndarray) -> tuple[float, float]:
     return float(v[0]), float(v[1])
 
 
-def _within(command: np.ndarray, vmax: np.ndarray) -> np.ndarray:
-    """RVO2 limits speeds in single precision: the last bit may pass ``vmax``; scale back to it."""
+def within_speed(command: np.ndarray, vmax: np.ndarray) -> np.ndarray:
+    """(B, 2) ``command`` scaled back to each row's ``vmax`` (B,) where it is faster (RVO2 limits
+    speeds in single precision: the last bit may pass ``vmax``)."""
     norm = portable.ufunc("hypot")(command[:, 0], command[:, 1])
     return command * np.minimum(1.0, vmax / np.maximum(norm, 1e-9))[:, None]

@@ -19,11 +19,13 @@ from contracts.errors import ConfigError
 from contracts.observation import HORIZON_S, NEAR_M, SPEED_REF_MPS, Observation, observation_layout, observation_vector
 
 FORMAT = "swarm-actor"
-VERSION = 3
-"""Of exported actor files. 3: an optional ``shield`` and the paced observation (``observation.paced``);
-2: near-field offsets and the maximum speed observed (1 had neither)."""
-READABLE = (2, 3)
-"""The versions ``ActorPolicy`` reads: a version-2 file has neither shield nor paced observation."""
+VERSION = 4
+"""Of exported actor files. 4: the shield says how many neighbours it considers (``neighbours``);
+3: an optional ``shield`` and the paced observation (``observation.paced``); 2: near-field offsets
+and the maximum speed observed (1 had neither)."""
+READABLE = (2, 3, 4)
+"""The versions ``ActorPolicy`` reads: a version-2 file has neither shield nor paced observation,
+a version-3 file's shield considers the neighbours its network observes."""
 
 
 class Policy(Protocol):
@@ -69,7 +71,9 @@ class ActorPolicy:
     """An exported actor (``agents.learning.export``): observation vector -> MLP (ReLU) -> tanh -> times
     the maximum speed, computed by ``agents.policies.mlp`` in a fixed order (the same bits on any CPU).
     An actor whose spec names a ``shield`` (``agents.policies.baselines.OrcaShield``) flies behind it:
-    its velocities are what the shield makes of the network's.
+    its velocities are what the shield makes of the network's. The network reads the nearest
+    ``neighbours`` slots of the observation, the shield the nearest ``shield.neighbours``: the
+    observation it is given has ``view`` slots, the larger of the two (``observation_slots``).
 
     Args:
         path: the ``.npz`` file.
@@ -100,10 +104,13 @@ class ActorPolicy:
         if not isinstance(self.paced, bool):
             raise ConfigError(f"policy file {str(path)!r}: observation paced = {self.paced!r}, not true or false")
         _check_observation(path, observation, self.neighbours, self.paced)
+        legacy = self.neighbours if self.spec["version"] < 4 else None
         try:
-            self.shield = None if self.spec.get("shield") is None else OrcaShield.from_spec(self.spec["shield"])
+            self.shield = None if self.spec.get("shield") is None else OrcaShield.from_spec(self.spec["shield"], legacy)
         except ConfigError as exc:
             raise ConfigError(f"policy file {str(path)!r}: {exc}") from None
+        self.view = self.neighbours if self.shield is None else max(self.neighbours, self.shield.neighbours)
+        """The neighbour slots it reads: its network's, or its shield's where that considers more."""
         self.weights = tuple(np.ascontiguousarray(w, dtype=np.float32) for w, _ in layers)
         self.biases = tuple(np.ascontiguousarray(b, dtype=np.float32) for _, b in layers)
         _check_shapes(path, self.weights, self.biases, len(observation_layout(self.neighbours, self.paced)))
@@ -111,21 +118,50 @@ class ActorPolicy:
         self.forward(np.zeros((1, self.weights[0].shape[0])))  # compiled (or loaded) now, not at the first tick
 
     def vector(self, obs: Observation) -> np.ndarray:
-        """(B, D) the actor's input, laid out as its spec says."""
-        if obs.neighbour_offset.shape[1] != self.neighbours:
-            raise ConfigError(
-                f"the policy observes {self.neighbours} neighbours, the agents "
-                f"{obs.neighbour_offset.shape[1]}: set agents.neighbours = {self.neighbours}"
-            )
-        return observation_vector(obs, self.max_speed, self.offset_scale_m, self.paced)
+        """(B, D) the actor's input, laid out as its spec says, from the nearest ``neighbours``
+        slots of ``obs`` (which has at least that many)."""
+        if obs.slots < self.neighbours:
+            raise _neighbours_differ(self.neighbours, obs.slots)
+        return observation_vector(obs.nearest(self.neighbours), self.max_speed, self.offset_scale_m, self.paced)
 
     def forward(self, vec: np.ndarray) -> np.ndarray:
         """(B, D) -> (B, 2) normalized actions in [-1, 1], float64."""
         return mlp.forward(vec, self.weights, self.biases)
 
+    def wanted(self, obs: Observation) -> np.ndarray:
+        """(B, 2) m/s: the network's velocities, before any shield."""
+        return self.forward(self.vector(obs)) * self.max_speed.reshape(-1, 1)  # (B, 2) x (1 or B, 1)
+
+    def decide(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+        """(B, 2) m/s twice: what the network wants, and what it flies (the same without a
+        shield). ``obs`` has ``view`` slots; ``ConfigError`` otherwise."""
+        if obs.slots != self.view:
+            raise ConfigError(
+                f"the policy observes {self.neighbours} neighbours and reads {self.view} slots, the observation has "
+                f"{obs.slots}: set agents.neighbours = {self.neighbours}"
+            )
+        wanted = self.wanted(obs)
+        return wanted, wanted if self.shield is None else self.shield.filter(obs, wanted, self.max_speed)
+
     def act(self, obs: Observation) -> np.ndarray:
-        wanted = self.forward(self.vector(obs)) * self.max_speed.reshape(-1, 1)  # (B, 2) x (1 or B, 1)
-        return wanted if self.shield is None else self.shield.filter(obs, wanted, self.max_speed)
+        return self.decide(obs)[1]
+
+
+def observation_slots(policy: Policy, neighbours: int) -> int:
+    """The neighbour slots to observe for ``policy`` where the agents observe ``neighbours``:
+    those, or an actor's ``view`` (its shield may consider more). ``ConfigError`` where an actor's
+    network observes another number than the agents."""
+    if not isinstance(policy, ActorPolicy):
+        return neighbours
+    if policy.neighbours != neighbours:
+        raise _neighbours_differ(policy.neighbours, neighbours)
+    return policy.view
+
+
+def _neighbours_differ(policy: int, agents: int) -> ConfigError:
+    return ConfigError(
+        f"the policy observes {policy} neighbours, the agents {agents}: set agents.neighbours = {policy}"
+    )
 
 
 def _check_observation(path: str | Path, observation: dict, neighbours: int, paced: bool) -> None:

@@ -76,7 +76,11 @@ def build_parser() -> argparse.ArgumentParser:
     imitate = sub.add_parser("imitate", help="train the agents' actor to fly as a demonstrator does (DAgger; ORCA)")
     _run_options(imitate, "ImitationConfig fields (default: imitate ORCA)", "runs/imitate")
     imitate.set_defaults(func=_imitate)
-    evaluate = sub.add_parser("eval", help="fly the paper's and random scenarios in the batched environment")
+    evaluate = sub.add_parser(
+        "eval",
+        help="fly the paper's scenarios, random swarms and symmetric conflicts in the batched environment "
+        "(a shielded actor also without its shield)",
+    )
     evaluate.add_argument(
         "--policy",
         action="append",
@@ -196,7 +200,7 @@ def _eval(args: argparse.Namespace) -> int:
     import dataclasses
     import json
 
-    from agents.learning.evaluate import HEAD, evaluate, format_table, policy_act, random_case
+    from agents.learning.evaluate import HEAD, evaluate, format_table, policy_act, random_case, with_bare_networks
     from agents.policies import DEFAULT
     from contracts.errors import ConfigError
     from harness.scenarios.evaluation import split
@@ -221,7 +225,7 @@ def _eval(args: argparse.Namespace) -> int:
     baselines = [] if args.baselines == "none" else [b for b in args.baselines.split(",") if b]
     names = list(dict.fromkeys([*(args.policy or [DEFAULT]), *baselines]))
     try:
-        acts = {name: policy_act(name) for name in names}
+        acts = with_bare_networks({name: policy_act(name) for name in names})
     except ConfigError as exc:
         print(f"swarm eval: {exc}", file=sys.stderr)
         return 2

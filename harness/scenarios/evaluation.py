@@ -5,7 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 from agents.learning.env import EnvConfig
-from agents.learning.evaluate import RANDOM_AGENTS, RANDOM_SPEEDS, Case, Split, random_case, step_limit
+from agents.learning.evaluate import (
+    CONFLICT_AGENTS,
+    CONFLICT_SPEED,
+    RANDOM_AGENTS,
+    RANDOM_SPEEDS,
+    Case,
+    Split,
+    conflict_case,
+    random_case,
+    step_limit,
+)
 from agents.learning.train_config import VALIDATION_CASES, VALIDATION_SEED
 from harness.scenarios.bundled import bundled
 
@@ -51,9 +61,11 @@ def scenario_case(name: str, speed: float, episodes: int) -> Case:
 
 
 def standard_cases(episodes: int = 100) -> list[Case]:
-    """The test split's cases: the paper's scenarios, then random swarms of every size and speed."""
+    """The test split's cases: the paper's scenarios, random swarms of every size and speed, then
+    the symmetric conflicts of every size (``swarm eval --only conflict``: that family alone)."""
     cases = [scenario_case(name, speed, episodes) for name, speed in PAPER_CASES]
     cases += [random_case(n, v, episodes) for n in RANDOM_AGENTS for v in RANDOM_SPEEDS]
+    cases += [conflict_case(n, CONFLICT_SPEED, episodes) for n in CONFLICT_AGENTS]
     return cases
 
 
