@@ -76,6 +76,10 @@ class ImitationConfig:
     """Each episode's maximum speed, drawn log-uniformly, m/s."""
     crossing_fraction: float = 0.5
     """Share of episodes whose paths all cross at one point (swarms of up to 6: more do not fit)."""
+    conflict_fraction: float = 0.0
+    """Share of episodes that are symmetric conflicts (``agents.learning.env.EnvConfig.conflict_fraction``:
+    every path through one point at the same time), at every size (after the crossing and packed
+    ones)."""
     packed_fraction: float = 0.3
     """Share of episodes whose targets (and in half of them the starts) form a tight grid, as the
     paper's line_10 and swarm_50 do (``agents.learning.env.EnvConfig.packed_fraction``). Without them the
@@ -130,6 +134,9 @@ class ImitationConfig:
             raise ConfigError("sizes must be >= 1, rounds and episode_steps >= 1")
         if not 0 < self.beta_decay <= 1 or self.record_every < 1 or self.epochs < 1:
             raise ConfigError("beta_decay must be in (0, 1], record_every and epochs >= 1")
+        shares = (self.crossing_fraction, self.packed_fraction, self.conflict_fraction)
+        if min(shares) < 0 or sum(shares) > 1:
+            raise ConfigError("crossing, packed and conflict fractions must be >= 0, together at most 1")
 
     @classmethod
     def from_toml(cls, path: Path, **overrides: Any) -> ImitationConfig:
@@ -243,13 +250,15 @@ class Imitation:
     def _env_config(self, n: int, envs: int) -> EnvConfig:
         c = self.c
         side = 100.0 * math.sqrt(n / 3)
+        crossing = c.crossing_fraction if n <= 6 else 0.0
         return EnvConfig(
             agents=n,
             envs=envs,
             size_m=(side, side),
             speed_range=c.speed_range,
-            crossing_fraction=c.crossing_fraction if n <= 6 else 0.0,
+            crossing_fraction=crossing,
             packed_fraction=c.packed_fraction,
+            conflict_fraction=c.conflict_fraction,
             max_steps=c.episode_steps,
             neighbours=c.neighbours,
             observation_range_m=c.observation_range_m,

@@ -39,6 +39,10 @@ PAPER_CASES = (
 """Bundled scenarios and the speed each is flown at."""
 
 
+RANDOM_LARGE = ((100, 4.0),)
+"""Random swarms beyond ``RANDOM_AGENTS``, at one speed each (N=100 is 100 agents in a 577 m square)."""
+
+
 def scenario_case(name: str, speed: float, episodes: int) -> Case:
     """The bundled scenario ``name`` flown at ``speed`` m/s, ``episodes`` at once."""
     s = bundled(name)
@@ -61,10 +65,12 @@ def scenario_case(name: str, speed: float, episodes: int) -> Case:
 
 
 def standard_cases(episodes: int = 100) -> list[Case]:
-    """The test split's cases: the paper's scenarios, random swarms of every size and speed, then
-    the symmetric conflicts of every size (``swarm eval --only conflict``: that family alone)."""
+    """The test split's cases: the paper's scenarios, random swarms of every size and speed, the
+    large ones (``RANDOM_LARGE``), then the symmetric conflicts of every size (``swarm eval --only
+    conflict``: that family alone)."""
     cases = [scenario_case(name, speed, episodes) for name, speed in PAPER_CASES]
     cases += [random_case(n, v, episodes) for n in RANDOM_AGENTS for v in RANDOM_SPEEDS]
+    cases += [random_case(n, v, episodes) for n, v in RANDOM_LARGE]
     cases += [conflict_case(n, CONFLICT_SPEED, episodes) for n in CONFLICT_AGENTS]
     return cases
 
