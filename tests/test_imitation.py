@@ -68,6 +68,10 @@ def test_bad_configs_and_a_missing_checkpoint_are_refused(tmp_path: Path) -> Non
         ImitationConfig(sizes=())
     with pytest.raises(ConfigError):
         ImitationConfig(beta_decay=0.0)
+    with pytest.raises(ConfigError, match="together at most 1"):
+        ImitationConfig(crossing_fraction=0.5, packed_fraction=0.3, conflict_fraction=0.3)
+    with pytest.raises(ConfigError, match="together at most 1"):
+        ImitationConfig(conflict_fraction=-0.1)
     with pytest.raises(ConfigError, match="nothing to resume"):
         Imitation(tiny(tmp_path, name="none"), resume=True)
     path = tmp_path / "bad.toml"
