@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from agents.scenario import ScenarioError, formation, load_scenario, parse_scenario
@@ -42,6 +43,7 @@ def test_every_paper_case_is_bundled_and_random_50_beside_them() -> None:
         "line_10",
         "swarm_50",
         "random_50",  # beyond the paper: swarm eval's random N=50 as a scenario (issue 17)
+        "conflict_20",  # and its symmetric conflict of 20 (issue 32)
     }
     assert bundled("demo").name == DEMO
 
@@ -153,6 +155,15 @@ def test_formations_are_distinct_and_centred(kind: str) -> None:
     assert sum(p[0] for p in pts) / 12 == pytest.approx(5.0)
     assert sum(p[1] for p in pts) / 12 == pytest.approx(-3.0)
     assert min(math.dist(a, b) for i, a in enumerate(pts) for b in pts[i + 1 :]) >= 4.0 - 1e-9
+
+
+def test_a_target_circle_turned_half_round_sends_every_vehicle_across() -> None:
+    conflict = bundled("conflict_20")
+    starts = np.array([v.start for v in conflict.vehicles])
+    targets = np.array([v.target for v in conflict.vehicles])
+    np.testing.assert_allclose(targets, -starts, atol=1e-9)  # through the centre, all at 25 m
+    np.testing.assert_allclose(np.hypot(*starts.T), 25.0)
+    assert starts[0] == pytest.approx((25.0, 0.0))  # the first due north (bearing 0)
 
 
 FLEET = """

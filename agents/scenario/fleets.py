@@ -145,7 +145,7 @@ class FleetReader(FieldReader):
         if not isinstance(spec, dict):
             self.fail(path, 'must be a table: { layout = "grid" | "line" | "circle" | "random", ... }')
             return [(0.0, 0.0)] * count
-        self.known(spec, path, {"layout", "center", "spacing_m", "radius_m", "heading_deg", "seed"})
+        self.known(spec, path, {"layout", "center", "spacing_m", "radius_m", "heading_deg", "bearing_deg", "seed"})
         kind = self.choice(spec, path, "layout", None, LAYOUTS)
         if kind == "random" or "seed" in spec:
             return self.random_layout(spec, path, count, env)
@@ -153,7 +153,8 @@ class FleetReader(FieldReader):
         spacing = self.number(spec, path, "spacing_m", 5.0, positive=True)
         radius = self.number(spec, path, "radius_m", 20.0, positive=True)
         heading = math.radians(self.number(spec, path, "heading_deg", 90.0, lo=-360.0, hi=360.0))
-        points = formation(kind, count, center, spacing, radius, heading)
+        bearing = math.radians(self.number(spec, path, "bearing_deg", 0.0, lo=-360.0, hi=360.0))
+        points = formation(kind, count, center, spacing, radius, heading, bearing)
         outside = [p for p in points if not env.contains(p)]
         if outside:
             self.fail(path, f"{len(outside)} of {count} positions fall outside the environment")
@@ -181,13 +182,17 @@ class FleetReader(FieldReader):
                     return
 
 
-def formation(kind: str, count: int, center: Point, spacing: float, radius: float, heading: float) -> list[Point]:
+def formation(
+    kind: str, count: int, center: Point, spacing: float, radius: float, heading: float, bearing: float = 0.0
+) -> list[Point]:
     """Positions of ``count`` vehicles in a layout around ``center``.
 
-    grid: rows of ceil(sqrt(count)); line: along ``heading`` (0 = north, 90 = east); circle: of ``radius``.
+    grid: rows of ceil(sqrt(count)); line: along ``heading`` (0 = north, 90 = east); circle: of
+    ``radius``, evenly, the first at ``bearing`` (radians, 0 = north) from the centre (a target
+    circle at ``bearing`` + 180 degrees sends each vehicle across: a symmetric conflict).
     """
     if kind == "circle":
-        angles = [2 * portable.PI * i / count for i in range(count)]
+        angles = [bearing + 2 * portable.PI * i / count for i in range(count)]
         return [(center[0] + radius * portable.cos(a), center[1] + radius * portable.sin(a)) for a in angles]
     if kind == "line":
         offsets = [(i - (count - 1) / 2) * spacing for i in range(count)]
