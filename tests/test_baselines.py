@@ -472,3 +472,34 @@ def test_swarm_evals_rows_say_what_a_shield_changed_and_fly_the_network_alone_be
     assert "shield" not in by["builtin:orca"]
     table = format_table(rows)
     assert "every (no shield)" in table and f"{100 * by['every']['shield_changed']:.0f}%" in table
+
+
+def test_format_table_widens_the_policy_column_for_a_long_name():
+    """Every line of a table keeps its columns where the header has them, however long a policy's
+    name (an actor file's path, with " (no shield)" after it)."""
+    from agents.learning.evaluate import POLICY_WIDTH, format_table
+
+    row = {
+        "scenario": "conflict N=6 @4 m/s",
+        "agents": 6,
+        "episodes": 2,
+        "success_rate": 1.0,
+        "success_ci": [0.2, 1.0],
+        "collision_rate": 0.0,
+        "collision_ci": [0.0, 0.8],
+        "smoothness": 0.1,
+        "collisions_per_agent_hour": 0.0,
+        "collisions_per_agent_hour_ci": [0.0, 1.0],
+        "mean_time_to_success_s": 20.0,
+        "mean_time_to_success_ci": [19.0, 21.0],
+        "arrival_spread_s": 2.0,
+        "arrival_spread_ci": [1.0, 3.0],
+        "min_separation_m": 3.0,
+        "worst_separation_m": 2.0,
+    }
+    long = "runs/imitate/imitation/policy.npz (no shield)"
+    assert len(long) > POLICY_WIDTH
+    lines = format_table([{**row, "policy": "builtin:orca"}, {**row, "policy": long}]).splitlines()
+    at = lines[0].index(" N ")
+    assert {line.index(" 6 ", len("conflict N=6 @4 m/s")) for line in lines[2:]} == {at}
+    assert format_table([{**row, "policy": "builtin:orca"}], len(long)).splitlines()[0] == lines[0]

@@ -343,21 +343,29 @@ def evaluate(acts: dict[str, Act], split: Split, progress: Callable[[dict], None
     return rows
 
 
-HEAD = (
-    f"{'scenario':<22} {'policy':<30} {'N':>3} {'eps':>4} {'success':>15} {'collide':>15} "
-    f"{'per agent-h':>17} {'t_success s':>13} {'spread s':>12} {'min sep m':>12} {'smooth':>6} {'shield':>11}"
-)
+POLICY_WIDTH = 30
+"""The policy column's least width; a longer name widens it for the whole table."""
 
 
-def format_table(rows: list[dict]) -> str:
+def table_head(policy_width: int = POLICY_WIDTH) -> str:
+    """The table's header line, its policy column ``policy_width`` wide."""
+    return (
+        f"{'scenario':<22} {'policy':<{policy_width}} {'N':>3} {'eps':>4} {'success':>15} {'collide':>15} "
+        f"{'per agent-h':>17} {'t_success s':>13} {'spread s':>12} {'min sep m':>12} {'smooth':>6} {'shield':>11}"
+    )
+
+
+def format_table(rows: list[dict], policy_width: int | None = None) -> str:
     """Rows as a text table: rates with their 95 % intervals in brackets, means +- the half-width of
     theirs; min sep is the mean of the episodes' nearest approaches (the worst in brackets); shield
     is the share of decisions a shield changed by more than ``SHIELD_CHANGE_MPS`` and their mean
-    change, m/s."""
-    lines = [HEAD, "-" * len(HEAD)]
+    change, m/s. The policy column is ``policy_width`` wide, by default as wide as the longest name."""
+    width = policy_width or max([POLICY_WIDTH, *(len(r.get("policy", "-")) for r in rows)])
+    head = table_head(width)
+    lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(
-            f"{r['scenario']:<22} {r.get('policy', '-'):<30} {r['agents']:>3} {r['episodes']:>4} "
+            f"{r['scenario']:<22} {r.get('policy', '-'):<{width}} {r['agents']:>3} {r['episodes']:>4} "
             f"{_rate(r['success_rate'], r['success_ci']):>15} {_rate(r['collision_rate'], r['collision_ci']):>15} "
             f"{_per_hour(r):>17} {_mean_text(r, 'mean_time_to_success_s', 'mean_time_to_success_ci'):>13} "
             f"{_mean_text(r, 'arrival_spread_s', 'arrival_spread_ci'):>12} {_separation_text(r):>12} "

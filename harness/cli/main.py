@@ -200,7 +200,15 @@ def _eval(args: argparse.Namespace) -> int:
     import dataclasses
     import json
 
-    from agents.learning.evaluate import HEAD, evaluate, format_table, policy_act, random_case, with_bare_networks
+    from agents.learning.evaluate import (
+        POLICY_WIDTH,
+        evaluate,
+        format_table,
+        policy_act,
+        random_case,
+        table_head,
+        with_bare_networks,
+    )
     from agents.policies import DEFAULT
     from contracts.errors import ConfigError
     from harness.scenarios.evaluation import split
@@ -230,13 +238,14 @@ def _eval(args: argparse.Namespace) -> int:
         print(f"swarm eval: {exc}", file=sys.stderr)
         return 2
     print(f"split: {chosen.name} (seed {chosen.seed}); policies: {', '.join(names)}")
-    print(HEAD, file=sys.stderr)
+    width = max([POLICY_WIDTH, *map(len, acts)])
+    print(table_head(width), file=sys.stderr)
     rows = evaluate(
         acts,
         dataclasses.replace(chosen, cases=cases),
-        progress=lambda r: print(format_table([r]).splitlines()[-1], file=sys.stderr, flush=True),
+        progress=lambda r: print(format_table([r], width).splitlines()[-1], file=sys.stderr, flush=True),
     )
-    print(format_table(rows))
+    print(format_table(rows, width))
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
     if args.plot:
