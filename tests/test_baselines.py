@@ -474,7 +474,7 @@ def test_swarm_evals_rows_say_what_a_shield_changed_and_fly_the_network_alone_be
     assert "every (no shield)" in table and f"{100 * by['every']['shield_changed']:.0f}%" in table
 
 
-def test_format_table_widens_the_policy_column_for_a_long_name():
+def test_format_table_widens_the_policy_column_for_a_long_name() -> None:
     """Every line of a table keeps its columns where the header has them, however long a policy's
     name (an actor file's path, with " (no shield)" after it)."""
     from agents.learning.evaluate import POLICY_WIDTH, format_table
