@@ -503,3 +503,20 @@ def test_format_table_widens_the_policy_column_for_a_long_name() -> None:
     at = lines[0].index(" N ")
     assert {line.index(" 6 ", len("conflict N=6 @4 m/s")) for line in lines[2:]} == {at}
     assert format_table([{**row, "policy": "builtin:orca"}], len(long)).splitlines()[0] == lines[0]
+
+
+def test_swarm_eval_flies_each_actor_with_the_neighbours_its_file_names(tmp_path: Path) -> None:
+    """A case's agents observe 2 neighbours; an actor whose network reads 4 flies the same
+    episodes observing 4 (its network alone) or its shield's view (behind it), not a refusal."""
+    from agents.learning.evaluate import ActorAct, Split, evaluate, with_bare_networks
+
+    path = tmp_path / "k4.npz"
+    export_actor(Actor(observation_size(4)), path, neighbours=4, shield=OrcaShield())
+    policy = load_policy(str(path), 4.0)
+    assert isinstance(policy, ActorPolicy)
+    acts = with_bare_networks({"k4": ActorAct(policy)})
+    assert acts["k4"].slots == SHIELD_NEIGHBOURS and acts["k4 (no shield)"].slots == 4
+    case = random_case(6, 4.0, 2)
+    assert case.env.neighbours == 2
+    rows = evaluate(acts, Split("test", (case,), 5))
+    assert [r["policy"] for r in rows] == ["k4", "k4 (no shield)"] and rows[0]["shield"] == "on"

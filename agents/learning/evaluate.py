@@ -286,12 +286,12 @@ class ActorAct:
     def start(self) -> None:
         self.decisions, self.changed, self.change_sum_mps = 0, 0, 0.0
 
-    def slots(self, neighbours: int) -> int:
-        """The neighbour slots it is observed with where the agents observe ``neighbours``
-        (``agents.policies.policy.observation_slots``; the network's k without the shield)."""
-        from agents.policies.policy import observation_slots
-
-        return observation_slots(self.policy, neighbours) if self.shielded else neighbours
+    @property
+    def slots(self) -> int:
+        """The neighbour slots it is observed with, whatever a case's agents observe: its ``view``
+        behind its shield (``ActorPolicy.view``), its network's k without it. An actor file says
+        how many neighbours its network reads, so each actor flies the episodes with its own k."""
+        return self.policy.view if self.shielded else self.policy.neighbours
 
     def __call__(self, obs: Observation, speeds: np.ndarray) -> np.ndarray:
         self.policy.max_speed = speeds
@@ -333,7 +333,7 @@ def evaluate(acts: dict[str, Act], split: Split, progress: Callable[[dict], None
             slots, figures = None, {}
             if isinstance(act, ActorAct):
                 act.start()
-                slots = act.slots(case.env.neighbours)
+                slots = act.slots
             result = rollout(case, act, split.seed, slots=slots)
             if isinstance(act, ActorAct):
                 figures = act.shield_figures()
