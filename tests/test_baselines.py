@@ -515,7 +515,9 @@ def test_swarm_eval_flies_each_actor_with_the_neighbours_its_file_names(tmp_path
     policy = load_policy(str(path), 4.0)
     assert isinstance(policy, ActorPolicy)
     acts = with_bare_networks({"k4": ActorAct(policy)})
-    assert acts["k4"].slots == SHIELD_NEIGHBOURS and acts["k4 (no shield)"].slots == 4
+    shielded, bare = acts["k4"], acts["k4 (no shield)"]
+    assert isinstance(shielded, ActorAct) and isinstance(bare, ActorAct)
+    assert shielded.slots == SHIELD_NEIGHBOURS and bare.slots == 4
     case = random_case(6, 4.0, 2)
     assert case.env.neighbours == 2
     rows = evaluate(acts, Split("test", (case,), 5))
