@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 from contracts.geo import Home
 from harness.recording.reader import Recording, recorded_run
@@ -124,11 +125,21 @@ def test_a_lockstep_run_with_three_arducopter_reruns_bit_for_bit(lockstep_record
 
 
 def firmware_banner(path: Path) -> str:
-    """What the firmware said first on its link (``Init ArduCopter V4.7.0-dev (6a8c9b91)``): the build."""
+    """The build the firmware of a recording was: what it said first on its link (``Init ArduCopter
+    V4.7.0-dev (6a8c9b91)``) and how many parameters it has. Two builds of one commit differ where
+    a submodule does (a substitute lwip brings 5 more parameters), and then so do their bits."""
     with Recording(path) as rec:
         name = next(t for t in rec.topics if t.endswith("vehicle/0/mavlink/out"))
-        first = bytes(next(iter(rec.messages([name]))).data)
-    return first.split(b"\n\n")[1].decode(errors="replace") if b"\n\n" in first else "?"
+        datagrams = [bytes(m.data) for m in rec.messages([name])]
+    first = datagrams[0]
+    banner = first.split(b"\n\n")[1].decode(errors="replace") if b"\n\n" in first else "?"
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    for datagram in datagrams[1:]:
+        for frame in parser.parse_buffer(datagram) or []:
+            if frame.get_type() == "PARAM_VALUE":
+                return f"{banner}, {frame.param_count} parameters"
+    return f"{banner}, no parameters seen"
 
 
 def test_the_golden_recording_with_arducopter_reruns_bit_for_bit(update_refs: bool, tmp_path: Path) -> None:
