@@ -11,10 +11,9 @@ one's ratio to the network alone (the baseline).
 from __future__ import annotations
 
 import argparse
-import time
-from collections.abc import Callable
 
 import numpy as np
+from bench_actor import percentiles  # run as python bench/bench_shield.py: bench/ is on the path
 
 from agents.policies import path
 from agents.policies.baselines import OrcaShield
@@ -38,15 +37,6 @@ def observation(neighbours: int, rng: np.random.Generator) -> Observation:
         neighbours,
         50.0,
     )
-
-
-def percentiles(call: Callable[[], object], repeats: int) -> tuple[float, float]:
-    times = np.empty(repeats)
-    for i in range(repeats):
-        t = time.perf_counter()
-        call()
-        times[i] = time.perf_counter() - t
-    return float(np.percentile(times, 50) * 1e6), float(np.percentile(times, 90) * 1e6)
 
 
 def main() -> None:
